@@ -12,6 +12,7 @@ from rps3_mj.errors import (
     WorkspaceError,
 )
 from rps3_mj.params import Params
+from rps3_mj import dynamics, kinematics  # noqa: E402  (pure numpy, no MuJoCo import)
 
 __all__ = [
     "Params",
@@ -19,5 +20,7 @@ __all__ = [
     "SimulationDiverged",
     "SingularityError",
     "WorkspaceError",
+    "dynamics",
+    "kinematics",
 ]
 __version__ = "0.1.0"
