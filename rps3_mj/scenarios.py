@@ -1,0 +1,267 @@
+"""The paper's simulation scenarios (section 4), every value the paper leaves open chosen here.
+
+The paper gives the parameters (Table 1), the disturbances (a 100 N step, a 1 Hz 100 N sine)
+and the uncertain parameter set, but not the reference, the initial off-track, the gains,
+the time step or the disturbance channel. They are chosen ONCE, in this module:
+
+=====================  =====================================================================
+reference              phi_r = 0.10 sin(pi t) rad, theta_r = 0.10 cos(pi t) rad,
+                       Zc_r = 0.50 + 0.05 sin(pi t) m (0.5 Hz; the platform normal circles
+                       at 5.7 deg tilt while heaving +-5 cm around the home height 0.5 m)
+initial off-track      x(0) = x_r(0) + (+0.10 rad, -0.10 rad, -0.05 m), x_dot(0) = 0
+                       ("large": as big as the reference amplitude on every axis)
+duration               10 s
+integration step       dt = 1 ms (RK4 on the analytic plant; MuJoCo's RK4 at 1 ms)
+control rate           1 kHz, zero-order hold (control_dt = 1 ms)
+disturbance channel    added to all three leg forces equally (eq. 37, F_applied = F + d):
+                       mostly a vertical push, hence felt mainly by Zc
+step disturbance       d_i(t) = 100 N for t >= 2 s (after the initial transient)
+sine disturbance       d_i(t) = 100 N sin(2 pi 1 Hz (t - 2 s)) for t >= 2 s
+actuator limit         |F_i| <= 3000 N (never reached in these scenarios; applied by the plant)
+FL gains               Kp = 225 1/s^2, Kd = 30 1/s on every axis: double pole at -15 1/s
+SMC gains              gamma = 15 1/s (same slope as FL's poles, so the comparison is about
+                       the reaching law), eta = 2 1/s, beta = 30 1/s^2 (>= eta gamma),
+                       eps = (8, 8, 10) (rad/s^2, rad/s^2, m/s^2),
+                       saturation with boundary layer Phi = (0.04, 0.04, 0.05)
+                       (rad/s, rad/s, m/s): inside it the s-loop gain eps/Phi = 200 1/s,
+                       well below the 1 kHz control rate
+reaching band          |e| <= (2 mrad, 2 mrad, 1 mm) for the reaching time
+=====================  =====================================================================
+
+With these values FL's steady-state Zc error under the step is about f_Z / Kp (f_Z, the task
+acceleration the 100 N disturbance causes, is ~6 m/s^2: ~2.7 cm), while SMC's is bounded by
+``f_Z Phi_Z / (gamma_Z eps_Z)`` (~2 mm); SMC's eps exceeds the matched perturbation bound
+computed by :func:`rps3_mj.controllers.matched_perturbation_bound` over the reference (the
+margin is reported by :meth:`Scenario.controller`).
+
+Scenarios: ``nominal`` (exact model, no disturbance), ``step``, ``sine``, ``uncertain``
+(controller model = Table 1's uncertain column, plant = nominal), and the combinations
+``uncertain+step`` and ``uncertain+sine`` (any order of the parts).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from rps3_mj.controllers import (
+    FeedbackLinearization,
+    FLGains,
+    SlidingModeController,
+    SMCGains,
+    Switching,
+    matched_perturbation_bound,
+)
+from rps3_mj.params import Params
+from rps3_mj.trajectories import SinusoidalReference
+
+__all__ = ["Disturbance", "Scenario", "SCENARIO_NAMES", "CONTROLLER_NAMES", "get", "names"]
+
+#: The controllers a scenario can build.
+CONTROLLER_NAMES = ("smc", "fl")
+
+
+@dataclass(frozen=True)
+class Disturbance:
+    """Additive leg-force disturbance d(t) (N), ``F_applied = F + d`` (eq. 37 with F_p = -d).
+
+    Attributes:
+        kind: ``"none"``, ``"step"`` or ``"sine"``.
+        amplitude: peak force per unit channel weight (N).
+        frequency: sine frequency (Hz).
+        onset: time the disturbance starts (s); d = 0 before.
+        channel: (3,) weights of the three legs.
+    """
+
+    kind: str = "none"
+    amplitude: float = 0.0
+    frequency: float = 0.0
+    onset: float = 0.0
+    channel: tuple[float, float, float] = (1.0, 1.0, 1.0)
+
+    def __post_init__(self) -> None:
+        if self.kind not in ("none", "step", "sine"):
+            raise ValueError(f"Disturbance.kind must be 'none', 'step' or 'sine', got "
+                             f"{self.kind!r}")
+        for name in ("amplitude", "frequency", "onset"):
+            v = getattr(self, name)
+            if not math.isfinite(v) or v < 0.0:
+                raise ValueError(f"Disturbance.{name} must be finite and >= 0, got {v!r}")
+        object.__setattr__(self, "channel", tuple(float(c) for c in self.channel))
+        if len(self.channel) != 3:
+            raise ValueError(f"Disturbance.channel needs 3 weights, got {self.channel!r}")
+
+    @property
+    def peak(self) -> NDArray[np.float64]:
+        """(3,) the largest |d| per leg (N)."""
+        if self.kind == "none":
+            return np.zeros(3)
+        return self.amplitude * np.abs(np.asarray(self.channel))
+
+    def __call__(self, t: float) -> NDArray[np.float64]:
+        """d(t) (3,) (N)."""
+        if self.kind == "none" or t < self.onset:
+            return np.zeros(3)
+        w = 1.0 if self.kind == "step" else math.sin(2.0 * math.pi * self.frequency
+                                                     * (t - self.onset))
+        return self.amplitude * w * np.asarray(self.channel)
+
+    def describe(self) -> dict:
+        return {"kind": self.kind, "amplitude_N": self.amplitude,
+                "frequency_hz": self.frequency, "onset_s": self.onset,
+                "channel": list(self.channel)}
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One simulation experiment: reference, initial state, plant, disturbance, gains.
+
+    Attributes:
+        name, description: identification.
+        reference: the reference trajectory.
+        initial_offset: (3,) ``x(0) - x_r(0)`` (rad, rad, m); the platform starts at rest.
+        disturbance: leg-force disturbance.
+        plant_params: parameters of the simulated manipulator.
+        controller_params: parameters the controllers believe.
+        fl_gains, smc_gains: controller gains.
+        duration: simulated time (s).
+        dt: integration step (s).
+        control_dt: control period (s), a multiple of dt.
+        force_limit: actuator force saturation |F_i| <= force_limit (N), or None.
+        reach_band: (3,) error band that defines the reaching time (rad, rad, m).
+    """
+
+    name: str
+    description: str
+    reference: SinusoidalReference
+    initial_offset: tuple[float, float, float]
+    disturbance: Disturbance
+    plant_params: Params
+    controller_params: Params
+    fl_gains: FLGains
+    smc_gains: SMCGains
+    duration: float
+    dt: float
+    control_dt: float
+    force_limit: float | None
+    reach_band: tuple[float, float, float]
+    tags: tuple[str, ...] = field(default=())
+
+    @property
+    def x0(self) -> NDArray[np.float64]:
+        """(3,) initial independent coordinates (rad, rad, m)."""
+        return self.reference(0.0).x + np.asarray(self.initial_offset)
+
+    @property
+    def xd0(self) -> NDArray[np.float64]:
+        """(3,) initial rates: at rest."""
+        return np.zeros(3)
+
+    def perturbation_bound(self, *, samples: int = 201) -> NDArray[np.float64]:
+        """(3,) f_m of the disturbance over the reference, with the controller's model."""
+        if self.disturbance.kind == "none":
+            return np.zeros(3)
+        t = np.linspace(0.0, self.duration, samples)
+        r = self.reference(t)
+        return matched_perturbation_bound(self.controller_params, r.x, r.xd,
+                                          self.disturbance.peak)
+
+    def controller(self, kind: str) -> FeedbackLinearization | SlidingModeController:
+        """Build the ``"smc"`` or ``"fl"`` controller of this scenario.
+
+        The SMC is given the disturbance's matched-perturbation bound, so ``eps > f_m`` is
+        checked (its ``margin`` attribute reports ``eps / f_m``).
+        """
+        if kind == "fl":
+            return FeedbackLinearization(self.controller_params, self.fl_gains)
+        if kind == "smc":
+            return SlidingModeController(self.controller_params, self.smc_gains,
+                                         perturbation_bound=self.perturbation_bound())
+        raise ValueError(f"unknown controller {kind!r}; expected one of {CONTROLLER_NAMES}")
+
+    def describe(self) -> dict:
+        """JSON-ready description of every value."""
+        return {"name": self.name, "description": self.description,
+                "reference": self.reference.describe(),
+                "initial_offset": list(self.initial_offset),
+                "disturbance": self.disturbance.describe(),
+                "plant_params": self.plant_params.to_dict(),
+                "controller_params": self.controller_params.to_dict(),
+                "duration_s": self.duration, "dt_s": self.dt, "control_dt_s": self.control_dt,
+                "force_limit_N": self.force_limit, "reach_band": list(self.reach_band)}
+
+
+# --------------------------------------------------------------------------------------------
+# the chosen values (see the module docstring)
+# --------------------------------------------------------------------------------------------
+REFERENCE = SinusoidalReference(mean=(0.0, 0.0, 0.5), amplitude=(0.10, 0.10, 0.05),
+                                frequency=(0.5, 0.5, 0.5), phase=(0.0, math.pi / 2, 0.0))
+INITIAL_OFFSET = (0.10, -0.10, -0.05)
+DURATION = 10.0
+DT = 1e-3
+CONTROL_DT = 1e-3
+FORCE_LIMIT = 3000.0
+DISTURBANCE_ONSET = 2.0
+DISTURBANCE_AMPLITUDE = 100.0
+SINE_FREQUENCY = 1.0
+REACH_BAND = (2e-3, 2e-3, 1e-3)
+FL_GAINS = FLGains.critically_damped(15.0)
+SMC_GAINS = SMCGains(gamma=15.0, eta=2.0, beta=30.0, eps=(8.0, 8.0, 10.0),
+                     boundary=(0.04, 0.04, 0.05), switching=Switching.SATURATION)
+
+_DISTURBANCES = {
+    "step": ("100 N step on every leg from t = 2 s",
+             Disturbance("step", DISTURBANCE_AMPLITUDE, 0.0, DISTURBANCE_ONSET)),
+    "sine": ("1 Hz, 100 N sinusoid on every leg from t = 2 s",
+             Disturbance("sine", DISTURBANCE_AMPLITUDE, SINE_FREQUENCY, DISTURBANCE_ONSET)),
+}
+
+#: The named scenarios (combinations join parts with '+', in any order).
+SCENARIO_NAMES = ("nominal", "step", "sine", "uncertain", "uncertain+step", "uncertain+sine")
+
+
+def names() -> tuple[str, ...]:
+    """The scenario names accepted by :func:`get`."""
+    return SCENARIO_NAMES
+
+
+def get(name: str) -> Scenario:
+    """The scenario called ``name`` (see the module docstring).
+
+    Raises:
+        ValueError: unknown name (the message lists the known ones).
+    """
+    if not isinstance(name, str):
+        raise ValueError(f"scenario name must be a string, got {name!r}")
+    parts = [p.strip() for p in name.strip().lower().split("+") if p.strip()]
+    known = {"nominal", "uncertain", *(_DISTURBANCES)}
+    if not parts or any(p not in known for p in parts) or len(set(parts)) != len(parts) \
+            or ("nominal" in parts and len(parts) > 1) \
+            or sum(p in _DISTURBANCES for p in parts) > 1:
+        raise ValueError(f"unknown scenario {name!r}; expected one of "
+                         f"{', '.join(SCENARIO_NAMES)} (parts may be joined with '+' in any "
+                         f"order)")
+    plant = Params()
+    uncertain = "uncertain" in parts
+    dist_part = next((p for p in parts if p in _DISTURBANCES), None)
+    desc = ["sinusoidal tracking from a large initial off-track"]
+    disturbance = Disturbance()
+    if dist_part is not None:
+        d_desc, disturbance = _DISTURBANCES[dist_part]
+        desc.append(d_desc)
+    if uncertain:
+        desc.append("controller model from Table 1's uncertain column, plant nominal")
+    else:
+        desc.append("exact model")
+    canonical = "+".join(([ "uncertain"] if uncertain else []) + ([dist_part] if dist_part
+                                                                     else [])) or "nominal"
+    return Scenario(
+        name=canonical, description="; ".join(desc), reference=REFERENCE,
+        initial_offset=INITIAL_OFFSET, disturbance=disturbance, plant_params=plant,
+        controller_params=Params.paper_uncertain() if uncertain else plant,
+        fl_gains=FL_GAINS, smc_gains=SMC_GAINS, duration=DURATION, dt=DT,
+        control_dt=CONTROL_DT, force_limit=FORCE_LIMIT, reach_band=REACH_BAND,
+        tags=tuple(parts))
