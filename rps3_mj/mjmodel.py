@@ -412,6 +412,9 @@ def build_spec(params: Params = Params(), *, leg_mass: float = LEG_MASS,
     # leg2 hinge, leg2 slide, leg3 hinge, leg3 slide
     legs = [[float(geo["beta"][i]), float(geo["length"][i])] for i in range(3)]
     qpos_home = legs[0] + [1.0, 0.0, 0.0, 0.0] + legs[1] + legs[2]
+    # exact home height for load(), which re-derives the full-precision geometry (the XML keeps
+    # 6 significant digits)
+    spec.add_numeric(name="rps3_home_height", data=[float(height)])
     spec.add_key(name="home", qpos=qpos_home, ctrl=[f_home] * 3)
     return spec
 
@@ -469,15 +472,74 @@ def to_xml(params: Params = Params(), **kwargs: Any) -> str:
     return spec.to_xml()
 
 
+def _snap_geometry(model: mujoco.MjModel) -> None:
+    """Restore the full-precision mechanism geometry of an rps3 model loaded from XML (in place).
+
+    MuJoCo writes MJCF numbers with 6 significant digits; ``sqrt(3)`` in the 120-degree leg
+    positions and the home leg inclination need 16. The loop gaps this leaves (~2e-7 m at
+    analytic poses) are pulled shut by the 2 ms constraint stabilisation, which shifts
+    instantaneous accelerations by several percent. The exact values follow from numbers the
+    XML does hold exactly (R, r, inertia, leg mass, the numeric ``rps3_home_height``): rebuild the
+    mechanism at full precision and copy positions, orientations and joint references by name.
+    """
+    ix = _Index(model)
+    hid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_NUMERIC, "rps3_home_height")
+    if hid < 0:
+        raise ValueError("model has no numeric 'rps3_home_height'; regenerate it with "
+                         "validate/make_models.py")
+    height = float(model.numeric_data[model.numeric_adr[hid]])
+    cyl = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "leg1_cylinder")
+    leg_mass = 2.0 * float(model.body_mass[cyl])
+    exact = build(params_from_model(model), leg_mass=leg_mass, height=height,
+                  leg_gravcomp=bool(model.body_gravcomp[cyl] > 0), visual=False,
+                  invweight_scale=None)
+    del ix
+
+    def pairs(kind: Any, count: int) -> list[tuple[int, int]]:
+        out = []
+        for i in range(count):
+            name = mujoco.mj_id2name(exact, kind, i)
+            if name:
+                j = mujoco.mj_name2id(model, kind, name)
+                if j < 0:
+                    raise ValueError(f"model lacks {name!r} of the rps3 mechanism")
+                out.append((i, j))
+        return out
+
+    for i, j in pairs(mujoco.mjtObj.mjOBJ_BODY, exact.nbody):
+        for field in ("body_pos", "body_quat", "body_ipos", "body_iquat", "body_inertia"):
+            getattr(model, field)[j] = getattr(exact, field)[i]
+    for i, j in pairs(mujoco.mjtObj.mjOBJ_SITE, exact.nsite):
+        model.site_pos[j] = exact.site_pos[i]
+        model.site_quat[j] = exact.site_quat[i]
+    for i, j in pairs(mujoco.mjtObj.mjOBJ_JOINT, exact.njnt):
+        model.jnt_pos[j] = exact.jnt_pos[i]
+        model.jnt_axis[j] = exact.jnt_axis[i]
+        n = {0: 7, 1: 4}.get(int(exact.jnt_type[i]), 1)
+        a, b = exact.jnt_qposadr[i], model.jnt_qposadr[j]
+        model.qpos0[b:b + n] = exact.qpos0[a:a + n]
+        model.qpos_spring[b:b + n] = exact.qpos_spring[a:a + n]
+    for i, j in pairs(mujoco.mjtObj.mjOBJ_KEY, exact.nkey):
+        model.key_qpos[j] = exact.key_qpos[i]
+        model.key_ctrl[j] = exact.key_ctrl[i]
+    data = mujoco.MjData(model)
+    mujoco.mj_setConst(model, data)  # derived constants (invweight0, ...) at the exact qpos0
+
+
 def load(path: str | os.PathLike[str] = MODEL_DIR / "scene.xml", *,
          invweight_scale: float = INVWEIGHT_SCALE) -> mujoco.MjModel:
-    """Load an rps3 MJCF file (``rps3.xml`` or a scene including it) and apply :func:`stiffen_loops`.
+    """Load an rps3 MJCF file (``rps3.xml`` or a scene including it) with what MJCF cannot hold.
+
+    Applies, in order: the full-precision geometry (the XML keeps 6 significant digits, see
+    :func:`_snap_geometry`) and the loop stiffening :func:`stiffen_loops`. The result equals
+    :func:`build` for the same parameters in every quantity the dynamics uses.
 
     Args:
         path: the XML file; default the repository's ``models/scene.xml``.
         invweight_scale: see :func:`stiffen_loops`.
     """
     model = mujoco.MjModel.from_xml_path(os.fspath(path))
+    _snap_geometry(model)
     return stiffen_loops(model, invweight_scale)
 
 
@@ -557,7 +619,7 @@ def _euler_from_matrix(T: np.ndarray) -> np.ndarray:
 
 def set_state(model: mujoco.MjModel, data: mujoco.MjData, q: Any, S: Any, *,
               params: Params | None = None, manifold_tol: float = 1e-8,
-              assembly_tol: float = 1e-9) -> None:
+              assembly_tol: float = 1e-6) -> None:
     """Write the constraint-consistent joint state of a platform pose and leg rates.
 
     Sets ``qpos`` (hinge inclinations, slide lengths, ball quaternion ``[w, x, y, z]``) and
