@@ -73,6 +73,10 @@ __all__ = [
     "rigid_slide_accelerations",
     "inverse_leg_forces",
     "site_positions",
+    "params_from_model",
+    "mj_natural_complement",
+    "SOLVER_ITERATIONS",
+    "TIMESTEP",
 ]
 
 #: Home platform height Zc (m) used for the reference configuration and the ``home`` keyframe.
@@ -835,3 +839,28 @@ def inverse_leg_forces(model: mujoco.MjModel, data: mujoco.MjData, q: Any, S: An
     sol, *_ = np.linalg.lstsq(A.T, qfrc, rcond=None)
     residual = float(np.linalg.norm(A.T @ sol - qfrc))
     return sol[:3].copy(), residual
+
+
+def mj_natural_complement(model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
+    """MuJoCo's natural orthogonal complement N (6, 3) at the current qpos: ``q_dot = N S``.
+
+    The loop-consistent joint velocities are the null space of the connect Jacobians
+    (``mj_jacSite``), parametrised by the slide rates: ``qvel = G S`` with
+    ``[A_slide; J] G = [I; 0]``. The platform's world velocity ``[v; omega]`` follows from
+    ``mj_jacBody``, and ``q_dot = [v; E^-1 omega]`` (Euler-angle rates). Runs ``mj_kinematics``
+    and ``mj_comPos`` on ``data`` (qvel is not used).
+    """
+    from rps3_mj import kinematics as kin
+
+    ix = _Index(model)
+    mujoco.mj_kinematics(model, data)
+    mujoco.mj_comPos(model, data)
+    J, _ = _loop_jacobians(model, data, ix)
+    sel = np.zeros((3, model.nv))
+    sel[np.arange(3), ix.slide_dof] = 1.0
+    G = np.linalg.solve(np.vstack([sel, J]), np.vstack([np.eye(3), np.zeros((J.shape[0], 3))]))
+    jp = np.zeros((3, model.nv))
+    jr = np.zeros((3, model.nv))
+    mujoco.mj_jacBody(model, data, jp, jr, ix.platform)
+    eul = _euler_from_matrix(data.xmat[ix.platform].reshape(3, 3))
+    return np.vstack([jp @ G, np.linalg.solve(kin.euler_rate_matrix(eul), jr @ G)])

@@ -1,0 +1,162 @@
+"""The MJCF model: files, names, state mapping, errors (rps3_mj.mjmodel)."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+
+from rps3_mj import Params, WorkspaceError, kinematics as kin, mjmodel as mm
+
+MODELS = mm.MODEL_DIR
+# Ixx != Iyy so that errors in the (Ixx - Iyy) terms cannot hide (conventions)
+ASYM = Params(Ixx=4.0, Iyy=6.0, Izz=9.0)
+
+
+@pytest.fixture(scope="module")
+def model() -> mujoco.MjModel:
+    return mm.build(ASYM, visual=False)
+
+
+def random_poses(rng: np.random.Generator, n: int, params: Params) -> np.ndarray:
+    """n poses over a generous workspace: |phi|, |theta| <= 0.3 rad, Zc in [0.35, 0.7] m."""
+    x = np.column_stack([rng.uniform(-0.3, 0.3, n), rng.uniform(-0.3, 0.3, n),
+                         rng.uniform(0.35, 0.7, n)])
+    return kin.full_pose(x, params)
+
+
+def test_committed_xml_is_builder_output() -> None:
+    assert (MODELS / "rps3.xml").read_text() == mm.to_xml(Params()), \
+        "models/rps3.xml is stale: run python validate/make_models.py"
+
+
+def test_committed_meshes_are_generated() -> None:
+    for name, blob in mm.visual_meshes().items():
+        assert (MODELS / "assets" / name).read_bytes() == blob, name
+
+
+def test_names_exist() -> None:
+    m = mujoco.MjModel.from_xml_path(str(MODELS / "rps3.xml"))
+    for name in mm.JOINT_NAMES:
+        assert mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name) >= 0, name
+    for name in mm.ACTUATOR_NAMES:
+        aid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, name)
+        assert aid >= 0, name
+        assert m.actuator_gear[aid, 0] == 1.0 and m.actuator_ctrllimited[aid] == 0
+    assert mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "platform") >= 0
+    assert mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_KEY, "home") >= 0
+    assert m.neq == 2 and all(m.eq_type == mujoco.mjtEq.mjEQ_CONNECT)
+    assert m.nq == 10 and m.nv == 9 and m.nu == 3
+
+
+def test_scene_compiles_with_cameras_and_ghost() -> None:
+    m = mujoco.MjModel.from_xml_path(str(MODELS / "scene.xml"))
+    for cam in ("iso", "side", "track"):
+        assert mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, cam) >= 0, cam
+    ghost = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "ghost")
+    assert m.body_mocapid[ghost] >= 0
+    gid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "ghost_plate")
+    assert m.geom_contype[gid] == 0 and m.geom_conaffinity[gid] == 0
+    assert m.vis.global_.offwidth >= 1920 and m.vis.global_.offheight >= 1080
+
+
+def test_load_equals_build() -> None:
+    """load() restores the geometry MJCF's 6 digits lose: identical to the builder's model."""
+    loaded = mm.load(MODELS / "rps3.xml")
+    built = mm.build(Params(), visual=False)
+    for field in ("body_pos", "body_quat", "body_ipos", "body_mass", "body_inertia",
+                  "body_invweight0", "site_pos", "jnt_pos", "jnt_axis", "qpos0",
+                  "body_gravcomp"):
+        np.testing.assert_array_equal(getattr(loaded, field), getattr(built, field), field)
+    np.testing.assert_array_equal(loaded.opt.timestep, built.opt.timestep)
+    np.testing.assert_array_equal(loaded.eq_solref, built.eq_solref)
+    np.testing.assert_array_equal(loaded.eq_solimp, built.eq_solimp)
+
+
+def test_bare_load_is_soft_and_rounded() -> None:
+    """What the README says a bare XML load gives: 6-digit geometry, default (soft) weighting."""
+    bare = mujoco.MjModel.from_xml_path(str(MODELS / "rps3.xml"))
+    built = mm.build(Params(), visual=False)
+    gap = np.abs(bare.site_pos - built.site_pos).max()
+    assert 0.0 < gap < 1e-6  # 6 significant digits of 0.3 m numbers: < 5e-7 m
+    platform = mujoco.mj_name2id(bare, mujoco.mjtObj.mjOBJ_BODY, "platform")
+    assert bare.body_invweight0[1:, 0].max() > 1e6 * bare.body_invweight0[platform, 0]
+
+
+def test_set_state_round_trip(model: mujoco.MjModel) -> None:
+    rng = np.random.default_rng(1)
+    data = mujoco.MjData(model)
+    for q in random_poses(rng, 20, ASYM):
+        S = rng.uniform(-1.0, 1.0, 3)
+        mm.set_state(model, data, q, S)
+        l, S_out = mm.leg_state(model, data)
+        q_out, qd_out = mm.platform_pose(model, data)
+        # 1e-12: pure rounding of a few trigonometric compositions (measured ~1e-15)
+        np.testing.assert_allclose(l, kin.leg_lengths(q, ASYM), rtol=0, atol=1e-12)
+        np.testing.assert_allclose(S_out, S, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(q_out, q, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(qd_out, kin.natural_complement(q, ASYM) @ S, rtol=0,
+                                   atol=1e-11)
+        assert mm.loop_violation(model, data).max() < 1e-12
+        quat = data.qpos[model.jnt_qposadr[model.joint("platform_ball").id]:][:4]
+        assert abs(np.linalg.norm(quat) - 1.0) < 1e-14
+
+
+def test_sites_match_analytic_points(model: mujoco.MjModel) -> None:
+    rng = np.random.default_rng(2)
+    data = mujoco.MjData(model)
+    for q in random_poses(rng, 20, ASYM):
+        mm.set_state(model, data, q, np.zeros(3))
+        sites = mm.site_positions(model, data)
+        B = kin.ball_positions(q, ASYM)
+        # 1e-12 m: rounding only; both sides carry B_i exactly by construction
+        np.testing.assert_allclose(sites["tip"], B, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(sites["ball"], B, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(sites["base"], kin.base_points(ASYM), rtol=0, atol=1e-15)
+
+
+def test_natural_complement_matches_mujoco(model: mujoco.MjModel) -> None:
+    rng = np.random.default_rng(3)
+    data = mujoco.MjData(model)
+    for q in random_poses(rng, 20, ASYM):
+        mm.set_state(model, data, q, np.zeros(3))
+        N_mj = mm.mj_natural_complement(model, data)
+        # 1e-10: two linear solves of condition < 1e3 on O(1) entries (measured ~1e-14)
+        np.testing.assert_allclose(N_mj, kin.natural_complement(q, ASYM), rtol=0, atol=1e-10)
+        np.testing.assert_allclose(kin.leg_jacobian(q, ASYM) @ N_mj, np.eye(3), atol=1e-10)
+
+
+def test_home_keyframe_holds(model: mujoco.MjModel) -> None:
+    data = mujoco.MjData(model)
+    mujoco.mj_resetDataKeyframe(model, data, model.key("home").id)
+    mujoco.mj_forward(model, data)
+    q, _ = mm.platform_pose(model, data)
+    np.testing.assert_allclose(q, mm.home_pose(ASYM), atol=1e-14)
+    # the key's ctrl is the static leg force m_p g l / (3 Zc): accelerations vanish to solver
+    # accuracy (measured ~1e-9 m/s^2)
+    assert np.abs(data.qacc).max() < 1e-7
+
+
+def test_bad_inputs(model: mujoco.MjModel) -> None:
+    data = mujoco.MjData(model)
+    q = kin.full_pose([0.1, 0.05, 0.5], ASYM)
+    off = q.copy()
+    off[1] += 1e-3  # Yc off eq. (9): B1 leaves the plane Y = 0
+    with pytest.raises(WorkspaceError, match="off the constraint manifold"):
+        mm.set_state(model, data, off, np.zeros(3))
+    with pytest.raises(ValueError, match=r"q must have shape \(6,\)"):
+        mm.set_state(model, data, q[:5], np.zeros(3))
+    with pytest.raises(ValueError, match="S must be finite"):
+        mm.set_state(model, data, q, [0.0, np.nan, 0.0])
+    with pytest.raises(WorkspaceError, match="cannot assemble"):
+        mm.set_state(model, data, q, np.zeros(3), params=ASYM.replace(r=0.31),
+                     manifold_tol=1e-3)
+    with pytest.raises(ValueError, match="leg_mass must be positive"):
+        mm.build_spec(leg_mass=0.0)
+    with pytest.raises(ValueError, match="integrator must be one of"):
+        mm.build_spec(integrator="leapfrog")
+    other = mujoco.MjModel.from_xml_string("<mujoco><worldbody/></mujoco>")
+    with pytest.raises(ValueError, match="no joint named 'leg1_hinge'"):
+        mm.leg_state(other, mujoco.MjData(other))
+    with pytest.raises(ValueError, match="platform"):
+        mm.stiffen_loops(other)
