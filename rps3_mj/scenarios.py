@@ -22,15 +22,15 @@ FL gains               Kp = 225 1/s^2, Kd = 30 1/s on every axis: double pole at
 SMC gains              gamma = 15 1/s (same slope as FL's poles, so the comparison is about
                        the reaching law), eta = 2 1/s, beta = 30 1/s^2 (>= eta gamma),
                        eps = (8, 8, 10) (rad/s^2, rad/s^2, m/s^2),
-                       saturation with boundary layer Phi = (0.04, 0.04, 0.05)
-                       (rad/s, rad/s, m/s): inside it the s-loop gain eps/Phi = 200 1/s,
-                       well below the 1 kHz control rate
+                       saturation with boundary layer Phi = 0.02 (rad/s, rad/s, m/s):
+                       inside it the s-loop gain eps/Phi = 400-500 1/s, i.e. 0.4-0.5 per
+                       1 kHz control period (the sampled loop is stable below 2)
 reaching band          |e| <= (2 mrad, 2 mrad, 1 mm) for the reaching time
 =====================  =====================================================================
 
 With these values FL's steady-state Zc error under the step is about f_Z / Kp (f_Z, the task
 acceleration the 100 N disturbance causes, is ~6 m/s^2: ~2.7 cm), while SMC's is bounded by
-``f_Z Phi_Z / (gamma_Z eps_Z)`` (~2 mm); SMC's eps exceeds the matched perturbation bound
+``f_Z Phi_Z / (gamma_Z eps_Z)`` (~0.8 mm); SMC's eps exceeds the matched perturbation bound
 computed by :func:`rps3_mj.controllers.matched_perturbation_bound` over the reference (the
 margin is reported by :meth:`Scenario.controller`).
 
@@ -210,7 +210,7 @@ SINE_FREQUENCY = 1.0
 REACH_BAND = (2e-3, 2e-3, 1e-3)
 FL_GAINS = FLGains.critically_damped(15.0)
 SMC_GAINS = SMCGains(gamma=15.0, eta=2.0, beta=30.0, eps=(8.0, 8.0, 10.0),
-                     boundary=(0.04, 0.04, 0.05), switching=Switching.SATURATION)
+                     boundary=(0.02, 0.02, 0.02), switching=Switching.SATURATION)
 
 _DISTURBANCES = {
     "step": ("100 N step on every leg from t = 2 s",

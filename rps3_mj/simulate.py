@@ -170,7 +170,16 @@ def legs_to_task(model: TaskModel, l: ArrayLike, S: ArrayLike, guess: ArrayLike,
 
 
 class _MujocoPlant:
-    """mj_step on the rps3 MuJoCo model; disturbance via qfrc_applied on the slides."""
+    """mj_step on the rps3 MuJoCo model; disturbance via qfrc_applied on the slides.
+
+    The per-sample reads (platform pose and rate, leg state, loop gaps) use ids cached here
+    instead of ``mjmodel.platform_pose`` / ``leg_state`` / ``loop_violation``, which look the
+    names up on every call (~0.1 ms each); ``tests/test_simulate.py`` checks that both agree.
+    """
+
+    #: MuJoCo's warning counters are read every this many control steps (reading all eight
+    #: costs ~0.2 ms); in between, a warning that resets the state is caught by the clock.
+    WARNING_STRIDE = 50
 
     def __init__(self, params: Params, x0: NDArray, xd0: NDArray, *, dt: float,
                  sensor: Sensor, estimator: Params, model: Any = None) -> None:
@@ -179,69 +188,105 @@ class _MujocoPlant:
         from rps3_mj import mjmodel
 
         self._mj = mujoco
-        self._mjmodel = mjmodel
         self.params = params
         self.model = mjmodel.build(params) if model is None else model
-        self.model.opt.timestep = dt
-        self.data = mujoco.MjData(self.model)
+        m = self.model
+        m.opt.timestep = dt
+        self.data = mujoco.MjData(m)
         q, qd = kin.full_pose_rates(x0, xd0, params)
         S = kin.leg_rates(q, qd, params)
-        mjmodel.set_state(self.model, self.data, q, S, params=params)
-        self._slide_dof = np.array([self.model.joint(f"leg{i}_slide").dofadr[0]
-                                    for i in (1, 2, 3)])
-        self._slide_jnt = np.array([self.model.joint(f"leg{i}_slide").id for i in (1, 2, 3)])
-        self._act = np.array([self.model.actuator(f"leg{i}").id for i in (1, 2, 3)])
+        mjmodel.set_state(m, self.data, q, S, params=params)
+        slide = [m.joint(f"leg{i}_slide").id for i in (1, 2, 3)]
+        self._slide_jnt = np.array(slide)
+        self._slide_dof = m.jnt_dofadr[slide].copy()
+        self._slide_qpos = m.jnt_qposadr[slide].copy()
+        self._act = np.array([m.actuator(f"leg{i}").id for i in (1, 2, 3)])
+        self._platform = m.body("platform").id
+        self._tips = np.array([m.site(f"leg{i}_tip").id for i in (1, 2, 3)])
+        self._balls = np.array([m.site(f"platform_b{i}").id for i in (1, 2, 3)])
+        self._vel = np.zeros(6)
+        self._steps = 0
         self.sensor = sensor
         self._estimator = TaskModel(estimator)
         self._x_est = np.array(x0, dtype=float)
+        self._refresh()
         if sensor is Sensor.ENCODERS:
-            l0, _ = mjmodel.leg_state(self.model, self.data)
+            l0, _ = self._leg_state()
             q_est = kin.forward_kinematics(l0, estimator)       # from the home guess
             self._x_est = q_est[list(kin.X_INDEX)]
 
+    def _refresh(self) -> None:
+        """Kinematics of the current qpos/qvel (mj_step leaves xpos at the step's start)."""
+        mj, m, d = self._mj, self.model, self.data
+        mj.mj_kinematics(m, d)
+        mj.mj_comPos(m, d)
+        mj.mj_comVel(m, d)
+        T = d.xmat[self._platform].reshape(3, 3)
+        eul = np.array([math.atan2(-T[1, 2], T[2, 2]),
+                        math.atan2(T[0, 2], math.hypot(T[1, 2], T[2, 2])),
+                        math.atan2(-T[0, 1], T[0, 0])])
+        mj.mj_objectVelocity(m, d, mj.mjtObj.mjOBJ_BODY, self._platform, self._vel, 0)
+        sf, cf = math.sin(eul[0]), math.cos(eul[0])
+        st, ct = math.sin(eul[1]), math.cos(eul[1])
+        E = np.array([[1.0, 0.0, st], [0.0, cf, -sf * ct], [0.0, sf, cf * ct]])
+        eul_dot = np.linalg.solve(E, self._vel[:3])
+        self._x = np.array([eul[0], eul[1], d.xpos[self._platform, 2]])
+        self._xd = np.array([eul_dot[0], eul_dot[1], self._vel[5]])
+        gap = d.site_xpos[self._tips] - d.site_xpos[self._balls]
+        self._gap = float(np.sqrt(np.max(np.sum(gap * gap, axis=1))))
+
+    def _leg_state(self) -> tuple[NDArray, NDArray]:
+        d = self.data
+        return d.qpos[self._slide_qpos].copy(), d.qvel[self._slide_dof].copy()
+
     def true_state(self) -> tuple[NDArray, NDArray]:
-        q, qd = self._mjmodel.platform_pose(self.model, self.data)
-        idx = list(kin.X_INDEX)
-        return q[idx], qd[idx]
+        return self._x.copy(), self._xd.copy()
 
     def measure(self) -> tuple[NDArray, NDArray]:
         if self.sensor is Sensor.POSE:
             return self.true_state()
-        l, S = self._mjmodel.leg_state(self.model, self.data)
+        l, S = self._leg_state()
         x, xd = legs_to_task(self._estimator, l, S, self._x_est)
         self._x_est = x
         return x, xd
 
     def legs(self) -> NDArray:
-        return self._mjmodel.leg_state(self.model, self.data)[0]
+        return self._leg_state()[0]
 
     def loop_violation(self) -> float:
-        return float(np.max(self._mjmodel.loop_violation(self.model, self.data)))
+        return self._gap
 
-    def _warnings(self) -> int:
-        return int(sum(w.number for w in self.data.warning))
+    def _check_warnings(self) -> None:
+        d = self.data
+        names = [self._mj.mjtWarning(i).name for i, w in enumerate(d.warning) if w.number > 0]
+        if names:
+            raise _Diverged(f"MuJoCo warning: {', '.join(names)}")
 
     def step(self, F: NDArray, disturbance: Callable[[float], NDArray], t: float,
              n_sub: int, dt: float) -> None:
         m, d = self.model, self.data
         d.ctrl[self._act] = F
-        w0 = self._warnings()
+        t0 = d.time
         for k in range(n_sub):
             d.qfrc_applied[self._slide_dof] = disturbance(t + k * dt)
             self._mj.mj_step(m, d)
-        if self._warnings() > w0:
-            names = [self._mj.mjtWarning(i).name for i, w in enumerate(d.warning)
-                     if w.number > 0]
-            raise _Diverged(f"MuJoCo warning: {', '.join(names)}")
+        self._steps += 1
+        if abs(d.time - (t0 + n_sub * dt)) > 1e-9 or self._steps % self.WARNING_STRIDE == 0:
+            self._check_warnings()
+            if abs(d.time - (t0 + n_sub * dt)) > 1e-9:
+                raise _Diverged("MuJoCo reset the simulation (bad qacc/qpos/qvel)")
         if not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))):
             raise _Diverged("MuJoCo state became non-finite")
-        l = d.qpos[m.jnt_qposadr[self._slide_jnt]]
+        l = d.qpos[self._slide_qpos]
         lim = m.jnt_limited[self._slide_jnt].astype(bool)
         rng = m.jnt_range[self._slide_jnt]
         if np.any(lim & ((l < rng[:, 0]) | (l > rng[:, 1]))):
             raise _Diverged(f"leg reached its slide range: l = {l.tolist()}")
-        x, xd = self.true_state()
-        _check_task_state(x, xd, l, self.params)
+        self._refresh()
+        _check_task_state(self._x, self._xd, l, self.params)
+
+    def finish(self) -> None:
+        self._check_warnings()
 
 
 # --------------------------------------------------------------------------------------------
@@ -359,6 +404,8 @@ def simulate(controller: Controller, reference: SinusoidalReference, *, x0: Arra
             if not np.all(np.isfinite(F)):
                 raise _Diverged(f"controller returned non-finite forces {F.tolist()}")
             if k == n_ctrl:
+                if hasattr(sim, "finish"):
+                    sim.finish()
                 break
             sim.step(F, dist, t, n_sub, dt)
             if progress is not None and (k + 1) % report_every == 0:
