@@ -16,8 +16,9 @@ Settings, chosen so that mj_step reproduces the paper's massless-leg model:
   keeps), critically damped; solimp 0.9999 0.9999 0.001 0.5 2: the maximal impedance 0.9999 at every residual.
 - leg mass 1e-08 kg per leg, gravcomp on (paper: massless legs).
 - NOT expressible in MJCF: rps3_mj.mjmodel.load() rescales body_invweight0 of every body to
-  1e-06 x the platform's value after compiling. Loaded bare (e.g. in MuJoCo's viewer) the
-  near-massless legs make the loops soft and the platform sags.
+  1e-06 x the platform's value after compiling, and restores the full-precision geometry
+  (this file keeps 6 digits). Loaded bare (e.g. in MuJoCo's viewer) the near-massless legs make
+  the loops rubber: off the home equilibrium forces, legs 2 and 3 come off the platform.
 -->
   <compiler angle="radian" meshdir="assets" inertiafromgeom="false"/>
 

@@ -137,8 +137,9 @@ Settings, chosen so that mj_step reproduces the paper's massless-leg model:
   keeps), critically damped; solimp {solimp}: the maximal impedance 0.9999 at every residual.
 - leg mass {leg_mass} kg per leg, gravcomp {gravcomp} (paper: massless legs).
 - NOT expressible in MJCF: rps3_mj.mjmodel.load() rescales body_invweight0 of every body to
-  {scale} x the platform's value after compiling. Loaded bare (e.g. in MuJoCo's viewer) the
-  near-massless legs make the loops soft and the platform sags.
+  {scale} x the platform's value after compiling, and restores the full-precision geometry
+  (this file keeps 6 digits). Loaded bare (e.g. in MuJoCo's viewer) the near-massless legs make
+  the loops rubber: off the home equilibrium forces, legs 2 and 3 come off the platform.
 """
 
 
