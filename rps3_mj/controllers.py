@@ -412,11 +412,16 @@ class _ComputedTorque:
     """Shared part of FL and SMC: e_ddot* -> x_ddot* -> S_dot* -> F = M~ S_dot* + V~."""
 
     name = ""
+    _gains_type: type = object
 
-    def __init__(self, params: Params) -> None:
+    def __init__(self, params: Params, gains: object) -> None:
         if not isinstance(params, Params):
             raise TypeError(f"params must be a rps3_mj.Params, got {type(params).__name__}")
+        if not isinstance(gains, self._gains_type):
+            raise TypeError(f"gains must be {self._gains_type.__name__}, got "
+                            f"{type(gains).__name__}")
         self.params = params
+        self.gains = gains
         self._model = TaskModel(params)
 
     def _error_acceleration(self, e: NDArray, e_dot: NDArray) -> tuple[NDArray, NDArray]:
@@ -453,12 +458,10 @@ class FeedbackLinearization(_ComputedTorque):
     """
 
     name = "fl"
+    _gains_type = FLGains
 
     def __init__(self, params: Params, gains: FLGains) -> None:
-        super().__init__(params)
-        if not isinstance(gains, FLGains):
-            raise TypeError(f"gains must be FLGains, got {type(gains).__name__}")
-        self.gains = gains
+        super().__init__(params, gains)
         self._kp = np.array(gains.kp)
         self._kd = np.array(gains.kd)
 
@@ -490,13 +493,11 @@ class SlidingModeController(_ComputedTorque):
     """
 
     name = "smc"
+    _gains_type = SMCGains
 
     def __init__(self, params: Params, gains: SMCGains, *,
                  perturbation_bound: ArrayLike | None = None) -> None:
-        super().__init__(params)
-        if not isinstance(gains, SMCGains):
-            raise TypeError(f"gains must be SMCGains, got {type(gains).__name__}")
-        self.gains = gains
+        super().__init__(params, gains)
         self._gamma = np.array(gains.gamma)
         self._eta = np.array(gains.eta)
         self._beta = np.array(gains.beta)

@@ -7,7 +7,7 @@ writes a PNG. Angles are plotted in degrees (errors in mrad), Zc in mm where it 
 from __future__ import annotations
 
 import os
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import matplotlib
@@ -15,6 +15,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.axes import Axes  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
 from rps3_mj.results import Result  # noqa: E402
@@ -40,79 +41,75 @@ def _title(results: Sequence[Result], what: str) -> str:
     return f"{what}: scenario '{r.get('scenario', '?')}', {r.get('plant', '?')} plant"
 
 
+def _panels(results: Sequence[Result], title: str, ylabels: Sequence[str],
+            value: Callable[[Result, int], np.ndarray], *,
+            decorate: Callable[[Axes, int], None] | None = None, height: float = 7.5
+            ) -> tuple[Figure, np.ndarray]:
+    """Three stacked panels (one per axis or leg k), one line per result."""
+    fig, axes = plt.subplots(3, 1, figsize=(8, height), sharex=True)
+    for k, ax in enumerate(axes):
+        if decorate is not None:
+            decorate(ax, k)
+        for r in results:
+            ax.plot(r.t, value(r, k), lw=1.1, label=r.label)
+        ax.set_ylabel(ylabels[k])
+        ax.grid(alpha=0.3)
+    axes[0].legend(loc="upper right", fontsize=8)
+    axes[0].set_title(_title(results, title))
+    axes[-1].set_xlabel("t (s)")
+    return fig, axes
+
+
 def tracking_figure(results: Sequence[Result], path: str | os.PathLike[str] | None = None
                     ) -> Figure:
     """x and x_ref against time, one panel per coordinate (paper's Figs. 4-6)."""
-    fig, axes = plt.subplots(3, 1, figsize=(8, 7.5), sharex=True)
     ref = results[0]
-    for k, ax in enumerate(axes):
+
+    def reference(ax: Axes, k: int) -> None:
         ax.plot(ref.t, ref.x_ref[:, k] * _X_SCALE[k], "k--", lw=1.2, label="reference")
-        for r in results:
-            ax.plot(r.t, r.x[:, k] * _X_SCALE[k], lw=1.2, label=r.label)
-        ax.set_ylabel(_X_LABELS[k])
-        ax.grid(alpha=0.3)
-    axes[0].legend(loc="upper right", fontsize=8)
-    axes[0].set_title(_title(results, "Tracking"))
-    axes[-1].set_xlabel("t (s)")
+
+    fig, _ = _panels(results, "Tracking", _X_LABELS, lambda r, k: r.x[:, k] * _X_SCALE[k],
+                     decorate=reference)
     return _finish(fig, path)
 
 
 def error_figure(results: Sequence[Result], path: str | os.PathLike[str] | None = None, *,
                  zoom: bool = True) -> Figure:
-    """Tracking errors (paper's Figs. 10-18); with ``zoom`` the y range shows the steady part
-    (the initial off-track is clipped)."""
-    fig, axes = plt.subplots(3, 1, figsize=(8, 7.5), sharex=True)
-    for k, ax in enumerate(axes):
-        for r in results:
-            ax.plot(r.t, r.e[:, k] * _E_SCALE[k], lw=1.0, label=r.label)
-        if zoom:
-            late = [np.abs(r.e[r.t >= 0.2 * r.t[-1], k]).max() * _E_SCALE[k] for r in results
-                    if np.any(r.t >= 0.2 * r.t[-1])]
+    """Tracking errors (paper's Figs. 10-18); with ``zoom`` the y range shows the part after
+    the first 20 % of the run (the initial off-track is clipped)."""
+    fig, axes = _panels(results, "Tracking error" + (" (zoomed)" if zoom else ""), _E_LABELS,
+                        lambda r, k: r.e[:, k] * _E_SCALE[k])
+    if zoom:
+        for k, ax in enumerate(axes):
+            late = [np.abs(r.e[r.t >= 0.2 * r.t[-1], k]).max() * _E_SCALE[k] for r in results]
             if late and max(late) > 0:
-                lim = 1.3 * max(late)
-                ax.set_ylim(-lim, lim)
-        ax.set_ylabel(_E_LABELS[k])
-        ax.grid(alpha=0.3)
-    axes[0].legend(loc="upper right", fontsize=8)
-    axes[0].set_title(_title(results, "Tracking error" + (" (zoomed)" if zoom else "")))
-    axes[-1].set_xlabel("t (s)")
+                ax.set_ylim(-1.3 * max(late), 1.3 * max(late))
     return _finish(fig, path)
 
 
 def force_figure(results: Sequence[Result], path: str | os.PathLike[str] | None = None
                  ) -> Figure:
     """Actuator forces F_i of each leg (paper's Figs. 7-9)."""
-    fig, axes = plt.subplots(3, 1, figsize=(8, 7.5), sharex=True)
-    for k, ax in enumerate(axes):
-        for r in results:
-            ax.plot(r.t, r.F[:, k], lw=1.0, label=r.label)
-        ax.set_ylabel(f"$F_{k + 1}$ (N)")
-        ax.grid(alpha=0.3)
-    axes[0].legend(loc="upper right", fontsize=8)
-    axes[0].set_title(_title(results, "Actuator forces"))
-    axes[-1].set_xlabel("t (s)")
+    fig, _ = _panels(results, "Actuator forces", [f"$F_{k}$ (N)" for k in (1, 2, 3)],
+                     lambda r, k: r.F[:, k])
     return _finish(fig, path)
 
 
 def sliding_figure(results: Sequence[Result], path: str | os.PathLike[str] | None = None
                    ) -> Figure | None:
-    """SMC sliding variables s (None when no result has them)."""
+    """SMC sliding variables s with the boundary layer shaded (None without SMC results)."""
     smc = [r for r in results if np.any(np.isfinite(r.s))]
     if not smc:
         return None
-    fig, axes = plt.subplots(3, 1, figsize=(8, 6), sharex=True)
-    units = ("rad/s", "rad/s", "m/s")
-    for k, ax in enumerate(axes):
-        for r in smc:
-            ax.plot(r.t, r.s[:, k], lw=1.0, label=r.label)
-            width = r.metadata.get("controller_config", {}).get("boundary")
-            if width:
-                ax.axhspan(-width[k], width[k], color="0.85", zorder=0)
-        ax.set_ylabel(f"$s_{k + 1}$ ({units[k]})")
-        ax.grid(alpha=0.3)
-    axes[0].legend(loc="upper right", fontsize=8)
-    axes[0].set_title(_title(smc, "Sliding variables (grey: boundary layer)"))
-    axes[-1].set_xlabel("t (s)")
+
+    def layer(ax: Axes, k: int) -> None:
+        width = smc[0].metadata.get("controller_config", {}).get("boundary")
+        if width:
+            ax.axhspan(-width[k], width[k], color="0.85", zorder=0)
+
+    fig, _ = _panels(smc, "Sliding variables (grey: boundary layer)",
+                     [f"$s_{k}$ ({u})" for k, u in zip((1, 2, 3), ("rad/s", "rad/s", "m/s"))],
+                     lambda r, k: r.s[:, k], decorate=layer, height=6.0)
     return _finish(fig, path)
 
 
