@@ -2,8 +2,8 @@
 
 ``rps3 simulate`` runs one of the paper's scenarios (``rps3_mj.scenarios``) with SMC, FL or
 both on the MuJoCo or the analytic plant, writes ``<scenario>_<controller>_<plant>.npz/.csv``
-and PNG plots into ``--out`` (default ``./rps3_out/``) and prints a table of RMS error,
-steady-state peak error, reaching time and peak force per controller.
+and PNG plots into ``--out`` (default ``./rps3_out/``) and prints a table of RMS and peak
+error over the second half of the run, reaching time and peak force per controller.
 
 Extending: every subcommand is a function ``add(subparsers)`` in :data:`SUBCOMMANDS` that
 registers its parser and sets ``func`` (``args -> exit code``). ``rps3 simulate``'s work is in
@@ -63,19 +63,20 @@ class ProgressBar:
 
 
 def format_table(rows: Sequence[tuple[str, Metrics]]) -> str:
-    """The summary table (angles in mrad, Zc in mm, per axis phi / theta / Zc)."""
+    """The summary table (angles in mrad, Zc in mm, per axis phi / theta / Zc): RMS and peak
+    error over the second half of the run (steady tracking), reaching time, peak force."""
     def trip(v: np.ndarray, scale: float = 1e3, fmt: str = "{:7.2f}") -> str:
         return " ".join(fmt.format(x * scale) if math.isfinite(x) else f"{'never':>7}"
                         for x in v)
 
-    head = (f"{'run':<18} | {'RMS error':^23} | {'peak |e|, 2nd half':^23} | "
+    head = (f"{'run':<18} | {'RMS e, 2nd half':^23} | {'peak |e|, 2nd half':^23} | "
             f"{'reaching time (s)':^23} | {'peak |F|':>8}")
     sub = (f"{'':<18} | {'phi   theta    Zc':^23} | {'phi   theta    Zc':^23} | "
            f"{'phi   theta    Zc':^23} | {'(N)':>8}")
     lines = [head, sub, f"{'':<18} | {'(mrad, mrad, mm)':^23} | {'(mrad, mrad, mm)':^23} | "
              f"{'':^23} |", "-" * len(head)]
     for name, m in rows:
-        lines.append(f"{name:<18} | {trip(m.rms)} | {trip(m.peak_steady)} | "
+        lines.append(f"{name:<18} | {trip(m.rms_steady)} | {trip(m.peak_steady)} | "
                      f"{trip(m.reaching_time, 1.0, '{:7.3f}')} | {m.peak_force:8.1f}")
     return "\n".join(lines)
 
@@ -155,6 +156,13 @@ def run_simulate(args: argparse.Namespace, *, stdout: TextIO | None = None,
         figs = save_figures(results, out_dir, f"{stem}_{args.plant}")
         out_stream.write(f"scenario '{sc.name}': {sc.description}\n")
         out_stream.write(format_table(rows) + "\n")
+        for res in results:
+            cfg = res.metadata.get("controller_config", {})
+            if cfg.get("perturbation_bound") is not None:
+                fm = ", ".join(f"{v:.3g}" for v in cfg["perturbation_bound"])
+                mg = ", ".join(f"{v:.3g}" for v in cfg["eps_margin"])
+                out_stream.write(f"SMC: matched perturbation of the disturbance f_m = ({fm}) "
+                                 f"(rad/s^2, rad/s^2, m/s^2); eps / f_m = ({mg})\n")
         band = sc.reach_band
         out_stream.write(f"reaching time: |e| stays within ({band[0] * 1e3:g} mrad, "
                          f"{band[1] * 1e3:g} mrad, {band[2] * 1e3:g} mm)\n")

@@ -148,6 +148,19 @@ def test_mujoco_encoder_sensor_and_fast_readers() -> None:
     np.testing.assert_allclose(xe, qfk[[3, 4, 2]], atol=1e-11)
 
 
+def test_mujoco_warning_is_divergence() -> None:
+    import mujoco
+
+    from rps3_mj.simulate import _Diverged, _MujocoPlant, Sensor
+
+    plant = _MujocoPlant(NOMINAL.plant_params, NOMINAL.x0, np.zeros(3), dt=1e-3,
+                         sensor=Sensor.POSE, estimator=NOMINAL.plant_params)
+    plant.finish()  # no warning yet
+    plant.data.warning[mujoco.mjtWarning.mjWARN_BADQACC].number = 1
+    with pytest.raises(_Diverged, match="mjWARN_BADQACC"):
+        plant.finish()
+
+
 def test_encoder_run_tracks_like_pose_run() -> None:
     rp = run_scenario(NOMINAL, "smc", plant="mujoco", duration=0.3)
     re = run_scenario(NOMINAL, "smc", plant="mujoco", duration=0.3, sensor="encoders")
