@@ -158,7 +158,8 @@ def run_simulate(args: argparse.Namespace, *, stdout: TextIO | None = None,
         out_stream.write(format_table(rows) + "\n")
         for res in results:
             cfg = res.metadata.get("controller_config", {})
-            if cfg.get("perturbation_bound") is not None:
+            bound = cfg.get("perturbation_bound")
+            if bound is not None and max(bound) > 0:
                 fm = ", ".join(f"{v:.3g}" for v in cfg["perturbation_bound"])
                 mg = ", ".join(f"{v:.3g}" for v in cfg["eps_margin"])
                 out_stream.write(f"SMC: matched perturbation of the disturbance f_m = ({fm}) "

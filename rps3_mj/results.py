@@ -67,8 +67,8 @@ class Result:
             a = np.asarray(getattr(self, name), dtype=float)
             shape = (a.shape[0],) if width == 1 else (a.shape[0], width)
             if a.ndim == 0 or a.shape != shape:
-                raise ValueError(f"Result.{name} must have shape (N{', %d' % width if width > 1 else ''}),"
-                                 f" got {a.shape}")
+                want = "(N,)" if width == 1 else f"(N, {width})"
+                raise ValueError(f"Result.{name} must have shape {want}, got {a.shape}")
             if n is None:
                 n = a.shape[0]
             elif a.shape[0] != n:
