@@ -115,6 +115,12 @@ def add_simulate_arguments(p: argparse.ArgumentParser) -> None:
                    help="output directory (default: ./rps3_out/)")
     p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
                    help="progress bar on stderr (default: when stderr is a terminal)")
+    p.add_argument("--video", action="store_true",
+                   help="render an mp4 of the run(s) right after simulating (two controllers: "
+                        "side by side); the video options below apply")
+    from rps3_mj.render import add_render_arguments
+
+    add_render_arguments(p, positional=False)
 
 
 def run_simulate(args: argparse.Namespace, *, stdout: TextIO | None = None,
@@ -169,6 +175,14 @@ def run_simulate(args: argparse.Namespace, *, stdout: TextIO | None = None,
                          f"{band[1] * 1e3:g} mrad, {band[2] * 1e3:g} mm)\n")
         out_stream.write(f"wrote {len(results)} result(s) (.npz, .csv) and "
                          f"{len(figs)} plot(s) to {out_dir}/\n")
+        if getattr(args, "video", False):
+            from rps3_mj import render
+
+            video = out_dir / f"{stem}_{args.plant}.mp4"
+            stats = render.render_result(
+                results, video, progress=render.progress_printer(err_stream) if show else None,
+                **render.render_options_from_args(args))
+            out_stream.write(f"wrote {stats.path} ({stats.frames} frames)\n")
     return code, results
 
 
@@ -186,8 +200,34 @@ def add_simulate(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_cmd_simulate)
 
 
+def _cmd_render(args: argparse.Namespace) -> int:
+    from rps3_mj import render
+
+    show = sys.stderr.isatty() if args.progress is None else bool(args.progress)
+    path = render.render_from_args(
+        args, progress=render.progress_printer(sys.stderr) if show else None)
+    sys.stdout.write(f"wrote {path}\n")
+    return 0
+
+
+def add_render(subparsers: argparse._SubParsersAction) -> None:
+    """Register ``rps3 render``."""
+    from rps3_mj.render import add_render_arguments
+
+    p = subparsers.add_parser(
+        "render", help="render saved result(s) into an H.264 mp4 (offscreen)",
+        description="Render one saved simulation result (.npz from rps3 simulate), or several "
+                    "side by side, into an mp4 with MuJoCo's offscreen renderer: the platform, "
+                    "a translucent ghost of the reference pose, legs coloured by force and an "
+                    "overlay with time, controller, scenario and tracking error.")
+    add_render_arguments(p)
+    p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
+                   help="progress bar on stderr (default: when stderr is a terminal)")
+    p.set_defaults(func=_cmd_render)
+
+
 #: Subcommand registrars, ``add(subparsers)``; append to add a subcommand.
-SUBCOMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [add_simulate]
+SUBCOMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [add_simulate, add_render]
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -208,7 +248,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.func(args))
-    except (ValueError, RuntimeError) as exc:
+    except (ValueError, RuntimeError, OSError) as exc:
         sys.stderr.write(f"rps3 {args.command}: error: {exc}\n")
         return 2
 
