@@ -565,7 +565,8 @@ def _claim_d(get: _Lookup) -> list[ClaimCheck]:
     if sign is not None:
         nums["smc_sign_steady_error_Zc_m"] = sign.steady_error[2]
         extra = (f" With sign switching the SMC's offset is {_mm(abs(sign.steady_error[2]))} "
-                 f"(the boundary layer, not the law, sets it).")
+                 f"(no boundary layer, but the 1 kHz sampled sign law chatters about s = 0 "
+                 f"instead of sliding on it).")
     holds = abs(fl.steady_error[2]) > fl.band[2] and abs(smc.steady_error[2]) <= smc.band[2]
     detail = (f"Steady-state Zc error: FL {_mm(fl.steady_error[2])} (f_Z/Kp predicts "
               f"{_mm(f_m[2] / kp[2])}), SMC {_mm(smc.steady_error[2])} (boundary-layer "
@@ -639,10 +640,17 @@ def _claim_f(get: _Lookup, bias: Mapping[Case, float]) -> list[ClaimCheck]:
             if b is not None and sensor is Sensor.ENCODERS:
                 nums["smc_fk_bias_rms_angles_rad"] = b
                 if not smc_ok:
+                    sc = scenario(label)
+                    shrink = 1.0 - sc.controller_params.r / sc.plant_params.r
+                    amp = max(sc.reference.amplitude[:2])
                     detail += (f" Why the SMC fails: its FK with the wrong geometry misreads "
                                f"the pose by {_mrad(b)} RMS (phi, theta); it drives the error "
                                f"it believes to ~0, so the true error is that bias, which no "
-                               f"feedback on the encoders can remove.")
+                               f"feedback on the encoders can remove. Leg-length differences "
+                               f"are ~r x tilt, so FK with r_c reads the tilt r/r_c too large "
+                               f"and the platform settles at r_c/r of the reference tilt: a "
+                               f"true error of (1 - r_c/r) x {amp:g} rad = "
+                               f"{_mrad(shrink * amp)} peak.")
             if not fl_degrades:
                 detail += " FL's error does not grow by an order of magnitude."
             out.append(ClaimCheck(cid, get.plant.value, st, fl_degrades and smc_ok, nums,
