@@ -329,12 +329,18 @@ def write_metrics(rows: Sequence[rp.CaseMetrics], out: Path) -> tuple[Path, Path
     return csv_path, md_path
 
 
+def _cell(text: str) -> str:
+    """Text for a Markdown table cell (pipes escaped)."""
+    return text.replace("|", "\\|")
+
+
 def claims_markdown(claims: Sequence[rp.ClaimCheck]) -> str:
     lines = ["| claim | plant | verdict | measured | paper's claim and criterion |",
              "|---|---|---|---|---|"]
     for c in claims:
         verdict = {True: "**holds**", False: "**does not hold**", None: "not run"}[c.holds]
-        lines.append(f"| {c.claim} | {c.plant} | {verdict} | {c.detail} | {c.statement} |")
+        lines.append(f"| {_cell(c.claim)} | {c.plant} | {verdict} | {_cell(c.detail)} | "
+                     f"{_cell(c.statement)} |")
     return "\n".join(lines) + "\n"
 
 
