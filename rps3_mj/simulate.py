@@ -189,7 +189,7 @@ class _MujocoPlant:
 
         self._mj = mujoco
         self.params = params
-        self.model = mjmodel.build(params) if model is None else model
+        self.model = mjmodel.build(params, visual=False) if model is None else model
         m = self.model
         m.opt.timestep = dt
         self.data = mujoco.MjData(m)
@@ -318,8 +318,9 @@ def simulate(controller: Controller, reference: SinusoidalReference, *, x0: Arra
         disturbance: leg-force disturbance (default none).
         force_limit: actuator force limit (N) or None.
         sensor: MuJoCo only: ``"pose"`` or ``"encoders"`` (estimator = controller's params).
-        mj_model: MuJoCo only: a prebuilt ``MjModel`` (default ``mjmodel.build(plant_params)``);
-            its ``opt.timestep`` is set to ``dt``.
+        mj_model: MuJoCo only: a prebuilt ``MjModel`` (default
+            ``mjmodel.build(plant_params, visual=False)``: the visual meshes carry no mass and
+            take 0.9 s to build); its ``opt.timestep`` is set to ``dt``.
         progress: optional callback ``progress(t, duration)`` (s), called ~100 times.
         metadata: extra metadata merged into the result's.
 
