@@ -126,17 +126,17 @@ def reduced_model(q: ArrayLike, S: ArrayLike, params: Params, *,
     qa = kin._as_array(q, 6, "q")
     Sa = kin._as_array(S, 3, "S")
     kin._same_batch(qa, Sa, "q", "S")
-    kin.check_workspace(qa, params, manifold_tol=manifold_tol)
+    kin.check_pose(qa, params, manifold_tol=manifold_tol)
     batch = np.broadcast_shapes(qa.shape[:-1], Sa.shape[:-1])
     qa = np.broadcast_to(qa, batch + (6,))
     Sa = np.broadcast_to(Sa, batch + (3,))
-    N = kin.natural_complement(qa, params)
+    N = kin.natural_complement(qa, params)  # checks the conditioning of J^-1
     qd = (N @ Sa[..., None])[..., 0]
     M, V = lagrangian_model(qa, qd, params)
     Nt = np.swapaxes(N, -1, -2)
     Mt = Nt @ M @ N
     Mt = 0.5 * (Mt + np.swapaxes(Mt, -1, -2))
-    NdS = kin.natural_complement_rate(qa, Sa, params)
+    NdS = kin.natural_complement_rate(qa, Sa, params, N=N)
     Vt = (Nt @ ((M @ NdS[..., None])[..., 0] + V)[..., None])[..., 0]
     return Mt, Vt
 
@@ -168,4 +168,4 @@ def pose_accelerations(q: ArrayLike, S: ArrayLike, S_dot: ArrayLike,
     """Pose accelerations ``q'' = N S' + N_dot S`` (..., 6), eq. (29)."""
     Sda = kin._as_array(S_dot, 3, "S_dot")
     N = kin.natural_complement(q, params)
-    return (N @ Sda[..., None])[..., 0] + kin.natural_complement_rate(q, S, params)
+    return (N @ Sda[..., None])[..., 0] + kin.natural_complement_rate(q, S, params, N=N)

@@ -56,6 +56,7 @@ __all__ = [
     "natural_complement_rate",
     "task_jacobian",
     "check_workspace",
+    "check_pose",
     "forward_kinematics",
 ]
 
@@ -91,6 +92,14 @@ def _same_batch(a: NDArray, b: NDArray, na: str, nb: str) -> None:
             raise ValueError(
                 f"batch shapes of {na} {a.shape[:-1]} and {nb} {b.shape[:-1]} do not broadcast"
             ) from None
+
+
+def _cross(a: NDArray, b: NDArray) -> NDArray:
+    """Cross product over the last axis with broadcasting (np.cross is ~10x slower on tiny
+    arrays because of its axis handling)."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
 
 
 def _first(mask: NDArray[np.bool_]) -> tuple[int, ...]:
@@ -173,8 +182,14 @@ def body_rate_matrix(eul: ArrayLike) -> NDArray[np.float64]:
 # --------------------------------------------------------------------------------------------
 # geometry
 # --------------------------------------------------------------------------------------------
+_UNIT_RING = np.stack([np.cos(LEG_ANGLES), np.sin(LEG_ANGLES), np.zeros(3)], axis=-1)
+_UNIT_RING.setflags(write=False)
+_AXES = np.stack([-np.sin(LEG_ANGLES), np.cos(LEG_ANGLES), np.zeros(3)], axis=-1)
+_AXES.setflags(write=False)
+
+
 def _ring(radius: float) -> NDArray[np.float64]:
-    return radius * np.stack([np.cos(LEG_ANGLES), np.sin(LEG_ANGLES), np.zeros(3)], axis=-1)
+    return radius * _UNIT_RING
 
 
 def base_points(params: Params) -> NDArray[np.float64]:
@@ -189,7 +204,7 @@ def platform_points(params: Params) -> NDArray[np.float64]:
 
 def revolute_axes() -> NDArray[np.float64]:
     """(3, 3) unit revolute axes u_i (rows, base frame), tangent to the base circle."""
-    return np.stack([-np.sin(LEG_ANGLES), np.cos(LEG_ANGLES), np.zeros(3)], axis=-1)
+    return _AXES.copy()
 
 
 def home_pose(params: Params, Zc: float = 0.5) -> NDArray[np.float64]:
@@ -358,7 +373,7 @@ def ball_velocities(q: ArrayLike, qd: ArrayLike, params: Params) -> NDArray[np.f
     _same_batch(qa, qda, "q", "qd")
     rho = platform_points(params) @ np.swapaxes(rotation(qa[..., 3:]), -1, -2)  # T b_i rows
     w = _omega(qa, qda)
-    return qda[..., None, :3] + np.cross(w[..., None, :], rho)
+    return qda[..., None, :3] + _cross(w[..., None, :], rho)
 
 
 def leg_rates(q: ArrayLike, qd: ArrayLike, params: Params) -> NDArray[np.float64]:
@@ -385,9 +400,9 @@ def leg_accelerations(q: ArrayLike, qd: ArrayLike, qdd: ArrayLike,
     w = _omega(qa, qda)
     alpha = (euler_rate_matrix(qa[..., 3:]) @ qdda[..., 3:, None])[..., 0] \
         + euler_rate_bias(qa[..., 3:], qda[..., 3:])
-    Bd = qda[..., None, :3] + np.cross(w[..., None, :], rho)
-    Bdd = (qdda[..., None, :3] + np.cross(alpha[..., None, :], rho)
-           + np.cross(w[..., None, :], np.cross(w[..., None, :], rho)))
+    Bd = qda[..., None, :3] + _cross(w[..., None, :], rho)
+    Bdd = (qdda[..., None, :3] + _cross(alpha[..., None, :], rho)
+           + _cross(w[..., None, :], _cross(w[..., None, :], rho)))
     L = leg_vectors(qa, params)
     l = np.linalg.norm(L, axis=-1)
     n = L / l[..., None]
@@ -412,7 +427,7 @@ def _rows(q: NDArray, vec: NDArray, params: Params) -> NDArray:
     rho = platform_points(params) @ np.swapaxes(rotation(q[..., 3:]), -1, -2)
     out = np.empty(q.shape[:-1] + (3, 6))
     out[..., :3] = vec
-    out[..., 3:] = np.cross(rho, vec) @ euler_rate_matrix(q[..., 3:])
+    out[..., 3:] = _cross(rho, vec) @ euler_rate_matrix(q[..., 3:])
     return out
 
 
@@ -437,8 +452,8 @@ def _plane_constraint_bias(q: NDArray, qd: NDArray, params: Params) -> NDArray:
     rho = platform_points(params) @ np.swapaxes(rotation(q[..., 3:]), -1, -2)
     w = _omega(q, qd)
     a0 = euler_rate_bias(q[..., 3:], qd[..., 3:])
-    acc = np.cross(a0[..., None, :], rho) + np.cross(w[..., None, :],
-                                                     np.cross(w[..., None, :], rho))
+    acc = _cross(a0[..., None, :], rho) + _cross(w[..., None, :],
+                                                     _cross(w[..., None, :], rho))
     return np.sum(acc * revolute_axes(), axis=-1)
 
 
@@ -507,23 +522,33 @@ def natural_complement(q: ArrayLike, params: Params, *,
     Raises:
         SingularityError: as :func:`inverse_jacobian`.
     """
-    Jinv = inverse_jacobian(q, params, cond_max=cond_max)
+    return _complement(inverse_jacobian(q, params, cond_max=cond_max))
+
+
+def _complement(Jinv: NDArray) -> NDArray:
+    """First three columns of inv(Jinv): solve ``Jinv N = [I; 0]``."""
     rhs = np.zeros(Jinv.shape[:-2] + (6, 3))
     rhs[..., :3, :] = np.eye(3)
     return np.linalg.solve(Jinv, rhs)
 
 
-def natural_complement_rate(q: ArrayLike, S: ArrayLike, params: Params) -> NDArray[np.float64]:
+def natural_complement_rate(q: ArrayLike, S: ArrayLike, params: Params, *,
+                            N: ArrayLike | None = None) -> NDArray[np.float64]:
     """``N_dot S`` (..., 6): the velocity part of ``q'' = N S' + N_dot S`` (eq. 29).
 
     From ``[W; A_p] q' = [S; 0]`` with the plane constraints A_p (same null space as A):
     ``N_dot S = -[W; A_p]^-1 [W_dot q'; A_p_dot q']`` with ``q' = N S``; ``W_dot q'`` is the
     leg acceleration at zero pose acceleration.
+
+    Args:
+        q: (..., 6) pose; S: (..., 3) leg rates (m/s).
+        N: the natural complement at q if already computed (skips recomputing it).
     """
     qa = _as_array(q, 6, "q")
     Sa = _as_array(S, 3, "S")
     _same_batch(qa, Sa, "q", "S")
-    qd = (natural_complement(qa, params) @ Sa[..., None])[..., 0]
+    Nq = natural_complement(qa, params) if N is None else np.asarray(N, dtype=float)
+    qd = (Nq @ Sa[..., None])[..., 0]
     qa_b = np.broadcast_to(qa, qd.shape)
     bias = np.concatenate([leg_accelerations(qa_b, qd, np.zeros_like(qd), params),
                            _plane_constraint_bias(qa_b, qd, params)], axis=-1)
@@ -568,6 +593,14 @@ def check_workspace(q: ArrayLike, params: Params, *, manifold_tol: float = 1e-6,
         SingularityError: J^-1 (near) singular.
     """
     qa = _as_array(q, 6, "q")
+    check_pose(qa, params, manifold_tol=manifold_tol)
+    inverse_jacobian(qa, params, cond_max=cond_max)
+
+
+def check_pose(q: ArrayLike, params: Params, *, manifold_tol: float = 1e-6) -> None:
+    """:func:`check_workspace` without the conditioning check of J^-1 (for callers that build
+    J^-1 themselves with :func:`inverse_jacobian`, which checks it)."""
+    qa = _as_array(q, 6, "q")
     full_pose(qa[..., list(X_INDEX)], params)  # Zc and cos(phi)+cos(theta) checks
     res = np.abs(constraint_residual(qa, params))
     if np.any(res > manifold_tol):
@@ -578,7 +611,6 @@ def check_workspace(q: ArrayLike, params: Params, *, manifold_tol: float = 1e-6,
             f"use full_pose(x) to build a consistent pose",
             quantity=f"B{i[-1] + 1} plane distance", value=float(res[i]), index=i[:-1])
     leg_lengths(qa, params)
-    inverse_jacobian(qa, params, cond_max=cond_max)
 
 
 # --------------------------------------------------------------------------------------------
