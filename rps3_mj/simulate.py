@@ -31,11 +31,12 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from rps3_mj import kinematics as kin
-from rps3_mj.controllers import Controller, TaskModel, TaskState
+from rps3_mj.controllers import Controller, TaskState
 from rps3_mj.errors import SimulationDiverged
 from rps3_mj.params import Params
 from rps3_mj.results import ARRAY_FIELDS, Result
 from rps3_mj.scenarios import Disturbance, Scenario
+from rps3_mj.task_dynamics import TaskModel
 from rps3_mj.trajectories import SinusoidalReference, check_feasible
 
 __all__ = ["Plant", "Sensor", "simulate", "run_scenario", "legs_to_task"]

@@ -8,7 +8,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from rps3_mj import Params, mjmodel as mm
+from rps3_mj import mjmodel as mm
 
 _spec = importlib.util.spec_from_file_location(
     "model_vs_mujoco", mm.MODEL_DIR.parent / "validate" / "model_vs_mujoco.py")
