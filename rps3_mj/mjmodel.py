@@ -101,8 +101,11 @@ JOINT_NAMES: tuple[str, ...] = (
     "platform_ball")
 ACTUATOR_NAMES: tuple[str, ...] = ("leg1", "leg2", "leg3")
 
-#: The repository's ``models/`` folder (holds rps3.xml, scene.xml, assets/).
-MODEL_DIR: Path = Path(__file__).resolve().parent.parent / "models"
+#: The repository's ``models/`` folder (holds rps3.xml, scene.xml, assets/); the environment
+#: variable ``RPS3_MODELS`` overrides it (e.g. for a non-editable install, which does not carry
+#: ``models/``).
+MODEL_DIR: Path = Path(os.environ.get("RPS3_MODELS",
+                                      Path(__file__).resolve().parent.parent / "models"))
 
 # Solver / integrator settings (justified in models/README.md and the XML header comment).
 TIMESTEP: float = 1e-3
@@ -542,7 +545,16 @@ def load(path: str | os.PathLike[str] = MODEL_DIR / "scene.xml", *,
     Args:
         path: the XML file; default the repository's ``models/scene.xml``.
         invweight_scale: see :func:`stiffen_loops`.
+
+    Raises:
+        FileNotFoundError: ``path`` does not exist (the message says where models/ is looked
+            for and how to point elsewhere).
     """
+    if not Path(path).is_file():
+        raise FileNotFoundError(
+            f"MJCF file {os.fspath(path)!r} not found. rps3_mj reads models/ from the repository "
+            f"checkout (install it with `pip install -e .` from a clone) or from the folder "
+            f"named by the environment variable RPS3_MODELS")
     model = mujoco.MjModel.from_xml_path(os.fspath(path))
     _snap_geometry(model)
     return stiffen_loops(model, invweight_scale)

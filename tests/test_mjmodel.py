@@ -160,3 +160,8 @@ def test_bad_inputs(model: mujoco.MjModel) -> None:
         mm.leg_state(other, mujoco.MjData(other))
     with pytest.raises(ValueError, match="platform"):
         mm.stiffen_loops(other)
+
+
+def test_missing_model_file_is_a_clear_error(tmp_path) -> None:
+    with pytest.raises(FileNotFoundError, match="RPS3_MODELS"):
+        mm.load(tmp_path / "nope.xml")
