@@ -665,11 +665,12 @@ def forward_kinematics(l: ArrayLike, params: Params, guess: ArrayLike | None = N
         raise ValueError(f"leg lengths must be positive, got {la.tolist()}")
     g0 = home_pose(params) if guess is None else _as_array(guess, 6, "guess")
     q = np.array(np.broadcast_to(g0, la.shape[:-1] + (6,)), dtype=float)
-    try:
-        sign0 = np.sign(np.linalg.det(np.concatenate(
-            [leg_jacobian(q, params), constraint_jacobian(q, params)], axis=-2)))
-    except Exception:  # pragma: no cover - guard only
-        sign0 = np.ones(q.shape[:-1])
+    sign0 = np.sign(np.linalg.det(np.concatenate(
+        [leg_jacobian(q, params), constraint_jacobian(q, params)], axis=-2)))
+    if np.any(sign0 == 0.0):
+        raise ForwardKinematicsError("the forward-kinematics guess is a singular configuration "
+                                     "(det J^-1 = 0); start from another guess",
+                                     residual=float("inf"), iterations=0, q=q)
     res = np.inf
     it = 0
     for it in range(1, max_iter + 1):
