@@ -30,6 +30,7 @@ __all__ = [
     "LEG_ANGLES",
     "X_INDEX",
     "rotation",
+    "euler_angles",
     "euler_rate_matrix",
     "euler_rate_bias",
     "body_rate_matrix",
@@ -133,6 +134,22 @@ def rotation(eul: ArrayLike) -> NDArray[np.float64]:
     T[..., 2, 1] = sf * cp + cf * st * sp
     T[..., 2, 2] = cf * ct
     return T
+
+
+def euler_angles(T: ArrayLike) -> NDArray[np.float64]:
+    """x-y-z Euler angles of a rotation matrix, the inverse of :func:`rotation`.
+
+    Args:
+        T: (..., 3, 3) rotation matrices ``Rx(phi) Ry(theta) Rz(psi)``.
+
+    Returns:
+        (..., 3) [phi, theta, psi] (rad), with |theta| <= pi/2 (unique for |theta| < pi/2).
+    """
+    Ta = np.asarray(T, dtype=float)
+    phi = np.arctan2(-Ta[..., 1, 2], Ta[..., 2, 2])
+    theta = np.arctan2(Ta[..., 0, 2], np.hypot(Ta[..., 1, 2], Ta[..., 2, 2]))
+    psi = np.arctan2(-Ta[..., 0, 1], Ta[..., 0, 0])
+    return np.stack([phi, theta, psi], axis=-1)
 
 
 def euler_rate_matrix(eul: ArrayLike) -> NDArray[np.float64]:

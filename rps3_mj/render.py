@@ -380,12 +380,6 @@ def parse_size(text: str | Sequence[int]) -> tuple[int, int]:
 # ----------------------------------------------------------------------------------------------
 # frame renderer
 
-def _mat_to_quat(R: NDArray[np.float64]) -> NDArray[np.float64]:
-    quat = np.empty(4)
-    mujoco.mju_mat2Quat(quat, np.ascontiguousarray(R).ravel())
-    return quat
-
-
 def _font_scale(height: int) -> int:
     if height <= 300:
         return int(mujoco.mjtFontScale.mjFONTSCALE_100)
@@ -551,7 +545,7 @@ class FrameRenderer:
         m, d = self.model, p.data
         q_ref = np.asarray(q_ref, dtype=float)
         d.mocap_pos[self._ghost_mocap] = self._base_pos + self._base_R @ q_ref[:3]
-        d.mocap_quat[self._ghost_mocap] = _mat_to_quat(self._base_R @ kin.rotation(q_ref[3:6]))
+        d.mocap_quat[self._ghost_mocap] = mjmodel.quat_from_matrix(self._base_R @ kin.rotation(q_ref[3:6]))
         mjmodel.set_state(m, d, q, np.zeros(3), params=self.params)  # runs mj_forward
         rgba = force_colors(F, self.f_max)
         for ids, c in zip(self._leg_geoms, rgba):

@@ -222,15 +222,9 @@ class _MujocoPlant:
         mj.mj_kinematics(m, d)
         mj.mj_comPos(m, d)
         mj.mj_comVel(m, d)
-        T = d.xmat[self._platform].reshape(3, 3)
-        eul = np.array([math.atan2(-T[1, 2], T[2, 2]),
-                        math.atan2(T[0, 2], math.hypot(T[1, 2], T[2, 2])),
-                        math.atan2(-T[0, 1], T[0, 0])])
+        eul = kin.euler_angles(d.xmat[self._platform].reshape(3, 3))
         mj.mj_objectVelocity(m, d, mj.mjtObj.mjOBJ_BODY, self._platform, self._vel, 0)
-        sf, cf = math.sin(eul[0]), math.cos(eul[0])
-        st, ct = math.sin(eul[1]), math.cos(eul[1])
-        E = np.array([[1.0, 0.0, st], [0.0, cf, -sf * ct], [0.0, sf, cf * ct]])
-        eul_dot = np.linalg.solve(E, self._vel[:3])
+        eul_dot = np.linalg.solve(kin.euler_rate_matrix(eul), self._vel[:3])
         self._x = np.array([eul[0], eul[1], d.xpos[self._platform, 2]])
         self._xd = np.array([eul_dot[0], eul_dot[1], self._vel[5]])
         gap = d.site_xpos[self._tips] - d.site_xpos[self._balls]

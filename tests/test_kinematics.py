@@ -264,3 +264,10 @@ def test_bad_input_shapes_and_nan():
         K.forward_kinematics([0.5, np.inf, 0.5], p)
     with pytest.raises(ValueError, match="positive"):
         K.forward_kinematics([0.5, -0.5, 0.5], p)
+
+
+def test_euler_angles_invert_rotation():
+    rng = np.random.default_rng(RNG_SEED)
+    e = rng.uniform(-1.5, 1.5, (200, 3))  # |theta| < pi/2: the x-y-z angles are unique
+    # atan2 of rotation entries: rounding only (~1e-15 rad; worst near |theta| -> pi/2)
+    np.testing.assert_allclose(K.euler_angles(K.rotation(e)), e, atol=1e-12)
