@@ -11,7 +11,7 @@ from rps3_mj.errors import (
     SingularityError,
     WorkspaceError,
 )
-from rps3_mj.params import Params
+from rps3_mj.model.params import Params
 from rps3_mj import dynamics, kinematics  # noqa: E402  (pure numpy, no MuJoCo import)
 
 __all__ = [

@@ -122,11 +122,11 @@ def test_plants_agree(kind: str) -> None:
 
 def test_mujoco_encoder_sensor_and_fast_readers() -> None:
     from rps3_mj import mjmodel
-    from rps3_mj.simulate import _MujocoPlant, Sensor
+    from rps3_mj.sim.plants import MujocoPlant, Sensor
 
     sc = NOMINAL
     x0 = sc.x0
-    plant = _MujocoPlant(sc.plant_params, x0, np.array([0.2, -0.1, 0.05]), dt=1e-3,
+    plant = MujocoPlant(sc.plant_params, x0, np.array([0.2, -0.1, 0.05]), dt=1e-3,
                          sensor=Sensor.ENCODERS, estimator=sc.plant_params)
     for _ in range(3):
         plant.step(np.array([170.0, 160.0, 165.0]), Disturbance(), 0.0, 5, 1e-3)
@@ -151,13 +151,13 @@ def test_mujoco_encoder_sensor_and_fast_readers() -> None:
 def test_mujoco_warning_is_divergence() -> None:
     import mujoco
 
-    from rps3_mj.simulate import _Diverged, _MujocoPlant, Sensor
+    from rps3_mj.sim.plants import MujocoPlant, PlantDiverged, Sensor
 
-    plant = _MujocoPlant(NOMINAL.plant_params, NOMINAL.x0, np.zeros(3), dt=1e-3,
+    plant = MujocoPlant(NOMINAL.plant_params, NOMINAL.x0, np.zeros(3), dt=1e-3,
                          sensor=Sensor.POSE, estimator=NOMINAL.plant_params)
     plant.finish()  # no warning yet
     plant.data.warning[mujoco.mjtWarning.mjWARN_BADQACC].number = 1
-    with pytest.raises(_Diverged, match="mjWARN_BADQACC"):
+    with pytest.raises(PlantDiverged, match="mjWARN_BADQACC"):
         plant.finish()
 
 

@@ -27,9 +27,9 @@ from typing import TextIO  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from rps3_mj import scenarios  # noqa: E402
+from rps3_mj.studies import scenarios  # noqa: E402
 from rps3_mj.errors import SimulationDiverged  # noqa: E402
-from rps3_mj.results import Metrics, Result, metrics  # noqa: E402
+from rps3_mj.sim.results import Metrics, Result, metrics  # noqa: E402
 
 __all__ = ["main", "build_parser", "run_simulate", "add_simulate_arguments", "SUBCOMMANDS",
            "ProgressBar", "format_table"]
@@ -118,7 +118,7 @@ def add_simulate_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--video", action="store_true",
                    help="render an mp4 of the run(s) right after simulating (two controllers: "
                         "side by side); the video options below apply")
-    from rps3_mj.render import add_render_arguments
+    from rps3_mj.outputs.video import add_render_arguments
 
     add_render_arguments(p, positional=False)
 
@@ -128,7 +128,7 @@ def run_simulate(args: argparse.Namespace, *, stdout: TextIO | None = None,
     """Do ``rps3 simulate``; returns (exit code, results)."""
     out_stream = sys.stdout if stdout is None else stdout
     err_stream = sys.stderr if stderr is None else stderr
-    from rps3_mj.simulate import run_scenario
+    from rps3_mj.sim.loop import run_scenario
 
     sc = scenarios.get(args.scenario)
     kinds = ["smc", "fl"] if args.controller == "both" else [args.controller]
@@ -157,7 +157,7 @@ def run_simulate(args: argparse.Namespace, *, stdout: TextIO | None = None,
         results.append(res)
         rows.append((f"{kind.upper()} ({args.plant})", metrics(res, sc.reach_band)))
     if results:
-        from rps3_mj.plots import save_figures
+        from rps3_mj.outputs.plots import save_figures
 
         figs = save_figures(results, out_dir, f"{stem}_{args.plant}")
         out_stream.write(f"scenario '{sc.name}': {sc.description}\n")
@@ -176,7 +176,7 @@ def run_simulate(args: argparse.Namespace, *, stdout: TextIO | None = None,
         out_stream.write(f"wrote {len(results)} result(s) (.npz, .csv) and "
                          f"{len(figs)} plot(s) to {out_dir}/\n")
         if getattr(args, "video", False):
-            from rps3_mj import render
+            from rps3_mj.outputs import video as render
 
             video = out_dir / f"{stem}_{args.plant}.mp4"
             stats = render.render_result(
@@ -201,7 +201,7 @@ def add_simulate(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _cmd_render(args: argparse.Namespace) -> int:
-    from rps3_mj import render
+    from rps3_mj.outputs import video as render
 
     show = sys.stderr.isatty() if args.progress is None else bool(args.progress)
     path = render.render_from_args(
@@ -212,7 +212,7 @@ def _cmd_render(args: argparse.Namespace) -> int:
 
 def add_render(subparsers: argparse._SubParsersAction) -> None:
     """Register ``rps3 render``."""
-    from rps3_mj.render import add_render_arguments
+    from rps3_mj.outputs.video import add_render_arguments
 
     p = subparsers.add_parser(
         "render", help="render saved result(s) into an H.264 mp4 (offscreen)",

@@ -1,0 +1,407 @@
+"""Feedback-linearization (FL) and sliding-mode (SMC) tracking controllers, eqs. (40)-(44).
+
+Both controllers impose a task-space error dynamics on ``e = x - x_r``, x = (phi, theta, Zc)
+(rad, rad, m), map the commanded task acceleration to the legs and apply the computed-torque
+law of eq. (42) with the CONTROLLER's own model parameters (which may differ from the
+plant's: the uncertainty study):
+
+    x_ddot* = x_ddot_r + e_ddot*
+    S_dot*  = J_x x_ddot* + J_x_dot x_dot          (J_x = dl/dx, leg kinematics)
+    F       = M~(q) S_dot* + V~(q, S)              (eq. 42 with U absorbed in S_dot*)
+
+* FL:  ``e_ddot* = -Kd e_dot - Kp e`` (per axis).
+* SMC: the algebraic loop of eq. (44) solved as in ``shared/conventions.md``:
+  ``e_ddot* = -(eta + gamma) e_dot - beta e sw(s e) - eps sw(s)``, ``s = e_dot + gamma e``
+  (eq. 41). Because ``e sgn(s e) = |e| sgn(s)``, this is implemented as
+  ``-(eta + gamma) e_dot - (beta |e| + eps) sw(s)`` with a single switching function ``sw``
+  (exactly eq. 44 for ``sign``; the natural smoothing for the others).
+
+Lyapunov (eqs. 48-50, redone): with ``s' = -eta e_dot - (beta |e| + eps) sgn(s) - f`` and
+``e_dot = s - gamma e``,
+
+    s s' = -eta s^2 + eta gamma s e - beta |s e| - eps |s| - f s
+        <= -eta s^2 - (eps - |f|) |s|      if beta >= eta gamma.
+
+The paper states only ``beta > eta``, which suffices for the proof only when gamma <= 1; the
+gains are checked against both. ``d|s|/dt <= -eta |s| - (eps - f_m)`` then bounds the time to
+reach ``|s| <= Phi`` (:meth:`SlidingModeController.reaching_time_bound`).
+
+A controller is a callable ``(t, state, reference) -> F`` without hidden state; ``compute``
+returns the internals (s, e, x_ddot*, S_dot*) as a :class:`ControlOutput`. Actuator limits
+are applied by the plant (``rps3_mj.simulate``), not here.
+
+The controllers evaluate their model with the fast single-state
+:class:`rps3_mj.task_dynamics.TaskModel` (re-exported here). Nothing here imports MuJoCo.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from rps3_mj.model.params import Params
+from rps3_mj.model.task_dynamics import ModelTerms, TaskModel
+from rps3_mj.control.references import ReferenceSample
+
+__all__ = [
+    "TaskState",
+    "TaskModel",
+    "ModelTerms",
+    "Switching",
+    "FLGains",
+    "SMCGains",
+    "ControlOutput",
+    "Controller",
+    "FeedbackLinearization",
+    "SlidingModeController",
+    "matched_perturbation_bound",
+]
+
+_AXES = ("phi", "theta", "Zc")
+
+
+# --------------------------------------------------------------------------------------------
+# state
+# --------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class TaskState:
+    """Measured task-space state of the platform.
+
+    Attributes:
+        x: (3,) [phi, theta (rad), Zc (m)], base frame, Euler x-y-z.
+        xd: (3,) their time derivatives (rad/s, m/s).
+    """
+
+    x: NDArray[np.float64]
+    xd: NDArray[np.float64]
+
+
+# --------------------------------------------------------------------------------------------
+# gains
+# --------------------------------------------------------------------------------------------
+class Switching(str, enum.Enum):
+    """Switching function ``sw(s)`` of the SMC law, per axis with boundary-layer width Phi.
+
+    * ``SIGN``: ``sgn(s)`` (eq. 44 exactly; chatters at the control rate).
+    * ``SATURATION``: ``clip(s / Phi, -1, 1)`` (boundary layer ``|s| <= Phi``).
+    * ``SIGMOID``: ``tanh(s / Phi)``.
+    """
+
+    SIGN = "sign"
+    SATURATION = "saturation"
+    SIGMOID = "sigmoid"
+
+    def __call__(self, s: NDArray[np.float64], width: NDArray[np.float64]) -> NDArray[np.float64]:
+        if self is Switching.SIGN:
+            return np.sign(s)
+        if self is Switching.SATURATION:
+            return np.clip(s / width, -1.0, 1.0)
+        return np.tanh(s / width)
+
+
+def _triple(value: float | ArrayLike, name: str, *, positive: bool = True) -> tuple[float, ...]:
+    """A per-axis gain as a tuple of 3 finite floats (a scalar is broadcast)."""
+    a = np.broadcast_to(np.asarray(value, dtype=float), (3,)) if np.ndim(value) == 0 \
+        else np.asarray(value, dtype=float)
+    if a.shape != (3,):
+        raise ValueError(f"{name} must be a scalar or 3 values (phi, theta, Zc), got shape "
+                         f"{a.shape}")
+    if not np.all(np.isfinite(a)) or (positive and np.any(a <= 0.0)):
+        raise ValueError(f"{name} must be finite{' and > 0' if positive else ''} per axis, "
+                         f"got {a.tolist()}")
+    return tuple(float(v) for v in a)
+
+
+@dataclass(frozen=True)
+class FLGains:
+    """PD gains of the FL law ``e_ddot* = -Kd e_dot - Kp e`` per axis (phi, theta, Zc).
+
+    Attributes:
+        kp: (3,) stiffness (1/s^2); kd: (3,) damping (1/s). Scalars are broadcast.
+    """
+
+    kp: tuple[float, float, float]
+    kd: tuple[float, float, float]
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "kp", _triple(self.kp, "FLGains.kp"))
+        object.__setattr__(self, "kd", _triple(self.kd, "FLGains.kd"))
+
+    @classmethod
+    def critically_damped(cls, omega: float | ArrayLike) -> "FLGains":
+        """``Kp = omega^2, Kd = 2 omega`` (double pole at -omega, 1/s)."""
+        w = np.asarray(_triple(omega, "omega"))
+        return cls(kp=tuple(w**2), kd=tuple(2.0 * w))
+
+
+@dataclass(frozen=True)
+class SMCGains:
+    """Gains of the SMC law (eqs. 41, 44) per axis (phi, theta, Zc); scalars are broadcast.
+
+    Attributes:
+        gamma: (3,) sliding-surface slope, ``s = e_dot + gamma e`` (1/s).
+        eta: (3,) linear reaching gain (1/s).
+        beta: (3,) error-proportional switching gain (1/s^2).
+        eps: (3,) constant switching gain (rad/s^2, rad/s^2, m/s^2); must exceed the bound
+            f_m of the matched perturbation (checked by :class:`SlidingModeController`).
+        boundary: (3,) boundary-layer width Phi of ``sw`` (rad/s, rad/s, m/s); unused by
+            ``SIGN``.
+        switching: the switching function.
+
+    Raises:
+        ValueError: a gain not positive, ``beta <= eta`` (paper's condition), or
+            ``beta < eta gamma`` (needed by the Lyapunov proof, see the module docstring).
+    """
+
+    gamma: tuple[float, float, float]
+    eta: tuple[float, float, float]
+    beta: tuple[float, float, float]
+    eps: tuple[float, float, float]
+    boundary: tuple[float, float, float] = (0.05, 0.05, 0.05)
+    switching: Switching = Switching.SATURATION
+
+    def __post_init__(self) -> None:
+        for name in ("gamma", "eta", "beta", "eps", "boundary"):
+            object.__setattr__(self, name, _triple(getattr(self, name), f"SMCGains.{name}"))
+        object.__setattr__(self, "switching", Switching(self.switching))
+        for k, ax in enumerate(_AXES):
+            g, eta, beta = self.gamma[k], self.eta[k], self.beta[k]
+            if not beta > eta:
+                raise ValueError(f"SMCGains: beta > eta required (paper, eq. 44) on {ax}, got "
+                                 f"beta = {beta:g}, eta = {eta:g}")
+            if beta < eta * g:
+                raise ValueError(
+                    f"SMCGains: beta >= eta * gamma required for dV/dt < 0 on {ax} (the "
+                    f"paper's beta > eta suffices only for gamma <= 1), got beta = {beta:g} < "
+                    f"eta * gamma = {eta * g:g}")
+
+
+# --------------------------------------------------------------------------------------------
+# controllers
+# --------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class ControlOutput:
+    """What a controller computed at one sample.
+
+    Attributes:
+        F: (3,) leg forces (N), before any actuator limit of the plant.
+        e: (3,) task error x - x_r (rad, rad, m); e_dot: (3,) its rate.
+        s: (3,) sliding variables e_dot + gamma e (SMC; NaN for FL).
+        xdd_star: (3,) commanded task acceleration x_ddot_r + e_ddot* (rad/s^2, m/s^2).
+        S_dot_star: (3,) commanded leg accelerations J_x x_ddot* + J_x_dot x_dot (m/s^2).
+    """
+
+    F: NDArray[np.float64]
+    e: NDArray[np.float64]
+    e_dot: NDArray[np.float64]
+    s: NDArray[np.float64]
+    xdd_star: NDArray[np.float64]
+    S_dot_star: NDArray[np.float64]
+
+
+class Controller(Protocol):
+    """The controller interface used by the plants."""
+
+    name: str
+    params: Params
+
+    def compute(self, t: float, state: TaskState, reference: ReferenceSample) -> ControlOutput:
+        ...
+
+    def __call__(self, t: float, state: TaskState, reference: ReferenceSample) -> NDArray:
+        ...
+
+    def describe(self) -> dict:
+        ...
+
+
+class _ComputedTorque:
+    """Shared part of FL and SMC: e_ddot* -> x_ddot* -> S_dot* -> F = M~ S_dot* + V~."""
+
+    name = ""
+    _gains_type: type = object
+
+    def __init__(self, params: Params, gains: object) -> None:
+        if not isinstance(params, Params):
+            raise TypeError(f"params must be a rps3_mj.Params, got {type(params).__name__}")
+        if not isinstance(gains, self._gains_type):
+            raise TypeError(f"gains must be {self._gains_type.__name__}, got "
+                            f"{type(gains).__name__}")
+        self.params = params
+        self.gains = gains
+        self._model = TaskModel(params)
+
+    def _error_acceleration(self, e: NDArray, e_dot: NDArray) -> tuple[NDArray, NDArray]:
+        raise NotImplementedError
+
+    def compute(self, t: float, state: TaskState, reference: ReferenceSample) -> ControlOutput:
+        """Leg forces and internals at time t (s) for the measured state and the reference."""
+        x = np.asarray(state.x, dtype=float)
+        xd = np.asarray(state.xd, dtype=float)
+        e = x - np.asarray(reference.x, dtype=float)
+        e_dot = xd - np.asarray(reference.xd, dtype=float)
+        edd, s = self._error_acceleration(e, e_dot)
+        xdd_star = np.asarray(reference.xdd, dtype=float) + edd
+        m = self._model.terms(x, xd)
+        S_dot_star = m.J @ xdd_star + m.Jd_xd
+        Mt, Vt = TaskModel.reduced(m)
+        F = Mt @ S_dot_star + Vt
+        return ControlOutput(F=F, e=e, e_dot=e_dot, s=s, xdd_star=xdd_star,
+                             S_dot_star=S_dot_star)
+
+    def __call__(self, t: float, state: TaskState, reference: ReferenceSample) -> NDArray:
+        """Leg forces F (3,) (N); see :meth:`compute`."""
+        return self.compute(t, state, reference).F
+
+
+class FeedbackLinearization(_ComputedTorque):
+    """Computed-torque FL, eq. (42) with ``e_ddot* = -Kd e_dot - Kp e``.
+
+    With an exact model and no disturbance each axis obeys ``e'' + Kd e' + Kp e = 0``.
+
+    Args:
+        params: the controller's model parameters.
+        gains: PD gains.
+    """
+
+    name = "fl"
+    _gains_type = FLGains
+
+    def __init__(self, params: Params, gains: FLGains) -> None:
+        super().__init__(params, gains)
+        self._kp = np.array(gains.kp)
+        self._kd = np.array(gains.kd)
+
+    def _error_acceleration(self, e: NDArray, e_dot: NDArray) -> tuple[NDArray, NDArray]:
+        return -self._kd * e_dot - self._kp * e, np.full(3, np.nan)
+
+    def describe(self) -> dict:
+        """JSON-ready description (name, gains, model params)."""
+        return {"controller": self.name, "kp": list(self.gains.kp), "kd": list(self.gains.kd),
+                "model_params": self.params.to_dict()}
+
+
+class SlidingModeController(_ComputedTorque):
+    """SMC of eqs. (41)-(44), loop of eq. (44) solved (see the module docstring).
+
+    Args:
+        params: the controller's model parameters.
+        gains: SMC gains (conditions on beta checked by :class:`SMCGains`).
+        perturbation_bound: (3,) bound f_m on the matched perturbation (task-space
+            acceleration, rad/s^2, rad/s^2, m/s^2), e.g. from
+            :func:`matched_perturbation_bound`; ``eps > f_m`` is then required per axis.
+            ``None`` skips the check (no disturbance considered).
+
+    Attributes:
+        margin: (3,) ``eps / f_m`` (inf without a bound).
+
+    Raises:
+        ValueError: ``eps <= f_m`` on some axis.
+    """
+
+    name = "smc"
+    _gains_type = SMCGains
+
+    def __init__(self, params: Params, gains: SMCGains, *,
+                 perturbation_bound: ArrayLike | None = None) -> None:
+        super().__init__(params, gains)
+        self._gamma = np.array(gains.gamma)
+        self._eta = np.array(gains.eta)
+        self._beta = np.array(gains.beta)
+        self._eps = np.array(gains.eps)
+        self._width = np.array(gains.boundary)
+        if perturbation_bound is None:
+            self.perturbation_bound = None
+            self.margin = np.full(3, np.inf)
+        else:
+            fm = np.asarray(_triple(perturbation_bound, "perturbation_bound", positive=False))
+            if np.any(fm < 0.0):
+                raise ValueError(f"perturbation_bound must be >= 0, got {fm.tolist()}")
+            bad = ~(self._eps > fm)
+            if np.any(bad):
+                k = int(np.argmax(bad))
+                raise ValueError(
+                    f"SMC requires eps > f_m (eq. 44) on every axis: on {_AXES[k]} eps = "
+                    f"{self._eps[k]:g} <= f_m = {fm[k]:g}; raise SMCGains.eps above the "
+                    f"perturbation bound")
+            self.perturbation_bound = fm
+            with np.errstate(divide="ignore"):
+                self.margin = np.where(fm > 0.0, self._eps / np.maximum(fm, 1e-300), np.inf)
+
+    def sliding_variable(self, e: ArrayLike, e_dot: ArrayLike) -> NDArray[np.float64]:
+        """``s = e_dot + gamma e`` (eq. 41), (..., 3)."""
+        return np.asarray(e_dot, dtype=float) + self._gamma * np.asarray(e, dtype=float)
+
+    def _error_acceleration(self, e: NDArray, e_dot: NDArray) -> tuple[NDArray, NDArray]:
+        s = e_dot + self._gamma * e
+        sw = self.gains.switching(s, self._width)
+        edd = -(self._eta + self._gamma) * e_dot - (self._beta * np.abs(e) + self._eps) * sw
+        return edd, s
+
+    def reaching_time_bound(self, s0: ArrayLike, *,
+                            f_m: ArrayLike | None = None) -> NDArray[np.float64]:
+        """Upper bound (3,) (s) on the time for |s| to fall from |s0| to the boundary layer.
+
+        From ``d|s|/dt <= -eta |s| - c`` with ``c = eps - f_m`` (outside the layer every
+        switching function used here is at least ``sw(Phi)``; for ``SIGN`` and
+        ``SATURATION`` that is 1, for ``SIGMOID`` tanh(1), which scales c):
+        ``t_r = ln((|s0| + c/eta) / (Phi + c/eta)) / eta`` (0 if already inside; for SIGN the
+        target is s = 0).
+
+        Args:
+            s0: (3,) initial sliding variables.
+            f_m: (3,) perturbation bound (default: the one given at construction, else 0).
+        """
+        s0 = np.abs(np.asarray(s0, dtype=float))
+        fm = (self.perturbation_bound if self.perturbation_bound is not None else np.zeros(3)) \
+            if f_m is None else np.asarray(f_m, dtype=float)
+        level = {Switching.SIGN: 1.0, Switching.SATURATION: 1.0,
+                 Switching.SIGMOID: math.tanh(1.0)}[self.gains.switching]
+        c = level * self._eps - fm
+        if np.any(c <= 0.0):
+            return np.full(3, np.inf)
+        target = np.zeros(3) if self.gains.switching is Switching.SIGN else self._width
+        r = c / self._eta
+        return np.where(s0 > target, np.log((s0 + r) / (target + r)) / self._eta, 0.0)
+
+    def describe(self) -> dict:
+        """JSON-ready description (name, gains, perturbation bound and margin, model params)."""
+        g = self.gains
+        return {"controller": self.name, "gamma": list(g.gamma), "eta": list(g.eta),
+                "beta": list(g.beta), "eps": list(g.eps), "boundary": list(g.boundary),
+                "switching": g.switching.value,
+                "perturbation_bound": (None if self.perturbation_bound is None
+                                       else self.perturbation_bound.tolist()),
+                "eps_margin": [float(v) for v in self.margin],
+                "model_params": self.params.to_dict()}
+
+
+def matched_perturbation_bound(params: Params, x: ArrayLike, xd: ArrayLike,
+                               peak_force: ArrayLike) -> NDArray[np.float64]:
+    """Bound f_m (3,) of the task acceleration caused by a leg-force disturbance.
+
+    Under the computed-torque law an additive leg force d shifts the task acceleration by
+    ``Mx^-1 J_x^T d`` (eq. 38 mapped to task space). Since this is linear in d, the peak over
+    ``d(t) = w(t) * peak_force`` with ``|w| <= 1`` is reached at ``+-peak_force``. The bound
+    is the per-axis maximum of ``|Mx^-1 J_x^T peak_force|`` over the given states (use the
+    reference samples of a scenario), evaluated with the controller's ``params``.
+
+    Args:
+        params: model parameters.
+        x, xd: (N, 3) states at which to evaluate.
+        peak_force: (3,) disturbance leg forces at their peak (N).
+    """
+    X = np.atleast_2d(np.asarray(x, dtype=float))
+    XD = np.broadcast_to(np.asarray(xd, dtype=float), X.shape)
+    d = np.asarray(peak_force, dtype=float)
+    model = TaskModel(params)
+    out = np.zeros(3)
+    for xi, xdi in zip(X, XD):
+        m = model.terms(xi, xdi)
+        out = np.maximum(out, np.abs(np.linalg.solve(m.Mx, m.J.T @ d)))
+    return out

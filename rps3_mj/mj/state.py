@@ -1,0 +1,146 @@
+"""Reading and writing the joint state of an rps3 MuJoCo model in the analytic model's terms."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from rps3_mj.model import kinematics as kin
+from rps3_mj.errors import WorkspaceError
+from rps3_mj.model.params import Params
+from rps3_mj.inputs import vector
+from rps3_mj.mj.builder import quat_from_matrix
+from rps3_mj.mj.index import ModelIndex
+from rps3_mj.mj.loader import params_from_model
+
+__all__ = ['set_state', 'leg_state', 'platform_pose', 'site_positions', 'loop_violation', 'apply_leg_forces']
+
+# ----------------------------------------------------------------------------------------------
+# state mapping
+
+def set_state(model: mujoco.MjModel, data: mujoco.MjData, q: Any, S: Any, *,
+              params: Params | None = None, manifold_tol: float = 1e-8,
+              assembly_tol: float = 1e-6) -> None:
+    """Write the constraint-consistent joint state of a platform pose and leg rates.
+
+    Sets ``qpos`` (hinge inclinations, slide lengths, ball quaternion ``[w, x, y, z]``) and
+    ``qvel`` (hinge rates, ``S``, the ball's relative angular velocity in the platform frame)
+    from the pose and ``q_dot = N(q) S``, then runs ``mj_forward``. ``data.ctrl`` is left as is.
+
+    Args:
+        model, data: an rps3 model (from :func:`build` or :func:`load`) and its data.
+        q: (6,) platform pose [Xc, Yc, Zc (m), phi, theta, psi (rad)] in the base frame, on the
+            constraint manifold (e.g. ``kinematics.full_pose(x, params)``).
+        S: (3,) leg extension rates l_dot (m/s).
+        params: the parameters q refers to; default :func:`params_from_model`.
+        manifold_tol: largest accepted distance of a ball joint B_i from its leg plane (m).
+        assembly_tol: largest accepted loop-closure gap of the written MuJoCo state (m); a larger
+            gap means the model's geometry does not match ``params``.
+
+    Raises:
+        ValueError: wrong shapes, non-finite values, or not an rps3 model.
+        WorkspaceError: q off the constraint manifold or outside the workspace, or a pose the
+            model cannot assemble.
+        SingularityError: q at a (near) singularity of the inverse Jacobian.
+    """
+
+    qa = vector(q, 6, "q")
+    Sa = vector(S, 3, "S")
+    p = params_from_model(model) if params is None else params
+    ix = ModelIndex(model)
+    kin.check_workspace(qa, p, manifold_tol=manifold_tol)
+    qd = kin.natural_complement(qa, p) @ Sa
+    B = kin.ball_positions(qa, p)
+    Bd = kin.ball_velocities(qa, qd, p)
+    L = B - kin.base_points(p)
+    length = np.linalg.norm(L, axis=1)
+    n = L / length[:, None]
+    radial = np.column_stack([np.cos(kin.LEG_ANGLES), np.sin(kin.LEG_ANGLES), np.zeros(3)])
+    beta = np.arctan2(np.sum(n * radial, axis=1), n[:, 2])
+    e_beta = np.cos(beta)[:, None] * radial - np.sin(beta)[:, None] * np.array([0.0, 0.0, 1.0])
+    beta_dot = np.sum(Bd * e_beta, axis=1) / length
+
+    data.qpos[ix.hinge_qpos] = beta
+    data.qpos[ix.slide_qpos] = length
+    data.qpos[ix.ball_qpos:ix.ball_qpos + 4] = [1.0, 0.0, 0.0, 0.0]
+    data.qvel[:] = 0.0
+    mujoco.mj_kinematics(model, data)
+    # platform world rotation T = R_rod1 R_bodyquat R_ball  =>  R_ball = (R_rod1 R_bodyquat)^T T
+    T = kin.rotation(qa[3:])
+    reference = data.xmat[ix.platform].reshape(3, 3)  # platform orientation at identity ball
+    quat = quat_from_matrix(reference.T @ T)
+    data.qpos[ix.ball_qpos:ix.ball_qpos + 4] = quat
+    omega = kin.euler_rate_matrix(qa[3:]) @ qd[3:]
+    axis1 = data.xaxis[ix.hinge_jnt[0]].copy()  # world hinge-1 axis (the rod's spin axis)
+    data.qvel[ix.hinge_dof] = beta_dot
+    data.qvel[ix.slide_dof] = Sa
+    data.qvel[ix.ball_dof:ix.ball_dof + 3] = T.T @ (omega - beta_dot[0] * axis1)
+    mujoco.mj_forward(model, data)
+    gap = loop_violation(model, data)
+    centre_gap = float(np.linalg.norm(data.xpos[ix.platform] - qa[:3]))
+    if max(float(np.max(gap)), centre_gap) > assembly_tol:
+        raise WorkspaceError(
+            f"MuJoCo cannot assemble pose q = {qa.tolist()}: loop gaps {gap.tolist()} m and "
+            f"platform-centre error {centre_gap:.3g} m exceed assembly_tol = {assembly_tol:g} m; "
+            f"do params match the model? (params_from_model gives {params_from_model(model)})",
+            quantity="loop gap", value=max(float(np.max(gap)), centre_gap))
+
+
+def leg_state(model: mujoco.MjModel, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
+    """Leg lengths ``l`` (3,) (m) and extension rates ``S`` (3,) (m/s) from qpos/qvel."""
+    ix = ModelIndex(model)
+    return data.qpos[ix.slide_qpos].copy(), data.qvel[ix.slide_dof].copy()
+
+
+def platform_pose(model: mujoco.MjModel, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
+    """Platform pose and its rate from the current qpos/qvel.
+
+    Recomputes the kinematics (``mj_kinematics``, ``mj_comPos``, ``mj_comVel``), so it is correct
+    right after ``mj_step`` (whose ``xpos`` refer to the start of the step).
+
+    Returns:
+        ``q`` (6,) [Xc, Yc, Zc (m), phi, theta, psi (rad)] and ``q_dot`` (6,)
+        [Xc', Yc', Zc' (m/s), phi', theta', psi' (rad/s)] (Euler-angle rates, not omega).
+    """
+
+    ix = ModelIndex(model)
+    mujoco.mj_kinematics(model, data)
+    mujoco.mj_comPos(model, data)
+    mujoco.mj_comVel(model, data)
+    T = data.xmat[ix.platform].reshape(3, 3)
+    eul = kin.euler_angles(T)
+    vel = np.zeros(6)
+    mujoco.mj_objectVelocity(model, data, mujoco.mjtObj.mjOBJ_BODY, ix.platform, vel, 0)
+    eul_dot = np.linalg.solve(kin.euler_rate_matrix(eul), vel[:3])
+    q = np.concatenate([data.xpos[ix.platform], eul])
+    return q, np.concatenate([vel[3:], eul_dot])
+
+
+def site_positions(model: mujoco.MjModel, data: mujoco.MjData) -> dict[str, np.ndarray]:
+    """World positions (m) of the joint sites after ``mj_kinematics``: ``"tip"`` (3, 3) rows
+    B_i carried by the legs, ``"ball"`` (3, 3) rows B_i carried by the platform, ``"base"`` (3, 3)
+    rows P_i."""
+    ix = ModelIndex(model)
+    mujoco.mj_kinematics(model, data)
+    return {"tip": data.site_xpos[ix.tip_sites].copy(),
+            "ball": data.site_xpos[ix.ball_sites].copy(),
+            "base": data.site_xpos[ix.base_sites].copy()}
+
+
+def loop_violation(model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
+    """(3,) distance (m) between each leg tip and its platform ball site, from the current qpos.
+
+    Leg 1 is joined by the ball joint (exactly 0 up to rounding); legs 2, 3 by the soft
+    ``connect`` constraints.
+    """
+    sites = site_positions(model, data)
+    return np.linalg.norm(sites["tip"] - sites["ball"], axis=1)
+
+
+def apply_leg_forces(model: mujoco.MjModel, data: mujoco.MjData, F: Any) -> None:
+    """Set the leg forces ``F`` (3,) (N, > 0 extends the leg) as the actuator controls."""
+    ix = ModelIndex(model)
+    data.ctrl[ix.actuators] = vector(F, 3, "F")
+

@@ -1,0 +1,160 @@
+"""A simulation experiment as data: :class:`Scenario` (reference, initial state, parameters,
+disturbance, gains, step sizes) and the additive leg-force :class:`Disturbance`.
+
+The paper's concrete scenarios are chosen in :mod:`rps3_mj.studies.scenarios`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from rps3_mj.control.controllers import (
+    FeedbackLinearization,
+    FLGains,
+    SlidingModeController,
+    SMCGains,
+    matched_perturbation_bound,
+)
+from rps3_mj.control.references import SinusoidalReference
+from rps3_mj.model.params import Params
+
+__all__ = ["Disturbance", "Scenario", "CONTROLLER_NAMES"]
+
+#: The controllers a scenario can build.
+CONTROLLER_NAMES = ("smc", "fl")
+
+
+@dataclass(frozen=True)
+class Disturbance:
+    """Additive leg-force disturbance d(t) (N), ``F_applied = F + d`` (eq. 37 with F_p = -d).
+
+    Attributes:
+        kind: ``"none"``, ``"step"`` or ``"sine"``.
+        amplitude: peak force per unit channel weight (N).
+        frequency: sine frequency (Hz).
+        onset: time the disturbance starts (s); d = 0 before.
+        channel: (3,) weights of the three legs.
+    """
+
+    kind: str = "none"
+    amplitude: float = 0.0
+    frequency: float = 0.0
+    onset: float = 0.0
+    channel: tuple[float, float, float] = (1.0, 1.0, 1.0)
+
+    def __post_init__(self) -> None:
+        if self.kind not in ("none", "step", "sine"):
+            raise ValueError(f"Disturbance.kind must be 'none', 'step' or 'sine', got "
+                             f"{self.kind!r}")
+        for name in ("amplitude", "frequency", "onset"):
+            v = getattr(self, name)
+            if not math.isfinite(v) or v < 0.0:
+                raise ValueError(f"Disturbance.{name} must be finite and >= 0, got {v!r}")
+        object.__setattr__(self, "channel", tuple(float(c) for c in self.channel))
+        if len(self.channel) != 3:
+            raise ValueError(f"Disturbance.channel needs 3 weights, got {self.channel!r}")
+
+    @property
+    def peak(self) -> NDArray[np.float64]:
+        """(3,) the largest |d| per leg (N)."""
+        if self.kind == "none":
+            return np.zeros(3)
+        return self.amplitude * np.abs(np.asarray(self.channel))
+
+    def __call__(self, t: float) -> NDArray[np.float64]:
+        """d(t) (3,) (N)."""
+        if self.kind == "none" or t < self.onset:
+            return np.zeros(3)
+        w = 1.0 if self.kind == "step" else math.sin(2.0 * math.pi * self.frequency
+                                                     * (t - self.onset))
+        return self.amplitude * w * np.asarray(self.channel)
+
+    def describe(self) -> dict:
+        return {"kind": self.kind, "amplitude_N": self.amplitude,
+                "frequency_hz": self.frequency, "onset_s": self.onset,
+                "channel": list(self.channel)}
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One simulation experiment: reference, initial state, plant, disturbance, gains.
+
+    Attributes:
+        name, description: identification.
+        reference: the reference trajectory.
+        initial_offset: (3,) ``x(0) - x_r(0)`` (rad, rad, m); the platform starts at rest.
+        disturbance: leg-force disturbance.
+        plant_params: parameters of the simulated manipulator.
+        controller_params: parameters the controllers believe.
+        fl_gains, smc_gains: controller gains.
+        duration: simulated time (s).
+        dt: integration step (s).
+        control_dt: control period (s), a multiple of dt.
+        force_limit: actuator force saturation |F_i| <= force_limit (N), or None.
+        reach_band: (3,) error band that defines the reaching time (rad, rad, m).
+    """
+
+    name: str
+    description: str
+    reference: SinusoidalReference
+    initial_offset: tuple[float, float, float]
+    disturbance: Disturbance
+    plant_params: Params
+    controller_params: Params
+    fl_gains: FLGains
+    smc_gains: SMCGains
+    duration: float
+    dt: float
+    control_dt: float
+    force_limit: float | None
+    reach_band: tuple[float, float, float]
+    tags: tuple[str, ...] = field(default=())
+
+    @property
+    def x0(self) -> NDArray[np.float64]:
+        """(3,) initial independent coordinates (rad, rad, m)."""
+        return self.reference(0.0).x + np.asarray(self.initial_offset)
+
+    @property
+    def xd0(self) -> NDArray[np.float64]:
+        """(3,) initial rates: at rest."""
+        return np.zeros(3)
+
+    def perturbation_bound(self, *, samples: int = 201) -> NDArray[np.float64]:
+        """(3,) f_m of the disturbance over the reference, with the controller's model."""
+        if self.disturbance.kind == "none":
+            return np.zeros(3)
+        t = np.linspace(0.0, self.duration, samples)
+        r = self.reference(t)
+        return matched_perturbation_bound(self.controller_params, r.x, r.xd,
+                                          self.disturbance.peak)
+
+    def controller(self, kind: str) -> FeedbackLinearization | SlidingModeController:
+        """Build the ``"smc"`` or ``"fl"`` controller of this scenario.
+
+        The SMC is given the disturbance's matched-perturbation bound, so ``eps > f_m`` is
+        checked (its ``margin`` attribute reports ``eps / f_m``).
+        """
+        if kind == "fl":
+            return FeedbackLinearization(self.controller_params, self.fl_gains)
+        if kind == "smc":
+            return SlidingModeController(self.controller_params, self.smc_gains,
+                                         perturbation_bound=self.perturbation_bound())
+        raise ValueError(f"unknown controller {kind!r}; expected one of {CONTROLLER_NAMES}")
+
+    def describe(self) -> dict:
+        """JSON-ready description of every value."""
+        return {"name": self.name, "description": self.description,
+                "reference": self.reference.describe(),
+                "initial_offset": list(self.initial_offset),
+                "disturbance": self.disturbance.describe(),
+                "plant_params": self.plant_params.to_dict(),
+                "controller_params": self.controller_params.to_dict(),
+                "duration_s": self.duration, "dt_s": self.dt, "control_dt_s": self.control_dt,
+                "force_limit_N": self.force_limit, "reach_band": list(self.reach_band)}
+
+

@@ -1,0 +1,797 @@
+"""Reproduction of the paper's section 4: the run matrix, its metrics and the claim checks.
+
+The paper's simulation study (figs. 4-18) compares SMC and FL on five experiments; this module
+turns it into a matrix of :class:`Case` runs (scenario x controller x plant x sensing x SMC
+switching function), computes one :class:`CaseMetrics` per run and judges the paper's claims
+(a)-(g) as :class:`ClaimCheck` values (holds / does not hold, with the numbers behind it).
+Everything is a pure function returning frozen dataclasses; nothing prints, plots or writes
+files (``validate/paper_figures.py`` does that).
+
+Scenarios (:data:`SCENARIO_LABELS`): the named ones of :mod:`rps3_mj.scenarios` (``nominal``,
+``step``, ``sine``, ``uncertain``: every value they fix is documented there) plus two built
+here from ``uncertain`` by changing only the controller's model parameters:
+
+* ``geometric``: controller believes Table 1's uncertain R, r; nominal m_p and inertia;
+* ``inertial``: controller believes Table 1's uncertain m_p, Ixx, Iyy, Izz; nominal R, r.
+
+The plant is always nominal. ``Case.switching`` replaces the SMC's switching function
+(scenario default: saturation) for the chattering claim (g).
+
+Metric definitions (all on the TRUE state recorded in :class:`rps3_mj.results.Result`):
+
+* steady window: the last ``steady_fraction`` (default 1/2) of the run, i.e. t >= 5 s of 10 s;
+* ``rms``: RMS error over the whole run; ``rms_steady``/``peak_steady``: RMS and largest |e|
+  over the steady window;
+* ``steady_error``: signed mean error over the last ``final_fraction`` (default 1/5, the last
+  2 s), the steady-state offset a constant disturbance or a model error leaves;
+* ``reaching_time``: per axis, the first time after which |e| stays within the scenario's
+  ``reach_band`` (:func:`rps3_mj.results.reaching_time`; inf if it ends outside);
+* ``peak_force``/``rms_force``: over the whole run and all three legs (N);
+* ``chattering``: total variation of F per second over the steady window, averaged over the
+  legs, ``mean_i sum_k |F_i(t_k+1) - F_i(t_k)| / T`` (N/s). A smooth force tracking the 0.5 Hz
+  reference has a few hundred N/s; switching at the 1 kHz control rate gives ~1e6 N/s.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import multiprocessing
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from rps3_mj.studies import scenarios
+from rps3_mj.control.controllers import Switching, TaskModel
+from rps3_mj.errors import ForwardKinematicsError, SimulationDiverged
+from rps3_mj.model.params import Params
+from rps3_mj.sim.results import Result, reaching_time
+from rps3_mj.sim.scenario import Scenario
+from rps3_mj.sim.loop import Plant, Sensor, legs_to_task, run_scenario
+
+__all__ = [
+    "SCENARIO_LABELS",
+    "AXES",
+    "Case",
+    "CaseMetrics",
+    "ClaimCheck",
+    "Reproduction",
+    "scenario",
+    "standard_cases",
+    "run_case",
+    "run_cases",
+    "case_metrics",
+    "believed_error",
+    "check_claims",
+    "reproduce",
+]
+
+#: Scenario labels of the matrix (``geometric`` and ``inertial`` are built here).
+SCENARIO_LABELS = ("nominal", "step", "sine", "uncertain", "geometric", "inertial")
+#: The independent coordinates, in order.
+AXES = ("phi", "theta", "Zc")
+_UNCERTAIN_LABELS = ("geometric", "inertial", "uncertain")
+
+
+# --------------------------------------------------------------------------------------------
+# the matrix
+# --------------------------------------------------------------------------------------------
+def scenario(label: str) -> Scenario:
+    """The scenario called ``label`` (one of :data:`SCENARIO_LABELS`).
+
+    ``geometric`` and ``inertial`` are :func:`rps3_mj.scenarios.get` ``("uncertain")`` with the
+    controller's parameters replaced by Table 1's uncertain geometry (R, r) or inertia
+    (m_p, Ixx, Iyy, Izz) only, the rest nominal.
+
+    Raises:
+        ValueError: unknown label.
+    """
+    if label in ("nominal", "step", "sine", "uncertain"):
+        return scenarios.get(label)
+    if label not in ("geometric", "inertial"):
+        raise ValueError(f"unknown scenario label {label!r}; expected one of "
+                         f"{', '.join(SCENARIO_LABELS)}")
+    base = scenarios.get("uncertain")
+    nominal, wrong = base.plant_params, Params.paper_uncertain()
+    if label == "geometric":
+        believed = nominal.replace(R=wrong.R, r=wrong.r)
+        what = "controller believes Table 1's uncertain R, r (nominal inertia), plant nominal"
+    else:
+        believed = nominal.replace(m_p=wrong.m_p, Ixx=wrong.Ixx, Iyy=wrong.Iyy, Izz=wrong.Izz)
+        what = "controller believes Table 1's uncertain m_p, I (nominal geometry), plant nominal"
+    desc = base.description.split("; ")[0] + "; " + what
+    return dataclasses.replace(base, name=label, description=desc, controller_params=believed,
+                               tags=(label,))
+
+
+@dataclass(frozen=True)
+class Case:
+    """One run of the matrix.
+
+    Attributes:
+        scenario: one of :data:`SCENARIO_LABELS`.
+        controller: ``"smc"`` or ``"fl"``.
+        plant: the simulated manipulator.
+        sensor: what the controller reads (MuJoCo only; the analytic plant always gives the
+            true state, recorded as ``POSE``).
+        switching: SMC switching function, or None for the scenario's (saturation); must be
+            None for FL.
+    """
+
+    scenario: str
+    controller: str
+    plant: Plant = Plant.MUJOCO
+    sensor: Sensor = Sensor.POSE
+    switching: Switching | None = None
+
+    def __post_init__(self) -> None:
+        if self.scenario not in SCENARIO_LABELS:
+            raise ValueError(f"Case.scenario must be one of {SCENARIO_LABELS}, got "
+                             f"{self.scenario!r}")
+        if self.controller not in scenarios.CONTROLLER_NAMES:
+            raise ValueError(f"Case.controller must be one of {scenarios.CONTROLLER_NAMES}, "
+                             f"got {self.controller!r}")
+        object.__setattr__(self, "plant", Plant(self.plant))
+        object.__setattr__(self, "sensor", Sensor(self.sensor))
+        if self.plant is Plant.ANALYTIC and self.sensor is not Sensor.POSE:
+            raise ValueError("Case.sensor: the analytic plant gives the true state; only "
+                             "Sensor.POSE is meaningful there")
+        if self.switching is not None:
+            object.__setattr__(self, "switching", Switching(self.switching))
+            if self.controller != "smc":
+                raise ValueError(f"Case.switching applies to the SMC only, got controller "
+                                 f"{self.controller!r}")
+
+    @property
+    def controller_label(self) -> str:
+        """``"SMC"``, ``"FL"`` or e.g. ``"SMC (sign)"`` for a switching variant."""
+        name = self.controller.upper()
+        return f"{name} ({self.switching.value})" if self.switching is not None else name
+
+    @property
+    def key(self) -> str:
+        """Unique name, e.g. ``"mujoco/encoders/geometric/smc"`` or ``".../smc-sign"``."""
+        ctrl = self.controller + (f"-{self.switching.value}" if self.switching else "")
+        return f"{self.plant.value}/{self.sensor.value}/{self.scenario}/{ctrl}"
+
+    def build(self) -> Scenario:
+        """The scenario with this case's switching function."""
+        sc = scenario(self.scenario)
+        if self.switching is not None:
+            sc = dataclasses.replace(sc, smc_gains=dataclasses.replace(
+                sc.smc_gains, switching=self.switching))
+        return sc
+
+
+def standard_cases(plants: Iterable[Plant | str] = (Plant.MUJOCO,)) -> tuple[Case, ...]:
+    """The matrix that the figures and claims need, per plant.
+
+    Per plant: SMC and FL on every scenario label with the pose sensor (true state); SMC with
+    ``sign`` and ``sigmoid`` on ``nominal`` and ``step`` (claim g). On MuJoCo also SMC and FL
+    with the leg encoders on ``nominal`` (baseline: exact FK) and on the three uncertainty
+    labels (claim f).
+    """
+    cases: list[Case] = []
+    for p in plants:
+        plant = Plant(p)
+        for label in SCENARIO_LABELS:
+            cases += [Case(label, c, plant) for c in ("smc", "fl")]
+        for label in ("nominal", "step"):
+            cases += [Case(label, "smc", plant, switching=sw)
+                      for sw in (Switching.SIGN, Switching.SIGMOID)]
+        if plant is Plant.MUJOCO:
+            for label in ("nominal", *_UNCERTAIN_LABELS):
+                cases += [Case(label, c, plant, Sensor.ENCODERS) for c in ("smc", "fl")]
+    return tuple(cases)
+
+
+def run_case(case: Case, *, duration: float | None = None) -> Result:
+    """Simulate one case; a diverged run returns its partial result (``status`` in its
+    metadata is ``"diverged"``, ``metadata["error"]`` the message).
+
+    Args:
+        case: the run.
+        duration: simulated time (s), default the scenario's (10 s).
+    """
+    sc = case.build()
+    try:
+        res = run_scenario(sc, case.controller, plant=case.plant, duration=duration,
+                           sensor=case.sensor)
+    except SimulationDiverged as exc:
+        res = exc.result
+        res = dataclasses.replace(res, metadata=dict(res.metadata, error=str(exc)))
+    meta = dict(res.metadata, case=case.key, scenario_label=case.scenario,
+                requested_duration_s=sc.duration if duration is None else float(duration))
+    return dataclasses.replace(res, metadata=meta)
+
+
+def _run_case_job(job: tuple[Case, float | None]) -> tuple[Case, Result]:
+    case, duration = job
+    return case, run_case(case, duration=duration)
+
+
+def run_cases(cases: Sequence[Case], *, duration: float | None = None, workers: int = 1,
+              progress: Callable[[int, int, Case], None] | None = None
+              ) -> dict[Case, Result]:
+    """Run every case, in ``workers`` processes (1: in this process).
+
+    Args:
+        cases: the runs (duplicates are run once).
+        duration: simulated time (s) of every run, default each scenario's.
+        workers: number of worker processes (``spawn`` context: no state is shared).
+        progress: optional ``progress(done, total, case)`` called as each run finishes.
+
+    Returns:
+        ``{case: result}`` in the order of ``cases``.
+    """
+    if not isinstance(workers, int) or workers < 1:
+        raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
+    unique = list(dict.fromkeys(cases))
+    done: dict[Case, Result] = {}
+    if workers == 1 or len(unique) <= 1:
+        for k, case in enumerate(unique):
+            done[case] = run_case(case, duration=duration)
+            if progress is not None:
+                progress(k + 1, len(unique), case)
+    else:
+        # longest first: the MuJoCo encoder and uncertainty runs
+        order = sorted(unique, key=lambda c: (c.plant is not Plant.MUJOCO,
+                                              c.sensor is not Sensor.ENCODERS))
+        ctx = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+            futures = [pool.submit(_run_case_job, (c, duration)) for c in order]
+            for k, fut in enumerate(as_completed(futures)):
+                case, res = fut.result()
+                done[case] = res
+                if progress is not None:
+                    progress(k + 1, len(unique), case)
+    return {c: done[c] for c in unique}
+
+
+# --------------------------------------------------------------------------------------------
+# metrics
+# --------------------------------------------------------------------------------------------
+Triple = tuple[float, float, float]
+
+
+def _triple(a: NDArray) -> Triple:
+    return tuple(float(v) for v in np.asarray(a, dtype=float).reshape(3))  # type: ignore
+
+
+@dataclass(frozen=True)
+class CaseMetrics:
+    """Summary numbers of one run, judged on the TRUE state (see the module docstring).
+
+    Attributes:
+        case: the run.
+        status: ``"ok"`` or ``"diverged"`` (then the numbers cover the samples up to it).
+        duration: simulated time covered (s).
+        rms: (3,) RMS error over the whole run (rad, rad, m).
+        rms_steady, peak_steady: (3,) RMS and largest |e| over the steady window.
+        steady_error: (3,) signed mean error over the final window (rad, rad, m).
+        reaching_time: (3,) per axis (s), inf if the run ends outside the band.
+        band: (3,) the reaching band (rad, rad, m).
+        peak_force: largest |F_i| (N); peak_force_time: when it occurs (s).
+        rms_force: RMS of F over legs and samples (N).
+        chattering: mean over legs of the total variation of F_i per second over the steady
+            window (N/s).
+        steady_start, final_start: start of the steady and the final window (s).
+    """
+
+    case: Case
+    status: str
+    duration: float
+    rms: Triple
+    rms_steady: Triple
+    peak_steady: Triple
+    steady_error: Triple
+    reaching_time: Triple
+    band: Triple
+    peak_force: float
+    peak_force_time: float
+    rms_force: float
+    chattering: float
+    steady_start: float
+    final_start: float
+
+    @property
+    def reach(self) -> float:
+        """Reaching time of the slowest axis (s)."""
+        return max(self.reaching_time)
+
+    @property
+    def converged(self) -> bool:
+        """Run finished, reached the band on every axis and stayed within it in the steady
+        window."""
+        return (self.status == "ok" and math.isfinite(self.reach)
+                and all(p <= b for p, b in zip(self.peak_steady, self.band)))
+
+    def to_dict(self) -> dict:
+        """Flat JSON/CSV-ready dict (per-axis values as ``<name>_<axis>``)."""
+        c = self.case
+        out: dict = {"case": c.key, "plant": c.plant.value, "sensor": c.sensor.value,
+                     "scenario": c.scenario, "controller": c.controller_label,
+                     "status": self.status, "duration_s": self.duration}
+        for name in ("rms", "rms_steady", "peak_steady", "steady_error", "reaching_time"):
+            for ax, v in zip(AXES, getattr(self, name)):
+                out[f"{name}_{ax}"] = v
+        out.update(reach_s=self.reach, peak_force_N=self.peak_force,
+                   peak_force_time_s=self.peak_force_time,
+                   rms_force_N=self.rms_force, chattering_N_per_s=self.chattering,
+                   converged=self.converged)
+        return out
+
+
+def case_metrics(case: Case, result: Result, *, steady_fraction: float = 0.5,
+                 final_fraction: float = 0.2) -> CaseMetrics:
+    """Metrics of one run (definitions in the module docstring).
+
+    Args:
+        case: the run's case (its scenario gives the reaching band and the duration asked).
+        result: its result.
+        steady_fraction, final_fraction: the steady and final windows as fractions of the
+            requested duration, in (0, 1].
+
+    Raises:
+        ValueError: a fraction outside (0, 1], or a result with fewer than 2 samples.
+    """
+    for name, f in (("steady_fraction", steady_fraction), ("final_fraction", final_fraction)):
+        if not 0.0 < f <= 1.0:
+            raise ValueError(f"{name} must be in (0, 1], got {f!r}")
+    if len(result) < 2:
+        raise ValueError(f"result of {case.key} has {len(result)} samples; need at least 2")
+    band = np.asarray(case.build().reach_band, dtype=float)
+    t, e, F = result.t, result.e, result.F
+    T = float(result.metadata.get("requested_duration_s", t[-1]))
+    t_steady = t[0] + (1.0 - steady_fraction) * T
+    t_final = t[0] + (1.0 - final_fraction) * T
+    steady = t >= t_steady - 1e-12
+    final = t >= t_final - 1e-12
+    status = str(result.metadata.get("status", "ok"))
+    nan3 = np.full(3, np.nan)
+    if np.count_nonzero(steady) >= 2:
+        es, Fs, ts = e[steady], F[steady], t[steady]
+        rms_s, peak_s = np.sqrt(np.mean(es**2, axis=0)), np.max(np.abs(es), axis=0)
+        chat = float(np.mean(np.sum(np.abs(np.diff(Fs, axis=0)), axis=0)) / (ts[-1] - ts[0]))
+    else:
+        rms_s, peak_s, chat = nan3, nan3, math.nan
+    ss = np.mean(e[final], axis=0) if np.count_nonzero(final) else nan3
+    rt = reaching_time(t, e, band)
+    if status != "ok":
+        rt = np.full(3, np.inf)
+    return CaseMetrics(case=case, status=status, duration=float(t[-1] - t[0]),
+                       rms=_triple(np.sqrt(np.mean(e**2, axis=0))), rms_steady=_triple(rms_s),
+                       peak_steady=_triple(peak_s), steady_error=_triple(ss),
+                       reaching_time=_triple(rt), band=_triple(band),
+                       peak_force=float(np.max(np.abs(F))),
+                       peak_force_time=float(t[np.argmax(np.max(np.abs(F), axis=1))]),
+                       rms_force=float(np.sqrt(np.mean(F**2))), chattering=chat,
+                       steady_start=t_steady, final_start=t_final)
+
+
+def believed_error(case: Case, result: Result, *, every: int = 10
+                   ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """What an encoder-sensing controller believes: forward kinematics of the recorded leg
+    lengths with the CONTROLLER's parameters, against the true state.
+
+    The result only records the true state (``x``) and the leg lengths (``l``); this redoes
+    the controller's estimate ``x_est = FK(l; controller params)`` every ``every`` samples
+    (Newton from the true x, as the plant does from its last estimate).
+
+    Args:
+        case: the case (its scenario gives the controller's parameters).
+        result: its result.
+        every: subsampling stride (samples).
+
+    Returns:
+        t (n,) (s); believed error ``x_est - x_ref`` (n, 3); estimation bias ``x_est - x``
+        (n, 3) (rad, rad, m). For the pose sensor the bias is 0 by construction.
+    """
+    if not isinstance(every, int) or every < 1:
+        raise ValueError(f"every must be an integer >= 1, got {every!r}")
+    idx = np.arange(0, len(result), every)
+    t = result.t[idx]
+    if case.sensor is Sensor.POSE:
+        return t, result.e[idx].copy(), np.zeros((idx.size, 3))
+    model = TaskModel(case.build().controller_params)
+    est = np.empty((idx.size, 3))
+    guess = result.x[idx[0]]
+    for j, k in enumerate(idx):
+        try:
+            est[j], _ = legs_to_task(model, result.l[k], np.zeros(3), guess)
+        except ForwardKinematicsError:
+            est[j] = np.nan
+            continue
+        guess = est[j]
+    return t, est - result.x_ref[idx], est - result.x[idx]
+
+
+# --------------------------------------------------------------------------------------------
+# claims
+# --------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class ClaimCheck:
+    """One of the paper's claims, measured.
+
+    Attributes:
+        claim: identifier, e.g. ``"a"``, ``"d.angles"``, ``"f.geometric.encoders"``.
+        plant: the plant the numbers come from (``"mujoco"`` / ``"analytic"``).
+        statement: what the paper says (and the criterion used, in words).
+        holds: True / False; None if a run it needs is missing.
+        numbers: the measured values behind the verdict (SI, rad).
+        detail: one or two sentences: the verdict's reason, and why where it fails.
+    """
+
+    claim: str
+    plant: str
+    statement: str
+    holds: bool | None
+    numbers: Mapping[str, float] = field(default_factory=dict)
+    detail: str = ""
+
+    @property
+    def verdict(self) -> str:
+        """``"holds"``, ``"does not hold"`` or ``"not run"``."""
+        return {True: "holds", False: "does not hold", None: "not run"}[self.holds]
+
+    def to_dict(self) -> dict:
+        return {"claim": self.claim, "plant": self.plant, "statement": self.statement,
+                "verdict": self.verdict, "holds": self.holds,
+                "numbers": {k: _json_float(v) for k, v in self.numbers.items()},
+                "detail": self.detail}
+
+
+def _json_float(v: float) -> float | str:
+    v = float(v)
+    return v if math.isfinite(v) else ("inf" if v > 0 else "-inf" if v < 0 else "nan")
+
+
+def _mm(v: float) -> str:
+    return f"{1e3 * v:.3g} mm"
+
+
+def _mrad(v: float) -> str:
+    return f"{1e3 * v:.3g} mrad"
+
+
+def _ax(values: Sequence[float]) -> str:
+    """phi/theta in mrad, Zc in mm."""
+    return f"phi {_mrad(values[0])}, theta {_mrad(values[1])}, Zc {_mm(values[2])}"
+
+
+class _Lookup:
+    """Find the metrics of a case of one plant."""
+
+    def __init__(self, rows: Mapping[Case, CaseMetrics], plant: Plant) -> None:
+        self.rows, self.plant = rows, plant
+
+    def __call__(self, label: str, controller: str, sensor: Sensor = Sensor.POSE,
+                 switching: Switching | None = None) -> CaseMetrics | None:
+        return self.rows.get(Case(label, controller, self.plant, sensor, switching))
+
+
+def _missing(claim: str, plant: Plant, statement: str) -> ClaimCheck:
+    return ClaimCheck(claim, plant.value, statement, None, {}, "a run this check needs was "
+                      "not in the matrix")
+
+
+def _claim_a(get: _Lookup) -> list[ClaimCheck]:
+    st = ("(a) Without disturbance and uncertainty both controllers converge to the reference "
+          "(figs. 4-6). Criterion: each reaches the band (2 mrad, 2 mrad, 1 mm) on every axis "
+          "and stays in it over the steady window.")
+    smc, fl = get("nominal", "smc"), get("nominal", "fl")
+    if smc is None or fl is None:
+        return [_missing("a", get.plant, st)]
+    nums = {f"{c}_{q}_{ax}": v for c, m in (("smc", smc), ("fl", fl))
+            for q, vals in (("reach_s", m.reaching_time), ("peak_steady", m.peak_steady))
+            for ax, v in zip(AXES, vals)}
+    holds = smc.converged and fl.converged
+    detail = (f"SMC reaches the band at {smc.reach:.3f} s and then stays within "
+              f"{_ax(smc.peak_steady)}; FL at {fl.reach:.3f} s, within {_ax(fl.peak_steady)}.")
+    return [ClaimCheck("a", get.plant.value, st, holds, nums, detail)]
+
+
+def _claim_b(get: _Lookup) -> list[ClaimCheck]:
+    st = ("(b) From the large initial off-track SMC reaches the reference faster than FL "
+          "(figs. 4-6). Criterion: SMC's reaching time (slowest axis) < FL's.")
+    smc, fl = get("nominal", "smc"), get("nominal", "fl")
+    if smc is None or fl is None:
+        return [_missing("b", get.plant, st)]
+    nums = {f"{c}_reach_{ax}": v for c, m in (("smc", smc), ("fl", fl))
+            for ax, v in zip(AXES, m.reaching_time)}
+    nums.update(smc_reach=smc.reach, fl_reach=fl.reach)
+    holds = smc.reach < fl.reach
+    per_axis = ", ".join(f"{ax} {a:.3f}/{b:.3f} s" for ax, a, b in
+                         zip(AXES, smc.reaching_time, fl.reaching_time))
+    detail = (f"SMC/FL reaching times: {per_axis}; slowest axis {smc.reach:.3f} s vs "
+              f"{fl.reach:.3f} s ({100 * (1 - smc.reach / fl.reach):.0f}% faster). Both share "
+              f"the slope 15 1/s (SMC gamma, FL double pole); the SMC's lead comes from its "
+              f"reaching terms eta s + eps sw(s).")
+    return [ClaimCheck("b", get.plant.value, st, holds, nums, detail)]
+
+
+def _claim_c(get: _Lookup) -> list[ClaimCheck]:
+    st = ("(c) SMC's actuator forces are lower than FL's (figs. 7-9, conclusion). Criterion: "
+          "SMC's peak |F_i| < FL's in the nominal run; also counted over all pose-sensor "
+          "scenarios.")
+    smc, fl = get("nominal", "smc"), get("nominal", "fl")
+    if smc is None or fl is None:
+        return [_missing("c", get.plant, st)]
+    pairs = [(lab, get(lab, "smc"), get(lab, "fl")) for lab in SCENARIO_LABELS]
+    pairs = [(lab, a, b) for lab, a, b in pairs if a is not None and b is not None]
+    lower = [lab for lab, a, b in pairs if a.peak_force < b.peak_force]
+    nums = {"smc_peak_force_N": smc.peak_force, "fl_peak_force_N": fl.peak_force,
+            "smc_rms_force_N": smc.rms_force, "fl_rms_force_N": fl.rms_force,
+            "scenarios_smc_lower": float(len(lower)), "scenarios_compared": float(len(pairs))}
+    sc = scenario("nominal")
+    e0 = np.abs(np.asarray(sc.initial_offset))
+    g = sc.smc_gains
+    fl0 = np.asarray(sc.fl_gains.kp) * e0
+    smc0 = np.asarray(g.beta) * e0 + np.asarray(g.eps)
+    nums.update(smc_peak_force_time_s=smc.peak_force_time, fl_peak_force_time_s=fl.peak_force_time)
+    detail = (f"Peak |F|: SMC {smc.peak_force:.0f} N (at t = {smc.peak_force_time:.3f} s) vs "
+              f"FL {fl.peak_force:.0f} N (at t = {fl.peak_force_time:.3f} s); RMS "
+              f"{smc.rms_force:.0f} vs {fl.rms_force:.0f} N; SMC's peak is lower in "
+              f"{len(lower)} of {len(pairs)} scenarios. At the initial off-track FL commands "
+              f"|e_ddot*| = Kp |e(0)| = ({fl0[0]:.3g}, {fl0[1]:.3g}, {fl0[2]:.3g}), the SMC "
+              f"beta |e(0)| + eps = ({smc0[0]:.3g}, {smc0[1]:.3g}, {smc0[2]:.3g}) "
+              f"(rad/s^2, rad/s^2, m/s^2).")
+    return [ClaimCheck("c", get.plant.value, st, smc.peak_force < fl.peak_force, nums, detail)]
+
+
+def _claim_d(get: _Lookup) -> list[ClaimCheck]:
+    st = ("(d) Under the 100 N step FL leaves a remarkable steady-state Zc error, SMC does not "
+          "(fig. 12). Criterion: FL's |steady-state Zc error| exceeds the 1 mm band, SMC's is "
+          "within it.")
+    st2 = ("(d') Under the step FL's steady-state phi, theta errors are smaller than SMC's "
+           "(figs. 10-11). Criterion: FL's |steady-state error| < SMC's on phi and on theta.")
+    smc, fl = get("step", "smc"), get("step", "fl")
+    if smc is None or fl is None:
+        return [_missing("d", get.plant, st), _missing("d'", get.plant, st2)]
+    sc = scenario("step")
+    f_m = sc.perturbation_bound()
+    kp = np.asarray(sc.fl_gains.kp)
+    g = sc.smc_gains
+    smc_pred = f_m[2] * g.boundary[2] / (g.gamma[2] * g.eps[2])
+    nums = {"fl_steady_error_Zc_m": fl.steady_error[2], "smc_steady_error_Zc_m":
+            smc.steady_error[2], "band_Zc_m": fl.band[2],
+            "fl_predicted_f_Z_over_Kp_m": f_m[2] / kp[2],
+            "smc_predicted_f_Z_Phi_over_gamma_eps_m": smc_pred}
+    sign = get("step", "smc", switching=Switching.SIGN)
+    extra = ""
+    if sign is not None:
+        nums["smc_sign_steady_error_Zc_m"] = sign.steady_error[2]
+        extra = (f" With sign switching the SMC's offset is {_mm(abs(sign.steady_error[2]))} "
+                 f"(no boundary layer, but the 1 kHz sampled sign law chatters about s = 0 "
+                 f"instead of sliding on it).")
+    holds = abs(fl.steady_error[2]) > fl.band[2] and abs(smc.steady_error[2]) <= smc.band[2]
+    detail = (f"Steady-state Zc error: FL {_mm(fl.steady_error[2])} (f_Z/Kp predicts "
+              f"{_mm(f_m[2] / kp[2])}), SMC {_mm(smc.steady_error[2])} (boundary-layer "
+              f"estimate f_Z Phi/(gamma eps) = {_mm(smc_pred)}).{extra}")
+    out = [ClaimCheck("d", get.plant.value, st, holds, nums, detail)]
+    nums2 = {f"{c}_steady_error_{ax}": v for c, m in (("smc", smc), ("fl", fl))
+             for ax, v in zip(AXES[:2], m.steady_error[:2])}
+    nums2.update({f"{c}_rms_steady_{ax}": v for c, m in (("smc", smc), ("fl", fl))
+                  for ax, v in zip(AXES[:2], m.rms_steady[:2])})
+    holds2 = all(abs(fl.steady_error[k]) < abs(smc.steady_error[k]) for k in (0, 1))
+    detail2 = (f"Steady-state error FL vs SMC: phi {_mrad(fl.steady_error[0])} vs "
+               f"{_mrad(smc.steady_error[0])}, theta {_mrad(fl.steady_error[1])} vs "
+               f"{_mrad(smc.steady_error[1])} (steady RMS phi {_mrad(fl.rms_steady[0])} vs "
+               f"{_mrad(smc.rms_steady[0])}). The equal-leg disturbance acts on phi, theta only "
+               f"through the coupling of Mx^-1 J_x^T; against it FL has the stiffness Kp = "
+               f"{kp[0]:g} 1/s^2, the SMC inside its boundary layer about "
+               f"eps/Phi gamma = {g.eps[0] / g.boundary[0] * g.gamma[0]:g} 1/s^2.")
+    out.append(ClaimCheck("d'", get.plant.value, st2, holds2, nums2, detail2))
+    return out
+
+
+def _claim_e(get: _Lookup) -> list[ClaimCheck]:
+    st = ("(e) Under the 1 Hz, 100 N sinusoidal disturbance SMC tracks phi, theta and Zc more "
+          "accurately than FL (figs. 13-15). Criterion: SMC's steady RMS error < FL's on "
+          "every axis.")
+    smc, fl = get("sine", "smc"), get("sine", "fl")
+    if smc is None or fl is None:
+        return [_missing("e", get.plant, st)]
+    nums = {f"{c}_rms_steady_{ax}": v for c, m in (("smc", smc), ("fl", fl))
+            for ax, v in zip(AXES, m.rms_steady)}
+    holds = all(a < b for a, b in zip(smc.rms_steady, fl.rms_steady))
+    ratio = ", ".join(f"{ax} x{b / a:.3g}" if a > 0 else f"{ax} -" for ax, a, b in
+                      zip(AXES, smc.rms_steady, fl.rms_steady))
+    detail = (f"Steady RMS error SMC: {_ax(smc.rms_steady)}; FL: {_ax(fl.rms_steady)} "
+              f"(FL/SMC {ratio}).")
+    return [ClaimCheck("e", get.plant.value, st, holds, nums, detail)]
+
+
+def _claim_f(get: _Lookup, bias: Mapping[Case, float]) -> list[ClaimCheck]:
+    out: list[ClaimCheck] = []
+    fl_nom = get("nominal", "fl")
+    sensors = (Sensor.POSE, Sensor.ENCODERS) if get.plant is Plant.MUJOCO else (Sensor.POSE,)
+    names = {"geometric": "geometric-only (R, r)", "inertial": "inertial-only (m_p, I)",
+             "uncertain": "all of Table 1's"}
+    for sensor in sensors:
+        sense = ("pose sensor" if get.plant is Plant.MUJOCO else "true state") \
+            if sensor is Sensor.POSE else "leg encoders + the controller's FK"
+        for label in _UNCERTAIN_LABELS:
+            cid = f"f.{label}.{sensor.value}"
+            st = (f"(f) With {names[label]} parameter errors ({sense}) FL degrades and SMC "
+                  f"stays accurate (figs. 16-18). Criterion, on the TRUE error: FL's steady RMS "
+                  f"error grows >= 10x over its nominal value on some axis, and SMC stays "
+                  f"within the reaching band over the steady window on every axis.")
+            smc, fl = get(label, "smc", sensor), get(label, "fl", sensor)
+            if smc is None or fl is None or fl_nom is None:
+                out.append(_missing(cid, get.plant, st))
+                continue
+            growth = [a / b if b > 0 else math.inf for a, b in
+                      zip(fl.rms_steady, fl_nom.rms_steady)]
+            fl_degrades = max(growth) >= 10.0
+            smc_ok = smc.status == "ok" and all(p <= b for p, b in
+                                                zip(smc.peak_steady, smc.band))
+            nums = {f"{c}_rms_steady_{ax}": v for c, m in (("smc", smc), ("fl", fl))
+                    for ax, v in zip(AXES, m.rms_steady)}
+            nums.update({f"smc_peak_steady_{ax}": v for ax, v in zip(AXES, smc.peak_steady)})
+            nums.update({f"fl_growth_{ax}": v for ax, v in zip(AXES, growth)})
+            detail = (f"True steady RMS error SMC: {_ax(smc.rms_steady)} (peak "
+                      f"{_ax(smc.peak_steady)}); FL: {_ax(fl.rms_steady)}, i.e. "
+                      f"x{max(growth):.3g} its nominal error.")
+            b = bias.get(Case(label, "smc", get.plant, sensor))
+            if b is not None and sensor is Sensor.ENCODERS:
+                nums["smc_fk_bias_rms_angles_rad"] = b
+                if not smc_ok:
+                    sc = scenario(label)
+                    shrink = 1.0 - sc.controller_params.r / sc.plant_params.r
+                    amp = max(sc.reference.amplitude[:2])
+                    detail += (f" Why the SMC fails: its FK with the wrong geometry misreads "
+                               f"the pose by {_mrad(b)} RMS (phi, theta); it drives the error "
+                               f"it believes to ~0, so the true error is that bias, which no "
+                               f"feedback on the encoders can remove. Leg-length differences "
+                               f"are ~r x tilt, so FK with r_c reads the tilt r/r_c too large "
+                               f"and the platform settles at r_c/r of the reference tilt: a "
+                               f"true error of (1 - r_c/r) x {amp:g} rad = "
+                               f"{_mrad(shrink * amp)} peak.")
+            if not fl_degrades:
+                detail += " FL's error does not grow by an order of magnitude."
+            out.append(ClaimCheck(cid, get.plant.value, st, fl_degrades and smc_ok, nums,
+                                  detail))
+    # "especially through the geometric parameters" (figs. 16-17) and fig. 18's remark
+    geo, ine, both = get("geometric", "fl"), get("inertial", "fl"), get("uncertain", "fl")
+    st = ("(f') FL's degradation comes especially from the geometric parameters (figs. 16-17). "
+          "Criterion (pose sensing): FL's steady RMS phi and theta errors are larger with the "
+          "geometric-only than with the inertial-only errors.")
+    st2 = ("(f'') The geometric errors hardly affect FL's Zc tracking; its Zc error stays "
+           "short (fig. 18). Criterion (pose sensing): FL's steady RMS Zc error within the 1 mm "
+           "band with geometric-only errors, and with all of Table 1's.")
+    if geo is None or ine is None or both is None:
+        return out + [_missing("f'", get.plant, st), _missing("f''", get.plant, st2)]
+    nums = {f"fl_{lab}_rms_steady_{ax}": v for lab, m in (("geometric", geo), ("inertial", ine))
+            for ax, v in zip(AXES, m.rms_steady)}
+    holds = all(geo.rms_steady[k] > ine.rms_steady[k] for k in (0, 1))
+    sc = scenario("inertial")
+    m_c, m_true = sc.controller_params.m_p, sc.plant_params.m_p
+    dm = 1.0 - m_c / m_true
+    dz = (m_true - m_c) * sc.plant_params.g / (m_c * sc.fl_gains.kp[2])
+    nums["fl_gravity_offset_prediction_m"] = dz
+    detail = (f"FL steady RMS with geometric-only errors: {_ax(geo.rms_steady)}; inertial-only: "
+              f"{_ax(ine.rms_steady)}. The mass error mis-compensates gravity by "
+              f"{100 * dm:.0f}%: a Zc offset of about (m - m_c) g / (m_c Kp) = {_mm(dz)}.")
+    out.append(ClaimCheck("f'", get.plant.value, st, holds, nums, detail))
+    nums2 = {"fl_geometric_rms_steady_Zc_m": geo.rms_steady[2],
+             "fl_uncertain_rms_steady_Zc_m": both.rms_steady[2],
+             "fl_inertial_rms_steady_Zc_m": ine.rms_steady[2], "band_Zc_m": geo.band[2]}
+    holds2 = geo.rms_steady[2] <= geo.band[2] and both.rms_steady[2] <= both.band[2]
+    detail2 = (f"FL steady RMS Zc error: geometric-only {_mm(geo.rms_steady[2])}, inertial-only "
+               f"{_mm(ine.rms_steady[2])}, all of Table 1 {_mm(both.rms_steady[2])}. The "
+               f"geometric part alone matches fig. 18; with the mass error included FL's Zc "
+               f"offset is {_mm(both.rms_steady[2])}, not short.")
+    out.append(ClaimCheck("f''", get.plant.value, st2, holds2, nums2, detail2))
+    return out
+
+
+def _claim_g(get: _Lookup) -> list[ClaimCheck]:
+    out = []
+    for label in ("nominal", "step"):
+        st = (f"(g) The sign function makes the SMC chatter; saturation and sigmoid reduce it "
+              f"(section 3, '{label}' run). Criterion: the total variation of F per second "
+              f"(steady window) with sign is >= 10x that with saturation and with sigmoid.")
+        sat = get(label, "smc")
+        sgn = get(label, "smc", switching=Switching.SIGN)
+        sig = get(label, "smc", switching=Switching.SIGMOID)
+        fl = get(label, "fl")
+        if sat is None or sgn is None or sig is None:
+            out.append(_missing(f"g.{label}", get.plant, st))
+            continue
+        nums = {"sign_chattering_N_per_s": sgn.chattering,
+                "saturation_chattering_N_per_s": sat.chattering,
+                "sigmoid_chattering_N_per_s": sig.chattering}
+        nums.update({f"{n}_rms_steady_{ax}": v for n, m in (("sign", sgn), ("saturation", sat),
+                                                             ("sigmoid", sig))
+                     for ax, v in zip(AXES, m.rms_steady)})
+        ref = ""
+        if fl is not None:
+            nums["fl_chattering_N_per_s"] = fl.chattering
+            ref = f"; FL (no switching) {fl.chattering:.3g} N/s"
+        holds = sgn.chattering >= 10.0 * max(sat.chattering, sig.chattering)
+        detail = (f"Force total variation: sign {sgn.chattering:.3g} N/s, saturation "
+                  f"{sat.chattering:.3g} N/s, sigmoid {sig.chattering:.3g} N/s{ref}. Steady "
+                  f"RMS error with sign: {_ax(sgn.rms_steady)}; with saturation: "
+                  f"{_ax(sat.rms_steady)} (the 1 kHz sampled sign law rattles around s = 0).")
+        out.append(ClaimCheck(f"g.{label}", get.plant.value, st, holds, nums, detail))
+    return out
+
+
+def check_claims(rows: Mapping[Case, CaseMetrics], *,
+                 fk_bias: Mapping[Case, float] | None = None) -> tuple[ClaimCheck, ...]:
+    """The paper's claims (a)-(g), per plant present in ``rows``.
+
+    Args:
+        rows: metrics per case (e.g. of :func:`standard_cases`); a claim whose runs are
+            missing is reported with ``holds=None``.
+        fk_bias: optional RMS (phi, theta) estimation bias (rad) per encoder case, from
+            :func:`believed_error`, used to explain claim (f) with encoders.
+
+    Returns:
+        The checks, plant by plant (MuJoCo first), claims in order a, b, c, d, d', e, f..., g.
+    """
+    plants = [p for p in (Plant.MUJOCO, Plant.ANALYTIC) if any(c.plant is p for c in rows)]
+    out: list[ClaimCheck] = []
+    for plant in plants:
+        get = _Lookup(rows, plant)
+        for fn in (_claim_a, _claim_b, _claim_c, _claim_d, _claim_e):
+            out += fn(get)
+        out += _claim_f(get, fk_bias or {})
+        out += _claim_g(get)
+    return tuple(out)
+
+
+# --------------------------------------------------------------------------------------------
+# all together
+# --------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Reproduction:
+    """The whole reproduction.
+
+    Attributes:
+        results: ``{case: result}``.
+        metrics: ``{case: metrics}``, same order.
+        fk_bias: RMS (phi, theta) FK bias (rad) over the steady window, per encoder case.
+        claims: the claim checks.
+        wall_time: seconds the runs took.
+    """
+
+    results: Mapping[Case, Result]
+    metrics: Mapping[Case, CaseMetrics]
+    fk_bias: Mapping[Case, float]
+    claims: tuple[ClaimCheck, ...]
+    wall_time: float
+
+
+def reproduce(plants: Iterable[Plant | str] = (Plant.MUJOCO,), *,
+              duration: float | None = None, workers: int = 1,
+              cases: Sequence[Case] | None = None,
+              progress: Callable[[int, int, Case], None] | None = None) -> Reproduction:
+    """Run the matrix, compute its metrics, the encoder FK bias and the claim checks.
+
+    Args:
+        plants: plants of the standard matrix (ignored when ``cases`` is given).
+        duration: simulated time per run (s); default the scenarios' 10 s.
+        workers: worker processes for the runs.
+        cases: an explicit matrix instead of :func:`standard_cases`.
+        progress: ``progress(done, total, case)`` per finished run.
+    """
+    import time
+
+    t0 = time.perf_counter()
+    todo = tuple(cases) if cases is not None else standard_cases(plants)
+    results = run_cases(todo, duration=duration, workers=workers, progress=progress)
+    rows = {c: case_metrics(c, r) for c, r in results.items()}
+    bias: dict[Case, float] = {}
+    for c, r in results.items():
+        if c.sensor is Sensor.ENCODERS:
+            t, _, b = believed_error(c, r)
+            sel = t >= rows[c].steady_start - 1e-12
+            bias[c] = float(np.sqrt(np.nanmean(b[sel, :2] ** 2))) if np.any(sel) else math.nan
+    claims = check_claims(rows, fk_bias=bias)
+    return Reproduction(results=results, metrics=rows, fk_bias=bias, claims=claims,
+                        wall_time=time.perf_counter() - t0)
