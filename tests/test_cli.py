@@ -18,11 +18,13 @@ def test_simulate_analytic_writes_plots_data_and_table(tmp_path, capsys) -> None
     assert code == 0
     out = capsys.readouterr().out
     assert "SMC (analytic)" in out and "FL (analytic)" in out and "reaching time" in out
-    for name in ("nominal_smc_analytic.npz", "nominal_fl_analytic.csv",
-                 "nominal_analytic_tracking.png", "nominal_analytic_error.png",
-                 "nominal_analytic_force.png", "nominal_analytic_sliding.png"):
+    # a non-default duration is part of every name (two durations never share a file)
+    for name in ("nominal_smc_analytic_200ms.npz", "nominal_fl_analytic_200ms.csv",
+                 "nominal_analytic_200ms_tracking.png", "nominal_analytic_200ms_error.png",
+                 "nominal_analytic_200ms_force.png", "nominal_analytic_200ms_sliding.png"):
         assert (tmp_path / name).stat().st_size > 0, name
-    r = Result.load(tmp_path / "nominal_smc_analytic.npz")
+    assert not [p.name for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temp left
+    r = Result.load(tmp_path / "nominal_smc_analytic_200ms.npz")
     assert r.metadata["scenario"] == "nominal" and r.metadata["plant"] == "analytic"
     assert len(r) == 201
 
@@ -32,7 +34,7 @@ def test_simulate_mujoco_default_plant(tmp_path, capsys) -> None:
                      "--duration", "0.1", "--out", str(tmp_path), "--no-progress"])
     assert code == 0
     assert "FL (mujoco)" in capsys.readouterr().out
-    r = Result.load(tmp_path / "uncertain_step_fl_mujoco")
+    r = Result.load(tmp_path / "uncertain_step_fl_mujoco_100ms")
     assert np.nanmax(r.loop_violation) < 1e-8
 
 

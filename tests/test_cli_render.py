@@ -17,17 +17,17 @@ def test_simulate_video_and_render(tmp_path, capsys):
     code = main(["simulate", "--plant", "analytic", "--duration", "0.4", "--video",
                  "--size", "160x120", "--fps", "10", "--no-progress", "--out", str(out)])
     assert code == 0
-    video = out / "nominal_analytic.mp4"
+    video = out / "nominal_analytic_400ms.mp4"
     frames = imageio.imread(video)
     # real-time playback: frames at 0, 0.1, ..., 0.4 s -> 5 frames; --size is the whole frame,
     # which holds the SMC and FL panels side by side (80 px each)
     assert frames.shape == (5, 120, 160, 3)
     for panel in (frames[:, :, :80], frames[:, :, 80:]):
         assert panel.std() > 5.0  # not blank (a uniform panel has std ~0)
-    assert "nominal_analytic.mp4" in capsys.readouterr().out
+    assert "nominal_analytic_400ms.mp4" in capsys.readouterr().out
 
     single = tmp_path / "smc.mp4"
-    code = main(["render", str(out / "nominal_smc_analytic.npz"), "-o", str(single),
+    code = main(["render", str(out / "nominal_smc_analytic_400ms.npz"), "-o", str(single),
                  "--size", "160x120", "--fps", "10", "--slowmo", "2", "--no-progress"])
     assert code == 0
     frames = imageio.imread(single)

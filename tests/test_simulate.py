@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from rps3_mj.files import json_ready
 from rps3_mj import Params, SimulationDiverged, WorkspaceError
 from rps3_mj import kinematics as kin
 from rps3_mj import scenarios
@@ -236,9 +237,9 @@ def test_result_roundtrip(tmp_path) -> None:
     back = Result.load(npz)
     for name in ("t", "x", "F", "s", "loop_violation"):
         np.testing.assert_array_equal(getattr(back, name), getattr(r, name))
-    assert back.metadata == r.metadata
+    assert back.metadata == json_ready(r.metadata)  # strict JSON: non-finite -> null/None
     lines = csv.read_text().splitlines()
-    assert lines[1].startswith("t,x_phi,x_theta,x_Zc,")
+    assert lines[1].startswith("t_s,phi_rad,theta_rad,Zc_m,")  # units in the header
     assert len(lines) == 2 + len(r)
     m = metrics(r, NOMINAL.reach_band)
     assert m.peak_force == pytest.approx(np.abs(r.F).max())

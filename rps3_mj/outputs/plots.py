@@ -18,6 +18,7 @@ import numpy as np  # noqa: E402
 from matplotlib.axes import Axes  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
+from rps3_mj.files import atomic_path  # noqa: E402
 from rps3_mj.sim.results import Result  # noqa: E402
 
 __all__ = ["tracking_figure", "error_figure", "force_figure", "sliding_figure", "save_figures"]
@@ -29,10 +30,12 @@ _E_SCALE = (1e3, 1e3, 1e3)
 
 
 def _finish(fig: Figure, path: str | os.PathLike[str] | None) -> Figure:
+    """Lay out ``fig`` and, given a path, write it (under a temporary name in the same folder,
+    renamed when complete: an interrupted write leaves no partial PNG under ``path``)."""
     fig.tight_layout()
     if path is not None:
-        Path(path).parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(path, dpi=110)
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, dpi=110, format=Path(path).suffix.lstrip(".") or "png")
     return fig
 
 

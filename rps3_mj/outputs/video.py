@@ -62,6 +62,11 @@ __all__ = [
     "render_from_args",
     "progress_printer",
     "parse_size",
+    "size_arg",
+    "max_frame_size",
+    "check_video_request",
+    "VIDEO_SUFFIXES",
+    "DEFAULT_MAX_FRAMES",
     "DEFAULT_SIZE",
     "DEFAULT_FPS",
     "DEFAULT_CAMERA",
@@ -144,11 +149,13 @@ except (ImportError, AttributeError, OSError) as _err:  # e.g. MUJOCO_GL=osmesa,
 import numpy as np  # noqa: E402
 from numpy.typing import ArrayLike, NDArray  # noqa: E402
 
+from rps3_mj.files import atomic_path  # noqa: E402
 from rps3_mj.model import kinematics as kin  # noqa: E402
 from rps3_mj.mj.builder import quat_from_matrix  # noqa: E402
 from rps3_mj.mj.loader import load, params_from_model  # noqa: E402
 from rps3_mj.mj.state import set_state  # noqa: E402
 from rps3_mj.model.params import Params  # noqa: E402
+from rps3_mj.outputs.progress import progress_printer  # noqa: E402,F401 (re-exported)
 
 #: Default video size (width, height) in pixels (whole video; panels share the width).
 DEFAULT_SIZE: tuple[int, int] = (1280, 720)
@@ -156,6 +163,11 @@ DEFAULT_SIZE: tuple[int, int] = (1280, 720)
 DEFAULT_FPS: float = 30.0
 #: Default camera (one of the cameras of ``models/scene.xml``: ``iso``, ``side``, ``track``).
 DEFAULT_CAMERA: str = "iso"
+#: Default limit on the number of frames of one video (``--max-frames``): 100 000 frames are
+#: 55 min of video at 30 fps and about an hour of rendering on 2 CPU cores.
+DEFAULT_MAX_FRAMES: int = 100_000
+#: File suffixes of containers that hold H.264 (what ``--out`` of a video may end in).
+VIDEO_SUFFIXES: tuple[str, ...] = (".mp4", ".m4v", ".mov", ".mkv")
 #: Name of the mocap body that shows the reference pose.
 GHOST_BODY: str = "ghost"
 #: Geoms recoloured by the leg force, per leg (names from :mod:`rps3_mj.mjmodel`).
@@ -181,8 +193,48 @@ def gl_backend() -> str:
         return os.environ.get("MUJOCO_GL", "") or "glfw"
 
 
+_MAX_FRAME_SIZE: list[tuple[int, int]] = []
+
+
+def max_frame_size() -> tuple[int, int]:
+    """The largest offscreen frame (width, height) in pixels the OpenGL backend can allocate
+    (``GL_MAX_RENDERBUFFER_SIZE`` limited by ``GL_MAX_VIEWPORT_DIMS``; 16384 x 16384 on Mesa
+    llvmpipe). Queried once per process with a 16 x 16 context.
+
+    Raises:
+        GLBackendError: no OpenGL context can be created (the message says what to install).
+    """
+    if _MAX_FRAME_SIZE:
+        return _MAX_FRAME_SIZE[0]
+    try:
+        ctx = mujoco.GLContext(16, 16)
+        ctx.make_current()
+    except Exception:  # noqa: BLE001 - let _create_gl's full diagnosis speak
+        _create_gl_diagnose()
+        raise  # pragma: no cover - _create_gl_diagnose always raises
+    try:
+        from OpenGL import GL
+
+        rb = int(GL.glGetIntegerv(GL.GL_MAX_RENDERBUFFER_SIZE))
+        vp = [int(v) for v in np.ravel(GL.glGetIntegerv(GL.GL_MAX_VIEWPORT_DIMS))]
+        size = (min(rb, vp[0]), min(rb, vp[1]))
+    except Exception:  # noqa: BLE001 - no query possible: do not limit here
+        size = (1 << 30, 1 << 30)
+    finally:
+        ctx.free()
+    _MAX_FRAME_SIZE.append(size)
+    return size
+
+
+def _create_gl_diagnose() -> None:
+    """Raise the :class:`GLBackendError` of a failed context creation (what was tried, what to
+    install)."""
+    m = mujoco.MjModel.from_xml_string("<mujoco/>")
+    _create_gl(16, 16, m, int(mujoco.mjtFontScale.mjFONTSCALE_100), check_size=False)
+
+
 def _create_gl(width: int, height: int, model: mujoco.MjModel,
-               font_scale: int) -> tuple[Any, Any, str]:
+               font_scale: int, *, check_size: bool = True) -> tuple[Any, Any, str]:
     """A current OpenGL context and an ``MjrContext`` for ``model``: the backend MuJoCo loaded
     (EGL normally, see :func:`configure_gl`), then OSMesa; :class:`GLBackendError` otherwise."""
     attempts: list[tuple[str, str]] = []
@@ -205,6 +257,10 @@ def _create_gl(width: int, height: int, model: mujoco.MjModel,
             return None
 
     loaded = gl_backend()
+    limit = max_frame_size() if check_size else (width, height)
+    if width > limit[0] or height > limit[1]:
+        raise ValueError(f"size {width}x{height} exceeds the offscreen buffer this OpenGL can "
+                         f"allocate (at most {limit[0]}x{limit[1]} pixels)")
     got = attempt(loaded, lambda: mujoco.GLContext(width, height))
     if got is None and loaded != "osmesa":
         def osmesa() -> Any:  # works only if PyOpenGL is not bound to another platform yet
@@ -377,6 +433,101 @@ def parse_size(text: str | Sequence[int]) -> tuple[int, int]:
         raise ValueError(f"width and height must be positive and even (H.264 yuv420p), "
                          f"got {w}x{h}")
     return w, h
+
+
+def size_arg(text: str) -> tuple[int, int]:
+    """:func:`parse_size` for argparse: its message reaches the user (``--size 641x360``:
+    "width and height must be positive and even ...")."""
+    import argparse
+
+    try:
+        return parse_size(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def _positive_arg(what: str, unit: str = "") -> Callable[[str], float]:
+    def convert(text: str) -> float:
+        import argparse
+
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{what} must be a number{unit}, got {text!r}")
+        if not (np.isfinite(v) and v > 0):
+            raise argparse.ArgumentTypeError(f"{what} must be finite and > 0{unit}, got {text!r}")
+        return v
+    convert.__name__ = what
+    return convert
+
+
+def _count_arg(text: str) -> int:
+    import argparse
+
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a whole number, got {text!r}")
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {text!r}")
+    return v
+
+
+def scene_cameras(model: mujoco.MjModel | None = None) -> list[str]:
+    """Camera names of the scene (default ``models/scene.xml``, loaded bare: names only)."""
+    if model is None:
+        from rps3_mj.mj.loader import MODEL_DIR
+
+        path = MODEL_DIR / "scene.xml"
+        if not path.is_file():
+            load(path)  # raises the loader's FileNotFoundError with its explanation
+        model = mujoco.MjModel.from_xml_path(os.fspath(path))
+    return [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_CAMERA, i) for i in range(model.ncam)]
+
+
+def check_video_request(*, duration: float, panels: int = 1, fps: float = DEFAULT_FPS,
+                        size: str | Sequence[int] = DEFAULT_SIZE, camera: str = DEFAULT_CAMERA,
+                        slowmo: float = 1.0, out: str | os.PathLike[str] | None = None,
+                        max_frames: int | None = DEFAULT_MAX_FRAMES,
+                        model: mujoco.MjModel | None = None) -> int:
+    """Check a video request before any work is done; returns the number of frames.
+
+    Checks the frame rate and slow motion, the size (even, at least 16 px per panel, within
+    :func:`max_frame_size` of this OpenGL), the camera (a camera of the scene), the file suffix
+    (:data:`VIDEO_SUFFIXES`) and the frame count (``duration * fps * slowmo + 1`` at most
+    ``max_frames``; ``None``: no limit).
+
+    Args:
+        duration: simulated time span to show (s).
+
+    Raises:
+        ValueError: what is wrong, with the numbers (e.g. the frames a request needs).
+        GLBackendError: no OpenGL context can be created.
+    """
+    width, height = parse_size(size)
+    if out is not None:
+        suffix = Path(out).suffix.lower()
+        if suffix not in VIDEO_SUFFIXES:
+            raise ValueError(f"video file {os.fspath(out)!r} must end in "
+                             f"{' or '.join(VIDEO_SUFFIXES)} (H.264 containers), got "
+                             f"{suffix or 'no suffix'!r}")
+    t = frame_times(0.0, 0.0, fps, slowmo)  # checks fps and slowmo
+    del t
+    frames = int(np.floor(float(duration) * fps * slowmo + 1e-9)) + 1
+    if max_frames is not None and frames > max_frames:
+        raise ValueError(f"the video would have {frames:,} frames ({duration:g} s x {fps:g} fps "
+                         f"x slowmo {slowmo:g}); the limit is {max_frames:,} "
+                         f"(--max-frames N to raise it)")
+    if width // panels < 16:
+        raise ValueError(f"width {width} is too small for {panels} panels (16 px each)")
+    cams = scene_cameras(model)
+    if camera not in cams:
+        raise ValueError(f"camera {camera!r} not in the scene; cameras: {', '.join(cams)}")
+    limit = max_frame_size()
+    if width > limit[0] or height > limit[1]:
+        raise ValueError(f"size {width}x{height} exceeds the offscreen buffer this OpenGL can "
+                         f"allocate (at most {limit[0]}x{limit[1]} pixels)")
+    return frames
 
 
 # ----------------------------------------------------------------------------------------------
@@ -706,7 +857,8 @@ def render_video(episodes: Episode | Sequence[Episode], out: str | os.PathLike[s
                  model: mujoco.MjModel | None = None, f_max: float | None = None,
                  overlay: bool = True, quality: Quality | str = Quality.FAST,
                  crf: int = 23, preset: str = "veryfast",
-                 progress: Callable[[int, int], None] | None = None) -> RenderStats:
+                 progress: Callable[[int, int], None] | None = None,
+                 overwrite: bool = True, max_frames: int | None = None) -> RenderStats:
     """Render one simulation, or several side by side, into an H.264 mp4.
 
     Frames are streamed to ffmpeg as they are rendered. Frame k shows simulation time
@@ -716,7 +868,10 @@ def render_video(episodes: Episode | Sequence[Episode], out: str | os.PathLike[s
 
     Args:
         episodes: one :class:`Episode` or a sequence of them (one panel each, left to right).
-        out: the .mp4 path (parent folders are created; removed again if rendering fails).
+        out: the video path, ending in one of :data:`VIDEO_SUFFIXES` (``.mp4``...); parent
+            folders are created. Written to a temporary name in the same folder and renamed
+            when complete: a failed or interrupted render leaves no file under ``out`` and an
+            existing ``out`` untouched.
         fps: frames per video second.
         size: (width, height) or ``"WxH"`` of the whole video (pixels, even).
         camera: camera of the scene (``"iso"``, ``"side"``, ``"track"``).
@@ -727,6 +882,9 @@ def render_video(episodes: Episode | Sequence[Episode], out: str | os.PathLike[s
         quality: :class:`Quality`, ``"fast"`` (default) or ``"full"``.
         crf, preset: libx264 quality (lower crf = better, 23 = ffmpeg's default) and speed.
         progress: called as ``progress(frames_done, frames_total)`` after every frame.
+        overwrite: replace an existing ``out`` (default); ``False`` raises
+            ``FileExistsError``.
+        max_frames: refuse (``ValueError``) a video of more frames; ``None``: no limit.
 
     Returns:
         :class:`RenderStats` with the path, frame count and time per stage.
@@ -743,13 +901,24 @@ def render_video(episodes: Episode | Sequence[Episode], out: str | os.PathLike[s
     width, height = parse_size(size)
     if width // len(eps) < 16:
         raise ValueError(f"width {width} is too small for {len(eps)} panels")
-    t_frames = frame_times(min(float(e.t[0]) for e in eps), max(float(e.t[-1]) for e in eps),
-                           fps, slowmo)
+    suffix = Path(out).suffix.lower()
+    if suffix not in VIDEO_SUFFIXES:
+        raise ValueError(f"video file {os.fspath(out)!r} must end in "
+                         f"{' or '.join(VIDEO_SUFFIXES)} (H.264 containers), got "
+                         f"{suffix or 'no suffix'!r}")
+    t_lo, t_hi = min(float(e.t[0]) for e in eps), max(float(e.t[-1]) for e in eps)
+    if max_frames is not None:
+        n_req = int(np.floor((t_hi - t_lo) * fps * slowmo + 1e-9)) + 1
+        if n_req > max_frames:
+            raise ValueError(f"the video would have {n_req:,} frames ({t_hi - t_lo:g} s x "
+                             f"{fps:g} fps x slowmo {slowmo:g}); the limit is {max_frames:,}")
+    t_frames = frame_times(t_lo, t_hi, fps, slowmo)
     if f_max is None:
         finite = [np.abs(e.F[np.isfinite(e.F)]) for e in eps]
         f_max = max([float(f.max()) for f in finite if f.size] + [0.0]) or 1.0
     path = Path(out)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    if not overwrite and path.exists():
+        raise FileExistsError(f"{path} already exists; not replaced")
     n = t_frames.shape[0]
     seconds = {"encode": 0.0}
     t_start = perf_counter()
@@ -764,30 +933,33 @@ def render_video(episodes: Episode | Sequence[Episode], out: str | os.PathLike[s
             frames.append((kin.full_pose(x, fr.params), kin.full_pose(x_ref, fr.params),
                            _interp(t_frames, ep.t, ep.F), _interp(t_frames, ep.t, ep.error)))
         fr.seconds["state"] += perf_counter() - t0
-        writer = imageio_ffmpeg.write_frames(
-            str(path), (width, height), fps=float(fps), codec="libx264", quality=None,
-            macro_block_size=2, output_params=["-crf", str(int(crf)), "-preset", preset],
-            ffmpeg_log_level="error")
-        try:
-            writer.send(None)  # start ffmpeg
-            for k in range(n):
-                texts = []
-                for i, (ep, (q, q_ref, F, e)) in enumerate(zip(eps, frames)):
-                    fr.set_state(i, q[k], q_ref[k], F[k])
-                    texts.append(_overlay_texts(ep, float(t_frames[k]), F[k], e[k]))
-                img = fr.render(texts)
+        with atomic_path(path, overwrite=overwrite) as tmp:
+            writer = imageio_ffmpeg.write_frames(
+                str(tmp), (width, height), fps=float(fps), codec="libx264", quality=None,
+                macro_block_size=2, output_params=["-crf", str(int(crf)), "-preset", preset],
+                ffmpeg_log_level="error")
+            try:
+                writer.send(None)  # start ffmpeg
+                for k in range(n):
+                    texts = []
+                    for i, (ep, (q, q_ref, F, e)) in enumerate(zip(eps, frames)):
+                        fr.set_state(i, q[k], q_ref[k], F[k])
+                        texts.append(_overlay_texts(ep, float(t_frames[k]), F[k], e[k]))
+                    img = fr.render(texts)
+                    t1 = perf_counter()
+                    writer.send(img)
+                    seconds["encode"] += perf_counter() - t1
+                    if progress is not None:
+                        progress(k + 1, n)
                 t1 = perf_counter()
-                writer.send(img)
+                writer.close()  # waits for ffmpeg to finish the file
                 seconds["encode"] += perf_counter() - t1
-                if progress is not None:
-                    progress(k + 1, n)
-            t1 = perf_counter()
-            writer.close()  # waits for ffmpeg to finish the file
-            seconds["encode"] += perf_counter() - t1
-        except BaseException:
-            writer.close()
-            path.unlink(missing_ok=True)
-            raise
+            except BaseException:
+                try:  # stop ffmpeg without waiting for a file nobody keeps
+                    writer.throw(KeyboardInterrupt)
+                except BaseException:  # noqa: BLE001 - the generator re-raises what it is given
+                    pass
+                raise
         seconds.update(fr.seconds)
         backend = fr.backend
     seconds["total"] = perf_counter() - t_start
@@ -836,28 +1008,35 @@ def add_render_arguments(parser: "argparse.ArgumentParser", *, positional: bool 
                             help="saved result(s); two or more render side by side")
         parser.add_argument("--out", "-o", required=True, metavar="VIDEO.mp4",
                             help="the H.264 mp4 to write")
-    parser.add_argument("--fps", type=float, default=DEFAULT_FPS,
+    parser.add_argument("--fps", type=_positive_arg("fps", " frames/s"), default=DEFAULT_FPS,
                         help=f"video frame rate (default {DEFAULT_FPS:g})")
-    parser.add_argument("--size", type=parse_size, default=DEFAULT_SIZE, metavar="WxH",
-                        help="video size in pixels, even numbers (default %(default)s)")
+    parser.add_argument("--size", type=size_arg, default=DEFAULT_SIZE, metavar="WxH",
+                        help="video size in pixels, even numbers (default "
+                             f"{DEFAULT_SIZE[0]}x{DEFAULT_SIZE[1]})")
     parser.add_argument("--camera", default=DEFAULT_CAMERA,
                         help="camera of models/scene.xml: iso, side or track (default "
                              f"{DEFAULT_CAMERA})")
-    parser.add_argument("--slowmo", type=float, default=1.0, metavar="F",
+    parser.add_argument("--slowmo", type=_positive_arg("slowmo"), default=1.0, metavar="F",
                         help="slow-motion factor, 2 = half speed (default 1, real time)")
-    parser.add_argument("--force-range", type=float, default=None, metavar="N",
+    parser.add_argument("--force-range", type=_positive_arg("force range", " N"), default=None,
+                        metavar="N",
                         help="leg force (N) at the ends of the colormap (default: largest |F|)")
     parser.add_argument("--quality", choices=[q.value for q in Quality], default="fast",
                         help="fast (default: no shadows/reflections/textures) or full")
     parser.add_argument("--no-overlay", action="store_true",
                         help="no text overlay and colour bar")
+    parser.add_argument("--max-frames", type=_count_arg, default=DEFAULT_MAX_FRAMES,
+                        metavar="N",
+                        help="refuse a video of more frames, checked before anything runs "
+                             f"(default {DEFAULT_MAX_FRAMES:,}: ~1 h of rendering)")
 
 
 def render_options_from_args(args: "argparse.Namespace") -> dict[str, Any]:
     """The :func:`render_video` keyword options from arguments of :func:`add_render_arguments`."""
     return {"fps": args.fps, "size": args.size, "camera": args.camera, "slowmo": args.slowmo,
             "f_max": args.force_range, "overlay": not args.no_overlay,
-            "quality": args.quality}
+            "quality": args.quality,
+            "max_frames": getattr(args, "max_frames", DEFAULT_MAX_FRAMES)}
 
 
 def render_from_args(args: "argparse.Namespace", *,
@@ -870,19 +1049,3 @@ def render_from_args(args: "argparse.Namespace", *,
     stats = render_result([Path(p) for p in args.results], args.out, progress=progress,
                           **render_options_from_args(args))
     return stats.path
-
-
-def progress_printer(stream: Any, width: int = 30) -> Callable[[int, int], None]:
-    """A ``progress(done, total)`` callback drawing a text bar on ``stream`` (for CLI faces)."""
-    start = perf_counter()
-
-    def progress(done: int, total: int) -> None:
-        frac = done / max(total, 1)
-        fill = int(round(width * frac))
-        rate = done / max(perf_counter() - start, 1e-9)
-        end = "\n" if done >= total else ""
-        stream.write(f"\rrendering [{'#' * fill}{'.' * (width - fill)}] {done}/{total} "
-                     f"frames, {rate:.1f} frames/s{end}")
-        stream.flush()
-
-    return progress

@@ -11,13 +11,17 @@ import dataclasses
 import json
 import math
 import os
+import zipfile
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["Result", "Metrics", "metrics", "ARRAY_FIELDS"]
+from rps3_mj.files import atomic_path, dumps_strict
+
+__all__ = ["Result", "Metrics", "metrics", "ARRAY_FIELDS", "CSV_COLUMNS"]
 
 #: Array fields of :class:`Result`, in file order, with their per-sample width.
 ARRAY_FIELDS = {"t": 1, "x": 3, "xd": 3, "x_ref": 3, "xd_ref": 3, "e": 3, "e_dot": 3,
@@ -87,12 +91,21 @@ class Result:
     # ---------------------------------------------------------------------------------------
     # files
     # ---------------------------------------------------------------------------------------
-    def save(self, path: str | os.PathLike[str]) -> tuple[Path, Path]:
+    def save(self, path: str | os.PathLike[str], *, overwrite: bool = True) -> tuple[Path, Path]:
         """Write ``<path>.npz`` (arrays + metadata JSON) and ``<path>.csv`` (one row a sample).
 
+        Both are written to a temporary name in the same folder and renamed when complete
+        (:func:`rps3_mj.files.atomic_path`): an interrupted save leaves no partial file under
+        either name. Units (both files): SI and radians, as the attributes above; the CSV
+        column names carry them (:data:`CSV_COLUMNS`, e.g. ``phi_rad``, ``F1_N``). The metadata
+        is strict JSON: a value that is not a finite number (NaN, Infinity) is written as
+        ``null`` (:func:`rps3_mj.files.json_ready`).
+
         Args:
-            path: file path without (or with) the ``.npz`` suffix; parent directories are
-                created.
+            path: file path without (or with) the ``.npz``/``.csv`` suffix; parent directories
+                are created.
+            overwrite: replace existing files (default); ``False`` raises ``FileExistsError``
+                instead and writes neither file if the ``.npz`` exists.
 
         Returns:
             The two paths written.
@@ -100,38 +113,107 @@ class Result:
         base = Path(path)
         if base.suffix in (".npz", ".csv"):
             base = base.with_suffix("")
-        base.parent.mkdir(parents=True, exist_ok=True)
-        npz = base.with_suffix(".npz")
+        npz = base.with_name(base.name + ".npz")
+        csv = base.with_name(base.name + ".csv")
+        if not overwrite:
+            taken = [p for p in (npz, csv) if p.exists()]
+            if taken:
+                raise FileExistsError(f"{taken[0]} already exists; not replaced")
+        meta_json = dumps_strict(self.metadata)
         arrays = {name: getattr(self, name) for name in ARRAY_FIELDS}
-        np.savez_compressed(npz, metadata=np.array(json.dumps(self.metadata)), **arrays)
-        csv = base.with_suffix(".csv")
-        cols, header = [], []
-        for name, width in ARRAY_FIELDS.items():
-            a = getattr(self, name)
-            if width == 1:
-                cols.append(a[:, None])
-                header.append(name)
-            else:
-                cols.append(a)
-                names = _AXES if name in ("x", "xd", "x_ref", "xd_ref", "e", "e_dot", "s",
-                                          "xdd_star") else ("1", "2", "3")
-                header += [f"{name}_{k}" for k in names]
-        with open(csv, "w", encoding="utf-8") as fh:
-            fh.write("# " + json.dumps(self.metadata) + "\n")
-            fh.write(",".join(header) + "\n")
-            np.savetxt(fh, np.concatenate(cols, axis=1), delimiter=",", fmt="%.10g")
+        with atomic_path(npz, overwrite=overwrite) as tmp:
+            with open(tmp, "wb") as fh:
+                np.savez_compressed(fh, metadata=np.array(meta_json), **arrays)
+        cols = [getattr(self, name).reshape(len(self), -1) for name in ARRAY_FIELDS]
+        with atomic_path(csv, overwrite=overwrite) as tmp:
+            with open(tmp, "w", encoding="utf-8") as fh:
+                fh.write("# " + meta_json + "\n")
+                fh.write(",".join(CSV_COLUMNS) + "\n")
+                np.savetxt(fh, np.concatenate(cols, axis=1), delimiter=",", fmt="%.10g")
         return npz, csv
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> "Result":
-        """Read a result written by :meth:`save` (the ``.npz``; the suffix may be omitted)."""
+        """Read a result written by :meth:`save` (the ``.npz``; the suffix may be omitted).
+
+        Metadata values written as ``null`` (not a finite number) come back as ``None``.
+
+        Raises:
+            FileNotFoundError: no such file; IsADirectoryError: ``path`` is a folder.
+            ValueError: the file is not an rps3 result (a CSV export, empty, truncated, not a
+                zip archive, or arrays/metadata missing or malformed); the message names the
+                file and what is wrong with it.
+        """
         p = Path(path)
-        if p.suffix != ".npz":
-            p = p.with_suffix(".npz")
-        with np.load(p, allow_pickle=False) as z:
-            kwargs = {name: z[name] for name in ARRAY_FIELDS}
-            meta = json.loads(str(z["metadata"]))
-        return cls(metadata=meta, **kwargs)
+        if p.suffix.lower() == ".csv":
+            raise ValueError(f"{p}: a CSV export is not read back; give the .npz result "
+                             f"({p.with_suffix('.npz').name})")
+        if not p.exists() and p.suffix != ".npz" and p.with_name(p.name + ".npz").exists():
+            p = p.with_name(p.name + ".npz")
+        if p.is_dir():
+            raise IsADirectoryError(f"{p} is a directory, not an rps3 result (.npz file)")
+        if not p.exists():
+            raise FileNotFoundError(f"{p}: no such file")
+        if p.stat().st_size == 0:
+            raise ValueError(f"{p}: empty file, not an rps3 result")
+        if not zipfile.is_zipfile(p):
+            raise ValueError(f"{p}: not an rps3 result (not an .npz/zip archive; truncated or "
+                             f"another format)")
+        try:
+            with np.load(p, allow_pickle=False) as z:
+                missing = [k for k in (*ARRAY_FIELDS, "metadata") if k not in z.files]
+                if missing:
+                    raise _NotAResult(f"missing field(s) {', '.join(missing)}")
+                kwargs = {name: z[name] for name in ARRAY_FIELDS}
+                meta_text = str(z["metadata"])
+        except _NotAResult as exc:
+            raise ValueError(f"{p}: not an rps3 result: {exc}") from None
+        except (ValueError, OSError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
+            raise ValueError(f"{p}: damaged or not an rps3 result ({type(exc).__name__}: "
+                             f"{exc})") from None
+        try:
+            meta = json.loads(meta_text)
+        except ValueError as exc:
+            raise ValueError(f"{p}: not an rps3 result: metadata is not JSON ({exc})") from None
+        if not isinstance(meta, dict):
+            raise ValueError(f"{p}: not an rps3 result: metadata is not a JSON object")
+        try:
+            return cls(metadata=meta, **kwargs)
+        except ValueError as exc:
+            raise ValueError(f"{p}: not an rps3 result: {exc}") from None
+
+
+class _NotAResult(Exception):
+    """Internal: an archive that lacks the fields of a :class:`Result`."""
+
+
+def _csv_columns() -> tuple[str, ...]:
+    axes = {"x": ("phi_rad", "theta_rad", "Zc_m"),
+            "xd": ("phi_dot_rad_per_s", "theta_dot_rad_per_s", "Zc_dot_m_per_s"),
+            "x_ref": ("phi_ref_rad", "theta_ref_rad", "Zc_ref_m"),
+            "xd_ref": ("phi_ref_dot_rad_per_s", "theta_ref_dot_rad_per_s", "Zc_ref_dot_m_per_s"),
+            "e": ("e_phi_rad", "e_theta_rad", "e_Zc_m"),
+            "e_dot": ("e_phi_dot_rad_per_s", "e_theta_dot_rad_per_s", "e_Zc_dot_m_per_s"),
+            "F": ("F1_N", "F2_N", "F3_N"),
+            "disturbance": ("d1_N", "d2_N", "d3_N"),
+            "s": ("s_phi_rad_per_s", "s_theta_rad_per_s", "s_Zc_m_per_s"),
+            "xdd_star": ("phi_ddot_star_rad_per_s2", "theta_ddot_star_rad_per_s2",
+                         "Zc_ddot_star_m_per_s2"),
+            "S_dot_star": ("S1_dot_star_m_per_s2", "S2_dot_star_m_per_s2",
+                           "S3_dot_star_m_per_s2"),
+            "l": ("l1_m", "l2_m", "l3_m"),
+            "t": ("t_s",), "loop_violation": ("loop_violation_m",)}
+    cols: list[str] = []
+    for name, width in ARRAY_FIELDS.items():
+        names = axes[name]
+        if len(names) != width:  # pragma: no cover - a new field without CSV names
+            raise AssertionError(f"CSV column names of {name!r} missing")
+        cols += names
+    return tuple(cols)
+
+
+#: CSV column names of :meth:`Result.save`, with units (SI, radians; ``_per_s`` = "/s").
+CSV_COLUMNS: tuple[str, ...] = _csv_columns()
 
 
 @dataclass(frozen=True)

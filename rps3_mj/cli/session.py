@@ -1,0 +1,136 @@
+"""What one ``rps3`` command is doing and has written: interrupts, the output ledger, limits.
+
+A :class:`Session` lives for one command. It holds the :class:`rps3_mj.files.Outputs` ledger
+(no file that this run did not create is replaced without ``--overwrite``; every completed file
+is recorded) and the current activity, so that an interrupted command can say in one line what
+was interrupted and what was kept. :func:`catch_signals` turns SIGTERM (and SIGINT) into
+:class:`Interrupted`, a ``KeyboardInterrupt`` that unwinds through every ``finally`` (temporary
+files are removed, ffmpeg is stopped) instead of killing the process mid-write.
+
+Resource limits (documented in ``rps3 simulate --help``): :func:`memory_limit` is the memory a
+request may need, by default 3/4 of the memory available when the command starts.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import threading
+from collections.abc import Iterator
+
+from rps3_mj.files import Outputs
+
+__all__ = ["Interrupted", "Session", "catch_signals", "available_memory", "memory_limit",
+           "format_bytes", "EXIT_SIGINT", "EXIT_SIGTERM"]
+
+#: Exit statuses of an interrupted command (128 + signal number, the shell's convention).
+EXIT_SIGINT = 128 + int(signal.SIGINT)
+EXIT_SIGTERM = 128 + int(signal.SIGTERM)
+
+
+class Interrupted(KeyboardInterrupt):
+    """The command received SIGINT or SIGTERM.
+
+    Attributes:
+        signum: the signal number.
+    """
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signal.Signals(signum).name)
+        self.signum = int(signum)
+
+    @property
+    def exit_status(self) -> int:
+        return 128 + self.signum
+
+
+@contextlib.contextmanager
+def catch_signals() -> Iterator[None]:
+    """Within the block, SIGINT and SIGTERM raise :class:`Interrupted` (once: later signals
+    while unwinding are ignored, so that cleanup finishes). Only in the main thread; handlers
+    are restored afterwards. A signal the process ignores (e.g. SIGINT of a background job)
+    stays ignored."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    fired: list[int] = []
+
+    def handler(signum: int, frame: object) -> None:
+        if fired:
+            return  # already unwinding: let the cleanup finish
+        fired.append(signum)
+        raise Interrupted(signum)
+
+    old = {}
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        prev = signal.getsignal(sig)
+        if prev is signal.SIG_IGN:
+            continue
+        old[sig] = prev
+        signal.signal(sig, handler)
+    try:
+        yield
+    finally:
+        for sig, prev in old.items():
+            signal.signal(sig, prev)
+
+
+def format_bytes(n: float) -> str:
+    """``1.5e9`` -> ``"1.5 GB"`` (decimal units)."""
+    for unit, scale in (("TB", 1e12), ("GB", 1e9), ("MB", 1e6), ("kB", 1e3)):
+        if abs(n) >= scale:
+            return f"{n / scale:.3g} {unit}"
+    return f"{n:.0f} B"
+
+
+def available_memory() -> float:
+    """Memory (bytes) available to a new allocation now: ``MemAvailable`` of /proc/meminfo on
+    Linux, else free physical pages; ``inf`` if neither can be read."""
+    try:
+        with open("/proc/meminfo", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return float(line.split()[1]) * 1024.0
+    except OSError:
+        pass
+    try:
+        return float(os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+    except (ValueError, OSError, AttributeError):
+        return float("inf")
+
+
+def memory_limit(max_memory_gb: float | None) -> float:
+    """The memory (bytes) a command may plan to use: ``max_memory_gb`` (``--max-memory``), or
+    by default 3/4 of :func:`available_memory`."""
+    if max_memory_gb is not None:
+        return float(max_memory_gb) * 1e9
+    return 0.75 * available_memory()
+
+
+class Session:
+    """One command's outputs and current activity.
+
+    Args:
+        command: the subcommand name (``"simulate"``), used in messages.
+        overwrite: ``--overwrite``: files that existed before this run may be replaced.
+    """
+
+    def __init__(self, command: str, *, overwrite: bool = False) -> None:
+        self.command = command
+        self.outputs = Outputs(overwrite=overwrite)
+        self.activity = "starting"
+
+    def interrupted_message(self, signum: int) -> str:
+        """One line: what was interrupted and which complete files were kept."""
+        name = signal.Signals(signum).name
+        kept = self.outputs.created
+        if kept:
+            shown = ", ".join(str(p) for p in kept[:6]) + (
+                f" and {len(kept) - 6} more" if len(kept) > 6 else "")
+            what = f"kept {len(kept)} complete file(s): {shown}"
+        else:
+            what = "no file was completed, none was left"
+        return (f"rps3 {self.command}: interrupted by {name} while {self.activity}; {what}; "
+                f"nothing half-written remains")
+

@@ -1,0 +1,312 @@
+"""``rps3 simulate``: run a scenario of the paper, write results and plots, print a summary.
+
+Files (in ``--out``, default ``./rps3_out/``), named by what distinguishes the run
+(:func:`output_stem`): ``<scenario>_<controller>_<plant>[_<sensor>][_<duration>].npz/.csv`` per
+controller and ``<scenario>[_<controller>]_<plant>[...]_tracking.png`` (``_error``, ``_force``,
+``_sliding``) and ``.mp4`` for the run. The sensor appears when it is not ``pose``, the duration
+when it is not the scenario's. Nothing that existed before the run is replaced unless
+``--overwrite``; every file is written under a temporary name and renamed when complete.
+
+Before anything is simulated, every option is checked: the output names, the memory the
+requested duration needs (:func:`memory_needed` vs ``--max-memory``), and with ``--video`` the
+frame rate, size, camera and frame count (:func:`rps3_mj.outputs.video.check_video_request`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import TextIO
+
+import numpy as np
+
+from rps3_mj.cli.session import Session, format_bytes, memory_limit
+from rps3_mj.errors import SimulationDiverged
+from rps3_mj.outputs.progress import ProgressBar
+from rps3_mj.sim.results import ARRAY_FIELDS, Metrics, Result, metrics
+from rps3_mj.studies import scenarios
+
+__all__ = ["add_simulate", "add_simulate_arguments", "run_simulate", "format_table",
+           "output_stem", "memory_needed", "PLOT_NAMES"]
+
+#: Suffixes of the plots :func:`rps3_mj.outputs.plots.save_figures` writes (``_sliding``
+#: only with an SMC run).
+PLOT_NAMES: tuple[str, ...] = ("tracking", "error", "force", "sliding")
+
+
+# ---------------------------------------------------------------------------------------------
+# the summary table
+
+def _sig(v: float, width: int = 8) -> str:
+    """A number with 3 significant figures (scientific notation when small or large)."""
+    if not math.isfinite(v):
+        return f"{'never' if v > 0 else 'n/a':>{width}}"
+    if v == 0.0:
+        return f"{'0':>{width}}"
+    return f"{v:>{width}.3g}"
+
+
+def format_table(rows: Sequence[tuple[str, Metrics]]) -> str:
+    """The summary table, per axis phi / theta / Zc: RMS and peak error over the second half of
+    the run (steady tracking) in mrad, mrad, mm; reaching time (s); peak force (N). Numbers
+    carry 3 significant figures (``2.32e-04`` mrad, not ``0.00``)."""
+    def trip(v: np.ndarray, scale: float = 1e3) -> str:
+        return " ".join(_sig(float(x) * scale) for x in v)
+
+    w = 26
+    head = (f"{'run':<18} | {'RMS e, 2nd half':^{w}} | {'peak |e|, 2nd half':^{w}} | "
+            f"{'reaching time':^{w}} | {'peak |F|':>8}")
+    axes = f"{'phi    theta      Zc':^{w}}"
+    sub = f"{'':<18} | {axes} | {axes} | {axes} | {'':>8}"
+    units = (f"{'':<18} | {'(mrad, mrad, mm)':^{w}} | {'(mrad, mrad, mm)':^{w}} | "
+             f"{'(s, s, s)':^{w}} | {'(N)':>8}")
+    lines = [head, sub, units, "-" * len(head)]
+    for name, m in rows:
+        lines.append(f"{name:<18} | {trip(m.rms_steady)} | {trip(m.peak_steady)} | "
+                     f"{trip(m.reaching_time, 1.0)} | {_sig(m.peak_force)}")
+    return "\n".join(lines)
+
+
+# ---------------------------------------------------------------------------------------------
+# names and limits
+
+def _duration_tag(duration: float) -> str:
+    ms = duration * 1e3
+    if abs(ms - round(ms)) < 1e-6 * max(1.0, ms):
+        ms_i = int(round(ms))
+        return f"{ms_i // 1000}s" if ms_i % 1000 == 0 else f"{ms_i}ms"
+    return f"{duration:g}".replace(".", "p") + "s"
+
+
+def output_stem(scenario: str, controller: str | None, plant: str, *, sensor: str = "pose",
+                duration: float | None = None, default_duration: float | None = None) -> str:
+    """The file name stem of a run: ``<scenario>[_<controller>]_<plant>[_<sensor>][_<dur>]``.
+
+    ``+`` in combined scenario names becomes ``_`` (``uncertain_step``); ``controller=None``
+    names what both controllers share (plots, the side-by-side video); the sensor appears
+    unless it is ``"pose"``; the duration (``2s``, ``250ms``) when it differs from
+    ``default_duration``. Two runs that differ in any of these get different names.
+    """
+    parts = [scenario.replace("+", "_")]
+    if controller is not None:
+        parts.append(controller)
+    parts.append(plant)
+    if sensor != "pose":
+        parts.append(sensor)
+    if duration is not None and (default_duration is None or
+                                 abs(duration - default_duration) > 1e-12):
+        parts.append(_duration_tag(duration))
+    return "_".join(parts)
+
+
+def memory_needed(duration: float, control_dt: float, runs: int) -> float:
+    """Bytes ``runs`` simulations of ``duration`` (s) sampled every ``control_dt`` (s) need at
+    their peak: every run's samples (the :data:`ARRAY_FIELDS`, float64) stay in memory for the
+    plots, plus two more run's worth while one is written to CSV."""
+    samples = math.floor(duration / control_dt + 0.5) + 1
+    per_sample = 8 * sum(ARRAY_FIELDS.values())
+    return float(samples) * per_sample * (runs + 2)
+
+
+# ---------------------------------------------------------------------------------------------
+# the command
+
+def _duration_type(value: str) -> float:
+    try:
+        d = float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"duration must be a number of seconds, got {value!r}")
+    if not (math.isfinite(d) and d > 0):
+        raise argparse.ArgumentTypeError(f"duration must be > 0 s, got {value!r}")
+    return d
+
+
+def _memory_type(value: str) -> float:
+    try:
+        v = float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--max-memory must be a number of GB, got {value!r}")
+    if not (math.isfinite(v) and v > 0):
+        raise argparse.ArgumentTypeError(f"--max-memory must be > 0 GB, got {value!r}")
+    return v
+
+
+def _scenario_type(name: str) -> str:
+    try:
+        return scenarios.get(name).name
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def add_overwrite_argument(p: argparse.ArgumentParser) -> None:
+    """``--overwrite`` (alias ``--force``): replace files that existed before this run."""
+    p.add_argument("--overwrite", "--force", action="store_true", dest="overwrite",
+                   help="replace output files that already exist (default: refuse, before "
+                        "anything runs)")
+
+
+def add_simulate_arguments(p: argparse.ArgumentParser) -> None:
+    """The options of ``rps3 simulate``."""
+    p.add_argument("--scenario", type=_scenario_type, default="nominal",
+                   help=f"one of {', '.join(scenarios.names())} (default: nominal)")
+    p.add_argument("--controller", choices=("smc", "fl", "both"), default="both",
+                   help="controller(s) to run (default: both)")
+    p.add_argument("--plant", choices=("mujoco", "analytic"), default="mujoco",
+                   help="simulated manipulator (default: mujoco)")
+    p.add_argument("--sensor", choices=("pose", "encoders"), default="pose",
+                   help="controller reads the platform pose, or the leg encoders "
+                        "+ forward kinematics (default: pose)")
+    p.add_argument("--duration", type=_duration_type, default=None,
+                   help="simulated time in s (default: the scenario's, 10 s)")
+    p.add_argument("--out", type=Path, default=Path("rps3_out"),
+                   help="output directory (default: ./rps3_out/)")
+    add_overwrite_argument(p)
+    p.add_argument("--max-memory", type=_memory_type, default=None, metavar="GB",
+                   help="refuse a run that needs more memory (checked before anything runs; "
+                        "default: 3/4 of the memory available)")
+    p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
+                   help="progress bar on stderr (default: when stderr is a terminal)")
+    p.add_argument("--video", action="store_true",
+                   help="render an mp4 of the run(s) right after simulating (two controllers: "
+                        "side by side); the video options below apply")
+    from rps3_mj.outputs.video import add_render_arguments
+
+    add_render_arguments(p, positional=False)
+
+
+def _planned(out_dir: Path, stems: dict[str, str], shared: str, kinds: Sequence[str],
+             video: bool) -> list[Path]:
+    files = [out_dir / f"{stems[k]}.{ext}" for k in kinds for ext in ("npz", "csv")]
+    files += [out_dir / f"{shared}_{name}.png" for name in PLOT_NAMES
+              if name != "sliding" or "smc" in kinds]
+    if video:
+        files.append(out_dir / f"{shared}.mp4")
+    return files
+
+
+def run_simulate(args: argparse.Namespace, *, stdout: TextIO | None = None,
+                 stderr: TextIO | None = None) -> tuple[int, list[Result]]:
+    """Do ``rps3 simulate``; returns (exit code, results).
+
+    ``args.session`` (a :class:`rps3_mj.cli.session.Session`, made if absent) records the files
+    written. Raises ``ValueError``/``FileExistsError`` for a request that cannot be served,
+    before anything is simulated.
+    """
+    out_stream = sys.stdout if stdout is None else stdout
+    err_stream = sys.stderr if stderr is None else stderr
+    from rps3_mj.sim.loop import run_scenario
+
+    session = getattr(args, "session", None)
+    if session is None:
+        session = Session("simulate", overwrite=getattr(args, "overwrite", False))
+    sc = scenarios.get(args.scenario)
+    kinds = ["smc", "fl"] if args.controller == "both" else [args.controller]
+    duration = sc.duration if args.duration is None else float(args.duration)
+    show = err_stream.isatty() if args.progress is None else bool(args.progress)
+    out_dir = Path(args.out)
+    naming = dict(sensor=args.sensor, duration=duration, default_duration=sc.duration)
+    stems = {k: output_stem(sc.name, k, args.plant, **naming) for k in kinds}
+    shared = output_stem(sc.name, None if len(kinds) > 1 else kinds[0], args.plant, **naming)
+    video = bool(getattr(args, "video", False))
+
+    # --- every check before anything runs
+    need = memory_needed(duration, sc.control_dt, len(kinds))
+    limit = memory_limit(getattr(args, "max_memory", None))
+    if need > limit:
+        samples = math.floor(duration / sc.control_dt + 0.5) + 1
+        raise ValueError(
+            f"--duration {duration:g} s needs about {format_bytes(need)} of memory "
+            f"({len(kinds)} run(s) of {samples:,} samples); the limit is {format_bytes(limit)} "
+            f"(--max-memory GB to change it)")
+    if video:
+        from rps3_mj.outputs import video as render
+
+        opts = render.render_options_from_args(args)
+        render.check_video_request(duration=duration, panels=len(kinds), fps=opts["fps"],
+                                   size=opts["size"], camera=opts["camera"],
+                                   slowmo=opts["slowmo"], out=out_dir / f"{shared}.mp4",
+                                   max_frames=opts["max_frames"])
+    if out_dir.exists() and not out_dir.is_dir():
+        raise NotADirectoryError(f"--out {out_dir} exists and is not a directory")
+    session.outputs.check(_planned(out_dir, stems, shared, kinds, video))
+    out_dir.mkdir(parents=True, exist_ok=True)
+
+    results: list[Result] = []
+    rows: list[tuple[str, Metrics]] = []
+    code = 0
+    for kind in kinds:
+        session.activity = f"simulating {kind.upper()} on the {args.plant} plant"
+        bar = ProgressBar(f"{kind} {args.plant}", stream=err_stream, enabled=show)
+        try:
+            res = run_scenario(sc, kind, plant=args.plant, duration=args.duration,
+                               sensor=args.sensor, progress=bar)
+        except SimulationDiverged as exc:
+            bar.close()
+            err_stream.write(f"rps3 simulate: {exc}\n")
+            if exc.result is not None:
+                partial = out_dir / f"{stems[kind]}_partial"
+                session.activity = f"writing the partial {kind.upper()} result"
+                session.outputs.check([partial.with_name(partial.name + ".npz"),
+                                       partial.with_name(partial.name + ".csv")])
+                paths = exc.result.save(partial)
+                session.outputs.record(paths)
+                err_stream.write(f"partial result written to {paths[0]}\n")
+            code = 1
+            continue
+        bar.close()
+        session.activity = f"writing the {kind.upper()} result"
+        session.outputs.record(res.save(out_dir / stems[kind]))
+        results.append(res)
+        rows.append((f"{kind.upper()} ({args.plant})", metrics(res, sc.reach_band)))
+    if results:
+        from rps3_mj.outputs.plots import save_figures
+
+        session.activity = "writing the plots"
+        figs = save_figures(results, out_dir, shared)
+        session.outputs.record(figs)
+        out_stream.write(f"scenario '{sc.name}': {sc.description}\n")
+        out_stream.write(format_table(rows) + "\n")
+        for res in results:
+            cfg = res.metadata.get("controller_config", {})
+            bound = cfg.get("perturbation_bound")
+            if bound is not None and max(bound) > 0:
+                fm = ", ".join(f"{v:.3g}" for v in cfg["perturbation_bound"])
+                mg = ", ".join(f"{v:.3g}" for v in cfg["eps_margin"])
+                out_stream.write(f"SMC: matched perturbation of the disturbance f_m = ({fm}) "
+                                 f"(rad/s^2, rad/s^2, m/s^2); eps / f_m = ({mg})\n")
+        band = sc.reach_band
+        out_stream.write(f"reaching time: |e| stays within ({band[0] * 1e3:g} mrad, "
+                         f"{band[1] * 1e3:g} mrad, {band[2] * 1e3:g} mm)\n")
+        out_stream.write(f"wrote {len(results)} result(s) (.npz, .csv) and "
+                         f"{len(figs)} plot(s) to {out_dir}/\n")
+        if video:
+            from rps3_mj.outputs import video as render
+
+            session.activity = "rendering the video"
+            path = out_dir / f"{shared}.mp4"
+            session.outputs.check([path])
+            stats = render.render_result(
+                results, path, progress=render.progress_printer(err_stream) if show else None,
+                overwrite=session.outputs.overwrite, **render.render_options_from_args(args))
+            session.outputs.record([stats.path])
+            out_stream.write(f"wrote {stats.path} ({stats.frames} frames)\n")
+    return code, results
+
+
+def _cmd_simulate(args: argparse.Namespace) -> int:
+    return run_simulate(args)[0]
+
+
+def add_simulate(subparsers: argparse._SubParsersAction) -> None:
+    """Register ``rps3 simulate``."""
+    p = subparsers.add_parser(
+        "simulate", help="run a scenario of the paper and plot it",
+        description="Simulate the 3-RPS tracking the paper's sinusoidal reference under SMC "
+                    "and/or FL; write plots (PNG) and data (.npz, .csv); print a summary. "
+                    "Existing files are never replaced without --overwrite; every option and "
+                    "the memory the run needs are checked before anything runs.")
+    add_simulate_arguments(p)
+    p.set_defaults(func=_cmd_simulate)
