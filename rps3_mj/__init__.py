@@ -11,11 +11,13 @@ from rps3_mj.errors import (
     SingularityError,
     WorkspaceError,
 )
+from rps3_mj.model.legs import LegParams
 from rps3_mj.model.params import Params
 from rps3_mj import dynamics, kinematics  # noqa: E402  (pure numpy, no MuJoCo import)
 
 __all__ = [
     "Params",
+    "LegParams",
     "ForwardKinematicsError",
     "SimulationDiverged",
     "SingularityError",

@@ -6,6 +6,8 @@ import dataclasses
 import math
 from dataclasses import dataclass
 
+from rps3_mj.model.legs import LegParams
+
 __all__ = ["Params"]
 
 
@@ -24,6 +26,9 @@ class Params:
         g: gravitational acceleration, acting along -Z (m/s^2).
         l_min, l_max: optional leg stroke limits (m); ``None`` (default, as in the paper)
             means unlimited.
+        legs: mass properties of the legs (:class:`rps3_mj.LegParams`); ``None`` (default) is
+            the paper's massless-leg model. With legs set, the dynamics add the leg bodies'
+            kinetic and potential energy (``rps3_mj.model.legs``).
     """
 
     R: float = 0.4
@@ -35,6 +40,7 @@ class Params:
     g: float = 9.81
     l_min: float | None = None
     l_max: float | None = None
+    legs: LegParams | None = None
 
     def __post_init__(self) -> None:
         for name in ("R", "r", "m_p", "Ixx", "Iyy", "Izz"):
@@ -62,6 +68,9 @@ class Params:
         if self.l_min is not None and self.l_max is not None and self.l_min >= self.l_max:
             raise ValueError(
                 f"Params.l_min ({self.l_min!r}) must be smaller than Params.l_max ({self.l_max!r})")
+        if self.legs is not None and not isinstance(self.legs, LegParams):
+            raise ValueError(
+                f"Params.legs must be a LegParams or None, got {type(self.legs).__name__}")
 
     @classmethod
     def paper_nominal(cls) -> "Params":
@@ -73,10 +82,10 @@ class Params:
         """The paper's uncertain column of Table 1 (what the controller believes)."""
         return cls(R=0.35, r=0.25, m_p=45.0, Ixx=4.5, Iyy=4.5, Izz=9.0)
 
-    def replace(self, **changes: float | None) -> "Params":
+    def replace(self, **changes: "float | LegParams | None") -> "Params":
         """A copy with some fields changed (validated again)."""
         return dataclasses.replace(self, **changes)
 
-    def to_dict(self) -> dict[str, float | None]:
-        """The fields as a plain dict (for metadata)."""
+    def to_dict(self) -> dict[str, "float | dict[str, float] | None"]:
+        """The fields as a plain dict (for metadata; ``legs`` as a nested dict or None)."""
         return dataclasses.asdict(self)
