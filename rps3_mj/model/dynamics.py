@@ -29,6 +29,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from rps3_mj.model import kinematics as kin
+from rps3_mj.model import legs as leg_bodies
 from rps3_mj.model.params import Params
 
 __all__ = [
@@ -90,10 +91,11 @@ def lagrangian_model(q: ArrayLike, qd: ArrayLike,
 
 def energy(q: ArrayLike, qd: ArrayLike,
            params: Params) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Kinetic and potential energy (J) of the platform: ``(K (...), U (...))``.
+    """Kinetic and potential energy (J) of the mechanism: ``(K (...), U (...))``.
 
-    ``K = 1/2 m_p |C'|^2 + 1/2 omega_b^T I omega_b`` with the body-frame angular velocity;
-    ``U = m_p g Zc`` (zero at the base plane).
+    Platform: ``K = 1/2 m_p |C'|^2 + 1/2 omega_b^T I omega_b`` with the body-frame angular
+    velocity, ``U = m_p g Zc`` (zero at the base plane). With ``params.legs`` set, plus the
+    legs' energy (:func:`rps3_mj.model.legs.leg_energy`).
     """
     qa = kin._as_array(q, 6, "q")
     qda = kin._as_array(qd, 6, "qd")
@@ -101,6 +103,12 @@ def energy(q: ArrayLike, qd: ArrayLike,
     Ivec = np.array([params.Ixx, params.Iyy, params.Izz])
     K = 0.5 * params.m_p * np.sum(qda[..., :3] ** 2, axis=-1) + 0.5 * np.sum(Ivec * wb**2, -1)
     U = params.m_p * params.g * qa[..., 2] * np.ones(K.shape)
+    if params.legs is not None:
+        Lv = kin.leg_vectors(qa, params)
+        l = np.linalg.norm(Lv, axis=-1)
+        Kl, Ul = leg_bodies.leg_energy(params.legs, params.g, kin.revolute_axes(), l,
+                                       Lv / l[..., None], kin.ball_velocities(qa, qda, params))
+        K, U = K + Kl, U + Ul
     return K, U
 
 
@@ -116,7 +124,9 @@ def reduced_model(q: ArrayLike, S: ArrayLike, params: Params, *,
 
     Returns:
         ``M_tilde`` (..., 3, 3) = N^T M N (kg), symmetric positive definite, and
-        ``V_tilde`` (..., 3) = N^T (M N_dot S + V) (N), gravity included.
+        ``V_tilde`` (..., 3) = N^T (M N_dot S + V) (N), gravity included. With
+        ``params.legs`` set, plus the legs' terms (:func:`rps3_mj.model.legs.leg_inertia_terms`
+        with v = S).
 
     Raises:
         ValueError: wrong shapes or non-finite input.
@@ -138,7 +148,24 @@ def reduced_model(q: ArrayLike, S: ArrayLike, params: Params, *,
     Mt = 0.5 * (Mt + np.swapaxes(Mt, -1, -2))
     NdS = kin.natural_complement_rate(qa, Sa, params, N=N)
     Vt = (Nt @ ((M @ NdS[..., None])[..., 0] + V)[..., None])[..., 0]
+    if params.legs is not None:
+        Ml, Vl = _leg_terms(params.legs, qa, qd, N, NdS, params)
+        Mt, Vt = Mt + Ml, Vt + Vl
     return Mt, Vt
+
+
+def _leg_terms(legs: leg_bodies.LegParams, q: NDArray, qd: NDArray, N: NDArray, NdS: NDArray,
+               params: Params) -> tuple[NDArray, NDArray]:
+    """The legs' ``(M~_leg, V~_leg)`` in S coordinates at q' = N S, q'' = N_dot S (S' = 0)."""
+    Lv = kin.leg_vectors(q, params)
+    l = np.linalg.norm(Lv, axis=-1)
+    Nt = np.swapaxes(N, -1, -2)
+    # dB_i'/dS_j: ball velocities of the three columns of N, (..., j, i, xyz) -> (..., i, xyz, j)
+    dB = np.moveaxis(kin.ball_velocities(q[..., None, :], Nt, params), -3, -1)
+    Bd = kin.ball_velocities(q, qd, params)
+    Bdd0 = kin.ball_accelerations(q, qd, NdS, params)
+    return leg_bodies.leg_inertia_terms(legs, params.g, kin.revolute_axes(), l,
+                                        Lv / l[..., None], Bd, dB, Bdd0)
 
 
 def forward_dynamics(q: ArrayLike, S: ArrayLike, F: ArrayLike, params: Params, *,

@@ -46,6 +46,7 @@ __all__ = [
     "leg_lengths",
     "leg_unit_vectors",
     "ball_velocities",
+    "ball_accelerations",
     "leg_rates",
     "leg_accelerations",
     "constraint_residual",
@@ -425,6 +426,27 @@ def leg_accelerations(q: ArrayLike, qd: ArrayLike, qdd: ArrayLike,
     n = L / l[..., None]
     bn = np.sum(Bd * n, axis=-1)
     return np.sum(Bdd * n, axis=-1) + (np.sum(Bd * Bd, axis=-1) - bn**2) / l
+
+
+def ball_accelerations(q: ArrayLike, qd: ArrayLike, qdd: ArrayLike,
+                       params: Params) -> NDArray[np.float64]:
+    """(..., 3, 3) ball-joint accelerations ``B_i'' = C'' + alpha x T b_i + w x (w x T b_i)``
+    (base frame, m/s^2), with ``alpha = E eul'' + E_dot eul'`` (eq. 3).
+
+    Args:
+        q, qd, qdd: (..., 6) pose, pose rates and pose accelerations (Euler-angle rates).
+    """
+    qa = _as_array(q, 6, "q")
+    qda = _as_array(qd, 6, "qd")
+    qdda = _as_array(qdd, 6, "qdd")
+    _same_batch(qa, qda, "q", "qd")
+    _same_batch(qa, qdda, "q", "qdd")
+    rho = platform_points(params) @ np.swapaxes(rotation(qa[..., 3:]), -1, -2)
+    w = _omega(qa, qda)
+    alpha = (euler_rate_matrix(qa[..., 3:]) @ qdda[..., 3:, None])[..., 0] \
+        + euler_rate_bias(qa[..., 3:], qda[..., 3:])
+    return (qdda[..., None, :3] + _cross(alpha[..., None, :], rho)
+            + _cross(w[..., None, :], _cross(w[..., None, :], rho)))
 
 
 # --------------------------------------------------------------------------------------------

@@ -57,6 +57,8 @@ __all__ = [
     "CYLINDER_LENGTH",
     "ROD_LENGTH",
     "unit_cylinder_mesh",
+    "leg_inertia_terms",
+    "leg_energy",
 ]
 
 #: Density of the default legs (kg/m^3): aluminium (6061), 2700 kg/m^3.
@@ -221,3 +223,99 @@ def unit_cylinder_mesh() -> Any:
     cylinder = trimesh.creation.cylinder(radius=1.0, height=1.0, sections=24)
     cylinder.apply_translation([0.0, 0.0, 0.5])
     return cylinder
+
+
+# ----------------------------------------------------------------------------------------------
+# dynamics of the leg bodies
+
+def _leg_coefficients(legs: LegParams, l: NDArray) -> tuple[NDArray, NDArray, NDArray]:
+    """``J(l)`` (kg m^2), ``J'(l)/2 = m_r (l - d_r)`` (kg m) and ``h(l)`` (kg m), per leg."""
+    arm = l - legs.rod_com
+    J = (legs.cylinder_mass * legs.cylinder_com**2 + legs.cylinder_inertia_transverse
+         + legs.rod_mass * arm**2 + legs.rod_inertia_transverse)
+    half_dJ = legs.rod_mass * arm
+    h = legs.cylinder_mass * legs.cylinder_com + half_dJ
+    return J, half_dJ, h
+
+
+def _beta_direction(t: NDArray, n: NDArray) -> NDArray:
+    """``e_beta = t_i x n_i`` (..., 3, 3): d n_i / d beta_i, in the leg plane, across the leg."""
+    return np.stack([t[:, 1] * n[..., 2] - t[:, 2] * n[..., 1],
+                     t[:, 2] * n[..., 0] - t[:, 0] * n[..., 2],
+                     t[:, 0] * n[..., 1] - t[:, 1] * n[..., 0]], axis=-1)
+
+
+def leg_inertia_terms(legs: LegParams, g: float, axes: ArrayLike, l: ArrayLike, n: ArrayLike,
+                      B_dot: ArrayLike, dB: ArrayLike, B_ddot0: ArrayLike,
+                      dl: ArrayLike | None = None,
+                      l_ddot0: ArrayLike | None = None
+                      ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The legs' mass matrix and bias forces in any generalised speeds v (k of them).
+
+    Leg i's inertia and gravity forces on its own coordinates (beta_i, l_i) (module docstring),
+    mapped through ``beta' = G v``, ``l' = D v`` by virtual power: the legs add ``M v' + b`` to
+    the left side of the equations of motion in v. With ``v = S`` (D = I, l''_0 = 0) these are
+    ``M~_leg``, ``V~_leg`` of eq. (36); with ``v = x'`` (D = J_x, l''_0 = J_x_dot x') they are the
+    task-space terms.
+
+    Args:
+        legs: leg mass properties; g: gravity (m/s^2, along -Z).
+        axes: (3, 3) revolute axes t_i (rows, base frame; ``kinematics.revolute_axes()``); the
+            radial unit vector of leg i is ``t_i x Z``.
+        l: (..., 3) leg lengths (m); n: (..., 3, 3) leg unit vectors (rows i, base frame).
+        B_dot: (..., 3, 3) ball-joint velocities (m/s, base frame).
+        dB: (..., 3, 3, k) ball-joint velocity Jacobians ``dB_i'/dv`` (base frame).
+        B_ddot0: (..., 3, 3) ball-joint accelerations at ``v' = 0`` (m/s^2, base frame).
+        dl: (..., 3, k) leg Jacobian ``dl/dv``; default the identity (v = S, k = 3).
+        l_ddot0: (..., 3) leg accelerations at ``v' = 0``; default zero (v = S).
+
+    Returns:
+        ``M`` (..., k, k) symmetric positive semidefinite and ``b`` (..., k) (velocity and
+        gravity forces, N or N m per unit of v).
+    """
+    l = np.asarray(l, dtype=float)
+    n = np.asarray(n, dtype=float)
+    Bd = np.asarray(B_dot, dtype=float)
+    dB = np.asarray(dB, dtype=float)
+    t = np.asarray(axes, dtype=float)
+    e = _beta_direction(t, n)
+    S = np.sum(Bd * n, axis=-1)                                     # l'
+    beta_d = np.sum(Bd * e, axis=-1) / l                           # beta'
+    G = np.sum(e[..., None] * dB, axis=-2) / l[..., None]           # (..., 3, k) d beta / dv
+    b_beta = (np.sum(np.asarray(B_ddot0, dtype=float) * e, axis=-1) - 2.0 * beta_d * S) / l
+    J, half_dJ, h = _leg_coefficients(legs, l)
+    sin_b = n[..., 0] * t[:, 1] - n[..., 1] * t[:, 0]              # n . (t x Z)
+    cos_b = n[..., 2]
+    Q_beta = J * b_beta + 2.0 * half_dJ * S * beta_d - g * h * sin_b
+    Q_l = -half_dJ * beta_d**2 + g * legs.rod_mass * cos_b
+    Gt = np.swapaxes(G, -1, -2)
+    M = Gt @ (J[..., None] * G)
+    b = (Gt @ Q_beta[..., None])[..., 0]
+    if dl is None:
+        M = M + legs.rod_mass * np.eye(3)
+        b = b + Q_l
+    else:
+        D = np.asarray(dl, dtype=float)
+        Dt = np.swapaxes(D, -1, -2)
+        ldd0 = np.zeros_like(l) if l_ddot0 is None else np.asarray(l_ddot0, dtype=float)
+        M = M + legs.rod_mass * (Dt @ D)
+        b = b + (Dt @ (legs.rod_mass * ldd0 + Q_l)[..., None])[..., 0]
+    return M, b
+
+
+def leg_energy(legs: LegParams, g: float, axes: ArrayLike, l: ArrayLike, n: ArrayLike,
+               B_dot: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Kinetic and potential energy (J) of the three legs: ``(K (...), U (...))``.
+
+    ``K = sum_i 1/2 m_r l_i'^2 + 1/2 J(l_i) beta_i'^2``, ``U = sum_i g h(l_i) n_iz`` (zero
+    with the centres of mass in the base plane). Arguments as :func:`leg_inertia_terms`.
+    """
+    l = np.asarray(l, dtype=float)
+    n = np.asarray(n, dtype=float)
+    Bd = np.asarray(B_dot, dtype=float)
+    S = np.sum(Bd * n, axis=-1)
+    beta_d = np.sum(Bd * _beta_direction(np.asarray(axes, dtype=float), n), axis=-1) / l
+    J, _, h = _leg_coefficients(legs, l)
+    K = np.sum(0.5 * legs.rod_mass * S**2 + 0.5 * J * beta_d**2, axis=-1)
+    U = np.sum(g * h * n[..., 2], axis=-1)
+    return K, U

@@ -19,7 +19,8 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from rps3_mj.model.kinematics import LEG_ANGLES
+from rps3_mj.model import legs as leg_bodies
+from rps3_mj.model.kinematics import LEG_ANGLES, revolute_axes
 from rps3_mj.model.params import Params
 
 __all__ = ["ModelTerms", "TaskModel"]
@@ -106,6 +107,7 @@ class TaskModel:
         self._Pxy = [(params.R * ca, params.R * sa) for ca, sa in self._cs]
         self._uxy = [(-sa, ca) for ca, sa in self._cs]     # revolute axes u_i (u_iz = 0)
         self._Ivec = (params.Ixx, params.Iyy, params.Izz)
+        self._axes = revolute_axes()
 
     def terms(self, x: ArrayLike, xd: ArrayLike) -> ModelTerms:
         """All model quantities at (x, x_dot); x (3,) [rad, rad, m], xd (3,) [rad/s, rad/s, m/s].
@@ -155,7 +157,7 @@ class TaskModel:
         # legs
         alpha0 = (a0[0] + E[0][2] * c_y[2], a0[1] + E[1][2] * c_y[2], a0[2] + E[2][2] * c_y[2])
         Qr_E = _matmul(E, Qr)                        # omega = Qr_E x_dot
-        l, S, Jd_xd, J = [], [], [], []
+        l, S, Jd_xd, J, legs_n, legs_Bd, legs_Bdd0 = [], [], [], [], [], [], []
         for P, rh, wr, wwr in zip(self._Pxy, rho, w_rho, ww_rho):
             L = (C[0] + rh[0] - P[0], C[1] + rh[1] - P[1], C[2] + rh[2])
             li = math.sqrt(_dot3(L, L))
@@ -169,6 +171,9 @@ class TaskModel:
             l.append(li)
             S.append(Si)
             Jd_xd.append(_dot3(n, Bdd0) + (_dot3(Bd, Bd) - Si * Si) / li)
+            legs_n.append(n)
+            legs_Bd.append(Bd)
+            legs_Bdd0.append(Bdd0)
         # dynamics: M = blockdiag(m I, Eb^T I Eb), V = [m g ez, Eb^T (I Eb_dot eul' + wb x I wb)]
         Ix, Iy, Iz = self._Ivec
         Tt = tuple(zip(*T))
@@ -192,8 +197,17 @@ class TaskModel:
         bx = [_dot3(Qtt[i], ft) + _dot3(EbQt[i], tau) for i in range(3)]
         q = np.array([C[0], C[1], z, phi, theta, psi])
         qd = np.array([Cd[0], Cd[1], Cd[2], fd, td, pd])
-        return ModelTerms(q, qd, np.array(l), np.array(S), np.array(J), np.array(Jd_xd),
-                          np.array(Mx), np.array(bx))
+        Mx, bx = np.array(Mx), np.array(bx)
+        l, J, Jd_xd = np.array(l), np.array(J), np.array(Jd_xd)
+        if p.legs is not None:
+            # dB_i'/dx = dC/dx - [rho_i]x d omega/dx
+            rho_a, QrE = np.array(rho), np.array(Qr_E)
+            dB = np.array(Qt)[None] + np.cross(QrE.T[None, :, :], rho_a[:, None, :]).swapaxes(1, 2)
+            Ml, bl = leg_bodies.leg_inertia_terms(
+                p.legs, p.g, self._axes, l, np.array(legs_n), np.array(legs_Bd), dB,
+                np.array(legs_Bdd0), dl=J, l_ddot0=Jd_xd)
+            Mx, bx = Mx + Ml, bx + bl
+        return ModelTerms(q, qd, l, np.array(S), J, Jd_xd, Mx, bx)
 
     def forward(self, x: ArrayLike, xd: ArrayLike, F: ArrayLike) -> NDArray[np.float64]:
         """Task acceleration x'' (3,) (rad/s^2, m/s^2) under leg forces F (3,) (N)."""
