@@ -132,6 +132,14 @@ def _interrupt_when(cmd: list[str], cwd: Path, ready: callable, sig: int,
     return subprocess.CompletedProcess(proc.args, proc.returncode, out, err)
 
 
+def _exists_for(path: Path, seconds: float) -> bool:
+    """``path`` has existed for ``seconds`` (the FL run, ~3 s, has started by then)."""
+    try:
+        return time.time() - path.stat().st_mtime > seconds
+    except FileNotFoundError:
+        return False
+
+
 @pytest.mark.parametrize("sig, status", [(signal.SIGINT, 130), (signal.SIGTERM, 143)],
                          ids=["SIGINT", "SIGTERM"])
 def test_interrupted_simulation_keeps_finished_results(tmp_path, sig, status) -> None:
@@ -139,7 +147,7 @@ def test_interrupted_simulation_keeps_finished_results(tmp_path, sig, status) ->
     smc = out / "nominal_smc_analytic_6s.npz"
     proc = _interrupt_when(["simulate", "--plant", "analytic", "--duration", "6", "--out",
                             str(out), "--no-progress"], tmp_path,
-                           lambda: (out / "nominal_smc_analytic_6s.csv").exists(), sig)
+                           lambda: _exists_for(out / "nominal_smc_analytic_6s.csv", 0.5), sig)
     assert proc.returncode == status, proc.stderr
     assert "Traceback" not in proc.stderr
     lines = proc.stderr.strip().splitlines()
