@@ -192,8 +192,8 @@ def test_lagrange_check_detects_a_wrong_leg_term(monkeypatch):
     """Injected: the legs' centrifugal/Coriolis coefficient J'(l) dropped (as if J were
     constant), then the rod's centre of mass measured from P_i instead of B_i."""
     p = ASYM_LEGS
-    real = L._leg_coefficients
-    monkeypatch.setattr(L, "_leg_coefficients", lambda legs, l: (real(legs, l)[0], 0.0 * l,
+    real = L.leg_coefficients
+    monkeypatch.setattr(L, "leg_coefficients", lambda legs, l: (real(legs, l)[0], 0.0 * l,
                                                                   real(legs, l)[2]))
     # measured 3.5e-2 (the legs' Coriolis forces are ~0.1 N at these rates)
     assert lagrange_residual(p, np.random.default_rng(SEED), 3)[0] > 100 * LAGRANGE_TOL
@@ -201,7 +201,7 @@ def test_lagrange_check_detects_a_wrong_leg_term(monkeypatch):
     def from_P(legs, l):
         return real(legs, np.full_like(l, 2.0 * legs.rod_com))
 
-    monkeypatch.setattr(L, "_leg_coefficients", from_P)
+    monkeypatch.setattr(L, "leg_coefficients", from_P)
     assert lagrange_residual(p, np.random.default_rng(SEED), 3)[0] > 100 * LAGRANGE_TOL
 
 

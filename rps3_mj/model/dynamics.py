@@ -149,20 +149,20 @@ def reduced_model(q: ArrayLike, S: ArrayLike, params: Params, *,
     NdS = kin.natural_complement_rate(qa, Sa, params, N=N)
     Vt = (Nt @ ((M @ NdS[..., None])[..., 0] + V)[..., None])[..., 0]
     if params.legs is not None:
-        Ml, Vl = _leg_terms(params.legs, qa, qd, N, NdS, params)
+        Ml, Vl = _leg_terms(params.legs, qa, Sa, qd, N, NdS, params)
         Mt, Vt = Mt + Ml, Vt + Vl
     return Mt, Vt
 
 
-def _leg_terms(legs: leg_bodies.LegParams, q: NDArray, qd: NDArray, N: NDArray, NdS: NDArray,
-               params: Params) -> tuple[NDArray, NDArray]:
+def _leg_terms(legs: leg_bodies.LegParams, q: NDArray, S: NDArray, qd: NDArray, N: NDArray,
+               NdS: NDArray, params: Params) -> tuple[NDArray, NDArray]:
     """The legs' ``(M~_leg, V~_leg)`` in S coordinates at q' = N S, q'' = N_dot S (S' = 0)."""
     Lv = kin.leg_vectors(q, params)
     l = np.linalg.norm(Lv, axis=-1)
     Nt = np.swapaxes(N, -1, -2)
     # dB_i'/dS_j: ball velocities of the three columns of N, (..., j, i, xyz) -> (..., i, xyz, j)
     dB = np.moveaxis(kin.ball_velocities(q[..., None, :], Nt, params), -3, -1)
-    Bd = kin.ball_velocities(q, qd, params)
+    Bd = (dB @ S[..., None, :, None])[..., 0]
     Bdd0 = kin.ball_accelerations(q, qd, NdS, params)
     return leg_bodies.leg_inertia_terms(legs, params.g, kin.revolute_axes(), l,
                                         Lv / l[..., None], Bd, dB, Bdd0)

@@ -57,6 +57,7 @@ __all__ = [
     "CYLINDER_LENGTH",
     "ROD_LENGTH",
     "unit_cylinder_mesh",
+    "leg_coefficients",
     "leg_inertia_terms",
     "leg_energy",
 ]
@@ -228,8 +229,9 @@ def unit_cylinder_mesh() -> Any:
 # ----------------------------------------------------------------------------------------------
 # dynamics of the leg bodies
 
-def _leg_coefficients(legs: LegParams, l: NDArray) -> tuple[NDArray, NDArray, NDArray]:
-    """``J(l)`` (kg m^2), ``J'(l)/2 = m_r (l - d_r)`` (kg m) and ``h(l)`` (kg m), per leg."""
+def leg_coefficients(legs: LegParams, l: Any) -> tuple[Any, Any, Any]:
+    """``J(l)`` (kg m^2), ``J'(l)/2 = m_r (l - d_r)`` (kg m) and ``h(l)`` (kg m) of the module
+    docstring, for leg lengths l (m; a float or an array)."""
     arm = l - legs.rod_com
     J = (legs.cylinder_mass * legs.cylinder_com**2 + legs.cylinder_inertia_transverse
          + legs.rod_mass * arm**2 + legs.rod_inertia_transverse)
@@ -246,17 +248,13 @@ def _beta_direction(t: NDArray, n: NDArray) -> NDArray:
 
 
 def leg_inertia_terms(legs: LegParams, g: float, axes: ArrayLike, l: ArrayLike, n: ArrayLike,
-                      B_dot: ArrayLike, dB: ArrayLike, B_ddot0: ArrayLike,
-                      dl: ArrayLike | None = None,
-                      l_ddot0: ArrayLike | None = None
+                      B_dot: ArrayLike, dB: ArrayLike, B_ddot0: ArrayLike
                       ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """The legs' mass matrix and bias forces in any generalised speeds v (k of them).
+    """The legs' ``M~_leg`` (..., 3, 3) and ``V~_leg`` (..., 3) of eq. (36), in v = S.
 
     Leg i's inertia and gravity forces on its own coordinates (beta_i, l_i) (module docstring),
-    mapped through ``beta' = G v``, ``l' = D v`` by virtual power: the legs add ``M v' + b`` to
-    the left side of the equations of motion in v. With ``v = S`` (D = I, l''_0 = 0) these are
-    ``M~_leg``, ``V~_leg`` of eq. (36); with ``v = x'`` (D = J_x, l''_0 = J_x_dot x') they are the
-    task-space terms.
+    mapped through ``beta' = G S``, ``l' = S`` by virtual power: the legs add
+    ``M~_leg S' + V~_leg`` to the left side of ``M~ S' + V~ = F``.
 
     Args:
         legs: leg mass properties; g: gravity (m/s^2, along -Z).
@@ -264,14 +262,13 @@ def leg_inertia_terms(legs: LegParams, g: float, axes: ArrayLike, l: ArrayLike, 
             radial unit vector of leg i is ``t_i x Z``.
         l: (..., 3) leg lengths (m); n: (..., 3, 3) leg unit vectors (rows i, base frame).
         B_dot: (..., 3, 3) ball-joint velocities (m/s, base frame).
-        dB: (..., 3, 3, k) ball-joint velocity Jacobians ``dB_i'/dv`` (base frame).
-        B_ddot0: (..., 3, 3) ball-joint accelerations at ``v' = 0`` (m/s^2, base frame).
-        dl: (..., 3, k) leg Jacobian ``dl/dv``; default the identity (v = S, k = 3).
-        l_ddot0: (..., 3) leg accelerations at ``v' = 0``; default zero (v = S).
+        dB: (..., 3, 3, 3) ball-joint velocity Jacobians ``dB_i'/dS_j`` ([..., i, :, j], base
+            frame).
+        B_ddot0: (..., 3, 3) ball-joint accelerations at ``S' = 0`` (m/s^2, base frame).
 
     Returns:
-        ``M`` (..., k, k) symmetric positive semidefinite and ``b`` (..., k) (velocity and
-        gravity forces, N or N m per unit of v).
+        ``M~_leg`` (kg) symmetric positive semidefinite and ``V~_leg`` (N, velocity and gravity
+        forces).
     """
     l = np.asarray(l, dtype=float)
     n = np.asarray(n, dtype=float)
@@ -281,25 +278,16 @@ def leg_inertia_terms(legs: LegParams, g: float, axes: ArrayLike, l: ArrayLike, 
     e = _beta_direction(t, n)
     S = np.sum(Bd * n, axis=-1)                                     # l'
     beta_d = np.sum(Bd * e, axis=-1) / l                           # beta'
-    G = np.sum(e[..., None] * dB, axis=-2) / l[..., None]           # (..., 3, k) d beta / dv
+    G = np.sum(e[..., None] * dB, axis=-2) / l[..., None]           # (..., 3, 3) d beta / dS
     b_beta = (np.sum(np.asarray(B_ddot0, dtype=float) * e, axis=-1) - 2.0 * beta_d * S) / l
-    J, half_dJ, h = _leg_coefficients(legs, l)
+    J, half_dJ, h = leg_coefficients(legs, l)
     sin_b = n[..., 0] * t[:, 1] - n[..., 1] * t[:, 0]              # n . (t x Z)
     cos_b = n[..., 2]
     Q_beta = J * b_beta + 2.0 * half_dJ * S * beta_d - g * h * sin_b
     Q_l = -half_dJ * beta_d**2 + g * legs.rod_mass * cos_b
     Gt = np.swapaxes(G, -1, -2)
-    M = Gt @ (J[..., None] * G)
-    b = (Gt @ Q_beta[..., None])[..., 0]
-    if dl is None:
-        M = M + legs.rod_mass * np.eye(3)
-        b = b + Q_l
-    else:
-        D = np.asarray(dl, dtype=float)
-        Dt = np.swapaxes(D, -1, -2)
-        ldd0 = np.zeros_like(l) if l_ddot0 is None else np.asarray(l_ddot0, dtype=float)
-        M = M + legs.rod_mass * (Dt @ D)
-        b = b + (Dt @ (legs.rod_mass * ldd0 + Q_l)[..., None])[..., 0]
+    M = Gt @ (J[..., None] * G) + legs.rod_mass * np.eye(3)
+    b = (Gt @ Q_beta[..., None])[..., 0] + Q_l
     return M, b
 
 
@@ -315,7 +303,7 @@ def leg_energy(legs: LegParams, g: float, axes: ArrayLike, l: ArrayLike, n: Arra
     Bd = np.asarray(B_dot, dtype=float)
     S = np.sum(Bd * n, axis=-1)
     beta_d = np.sum(Bd * _beta_direction(np.asarray(axes, dtype=float), n), axis=-1) / l
-    J, _, h = _leg_coefficients(legs, l)
+    J, _, h = leg_coefficients(legs, l)
     K = np.sum(0.5 * legs.rod_mass * S**2 + 0.5 * J * beta_d**2, axis=-1)
     U = np.sum(g * h * n[..., 2], axis=-1)
     return K, U

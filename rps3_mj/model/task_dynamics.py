@@ -20,7 +20,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from rps3_mj.model import legs as leg_bodies
-from rps3_mj.model.kinematics import LEG_ANGLES, revolute_axes
+from rps3_mj.model.kinematics import LEG_ANGLES
 from rps3_mj.model.params import Params
 
 __all__ = ["ModelTerms", "TaskModel"]
@@ -107,7 +107,6 @@ class TaskModel:
         self._Pxy = [(params.R * ca, params.R * sa) for ca, sa in self._cs]
         self._uxy = [(-sa, ca) for ca, sa in self._cs]     # revolute axes u_i (u_iz = 0)
         self._Ivec = (params.Ixx, params.Iyy, params.Izz)
-        self._axes = revolute_axes()
 
     def terms(self, x: ArrayLike, xd: ArrayLike) -> ModelTerms:
         """All model quantities at (x, x_dot); x (3,) [rad, rad, m], xd (3,) [rad/s, rad/s, m/s].
@@ -157,7 +156,7 @@ class TaskModel:
         # legs
         alpha0 = (a0[0] + E[0][2] * c_y[2], a0[1] + E[1][2] * c_y[2], a0[2] + E[2][2] * c_y[2])
         Qr_E = _matmul(E, Qr)                        # omega = Qr_E x_dot
-        l, S, Jd_xd, J, legs_n, legs_Bd, legs_Bdd0 = [], [], [], [], [], [], []
+        l, S, Jd_xd, J, leg_rows = [], [], [], [], []
         for P, rh, wr, wwr in zip(self._Pxy, rho, w_rho, ww_rho):
             L = (C[0] + rh[0] - P[0], C[1] + rh[1] - P[1], C[2] + rh[2])
             li = math.sqrt(_dot3(L, L))
@@ -171,9 +170,7 @@ class TaskModel:
             l.append(li)
             S.append(Si)
             Jd_xd.append(_dot3(n, Bdd0) + (_dot3(Bd, Bd) - Si * Si) / li)
-            legs_n.append(n)
-            legs_Bd.append(Bd)
-            legs_Bdd0.append(Bdd0)
+            leg_rows.append((li, n, rh, Bd, Bdd0))
         # dynamics: M = blockdiag(m I, Eb^T I Eb), V = [m g ez, Eb^T (I Eb_dot eul' + wb x I wb)]
         Ix, Iy, Iz = self._Ivec
         Tt = tuple(zip(*T))
@@ -197,17 +194,29 @@ class TaskModel:
         bx = [_dot3(Qtt[i], ft) + _dot3(EbQt[i], tau) for i in range(3)]
         q = np.array([C[0], C[1], z, phi, theta, psi])
         qd = np.array([Cd[0], Cd[1], Cd[2], fd, td, pd])
-        Mx, bx = np.array(Mx), np.array(bx)
-        l, J, Jd_xd = np.array(l), np.array(J), np.array(Jd_xd)
         if p.legs is not None:
-            # dB_i'/dx = dC/dx - [rho_i]x d omega/dx
-            rho_a, QrE = np.array(rho), np.array(Qr_E)
-            dB = np.array(Qt)[None] + np.cross(QrE.T[None, :, :], rho_a[:, None, :]).swapaxes(1, 2)
-            Ml, bl = leg_bodies.leg_inertia_terms(
-                p.legs, p.g, self._axes, l, np.array(legs_n), np.array(legs_Bd), dB,
-                np.array(legs_Bdd0), dl=J, l_ddot0=Jd_xd)
-            Mx, bx = Mx + Ml, bx + bl
-        return ModelTerms(q, qd, l, np.array(S), J, Jd_xd, Mx, bx)
+            self._add_legs(Mx, bx, leg_rows, J, Jd_xd, S, Qt, Qr_E)
+        return ModelTerms(q, qd, np.array(l), np.array(S), np.array(J), np.array(Jd_xd),
+                          np.array(Mx), np.array(bx))
+
+    def _add_legs(self, Mx, bx, leg_rows, J, Jd_xd, S, Qt, Qr_E) -> None:
+        """Add the legs' task-space terms to Mx, bx (in place), as ``rps3_mj.model.legs`` in
+        x coordinates: leg i's (beta_i, l_i) equations mapped by ``beta' = G x'``,
+        ``l' = J_x x'`` (virtual power); ``G_i = (e_i Qt + (rho_i x e_i) E Qr) / l_i``,
+        ``e_i = t_i x n_i``, and ``l''|_{x''=0} = J_x_dot x'``."""
+        legs, g = self.params.legs, self.params.g
+        for (li, n, rh, Bd, Bdd0), (ux, uy), Ji, ldd0, Si in zip(leg_rows, self._uxy, J, Jd_xd, S):
+            e = (uy * n[2], -ux * n[2], ux * n[1] - uy * n[0])
+            beta_d = _dot3(Bd, e) / li
+            G = tuple((a + b) / li for a, b in zip(_vecmat(e, Qt), _vecmat(_cross3(rh, e), Qr_E)))
+            b_beta = (_dot3(Bdd0, e) - 2.0 * beta_d * Si) / li
+            Jl, half_dJ, h = leg_bodies.leg_coefficients(legs, li)
+            q_beta = Jl * b_beta + 2.0 * half_dJ * Si * beta_d - g * h * (n[0] * uy - n[1] * ux)
+            q_l = legs.rod_mass * ldd0 - half_dJ * beta_d * beta_d + g * legs.rod_mass * n[2]
+            for a in range(3):
+                bx[a] += G[a] * q_beta + Ji[a] * q_l
+                for c in range(3):
+                    Mx[a][c] += Jl * G[a] * G[c] + legs.rod_mass * Ji[a] * Ji[c]
 
     def forward(self, x: ArrayLike, xd: ArrayLike, F: ArrayLike) -> NDArray[np.float64]:
         """Task acceleration x'' (3,) (rad/s^2, m/s^2) under leg forces F (3,) (N)."""
