@@ -25,9 +25,15 @@ def random_poses(rng: np.random.Generator, n: int, params: Params) -> np.ndarray
     return kin.full_pose(x, params)
 
 
-def test_committed_xml_is_builder_output() -> None:
-    assert (MODELS / "rps3.xml").read_text() == mm.to_xml(Params()), \
-        "models/rps3.xml is stale: run python validate/make_models.py"
+@pytest.mark.parametrize("name", mm.MODEL_FILES)
+def test_committed_xml_is_builder_output(name: str) -> None:
+    assert (MODELS / name).read_text() == mm.model_xml(name), \
+        f"models/{name} is stale: run python validate/make_models.py"
+
+
+def test_massless_file_is_the_paper_configuration() -> None:
+    """rps3_massless.xml is the builder's serialization of Params() (the paper's model)."""
+    assert mm.model_xml("rps3_massless.xml") == mm.to_xml(Params())
 
 
 def test_committed_meshes_are_generated() -> None:
@@ -35,8 +41,9 @@ def test_committed_meshes_are_generated() -> None:
         assert (MODELS / "assets" / name).read_bytes() == blob, name
 
 
-def test_names_exist() -> None:
-    m = mujoco.MjModel.from_xml_path(str(MODELS / "rps3.xml"))
+@pytest.mark.parametrize("name", mm.MODEL_FILES)
+def test_names_exist(name: str) -> None:
+    m = mujoco.MjModel.from_xml_path(str(MODELS / name))
     for name in mm.JOINT_NAMES:
         assert mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name) >= 0, name
     for name in mm.ACTUATOR_NAMES:
@@ -49,8 +56,9 @@ def test_names_exist() -> None:
     assert m.nq == 10 and m.nv == 9 and m.nu == 3
 
 
-def test_scene_compiles_with_cameras_and_ghost() -> None:
-    m = mujoco.MjModel.from_xml_path(str(MODELS / "scene.xml"))
+@pytest.mark.parametrize("name", ["scene.xml", "scene_massless.xml"])
+def test_scene_compiles_with_cameras_and_ghost(name: str) -> None:
+    m = mujoco.MjModel.from_xml_path(str(MODELS / name))
     for cam in ("iso", "side", "track"):
         assert mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, cam) >= 0, cam
     ghost = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "ghost")
@@ -62,7 +70,7 @@ def test_scene_compiles_with_cameras_and_ghost() -> None:
 
 def test_load_equals_build() -> None:
     """load() restores the geometry MJCF's 6 digits lose: identical to the builder's model."""
-    loaded = mm.load(MODELS / "rps3.xml")
+    loaded = mm.load(MODELS / "rps3_massless.xml")
     built = mm.build(Params(), visual=False)
     for field in ("body_pos", "body_quat", "body_ipos", "body_mass", "body_inertia",
                   "body_invweight0", "site_pos", "jnt_pos", "jnt_axis", "qpos0",
@@ -75,7 +83,7 @@ def test_load_equals_build() -> None:
 
 def test_bare_load_is_soft_and_rounded() -> None:
     """What the README says a bare XML load gives: 6-digit geometry, default (soft) weighting."""
-    bare = mujoco.MjModel.from_xml_path(str(MODELS / "rps3.xml"))
+    bare = mujoco.MjModel.from_xml_path(str(MODELS / "rps3_massless.xml"))
     built = mm.build(Params(), visual=False)
     gap = np.abs(bare.site_pos - built.site_pos).max()
     assert 0.0 < gap < 1e-6  # 6 significant digits of 0.3 m numbers: < 5e-7 m
@@ -165,3 +173,32 @@ def test_bad_inputs(model: mujoco.MjModel) -> None:
 def test_missing_model_file_is_a_clear_error(tmp_path) -> None:
     with pytest.raises(FileNotFoundError, match="RPS3_MODELS"):
         mm.load(tmp_path / "nope.xml")
+
+
+def test_scenes_differ_only_in_the_mechanism() -> None:
+    """scene_massless.xml is scene.xml with the massless mechanism: same floor, cameras, ghost."""
+    def body(name: str) -> str:
+        text = (MODELS / name).read_text()
+        return text[text.index("-->") + 3:]  # after the header comment
+
+    assert body("scene_massless.xml") == body("scene.xml").replace(
+        '<include file="rps3.xml"/>', '<include file="rps3_massless.xml"/>')
+
+
+def test_load_default_is_the_massless_model() -> None:
+    """load() keeps returning the paper's model (the renderer and validation rely on it)."""
+    m = mm.load()
+    cyl = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "leg1_cylinder")
+    assert 2.0 * m.body_mass[cyl] == mm.LEG_MASS and m.body_gravcomp[cyl] == 1.0
+    assert mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "ghost") >= 0
+
+
+def test_stroke_limits_become_slide_ranges() -> None:
+    p = Params(l_min=0.31, l_max=0.61)
+    m = mm.build(p, visual=False)
+    for k in (1, 2, 3):
+        j = m.joint(f"leg{k}_slide").id
+        assert m.jnt_limited[j] == 1
+        np.testing.assert_array_equal(m.jnt_range[j], [0.31, 0.61])
+    assert mm.stroke_range(Params()) is None
+    assert mm.build(Params(), visual=False).jnt_limited.sum() == 0

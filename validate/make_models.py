@@ -1,32 +1,45 @@
-"""Regenerate models/rps3.xml and the visual meshes models/assets/*.stl from rps3_mj.mjmodel.
+"""Regenerate the generated files of models/: the mechanism files and the visual meshes.
 
 Usage: python validate/make_models.py [--out models]
 
-``models/rps3.xml`` is ``rps3_mj.mjmodel.to_xml(Params())`` verbatim (a test checks it);
-``models/scene.xml`` is written by hand and includes it.
+``models/rps3.xml`` (physical legs) and ``models/rps3_massless.xml`` (the paper's massless legs)
+are ``rps3_mj.mjmodel.model_xml(name)`` verbatim, ``models/assets/*.stl`` are
+``rps3_mj.mjmodel.visual_meshes()`` (tests check all of them are current). Deterministic: the
+same code gives the same bytes. ``models/scene.xml`` and ``models/scene_massless.xml`` are
+written by hand and include them. Each file is written to a temporary name in the same folder
+and then renamed.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 from pathlib import Path
 
-from rps3_mj import Params, mjmodel
+from rps3_mj import mjmodel
+
+
+def _write(path: Path, blob: bytes) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_bytes(blob)
+    os.replace(tmp, path)
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=mjmodel.MODEL_DIR,
-                        help="model folder to write rps3.xml and assets/ into (default: %(default)s)")
+                        help="model folder to write the mechanism files and assets/ into "
+                             "(default: %(default)s)")
     args = parser.parse_args(argv)
     assets = args.out / "assets"
     assets.mkdir(parents=True, exist_ok=True)
     for name, blob in mjmodel.visual_meshes().items():
-        (assets / name).write_bytes(blob)
+        _write(assets / name, blob)
         print(f"wrote {assets / name} ({len(blob)} bytes)")
-    xml = mjmodel.to_xml(Params())
-    (args.out / "rps3.xml").write_text(xml)
-    print(f"wrote {args.out / 'rps3.xml'} ({len(xml)} chars)")
+    for name in mjmodel.MODEL_FILES:
+        xml = mjmodel.model_xml(name)
+        _write(args.out / name, xml.encode())
+        print(f"wrote {args.out / name} ({len(xml)} chars)")
     return 0
 
 

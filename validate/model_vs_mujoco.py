@@ -387,7 +387,7 @@ def main(argv: list[str] | None = None) -> int:
     # 6. warnings
     res["warning_free"] = warning_free_rollout(mm.load())
     md += ["## 6. Warning-free rollout", "",
-           "`mjmodel.load(models/scene.xml)`, 1 s from the `home` key under home ctrl +/- 50 N "
+           "`mjmodel.load(models/scene_massless.xml)` (the default), 1 s from the `home` key under home ctrl +/- 50 N "
            "uniform noise held 10 ms:", "", "```", json.dumps(res["warning_free"], indent=1),
            "```", ""]
 

@@ -75,7 +75,7 @@ def _snap_geometry(model: mujoco.MjModel) -> None:
     mujoco.mj_setConst(model, data)  # derived constants (invweight0, ...) at the exact qpos0
 
 
-def load(path: str | os.PathLike[str] = MODEL_DIR / "scene.xml", *,
+def load(path: str | os.PathLike[str] = MODEL_DIR / "scene_massless.xml", *,
          invweight_scale: float = INVWEIGHT_SCALE) -> mujoco.MjModel:
     """Load an rps3 MJCF file (``rps3.xml`` or a scene including it) with what MJCF cannot hold.
 
@@ -84,7 +84,9 @@ def load(path: str | os.PathLike[str] = MODEL_DIR / "scene.xml", *,
     :func:`build` for the same parameters in every quantity the dynamics uses.
 
     Args:
-        path: the XML file; default the repository's ``models/scene.xml``.
+        path: the XML file; default the repository's ``models/scene_massless.xml`` (the
+            paper's massless legs, what this function has always returned; the physical scene
+            is ``models/scene.xml``).
         invweight_scale: see :func:`stiffen_loops`.
 
     Raises:

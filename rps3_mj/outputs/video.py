@@ -422,7 +422,7 @@ class FrameRenderer:
 
     Args:
         model: an rps3 scene (with the mocap body :data:`GHOST_BODY`, the leg geoms and the named
-            camera); default :func:`mjmodel.load` of ``models/scene.xml``.
+            camera); default :func:`mjmodel.load` of ``models/scene_massless.xml``.
         width, height: size of the whole frame (pixels); the panels split the width.
         panels: number of panels (simulations shown side by side).
         camera: camera name of the scene (e.g. ``"iso"``, ``"side"``, ``"track"``).
@@ -456,7 +456,7 @@ class FrameRenderer:
         ghost = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, GHOST_BODY)
         if ghost < 0 or m.body_mocapid[ghost] < 0:
             raise ValueError(f"the scene has no mocap body {GHOST_BODY!r} (the reference ghost); "
-                             "use models/scene.xml")
+                             "use models/scene.xml or models/scene_massless.xml")
         self._ghost_mocap = int(m.body_mocapid[ghost])
         self._ghost_geoms = {g for g in range(m.ngeom) if m.geom_bodyid[g] == ghost}
         self._ghost_body = ghost
@@ -721,7 +721,7 @@ def render_video(episodes: Episode | Sequence[Episode], out: str | os.PathLike[s
         size: (width, height) or ``"WxH"`` of the whole video (pixels, even).
         camera: camera of the scene (``"iso"``, ``"side"``, ``"track"``).
         slowmo: slow-motion factor (2 = half speed); 1 = real time.
-        model: the scene; default ``models/scene.xml`` via :func:`mjmodel.load`.
+        model: the scene; default ``models/scene_massless.xml`` via :func:`mjmodel.load`.
         f_max: force (N) at the ends of the colormap; default the largest |F| of all episodes.
         overlay: draw the text overlay and the colour bar.
         quality: :class:`Quality`, ``"fast"`` (default) or ``"full"``.
