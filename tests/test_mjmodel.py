@@ -6,7 +6,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from rps3_mj import Params, WorkspaceError, kinematics as kin, mjmodel as mm
+from rps3_mj import LegParams, Params, WorkspaceError, kinematics as kin, mjmodel as mm
 
 MODELS = mm.MODEL_DIR
 # Ixx != Iyy so that errors in the (Ixx - Iyy) terms cannot hide (conventions)
@@ -41,19 +41,26 @@ def test_committed_meshes_are_generated() -> None:
         assert (MODELS / "assets" / name).read_bytes() == blob, name
 
 
-@pytest.mark.parametrize("name", mm.MODEL_FILES)
-def test_names_exist(name: str) -> None:
-    m = mujoco.MjModel.from_xml_path(str(MODELS / name))
+@pytest.mark.parametrize("file", mm.MODEL_FILES)
+def test_names_exist(file: str) -> None:
+    m = mujoco.MjModel.from_xml_path(str(MODELS / file))
+    massless = "massless" in file
     for name in mm.JOINT_NAMES:
         assert mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name) >= 0, name
     for name in mm.ACTUATOR_NAMES:
         aid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, name)
         assert aid >= 0, name
-        assert m.actuator_gear[aid, 0] == 1.0 and m.actuator_ctrllimited[aid] == 0
+        assert m.actuator_gear[aid, 0] == 1.0
+        if massless:
+            assert m.actuator_ctrllimited[aid] == 0
+        else:  # the physical file's viewer sliders
+            assert m.actuator_ctrllimited[aid] == 1
+            np.testing.assert_array_equal(m.actuator_ctrlrange[aid], mm.PHYSICAL_CTRLRANGE)
     assert mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "platform") >= 0
     assert mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_KEY, "home") >= 0
     assert m.neq == 2 and all(m.eq_type == mujoco.mjtEq.mjEQ_CONNECT)
     assert m.nq == 10 and m.nv == 9 and m.nu == 3
+    assert massless == (mm.params_from_model(m).legs is None)
 
 
 @pytest.mark.parametrize("name", ["scene.xml", "scene_massless.xml"])
@@ -68,13 +75,21 @@ def test_scene_compiles_with_cameras_and_ghost(name: str) -> None:
     assert m.vis.global_.offwidth >= 1920 and m.vis.global_.offheight >= 1080
 
 
-def test_load_equals_build() -> None:
-    """load() restores the geometry MJCF's 6 digits lose: identical to the builder's model."""
-    loaded = mm.load(MODELS / "rps3_massless.xml")
-    built = mm.build(Params(), visual=False)
+@pytest.mark.parametrize("name", mm.MODEL_FILES)
+def test_load_equals_build(name: str) -> None:
+    """load() restores what MJCF's 6 digits lose (geometry, leg mass properties, hold forces):
+    identical to the builder's model, and params_from_model gives the matching Params."""
+    loaded = mm.load(MODELS / name)
+    if "massless" in name:
+        params, kwargs = Params(), {}
+    else:
+        params, kwargs = mm.physical_params(), {"ctrlrange": mm.PHYSICAL_CTRLRANGE}
+    assert mm.params_from_model(loaded) == params
+    built = mm.build(params, visual=False, **kwargs)
     for field in ("body_pos", "body_quat", "body_ipos", "body_mass", "body_inertia",
                   "body_invweight0", "site_pos", "jnt_pos", "jnt_axis", "qpos0",
-                  "body_gravcomp"):
+                  "body_gravcomp", "jnt_range", "jnt_limited", "key_qpos", "key_ctrl",
+                  "actuator_ctrlrange"):
         np.testing.assert_array_equal(getattr(loaded, field), getattr(built, field), field)
     np.testing.assert_array_equal(loaded.opt.timestep, built.opt.timestep)
     np.testing.assert_array_equal(loaded.eq_solref, built.eq_solref)
@@ -202,3 +217,68 @@ def test_stroke_limits_become_slide_ranges() -> None:
         np.testing.assert_array_equal(m.jnt_range[j], [0.31, 0.61])
     assert mm.stroke_range(Params()) is None
     assert mm.build(Params(), visual=False).jnt_limited.sum() == 0
+
+
+# ----------------------------------------------------------------------------------------------
+# physical legs
+
+#: non-default legs with distinct values everywhere, so a swapped field or sign cannot hide
+ODD_LEGS = LegParams(cylinder_mass=1.3, cylinder_com=0.11, cylinder_inertia_transverse=0.021,
+                     cylinder_inertia_axial=0.0031, rod_mass=0.7, rod_com=0.17,
+                     rod_inertia_transverse=0.0052, rod_inertia_axial=0.0007)
+
+
+def test_physical_leg_bodies_are_legparams_exactly() -> None:
+    """Body mass, centre of mass and inertia are LegParams' definitions, checked in the world
+    frame at random poses: cylinder COM at P_i + d_c n_i, rod COM at B_i - d_r n_i, principal
+    axis 3 along n_i with the axial inertia; no gravity compensation."""
+    p = ASYM.replace(legs=ODD_LEGS)
+    m = mm.build(p, visual=False)
+    d = mujoco.MjData(m)
+    cyl = [m.body(f"leg{k}_cylinder").id for k in (1, 2, 3)]
+    rod = [m.body(f"leg{k}_rod").id for k in (1, 2, 3)]
+    L = ODD_LEGS
+    np.testing.assert_array_equal(m.body_mass[cyl], L.cylinder_mass)
+    np.testing.assert_array_equal(m.body_mass[rod], L.rod_mass)
+    np.testing.assert_array_equal(m.body_inertia[cyl], [[L.cylinder_inertia_transverse] * 2
+                                                        + [L.cylinder_inertia_axial]] * 3)
+    np.testing.assert_array_equal(m.body_inertia[rod], [[L.rod_inertia_transverse] * 2
+                                                        + [L.rod_inertia_axial]] * 3)
+    assert np.all(m.body_gravcomp == 0.0)
+    for q in random_poses(np.random.default_rng(4), 10, p):
+        mm.set_state(m, d, q, np.zeros(3))
+        B, P = kin.ball_positions(q, p), kin.base_points(p)
+        n = (B - P) / np.linalg.norm(B - P, axis=1)[:, None]
+        # 1e-12 m: rounding of a few rotations (measured ~1e-16)
+        np.testing.assert_allclose(d.xipos[cyl], P + L.cylinder_com * n, atol=1e-12)
+        np.testing.assert_allclose(d.xipos[rod], B - L.rod_com * n, atol=1e-12)
+        for i in range(3):
+            for body in (cyl[i], rod[i]):  # principal axis 3 (the axial inertia) along n_i
+                assert abs(d.ximat[body].reshape(3, 3)[:, 2] @ n[i] - 1.0) < 1e-12
+
+
+def test_physical_home_key_holds() -> None:
+    """ctrl of the home key = hold forces of the physical model: accelerations vanish."""
+    m = mm.build(mm.physical_params(), visual=False)
+    d = mujoco.MjData(m)
+    mujoco.mj_resetDataKeyframe(m, d, m.key("home").id)
+    mujoco.mj_forward(m, d)
+    assert np.abs(d.qacc).max() < 1e-7  # measured 5e-10 (solver accuracy)
+    F = mm.hold_forces(mm.physical_params())
+    # legs carry weight: more force than the massless m_p g l / (3 Zc) = 166.7 N
+    assert np.all(F > mm.hold_forces(Params()) + 1.0)
+    np.testing.assert_array_equal(m.key_ctrl[0], F)
+
+
+def test_physical_legs_do_not_change_the_massless_model() -> None:
+    """legs=None keeps the paper's near-massless, gravity-compensated legs."""
+    a = mm.build(ASYM, visual=False)
+    legs = [a.body(f"leg{k}_{part}").id for k in (1, 2, 3) for part in ("cylinder", "rod")]
+    np.testing.assert_array_equal(a.body_mass[legs], mm.LEG_MASS / 2)
+    np.testing.assert_array_equal(a.body_gravcomp[legs], 1.0)
+    assert a.jnt_limited.sum() == 0
+
+
+def test_massless_leg_bodies_cannot_be_physical() -> None:
+    with pytest.raises(ValueError, match="rod_mass must be > 0"):
+        mm.build_spec(Params(legs=ODD_LEGS.replace(rod_mass=0.0)), visual=False)

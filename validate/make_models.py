@@ -1,6 +1,6 @@
 """Regenerate the generated files of models/: the mechanism files and the visual meshes.
 
-Usage: python validate/make_models.py [--out models]
+Usage: python validate/make_models.py [--out models] [--measure]
 
 ``models/rps3.xml`` (physical legs) and ``models/rps3_massless.xml`` (the paper's massless legs)
 are ``rps3_mj.mjmodel.model_xml(name)`` verbatim, ``models/assets/*.stl`` are
@@ -8,6 +8,12 @@ are ``rps3_mj.mjmodel.model_xml(name)`` verbatim, ``models/assets/*.stl`` are
 same code gives the same bytes. ``models/scene.xml`` and ``models/scene_massless.xml`` are
 written by hand and include them. Each file is written to a temporary name in the same folder
 and then renamed.
+
+``--measure`` prints, for every shipped scene, what a bare load gives (the table of
+models/README.md, "What a bare XML load gives"): the relative error of the bare model's
+instantaneous leg accelerations against the stiffened full-precision model of
+``mjmodel.load()`` at random states, and 1 s rollouts from the ``home`` key (MuJoCo Menagerie's
+model test) with their largest loop gap and MuJoCo warnings.
 """
 
 from __future__ import annotations
@@ -15,8 +21,15 @@ from __future__ import annotations
 import argparse
 import os
 from pathlib import Path
+from typing import Any
 
-from rps3_mj import mjmodel
+import mujoco
+import numpy as np
+
+from rps3_mj import kinematics as kin, mjmodel
+
+#: The scenes shipped in models/ (each includes one mechanism file).
+SCENES: tuple[str, ...] = ("scene.xml", "scene_massless.xml")
 
 
 def _write(path: Path, blob: bytes) -> None:
@@ -25,12 +38,97 @@ def _write(path: Path, blob: bytes) -> None:
     os.replace(tmp, path)
 
 
+def random_states(rng: np.random.Generator, n: int, params: Any) -> list[tuple[Any, Any, Any]]:
+    """n states (q, S, F) inside the stroke: |phi|, |theta| <= 0.12 rad, Zc in [0.4, 0.55] m,
+    |S| <= 0.3 m/s, F = hold forces +/- 200 N."""
+    hold = mjmodel.hold_forces(params)
+    out = []
+    while len(out) < n:
+        x = [rng.uniform(-0.12, 0.12), rng.uniform(-0.12, 0.12), rng.uniform(0.4, 0.55)]
+        q = kin.full_pose(x, params)
+        l = kin.leg_lengths(q, params)
+        if params.l_min is not None and not (params.l_min < l.min() and l.max() < params.l_max):
+            continue
+        out.append((q, rng.uniform(-0.3, 0.3, 3), hold + rng.uniform(-200.0, 200.0, 3)))
+    return out
+
+
+def accel_errors(path: Path, n: int = 200, seed: int = 0) -> np.ndarray:
+    """(n,) max |l''_bare - l''_load| / max |l''_load| at random states (bare = from_xml_path)."""
+    bare = mujoco.MjModel.from_xml_path(str(path))
+    good = mjmodel.load(path)
+    params = mjmodel.params_from_model(good)
+    db, dg = mujoco.MjData(bare), mujoco.MjData(good)
+    errs = []
+    for q, S, F in random_states(np.random.default_rng(seed), n, params):
+        a_good = mjmodel.slide_accelerations(good, dg, q, S, F, params=params)
+        a_bare = mjmodel.slide_accelerations(bare, db, q, S, F, params=params)
+        errs.append(np.abs(a_bare - a_good).max() / np.abs(a_good).max())
+    return np.array(errs)
+
+
+def rollout(model: mujoco.MjModel, *, full_range: bool, seed: int = 0, T: float = 1.0,
+            amplitude: float = 50.0, hold: float = 0.01) -> dict[str, Any]:
+    """1 s from the ``home`` key with random controls held ``hold`` s: home ctrl +/- amplitude
+    (Menagerie's test), or uniform over the actuator range (+/-1000 N when unlimited: the
+    viewer's sliders at random). Largest loop gap over every step (m), warning counters."""
+    data = mujoco.MjData(model)
+    key = model.key("home").id
+    mujoco.mj_resetDataKeyframe(model, data, key)
+    ctrl0 = model.key_ctrl[key].copy()
+    limited = model.actuator_ctrllimited.astype(bool)
+    lo = np.where(limited, model.actuator_ctrlrange[:, 0], -1000.0)
+    hi = np.where(limited, model.actuator_ctrlrange[:, 1], 1000.0)
+    tips = [model.site(f"leg{k}_tip").id for k in (1, 2, 3)]
+    balls = [model.site(f"platform_b{k}").id for k in (1, 2, 3)]
+    rng = np.random.default_rng(seed)
+    every = int(round(hold / model.opt.timestep))
+    gap = 0.0
+    for k in range(int(round(T / model.opt.timestep))):
+        if k % every == 0:
+            data.ctrl[:] = (rng.uniform(lo, hi) if full_range
+                            else np.clip(ctrl0 + rng.uniform(-amplitude, amplitude, model.nu),
+                                         lo, hi))
+        mujoco.mj_step(model, data)
+        mujoco.mj_kinematics(model, data)
+        gap = max(gap, float(np.linalg.norm(data.site_xpos[tips] - data.site_xpos[balls],
+                                            axis=1).max()))
+    return {"gap": gap if np.isfinite(gap) else float("inf"),
+            "warnings": int(sum(w.number for w in data.warning))}
+
+
+def measure(folder: Path, seeds: int = 5) -> str:
+    """The markdown table of what a bare load gives, for every scene of :data:`SCENES`."""
+    rows = ["| scene | accel error bare vs load() (median / max, 200 states) | 1 s home +/-50 N: "
+            "max loop gap, warnings | 1 s random over ctrl range: max loop gap, warnings | "
+            "same through load() (+/-50 N; range) |", "|---|---|---|---|---|"]
+    for name in SCENES:
+        path = folder / name
+        err = accel_errors(path)
+        bare = mujoco.MjModel.from_xml_path(str(path))
+        good = mjmodel.load(path)
+        cells = []
+        for model in (bare, good):
+            for full in (False, True):
+                rs = [rollout(model, full_range=full, seed=s) for s in range(seeds)]
+                cells.append((max(r["gap"] for r in rs), sum(r["warnings"] for r in rs)))
+        rows.append(f"| `{name}` | {np.median(err):.2g} / {err.max():.2g} | "
+                    f"{cells[0][0]:.2g} m, {cells[0][1]} | {cells[1][0]:.2g} m, {cells[1][1]} | "
+                    f"{cells[2][0]:.2g} m, {cells[2][1]}; {cells[3][0]:.2g} m, {cells[3][1]} |")
+    return "\n".join(rows)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=mjmodel.MODEL_DIR,
                         help="model folder to write the mechanism files and assets/ into "
                              "(default: %(default)s)")
+    parser.add_argument("--measure", action="store_true",
+                        help="only print the bare-load table of every shipped scene (5 seeds)")
     args = parser.parse_args(argv)
+    if args.measure:
+        print(measure(args.out))
+        return 0
     assets = args.out / "assets"
     assets.mkdir(parents=True, exist_ok=True)
     for name, blob in mjmodel.visual_meshes().items():

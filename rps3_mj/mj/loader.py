@@ -9,6 +9,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
+from rps3_mj.model.legs import LegParams
 from rps3_mj.model.params import Params
 from rps3_mj.mj.builder import build, stiffen_loops, INVWEIGHT_SCALE
 from rps3_mj.mj.index import ModelIndex
@@ -56,7 +57,8 @@ def _snap_geometry(model: mujoco.MjModel) -> None:
         return out
 
     for i, j in pairs(mujoco.mjtObj.mjOBJ_BODY, exact.nbody):
-        for field in ("body_pos", "body_quat", "body_ipos", "body_iquat", "body_inertia"):
+        for field in ("body_pos", "body_quat", "body_mass", "body_ipos", "body_iquat",
+                      "body_inertia"):
             getattr(model, field)[j] = getattr(exact, field)[i]
     for i, j in pairs(mujoco.mjtObj.mjOBJ_SITE, exact.nsite):
         model.site_pos[j] = exact.site_pos[i]
@@ -103,12 +105,38 @@ def load(path: str | os.PathLike[str] = MODEL_DIR / "scene_massless.xml", *,
     return stiffen_loops(model, invweight_scale)
 
 
+def _legs_from_model(model: mujoco.MjModel) -> LegParams | None:
+    """The legs of an rps3 model: ``None`` for the paper's gravity-compensated near-massless
+    legs, else the :class:`LegParams` of bodies ``leg1_cylinder``/``leg1_rod``. Values that are
+    the 6-digit MJCF rendering of the defaults give ``LegParams()`` exactly."""
+    cyl = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "leg1_cylinder")
+    rod = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "leg1_rod")
+    if cyl < 0 or rod < 0 or model.body_gravcomp[cyl] > 0:
+        return None
+    read = LegParams(cylinder_mass=float(model.body_mass[cyl]),
+                     cylinder_com=float(model.body_ipos[cyl, 2]),
+                     cylinder_inertia_transverse=float(model.body_inertia[cyl, 0]),
+                     cylinder_inertia_axial=float(model.body_inertia[cyl, 2]),
+                     rod_mass=float(model.body_mass[rod]),
+                     rod_com=float(-model.body_ipos[rod, 2]),
+                     rod_inertia_transverse=float(model.body_inertia[rod, 0]),
+                     rod_inertia_axial=float(model.body_inertia[rod, 2]))
+    default = LegParams()
+    fields = default.to_dict()
+    if all(float(f"{fields[k]:.6g}") == v or fields[k] == v for k, v in read.to_dict().items()):
+        return default
+    return read
+
+
 def params_from_model(model: mujoco.MjModel) -> Params:
-    """The :class:`Params` a compiled rps3 model embodies (R, r, m_p, inertia, g).
+    """The :class:`Params` a compiled rps3 model embodies (R, r, m_p, inertia, g, stroke, legs).
 
     R and r are read from the sites ``base_p1`` and ``platform_b1``, the platform inertia from
-    body ``platform`` (whose inertial frame must be its body frame), g from ``opt.gravity``.
-    Stroke limits are not recovered.
+    body ``platform`` (whose inertial frame must be its body frame), g from ``opt.gravity``, the
+    stroke ``l_min``/``l_max`` from the range of ``leg1_slide`` (None when unlimited) and
+    ``legs`` from the leg bodies (None for the paper's gravity-compensated massless legs;
+    ``LegParams()`` when the values are its 6-digit MJCF rendering). ``build`` of the result
+    gives the same model.
     """
     ix = ModelIndex(model)
     R = float(np.linalg.norm(model.site_pos[ix.base_sites[0]]))
@@ -116,6 +144,9 @@ def params_from_model(model: mujoco.MjModel) -> Params:
     inertia = model.body_inertia[ix.platform]
     if not np.allclose(model.body_iquat[ix.platform], [1.0, 0.0, 0.0, 0.0], atol=1e-12):
         raise ValueError("body 'platform' has a rotated inertial frame; pass params explicitly")
+    slide = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, "leg1_slide")
+    stroke = (model.jnt_range[slide].tolist() if model.jnt_limited[slide] else [None, None])
     return Params(R=R, r=r, m_p=float(model.body_mass[ix.platform]), Ixx=float(inertia[0]),
-                  Iyy=float(inertia[1]), Izz=float(inertia[2]), g=float(-model.opt.gravity[2]))
+                  Iyy=float(inertia[1]), Izz=float(inertia[2]), g=float(-model.opt.gravity[2]),
+                  l_min=stroke[0], l_max=stroke[1], legs=_legs_from_model(model))
 
