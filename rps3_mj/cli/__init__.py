@@ -28,7 +28,6 @@ from typing import TextIO  # noqa: E402
 import numpy as np  # noqa: E402
 
 from rps3_mj.studies import scenarios  # noqa: E402
-from rps3_mj.errors import SimulationDiverged  # noqa: E402
 from rps3_mj.sim.results import Metrics, Result, metrics  # noqa: E402
 
 __all__ = ["main", "build_parser", "run_simulate", "add_simulate_arguments", "SUBCOMMANDS",
@@ -107,8 +106,8 @@ def add_simulate_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--plant", choices=("mujoco", "analytic"), default="mujoco",
                    help="simulated manipulator (default: mujoco)")
     p.add_argument("--sensor", choices=("pose", "encoders"), default="pose",
-                   help="MuJoCo plant: controller reads the platform pose, or the leg encoders "
-                        "+ forward kinematics (default: pose)")
+                   help="controller reads the platform pose, or the leg encoders + forward "
+                        "kinematics with its own model (either plant; default: pose)")
     p.add_argument("--duration", type=_duration_type, default=None,
                    help="simulated time in s (default: the scenario's, 10 s)")
     p.add_argument("--out", type=Path, default=Path("rps3_out"),
@@ -139,20 +138,19 @@ def run_simulate(args: argparse.Namespace, *, stdout: TextIO | None = None,
     results: list[Result] = []
     rows: list[tuple[str, Metrics]] = []
     code = 0
-    for kind in kinds:
-        bar = ProgressBar(f"{kind} {args.plant}", stream=err_stream, enabled=show)
-        try:
-            res = run_scenario(sc, kind, plant=args.plant, duration=args.duration,
-                               sensor=args.sensor, progress=bar)
-        except SimulationDiverged as exc:
-            bar.close()
-            err_stream.write(f"rps3 simulate: {exc}\n")
-            if exc.result is not None:
-                paths = exc.result.save(out_dir / f"{stem}_{kind}_{args.plant}_partial")
+    # all controllers as one batch (run in lockstep, MuJoCo runs on parallel threads)
+    bar = ProgressBar(f"{'+'.join(kinds)} {args.plant}", stream=err_stream, enabled=show)
+    batch = run_scenario(sc, kinds, plant=args.plant, duration=args.duration,
+                         sensor=args.sensor, progress=bar)
+    bar.close()
+    for kind, res, status, error in zip(kinds, batch, batch.status, batch.errors):
+        if status != "ok":
+            err_stream.write(f"rps3 simulate: {error}\n")
+            if len(res):
+                paths = res.save(out_dir / f"{stem}_{kind}_{args.plant}_partial")
                 err_stream.write(f"partial result written to {paths[0]}\n")
             code = 1
             continue
-        bar.close()
         res.save(out_dir / f"{stem}_{kind}_{args.plant}")
         results.append(res)
         rows.append((f"{kind.upper()} ({args.plant})", metrics(res, sc.reach_band)))

@@ -15,7 +15,8 @@ from rps3_mj.mj.builder import quat_from_matrix
 from rps3_mj.mj.index import ModelIndex
 from rps3_mj.mj.loader import params_from_model
 
-__all__ = ['set_state', 'leg_state', 'platform_pose', 'site_positions', 'loop_violation', 'apply_leg_forces']
+__all__ = ['set_state', 'leg_state', 'platform_pose', 'site_positions', 'loop_violation',
+           'apply_leg_forces', 'task_state_from_frames', 'warning_counts', 'new_warnings']
 
 # ----------------------------------------------------------------------------------------------
 # state mapping
@@ -49,7 +50,7 @@ def set_state(model: mujoco.MjModel, data: mujoco.MjData, q: Any, S: Any, *,
     qa = vector(q, 6, "q")
     Sa = vector(S, 3, "S")
     p = params_from_model(model) if params is None else params
-    ix = ModelIndex(model)
+    ix = ModelIndex.of(model)
     kin.check_workspace(qa, p, manifold_tol=manifold_tol)
     qd = kin.natural_complement(qa, p) @ Sa
     B = kin.ball_positions(qa, p)
@@ -90,8 +91,41 @@ def set_state(model: mujoco.MjModel, data: mujoco.MjData, q: Any, S: Any, *,
 
 def leg_state(model: mujoco.MjModel, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
     """Leg lengths ``l`` (3,) (m) and extension rates ``S`` (3,) (m/s) from qpos/qvel."""
-    ix = ModelIndex(model)
+    ix = ModelIndex.of(model)
     return data.qpos[ix.slide_qpos].copy(), data.qvel[ix.slide_dof].copy()
+
+
+def task_state_from_frames(xmat: Any, xpos: Any, vel: Any) -> tuple[np.ndarray, np.ndarray]:
+    """Independent coordinates and rates of the platform from its MuJoCo frame, batched.
+
+    Args:
+        xmat: (..., 9) platform ``xmat`` (row-major body-to-world rotation T).
+        xpos: (..., 3) platform ``xpos`` (m).
+        vel: (..., 6) ``mj_objectVelocity`` of the platform body in the world frame
+            ([omega (rad/s), v of the body origin (m/s)]).
+
+    Returns:
+        ``x`` (..., 3) [phi, theta (rad), Zc (m)] and ``x_dot`` (..., 3) (Euler-angle rates).
+    """
+    T = np.asarray(xmat, dtype=float).reshape(np.shape(xmat)[:-1] + (3, 3))
+    eul = kin.euler_angles(T)
+    w = np.asarray(vel, dtype=float)
+    eul_dot = np.linalg.solve(kin.euler_rate_matrix(eul), w[..., :3, None])[..., 0]
+    pos = np.asarray(xpos, dtype=float)
+    x = np.stack([eul[..., 0], eul[..., 1], pos[..., 2]], axis=-1)
+    xd = np.stack([eul_dot[..., 0], eul_dot[..., 1], w[..., 5]], axis=-1)
+    return x, xd
+
+
+def warning_counts(data: mujoco.MjData) -> np.ndarray:
+    """Copy of MuJoCo's warning counters (see :func:`new_warnings`)."""
+    return ModelIndex.warnings(data)
+
+
+def new_warnings(before: np.ndarray, data: mujoco.MjData) -> list[str]:
+    """Names of MuJoCo warnings raised since the counters ``before`` were taken (dm_control's
+    ``check_invalid_state`` compares them after every step)."""
+    return ModelIndex.new_warnings(before, data)
 
 
 def platform_pose(model: mujoco.MjModel, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
@@ -105,7 +139,7 @@ def platform_pose(model: mujoco.MjModel, data: mujoco.MjData) -> tuple[np.ndarra
         [Xc', Yc', Zc' (m/s), phi', theta', psi' (rad/s)] (Euler-angle rates, not omega).
     """
 
-    ix = ModelIndex(model)
+    ix = ModelIndex.of(model)
     mujoco.mj_kinematics(model, data)
     mujoco.mj_comPos(model, data)
     mujoco.mj_comVel(model, data)
@@ -122,7 +156,7 @@ def site_positions(model: mujoco.MjModel, data: mujoco.MjData) -> dict[str, np.n
     """World positions (m) of the joint sites after ``mj_kinematics``: ``"tip"`` (3, 3) rows
     B_i carried by the legs, ``"ball"`` (3, 3) rows B_i carried by the platform, ``"base"`` (3, 3)
     rows P_i."""
-    ix = ModelIndex(model)
+    ix = ModelIndex.of(model)
     mujoco.mj_kinematics(model, data)
     return {"tip": data.site_xpos[ix.tip_sites].copy(),
             "ball": data.site_xpos[ix.ball_sites].copy(),
@@ -141,6 +175,6 @@ def loop_violation(model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
 
 def apply_leg_forces(model: mujoco.MjModel, data: mujoco.MjData, F: Any) -> None:
     """Set the leg forces ``F`` (3,) (N, > 0 extends the leg) as the actuator controls."""
-    ix = ModelIndex(model)
+    ix = ModelIndex.of(model)
     data.ctrl[ix.actuators] = vector(F, 3, "F")
 

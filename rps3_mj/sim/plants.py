@@ -1,24 +1,39 @@
-"""The two simulated manipulators behind one interface: the analytic reduced model (RK4 in the
-independent coordinates) and MuJoCo (``mj_step`` on the rps3 MJCF), with the pose or leg-encoder
-sensor. See :mod:`rps3_mj.sim.loop` for the closed loop that drives them.
+"""The two simulated manipulators behind one interface, batched over runs: the analytic reduced
+model (one RK4 over all runs in the independent coordinates) and MuJoCo (``mj_step`` with one
+``MjData`` per run, stepped over a thread pool). See :mod:`rps3_mj.sim.batch` for the closed
+loop that drives them.
+
+Batch plant interface (what :func:`rps3_mj.sim.batch.simulate_batch` uses), B runs, ``idx``
+the indices of the runs still active:
+
+* ``state() -> (x, x_dot)`` (B, 3) true independent coordinates (rad, rad, m) and rates;
+* ``legs() -> (l, S)`` (B, 3) leg lengths (m) and rates (m/s); ``loop_violation()`` (B,) (m);
+* ``step(F, D, idx, dt) -> {run: message}`` advances the active runs by one control period
+  under leg forces F (B, 3) (N) held and disturbances D (B, n_sub, 3) (N, one row per
+  integration step); the returned runs failed (non-finite state, a MuJoCo warning, a leg out
+  of its stroke, the workspace left, a singularity crossed) and were not advanced;
+* ``finish(idx) -> {run: message}``: the final checks.
 """
 
 from __future__ import annotations
 
+import copy
 import enum
-from collections.abc import Callable
 import math
+from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from rps3_mj.errors import ForwardKinematicsError
 from rps3_mj.model import kinematics as kin
 from rps3_mj.model.params import Params
 from rps3_mj.model.task_dynamics import TaskModel
 
-__all__ = ["Plant", "Sensor", "PlantDiverged", "AnalyticPlant", "MujocoPlant", "legs_to_task"]
-
+__all__ = ["Plant", "Sensor", "PlantDiverged", "AnalyticPlant", "MujocoPlant", "MujocoBatch",
+           "legs_to_task", "encoders_to_task"]
 
 
 class Plant(str, enum.Enum):
@@ -29,190 +44,378 @@ class Plant(str, enum.Enum):
 
 
 class Sensor(str, enum.Enum):
-    """What the controller reads on the MuJoCo plant (the analytic plant always gives x, x')."""
+    """What the controller reads: the platform pose and rate (``POSE``; on the analytic plant
+    the true state), or the leg encoders (l, S) followed by forward kinematics with the
+    controller's own model parameters (``ENCODERS``, both plants)."""
 
     POSE = "pose"
     ENCODERS = "encoders"
 
 
 class PlantDiverged(Exception):
-    pass
+    """A plant left the region where it is valid (raised by single-run plant methods)."""
+
+
+def _runs(value: Any, B: int, what: str) -> list:
+    """``value`` per run: a sequence of B, or one value for all."""
+    if isinstance(value, (list, tuple)):
+        if len(value) != B:
+            raise ValueError(f"{what}: {len(value)} values for {B} runs")
+        return list(value)
+    return [value] * B
 
 
 # --------------------------------------------------------------------------------------------
-# plants
+# state checks (vectorized over runs)
 # --------------------------------------------------------------------------------------------
-def _check_task_state(x: NDArray, xd: NDArray, l: NDArray | None = None,
-                      params: Params | None = None) -> None:
-    """Raise PlantDiverged if (x, x') is non-finite or outside the workspace, or l outside the
-    stroke of ``params`` (when given)."""
+def _task_state_problems(x: NDArray, xd: NDArray) -> NDArray[np.bool_]:
+    """(n,) True where (x, x') is non-finite or outside the workspace."""
+    with np.errstate(invalid="ignore"):
+        finite = np.all(np.isfinite(x), axis=-1) & np.all(np.isfinite(xd), axis=-1)
+        inside = (x[..., 2] > 0.0) & (np.cos(x[..., 0]) + np.cos(x[..., 1]) > 0.0)
+    return ~(finite & inside)
+
+
+def _task_state_message(x: NDArray, xd: NDArray) -> str:
     if not (np.all(np.isfinite(x)) and np.all(np.isfinite(xd))):
-        raise PlantDiverged(f"non-finite state x = {x.tolist()}, x_dot = {xd.tolist()}")
-    if x[2] <= 0.0 or math.cos(x[0]) + math.cos(x[1]) <= 0.0:
-        raise PlantDiverged(f"platform left the workspace: x = {x.tolist()}")
-    if l is None or params is None:
-        return
+        return f"non-finite state x = {x.tolist()}, x_dot = {xd.tolist()}"
+    return f"platform left the workspace: x = {x.tolist()}"
+
+
+def _stroke_limits(params: Sequence[Params]) -> tuple[NDArray, NDArray]:
+    """(B,) l_min and l_max of each run (-inf / inf where unset)."""
+    lmin = np.array([-math.inf if p.l_min is None else p.l_min for p in params], dtype=float)
+    lmax = np.array([math.inf if p.l_max is None else p.l_max for p in params], dtype=float)
+    return lmin, lmax
+
+
+def _stroke_problems(l: NDArray, lmin: NDArray, lmax: NDArray) -> NDArray[np.bool_]:
+    """(n,) True where a leg length (n, 3) is non-finite or outside its run's stroke."""
+    with np.errstate(invalid="ignore"):
+        inside = np.all((l >= lmin[:, None]) & (l <= lmax[:, None]), axis=1)
+    return ~inside
+
+
+def _stroke_message(l: NDArray, p: Params) -> str | None:
     if not np.all(np.isfinite(l)):
-        raise PlantDiverged(f"non-finite leg lengths {l.tolist()}")
-    if params.l_min is not None and np.any(l < params.l_min):
-        raise PlantDiverged(f"leg below its stroke: l = {l.tolist()} < l_min = {params.l_min} m")
-    if params.l_max is not None and np.any(l > params.l_max):
-        raise PlantDiverged(f"leg beyond its stroke: l = {l.tolist()} > l_max = {params.l_max} m")
+        return f"non-finite leg lengths {l.tolist()}"
+    if p.l_min is not None and np.any(l < p.l_min):
+        return f"leg below its stroke: l = {l.tolist()} < l_min = {p.l_min} m"
+    if p.l_max is not None and np.any(l > p.l_max):
+        return f"leg beyond its stroke: l = {l.tolist()} > l_max = {p.l_max} m"
+    return None
 
 
+# --------------------------------------------------------------------------------------------
+# analytic plant
+# --------------------------------------------------------------------------------------------
 class AnalyticPlant:
-    """RK4 on y = (x, x') with x'' = Mx^-1 (J_x^T (F + d) - bx)."""
+    """RK4 on y = (x, x') with x'' = Mx^-1 (J_x^T (F + d) - bx), all runs in one integrator.
 
-    def __init__(self, params: Params, x0: NDArray, xd0: NDArray) -> None:
-        self.params = params
-        self.model = TaskModel(params)
-        self.x = np.array(x0, dtype=float)
-        self.xd = np.array(xd0, dtype=float)
-        self._terms = self.model.terms(self.x, self.xd)
-        self._det0 = float(np.linalg.det(self._terms.J))
+    Args:
+        params: the simulated manipulator, one :class:`Params` or one per run.
+        x0, xd0: (3,) or (B, 3) initial state (rad, rad, m) and rates.
 
+    ``true_state()`` / ``legs()`` keep the single-run shapes (3,) when ``x0`` is (3,).
+    """
+
+    def __init__(self, params: Params | Sequence[Params], x0: ArrayLike,
+                 xd0: ArrayLike) -> None:
+        x0a = np.asarray(x0, dtype=float)
+        self._single = x0a.ndim == 1
+        self.x = np.array(np.atleast_2d(x0a), dtype=float)
+        B = self.x.shape[0]
+        self.xd = np.array(np.broadcast_to(np.asarray(xd0, dtype=float), (B, 3)))
+        plist = _runs(params, B, "plant params")
+        self.params = plist[0] if self._single else plist
+        self._params = plist
+        models: dict[Params, TaskModel] = {}
+        self._models = [models.setdefault(p, TaskModel(p)) for p in plist]
+        self._lmin, self._lmax = _stroke_limits(plist)
+        every = np.arange(B)
+        l, S, J, Mx, bx = self._eval(every, self.x, self.xd)
+        self._l, self._S, self._terms = l, S, (J, Mx, bx)
+        self._det0 = np.linalg.det(J)
+
+    # the batched model evaluation: loops per run until the core's batched dynamics lands
+    def _eval(self, idx: NDArray, X: NDArray, XD: NDArray) -> tuple[NDArray, ...]:
+        """Stacked (l, S, J, Mx, bx) of runs ``idx`` at (X, XD) (n, 3)."""
+        n = idx.size
+        l = np.empty((n, 3))
+        S = np.empty((n, 3))
+        J = np.empty((n, 3, 3))
+        Mx = np.empty((n, 3, 3))
+        bx = np.empty((n, 3))
+        for j, i in enumerate(idx):
+            m = self._models[i].terms(X[j], XD[j])
+            l[j], S[j], J[j], Mx[j], bx[j] = m.l, m.S, m.J, m.Mx, m.bx
+        return l, S, J, Mx, bx
+
+    def _acc(self, idx: NDArray, X: NDArray, XD: NDArray, U: NDArray,
+             terms: tuple[NDArray, ...] | None = None) -> NDArray:
+        J, Mx, bx = self._eval(idx, X, XD)[2:] if terms is None else terms
+        rhs = np.einsum("nji,nj->ni", J, U) - bx
+        return np.linalg.solve(Mx, rhs[..., None])[..., 0]
+
+    def state(self) -> tuple[NDArray, NDArray]:
+        return self.x, self.xd
+
+    def legs_batch(self) -> tuple[NDArray, NDArray]:
+        return self._l, self._S
+
+    def loop_violation_batch(self) -> NDArray:
+        return np.full(self.x.shape[0], math.nan)
+
+    # single-run views (the plant of one run)
     def true_state(self) -> tuple[NDArray, NDArray]:
+        if self._single:
+            return self.x[0].copy(), self.xd[0].copy()
         return self.x.copy(), self.xd.copy()
 
     measure = true_state
 
     def legs(self) -> NDArray:
-        return self._terms.l
+        return self._l[0].copy() if self._single else self._l.copy()
 
     def loop_violation(self) -> float:
         return math.nan
 
-    def _acc(self, x: NDArray, xd: NDArray, u: NDArray, terms: Any = None) -> NDArray:
-        m = self.model.terms(x, xd) if terms is None else terms
-        return np.linalg.solve(m.Mx, m.J.T @ u - m.bx)
-
-    def step(self, F: NDArray, disturbance: Callable[[float], NDArray], t: float,
-             n_sub: int, dt: float) -> None:
-        x, xd = self.x, self.xd
+    def step_batch(self, F: NDArray, D: NDArray, idx: NDArray, dt: float) -> dict[int, str]:
+        """One control period (``D.shape[1]`` RK4 steps of ``dt``) for the runs ``idx``."""
+        fails: dict[int, str] = {}
         try:
-            for k in range(n_sub):
-                u = F + disturbance(t + k * dt)
-                a1 = self._acc(x, xd, u, self._terms if k == 0 else None)
+            return self._rk4(F, D, idx, dt, fails)
+        except (ZeroDivisionError, np.linalg.LinAlgError, ValueError):
+            if idx.size == 1:
+                raise
+        # a singular matrix in one run fails the batched solve: redo run by run
+        for i in idx:
+            try:
+                fails.update(self._rk4(F, D, np.array([i]), dt, {}))
+            except (ZeroDivisionError, np.linalg.LinAlgError, ValueError) as exc:
+                fails[int(i)] = f"analytic model failed: {exc}"
+        return fails
+
+    def _rk4(self, F: NDArray, D: NDArray, idx: NDArray, dt: float,
+             fails: dict[int, str]) -> dict[int, str]:
+        x, xd = self.x[idx], self.xd[idx]
+        Fi, Di = F[idx], D[idx]
+        terms = tuple(a[idx] for a in self._terms)
+        bad = np.zeros(idx.size, dtype=bool)
+        with np.errstate(invalid="ignore", over="ignore"):
+            for k in range(Di.shape[1]):
+                u = Fi + Di[:, k]
+                a1 = self._acc(idx, x, xd, u, terms if k == 0 else None)
                 x2, v2 = x + 0.5 * dt * xd, xd + 0.5 * dt * a1
-                a2 = self._acc(x2, v2, u)
+                a2 = self._acc(idx, x2, v2, u)
                 x3, v3 = x + 0.5 * dt * v2, xd + 0.5 * dt * a2
-                a3 = self._acc(x3, v3, u)
+                a3 = self._acc(idx, x3, v3, u)
                 x4, v4 = x + dt * v3, xd + dt * a3
-                a4 = self._acc(x4, v4, u)
+                a4 = self._acc(idx, x4, v4, u)
                 x = x + dt / 6.0 * (xd + 2.0 * v2 + 2.0 * v3 + v4)
                 xd = xd + dt / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
-                _check_task_state(x, xd)
-        except (ZeroDivisionError, np.linalg.LinAlgError, ValueError) as exc:
-            raise PlantDiverged(f"analytic model failed: {exc}") from exc
-        self.x, self.xd = x, xd
-        self._terms = self.model.terms(x, xd)
-        _check_task_state(x, xd, self._terms.l, self.params)
-        if np.sign(np.linalg.det(self._terms.J)) != np.sign(self._det0):
-            raise PlantDiverged(f"crossed a singularity (det J_x changed sign) at x = {x.tolist()}")
+                prob = _task_state_problems(x, xd) & ~bad
+                for j in np.flatnonzero(prob):
+                    fails[int(idx[j])] = _task_state_message(x[j], xd[j])
+                bad |= prob
+        good = ~bad
+        ok = idx[good]
+        if ok.size:
+            l, S, J, Mx, bx = self._eval(ok, x[good], xd[good])   # may raise: state untouched
+            self.x[ok], self.xd[ok] = x[good], xd[good]
+            self._l[ok], self._S[ok] = l, S
+            for arr, new in zip(self._terms, (J, Mx, bx)):
+                arr[ok] = new
+            out = _stroke_problems(l, self._lmin[ok], self._lmax[ok])
+            flip = np.sign(np.linalg.det(J)) != np.sign(self._det0[ok])
+            for j in np.flatnonzero(out | flip):
+                i = int(ok[j])
+                fails[i] = _stroke_message(l[j], self._params[i]) or (
+                    f"crossed a singularity (det J_x changed sign) at x = {self.x[i].tolist()}")
+        return fails
+
+    def finish_batch(self, idx: NDArray) -> dict[int, str]:
+        return {}
+
+    # single-run API of before the batch (kept for callers of one plant)
+    def step(self, F: NDArray, disturbance: Callable[[float], NDArray], t: float,
+             n_sub: int, dt: float) -> None:
+        if not self._single:
+            raise ValueError("AnalyticPlant.step drives one run; use step_batch")
+        D = np.array([[disturbance(t + k * dt) for k in range(n_sub)]])
+        fails = self.step_batch(np.atleast_2d(F), D, np.array([0]), dt)
+        if fails:
+            raise PlantDiverged(fails[0])
 
 
+# --------------------------------------------------------------------------------------------
+# encoders -> task state (the controller's forward kinematics)
+# --------------------------------------------------------------------------------------------
 def legs_to_task(model: TaskModel, l: ArrayLike, S: ArrayLike, guess: ArrayLike, *,
                  tol: float = 1e-12, max_iter: int = 20) -> tuple[NDArray, NDArray]:
     """Leg encoders to task state: Newton on ``l(x) = l`` from ``guess``, then ``x' = J_x^-1 S``.
 
     Uses ``model`` (the estimator's parameters). From a guess one control period old, 1-2
-    iterations reach ``tol``.
+    iterations reach ``tol``. Guarded like :func:`rps3_mj.kinematics.forward_kinematics`:
+    the Newton step is limited, and a solution at or below the base, with
+    ``cos(phi) + cos(theta) <= 0`` or across a singularity from the guess (det J_x changed
+    sign: another assembly mode) is refused.
 
     Args:
         model: task model with the estimator's parameters.
         l: (3,) measured leg lengths (m); S: (3,) measured leg rates (m/s).
         guess: (3,) x guess (rad, rad, m).
+        tol: convergence threshold on max |l(x) - l| (m); max_iter: iteration limit.
 
     Returns:
         x (3,), x' (3,).
 
     Raises:
-        rps3_mj.errors.ForwardKinematicsError: no convergence.
+        rps3_mj.errors.ForwardKinematicsError: no convergence, or another assembly mode.
     """
-    from rps3_mj.errors import ForwardKinematicsError
-
     la = np.asarray(l, dtype=float)
     x = np.array(guess, dtype=float)
     zero = np.zeros(3)
     res = math.inf
+    sign0 = None
+    max_step = 0.2   # rad / m per iteration, as kinematics.forward_kinematics
     for it in range(max_iter):
         m = model.terms(x, zero)
+        det = float(np.linalg.det(m.J))
+        if sign0 is None:
+            sign0 = np.sign(det)
         r = m.l - la
         res = float(np.max(np.abs(r)))
         if res <= tol:
+            if x[2] <= 0.0 or math.cos(x[0]) + math.cos(x[1]) <= 0.0 \
+                    or np.sign(det) != sign0:
+                raise ForwardKinematicsError(
+                    "encoder forward kinematics converged to another assembly mode (below "
+                    "the base or across a singularity from the guess)", residual=res,
+                    iterations=it, q=x)
             return x, np.linalg.solve(m.J, np.asarray(S, dtype=float))
-        x = x - np.linalg.solve(m.J, r)
+        dx = np.linalg.solve(m.J, r)
+        big = float(np.max(np.abs(dx)))
+        if not math.isfinite(big):
+            break
+        x = x - dx * min(1.0, max_step / max(big, 1e-300))
     raise ForwardKinematicsError(f"encoder forward kinematics did not converge: residual "
                                  f"{res:.3g} m after {max_iter} iterations", residual=res,
                                  iterations=max_iter, q=x)
 
 
-class MujocoPlant:
-    """mj_step on the rps3 MuJoCo model; disturbance via qfrc_applied on the slides.
+def encoders_to_task(models: Sequence[TaskModel], l: NDArray, S: NDArray, guess: NDArray,
+                     idx: NDArray) -> tuple[NDArray, NDArray, dict[int, str]]:
+    """:func:`legs_to_task` for the runs ``idx`` (rows of the (B, 3) arrays), each with its
+    estimator ``models[i]``; returns x, x' (B, 3) (NaN rows where it failed) and the
+    failures ``{run: message}``."""
+    x = np.full(l.shape, np.nan)
+    xd = np.full(l.shape, np.nan)
+    fails: dict[int, str] = {}
+    for i in idx:
+        try:
+            x[i], xd[i] = legs_to_task(models[i], l[i], S[i], guess[i])
+        except (ForwardKinematicsError, np.linalg.LinAlgError, ZeroDivisionError,
+                ValueError) as exc:
+            fails[int(i)] = str(exc)
+    return x, xd, fails
 
-    The per-sample reads (platform pose and rate, leg state, loop gaps) use ids cached here
-    instead of ``mjmodel.platform_pose`` / ``leg_state`` / ``loop_violation``, which look the
-    names up on every call (~0.1 ms each); ``tests/test_simulate.py`` checks that both agree.
+
+# --------------------------------------------------------------------------------------------
+# MuJoCo plant
+# --------------------------------------------------------------------------------------------
+class _Frames:
+    """Per-run buffers the MuJoCo plants read into (B rows), converted in one batched call."""
+
+    def __init__(self, B: int, nq: int, nv: int, nsite: int) -> None:
+        self.xmat = np.zeros((B, 9))
+        self.xpos = np.zeros((B, 3))
+        self.vel = np.zeros((B, 6))
+        self.qpos = np.zeros((B, nq))
+        self.qvel = np.zeros((B, nv))
+        self.site = np.zeros((B, nsite, 3))
+        self.time = np.zeros(B)
+
+
+class MujocoPlant:
+    """mj_step on the rps3 MuJoCo model of one run; disturbance via qfrc_applied on the slides.
+
+    The model is not modified: if its ``opt.timestep`` differs from ``dt`` a copy with
+    ``timestep = dt`` is used (``self.model``). Every read goes through the model's
+    :class:`rps3_mj.mj.index.ModelIndex`; MuJoCo's warning counters are compared before and
+    after EVERY ``mj_step`` (a grown counter is divergence), as is the clock (a reset).
+
+    Args:
+        params: the simulated manipulator (the model is built from it unless ``model``).
+        x0, xd0: (3,) initial state (rad, rad, m) and rates.
+        dt: integration step (s).
+        sensor, estimator: what :meth:`measure` returns (``ENCODERS``: forward kinematics with
+            the ``estimator`` parameters, default ``params``).
+        model: a prebuilt ``MjModel`` of ``params`` (default
+            ``rps3_mj.mj.builder.build(params, visual=False)``).
     """
 
-    #: MuJoCo's warning counters are read every this many control steps (reading all eight
-    #: costs ~0.2 ms); in between, a warning that resets the state is caught by the clock.
-    WARNING_STRIDE = 50
-
-    def __init__(self, params: Params, x0: NDArray, xd0: NDArray, *, dt: float,
-                 sensor: Sensor, estimator: Params, model: Any = None) -> None:
+    def __init__(self, params: Params, x0: ArrayLike, xd0: ArrayLike, *, dt: float,
+                 sensor: Sensor | str = Sensor.POSE, estimator: Params | None = None,
+                 model: Any = None, _frames: tuple[_Frames, int] | None = None) -> None:
         import mujoco
 
         from rps3_mj.mj import builder, state
+        from rps3_mj.mj.index import ModelIndex
 
         self._mj = mujoco
         self.params = params
-        self.model = builder.build(params, visual=False) if model is None else model
-        m = self.model
-        m.opt.timestep = dt
+        if model is None:
+            m = builder.build(params, visual=False)
+            m.opt.timestep = dt
+        elif model.opt.timestep != dt:
+            m = copy.copy(model)   # never change the caller's model
+            m.opt.timestep = dt
+        else:
+            m = model
+        self.model = m
+        self.index = ix = ModelIndex.of(m)
         self.data = mujoco.MjData(m)
-        q, qd = kin.full_pose_rates(x0, xd0, params)
+        q, qd = kin.full_pose_rates(np.asarray(x0, dtype=float), np.asarray(xd0, dtype=float),
+                                    params)
         S = kin.leg_rates(q, qd, params)
         state.set_state(m, self.data, q, S, params=params)
-        slide = [m.joint(f"leg{i}_slide").id for i in (1, 2, 3)]
-        self._slide_jnt = np.array(slide)
-        self._slide_dof = m.jnt_dofadr[slide].copy()
-        self._slide_qpos = m.jnt_qposadr[slide].copy()
-        self._act = np.array([m.actuator(f"leg{i}").id for i in (1, 2, 3)])
-        self._platform = m.body("platform").id
-        self._tips = np.array([m.site(f"leg{i}_tip").id for i in (1, 2, 3)])
-        self._balls = np.array([m.site(f"platform_b{i}").id for i in (1, 2, 3)])
-        self._vel = np.zeros(6)
-        self._steps = 0
-        self.sensor = sensor
-        self._estimator = TaskModel(estimator)
-        self._x_est = np.array(x0, dtype=float)
+        self.dt = float(m.opt.timestep)
+        self._frames, self._row = (_Frames(1, ix.nq, ix.nv, ix.nsite), 0) if _frames is None \
+            else _frames
         self._refresh()
-        if sensor is Sensor.ENCODERS:
+        self.sensor = Sensor(sensor)
+        self._estimator = TaskModel(params if estimator is None else estimator)
+        self._x_est = self.true_state()[0]
+        if self.sensor is Sensor.ENCODERS:
             l0, _ = self._leg_state()
-            q_est = kin.forward_kinematics(l0, estimator)       # from the home guess
+            q_est = kin.forward_kinematics(l0, self._estimator.params)   # from the home guess
             self._x_est = q_est[list(kin.X_INDEX)]
 
     def _refresh(self) -> None:
-        """Kinematics of the current qpos/qvel (mj_step leaves xpos at the step's start)."""
-        mj, m, d = self._mj, self.model, self.data
+        """Read the current qpos/qvel into the frame buffers (kinematics recomputed first:
+        ``mj_step`` leaves ``xpos`` at the step's start)."""
+        mj, m, d, ix, f, i = self._mj, self.model, self.data, self.index, self._frames, self._row
         mj.mj_kinematics(m, d)
         mj.mj_comPos(m, d)
         mj.mj_comVel(m, d)
-        eul = kin.euler_angles(d.xmat[self._platform].reshape(3, 3))
-        mj.mj_objectVelocity(m, d, mj.mjtObj.mjOBJ_BODY, self._platform, self._vel, 0)
-        eul_dot = np.linalg.solve(kin.euler_rate_matrix(eul), self._vel[:3])
-        self._x = np.array([eul[0], eul[1], d.xpos[self._platform, 2]])
-        self._xd = np.array([eul_dot[0], eul_dot[1], self._vel[5]])
-        gap = d.site_xpos[self._tips] - d.site_xpos[self._balls]
-        self._gap = float(np.sqrt(np.max(np.sum(gap * gap, axis=1))))
+        mj.mj_objectVelocity(m, d, mj.mjtObj.mjOBJ_BODY, ix.platform, f.vel[i], 0)
+        f.xmat[i] = d.xmat[ix.platform]
+        f.xpos[i] = d.xpos[ix.platform]
+        f.qpos[i] = d.qpos
+        f.qvel[i] = d.qvel
+        f.site[i] = d.site_xpos
+        f.time[i] = d.time
 
     def _leg_state(self) -> tuple[NDArray, NDArray]:
-        d = self.data
-        return d.qpos[self._slide_qpos].copy(), d.qvel[self._slide_dof].copy()
+        f, i, ix = self._frames, self._row, self.index
+        return f.qpos[i, ix.slide_qpos], f.qvel[i, ix.slide_dof]
 
     def true_state(self) -> tuple[NDArray, NDArray]:
-        return self._x.copy(), self._xd.copy()
+        from rps3_mj.mj.state import task_state_from_frames
+
+        f, i = self._frames, self._row
+        return task_state_from_frames(f.xmat[i], f.xpos[i], f.vel[i])
 
     def measure(self) -> tuple[NDArray, NDArray]:
         if self.sensor is Sensor.POSE:
@@ -226,38 +429,183 @@ class MujocoPlant:
         return self._leg_state()[0]
 
     def loop_violation(self) -> float:
-        return self._gap
+        f, i, ix = self._frames, self._row, self.index
+        gap = f.site[i, ix.tip_sites] - f.site[i, ix.ball_sites]
+        return float(np.sqrt(np.max(np.sum(gap * gap, axis=1))))
 
     def _check_warnings(self) -> None:
-        d = self.data
-        names = [self._mj.mjtWarning(i).name for i, w in enumerate(d.warning) if w.number > 0]
+        names = self.index.new_warnings(np.zeros(len(self.data.warning.number), int), self.data)
         if names:
             raise PlantDiverged(f"MuJoCo warning: {', '.join(names)}")
 
+    def advance(self, F: NDArray, D: NDArray) -> None:
+        """Apply leg forces F (3,) (N) for ``len(D)`` steps with disturbances D (n_sub, 3) (N),
+        then read the new state. Raises :class:`PlantDiverged` (state not read) on a MuJoCo
+        warning (counters compared after every step), a reset clock, a non-finite state or a
+        leg at its slide range."""
+        mj, m, d, ix = self._mj, self.model, self.data, self.index
+        if ix.actuators_are_ctrl:
+            d.ctrl[:] = F
+        else:
+            d.ctrl[ix.actuators] = F
+        t_end = d.time + len(D) * self.dt
+        warn = d.warning.number
+        before = warn.copy()
+        dof = ix.slide_dof
+        step = mj.mj_step
+        for Dk in D:
+            d.qfrc_applied[dof] = Dk
+            step(m, d)
+            if (warn > before).any():
+                names = ix.new_warnings(before, d)
+                raise PlantDiverged(f"MuJoCo warning: {', '.join(names)}")
+        if abs(d.time - t_end) > 1e-9:
+            raise PlantDiverged("MuJoCo reset the simulation (bad qacc/qpos/qvel)")
+        self._refresh()
+        f, i = self._frames, self._row
+        if not (np.isfinite(f.qpos[i]).all() and np.isfinite(f.qvel[i]).all()):
+            raise PlantDiverged("MuJoCo state became non-finite")
+        l = f.qpos[i, ix.slide_qpos]
+        rng = ix.slide_range
+        if np.any(ix.slide_limited & ((l < rng[:, 0]) | (l > rng[:, 1]))):
+            raise PlantDiverged(f"leg reached its slide range: l = {l.tolist()}")
+
     def step(self, F: NDArray, disturbance: Callable[[float], NDArray], t: float,
              n_sub: int, dt: float) -> None:
-        m, d = self.model, self.data
-        d.ctrl[self._act] = F
-        t0 = d.time
-        for k in range(n_sub):
-            d.qfrc_applied[self._slide_dof] = disturbance(t + k * dt)
-            self._mj.mj_step(m, d)
-        self._steps += 1
-        if abs(d.time - (t0 + n_sub * dt)) > 1e-9 or self._steps % self.WARNING_STRIDE == 0:
-            self._check_warnings()
-            if abs(d.time - (t0 + n_sub * dt)) > 1e-9:
-                raise PlantDiverged("MuJoCo reset the simulation (bad qacc/qpos/qvel)")
-        if not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))):
-            raise PlantDiverged("MuJoCo state became non-finite")
-        l = d.qpos[self._slide_qpos]
-        lim = m.jnt_limited[self._slide_jnt].astype(bool)
-        rng = m.jnt_range[self._slide_jnt]
-        if np.any(lim & ((l < rng[:, 0]) | (l > rng[:, 1]))):
-            raise PlantDiverged(f"leg reached its slide range: l = {l.tolist()}")
-        self._refresh()
-        _check_task_state(self._x, self._xd, l, self.params)
+        """One control period of ``n_sub`` steps of ``dt`` (must equal the model's) with the
+        disturbance evaluated at the start of each step; then the workspace checks."""
+        if abs(dt - self.dt) > 1e-15:
+            raise ValueError(f"dt = {dt!r} s differs from the plant's timestep {self.dt!r} s")
+        self.advance(np.asarray(F, dtype=float),
+                     np.array([disturbance(t + k * dt) for k in range(n_sub)]))
+        x, xd = self.true_state()
+        if _task_state_problems(x, xd):
+            raise PlantDiverged(_task_state_message(x, xd))
+        msg = _stroke_message(self.legs(), self.params)
+        if msg is not None:
+            raise PlantDiverged(msg)
 
     def finish(self) -> None:
         self._check_warnings()
 
 
+class MujocoBatch:
+    """B MuJoCo runs, one :class:`MujocoPlant` (one ``MjData``) each, stepped in lockstep over
+    ``threads`` threads (``mj_step`` releases the GIL; each thread steps a contiguous chunk of
+    runs). Models are built once per distinct :class:`Params` (or taken from ``models``).
+
+    Args:
+        params: one :class:`Params` or one per run.
+        x0, xd0: (B, 3) initial states and rates.
+        dt: integration step (s).
+        models: None, one ``MjModel`` for all runs, or one per run.
+        threads: worker threads (1: no pool).
+    """
+
+    def __init__(self, params: Params | Sequence[Params], x0: NDArray, xd0: NDArray, *,
+                 dt: float, models: Any = None, threads: int = 1) -> None:
+        from rps3_mj.mj import builder
+
+        from rps3_mj.mj.index import ModelIndex
+
+        B = x0.shape[0]
+        plist = _runs(params, B, "plant params")
+        mlist = _runs(models, B, "mj_model")
+        built: dict[Params, Any] = {}
+        copies: dict[int, Any] = {}
+        for k, (p, m) in enumerate(zip(plist, mlist)):
+            if m is None:
+                if p not in built:
+                    built[p] = builder.build(p, visual=False)
+                    built[p].opt.timestep = dt
+                mlist[k] = built[p]
+            elif m.opt.timestep != dt:   # one copy per caller's model, never modified
+                if id(m) not in copies:
+                    copies[id(m)] = copy.copy(m)
+                    copies[id(m)].opt.timestep = dt
+                mlist[k] = copies[id(m)]
+        ix0 = ModelIndex.of(mlist[0])
+        frames = _Frames(B, ix0.nq, ix0.nv, ix0.nsite)
+        self.plants: list[MujocoPlant] = []
+        for k in range(B):
+            ix = ModelIndex.of(mlist[k])
+            if (ix.nq, ix.nv, ix.nsite) != (ix0.nq, ix0.nv, ix0.nsite):
+                raise ValueError("all MuJoCo models of a batch must have the same structure")
+            self.plants.append(MujocoPlant(plist[k], x0[k], xd0[k], dt=dt, model=mlist[k],
+                                           _frames=(frames, k)))
+        self.frames = frames
+        self.index = ix0
+        self.params = plist
+        self._lmin, self._lmax = _stroke_limits(plist)
+        self.model = self.plants[0].model
+        self.threads = max(1, min(int(threads), B))
+        self._pool = ThreadPoolExecutor(self.threads) if self.threads > 1 else None
+        self._x = np.empty((B, 3))
+        self._xd = np.empty((B, 3))
+        self._convert(np.arange(B))
+
+    def _convert(self, idx: NDArray) -> None:
+        from rps3_mj.mj.state import task_state_from_frames
+
+        f = self.frames
+        if idx.size == f.xmat.shape[0]:
+            self._x[:], self._xd[:] = task_state_from_frames(f.xmat, f.xpos, f.vel)
+        else:
+            self._x[idx], self._xd[idx] = task_state_from_frames(f.xmat[idx], f.xpos[idx],
+                                                                 f.vel[idx])
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown()
+            self._pool = None
+
+    def state(self) -> tuple[NDArray, NDArray]:
+        return self._x, self._xd
+
+    def legs_batch(self) -> tuple[NDArray, NDArray]:
+        ix, f = self.index, self.frames
+        return f.qpos[:, ix.slide_qpos], f.qvel[:, ix.slide_dof]
+
+    def loop_violation_batch(self) -> NDArray:
+        ix, f = self.index, self.frames
+        gap = f.site[:, ix.tip_sites] - f.site[:, ix.ball_sites]
+        return np.sqrt(np.max(np.sum(gap * gap, axis=-1), axis=-1))
+
+    def step_batch(self, F: NDArray, D: NDArray, idx: NDArray, dt: float) -> dict[int, str]:
+        fails: dict[int, str] = {}
+        plants = self.plants
+
+        def run(chunk: NDArray) -> None:
+            for i in chunk:
+                try:
+                    plants[i].advance(F[i], D[i])
+                except PlantDiverged as exc:
+                    fails[int(i)] = str(exc)
+
+        if self._pool is None or idx.size < 2:
+            run(idx)
+        else:
+            chunks = [c for c in np.array_split(idx, self.threads) if c.size]
+            for fut in [self._pool.submit(run, c) for c in chunks]:
+                fut.result()
+        ok = np.array([i for i in idx if i not in fails], dtype=int) if fails else idx
+        if ok.size:
+            self._convert(ok)
+            x, xd = self._x[ok], self._xd[ok]
+            l = self.frames.qpos[ok][:, self.index.slide_qpos]
+            for j in np.flatnonzero(_task_state_problems(x, xd)):
+                fails[int(ok[j])] = _task_state_message(x[j], xd[j])
+            for j in np.flatnonzero(_stroke_problems(l, self._lmin[ok], self._lmax[ok])):
+                msg = _stroke_message(l[j], self.params[ok[j]])
+                if msg is not None and int(ok[j]) not in fails:
+                    fails[int(ok[j])] = msg
+        return fails
+
+    def finish_batch(self, idx: NDArray) -> dict[int, str]:
+        fails: dict[int, str] = {}
+        for i in idx:
+            try:
+                self.plants[i].finish()
+            except PlantDiverged as exc:
+                fails[int(i)] = str(exc)
+        return fails

@@ -22,7 +22,7 @@ from rps3_mj.control.controllers import (
 from rps3_mj.control.references import SinusoidalReference
 from rps3_mj.model.params import Params
 
-__all__ = ["Disturbance", "Scenario", "CONTROLLER_NAMES"]
+__all__ = ["Disturbance", "Scenario", "CONTROLLER_NAMES", "disturbance_values"]
 
 #: The controllers a scenario can build.
 CONTROLLER_NAMES = ("smc", "fl")
@@ -67,16 +67,33 @@ class Disturbance:
 
     def __call__(self, t: float) -> NDArray[np.float64]:
         """d(t) (3,) (N)."""
-        if self.kind == "none" or t < self.onset:
-            return np.zeros(3)
-        w = 1.0 if self.kind == "step" else math.sin(2.0 * math.pi * self.frequency
-                                                     * (t - self.onset))
-        return self.amplitude * w * np.asarray(self.channel)
+        return disturbance_values((self,), t)[0]
 
     def describe(self) -> dict:
         return {"kind": self.kind, "amplitude_N": self.amplitude,
                 "frequency_hz": self.frequency, "onset_s": self.onset,
                 "channel": list(self.channel)}
+
+
+_KINDS = {"none": 0, "step": 1, "sine": 2}
+
+
+def disturbance_values(disturbances: "tuple[Disturbance, ...] | list[Disturbance]",
+                       t: float | NDArray[np.float64]) -> NDArray[np.float64]:
+    """d(t) of B disturbances at once: (B, *shape(t), 3) (N); the one formula of
+    :meth:`Disturbance.__call__`. ``t`` (s) is a scalar or an array of times."""
+    ds = tuple(disturbances)
+    ta = np.asarray(t, dtype=float)
+    kind = np.array([_KINDS[d.kind] for d in ds])
+    amp = np.array([d.amplitude for d in ds])
+    freq = np.array([d.frequency for d in ds])
+    onset = np.array([d.onset for d in ds])
+    channel = np.array([d.channel for d in ds], dtype=float)
+    shape = (len(ds),) + (1,) * ta.ndim
+    kind, amp, freq, onset = (a.reshape(shape) for a in (kind, amp, freq, onset))
+    w = np.where(kind == 2, np.sin(2.0 * math.pi * freq * (ta - onset)), 1.0)
+    w = np.where((kind == 0) | (ta < onset), 0.0, w)
+    return (amp * w)[..., None] * channel.reshape((len(ds),) + (1,) * ta.ndim + (3,))
 
 
 @dataclass(frozen=True)

@@ -46,7 +46,7 @@ from numpy.typing import NDArray
 
 from rps3_mj.studies import scenarios
 from rps3_mj.control.controllers import Switching, TaskModel
-from rps3_mj.errors import ForwardKinematicsError, SimulationDiverged
+from rps3_mj.errors import ForwardKinematicsError
 from rps3_mj.model.params import Params
 from rps3_mj.sim.results import Result, reaching_time
 from rps3_mj.sim.scenario import Scenario
@@ -196,27 +196,28 @@ def run_case(case: Case, *, duration: float | None = None) -> Result:
         case: the run.
         duration: simulated time (s), default the scenario's (10 s).
     """
-    sc = case.build()
-    try:
-        res = run_scenario(sc, case.controller, plant=case.plant, duration=duration,
-                           sensor=case.sensor)
-    except SimulationDiverged as exc:
-        res = exc.result
-        res = dataclasses.replace(res, metadata=dict(res.metadata, error=str(exc)))
-    meta = dict(res.metadata, case=case.key, scenario_label=case.scenario,
-                requested_duration_s=sc.duration if duration is None else float(duration))
-    return dataclasses.replace(res, metadata=meta)
+    return _run_batch((case,), duration)[0][1]
 
 
-def _run_case_job(job: tuple[Case, float | None]) -> tuple[Case, Result]:
-    case, duration = job
-    return case, run_case(case, duration=duration)
+def _run_batch(cases: Sequence[Case], duration: float | None) -> list[tuple[Case, Result]]:
+    """Cases of one plant and sensor as one batched simulation (``run_scenario`` of a list)."""
+    scs = [c.build() for c in cases]
+    batch = run_scenario(scs, [c.controller for c in cases], plant=cases[0].plant,
+                         duration=duration, sensor=cases[0].sensor, threads=1)
+    out = []
+    for case, sc, res in zip(cases, scs, batch):
+        meta = dict(res.metadata, case=case.key, scenario_label=case.scenario,
+                    requested_duration_s=sc.duration if duration is None else float(duration))
+        out.append((case, dataclasses.replace(res, metadata=meta)))
+    return out
 
 
 def run_cases(cases: Sequence[Case], *, duration: float | None = None, workers: int = 1,
               progress: Callable[[int, int, Case], None] | None = None
               ) -> dict[Case, Result]:
-    """Run every case, in ``workers`` processes (1: in this process).
+    """Run every case: the cases of one plant and sensor as batched simulations
+    (:mod:`rps3_mj.sim.batch`), split into chunks over ``workers`` processes (1: in this
+    process, one batch per plant and sensor).
 
     Args:
         cases: the runs (duplicates are run once).
@@ -230,24 +231,33 @@ def run_cases(cases: Sequence[Case], *, duration: float | None = None, workers: 
     if not isinstance(workers, int) or workers < 1:
         raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
     unique = list(dict.fromkeys(cases))
-    done: dict[Case, Result] = {}
+    groups: dict[tuple, list[Case]] = {}
+    for c in unique:
+        groups.setdefault((c.plant, c.sensor), []).append(c)
     if workers == 1 or len(unique) <= 1:
-        for k, case in enumerate(unique):
-            done[case] = run_case(case, duration=duration)
-            if progress is not None:
-                progress(k + 1, len(unique), case)
-    else:
-        # longest first: the MuJoCo encoder and uncertainty runs
-        order = sorted(unique, key=lambda c: (c.plant is not Plant.MUJOCO,
-                                              c.sensor is not Sensor.ENCODERS))
-        ctx = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-            futures = [pool.submit(_run_case_job, (c, duration)) for c in order]
-            for k, fut in enumerate(as_completed(futures)):
-                case, res = fut.result()
+        jobs = list(groups.values())
+    else:   # about 2 chunks per worker, balanced by count; MuJoCo encoder runs first
+        n_chunks = max(workers, min(len(unique), 2 * workers))
+        per = max(1, -(-len(unique) // n_chunks))
+        order = sorted(groups.values(), key=lambda g: (g[0].plant is not Plant.MUJOCO,
+                                                       g[0].sensor is not Sensor.ENCODERS))
+        jobs = [g[k:k + per] for g in order for k in range(0, len(g), per)]
+    done: dict[Case, Result] = {}
+    if workers == 1 or len(jobs) <= 1:
+        for job in jobs:
+            for case, res in _run_batch(job, duration):
                 done[case] = res
                 if progress is not None:
-                    progress(k + 1, len(unique), case)
+                    progress(len(done), len(unique), case)
+    else:
+        ctx = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+            futures = [pool.submit(_run_batch, job, duration) for job in jobs]
+            for fut in as_completed(futures):
+                for case, res in fut.result():
+                    done[case] = res
+                    if progress is not None:
+                        progress(len(done), len(unique), case)
     return {c: done[c] for c in unique}
 
 

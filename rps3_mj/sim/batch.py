@@ -1,0 +1,482 @@
+"""Batched closed loop: B runs advanced in lockstep, the first-class simulation API.
+
+:func:`simulate_batch` runs B closed loops that share the time grid (``duration``, ``dt``,
+``control_dt``), the plant kind and the sensor; everything else may differ per run. Pass one
+value for all runs or a sequence (list / tuple) of B values:
+
+=================  ==========================================================================
+argument           per run
+=================  ==========================================================================
+``controllers``    one controller (FL / SMC) per run: its ``params`` is the controller's model
+                   and its ``gains`` the gains, so per-run model parameters and gains are
+                   per-run controllers, e.g. ``[SlidingModeController(p_i, g_i) for ...]``;
+                   FL and SMC may be mixed
+``reference``      a :class:`~rps3_mj.control.references.SinusoidalReference` (or B of them)
+``x0``, ``xd0``    (3,) or (B, 3) initial state [phi, theta (rad), Zc (m)] and rates
+``plant_params``   :class:`~rps3_mj.model.params.Params` of the simulated manipulator
+``disturbance``    :class:`~rps3_mj.sim.scenario.Disturbance` (leg-force, N)
+``force_limit``    actuator limit (N) or None
+``mj_model``       MuJoCo only: a prebuilt ``MjModel`` (never modified: a model whose
+                   ``opt.timestep`` differs from ``dt`` is copied), or None to build one per
+                   distinct ``plant_params``
+``metadata``       a dict merged into every run's metadata, or B dicts
+=================  ==========================================================================
+
+Per step, every active run is measured, the controllers are evaluated for the whole batch,
+the forces are limited and recorded, and the plant advances all active runs: the analytic
+plant as one batched RK4, MuJoCo with one ``MjData`` per run over ``threads`` threads
+(``mj_step`` releases the GIL). A run that diverges (non-finite values, a MuJoCo warning,
+a leg out of its stroke, the workspace left, a failed encoder forward kinematics) is marked
+``"diverged"`` with the time of its last sample and keeps its samples up to then; the
+others go on. A run whose reference or initial state is infeasible is ``"infeasible"`` (no
+samples) and the others run. Runs never interact: a batch gives the samples of the same runs
+done one by one (``tests/test_batch.py``).
+
+The result is a :class:`BatchResult`: ``batch[i]`` is run i's :class:`Result` (partial if it
+diverged), ``batch.status``, ``batch.divergence_time``, ``batch.errors``, and the stacked
+arrays ``batch.arrays[name]`` (B, N[, 3]) (NaN after a run's last sample). ``record=`` limits
+the recorded fields (memory: all fields take 320 bytes per run and sample).
+
+:func:`rps3_mj.sim.loop.simulate` is the B = 1 case with the API of before (a
+:class:`Result`, :class:`~rps3_mj.errors.SimulationDiverged` with ``.result``) and hands
+batched arguments here.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from rps3_mj.control.controllers import Controller, TaskState
+from rps3_mj.control.references import ReferenceSample, SinusoidalReference, check_feasible
+from rps3_mj.errors import SingularityError, WorkspaceError
+from rps3_mj.model.params import Params
+from rps3_mj.model.task_dynamics import TaskModel
+from rps3_mj.sim.plants import (AnalyticPlant, MujocoBatch, Plant, Sensor, encoders_to_task)
+from rps3_mj.sim.results import ARRAY_FIELDS, Result
+from rps3_mj.sim.scenario import Disturbance, disturbance_values
+
+__all__ = ["BatchResult", "simulate_batch", "batch_size", "STATUS"]
+
+#: The run statuses of a :class:`BatchResult`.
+STATUS = ("ok", "diverged", "infeasible")
+
+ProgressFn = Callable[[float, float], None]
+
+
+@dataclass(frozen=True)
+class BatchResult:
+    """B simulated runs on one time grid.
+
+    Attributes:
+        t: (N,) sample times (s), shared.
+        arrays: ``{field: (B, N) or (B, N, 3)}`` for the recorded fields of
+            :data:`rps3_mj.sim.results.ARRAY_FIELDS` (``t`` excluded); NaN after a run's
+            last sample.
+        samples: (B,) number of valid samples per run (N if ok, 0 if infeasible).
+        status: (B,) ``"ok"``, ``"diverged"`` or ``"infeasible"``.
+        divergence_time: (B,) time of the last sample of a diverged run (s); NaN otherwise.
+        errors: per run, the divergence / infeasibility message or None.
+        metadata: per run, the metadata of its :class:`Result`.
+        wall_time_s: wall time of the whole batch (s).
+    """
+
+    t: NDArray[np.float64]
+    arrays: Mapping[str, NDArray[np.float64]]
+    samples: NDArray[np.int64]
+    status: NDArray[np.str_]
+    divergence_time: NDArray[np.float64]
+    errors: tuple[str | None, ...]
+    metadata: tuple[dict, ...]
+    wall_time_s: float = 0.0
+    _cache: dict = field(default_factory=dict, repr=False, compare=False)
+
+    def __len__(self) -> int:
+        return int(self.samples.shape[0])
+
+    @property
+    def ok(self) -> NDArray[np.bool_]:
+        """(B,) True for the runs that finished."""
+        return self.status == "ok"
+
+    def __getitem__(self, i: int) -> Result:
+        """Run i as a :class:`Result` (its first ``samples[i]`` samples; fields that were
+        not recorded are NaN)."""
+        B = len(self)
+        if not isinstance(i, (int, np.integer)) or not -B <= i < B:
+            raise IndexError(f"run index {i!r} out of range for {B} runs")
+        i = int(i) % B
+        if i not in self._cache:
+            n = int(self.samples[i])
+            kw = {}
+            for name, w in ARRAY_FIELDS.items():
+                if name == "t":
+                    kw[name] = self.t[:n]
+                elif name in self.arrays:
+                    kw[name] = self.arrays[name][i, :n]
+                else:
+                    kw[name] = np.full((n, w) if w > 1 else (n,), np.nan)
+            self._cache[i] = Result(metadata=self.metadata[i], **kw)
+        return self._cache[i]
+
+    def __iter__(self):
+        return (self[i] for i in range(len(self)))
+
+    def results(self) -> list[Result]:
+        """Every run's :class:`Result`."""
+        return list(self)
+
+
+# --------------------------------------------------------------------------------------------
+# per-run arguments
+# --------------------------------------------------------------------------------------------
+def _is_seq(v: Any) -> bool:
+    return isinstance(v, (list, tuple))
+
+
+def batch_size(controllers: Any, reference: Any = None, x0: Any = None, xd0: Any = None,
+               plant_params: Any = None, disturbance: Any = None, force_limit: Any = None,
+               mj_model: Any = None, metadata: Any = None) -> int | None:
+    """B implied by the per-run arguments (sequences, (B, 3) states), or None if every
+    argument is a single value (one run).
+
+    Raises:
+        ValueError: sequences of different lengths.
+    """
+    sizes = {}
+    for name, v in (("controllers", controllers), ("reference", reference),
+                    ("plant_params", plant_params), ("disturbance", disturbance),
+                    ("force_limit", force_limit), ("mj_model", mj_model),
+                    ("metadata", metadata)):
+        if _is_seq(v):
+            sizes[name] = len(v)
+    for name, v in (("x0", x0), ("xd0", xd0)):
+        if v is not None and np.ndim(v) == 2:
+            sizes[name] = np.shape(v)[0]
+    if not sizes:
+        return None
+    if len(set(sizes.values())) > 1:
+        raise ValueError("per-run arguments disagree on the number of runs: "
+                         + ", ".join(f"{k} {v}" for k, v in sizes.items()))
+    B = next(iter(sizes.values()))
+    if B < 1:
+        raise ValueError("a batch needs at least one run")
+    return B
+
+
+def _per_run(v: Any, B: int) -> list:
+    return list(v) if _is_seq(v) else [v] * B
+
+
+def _states(v: ArrayLike | None, B: int, name: str) -> NDArray[np.float64]:
+    if v is None:
+        return np.zeros((B, 3))
+    a = np.asarray(v, dtype=float)
+    if a.shape not in ((3,), (B, 3)):
+        raise ValueError(f"{name} must have shape (3,) or ({B}, 3), got {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} must be finite, got {a.tolist()}")
+    return np.array(np.broadcast_to(a, (B, 3)))
+
+
+def _steps(value: float, unit: float, what: str) -> int:
+    n = round(value / unit)
+    if n < 1 or abs(n * unit - value) > 1e-9 * max(1.0, value):
+        raise ValueError(f"{what} = {value!r} s must be a positive multiple of {unit!r} s")
+    return int(n)
+
+
+def _integrator(plant: Any) -> str:
+    return "mujoco:" + str(int(plant.model.opt.integrator))
+
+
+# --------------------------------------------------------------------------------------------
+# the controllers for the whole batch
+# --------------------------------------------------------------------------------------------
+def _control(ctrls: Sequence[Controller], t: float, X: NDArray, XD: NDArray,
+             R: tuple[NDArray, NDArray, NDArray], idx: NDArray,
+             out: tuple[NDArray, NDArray, NDArray, NDArray]) -> dict[int, str]:
+    """Evaluate every active run's controller into ``out`` = (F, s, xdd*, S_dot*) (B, 3).
+
+    Loops per run behind this one interface until the batched controllers of the core land.
+    """
+    F, s, xdd, Sd = out
+    fails: dict[int, str] = {}
+    rx, rxd, rxdd = R
+    for i in idx:
+        try:
+            o = ctrls[i].compute(t, TaskState(X[i], XD[i]),
+                                 ReferenceSample(rx[i], rxd[i], rxdd[i]))
+        except (ZeroDivisionError, np.linalg.LinAlgError, ValueError) as exc:
+            fails[int(i)] = f"controller failed: {exc}"
+            F[i] = np.nan
+            continue
+        F[i], s[i], xdd[i], Sd[i] = o.F, o.s, o.xdd_star, o.S_dot_star
+    return fails
+
+
+# --------------------------------------------------------------------------------------------
+# the loop
+# --------------------------------------------------------------------------------------------
+def simulate_batch(controllers: Controller | Sequence[Controller],
+                   reference: SinusoidalReference | Sequence[SinusoidalReference], *,
+                   x0: ArrayLike, duration: float,
+                   plant_params: Params | Sequence[Params],
+                   xd0: ArrayLike | None = None, plant: Plant | str = Plant.ANALYTIC,
+                   dt: float = 1e-3, control_dt: float = 1e-3,
+                   disturbance: Disturbance | Sequence[Disturbance] | None = None,
+                   force_limit: float | None | Sequence[float | None] = None,
+                   sensor: Sensor | str = Sensor.POSE, mj_model: Any = None,
+                   threads: int | None = None, record: Sequence[str] | None = None,
+                   progress: ProgressFn | None = None,
+                   metadata: dict | Sequence[dict] | None = None,
+                   on_infeasible: str = "mark") -> BatchResult:
+    """Simulate B closed loops in lockstep (see the module docstring for what is per run).
+
+    Args:
+        controllers: one controller or B (their ``params`` = controller model, and gains).
+        reference: reference for x = (phi, theta, Zc), one or B.
+        x0: (3,) or (B, 3) initial x (rad, rad, m); xd0: initial rates (default 0).
+        duration: simulated time (s), a multiple of ``control_dt``.
+        plant_params: parameters of the simulated manipulator, one or B.
+        plant: ``"analytic"`` or ``"mujoco"`` (all runs).
+        dt: integration step (s); control_dt: control period (s), a multiple of dt.
+        disturbance: leg-force disturbance, one or B (default none).
+        force_limit: actuator force limit (N) or None, one or B.
+        sensor: ``"pose"`` (the true pose and rate) or ``"encoders"`` (leg lengths and rates
+            through the forward kinematics of each run's CONTROLLER parameters), all runs.
+        mj_model: MuJoCo only: a prebuilt model (one or B; see the module docstring).
+        threads: MuJoCo only: worker threads (default: min(B, CPU count)).
+        record: the :data:`~rps3_mj.sim.results.ARRAY_FIELDS` to keep (default all).
+        progress: optional ``progress(t, duration)`` (s), called ~100 times.
+        metadata: merged into each run's metadata (one dict, or B).
+        on_infeasible: ``"mark"`` (status ``"infeasible"``, the others run) or ``"raise"``
+            (the WorkspaceError / SingularityError of the first infeasible run, before any
+            run starts).
+
+    Returns:
+        The :class:`BatchResult`.
+
+    Raises:
+        ValueError: bad arguments (shapes, steps, unknown plant / sensor / field).
+    """
+    if on_infeasible not in ("mark", "raise"):
+        raise ValueError(f"on_infeasible must be 'mark' or 'raise', got {on_infeasible!r}")
+    raise_infeasible = on_infeasible == "raise"
+    plant = Plant(plant)
+    sensor = Sensor(sensor)
+    if not (isinstance(duration, (int, float)) and math.isfinite(duration) and duration > 0):
+        raise ValueError(f"duration must be finite and > 0 s, got {duration!r}")
+    if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
+        raise ValueError(f"dt must be finite and > 0 s, got {dt!r}")
+    n_sub = _steps(control_dt, dt, "control_dt")
+    n_ctrl = _steps(duration, control_dt, "duration")
+    B = batch_size(controllers, reference, x0, xd0, plant_params, disturbance, force_limit,
+                   mj_model, metadata) or 1
+    ctrls = _per_run(controllers, B)
+    refs = _per_run(reference, B)
+    params = _per_run(plant_params, B)
+    dists = [Disturbance() if d is None else d for d in _per_run(disturbance, B)]
+    limits = _per_run(force_limit, B)
+    models = _per_run(mj_model, B)
+    metas = _per_run(metadata, B)
+    X0 = _states(x0, B, "x0")
+    XD0 = _states(xd0, B, "xd0")
+    for name, vals, typ in (("plant_params", params, Params),
+                            ("reference", refs, SinusoidalReference)):
+        bad = [v for v in vals if not isinstance(v, typ)]
+        if bad:
+            raise ValueError(f"{name} must be {typ.__name__}, got {type(bad[0]).__name__}")
+    for c in ctrls:
+        if not (hasattr(c, "compute") and isinstance(getattr(c, "params", None), Params)):
+            raise ValueError(f"controllers must be FL / SMC controllers, got {type(c).__name__}")
+    flim = np.empty(B)
+    for i, f in enumerate(limits):
+        if f is not None and not (isinstance(f, (int, float)) and math.isfinite(f) and f > 0):
+            raise ValueError(f"force_limit must be > 0 N or None, got {f!r}")
+        flim[i] = math.inf if f is None else float(f)
+    fields = list(ARRAY_FIELDS) if record is None else list(dict.fromkeys(["t", *record]))
+    unknown = [f for f in fields if f not in ARRAY_FIELDS]
+    if unknown:
+        raise ValueError(f"unknown record field(s) {unknown}; known: {list(ARRAY_FIELDS)}")
+
+    # feasibility before anything runs: each plant must reach its reference and x0, and each
+    # controller's model must be able to evaluate them (checked once per distinct pair)
+    status = np.array(["ok"] * B, dtype="<U10")
+    errors: list[str | None] = [None] * B
+    checked: dict[tuple, Exception | None] = {}
+    for i in range(B):
+        for p in dict.fromkeys([params[i], ctrls[i].params]):
+            key = (refs[i], p, float(duration), tuple(X0[i]))
+            if key not in checked:
+                try:
+                    check_feasible(refs[i], p, duration, extra_states=[X0[i]])
+                    checked[key] = None
+                except (WorkspaceError, SingularityError) as exc:
+                    checked[key] = exc
+            exc = checked[key]
+            if exc is not None:
+                if raise_infeasible:
+                    raise exc
+                status[i], errors[i] = "infeasible", str(exc)
+                break
+
+    wall0 = time.perf_counter()
+    live = np.flatnonzero(status == "ok")
+    n = n_ctrl + 1
+    t_grid = np.arange(n) * control_dt
+    rec = {name: np.full((B, n, w) if w > 1 else (B, n), np.nan)
+           for name, w in ARRAY_FIELDS.items() if name in fields and name != "t"}
+    samples = np.zeros(B, dtype=np.int64)
+    div_time = np.full(B, np.nan)
+    saturated = np.zeros(B, dtype=np.int64)
+    sim: Any = None
+    if live.size:
+        if plant is Plant.ANALYTIC:
+            sim = AnalyticPlant([params[i] for i in live], X0[live], XD0[live])
+        else:
+            nthreads = min(live.size, os.cpu_count() or 1) if threads is None else int(threads)
+            if nthreads < 1:
+                raise ValueError(f"threads must be >= 1, got {threads!r}")
+            sim = MujocoBatch([params[i] for i in live], X0[live], XD0[live], dt=dt,
+                              models=[models[i] for i in live], threads=nthreads)
+    # the loop works on the L live runs (rows of the plant); `run[j]` is the batch index
+    run = live
+    L = live.size
+    active = np.ones(L, dtype=bool)
+    c_live = [ctrls[i] for i in run]
+    est_models: dict[Params, TaskModel] = {}
+    estimators = [est_models.setdefault(c.params, TaskModel(c.params)) for c in c_live]
+    x_est = X0[run].copy()
+    flim_l = flim[run]
+    ref_ids: dict[SinusoidalReference, int] = {}
+    ref_of = np.array([ref_ids.setdefault(refs[i], len(ref_ids)) for i in run], dtype=int)
+    ref_tab = [r(t_grid) for r in ref_ids]       # each distinct reference over the horizon
+    single_ref = len(ref_tab) == 1
+    dist_live = dists if L == B else [dists[i] for i in run]
+    if all(isinstance(d, Disturbance) for d in dist_live):
+        def dvals(ts: NDArray) -> NDArray:
+            return disturbance_values(dist_live, ts)
+    else:   # any callable d(t) -> (3,) (N)
+        def dvals(ts: NDArray) -> NDArray:
+            return np.array([[d(tk) for tk in ts] for d in dist_live]).reshape(L, -1, 3)
+    out = tuple(np.full((L, 3), np.nan) for _ in range(4))
+    report_every = max(1, n_ctrl // 100)
+    fail_msg: dict[int, str] = {}
+    sub_t = np.arange(n_sub) * dt
+
+    def mark(fails: Mapping[int, str], t: float) -> None:
+        for j, msg in fails.items():
+            if active[j]:
+                active[j] = False
+                fail_msg[j] = msg
+                div_time[run[j]] = t
+
+    try:
+        for k in range(n):
+            if L == 0 or not active.any():
+                break
+            t = k * control_dt
+            idx = np.flatnonzero(active)
+            full = idx.size == L
+            x, xd = sim.state()
+            l, S = sim.legs_batch()
+            if single_ref:
+                tab = ref_tab[0]
+                rx = np.broadcast_to(tab.x[k], (L, 3))
+                rxd = np.broadcast_to(tab.xd[k], (L, 3))
+                rxdd = np.broadcast_to(tab.xdd[k], (L, 3))
+            else:
+                rx = np.array([ref_tab[u].x[k] for u in ref_of])
+                rxd = np.array([ref_tab[u].xd[k] for u in ref_of])
+                rxdd = np.array([ref_tab[u].xdd[k] for u in ref_of])
+            if sensor is Sensor.POSE:
+                xm, xdm = x, xd
+            else:
+                xm, xdm, fk_fail = encoders_to_task(estimators, l, S, x_est, idx)
+                ok_rows = np.isfinite(xm[:, 0])
+                x_est[ok_rows] = xm[ok_rows]
+                mark(fk_fail, t)
+                idx = np.flatnonzero(active)
+            c_fail = _control(c_live, t, xm, xdm, (rx, rxd, rxdd), idx, out)
+            F, s_var, xdd_star, Sd_star = out
+            with np.errstate(invalid="ignore"):
+                Fc = np.clip(F, -flim_l[:, None], flim_l[:, None])
+                sat = np.any(Fc != F, axis=1)
+            saturated[run[idx]] += sat[idx]
+            values = {"x": x, "xd": xd, "x_ref": rx, "xd_ref": rxd, "e": None, "e_dot": None,
+                      "F": Fc, "disturbance": None, "s": s_var, "xdd_star": xdd_star,
+                      "S_dot_star": Sd_star, "l": l, "loop_violation": None}
+            D = dvals(t + sub_t)                   # (L, n_sub, 3)
+            values["disturbance"] = D[:, 0]
+            if "e" in rec:
+                values["e"] = x - rx
+            if "e_dot" in rec:
+                values["e_dot"] = xd - rxd
+            if "loop_violation" in rec:
+                values["loop_violation"] = sim.loop_violation_batch()
+            rows = run if full else run[idx]
+            for name, arr in rec.items():
+                v = values[name]
+                if full and L == B:
+                    arr[:, k] = v
+                else:
+                    arr[rows, k] = v if full else v[idx]
+            samples[rows] = k + 1
+            mark(c_fail, t)
+            bad_F = ~np.all(np.isfinite(Fc[idx]), axis=1)
+            mark({int(j): f"controller returned non-finite forces {Fc[j].tolist()}"
+                  for j in idx[bad_F] if j not in c_fail}, t)
+            idx = np.flatnonzero(active)
+            if k == n_ctrl:
+                mark(sim.finish_batch(idx), t)
+                break
+            if idx.size:
+                mark(sim.step_batch(Fc, D, idx, dt), t)
+            if progress is not None and (k + 1) % report_every == 0:
+                progress((k + 1) * control_dt, float(duration))
+    finally:
+        if isinstance(sim, MujocoBatch):
+            sim.close()
+    wall = time.perf_counter() - wall0
+
+    # metadata per run
+    integrator = "RK4" if plant is Plant.ANALYTIC else (
+        _integrator(sim) if sim is not None else "mujoco")
+    ref_desc: dict[SinusoidalReference, dict] = {}
+    metas_out = []
+    for i in range(B):
+        c = ctrls[i]
+        j = int(np.searchsorted(run, i)) if L else 0
+        if status[i] == "ok" and not active[j]:
+            status[i] = "diverged"
+            errors[i] = (f"simulation diverged at t = {div_time[i]:.4f} s ({plant.value} "
+                         f"plant, {c.name}): {fail_msg[j]}")
+        m = {"plant": plant.value,
+             "sensor": sensor.value if (plant is Plant.MUJOCO or sensor is Sensor.ENCODERS)
+             else "state",
+             "controller": c.name, "controller_config": c.describe(),
+             "plant_params": params[i].to_dict(),
+             "reference": ref_desc.setdefault(refs[i], refs[i].describe()),
+             "disturbance": dists[i].describe() if isinstance(dists[i], Disturbance)
+             else repr(dists[i]),
+             "x0": X0[i].tolist(), "xd0": XD0[i].tolist(), "duration_s": float(duration),
+             "dt_s": dt, "control_dt_s": control_dt, "integrator": integrator,
+             "force_limit_N": limits[i]}
+        m.update(metas[i] or {})
+        m.update(status=str(status[i]), samples=int(samples[i]),
+                 saturated_samples=int(saturated[i]), wall_time_s=wall)
+        if errors[i] is not None:
+            m["error"] = errors[i]
+        metas_out.append(m)
+    # NaN after the last sample of a diverged run (its rows were not written after it)
+    return BatchResult(t=t_grid, arrays=rec, samples=samples, status=status,
+                       divergence_time=div_time, errors=tuple(errors),
+                       metadata=tuple(metas_out), wall_time_s=wall)

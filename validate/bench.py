@@ -1,0 +1,405 @@
+"""Speed of the project against its references, measured in one run (issue 11).
+
+Every line is measured against its reference IN THE SAME RUN (the machine is shared, timings
+are noisy: the load average is printed with the results) and the summary is printed last as
+
+    name: ratio (project X, reference Y)
+
+* ``closed_loop``: the 10 s SMC ``nominal`` run, B = 1, on the MuJoCo plant (pose sensor) vs
+  raw ``mj_step`` of the same model (its integrator and dt are named on the line) for the same
+  number of steps, replaying the forces of the closed-loop run open loop. Goal <= 1.5.
+* ``closed_loop_batch``: B runs (default 64, initial off-track varied per run) on the MuJoCo
+  plant vs B x the raw ``mj_step`` time / the thread count. Goal <= 1.2.
+  ``closed_loop_threads``: the same batch on 1 vs 2 threads (the ratio is the speed-up;
+  goal >= 1.7).
+* ``analytic_batch``: N closed-loop 10 s runs (default 1,000) of the analytic plant, the
+  controller's model perturbed per run (R, r, m_p, I by +-10 %), as one batch; reference: the
+  goal of 10 s wall. Also prints runs/s and us per run-step.
+* ``batched_dynamics``: ``validate/bench_dynamics.py``'s ``measure()`` (skipped if absent).
+* ``simulate_cli``: the bare ``rps3 simulate`` end to end (a subprocess); reference: goal 5 s.
+* ``paper_figures``: the full ``validate/paper_figures.py --plant both`` run; reference: goal
+  60 s.
+* ``render``: frames/s at 640x480 of ``rps3_mj.outputs.video.render_video`` including the
+  H.264 encoding; the ratio is reference (goal 60 frames/s) time per frame over ours... i.e.
+  ``goal fps / measured fps`` (<= 1 meets the goal).
+
+Without the batch API (``rps3_mj.sim.batch``, before issue 11) the batch lines run the runs one
+by one on a subset and extrapolate (marked ``extrapolated``). ``--profile`` adds a cProfile
+summary of a B = 1 MuJoCo closed-loop run. Never imported by the tests (no timing assertions).
+
+Usage: ``python validate/bench.py [--only closed_loop,analytic_batch,...] [--quick]
+[--analytic-runs 1000] [--batch 64] [--batch-duration 2] [--profile]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import cProfile
+import importlib.util
+import io
+import os
+import pstats
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import numpy as np  # noqa: E402
+
+ROOT = Path(__file__).resolve().parent.parent
+LINES = ("closed_loop", "closed_loop_batch", "analytic_batch", "batched_dynamics",
+         "simulate_cli", "paper_figures", "render")
+
+
+@dataclass(frozen=True)
+class Line:
+    """One summary line: ``name: ratio (project X, reference Y)``."""
+
+    name: str
+    ratio: float
+    project: str
+    reference: str
+    note: str = ""
+
+    def __str__(self) -> str:
+        extra = f"; {self.note}" if self.note else ""
+        return (f"{self.name}: {self.ratio:.2f}x (project {self.project}, reference "
+                f"{self.reference}{extra})")
+
+
+def _load() -> str:
+    a, b, c = os.getloadavg()
+    return f"load {a:.2f} {b:.2f} {c:.2f} on {os.cpu_count()} cores"
+
+
+def _batch_api():
+    """``rps3_mj.sim.batch.simulate_batch`` or None (before issue 11)."""
+    try:
+        from rps3_mj.sim.batch import simulate_batch
+    except ImportError:
+        return None
+    return simulate_batch
+
+
+def _raw_mj_step(model, p, x0: np.ndarray, forces: np.ndarray, n_sub: int = 1) -> float:
+    """Seconds for raw ``mj_step`` replaying ``forces`` (one row per control step)."""
+    import mujoco
+
+    from rps3_mj import kinematics as kin
+    from rps3_mj.mj.state import set_state
+
+    data = mujoco.MjData(model)
+    q = kin.full_pose(x0, p)
+    set_state(model, data, q, np.zeros(3), params=p)
+    ctrl = data.ctrl
+    step = mujoco.mj_step
+    t0 = time.perf_counter()
+    for F in forces:
+        ctrl[:] = F
+        for _ in range(n_sub):
+            step(model, data)
+    return time.perf_counter() - t0
+
+
+def _mj_model(p, dt: float):
+    from rps3_mj.mj import builder
+
+    m = builder.build(p, visual=False)
+    m.opt.timestep = dt
+    return m
+
+
+def _integrator_name(model) -> str:
+    import mujoco
+
+    return mujoco.mjtIntegrator(int(model.opt.integrator)).name.replace("mjINT_", "")
+
+
+# ----------------------------------------------------------------------------------------------
+# lines
+# ----------------------------------------------------------------------------------------------
+def bench_closed_loop(duration: float) -> list[Line]:
+    from rps3_mj.sim.loop import run_scenario
+    from rps3_mj.studies import scenarios
+
+    sc = scenarios.get("nominal")
+    model = _mj_model(sc.plant_params, sc.dt)
+    run_scenario(sc, "smc", plant="mujoco", duration=0.05, mj_model=model)  # warm up
+    t0 = time.perf_counter()
+    res = run_scenario(sc, "smc", plant="mujoco", duration=duration, mj_model=model)
+    proj = time.perf_counter() - t0
+    steps = len(res) - 1
+    n_sub = round(sc.control_dt / sc.dt)
+    raw = min(_raw_mj_step(model, sc.plant_params, sc.x0, res.F[:-1], n_sub) for _ in range(2))
+    name = f"{_integrator_name(model)}, dt {sc.dt * 1e3:g} ms"
+    return [Line("closed_loop", proj / raw,
+                 f"{proj:.2f} s = {proj / steps * 1e6:.0f} us/step",
+                 f"raw mj_step {raw:.2f} s = {raw / (steps * n_sub) * 1e6:.0f} us/step",
+                 f"{duration:g} s SMC nominal, {steps} control steps, {name}")]
+
+
+def _batch_inputs(B: int):
+    from rps3_mj.studies import scenarios
+
+    sc = scenarios.get("nominal")
+    rng = np.random.default_rng(11)
+    x0 = sc.x0 + rng.uniform(-1.0, 1.0, (B, 3)) * np.array([0.02, 0.02, 0.01])
+    return sc, x0
+
+
+def bench_closed_loop_batch(B: int, duration: float, threads: int) -> list[Line]:
+    from rps3_mj.sim.loop import simulate
+
+    sc, x0 = _batch_inputs(B)
+    model = _mj_model(sc.plant_params, sc.dt)
+    ctrl = sc.controller("smc")
+    kw = dict(duration=duration, plant_params=sc.plant_params, plant="mujoco", dt=sc.dt,
+              control_dt=sc.control_dt, force_limit=sc.force_limit)
+    steps = round(duration / sc.control_dt)
+    n_sub = round(sc.control_dt / sc.dt)
+    batch = _batch_api()
+    out: list[Line] = []
+    if batch is None:   # before the batch API: one by one on a subset, extrapolated
+        n = min(B, 4)
+        t0 = time.perf_counter()
+        forces = []
+        for i in range(n):
+            r = simulate(ctrl, sc.reference, x0=x0[i], mj_model=model, **kw)
+            forces.append(r.F[:-1])
+        proj = (time.perf_counter() - t0) * B / n
+        raw = sum(_raw_mj_step(model, sc.plant_params, x0[i], forces[i], n_sub)
+                  for i in range(n)) * B / n
+        out.append(Line("closed_loop_batch", proj / raw, f"{proj:.2f} s one by one",
+                        f"{B} x raw mj_step {raw:.2f} s / 1 thread",
+                        f"B = {B}, {duration:g} s each, extrapolated from {n} runs"))
+        out.append(Line("closed_loop_threads", 1.0, "no threads", "1 thread",
+                        "no batch API: 1 thread only"))
+        return out
+    times = {}
+    res = None
+    for nt in sorted({1, threads}):
+        t0 = time.perf_counter()
+        res = batch([ctrl] * B, sc.reference, x0=x0, mj_model=model, threads=nt,
+                    record=("F",), **kw)
+        times[nt] = time.perf_counter() - t0
+    assert res is not None
+    F = res.arrays["F"]
+    raw = 0.0
+    for i in range(min(B, 8)):
+        raw += _raw_mj_step(model, sc.plant_params, x0[i], F[i, :steps], n_sub)
+    raw *= B / min(B, 8)
+    nt = max(times)
+    out.append(Line("closed_loop_batch", times[nt] / (raw / nt),
+                    f"{times[nt]:.2f} s on {nt} threads",
+                    f"{B} x raw mj_step {raw:.2f} s / {nt} threads = {raw / nt:.2f} s",
+                    f"B = {B}, {duration:g} s each, {np.count_nonzero(res.ok)} ok"))
+    if 1 in times and nt > 1:
+        out.append(Line("closed_loop_threads", times[1] / times[nt],
+                        f"{nt} threads {times[nt]:.2f} s", f"1 thread {times[1]:.2f} s",
+                        "speed-up, goal >= 1.7"))
+    return out
+
+
+def _perturbed_controllers(n: int, seed: int = 12):
+    from rps3_mj.control.controllers import SlidingModeController
+    from rps3_mj.studies import scenarios
+
+    sc = scenarios.get("nominal")
+    p = sc.plant_params
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(n):
+        f = 1.0 + rng.uniform(-0.1, 0.1, 6)
+        ixx, iyy = p.Ixx * f[3], p.Iyy * f[4]
+        believed = p.replace(R=p.R * f[0], r=p.r * f[1], m_p=p.m_p * f[2], Ixx=ixx, Iyy=iyy,
+                             Izz=min(p.Izz * f[5], ixx + iyy))   # triangle inequality
+        out.append(SlidingModeController(believed, sc.smc_gains))
+    return sc, out
+
+
+def bench_analytic_batch(n_runs: int, duration: float) -> list[Line]:
+    from rps3_mj.sim.loop import simulate
+
+    sc, ctrls = _perturbed_controllers(n_runs)
+    kw = dict(duration=duration, plant_params=sc.plant_params, plant="analytic", dt=sc.dt,
+              control_dt=sc.control_dt, force_limit=sc.force_limit)
+    steps = round(duration / sc.control_dt)
+    batch = _batch_api()
+    goal = 10.0 * duration / 10.0 * n_runs / 1000.0
+    if batch is None:
+        n = min(n_runs, 2)
+        t0 = time.perf_counter()
+        for c in ctrls[:n]:
+            simulate(c, sc.reference, x0=sc.x0, **kw)
+        wall = (time.perf_counter() - t0) * n_runs / n
+        note = f"extrapolated from {n} runs one by one"
+        ok = n_runs
+    else:
+        t0 = time.perf_counter()
+        res = batch(ctrls, sc.reference, x0=sc.x0, record=("e",), **kw)
+        wall = time.perf_counter() - t0
+        ok = int(np.count_nonzero(res.ok))
+        note = "one batch"
+    return [Line("analytic_batch", wall / goal, f"{wall:.1f} s wall",
+                 f"goal {goal:.0f} s",
+                 f"{n_runs} runs x {duration:g} s, {n_runs / wall:.1f} runs/s, "
+                 f"{wall / (n_runs * steps) * 1e6:.2f} us/run-step, {ok} ok, {note}")]
+
+
+def bench_batched_dynamics() -> list[Line]:
+    path = ROOT / "validate" / "bench_dynamics.py"
+    if not path.is_file():
+        return [Line("batched_dynamics", float("nan"), "skipped", "-",
+                     "validate/bench_dynamics.py is absent")]
+    spec = importlib.util.spec_from_file_location("bench_dynamics", path)
+    mod = importlib.util.module_from_spec(spec)
+    assert spec.loader is not None
+    spec.loader.exec_module(mod)
+    if not hasattr(mod, "measure"):
+        return [Line("batched_dynamics", float("nan"), "skipped", "-",
+                     "validate/bench_dynamics.py has no measure()")]
+    out = mod.measure()
+    lines = []
+    for item in (out if isinstance(out, (list, tuple)) else [out]):
+        if isinstance(item, Line):
+            lines.append(item)
+        elif isinstance(item, str):
+            lines.append(Line("batched_dynamics", float("nan"), item, "-"))
+        else:  # anything printable with name/ratio/project/reference
+            lines.append(Line(getattr(item, "name", "batched_dynamics"),
+                              float(getattr(item, "ratio", float("nan"))),
+                              str(getattr(item, "project", item)),
+                              str(getattr(item, "reference", "-")),
+                              str(getattr(item, "note", ""))))
+    return lines
+
+
+def _timed_subprocess(cmd: Sequence[str], cwd: Path) -> float:
+    env = dict(os.environ)
+    t0 = time.perf_counter()
+    subprocess.run(list(cmd), cwd=cwd, env=env, check=True, stdout=subprocess.DEVNULL,
+                   stderr=subprocess.DEVNULL)
+    return time.perf_counter() - t0
+
+
+def bench_simulate_cli() -> list[Line]:
+    with tempfile.TemporaryDirectory() as tmp:
+        code = ("import sys; from rps3_mj.cli import main; "
+                f"sys.exit(main(['simulate', '--out', {str(Path(tmp) / 'out')!r}]))")
+        wall = _timed_subprocess([sys.executable, "-c", code], Path(tmp))
+    return [Line("simulate_cli", wall / 5.0, f"{wall:.1f} s", "goal 5 s",
+                 "rps3 simulate (nominal, SMC + FL, MuJoCo, 10 s) end to end")]
+
+
+def bench_paper_figures(quick: bool) -> list[Line]:
+    args = ["--plant", "both"] + (["--quick"] if quick else [])
+    with tempfile.TemporaryDirectory() as tmp:
+        wall = _timed_subprocess([sys.executable, str(ROOT / "validate" / "paper_figures.py"),
+                                  "--out", str(Path(tmp) / "figs"), *args], Path(tmp))
+    goal = 60.0
+    return [Line("paper_figures", wall / goal, f"{wall:.1f} s", f"goal {goal:.0f} s",
+                 "validate/paper_figures.py " + " ".join(args))]
+
+
+def bench_render(seconds: float = 2.0) -> list[Line]:
+    from rps3_mj.outputs import video as render
+
+    spec = importlib.util.spec_from_file_location("bench_render",
+                                                  ROOT / "validate" / "bench_render.py")
+    mod = importlib.util.module_from_spec(spec)
+    assert spec.loader is not None
+    spec.loader.exec_module(mod)
+    ep = mod.synthetic_episode(seconds)
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        stats = render.render_video(ep, Path(tmp) / "bench.mp4", size=(640, 480))
+        wall = time.perf_counter() - t0
+    fps = stats.frames / wall
+    return [Line("render", 60.0 / fps, f"{fps:.1f} frames/s", "goal 60 frames/s",
+                 f"640x480, {stats.frames} frames incl. encoding, {stats.backend}")]
+
+
+def profile_closed_loop(duration: float, top: int = 14) -> str:
+    from rps3_mj.sim.loop import run_scenario
+    from rps3_mj.studies import scenarios
+
+    sc = scenarios.get("nominal")
+    model = _mj_model(sc.plant_params, sc.dt)
+    prof = cProfile.Profile()
+    prof.enable()
+    run_scenario(sc, "smc", plant="mujoco", duration=duration, mj_model=model)
+    prof.disable()
+    buf = io.StringIO()
+    st = pstats.Stats(prof, stream=buf)
+    st.sort_stats("tottime").print_stats(top)
+    lines = [ln for ln in buf.getvalue().splitlines() if ln.strip()]
+    keep = [ln for ln in lines if "ncalls" in ln or ln[:1].isspace() or ln[:1].isdigit()]
+    return "\n".join(keep[-(top + 1):])
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--only", default=",".join(LINES),
+                    help=f"comma-separated subset of {', '.join(LINES)}")
+    ap.add_argument("--quick", action="store_true",
+                    help="short runs (1 s closed loop, 100 analytic runs, B = 16, "
+                         "paper figures --quick); not the issue's numbers")
+    ap.add_argument("--duration", type=float, default=10.0, help="closed_loop run (s)")
+    ap.add_argument("--batch", type=int, default=64, help="B of closed_loop_batch")
+    ap.add_argument("--batch-duration", type=float, default=2.0,
+                    help="simulated time per run of closed_loop_batch (s)")
+    ap.add_argument("--threads", type=int, default=2, help="threads of closed_loop_batch")
+    ap.add_argument("--analytic-runs", type=int, default=1000)
+    ap.add_argument("--analytic-duration", type=float, default=10.0)
+    ap.add_argument("--profile", action="store_true",
+                    help="cProfile summary of a 2 s B = 1 MuJoCo closed-loop run")
+    args = ap.parse_args(argv)
+    only = [s.strip() for s in args.only.split(",") if s.strip()]
+    unknown = set(only) - set(LINES)
+    if unknown:
+        ap.error(f"unknown line(s) {sorted(unknown)}; known: {', '.join(LINES)}")
+    if args.quick:
+        args.duration, args.batch, args.analytic_runs = 1.0, 16, 100
+        args.batch_duration, args.analytic_duration = 1.0, 2.0
+    import rps3_mj
+
+    print(f"rps3_mj from {Path(rps3_mj.__file__).parent}; {_load()}")
+    jobs: dict[str, Callable[[], list[Line]]] = {
+        "closed_loop": lambda: bench_closed_loop(args.duration),
+        "closed_loop_batch": lambda: bench_closed_loop_batch(args.batch, args.batch_duration,
+                                                             args.threads),
+        "analytic_batch": lambda: bench_analytic_batch(args.analytic_runs,
+                                                       args.analytic_duration),
+        "batched_dynamics": bench_batched_dynamics,
+        "simulate_cli": bench_simulate_cli,
+        "paper_figures": lambda: bench_paper_figures(args.quick),
+        "render": bench_render,
+    }
+    lines: list[Line] = []
+    for name in LINES:
+        if name not in only:
+            continue
+        t0 = time.perf_counter()
+        try:
+            got = jobs[name]()
+        except Exception as exc:  # a broken line must not hide the others
+            got = [Line(name, float("nan"), "failed", "-", f"{type(exc).__name__}: {exc}")]
+        for ln in got:
+            print(f"  {ln}   [{time.perf_counter() - t0:.0f} s, {_load()}]", flush=True)
+        lines += got
+    if args.profile:
+        print("\nprofile of a 2 s B = 1 MuJoCo closed-loop SMC run (top by own time):")
+        print(profile_closed_loop(2.0))
+    print(f"\nsummary ({_load()}):")
+    for ln in lines:
+        print(ln)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
