@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from rps3_mj.cli.simulate import PLOT_NAMES
 from rps3_mj.files import TEMP_MARK
 from rps3_mj.sim.results import CSV_COLUMNS, Result
 from test_render import needs_gl
@@ -132,32 +133,53 @@ def _interrupt_when(cmd: list[str], cwd: Path, ready: callable, sig: int,
     return subprocess.CompletedProcess(proc.args, proc.returncode, out, err)
 
 
-def _exists_for(path: Path, seconds: float) -> bool:
-    """``path`` has existed for ``seconds`` (the FL run, ~3 s, has started by then)."""
+def _temp_exists(folder: Path, suffix: str) -> bool:
+    return folder.is_dir() and any(TEMP_MARK in p.name and p.suffix == suffix
+                                   for p in folder.iterdir())
+
+
+def _existed_for(path: Path, seconds: float) -> bool:
     try:
         return time.time() - path.stat().st_mtime > seconds
     except FileNotFoundError:
         return False
 
 
-@pytest.mark.parametrize("sig, status", [(signal.SIGINT, 130), (signal.SIGTERM, 143)],
-                         ids=["SIGINT", "SIGTERM"])
-def test_interrupted_simulation_keeps_finished_results(tmp_path, sig, status) -> None:
-    out = tmp_path / "out"
-    smc = out / "nominal_smc_analytic_6s.npz"
-    proc = _interrupt_when(["simulate", "--plant", "analytic", "--duration", "6", "--out",
-                            str(out), "--no-progress"], tmp_path,
-                           lambda: _exists_for(out / "nominal_smc_analytic_6s.csv", 0.5), sig)
+def _one_line_interrupt(proc: subprocess.CompletedProcess, sig: int, status: int) -> str:
     assert proc.returncode == status, proc.stderr
     assert "Traceback" not in proc.stderr
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1, proc.stderr
     assert f"interrupted by {signal.Signals(sig).name}" in lines[0]
-    assert "FL" in lines[0] and "kept 2 complete file(s)" in lines[0]
-    assert str(smc) in lines[0]
-    # the finished SMC run is complete and valid; nothing of the FL run, no plots
-    assert open_everything(out) == ["nominal_smc_analytic_6s.csv", "nominal_smc_analytic_6s.npz"]
-    assert len(Result.load(smc)) == 6001
+    return lines[0]
+
+
+def test_sigterm_during_the_simulation_leaves_nothing(tmp_path) -> None:
+    sig, status = signal.SIGTERM, 143
+    out = tmp_path / "out"
+    proc = _interrupt_when(["simulate", "--plant", "analytic", "--duration", "20", "--out",
+                            str(out), "--no-progress"], tmp_path,
+                           lambda: _existed_for(out, 1.0), sig)  # made once all checks passed
+    line = _one_line_interrupt(proc, sig, status)
+    assert "while simulating SMC and FL" in line and "no file was completed" in line
+    assert list(out.iterdir()) == []
+
+
+@needs_gl
+def test_sigint_during_the_video_keeps_the_finished_results_and_plots(tmp_path) -> None:
+    sig, status = signal.SIGINT, 130
+    out = tmp_path / "out"
+    proc = _interrupt_when(["simulate", "--plant", "analytic", "--duration", "2", "--video",
+                            "--size", "64x48", "--fps", "1500", "--out", str(out),
+                            "--no-progress"], tmp_path, lambda: _temp_exists(out, ".mp4"), sig)
+    line = _one_line_interrupt(proc, sig, status)
+    assert "while rendering the video" in line and "kept 8 complete file(s)" in line
+    # the finished runs and plots are complete and valid; no video, no temporary file
+    names = open_everything(out)
+    assert names == sorted([f"nominal_{k}_analytic_2s.{e}" for k in ("fl", "smc")
+                            for e in ("csv", "npz")] +
+                           [f"nominal_analytic_2s_{n}.png" for n in PLOT_NAMES])
+    assert len(Result.load(out / "nominal_smc_analytic_2s.npz")) == 2001
     no_temp_files(out)
 
 

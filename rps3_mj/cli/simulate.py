@@ -24,7 +24,6 @@ from typing import TextIO
 import numpy as np
 
 from rps3_mj.cli.session import Session, format_bytes, memory_limit
-from rps3_mj.errors import SimulationDiverged
 from rps3_mj.outputs.progress import ProgressBar
 from rps3_mj.sim.results import ARRAY_FIELDS, Metrics, Result, metrics
 from rps3_mj.studies import scenarios
@@ -157,8 +156,8 @@ def add_simulate_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--plant", choices=("mujoco", "analytic"), default="mujoco",
                    help="simulated manipulator (default: mujoco)")
     p.add_argument("--sensor", choices=("pose", "encoders"), default="pose",
-                   help="controller reads the platform pose, or the leg encoders "
-                        "+ forward kinematics (default: pose)")
+                   help="controller reads the platform pose, or the leg encoders + forward "
+                        "kinematics with its own model (either plant; default: pose)")
     p.add_argument("--duration", type=_duration_type, default=None,
                    help="simulated time in s (default: the scenario's, 10 s)")
     p.add_argument("--out", type=Path, default=Path("rps3_out"),
@@ -237,26 +236,26 @@ def run_simulate(args: argparse.Namespace, *, stdout: TextIO | None = None,
     results: list[Result] = []
     rows: list[tuple[str, Metrics]] = []
     code = 0
-    for kind in kinds:
-        session.activity = f"simulating {kind.upper()} on the {args.plant} plant"
-        bar = ProgressBar(f"{kind} {args.plant}", stream=err_stream, enabled=show)
-        try:
-            res = run_scenario(sc, kind, plant=args.plant, duration=args.duration,
-                               sensor=args.sensor, progress=bar)
-        except SimulationDiverged as exc:
-            bar.close()
-            err_stream.write(f"rps3 simulate: {exc}\n")
-            if exc.result is not None:
+    # all controllers as one batch (run in lockstep, MuJoCo runs on parallel threads)
+    session.activity = (f"simulating {' and '.join(k.upper() for k in kinds)} on the "
+                        f"{args.plant} plant")
+    bar = ProgressBar(f"{'+'.join(kinds)} {args.plant}", stream=err_stream, enabled=show)
+    batch = run_scenario(sc, kinds, plant=args.plant, duration=args.duration,
+                         sensor=args.sensor, progress=bar)
+    bar.close()
+    for kind, res, status, error in zip(kinds, batch, batch.status, batch.errors):
+        if status != "ok":
+            err_stream.write(f"rps3 simulate: {error}\n")
+            if len(res):
                 partial = out_dir / f"{stems[kind]}_partial"
                 session.activity = f"writing the partial {kind.upper()} result"
                 session.outputs.check([partial.with_name(partial.name + ".npz"),
                                        partial.with_name(partial.name + ".csv")])
-                paths = exc.result.save(partial)
+                paths = res.save(partial)
                 session.outputs.record(paths)
                 err_stream.write(f"partial result written to {paths[0]}\n")
             code = 1
             continue
-        bar.close()
         session.activity = f"writing the {kind.upper()} result"
         session.outputs.record(res.save(out_dir / stems[kind]))
         results.append(res)
