@@ -17,7 +17,7 @@ Each cylinder turns with its hinge (centre of mass on the leg axis, measured fro
 slides (centre of mass measured from B_i back along the leg); leg gravity is NOT compensated.
 Slide range = stroke [0.31, 0.61] m (the rod stays inside the cylinder mesh), so at zero
 control the platform comes to rest on the lower limits. home key: level at Zc = 0.5 m with
-ctrl = the hold forces of the physical model's inverse dynamics.
+ctrl = the hold forces of the physical model (rps3_mj.dynamics.inverse_dynamics).
 
 Coordinates: legN_slide qpos = leg length l_N (m, via joint ref); legN_hinge qpos = leg
 inclination from vertical in its plane (rad, + outward); qpos0 = home pose (Zc = 0.5 m, level).

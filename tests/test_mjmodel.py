@@ -268,6 +268,11 @@ def test_physical_home_key_holds() -> None:
     # legs carry weight: more force than the massless m_p g l / (3 Zc) = 166.7 N
     assert np.all(F > mm.hold_forces(Params()) + 1.0)
     np.testing.assert_array_equal(m.key_ctrl[0], F)
+    # second algorithm: MuJoCo's own rigid inverse dynamics (mj_inverse + loop multipliers);
+    # 1e-9 relative: two solves of a well-conditioned 9x9 system (measured 1e-15)
+    F_mj, residual = mm.inverse_leg_forces(m, d, mm.home_pose(), np.zeros(3), np.zeros(3))
+    np.testing.assert_allclose(F, F_mj, rtol=1e-9)
+    assert residual < 1e-9
 
 
 def test_physical_legs_do_not_change_the_massless_model() -> None:

@@ -98,7 +98,20 @@ def rollout(model: mujoco.MjModel, *, full_range: bool, seed: int = 0, T: float 
 
 
 def measure(folder: Path, seeds: int = 5) -> str:
-    """The markdown table of what a bare load gives, for every scene of :data:`SCENES`."""
+    """The markdown table of what a bare load gives, for every scene of :data:`SCENES`.
+
+    MuJoCo's warning messages are silenced meanwhile (they would go to stderr and to
+    MUJOCO_LOG.TXT in the working folder); the table counts them from ``data.warning``.
+    """
+    previous = mujoco.get_mju_user_warning()
+    mujoco.set_mju_user_warning(lambda message: None)
+    try:
+        return _measure(folder, seeds)
+    finally:
+        mujoco.set_mju_user_warning(previous)
+
+
+def _measure(folder: Path, seeds: int) -> str:
     rows = ["| scene | accel error bare vs load() (median / max, 200 states) | 1 s home +/-50 N: "
             "max loop gap, warnings | 1 s random over ctrl range: max loop gap, warnings | "
             "same through load() (+/-50 N; range) |", "|---|---|---|---|---|"]

@@ -45,7 +45,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from rps3_mj.model import kinematics as kin
+from rps3_mj.model import dynamics as dyn, kinematics as kin
 from rps3_mj.model.legs import CYLINDER_RADIUS, ROD_RADIUS, LegParams
 from rps3_mj.model.params import Params
 
@@ -166,7 +166,7 @@ Each cylinder turns with its hinge (centre of mass on the leg axis, measured fro
 slides (centre of mass measured from B_i back along the leg); leg gravity is NOT compensated.
 Slide range = stroke [{l_min}, {l_max}] m (the rod stays inside the cylinder mesh), so at zero
 control the platform comes to rest on the lower limits. home key: level at Zc = {zc} m with
-ctrl = the hold forces of the physical model's inverse dynamics.
+ctrl = the hold forces of the physical model (rps3_mj.dynamics.inverse_dynamics).
 
 Coordinates: legN_slide qpos = leg length l_N (m, via joint ref); legN_hinge qpos = leg
 inclination from vertical in its plane (rad, + outward); qpos0 = home pose (Zc = {zc} m, level).
@@ -313,24 +313,13 @@ def hold_forces(params: Params = Params(), height: float = HOME_HEIGHT) -> np.nd
     """Leg forces (3,) (N) that hold the level platform at rest at height ``height`` (m).
 
     Massless legs: by symmetry ``F_i = m_p g l / (3 Zc)`` (the revolute reactions vanish).
-    Physical legs (``params.legs``): from the inverse dynamics of the physical model.
+    Physical legs (``params.legs``): ``dynamics.inverse_dynamics`` of the physical model at rest
+    (the tests check it against MuJoCo's ``mj_inverse``).
     """
     geo = _home_geometry(params, height)
     if params.legs is None:
         return np.full(3, params.m_p * params.g * float(geo["length"][0]) / (3.0 * height))
-    model = build_spec(params, height=height, visual=False).compile()
-    return model.key_ctrl[model.key("home").id].copy()
-
-
-def _mj_hold_forces(spec: mujoco.MjSpec, params: Params, height: float) -> np.ndarray:
-    """Hold forces (3,) (N) of the level home pose from MuJoCo's rigid inverse dynamics
-    (``mj_inverse`` with the loops as exact constraints) of a copy of ``spec``."""
-    from rps3_mj.mj.analysis import inverse_leg_forces  # analysis builds on this module
-
-    model = stiffen_loops(spec.copy().compile())
-    F, _ = inverse_leg_forces(model, mujoco.MjData(model), home_pose(params, height),
-                              np.zeros(3), np.zeros(3), params=params)
-    return F
+    return dyn.inverse_dynamics(home_pose(params, height), np.zeros(3), np.zeros(3), params)
 
 
 def stroke_range(params: Params) -> tuple[float, float] | None:
@@ -528,7 +517,7 @@ def build_spec(params: Params = Params(), *, leg_mass: float = LEG_MASS,
             act.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
 
     # home: the reference configuration; ctrl = static leg forces holding the level platform
-    f_home = hold_forces(params, height) if legs is None else np.zeros(3)
+    f_home = hold_forces(params, height)
     # qpos order is MuJoCo's depth-first tree order: leg1 hinge, leg1 slide, platform ball (4),
     # leg2 hinge, leg2 slide, leg3 hinge, leg3 slide
     legs = [[float(geo["beta"][i]), float(geo["length"][i])] for i in range(3)]
@@ -536,9 +525,7 @@ def build_spec(params: Params = Params(), *, leg_mass: float = LEG_MASS,
     # exact home height for load(), which re-derives the full-precision geometry (the XML keeps
     # 6 significant digits)
     spec.add_numeric(name="rps3_home_height", data=[float(height)])
-    key = spec.add_key(name="home", qpos=qpos_home, ctrl=[float(f) for f in f_home])
-    if legs is not None:
-        key.ctrl = [float(f) for f in _mj_hold_forces(spec, params, height)]
+    spec.add_key(name="home", qpos=qpos_home, ctrl=[float(f) for f in f_home])
     return spec
 
 
