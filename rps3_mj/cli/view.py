@@ -1,0 +1,75 @@
+"""``rps3 view``: a scenario live in MuJoCo's interactive viewer, the controller in the loop.
+
+``rps3 view [--scenario S] [--controller smc|fl] [--duration S]`` opens
+``mujoco.viewer.launch_passive`` on the scene the scenario's plant calls for (loaded with
+``rps3_mj.mjmodel.load``), runs the controller at real time with the reference ghost, and returns
+when the window is closed (or after ``--duration`` seconds of simulated time). Without a display
+it prints a one-line error and exits with status 2. The work is in
+:func:`rps3_mj.outputs.viewer.view`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+
+__all__ = ["add_view"]
+
+
+def _scenario(name: str) -> str:
+    from rps3_mj.studies import scenarios
+
+    try:
+        return scenarios.get(name).name
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def _seconds(value: str) -> float:
+    try:
+        d = float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"duration must be a number of seconds, got {value!r}")
+    if not (math.isfinite(d) and d > 0):
+        raise argparse.ArgumentTypeError(f"duration must be > 0 s, got {value!r}")
+    return d
+
+
+def _cmd_view(args: argparse.Namespace) -> int:
+    from rps3_mj.outputs import viewer
+    from rps3_mj.studies import scenarios
+
+    problem = viewer.display_problem()
+    if problem is not None:
+        sys.stderr.write(f"rps3 view: error: {problem}\n")
+        return 2
+    sc = scenarios.get(args.scenario)
+    stats = viewer.view(sc, args.controller, duration=args.duration)
+    e = stats.max_abs_error
+    tail = (f"; peak |e| over the 2nd half {e[0] * 1e3:.2f} mrad, {e[1] * 1e3:.2f} mrad, "
+            f"{e[2] * 1e3:.2f} mm" if args.duration is not None else "")
+    sys.stdout.write(f"rps3 view: {sc.name} / {args.controller}: {stats.sim_time:.2f} s simulated "
+                     f"in {stats.wall_time:.2f} s, max loop gap {stats.max_loop_gap:.1e} m"
+                     f"{tail}\n")
+    return 0
+
+
+def add_view(subparsers: argparse._SubParsersAction) -> None:
+    """Register ``rps3 view``."""
+    from rps3_mj.studies import scenarios
+
+    p = subparsers.add_parser(
+        "view", help="watch a scenario live in MuJoCo's viewer (controller in the loop)",
+        description="Open MuJoCo's interactive viewer on the 3-RPS scene and run a scenario's "
+                    "controller in the loop at real time, with a translucent ghost of the "
+                    "reference pose. Push the platform with the mouse (double-click it, then "
+                    "Ctrl + right-drag) to see the controller react. Needs a display.")
+    p.add_argument("--scenario", type=_scenario, default="nominal",
+                   help=f"one of {', '.join(scenarios.names())} (default: nominal)")
+    p.add_argument("--controller", choices=("smc", "fl"), default="smc",
+                   help="controller in the loop (default: smc)")
+    p.add_argument("--duration", type=_seconds, default=None,
+                   help="stop after this much simulated time in s (default: when the window "
+                        "is closed)")
+    p.set_defaults(func=_cmd_view)
