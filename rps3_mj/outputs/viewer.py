@@ -117,8 +117,8 @@ def view(scenario: Scenario, controller: str = "smc", *, duration: float | None 
         duration: stop after this much simulated time (s); ``None`` runs until the window closes.
         realtime: pace the loop to wall-clock time (False: as fast as possible, for tests).
         model: the scene to simulate (default :func:`scene_model` of the plant's parameters); it
-            must have the mocap body :data:`GHOST_BODY`. Its ``opt.timestep`` is set to
-            ``scenario.dt``.
+            must have the mocap body :data:`GHOST_BODY`. The plant simulates it at
+            ``scenario.dt`` (a copy if its ``opt.timestep`` differs); the window shows that.
         launch: ``launch(model, data)`` returning a viewer handle (``is_running``, ``sync``,
             ``close``); default ``mujoco.viewer.launch_passive``.
 
@@ -154,7 +154,7 @@ def view(scenario: Scenario, controller: str = "smc", *, duration: float | None 
     mocap = int(m.body_mocapid[ghost])
     plant = MujocoPlant(params, sc.x0, sc.xd0, dt=sc.dt, sensor=Sensor.POSE,
                         estimator=ctrl.params, model=m)
-    data = plant.data
+    m, data = plant.model, plant.data  # the plant's (a copy if the timestep differed)
     base = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "base")
     base_pos, base_R = data.xpos[base].copy(), data.xmat[base].reshape(3, 3).copy()
     n_sub = int(round(sc.control_dt / sc.dt))
