@@ -1,11 +1,13 @@
-"""validate/paper_figures.py --quick end to end, and the pure parts of rps3_mj.reproduction."""
+"""The paper reproduction: its files on a 2-case matrix, the quick run pinned to the committed
+verdicts (slow), and the pure parts of rps3_mj.studies.paper."""
 
 from __future__ import annotations
 
 import csv
-import importlib.util
+import dataclasses
 import json
 import math
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -14,71 +16,103 @@ import pytest
 from rps3_mj import Params
 from rps3_mj import reproduction as rp
 from rps3_mj.controllers import Switching
+from rps3_mj.outputs.paper_figures import EXTRA_NAMES, FIGURE_NAMES, write_figures
+from rps3_mj.outputs.paper_tables import write_claims, write_metrics, write_scenarios
 from rps3_mj.results import ARRAY_FIELDS, Result
 from rps3_mj.simulate import Plant, Sensor
 
-_ROOT = Path(__file__).resolve().parents[1]
-_spec = importlib.util.spec_from_file_location("paper_figures",
-                                               _ROOT / "validate" / "paper_figures.py")
-pf = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(pf)
-
+ROOT = Path(__file__).resolve().parents[1]
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+#: the committed reproduction (10 s runs, both plants)
+COMMITTED_CLAIMS = ROOT / "docs" / "figures" / "claims.json"
+
+
+def _is_plot(p: Path) -> bool:
+    # a real plot, not an empty canvas (an empty 1000x380 PNG is ~5 kB)
+    return p.is_file() and p.read_bytes()[:8] == PNG_MAGIC and p.stat().st_size > 10_000
+
+
+def test_figure_names() -> None:
+    assert len(FIGURE_NAMES) == 15
+    assert FIGURE_NAMES[0] == "fig04_phi_tracking.png"
+    assert FIGURE_NAMES[6] == "fig10_phi_error_step.png"
+    assert FIGURE_NAMES[-1] == "fig18_z_error_uncertain.png"
 
 
 @pytest.fixture(scope="module")
-def quick_out(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """One --quick run on the analytic plant (~30 s on 2 cores)."""
-    out = tmp_path_factory.mktemp("paper_figures")
-    assert pf.main(["--out", str(out), "--plant", "analytic", "--quick"]) == 0
-    return out
+def small(tmp_path_factory: pytest.TempPathFactory) -> tuple[rp.Reproduction, Path]:
+    """SMC and FL, nominal, 0.5 s on the analytic plant: every writer on the runs it has."""
+    out = tmp_path_factory.mktemp("paper_small")
+    cases = [rp.Case("nominal", c, Plant.ANALYTIC) for c in ("smc", "fl")]
+    rep = rp.reproduce(cases=cases, duration=0.5)
+    write_figures(rep, Plant.ANALYTIC, out)
+    write_metrics(list(rep.metrics.values()), out)
+    write_claims(rep.claims, out)
+    write_scenarios(out, 0.5)
+    return rep, out
 
 
-def test_quick_writes_every_figure(quick_out: Path) -> None:
-    fig_dir = quick_out / "analytic"
-    assert len(pf.FIGURE_NAMES) == 15
-    assert pf.FIGURE_NAMES[0] == "fig04_phi_tracking.png"
-    assert pf.FIGURE_NAMES[-1] == "fig18_z_error_uncertain.png"
-    # the encoder-bias extra is MuJoCo-only
-    for name in pf.FIGURE_NAMES + pf.EXTRA_NAMES[:2]:
-        p = fig_dir / name
-        assert p.is_file(), name
-        assert p.read_bytes()[:8] == PNG_MAGIC, name
-        assert p.stat().st_size > 10_000, name  # a real plot, not an empty canvas
+def test_small_matrix_writes_the_figures_of_its_runs(small) -> None:
+    _, out = small
+    for name in FIGURE_NAMES[:6] + EXTRA_NAMES[:2]:       # nominal tracking, forces, extras
+        assert _is_plot(out / name), name
+    for name in FIGURE_NAMES[6:] + EXTRA_NAMES[2:]:       # their runs are not in the matrix
+        assert not (out / name).exists(), name
+    assert not list(out.glob(".*.tmp"))                     # temporary files renamed
 
 
-def test_quick_writes_metrics_tables(quick_out: Path) -> None:
-    cases = rp.standard_cases([Plant.ANALYTIC])
-    with open(quick_out / "metrics.csv", encoding="utf-8") as fh:
+def test_small_matrix_writes_metrics_tables(small) -> None:
+    rep, out = small
+    with open(out / "metrics.csv", encoding="utf-8") as fh:
         rows = list(csv.DictReader(fh))
-    assert [r["case"] for r in rows] == [c.key for c in cases]
+    assert [r["case"] for r in rows] == [c.key for c in rep.metrics]
     for r in rows:
         assert r["status"] == "ok"
-        assert float(r["duration_s"]) == pytest.approx(pf.QUICK_DURATION)
+        assert float(r["duration_s"]) == pytest.approx(0.5)
         for col in ("rms_phi", "rms_steady_Zc", "peak_steady_theta", "steady_error_Zc",
                     "peak_force_N", "rms_force_N", "chattering_N_per_s"):
             assert math.isfinite(float(r[col])), col
-    md = (quick_out / "metrics.md").read_text(encoding="utf-8")
-    assert "### analytic plant" in md
-    assert md.count("\n| ") == len(cases) + 1  # header + one row a run
-
-
-def test_quick_checks_every_claim(quick_out: Path) -> None:
-    claims = json.loads((quick_out / "claims.json").read_text(encoding="utf-8"))
-    ids = [c["claim"] for c in claims]
-    assert ids == ["a", "b", "c", "d", "d'", "e", "f.geometric.pose", "f.inertial.pose",
-                   "f.uncertain.pose", "f'", "f''", "g.nominal", "g.step"]
-    for c in claims:
-        assert c["plant"] == "analytic"
-        assert c["verdict"] in ("holds", "does not hold"), c
-        assert c["numbers"], c["claim"]
-        assert all(isinstance(v, float) or v in ("inf", "-inf", "nan")
-                   for v in c["numbers"].values())
-        assert c["detail"] and c["statement"]
-    md = (quick_out / "claims.md").read_text(encoding="utf-8")
-    assert md.count("| **holds** |") + md.count("| **does not hold** |") == len(claims)
-    scen = json.loads((quick_out / "scenarios.json").read_text(encoding="utf-8"))
+    md = (out / "metrics.md").read_text(encoding="utf-8")
+    assert "### analytic plant" in md and "### mujoco plant" not in md
+    assert md.count("\n| ") == len(rows) + 1  # header + one row a run
+    claims = json.loads((out / "claims.json").read_text(encoding="utf-8"))
+    by_id = {c["claim"]: c for c in claims}
+    assert by_id["a"]["verdict"] in ("holds", "does not hold")  # its runs are there
+    assert by_id["e"]["verdict"] == "not run"                   # the sine runs are not
+    scen = json.loads((out / "scenarios.json").read_text(encoding="utf-8"))
     assert set(rp.SCENARIO_LABELS) <= set(scen)
+    assert scen["_run"] == {"duration_override_s": 0.5}
+
+
+@pytest.mark.slow
+def test_quick_run_reproduces_every_committed_verdict(tmp_path: Path) -> None:
+    """validate/paper_figures.py --quick on both plants (40 runs of 2.5 s, ~40 s on 2 cores):
+    every figure, every metrics row, and every verdict of docs/figures/claims.json (the 10 s
+    reproduction) again. The quick run is shorter, so its numbers differ; the verdicts must
+    not (2.5 s covers the reaching phase and 0.5 s of the disturbances)."""
+    sys.path.insert(0, str(ROOT / "validate"))
+    try:
+        import paper_figures as script  # the script, imported as a module (its main(argv))
+    finally:
+        sys.path.remove(str(ROOT / "validate"))
+    assert script.main(["--out", str(tmp_path), "--plant", "both", "--quick"]) == 0
+    for folder, extras in ((tmp_path, EXTRA_NAMES), (tmp_path / "analytic", EXTRA_NAMES[:2])):
+        for name in FIGURE_NAMES + extras:
+            assert _is_plot(folder / name), folder / name
+    cases = rp.standard_cases([Plant.MUJOCO, Plant.ANALYTIC])
+    with open(tmp_path / "metrics.csv", encoding="utf-8") as fh:
+        rows = list(csv.DictReader(fh))
+    assert [r["case"] for r in rows] == [c.key for c in cases]
+    assert all(r["status"] == "ok" for r in rows)
+    assert all(float(r["duration_s"]) == pytest.approx(rp.QUICK_DURATION) for r in rows)
+    quick = json.loads((tmp_path / "claims.json").read_text(encoding="utf-8"))
+    committed = json.loads(COMMITTED_CLAIMS.read_text(encoding="utf-8"))
+    assert [(c["plant"], c["claim"]) for c in quick] == \
+        [(c["plant"], c["claim"]) for c in committed]
+    assert {(c["plant"], c["claim"]): c["verdict"] for c in quick} == \
+        {(c["plant"], c["claim"]): c["verdict"] for c in committed}
+    md = (tmp_path / "claims.md").read_text(encoding="utf-8")
+    assert md.count("| **holds** |") + md.count("| **does not hold** |") == len(committed)
 
 
 def test_encoder_claim_on_mujoco() -> None:
@@ -164,3 +198,25 @@ def test_missing_runs_give_no_verdict() -> None:
     case = rp.Case("nominal", "smc", Plant.ANALYTIC)
     claims = rp.check_claims({case: rp.case_metrics(case, r)})
     assert claims and all(c.holds is None and c.verdict == "not run" for c in claims)
+
+
+def test_one_metric_definition_on_the_requested_clock() -> None:
+    """CaseMetrics is results.metrics with the case's band; a run that diverged at 6 s of a
+    requested 10 s is judged on the 10 s clock (steady window from 5 s) and never reached."""
+    t = np.linspace(0.0, 6.0, 601)
+    e = np.zeros((t.size, 3))
+    r = _synthetic(t, e, np.ones((t.size, 3)))
+    r = Result(metadata={"status": "diverged", "requested_duration_s": 10.0},
+               **{name: getattr(r, name) for name in ARRAY_FIELDS})
+    case = rp.Case("nominal", "smc", Plant.ANALYTIC)
+    m = rp.case_metrics(case, r)
+    direct = rp.metrics(r, case.build().reach_band)
+    for f in dataclasses.fields(direct):  # NaN == NaN here (nothing in the final window)
+        np.testing.assert_array_equal(getattr(m.metrics, f.name), getattr(direct, f.name))
+    assert m.rms_steady == tuple(direct.rms_steady)
+    assert m.steady_start == pytest.approx(5.0) and m.final_start == pytest.approx(8.0)
+    assert m.reaching_time == (math.inf,) * 3 and not m.converged
+    assert m.duration == pytest.approx(6.0)
+    # without a recorded duration the samples' span is the clock
+    bare = Result(metadata={}, **{name: getattr(r, name) for name in ARRAY_FIELDS})
+    assert rp.metrics(bare, case.build().reach_band).steady_start == pytest.approx(3.0)

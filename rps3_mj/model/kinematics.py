@@ -29,6 +29,7 @@ from rps3_mj.model.params import Params
 __all__ = [
     "LEG_ANGLES",
     "X_INDEX",
+    "X_NAMES",
     "rotation",
     "euler_angles",
     "euler_rate_matrix",
@@ -65,6 +66,9 @@ __all__ = [
 LEG_ANGLES = np.deg2rad([0.0, 120.0, 240.0])
 #: Indices of the independent coordinates (phi, theta, Zc) inside q.
 X_INDEX = (3, 4, 2)
+#: Names of the independent coordinates x, in order (the one spelling: column names,
+#: dictionary keys, messages).
+X_NAMES = ("phi", "theta", "Zc")
 
 #: Default bound on the condition number of the (column-scaled) inverse Jacobian.
 COND_MAX = 1e8

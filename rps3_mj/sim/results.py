@@ -17,13 +17,15 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["Result", "Metrics", "metrics", "ARRAY_FIELDS"]
+from rps3_mj.model.kinematics import X_NAMES
+
+__all__ = ["Result", "Metrics", "metrics", "reaching_time", "ARRAY_FIELDS", "STEADY_FRACTION",
+           "FINAL_FRACTION"]
 
 #: Array fields of :class:`Result`, in file order, with their per-sample width.
 ARRAY_FIELDS = {"t": 1, "x": 3, "xd": 3, "x_ref": 3, "xd_ref": 3, "e": 3, "e_dot": 3,
                 "F": 3, "disturbance": 3, "s": 3, "xdd_star": 3, "S_dot_star": 3, "l": 3,
                 "loop_violation": 1}
-_AXES = ("phi", "theta", "Zc")
 
 
 @dataclass(frozen=True)
@@ -113,7 +115,7 @@ class Result:
                 header.append(name)
             else:
                 cols.append(a)
-                names = _AXES if name in ("x", "xd", "x_ref", "xd_ref", "e", "e_dot", "s",
+                names = X_NAMES if name in ("x", "xd", "x_ref", "xd_ref", "e", "e_dot", "s",
                                           "xdd_star") else ("1", "2", "3")
                 header += [f"{name}_{k}" for k in names]
         with open(csv, "w", encoding="utf-8") as fh:
@@ -134,18 +136,43 @@ class Result:
         return cls(metadata=meta, **kwargs)
 
 
+#: Default windows of :func:`metrics`, as fractions of the run's duration.
+STEADY_FRACTION = 0.5
+FINAL_FRACTION = 0.2
+
+
+def _nan3() -> NDArray[np.float64]:
+    return np.full(3, np.nan)
+
+
 @dataclass(frozen=True)
 class Metrics:
-    """Summary numbers of one run, per axis (phi, theta, Zc).
+    """Summary numbers of one run, per axis x = (phi, theta, Zc), on the TRUE state.
+
+    Windows (see :func:`metrics`): the *steady* window is the last ``steady_fraction`` of the
+    run's duration (default 1/2: t >= 5 s of a 10 s run), the *final* window the last
+    ``final_fraction`` (default 1/5, the last 2 s).
 
     Attributes:
         rms: (3,) RMS error over the whole run (rad, rad, m).
-        rms_steady: (3,) RMS error over the final ``steady_fraction`` of the run.
-        peak_steady: (3,) largest |error| over that final part.
+        rms_steady: (3,) RMS error over the steady window.
+        peak_steady: (3,) largest |error| over the steady window.
         reaching_time: (3,) first time after which |e| stays within the band (s); inf if
-            the run ends outside it.
-        peak_force: largest |F_i| over the run (N).
-        band: (3,) the band used.
+            the run ends outside it or diverged.
+        peak_force: largest |F_i| over the run and the three legs (N).
+        band: (3,) the reaching band used (rad, rad, m).
+        steady_error: (3,) signed mean error over the final window (rad, rad, m): the offset a
+            constant disturbance or a model error leaves.
+        peak_force_time: when ``peak_force`` occurs (s).
+        rms_force: RMS of F over the legs and samples (N).
+        chattering: mean over the legs of the total variation of F_i per second over the
+            steady window, ``mean_i sum_k |F_i(t_k+1) - F_i(t_k)| / T`` (N/s). A smooth force
+            tracking the 0.5 Hz reference has a few tens of N/s; switching at the 1 kHz
+            control rate gives ~1e6 N/s.
+        status: the result's ``metadata["status"]`` (``"ok"`` or ``"diverged"``: then the
+            numbers cover the samples up to the divergence).
+        duration: simulated time covered (s).
+        steady_start, final_start: start of the steady and the final window (s).
     """
 
     rms: NDArray[np.float64]
@@ -154,8 +181,29 @@ class Metrics:
     reaching_time: NDArray[np.float64]
     peak_force: float
     band: NDArray[np.float64]
+    steady_error: NDArray[np.float64] = dataclasses.field(default_factory=_nan3)
+    peak_force_time: float = math.nan
+    rms_force: float = math.nan
+    chattering: float = math.nan
+    status: str = "ok"
+    duration: float = math.nan
+    steady_start: float = math.nan
+    final_start: float = math.nan
+
+    @property
+    def reach(self) -> float:
+        """Reaching time of the slowest axis (s)."""
+        return float(np.max(self.reaching_time))
+
+    @property
+    def converged(self) -> bool:
+        """The run finished, reached the band on every axis and stayed within it over the
+        steady window."""
+        return (self.status == "ok" and math.isfinite(self.reach)
+                and bool(np.all(np.asarray(self.peak_steady) <= np.asarray(self.band))))
 
     def to_dict(self) -> dict:
+        """JSON-ready dict (per-axis values as lists)."""
         return {k: (v.tolist() if isinstance(v, np.ndarray) else v)
                 for k, v in dataclasses.asdict(self).items()}
 
@@ -177,16 +225,57 @@ def reaching_time(t: ArrayLike, e: ArrayLike, band: ArrayLike) -> NDArray[np.flo
     return res
 
 
-def metrics(result: Result, band: ArrayLike, *, steady_fraction: float = 0.5) -> Metrics:
-    """Metrics of a run; ``band`` (3,) defines the reaching time (rad, rad, m)."""
-    if not 0.0 < steady_fraction <= 1.0:
-        raise ValueError(f"steady_fraction must be in (0, 1], got {steady_fraction!r}")
-    e = result.e
-    t = result.t
-    steady = t >= t[0] + (1.0 - steady_fraction) * (t[-1] - t[0])
-    return Metrics(rms=np.sqrt(np.mean(e**2, axis=0)),
-                   rms_steady=np.sqrt(np.mean(e[steady] ** 2, axis=0)),
-                   peak_steady=np.max(np.abs(e[steady]), axis=0),
-                   reaching_time=reaching_time(t, e, band),
-                   peak_force=float(np.max(np.abs(result.F))),
-                   band=np.asarray(band, dtype=float))
+def _check_fraction(name: str, f: float) -> None:
+    if not 0.0 < f <= 1.0:
+        raise ValueError(f"{name} must be in (0, 1], got {f!r}")
+
+
+def metrics(result: Result, band: ArrayLike, *, steady_fraction: float = STEADY_FRACTION,
+            final_fraction: float = FINAL_FRACTION, duration: float | None = None) -> Metrics:
+    """Metrics of a run (definitions in :class:`Metrics`).
+
+    The windows are fractions of the run's *requested* duration ``T``, so a run that diverged
+    early is judged on the same clock as a complete one: the steady window is
+    ``t >= t_0 + (1 - steady_fraction) T``, the final window likewise (boundary samples
+    included, 1e-12 s tolerance against the rounding of ``k * control_dt``).
+
+    Args:
+        result: the run.
+        band: (3,) reaching band (rad, rad, m).
+        steady_fraction, final_fraction: in (0, 1].
+        duration: ``T`` (s); default ``metadata["requested_duration_s"]``, else
+            ``metadata["duration_s"]`` (what :func:`rps3_mj.sim.loop.simulate` records), else
+            the time the samples cover.
+
+    Raises:
+        ValueError: a fraction outside (0, 1], or a result with fewer than 2 samples.
+    """
+    _check_fraction("steady_fraction", steady_fraction)
+    _check_fraction("final_fraction", final_fraction)
+    if len(result) < 2:
+        raise ValueError(f"result has {len(result)} samples; metrics need at least 2")
+    t, e, F = result.t, result.e, result.F
+    meta = result.metadata
+    if duration is None:
+        duration = meta.get("requested_duration_s", meta.get("duration_s", t[-1] - t[0]))
+    T = float(duration)
+    bnd = np.asarray(band, dtype=float)
+    t_steady = float(t[0] + (1.0 - steady_fraction) * T)
+    t_final = float(t[0] + (1.0 - final_fraction) * T)
+    steady = t >= t_steady - 1e-12
+    final = t >= t_final - 1e-12
+    status = str(meta.get("status", "ok"))
+    if np.count_nonzero(steady) >= 2:
+        es, Fs, ts = e[steady], F[steady], t[steady]
+        rms_s, peak_s = np.sqrt(np.mean(es**2, axis=0)), np.max(np.abs(es), axis=0)
+        chat = float(np.mean(np.sum(np.abs(np.diff(Fs, axis=0)), axis=0)) / (ts[-1] - ts[0]))
+    else:
+        rms_s, peak_s, chat = _nan3(), _nan3(), math.nan
+    ss = np.mean(e[final], axis=0) if np.count_nonzero(final) else _nan3()
+    rt = reaching_time(t, e, bnd) if status == "ok" else np.full(3, np.inf)
+    absF = np.abs(F)
+    return Metrics(rms=np.sqrt(np.mean(e**2, axis=0)), rms_steady=rms_s, peak_steady=peak_s,
+                   reaching_time=rt, peak_force=float(np.max(absF)), band=bnd,
+                   steady_error=ss, peak_force_time=float(t[np.argmax(np.max(absF, axis=1))]),
+                   rms_force=float(np.sqrt(np.mean(F**2))), chattering=chat, status=status,
+                   duration=float(t[-1] - t[0]), steady_start=t_steady, final_start=t_final)

@@ -5,9 +5,9 @@ turns it into a matrix of :class:`Case` runs (scenario x controller x plant x se
 switching function), computes one :class:`CaseMetrics` per run and judges the paper's claims
 (a)-(g) as :class:`ClaimCheck` values (holds / does not hold, with the numbers behind it).
 Everything is a pure function returning frozen dataclasses; nothing prints, plots or writes
-files (``validate/paper_figures.py`` does that).
+files (:mod:`rps3_mj.outputs.paper_figures` and ``validate/paper_figures.py`` do that).
 
-Scenarios (:data:`SCENARIO_LABELS`): the named ones of :mod:`rps3_mj.scenarios` (``nominal``,
+Scenarios (:data:`SCENARIO_LABELS`): the named ones of :mod:`rps3_mj.studies.scenarios` (``nominal``,
 ``step``, ``sine``, ``uncertain``: every value they fix is documented there) plus two built
 here from ``uncertain`` by changing only the controller's model parameters:
 
@@ -17,19 +17,10 @@ here from ``uncertain`` by changing only the controller's model parameters:
 The plant is always nominal. ``Case.switching`` replaces the SMC's switching function
 (scenario default: saturation) for the chattering claim (g).
 
-Metric definitions (all on the TRUE state recorded in :class:`rps3_mj.results.Result`):
-
-* steady window: the last ``steady_fraction`` (default 1/2) of the run, i.e. t >= 5 s of 10 s;
-* ``rms``: RMS error over the whole run; ``rms_steady``/``peak_steady``: RMS and largest |e|
-  over the steady window;
-* ``steady_error``: signed mean error over the last ``final_fraction`` (default 1/5, the last
-  2 s), the steady-state offset a constant disturbance or a model error leaves;
-* ``reaching_time``: per axis, the first time after which |e| stays within the scenario's
-  ``reach_band`` (:func:`rps3_mj.results.reaching_time`; inf if it ends outside);
-* ``peak_force``/``rms_force``: over the whole run and all three legs (N);
-* ``chattering``: total variation of F per second over the steady window, averaged over the
-  legs, ``mean_i sum_k |F_i(t_k+1) - F_i(t_k)| / T`` (N/s). A smooth force tracking the 0.5 Hz
-  reference has a few hundred N/s; switching at the 1 kHz control rate gives ~1e6 N/s.
+Metrics: :func:`rps3_mj.sim.results.metrics` (the one definition, on the TRUE state recorded in
+:class:`rps3_mj.sim.results.Result`) with the default windows: steady window = the second half
+of the requested duration (t >= 5 s of 10 s), steady-state error = signed mean over its last
+fifth (the last 2 s); :class:`CaseMetrics` labels them with their :class:`Case`.
 """
 
 from __future__ import annotations
@@ -48,12 +39,17 @@ from rps3_mj.studies import scenarios
 from rps3_mj.control.controllers import Switching, TaskModel
 from rps3_mj.errors import ForwardKinematicsError, SimulationDiverged
 from rps3_mj.model.params import Params
-from rps3_mj.sim.results import Result, reaching_time
+from rps3_mj.model.kinematics import X_NAMES
+from rps3_mj.sim.results import (FINAL_FRACTION, STEADY_FRACTION, Metrics, Result,
+                                 metrics, reaching_time)
 from rps3_mj.sim.scenario import Scenario
 from rps3_mj.sim.loop import Plant, Sensor, legs_to_task, run_scenario
 
 __all__ = [
     "SCENARIO_LABELS",
+    "QUICK_DURATION",
+    "STATEMENTS",
+    "DETAILS",
     "AXES",
     "Case",
     "CaseMetrics",
@@ -69,10 +65,13 @@ __all__ = [
     "reproduce",
 ]
 
+#: Simulated time per run of the quick reproduction (s): past the disturbance onset (2 s), short
+#: enough for a test. Its verdicts equal the 10 s run's (tests/test_paper_figures.py pins them).
+QUICK_DURATION = 2.5
 #: Scenario labels of the matrix (``geometric`` and ``inertial`` are built here).
 SCENARIO_LABELS = ("nominal", "step", "sine", "uncertain", "geometric", "inertial")
-#: The independent coordinates, in order.
-AXES = ("phi", "theta", "Zc")
+#: The independent coordinates, in order (:data:`rps3_mj.model.kinematics.X_NAMES`).
+AXES = X_NAMES
 _UNCERTAIN_LABELS = ("geometric", "inertial", "uncertain")
 
 
@@ -257,57 +256,54 @@ def run_cases(cases: Sequence[Case], *, duration: float | None = None, workers: 
 Triple = tuple[float, float, float]
 
 
-def _triple(a: NDArray) -> Triple:
+def _per_axis(a: NDArray) -> Triple:
     return tuple(float(v) for v in np.asarray(a, dtype=float).reshape(3))  # type: ignore
+
+
+def _through(name: str, *, per_axis: bool = False) -> property:
+    """A read-only property returning ``self.metrics.<name>`` (per-axis arrays as tuples)."""
+    def get(self: "CaseMetrics"):
+        value = getattr(self.metrics, name)
+        return _per_axis(value) if per_axis else value
+    return property(get, doc=f"``metrics.{name}``" + (" as a (phi, theta, Zc) tuple"
+                                                     if per_axis else ""))
 
 
 @dataclass(frozen=True)
 class CaseMetrics:
-    """Summary numbers of one run, judged on the TRUE state (see the module docstring).
+    """The :class:`rps3_mj.sim.results.Metrics` of one case of the matrix (definitions
+    there; the windows are the defaults, the steady window the second half of the run).
 
     Attributes:
         case: the run.
-        status: ``"ok"`` or ``"diverged"`` (then the numbers cover the samples up to it).
-        duration: simulated time covered (s).
-        rms: (3,) RMS error over the whole run (rad, rad, m).
-        rms_steady, peak_steady: (3,) RMS and largest |e| over the steady window.
-        steady_error: (3,) signed mean error over the final window (rad, rad, m).
-        reaching_time: (3,) per axis (s), inf if the run ends outside the band.
-        band: (3,) the reaching band (rad, rad, m).
-        peak_force: largest |F_i| (N); peak_force_time: when it occurs (s).
-        rms_force: RMS of F over legs and samples (N).
-        chattering: mean over legs of the total variation of F_i per second over the steady
-            window (N/s).
-        steady_start, final_start: start of the steady and the final window (s).
+        metrics: its metrics.
+
+    Every field of :class:`~rps3_mj.sim.results.Metrics` reads through, per-axis values as
+    tuples (phi, theta, Zc): ``status``, ``duration``, ``rms``, ``rms_steady``,
+    ``peak_steady``, ``steady_error``, ``reaching_time``, ``band``, ``peak_force``,
+    ``peak_force_time``, ``rms_force``, ``chattering``, ``steady_start``, ``final_start``,
+    ``reach`` and ``converged``.
     """
 
     case: Case
-    status: str
-    duration: float
-    rms: Triple
-    rms_steady: Triple
-    peak_steady: Triple
-    steady_error: Triple
-    reaching_time: Triple
-    band: Triple
-    peak_force: float
-    peak_force_time: float
-    rms_force: float
-    chattering: float
-    steady_start: float
-    final_start: float
+    metrics: Metrics
 
-    @property
-    def reach(self) -> float:
-        """Reaching time of the slowest axis (s)."""
-        return max(self.reaching_time)
-
-    @property
-    def converged(self) -> bool:
-        """Run finished, reached the band on every axis and stayed within it in the steady
-        window."""
-        return (self.status == "ok" and math.isfinite(self.reach)
-                and all(p <= b for p, b in zip(self.peak_steady, self.band)))
+    status = _through("status")
+    duration = _through("duration")
+    rms = _through("rms", per_axis=True)
+    rms_steady = _through("rms_steady", per_axis=True)
+    peak_steady = _through("peak_steady", per_axis=True)
+    steady_error = _through("steady_error", per_axis=True)
+    reaching_time = _through("reaching_time", per_axis=True)
+    band = _through("band", per_axis=True)
+    peak_force = _through("peak_force")
+    peak_force_time = _through("peak_force_time")
+    rms_force = _through("rms_force")
+    chattering = _through("chattering")
+    steady_start = _through("steady_start")
+    final_start = _through("final_start")
+    reach = _through("reach")
+    converged = _through("converged")
 
     def to_dict(self) -> dict:
         """Flat JSON/CSV-ready dict (per-axis values as ``<name>_<axis>``)."""
@@ -325,51 +321,25 @@ class CaseMetrics:
         return out
 
 
-def case_metrics(case: Case, result: Result, *, steady_fraction: float = 0.5,
-                 final_fraction: float = 0.2) -> CaseMetrics:
-    """Metrics of one run (definitions in the module docstring).
+def case_metrics(case: Case, result: Result, *, steady_fraction: float = STEADY_FRACTION,
+                 final_fraction: float = FINAL_FRACTION) -> CaseMetrics:
+    """:func:`rps3_mj.sim.results.metrics` of one run with its scenario's reaching band.
 
     Args:
-        case: the run's case (its scenario gives the reaching band and the duration asked).
-        result: its result.
+        case: the run's case (its scenario gives the reaching band).
+        result: its result (:func:`run_case` records the requested duration, which sets the
+            windows).
         steady_fraction, final_fraction: the steady and final windows as fractions of the
             requested duration, in (0, 1].
 
     Raises:
         ValueError: a fraction outside (0, 1], or a result with fewer than 2 samples.
     """
-    for name, f in (("steady_fraction", steady_fraction), ("final_fraction", final_fraction)):
-        if not 0.0 < f <= 1.0:
-            raise ValueError(f"{name} must be in (0, 1], got {f!r}")
     if len(result) < 2:
         raise ValueError(f"result of {case.key} has {len(result)} samples; need at least 2")
-    band = np.asarray(case.build().reach_band, dtype=float)
-    t, e, F = result.t, result.e, result.F
-    T = float(result.metadata.get("requested_duration_s", t[-1]))
-    t_steady = t[0] + (1.0 - steady_fraction) * T
-    t_final = t[0] + (1.0 - final_fraction) * T
-    steady = t >= t_steady - 1e-12
-    final = t >= t_final - 1e-12
-    status = str(result.metadata.get("status", "ok"))
-    nan3 = np.full(3, np.nan)
-    if np.count_nonzero(steady) >= 2:
-        es, Fs, ts = e[steady], F[steady], t[steady]
-        rms_s, peak_s = np.sqrt(np.mean(es**2, axis=0)), np.max(np.abs(es), axis=0)
-        chat = float(np.mean(np.sum(np.abs(np.diff(Fs, axis=0)), axis=0)) / (ts[-1] - ts[0]))
-    else:
-        rms_s, peak_s, chat = nan3, nan3, math.nan
-    ss = np.mean(e[final], axis=0) if np.count_nonzero(final) else nan3
-    rt = reaching_time(t, e, band)
-    if status != "ok":
-        rt = np.full(3, np.inf)
-    return CaseMetrics(case=case, status=status, duration=float(t[-1] - t[0]),
-                       rms=_triple(np.sqrt(np.mean(e**2, axis=0))), rms_steady=_triple(rms_s),
-                       peak_steady=_triple(peak_s), steady_error=_triple(ss),
-                       reaching_time=_triple(rt), band=_triple(band),
-                       peak_force=float(np.max(np.abs(F))),
-                       peak_force_time=float(t[np.argmax(np.max(np.abs(F), axis=1))]),
-                       rms_force=float(np.sqrt(np.mean(F**2))), chattering=chat,
-                       steady_start=t_steady, final_start=t_final)
+    return CaseMetrics(case, metrics(result, case.build().reach_band,
+                                     steady_fraction=steady_fraction,
+                                     final_fraction=final_fraction))
 
 
 def believed_error(case: Case, result: Result, *, every: int = 10
@@ -478,79 +448,152 @@ def _missing(claim: str, plant: Plant, statement: str) -> ClaimCheck:
                       "not in the matrix")
 
 
+# The paper's claims and the criteria used, as written in the tables (``{...}``: filled in per
+# run). Keys are claim ids; (f) and (g) are templates over the uncertainty / run label.
+STATEMENTS: dict[str, str] = {
+    "a": "(a) Without disturbance and uncertainty both controllers converge to the reference "
+         "(figs. 4-6). Criterion: each reaches the band (2 mrad, 2 mrad, 1 mm) on every axis "
+         "and stays in it over the steady window.",
+    "b": "(b) From the large initial off-track SMC reaches the reference faster than FL "
+         "(figs. 4-6). Criterion: SMC's reaching time (slowest axis) < FL's.",
+    "c": "(c) SMC's actuator forces are lower than FL's (figs. 7-9, conclusion). Criterion: "
+         "SMC's peak |F_i| < FL's in the nominal run; also counted over all pose-sensor "
+         "scenarios.",
+    "d": "(d) Under the 100 N step FL leaves a remarkable steady-state Zc error, SMC does not "
+         "(fig. 12). Criterion: FL's |steady-state Zc error| exceeds the 1 mm band, SMC's is "
+         "within it.",
+    "d'": "(d') Under the step FL's steady-state phi, theta errors are smaller than SMC's "
+          "(figs. 10-11). Criterion: FL's |steady-state error| < SMC's on phi and on theta.",
+    "e": "(e) Under the 1 Hz, 100 N sinusoidal disturbance SMC tracks phi, theta and Zc more "
+         "accurately than FL (figs. 13-15). Criterion: SMC's steady RMS error < FL's on "
+         "every axis.",
+    "f": "(f) With {names} parameter errors ({sense}) FL degrades and SMC stays accurate "
+         "(figs. 16-18). Criterion, on the TRUE error: FL's steady RMS error grows >= 10x over "
+         "its nominal value on some axis, and SMC stays within the reaching band over the "
+         "steady window on every axis.",
+    "f'": "(f') FL's degradation comes especially from the geometric parameters (figs. 16-17). "
+          "Criterion (pose sensing): FL's steady RMS phi and theta errors are larger with the "
+          "geometric-only than with the inertial-only errors.",
+    "f''": "(f'') The geometric errors hardly affect FL's Zc tracking; its Zc error stays "
+           "short (fig. 18). Criterion (pose sensing): FL's steady RMS Zc error within the "
+           "1 mm band with geometric-only errors, and with all of Table 1's.",
+    "g": "(g) The sign function makes the SMC chatter; saturation and sigmoid reduce it "
+         "(section 3, '{label}' run). Criterion: the total variation of F per second "
+         "(steady window) with sign is >= 10x that with saturation and with sigmoid.",
+}
+
+# What was measured, per claim (``{...}`` filled with formatted numbers: ``_mm``/``_mrad``/
+# ``_ax`` strings or floats with their format).
+DETAILS: dict[str, str] = {
+    "a": "SMC reaches the band at {smc_reach:.3f} s and then stays within {smc_peak}; FL at "
+         "{fl_reach:.3f} s, within {fl_peak}.",
+    "b": "SMC/FL reaching times: {per_axis}; slowest axis {smc_reach:.3f} s vs {fl_reach:.3f} s "
+         "({faster:.0f}% faster). Both share the slope 15 1/s (SMC gamma, FL double pole); the "
+         "SMC's lead comes from its reaching terms eta s + eps sw(s).",
+    "c": "Peak |F|: SMC {smc_peak:.0f} N (at t = {smc_t:.3f} s) vs FL {fl_peak:.0f} N (at "
+         "t = {fl_t:.3f} s); RMS {smc_rms:.0f} vs {fl_rms:.0f} N; SMC's peak is lower in "
+         "{lower} of {compared} scenarios. At the initial off-track FL commands |e_ddot*| = "
+         "Kp |e(0)| = ({fl0[0]:.3g}, {fl0[1]:.3g}, {fl0[2]:.3g}), the SMC beta |e(0)| + eps = "
+         "({smc0[0]:.3g}, {smc0[1]:.3g}, {smc0[2]:.3g}) (rad/s^2, rad/s^2, m/s^2).",
+    "d": "Steady-state Zc error: FL {fl} (f_Z/Kp predicts {fl_pred}), SMC {smc} "
+         "(boundary-layer estimate f_Z Phi/(gamma eps) = {smc_pred}).{sign}",
+    "d.sign": " With sign switching the SMC's offset is {offset} (no boundary layer, but the "
+              "1 kHz sampled sign law chatters about s = 0 instead of sliding on it).",
+    "d'": "Steady-state error FL vs SMC: phi {fl_phi} vs {smc_phi}, theta {fl_theta} vs "
+          "{smc_theta} (steady RMS phi {fl_rms_phi} vs {smc_rms_phi}). The equal-leg "
+          "disturbance acts on phi, theta only through the coupling of Mx^-1 J_x^T; against it "
+          "FL has the stiffness Kp = {kp:g} 1/s^2, the SMC inside its boundary layer about "
+          "eps/Phi gamma = {stiff:g} 1/s^2.",
+    "e": "Steady RMS error SMC: {smc}; FL: {fl} (FL/SMC {ratio}).",
+    "f": "True steady RMS error SMC: {smc} (peak {smc_peak}); FL: {fl}, i.e. x{growth:.3g} its "
+         "nominal error.",
+    "f.encoders": " Why the SMC fails: its FK with the wrong geometry misreads the pose by "
+                  "{bias} RMS (phi, theta); it drives the error it believes to ~0, so the true "
+                  "error is that bias, which no feedback on the encoders can remove. "
+                  "Leg-length differences are ~r x tilt, so FK with r_c reads the tilt r/r_c "
+                  "too large and the platform settles at r_c/r of the reference tilt: a true "
+                  "error of (1 - r_c/r) x {amp:g} rad = {peak} peak.",
+    "f.fl_ok": " FL's error does not grow by an order of magnitude.",
+    "f'": "FL steady RMS with geometric-only errors: {geo}; inertial-only: {ine}. The mass "
+          "error mis-compensates gravity by {dm:.0f}%: a Zc offset of about "
+          "(m - m_c) g / (m_c Kp) = {dz}.",
+    "f''": "FL steady RMS Zc error: geometric-only {geo}, inertial-only {ine}, all of Table 1 "
+           "{both}. The geometric part alone matches fig. 18; with the mass error included "
+           "FL's Zc offset is {both}, not short.",
+    "g": "Force total variation: sign {sign:.3g} N/s, saturation {sat:.3g} N/s, sigmoid "
+         "{sig:.3g} N/s{fl}. Steady RMS error with sign: {sign_rms}; with saturation: "
+         "{sat_rms} (the 1 kHz sampled sign law rattles around s = 0).",
+    "g.fl": "; FL (no switching) {fl:.3g} N/s",
+}
+
+_UNCERTAINTY_NAMES = {"geometric": "geometric-only (R, r)", "inertial": "inertial-only (m_p, I)",
+                      "uncertain": "all of Table 1's"}
+
+
+def _per_controller(name: str, pairs: Sequence[tuple[str, CaseMetrics]],
+                    axes: Sequence[str] = AXES) -> dict[str, float]:
+    """``{"<who>_<name>_<axis>": value}`` of the per-axis metric ``name``."""
+    return {f"{who}_{name}_{ax}": v for who, m in pairs
+            for ax, v in zip(axes, getattr(m, name))}
+
+
 def _claim_a(get: _Lookup) -> list[ClaimCheck]:
-    st = ("(a) Without disturbance and uncertainty both controllers converge to the reference "
-          "(figs. 4-6). Criterion: each reaches the band (2 mrad, 2 mrad, 1 mm) on every axis "
-          "and stays in it over the steady window.")
     smc, fl = get("nominal", "smc"), get("nominal", "fl")
     if smc is None or fl is None:
-        return [_missing("a", get.plant, st)]
+        return [_missing("a", get.plant, STATEMENTS["a"])]
     nums = {f"{c}_{q}_{ax}": v for c, m in (("smc", smc), ("fl", fl))
             for q, vals in (("reach_s", m.reaching_time), ("peak_steady", m.peak_steady))
             for ax, v in zip(AXES, vals)}
-    holds = smc.converged and fl.converged
-    detail = (f"SMC reaches the band at {smc.reach:.3f} s and then stays within "
-              f"{_ax(smc.peak_steady)}; FL at {fl.reach:.3f} s, within {_ax(fl.peak_steady)}.")
-    return [ClaimCheck("a", get.plant.value, st, holds, nums, detail)]
+    detail = DETAILS["a"].format(smc_reach=smc.reach, smc_peak=_ax(smc.peak_steady),
+                                 fl_reach=fl.reach, fl_peak=_ax(fl.peak_steady))
+    return [ClaimCheck("a", get.plant.value, STATEMENTS["a"], smc.converged and fl.converged,
+                       nums, detail)]
 
 
 def _claim_b(get: _Lookup) -> list[ClaimCheck]:
-    st = ("(b) From the large initial off-track SMC reaches the reference faster than FL "
-          "(figs. 4-6). Criterion: SMC's reaching time (slowest axis) < FL's.")
     smc, fl = get("nominal", "smc"), get("nominal", "fl")
     if smc is None or fl is None:
-        return [_missing("b", get.plant, st)]
+        return [_missing("b", get.plant, STATEMENTS["b"])]
     nums = {f"{c}_reach_{ax}": v for c, m in (("smc", smc), ("fl", fl))
             for ax, v in zip(AXES, m.reaching_time)}
     nums.update(smc_reach=smc.reach, fl_reach=fl.reach)
-    holds = smc.reach < fl.reach
     per_axis = ", ".join(f"{ax} {a:.3f}/{b:.3f} s" for ax, a, b in
                          zip(AXES, smc.reaching_time, fl.reaching_time))
-    detail = (f"SMC/FL reaching times: {per_axis}; slowest axis {smc.reach:.3f} s vs "
-              f"{fl.reach:.3f} s ({100 * (1 - smc.reach / fl.reach):.0f}% faster). Both share "
-              f"the slope 15 1/s (SMC gamma, FL double pole); the SMC's lead comes from its "
-              f"reaching terms eta s + eps sw(s).")
-    return [ClaimCheck("b", get.plant.value, st, holds, nums, detail)]
+    detail = DETAILS["b"].format(per_axis=per_axis, smc_reach=smc.reach, fl_reach=fl.reach,
+                                 faster=100 * (1 - smc.reach / fl.reach))
+    return [ClaimCheck("b", get.plant.value, STATEMENTS["b"], smc.reach < fl.reach, nums,
+                       detail)]
 
 
 def _claim_c(get: _Lookup) -> list[ClaimCheck]:
-    st = ("(c) SMC's actuator forces are lower than FL's (figs. 7-9, conclusion). Criterion: "
-          "SMC's peak |F_i| < FL's in the nominal run; also counted over all pose-sensor "
-          "scenarios.")
     smc, fl = get("nominal", "smc"), get("nominal", "fl")
     if smc is None or fl is None:
-        return [_missing("c", get.plant, st)]
+        return [_missing("c", get.plant, STATEMENTS["c"])]
     pairs = [(lab, get(lab, "smc"), get(lab, "fl")) for lab in SCENARIO_LABELS]
     pairs = [(lab, a, b) for lab, a, b in pairs if a is not None and b is not None]
     lower = [lab for lab, a, b in pairs if a.peak_force < b.peak_force]
     nums = {"smc_peak_force_N": smc.peak_force, "fl_peak_force_N": fl.peak_force,
             "smc_rms_force_N": smc.rms_force, "fl_rms_force_N": fl.rms_force,
-            "scenarios_smc_lower": float(len(lower)), "scenarios_compared": float(len(pairs))}
+            "scenarios_smc_lower": float(len(lower)), "scenarios_compared": float(len(pairs)),
+            "smc_peak_force_time_s": smc.peak_force_time,
+            "fl_peak_force_time_s": fl.peak_force_time}
     sc = scenario("nominal")
     e0 = np.abs(np.asarray(sc.initial_offset))
-    g = sc.smc_gains
     fl0 = np.asarray(sc.fl_gains.kp) * e0
-    smc0 = np.asarray(g.beta) * e0 + np.asarray(g.eps)
-    nums.update(smc_peak_force_time_s=smc.peak_force_time, fl_peak_force_time_s=fl.peak_force_time)
-    detail = (f"Peak |F|: SMC {smc.peak_force:.0f} N (at t = {smc.peak_force_time:.3f} s) vs "
-              f"FL {fl.peak_force:.0f} N (at t = {fl.peak_force_time:.3f} s); RMS "
-              f"{smc.rms_force:.0f} vs {fl.rms_force:.0f} N; SMC's peak is lower in "
-              f"{len(lower)} of {len(pairs)} scenarios. At the initial off-track FL commands "
-              f"|e_ddot*| = Kp |e(0)| = ({fl0[0]:.3g}, {fl0[1]:.3g}, {fl0[2]:.3g}), the SMC "
-              f"beta |e(0)| + eps = ({smc0[0]:.3g}, {smc0[1]:.3g}, {smc0[2]:.3g}) "
-              f"(rad/s^2, rad/s^2, m/s^2).")
-    return [ClaimCheck("c", get.plant.value, st, smc.peak_force < fl.peak_force, nums, detail)]
+    smc0 = np.asarray(sc.smc_gains.beta) * e0 + np.asarray(sc.smc_gains.eps)
+    detail = DETAILS["c"].format(smc_peak=smc.peak_force, smc_t=smc.peak_force_time,
+                                 fl_peak=fl.peak_force, fl_t=fl.peak_force_time,
+                                 smc_rms=smc.rms_force, fl_rms=fl.rms_force, lower=len(lower),
+                                 compared=len(pairs), fl0=fl0, smc0=smc0)
+    return [ClaimCheck("c", get.plant.value, STATEMENTS["c"], smc.peak_force < fl.peak_force,
+                       nums, detail)]
 
 
 def _claim_d(get: _Lookup) -> list[ClaimCheck]:
-    st = ("(d) Under the 100 N step FL leaves a remarkable steady-state Zc error, SMC does not "
-          "(fig. 12). Criterion: FL's |steady-state Zc error| exceeds the 1 mm band, SMC's is "
-          "within it.")
-    st2 = ("(d') Under the step FL's steady-state phi, theta errors are smaller than SMC's "
-           "(figs. 10-11). Criterion: FL's |steady-state error| < SMC's on phi and on theta.")
     smc, fl = get("step", "smc"), get("step", "fl")
     if smc is None or fl is None:
-        return [_missing("d", get.plant, st), _missing("d'", get.plant, st2)]
+        return [_missing("d", get.plant, STATEMENTS["d"]),
+                _missing("d'", get.plant, STATEMENTS["d'"])]
     sc = scenario("step")
     f_m = sc.perturbation_bound()
     kp = np.asarray(sc.fl_gains.kp)
@@ -564,62 +607,47 @@ def _claim_d(get: _Lookup) -> list[ClaimCheck]:
     extra = ""
     if sign is not None:
         nums["smc_sign_steady_error_Zc_m"] = sign.steady_error[2]
-        extra = (f" With sign switching the SMC's offset is {_mm(abs(sign.steady_error[2]))} "
-                 f"(no boundary layer, but the 1 kHz sampled sign law chatters about s = 0 "
-                 f"instead of sliding on it).")
+        extra = DETAILS["d.sign"].format(offset=_mm(abs(sign.steady_error[2])))
     holds = abs(fl.steady_error[2]) > fl.band[2] and abs(smc.steady_error[2]) <= smc.band[2]
-    detail = (f"Steady-state Zc error: FL {_mm(fl.steady_error[2])} (f_Z/Kp predicts "
-              f"{_mm(f_m[2] / kp[2])}), SMC {_mm(smc.steady_error[2])} (boundary-layer "
-              f"estimate f_Z Phi/(gamma eps) = {_mm(smc_pred)}).{extra}")
-    out = [ClaimCheck("d", get.plant.value, st, holds, nums, detail)]
-    nums2 = {f"{c}_steady_error_{ax}": v for c, m in (("smc", smc), ("fl", fl))
-             for ax, v in zip(AXES[:2], m.steady_error[:2])}
-    nums2.update({f"{c}_rms_steady_{ax}": v for c, m in (("smc", smc), ("fl", fl))
-                  for ax, v in zip(AXES[:2], m.rms_steady[:2])})
+    detail = DETAILS["d"].format(fl=_mm(fl.steady_error[2]), fl_pred=_mm(f_m[2] / kp[2]),
+                                 smc=_mm(smc.steady_error[2]), smc_pred=_mm(smc_pred),
+                                 sign=extra)
+    out = [ClaimCheck("d", get.plant.value, STATEMENTS["d"], holds, nums, detail)]
+    both = (("smc", smc), ("fl", fl))
+    nums2 = _per_controller("steady_error", both, AXES[:2])
+    nums2.update(_per_controller("rms_steady", both, AXES[:2]))
     holds2 = all(abs(fl.steady_error[k]) < abs(smc.steady_error[k]) for k in (0, 1))
-    detail2 = (f"Steady-state error FL vs SMC: phi {_mrad(fl.steady_error[0])} vs "
-               f"{_mrad(smc.steady_error[0])}, theta {_mrad(fl.steady_error[1])} vs "
-               f"{_mrad(smc.steady_error[1])} (steady RMS phi {_mrad(fl.rms_steady[0])} vs "
-               f"{_mrad(smc.rms_steady[0])}). The equal-leg disturbance acts on phi, theta only "
-               f"through the coupling of Mx^-1 J_x^T; against it FL has the stiffness Kp = "
-               f"{kp[0]:g} 1/s^2, the SMC inside its boundary layer about "
-               f"eps/Phi gamma = {g.eps[0] / g.boundary[0] * g.gamma[0]:g} 1/s^2.")
-    out.append(ClaimCheck("d'", get.plant.value, st2, holds2, nums2, detail2))
+    detail2 = DETAILS["d'"].format(
+        fl_phi=_mrad(fl.steady_error[0]), smc_phi=_mrad(smc.steady_error[0]),
+        fl_theta=_mrad(fl.steady_error[1]), smc_theta=_mrad(smc.steady_error[1]),
+        fl_rms_phi=_mrad(fl.rms_steady[0]), smc_rms_phi=_mrad(smc.rms_steady[0]),
+        kp=kp[0], stiff=g.eps[0] / g.boundary[0] * g.gamma[0])
+    out.append(ClaimCheck("d'", get.plant.value, STATEMENTS["d'"], holds2, nums2, detail2))
     return out
 
 
 def _claim_e(get: _Lookup) -> list[ClaimCheck]:
-    st = ("(e) Under the 1 Hz, 100 N sinusoidal disturbance SMC tracks phi, theta and Zc more "
-          "accurately than FL (figs. 13-15). Criterion: SMC's steady RMS error < FL's on "
-          "every axis.")
     smc, fl = get("sine", "smc"), get("sine", "fl")
     if smc is None or fl is None:
-        return [_missing("e", get.plant, st)]
-    nums = {f"{c}_rms_steady_{ax}": v for c, m in (("smc", smc), ("fl", fl))
-            for ax, v in zip(AXES, m.rms_steady)}
+        return [_missing("e", get.plant, STATEMENTS["e"])]
+    nums = _per_controller("rms_steady", (("smc", smc), ("fl", fl)))
     holds = all(a < b for a, b in zip(smc.rms_steady, fl.rms_steady))
     ratio = ", ".join(f"{ax} x{b / a:.3g}" if a > 0 else f"{ax} -" for ax, a, b in
                       zip(AXES, smc.rms_steady, fl.rms_steady))
-    detail = (f"Steady RMS error SMC: {_ax(smc.rms_steady)}; FL: {_ax(fl.rms_steady)} "
-              f"(FL/SMC {ratio}).")
-    return [ClaimCheck("e", get.plant.value, st, holds, nums, detail)]
+    detail = DETAILS["e"].format(smc=_ax(smc.rms_steady), fl=_ax(fl.rms_steady), ratio=ratio)
+    return [ClaimCheck("e", get.plant.value, STATEMENTS["e"], holds, nums, detail)]
 
 
 def _claim_f(get: _Lookup, bias: Mapping[Case, float]) -> list[ClaimCheck]:
     out: list[ClaimCheck] = []
     fl_nom = get("nominal", "fl")
     sensors = (Sensor.POSE, Sensor.ENCODERS) if get.plant is Plant.MUJOCO else (Sensor.POSE,)
-    names = {"geometric": "geometric-only (R, r)", "inertial": "inertial-only (m_p, I)",
-             "uncertain": "all of Table 1's"}
     for sensor in sensors:
         sense = ("pose sensor" if get.plant is Plant.MUJOCO else "true state") \
             if sensor is Sensor.POSE else "leg encoders + the controller's FK"
         for label in _UNCERTAIN_LABELS:
             cid = f"f.{label}.{sensor.value}"
-            st = (f"(f) With {names[label]} parameter errors ({sense}) FL degrades and SMC "
-                  f"stays accurate (figs. 16-18). Criterion, on the TRUE error: FL's steady RMS "
-                  f"error grows >= 10x over its nominal value on some axis, and SMC stays "
-                  f"within the reaching band over the steady window on every axis.")
+            st = STATEMENTS["f"].format(names=_UNCERTAINTY_NAMES[label], sense=sense)
             smc, fl = get(label, "smc", sensor), get(label, "fl", sensor)
             if smc is None or fl is None or fl_nom is None:
                 out.append(_missing(cid, get.plant, st))
@@ -629,13 +657,11 @@ def _claim_f(get: _Lookup, bias: Mapping[Case, float]) -> list[ClaimCheck]:
             fl_degrades = max(growth) >= 10.0
             smc_ok = smc.status == "ok" and all(p <= b for p, b in
                                                 zip(smc.peak_steady, smc.band))
-            nums = {f"{c}_rms_steady_{ax}": v for c, m in (("smc", smc), ("fl", fl))
-                    for ax, v in zip(AXES, m.rms_steady)}
-            nums.update({f"smc_peak_steady_{ax}": v for ax, v in zip(AXES, smc.peak_steady)})
+            nums = _per_controller("rms_steady", (("smc", smc), ("fl", fl)))
+            nums.update(_per_controller("peak_steady", (("smc", smc),)))
             nums.update({f"fl_growth_{ax}": v for ax, v in zip(AXES, growth)})
-            detail = (f"True steady RMS error SMC: {_ax(smc.rms_steady)} (peak "
-                      f"{_ax(smc.peak_steady)}); FL: {_ax(fl.rms_steady)}, i.e. "
-                      f"x{max(growth):.3g} its nominal error.")
+            detail = DETAILS["f"].format(smc=_ax(smc.rms_steady), smc_peak=_ax(smc.peak_steady),
+                                         fl=_ax(fl.rms_steady), growth=max(growth))
             b = bias.get(Case(label, "smc", get.plant, sensor))
             if b is not None and sensor is Sensor.ENCODERS:
                 nums["smc_fk_bias_rms_angles_rad"] = b
@@ -643,58 +669,40 @@ def _claim_f(get: _Lookup, bias: Mapping[Case, float]) -> list[ClaimCheck]:
                     sc = scenario(label)
                     shrink = 1.0 - sc.controller_params.r / sc.plant_params.r
                     amp = max(sc.reference.amplitude[:2])
-                    detail += (f" Why the SMC fails: its FK with the wrong geometry misreads "
-                               f"the pose by {_mrad(b)} RMS (phi, theta); it drives the error "
-                               f"it believes to ~0, so the true error is that bias, which no "
-                               f"feedback on the encoders can remove. Leg-length differences "
-                               f"are ~r x tilt, so FK with r_c reads the tilt r/r_c too large "
-                               f"and the platform settles at r_c/r of the reference tilt: a "
-                               f"true error of (1 - r_c/r) x {amp:g} rad = "
-                               f"{_mrad(shrink * amp)} peak.")
+                    detail += DETAILS["f.encoders"].format(bias=_mrad(b), amp=amp,
+                                                           peak=_mrad(shrink * amp))
             if not fl_degrades:
-                detail += " FL's error does not grow by an order of magnitude."
+                detail += DETAILS["f.fl_ok"]
             out.append(ClaimCheck(cid, get.plant.value, st, fl_degrades and smc_ok, nums,
                                   detail))
     # "especially through the geometric parameters" (figs. 16-17) and fig. 18's remark
     geo, ine, both = get("geometric", "fl"), get("inertial", "fl"), get("uncertain", "fl")
-    st = ("(f') FL's degradation comes especially from the geometric parameters (figs. 16-17). "
-          "Criterion (pose sensing): FL's steady RMS phi and theta errors are larger with the "
-          "geometric-only than with the inertial-only errors.")
-    st2 = ("(f'') The geometric errors hardly affect FL's Zc tracking; its Zc error stays "
-           "short (fig. 18). Criterion (pose sensing): FL's steady RMS Zc error within the 1 mm "
-           "band with geometric-only errors, and with all of Table 1's.")
     if geo is None or ine is None or both is None:
-        return out + [_missing("f'", get.plant, st), _missing("f''", get.plant, st2)]
-    nums = {f"fl_{lab}_rms_steady_{ax}": v for lab, m in (("geometric", geo), ("inertial", ine))
-            for ax, v in zip(AXES, m.rms_steady)}
+        return out + [_missing("f'", get.plant, STATEMENTS["f'"]),
+                      _missing("f''", get.plant, STATEMENTS["f''"])]
+    nums = _per_controller("rms_steady", (("fl_geometric", geo), ("fl_inertial", ine)))
     holds = all(geo.rms_steady[k] > ine.rms_steady[k] for k in (0, 1))
     sc = scenario("inertial")
     m_c, m_true = sc.controller_params.m_p, sc.plant_params.m_p
-    dm = 1.0 - m_c / m_true
     dz = (m_true - m_c) * sc.plant_params.g / (m_c * sc.fl_gains.kp[2])
     nums["fl_gravity_offset_prediction_m"] = dz
-    detail = (f"FL steady RMS with geometric-only errors: {_ax(geo.rms_steady)}; inertial-only: "
-              f"{_ax(ine.rms_steady)}. The mass error mis-compensates gravity by "
-              f"{100 * dm:.0f}%: a Zc offset of about (m - m_c) g / (m_c Kp) = {_mm(dz)}.")
-    out.append(ClaimCheck("f'", get.plant.value, st, holds, nums, detail))
+    detail = DETAILS["f'"].format(geo=_ax(geo.rms_steady), ine=_ax(ine.rms_steady),
+                                  dm=100 * (1.0 - m_c / m_true), dz=_mm(dz))
+    out.append(ClaimCheck("f'", get.plant.value, STATEMENTS["f'"], holds, nums, detail))
     nums2 = {"fl_geometric_rms_steady_Zc_m": geo.rms_steady[2],
              "fl_uncertain_rms_steady_Zc_m": both.rms_steady[2],
              "fl_inertial_rms_steady_Zc_m": ine.rms_steady[2], "band_Zc_m": geo.band[2]}
     holds2 = geo.rms_steady[2] <= geo.band[2] and both.rms_steady[2] <= both.band[2]
-    detail2 = (f"FL steady RMS Zc error: geometric-only {_mm(geo.rms_steady[2])}, inertial-only "
-               f"{_mm(ine.rms_steady[2])}, all of Table 1 {_mm(both.rms_steady[2])}. The "
-               f"geometric part alone matches fig. 18; with the mass error included FL's Zc "
-               f"offset is {_mm(both.rms_steady[2])}, not short.")
-    out.append(ClaimCheck("f''", get.plant.value, st2, holds2, nums2, detail2))
+    detail2 = DETAILS["f''"].format(geo=_mm(geo.rms_steady[2]), ine=_mm(ine.rms_steady[2]),
+                                    both=_mm(both.rms_steady[2]))
+    out.append(ClaimCheck("f''", get.plant.value, STATEMENTS["f''"], holds2, nums2, detail2))
     return out
 
 
 def _claim_g(get: _Lookup) -> list[ClaimCheck]:
     out = []
     for label in ("nominal", "step"):
-        st = (f"(g) The sign function makes the SMC chatter; saturation and sigmoid reduce it "
-              f"(section 3, '{label}' run). Criterion: the total variation of F per second "
-              f"(steady window) with sign is >= 10x that with saturation and with sigmoid.")
+        st = STATEMENTS["g"].format(label=label)
         sat = get(label, "smc")
         sgn = get(label, "smc", switching=Switching.SIGN)
         sig = get(label, "smc", switching=Switching.SIGMOID)
@@ -705,18 +713,16 @@ def _claim_g(get: _Lookup) -> list[ClaimCheck]:
         nums = {"sign_chattering_N_per_s": sgn.chattering,
                 "saturation_chattering_N_per_s": sat.chattering,
                 "sigmoid_chattering_N_per_s": sig.chattering}
-        nums.update({f"{n}_rms_steady_{ax}": v for n, m in (("sign", sgn), ("saturation", sat),
-                                                             ("sigmoid", sig))
-                     for ax, v in zip(AXES, m.rms_steady)})
+        nums.update(_per_controller("rms_steady", (("sign", sgn), ("saturation", sat),
+                                                   ("sigmoid", sig))))
         ref = ""
         if fl is not None:
             nums["fl_chattering_N_per_s"] = fl.chattering
-            ref = f"; FL (no switching) {fl.chattering:.3g} N/s"
+            ref = DETAILS["g.fl"].format(fl=fl.chattering)
         holds = sgn.chattering >= 10.0 * max(sat.chattering, sig.chattering)
-        detail = (f"Force total variation: sign {sgn.chattering:.3g} N/s, saturation "
-                  f"{sat.chattering:.3g} N/s, sigmoid {sig.chattering:.3g} N/s{ref}. Steady "
-                  f"RMS error with sign: {_ax(sgn.rms_steady)}; with saturation: "
-                  f"{_ax(sat.rms_steady)} (the 1 kHz sampled sign law rattles around s = 0).")
+        detail = DETAILS["g"].format(sign=sgn.chattering, sat=sat.chattering,
+                                     sig=sig.chattering, fl=ref, sign_rms=_ax(sgn.rms_steady),
+                                     sat_rms=_ax(sat.rms_steady))
         out.append(ClaimCheck(f"g.{label}", get.plant.value, st, holds, nums, detail))
     return out
 

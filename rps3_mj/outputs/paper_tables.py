@@ -1,0 +1,140 @@
+"""The paper reproduction's tables: metrics (CSV, Markdown), claims (Markdown, JSON) and the
+scenarios' values (JSON), from :class:`rps3_mj.studies.paper.Reproduction`.
+
+Units in the Markdown tables: errors phi / theta in mrad, Zc in mm; times in s; forces in N.
+The CSV and JSON files carry SI values (rad, m, s, N) at full precision. Every file is written
+under a temporary name in the same folder and then renamed.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+from rps3_mj.sim.plants import Plant
+from rps3_mj.studies import paper as rp
+
+__all__ = ["METRIC_COLUMNS", "metrics_markdown", "claims_markdown", "write_metrics",
+           "write_claims", "write_scenarios", "write_text"]
+
+#: errors: rad -> mrad, m -> mm
+_E_SCALE = 1e3
+
+
+def write_text(path: Path, text: str) -> Path:
+    """Write ``text`` (UTF-8) to ``path`` through a temporary file in the same folder."""
+    tmp = path.with_name(f".{path.name}.tmp")
+    try:
+        tmp.write_text(text, encoding="utf-8")
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return path
+
+
+def _f(v: float, scale: float = 1.0, digits: int = 3) -> str:
+    if not math.isfinite(v):
+        return "never" if v > 0 else "nan"
+    return f"{v * scale:.{digits}g}"
+
+
+def _tri(vals: Sequence[float], scale: float = _E_SCALE) -> str:
+    return " / ".join(_f(v, scale) for v in vals)
+
+
+#: The metrics table: (header, cell of a :class:`~rps3_mj.studies.paper.CaseMetrics`).
+METRIC_COLUMNS: tuple[tuple[str, Callable[[rp.CaseMetrics], str]], ...] = (
+    ("scenario", lambda m: m.case.scenario),
+    ("sensor", lambda m: m.case.sensor.value),
+    ("controller", lambda m: m.case.controller_label),
+    ("RMS error", lambda m: _tri(m.rms)),
+    ("steady RMS error", lambda m: _tri(m.rms_steady)),
+    ("steady peak error", lambda m: _tri(m.peak_steady)),
+    ("steady-state error", lambda m: _tri(m.steady_error)),
+    ("reaching time (s)", lambda m: _tri(m.reaching_time, 1.0)),
+    ("peak F (N)", lambda m: f"{m.peak_force:.0f}"),
+    ("RMS F (N)", lambda m: f"{m.rms_force:.0f}"),
+    ("chattering (N/s)", lambda m: _f(m.chattering)),
+    ("status", lambda m: m.status),
+)
+
+_METRICS_NOTE = ("Errors are phi / theta (mrad) / Zc (mm), on the true state. Steady window: "
+                 "second half of the run; steady-state error: signed mean over the last "
+                 "fifth; chattering: total variation of F per second (steady window, mean "
+                 "over legs).")
+
+
+def _row(cells: Sequence[str]) -> str:
+    return "| " + " | ".join(cells) + " |"
+
+
+def metrics_markdown(rows: Sequence[rp.CaseMetrics]) -> str:
+    """One table per plant (MuJoCo first), one row a run, columns :data:`METRIC_COLUMNS`."""
+    lines = []
+    for plant in (Plant.MUJOCO, Plant.ANALYTIC):
+        sel = [m for m in rows if m.case.plant is plant]
+        if not sel:
+            continue
+        lines += [f"### {plant.value} plant", "", _METRICS_NOTE, "",
+                  _row([h for h, _ in METRIC_COLUMNS]),
+                  "|" + "---|" * len(METRIC_COLUMNS)]
+        lines += [_row([cell(m) for _, cell in METRIC_COLUMNS]) for m in sel]
+        lines.append("")
+    return "\n".join(lines)
+
+
+def write_metrics(rows: Sequence[rp.CaseMetrics], out: Path) -> tuple[Path, Path]:
+    """``metrics.csv`` (:meth:`CaseMetrics.to_dict` per run) and ``metrics.md`` in ``out``."""
+    dicts = [m.to_dict() for m in rows]
+    buf = io.StringIO(newline="")
+    w = csv.DictWriter(buf, fieldnames=list(dicts[0]))
+    w.writeheader()
+    w.writerows(dicts)
+    csv_path = out / "metrics.csv"
+    tmp = csv_path.with_name(f".{csv_path.name}.tmp")
+    try:
+        with open(tmp, "w", newline="", encoding="utf-8") as fh:
+            fh.write(buf.getvalue())
+        os.replace(tmp, csv_path)
+    finally:
+        tmp.unlink(missing_ok=True)
+    md_path = write_text(out / "metrics.md", "# Metrics\n\n" + metrics_markdown(rows))
+    return csv_path, md_path
+
+
+def _cell(text: str) -> str:
+    """Text for a Markdown table cell (pipes escaped)."""
+    return text.replace("|", "\\|")
+
+
+_VERDICT_CELL = {True: "**holds**", False: "**does not hold**", None: "not run"}
+
+
+def claims_markdown(claims: Sequence[rp.ClaimCheck]) -> str:
+    """One row a claim: id, plant, verdict, what was measured, the paper's claim and the
+    criterion."""
+    lines = [_row(["claim", "plant", "verdict", "measured", "paper's claim and criterion"]),
+             "|---|---|---|---|---|"]
+    lines += [_row([_cell(c.claim), c.plant, _VERDICT_CELL[c.holds], _cell(c.detail),
+                    _cell(c.statement)]) for c in claims]
+    return "\n".join(lines) + "\n"
+
+
+def write_claims(claims: Sequence[rp.ClaimCheck], out: Path) -> tuple[Path, Path]:
+    """``claims.md`` and ``claims.json`` (:meth:`ClaimCheck.to_dict` per claim) in ``out``."""
+    md_path = write_text(out / "claims.md", "# Claims\n\n" + claims_markdown(claims))
+    json_path = write_text(out / "claims.json",
+                           json.dumps([c.to_dict() for c in claims], indent=1))
+    return md_path, json_path
+
+
+def write_scenarios(out: Path, duration: float | None) -> Path:
+    """``scenarios.json``: every value of every scenario label, and the duration override."""
+    data = {lab: rp.scenario(lab).describe() for lab in rp.SCENARIO_LABELS}
+    data["_run"] = {"duration_override_s": duration}
+    return write_text(out / "scenarios.json", json.dumps(data, indent=1))
