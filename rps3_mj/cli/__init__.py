@@ -33,6 +33,7 @@ from rps3_mj.cli.render import add_render  # noqa: E402
 from rps3_mj.cli.session import Interrupted, Session, catch_signals  # noqa: E402
 from rps3_mj.cli.simulate import (add_simulate, add_simulate_arguments,  # noqa: E402
                                   format_table, run_simulate)
+from rps3_mj.cli.view import add_view  # noqa: E402
 from rps3_mj.outputs.progress import ProgressBar  # noqa: E402
 
 __all__ = ["main", "build_parser", "run_simulate", "add_simulate_arguments", "SUBCOMMANDS",
@@ -40,7 +41,7 @@ __all__ = ["main", "build_parser", "run_simulate", "add_simulate_arguments", "SU
 
 
 #: Subcommand registrars, ``add(subparsers)``; append to add a subcommand.
-SUBCOMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [add_simulate, add_render]
+SUBCOMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [add_simulate, add_render, add_view]
 
 
 def build_parser() -> argparse.ArgumentParser:
