@@ -3,7 +3,7 @@ matplotlib, no private names cross modules, and importing the package has no sid
 
 Layers, lowest first (a module may import its own layer and every lower one)::
 
-    ground   rps3_mj.errors, rps3_mj.inputs
+    ground   rps3_mj.errors, rps3_mj.inputs, rps3_mj.files (atomic output)
     model    rps3_mj.model.*        (pure numpy; the package root rps3_mj/__init__.py too)
     mj       rps3_mj.mj.*           (MuJoCo ground truth)
     control  rps3_mj.control.*
@@ -39,7 +39,7 @@ LAYERS = ("ground", "model", "mj", "control", "sim", "studies", "outputs", "cli"
 RANK = {name: k for k, name in enumerate(LAYERS)}
 _SUBPACKAGE_LAYER = {"model": "model", "mj": "mj", "control": "control", "sim": "sim",
                      "studies": "studies", "outputs": "outputs", "cli": "cli"}
-_GROUND = {"errors", "inputs"}
+_GROUND = {"errors", "inputs", "files"}
 #: external packages by the lowest layer... that must NOT import them
 NO_MUJOCO = {"ground", "model", "control"}
 MATPLOTLIB_ONLY = {"outputs", "faces"}
