@@ -1,12 +1,25 @@
-"""Input coercion at the public boundary: one place for "shape (n,), finite" checks."""
+"""Input coercion at the public boundary: one place for shape and finiteness checks.
+
+Every function returns float data and raises ``ValueError`` with a message that names the
+argument and says what was expected and what was given:
+
+* :func:`vector`: exactly shape ``(n,)``, finite (the MuJoCo layer's single states);
+* :func:`batch`: trailing dimension ``n``, any leading batch dimensions, finite (the
+  analytic model's batched arrays);
+* :func:`same_batch`: two batched arrays whose leading dimensions broadcast;
+* :func:`per_axis`: a scalar (broadcast) or 3 values (phi, theta, Zc) as a tuple of floats
+  (gains, amplitudes), optionally > 0;
+* :func:`shaped`: an array of a given shape with ``None`` as "any length" (time series).
+"""
 
 from __future__ import annotations
 
 from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["vector"]
+__all__ = ["vector", "batch", "same_batch", "per_axis", "shaped"]
 
 
 def vector(value: Any, n: int, name: str) -> np.ndarray:
@@ -17,3 +30,56 @@ def vector(value: Any, n: int, name: str) -> np.ndarray:
     if not np.all(np.isfinite(a)):
         raise ValueError(f"{name} must be finite, got {a.tolist()}")
     return a
+
+
+def batch(value: ArrayLike, n: int, name: str) -> NDArray[np.float64]:
+    """``value`` as a float array with trailing dimension ``n`` (any leading batch
+    dimensions), every entry finite; ValueError naming ``name`` and the first bad entry."""
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim == 0 or arr.shape[-1] != n:
+        raise ValueError(
+            f"trailing dimension of {name} must be {n}, got shape {np.shape(value)}")
+    if not np.all(np.isfinite(arr)):
+        idx = np.argwhere(~np.isfinite(arr))[0]
+        raise ValueError(f"{name} must be finite, got {arr[tuple(idx)]!r} at index {tuple(idx)}")
+    return arr
+
+
+def same_batch(a: NDArray, b: NDArray, na: str, nb: str) -> None:
+    """Raise ValueError unless the batch (leading) dimensions of ``a`` and ``b`` broadcast."""
+    if a.shape[:-1] != b.shape[:-1]:
+        try:
+            np.broadcast_shapes(a.shape[:-1], b.shape[:-1])
+        except ValueError:
+            raise ValueError(
+                f"batch shapes of {na} {a.shape[:-1]} and {nb} {b.shape[:-1]} do not broadcast"
+            ) from None
+
+
+def per_axis(value: float | ArrayLike, name: str, *, positive: bool = False
+             ) -> tuple[float, float, float]:
+    """A per-axis value (phi, theta, Zc) as a tuple of 3 finite floats; a scalar is
+    broadcast. With ``positive`` every entry must be > 0."""
+    a = np.asarray(value, dtype=float)
+    if a.ndim == 0:
+        a = np.full(3, float(a))
+    if a.shape != (3,):
+        raise ValueError(f"{name} must be a scalar or 3 values (phi, theta, Zc), got shape "
+                         f"{a.shape}")
+    if not np.all(np.isfinite(a)) or (positive and np.any(a <= 0.0)):
+        raise ValueError(f"{name} must be finite{' and > 0' if positive else ''} per axis, "
+                         f"got {a.tolist()}")
+    return (float(a[0]), float(a[1]), float(a[2]))
+
+
+def shaped(value: ArrayLike, shape: tuple[int | None, ...], name: str, *,
+           finite: bool = False) -> NDArray[np.float64]:
+    """``value`` as a float array of ``shape`` (``None``: any length along that axis);
+    with ``finite`` every entry must be finite."""
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim != len(shape) or any(s is not None and s != k for s, k in zip(shape, arr.shape)):
+        want = "(" + ", ".join("n" if s is None else str(s) for s in shape) + ")"
+        raise ValueError(f"{name} must have shape {want}, got {arr.shape}")
+    if finite and not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite")
+    return arr

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from rps3_mj import LegParams, Params, WorkspaceError, kinematics as kin, mjmodel as mm
+from rps3_mj.mj import analysis
 
 MODELS = mm.MODEL_DIR
 # Ixx != Iyy so that errors in the (Ixx - Iyy) terms cannot hide (conventions)
@@ -143,10 +144,42 @@ def test_natural_complement_matches_mujoco(model: mujoco.MjModel) -> None:
     data = mujoco.MjData(model)
     for q in random_poses(rng, 20, ASYM):
         mm.set_state(model, data, q, np.zeros(3))
-        N_mj = mm.mj_natural_complement(model, data)
+        N_mj = analysis.natural_complement(model, data)
         # 1e-10: two linear solves of condition < 1e3 on O(1) entries (measured ~1e-14)
         np.testing.assert_allclose(N_mj, kin.natural_complement(q, ASYM), rtol=0, atol=1e-10)
         np.testing.assert_allclose(kin.leg_jacobian(q, ASYM) @ N_mj, np.eye(3), atol=1e-10)
+
+
+def test_old_names_still_work() -> None:
+    assert mm.mj_natural_complement is analysis.natural_complement
+    assert analysis.mj_natural_complement is analysis.natural_complement
+
+
+def test_inverse_leg_forces_leaves_the_callers_model_alone(model: mujoco.MjModel,
+                                                          monkeypatch: pytest.MonkeyPatch
+                                                          ) -> None:
+    """While mj_inverse runs (constraints disabled), the caller's model keeps its flags: a
+    thread stepping the same model meanwhile sees the model unchanged. The spy records what
+    the caller's model looks like during the call (the old code flipped its
+    mjDSBL_CONSTRAINT bit there and restored it afterwards)."""
+    seen = []
+    real = mujoco.mj_inverse
+
+    def spy(m: mujoco.MjModel, d: mujoco.MjData) -> None:
+        seen.append((m is model, int(model.opt.disableflags),
+                     bool(m.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)))
+        real(m, d)
+
+    flags = int(model.opt.disableflags)
+    monkeypatch.setattr(mujoco, "mj_inverse", spy)
+    data = mujoco.MjData(model)
+    q = kin.full_pose([0.1, -0.05, 0.5], ASYM)
+    F, residual = mm.inverse_leg_forces(model, data, q, np.array([0.1, 0.0, -0.1]), np.zeros(3))
+    assert seen == [(False, flags, True)]
+    assert int(model.opt.disableflags) == flags
+    # the forces are MuJoCo's unconstrained inverse: loads along the legs only (residual ~0,
+    # measured 1e-13 N m: rounding of the least-squares solve)
+    assert residual < 1e-8 and np.all(np.isfinite(F))
 
 
 def test_home_keyframe_holds(model: mujoco.MjModel) -> None:
@@ -154,7 +187,7 @@ def test_home_keyframe_holds(model: mujoco.MjModel) -> None:
     mujoco.mj_resetDataKeyframe(model, data, model.key("home").id)
     mujoco.mj_forward(model, data)
     q, _ = mm.platform_pose(model, data)
-    np.testing.assert_allclose(q, mm.home_pose(ASYM), atol=1e-14)
+    np.testing.assert_allclose(q, kin.home_pose(ASYM), atol=1e-14)
     # the key's ctrl is the static leg force m_p g l / (3 Zc): accelerations vanish to solver
     # accuracy (measured ~1e-9 m/s^2)
     assert np.abs(data.qacc).max() < 1e-7

@@ -1,19 +1,15 @@
-"""Analytic model vs MuJoCo, fast form of validate/model_vs_mujoco.py (same check functions)."""
+"""Analytic model vs MuJoCo, fast form of validate/model_vs_mujoco.py (the same check functions,
+rps3_mj.studies.model_vs_mujoco)."""
 
 from __future__ import annotations
-
-import importlib.util
 
 import mujoco
 import numpy as np
 import pytest
 
+from rps3_mj import dynamics as dyn
 from rps3_mj import mjmodel as mm
-
-_spec = importlib.util.spec_from_file_location(
-    "model_vs_mujoco", mm.MODEL_DIR.parent / "validate" / "model_vs_mujoco.py")
-mvm = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(mvm)
+from rps3_mj.studies import model_vs_mujoco as mvm
 
 P = mvm.ASYM  # Ixx != Iyy
 
@@ -59,8 +55,8 @@ def test_default_weighting_is_rubber(states: list) -> None:
     m = mm.build(P, visual=False, invweight_scale=None)
     d = mujoco.MjData(m)
     q, S, F = states[0]
-    a = mvm.dyn.forward_dynamics(q, S, F, P)
-    assert mvm._rel(mm.slide_accelerations(m, d, q, S, F), a) > 1.0
+    a = dyn.forward_dynamics(q, S, F, P)
+    assert mvm.relative_error(mm.slide_accelerations(m, d, q, S, F), a) > 1.0
 
 
 def test_open_loop_agreement(model: mujoco.MjModel) -> None:
@@ -88,3 +84,13 @@ def test_same_seed_same_trajectory() -> None:
     a = mvm.warning_free_rollout(m, T=0.2, seed=3)
     b = mvm.warning_free_rollout(m, T=0.2, seed=3)
     assert a == b
+
+
+def test_leg_mass_threshold_interpolates_log_log() -> None:
+    """Errors growing as m^2 between swept masses 1 and 10 kg (0.1 % -> 10 %) cross 1 % at
+    sqrt(10) kg; a sweep that starts above or never reaches 1 % has no threshold."""
+    row = lambda m, e: [m, e, e, 0.0, e, e, 0.0]  # noqa: E731  (all error columns equal)
+    t = mvm.leg_mass_thresholds([row(1.0, 1e-3), row(10.0, 1e-1)])
+    assert all(v == pytest.approx(np.sqrt(10.0), rel=1e-12) for v in t.values())
+    assert set(mvm.leg_mass_thresholds([row(1.0, 0.5), row(10.0, 0.9)]).values()) == {None}
+    assert set(mvm.leg_mass_thresholds([row(1.0, 1e-4), row(10.0, 1e-3)]).values()) == {None}

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 from typing import Any
 
 import mujoco
@@ -13,7 +14,8 @@ from rps3_mj.inputs import vector
 from rps3_mj.mj.index import ModelIndex
 from rps3_mj.mj.state import set_state, apply_leg_forces
 
-__all__ = ['slide_accelerations', 'rigid_slide_accelerations', 'inverse_leg_forces', 'mj_natural_complement']
+__all__ = ['slide_accelerations', 'rigid_slide_accelerations', 'inverse_leg_forces',
+           'natural_complement', 'mj_natural_complement']
 
 
 def slide_accelerations(model: mujoco.MjModel, data: mujoco.MjData, q: Any, S: Any, F: Any,
@@ -81,11 +83,14 @@ def inverse_leg_forces(model: mujoco.MjModel, data: mujoco.MjData, q: Any, S: An
     forces ``qfrc_inverse``, and ``[A_act; J]^T [F; lambda] = qfrc_inverse`` is solved by least
     squares (``A_act`` selects the slide dofs, gear 1).
 
+    ``mj_inverse`` runs on a private copy of ``model`` with the constraints disabled: the
+    caller's model is never modified, so other threads may step it meanwhile.
+
     Returns:
         ``F`` and the least-squares residual norm (N or N m), ~0 when MuJoCo agrees that the
         loops transmit the motion with forces along the legs only.
     """
-    Sda = vector(S_dot, 3, "S_dot")
+    S_dot_a = vector(S_dot, 3, "S_dot")
     set_state(model, data, q, S, params=params)
     ix = ModelIndex(model)
     J, jdv = _loop_jacobians(model, data, ix)
@@ -94,22 +99,19 @@ def inverse_leg_forces(model: mujoco.MjModel, data: mujoco.MjData, q: Any, S: An
     sel = np.zeros((3, nv))
     sel[np.arange(3), ix.slide_dof] = 1.0
     A = np.vstack([sel, J])
-    qacc = np.linalg.solve(A, np.concatenate([Sda, -jdv]))
-    saved = model.opt.disableflags
-    try:
-        model.opt.disableflags = saved | int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
-        data.qacc[:] = qacc
-        mujoco.mj_inverse(model, data)
-        qfrc = data.qfrc_inverse.copy()
-    finally:
-        model.opt.disableflags = saved
+    qacc = np.linalg.solve(A, np.concatenate([S_dot_a, -jdv]))
+    unconstrained = copy.copy(model)
+    unconstrained.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
+    data.qacc[:] = qacc
+    mujoco.mj_inverse(unconstrained, data)
+    qfrc = data.qfrc_inverse.copy()
     # mj_inverse puts passive forces (gravcomp) on the left: qfrc_inverse = M a + bias - passive
     sol, *_ = np.linalg.lstsq(A.T, qfrc, rcond=None)
     residual = float(np.linalg.norm(A.T @ sol - qfrc))
     return sol[:3].copy(), residual
 
 
-def mj_natural_complement(model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
+def natural_complement(model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
     """MuJoCo's natural orthogonal complement N (6, 3) at the current qpos: ``q_dot = N S``.
 
     The loop-consistent joint velocities are the null space of the connect Jacobians
@@ -132,3 +134,6 @@ def mj_natural_complement(model: mujoco.MjModel, data: mujoco.MjData) -> np.ndar
     eul = kin.euler_angles(data.xmat[ix.platform].reshape(3, 3))
     return np.vstack([jp @ G, np.linalg.solve(kin.euler_rate_matrix(eul), jr @ G)])
 
+
+#: Former name of :func:`natural_complement` (kept working).
+mj_natural_complement = natural_complement

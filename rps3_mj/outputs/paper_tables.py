@@ -135,6 +135,6 @@ def write_claims(claims: Sequence[rp.ClaimCheck], out: Path) -> tuple[Path, Path
 
 def write_scenarios(out: Path, duration: float | None) -> Path:
     """``scenarios.json``: every value of every scenario label, and the duration override."""
-    data = {lab: rp.scenario(lab).describe() for lab in rp.SCENARIO_LABELS}
+    data = {lab: rp.scenario(lab).to_dict() for lab in rp.SCENARIO_LABELS}
     data["_run"] = {"duration_override_s": duration}
     return write_text(out / "scenarios.json", json.dumps(data, indent=1))

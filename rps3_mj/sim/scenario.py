@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from enum import StrEnum
 
 import numpy as np
 from numpy.typing import NDArray
@@ -22,10 +23,19 @@ from rps3_mj.control.controllers import (
 from rps3_mj.control.references import SinusoidalReference
 from rps3_mj.model.params import Params
 
-__all__ = ["Disturbance", "Scenario", "CONTROLLER_NAMES", "disturbance_values"]
+__all__ = ["Disturbance", "DisturbanceKind", "Scenario", "CONTROLLER_NAMES", "disturbance_values"]
 
 #: The controllers a scenario can build.
 CONTROLLER_NAMES = ("smc", "fl")
+
+
+class DisturbanceKind(StrEnum):
+    """The shape of a :class:`Disturbance` in time. A ``str``: compares equal to (and
+    serialises as) its value, so ``Disturbance("step")`` and ``kind == "step"`` keep working."""
+
+    NONE = "none"
+    STEP = "step"
+    SINE = "sine"
 
 
 @dataclass(frozen=True)
@@ -33,23 +43,26 @@ class Disturbance:
     """Additive leg-force disturbance d(t) (N), ``F_applied = F + d`` (eq. 37 with F_p = -d).
 
     Attributes:
-        kind: ``"none"``, ``"step"`` or ``"sine"``.
+        kind: a :class:`DisturbanceKind` (the strings ``"none"``, ``"step"``, ``"sine"`` are
+            accepted and converted).
         amplitude: peak force per unit channel weight (N).
         frequency: sine frequency (Hz).
         onset: time the disturbance starts (s); d = 0 before.
         channel: (3,) weights of the three legs.
     """
 
-    kind: str = "none"
+    kind: DisturbanceKind = DisturbanceKind.NONE
     amplitude: float = 0.0
     frequency: float = 0.0
     onset: float = 0.0
     channel: tuple[float, float, float] = (1.0, 1.0, 1.0)
 
     def __post_init__(self) -> None:
-        if self.kind not in ("none", "step", "sine"):
+        try:
+            object.__setattr__(self, "kind", DisturbanceKind(self.kind))
+        except ValueError:
             raise ValueError(f"Disturbance.kind must be 'none', 'step' or 'sine', got "
-                             f"{self.kind!r}")
+                             f"{self.kind!r}") from None
         for name in ("amplitude", "frequency", "onset"):
             v = getattr(self, name)
             if not math.isfinite(v) or v < 0.0:
@@ -69,10 +82,14 @@ class Disturbance:
         """d(t) (3,) (N)."""
         return disturbance_values((self,), t)[0]
 
-    def describe(self) -> dict:
-        return {"kind": self.kind, "amplitude_N": self.amplitude,
+    def to_dict(self) -> dict:
+        """JSON-ready dict of every value (N, Hz, s)."""
+        return {"kind": self.kind.value, "amplitude_N": self.amplitude,
                 "frequency_hz": self.frequency, "onset_s": self.onset,
                 "channel": list(self.channel)}
+
+    #: Former name of :meth:`to_dict` (kept working).
+    describe = to_dict
 
 
 _KINDS = {"none": 0, "step": 1, "sine": 2}
@@ -163,15 +180,18 @@ class Scenario:
                                          perturbation_bound=self.perturbation_bound())
         raise ValueError(f"unknown controller {kind!r}; expected one of {CONTROLLER_NAMES}")
 
-    def describe(self) -> dict:
+    def to_dict(self) -> dict:
         """JSON-ready description of every value."""
         return {"name": self.name, "description": self.description,
                 "reference": self.reference.describe(),
                 "initial_offset": list(self.initial_offset),
-                "disturbance": self.disturbance.describe(),
+                "disturbance": self.disturbance.to_dict(),
                 "plant_params": self.plant_params.to_dict(),
                 "controller_params": self.controller_params.to_dict(),
                 "duration_s": self.duration, "dt_s": self.dt, "control_dt_s": self.control_dt,
                 "force_limit_N": self.force_limit, "reach_band": list(self.reach_band)}
+
+    #: Former name of :meth:`to_dict` (kept working).
+    describe = to_dict
 
 
