@@ -47,10 +47,7 @@ MATPLOTLIB_ONLY = {"outputs", "faces"}
 #: Known violations in files other helpers own (issue 10), reported to the lead. Each entry is
 #: (importing module, what it uses). The test fails on any violation not listed AND on a listed
 #: one that is gone (remove it from here when you fix it).
-KNOWN_PRIVATE = {
-    ("rps3_mj.model.dynamics", "rps3_mj.model.kinematics._as_array"),
-    ("rps3_mj.model.dynamics", "rps3_mj.model.kinematics._same_batch"),
-}
+KNOWN_PRIVATE: set[tuple[str, str]] = set()
 #: (module, environment variable) set at import time.
 KNOWN_ENVIRON = {
     ("rps3_mj.cli", "MUJOCO_GL"),

@@ -44,6 +44,9 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from rps3_mj.inputs import per_axis
+from rps3_mj.model.kinematics import X_NAMES
+
 from rps3_mj.model.params import Params
 from rps3_mj.model.task_dynamics import ModelTerms, TaskModel
 from rps3_mj.control.references import ReferenceSample
@@ -62,7 +65,7 @@ __all__ = [
     "matched_perturbation_bound",
 ]
 
-_AXES = ("phi", "theta", "Zc")
+_AXES = X_NAMES
 
 
 # --------------------------------------------------------------------------------------------
@@ -105,16 +108,9 @@ class Switching(str, enum.Enum):
 
 
 def _triple(value: float | ArrayLike, name: str, *, positive: bool = True) -> tuple[float, ...]:
-    """A per-axis gain as a tuple of 3 finite floats (a scalar is broadcast)."""
-    a = np.broadcast_to(np.asarray(value, dtype=float), (3,)) if np.ndim(value) == 0 \
-        else np.asarray(value, dtype=float)
-    if a.shape != (3,):
-        raise ValueError(f"{name} must be a scalar or 3 values (phi, theta, Zc), got shape "
-                         f"{a.shape}")
-    if not np.all(np.isfinite(a)) or (positive and np.any(a <= 0.0)):
-        raise ValueError(f"{name} must be finite{' and > 0' if positive else ''} per axis, "
-                         f"got {a.tolist()}")
-    return tuple(float(v) for v in a)
+    """A per-axis gain as a tuple of 3 finite floats (a scalar is broadcast), > 0 unless
+    ``positive`` is False (:func:`rps3_mj.inputs.per_axis`)."""
+    return per_axis(value, name, positive=positive)
 
 
 @dataclass(frozen=True)

@@ -15,6 +15,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from rps3_mj.inputs import per_axis
+
 from rps3_mj.model import kinematics as kin
 from rps3_mj.errors import SingularityError, WorkspaceError
 from rps3_mj.model.params import Params
@@ -38,12 +40,7 @@ class ReferenceSample:
 
 
 def _vec3(value: ArrayLike, name: str) -> tuple[float, float, float]:
-    a = np.asarray(value, dtype=float)
-    if a.ndim == 0:
-        a = np.full(3, float(a))
-    if a.shape != (3,) or not np.all(np.isfinite(a)):
-        raise ValueError(f"{name} must be 3 finite values (phi, theta, Zc), got {value!r}")
-    return (float(a[0]), float(a[1]), float(a[2]))
+    return per_axis(value, name)
 
 
 @dataclass(frozen=True)

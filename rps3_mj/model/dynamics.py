@@ -28,6 +28,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from rps3_mj import inputs
+
 from rps3_mj.model import kinematics as kin
 from rps3_mj.model import legs as leg_bodies
 from rps3_mj.model.params import Params
@@ -53,7 +55,7 @@ def mass_matrix(q: ArrayLike, params: Params) -> NDArray[np.float64]:
 
     ``M = blockdiag(m_p I_3, E_b^T diag(Ixx, Iyy, Izz) E_b)`` (kg, kg m^2, kg m).
     """
-    qa = kin._as_array(q, 6, "q")
+    qa = inputs.batch(q, 6, "q")
     Eb = kin.body_rate_matrix(qa[..., 3:])
     M = np.zeros(qa.shape[:-1] + (6, 6))
     M[..., :3, :3] = params.m_p * np.eye(3)
@@ -66,9 +68,9 @@ def bias_forces(q: ArrayLike, qd: ArrayLike, params: Params) -> NDArray[np.float
 
     ``V = [0, 0, m_p g, E_b^T (I E_b_dot eul' + omega_b x I omega_b)]``.
     """
-    qa = kin._as_array(q, 6, "q")
-    qda = kin._as_array(qd, 6, "qd")
-    kin._same_batch(qa, qda, "q", "qd")
+    qa = inputs.batch(q, 6, "q")
+    qda = inputs.batch(qd, 6, "qd")
+    inputs.same_batch(qa, qda, "q", "qd")
     eul, euld = qa[..., 3:], qda[..., 3:]
     T = kin.rotation(eul)
     Tt = np.swapaxes(T, -1, -2)
@@ -97,8 +99,8 @@ def energy(q: ArrayLike, qd: ArrayLike,
     velocity, ``U = m_p g Zc`` (zero at the base plane). With ``params.legs`` set, plus the
     legs' energy (:func:`rps3_mj.model.legs.leg_energy`).
     """
-    qa = kin._as_array(q, 6, "q")
-    qda = kin._as_array(qd, 6, "qd")
+    qa = inputs.batch(q, 6, "q")
+    qda = inputs.batch(qd, 6, "qd")
     wb = (kin.body_rate_matrix(qa[..., 3:]) @ qda[..., 3:, None])[..., 0]
     Ivec = np.array([params.Ixx, params.Iyy, params.Izz])
     K = 0.5 * params.m_p * np.sum(qda[..., :3] ** 2, axis=-1) + 0.5 * np.sum(Ivec * wb**2, -1)
@@ -133,9 +135,9 @@ def reduced_model(q: ArrayLike, S: ArrayLike, params: Params, *,
         WorkspaceError: q outside the workspace or off the constraint manifold.
         SingularityError: J^-1 (near) singular at q.
     """
-    qa = kin._as_array(q, 6, "q")
-    Sa = kin._as_array(S, 3, "S")
-    kin._same_batch(qa, Sa, "q", "S")
+    qa = inputs.batch(q, 6, "q")
+    Sa = inputs.batch(S, 3, "S")
+    inputs.same_batch(qa, Sa, "q", "S")
     kin.check_pose(qa, params, manifold_tol=manifold_tol)
     batch = np.broadcast_shapes(qa.shape[:-1], Sa.shape[:-1])
     qa = np.broadcast_to(qa, batch + (6,))
@@ -174,7 +176,7 @@ def forward_dynamics(q: ArrayLike, S: ArrayLike, F: ArrayLike, params: Params, *
 
     Raises as :func:`reduced_model`; ValueError for a wrong-shaped or non-finite F.
     """
-    Fa = kin._as_array(F, 3, "F")
+    Fa = inputs.batch(F, 3, "F")
     Mt, Vt = reduced_model(q, S, params, manifold_tol=manifold_tol)
     return np.linalg.solve(Mt, (Fa - Vt)[..., None])[..., 0]
 
@@ -185,7 +187,7 @@ def inverse_dynamics(q: ArrayLike, S: ArrayLike, S_dot: ArrayLike, params: Param
 
     Raises as :func:`reduced_model`; ValueError for a wrong-shaped or non-finite S_dot.
     """
-    Sda = kin._as_array(S_dot, 3, "S_dot")
+    Sda = inputs.batch(S_dot, 3, "S_dot")
     Mt, Vt = reduced_model(q, S, params, manifold_tol=manifold_tol)
     return (Mt @ Sda[..., None])[..., 0] + Vt
 
@@ -193,6 +195,6 @@ def inverse_dynamics(q: ArrayLike, S: ArrayLike, S_dot: ArrayLike, params: Param
 def pose_accelerations(q: ArrayLike, S: ArrayLike, S_dot: ArrayLike,
                        params: Params) -> NDArray[np.float64]:
     """Pose accelerations ``q'' = N S' + N_dot S`` (..., 6), eq. (29)."""
-    Sda = kin._as_array(S_dot, 3, "S_dot")
+    Sda = inputs.batch(S_dot, 3, "S_dot")
     N = kin.natural_complement(q, params)
     return (N @ Sda[..., None])[..., 0] + kin.natural_complement_rate(q, S, params, N=N)

@@ -23,6 +23,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from rps3_mj import inputs
+
 from rps3_mj.errors import ForwardKinematicsError, SingularityError, WorkspaceError
 from rps3_mj.model.params import Params
 
@@ -78,26 +80,9 @@ COND_MAX = 1e8
 # --------------------------------------------------------------------------------------------
 # input checking
 # --------------------------------------------------------------------------------------------
-def _as_array(a: ArrayLike, n: int, name: str) -> NDArray[np.float64]:
-    """``a`` as a float array with trailing dimension ``n``; ValueError otherwise."""
-    arr = np.asarray(a, dtype=float)
-    if arr.ndim == 0 or arr.shape[-1] != n:
-        raise ValueError(
-            f"trailing dimension of {name} must be {n}, got shape {np.shape(a)}")
-    if not np.all(np.isfinite(arr)):
-        idx = np.argwhere(~np.isfinite(arr))[0]
-        raise ValueError(f"{name} must be finite, got {arr[tuple(idx)]!r} at index {tuple(idx)}")
-    return arr
-
-
-def _same_batch(a: NDArray, b: NDArray, na: str, nb: str) -> None:
-    if a.shape[:-1] != b.shape[:-1]:
-        try:
-            np.broadcast_shapes(a.shape[:-1], b.shape[:-1])
-        except ValueError:
-            raise ValueError(
-                f"batch shapes of {na} {a.shape[:-1]} and {nb} {b.shape[:-1]} do not broadcast"
-            ) from None
+# the shared checks of rps3_mj.inputs, under this module's former private names
+_as_array = inputs.batch
+_same_batch = inputs.same_batch
 
 
 def _cross(a: NDArray, b: NDArray) -> NDArray:
