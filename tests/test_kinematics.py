@@ -217,13 +217,42 @@ def test_forward_kinematics_refuses_mirror_assembly_mode(params):
 
 
 def test_forward_kinematics_unreachable_lengths_raise(params):
-    # legs of 1 cm cannot reach a platform of radius r >= R - 2 cm: no real solution
-    with pytest.raises(ForwardKinematicsError) as e:
+    # legs of 1 cm cannot span the revolute-joint and ball-joint triangles (sides sqrt(3) R and
+    # sqrt(3) r): refused up front, in plain words, with the shortfall as the residual
+    with pytest.raises(ForwardKinematicsError, match=r"outside the reachable set.*l1 \+ l2") as e:
         K.forward_kinematics([0.01, 0.01, 0.01], params, max_iter=30)
-    assert e.value.residual > 1e-3
-    assert e.value.iterations > 0
-    with pytest.raises(ForwardKinematicsError, match="did not converge"):
+    assert e.value.residual == pytest.approx(np.sqrt(3) * abs(params.R - params.r) - 0.02)
+    with pytest.raises(ForwardKinematicsError, match="differ more than the geometry allows"):
+        K.forward_kinematics([0.2, 2.0, 0.5], params)
+    # lengths that pass the cheap bound: Newton's failure says what may be wrong
+    with pytest.raises(ForwardKinematicsError, match="did not converge.*reachable set"):
         K.forward_kinematics([0.5, 0.9, 0.5], params, max_iter=3)
+
+
+@settings(max_examples=60, deadline=None)
+@given(task_points())
+def test_reachability_bound_holds_for_every_pose(x):
+    """The bound is a necessary condition: every pose's leg lengths satisfy it."""
+    for p in PARAMS.values():
+        short, _ = K.reachability_bound(K.leg_lengths(K.full_pose(x, p), p), p)
+        assert short <= 0.0
+
+
+def test_task_from_legs_inverts_legs_and_rates(params):
+    rng = np.random.default_rng(RNG_SEED)
+    x = random_tasks(rng, 20)
+    xd = rng.uniform(-1, 1, (20, 3))
+    q, qd = K.full_pose_rates(x, xd, params)
+    l, S = K.leg_lengths(q, params), K.leg_rates(q, qd, params)
+    xe, xde = K.task_from_legs(l, S, params, guess=x + 0.02)
+    # Newton to 1e-12 m, cond(J_x) < 1e3: 1e-9 in x; x' = J_x^-1 S at that x: 1e-9 relative
+    np.testing.assert_allclose(xe, x, atol=1e-9)
+    np.testing.assert_allclose(xde, xd, atol=1e-9)
+    x1, xd1 = K.task_from_legs(l[3], S[3], params, guess=x[3])   # single state, converged guess
+    np.testing.assert_allclose(x1, x[3], atol=1e-12)
+    # the guard: a guess below the base converges to the mirror pose, which is refused
+    with pytest.raises(ForwardKinematicsError, match="assembly mode|singularity"):
+        K.task_from_legs(l[3], S[3], params, guess=x[3] * [1, 1, -1])
 
 
 def test_workspace_errors(params):

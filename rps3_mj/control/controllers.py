@@ -30,8 +30,13 @@ A controller is a callable ``(t, state, reference) -> F`` without hidden state; 
 returns the internals (s, e, x_ddot*, S_dot*) as a :class:`ControlOutput`. Actuator limits
 are applied by the plant (``rps3_mj.simulate``), not here.
 
-The controllers evaluate their model with the fast single-state
-:class:`rps3_mj.task_dynamics.TaskModel` (re-exported here). Nothing here imports MuJoCo.
+Batches: ``compute`` takes one state ``x, xd`` (3,) or a batch (B, 3) (any leading dimensions),
+references with leading dimensions, per-run gains (gain arrays broadcastable to (B, 3)) and
+per-run controller-model parameters (``params`` a sequence of B ``Params``); everything is
+evaluated in one vectorized call of the physics core (:mod:`rps3_mj.model.core`: J_x, J_x' x',
+M~, V~ and ``F = M~ S_dot* + V~`` at once). The single-state call is the B = 1 case with the
+same outputs. :class:`TaskModel` (re-exported here) is the adapter over the same core. Nothing
+here imports MuJoCo.
 """
 
 from __future__ import annotations
@@ -44,6 +49,7 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from rps3_mj.model import core
 from rps3_mj.model.params import Params
 from rps3_mj.model.task_dynamics import ModelTerms, TaskModel
 from rps3_mj.control.references import ReferenceSample
@@ -73,8 +79,8 @@ class TaskState:
     """Measured task-space state of the platform.
 
     Attributes:
-        x: (3,) [phi, theta (rad), Zc (m)], base frame, Euler x-y-z.
-        xd: (3,) their time derivatives (rad/s, m/s).
+        x: (3,) or (..., 3) [phi, theta (rad), Zc (m)], base frame, Euler x-y-z.
+        xd: (3,) or (..., 3) their time derivatives (rad/s, m/s).
     """
 
     x: NDArray[np.float64]
@@ -104,17 +110,35 @@ class Switching(str, enum.Enum):
         return np.tanh(s / width)
 
 
-def _triple(value: float | ArrayLike, name: str, *, positive: bool = True) -> tuple[float, ...]:
-    """A per-axis gain as a tuple of 3 finite floats (a scalar is broadcast)."""
-    a = np.broadcast_to(np.asarray(value, dtype=float), (3,)) if np.ndim(value) == 0 \
-        else np.asarray(value, dtype=float)
-    if a.shape != (3,):
-        raise ValueError(f"{name} must be a scalar or 3 values (phi, theta, Zc), got shape "
-                         f"{a.shape}")
-    if not np.all(np.isfinite(a)) or (positive and np.any(a <= 0.0)):
+def _triple(value: float | ArrayLike, name: str, *,
+            positive: bool = True) -> tuple[float, ...] | NDArray[np.float64]:
+    """A per-axis gain: a tuple of 3 finite floats (a scalar is broadcast), or for per-run gains
+    a read-only array of shape (..., 3) (trailing axis phi, theta, Zc)."""
+    if isinstance(value, np.ndarray) and value.ndim == 1 and value.shape == (3,):
+        a = value.astype(float)
+    else:
+        a = np.asarray(value, dtype=float)
+    if a.ndim == 0:
+        a = np.broadcast_to(a, (3,))
+    if a.shape[-1:] != (3,):
+        raise ValueError(f"{name} must be a scalar or 3 values (phi, theta, Zc) per run, got "
+                         f"shape {a.shape}")
+    bad = ~np.isfinite(a) | ((a <= 0.0) if positive else False)
+    if np.any(bad):
+        i = tuple(int(v) for v in np.argwhere(bad)[0])
+        where = f" (run {list(i[:-1])})" if a.ndim > 1 else ""
         raise ValueError(f"{name} must be finite{' and > 0' if positive else ''} per axis, "
-                         f"got {a.tolist()}")
-    return tuple(float(v) for v in a)
+                         f"got {a.tolist() if a.ndim == 1 else float(a[i])} on "
+                         f"{_AXES[i[-1]]}{where}")
+    if a.ndim == 1:
+        return tuple(float(v) for v in a)
+    a = a.copy()
+    a.setflags(write=False)
+    return a
+
+
+def _listed(value: tuple[float, ...] | NDArray[np.float64]) -> list:
+    return list(value) if isinstance(value, tuple) else value.tolist()
 
 
 @dataclass(frozen=True)
@@ -122,7 +146,8 @@ class FLGains:
     """PD gains of the FL law ``e_ddot* = -Kd e_dot - Kp e`` per axis (phi, theta, Zc).
 
     Attributes:
-        kp: (3,) stiffness (1/s^2); kd: (3,) damping (1/s). Scalars are broadcast.
+        kp: (3,) stiffness (1/s^2); kd: (3,) damping (1/s). Scalars are broadcast; per-run
+            gains are arrays (..., 3) (kept as read-only arrays).
     """
 
     kp: tuple[float, float, float]
@@ -136,12 +161,16 @@ class FLGains:
     def critically_damped(cls, omega: float | ArrayLike) -> "FLGains":
         """``Kp = omega^2, Kd = 2 omega`` (double pole at -omega, 1/s)."""
         w = np.asarray(_triple(omega, "omega"))
-        return cls(kp=tuple(w**2), kd=tuple(2.0 * w))
+        if w.ndim == 1:
+            return cls(kp=tuple(w**2), kd=tuple(2.0 * w))
+        return cls(kp=w**2, kd=2.0 * w)
 
 
 @dataclass(frozen=True)
 class SMCGains:
     """Gains of the SMC law (eqs. 41, 44) per axis (phi, theta, Zc); scalars are broadcast.
+
+    Per-run gains: any of them an array (..., 3); the conditions hold per run.
 
     Attributes:
         gamma: (3,) sliding-surface slope, ``s = e_dot + gamma e`` (1/s).
@@ -169,16 +198,20 @@ class SMCGains:
         for name in ("gamma", "eta", "beta", "eps", "boundary"):
             object.__setattr__(self, name, _triple(getattr(self, name), f"SMCGains.{name}"))
         object.__setattr__(self, "switching", Switching(self.switching))
-        for k, ax in enumerate(_AXES):
-            g, eta, beta = self.gamma[k], self.eta[k], self.beta[k]
-            if not beta > eta:
-                raise ValueError(f"SMCGains: beta > eta required (paper, eq. 44) on {ax}, got "
-                                 f"beta = {beta:g}, eta = {eta:g}")
-            if beta < eta * g:
+        g, eta, beta = (np.asarray(v) for v in (self.gamma, self.eta, self.beta))
+        g, eta, beta = np.broadcast_arrays(g, eta, beta)
+        for bad, what in ((~(beta > eta), "beta > eta"), (beta < eta * g, "beta >= eta * gamma")):
+            if np.any(bad):
+                i = tuple(int(v) for v in np.argwhere(bad)[0])
+                ax = _AXES[i[-1]] + (f" (run {list(i[:-1])})" if len(i) > 1 else "")
+                b, e, gg = float(beta[i]), float(eta[i]), float(g[i])
+                if what == "beta > eta":
+                    raise ValueError(f"SMCGains: beta > eta required (paper, eq. 44) on {ax}, "
+                                     f"got beta = {b:g}, eta = {e:g}")
                 raise ValueError(
                     f"SMCGains: beta >= eta * gamma required for dV/dt < 0 on {ax} (the "
-                    f"paper's beta > eta suffices only for gamma <= 1), got beta = {beta:g} < "
-                    f"eta * gamma = {eta * g:g}")
+                    f"paper's beta > eta suffices only for gamma <= 1), got beta = {b:g} < "
+                    f"eta * gamma = {e * gg:g}")
 
 
 # --------------------------------------------------------------------------------------------
@@ -186,14 +219,15 @@ class SMCGains:
 # --------------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class ControlOutput:
-    """What a controller computed at one sample.
+    """What a controller computed at one sample (for a batch: every field with the batch
+    dimensions leading, e.g. (B, 3)).
 
     Attributes:
-        F: (3,) leg forces (N), before any actuator limit of the plant.
-        e: (3,) task error x - x_r (rad, rad, m); e_dot: (3,) its rate.
-        s: (3,) sliding variables e_dot + gamma e (SMC; NaN for FL).
-        xdd_star: (3,) commanded task acceleration x_ddot_r + e_ddot* (rad/s^2, m/s^2).
-        S_dot_star: (3,) commanded leg accelerations J_x x_ddot* + J_x_dot x_dot (m/s^2).
+        F: (..., 3) leg forces (N), before any actuator limit of the plant.
+        e: (..., 3) task error x - x_r (rad, rad, m); e_dot: (..., 3) its rate.
+        s: (..., 3) sliding variables e_dot + gamma e (SMC; NaN for FL).
+        xdd_star: (..., 3) commanded task acceleration x_ddot_r + e_ddot* (rad/s^2, m/s^2).
+        S_dot_star: (..., 3) commanded leg accelerations J_x x_ddot* + J_x_dot x_dot (m/s^2).
     """
 
     F: NDArray[np.float64]
@@ -226,33 +260,40 @@ class _ComputedTorque:
     name = ""
     _gains_type: type = object
 
-    def __init__(self, params: Params, gains: object) -> None:
-        if not isinstance(params, Params):
-            raise TypeError(f"params must be a rps3_mj.Params, got {type(params).__name__}")
+    def __init__(self, params: Params | object, gains: object) -> None:
+        if isinstance(params, Params):
+            self._model = core.model(params)
+        else:
+            try:
+                self._model = core.Model.stack(params)
+            except TypeError:
+                raise TypeError(f"params must be a rps3_mj.Params or a sequence of them, got "
+                                f"{type(params).__name__}") from None
         if not isinstance(gains, self._gains_type):
             raise TypeError(f"gains must be {self._gains_type.__name__}, got "
                             f"{type(gains).__name__}")
         self.params = params
         self.gains = gains
-        self._model = TaskModel(params)
 
     def _error_acceleration(self, e: NDArray, e_dot: NDArray) -> tuple[NDArray, NDArray]:
         raise NotImplementedError
 
     def compute(self, t: float, state: TaskState, reference: ReferenceSample) -> ControlOutput:
-        """Leg forces and internals at time t (s) for the measured state and the reference."""
+        """Leg forces and internals at time t (s) for the measured state(s) and the reference.
+
+        ``state.x``, ``state.xd`` (3,) or (..., 3); the reference's fields, the gains and the
+        controller's parameter batch broadcast against them. The model terms come from one
+        core evaluation: ``S_dot* = J_x x_ddot* + J_x_dot x_dot``, ``F = M~ S_dot* + V~``.
+        """
         x = np.asarray(state.x, dtype=float)
         xd = np.asarray(state.xd, dtype=float)
-        e = x - np.asarray(reference.x, dtype=float)
-        e_dot = xd - np.asarray(reference.xd, dtype=float)
+        e = x - reference.x
+        e_dot = xd - reference.xd
         edd, s = self._error_acceleration(e, e_dot)
-        xdd_star = np.asarray(reference.xdd, dtype=float) + edd
-        m = self._model.terms(x, xd)
-        S_dot_star = m.J @ xdd_star + m.Jd_xd
-        Mt, Vt = TaskModel.reduced(m)
-        F = Mt @ S_dot_star + Vt
-        return ControlOutput(F=F, e=e, e_dot=e_dot, s=s, xdd_star=xdd_star,
-                             S_dot_star=S_dot_star)
+        xdd_star = reference.xdd + edd
+        d = core.fill(self._model, x, xd, task=True, accel=xdd_star, what=0)
+        return ControlOutput(F=d.F, e=e, e_dot=e_dot, s=s, xdd_star=xdd_star,
+                             S_dot_star=d.S_dot)
 
     def __call__(self, t: float, state: TaskState, reference: ReferenceSample) -> NDArray:
         """Leg forces F (3,) (N); see :meth:`compute`."""
@@ -278,12 +319,13 @@ class FeedbackLinearization(_ComputedTorque):
         self._kd = np.array(gains.kd)
 
     def _error_acceleration(self, e: NDArray, e_dot: NDArray) -> tuple[NDArray, NDArray]:
-        return -self._kd * e_dot - self._kp * e, np.full(3, np.nan)
+        edd = -self._kd * e_dot - self._kp * e
+        return edd, np.full(edd.shape, np.nan)
 
     def describe(self) -> dict:
         """JSON-ready description (name, gains, model params)."""
-        return {"controller": self.name, "kp": list(self.gains.kp), "kd": list(self.gains.kd),
-                "model_params": self.params.to_dict()}
+        return {"controller": self.name, "kp": _listed(self.gains.kp),
+                "kd": _listed(self.gains.kd), "model_params": _params_dict(self.params)}
 
 
 class SlidingModeController(_ComputedTorque):
@@ -317,18 +359,20 @@ class SlidingModeController(_ComputedTorque):
         self._width = np.array(gains.boundary)
         if perturbation_bound is None:
             self.perturbation_bound = None
-            self.margin = np.full(3, np.inf)
+            self.margin = np.full(self._eps.shape, np.inf)
         else:
             fm = np.asarray(_triple(perturbation_bound, "perturbation_bound", positive=False))
             if np.any(fm < 0.0):
                 raise ValueError(f"perturbation_bound must be >= 0, got {fm.tolist()}")
-            bad = ~(self._eps > fm)
+            eps, fmb = np.broadcast_arrays(self._eps, fm)
+            bad = ~(eps > fmb)
             if np.any(bad):
-                k = int(np.argmax(bad))
+                i = tuple(int(v) for v in np.argwhere(bad)[0])
+                ax = _AXES[i[-1]] + (f" (run {list(i[:-1])})" if len(i) > 1 else "")
                 raise ValueError(
-                    f"SMC requires eps > f_m (eq. 44) on every axis: on {_AXES[k]} eps = "
-                    f"{self._eps[k]:g} <= f_m = {fm[k]:g}; raise SMCGains.eps above the "
-                    f"perturbation bound")
+                    f"SMC requires eps > f_m (eq. 44) on every axis: on {ax} eps = "
+                    f"{float(eps[i]):g} <= f_m = {float(fmb[i]):g}; raise SMCGains.eps above "
+                    f"the perturbation bound")
             self.perturbation_bound = fm
             with np.errstate(divide="ignore"):
                 self.margin = np.where(fm > 0.0, self._eps / np.maximum(fm, 1e-300), np.inf)
@@ -354,8 +398,11 @@ class SlidingModeController(_ComputedTorque):
         target is s = 0).
 
         Args:
-            s0: (3,) initial sliding variables.
-            f_m: (3,) perturbation bound (default: the one given at construction, else 0).
+            s0: (..., 3) initial sliding variables.
+            f_m: (..., 3) perturbation bound (default: the one given at construction, else 0).
+
+        Returns:
+            (..., 3) per axis (and run); all inf for a run where some axis has ``c <= 0``.
         """
         s0 = np.abs(np.asarray(s0, dtype=float))
         fm = (self.perturbation_bound if self.perturbation_bound is not None else np.zeros(3)) \
@@ -363,22 +410,29 @@ class SlidingModeController(_ComputedTorque):
         level = {Switching.SIGN: 1.0, Switching.SATURATION: 1.0,
                  Switching.SIGMOID: math.tanh(1.0)}[self.gains.switching]
         c = level * self._eps - fm
-        if np.any(c <= 0.0):
-            return np.full(3, np.inf)
         target = np.zeros(3) if self.gains.switching is Switching.SIGN else self._width
-        r = c / self._eta
-        return np.where(s0 > target, np.log((s0 + r) / (target + r)) / self._eta, 0.0)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            r = c / self._eta
+            t = np.where(s0 > target, np.log((s0 + r) / (target + r)) / self._eta, 0.0)
+        # no finite bound for a run in which some axis has c <= 0
+        return np.where(np.any(c <= 0.0, axis=-1, keepdims=True), np.inf, t)
 
     def describe(self) -> dict:
         """JSON-ready description (name, gains, perturbation bound and margin, model params)."""
         g = self.gains
-        return {"controller": self.name, "gamma": list(g.gamma), "eta": list(g.eta),
-                "beta": list(g.beta), "eps": list(g.eps), "boundary": list(g.boundary),
+        return {"controller": self.name, "gamma": _listed(g.gamma), "eta": _listed(g.eta),
+                "beta": _listed(g.beta), "eps": _listed(g.eps), "boundary": _listed(g.boundary),
                 "switching": g.switching.value,
                 "perturbation_bound": (None if self.perturbation_bound is None
                                        else self.perturbation_bound.tolist()),
-                "eps_margin": [float(v) for v in self.margin],
-                "model_params": self.params.to_dict()}
+                "eps_margin": np.asarray(self.margin, dtype=float).tolist(),
+                "model_params": _params_dict(self.params)}
+
+
+def _params_dict(params: Params | object) -> dict | list:
+    if isinstance(params, Params):
+        return params.to_dict()
+    return [_params_dict(p) for p in params]
 
 
 def matched_perturbation_bound(params: Params, x: ArrayLike, xd: ArrayLike,
@@ -399,9 +453,6 @@ def matched_perturbation_bound(params: Params, x: ArrayLike, xd: ArrayLike,
     X = np.atleast_2d(np.asarray(x, dtype=float))
     XD = np.broadcast_to(np.asarray(xd, dtype=float), X.shape)
     d = np.asarray(peak_force, dtype=float)
-    model = TaskModel(params)
-    out = np.zeros(3)
-    for xi, xdi in zip(X, XD):
-        m = model.terms(xi, xdi)
-        out = np.maximum(out, np.abs(np.linalg.solve(m.Mx, m.J.T @ d)))
-    return out
+    m = core.fill(core.model(params), X, XD, task=True, what=core.TASK)
+    f = np.linalg.solve(m.Mx, (np.swapaxes(m.Jx, -1, -2) @ d)[..., None])[..., 0]
+    return np.max(np.abs(f), axis=0, initial=0.0)

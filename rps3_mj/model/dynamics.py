@@ -18,6 +18,10 @@ because ``T_dot^T omega = 0``. Premultiplying by N^T (``N^T W^T = I``, ``A N = 0
 
     M~ = N^T M N,   V~ = N^T (M N_dot S + V).
 
+These are the validated entry points over the physics core :mod:`rps3_mj.model.core`, which
+evaluates every quantity of a state once (one kernel, numba-compiled or numpy); the reduced model
+is computed there in task space (``M~ = J_x^-T Mx J_x^-1``, equal to ``N^T M N``).
+
 Shapes: q (..., 6) [Xc, Yc, Zc (m), phi, theta, psi (rad)] in the base frame; S, S', F (..., 3)
 leg rates (m/s), leg accelerations (m/s^2), leg forces (N, > 0 extends the leg). Nothing here
 imports MuJoCo.
@@ -28,7 +32,9 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from rps3_mj.model import kinematics as kin
+from rps3_mj import inputs
+from rps3_mj.model import checks, core
+from rps3_mj.model.kinematics import X_INDEX
 from rps3_mj.model.params import Params
 
 __all__ = [
@@ -42,9 +48,17 @@ __all__ = [
     "pose_accelerations",
 ]
 
+_XI = list(X_INDEX)
 
-def _inertia(params: Params) -> NDArray[np.float64]:
-    return np.diag([params.Ixx, params.Iyy, params.Izz])
+
+def _six(q: ArrayLike, qd: ArrayLike | None, params: Params, what: int) -> core.Data:
+    qa = inputs.array(q, 6, "q")
+    qda = None
+    if qd is not None:
+        qda = inputs.array(qd, 6, "qd")
+        inputs.same_batch(qa, qda, "q", "qd")
+    return core.fill(core.model(params), qa, qda if qda is not None else np.zeros(6),
+                     what=what)
 
 
 def mass_matrix(q: ArrayLike, params: Params) -> NDArray[np.float64]:
@@ -52,12 +66,7 @@ def mass_matrix(q: ArrayLike, params: Params) -> NDArray[np.float64]:
 
     ``M = blockdiag(m_p I_3, E_b^T diag(Ixx, Iyy, Izz) E_b)`` (kg, kg m^2, kg m).
     """
-    qa = kin._as_array(q, 6, "q")
-    Eb = kin.body_rate_matrix(qa[..., 3:])
-    M = np.zeros(qa.shape[:-1] + (6, 6))
-    M[..., :3, :3] = params.m_p * np.eye(3)
-    M[..., 3:, 3:] = np.swapaxes(Eb, -1, -2) @ _inertia(params) @ Eb
-    return M
+    return _six(q, None, params, core.ALL).M
 
 
 def bias_forces(q: ArrayLike, qd: ArrayLike, params: Params) -> NDArray[np.float64]:
@@ -65,27 +74,14 @@ def bias_forces(q: ArrayLike, qd: ArrayLike, params: Params) -> NDArray[np.float
 
     ``V = [0, 0, m_p g, E_b^T (I E_b_dot eul' + omega_b x I omega_b)]``.
     """
-    qa = kin._as_array(q, 6, "q")
-    qda = kin._as_array(qd, 6, "qd")
-    kin._same_batch(qa, qda, "q", "qd")
-    eul, euld = qa[..., 3:], qda[..., 3:]
-    T = kin.rotation(eul)
-    Tt = np.swapaxes(T, -1, -2)
-    Eb = Tt @ kin.euler_rate_matrix(eul)
-    wb = (Eb @ euld[..., None])[..., 0]
-    ab0 = (Tt @ kin.euler_rate_bias(eul, euld)[..., None])[..., 0]
-    Ivec = np.array([params.Ixx, params.Iyy, params.Izz])
-    tau_b = Ivec * ab0 + np.cross(wb, Ivec * wb)
-    V = np.zeros(np.broadcast_shapes(qa.shape, qda.shape))
-    V[..., 2] = params.m_p * params.g
-    V[..., 3:] = (np.swapaxes(Eb, -1, -2) @ tau_b[..., None])[..., 0]
-    return V
+    return _six(q, qd, params, core.ALL).V
 
 
 def lagrangian_model(q: ArrayLike, qd: ArrayLike,
                      params: Params) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """The 6-D Lagrangian model of eq. (23): ``(M(q) (..., 6, 6), V(q, q') (..., 6))``."""
-    return mass_matrix(q, params), bias_forces(q, qd, params)
+    d = _six(q, qd, params, core.ALL)
+    return d.M, d.V
 
 
 def energy(q: ArrayLike, qd: ArrayLike,
@@ -95,13 +91,31 @@ def energy(q: ArrayLike, qd: ArrayLike,
     ``K = 1/2 m_p |C'|^2 + 1/2 omega_b^T I omega_b`` with the body-frame angular velocity;
     ``U = m_p g Zc`` (zero at the base plane).
     """
-    qa = kin._as_array(q, 6, "q")
-    qda = kin._as_array(qd, 6, "qd")
-    wb = (kin.body_rate_matrix(qa[..., 3:]) @ qda[..., 3:, None])[..., 0]
+    qa = inputs.array(q, 6, "q")
+    qda = inputs.array(qd, 6, "qd")
+    inputs.same_batch(qa, qda, "q", "qd")
+    d = core.fill(core.model(params), qa, qda, what=core.ALL)
+    wb = d.omega_b
     Ivec = np.array([params.Ixx, params.Iyy, params.Izz])
-    K = 0.5 * params.m_p * np.sum(qda[..., :3] ** 2, axis=-1) + 0.5 * np.sum(Ivec * wb**2, -1)
-    U = params.m_p * params.g * qa[..., 2] * np.ones(K.shape)
+    qdb = np.broadcast_to(qda, d.shape + (6,))
+    K = 0.5 * params.m_p * np.sum(qdb[..., :3] ** 2, axis=-1) + 0.5 * np.sum(Ivec * wb**2, -1)
+    U = params.m_p * params.g * np.broadcast_to(qa, d.shape + (6,))[..., 2] * np.ones(K.shape)
     return K, U
+
+
+def _reduced_data(q: ArrayLike, S: ArrayLike, params: Params, manifold_tol: float, what: int,
+                  **extra: ArrayLike) -> core.Data:
+    """Validated (q, S) -> data with the workspace, manifold, stroke and J^-1 checks."""
+    qa = inputs.array(q, 6, "q")
+    Sa = inputs.array(S, 3, "S")
+    inputs.same_batch(qa, Sa, "q", "S")
+    d = core.fill(core.model(params), qa, Sa, what=what | core.COND, **extra)
+    qb = np.broadcast_to(qa, d.shape + (6,))
+    checks.domain(d, qb[..., _XI])
+    checks.manifold(d, manifold_tol)
+    checks.stroke(d.l, d.model)
+    checks.conditioning(d, qb, checks.COND_MAX)
+    return d
 
 
 def reduced_model(q: ArrayLike, S: ArrayLike, params: Params, *,
@@ -123,22 +137,8 @@ def reduced_model(q: ArrayLike, S: ArrayLike, params: Params, *,
         WorkspaceError: q outside the workspace or off the constraint manifold.
         SingularityError: J^-1 (near) singular at q.
     """
-    qa = kin._as_array(q, 6, "q")
-    Sa = kin._as_array(S, 3, "S")
-    kin._same_batch(qa, Sa, "q", "S")
-    kin.check_pose(qa, params, manifold_tol=manifold_tol)
-    batch = np.broadcast_shapes(qa.shape[:-1], Sa.shape[:-1])
-    qa = np.broadcast_to(qa, batch + (6,))
-    Sa = np.broadcast_to(Sa, batch + (3,))
-    N = kin.natural_complement(qa, params)  # checks the conditioning of J^-1
-    qd = (N @ Sa[..., None])[..., 0]
-    M, V = lagrangian_model(qa, qd, params)
-    Nt = np.swapaxes(N, -1, -2)
-    Mt = Nt @ M @ N
-    Mt = 0.5 * (Mt + np.swapaxes(Mt, -1, -2))
-    NdS = kin.natural_complement_rate(qa, Sa, params, N=N)
-    Vt = (Nt @ ((M @ NdS[..., None])[..., 0] + V)[..., None])[..., 0]
-    return Mt, Vt
+    d = _reduced_data(q, S, params, manifold_tol, core.TASK)
+    return d.Mt, d.Vt
 
 
 def forward_dynamics(q: ArrayLike, S: ArrayLike, F: ArrayLike, params: Params, *,
@@ -147,9 +147,8 @@ def forward_dynamics(q: ArrayLike, S: ArrayLike, F: ArrayLike, params: Params, *
 
     Raises as :func:`reduced_model`; ValueError for a wrong-shaped or non-finite F.
     """
-    Fa = kin._as_array(F, 3, "F")
-    Mt, Vt = reduced_model(q, S, params, manifold_tol=manifold_tol)
-    return np.linalg.solve(Mt, (Fa - Vt)[..., None])[..., 0]
+    Fa = inputs.array(F, 3, "F")
+    return _reduced_data(q, S, params, manifold_tol, 0, forces=Fa).S_dot
 
 
 def inverse_dynamics(q: ArrayLike, S: ArrayLike, S_dot: ArrayLike, params: Params, *,
@@ -158,14 +157,21 @@ def inverse_dynamics(q: ArrayLike, S: ArrayLike, S_dot: ArrayLike, params: Param
 
     Raises as :func:`reduced_model`; ValueError for a wrong-shaped or non-finite S_dot.
     """
-    Sda = kin._as_array(S_dot, 3, "S_dot")
-    Mt, Vt = reduced_model(q, S, params, manifold_tol=manifold_tol)
-    return (Mt @ Sda[..., None])[..., 0] + Vt
+    Sda = inputs.array(S_dot, 3, "S_dot")
+    return _reduced_data(q, S, params, manifold_tol, 0, accel=Sda).F
 
 
 def pose_accelerations(q: ArrayLike, S: ArrayLike, S_dot: ArrayLike,
                        params: Params) -> NDArray[np.float64]:
-    """Pose accelerations ``q'' = N S' + N_dot S`` (..., 6), eq. (29)."""
-    Sda = kin._as_array(S_dot, 3, "S_dot")
-    N = kin.natural_complement(q, params)
-    return (N @ Sda[..., None])[..., 0] + kin.natural_complement_rate(q, S, params, N=N)
+    """Pose accelerations ``q'' = N S' + N_dot S`` (..., 6), eq. (29).
+
+    Raises:
+        SingularityError: J^-1 (near) singular at q.
+    """
+    qa = inputs.array(q, 6, "q")
+    Sa = inputs.array(S, 3, "S")
+    Sda = inputs.array(S_dot, 3, "S_dot")
+    inputs.same_batch(qa, Sa, "q", "S")
+    d = core.fill(core.model(params), qa, Sa, what=core.ALL | core.COND)
+    checks.conditioning(d, np.broadcast_to(qa, d.shape + (6,)), checks.COND_MAX)
+    return (d.N @ Sda[..., None])[..., 0] + d.NdS
