@@ -17,7 +17,7 @@ import oracle_dynamics as OD
 import oracle_kinematics as OK
 from conftest import PARAMS, random_tasks
 from oracle_task_model import TaskModel as OracleTaskModel
-from rps3_mj import Params
+from rps3_mj import LegParams, Params
 from rps3_mj.model import core
 
 SEED = 1311
@@ -77,9 +77,12 @@ def test_core_matches_batched_oracle(name, backend):
     assert _rel(d.Jinv, OK.inverse_jacobian(q, p)) < RTOL
 
 
-@pytest.mark.parametrize("name", list(CASES))
+@pytest.mark.parametrize("name", list(CASES) + ["legs", "asym_legs"])
 def test_core_matches_scalar_task_model_oracle(name):
-    p = CASES[name]
+    """Including legs with mass: the core adds legs.leg_inertia_terms (leg space S), the oracle
+    its own task-space leg terms."""
+    p = {"legs": Params(legs=LegParams()),
+         "asym_legs": ASYM.replace(legs=LegParams().with_mass(3.0))}.get(name) or CASES[name]
     x, xd, *_ = _states(p, 25)
     d = core.fill(core.model(p), x, xd, task=True)
     tm = OracleTaskModel(p)

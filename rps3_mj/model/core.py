@@ -111,14 +111,20 @@ class Model:
         params: the ``Params`` (one) or a tuple of them (the batch flattened, C order).
         shape: batch shape of the parameter sets (``()`` for one).
         par: (P, 7) read-only array, columns R, r, m_p, Ixx, Iyy, Izz, g (SI); P = prod(shape).
+        has_legs: some parameter set has legs with mass (``Params.legs``): :func:`fill` then
+            adds their terms (``rps3_mj.model.legs``) after the kernel.
     """
 
     params: Any
     shape: tuple[int, ...]
     par: NDArray[np.float64]
     _kpar: NDArray[np.float64] = field(init=False, repr=False)
+    has_legs: bool = field(init=False)
 
     def __post_init__(self) -> None:
+        sets = (self.params,) if isinstance(self.params, Params) else (self.params or ())
+        object.__setattr__(self, "has_legs",
+                           any(getattr(p, "legs", None) is not None for p in sets))
         # the kernel gets a writable private copy (numba compiles read-only arrays separately)
         kpar = np.array(self.par, dtype=float, order="C").reshape(-1, len(_PAR_FIELDS))
         view = kpar.view()
@@ -182,10 +188,11 @@ _FIELDS: list[tuple[str, tuple[int, ...], int]] = [
     ("Jx", (3, 3), TASK), ("Jx_inv", (3, 3), TASK), ("Jd_xd", (3,), TASK),
     ("Mx", (3, 3), TASK), ("bx", (3,), TASK), ("Mt", (3, 3), TASK), ("Vt", (3,), TASK),
     ("S_dot", (3,), FORWARD | INVERSE), ("xdd", (3,), FORWARD | INVERSE),
-    ("F", (3,), FORWARD | INVERSE), ("l_ddot", (3,), LACC),
+    ("F", (3,), FORWARD | INVERSE), ("l_ddot", (3,), LACC), ("B_ddot", (3, 3), LACC),
     ("T", (3, 3), ALL), ("E", (3, 3), ALL), ("Eb", (3, 3), ALL), ("rho", (3, 3), ALL),
     ("B", (3, 3), ALL), ("L", (3, 3), ALL), ("n", (3, 3), ALL), ("Bd", (3, 3), ALL),
-    ("n_dot", (3, 3), ALL), ("B_ddot0", (3, 3), ALL), ("W", (3, 6), ALL),
+    ("n_dot", (3, 3), ALL), ("B_ddot0", (3, 3), ALL), ("B_ddot_S0", (3, 3), ALL),
+    ("W", (3, 6), ALL),
     ("A_plane", (3, 6), ALL), ("A_paper", (3, 6), ALL), ("Q", (6, 3), ALL),
     ("N", (6, 3), ALL), ("NdS", (6,), ALL), ("qdd0", (6,), ALL), ("Mr", (3, 3), ALL),
     ("V", (6,), ALL), ("omega", (3,), ALL), ("omega_b", (3,), ALL),
@@ -215,7 +222,9 @@ O_JX, O_JXI, O_JD, O_MX, O_BX = _o("Jx"), _o("Jx_inv"), _o("Jd_xd"), _o("Mx"), _
 O_MT, O_VT, O_SDD, O_XDD, O_F, O_LDD = (_o("Mt"), _o("Vt"), _o("S_dot"), _o("xdd"), _o("F"),
                                          _o("l_ddot"))
 O_T, O_E, O_EB, O_RHO, O_B, O_LV = _o("T"), _o("E"), _o("Eb"), _o("rho"), _o("B"), _o("L")
-O_N3, O_BD, O_NDOT, O_BDD0 = _o("n"), _o("Bd"), _o("n_dot"), _o("B_ddot0")
+O_N3, O_BD, O_NDOT, O_BDD0, O_BDDS = (_o("n"), _o("Bd"), _o("n_dot"), _o("B_ddot0"),
+                                      _o("B_ddot_S0"))
+O_BDDL = _o("B_ddot")
 O_W, O_AP, O_AC, O_QQ, O_NN = _o("W"), _o("A_plane"), _o("A_paper"), _o("Q"), _o("N")
 O_NDS, O_QDD0, O_MR, O_V, O_W3, O_WB = (_o("NdS"), _o("qdd0"), _o("Mr"), _o("V"), _o("omega"),
                                         _o("omega_b"))
@@ -558,10 +567,13 @@ def _fill(par, pi, pos, vel, frc, si, mode, flags, out, oi):
         eul_dd = (frc[si, 3], frc[si, 4], frc[si, 5])
         alpha = _add(_mv(E, eul_dd), a0)
         Cdd = (frc[si, 0], frc[si, 1], frc[si, 2])
-        ldd = (_leg_acceleration(n[0], l[0], Bd[0], _add(Cdd, _add(_cross(alpha, rho0), ww[0]))),
-               _leg_acceleration(n[1], l[1], Bd[1], _add(Cdd, _add(_cross(alpha, rho1), ww[1]))),
-               _leg_acceleration(n[2], l[2], Bd[2], _add(Cdd, _add(_cross(alpha, rho2), ww[2]))))
-        _put(out, O_LDD, oi, ldd)
+        Bdd = (_add(Cdd, _add(_cross(alpha, rho0), ww[0])),
+               _add(Cdd, _add(_cross(alpha, rho1), ww[1])),
+               _add(Cdd, _add(_cross(alpha, rho2), ww[2])))
+        _put(out, O_LDD, oi, (_leg_acceleration(n[0], l[0], Bd[0], Bdd[0]),
+                              _leg_acceleration(n[1], l[1], Bd[1], Bdd[1]),
+                              _leg_acceleration(n[2], l[2], Bd[2], Bdd[2])))
+        _put33(out, O_BDDL, oi, Bdd)
     if flags & (COND | ALL):
         cb, Npx, Npy = _paper_inverse(r, cf, sf, ct, st, cp, sp, we, Wy, Wx)
         out[O_COND, oi] = cb
@@ -597,8 +609,14 @@ def _fill(par, pi, pos, vel, frc, si, mode, flags, out, oi):
         # N_dot S = q''(S' = 0) = q''(x'' = 0) - N J_x_dot x_dot
         zx = _mv(Jxi, Jd)
         zy = _mv(Qy, zx)
-        _put(out, O_NDS, oi, (cy[0] - zy[0], cy[1] - zy[1], -zx[2], -zx[0], -zx[1],
-                              cy[2] - zy[2]))
+        NdS = (cy[0] - zy[0], cy[1] - zy[1], -zx[2], -zx[0], -zx[1], cy[2] - zy[2])
+        _put(out, O_NDS, oi, NdS)
+        # B_i'' at S' = 0 (q'' = N_dot S): C'' + alpha x rho_i + w x (w x rho_i)
+        aS = _add(_mv(E, (NdS[3], NdS[4], NdS[5])), a0)
+        CS = (NdS[0], NdS[1], NdS[2])
+        _put33(out, O_BDDS, oi, (_add(CS, _add(_cross(aS, rho0), ww[0])),
+                                 _add(CS, _add(_cross(aS, rho1), ww[1])),
+                                 _add(CS, _add(_cross(aS, rho2), ww[2]))))
         _put(out, O_QDD0, oi, (cy[0], cy[1], z0, z0, z0, cy[2]))
         IEb = (_scale(Iv[0], Eb[0]), _scale(Iv[1], Eb[1]), _scale(Iv[2], Eb[2]))
         _put33(out, O_MR, oi, _mm(_tr(Eb), IEb))
@@ -806,6 +824,9 @@ def fill(m: Model, pos: ArrayLike, vel: ArrayLike | None = None, *, task: bool =
         par = np.array(np.broadcast_to(m.par.reshape(m.shape + (7,)), shape + (7,)).reshape(-1, 7),
                        order="C")
     buf = np.empty((_ROWS, nb))
+    dyn = what & (FORWARD | INVERSE)
+    if m.has_legs and what & (TASK | FORWARD | INVERSE):
+        what = (what & ~(FORWARD | INVERSE)) | TASK | ALL   # legs need the ALL data
     backend = _env_backend() if backend is None else backend
     if backend == "numba":
         if _numba is None:
@@ -819,7 +840,68 @@ def fill(m: Model, pos: ArrayLike, vel: ArrayLike | None = None, *, task: bool =
                 _fill(par, pi, P, Vl, Fr, slice(None), mode, what, buf, slice(None))
     else:
         raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
-    return Data(buf, shape, what, m)
+    d = Data(buf, shape, what, m)
+    if m.has_legs and what & TASK:
+        _add_legs(d, m, par, mode, dyn, Fr)
+        d.flags |= dyn
+    return d
+
+
+def _rows(d: Data, name: str, value: NDArray[np.float64]) -> None:
+    """Write ``value`` (batch shape + field shape) into the buffer rows of field ``name``."""
+    k, size, _, _ = _LAYOUT[name]
+    d._buf[k:k + size] = np.reshape(value, (-1, size)).T
+
+
+def _add_legs(d: Data, m: Model, par: NDArray[np.float64], mode: int, dyn: int,
+              extra: NDArray[np.float64]) -> None:
+    """Legs with mass: ``M~ += M~_leg``, ``V~ += V~_leg`` (``legs.leg_inertia_terms``, leg space
+    S), the task-space ``Mx += J_x^T M~_leg J_x``, ``bx += J_x^T (M~_leg J_x' x' + V~_leg)``,
+    then the forward or inverse dynamics with the complete model (numpy, after the kernel)."""
+    from rps3_mj.model import legs as leg_bodies
+
+    nb = d._buf.shape[1]
+    flat = lambda a, k: np.reshape(a, (nb,) + k)  # noqa: E731
+    l, n, Bd, JB, Bdd = (flat(d.l, (3,)), flat(d.n, (3, 3)), flat(d.Bd, (3, 3)),
+                         flat(d.JB, (3, 3, 3)), flat(d.B_ddot_S0, (3, 3)))
+    sets = (m.params,) if m.shape == () else m.params
+    if m.shape == () or m.shape == d.shape:
+        run = np.zeros(nb, dtype=int) if m.shape == () else np.arange(nb)
+    else:
+        run = np.broadcast_to(np.arange(len(sets)).reshape(m.shape), d.shape).reshape(-1)
+    Ml = np.zeros((nb, 3, 3))
+    Vl = np.zeros((nb, 3))
+    axes = np.stack([-np.array(_SA), np.array(_CA), np.zeros(3)], axis=-1)
+    for key in {(p.legs, p.g) for p in sets if p.legs is not None}:
+        sel = np.isin(run, [k for k, p in enumerate(sets) if (p.legs, p.g) == key])
+        Ml[sel], Vl[sel] = leg_bodies.leg_inertia_terms(key[0], key[1], axes, l[sel], n[sel],
+                                                        Bd[sel], JB[sel], Bdd[sel])
+    Jx, Jxi, Jd = flat(d.Jx, (3, 3)), flat(d.Jx_inv, (3, 3)), flat(d.Jd_xd, (3,))
+    Mt = flat(d.Mt, (3, 3)) + Ml
+    Vt = flat(d.Vt, (3,)) + Vl
+    JxT = np.swapaxes(Jx, -1, -2)
+    _rows(d, "Mt", Mt)
+    _rows(d, "Vt", Vt)
+    _rows(d, "Mx", flat(d.Mx, (3, 3)) + JxT @ Ml @ Jx)
+    _rows(d, "bx", flat(d.bx, (3,)) + (JxT @ ((Ml @ Jd[..., None])[..., 0] + Vl)[..., None])[..., 0])
+    if not dyn:
+        return
+    acc = extra[:, :3] if extra.shape[0] == nb else np.broadcast_to(extra[:, :3], (nb, 3))
+    if dyn & FORWARD:
+        F = acc
+        Sdd = np.linalg.solve(Mt, (F - Vt)[..., None])[..., 0]
+        xdd = (Jxi @ (Sdd - Jd)[..., None])[..., 0]
+    else:
+        if mode == MODE_TASK:
+            xdd = acc
+            Sdd = (Jx @ xdd[..., None])[..., 0] + Jd
+        else:
+            Sdd = acc
+            xdd = (Jxi @ (Sdd - Jd)[..., None])[..., 0]
+        F = (Mt @ Sdd[..., None])[..., 0] + Vt
+    _rows(d, "S_dot", Sdd)
+    _rows(d, "xdd", xdd)
+    _rows(d, "F", F)
 
 
 def reduced_from_task(Mx: ArrayLike, bx: ArrayLike, Jx_inv: ArrayLike,

@@ -34,7 +34,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from rps3_mj import inputs
 from rps3_mj.model import checks, core
-from rps3_mj.model.kinematics import X_INDEX
+from rps3_mj.model import legs as leg_bodies
+from rps3_mj.model.kinematics import X_INDEX, revolute_axes
 from rps3_mj.model.params import Params
 
 __all__ = [
@@ -86,10 +87,11 @@ def lagrangian_model(q: ArrayLike, qd: ArrayLike,
 
 def energy(q: ArrayLike, qd: ArrayLike,
            params: Params) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Kinetic and potential energy (J) of the platform: ``(K (...), U (...))``.
+    """Kinetic and potential energy (J) of the mechanism: ``(K (...), U (...))``.
 
-    ``K = 1/2 m_p |C'|^2 + 1/2 omega_b^T I omega_b`` with the body-frame angular velocity;
-    ``U = m_p g Zc`` (zero at the base plane).
+    Platform: ``K = 1/2 m_p |C'|^2 + 1/2 omega_b^T I omega_b`` with the body-frame angular
+    velocity, ``U = m_p g Zc`` (zero at the base plane). With ``params.legs`` set, plus the
+    legs' energy (:func:`rps3_mj.model.legs.leg_energy`).
     """
     qa = inputs.array(q, 6, "q")
     qda = inputs.array(qd, 6, "qd")
@@ -100,6 +102,9 @@ def energy(q: ArrayLike, qd: ArrayLike,
     qdb = np.broadcast_to(qda, d.shape + (6,))
     K = 0.5 * params.m_p * np.sum(qdb[..., :3] ** 2, axis=-1) + 0.5 * np.sum(Ivec * wb**2, -1)
     U = params.m_p * params.g * np.broadcast_to(qa, d.shape + (6,))[..., 2] * np.ones(K.shape)
+    if params.legs is not None:
+        Kl, Ul = leg_bodies.leg_energy(params.legs, params.g, revolute_axes(), d.l, d.n, d.Bd)
+        K, U = K + Kl, U + Ul
     return K, U
 
 
@@ -130,7 +135,9 @@ def reduced_model(q: ArrayLike, S: ArrayLike, params: Params, *,
 
     Returns:
         ``M_tilde`` (..., 3, 3) = N^T M N (kg), symmetric positive definite, and
-        ``V_tilde`` (..., 3) = N^T (M N_dot S + V) (N), gravity included.
+        ``V_tilde`` (..., 3) = N^T (M N_dot S + V) (N), gravity included. With
+        ``params.legs`` set, plus the legs' terms (:func:`rps3_mj.model.legs.leg_inertia_terms`
+        with v = S).
 
     Raises:
         ValueError: wrong shapes or non-finite input.

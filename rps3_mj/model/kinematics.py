@@ -54,6 +54,7 @@ __all__ = [
     "leg_lengths",
     "leg_unit_vectors",
     "ball_velocities",
+    "ball_accelerations",
     "leg_rates",
     "leg_accelerations",
     "constraint_residual",
@@ -335,6 +336,22 @@ def leg_accelerations(q: ArrayLike, qd: ArrayLike, qdd: ArrayLike,
     inputs.same_batch(qa, qda, "q", "qd")
     inputs.same_batch(qa, qdda, "q", "qdd")
     return core.fill(core.model(params), qa, qda, qdd=qdda, what=core.DIAG).l_ddot
+
+
+def ball_accelerations(q: ArrayLike, qd: ArrayLike, qdd: ArrayLike,
+                       params: Params) -> NDArray[np.float64]:
+    """(..., 3, 3) ball-joint accelerations ``B_i'' = C'' + alpha x T b_i + w x (w x T b_i)``
+    (base frame, m/s^2), with ``alpha = E eul'' + E_dot eul'`` (eq. 3).
+
+    Args:
+        q, qd, qdd: (..., 6) pose, pose rates and pose accelerations (Euler-angle rates).
+    """
+    qa = inputs.array(q, 6, "q")
+    qda = inputs.array(qd, 6, "qd")
+    qdda = inputs.array(qdd, 6, "qdd")
+    inputs.same_batch(qa, qda, "q", "qd")
+    inputs.same_batch(qa, qdda, "q", "qdd")
+    return core.fill(core.model(params), qa, qda, qdd=qdda, what=core.DIAG).B_ddot
 
 
 # --------------------------------------------------------------------------------------------
