@@ -70,6 +70,10 @@ __all__ = [
     "model",
     "fill",
     "reduced_from_task",
+    "rotation_rows",
+    "euler_rate_rows",
+    "body_rate_rows",
+    "euler_rate_bias_terms",
     "default_backend",
     "BACKENDS",
     "DIAG",
@@ -321,10 +325,11 @@ def _put33(out, k, oi, M):
 
 
 # --------------------------------------------------------------------------------------------
-# rotations (the one implementation; kinematics.rotation & co. call these)
+# rotations: the one implementation (kinematics.rotation & co. call these). Scalars or
+# arrays alike; matrices returned as tuples of rows.
 # --------------------------------------------------------------------------------------------
 @_jitable
-def _rotation(cf, sf, ct, st, cp, sp):
+def rotation_rows(cf, sf, ct, st, cp, sp):
     """T = Rx(phi) Ry(theta) Rz(psi) (eq. 1), body -> base."""
     return ((ct * cp, -ct * sp, st),
             (cf * sp + sf * st * cp, cf * cp - sf * st * sp, -sf * ct),
@@ -332,21 +337,21 @@ def _rotation(cf, sf, ct, st, cp, sp):
 
 
 @_jitable
-def _euler_rate(cf, sf, ct, st):
+def euler_rate_rows(cf, sf, ct, st):
     """E of eq. (2): omega = E eul' (base frame)."""
     z = 0.0 * cf
     return ((1.0 + z, z, st), (z, cf, -sf * ct), (z, sf, cf * ct))
 
 
 @_jitable
-def _body_rate(ct, st, cp, sp):
+def body_rate_rows(ct, st, cp, sp):
     """E_b = T^T E: omega_b = E_b eul' (body frame)."""
     z = 0.0 * ct
     return ((ct * cp, sp, z), (-ct * sp, cp, z), (st, z, 1.0 + z))
 
 
 @_jitable
-def _euler_rate_bias(cf, sf, ct, st, fd, td, pd):
+def euler_rate_bias_terms(cf, sf, ct, st, fd, td, pd):
     """E_dot eul' (eq. 3): alpha = E eul'' + E_dot eul'."""
     return (td * pd * ct,
             -fd * td * sf - fd * pd * cf * ct + td * pd * sf * st,
@@ -396,7 +401,7 @@ def _fill(par, pi, pos, vel, frc, si, mode, flags, out, oi):
         psi = np.arctan2(-sf * st, cf + ct)
         cp = np.cos(psi)
         sp = np.sin(psi)
-        T = _rotation(cf, sf, ct, st, cp, sp)
+        T = rotation_rows(cf, sf, ct, st, cp, sp)
         Xc = 0.5 * r * (T[0][0] - T[1][1])
         Yc = -r * T[1][0]
     else:
@@ -412,9 +417,9 @@ def _fill(par, pi, pos, vel, frc, si, mode, flags, out, oi):
         st = np.sin(th)
         cp = np.cos(psi)
         sp = np.sin(psi)
-        T = _rotation(cf, sf, ct, st, cp, sp)
-    E = _euler_rate(cf, sf, ct, st)
-    Eb = _body_rate(ct, st, cp, sp)
+        T = rotation_rows(cf, sf, ct, st, cp, sp)
+    E = euler_rate_rows(cf, sf, ct, st)
+    Eb = body_rate_rows(ct, st, cp, sp)
     C = (Xc, Yc, Zc)
     z0 = 0.0 * Zc
     one = 1.0 + z0
@@ -474,7 +479,7 @@ def _fill(par, pi, pos, vel, frc, si, mode, flags, out, oi):
     Cd = (yd[0], yd[1], xd[2])
     w = _mv(E, eul_d)
     wb = _mv(Eb, eul_d)
-    a0 = _euler_rate_bias(cf, sf, ct, st, fd, td, pd)
+    a0 = euler_rate_bias_terms(cf, sf, ct, st, fd, td, pd)
     wr = (_cross(w, rho0), _cross(w, rho1), _cross(w, rho2))
     Bd = (_add(Cd, wr[0]), _add(Cd, wr[1]), _add(Cd, wr[2]))
     ww = (_cross(w, wr[0]), _cross(w, wr[1]), _cross(w, wr[2]))

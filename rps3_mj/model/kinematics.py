@@ -37,6 +37,7 @@ from rps3_mj.model.params import Params
 __all__ = [
     "LEG_ANGLES",
     "X_INDEX",
+    "X_NAMES",
     "rotation",
     "euler_angles",
     "euler_rate_matrix",
@@ -77,6 +78,9 @@ LEG_ANGLES = np.deg2rad([0.0, 120.0, 240.0])
 #: Indices of the independent coordinates (phi, theta, Zc) inside q.
 X_INDEX = (3, 4, 2)
 _XI = list(X_INDEX)
+#: Names of the independent coordinates x, in order (the one spelling: column names,
+#: dictionary keys, messages).
+X_NAMES = ("phi", "theta", "Zc")
 
 #: Default bound on the condition number of the (column-scaled) inverse Jacobian.
 COND_MAX = checks.COND_MAX
@@ -123,7 +127,7 @@ def rotation(eul: ArrayLike) -> NDArray[np.float64]:
         (..., 3, 3) rotation matrices.
     """
     e = np.asarray(eul, dtype=float)
-    return _matrix(core._rotation(*_trig(e)), e.shape[:-1])
+    return _matrix(core.rotation_rows(*_trig(e)), e.shape[:-1])
 
 
 def euler_angles(T: ArrayLike) -> NDArray[np.float64]:
@@ -153,7 +157,7 @@ def euler_rate_matrix(eul: ArrayLike) -> NDArray[np.float64]:
     """
     e = np.asarray(eul, dtype=float)
     cf, sf, ct, st, _, _ = _trig(e)
-    return _matrix(core._euler_rate(cf, sf, ct, st), e.shape[:-1])
+    return _matrix(core.euler_rate_rows(cf, sf, ct, st), e.shape[:-1])
 
 
 def euler_rate_bias(eul: ArrayLike, eul_dot: ArrayLike) -> NDArray[np.float64]:
@@ -164,7 +168,7 @@ def euler_rate_bias(eul: ArrayLike, eul_dot: ArrayLike) -> NDArray[np.float64]:
     e = np.asarray(eul, dtype=float)
     ed = np.asarray(eul_dot, dtype=float)
     cf, sf, ct, st, _, _ = _trig(e)
-    b = core._euler_rate_bias(cf, sf, ct, st, ed[..., 0], ed[..., 1], ed[..., 2])
+    b = core.euler_rate_bias_terms(cf, sf, ct, st, ed[..., 0], ed[..., 1], ed[..., 2])
     out = np.empty(np.broadcast_shapes(e.shape, ed.shape))
     for k in range(3):
         out[..., k] = b[k]
@@ -175,7 +179,7 @@ def body_rate_matrix(eul: ArrayLike) -> NDArray[np.float64]:
     """``E_b = T^T E``: body-frame angular velocity ``omega_b = E_b [phi', theta', psi']``."""
     e = np.asarray(eul, dtype=float)
     _, _, ct, st, cp, sp = _trig(e)
-    return _matrix(core._body_rate(ct, st, cp, sp), e.shape[:-1])
+    return _matrix(core.body_rate_rows(ct, st, cp, sp), e.shape[:-1])
 
 
 # --------------------------------------------------------------------------------------------
