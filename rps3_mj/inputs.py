@@ -1,7 +1,16 @@
-"""Input coercion at the public boundary: one place for the shape and finiteness checks.
+"""Input coercion at the public boundary: one place for shape and finiteness checks.
 
-Messages name the argument and say what was expected and what came, in plain words (no numpy
-reprs): ``x must be finite; x[0] is nan``, ``trailing dimension of q must be 6, got shape (5,)``.
+Every function returns float data and raises ``ValueError`` with a message in plain words that
+names the argument and says what was expected and what was given (no numpy reprs):
+``x must be finite; x[0] is nan``, ``trailing dimension of q must be 6, got shape (5,)``.
+
+* :func:`vector`: exactly shape ``(n,)``, finite (the MuJoCo layer's single states);
+* :func:`batch` (alias :func:`array`): trailing dimension ``n``, any leading batch dimensions,
+  finite (the analytic model's batched arrays);
+* :func:`same_batch`: two batched arrays whose leading dimensions broadcast;
+* :func:`per_axis`: a scalar (broadcast) or 3 values (phi, theta, Zc) as a tuple of floats
+  (gains, amplitudes), optionally > 0;
+* :func:`shaped`: an array of a given shape with ``None`` as "any length" (time series).
 """
 
 from __future__ import annotations
@@ -9,9 +18,9 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["vector", "array", "same_batch"]
+__all__ = ["vector", "batch", "array", "same_batch", "per_axis", "shaped"]
 
 
 def _where(name: str, index: tuple[int, ...]) -> str:
@@ -33,9 +42,9 @@ def vector(value: Any, n: int, name: str) -> NDArray[np.float64]:
     return a
 
 
-def array(value: Any, n: int, name: str) -> NDArray[np.float64]:
-    """``value`` as a float array with trailing dimension ``n`` (any leading batch dimensions)
-    and finite entries; ValueError naming ``name`` otherwise."""
+def batch(value: Any, n: int, name: str) -> NDArray[np.float64]:
+    """``value`` as a float array with trailing dimension ``n`` (any leading batch dimensions),
+    every entry finite; ValueError naming ``name`` and the first bad entry otherwise."""
     try:
         a = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
@@ -47,6 +56,10 @@ def array(value: Any, n: int, name: str) -> NDArray[np.float64]:
     return a
 
 
+#: The same check under the name the physics core's entry points use.
+array = batch
+
+
 def same_batch(a: NDArray[Any], b: NDArray[Any], na: str, nb: str) -> None:
     """ValueError unless the batch shapes (all but the last axis) of a and b broadcast."""
     if a.shape[:-1] != b.shape[:-1]:
@@ -56,3 +69,32 @@ def same_batch(a: NDArray[Any], b: NDArray[Any], na: str, nb: str) -> None:
             raise ValueError(
                 f"batch shapes of {na} {a.shape[:-1]} and {nb} {b.shape[:-1]} do not broadcast"
             ) from None
+
+
+def per_axis(value: float | ArrayLike, name: str, *, positive: bool = False
+             ) -> tuple[float, float, float]:
+    """A per-axis value (phi, theta, Zc) as a tuple of 3 finite floats; a scalar is
+    broadcast. With ``positive`` every entry must be > 0."""
+    a = np.asarray(value, dtype=float)
+    if a.ndim == 0:
+        a = np.full(3, float(a))
+    if a.shape != (3,):
+        raise ValueError(f"{name} must be a scalar or 3 values (phi, theta, Zc), got shape "
+                         f"{a.shape}")
+    if not np.all(np.isfinite(a)) or (positive and np.any(a <= 0.0)):
+        raise ValueError(f"{name} must be finite{' and > 0' if positive else ''} per axis, "
+                         f"got {a.tolist()}")
+    return (float(a[0]), float(a[1]), float(a[2]))
+
+
+def shaped(value: ArrayLike, shape: tuple[int | None, ...], name: str, *,
+           finite: bool = False) -> NDArray[np.float64]:
+    """``value`` as a float array of ``shape`` (``None``: any length along that axis);
+    with ``finite`` every entry must be finite."""
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim != len(shape) or any(s is not None and s != k for s, k in zip(shape, arr.shape)):
+        want = "(" + ", ".join("n" if s is None else str(s) for s in shape) + ")"
+        raise ValueError(f"{name} must have shape {want}, got {arr.shape}")
+    if finite and not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite")
+    return arr

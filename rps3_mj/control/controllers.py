@@ -50,6 +50,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from rps3_mj.model import core
+from rps3_mj.model.kinematics import X_NAMES
 from rps3_mj.model.params import Params
 from rps3_mj.model.task_dynamics import ModelTerms, TaskModel
 from rps3_mj.control.references import ReferenceSample
@@ -68,7 +69,7 @@ __all__ = [
     "matched_perturbation_bound",
 ]
 
-_AXES = ("phi", "theta", "Zc")
+_AXES = X_NAMES
 
 
 # --------------------------------------------------------------------------------------------
