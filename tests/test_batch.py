@@ -154,3 +154,43 @@ def test_encoders_on_the_analytic_plant() -> None:
     pu = run_scenario(unc, "smc", **kw)
     eu = run_scenario(unc, "smc", sensor="encoders", **kw)
     assert np.abs(eu.x - pu.x).max() > 1e-3
+
+
+def test_sensor_noise_is_what_the_controller_reads() -> None:
+    """A constant 1 mm offset on the Zc reading: FL (exact model, poles at -15 1/s) drives the
+    READ Zc onto the reference, so the true Zc settles 1 mm below it; zero noise changes
+    nothing. Per-run noise: the second run is unaffected."""
+    n = 301
+    noise = np.zeros((2, n, 2, 3))
+    noise[0, :, 0, 2] = 1e-3
+    b = simulate_batch(NOM.controller("fl"), NOM.reference, x0=[NOM.x0, NOM.x0],
+                       duration=0.3, plant_params=NOM.plant_params, sensor_noise=noise)
+    clean = simulate(NOM.controller("fl"), NOM.reference, x0=NOM.x0, duration=0.3,
+                     plant_params=NOM.plant_params)
+    np.testing.assert_array_equal(b[1].x, clean.x)
+    # the difference of the two runs obeys d'' + 2w d' + w^2 d = -w^2 c (c = 1 mm) from rest:
+    # d(t) = -c (1 - (1 + w t) e^(-w t)); the zero-order hold shifts it by at most
+    # dt/2 max|jerk of d| / w^2 = dt/2 c w (as in test_simulate's FL test)
+    w, t, c = 15.0, 0.3, 1e-3
+    expected = -c * (1 - (1 + w * t) * np.exp(-w * t))
+    got = b[0].x[-1, 2] - clean.x[-1, 2]
+    assert abs(got - expected) <= 0.5 * 1e-3 * c * w, (got, expected)
+    with pytest.raises(ValueError, match="sensor_noise"):
+        simulate_batch(NOM.controller("fl"), NOM.reference, x0=NOM.x0, duration=0.3,
+                       plant_params=NOM.plant_params, sensor_noise=np.zeros((5, 2, 3)))
+
+
+def test_encoder_forward_kinematics_refuses_the_mirror_mode() -> None:
+    """Newton from a guess below the base converges to the mirrored assembly (Z < 0) of the
+    same leg lengths; the guard refuses it instead of handing the controller a wrong pose."""
+    from rps3_mj.errors import ForwardKinematicsError
+    from rps3_mj.model.task_dynamics import TaskModel
+    from rps3_mj.sim.plants import legs_to_task
+
+    tm = TaskModel(NOM.plant_params)
+    x = np.array([0.05, -0.03, 0.5])
+    l = tm.terms(x, np.zeros(3)).l
+    got, _ = legs_to_task(tm, l, np.zeros(3), x + [0.01, 0.01, 0.01])
+    np.testing.assert_allclose(got, x, atol=1e-10)      # Newton to 1e-12 m over J_x
+    with pytest.raises(ForwardKinematicsError, match="assembly mode"):
+        legs_to_task(tm, l, np.zeros(3), [-0.05, 0.03, -0.5])

@@ -107,13 +107,19 @@ def task_state_from_frames(xmat: Any, xpos: Any, vel: Any) -> tuple[np.ndarray, 
     Returns:
         ``x`` (..., 3) [phi, theta (rad), Zc (m)] and ``x_dot`` (..., 3) (Euler-angle rates).
     """
-    T = np.asarray(xmat, dtype=float).reshape(np.shape(xmat)[:-1] + (3, 3))
-    eul = kin.euler_angles(T)
+    Tm = np.asarray(xmat, dtype=float)
+    T02, T12, T22 = Tm[..., 2], Tm[..., 5], Tm[..., 8]
+    phi = np.arctan2(-T12, T22)                       # as kinematics.euler_angles
+    theta = np.arctan2(T02, np.hypot(T12, T22))
     w = np.asarray(vel, dtype=float)
-    eul_dot = np.linalg.solve(kin.euler_rate_matrix(eul), w[..., :3, None])[..., 0]
-    pos = np.asarray(xpos, dtype=float)
-    x = np.stack([eul[..., 0], eul[..., 1], pos[..., 2]], axis=-1)
-    xd = np.stack([eul_dot[..., 0], eul_dot[..., 1], w[..., 5]], axis=-1)
+    # E(phi, theta)^-1 omega in closed form (E of eq. 2; tests compare with a solve):
+    # psi' = (cos phi w_z - sin phi w_y) / cos theta, theta' = cos phi w_y + sin phi w_z
+    cf, sf = np.cos(phi), np.sin(phi)
+    wy, wz = w[..., 1], w[..., 2]
+    psi_dot = (cf * wz - sf * wy) / np.cos(theta)
+    x = np.stack([phi, theta, np.asarray(xpos, dtype=float)[..., 2]], axis=-1)
+    xd = np.stack([w[..., 0] - np.sin(theta) * psi_dot, cf * wy + sf * wz, w[..., 5]],
+                  axis=-1)
     return x, xd
 
 

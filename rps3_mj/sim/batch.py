@@ -20,6 +20,11 @@ argument           per run
                    ``opt.timestep`` differs from ``dt`` is copied), or None to build one per
                    distinct ``plant_params``
 ``metadata``       a dict merged into every run's metadata, or B dicts
+``sensor_noise``   additive measurement noise, (N, 2, 3) for all runs or (B, N, 2, 3): row k
+                   is added at sample k (t_k = k control_dt, N = duration / control_dt + 1)
+                   to what the sensor reads, ``[0]`` the position channel (pose: x in rad,
+                   rad, m; encoders: l in m) and ``[1]`` the rate channel (x' / S); draw it
+                   from a seeded generator for reproducible runs
 =================  ==========================================================================
 
 Per step, every active run is measured, the controllers are evaluated for the whole batch,
@@ -237,6 +242,7 @@ def simulate_batch(controllers: Controller | Sequence[Controller],
                    threads: int | None = None, record: Sequence[str] | None = None,
                    progress: ProgressFn | None = None,
                    metadata: dict | Sequence[dict] | None = None,
+                   sensor_noise: ArrayLike | None = None,
                    on_infeasible: str = "mark") -> BatchResult:
     """Simulate B closed loops in lockstep (see the module docstring for what is per run).
 
@@ -257,6 +263,8 @@ def simulate_batch(controllers: Controller | Sequence[Controller],
         record: the :data:`~rps3_mj.sim.results.ARRAY_FIELDS` to keep (default all).
         progress: optional ``progress(t, duration)`` (s), called ~100 times.
         metadata: merged into each run's metadata (one dict, or B).
+        sensor_noise: (N, 2, 3) or (B, N, 2, 3) additive measurement noise (module
+            docstring), or None.
         on_infeasible: ``"mark"`` (status ``"infeasible"``, the others run) or ``"raise"``
             (the WorkspaceError / SingularityError of the first infeasible run, before any
             run starts).
@@ -289,6 +297,14 @@ def simulate_batch(controllers: Controller | Sequence[Controller],
     metas = _per_run(metadata, B)
     X0 = _states(x0, B, "x0")
     XD0 = _states(xd0, B, "xd0")
+    noise = None
+    if sensor_noise is not None:
+        noise = np.asarray(sensor_noise, dtype=float)
+        if noise.shape == (n_ctrl + 1, 2, 3):
+            noise = np.broadcast_to(noise, (B,) + noise.shape)
+        if noise.shape != (B, n_ctrl + 1, 2, 3) or not np.all(np.isfinite(noise)):
+            raise ValueError(f"sensor_noise must be finite with shape ({n_ctrl + 1}, 2, 3) or "
+                             f"({B}, {n_ctrl + 1}, 2, 3), got {noise.shape}")
     for name, vals, typ in (("plant_params", params, Params),
                             ("reference", refs, SinusoidalReference)):
         bad = [v for v in vals if not isinstance(v, typ)]
@@ -355,22 +371,41 @@ def simulate_batch(controllers: Controller | Sequence[Controller],
     est_models: dict[Params, TaskModel] = {}
     estimators = [est_models.setdefault(c.params, TaskModel(c.params)) for c in c_live]
     x_est = X0[run].copy()
+    noise_l = None if noise is None else noise[run]
     flim_l = flim[run]
     ref_ids: dict[SinusoidalReference, int] = {}
     ref_of = np.array([ref_ids.setdefault(refs[i], len(ref_ids)) for i in run], dtype=int)
     ref_tab = [r(t_grid) for r in ref_ids]       # each distinct reference over the horizon
-    single_ref = len(ref_tab) == 1
+    if len(ref_tab) > 1:
+        ref_x, ref_xd, ref_xdd = (np.stack([getattr(r, a) for r in ref_tab])
+                                  for a in ("x", "xd", "xdd"))
+    rx, rxd, rxdd = np.empty((L, 3)), np.empty((L, 3)), np.empty((L, 3))
+    # disturbances at the integration instants t_k + j dt: a table per distinct one when
+    # there are few, else evaluated per step; None when every run has none
     dist_live = dists if L == B else [dists[i] for i in run]
+    sub_t = np.arange(n_sub) * dt
+    D = np.zeros((L, n_sub, 3))
+    dist_zero = all(isinstance(d, Disturbance) and d.kind == "none" for d in dist_live)
+    dist_ids: dict[Any, int] = {}
+    dist_of = np.array([dist_ids.setdefault(d, len(dist_ids)) for d in dist_live], dtype=int)
     if all(isinstance(d, Disturbance) for d in dist_live):
-        def dvals(ts: NDArray) -> NDArray:
-            return disturbance_values(dist_live, ts)
+        if len(dist_ids) <= 32:
+            dist_tab = disturbance_values(tuple(dist_ids), t_grid[:, None] + sub_t)
+        else:
+            dist_tab = None
     else:   # any callable d(t) -> (3,) (N)
-        def dvals(ts: NDArray) -> NDArray:
-            return np.array([[d(tk) for tk in ts] for d in dist_live]).reshape(L, -1, 3)
+        dist_tab = np.array([[[d(tk + tj) for tj in sub_t] for tk in t_grid]
+                             for d in dist_ids])
     out = tuple(np.full((L, 3), np.nan) for _ in range(4))
+    F, s_var, xdd_star, Sd_star = out
+    limited = bool(np.isfinite(flim_l).any())
+    lo, hi = -flim_l[:, None], flim_l[:, None]
     report_every = max(1, n_ctrl // 100)
     fail_msg: dict[int, str] = {}
-    sub_t = np.arange(n_sub) * dt
+    want = {name: arr for name, arr in rec.items()}
+    need_e, need_ed = "e" in want, "e_dot" in want
+    need_gap = "loop_violation" in want
+    state = {"idx": np.arange(L), "changed": False}
 
     def mark(fails: Mapping[int, str], t: float) -> None:
         for j, msg in fails.items():
@@ -378,68 +413,90 @@ def simulate_batch(controllers: Controller | Sequence[Controller],
                 active[j] = False
                 fail_msg[j] = msg
                 div_time[run[j]] = t
+                state["changed"] = True
+
+    def current() -> NDArray:
+        if state["changed"]:
+            state["idx"] = np.flatnonzero(active)
+            state["changed"] = False
+        return state["idx"]
 
     try:
         for k in range(n):
-            if L == 0 or not active.any():
+            idx = current()
+            if idx.size == 0:
                 break
             t = k * control_dt
-            idx = np.flatnonzero(active)
-            full = idx.size == L
             x, xd = sim.state()
             l, S = sim.legs_batch()
-            if single_ref:
-                tab = ref_tab[0]
-                rx = np.broadcast_to(tab.x[k], (L, 3))
-                rxd = np.broadcast_to(tab.xd[k], (L, 3))
-                rxdd = np.broadcast_to(tab.xdd[k], (L, 3))
+            if len(ref_tab) == 1:
+                rx[:] = ref_tab[0].x[k]
+                rxd[:] = ref_tab[0].xd[k]
+                rxdd[:] = ref_tab[0].xdd[k]
             else:
-                rx = np.array([ref_tab[u].x[k] for u in ref_of])
-                rxd = np.array([ref_tab[u].xd[k] for u in ref_of])
-                rxdd = np.array([ref_tab[u].xdd[k] for u in ref_of])
+                rx[:], rxd[:], rxdd[:] = ref_x[ref_of, k], ref_xd[ref_of, k], ref_xdd[ref_of, k]
+            if noise is not None:
+                nk = noise_l[:, k]
             if sensor is Sensor.POSE:
-                xm, xdm = x, xd
+                xm, xdm = (x, xd) if noise is None else (x + nk[:, 0], xd + nk[:, 1])
             else:
-                xm, xdm, fk_fail = encoders_to_task(estimators, l, S, x_est, idx)
+                lm, Sm = (l, S) if noise is None else (l + nk[:, 0], S + nk[:, 1])
+                xm, xdm, fk_fail = encoders_to_task(estimators, lm, Sm, x_est, idx)
                 ok_rows = np.isfinite(xm[:, 0])
                 x_est[ok_rows] = xm[ok_rows]
                 mark(fk_fail, t)
-                idx = np.flatnonzero(active)
+                idx = current()
             c_fail = _control(c_live, t, xm, xdm, (rx, rxd, rxdd), idx, out)
-            F, s_var, xdd_star, Sd_star = out
-            with np.errstate(invalid="ignore"):
-                Fc = np.clip(F, -flim_l[:, None], flim_l[:, None])
-                sat = np.any(Fc != F, axis=1)
-            saturated[run[idx]] += sat[idx]
-            values = {"x": x, "xd": xd, "x_ref": rx, "xd_ref": rxd, "e": None, "e_dot": None,
-                      "F": Fc, "disturbance": None, "s": s_var, "xdd_star": xdd_star,
-                      "S_dot_star": Sd_star, "l": l, "loop_violation": None}
-            D = dvals(t + sub_t)                   # (L, n_sub, 3)
-            values["disturbance"] = D[:, 0]
-            if "e" in rec:
-                values["e"] = x - rx
-            if "e_dot" in rec:
-                values["e_dot"] = xd - rxd
-            if "loop_violation" in rec:
-                values["loop_violation"] = sim.loop_violation_batch()
-            rows = run if full else run[idx]
-            for name, arr in rec.items():
-                v = values[name]
-                if full and L == B:
-                    arr[:, k] = v
+            if limited:
+                with np.errstate(invalid="ignore"):
+                    Fc = np.clip(F, lo, hi)
+                    sat = np.any(Fc != F, axis=1)
+                if idx.size == L:
+                    saturated[run] += sat
                 else:
-                    arr[rows, k] = v if full else v[idx]
-            samples[rows] = k + 1
+                    saturated[run[idx]] += sat[idx]
+            else:
+                Fc = F
+            if not dist_zero:
+                if dist_tab is None:
+                    D[:] = disturbance_values(dist_live, t + sub_t)
+                elif len(dist_ids) == 1:
+                    D[:] = dist_tab[0, k]
+                else:
+                    D[:] = dist_tab[dist_of, k]
+            values = {"x": x, "xd": xd, "x_ref": rx, "xd_ref": rxd, "F": Fc,
+                      "disturbance": D[:, 0], "s": s_var, "xdd_star": xdd_star,
+                      "S_dot_star": Sd_star, "l": l}
+            if need_e:
+                values["e"] = x - rx
+            if need_ed:
+                values["e_dot"] = xd - rxd
+            if need_gap:
+                values["loop_violation"] = sim.loop_violation_batch()
+            if idx.size == L:
+                if L == B:
+                    for name, arr in want.items():
+                        arr[:, k] = values[name]
+                else:
+                    for name, arr in want.items():
+                        arr[run, k] = values[name]
+                samples[run] = k + 1
+            else:
+                rows = run[idx]
+                for name, arr in want.items():
+                    arr[rows, k] = values[name][idx]
+                samples[rows] = k + 1
             mark(c_fail, t)
-            bad_F = ~np.all(np.isfinite(Fc[idx]), axis=1)
-            mark({int(j): f"controller returned non-finite forces {Fc[j].tolist()}"
-                  for j in idx[bad_F] if j not in c_fail}, t)
-            idx = np.flatnonzero(active)
+            if not np.isfinite(Fc[idx]).all():
+                bad_F = ~np.all(np.isfinite(Fc[idx]), axis=1)
+                mark({int(j): f"controller returned non-finite forces {Fc[j].tolist()}"
+                      for j in idx[bad_F] if j not in c_fail}, t)
+            idx = current()
             if k == n_ctrl:
                 mark(sim.finish_batch(idx), t)
                 break
             if idx.size:
-                mark(sim.step_batch(Fc, D, idx, dt), t)
+                mark(sim.step_batch(Fc, None if dist_zero else D, idx, dt, n_sub), t)
             if progress is not None and (k + 1) % report_every == 0:
                 progress((k + 1) * control_dt, float(duration))
     finally:
@@ -462,7 +519,8 @@ def simulate_batch(controllers: Controller | Sequence[Controller],
         m = {"plant": plant.value,
              "sensor": sensor.value if (plant is Plant.MUJOCO or sensor is Sensor.ENCODERS)
              else "state",
-             "controller": c.name, "controller_config": c.describe(),
+             "controller": c.name,
+             "controller_config": c.describe() if hasattr(c, "describe") else {},
              "plant_params": params[i].to_dict(),
              "reference": ref_desc.setdefault(refs[i], refs[i].describe()),
              "disturbance": dists[i].describe() if isinstance(dists[i], Disturbance)
@@ -470,6 +528,8 @@ def simulate_batch(controllers: Controller | Sequence[Controller],
              "x0": X0[i].tolist(), "xd0": XD0[i].tolist(), "duration_s": float(duration),
              "dt_s": dt, "control_dt_s": control_dt, "integrator": integrator,
              "force_limit_N": limits[i]}
+        if noise is not None:
+            m["sensor_noise"] = True
         m.update(metas[i] or {})
         m.update(status=str(status[i]), samples=int(samples[i]),
                  saturated_samples=int(saturated[i]), wall_time_s=wall)

@@ -180,9 +180,13 @@ class AnalyticPlant:
     def loop_violation(self) -> float:
         return math.nan
 
-    def step_batch(self, F: NDArray, D: NDArray, idx: NDArray, dt: float) -> dict[int, str]:
-        """One control period (``D.shape[1]`` RK4 steps of ``dt``) for the runs ``idx``."""
+    def step_batch(self, F: NDArray, D: NDArray | None, idx: NDArray, dt: float,
+                   n_sub: int) -> dict[int, str]:
+        """One control period (``n_sub`` RK4 steps of ``dt``) for the runs ``idx``; D (B,
+        n_sub, 3) disturbances (N) or None (none)."""
         fails: dict[int, str] = {}
+        if D is None:
+            D = np.zeros((F.shape[0], n_sub, 3))
         try:
             return self._rk4(F, D, idx, dt, fails)
         except (ZeroDivisionError, np.linalg.LinAlgError, ValueError):
@@ -243,7 +247,7 @@ class AnalyticPlant:
         if not self._single:
             raise ValueError("AnalyticPlant.step drives one run; use step_batch")
         D = np.array([[disturbance(t + k * dt) for k in range(n_sub)]])
-        fails = self.step_batch(np.atleast_2d(F), D, np.array([0]), dt)
+        fails = self.step_batch(np.atleast_2d(F), D, np.array([0]), dt, n_sub)
         if fails:
             raise PlantDiverged(fails[0])
 
@@ -438,31 +442,44 @@ class MujocoPlant:
         if names:
             raise PlantDiverged(f"MuJoCo warning: {', '.join(names)}")
 
-    def advance(self, F: NDArray, D: NDArray) -> None:
-        """Apply leg forces F (3,) (N) for ``len(D)`` steps with disturbances D (n_sub, 3) (N),
-        then read the new state. Raises :class:`PlantDiverged` (state not read) on a MuJoCo
-        warning (counters compared after every step), a reset clock, a non-finite state or a
-        leg at its slide range."""
+    def advance(self, F: NDArray, D: NDArray | None, n_sub: int | None = None) -> None:
+        """Apply leg forces F (3,) (N) for ``n_sub`` steps with disturbances D (n_sub, 3) (N;
+        None: none, ``qfrc_applied`` untouched), then read the new state into the frame
+        buffers. Raises :class:`PlantDiverged` on a MuJoCo warning (counters compared after
+        every step) or a reset clock. The state checks are :meth:`check_state` (the batch
+        does them for all runs at once)."""
         mj, m, d, ix = self._mj, self.model, self.data, self.index
         if ix.actuators_are_ctrl:
             d.ctrl[:] = F
         else:
             d.ctrl[ix.actuators] = F
-        t_end = d.time + len(D) * self.dt
-        warn = d.warning.number
+        steps = len(D) if D is not None else int(n_sub or 1)
+        t_end = d.time + steps * self.dt
+        warn = d.warning.number          # a live view of the counters
         before = warn.copy()
-        dof = ix.slide_dof
         step = mj.mj_step
-        for Dk in D:
-            d.qfrc_applied[dof] = Dk
-            step(m, d)
-            if (warn > before).any():
-                names = ix.new_warnings(before, d)
-                raise PlantDiverged(f"MuJoCo warning: {', '.join(names)}")
+        if D is None:
+            for _ in range(steps):
+                step(m, d)
+                if (warn > before).any():
+                    break
+        else:
+            dof = ix.slide_dof
+            for Dk in D:
+                d.qfrc_applied[dof] = Dk
+                step(m, d)
+                if (warn > before).any():
+                    break
+        if (warn > before).any():
+            raise PlantDiverged(f"MuJoCo warning: {', '.join(ix.new_warnings(before, d))}")
         if abs(d.time - t_end) > 1e-9:
             raise PlantDiverged("MuJoCo reset the simulation (bad qacc/qpos/qvel)")
         self._refresh()
-        f, i = self._frames, self._row
+
+    def check_state(self) -> None:
+        """Raise :class:`PlantDiverged` if the state read by :meth:`advance` is non-finite, a
+        leg is at its slide range or the platform left the workspace."""
+        f, i, ix = self._frames, self._row, self.index
         if not (np.isfinite(f.qpos[i]).all() and np.isfinite(f.qvel[i]).all()):
             raise PlantDiverged("MuJoCo state became non-finite")
         l = f.qpos[i, ix.slide_qpos]
@@ -478,6 +495,7 @@ class MujocoPlant:
             raise ValueError(f"dt = {dt!r} s differs from the plant's timestep {self.dt!r} s")
         self.advance(np.asarray(F, dtype=float),
                      np.array([disturbance(t + k * dt) for k in range(n_sub)]))
+        self.check_state()
         x, xd = self.true_state()
         if _task_state_problems(x, xd):
             raise PlantDiverged(_task_state_message(x, xd))
@@ -537,6 +555,7 @@ class MujocoBatch:
         self.index = ix0
         self.params = plist
         self._lmin, self._lmax = _stroke_limits(plist)
+        self._strokes = bool(np.isfinite(self._lmin).any() or np.isfinite(self._lmax).any())
         self.model = self.plants[0].model
         self.threads = max(1, min(int(threads), B))
         self._pool = ThreadPoolExecutor(self.threads) if self.threads > 1 else None
@@ -571,14 +590,15 @@ class MujocoBatch:
         gap = f.site[:, ix.tip_sites] - f.site[:, ix.ball_sites]
         return np.sqrt(np.max(np.sum(gap * gap, axis=-1), axis=-1))
 
-    def step_batch(self, F: NDArray, D: NDArray, idx: NDArray, dt: float) -> dict[int, str]:
+    def step_batch(self, F: NDArray, D: NDArray | None, idx: NDArray, dt: float,
+                   n_sub: int) -> dict[int, str]:
         fails: dict[int, str] = {}
         plants = self.plants
 
         def run(chunk: NDArray) -> None:
             for i in chunk:
                 try:
-                    plants[i].advance(F[i], D[i])
+                    plants[i].advance(F[i], None if D is None else D[i], n_sub)
                 except PlantDiverged as exc:
                     fails[int(i)] = str(exc)
 
@@ -591,14 +611,30 @@ class MujocoBatch:
         ok = np.array([i for i in idx if i not in fails], dtype=int) if fails else idx
         if ok.size:
             self._convert(ok)
-            x, xd = self._x[ok], self._xd[ok]
-            l = self.frames.qpos[ok][:, self.index.slide_qpos]
-            for j in np.flatnonzero(_task_state_problems(x, xd)):
-                fails[int(ok[j])] = _task_state_message(x[j], xd[j])
-            for j in np.flatnonzero(_stroke_problems(l, self._lmin[ok], self._lmax[ok])):
-                msg = _stroke_message(l[j], self.params[ok[j]])
-                if msg is not None and int(ok[j]) not in fails:
-                    fails[int(ok[j])] = msg
+            f, ix = self.frames, self.index
+            full = ok.size == f.qpos.shape[0]
+            q = f.qpos if full else f.qpos[ok]
+            v = f.qvel if full else f.qvel[ok]
+            x, xd = (self._x, self._xd) if full else (self._x[ok], self._xd[ok])
+            l = q[:, ix.slide_qpos]
+            with np.errstate(invalid="ignore"):
+                bad_q = ~(np.isfinite(q).all(axis=1) & np.isfinite(v).all(axis=1))
+                rng = ix.slide_range
+                at_range = np.any(ix.slide_limited & ((l < rng[:, 0]) | (l > rng[:, 1])),
+                                  axis=1)
+            bad_x = _task_state_problems(x, xd)
+            bad_l = _stroke_problems(l, self._lmin[ok], self._lmax[ok]) if self._strokes \
+                else np.zeros(ok.size, dtype=bool)
+            for j in np.flatnonzero(bad_q | at_range | bad_x | bad_l):
+                i = int(ok[j])
+                if bad_q[j]:
+                    fails[i] = "MuJoCo state became non-finite"
+                elif at_range[j]:
+                    fails[i] = f"leg reached its slide range: l = {l[j].tolist()}"
+                elif bad_x[j]:
+                    fails[i] = _task_state_message(x[j], xd[j])
+                else:
+                    fails[i] = _stroke_message(l[j], self.params[i]) or "leg out of stroke"
         return fails
 
     def finish_batch(self, idx: NDArray) -> dict[int, str]:
