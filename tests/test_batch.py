@@ -129,9 +129,10 @@ def test_mujoco_plant_leaves_the_callers_model_alone() -> None:
     assert model.opt.timestep == 2e-3 and len(r) == 21
 
 
-def test_mujoco_warning_after_any_step_is_divergence() -> None:
+def test_mujoco_warning_after_any_step_is_divergence(tmp_path, monkeypatch) -> None:
     """A bad velocity makes MuJoCo warn (and reset) inside the first of several steps: the
     counters compared after every step catch it."""
+    monkeypatch.chdir(tmp_path)     # MuJoCo appends the warning to ./MUJOCO_LOG.TXT
     plant = MujocoPlant(NOM.plant_params, NOM.x0, np.zeros(3), dt=1e-3)
     plant.advance(np.full(3, 160.0), np.zeros((3, 3)))       # fine
     plant.data.qvel[0] = np.nan
