@@ -97,6 +97,18 @@ def test_no_display_is_a_one_line_error(monkeypatch, capsys) -> None:
     assert err.count("\n") == 1 and err.startswith("rps3 view: error: no display"), err
 
 
+def test_unreachable_display_is_a_one_line_error() -> None:
+    env = dict(os.environ, DISPLAY=":9999")  # no X server there
+    env.pop("WAYLAND_DISPLAY", None)
+    if sys.platform == "darwin":
+        pytest.skip("macOS has no DISPLAY variable")
+    r = subprocess.run([sys.executable, "-c", "from rps3_mj.cli import main; "
+                        "raise SystemExit(main(['view']))"], env=env, capture_output=True,
+                       text=True, timeout=120)
+    assert r.returncode == 2
+    assert r.stderr.count("\n") == 1 and "cannot open the display ':9999'" in r.stderr, r.stderr
+
+
 # ----------------------------------------------------------------------------------------------
 # the real viewer under Xvfb
 

@@ -21,6 +21,7 @@ import os
 import sys
 import threading
 import time
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -82,7 +83,10 @@ def display_problem() -> str | None:
         import glfw
     except ImportError:
         return "the MuJoCo viewer needs the glfw package (pip install glfw)"
-    if not glfw.init():
+    with warnings.catch_warnings():  # glfw reports the failure as a GLFWError warning too
+        warnings.simplefilter("ignore")
+        ok = glfw.init()
+    if not ok:
         return f"GLFW cannot open the display {os.environ.get('DISPLAY', '')!r}"
     return None
 
