@@ -189,7 +189,9 @@ def test_projection_matches_camera_convention(scene):
     with render.FrameRenderer(scene, width=SIZE[0], height=SIZE[1], camera="iso") as fr:
         q = kin.full_pose([0.0, 0.0, 0.5], fr.params)
         fr.set_state(0, q, q, np.zeros(3))
-        cam = fr._panels[0].scene.camera[0]
+        import mujoco
+        scene = fr._panels[0].scene
+        cam = mujoco.mjv_averageCamera(scene.camera[0], scene.camera[1])  # the mono view
         ahead = np.asarray(cam.pos) + 2.0 * np.asarray(cam.forward)
         np.testing.assert_allclose(fr.project(ahead), [SIZE[0] / 2, SIZE[1] / 2], atol=1e-6)
         above = fr.project(ahead + 0.1 * np.asarray(cam.up))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.resources
 import os
 from pathlib import Path
 from typing import Any
@@ -16,10 +17,20 @@ from rps3_mj.mj.index import ModelIndex
 
 __all__ = ['load', 'params_from_model', 'MODEL_DIR']
 
-#: The repository's ``models/`` folder (holds rps3.xml, scene.xml, assets/); the environment
-#: variable ``RPS3_MODELS`` overrides it.
-MODEL_DIR: Path = Path(os.environ.get("RPS3_MODELS",
-                                      Path(__file__).resolve().parent.parent.parent / "models"))
+def _default_model_dir() -> Path:
+    """``rps3_mj/models`` of an installed wheel (package data, a copy of the repository's
+    ``models/``), else the repository's ``models/`` next to the package (a checkout or an
+    editable install)."""
+    installed = importlib.resources.files("rps3_mj").joinpath("models")
+    if installed.is_dir():
+        return Path(os.fspath(installed))
+    return Path(__file__).resolve().parent.parent.parent / "models"
+
+
+#: The MJCF folder (holds rps3.xml, scene.xml, assets/): the installed package's
+#: ``rps3_mj/models`` or the repository's ``models/``; the environment variable ``RPS3_MODELS``
+#: overrides it.
+MODEL_DIR: Path = Path(os.environ.get("RPS3_MODELS") or _default_model_dir())
 
 
 def _snap_geometry(model: mujoco.MjModel) -> None:

@@ -71,6 +71,8 @@ __all__ = [
     "DEFAULT_FPS",
     "DEFAULT_CAMERA",
     "GHOST_BODY",
+    "GHOST_INFLATE",
+    "ghost_scale",
 ]
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -174,8 +176,11 @@ GHOST_BODY: str = "ghost"
 LEG_GEOMS: tuple[tuple[str, ...], ...] = tuple(
     (f"leg{k}_cylinder", f"leg{k}_rod") for k in (1, 2, 3))
 
-#: Scale factors (x, y, z in the ghost's frame) of the drawn ghost: 3% wider and 60% thicker
-#: than the platform plate (2 cm), so the two never share a face (see FrameRenderer).
+#: Scale factors (in-plane, in-plane, normal) of the drawn ghost plate: 3% wider and 60% thicker
+#: than the platform plate (2 cm), so that at zero tracking error the ghost encloses the platform
+#: instead of sharing its faces (z-fighting stripes). Applied in each ghost geom's own frame
+#: along the axis where the plate is thinnest (its normal: MuJoCo re-orients a mesh to its
+#: principal axes, which puts the plate normal on the mesh's local x), see :func:`ghost_scale`.
 GHOST_INFLATE: NDArray[np.float64] = np.array([1.03, 1.03, 1.6])
 
 # Diverging "coolwarm" colormap (Moreland 2009), anchors at -1, -0.5, 0, 0.5, 1 of F / F_max.
@@ -530,6 +535,31 @@ def check_video_request(*, duration: float, panels: int = 1, fps: float = DEFAUL
     return frames
 
 
+def ghost_scale(extent: ArrayLike, inflate: ArrayLike = GHOST_INFLATE) -> NDArray[np.float64]:
+    """Per-axis scale (3,) of a ghost geom in its own frame: ``inflate[2]`` along the axis of
+    smallest ``extent`` (the plate's normal), ``inflate[0]`` along the two others.
+
+    Args:
+        extent: (3,) size of the geom along its local axes (m), e.g. the mesh's bounding box.
+        inflate: (in-plane, in-plane, normal) factors, default :data:`GHOST_INFLATE`.
+    """
+    ext = np.asarray(extent, dtype=float).reshape(3)
+    inf = np.asarray(inflate, dtype=float).reshape(3)
+    scale = np.full(3, inf[0])
+    scale[int(np.argmin(ext))] = inf[2]
+    return scale
+
+
+def _geom_extent(m: mujoco.MjModel, g: int) -> NDArray[np.float64]:
+    """(3,) extent of geom ``g`` along its local axes (m): mesh bounding box, or 2 x size."""
+    mesh = int(m.geom_dataid[g])
+    if int(m.geom_type[g]) == int(mujoco.mjtGeom.mjGEOM_MESH) and mesh >= 0:
+        a, n = int(m.mesh_vertadr[mesh]), int(m.mesh_vertnum[mesh])
+        v = np.asarray(m.mesh_vert[a:a + n], dtype=float)
+        return v.max(axis=0) - v.min(axis=0)
+    return 2.0 * np.asarray(m.geom_size[g], dtype=float)
+
+
 # ----------------------------------------------------------------------------------------------
 # frame renderer
 
@@ -609,7 +639,9 @@ class FrameRenderer:
             raise ValueError(f"the scene has no mocap body {GHOST_BODY!r} (the reference ghost); "
                              "use models/scene.xml or models/scene_massless.xml")
         self._ghost_mocap = int(m.body_mocapid[ghost])
-        self._ghost_geoms = {g for g in range(m.ngeom) if m.geom_bodyid[g] == ghost}
+        #: per ghost geom id: its drawn scale (3,) in the geom's own frame (:func:`ghost_scale`)
+        self.ghost_scales: dict[int, NDArray[np.float64]] = {
+            g: ghost_scale(_geom_extent(m, g)) for g in range(m.ngeom) if m.geom_bodyid[g] == ghost}
         self._ghost_body = ghost
         self._platform_body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "platform")
         self._leg_geoms: list[list[int]] = []
@@ -709,18 +741,20 @@ class FrameRenderer:
         self.seconds["state"] += perf_counter() - t0
 
     def _inflate_ghost(self, scene: mujoco.MjvScene) -> None:
-        """Scale the ghost's drawn geoms by :data:`GHOST_INFLATE` about their centres.
+        """Scale the ghost's drawn geoms by :attr:`ghost_scales` about their centres.
 
         The ghost is a copy of the platform mesh; when tracking is good it coincides with the
-        platform and the coplanar faces z-fight (stripes). Drawn slightly larger, it encloses the
-        platform instead. mjr_render applies the geom's ``mat`` as given, so scaling its columns
-        scales the drawn mesh (visual only; data.xpos etc. are untouched).
+        platform and the coplanar faces z-fight (stripes). Drawn slightly larger (mostly along
+        the plate's normal), it encloses the platform instead. mjr_render applies the geom's
+        ``mat`` (columns = the geom's local axes in world coordinates) as given, so scaling its
+        columns scales the drawn mesh along those axes (visual only; data.xpos etc. are
+        untouched).
         """
         for i in range(scene.ngeom):
             g = scene.geoms[i]
-            if g.objtype == mujoco.mjtObj.mjOBJ_GEOM and g.objid in self._ghost_geoms:
+            if g.objtype == mujoco.mjtObj.mjOBJ_GEOM and g.objid in self.ghost_scales:
                 mat = np.asarray(g.mat, dtype=float).reshape(3, 3)
-                g.mat = (mat * GHOST_INFLATE[None, :]).astype(np.float32)
+                g.mat = (mat * self.ghost_scales[g.objid][None, :]).astype(np.float32)
 
     def render(self, texts: Sequence[tuple[str, str, str, str]] | None = None) -> NDArray[np.uint8]:
         """Render all panels (after :meth:`set_state` of each) and return the frame.
@@ -778,7 +812,9 @@ class FrameRenderer:
         """Pixel coordinates (..., 2) ``(column, row)`` (row 0 at the top) of world points
         (..., 3) (m) in ``panel``, with the camera of its last :meth:`set_state`."""
         p = self._panels[panel]
-        cam = p.scene.camera[0]
+        # scene.camera[0] and [1] are the two eyes (+-ipd/2 along the camera's right); a mono
+        # image is drawn from their average (mjr_render), ~3% of the half width to the side
+        cam = mujoco.mjv_averageCamera(p.scene.camera[0], p.scene.camera[1])
         pts = np.asarray(points, dtype=float)
         fwd = np.asarray(cam.forward, dtype=float)
         up = np.asarray(cam.up, dtype=float)
