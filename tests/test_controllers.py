@@ -1,8 +1,8 @@
-"""FL / SMC controllers and the fast single-state TaskModel.
-
-TaskModel is checked against the batched reference implementation (rps3_mj.kinematics,
-rps3_mj.dynamics) -- a second algorithm for the same quantities -- with Ixx != Iyy so that
-errors in the (Ixx - Iyy) terms cannot hide.
+"""FL / SMC controllers: behaviour (closed-loop error dynamics, Lyapunov decrease, reaching
+time from the integrated s-dynamics), the model terms against the oracle TaskModel they replaced
+(tests/oracle_task_model.py), and batches (per-run states, references, gains and model
+parameters) against the same runs one by one. Ixx != Iyy so that errors in the (Ixx - Iyy)
+terms cannot hide.
 """
 
 from __future__ import annotations
@@ -11,6 +11,12 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.integrate import solve_ivp
+from scipy.linalg import expm
+
+from oracle_task_model import TaskModel as OracleTaskModel
 
 from rps3_mj import Params
 from rps3_mj import dynamics as dyn
@@ -20,12 +26,13 @@ from rps3_mj.controllers import (
     FLGains,
     SlidingModeController,
     SMCGains,
+    ModelTerms,
     Switching,
     TaskModel,
     TaskState,
     matched_perturbation_bound,
 )
-from rps3_mj.trajectories import ReferenceSample
+from rps3_mj.trajectories import ReferenceSample, SinusoidalReference
 
 # Ixx != Iyy, non-paper geometry: every term of the model matters.
 ASYM = Params(R=0.42, r=0.27, m_p=37.0, Ixx=3.0, Iyy=5.5, Izz=7.0)
@@ -39,28 +46,24 @@ def _states(rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 @pytest.mark.parametrize("params", [Params(), ASYM], ids=["paper", "asymmetric"])
-def test_task_model_matches_reference_implementation(params: Params) -> None:
+def test_task_model_matches_the_oracle(params: Params) -> None:
+    """The adapter over the core against the scalar TaskModel it replaced, batched and single."""
     rng = np.random.default_rng(4)
     x, xd = _states(rng, 40)
-    tm = TaskModel(params)
-    q, qd, qdd0 = kin.full_pose_accelerations(x, xd, np.zeros_like(x), params)
-    S = kin.leg_rates(q, qd, params)
-    J = kin.task_jacobian(q, params)
-    Jd_xd = kin.leg_accelerations(q, qd, qdd0, params)
-    Mt, Vt = dyn.reduced_model(q, S, params)
+    tm, old = TaskModel(params), OracleTaskModel(params)
+    batch = tm.terms(x, xd)
+    Mt, Vt = TaskModel.reduced(batch)
     for k in range(len(x)):
-        m = tm.terms(x[k], xd[k])
-        Mt_k, Vt_k = TaskModel.reduced(m)
-        # kinematics: same closed-form quantities, so agreement to rounding (1e-12)
-        np.testing.assert_allclose(m.q, q[k], atol=1e-12)
-        np.testing.assert_allclose(m.qd, qd[k], atol=1e-12)
-        np.testing.assert_allclose(m.S, S[k], atol=1e-12)
-        np.testing.assert_allclose(m.J, J[k], atol=1e-12)
-        np.testing.assert_allclose(m.Jd_xd, Jd_xd[k], atol=1e-11)
-        # dynamics: the reference inverts the 6x6 J^-1, TaskModel solves a 3x3 system; the
-        # difference is rounding amplified by cond(J^-1) (< 1e3 here): 1e-9 relative
-        np.testing.assert_allclose(Mt_k, Mt[k], rtol=1e-9, atol=1e-9 * np.abs(Mt[k]).max())
-        np.testing.assert_allclose(Vt_k, Vt[k], rtol=1e-9, atol=1e-9 * np.abs(Vt[k]).max())
+        m = old.terms(x[k], xd[k])
+        Mt_o, Vt_o = OracleTaskModel.reduced(m)
+        one = tm.terms(x[k], xd[k])
+        for field in ModelTerms._fields:
+            # the same closed forms in another order: rounding, amplified by cond(J_x) < 30
+            np.testing.assert_allclose(getattr(batch, field)[k], getattr(m, field), rtol=1e-12,
+                                       atol=1e-12 * np.abs(getattr(m, field)).max())
+            np.testing.assert_array_equal(getattr(one, field), getattr(batch, field)[k])
+        np.testing.assert_allclose(Mt[k], Mt_o, rtol=1e-12, atol=1e-12 * np.abs(Mt_o).max())
+        np.testing.assert_allclose(Vt[k], Vt_o, rtol=1e-12, atol=1e-12 * np.abs(Vt_o).max())
 
 
 def test_forward_matches_forward_dynamics() -> None:
@@ -104,29 +107,65 @@ def test_exact_model_produces_commanded_acceleration(ctrl) -> None:
     np.testing.assert_array_equal(ctrl(0.3, state, _ref()), out.F)
 
 
-def test_error_laws() -> None:
+def test_fl_closed_loop_is_the_linear_error_dynamics() -> None:
+    """With the plant = the controller's model, FL makes each axis e'' + Kd e' + Kp e = 0:
+    the simulated error equals the exact solution exp(A t) e0 of that linear system."""
+    kp, kd = np.array([100.0, 200.0, 300.0]), np.array([20.0, 25.0, 30.0])
+    fl = FeedbackLinearization(ASYM, FLGains(kp=kp, kd=kd))
+    ref = SinusoidalReference(mean=(0.0, 0.0, 0.5), amplitude=(0.1, 0.08, 0.03),
+                              frequency=(0.5, 0.4, 0.7))
+    plant = TaskModel(ASYM)
+    e0, ed0 = np.array([0.03, -0.02, 0.01]), np.array([0.1, 0.05, -0.02])
+    r0 = ref(0.0)
+
+    def rhs(t, y):
+        x, xd = y[:3], y[3:]
+        F = fl(t, TaskState(x=x, xd=xd), ref(t))
+        return np.concatenate([xd, plant.forward(x, xd, F)])
+
+    T = 0.6
+    sol = solve_ivp(rhs, (0.0, T), np.concatenate([r0.x + e0, r0.xd + ed0]), method="DOP853",
+                    rtol=1e-11, atol=1e-12)
+    rT = ref(T)
+    for k in range(3):
+        A = np.array([[0.0, 1.0], [-kp[k], -kd[k]]])
+        want = expm(A * T) @ [e0[k], ed0[k]]
+        # integrator tolerance 1e-11 on states of O(0.5): 1e-9 absolute
+        np.testing.assert_allclose([sol.y[k, -1] - rT.x[k], sol.y[3 + k, -1] - rT.xd[k]], want,
+                                   atol=1e-9)
+    assert np.all(np.isnan(fl.compute(0.0, TaskState(x=r0.x, xd=r0.xd), r0).s))
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.tuples(*[st.floats(-0.05, 0.05)] * 3), st.tuples(*[st.floats(-1.0, 1.0)] * 3),
+       st.sampled_from(list(Switching)))
+def test_smc_lyapunov_function_decreases(e, ed, switching) -> None:
+    """eqs. (48)-(50) redone: with the exact model, outside the boundary layer
+    s s' <= -eta s^2 - eps |s| on every axis (beta >= eta gamma), s' = e'' + gamma e'."""
+    g = SMCGains(gamma=15.0, eta=2.0, beta=30.0, eps=8.0, boundary=0.02, switching=switching)
+    ctrl = SlidingModeController(ASYM, g)
     ref = _ref()
-    state = TaskState(x=ref.x + [0.01, -0.02, 0.003], xd=ref.xd + [0.05, 0.0, -0.01])
-    e = state.x - ref.x
-    ed = state.xd - ref.xd
-    fl = FeedbackLinearization(Params(), FLGains(kp=(100, 200, 300), kd=(20, 25, 30)))
-    out = fl.compute(0.0, state, ref)
-    np.testing.assert_allclose(out.xdd_star - ref.xdd,
-                               -np.array([20, 25, 30]) * ed - np.array([100, 200, 300]) * e,
-                               rtol=1e-14, atol=1e-14)
-    assert np.all(np.isnan(out.s))
-    for sw in Switching:
-        g = SMCGains(gamma=15.0, eta=2.0, beta=30.0, eps=8.0, boundary=0.02, switching=sw)
-        out = SlidingModeController(Params(), g).compute(0.0, state, ref)
-        s = ed + 15.0 * e
-        np.testing.assert_allclose(out.s, s, rtol=1e-14)
-        # eq. 44 solved: e'' = -(eta+gamma) e' - beta e sw(s e) - eps sw(s), with
-        # e sgn(s e) = |e| sgn(s) (exact for sign; the implemented form for the others)
-        want = -(17.0) * ed - (30.0 * np.abs(e) + 8.0) * sw(s, np.full(3, 0.02))
-        np.testing.assert_allclose(out.xdd_star - ref.xdd, want, rtol=1e-13, atol=1e-13)
-        if sw is Switching.SIGN:
-            np.testing.assert_allclose(
-                want, -17.0 * ed - 30.0 * e * np.sign(s * e) - 8.0 * np.sign(s), rtol=1e-14)
+    e, ed = np.array(e), np.array(ed)
+    out = ctrl.compute(0.0, TaskState(x=ref.x + e, xd=ref.xd + ed), ref)
+    s = out.s
+    s_dot = (out.xdd_star - ref.xdd) + 15.0 * ed     # e'' = x''* - x''_r (exact model)
+    level = np.tanh(1.0) if switching is Switching.SIGMOID else 1.0
+    outside = np.abs(s) > (0.0 if switching is Switching.SIGN else 0.02)
+    # outside the layer |sw| >= sw(Phi) = level; rounding of O(100) products: 1e-9
+    bound = -2.0 * s**2 - level * 8.0 * np.abs(s)
+    assert np.all((s * s_dot <= bound + 1e-9) | ~outside)
+
+
+def test_sliding_variable_vanishes_on_the_surface() -> None:
+    """s = 0 exactly where e' = -gamma e (eq. 41), per axis gamma."""
+    ctrl = SlidingModeController(Params(), SMCGains(gamma=(15.0, 10.0, 20.0), eta=2.0,
+                                                    beta=50.0, eps=8.0))
+    ref = _ref()
+    e = np.array([0.01, -0.02, 0.003])
+    out = ctrl.compute(0.0, TaskState(x=ref.x + e, xd=ref.xd - np.array([15.0, 10.0, 20.0]) * e),
+                       ref)
+    np.testing.assert_allclose(out.s, 0.0, atol=1e-15)
+    np.testing.assert_allclose(ctrl.sliding_variable(e, np.zeros(3)), [0.15, -0.2, 0.06])
 
 
 def test_switching_functions() -> None:
@@ -178,11 +217,108 @@ def test_matched_perturbation_bound_against_reference_dynamics() -> None:
                                np.abs(f).max(axis=0), rtol=1e-9)
 
 
-def test_reaching_time_bound_formula() -> None:
-    c = SlidingModeController(Params(), SMC)
-    s0 = np.array([1.0, -0.5, 0.01])
-    # t_r = ln((|s0| + eps/eta) / (Phi + eps/eta)) / eta; 0 inside the layer
-    want = [math.log((1.0 + 4.0) / (0.02 + 4.0)) / 2.0,
-            math.log((0.5 + 4.0) / (0.02 + 4.0)) / 2.0, 0.0]
-    np.testing.assert_allclose(c.reaching_time_bound(s0), want, rtol=1e-14)
-    assert np.all(np.isinf(c.reaching_time_bound(s0, f_m=(9.0, 9.0, 11.0))))
+def _first_entry(rhs, y0, s_of, target: float, T: float) -> float:
+    """First time |s(y)| <= target along solve_ivp(rhs) from y0 (inf if not before T)."""
+    ev = lambda t, y: abs(s_of(y)) - target  # noqa: E731
+    ev.terminal, ev.direction = True, -1
+    sol = solve_ivp(rhs, (0.0, T), y0, events=ev, method="DOP853", rtol=1e-10, atol=1e-12,
+                    max_step=1e-3)
+    return float(sol.t_events[0][0]) if sol.t_events[0].size else np.inf
+
+
+def test_reaching_time_bound_from_the_s_dynamics() -> None:
+    """The bound is the exact reaching time of the comparison system d|s|/dt = -eta |s| - c
+    (integrated here), and bounds the reaching time of the controller's own closed-loop error
+    dynamics under the worst perturbation allowed (|f| = f_m, always pushing s away)."""
+    f_m = np.array([3.0, 3.0, 4.0])
+    g = SMCGains(gamma=15.0, eta=2.0, beta=30.0, eps=(8.0, 8.0, 10.0), boundary=0.02)
+    ctrl = SlidingModeController(Params(), g, perturbation_bound=f_m)
+    e0, ed0 = np.array([0.05, -0.03, 0.01]), np.array([0.4, 0.6, -0.5])
+    s0 = ed0 + 15.0 * e0
+    bound = ctrl.reaching_time_bound(s0)
+    ref = _ref()
+    for k in range(3):
+        c = g.eps[k] - f_m[k]
+        t_cmp = _first_entry(lambda t, y: [-2.0 * y[0] - c * np.sign(y[0])], [s0[k]],
+                             lambda y: y[0], 0.02, 5.0)
+        assert t_cmp == pytest.approx(bound[k], rel=1e-6)   # event location to rtol 1e-10
+
+        def rhs(t, y, k=k):   # axis k of the error system, the others at rest
+            e, ed = np.zeros(3), np.zeros(3)
+            e[k], ed[k] = y
+            out = ctrl.compute(t, TaskState(x=ref.x + e, xd=ref.xd + ed), ref)
+            s = out.s[k]
+            return [y[1], out.xdd_star[k] - ref.xdd[k] + f_m[k] * np.sign(s)]
+
+        t_hit = _first_entry(rhs, [e0[k], ed0[k]], lambda y: y[1] + 15.0 * y[0], 0.02, 5.0)
+        assert t_hit <= bound[k] * (1 + 1e-6)
+        assert t_hit > 0.2 * bound[k]   # the bound is not vacuous
+    assert np.all(np.isinf(ctrl.reaching_time_bound(s0, f_m=(9.0, 9.0, 11.0))))
+    np.testing.assert_array_equal(ctrl.reaching_time_bound([0.01, 0.0, -0.015]), 0.0)
+
+
+# --------------------------------------------------------------------------------------------
+# batches
+# --------------------------------------------------------------------------------------------
+B_PARAMS = [Params(), ASYM, Params.paper_uncertain()]
+
+
+@pytest.mark.parametrize("kind", ["fl", "smc"])
+def test_batch_equals_runs_one_by_one(kind: str) -> None:
+    """Per-run states, references, gains and controller-model parameters in one call give the
+    same outputs as each run with its own controller (bit for bit: same kernel, same order)."""
+    rng = np.random.default_rng(9)
+    x, xd = _states(rng, 3)
+    ref = ReferenceSample(x=x + rng.normal(0, 0.02, (3, 3)), xd=xd + rng.normal(0, 0.1, (3, 3)),
+                          xdd=rng.normal(0, 0.5, (3, 3)))
+    if kind == "fl":
+        kp = np.array([[100.0, 150.0, 200.0], [225.0, 225.0, 225.0], [50.0, 60.0, 70.0]])
+        gains = FLGains(kp=kp, kd=2.0 * np.sqrt(kp))
+        one = [FLGains(kp=tuple(kp[i]), kd=tuple(2.0 * np.sqrt(kp[i]))) for i in range(3)]
+        make = FeedbackLinearization
+    else:
+        eps = np.array([[8.0, 8.0, 10.0], [6.0, 7.0, 8.0], [9.0, 9.0, 9.0]])
+        gains = SMCGains(gamma=15.0, eta=2.0, beta=30.0, eps=eps, boundary=0.02)
+        one = [SMCGains(gamma=15.0, eta=2.0, beta=30.0, eps=tuple(eps[i]), boundary=0.02)
+               for i in range(3)]
+        make = SlidingModeController
+    out = make(B_PARAMS, gains).compute(0.1, TaskState(x=x, xd=xd), ref)
+    assert out.F.shape == out.e.shape == out.s.shape == out.S_dot_star.shape == (3, 3)
+    for i in range(3):
+        o = make(B_PARAMS[i], one[i]).compute(
+            0.1, TaskState(x=x[i], xd=xd[i]), ReferenceSample(ref.x[i], ref.xd[i], ref.xdd[i]))
+        for field in ("F", "e", "e_dot", "s", "xdd_star", "S_dot_star"):
+            np.testing.assert_array_equal(getattr(out, field)[i], getattr(o, field))
+
+
+def test_batch_broadcasts_one_reference_and_one_model() -> None:
+    rng = np.random.default_rng(10)
+    x, xd = _states(rng, 5)
+    ctrl = SlidingModeController(ASYM, SMC)
+    out = ctrl.compute(0.0, TaskState(x=x, xd=xd), _ref())
+    for i in range(5):
+        np.testing.assert_array_equal(
+            out.F[i], ctrl.compute(0.0, TaskState(x=x[i], xd=xd[i]), _ref()).F)
+
+
+def test_single_state_forces_match_the_oracle_model() -> None:
+    """F = M~ (J_x x''* + J_x' x') + V~ with the replaced scalar TaskModel's terms."""
+    state = TaskState(x=np.array([0.08, -0.06, 0.48]), xd=np.array([0.1, 0.3, -0.02]))
+    for ctrl in (FeedbackLinearization(ASYM, FLGains.critically_damped(15.0)),
+                 SlidingModeController(ASYM, SMC)):
+        out = ctrl.compute(0.3, state, _ref())
+        m = OracleTaskModel(ASYM).terms(state.x, state.xd)
+        Mt, Vt = OracleTaskModel.reduced(m)
+        S_dot = m.J @ out.xdd_star + m.Jd_xd
+        # rounding of two evaluations of the same closed forms: 1e-12 relative
+        np.testing.assert_allclose(out.S_dot_star, S_dot, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(out.F, Mt @ S_dot + Vt, rtol=1e-12)
+
+
+def test_per_run_gain_conditions_name_the_run() -> None:
+    with pytest.raises(ValueError, match=r"beta > eta required .* on theta \(run \[1\]\)"):
+        SMCGains(gamma=1.0, eta=2.0, beta=np.array([[3.0, 3.0, 3.0], [3.0, 1.0, 3.0]]), eps=8.0)
+    with pytest.raises(ValueError, match=r"kp must be finite and > 0 .* on Zc \(run \[0\]\)"):
+        FLGains(kp=np.array([[1.0, 1.0, 0.0]]), kd=1.0)
+    with pytest.raises(TypeError, match="params must be a rps3_mj.Params or a sequence"):
+        FeedbackLinearization(3.0, FLGains.critically_damped(1.0))

@@ -119,8 +119,9 @@ def test_inverse_of_forward_dynamics(params):
     np.testing.assert_allclose(D.inverse_dynamics(q, S, Sd, params), F, rtol=1e-11, atol=1e-9)
 
 
-def test_power_balance_along_simulated_motion(params):
-    """F . S = d/dt (K + U): the work of the leg forces equals the change in energy."""
+def power_balance(params):
+    """Integrate the reduced model under time-varying leg forces for 0.4 s and return
+    (energy change - work of the leg forces, work, largest manifold drift) (J, J, m)."""
     x0 = np.array([0.1, -0.1, 0.55])
     q0, qd0 = K.full_pose_rates(x0, np.array([0.4, -0.3, 0.05]), params)
     S0 = K.leg_rates(q0, qd0, params)
@@ -132,7 +133,7 @@ def test_power_balance_along_simulated_motion(params):
     def rhs(t, y):
         q, S = y[:6], y[6:9]
         # Runge-Kutta stage points lie off the curved manifold by O(h^2) (measured 1.6e-6 m);
-        # the accepted steps stay on it (checked below).
+        # the accepted steps stay on it (checked by the caller).
         Sd = D.forward_dynamics(q, S, force(t), params, manifold_tol=1e-4)
         return np.concatenate([K.natural_complement(q, params) @ S, Sd, [force(t) @ S]])
 
@@ -145,24 +146,44 @@ def test_power_balance_along_simulated_motion(params):
         return Kin + U
 
     dE = total(q1, S1) - total(q0, S0)
+    return dE - work, work, float(np.max(np.abs(K.constraint_residual(q1, params))))
+
+
+#: integrator tolerance 1e-11 relative over ~300 steps -> energy error ~1e-8 J
+POWER_TOL = 1e-6
+
+
+def test_power_balance_along_simulated_motion(params):
+    """F . S = d/dt (K + U): the work of the leg forces equals the change in energy."""
+    err, work, drift = power_balance(params)
     assert abs(work) > 1.0  # the check is not trivial
-    # integrator tolerance 1e-11 relative over ~300 steps -> energy error ~1e-8 J
-    assert abs(dE - work) < 1e-6 * max(1.0, abs(work))
+    assert abs(err) < POWER_TOL * max(1.0, abs(work))
     # the 6-D integration of q' = N S drifts from the manifold only at the integrator tolerance
-    assert np.max(np.abs(K.constraint_residual(q1, params))) < 1e-9
+    assert drift < 1e-9
 
 
-def test_power_balance_detects_a_wrong_V(params):
-    """A V computed with the fixed-frame angular velocity (eq. 22 misprint) breaks the balance.
+def test_power_balance_detects_a_wrong_V(params, monkeypatch):
+    """The eq. (22) misprint -- rotational energy with the FIXED-frame angular velocity --
+    injected into the kernel (its numpy execution; compiled code cannot be patched): the body
+    rates become the base-frame rates, so M and the energy are the misprint's, and V (Euler's
+    equations) no longer belongs to that energy: the power balance fails."""
+    from rps3_mj.model import core
 
-    With Ixx = Iyy the fixed-frame energy differs from the body-frame one only by Izz vs Ixx
-    terms; both parameter sets have Ixx != Izz, so the misprint is visible in M already.
-    """
-    q = K.full_pose([0.3, -0.2, 0.5], params)
-    E = K.euler_rate_matrix(q[3:])
-    Eb = K.body_rate_matrix(q[3:])
-    Idiag = np.diag([params.Ixx, params.Iyy, params.Izz])
-    assert np.max(np.abs(E.T @ Idiag @ E - Eb.T @ Idiag @ Eb)) > 0.1
+    real_E = core.euler_rate_rows
+    last = {}
+
+    def E_remembered(cf, sf, ct, st):
+        last["E"] = real_E(cf, sf, ct, st)
+        return last["E"]
+
+    def fixed_frame(ct, st, cp, sp):  # the kernel computes E just before E_b
+        return last["E"]
+
+    with core.backend("numpy"):
+        monkeypatch.setattr(core, "euler_rate_rows", E_remembered)
+        monkeypatch.setattr(core, "body_rate_rows", fixed_frame)
+        err, work, _ = power_balance(params)
+    assert abs(err) > 1e3 * POWER_TOL * max(1.0, abs(work))
 
 
 def test_reduced_model_rejects_bad_input():

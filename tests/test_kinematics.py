@@ -153,6 +153,20 @@ def test_pose_rates_and_accelerations_against_finite_differences(params):
                                    atol=1e-5)
 
 
+def leg_acceleration_error(params) -> float:
+    """The check of eqs. (16)-(18): max |l'' (analytic) - l'' (second difference of l(t))| (m/s^2)
+    along the smooth trajectory. h = 1e-4: truncation h^2 ~ 1e-8 plus rounding 1e-16/h^2 ~ 1e-8."""
+    worst = 0.0
+    h2 = 1e-4
+    for t in np.linspace(0, 2, 9):
+        x, xd, xdd = _trajectory(params, t)
+        q, qd, qdd = K.full_pose_accelerations(x, xd, xdd, params)
+        lf = lambda tt: K.leg_lengths(K.full_pose(_trajectory(params, tt)[0], params), params)  # noqa
+        fd = (lf(t + h2) - 2 * lf(t) + lf(t - h2)) / h2**2
+        worst = max(worst, float(np.max(np.abs(K.leg_accelerations(q, qd, qdd, params) - fd))))
+    return worst
+
+
 def test_leg_rates_and_accelerations_along_trajectory(params):
     """eqs. (12)-(13) and corrected (16)-(18) against differences of l(t)."""
     for t in np.linspace(0, 2, 9):
@@ -163,27 +177,43 @@ def test_leg_rates_and_accelerations_along_trajectory(params):
         S = K.leg_rates(q, qd, params)
         np.testing.assert_allclose(S, (lf(t + h) - lf(t - h)) / (2 * h), atol=1e-8)
         np.testing.assert_allclose(S, K.leg_jacobian(q, params) @ qd, atol=1e-14)
-        h2 = 1e-4  # second difference: h^2 ~ 1e-8 truncation + 1e-16/h^2 ~ 1e-8 rounding
-        np.testing.assert_allclose(K.leg_accelerations(q, qd, qdd, params),
-                                   (lf(t + h2) - 2 * lf(t) + lf(t - h2)) / h2**2, atol=1e-5)
         # q'' = N S' + N_dot S (eq. 29) with the analytic N_dot S
         Sd = K.leg_accelerations(q, qd, qdd, params)
         N = K.natural_complement(q, params)
         np.testing.assert_allclose(N @ Sd + K.natural_complement_rate(q, S, params), qdd,
                                    atol=1e-12)
+    assert leg_acceleration_error(params) < 1e-5
 
 
-def test_wrong_n_dot_would_be_caught(params):
-    """The leg-acceleration check above fires for the common misprint n' = (...)/l^2."""
-    x, xd, xdd = _trajectory(params, 0.3)
-    q, qd, qdd = K.full_pose_accelerations(x, xd, xdd, params)
-    Bd = K.ball_velocities(q, qd, params)
-    n = K.leg_unit_vectors(q, params)
-    l = K.leg_lengths(q, params)
-    perp = np.sum(Bd * Bd, -1) - np.sum(Bd * n, -1) ** 2
-    right = K.leg_accelerations(q, qd, qdd, params)
-    wrong = right - perp / l + perp / l**2
-    assert np.max(np.abs(wrong - right)) > 1e-3  # far above the 1e-5 tolerance used above
+def test_wrong_n_dot_would_be_caught(params, monkeypatch):
+    """The leg-acceleration check fires for the common misprint n' = (B' - (B'.n) n) / l^2,
+    injected into the kernel's one formula (its numpy execution: compiled code cannot be
+    patched)."""
+    from rps3_mj.model import core
+
+    def wrong(n, l, Bd, Bdd):
+        s = core._dot(n, Bd)
+        return core._dot(n, Bdd) + (core._dot(Bd, Bd) - s * s) / l**2
+
+    with core.backend("numpy"):
+        assert leg_acceleration_error(params) < 1e-5       # the numpy path passes as is
+        monkeypatch.setattr(core, "_leg_acceleration", wrong)
+        assert leg_acceleration_error(params) > 1e-3      # far above the 1e-5 tolerance
+
+
+def test_plain_word_errors():
+    """Messages name the argument and the entry in plain words (no numpy reprs)."""
+    p = Params()
+    with pytest.raises(ValueError, match=r"^x must be finite; x\[0\] is nan$"):
+        K.full_pose([np.nan, 0.0, 0.5], p)
+    with pytest.raises(ValueError, match=r"^q must be finite; q\[1, 2\] is inf$"):
+        K.leg_lengths([[0, 0, 0.5, 0, 0, 0], [0, 0, np.inf, 0, 0, 0]], p)
+    with pytest.raises(ValueError) as e:
+        K.forward_kinematics([0.5, -0.5, 0.5], p)
+    assert "np.float64" not in str(e.value) and "l[1] is -0.5" in str(e.value)
+    with pytest.raises(WorkspaceError) as e:
+        K.full_pose([0.1, 0.0, -0.2], p)
+    assert "np.float64" not in str(e.value) and "Zc = -0.2 m" in str(e.value)
 
 
 @settings(max_examples=80, deadline=None)

@@ -107,7 +107,7 @@ class Switching(str, enum.Enum):
         if self is Switching.SIGN:
             return np.sign(s)
         if self is Switching.SATURATION:
-            return np.clip(s / width, -1.0, 1.0)
+            return np.minimum(np.maximum(s / width, -1.0), 1.0)   # = clip, cheaper
         return np.tanh(s / width)
 
 
@@ -358,6 +358,7 @@ class SlidingModeController(_ComputedTorque):
         self._beta = np.array(gains.beta)
         self._eps = np.array(gains.eps)
         self._width = np.array(gains.boundary)
+        self._minus_eta_gamma = -(self._eta + self._gamma)
         if perturbation_bound is None:
             self.perturbation_bound = None
             self.margin = np.full(self._eps.shape, np.inf)
@@ -385,7 +386,7 @@ class SlidingModeController(_ComputedTorque):
     def _error_acceleration(self, e: NDArray, e_dot: NDArray) -> tuple[NDArray, NDArray]:
         s = e_dot + self._gamma * e
         sw = self.gains.switching(s, self._width)
-        edd = -(self._eta + self._gamma) * e_dot - (self._beta * np.abs(e) + self._eps) * sw
+        edd = self._minus_eta_gamma * e_dot - (self._beta * np.abs(e) + self._eps) * sw
         return edd, s
 
     def reaching_time_bound(self, s0: ArrayLike, *,

@@ -43,7 +43,9 @@ Units and frames: README "Conventions" (SI, radians, base frame, x-y-z Euler ang
 
 from __future__ import annotations
 
+import contextlib
 import functools
+import importlib.util
 import math
 import os
 from collections.abc import Sequence
@@ -55,14 +57,15 @@ from numpy.typing import ArrayLike, NDArray
 
 from rps3_mj.model.params import Params
 
-try:  # numba is a dependency; the numpy path keeps the library usable without it
-    import numba as _numba
-    from numba.extending import register_jitable as _jitable
-except ImportError:  # pragma: no cover - exercised only on machines without numba
-    _numba = None
+#: Kernel helpers, registered with numba (register_jitable) when the kernel is first compiled:
+#: importing this module does not import numba.
+_JITABLE: list[Any] = []
 
-    def _jitable(fn):  # type: ignore[no-redef]
-        return fn
+
+def _jitable(fn: Any) -> Any:
+    """Mark a kernel helper: plain Python (the numpy path) and callable from compiled code."""
+    _JITABLE.append(fn)
+    return fn
 
 __all__ = [
     "Model",
@@ -75,6 +78,7 @@ __all__ = [
     "body_rate_rows",
     "euler_rate_bias_terms",
     "default_backend",
+    "backend",
     "BACKENDS",
     "DIAG",
     "COND",
@@ -98,10 +102,35 @@ BACKENDS = ("numba", "numpy")
 
 
 def default_backend() -> str:
-    """``"numba"`` when numba is importable and ``RPS3_BACKEND`` is not ``"numpy"``."""
-    if _numba is None or os.environ.get("RPS3_BACKEND", "").lower() == "numpy":
+    """``"numba"`` when numba is installed and ``RPS3_BACKEND`` is not ``"numpy"``."""
+    if os.environ.get("RPS3_BACKEND", "").lower() == "numpy" or _override.get("name") == "numpy":
         return "numpy"
-    return "numba"
+    if _override.get("name") == "numba" or importlib.util.find_spec("numba") is not None:
+        return "numba"
+    return "numpy"  # pragma: no cover - machines without numba
+
+
+_override: dict[str, str] = {}
+
+
+@contextlib.contextmanager
+def backend(name: str):
+    """Run every :func:`fill` inside the block with the given backend (``"numba"`` or
+    ``"numpy"``), e.g. to test the numpy execution of the kernel or to inject a wrong formula
+    into it (compiled code cannot be patched)."""
+    if name not in BACKENDS:
+        raise ValueError(f"backend must be one of {BACKENDS}, got {name!r}")
+    old = _override.get("name")
+    _override["name"] = name
+    _env_backend.cache_clear()
+    try:
+        yield
+    finally:
+        if old is None:
+            _override.pop("name", None)
+        else:
+            _override["name"] = old
+        _env_backend.cache_clear()
 
 
 # --------------------------------------------------------------------------------------------
@@ -690,7 +719,12 @@ def _fill_loop(par, pos, vel, frc, mode, flags, out):  # compiled by numba (see 
 @functools.cache
 def _kernel() -> Any:
     """The numba-compiled batch loop (compiled, or loaded from numba's cache, on first use)."""
-    return _numba.njit(cache=True, nogil=True, error_model="numpy")(_fill_loop)
+    import numba
+    from numba.extending import register_jitable
+
+    for fn in _JITABLE:
+        register_jitable(fn)
+    return numba.njit(cache=True, nogil=True, error_model="numpy")(_fill_loop)
 
 
 # --------------------------------------------------------------------------------------------
@@ -808,34 +842,49 @@ def fill(m: Model, pos: ArrayLike, vel: ArrayLike | None = None, *, task: bool =
     pos = np.asarray(pos, dtype=float)
     vel = _NO_INPUT[0, :3] if vel is None else np.asarray(vel, dtype=float)
     mode = MODE_TASK if task else (MODE_QD if vel.shape[-1] == 6 else MODE_POSE)
-    shapes = [pos.shape[:-1], vel.shape[:-1], m.shape]
-    extra = None
     what &= ~(FORWARD | INVERSE | LACC)
-    if sum(v is not None for v in (forces, accel, qdd)) > 1:
-        raise ValueError("give at most one of forces, accel, qdd")
-    for value, group in ((forces, FORWARD), (accel, INVERSE), (qdd, LACC)):
-        if value is not None:
-            extra = np.asarray(value, dtype=float)
-            shapes.append(extra.shape[:-1])
-            what |= group
-    shape = _broadcast(shapes)
-    nb = math.prod(shape)
-    P = _flat(pos, shape)
-    Vl = _flat(vel, shape)
-    Fr = _flat(extra, shape) if extra is not None else _NO_INPUT
-    if m.shape in ((), shape):
+    extra = None
+    if forces is not None:
+        extra, what = forces, what | FORWARD
+    if accel is not None:
+        if extra is not None:
+            raise ValueError("give at most one of forces, accel, qdd")
+        extra, what = accel, what | INVERSE
+    if qdd is not None:
+        if extra is not None:
+            raise ValueError("give at most one of forces, accel, qdd")
+        extra, what = qdd, what | LACC
+    if extra is not None:
+        extra = np.asarray(extra, dtype=float)
+    if pos.ndim == 1 and vel.ndim == 1 and m.shape == () and (extra is None or extra.ndim == 1):
+        # one state: the common hot-loop case, no broadcasting to work out
+        shape: tuple[int, ...] = ()
+        nb = 1
+        P = pos.reshape(1, -1) if pos.flags.writeable else pos.reshape(1, -1).copy()
+        Vl = vel.reshape(1, -1) if vel.flags.writeable else vel.reshape(1, -1).copy()
+        Fr = _NO_INPUT if extra is None else (
+            extra.reshape(1, -1) if extra.flags.writeable else extra.reshape(1, -1).copy())
         par = m._kpar
     else:
-        par = np.array(np.broadcast_to(m.par.reshape(m.shape + (7,)), shape + (7,)).reshape(-1, 7),
-                       order="C")
+        shapes = [pos.shape[:-1], vel.shape[:-1], m.shape]
+        if extra is not None:
+            shapes.append(extra.shape[:-1])
+        shape = _broadcast(shapes)
+        nb = math.prod(shape)
+        P = _flat(pos, shape)
+        Vl = _flat(vel, shape)
+        Fr = _flat(extra, shape) if extra is not None else _NO_INPUT
+        if m.shape in ((), shape):
+            par = m._kpar
+        else:
+            par = np.array(np.broadcast_to(m.par.reshape(m.shape + (7,)),
+                                           shape + (7,)).reshape(-1, 7), order="C")
     buf = np.empty((_ROWS, nb))
     dyn = what & (FORWARD | INVERSE)
     if m.has_legs and what & (TASK | FORWARD | INVERSE):
         what = (what & ~(FORWARD | INVERSE)) | TASK | ALL   # legs need the ALL data
     backend = _env_backend() if backend is None else backend
     if backend == "numba":
-        if _numba is None:
-            raise RuntimeError("backend 'numba' requested but numba is not installed")
         if nb:
             _kernel()(par, P, Vl, Fr, mode, what, buf)
     elif backend == "numpy":
