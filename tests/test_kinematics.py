@@ -191,9 +191,12 @@ def test_wrong_n_dot_would_be_caught(params, monkeypatch):
     patched)."""
     from rps3_mj.model import core
 
-    def wrong(n, l, Bd, Bdd):
-        s = core._dot(n, Bd)
-        return core._dot(n, Bdd) + (core._dot(Bd, Bd) - s * s) / l**2
+    def dot(a, b):
+        return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+    def wrong(n, l, Bd, Bdd):  # the kernel's leg acceleration with the misprinted n'
+        s = dot(n, Bd)
+        return dot(n, Bdd) + (dot(Bd, Bd) - s * s) / l**2
 
     with core.backend("numpy"):
         assert leg_acceleration_error(params) < 1e-5       # the numpy path passes as is
