@@ -244,9 +244,11 @@ def bench_analytic_batch(n_runs: int, duration: float) -> list[Line]:
         res = batch(ctrls, sc.reference, x0=sc.x0, record=("e",), **kw)
         wall = time.perf_counter() - t0
         ok = int(np.count_nonzero(res.ok))
-        note = "one batch"
+        checks = res.check_time_s
+        note = (f"one batch, of which ~{checks:.1f} s the per-run feasibility checks "
+                f"({n_runs} distinct controller geometries)")
     return [Line("analytic_batch", wall / goal, f"{wall:.1f} s wall",
-                 f"goal {goal:.0f} s",
+                 f"goal {goal:.3g} s",
                  f"{n_runs} runs x {duration:g} s, {n_runs / wall:.1f} runs/s, "
                  f"{wall / (n_runs * steps) * 1e6:.2f} us/run-step, {ok} ok, {note}")]
 

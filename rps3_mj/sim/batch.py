@@ -59,11 +59,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from rps3_mj.control.controllers import Controller, TaskState
+from rps3_mj.control.controllers import (Controller, FeedbackLinearization, FLGains,
+                                          SlidingModeController, SMCGains, TaskState)
 from rps3_mj.control.references import ReferenceSample, SinusoidalReference, check_feasible
 from rps3_mj.errors import SingularityError, WorkspaceError
 from rps3_mj.model.params import Params
-from rps3_mj.model.task_dynamics import TaskModel
 from rps3_mj.sim.plants import (AnalyticPlant, MujocoBatch, Plant, Sensor, encoders_to_task)
 from rps3_mj.sim.results import ARRAY_FIELDS, Result
 from rps3_mj.sim.scenario import Disturbance, disturbance_values
@@ -90,7 +90,8 @@ class BatchResult:
         divergence_time: (B,) time of the last sample of a diverged run (s); NaN otherwise.
         errors: per run, the divergence / infeasibility message or None.
         metadata: per run, the metadata of its :class:`Result`.
-        wall_time_s: wall time of the whole batch (s).
+        wall_time_s: wall time of the simulation (s).
+        check_time_s: wall time of the feasibility checks before it (s).
     """
 
     t: NDArray[np.float64]
@@ -101,6 +102,7 @@ class BatchResult:
     errors: tuple[str | None, ...]
     metadata: tuple[dict, ...]
     wall_time_s: float = 0.0
+    check_time_s: float = 0.0
     _cache: dict = field(default_factory=dict, repr=False, compare=False)
 
     def __len__(self) -> int:
@@ -205,25 +207,94 @@ def _integrator(plant: Any) -> str:
 # --------------------------------------------------------------------------------------------
 # the controllers for the whole batch
 # --------------------------------------------------------------------------------------------
-def _control(ctrls: Sequence[Controller], t: float, X: NDArray, XD: NDArray,
-             R: tuple[NDArray, NDArray, NDArray], idx: NDArray,
-             out: tuple[NDArray, NDArray, NDArray, NDArray]) -> dict[int, str]:
-    """Evaluate every active run's controller into ``out`` = (F, s, xdd*, S_dot*) (B, 3).
+def _stacked(values: Sequence[Any]) -> Any:
+    """One value if all runs share it, else the (n, 3) array of the per-run values."""
+    first = values[0]
+    if all(v == first for v in values):
+        return first
+    return np.array([np.broadcast_to(np.asarray(v, dtype=float), (3,)) for v in values])
 
-    Loops per run behind this one interface until the batched controllers of the core land.
-    """
-    F, s, xdd, Sd = out
-    fails: dict[int, str] = {}
-    rx, rxd, rxdd = R
-    for i in idx:
-        try:
-            o = ctrls[i].compute(t, TaskState(X[i], XD[i]),
-                                 ReferenceSample(rx[i], rxd[i], rxdd[i]))
-        except (ZeroDivisionError, np.linalg.LinAlgError, ValueError) as exc:
-            fails[int(i)] = f"controller failed: {exc}"
-            F[i] = np.nan
+
+def _fuse(ctrls: Sequence[Any]) -> list[tuple[NDArray, Any]]:
+    """The runs' controllers as few batched controllers: ``[(rows, controller)]``, one per
+    kind (FL; SMC per switching function) with per-run model parameters and gains stacked
+    (the core evaluates them in one vectorized call); any other controller object is kept
+    as it is for its own row."""
+    groups: dict[Any, list[int]] = {}
+    for i, c in enumerate(ctrls):
+        if type(c) is FeedbackLinearization:
+            key: Any = ("fl",)
+        elif type(c) is SlidingModeController:
+            key = ("smc", c.gains.switching)
+        else:
+            key = ("own", i)
+        groups.setdefault(key, []).append(i)
+    out: list[tuple[NDArray, Any]] = []
+    for key, rows in groups.items():
+        cs = [ctrls[i] for i in rows]
+        if key[0] == "own" or len(rows) == 1:
+            out.append((np.array(rows), cs[0]))
             continue
-        F[i], s[i], xdd[i], Sd[i] = o.F, o.s, o.xdd_star, o.S_dot_star
+        plist: Any = [c.params for c in cs]
+        if all(p == plist[0] for p in plist):
+            plist = plist[0]
+        if key[0] == "fl":
+            g = FLGains(kp=_stacked([c.gains.kp for c in cs]),
+                        kd=_stacked([c.gains.kd for c in cs]))
+            fused: Any = FeedbackLinearization(plist, g)
+        else:
+            g = SMCGains(**{n: _stacked([getattr(c.gains, n) for c in cs])
+                            for n in ("gamma", "eta", "beta", "eps", "boundary")},
+                         switching=key[1])
+            fused = SlidingModeController(plist, g)
+        out.append((np.array(rows), fused))
+    return out
+
+
+def _control(fused: Sequence[tuple[NDArray, Any]], ctrls: Sequence[Any], t: float,
+             X: NDArray, XD: NDArray, R: tuple[NDArray, NDArray, NDArray], idx: NDArray,
+             out: tuple[NDArray, NDArray, NDArray, NDArray], safe_x: NDArray
+             ) -> dict[int, str]:
+    """Evaluate the controllers of the active runs ``idx`` into ``out`` = (F, s, xdd*,
+    S_dot*) (B, 3): one vectorized call per fused controller; rows of inactive runs are
+    evaluated at a safe state (their x0, at rest) and set to NaN. A failing call is redone
+    run by run to find the failing run."""
+    F, s, xdd, Sd = out
+    rx, rxd, rxdd = R
+    fails: dict[int, str] = {}
+    active = np.zeros(len(ctrls), dtype=bool)
+    active[idx] = True
+    for rows, c in fused:
+        act = active[rows]
+        if not act.any():
+            continue
+        xr, xdr = X[rows], XD[rows]
+        if not act.all():
+            xr = np.where(act[:, None], xr, safe_x[rows])
+            xdr = np.where(act[:, None], xdr, 0.0)
+        single = rows.size == 1
+        try:
+            with np.errstate(all="ignore"):
+                if single:
+                    o = c.compute(t, TaskState(xr[0], xdr[0]),
+                                  ReferenceSample(rx[rows[0]], rxd[rows[0]], rxdd[rows[0]]))
+                else:
+                    o = c.compute(t, TaskState(xr, xdr),
+                                  ReferenceSample(rx[rows], rxd[rows], rxdd[rows]))
+        except (ZeroDivisionError, np.linalg.LinAlgError, ValueError, ArithmeticError) as exc:
+            if single:
+                fails[int(rows[0])] = f"controller failed: {exc}"
+                F[rows] = np.nan
+                continue
+            for j, i in enumerate(rows):
+                if act[j]:
+                    fails.update(_control([(np.array([i]), ctrls[i])], ctrls, t, X, XD, R,
+                                          np.array([i]), out, safe_x))
+            continue
+        F[rows], s[rows], xdd[rows], Sd[rows] = o.F, o.s, o.xdd_star, o.S_dot_star
+        if not act.all():
+            dead = rows[~act]
+            F[dead] = s[dead] = xdd[dead] = Sd[dead] = np.nan
     return fails
 
 
@@ -243,7 +314,8 @@ def simulate_batch(controllers: Controller | Sequence[Controller],
                    progress: ProgressFn | None = None,
                    metadata: dict | Sequence[dict] | None = None,
                    sensor_noise: ArrayLike | None = None,
-                   on_infeasible: str = "mark") -> BatchResult:
+                   on_infeasible: str = "mark",
+                   check_feasibility: bool = True) -> BatchResult:
     """Simulate B closed loops in lockstep (see the module docstring for what is per run).
 
     Args:
@@ -268,6 +340,9 @@ def simulate_batch(controllers: Controller | Sequence[Controller],
         on_infeasible: ``"mark"`` (status ``"infeasible"``, the others run) or ``"raise"``
             (the WorkspaceError / SingularityError of the first infeasible run, before any
             run starts).
+        check_feasibility: False skips the feasibility check (for callers that screened
+            their runs already, e.g. a sweep; it costs ~15-45 ms per distinct reference and
+            geometry R, r, stroke); an infeasible run then diverges in the loop instead.
 
     Returns:
         The :class:`BatchResult`.
@@ -324,27 +399,40 @@ def simulate_batch(controllers: Controller | Sequence[Controller],
         raise ValueError(f"unknown record field(s) {unknown}; known: {list(ARRAY_FIELDS)}")
 
     # feasibility before anything runs: each plant must reach its reference and x0, and each
-    # controller's model must be able to evaluate them (checked once per distinct pair)
+    # controller's model must be able to evaluate them. The check is kinematic (it depends
+    # on R, r and the stroke only), so it runs once per reference and geometry with all the
+    # x0 of that group; a group that fails is checked run by run to find its runs.
     status = np.array(["ok"] * B, dtype="<U10")
     errors: list[str | None] = [None] * B
-    checked: dict[tuple, Exception | None] = {}
+    groups: dict[tuple, tuple[Params, list[int]]] = {}
     for i in range(B):
-        for p in dict.fromkeys([params[i], ctrls[i].params]):
-            key = (refs[i], p, float(duration), tuple(X0[i]))
-            if key not in checked:
-                try:
-                    check_feasible(refs[i], p, duration, extra_states=[X0[i]])
-                    checked[key] = None
-                except (WorkspaceError, SingularityError) as exc:
-                    checked[key] = exc
-            exc = checked[key]
-            if exc is not None:
-                if raise_infeasible:
-                    raise exc
-                status[i], errors[i] = "infeasible", str(exc)
-                break
+        for p in (params[i], ctrls[i].params):
+            key = (refs[i], p.R, p.r, p.l_min, p.l_max)
+            rows = groups.setdefault(key, (p, []))[1]
+            if not rows or rows[-1] != i:
+                rows.append(i)
+    first_exc: dict[int, Exception] = {}
+    check0 = time.perf_counter()
+    for (ref, *_), (p, rows) in (groups.items() if check_feasibility else ()):
+        try:
+            check_feasible(ref, p, duration, extra_states=np.unique(X0[rows], axis=0))
+            continue
+        except (WorkspaceError, SingularityError):
+            pass
+        for i in rows:
+            if i in first_exc:
+                continue
+            try:
+                check_feasible(ref, p, duration, extra_states=[X0[i]])
+            except (WorkspaceError, SingularityError) as exc:
+                first_exc[i] = exc
+    for i in sorted(first_exc):
+        if raise_infeasible:
+            raise first_exc[i]
+        status[i], errors[i] = "infeasible", str(first_exc[i])
 
     wall0 = time.perf_counter()
+    check_time = wall0 - check0
     live = np.flatnonzero(status == "ok")
     n = n_ctrl + 1
     t_grid = np.arange(n) * control_dt
@@ -368,8 +456,8 @@ def simulate_batch(controllers: Controller | Sequence[Controller],
     L = live.size
     active = np.ones(L, dtype=bool)
     c_live = [ctrls[i] for i in run]
-    est_models: dict[Params, TaskModel] = {}
-    estimators = [est_models.setdefault(c.params, TaskModel(c.params)) for c in c_live]
+    estimators = [c.params for c in c_live]
+    fused = _fuse(c_live)
     x_est = X0[run].copy()
     noise_l = None if noise is None else noise[run]
     flim_l = flim[run]
@@ -446,7 +534,8 @@ def simulate_batch(controllers: Controller | Sequence[Controller],
                 x_est[ok_rows] = xm[ok_rows]
                 mark(fk_fail, t)
                 idx = current()
-            c_fail = _control(c_live, t, xm, xdm, (rx, rxd, rxdd), idx, out)
+            c_fail = _control(fused, c_live, t, xm, xdm, (rx, rxd, rxdd), idx, out,
+                              X0[run])
             if limited:
                 with np.errstate(invalid="ignore"):
                     Fc = np.clip(F, lo, hi)
@@ -539,4 +628,5 @@ def simulate_batch(controllers: Controller | Sequence[Controller],
     # NaN after the last sample of a diverged run (its rows were not written after it)
     return BatchResult(t=t_grid, arrays=rec, samples=samples, status=status,
                        divergence_time=div_time, errors=tuple(errors),
-                       metadata=tuple(metas_out), wall_time_s=wall)
+                       metadata=tuple(metas_out), wall_time_s=wall,
+                       check_time_s=check_time)

@@ -82,6 +82,14 @@ def _task_state_message(x: NDArray, xd: NDArray) -> str:
     return f"platform left the workspace: x = {x.tolist()}"
 
 
+def _det3(J: NDArray) -> NDArray:
+    """det of (..., 3, 3) matrices by the rule of Sarrus (only its sign is used)."""
+    a, b, c = J[..., 0, 0], J[..., 0, 1], J[..., 0, 2]
+    d, e, f = J[..., 1, 0], J[..., 1, 1], J[..., 1, 2]
+    g, h, i = J[..., 2, 0], J[..., 2, 1], J[..., 2, 2]
+    return a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
+
+
 def _stroke_limits(params: Sequence[Params]) -> tuple[NDArray, NDArray]:
     """(B,) l_min and l_max of each run (-inf / inf where unset)."""
     lmin = np.array([-math.inf if p.l_min is None else p.l_min for p in params], dtype=float)
@@ -110,13 +118,17 @@ def _stroke_message(l: NDArray, p: Params) -> str | None:
 # analytic plant
 # --------------------------------------------------------------------------------------------
 class AnalyticPlant:
-    """RK4 on y = (x, x') with x'' = Mx^-1 (J_x^T (F + d) - bx), all runs in one integrator.
+    """RK4 on y = (x, x') with x'' = Mx^-1 (J_x^T (F + d) - bx), all runs in one integrator:
+    every model evaluation is one batched call of the physics core (per-run parameters
+    stacked, :class:`rps3_mj.model.task_dynamics.TaskModel`).
 
     Args:
         params: the simulated manipulator, one :class:`Params` or one per run.
         x0, xd0: (3,) or (B, 3) initial state (rad, rad, m) and rates.
 
-    ``true_state()`` / ``legs()`` keep the single-run shapes (3,) when ``x0`` is (3,).
+    ``true_state()`` / ``legs()`` keep the single-run shapes (3,) when ``x0`` is (3,). Runs
+    that are not advanced (diverged) are evaluated at their last valid state, whose results
+    are discarded: one batched call serves every run.
     """
 
     def __init__(self, params: Params | Sequence[Params], x0: ArrayLike,
@@ -129,33 +141,13 @@ class AnalyticPlant:
         plist = _runs(params, B, "plant params")
         self.params = plist[0] if self._single else plist
         self._params = plist
-        models: dict[Params, TaskModel] = {}
-        self._models = [models.setdefault(p, TaskModel(p)) for p in plist]
+        same = all(p == plist[0] for p in plist)
+        self._model = TaskModel(plist[0] if same else plist)
         self._lmin, self._lmax = _stroke_limits(plist)
-        every = np.arange(B)
-        l, S, J, Mx, bx = self._eval(every, self.x, self.xd)
-        self._l, self._S, self._terms = l, S, (J, Mx, bx)
-        self._det0 = np.linalg.det(J)
-
-    # the batched model evaluation: loops per run until the core's batched dynamics lands
-    def _eval(self, idx: NDArray, X: NDArray, XD: NDArray) -> tuple[NDArray, ...]:
-        """Stacked (l, S, J, Mx, bx) of runs ``idx`` at (X, XD) (n, 3)."""
-        n = idx.size
-        l = np.empty((n, 3))
-        S = np.empty((n, 3))
-        J = np.empty((n, 3, 3))
-        Mx = np.empty((n, 3, 3))
-        bx = np.empty((n, 3))
-        for j, i in enumerate(idx):
-            m = self._models[i].terms(X[j], XD[j])
-            l[j], S[j], J[j], Mx[j], bx[j] = m.l, m.S, m.J, m.Mx, m.bx
-        return l, S, J, Mx, bx
-
-    def _acc(self, idx: NDArray, X: NDArray, XD: NDArray, U: NDArray,
-             terms: tuple[NDArray, ...] | None = None) -> NDArray:
-        J, Mx, bx = self._eval(idx, X, XD)[2:] if terms is None else terms
-        rhs = np.einsum("nji,nj->ni", J, U) - bx
-        return np.linalg.solve(Mx, rhs[..., None])[..., 0]
+        m = self._model.terms(self.x, self.xd)
+        self._l, self._S = np.array(m.l), np.array(m.S)
+        self._terms = (np.array(m.J), np.array(m.Mx), np.array(m.bx))
+        self._det0 = _det3(self._terms[0])
 
     def state(self) -> tuple[NDArray, NDArray]:
         return self.x, self.xd
@@ -185,57 +177,61 @@ class AnalyticPlant:
         """One control period (``n_sub`` RK4 steps of ``dt``) for the runs ``idx``; D (B,
         n_sub, 3) disturbances (N) or None (none)."""
         fails: dict[int, str] = {}
-        if D is None:
-            D = np.zeros((F.shape[0], n_sub, 3))
         try:
-            return self._rk4(F, D, idx, dt, fails)
-        except (ZeroDivisionError, np.linalg.LinAlgError, ValueError):
-            if idx.size == 1:
-                raise
-        # a singular matrix in one run fails the batched solve: redo run by run
-        for i in idx:
-            try:
-                fails.update(self._rk4(F, D, np.array([i]), dt, {}))
-            except (ZeroDivisionError, np.linalg.LinAlgError, ValueError) as exc:
-                fails[int(i)] = f"analytic model failed: {exc}"
-        return fails
+            with np.errstate(all="ignore"):
+                return self._rk4(F, D, idx, dt, n_sub, fails)
+        except (ZeroDivisionError, np.linalg.LinAlgError, ValueError) as exc:
+            for i in idx:
+                fails.setdefault(int(i), f"analytic model failed: {exc}")
+            return fails
 
-    def _rk4(self, F: NDArray, D: NDArray, idx: NDArray, dt: float,
+    def _rk4(self, F: NDArray, D: NDArray | None, idx: NDArray, dt: float, n_sub: int,
              fails: dict[int, str]) -> dict[int, str]:
-        x, xd = self.x[idx], self.xd[idx]
-        Fi, Di = F[idx], D[idx]
-        terms = tuple(a[idx] for a in self._terms)
-        bad = np.zeros(idx.size, dtype=bool)
-        with np.errstate(invalid="ignore", over="ignore"):
-            for k in range(Di.shape[1]):
-                u = Fi + Di[:, k]
-                a1 = self._acc(idx, x, xd, u, terms if k == 0 else None)
-                x2, v2 = x + 0.5 * dt * xd, xd + 0.5 * dt * a1
-                a2 = self._acc(idx, x2, v2, u)
-                x3, v3 = x + 0.5 * dt * v2, xd + 0.5 * dt * a2
-                a3 = self._acc(idx, x3, v3, u)
-                x4, v4 = x + dt * v3, xd + dt * a3
-                a4 = self._acc(idx, x4, v4, u)
-                x = x + dt / 6.0 * (xd + 2.0 * v2 + 2.0 * v3 + v4)
-                xd = xd + dt / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
-                prob = _task_state_problems(x, xd) & ~bad
-                for j in np.flatnonzero(prob):
-                    fails[int(idx[j])] = _task_state_message(x[j], xd[j])
-                bad |= prob
-        good = ~bad
-        ok = idx[good]
-        if ok.size:
-            l, S, J, Mx, bx = self._eval(ok, x[good], xd[good])   # may raise: state untouched
-            self.x[ok], self.xd[ok] = x[good], xd[good]
-            self._l[ok], self._S[ok] = l, S
-            for arr, new in zip(self._terms, (J, Mx, bx)):
-                arr[ok] = new
-            out = _stroke_problems(l, self._lmin[ok], self._lmax[ok])
-            flip = np.sign(np.linalg.det(J)) != np.sign(self._det0[ok])
-            for j in np.flatnonzero(out | flip):
-                i = int(ok[j])
-                fails[i] = _stroke_message(l[j], self._params[i]) or (
-                    f"crossed a singularity (det J_x changed sign) at x = {self.x[i].tolist()}")
+        B = self.x.shape[0]
+        go = np.zeros(B, dtype=bool)
+        go[idx] = True                       # rows integrated; the others stay put
+        x0, v0 = self.x, self.xd
+        fwd = self._model.forward
+        J, Mx, bx = self._terms
+        x, xd = x0.copy(), v0.copy()
+
+        def safe(a: NDArray, b: NDArray) -> tuple[NDArray, NDArray]:
+            if go.all():
+                return a, b
+            keep = go[:, None]
+            return np.where(keep, a, x0), np.where(keep, b, v0)
+
+        for k in range(n_sub):
+            u = F if D is None else F + D[:, k]
+            if k == 0:
+                rhs = np.einsum("nji,nj->ni", J, u) - bx
+                a1 = np.linalg.solve(Mx, rhs[..., None])[..., 0]
+            else:
+                a1 = fwd(*safe(x, xd), u)
+            x2, v2 = x + 0.5 * dt * xd, xd + 0.5 * dt * a1
+            a2 = fwd(*safe(x2, v2), u)
+            x3, v3 = x + 0.5 * dt * v2, xd + 0.5 * dt * a2
+            a3 = fwd(*safe(x3, v3), u)
+            x4, v4 = x + dt * v3, xd + dt * a3
+            a4 = fwd(*safe(x4, v4), u)
+            x = x + dt / 6.0 * (xd + 2.0 * v2 + 2.0 * v3 + v4)
+            xd = xd + dt / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+            prob = _task_state_problems(x, xd) & go
+            for j in np.flatnonzero(prob):
+                fails[int(j)] = _task_state_message(x[j], xd[j])
+            go &= ~prob
+        xs, vs = safe(x, xd)
+        m = self._model.terms(xs, vs)
+        ok = np.flatnonzero(go)
+        self.x[ok], self.xd[ok] = x[ok], xd[ok]
+        self._l[ok], self._S[ok] = m.l[ok], m.S[ok]
+        for arr, new in zip(self._terms, (m.J, m.Mx, m.bx)):
+            arr[ok] = new[ok]
+        out = _stroke_problems(m.l, self._lmin, self._lmax) & go
+        flip = (np.sign(_det3(m.J)) != np.sign(self._det0)) & go
+        for j in np.flatnonzero(out | flip):
+            fails[int(j)] = _stroke_message(m.l[j], self._params[j]) or (
+                f"crossed a singularity (det J_x changed sign) at x = {self.x[j].tolist()}")
         return fails
 
     def finish_batch(self, idx: NDArray) -> dict[int, str]:
@@ -257,19 +253,13 @@ class AnalyticPlant:
 # --------------------------------------------------------------------------------------------
 def legs_to_task(model: TaskModel, l: ArrayLike, S: ArrayLike, guess: ArrayLike, *,
                  tol: float = 1e-12, max_iter: int = 20) -> tuple[NDArray, NDArray]:
-    """Leg encoders to task state: Newton on ``l(x) = l`` from ``guess``, then ``x' = J_x^-1 S``.
-
-    Uses ``model`` (the estimator's parameters). From a guess one control period old, 1-2
-    iterations reach ``tol``. Guarded like :func:`rps3_mj.kinematics.forward_kinematics`:
-    the Newton step is limited, and a solution at or below the base, with
-    ``cos(phi) + cos(theta) <= 0`` or across a singularity from the guess (det J_x changed
-    sign: another assembly mode) is refused.
+    """Deprecated alias of :func:`rps3_mj.model.kinematics.task_from_legs` (the guarded
+    forward kinematics) with the estimator given as a :class:`TaskModel`.
 
     Args:
-        model: task model with the estimator's parameters.
+        model: task model with the estimator's parameters (``model.params``).
         l: (3,) measured leg lengths (m); S: (3,) measured leg rates (m/s).
         guess: (3,) x guess (rad, rad, m).
-        tol: convergence threshold on max |l(x) - l| (m); max_iter: iteration limit.
 
     Returns:
         x (3,), x' (3,).
@@ -277,51 +267,35 @@ def legs_to_task(model: TaskModel, l: ArrayLike, S: ArrayLike, guess: ArrayLike,
     Raises:
         rps3_mj.errors.ForwardKinematicsError: no convergence, or another assembly mode.
     """
-    la = np.asarray(l, dtype=float)
-    x = np.array(guess, dtype=float)
-    zero = np.zeros(3)
-    res = math.inf
-    sign0 = None
-    max_step = 0.2   # rad / m per iteration, as kinematics.forward_kinematics
-    for it in range(max_iter):
-        m = model.terms(x, zero)
-        det = float(np.linalg.det(m.J))
-        if sign0 is None:
-            sign0 = np.sign(det)
-        r = m.l - la
-        res = float(np.max(np.abs(r)))
-        if res <= tol:
-            if x[2] <= 0.0 or math.cos(x[0]) + math.cos(x[1]) <= 0.0 \
-                    or np.sign(det) != sign0:
-                raise ForwardKinematicsError(
-                    "encoder forward kinematics converged to another assembly mode (below "
-                    "the base or across a singularity from the guess)", residual=res,
-                    iterations=it, q=x)
-            return x, np.linalg.solve(m.J, np.asarray(S, dtype=float))
-        dx = np.linalg.solve(m.J, r)
-        big = float(np.max(np.abs(dx)))
-        if not math.isfinite(big):
-            break
-        x = x - dx * min(1.0, max_step / max(big, 1e-300))
-    raise ForwardKinematicsError(f"encoder forward kinematics did not converge: residual "
-                                 f"{res:.3g} m after {max_iter} iterations", residual=res,
-                                 iterations=max_iter, q=x)
+    return kin.task_from_legs(l, S, model.params, guess, tol=tol, max_iter=max_iter)
 
 
-def encoders_to_task(models: Sequence[TaskModel], l: NDArray, S: NDArray, guess: NDArray,
+def encoders_to_task(estimators: Sequence[Params], l: NDArray, S: NDArray, guess: NDArray,
                      idx: NDArray) -> tuple[NDArray, NDArray, dict[int, str]]:
-    """:func:`legs_to_task` for the runs ``idx`` (rows of the (B, 3) arrays), each with its
-    estimator ``models[i]``; returns x, x' (B, 3) (NaN rows where it failed) and the
-    failures ``{run: message}``."""
+    """Guarded forward kinematics (:func:`rps3_mj.model.kinematics.task_from_legs`) of the
+    runs ``idx`` (rows of the (B, 3) arrays), each with its estimator ``estimators[i]``: one
+    batched call per distinct estimator (run by run only to find a failing run). Returns
+    x, x' (B, 3) (NaN rows where it failed) and the failures ``{run: message}``."""
     x = np.full(l.shape, np.nan)
     xd = np.full(l.shape, np.nan)
     fails: dict[int, str] = {}
+    groups: dict[Params, list[int]] = {}
     for i in idx:
+        groups.setdefault(estimators[i], []).append(int(i))
+    for p, rows in groups.items():
+        r = np.array(rows)
         try:
-            x[i], xd[i] = legs_to_task(models[i], l[i], S[i], guess[i])
+            x[r], xd[r] = kin.task_from_legs(l[r], S[r], p, guess[r])
+            continue
         except (ForwardKinematicsError, np.linalg.LinAlgError, ZeroDivisionError,
-                ValueError) as exc:
-            fails[int(i)] = str(exc)
+                ValueError):
+            pass
+        for i in rows:
+            try:
+                x[i], xd[i] = kin.task_from_legs(l[i], S[i], p, guess[i])
+            except (ForwardKinematicsError, np.linalg.LinAlgError, ZeroDivisionError,
+                    ValueError) as exc:
+                fails[i] = str(exc)
     return x, xd, fails
 
 
@@ -389,11 +363,11 @@ class MujocoPlant:
             else _frames
         self._refresh()
         self.sensor = Sensor(sensor)
-        self._estimator = TaskModel(params if estimator is None else estimator)
+        self._estimator = params if estimator is None else estimator
         self._x_est = self.true_state()[0]
         if self.sensor is Sensor.ENCODERS:
             l0, _ = self._leg_state()
-            q_est = kin.forward_kinematics(l0, self._estimator.params)   # from the home guess
+            q_est = kin.forward_kinematics(l0, self._estimator)   # from the home guess
             self._x_est = q_est[list(kin.X_INDEX)]
 
     def _refresh(self) -> None:
@@ -425,7 +399,7 @@ class MujocoPlant:
         if self.sensor is Sensor.POSE:
             return self.true_state()
         l, S = self._leg_state()
-        x, xd = legs_to_task(self._estimator, l, S, self._x_est)
+        x, xd = kin.task_from_legs(l, S, self._estimator, self._x_est)
         self._x_est = x
         return x, xd
 
