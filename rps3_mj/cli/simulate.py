@@ -45,7 +45,8 @@ def _sig(v: float, width: int = 8) -> str:
         return f"{'never' if v > 0 else 'n/a':>{width}}"
     if v == 0.0:
         return f"{'0':>{width}}"
-    return f"{v:>{width}.3g}"
+    text = f"{v:#.3g}"  # '#' keeps significant trailing zeros (0.390), drop a bare point (537.)
+    return f"{text.rstrip('.') if text.endswith('.') else text:>{width}}"
 
 
 def format_table(rows: Sequence[tuple[str, Metrics]]) -> str:
@@ -58,7 +59,7 @@ def format_table(rows: Sequence[tuple[str, Metrics]]) -> str:
     w = 26
     head = (f"{'run':<18} | {'RMS e, 2nd half':^{w}} | {'peak |e|, 2nd half':^{w}} | "
             f"{'reaching time':^{w}} | {'peak |F|':>8}")
-    axes = f"{'phi    theta      Zc':^{w}}"
+    axes = f"{'phi':>8} {'theta':>8} {'Zc':>8}"
     sub = f"{'':<18} | {axes} | {axes} | {axes} | {'':>8}"
     units = (f"{'':<18} | {'(mrad, mrad, mm)':^{w}} | {'(mrad, mrad, mm)':^{w}} | "
              f"{'(s, s, s)':^{w}} | {'(N)':>8}")

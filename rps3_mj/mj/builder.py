@@ -100,9 +100,11 @@ STROKE: tuple[float, float] = (0.31, 0.61)
 PHYSICAL_CTRLRANGE: tuple[float, float] = (-500.0, 500.0)
 
 #: ``body_invweight0`` of every body after :func:`stiffen_loops`, as a multiple of the platform's
-#: compiled value. Measured (validate/model_vs_mujoco.py, "constraint weighting"): the gap between
-#: ``mj_forward`` and the rigid model falls ~10x per decade of the scale until the leg-inertia
-#: floor, reached at 1e-6 for 1e-8 kg legs (7.5e-10 relative); smaller values gain nothing.
+#: compiled value. Measured (validate/model_vs_mujoco.py, "constraint weighting", committed in
+#: docs/model_vs_mujoco/report.md; 1e-8 kg legs): the largest relative gap between ``mj_forward``
+#: and the rigid model falls 10x per decade of the scale (1.4e-5 at 1e-2, 1.4e-7 at 1e-4,
+#: 1.4e-9 at 1e-6) towards the leg-inertia floor (3.2e-10 at 1e-8); 1e-6 keeps Newton well
+#: conditioned and is within 5x of the floor (as models/README.md states).
 INVWEIGHT_SCALE: float = 1e-6
 
 JOINT_NAMES: tuple[str, ...] = (
@@ -343,7 +345,8 @@ def build_spec(params: Params = Params(), *, leg_mass: float = LEG_MASS,
         params: geometry and platform inertia (Table 1; SI units).
         leg_mass: mass of each leg (kg), half in the cylinder (hinge body), half in the rod (slide
             body), each a uniform solid cylinder. Must be > 0 (MuJoCo rejects massless bodies
-            that carry joints); the default 1e-6 kg is the paper's massless-leg configuration.
+            that carry joints); the default :data:`LEG_MASS` (1e-8 kg) is the paper's
+            massless-leg configuration.
         leg_gravcomp: if True (default) the leg bodies carry ``gravcomp="1"``, so leg gravity is
             cancelled, as in the paper's model. Set False for physical legs (mass sweep).
         height: platform height Zc (m) of the reference configuration ``qpos0`` and the ``home``
@@ -533,8 +536,8 @@ def stiffen_loops(model: mujoco.MjModel, scale: float = INVWEIGHT_SCALE) -> mujo
     """Rescale the compiled constraint weighting so the loops behave rigidly (in place).
 
     MuJoCo regularises each constraint row by ``R = (1 - d)/d * A_approx`` with ``A_approx`` of a
-    ``connect`` equal to the sum of ``body_invweight0[:, 0]`` of its two bodies. A 1e-6 kg leg has
-    an inverse weight ~1e6 times the platform's, making the loops soft. This sets the
+    ``connect`` equal to the sum of ``body_invweight0[:, 0]`` of its two bodies. A 1e-8 kg leg
+    (:data:`LEG_MASS`) has an inverse weight ~1e9 times the platform's, making the loops soft. This sets the
     translational and rotational inverse weights of every moving body to ``scale`` times the
     platform's compiled values. It changes only the constraint regularisation, not masses.
 

@@ -4,8 +4,9 @@ What a frame shows: the real platform (pose ``q``), a translucent "ghost" of the
 ``q_ref`` (the mocap body ``ghost`` of ``models/scene.xml``, which does not change the dynamics),
 the legs coloured by their actuator force on a diverging colormap (blue = pulling, grey = 0,
 red = pushing; symmetric range ``[-F_max, F_max]`` shared by all panels), and an overlay with the
-time, controller, scenario, leg forces and the current tracking error ``e = x - x_ref`` of the
-independent coordinates ``x = (phi, theta, Zc)``. Two or more simulations render side by side as
+time (s), controller, scenario, leg forces (N) and the current tracking error ``e = x - x_ref`` of
+the independent coordinates ``x = (phi, theta, Zc)`` in mrad, mrad, mm with 3 significant figures
+(the units of the ``rps3 simulate`` table). Two or more simulations render side by side as
 panels of one video (e.g. SMC and FL of the same scenario).
 
 How: each frame's pose is interpolated from the samples at the frame's simulation time, projected
@@ -61,6 +62,7 @@ __all__ = [
     "render_options_from_args",
     "render_from_args",
     "progress_printer",
+    "overlay_texts",
     "parse_size",
     "size_arg",
     "max_frame_size",
@@ -869,14 +871,29 @@ class RenderStats:
         return {k: 1e3 * v / max(self.frames, 1) for k, v in self.seconds.items()}
 
 
-def _overlay_texts(ep: Episode, t: float, F: NDArray[np.float64],
-                   e: NDArray[np.float64]) -> tuple[str, str, str, str]:
+def overlay_texts(ep: Episode, t: float, F: ArrayLike, e: ArrayLike) -> tuple[str, str, str, str]:
+    """The overlay of one panel at time ``t`` (s) with leg forces ``F`` (3,) (N) and tracking
+    error ``e`` (3,) (rad, rad, m): ``(top labels, top values, bottom labels, bottom values)``,
+    newline-separated; errors in mrad, mrad, mm with 3 significant figures."""
+    F = np.asarray(F, dtype=float)
+    e = np.asarray(e, dtype=float)
     top1 = "time\ncontroller\nscenario"
     top2 = f"{t:7.3f} s\n{ep.controller or '-'}\n{ep.scenario or '-'}"
     bot1 = "e phi\ne theta\ne Zc\nF1  F2  F3"
-    bot2 = (f"{np.degrees(e[0]):+8.3f} deg\n{np.degrees(e[1]):+8.3f} deg\n"
-            f"{1e3 * e[2]:+8.2f} mm\n{F[0]:.0f}  {F[1]:.0f}  {F[2]:.0f} N")
+    bot2 = (f"{_sig3(1e3 * e[0])} mrad\n{_sig3(1e3 * e[1])} mrad\n"
+            f"{_sig3(1e3 * e[2])} mm\n{F[0]:.0f}  {F[1]:.0f}  {F[2]:.0f} N")
     return top1, top2, bot1, bot2
+
+
+def _sig3(v: float) -> str:
+    """``v`` with 3 significant figures and a sign (``+2.32e-04``, ``-12.5``), never a bare
+    ``-0.000`` for a small nonzero error."""
+    if not np.isfinite(v):
+        return "     n/a"
+    if v == 0.0:
+        return "       0"
+    text = f"{v:+#.3g}"
+    return f"{text.rstrip('.') if text.endswith('.') else text:>9}"
 
 
 def _interp(t_frames: NDArray[np.float64], t: NDArray[np.float64],
@@ -980,7 +997,7 @@ def render_video(episodes: Episode | Sequence[Episode], out: str | os.PathLike[s
                     texts = []
                     for i, (ep, (q, q_ref, F, e)) in enumerate(zip(eps, frames)):
                         fr.set_state(i, q[k], q_ref[k], F[k])
-                        texts.append(_overlay_texts(ep, float(t_frames[k]), F[k], e[k]))
+                        texts.append(overlay_texts(ep, float(t_frames[k]), F[k], e[k]))
                     img = fr.render(texts)
                     t1 = perf_counter()
                     writer.send(img)
