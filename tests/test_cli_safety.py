@@ -113,7 +113,9 @@ def test_simulate_refuses_to_replace_and_names_configurations_apart(tmp_path) ->
     assert other.returncode == 0, other.stderr
     for name, data in before.items():
         assert (out / name).read_bytes() == data, name
-    assert (out / "nominal_fl_analytic_encoders_200ms.npz").exists()
+    # --sensor encoders on the analytic plant is honoured (not silently ignored)
+    assert Result.load(out / "nominal_fl_analytic_encoders_200ms.npz").metadata["sensor"] == \
+        "encoders"
     assert rps3(*args, "--overwrite", cwd=tmp_path).returncode == 0
     open_everything(out)
     no_temp_files(out)

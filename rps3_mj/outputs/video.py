@@ -220,17 +220,30 @@ def max_frame_size() -> tuple[int, int]:
         _create_gl_diagnose()
         raise  # pragma: no cover - _create_gl_diagnose always raises
     try:
-        from OpenGL import GL
-
-        rb = int(GL.glGetIntegerv(GL.GL_MAX_RENDERBUFFER_SIZE))
-        vp = [int(v) for v in np.ravel(GL.glGetIntegerv(GL.GL_MAX_VIEWPORT_DIMS))]
-        size = (min(rb, vp[0]), min(rb, vp[1]))
-    except Exception:  # noqa: BLE001 - no query possible: do not limit here
-        size = (1 << 30, 1 << 30)
+        size = _query_frame_size()
     finally:
         ctx.free()
     _MAX_FRAME_SIZE.append(size)
     return size
+
+
+def _query_frame_size() -> tuple[int, int]:
+    """(width, height) limit of the current OpenGL context (see :func:`max_frame_size`)."""
+    try:
+        from OpenGL import GL
+
+        rb = int(GL.glGetIntegerv(GL.GL_MAX_RENDERBUFFER_SIZE))
+        vp = [int(v) for v in np.ravel(GL.glGetIntegerv(GL.GL_MAX_VIEWPORT_DIMS))]
+        return (min(rb, vp[0]), min(rb, vp[1]))
+    except Exception:  # noqa: BLE001 - no query possible: do not limit here
+        return (1 << 30, 1 << 30)
+
+
+def _check_frame_size(width: int, height: int) -> None:
+    limit = _MAX_FRAME_SIZE[0]
+    if width > limit[0] or height > limit[1]:
+        raise ValueError(f"size {width}x{height} exceeds the offscreen buffer this OpenGL can "
+                         f"allocate (at most {limit[0]}x{limit[1]} pixels)")
 
 
 def _create_gl_diagnose() -> None:
@@ -251,6 +264,23 @@ def _create_gl(width: int, height: int, model: mujoco.MjModel,
         try:
             ctx = make()
             ctx.make_current()
+        except Exception as err:  # noqa: BLE001 - any failure means "this backend does not work"
+            attempts.append((name, f"{type(err).__name__}: {err}".strip()))
+            if ctx is not None:
+                try:
+                    ctx.free()
+                except Exception:  # noqa: BLE001
+                    pass
+            return None
+        if check_size:  # a working context: a frame it cannot hold is the size's fault
+            if not _MAX_FRAME_SIZE:
+                _MAX_FRAME_SIZE.append(_query_frame_size())
+            try:
+                _check_frame_size(width, height)
+            except ValueError:
+                ctx.free()
+                raise
+        try:
             con = mujoco.MjrContext(model, font_scale)
             mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, con)
             return ctx, con, name
@@ -264,10 +294,8 @@ def _create_gl(width: int, height: int, model: mujoco.MjModel,
             return None
 
     loaded = gl_backend()
-    limit = max_frame_size() if check_size else (width, height)
-    if width > limit[0] or height > limit[1]:
-        raise ValueError(f"size {width}x{height} exceeds the offscreen buffer this OpenGL can "
-                         f"allocate (at most {limit[0]}x{limit[1]} pixels)")
+    if check_size and _MAX_FRAME_SIZE:
+        _check_frame_size(width, height)
     got = attempt(loaded, lambda: mujoco.GLContext(width, height))
     if got is None and loaded != "osmesa":
         def osmesa() -> Any:  # works only if PyOpenGL is not bound to another platform yet
@@ -686,6 +714,7 @@ class FrameRenderer:
             cam.fixedcamid = cam_id
             rect = mujoco.MjrRect(int(bounds[i]), 0, int(bounds[i + 1] - bounds[i]), height)
             self._panels.append(_Panel(mujoco.MjData(m), scene, rect, cam))
+        self._bars = [self._colorbar_layout(p.rect) for p in self._panels]
         self._raw = np.empty((height, width, 3), dtype=np.uint8)
         self.frame = np.empty((height, width, 3), dtype=np.uint8)
         self.seconds: dict[str, float] = {"state": 0.0, "render": 0.0, "overlay": 0.0}
@@ -774,13 +803,13 @@ class FrameRenderer:
             mujoco.mjr_render(p.rect, p.scene, self._con)
         t1 = perf_counter()
         if self.overlay and texts is not None:
-            for p, (tl1, tl2, bl1, bl2) in zip(self._panels, texts):
+            for i, (p, (tl1, tl2, bl1, bl2)) in enumerate(zip(self._panels, texts)):
                 mujoco.mjr_overlay(mujoco.mjtFont.mjFONT_NORMAL, mujoco.mjtGridPos.mjGRID_TOPLEFT,
                                    p.rect, tl1, tl2, self._con)
                 mujoco.mjr_overlay(mujoco.mjtFont.mjFONT_NORMAL,
                                    mujoco.mjtGridPos.mjGRID_BOTTOMLEFT, p.rect, bl1, bl2,
                                    self._con)
-                self._colorbar(p.rect)
+                self._colorbar(i)
         t2 = perf_counter()
         mujoco.mjr_readPixels(self._raw, None, mujoco.MjrRect(0, 0, self.width, self.height),
                               self._con)
@@ -791,20 +820,31 @@ class FrameRenderer:
         self.seconds["overlay"] += t2 - t1
         return self.frame
 
-    def _colorbar(self, rect: mujoco.MjrRect) -> None:
-        """Vertical force colour bar at the right edge of a panel, labelled in N."""
+    def _colorbar_layout(self, rect: mujoco.MjrRect) -> tuple[list[tuple[Any, float, float, float]],
+                                                              Any]:
+        """The colour bar of a panel (static): its bands ``(MjrRect, r, g, b)`` and the label
+        rectangle. Computed once per panel, drawn every frame by :meth:`_colorbar`."""
         bar_w = max(8, rect.width // 60)
         bar_h = rect.height // 3
         x = rect.left + rect.width - bar_w - max(6, rect.width // 80)
         y = rect.bottom + (rect.height - bar_h) // 2
         bands = 24
+        u = -1.0 + 2.0 * (np.arange(bands) + 0.5) / bands
+        colors = force_colors(u * self.f_max, self.f_max)
+        rects = []
         for k in range(bands):
-            u = -1.0 + 2.0 * (k + 0.5) / bands
-            r, g, b, _ = force_colors(u * self.f_max, self.f_max)
             y0 = y + (k * bar_h) // bands
             y1 = y + ((k + 1) * bar_h) // bands
-            mujoco.mjr_rectangle(mujoco.MjrRect(x, y0, bar_w, y1 - y0), r, g, b, 1.0)
+            r, g, b, _ = (float(c) for c in colors[k])
+            rects.append((mujoco.MjrRect(x, y0, bar_w, y1 - y0), r, g, b))
         label = mujoco.MjrRect(rect.left, y - 4 * bar_w, x - rect.left + bar_w, bar_h + 8 * bar_w)
+        return rects, label
+
+    def _colorbar(self, panel: int) -> None:
+        """Vertical force colour bar at the right edge of a panel, labelled in N."""
+        rects, label = self._bars[panel]
+        for r, red, green, blue in rects:
+            mujoco.mjr_rectangle(r, red, green, blue, 1.0)
         mujoco.mjr_overlay(mujoco.mjtFont.mjFONT_NORMAL, mujoco.mjtGridPos.mjGRID_TOPRIGHT, label,
                            f"F +{self.f_max:.0f} N", "", self._con)
         mujoco.mjr_overlay(mujoco.mjtFont.mjFONT_NORMAL, mujoco.mjtGridPos.mjGRID_BOTTOMRIGHT,
