@@ -322,3 +322,22 @@ def test_per_run_gain_conditions_name_the_run() -> None:
         FLGains(kp=np.array([[1.0, 1.0, 0.0]]), kd=1.0)
     with pytest.raises(TypeError, match="params must be a rps3_mj.Params or a sequence"):
         FeedbackLinearization(3.0, FLGains.critically_damped(1.0))
+
+
+@pytest.mark.parametrize("switching", list(Switching))
+def test_law_numpy_and_numba_paths_agree(switching) -> None:
+    """The error law is one source run compiled or as numpy (core.backend): same outputs."""
+    from rps3_mj.model import core
+
+    rng = np.random.default_rng(11)
+    x, xd = _states(rng, 6)
+    g = SMCGains(gamma=15.0, eta=2.0, beta=30.0, eps=8.0, boundary=0.02, switching=switching)
+    for ctrl in (SlidingModeController(B_PARAMS * 2, g),
+                 FeedbackLinearization(ASYM, FLGains.critically_damped(15.0))):
+        a = ctrl.compute(0.0, TaskState(x=x, xd=xd), _ref())
+        with core.backend("numpy"):
+            b = ctrl.compute(0.0, TaskState(x=x, xd=xd), _ref())
+        for field in ("e", "e_dot", "s", "xdd_star", "S_dot_star", "F"):
+            # libm vs numpy's SIMD tanh/sin/cos: an ulp, amplified by cond(J_x) < 30
+            np.testing.assert_allclose(getattr(a, field), getattr(b, field), rtol=1e-13,
+                                       atol=1e-13, err_msg=field)

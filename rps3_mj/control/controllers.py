@@ -42,9 +42,10 @@ here imports MuJoCo.
 from __future__ import annotations
 
 import enum
+import functools
 import math
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -255,6 +256,72 @@ class Controller(Protocol):
         ...
 
 
+# --------------------------------------------------------------------------------------------
+# the task-space error laws: one source, compiled with numba or run as numpy (as the core)
+# --------------------------------------------------------------------------------------------
+_FL, _SMC = 0, 1
+_SW_CODE = {"sign": 1, "saturation": 2, "sigmoid": 3}
+
+
+def _law(kind, sw, e, ed, g0, g1, g2, g3, w):
+    """``(e_ddot*, s)`` for one axis (scalars) or arrays alike.
+
+    FL (kind 0): g0 = Kp, g1 = Kd: ``e_ddot* = -Kd e' - Kp e``, s = NaN.
+    SMC (kind 1): g0 = gamma, g1 = -(eta + gamma), g2 = beta, g3 = eps, w = Phi:
+    ``s = e' + gamma e``, ``e_ddot* = -(eta + gamma) e' - (beta |e| + eps) sw(s)`` with sw
+    sign (1), saturation clip(s / Phi, -1, 1) (2) or tanh(s / Phi) (3).
+    """
+    if kind == 0:
+        return -g1 * ed - g0 * e, 0.0 * e + np.nan
+    s = ed + g0 * e
+    if sw == 1:
+        f = np.sign(s)
+    elif sw == 2:
+        f = np.minimum(np.maximum(s / w, -1.0), 1.0)
+    else:
+        f = np.tanh(s / w)
+    return g1 * ed - (g2 * np.abs(e) + g3) * f, s
+
+
+def _law_loop(kind, sw, X, XD, R, RD, RDD, G, out):  # compiled by numba (see _law_kernel)
+    """out[0..3, i, k] = e, e_dot, s, x_ddot* of state i, axis k; inputs with 1 row broadcast."""
+    nb = out.shape[1]
+    for i in range(nb):
+        ix = 0 if X.shape[0] == 1 else i
+        ixd = 0 if XD.shape[0] == 1 else i
+        ir = 0 if R.shape[0] == 1 else i
+        ird = 0 if RD.shape[0] == 1 else i
+        irdd = 0 if RDD.shape[0] == 1 else i
+        ig = 0 if G.shape[0] == 1 else i
+        for k in range(3):
+            e = X[ix, k] - R[ir, k]
+            ed = XD[ixd, k] - RD[ird, k]
+            edd, s = _law(kind, sw, e, ed, G[ig, 0, k], G[ig, 1, k], G[ig, 2, k], G[ig, 3, k],
+                          G[ig, 4, k])
+            out[0, i, k] = e
+            out[1, i, k] = ed
+            out[2, i, k] = s
+            out[3, i, k] = RDD[irdd, k] + edd
+
+
+@functools.cache
+def _law_kernel():
+    import numba
+    from numba.extending import register_jitable
+
+    register_jitable(_law)
+    return numba.njit(cache=True, nogil=True, error_model="numpy")(_law_loop)
+
+
+def _rows(a: NDArray[np.float64], shape: tuple[int, ...]) -> NDArray[np.float64]:
+    """(..., 3) -> C-contiguous writable (1, 3) (no batch) or (prod(shape), 3) rows."""
+    if a.shape[:-1] == ():
+        return a.reshape(1, 3) if a.flags.writeable else a.reshape(1, 3).copy()
+    if a.shape[:-1] == shape and a.flags.c_contiguous and a.flags.writeable:
+        return a.reshape(-1, 3)
+    return np.array(np.broadcast_to(a, shape + (3,)).reshape(-1, 3), order="C")
+
+
 class _ComputedTorque:
     """Shared part of FL and SMC: e_ddot* -> x_ddot* -> S_dot* -> F = M~ S_dot* + V~."""
 
@@ -276,22 +343,61 @@ class _ComputedTorque:
         self.params = params
         self.gains = gains
 
+    def _set_law(self, kind: int, sw: int, rows: list[Any]) -> None:
+        """Gains as one (G, 5, 3) array (G = 1, or the flattened per-run batch)."""
+        rows = [np.asarray(r, dtype=float) for r in rows]
+        gshape = np.broadcast_shapes(*(r.shape[:-1] for r in rows))
+        G = np.stack([np.broadcast_to(r, gshape + (3,)) for r in rows], axis=-2)
+        self._law = (kind, sw)
+        self._gshape = gshape
+        self._G = np.array(G.reshape(-1, 5, 3), order="C")
+
     def _error_acceleration(self, e: NDArray, e_dot: NDArray) -> tuple[NDArray, NDArray]:
-        raise NotImplementedError
+        """``(e_ddot*, s)`` (..., 3) by the law in numpy (gains broadcast)."""
+        G = self._G.reshape(self._gshape + (5, 3))
+        kind, sw = self._law
+        return _law(kind, sw, np.asarray(e, dtype=float), np.asarray(e_dot, dtype=float),
+                    G[..., 0, :], G[..., 1, :], G[..., 2, :], G[..., 3, :], G[..., 4, :])
 
     def compute(self, t: float, state: TaskState, reference: ReferenceSample) -> ControlOutput:
         """Leg forces and internals at time t (s) for the measured state(s) and the reference.
 
         ``state.x``, ``state.xd`` (3,) or (..., 3); the reference's fields, the gains and the
-        controller's parameter batch broadcast against them. The model terms come from one
-        core evaluation: ``S_dot* = J_x x_ddot* + J_x_dot x_dot``, ``F = M~ S_dot* + V~``.
+        controller's parameter batch broadcast against them. The error law and then the model
+        terms are each one vectorized evaluation: ``S_dot* = J_x x_ddot* + J_x_dot x_dot``,
+        ``F = M~ S_dot* + V~`` (the physics core).
         """
         x = np.asarray(state.x, dtype=float)
         xd = np.asarray(state.xd, dtype=float)
-        e = x - reference.x
-        e_dot = xd - reference.xd
-        edd, s = self._error_acceleration(e, e_dot)
-        xdd_star = reference.xdd + edd
+        r = np.asarray(reference.x, dtype=float)
+        rd = np.asarray(reference.xd, dtype=float)
+        rdd = np.asarray(reference.xdd, dtype=float)
+        gshape = self._gshape
+        if x.ndim == xd.ndim == r.ndim == rd.ndim == rdd.ndim == 1 and not gshape:
+            shape: tuple[int, ...] = ()
+        else:
+            shape = np.broadcast_shapes(x.shape[:-1], xd.shape[:-1], r.shape[:-1],
+                                        rd.shape[:-1], rdd.shape[:-1], gshape)
+        nb = math.prod(shape)
+        kind, sw = self._law
+        if core.active_backend() == "numba":
+            G = self._G if gshape in ((), shape) else np.array(
+                np.broadcast_to(self._G.reshape(gshape + (5, 3)), shape + (5, 3)).reshape(
+                    -1, 5, 3), order="C")
+            out = np.empty((4, nb, 3))
+            _law_kernel()(kind, sw, _rows(x, shape), _rows(xd, shape), _rows(r, shape),
+                          _rows(rd, shape), _rows(rdd, shape), G, out)
+            if shape:
+                e, e_dot, s, xdd_star = (out[k].reshape(shape + (3,)) for k in range(4))
+            else:
+                e, e_dot, s, xdd_star = out[0, 0], out[1, 0], out[2, 0], out[3, 0]
+        else:
+            e = x - r
+            e_dot = xd - rd
+            edd, s = self._error_acceleration(e, e_dot)
+            xdd_star = rdd + edd
+            e, e_dot, s, xdd_star = (np.broadcast_to(a, shape + (3,)).copy()
+                                     for a in (e, e_dot, s, xdd_star))
         d = core.fill(self._model, x, xd, task=True, accel=xdd_star, what=0)
         return ControlOutput(F=d.F, e=e, e_dot=e_dot, s=s, xdd_star=xdd_star,
                              S_dot_star=d.S_dot)
@@ -316,12 +422,7 @@ class FeedbackLinearization(_ComputedTorque):
 
     def __init__(self, params: Params, gains: FLGains) -> None:
         super().__init__(params, gains)
-        self._kp = np.array(gains.kp)
-        self._kd = np.array(gains.kd)
-
-    def _error_acceleration(self, e: NDArray, e_dot: NDArray) -> tuple[NDArray, NDArray]:
-        edd = -self._kd * e_dot - self._kp * e
-        return edd, np.full(edd.shape, np.nan)
+        self._set_law(_FL, 0, [gains.kp, gains.kd, np.zeros(3), np.zeros(3), np.ones(3)])
 
     def describe(self) -> dict:
         """JSON-ready description (name, gains, model params)."""
@@ -358,7 +459,9 @@ class SlidingModeController(_ComputedTorque):
         self._beta = np.array(gains.beta)
         self._eps = np.array(gains.eps)
         self._width = np.array(gains.boundary)
-        self._minus_eta_gamma = -(self._eta + self._gamma)
+        self._set_law(_SMC, _SW_CODE[gains.switching.value],
+                      [self._gamma, -(self._eta + self._gamma), self._beta, self._eps,
+                       self._width])
         if perturbation_bound is None:
             self.perturbation_bound = None
             self.margin = np.full(self._eps.shape, np.inf)
@@ -382,12 +485,6 @@ class SlidingModeController(_ComputedTorque):
     def sliding_variable(self, e: ArrayLike, e_dot: ArrayLike) -> NDArray[np.float64]:
         """``s = e_dot + gamma e`` (eq. 41), (..., 3)."""
         return np.asarray(e_dot, dtype=float) + self._gamma * np.asarray(e, dtype=float)
-
-    def _error_acceleration(self, e: NDArray, e_dot: NDArray) -> tuple[NDArray, NDArray]:
-        s = e_dot + self._gamma * e
-        sw = self.gains.switching(s, self._width)
-        edd = self._minus_eta_gamma * e_dot - (self._beta * np.abs(e) + self._eps) * sw
-        return edd, s
 
     def reaching_time_bound(self, s0: ArrayLike, *,
                             f_m: ArrayLike | None = None) -> NDArray[np.float64]:

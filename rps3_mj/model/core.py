@@ -78,6 +78,7 @@ __all__ = [
     "body_rate_rows",
     "euler_rate_bias_terms",
     "default_backend",
+    "active_backend",
     "backend",
     "BACKENDS",
     "DIAG",
@@ -813,6 +814,12 @@ _NO_INPUT = np.zeros((1, 6))  # placeholder input (never read); writable like th
 @functools.cache
 def _env_backend() -> str:
     return default_backend()
+
+
+def active_backend() -> str:
+    """The backend :func:`fill` uses now (:func:`default_backend`, read once, or the one of an
+    enclosing :func:`backend` block)."""
+    return _env_backend()
 
 
 def fill(m: Model, pos: ArrayLike, vel: ArrayLike | None = None, *, task: bool = False,
