@@ -226,7 +226,7 @@ def test_render_bad_inputs_say_which_file_and_what(good, tmp_path) -> None:
 
 def test_requests_too_large_are_refused_with_the_numbers(good, tmp_path) -> None:
     big = rps3("simulate", "--plant", "analytic", "--duration", "1e9", "--out", "o", cwd=tmp_path)
-    assert_one_line_error(big, "needs about", "TB", "--max-memory")
+    assert_one_line_error(big, "needs about 1.22 PB", "--max-memory")
     big = rps3("simulate", "--plant", "analytic", "--duration", "1e6", "--out", "o", cwd=tmp_path)
     assert_one_line_error(big, "needs about", "1,000,000,001 samples")
     # the limit is the user's to change: a tiny one refuses even a short run
