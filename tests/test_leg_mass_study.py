@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 import importlib.util
 import json
 import math
@@ -48,6 +49,10 @@ def test_band_limit_interpolates_the_crossing():
     assert first == 2.0
     assert interp == pytest.approx(1.5)  # 0.6 -> 1.4 crosses 1 half way
     assert lm.band_limit(rows[:2], "fl") == (None, None)
+    # a marginal run: peak over the 2nd half just above the band, but inside at the end
+    marginal = dataclasses.replace(_row(2.0, 1.2), reaching_time=(0.3, 0.3, 9.8))
+    first, interp = lm.band_limit([rows[0], rows[1], marginal, rows[3]], "fl")
+    assert first == 3.0 and interp == pytest.approx(1.0 + 0.4 / 0.6)
 
 
 def test_script_quick_run(tmp_path):

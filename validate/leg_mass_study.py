@@ -27,6 +27,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 from rps3_mj.studies import leg_mass as lm  # noqa: E402
+from rps3_mj.studies import scenarios  # noqa: E402
 
 AXES = ("phi", "theta", "Zc")
 #: display scale per axis: mrad, mrad, mm
@@ -88,20 +89,23 @@ def figure(rows: list[lm.LegMassRow], band, title: str) -> bytes:
             kw = dict(color=colors[c], ls=styles[model], marker="o", ms=3,
                       label=f"{c.upper()} {LABEL[model]}")
             ax[0].semilogy(m, [r.band_ratio for r in sel], **kw)
-            ax[1].plot(m, [min(max(r.reaching_time), 10.0) if math.isfinite(max(r.reaching_time))
-                           else math.nan for r in sel], **kw)
+            reach = [max(r.reaching_time) for r in sel]
+            ax[1].semilogy(m, [t if math.isfinite(t) else math.nan for t in reach], **kw)
+            never = [mm for mm, t in zip(m, reach) if not math.isfinite(t)]
+            if never:
+                ax[1].plot(never, [10.0] * len(never), ls="", marker="x", color=colors[c])
             ax[2].plot(m, [r.peak_force for r in sel], **kw)
     ax[0].axhline(1.0, color="k", lw=0.8)
     ax[0].set_ylabel("max over axes of peak |e| (2nd half) / band")
     ax[0].set_title(f"steady error relative to the band {_fmt3(band)} mrad/mrad/mm")
-    ax[1].set_ylabel("reaching time, slowest axis (s); gap = never")
+    ax[1].set_ylabel("reaching time, slowest axis (s); x at top = never")
     ax[1].set_title("reaching time")
     ax[2].set_ylabel("peak |F| (N)")
     ax[2].set_title("peak leg force")
     for a in ax:
         a.set_xlabel("leg mass per leg (kg)")
         a.grid(True, alpha=0.3)
-    ax[0].legend(fontsize=8)
+    ax[0].legend(fontsize=8, loc="lower right")
     fig.suptitle(title)
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110)
@@ -117,6 +121,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--masses", type=float, nargs="+", default=list(lm.MASSES))
     ap.add_argument("--duration", type=float, default=None, help="s (default: the scenario's)")
     ap.add_argument("--workers", type=int, default=1)
+    ap.add_argument("--from-json", type=Path, default=None,
+                    help="re-render the table and figure from a leg_mass.json (no simulation)")
     ap.add_argument("--quick", action="store_true",
                     help="smoke run: masses 0 and 3 kg, 1.5 s")
     args = ap.parse_args(argv)
@@ -134,17 +140,34 @@ def main(argv: list[str] | None = None) -> int:
               f"peak/band {r.band_ratio:7.3f}, reaching {max(r.reaching_time):.3f} s, "
               f"peak F {r.peak_force:6.1f} N  [{time.perf_counter() - t0:6.1f} s]", flush=True)
 
-    rows = lm.run_study(sorted(set(args.masses)), scenario=args.scenario, plant=args.plant,
-                        duration=args.duration, workers=args.workers, progress=progress)
+    if args.from_json is not None:
+        saved = json.loads(args.from_json.read_text(encoding="utf-8"))
+        st = saved["settings"]
+        args.plant, args.scenario, args.duration = st["plant"], st["scenario"], st["duration_s"]
+        args.masses = st["masses_kg"]
+        rows = [lm.LegMassRow(
+            case=lm.LegMassCase(r["mass_kg"], r["controller"], r["model"], args.scenario,
+                                args.plant, args.duration),
+            status=r["status"], rms_steady=tuple(r["rms_steady"]),
+            peak_steady=tuple(r["peak_steady"]),
+            reaching_time=tuple(float(t) for t in r["reaching_time"]),
+            peak_force=r["peak_force"], band=tuple(st["band"])) for r in saved["rows"]]
+        sim_wall = float(saved.get("wall_time_s", math.nan))
+    else:
+        rows = lm.run_study(sorted(set(args.masses)), scenario=args.scenario,
+                            plant=args.plant, duration=args.duration, workers=args.workers,
+                            progress=progress)
+        sim_wall = time.perf_counter() - t0
     band = rows[0].band
-    limits = {c: dict(zip(("first_failing_mass_kg", "interpolated_mass_kg"),
+    limits = {c: dict(zip(("first_failing_mass_kg", "band_crossing_mass_kg"),
                           lm.band_limit(rows, c))) for c in ("fl", "smc")}
-    limits_b = {c: dict(zip(("first_failing_mass_kg", "interpolated_mass_kg"),
+    limits_b = {c: dict(zip(("first_failing_mass_kg", "band_crossing_mass_kg"),
                             lm.band_limit(rows, c, "legs"))) for c in ("fl", "smc")}
     _write(args.out / "leg_mass.md", table_md(rows).encode())
     _write(args.out / "leg_mass.csv", table_csv(rows).encode())
-    title = (f"leg mass study: scenario {args.scenario}, {args.plant} plant, "
-             f"{rows[0].case.duration or 'full'} s runs")
+    duration = args.duration or scenarios.get(args.scenario).duration
+    title = (f"leg mass study: scenario {args.scenario}, {args.plant} plant, {duration:g} s "
+             f"runs; (a) controller assumes massless legs, (b) knows them")
     _write(args.out / "leg_mass.png", figure(rows, band, title))
 
     def js(v):
@@ -154,7 +177,7 @@ def main(argv: list[str] | None = None) -> int:
                             "masses_kg": sorted(set(args.masses)), "duration_s": args.duration,
                             "band": list(band)},
                "band_limit_massless_model": limits, "band_limit_legs_model": limits_b,
-               "wall_time_s": time.perf_counter() - t0,
+               "wall_time_s": sim_wall,
                "rows": [{"mass_kg": r.case.mass, "controller": r.case.controller,
                          "model": r.case.model, "status": r.status,
                          "rms_steady": list(r.rms_steady), "peak_steady": list(r.peak_steady),
@@ -165,7 +188,7 @@ def main(argv: list[str] | None = None) -> int:
     for c in ("fl", "smc"):
         first, interp = lm.band_limit(rows, c)
         print(f"{c.upper()} with the massless-leg model: first studied mass outside the band "
-              f"{first} kg, interpolated crossing {interp} kg")
+              f"{first} kg; steady peak error reaches the band at {interp} kg (interpolated)")
     print(f"wrote {args.out} in {time.perf_counter() - t0:.1f} s")
     return 0
 

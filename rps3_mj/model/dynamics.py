@@ -1,5 +1,7 @@
-"""Lagrangian dynamics of the 3-RPS with massless legs: the 6-D model (eq. 23) and the reduced
-model ``M~(q) S' + V~(q, S) = F`` (eq. 36).
+"""Lagrangian dynamics of the 3-RPS: the 6-D model (eq. 23) and the reduced model
+``M~(q) S' + V~(q, S) = F`` (eq. 36), with the paper's massless legs (``params.legs is None``)
+or with leg bodies of mass (``params.legs``: :mod:`rps3_mj.model.legs` adds each leg's kinetic
+and potential energy; ``M~ = N^T M N + M~_leg``, ``V~ = N^T (M N_dot S + V) + V~_leg``).
 
 The kinetic energy uses the BODY-frame angular velocity ``omega_b = T^T E eul'`` (the paper's
 eq. 22 writes the fixed-frame one, which is wrong for Ixx != Izz):
@@ -85,7 +87,11 @@ def bias_forces(q: ArrayLike, qd: ArrayLike, params: Params) -> NDArray[np.float
 
 def lagrangian_model(q: ArrayLike, qd: ArrayLike,
                      params: Params) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """The 6-D Lagrangian model of eq. (23): ``(M(q) (..., 6, 6), V(q, q') (..., 6))``."""
+    """The 6-D Lagrangian model of eq. (23): ``(M(q) (..., 6, 6), V(q, q') (..., 6))``.
+
+    The platform's terms only (as :func:`mass_matrix`, :func:`bias_forces`): ``params.legs``
+    enters the reduced model (:func:`reduced_model`) and :func:`energy`, not these.
+    """
     return mass_matrix(q, params), bias_forces(q, qd, params)
 
 

@@ -192,22 +192,19 @@ def band_limit(rows: Sequence[LegMassRow], controller: str, model: str = "massle
     """Where ``(controller, model)`` stops meeting the band.
 
     Returns:
-        ``(first_failing_mass, interpolated_mass)``: the smallest studied mass whose run does
-        not meet the band (None if all do), and the mass where the worst steady peak/band ratio
-        crosses 1, interpolated linearly between the last passing and the first failing grid
-        masses (None if no crossing is bracketed).
+        ``(first_failing_mass, crossing_mass)``: the smallest studied mass whose run does not
+        meet the band (a reaching time is inf; None if all meet it), and the mass where the
+        largest steady peak/band ratio (:attr:`LegMassRow.band_ratio`) first reaches 1,
+        interpolated linearly between the neighbouring studied masses (None if it stays below
+        1, or is already >= 1 at the lightest one).
     """
     sel = sorted((r for r in rows if r.case.controller == controller and r.case.model == model),
                  key=lambda r: r.case.mass)
-    first = next((r for r in sel if not r.meets_band), None)
-    if first is None:
-        return None, None
-    k = sel.index(first)
-    if k == 0:
-        return first.case.mass, None
-    lo, hi = sel[k - 1], first
+    first = next((r.case.mass for r in sel if not r.meets_band), None)
+    k = next((k for k, r in enumerate(sel) if r.band_ratio >= 1.0), None)
+    if k is None or k == 0:
+        return first, None
+    lo, hi = sel[k - 1], sel[k]
     r0, r1 = lo.band_ratio, hi.band_ratio
-    if not (r0 < 1.0 <= r1):
-        return first.case.mass, None
-    m = lo.case.mass + (1.0 - r0) / (r1 - r0) * (hi.case.mass - lo.case.mass)
-    return first.case.mass, float(m)
+    crossing = lo.case.mass + (1.0 - r0) / (r1 - r0) * (hi.case.mass - lo.case.mass)
+    return first, float(crossing)
