@@ -47,7 +47,8 @@ def test_mujoco_natural_complement_name() -> None:
 @pytest.mark.parametrize("value, n, match", [
     (np.zeros((2, 4)), 3, r"trailing dimension of x must be 3, got shape \(2, 4\)"),
     (3.0, 3, "trailing dimension of x must be 3"),
-    ([[0.0, np.nan, 0.0]], 3, r"x must be finite, got .*nan.* at index \(.*0.*, .*1.*\)"),
+    # plain words, no numpy reprs (issue 9)
+    ([[0.0, np.nan, 0.0]], 3, r"x must be finite; x\[0, 1\] is nan$"),
 ])
 def test_batch_rejects(value, n: int, match: str) -> None:
     with pytest.raises(ValueError, match=match):
