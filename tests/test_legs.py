@@ -145,10 +145,27 @@ def oracle_energy(x, xd, p):
     return Kp + Kl.sum(-1), Up + Ul.sum(-1)
 
 
-def lagrange_residual(p, rng, n_states=6):
+def leg_space_forces(q, S, Sd, p):
+    """F = M~ S' + V~ from the massless model plus the legs' S-coordinate form
+    (``legs.leg_inertia_terms``) evaluated on the public kinematics: the reference the core's
+    kernel (x coordinates) is compared with, and where the wrong-formula checks inject."""
+    Lv = K.leg_vectors(q, p)
+    l = np.linalg.norm(Lv, axis=-1)
+    N = K.natural_complement(q, p)
+    qd = N @ S
+    dB = np.moveaxis(K.ball_velocities(np.broadcast_to(q, (3, 6)), N.T, p), 0, -1)
+    Bdd0 = K.ball_accelerations(q, qd, K.natural_complement_rate(q, S, p), p)
+    Ml, Vl = L.leg_inertia_terms(p.legs, p.g, K.revolute_axes(), l, Lv / l[:, None],
+                                 K.ball_velocities(q, qd, p), dB, Bdd0)
+    return D.inverse_dynamics(q, S, Sd, p.replace(legs=None)) + Ml @ Sd + Vl
+
+
+def lagrange_residual(p, rng, n_states=6, forces=None):
     """max |d/dt dL/dx' - dL/dx - J_x^T F| over random states (N or N m), L from
-    :func:`oracle_energy` by nested central differences, F = inverse_dynamics(p); and the
-    largest leg contribution to J_x^T F (to show the check is not trivial)."""
+    :func:`oracle_energy` by nested central differences, F = forces(q, S, S', p) (default
+    ``dynamics.inverse_dynamics``); and the largest leg contribution to J_x^T F (to show the
+    check is not trivial)."""
+    forces = (lambda q, S, Sd, p: D.inverse_dynamics(q, S, Sd, p)) if forces is None else forces
     worst, legs_part = 0.0, 0.0
     eye = np.eye(3)
 
@@ -170,7 +187,7 @@ def lagrange_residual(p, rng, n_states=6):
         q, qd, qdd = K.full_pose_accelerations(x, xd, xdd, p)
         S, Sd = K.leg_rates(q, qd, p), K.leg_accelerations(q, qd, qdd, p)
         Jx = K.task_jacobian(q, p)
-        F = D.inverse_dynamics(q, S, Sd, p)
+        F = forces(q, S, Sd, p)
         F0 = D.inverse_dynamics(q, S, Sd, p.replace(legs=None))
         worst = max(worst, float(np.max(np.abs(ddt - dL_dx - Jx.T @ F))))
         legs_part = max(legs_part, float(np.max(np.abs(Jx.T @ (F - F0)))))
@@ -189,20 +206,46 @@ def test_lagrange_equations_by_finite_differences_of_the_energy(legged):
 
 
 def test_lagrange_check_detects_a_wrong_leg_term(monkeypatch):
-    """Injected: the legs' centrifugal/Coriolis coefficient J'(l) dropped (as if J were
-    constant), then the rod's centre of mass measured from P_i instead of B_i."""
+    """The leg-space reference passes the check; injected into it: the legs' centrifugal and
+    Coriolis coefficient J'(l) dropped (as if J were constant), then the rod's centre of mass
+    measured from P_i instead of B_i: the check fails."""
     p = ASYM_LEGS
+    assert lagrange_residual(p, np.random.default_rng(SEED), 3, leg_space_forces)[0] \
+        < LAGRANGE_TOL
     real = L.leg_coefficients
     monkeypatch.setattr(L, "leg_coefficients", lambda legs, l: (real(legs, l)[0], 0.0 * l,
                                                                   real(legs, l)[2]))
     # measured 3.5e-2 (the legs' Coriolis forces are ~0.1 N at these rates)
-    assert lagrange_residual(p, np.random.default_rng(SEED), 3)[0] > 100 * LAGRANGE_TOL
+    assert lagrange_residual(p, np.random.default_rng(SEED), 3, leg_space_forces)[0] \
+        > 100 * LAGRANGE_TOL
 
     def from_P(legs, l):
         return real(legs, np.full_like(l, 2.0 * legs.rod_com))
 
     monkeypatch.setattr(L, "leg_coefficients", from_P)
-    assert lagrange_residual(p, np.random.default_rng(SEED), 3)[0] > 100 * LAGRANGE_TOL
+    assert lagrange_residual(p, np.random.default_rng(SEED), 3, leg_space_forces)[0] \
+        > 100 * LAGRANGE_TOL
+
+
+@pytest.mark.parametrize("backend", ["numba", "numpy"])
+def test_core_kernel_legs_equal_the_leg_space_form(legged, backend):
+    """The core's kernel adds the legs in task space (x coordinates); legs.leg_inertia_terms
+    is the same Lagrangian in S coordinates: the two agree to rounding on both backends."""
+    from rps3_mj.model import core
+
+    rng = np.random.default_rng(SEED)
+    x = random_tasks(rng, 25)
+    xd = rng.normal(0.0, [1.0, 1.0, 0.3], (25, 3))
+    xdd = rng.normal(0.0, [3.0, 3.0, 1.0], (25, 3))
+    d = core.fill(core.model(legged), x, xd, task=True, accel=xdd, backend=backend)
+    d0 = core.fill(core.model(legged.replace(legs=None)), x, xd, task=True, accel=xdd,
+                   backend=backend)
+    np.testing.assert_allclose(d.S_dot, d0.S_dot, rtol=1e-12, atol=1e-12)  # kinematics only
+    for k in range(len(x)):
+        ref = leg_space_forces(d.q[k], d.S[k], d.S_dot[k], legged)
+        # two formulations, each rounding x cond(J^-1) (< 1e3 here): 1e-10 relative
+        np.testing.assert_allclose(d.F[k], ref, rtol=1e-10, atol=1e-10 * np.abs(ref).max())
+    assert np.max(np.abs(d.F - d0.F)) > 1.0  # the legs matter
 
 
 def test_library_energy_matches_the_oracle(legged):

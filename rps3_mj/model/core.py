@@ -91,8 +91,19 @@ __all__ = [
 _CA = (1.0, -0.4999999999999998, -0.5000000000000004)
 _SA = (0.0, 0.8660254037844387, -0.8660254037844384)
 
-#: Parameter columns of Model.par.
+#: Parameter columns of Model.par: the platform's, then the legs' (``Params.legs``, zeros for
+#: massless legs; the axial inertias never enter the dynamics, see rps3_mj.model.legs).
 _PAR_FIELDS = ("R", "r", "m_p", "Ixx", "Iyy", "Izz", "g")
+_LEG_FIELDS = ("cylinder_mass", "cylinder_com", "cylinder_inertia_transverse", "rod_mass",
+               "rod_com", "rod_inertia_transverse")
+_NPAR = len(_PAR_FIELDS) + len(_LEG_FIELDS)
+
+
+def _par_row(p: Params) -> list[float]:
+    """One row of Model.par for ``p``."""
+    legs = [0.0] * len(_LEG_FIELDS) if p.legs is None else [getattr(p.legs, f)
+                                                             for f in _LEG_FIELDS]
+    return [getattr(p, f) for f in _PAR_FIELDS] + legs
 
 BACKENDS = ("numba", "numpy")
 
@@ -114,9 +125,11 @@ class Model:
     Attributes:
         params: the ``Params`` (one) or a tuple of them (the batch flattened, C order).
         shape: batch shape of the parameter sets (``()`` for one).
-        par: (P, 7) read-only array, columns R, r, m_p, Ixx, Iyy, Izz, g (SI); P = prod(shape).
-        has_legs: some parameter set has legs with mass (``Params.legs``): :func:`fill` then
-            adds their terms (``rps3_mj.model.legs``) after the kernel.
+        par: (P, 13) read-only array, columns R, r, m_p, Ixx, Iyy, Izz, g, then the legs'
+            cylinder mass, centre-of-mass distance, transverse inertia, rod mass, centre-of-mass
+            distance, transverse inertia (SI; zeros for massless legs); P = prod(shape).
+        has_legs: some parameter set has legs with mass (``Params.legs``): the kernel then adds
+            their terms (:func:`_leg_terms`).
     """
 
     params: Any
@@ -130,7 +143,7 @@ class Model:
         object.__setattr__(self, "has_legs",
                            any(getattr(p, "legs", None) is not None for p in sets))
         # the kernel gets a writable private copy (numba compiles read-only arrays separately)
-        kpar = np.array(self.par, dtype=float, order="C").reshape(-1, len(_PAR_FIELDS))
+        kpar = np.array(self.par, dtype=float, order="C").reshape(-1, _NPAR)
         view = kpar.view()
         view.setflags(write=False)
         object.__setattr__(self, "_kpar", kpar)
@@ -146,7 +159,7 @@ class Model:
         for p in flat:
             if not isinstance(p, Params):
                 raise TypeError(f"params must be rps3_mj.Params, got {type(p).__name__}")
-        par = np.array([[getattr(p, f) for f in _PAR_FIELDS] for p in flat], dtype=float)
+        par = np.array([_par_row(p) for p in flat], dtype=float)
         return cls(params=tuple(flat), shape=arr.shape, par=par)
 
 
@@ -170,7 +183,7 @@ def model(params: Params) -> Model:
     """The (cached) model of one parameter set."""
     if not isinstance(params, Params):
         raise TypeError(f"params must be a rps3_mj.Params, got {type(params).__name__}")
-    par = np.array([[getattr(params, f) for f in _PAR_FIELDS]], dtype=float)
+    par = np.array([_par_row(params)], dtype=float)
     return Model(params=params, shape=(), par=par)
 
 
@@ -179,6 +192,8 @@ def model(params: Params) -> Model:
 # --------------------------------------------------------------------------------------------
 #: Groups of Data fields that fill() writes (bit flags); DIAG is always written.
 DIAG, COND, POSE, TASK, FORWARD, INVERSE, ALL, LACC = 1, 2, 4, 8, 16, 32, 64, 128
+#: Internal flag: add the legs' terms (set by fill() when the model has legs with mass).
+_LEGS = 256
 _GROUP_NAMES = {DIAG: "DIAG", COND: "COND", POSE: "POSE", TASK: "TASK",
                 FORWARD | INVERSE: "FORWARD or INVERSE", ALL: "ALL", LACC: "LACC"}
 #: Input modes: pose q + leg rates S; task x + x_dot; pose q + pose rates q_dot (6-D).
@@ -526,6 +541,9 @@ def _fill(par, pi, pos, vel, frc, si, mode, flags, out, oi):
            Iv[2] * (ab0[2] + Ebc[2]) + cw[2])
     ft = (mp * cy[0], mp * cy[1], mp * g)
     bx = _add(_mv(QtT, ft), _mv(EbQT, tau))
+    if flags & _LEGS:
+        Mx, bx = _leg_terms(par, pi, g, Mx, bx, l, n, rho, u, Bd, Bdd0, Sb, Jx, Jd, Qt,
+                            _mm(E, Qr))
     Mt, Vt = _reduced(Mx, bx, Jxi, Jd)
 
     # ---- outputs -------------------------------------------------------------------------
@@ -630,6 +648,47 @@ def _fill(par, pi, pos, vel, frc, si, mode, flags, out, oi):
         _put(out, O_V + 3, oi, _mtv(Eb, tau0))
         _put(out, O_W3, oi, w)
         _put(out, O_WB, oi, wb)
+
+
+@_jitable
+def _leg_terms(par, pi, g, Mx, bx, l, n, rho, u, Bd, Bdd0, S, Jx, Jd, Qt, QrE):
+    """``Mx + Mx_leg``, ``bx + bx_leg``: the legs with mass (``rps3_mj.model.legs``) in task
+    space. Leg i's Lagrange equations in its own (beta_i, l_i), mapped by virtual power with
+    ``beta' = G_i x'``, ``G_i = (Qt^T e_i + (E Qr)^T (rho_i x e_i)) / l_i`` (``e_i = t_i x n_i``,
+    ``B_i' = Qt x' + omega x rho_i``, ``omega = E Qr x'``), and ``l' = J_x x'``:
+    ``Mx_leg = sum_i J(l_i) G_i G_i^T + m_r J_i J_i^T``,
+    ``bx_leg = sum_i G_i Q_beta,i + J_i (m_r l''_0,i + Q_l,i)`` with ``l''_0 = J_x_dot x'`` and
+    ``beta''_0 = (e_i . B_i''|x''=0 - 2 beta_i' l_i') / l_i`` in Q_beta (legs.py docstring)."""
+    mc = par[pi, 7]
+    dc = par[pi, 8]
+    Ic = par[pi, 9]
+    mr = par[pi, 10]
+    dr = par[pi, 11]
+    Ir = par[pi, 12]
+    m0 = Mx[0]
+    m1 = Mx[1]
+    m2 = Mx[2]
+    b = bx
+    for i in range(3):
+        ni = n[i]
+        ti = u[i]
+        li = l[i]
+        e = (ti[1] * ni[2], -ti[0] * ni[2], ti[0] * ni[1] - ti[1] * ni[0])
+        bd = _dot(Bd[i], e) / li
+        G = _scale(1.0 / li, _add(_mtv(Qt, e), _mtv(QrE, _cross(rho[i], e))))
+        bb = (_dot(Bdd0[i], e) - 2.0 * bd * S[i]) / li
+        arm = li - dr
+        Jl = mc * dc * dc + Ic + mr * arm * arm + Ir
+        hd = mr * arm
+        h = mc * dc + hd
+        qb = Jl * bb + 2.0 * hd * S[i] * bd - g * h * (ni[0] * ti[1] - ni[1] * ti[0])
+        ql = mr * Jd[i] - hd * bd * bd + g * mr * ni[2]
+        Ji = Jx[i]
+        m0 = _add(m0, _add(_scale(Jl * G[0], G), _scale(mr * Ji[0], Ji)))
+        m1 = _add(m1, _add(_scale(Jl * G[1], G), _scale(mr * Ji[1], Ji)))
+        m2 = _add(m2, _add(_scale(Jl * G[2], G), _scale(mr * Ji[2], Ji)))
+        b = _add(b, _add(_scale(qb, G), _scale(ql, Ji)))
+    return (m0, m1, m2), b
 
 
 @_jitable
@@ -826,12 +885,12 @@ def fill(m: Model, pos: ArrayLike, vel: ArrayLike | None = None, *, task: bool =
     if m.shape in ((), shape):
         par = m._kpar
     else:
-        par = np.array(np.broadcast_to(m.par.reshape(m.shape + (7,)), shape + (7,)).reshape(-1, 7),
-                       order="C")
+        par = np.array(np.broadcast_to(m.par.reshape(m.shape + (_NPAR,)),
+                                       shape + (_NPAR,)).reshape(-1, _NPAR), order="C")
     buf = np.empty((_ROWS, nb))
     dyn = what & (FORWARD | INVERSE)
-    if m.has_legs and what & (TASK | FORWARD | INVERSE):
-        what = (what & ~(FORWARD | INVERSE)) | TASK | ALL   # legs need the ALL data
+    if m.has_legs:
+        what |= _LEGS
     backend = _env_backend() if backend is None else backend
     if backend == "numba":
         if _numba is None:
@@ -845,68 +904,13 @@ def fill(m: Model, pos: ArrayLike, vel: ArrayLike | None = None, *, task: bool =
                 _fill(par, pi, P, Vl, Fr, slice(None), mode, what, buf, slice(None))
     else:
         raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
-    d = Data(buf, shape, what, m)
-    if m.has_legs and what & TASK:
-        _add_legs(d, m, par, mode, dyn, Fr)
-        d.flags |= dyn
-    return d
+    return Data(buf, shape, what & ~_LEGS, m)
 
 
 def _rows(d: Data, name: str, value: NDArray[np.float64]) -> None:
     """Write ``value`` (batch shape + field shape) into the buffer rows of field ``name``."""
     k, size, _, _ = _LAYOUT[name]
     d._buf[k:k + size] = np.reshape(value, (-1, size)).T
-
-
-def _add_legs(d: Data, m: Model, par: NDArray[np.float64], mode: int, dyn: int,
-              extra: NDArray[np.float64]) -> None:
-    """Legs with mass: ``M~ += M~_leg``, ``V~ += V~_leg`` (``legs.leg_inertia_terms``, leg space
-    S), the task-space ``Mx += J_x^T M~_leg J_x``, ``bx += J_x^T (M~_leg J_x' x' + V~_leg)``,
-    then the forward or inverse dynamics with the complete model (numpy, after the kernel)."""
-    from rps3_mj.model import legs as leg_bodies
-
-    nb = d._buf.shape[1]
-    flat = lambda a, k: np.reshape(a, (nb,) + k)  # noqa: E731
-    l, n, Bd, JB, Bdd = (flat(d.l, (3,)), flat(d.n, (3, 3)), flat(d.Bd, (3, 3)),
-                         flat(d.JB, (3, 3, 3)), flat(d.B_ddot_S0, (3, 3)))
-    sets = (m.params,) if m.shape == () else m.params
-    if m.shape == () or m.shape == d.shape:
-        run = np.zeros(nb, dtype=int) if m.shape == () else np.arange(nb)
-    else:
-        run = np.broadcast_to(np.arange(len(sets)).reshape(m.shape), d.shape).reshape(-1)
-    Ml = np.zeros((nb, 3, 3))
-    Vl = np.zeros((nb, 3))
-    axes = np.stack([-np.array(_SA), np.array(_CA), np.zeros(3)], axis=-1)
-    for key in {(p.legs, p.g) for p in sets if p.legs is not None}:
-        sel = np.isin(run, [k for k, p in enumerate(sets) if (p.legs, p.g) == key])
-        Ml[sel], Vl[sel] = leg_bodies.leg_inertia_terms(key[0], key[1], axes, l[sel], n[sel],
-                                                        Bd[sel], JB[sel], Bdd[sel])
-    Jx, Jxi, Jd = flat(d.Jx, (3, 3)), flat(d.Jx_inv, (3, 3)), flat(d.Jd_xd, (3,))
-    Mt = flat(d.Mt, (3, 3)) + Ml
-    Vt = flat(d.Vt, (3,)) + Vl
-    JxT = np.swapaxes(Jx, -1, -2)
-    _rows(d, "Mt", Mt)
-    _rows(d, "Vt", Vt)
-    _rows(d, "Mx", flat(d.Mx, (3, 3)) + JxT @ Ml @ Jx)
-    _rows(d, "bx", flat(d.bx, (3,)) + (JxT @ ((Ml @ Jd[..., None])[..., 0] + Vl)[..., None])[..., 0])
-    if not dyn:
-        return
-    acc = extra[:, :3] if extra.shape[0] == nb else np.broadcast_to(extra[:, :3], (nb, 3))
-    if dyn & FORWARD:
-        F = acc
-        Sdd = np.linalg.solve(Mt, (F - Vt)[..., None])[..., 0]
-        xdd = (Jxi @ (Sdd - Jd)[..., None])[..., 0]
-    else:
-        if mode == MODE_TASK:
-            xdd = acc
-            Sdd = (Jx @ xdd[..., None])[..., 0] + Jd
-        else:
-            Sdd = acc
-            xdd = (Jxi @ (Sdd - Jd)[..., None])[..., 0]
-        F = (Mt @ Sdd[..., None])[..., 0] + Vt
-    _rows(d, "S_dot", Sdd)
-    _rows(d, "xdd", xdd)
-    _rows(d, "F", F)
 
 
 def reduced_from_task(Mx: ArrayLike, bx: ArrayLike, Jx_inv: ArrayLike,
