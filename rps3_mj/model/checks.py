@@ -103,8 +103,9 @@ def conditioning(data: core.Data, q: NDArray[np.float64], cond_max: float,
         return
     idx = np.argwhere(doubt)
     qb = np.broadcast_to(q, data.shape + (6,))[doubt]
-    par = np.broadcast_to(data.model.par.reshape(data.model.shape + (7,)),
-                          data.shape + (7,))[doubt]
+    width = data.model.par.shape[-1]
+    par = np.broadcast_to(data.model.par.reshape(data.model.shape + (width,)),
+                          data.shape + (width,))[doubt]
     sub = core.Model(params=None, shape=(len(qb),), par=par)
     Jinv = core.fill(sub, qb, what=core.ALL).Jinv
     scale = np.ones((len(qb), 6))
