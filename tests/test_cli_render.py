@@ -33,7 +33,8 @@ def test_simulate_video_and_render(tmp_path, capsys):
     frames = imageio.imread(single)
     # slow motion x2: 0.4 s of simulation last 0.8 s -> 9 frames at 10 fps; one panel
     assert frames.shape == (9, 120, 160, 3)
-    assert np.isfinite(frames).all()
+    # uint8 frames are always finite: check the content instead (not a blank panel)
+    assert frames.dtype == np.uint8 and frames.std() > 5.0
 
 
 def test_render_missing_file_is_a_clear_error(tmp_path, capsys):

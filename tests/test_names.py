@@ -78,3 +78,17 @@ def test_shaped() -> None:
         inputs.shaped(np.zeros((7, 2)), (None, 3), "F")
     with pytest.raises(ValueError, match="F must be finite"):
         inputs.shaped([[np.inf, 0, 0]], (None, 3), "F", finite=True)
+
+
+def test_controllers_and_references_have_to_dict() -> None:
+    sc = scenarios.get("nominal")
+    for obj in (sc.controller("smc"), sc.controller("fl"), sc.reference):
+        assert obj.to_dict() == obj.describe()
+    assert sc.controller("fl").to_dict()["controller"] == "fl"
+
+
+def test_home_pose_once() -> None:
+    from rps3_mj.mj import builder
+    from rps3_mj.model import kinematics as kin
+    np.testing.assert_array_equal(builder.home_pose(height=0.45), kin.home_pose(None, 0.45))
+    np.testing.assert_array_equal(mjmodel.home_pose(), [0.0, 0.0, builder.HOME_HEIGHT, 0, 0, 0])

@@ -215,6 +215,9 @@ class Controller(Protocol):
     def describe(self) -> dict:
         ...
 
+    #: The same JSON-ready dict under the package-wide name (``describe`` kept).
+    to_dict = describe
+
 
 class _ComputedTorque:
     """Shared part of FL and SMC: e_ddot* -> x_ddot* -> S_dot* -> F = M~ S_dot* + V~."""
@@ -280,6 +283,9 @@ class FeedbackLinearization(_ComputedTorque):
         """JSON-ready description (name, gains, model params)."""
         return {"controller": self.name, "kp": list(self.gains.kp), "kd": list(self.gains.kd),
                 "model_params": self.params.to_dict()}
+
+    #: The same JSON-ready dict under the package-wide name (``describe`` kept).
+    to_dict = describe
 
 
 class SlidingModeController(_ComputedTorque):
@@ -375,6 +381,9 @@ class SlidingModeController(_ComputedTorque):
                                        else self.perturbation_bound.tolist()),
                 "eps_margin": [float(v) for v in self.margin],
                 "model_params": self.params.to_dict()}
+
+    #: The same JSON-ready dict under the package-wide name (``describe`` kept).
+    to_dict = describe
 
 
 def matched_perturbation_bound(params: Params, x: ArrayLike, xd: ArrayLike,

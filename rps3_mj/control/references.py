@@ -88,6 +88,9 @@ class SinusoidalReference:
                 "amplitude": list(self.amplitude), "frequency_hz": list(self.frequency),
                 "phase": list(self.phase)}
 
+    #: The same JSON-ready dict under the package-wide name (``describe`` kept).
+    to_dict = describe
+
 
 @dataclass(frozen=True)
 class Feasibility:

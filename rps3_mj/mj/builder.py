@@ -207,8 +207,9 @@ def _home_geometry(params: Params, height: float) -> dict[str, np.ndarray]:
 
 
 def home_pose(params: Params = Params(), height: float = HOME_HEIGHT) -> np.ndarray:
-    """The level home pose ``q = [0, 0, height, 0, 0, 0]`` (m, rad)."""
-    return np.array([0.0, 0.0, float(height), 0.0, 0.0, 0.0])
+    """The level home pose ``q = [0, 0, height, 0, 0, 0]`` (m, rad): :func:`rps3_mj.model.
+    kinematics.home_pose` with this module's default height."""
+    return kin.home_pose(params, height)
 
 
 # ----------------------------------------------------------------------------------------------

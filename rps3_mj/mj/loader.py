@@ -32,7 +32,6 @@ def _snap_geometry(model: mujoco.MjModel) -> None:
     XML does hold exactly (R, r, inertia, leg mass, the numeric ``rps3_home_height``): rebuild the
     mechanism at full precision and copy positions, orientations and joint references by name.
     """
-    ix = ModelIndex(model)
     hid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_NUMERIC, "rps3_home_height")
     if hid < 0:
         raise ValueError("model has no numeric 'rps3_home_height'; regenerate it with "
@@ -43,7 +42,6 @@ def _snap_geometry(model: mujoco.MjModel) -> None:
     exact = build(params_from_model(model), leg_mass=leg_mass, height=height,
                   leg_gravcomp=bool(model.body_gravcomp[cyl] > 0), visual=False,
                   invweight_scale=None)
-    del ix
 
     def pairs(kind: Any, count: int) -> list[tuple[int, int]]:
         out = []

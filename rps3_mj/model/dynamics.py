@@ -187,14 +187,14 @@ def inverse_dynamics(q: ArrayLike, S: ArrayLike, S_dot: ArrayLike, params: Param
 
     Raises as :func:`reduced_model`; ValueError for a wrong-shaped or non-finite S_dot.
     """
-    Sda = inputs.batch(S_dot, 3, "S_dot")
+    S_dot_a = inputs.batch(S_dot, 3, "S_dot")
     Mt, Vt = reduced_model(q, S, params, manifold_tol=manifold_tol)
-    return (Mt @ Sda[..., None])[..., 0] + Vt
+    return (Mt @ S_dot_a[..., None])[..., 0] + Vt
 
 
 def pose_accelerations(q: ArrayLike, S: ArrayLike, S_dot: ArrayLike,
                        params: Params) -> NDArray[np.float64]:
     """Pose accelerations ``q'' = N S' + N_dot S`` (..., 6), eq. (29)."""
-    Sda = inputs.batch(S_dot, 3, "S_dot")
+    S_dot_a = inputs.batch(S_dot, 3, "S_dot")
     N = kin.natural_complement(q, params)
-    return (N @ Sda[..., None])[..., 0] + kin.natural_complement_rate(q, S, params, N=N)
+    return (N @ S_dot_a[..., None])[..., 0] + kin.natural_complement_rate(q, S, params, N=N)
