@@ -435,14 +435,14 @@ class SlidingModeController(_ComputedTorque):
                 "eps_margin": np.asarray(self.margin, dtype=float).tolist(),
                 "model_params": _params_dict(self.params)}
 
+    #: The same JSON-ready dict under the package-wide name (``describe`` kept).
+    to_dict = describe
+
 
 def _params_dict(params: Params | object) -> dict | list:
     if isinstance(params, Params):
         return params.to_dict()
     return [_params_dict(p) for p in params]
-
-    #: The same JSON-ready dict under the package-wide name (``describe`` kept).
-    to_dict = describe
 
 
 def matched_perturbation_bound(params: Params, x: ArrayLike, xd: ArrayLike,
