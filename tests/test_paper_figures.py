@@ -16,6 +16,7 @@ import pytest
 from rps3_mj import Params
 from rps3_mj import reproduction as rp
 from rps3_mj.controllers import Switching
+from rps3_mj.files import TEMP_MARK
 from rps3_mj.outputs.paper_figures import EXTRA_NAMES, FIGURE_NAMES, write_figures
 from rps3_mj.outputs.paper_tables import write_claims, write_metrics, write_scenarios
 from rps3_mj.results import ARRAY_FIELDS, Result
@@ -58,7 +59,7 @@ def test_small_matrix_writes_the_figures_of_its_runs(small) -> None:
         assert _is_plot(out / name), name
     for name in FIGURE_NAMES[6:] + EXTRA_NAMES[2:]:       # their runs are not in the matrix
         assert not (out / name).exists(), name
-    assert not list(out.glob(".*.tmp"))                     # temporary files renamed
+    assert not [p for p in out.iterdir() if TEMP_MARK in p.name]   # temporary files renamed
 
 
 def test_small_matrix_writes_metrics_tables(small) -> None:

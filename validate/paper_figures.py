@@ -27,6 +27,7 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
+from rps3_mj.outputs.progress import ProgressBar
 from rps3_mj.outputs.paper_figures import EXTRA_NAMES, FIGURE_NAMES, write_figures
 from rps3_mj.outputs.paper_tables import write_claims, write_metrics, write_scenarios
 from rps3_mj.sim.plants import Plant
@@ -68,12 +69,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-
-    def progress(done: int, total: int, case: rp.Case) -> None:
-        print(f"[{done:2d}/{total}] {case.key:<40} {time.perf_counter() - t0:6.1f} s",
-              file=sys.stderr, flush=True)
-
-    rep = rp.reproduce(plants, duration=duration, workers=args.workers, progress=progress)
+    bar = ProgressBar("paper runs", enabled=sys.stderr.isatty(), unit="runs", integer=True,
+                      close_at_end=True)
+    rep = rp.reproduce(plants, duration=duration, workers=args.workers,
+                       progress=lambda done, total, case: bar(done, total))
+    bar.close()
     write_all(rep, plants, out, duration)
     total = time.perf_counter() - t0
     print(f"{len(rep.results)} runs in {rep.wall_time:.1f} s, all files in {total:.1f} s "

@@ -13,7 +13,6 @@ Files are written under a temporary name in the same folder and then renamed.
 from __future__ import annotations
 
 import math
-import os
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -24,6 +23,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from rps3_mj.control.controllers import Switching  # noqa: E402
+from rps3_mj.files import atomic_path  # noqa: E402
 from rps3_mj.sim.plants import Plant, Sensor  # noqa: E402
 from rps3_mj.sim.results import Result  # noqa: E402
 from rps3_mj.studies import paper as rp  # noqa: E402
@@ -67,15 +67,13 @@ def _pair(results: Mapping[rp.Case, Result], plant: Plant, label: str,
 
 
 def _save(fig: plt.Figure, path: Path) -> Path:
-    """Write the PNG under a temporary name in the same folder, then rename it."""
+    """Write the PNG atomically (:func:`rps3_mj.files.atomic_path`) and close the figure."""
     fig.tight_layout()
-    tmp = path.with_name(f".{path.name}.tmp")
     try:
-        fig.savefig(tmp, dpi=100, format="png")
-        os.replace(tmp, path)
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, dpi=100, format="png")
     finally:
         plt.close(fig)
-        tmp.unlink(missing_ok=True)
     return path
 
 

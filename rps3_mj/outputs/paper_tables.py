@@ -3,7 +3,7 @@ scenarios' values (JSON), from :class:`rps3_mj.studies.paper.Reproduction`.
 
 Units in the Markdown tables: errors phi / theta in mrad, Zc in mm; times in s; forces in N.
 The CSV and JSON files carry SI values (rad, m, s, N) at full precision. Every file is written
-under a temporary name in the same folder and then renamed.
+through :func:`rps3_mj.files.atomic_path` (temporary name in the same folder, then renamed).
 """
 
 from __future__ import annotations
@@ -12,10 +12,10 @@ import csv
 import io
 import json
 import math
-import os
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
+from rps3_mj.files import atomic_path
 from rps3_mj.sim.plants import Plant
 from rps3_mj.studies import paper as rp
 
@@ -27,13 +27,9 @@ _E_SCALE = 1e3
 
 
 def write_text(path: Path, text: str) -> Path:
-    """Write ``text`` (UTF-8) to ``path`` through a temporary file in the same folder."""
-    tmp = path.with_name(f".{path.name}.tmp")
-    try:
+    """Write ``text`` (UTF-8) to ``path`` atomically (:func:`rps3_mj.files.atomic_path`)."""
+    with atomic_path(path) as tmp:
         tmp.write_text(text, encoding="utf-8")
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
     return path
 
 
@@ -96,13 +92,9 @@ def write_metrics(rows: Sequence[rp.CaseMetrics], out: Path) -> tuple[Path, Path
     w.writeheader()
     w.writerows(dicts)
     csv_path = out / "metrics.csv"
-    tmp = csv_path.with_name(f".{csv_path.name}.tmp")
-    try:
+    with atomic_path(csv_path) as tmp:
         with open(tmp, "w", newline="", encoding="utf-8") as fh:
             fh.write(buf.getvalue())
-        os.replace(tmp, csv_path)
-    finally:
-        tmp.unlink(missing_ok=True)
     md_path = write_text(out / "metrics.md", "# Metrics\n\n" + metrics_markdown(rows))
     return csv_path, md_path
 
