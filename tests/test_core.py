@@ -173,3 +173,15 @@ def test_reduced_from_task_is_the_kernel_assembly(params):
     Mt, Vt = core.reduced_from_task(d.Mx, d.bx, d.Jx_inv, d.Jd_xd)
     np.testing.assert_allclose(Mt, d.Mt, rtol=1e-14, atol=1e-12)
     np.testing.assert_allclose(Vt, d.Vt, rtol=1e-14, atol=1e-12)
+
+
+@pytest.mark.skipif(core.default_backend() != "numba", reason="numba not installed")
+def test_parallel_kernel_equals_serial(monkeypatch):
+    """Large batches run over the cores (prange); every state is independent: bit-identical."""
+    p = ASYM
+    x, xd, q, qd, _, S, F = _states(p, 64)
+    serial = core.fill(core.model(p), q, S, forces=F, what=core.TASK | core.POSE)
+    monkeypatch.setattr(core, "PARALLEL_MIN", 16)
+    par = core.fill(core.model(p), q, S, forces=F, what=core.TASK | core.POSE)
+    for field in ("S_dot", "xdd", "Mt", "Vt", "Jx", "q", "l", "res"):
+        np.testing.assert_array_equal(getattr(par, field), getattr(serial, field))

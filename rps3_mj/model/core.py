@@ -48,6 +48,7 @@ import functools
 import importlib.util
 import math
 import os
+import threading
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -717,14 +718,34 @@ def _fill_loop(par, pos, vel, frc, mode, flags, out):  # compiled by numba (see 
         _fill(par, 0 if one_set else i, pos, vel, frc, i, mode, flags, out, i)
 
 
+def _fill_prange(par, pos, vel, frc, mode, flags, out):  # compiled with parallel=True
+    nb = pos.shape[0]
+    one_set = par.shape[0] == 1
+    for k in _prange(nb):
+        i = np.int64(k)   # prange indices are unsigned: keep one signed index type
+        _fill(par, np.int64(0) if one_set else i, pos, vel, frc, i, mode, flags, out, i)
+
+
+_prange = range   # numba.prange when compiled (see _kernel)
+
+#: Batches at least this large are split over the cores (numba prange), when called from the
+#: main thread (numba's default threading layer must not be launched from several threads).
+PARALLEL_MIN = 50_000
+
+
 @functools.cache
-def _kernel() -> Any:
+def _kernel(parallel: bool = False) -> Any:
     """The numba-compiled batch loop (compiled, or loaded from numba's cache, on first use)."""
     import numba
     from numba.extending import register_jitable
 
     for fn in _JITABLE:
         register_jitable(fn)
+    if parallel:
+        global _prange
+        _prange = numba.prange
+        return numba.njit(cache=True, nogil=True, parallel=True,
+                          error_model="numpy")(_fill_prange)
     return numba.njit(cache=True, nogil=True, error_model="numpy")(_fill_loop)
 
 
@@ -892,7 +913,10 @@ def fill(m: Model, pos: ArrayLike, vel: ArrayLike | None = None, *, task: bool =
         what = (what & ~(FORWARD | INVERSE)) | TASK | ALL   # legs need the ALL data
     backend = _env_backend() if backend is None else backend
     if backend == "numba":
-        if nb:
+        if nb >= PARALLEL_MIN and threading.current_thread() is threading.main_thread() \
+                and (os.cpu_count() or 1) > 1:
+            _kernel(True)(par, P, Vl, Fr, mode, what, buf)
+        elif nb:
             _kernel()(par, P, Vl, Fr, mode, what, buf)
     elif backend == "numpy":
         if nb:
