@@ -255,6 +255,9 @@ class Controller(Protocol):
     def describe(self) -> dict:
         ...
 
+    #: The same JSON-ready dict under the package-wide name (``describe`` kept).
+    to_dict = describe
+
 
 # --------------------------------------------------------------------------------------------
 # the task-space error laws: one source, compiled with numba or run as numpy (as the core)
@@ -429,6 +432,9 @@ class FeedbackLinearization(_ComputedTorque):
         return {"controller": self.name, "kp": _listed(self.gains.kp),
                 "kd": _listed(self.gains.kd), "model_params": _params_dict(self.params)}
 
+    #: The same JSON-ready dict under the package-wide name (``describe`` kept).
+    to_dict = describe
+
 
 class SlidingModeController(_ComputedTorque):
     """SMC of eqs. (41)-(44), loop of eq. (44) solved (see the module docstring).
@@ -526,6 +532,9 @@ class SlidingModeController(_ComputedTorque):
                                        else self.perturbation_bound.tolist()),
                 "eps_margin": np.asarray(self.margin, dtype=float).tolist(),
                 "model_params": _params_dict(self.params)}
+
+    #: The same JSON-ready dict under the package-wide name (``describe`` kept).
+    to_dict = describe
 
 
 def _params_dict(params: Params | object) -> dict | list:
