@@ -27,6 +27,7 @@ import mujoco
 import numpy as np
 
 from rps3_mj import kinematics as kin, mjmodel
+from rps3_mj.mj.index import ModelIndex
 
 #: The scenes shipped in models/ (each includes one mechanism file).
 SCENES: tuple[str, ...] = ("scene.xml", "scene_massless.xml")
@@ -79,8 +80,8 @@ def rollout(model: mujoco.MjModel, *, full_range: bool, seed: int = 0, T: float 
     limited = model.actuator_ctrllimited.astype(bool)
     lo = np.where(limited, model.actuator_ctrlrange[:, 0], -1000.0)
     hi = np.where(limited, model.actuator_ctrlrange[:, 1], 1000.0)
-    tips = [model.site(f"leg{k}_tip").id for k in (1, 2, 3)]
-    balls = [model.site(f"platform_b{k}").id for k in (1, 2, 3)]
+    ix = ModelIndex.of(model)
+    tips, balls = ix.tip_sites, ix.ball_sites
     rng = np.random.default_rng(seed)
     every = int(round(hold / model.opt.timestep))
     gap = 0.0

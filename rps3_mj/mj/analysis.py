@@ -27,7 +27,7 @@ def slide_accelerations(model: mujoco.MjModel, data: mujoco.MjData, q: Any, S: A
     """
     apply_leg_forces(model, data, F)
     set_state(model, data, q, S, params=params)
-    ix = ModelIndex(model)
+    ix = ModelIndex.of(model)
     return data.qacc[ix.slide_dof].copy()
 
 
@@ -63,7 +63,7 @@ def rigid_slide_accelerations(model: mujoco.MjModel, data: mujoco.MjData, q: Any
     """
     apply_leg_forces(model, data, F)
     set_state(model, data, q, S, params=params)
-    ix = ModelIndex(model)
+    ix = ModelIndex.of(model)
     M = np.zeros((model.nv, model.nv))
     mujoco.mj_fullM(model, data, M)
     J, jdv = _loop_jacobians(model, data, ix)
@@ -92,7 +92,7 @@ def inverse_leg_forces(model: mujoco.MjModel, data: mujoco.MjData, q: Any, S: An
     """
     S_dot_a = vector(S_dot, 3, "S_dot")
     set_state(model, data, q, S, params=params)
-    ix = ModelIndex(model)
+    ix = ModelIndex.of(model)
     J, jdv = _loop_jacobians(model, data, ix)
     nv = model.nv
     # qacc: slide rows fixed, loop rows satisfied
@@ -121,7 +121,7 @@ def natural_complement(model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray
     and ``mj_comPos`` on ``data`` (qvel is not used).
     """
 
-    ix = ModelIndex(model)
+    ix = ModelIndex.of(model)
     mujoco.mj_kinematics(model, data)
     mujoco.mj_comPos(model, data)
     J, _ = _loop_jacobians(model, data, ix)

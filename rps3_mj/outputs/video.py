@@ -152,6 +152,7 @@ from numpy.typing import ArrayLike, NDArray  # noqa: E402
 from rps3_mj.files import atomic_path  # noqa: E402
 from rps3_mj.model import kinematics as kin  # noqa: E402
 from rps3_mj.mj.builder import quat_from_matrix  # noqa: E402
+from rps3_mj.mj.index import ModelIndex  # noqa: E402
 from rps3_mj.mj.loader import load, params_from_model  # noqa: E402
 from rps3_mj.mj.state import set_state  # noqa: E402
 from rps3_mj.model.params import Params  # noqa: E402
@@ -611,7 +612,7 @@ class FrameRenderer:
         self._ghost_mocap = int(m.body_mocapid[ghost])
         self._ghost_geoms = {g for g in range(m.ngeom) if m.geom_bodyid[g] == ghost}
         self._ghost_body = ghost
-        self._platform_body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "platform")
+        self._platform_body = ModelIndex.of(m).platform   # the one named index per model
         self._leg_geoms: list[list[int]] = []
         for names in LEG_GEOMS:
             ids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, g) for g in names]
