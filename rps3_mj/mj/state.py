@@ -117,9 +117,12 @@ def task_state_from_frames(xmat: Any, xpos: Any, vel: Any) -> tuple[np.ndarray, 
     cf, sf = np.cos(phi), np.sin(phi)
     wy, wz = w[..., 1], w[..., 2]
     psi_dot = (cf * wz - sf * wy) / np.cos(theta)
-    x = np.stack([phi, theta, np.asarray(xpos, dtype=float)[..., 2]], axis=-1)
-    xd = np.stack([w[..., 0] - np.sin(theta) * psi_dot, cf * wy + sf * wz, w[..., 5]],
-                  axis=-1)
+    x = np.empty(np.shape(phi) + (3,))
+    xd = np.empty_like(x)
+    x[..., 0], x[..., 1], x[..., 2] = phi, theta, np.asarray(xpos, dtype=float)[..., 2]
+    xd[..., 0] = w[..., 0] - np.sin(theta) * psi_dot
+    xd[..., 1] = cf * wy + sf * wz
+    xd[..., 2] = w[..., 5]
     return x, xd
 
 

@@ -538,7 +538,7 @@ def simulate_batch(controllers: Controller | Sequence[Controller],
                               X0[run])
             if limited:
                 with np.errstate(invalid="ignore"):
-                    Fc = np.clip(F, lo, hi)
+                    Fc = np.minimum(np.maximum(F, lo), hi)
                     sat = np.any(Fc != F, axis=1)
                 if idx.size == L:
                     saturated[run] += sat
