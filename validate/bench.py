@@ -72,6 +72,16 @@ class Line:
                 f"{self.reference}{extra})")
 
 
+def _load_script(name: str, path: Path):
+    """Import a sibling script as a module (registered, so its dataclasses work)."""
+    spec = importlib.util.spec_from_file_location(name, path)
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[name] = mod
+    spec.loader.exec_module(mod)
+    return mod
+
+
 def _load() -> str:
     a, b, c = os.getloadavg()
     return f"load {a:.2f} {b:.2f} {c:.2f} on {os.cpu_count()} cores"
@@ -258,10 +268,7 @@ def bench_batched_dynamics() -> list[Line]:
     if not path.is_file():
         return [Line("batched_dynamics", float("nan"), "skipped", "-",
                      "validate/bench_dynamics.py is absent")]
-    spec = importlib.util.spec_from_file_location("bench_dynamics", path)
-    mod = importlib.util.module_from_spec(spec)
-    assert spec.loader is not None
-    spec.loader.exec_module(mod)
+    mod = _load_script("bench_dynamics", path)
     if not hasattr(mod, "measure"):
         return [Line("batched_dynamics", float("nan"), "skipped", "-",
                      "validate/bench_dynamics.py has no measure()")]
@@ -311,11 +318,7 @@ def bench_paper_figures(quick: bool) -> list[Line]:
 def bench_render(seconds: float = 2.0) -> list[Line]:
     from rps3_mj.outputs import video as render
 
-    spec = importlib.util.spec_from_file_location("bench_render",
-                                                  ROOT / "validate" / "bench_render.py")
-    mod = importlib.util.module_from_spec(spec)
-    assert spec.loader is not None
-    spec.loader.exec_module(mod)
+    mod = _load_script("bench_render", ROOT / "validate" / "bench_render.py")
     ep = mod.synthetic_episode(seconds)
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
