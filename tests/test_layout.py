@@ -49,11 +49,7 @@ MATPLOTLIB_ONLY = {"outputs", "faces"}
 #: one that is gone (remove it from here when you fix it).
 KNOWN_PRIVATE: set[tuple[str, str]] = set()
 #: (module, environment variable) set at import time.
-KNOWN_ENVIRON = {
-    ("rps3_mj.cli", "MUJOCO_GL"),
-    ("rps3_mj.outputs.video", "MUJOCO_GL"),
-    ("rps3_mj.outputs.video", "PYOPENGL_PLATFORM"),
-}
+KNOWN_ENVIRON: set[tuple[str, str]] = set()
 
 
 # --------------------------------------------------------------------------------------------

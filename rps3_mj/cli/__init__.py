@@ -21,20 +21,16 @@ temporary names, so nothing half-written is left under a final name).
 
 from __future__ import annotations
 
-import os
+import argparse
+import sys
+from collections.abc import Callable, Sequence
 
-os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering; must precede importing mujoco
-
-import argparse  # noqa: E402
-import sys  # noqa: E402
-from collections.abc import Callable, Sequence  # noqa: E402
-
-from rps3_mj.cli.render import add_render  # noqa: E402
-from rps3_mj.cli.session import Interrupted, Session, catch_signals  # noqa: E402
-from rps3_mj.cli.simulate import (add_simulate, add_simulate_arguments,  # noqa: E402
+from rps3_mj.cli.render import add_render
+from rps3_mj.cli.session import Interrupted, Session, catch_signals
+from rps3_mj.cli.simulate import (add_simulate, add_simulate_arguments,
                                   format_table, run_simulate)
-from rps3_mj.cli.view import add_view  # noqa: E402
-from rps3_mj.outputs.progress import ProgressBar  # noqa: E402
+from rps3_mj.cli.view import add_view
+from rps3_mj.outputs.progress import ProgressBar
 
 __all__ = ["main", "build_parser", "run_simulate", "add_simulate_arguments", "SUBCOMMANDS",
            "ProgressBar", "format_table"]

@@ -20,11 +20,11 @@ Speed on a CPU-only machine (Mesa llvmpipe): shadows, reflections, skybox, haze 
 multisampling (``model.vis.quality.offsamples = 0``) are switched off on the renderer's private
 copy of the model; ``validate/bench_render.py`` measures the ms per frame.
 
-OpenGL backend (MUST be chosen before ``mujoco`` is imported anywhere in the process): MuJoCo
-reads ``MUJOCO_GL`` once, when ``import mujoco`` runs. Importing this module first sets
-``MUJOCO_GL`` (if unset and ``mujoco`` is not imported yet) to ``egl`` when libEGL is present,
-else to ``osmesa`` when libOSMesa is present (see :func:`configure_gl`). Command-line faces
-should ``import rps3_mj.render`` (or call :func:`configure_gl`) before anything imports mujoco.
+OpenGL backend, chosen at the first render (importing this module changes nothing): an
+explicit ``MUJOCO_GL`` (set before ``mujoco`` is imported) is used as MuJoCo loaded it; otherwise
+headless EGL, then OSMesa, then MuJoCo's default windowed GLFW context are tried in that order
+(see :func:`_gl_candidates`). :func:`configure_gl` still sets ``MUJOCO_GL`` for callers that want
+to fix the backend before importing mujoco.
 If no context can be created, :class:`GLBackendError` says what to install.
 
 Conventions (README, "Conventions"): SI units, radians, base frame XYZ (Z up, X toward P1), pose
@@ -141,8 +141,6 @@ def configure_gl(backend: str | None = None) -> str:
     return backend
 
 
-configure_gl()  # before `import mujoco` below (and in mjmodel): see the module docstring
-
 try:
     import mujoco  # noqa: E402
 except (ImportError, AttributeError, OSError) as _err:  # e.g. MUJOCO_GL=osmesa, no libOSMesa
@@ -201,6 +199,44 @@ def gl_backend() -> str:
         return os.environ.get("MUJOCO_GL", "") or "glfw"
 
 
+def _pyopengl_free_for(platform: str) -> bool:
+    """PyOpenGL can still bind to ``platform`` (it binds once, at its first import)."""
+    bound = os.environ.get("PYOPENGL_PLATFORM", "")
+    return not ("OpenGL" in sys.modules and bound.lower() != platform)
+
+
+def _egl_context(width: int, height: int) -> Any:
+    if not _pyopengl_free_for("egl"):
+        raise ImportError(f"PyOpenGL is already bound to {os.environ.get('PYOPENGL_PLATFORM')!r}")
+    from mujoco.egl import GLContext as EGLContext  # sets PYOPENGL_PLATFORM=egl if unset
+    return EGLContext(width, height)
+
+
+def _osmesa_context(width: int, height: int) -> Any:
+    if not _pyopengl_free_for("osmesa"):
+        raise ImportError(f"PyOpenGL is already bound to {os.environ.get('PYOPENGL_PLATFORM')!r}")
+    os.environ["PYOPENGL_PLATFORM"] = "osmesa"
+    from mujoco.osmesa import GLContext as OSMesaContext
+    return OSMesaContext(width, height)
+
+
+def _gl_candidates() -> list[tuple[str, Callable[[int, int], Any]]]:
+    """The OpenGL context factories to try, in order: MuJoCo's loaded backend first when
+    ``MUJOCO_GL`` chose it, then headless EGL and OSMesa, then (when nothing was chosen)
+    MuJoCo's default windowed GLFW context."""
+    loaded = gl_backend()
+    chosen = bool(os.environ.get("MUJOCO_GL"))
+    out: list[tuple[str, Callable[[int, int], Any]]] = []
+    if chosen:
+        out.append((loaded, mujoco.GLContext))
+    for name, make in (("egl", _egl_context), ("osmesa", _osmesa_context)):
+        if not (chosen and name == loaded):
+            out.append((name, make))
+    if not chosen:
+        out.append((loaded, mujoco.GLContext))
+    return out
+
+
 _MAX_FRAME_SIZE: list[tuple[int, int]] = []
 
 
@@ -214,15 +250,13 @@ def max_frame_size() -> tuple[int, int]:
     """
     if _MAX_FRAME_SIZE:
         return _MAX_FRAME_SIZE[0]
-    try:
-        ctx = mujoco.GLContext(16, 16)
-        ctx.make_current()
-    except Exception:  # noqa: BLE001 - let _create_gl's full diagnosis speak
-        _create_gl_diagnose()
-        raise  # pragma: no cover - _create_gl_diagnose always raises
+    m = mujoco.MjModel.from_xml_string("<mujoco/>")
+    ctx, con, _ = _create_gl(16, 16, m, int(mujoco.mjtFontScale.mjFONTSCALE_100),
+                             check_size=False)
     try:
         size = _query_frame_size()
     finally:
+        con.free()
         ctx.free()
     _MAX_FRAME_SIZE.append(size)
     return size
@@ -247,17 +281,10 @@ def _check_frame_size(width: int, height: int) -> None:
                          f"allocate (at most {limit[0]}x{limit[1]} pixels)")
 
 
-def _create_gl_diagnose() -> None:
-    """Raise the :class:`GLBackendError` of a failed context creation (what was tried, what to
-    install)."""
-    m = mujoco.MjModel.from_xml_string("<mujoco/>")
-    _create_gl(16, 16, m, int(mujoco.mjtFontScale.mjFONTSCALE_100), check_size=False)
-
-
 def _create_gl(width: int, height: int, model: mujoco.MjModel,
                font_scale: int, *, check_size: bool = True) -> tuple[Any, Any, str]:
     """A current OpenGL context and an ``MjrContext`` for ``model``: the backend MuJoCo loaded
-    (EGL normally, see :func:`configure_gl`), then OSMesa; :class:`GLBackendError` otherwise."""
+    in the order of :func:`_gl_candidates`; :class:`GLBackendError` otherwise."""
     attempts: list[tuple[str, str]] = []
 
     def attempt(name: str, make: Callable[[], Any]) -> tuple[Any, Any, str] | None:
@@ -294,30 +321,15 @@ def _create_gl(width: int, height: int, model: mujoco.MjModel,
                     pass
             return None
 
-    loaded = gl_backend()
     if check_size and _MAX_FRAME_SIZE:
         _check_frame_size(width, height)
-    got = attempt(loaded, lambda: mujoco.GLContext(width, height))
-    if got is None and loaded != "osmesa":
-        def osmesa() -> Any:  # works only if PyOpenGL is not bound to another platform yet
-            if os.environ.get("PYOPENGL_PLATFORM", "osmesa").lower() != "osmesa" and \
-                    "OpenGL" in sys.modules:
-                raise ImportError("PyOpenGL is already bound to "
-                                  f"{os.environ.get('PYOPENGL_PLATFORM')!r}")
-            os.environ["PYOPENGL_PLATFORM"] = "osmesa"
-            from mujoco.osmesa import GLContext as OSMesaContext
-            return OSMesaContext(width, height)
-        got = attempt("osmesa", osmesa)
-    if got is not None:
-        return got
+    for name, make in _gl_candidates():
+        got = attempt(name, lambda make=make: make(width, height))
+        if got is not None:
+            return got
     tried = "; ".join(f"{name}: {msg}" for name, msg in attempts)
-    late = ""
-    if loaded == "glfw" and not os.environ.get("MUJOCO_GL"):
-        late = ("mujoco was imported before MUJOCO_GL was set (so it chose windowed GLFW): set "
-                "MUJOCO_GL=egl in the environment, or import rps3_mj.render before anything "
-                "imports mujoco. ")
     raise GLBackendError(f"cannot create an OpenGL context for offscreen rendering ({tried}). "
-                         + late + _INSTALL_HINT, attempts=attempts)
+                         + _INSTALL_HINT, attempts=attempts)
 
 
 # ----------------------------------------------------------------------------------------------
