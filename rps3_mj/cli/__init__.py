@@ -30,6 +30,7 @@ import numpy as np  # noqa: E402
 from rps3_mj.studies import scenarios  # noqa: E402
 from rps3_mj.errors import SimulationDiverged  # noqa: E402
 from rps3_mj.sim.results import Metrics, Result, metrics  # noqa: E402
+from rps3_mj.cli import sweep as _sweep  # noqa: E402
 
 __all__ = ["main", "build_parser", "run_simulate", "add_simulate_arguments", "SUBCOMMANDS",
            "ProgressBar", "format_table"]
@@ -227,7 +228,8 @@ def add_render(subparsers: argparse._SubParsersAction) -> None:
 
 
 #: Subcommand registrars, ``add(subparsers)``; append to add a subcommand.
-SUBCOMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [add_simulate, add_render]
+SUBCOMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [add_simulate, add_render,
+                                                                  _sweep.add_sweep]
 
 
 def build_parser() -> argparse.ArgumentParser:

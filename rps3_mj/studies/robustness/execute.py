@@ -1,0 +1,278 @@
+"""Running a study's unfinished chunks: in this process, on local worker processes, or on Dask.
+
+* ``workers == 1`` without a scheduler: in this process.
+* local processes (default for ``workers > 1``): ``workers`` long-lived ``spawn`` processes,
+  each given one chunk at a time over a pipe. A worker that dies (killed, out of memory)
+  loses only the chunk it was running: the others keep going, a new worker replaces it and
+  its chunk is run again (up to ``retries`` times, then the study stops with an error).
+* Dask (``scheduler="local"`` for a :class:`dask.distributed.LocalCluster` of ``workers``
+  processes, or a scheduler address such as ``"tcp://10.0.0.5:8786"``): one task per chunk;
+  Dask reruns the chunk of a lost worker on another one. The workers need ``rps3_mj``
+  installed (same version); they receive the spec as a plain dict and return rows, so they
+  need no shared file system: only this process writes to the store.
+
+Whatever the executor, every finished chunk is written to the store as soon as it arrives,
+and the rows do not depend on the executor (pure function of spec and chunk index).
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import signal
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from multiprocessing.connection import wait
+from typing import Any
+
+from rps3_mj.studies.robustness.runs import run_chunk
+from rps3_mj.studies.robustness.spec import StudySpec, parse_spec
+from rps3_mj.studies.robustness.store import ChunkStore
+
+__all__ = ["ChunkFn", "ProgressFn", "Outcome", "run_study", "run_chunks_local",
+           "run_chunks_dask", "WorkerLost"]
+
+#: ``chunk_fn(spec_raw, k) -> rows``: the work of one chunk (module-level, picklable).
+ChunkFn = Callable[[dict, int], list[dict]]
+#: ``progress(runs_done, runs_total)``.
+ProgressFn = Callable[[int, int], None]
+
+_SPEC_CACHE: dict[str, StudySpec] = {}
+
+
+def chunk_task(raw: dict, k: int) -> list[dict]:
+    """The default chunk function: parse the spec (cached per process) and run chunk k."""
+    from rps3_mj.studies.robustness.spec import canonical_json
+
+    key = canonical_json(raw)
+    spec = _SPEC_CACHE.get(key)
+    if spec is None:
+        spec = _SPEC_CACHE.setdefault(key, parse_spec(raw))
+    return run_chunk(spec, k)
+
+
+class WorkerLost(RuntimeError):
+    """A chunk killed its worker more often than allowed."""
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """What :func:`run_study` did.
+
+    Attributes:
+        total_runs: runs in the study; skipped_runs: already in the store when it started;
+        ran_runs: run now; worker_restarts: workers that died and were replaced.
+    """
+
+    total_runs: int
+    skipped_runs: int
+    ran_runs: int
+    worker_restarts: int = 0
+
+
+def _worker_main(conn: Any, chunk_fn: ChunkFn, raw: dict) -> None:
+    """A local worker: receive chunk indices, send back (k, rows) or (k, error text).
+
+    It ignores SIGINT (a Ctrl-C reaches the whole process group): the parent stops it."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    while True:
+        try:
+            k = conn.recv()
+        except (EOFError, OSError):
+            return
+        if k is None:
+            return
+        try:
+            rows = chunk_fn(raw, k)
+            msg = ("ok", k, rows)
+        except Exception as exc:  # a bug or a bad spec: report it, do not hang the parent
+            msg = ("error", k, f"{type(exc).__name__}: {exc}")
+        try:
+            conn.send(msg)
+        except (BrokenPipeError, OSError):
+            return
+
+
+class _Worker:
+    """One local worker process and its pipe; ``chunk`` is what it runs (None: idle)."""
+
+    def __init__(self, ctx: Any, chunk_fn: ChunkFn, raw: dict) -> None:
+        self.conn, child = ctx.Pipe()
+        self.proc = ctx.Process(target=_worker_main, args=(child, chunk_fn, raw), daemon=True)
+        self.proc.start()
+        child.close()
+        self.chunk: int | None = None
+
+    def give(self, k: int | None) -> None:
+        self.chunk = k
+        self.conn.send(k)
+
+    def stop(self) -> None:
+        try:
+            self.conn.send(None)
+        except (BrokenPipeError, OSError):
+            pass
+        self.proc.join(timeout=0.5 if self.chunk is None else 0.0)
+        if self.proc.is_alive():
+            self.proc.terminate()
+            self.proc.join()
+        self.conn.close()
+
+
+def run_chunks_local(raw: dict, chunks: Sequence[int], *, workers: int,
+                     on_chunk: Callable[[int, list[dict]], None],
+                     chunk_fn: ChunkFn = chunk_task, retries: int = 2) -> int:
+    """Run ``chunks`` on ``workers`` local processes; ``on_chunk(k, rows)`` in this process
+    as each one finishes. Returns the number of workers that died and were replaced.
+
+    Raises:
+        WorkerLost: a chunk lost its worker more than ``retries`` times.
+        RuntimeError: a chunk raised (the message names the chunk).
+    """
+    ctx = multiprocessing.get_context("spawn")
+    pending = list(chunks)[::-1]                  # pop() from the end: ascending order
+    failures: dict[int, int] = {}
+    pool: list[_Worker] = []
+    restarts = 0
+
+    def feed(w: _Worker) -> None:
+        w.give(pending.pop() if pending else None)
+
+    try:
+        for _ in range(min(workers, len(pending))):
+            w = _Worker(ctx, chunk_fn, raw)
+            pool.append(w)
+            feed(w)
+        while True:
+            busy = [w for w in pool if w.chunk is not None]
+            if not busy:
+                break
+            ready = set(wait([w.conn for w in busy] + [w.proc.sentinel for w in busy]))
+            for w in busy:
+                if w.conn not in ready and w.proc.sentinel not in ready:
+                    continue
+                k = w.chunk
+                msg = None
+                try:
+                    if w.conn.poll():
+                        msg = w.conn.recv()
+                except (EOFError, OSError):
+                    msg = None
+                if msg is None:                   # the worker died while running chunk k
+                    w.proc.join()
+                    failures[k] = failures.get(k, 0) + 1
+                    if failures[k] > retries:
+                        raise WorkerLost(f"chunk {k} lost its worker {failures[k]} times "
+                                         f"(last exit code {w.proc.exitcode}); giving up")
+                    w.chunk = None
+                    w.stop()
+                    pool.remove(w)
+                    pending.append(k)
+                    restarts += 1
+                    nw = _Worker(ctx, chunk_fn, raw)
+                    pool.append(nw)
+                    feed(nw)
+                    continue
+                status, k_msg, payload = msg
+                if status == "error":
+                    raise RuntimeError(f"chunk {k_msg} failed: {payload}")
+                on_chunk(k_msg, payload)
+                feed(w)
+    finally:
+        for w in pool:
+            w.stop()
+    return restarts
+
+
+def run_chunks_dask(raw: dict, chunks: Sequence[int], *, scheduler: str, workers: int,
+                    on_chunk: Callable[[int, list[dict]], None],
+                    chunk_fn: ChunkFn = chunk_task) -> int:
+    """Run ``chunks`` on Dask (``scheduler``: ``"local"`` or an address). Returns 0 (Dask
+    reschedules lost chunks itself).
+
+    Raises:
+        RuntimeError: dask.distributed is not installed, or a chunk failed.
+    """
+    try:
+        from dask.distributed import Client, LocalCluster, as_completed
+    except ImportError:
+        raise RuntimeError("--scheduler needs dask.distributed: pip install 'rps3_mj[dask]' "
+                           "(or pip install 'dask[distributed]')") from None
+    cluster = None
+    if scheduler == "local":
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                               dashboard_address=None)
+        client = Client(cluster)
+    else:
+        client = Client(scheduler, timeout="20s")
+    try:
+        futures = [client.submit(chunk_fn, raw, k, pure=False, key=f"rps3-chunk-{k}-"
+                                 f"{os.getpid()}-{id(raw):x}") for k in chunks]
+        index = {f.key: k for f, k in zip(futures, chunks)}
+        for fut in as_completed(futures):
+            k = index[fut.key]
+            try:
+                rows = fut.result()
+            except Exception as exc:
+                raise RuntimeError(f"chunk {k} failed on Dask: {type(exc).__name__}: "
+                                   f"{exc}") from None
+            on_chunk(k, rows)
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+    return 0
+
+
+def run_study(spec: StudySpec, out: str | os.PathLike[str], *, workers: int = 1,
+              scheduler: str | None = None, progress: ProgressFn | None = None,
+              chunk_fn: ChunkFn = chunk_task) -> tuple[ChunkStore, Outcome]:
+    """Run every chunk of ``spec`` not yet stored in ``out``; write ``summary.csv``.
+
+    Args:
+        spec: the study; out: its output folder (see :mod:`.store`).
+        workers: worker processes (local or LocalCluster); 1 without a scheduler runs in
+            this process.
+        scheduler: None (local processes), ``"local"`` (Dask LocalCluster) or a Dask
+            scheduler address.
+        progress: optional ``progress(runs_done, runs_total)``.
+        chunk_fn: the chunk function (tests inject faults here).
+
+    Returns:
+        The store and an :class:`Outcome`.
+
+    Raises:
+        StoreError: the folder is unusable or holds another study (before any run).
+        WorkerLost, RuntimeError: see the executors.
+    """
+    if not isinstance(workers, int) or workers < 1:
+        raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
+    store = ChunkStore(out, spec)
+    done = store.done()
+    todo = [k for k in range(spec.n_chunks) if k not in done]
+    skipped = sum(len(spec.chunk_runs(k)) for k in done)
+    state = {"runs": skipped}
+    if progress is not None:
+        progress(skipped, spec.n_runs)
+
+    def on_chunk(k: int, rows: list[dict]) -> None:
+        store.write_chunk(k, rows)
+        state["runs"] += len(rows)
+        if progress is not None:
+            progress(state["runs"], spec.n_runs)
+
+    restarts = 0
+    raw = spec.raw
+    if todo:
+        if scheduler is not None:
+            restarts = run_chunks_dask(raw, todo, scheduler=scheduler, workers=workers,
+                                       on_chunk=on_chunk, chunk_fn=chunk_fn)
+        elif workers == 1:
+            for k in todo:
+                on_chunk(k, chunk_fn(raw, k))
+        else:
+            restarts = run_chunks_local(raw, todo, workers=workers, on_chunk=on_chunk,
+                                        chunk_fn=chunk_fn)
+    store.write_summary()
+    return store, Outcome(total_runs=spec.n_runs, skipped_runs=skipped,
+                          ran_runs=spec.n_runs - skipped, worker_restarts=restarts)

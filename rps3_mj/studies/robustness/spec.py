@@ -1,0 +1,574 @@
+"""The study spec of a Monte-Carlo / parameter sweep: a TOML file read with :mod:`tomllib`.
+
+A spec names a base scenario (any :func:`rps3_mj.studies.scenarios.get` name) and says what to
+vary around it. Sections and keys (every other key is an error naming it):
+
+``[study]``
+    ``name`` (str), ``scenario`` (str, default ``"nominal"``), ``controllers`` (list of
+    ``"smc"``/``"fl"``, default both), ``plant`` (``"analytic"``/``"mujoco"``), ``sensor``
+    (``"pose"``/``"encoders"``), ``duration`` (s), ``samples`` (draws per grid point), ``seed``
+    (int >= 0), ``chunk`` (runs per chunk, default 20), ``band`` (3 values: the success band on
+    (phi, theta, Zc) (rad, rad, m), default the scenario's reaching band), ``steady_fraction``
+    (the final fraction of the run the steady metrics use, default 0.5).
+``[plant]``
+    the simulated manipulator: ``R``, ``r`` (m), ``m_p`` (kg), ``Ixx``, ``Iyy``, ``Izz``
+    (kg m^2), each a :class:`Dist` around the scenario's plant value; ``I``, a relative
+    :class:`Dist` scaling all three inertias together (independent inertia draws break the
+    triangle inequality of the paper's flat platform, Izz = Ixx + Iyy, half of the time:
+    such draws are recorded as infeasible).
+``[mismatch]``
+    the controller's model relative to the plant, per parameter (same names): the controller
+    believes ``plant * k * (1 + scale * delta)`` with ``k`` the scenario's own controller/plant
+    ratio (1 except for the ``uncertain`` scenarios) and ``delta`` a relative :class:`Dist`
+    (a number: a fixed relative offset); ``I`` as for the plant; ``scale`` (>= 0, default 1)
+    multiplies every delta.
+``[disturbance]``
+    ``kind`` (``"none"``/``"step"``/``"sine"``), ``amplitude`` (N), ``frequency`` (Hz),
+    ``onset`` (s), each a :class:`Dist`; ``channel`` (3 leg weights). Default: the scenario's.
+``[initial_offset]``
+    ``phi``, ``theta`` (rad), ``Zc`` (m): x(0) - x_r(0), each an absolute :class:`Dist`.
+``[noise]``
+    white measurement noise, Gaussian, independent per sample and axis:
+    ``pose_std``, ``pose_rate_std`` (3 values or one: rad, rad, m and per s) on the pose
+    sensor; ``encoder_std`` (m), ``encoder_rate_std`` (m/s) on the leg encoders.
+``[gains.fl]`` / ``[gains.smc]``
+    ``omega`` (FL double pole, 1/s) or ``kp``, ``kd``; SMC ``gamma``, ``eta``, ``beta``,
+    ``eps``, ``boundary`` (scalars or 3 values) and ``switching``. Default: the scenario's.
+``[grid]``
+    ``"section.key" = [values]``: a full-factorial grid over any of the scalar keys above
+    (e.g. ``"mismatch.scale" = [0, 1, 2]``, ``"gains.fl.omega" = [10, 15, 20]``,
+    ``"study.sensor" = ["pose", "encoders"]``); ``samples`` draws are made at every point.
+
+A :class:`Dist` is written as a number (fixed), or a table
+``{dist = "uniform", low = a, high = b}`` / ``{dist = "normal", mean = m, std = s}`` (absolute)
+or ``{dist = "uniform"|"normal", spread = s}`` (relative: ``base * (1 + u)``,
+``u ~ U(-s, s)`` or ``N(0, s)``; for ``[mismatch]`` the draw is delta itself, and ``bias``
+adds a fixed relative offset).
+
+Errors are :class:`SpecError` (a ``ValueError``) with one line naming the key.
+"""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import itertools
+import json
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from rps3_mj.control.controllers import FLGains, SMCGains, Switching
+from rps3_mj.studies import scenarios
+from rps3_mj.sim.scenario import CONTROLLER_NAMES, Disturbance, Scenario
+
+__all__ = ["SpecError", "Dist", "StudySpec", "PointSpec", "load_spec", "parse_spec",
+           "PARAM_NAMES", "PARAM_UNITS", "INERTIA_KEY"]
+
+#: The uncertain parameters of the manipulator, in draw order, and their units.
+PARAM_NAMES = ("R", "r", "m_p", "Ixx", "Iyy", "Izz")
+#: A relative factor common to Ixx, Iyy, Izz (keeps the triangle inequality of the principal
+#: inertias: the paper's platform has Izz = Ixx + Iyy exactly, so independent inertia errors
+#: make half the draws non-physical).
+INERTIA_KEY = "I"
+PARAM_UNITS = {"R": "m", "r": "m", "m_p": "kg", "Ixx": "kgm2", "Iyy": "kgm2", "Izz": "kgm2"}
+AXES = ("phi", "theta", "Zc")
+
+_STUDY_KEYS = {"name", "scenario", "controllers", "plant", "sensor", "duration", "samples",
+               "seed", "chunk", "band", "steady_fraction"}
+_SECTIONS = {"study", "plant", "mismatch", "disturbance", "initial_offset", "noise", "gains",
+             "grid"}
+_DIST_KEYS = {"amplitude", "frequency", "onset"}
+_NOISE_KEYS = {"pose_std", "pose_rate_std", "encoder_std", "encoder_rate_std"}
+_FL_KEYS = {"omega", "kp", "kd"}
+_SMC_KEYS = {"gamma", "eta", "beta", "eps", "boundary", "switching"}
+
+
+class SpecError(ValueError):
+    """An invalid study spec; the message is one line that names the key."""
+
+
+# --------------------------------------------------------------------------------------------
+# distributions
+# --------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Dist:
+    """A scalar that is fixed or drawn.
+
+    Attributes:
+        kind: ``"fixed"``, ``"uniform"`` or ``"normal"``.
+        relative: the draw is a relative deviation ``u`` (value = base (1 + u)) rather than
+            the value itself.
+        a, b: fixed: (value, -); uniform: (low, high), relative: (-spread, spread);
+            normal: (mean, std), relative: (0, spread).
+        bias: fixed relative offset added to a relative draw (mismatch only).
+    """
+
+    kind: str
+    relative: bool = False
+    a: float = 0.0
+    b: float = 0.0
+    bias: float = 0.0
+
+    def bounds(self, base: float = 1.0) -> tuple[float, float]:
+        """Smallest and largest possible value (normal: -inf, inf); a relative Dist is
+        taken around ``base``."""
+        if self.kind == "normal" and self.b > 0.0:
+            return -math.inf, math.inf
+        lo, hi = (self.a, self.a) if self.kind in ("fixed", "normal") else (self.a, self.b)
+        if self.relative:
+            return base * (1.0 + self.bias + lo), base * (1.0 + self.bias + hi)
+        return lo, hi
+
+    def to_json(self) -> dict:
+        return {"kind": self.kind, "relative": self.relative, "a": self.a, "b": self.b,
+                "bias": self.bias}
+
+
+def _num(value: Any, key: str, *, positive: bool = False, nonneg: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise SpecError(f"{key}: expected a number, got {value!r}")
+    v = float(value)
+    if not math.isfinite(v):
+        raise SpecError(f"{key}: must be finite, got {value!r}")
+    if positive and v <= 0.0:
+        raise SpecError(f"{key}: must be > 0, got {value!r}")
+    if nonneg and v < 0.0:
+        raise SpecError(f"{key}: must be >= 0, got {value!r}")
+    return v
+
+
+def _dist(value: Any, key: str, *, relative_only: bool = False) -> Dist:
+    """Parse a number or a distribution table."""
+    if not isinstance(value, dict):
+        v = _num(value, key)
+        return Dist("fixed", relative=True, bias=v) if relative_only else Dist("fixed", a=v)
+    extra = set(value) - {"dist", "low", "high", "mean", "std", "spread", "bias"}
+    if extra:
+        raise SpecError(f"{key}.{sorted(extra)[0]}: unknown key (expected dist, low, high, "
+                        f"mean, std, spread, bias)")
+    kind = value.get("dist")
+    if kind not in ("uniform", "normal"):
+        raise SpecError(f"{key}.dist: expected 'uniform' or 'normal', got {kind!r}")
+    bias = _num(value.get("bias", 0.0), f"{key}.bias")
+    if "spread" in value:
+        if {"low", "high", "mean", "std"} & set(value):
+            raise SpecError(f"{key}: give either spread (relative) or low/high, mean/std "
+                            f"(absolute), not both")
+        s = _num(value["spread"], f"{key}.spread")
+        if s < 0.0:
+            raise SpecError(f"{key}.spread: must be >= 0, got {value['spread']!r}")
+        return Dist(kind, relative=True, a=-s if kind == "uniform" else 0.0, b=s, bias=bias)
+    if relative_only:
+        raise SpecError(f"{key}: a mismatch is relative: give spread (and optionally bias)")
+    if "bias" in value:
+        raise SpecError(f"{key}.bias: only for relative draws (with spread)")
+    if kind == "uniform":
+        if set(value) - {"dist", "low", "high"} or not {"low", "high"} <= set(value):
+            raise SpecError(f"{key}: uniform needs low and high (or spread)")
+        lo, hi = _num(value["low"], f"{key}.low"), _num(value["high"], f"{key}.high")
+        if hi < lo:
+            raise SpecError(f"{key}: high ({hi:g}) < low ({lo:g})")
+        return Dist("uniform", a=lo, b=hi)
+    if set(value) - {"dist", "mean", "std"} or not {"mean", "std"} <= set(value):
+        raise SpecError(f"{key}: normal needs mean and std (or spread)")
+    std = _num(value["std"], f"{key}.std")
+    if std < 0.0:
+        raise SpecError(f"{key}.std: must be >= 0, got {value['std']!r}")
+    return Dist("normal", a=_num(value["mean"], f"{key}.mean"), b=std)
+
+
+def _triple(value: Any, key: str, *, nonneg: bool = True) -> tuple[float, float, float]:
+    vals = value if isinstance(value, list) else [value] * 3
+    if len(vals) != 3:
+        raise SpecError(f"{key}: expected one value or 3 (phi, theta, Zc), got {value!r}")
+    return tuple(_num(v, key, nonneg=nonneg) for v in vals)  # type: ignore[return-value]
+
+
+def _gain(value: Any, key: str) -> float | tuple[float, float, float]:
+    if isinstance(value, list):
+        return _triple(value, key)
+    return _num(value, key, positive=True)
+
+
+# --------------------------------------------------------------------------------------------
+# one grid point
+# --------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class PointSpec:
+    """The study at one grid point: everything a run needs besides its random draws.
+
+    Attributes:
+        index: grid point index (0 without a grid).
+        grid_values: ``{"section.key": value}`` of this point.
+        scenario: the base scenario (its gains, reference, step sizes).
+        plant_name, sensor: ``"analytic"``/``"mujoco"``, ``"pose"``/``"encoders"``.
+        duration: simulated time (s).
+        plant: per parameter (and ``"I"``), the plant's :class:`Dist` (absolute or relative
+            to the scenario's plant value).
+        mismatch: per parameter (and ``"I"``), the relative controller-vs-plant :class:`Dist`.
+        mismatch_scale: multiplier of every mismatch delta.
+        disturbance_kind, channel: disturbance shape; amplitude, frequency, onset: Dists.
+        initial_offset: (phi, theta, Zc) Dists (rad, rad, m).
+        noise: ``{"pose_std": (3,), "pose_rate_std": (3,), "encoder_std": (3,),
+            "encoder_rate_std": (3,)}``.
+        fl_gains, smc_gains: controller gains.
+        band: (3,) success band (rad, rad, m); steady_fraction: steady window fraction.
+    """
+
+    index: int
+    grid_values: dict
+    scenario: Scenario
+    plant_name: str
+    sensor: str
+    duration: float
+    plant: dict
+    mismatch: dict
+    mismatch_scale: float
+    disturbance_kind: str
+    channel: tuple[float, float, float]
+    amplitude: Dist
+    frequency: Dist
+    onset: Dist
+    initial_offset: tuple[Dist, Dist, Dist]
+    noise: dict
+    fl_gains: FLGains
+    smc_gains: SMCGains
+    band: tuple[float, float, float]
+    steady_fraction: float
+
+
+@dataclass(frozen=True)
+class StudySpec:
+    """A parsed, validated study.
+
+    Attributes:
+        name: study name.
+        controllers: the controllers run on every draw (same draw for each: paired).
+        samples: draws per grid point; seed: the study's random seed.
+        chunk: runs per chunk (the unit of work and of the store).
+        grid: ``[(key, [values])]`` in file order.
+        points: one :class:`PointSpec` per grid point (full factorial, last key fastest).
+        raw: the spec as a plain dict (what the hash is computed from).
+        text: the TOML text it was read from ('' when built from a dict).
+    """
+
+    name: str
+    controllers: tuple[str, ...]
+    samples: int
+    seed: int
+    chunk: int
+    grid: tuple[tuple[str, tuple], ...]
+    points: tuple[PointSpec, ...]
+    raw: dict = field(repr=False)
+    text: str = field(default="", repr=False)
+
+    @property
+    def n_runs(self) -> int:
+        """Total number of runs (points x samples x controllers)."""
+        return len(self.points) * self.samples * len(self.controllers)
+
+    @property
+    def n_chunks(self) -> int:
+        return -(-self.n_runs // self.chunk)
+
+    def chunk_runs(self, k: int) -> range:
+        """Run ids of chunk k."""
+        return range(k * self.chunk, min(self.n_runs, (k + 1) * self.chunk))
+
+    def run_address(self, run_id: int) -> tuple[int, int, int]:
+        """(grid point, sample, controller index) of a run id."""
+        if not 0 <= run_id < self.n_runs:
+            raise ValueError(f"run id {run_id} outside 0..{self.n_runs - 1}")
+        rest, c = divmod(run_id, len(self.controllers))
+        p, s = divmod(rest, self.samples)
+        return p, s, c
+
+    @property
+    def digest(self) -> str:
+        """SHA-256 of the canonical JSON of the spec (what a store is keyed by)."""
+        return hashlib.sha256(canonical_json(self.raw).encode()).hexdigest()
+
+
+def canonical_json(raw: dict) -> str:
+    """Canonical JSON of a spec dict (sorted keys, ints and floats kept apart)."""
+    return json.dumps(raw, sort_keys=True, separators=(",", ":"))
+
+
+def _check_keys(table: Any, allowed: set[str], where: str) -> dict:
+    if not isinstance(table, dict):
+        raise SpecError(f"{where}: expected a table, got {table!r}")
+    for k in table:
+        if k not in allowed:
+            raise SpecError(f"{where}.{k}: unknown key (expected one of "
+                            f"{', '.join(sorted(allowed))})")
+    return table
+
+
+def _set_path(raw: dict, key: str, value: Any) -> None:
+    parts = key.split(".")
+    node = raw
+    for p in parts[:-1]:
+        node = node.setdefault(p, {})
+        if not isinstance(node, dict):
+            raise SpecError(f"grid.{key}: {p} is not a table")
+    node[parts[-1]] = value
+
+
+def _grid_key_ok(key: str) -> bool:
+    parts = key.split(".")
+    if len(parts) == 2 and parts[0] == "study":
+        return parts[1] in _STUDY_KEYS - {"name", "samples", "seed", "chunk", "controllers"}
+    if len(parts) == 2 and parts[0] == "plant":
+        return parts[1] in set(PARAM_NAMES) | {INERTIA_KEY}
+    if len(parts) == 2 and parts[0] == "mismatch":
+        return parts[1] in set(PARAM_NAMES) | {"scale", INERTIA_KEY}
+    if len(parts) == 2 and parts[0] == "disturbance":
+        return parts[1] in _DIST_KEYS | {"kind"}
+    if len(parts) == 2 and parts[0] == "initial_offset":
+        return parts[1] in AXES
+    if len(parts) == 2 and parts[0] == "noise":
+        return parts[1] in _NOISE_KEYS
+    if len(parts) == 3 and parts[0] == "gains":
+        return (parts[1] == "fl" and parts[2] in _FL_KEYS) or \
+            (parts[1] == "smc" and parts[2] in _SMC_KEYS)
+    return False
+
+
+def _parse_point(raw: dict, index: int, grid_values: dict) -> PointSpec:
+    study = raw.get("study", {})
+    scen_name = study.get("scenario", "nominal")
+    if not isinstance(scen_name, str):
+        raise SpecError(f"study.scenario: expected a string, got {scen_name!r}")
+    try:
+        sc = scenarios.get(scen_name)
+    except ValueError as exc:
+        raise SpecError(f"study.scenario: {exc}") from None
+    plant_name = study.get("plant", "analytic")
+    if plant_name not in ("analytic", "mujoco"):
+        raise SpecError(f"study.plant: expected 'analytic' or 'mujoco', got {plant_name!r}")
+    sensor = study.get("sensor", "pose")
+    if sensor not in ("pose", "encoders"):
+        raise SpecError(f"study.sensor: expected 'pose' or 'encoders', got {sensor!r}")
+    duration = _num(study.get("duration", sc.duration), "study.duration", positive=True)
+    n_ctrl = round(duration / sc.control_dt)
+    if n_ctrl < 2 or abs(n_ctrl * sc.control_dt - duration) > 1e-9 * max(1.0, duration):
+        raise SpecError(f"study.duration: {duration!r} s must be a multiple of the control "
+                        f"period {sc.control_dt!r} s (and at least 2 of them)")
+    band = _triple(study.get("band", list(sc.reach_band)), "study.band")
+    if min(band) <= 0.0:
+        raise SpecError(f"study.band: must be > 0 on every axis, got {list(band)}")
+    steady = _num(study.get("steady_fraction", 0.5), "study.steady_fraction", positive=True)
+    if steady > 1.0:
+        raise SpecError(f"study.steady_fraction: must be in (0, 1], got {steady!r}")
+
+    plant_tab = _check_keys(raw.get("plant", {}), set(PARAM_NAMES) | {INERTIA_KEY}, "plant")
+    plant = {}
+    base = sc.plant_params
+    plant[INERTIA_KEY] = _dist(plant_tab[INERTIA_KEY], f"plant.{INERTIA_KEY}",
+                               relative_only=True) if INERTIA_KEY in plant_tab else \
+        Dist("fixed", relative=True)
+    if plant[INERTIA_KEY].kind != "normal" and \
+            1.0 + plant[INERTIA_KEY].bias + plant[INERTIA_KEY].a <= 0.0:
+        raise SpecError(f"plant.{INERTIA_KEY}: the distribution allows inertias <= 0")
+    for name in PARAM_NAMES:
+        d = _dist(plant_tab[name], f"plant.{name}") if name in plant_tab else Dist("fixed",
+                                                                                 relative=True)
+        lo, _ = d.bounds(getattr(base, name))
+        if name in ("R", "r") and lo <= 0.0:
+            raise SpecError(f"plant.{name}: impossible geometry: the distribution allows "
+                            f"{name} = {lo:g} m <= 0")
+        plant[name] = d
+    mis_tab = _check_keys(raw.get("mismatch", {}), set(PARAM_NAMES) | {"scale", INERTIA_KEY},
+                          "mismatch")
+    scale = _num(mis_tab.get("scale", 1.0), "mismatch.scale", nonneg=True)
+    mismatch = {}
+    for name in (*PARAM_NAMES, INERTIA_KEY):
+        d = _dist(mis_tab[name], f"mismatch.{name}", relative_only=True) if name in mis_tab \
+            else Dist("fixed", relative=True)
+        lowest = 1.0 + scale * (d.bias + d.a)     # smallest controller/plant factor
+        if d.kind in ("uniform", "fixed") and lowest <= 0.0:
+            what = "impossible geometry" if name in ("R", "r") else "non-physical model"
+            raise SpecError(f"mismatch.{name}: {what}: the controller's {name} can reach "
+                            f"{lowest:g} x the plant's (<= 0)")
+        mismatch[name] = d
+
+    dist_tab = _check_keys(raw.get("disturbance", {}), _DIST_KEYS | {"kind", "channel"},
+                           "disturbance")
+    kind = dist_tab.get("kind", sc.disturbance.kind)
+    if kind not in ("none", "step", "sine"):
+        raise SpecError(f"disturbance.kind: expected 'none', 'step' or 'sine', got {kind!r}")
+    channel = _triple(dist_tab.get("channel", list(sc.disturbance.channel)),
+                      "disturbance.channel", nonneg=False)
+    dd = {}
+    for name in ("amplitude", "frequency", "onset"):
+        d = _dist(dist_tab[name], f"disturbance.{name}") if name in dist_tab else \
+            Dist("fixed", a=getattr(sc.disturbance, name))
+        if d.relative:
+            raise SpecError(f"disturbance.{name}: give an absolute value or low/high, "
+                            f"mean/std (no spread)")
+        lo, _ = d.bounds()
+        if d.kind != "normal" and lo < 0.0:
+            raise SpecError(f"disturbance.{name}: must be >= 0, the distribution allows "
+                            f"{lo:g}")
+        dd[name] = d
+    if kind == "sine" and dd["frequency"].kind == "fixed" and dd["frequency"].a <= 0.0:
+        raise SpecError("disturbance.frequency: a sine disturbance needs a frequency > 0 Hz")
+
+    off_tab = _check_keys(raw.get("initial_offset", {}), set(AXES), "initial_offset")
+    offsets = []
+    for k, ax in enumerate(AXES):
+        d = _dist(off_tab[ax], f"initial_offset.{ax}") if ax in off_tab else \
+            Dist("fixed", a=sc.initial_offset[k])
+        if d.relative:
+            raise SpecError(f"initial_offset.{ax}: give an absolute value (rad or m), "
+                            f"low/high or mean/std (no spread)")
+        offsets.append(d)
+
+    noise_tab = _check_keys(raw.get("noise", {}), _NOISE_KEYS, "noise")
+    noise = {k: _triple(noise_tab.get(k, 0.0), f"noise.{k}") for k in sorted(_NOISE_KEYS)}
+    other = "encoder" if sensor == "pose" else "pose"
+    for k in (f"{other}_std", f"{other}_rate_std"):
+        if max(noise[k]) > 0.0:
+            raise SpecError(f"noise.{k}: noise on the {other} sensor, but study.sensor = "
+                            f"{sensor!r}")
+
+    gains_tab = _check_keys(raw.get("gains", {}), {"fl", "smc"}, "gains")
+    fl_tab = _check_keys(gains_tab.get("fl", {}), _FL_KEYS, "gains.fl")
+    smc_tab = _check_keys(gains_tab.get("smc", {}), _SMC_KEYS, "gains.smc")
+    try:
+        if "omega" in fl_tab:
+            if {"kp", "kd"} & set(fl_tab):
+                raise SpecError("gains.fl: give omega or kp/kd, not both")
+            fl = FLGains.critically_damped(_gain(fl_tab["omega"], "gains.fl.omega"))
+        else:
+            fl = FLGains(kp=_gain(fl_tab.get("kp", list(sc.fl_gains.kp)), "gains.fl.kp"),
+                         kd=_gain(fl_tab.get("kd", list(sc.fl_gains.kd)), "gains.fl.kd"))
+    except SpecError:
+        raise
+    except ValueError as exc:
+        raise SpecError(f"gains.fl: {exc}") from None
+    sg = sc.smc_gains
+    smc_kw: dict[str, Any] = {}
+    for name in ("gamma", "eta", "beta", "eps", "boundary"):
+        smc_kw[name] = _gain(smc_tab.get(name, list(getattr(sg, name))), f"gains.smc.{name}")
+    sw = smc_tab.get("switching", sg.switching.value)
+    try:
+        smc_kw["switching"] = Switching(sw)
+    except ValueError:
+        raise SpecError(f"gains.smc.switching: expected one of "
+                        f"{', '.join(s.value for s in Switching)}, got {sw!r}") from None
+    try:
+        smc = SMCGains(**smc_kw)
+    except ValueError as exc:
+        raise SpecError(f"gains.smc: {exc}") from None
+
+    # a fixed plant must be a valid manipulator (drawn ones are checked per run)
+    fixed = {n: plant[n].bounds(getattr(base, n))[0] for n in PARAM_NAMES
+             if plant[n].kind == "fixed"}
+    try:
+        base.replace(**fixed)
+    except ValueError as exc:
+        raise SpecError(f"plant: {exc}") from None
+    return PointSpec(index=index, grid_values=grid_values, scenario=sc, plant_name=plant_name,
+                     sensor=sensor, duration=duration, plant=plant, mismatch=mismatch,
+                     mismatch_scale=scale, disturbance_kind=kind, channel=channel,
+                     amplitude=dd["amplitude"], frequency=dd["frequency"], onset=dd["onset"],
+                     initial_offset=tuple(offsets), noise=noise, fl_gains=fl, smc_gains=smc,
+                     band=band, steady_fraction=steady)
+
+
+def parse_spec(raw: dict, *, text: str = "") -> StudySpec:
+    """Validate a spec dict (as :func:`tomllib.loads` returns it) into a :class:`StudySpec`.
+
+    Raises:
+        SpecError: the first problem, one line naming its key.
+    """
+    if not isinstance(raw, dict):
+        raise SpecError(f"spec: expected a table, got {type(raw).__name__}")
+    for k in raw:
+        if k not in _SECTIONS:
+            raise SpecError(f"{k}: unknown section (expected one of "
+                            f"{', '.join(sorted(_SECTIONS))})")
+    raw = copy.deepcopy(raw)
+    study = _check_keys(raw.get("study", {}), _STUDY_KEYS, "study")
+    name = study.get("name", "study")
+    if not isinstance(name, str) or not name:
+        raise SpecError(f"study.name: expected a non-empty string, got {name!r}")
+    ctrls = study.get("controllers", list(CONTROLLER_NAMES))
+    if isinstance(ctrls, str):
+        ctrls = [ctrls]
+    if not isinstance(ctrls, list) or not ctrls or any(c not in CONTROLLER_NAMES
+                                                         for c in ctrls) \
+            or len(set(ctrls)) != len(ctrls):
+        raise SpecError(f"study.controllers: expected distinct names among "
+                        f"{', '.join(CONTROLLER_NAMES)}, got {ctrls!r}")
+    samples = study.get("samples", 1)
+    if isinstance(samples, bool) or not isinstance(samples, int) or samples < 1:
+        raise SpecError(f"study.samples: expected an integer >= 1, got {samples!r}")
+    seed = study.get("seed", 0)
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise SpecError(f"study.seed: expected an integer >= 0, got {seed!r}")
+    chunk = study.get("chunk", 20)
+    if isinstance(chunk, bool) or not isinstance(chunk, int) or chunk < 1:
+        raise SpecError(f"study.chunk: expected an integer >= 1, got {chunk!r}")
+    grid_tab = raw.get("grid", {})
+    if not isinstance(grid_tab, dict):
+        raise SpecError(f"grid: expected a table, got {grid_tab!r}")
+    grid = []
+    for key, values in _flatten_grid(grid_tab):
+        if not _grid_key_ok(key):
+            raise SpecError(f"grid.{key}: not a key that can be swept (see the spec format)")
+        if not isinstance(values, list) or not values:
+            raise SpecError(f"grid.{key}: expected a non-empty list of values, got {values!r}")
+        grid.append((key, tuple(values)))
+    points = []
+    base = {k: v for k, v in raw.items() if k != "grid"}
+    combos = list(itertools.product(*[v for _, v in grid])) if grid else [()]
+    for index, combo in enumerate(combos):
+        pr = copy.deepcopy(base)
+        gv = {}
+        for (key, _), value in zip(grid, combo):
+            _set_path(pr, key, value)
+            gv[key] = value
+        try:
+            points.append(_parse_point(pr, index, gv))
+        except SpecError as exc:
+            if gv:
+                raise SpecError(f"{exc} (at grid point {gv})") from None
+            raise
+    return StudySpec(name=name, controllers=tuple(ctrls), samples=samples, seed=seed,
+                     chunk=chunk, grid=tuple(grid), points=tuple(points), raw=raw, text=text)
+
+
+def _flatten_grid(tab: dict, prefix: str = "") -> list[tuple[str, Any]]:
+    """``{"gains": {"fl": {"omega": [..]}}}`` or ``{"gains.fl.omega": [..]}`` -> pairs."""
+    out = []
+    for k, v in tab.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, dict):
+            out += _flatten_grid(v, key + ".")
+        else:
+            out.append((key, v))
+    return out
+
+
+def load_spec(path: str | Path) -> StudySpec:
+    """Read and validate a TOML spec file.
+
+    Raises:
+        SpecError: invalid TOML or spec (one line, naming the file and the key).
+        OSError: the file cannot be read.
+    """
+    p = Path(path)
+    text = p.read_text(encoding="utf-8")
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise SpecError(f"{p}: invalid TOML: {exc}") from None
+    try:
+        return parse_spec(raw, text=text)
+    except SpecError as exc:
+        raise SpecError(f"{p}: {exc}") from None
