@@ -263,3 +263,20 @@ def test_varying_columns_skip_duplicates_and_constants():
     rows = [{"mismatch_Ixx_rel": v, "mismatch_Iyy_rel": v, "plant_R_m": 0.4,
              "dist_kind": "none"} for v in (0.1, 0.2)]
     assert varying_columns(rows) == ["mismatch_Ixx_rel"]
+
+
+def test_builtin_studies_parse_and_round_trip_through_toml():
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "validate" / "robustness.py"
+    spec_ = importlib.util.spec_from_file_location("robustness_script", path)
+    mod = importlib.util.module_from_spec(spec_)
+    spec_.loader.exec_module(mod)
+    for name in mod.STUDIES:
+        s = mod.study_spec(name, draws=10, duration=1.0, mujoco_draws=4)
+        assert tomllib.loads(s.text) == s.raw
+    unc = mod.study_spec("uncertainty", draws=10, duration=1.0, mujoco_draws=4)
+    # the scale-1 box reaches Table 1's uncertain column exactly at its corner
+    assert unc.points[2].mismatch["R"].a == pytest.approx(-0.125)
+    assert unc.points[2].mismatch["r"].a == pytest.approx(-1 / 6, abs=1e-6)

@@ -1,14 +1,16 @@
 """Running one chunk of a study: draws -> closed-loop runs -> one summary row per run.
 
 A chunk is the unit of work (one task on a worker) and of the store: run ids
-``[k chunk, (k + 1) chunk)``. :func:`run_chunk` is a pure function of the spec and the chunk
+``[k chunk, (k + 1) chunk)``, simulated together as one batch
+(:func:`rps3_mj.sim.batch.simulate_batch`) per time grid. :func:`run_chunk` is a pure function of the spec and the chunk
 index, so a chunk redone after a crash gives the same rows.
 
 Row columns (units in the names; angles in rad, Zc in m): ``run_id``, ``point``, ``sample``,
 ``controller``, ``status`` (``ok``/``diverged``/``infeasible``), ``reason``,
 ``divergence_time_s``, ``grid_<key>`` per grid key, every drawn value (see
 :mod:`rps3_mj.studies.robustness.sampling`), then the metrics: ``rms_steady_<axis>``,
-``peak_steady_<axis>`` (over the final ``steady_fraction`` of the run), ``reaching_time_<axis>_s``
+``peak_steady_<axis>``, ``mean_steady_<axis>`` (signed mean: the steady-state offset) over the
+final ``steady_fraction`` of the run, ``reaching_time_<axis>_s``
 (|e| stays inside the band from then on; inf if it never does), ``reach_s`` (slowest axis),
 ``peak_force_N``, ``rms_force_N`` (over legs and samples), ``chattering_N_per_s`` (total
 variation of F per second over the steady window, mean over legs), ``success`` (ok, reached
@@ -19,21 +21,20 @@ the band and stayed inside it over the steady window on every axis), ``smc_eps_m
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
 from rps3_mj.control.controllers import (FeedbackLinearization, SlidingModeController,
                                          matched_perturbation_bound)
-from rps3_mj.control.references import check_feasible
-from rps3_mj.errors import SimulationDiverged
-from rps3_mj.sim.loop import simulate
+from rps3_mj.sim.batch import simulate_batch
 from rps3_mj.sim.results import Result, metrics
 from rps3_mj.studies.robustness.sampling import Draw, draw, noise_rng
 from rps3_mj.studies.robustness.sensing import NoisySensing
 from rps3_mj.studies.robustness.spec import AXES, PointSpec, StudySpec
 
-__all__ = ["run_chunk", "run_one", "METRIC_COLUMNS"]
+__all__ = ["run_chunk", "run_batch", "run_one", "METRIC_COLUMNS"]
 
 _UNITS = ("rad", "rad", "m")
 
@@ -41,6 +42,7 @@ _UNITS = ("rad", "rad", "m")
 METRIC_COLUMNS = tuple(
     [f"rms_steady_{a}_{u}" for a, u in zip(AXES, _UNITS)]
     + [f"peak_steady_{a}_{u}" for a, u in zip(AXES, _UNITS)]
+    + [f"mean_steady_{a}_{u}" for a, u in zip(AXES, _UNITS)]
     + [f"reaching_time_{a}_s" for a in AXES]
     + ["reach_s", "peak_force_N", "rms_force_N", "chattering_N_per_s", "success",
        "smc_eps_margin"])
@@ -62,6 +64,8 @@ def _row_metrics(res: Result, point: PointSpec) -> dict:
         out[f"rms_steady_{a}_{u}"] = float(v)
     for a, u, v in zip(AXES, _UNITS, m.peak_steady):
         out[f"peak_steady_{a}_{u}"] = float(v)
+    for a, u, v in zip(AXES, _UNITS, np.mean(res.e[steady], axis=0)):
+        out[f"mean_steady_{a}_{u}"] = float(v)
     for a, v in zip(AXES, m.reaching_time):
         out[f"reaching_time_{a}_s"] = float(v)
     out["reach_s"] = float(max(m.reaching_time))
@@ -86,26 +90,14 @@ def _eps_margin(point: PointSpec, d: Draw) -> float:
         return float(np.min(np.where(fm > 0.0, eps / np.maximum(fm, 1e-300), np.inf)))
 
 
-def run_one(point: PointSpec, d: Draw, controller: str, *, seed: int) -> dict:
-    """Simulate one run of a feasible-looking draw; returns its status and metric columns."""
+def _controller(point: PointSpec, d: Draw, controller: str, *, seed: int,
+                x0: np.ndarray) -> Any:
+    """The run's controller, behind the noisy / encoder sensing when the spec asks for it."""
     sc = point.scenario
-    out = _empty_metrics()
-    out.update(status="ok", reason="", divergence_time_s=math.nan)
-    if not d.feasible:
-        out.update(status="infeasible", reason=d.reason)
-        return out
-    x0 = sc.reference(0.0).x + np.asarray(d.initial_offset)
-    try:
-        check_feasible(sc.reference, d.plant_params, point.duration, extra_states=[x0])
-        check_feasible(sc.reference, d.controller_params, point.duration, extra_states=[x0])
-    except ValueError as exc:           # WorkspaceError, SingularityError
-        out.update(status="infeasible", reason=str(exc).splitlines()[0])
-        return out
     if controller == "fl":
         ctrl: Any = FeedbackLinearization(d.controller_params, point.fl_gains)
     else:
         ctrl = SlidingModeController(d.controller_params, point.smc_gains)
-        out["smc_eps_margin"] = _eps_margin(point, d)
     n = point.noise
     std = n["pose_std"] if point.sensor == "pose" else n["encoder_std"]
     rate_std = n["pose_rate_std"] if point.sensor == "pose" else n["encoder_rate_std"]
@@ -114,36 +106,84 @@ def run_one(point: PointSpec, d: Draw, controller: str, *, seed: int) -> dict:
         ctrl = NoisySensing(ctrl, point.sensor, d.plant_params, std=std, rate_std=rate_std,
                             rng=noise_rng(seed, d.sample), samples=samples,
                             control_dt=sc.control_dt, x0=x0)
-    try:
-        res = simulate(ctrl, sc.reference, x0=x0, xd0=sc.xd0, duration=point.duration,
-                       plant_params=d.plant_params, plant=point.plant_name, dt=sc.dt,
-                       control_dt=sc.control_dt, disturbance=d.disturbance,
-                       force_limit=sc.force_limit, sensor="pose")
-    except SimulationDiverged as exc:
-        out.update(status="diverged", reason=str(exc).splitlines()[0],
-                   divergence_time_s=float(exc.time))
-        if exc.result is not None and len(exc.result) > 0:
-            out["peak_force_N"] = float(np.max(np.abs(exc.result.F)))
-        return out
-    out.update(_row_metrics(res, point))
-    return out
+    return ctrl
+
+
+def _first_line(msg: str | None) -> str:
+    return (msg or "").splitlines()[0] if msg else ""
+
+
+def run_batch(jobs: Sequence[tuple[PointSpec, Draw, str]], *, seed: int) -> list[dict]:
+    """Simulate runs ``(point, draw, controller)`` as batches (one per time grid and plant)
+    with :func:`rps3_mj.sim.batch.simulate_batch`; returns each run's status and metric
+    columns, in the order of ``jobs``."""
+    outs: list[dict] = []
+    groups: dict[tuple, list[int]] = {}
+    for j, (point, d, controller) in enumerate(jobs):
+        out = _empty_metrics()
+        out.update(status="ok", reason="", divergence_time_s=math.nan)
+        if not d.feasible:
+            out.update(status="infeasible", reason=d.reason)
+        elif controller == "smc":
+            out["smc_eps_margin"] = _eps_margin(point, d)
+        outs.append(out)
+        if d.feasible:
+            sc = point.scenario
+            groups.setdefault((point.plant_name, point.duration, sc.dt, sc.control_dt),
+                              []).append(j)
+    for (plant, duration, dt, control_dt), idx in groups.items():
+        x0s, ctrls = [], []
+        for j in idx:
+            point, d, controller = jobs[j]
+            x0 = point.scenario.reference(0.0).x + np.asarray(d.initial_offset)
+            x0s.append(x0)
+            ctrls.append(_controller(point, d, controller, seed=seed, x0=x0))
+        batch = simulate_batch(
+            ctrls, [jobs[j][0].scenario.reference for j in idx], x0=np.array(x0s),
+            xd0=np.zeros((len(idx), 3)), duration=duration,
+            plant_params=[jobs[j][1].plant_params for j in idx], plant=plant, dt=dt,
+            control_dt=control_dt, disturbance=[jobs[j][1].disturbance for j in idx],
+            force_limit=[jobs[j][0].scenario.force_limit for j in idx], sensor="pose",
+            record=("x", "e", "F"), on_infeasible="mark")
+        for b, j in enumerate(idx):
+            out, point = outs[j], jobs[j][0]
+            status = str(batch.status[b])
+            if status == "infeasible":
+                out.update(status="infeasible", reason=_first_line(batch.errors[b]),
+                           smc_eps_margin=math.nan)
+            elif status == "diverged":
+                out.update(status="diverged", reason=_first_line(batch.errors[b]),
+                           divergence_time_s=float(batch.divergence_time[b]))
+                res = batch[b]
+                if len(res):
+                    out["peak_force_N"] = float(np.max(np.abs(res.F)))
+            else:
+                out.update(_row_metrics(batch[b], point))
+    return outs
+
+
+def run_one(point: PointSpec, d: Draw, controller: str, *, seed: int) -> dict:
+    """One run of a draw (a batch of one); returns its status and metric columns."""
+    return run_batch([(point, d, controller)], seed=seed)[0]
 
 
 def run_chunk(spec: StudySpec, k: int) -> list[dict]:
-    """The rows of chunk ``k`` (run ids ``spec.chunk_runs(k)``), in run-id order."""
+    """The rows of chunk ``k`` (run ids ``spec.chunk_runs(k)``), in run-id order; its runs
+    are simulated as one batch per time grid."""
     if not 0 <= k < spec.n_chunks:
         raise ValueError(f"chunk {k} outside 0..{spec.n_chunks - 1}")
-    rows = []
     draws: dict[tuple[int, int], Draw] = {}
+    heads, jobs = [], []
     for run_id in spec.chunk_runs(k):
         p, s, c = spec.run_address(run_id)
         point = spec.points[p]
         if (p, s) not in draws:
             draws[(p, s)] = draw(point, spec.seed, s)
-        d = draws[(p, s)]
-        row: dict = {"run_id": run_id, "point": p, "sample": s,
-                     "controller": spec.controllers[c]}
-        res = run_one(point, d, spec.controllers[c], seed=spec.seed)
+        heads.append({"run_id": run_id, "point": p, "sample": s,
+                      "controller": spec.controllers[c]})
+        jobs.append((point, draws[(p, s)], spec.controllers[c]))
+    rows = []
+    for row, (point, d, _), res in zip(heads, jobs, run_batch(jobs, seed=spec.seed)):
         row.update(status=res.pop("status"), reason=res.pop("reason"),
                    divergence_time_s=res.pop("divergence_time_s"))
         for key, value in point.grid_values.items():

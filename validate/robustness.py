@@ -1,0 +1,393 @@
+"""The built-in robustness studies (issue 12) and the paper's claims (c)-(f) as probabilities.
+
+    python validate/robustness.py --out docs/robustness [--draws 1000] [--duration 10]
+        [--mujoco-draws 100] [--workers N] [--scheduler local|ADDRESS] [--study NAME ...]
+    python validate/robustness.py --bench [--draws 1000] [--duration 10]   # time a sweep
+
+Studies (each a ``rps3 sweep`` folder under ``--out``, resumable, with its spec.toml,
+summary.csv, figures/ and report.md):
+
+* ``uncertainty``: the controller's model off by uniform random errors within
+  ``scale x`` Table 1's deviations (R -12.5 %, r -16.7 %, m_p -10 %, inertias -10 % as one
+  factor), scale 0, 0.5, 1, 1.5, 2; both controllers; analytic plant.
+  ``uncertainty_mujoco``: the same draws (same seed) at scale 0 and 1 on the MuJoCo plant.
+* ``disturbance``: step and 1 Hz sine leg-force disturbances of 0-300 N with the uncertainty
+  box at scale 1.
+* ``sensing_pose`` / ``sensing_encoders``: white noise on the pose sensor (rad, rad, m) or on
+  the leg encoders (m), exact model (scale 0) and the box at scale 1.
+
+Then ``report.md`` in ``--out``: where each of the paper's claims (c)-(f) holds, with what
+probability (95% Wilson intervals), and where it breaks. Only the public API is used.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+import tomllib
+from collections.abc import Sequence
+from pathlib import Path
+
+from rps3_mj.studies.robustness.execute import run_study
+from rps3_mj.studies.robustness.report import write_outputs
+from rps3_mj.studies.robustness.spec import StudySpec, parse_spec
+from rps3_mj.studies.robustness.store import atomic_write
+from rps3_mj.studies.robustness.summary import wilson_interval
+
+#: Table 1: uncertain / nominal - 1 (R, r, m_p, inertias).
+TABLE1 = {"R": 0.35 / 0.4 - 1, "r": 0.25 / 0.3 - 1, "m_p": 45 / 50 - 1, "I": 4.5 / 5 - 1}
+AXES = ("phi", "theta", "Zc")
+UNITS = ("rad", "rad", "m")
+STUDIES = ("uncertainty", "uncertainty_mujoco", "disturbance", "sensing_pose",
+           "sensing_encoders")
+
+
+# --------------------------------------------------------------------------------------------
+# specs
+# --------------------------------------------------------------------------------------------
+def _box() -> dict:
+    return {k: {"dist": "uniform", "spread": round(abs(v), 6)} for k, v in TABLE1.items()}
+
+
+def study_raw(name: str, *, draws: int, duration: float, mujoco_draws: int,
+              seed: int = 2017) -> dict:
+    """The spec dict of a built-in study."""
+    base = {"name": name, "scenario": "nominal", "controllers": ["smc", "fl"],
+            "plant": "analytic", "duration": duration, "samples": draws, "seed": seed,
+            "chunk": 25}
+    if name == "uncertainty":
+        return {"study": base, "mismatch": _box(),
+                "grid": {"mismatch.scale": [0.0, 0.5, 1.0, 1.5, 2.0]}}
+    if name == "uncertainty_mujoco":
+        return {"study": dict(base, plant="mujoco", samples=mujoco_draws, chunk=10),
+                "mismatch": _box(), "grid": {"mismatch.scale": [0.0, 1.0]}}
+    if name == "disturbance":
+        onset = min(2.0, duration / 3.0)
+        return {"study": dict(base, samples=max(1, draws // 5)), "mismatch": _box(),
+                "disturbance": {"frequency": 1.0, "onset": round(onset, 3)},
+                "grid": {"disturbance.kind": ["step", "sine"],
+                         "disturbance.amplitude": [0.0, 50.0, 100.0, 150.0, 200.0, 250.0,
+                                                   300.0]}}
+    if name == "sensing_pose":
+        return {"study": dict(base, samples=max(1, draws // 5), sensor="pose"),
+                "mismatch": _box(),
+                "grid": {"mismatch.scale": [0.0, 1.0],
+                         "noise.pose_std": [0.0, 1e-5, 1e-4, 1e-3]}}
+    if name == "sensing_encoders":
+        return {"study": dict(base, samples=max(1, draws // 5), sensor="encoders"),
+                "mismatch": _box(),
+                "grid": {"mismatch.scale": [0.0, 1.0],
+                         "noise.encoder_std": [0.0, 1e-6, 1e-5, 1e-4]}}
+    raise ValueError(f"unknown study {name!r}; expected one of {', '.join(STUDIES)}")
+
+
+def _toml_value(v: object) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, float):
+        return repr(v)
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, list):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{ " + ", ".join(f"{k} = {_toml_value(x)}" for k, x in v.items()) + " }"
+    raise TypeError(f"cannot write {type(v).__name__} to TOML")
+
+
+def to_toml(raw: dict, header: str = "") -> str:
+    """A spec dict as TOML text (tables of scalars, lists and inline tables)."""
+    lines = [f"# {line}" for line in header.splitlines()]
+    for section, table in raw.items():
+        lines += ["", f"[{section}]"]
+        for k, v in table.items():
+            key = f'"{k}"' if "." in k else k
+            lines.append(f"{key} = {_toml_value(v)}")
+    return "\n".join(lines).lstrip("\n") + "\n"
+
+
+def study_spec(name: str, **kw) -> StudySpec:
+    raw = study_raw(name, **kw)
+    text = to_toml(raw, f"built-in study '{name}' of validate/robustness.py (issue 12)")
+    assert tomllib.loads(text) == raw, "TOML writer round trip"
+    return parse_spec(tomllib.loads(text), text=text)
+
+
+# --------------------------------------------------------------------------------------------
+# the claims
+# --------------------------------------------------------------------------------------------
+def _p(k: int, n: int) -> str:
+    if n == 0:
+        return "n/a (no runs)"
+    lo, hi = wilson_interval(k, n)
+    return f"{k}/{n} = {k / n:.3f} (95% CI {lo:.3f}-{hi:.3f})"
+
+
+def _pairs(rows: Sequence[dict], point: int) -> list[tuple[dict, dict]]:
+    by: dict[int, dict] = {}
+    for r in rows:
+        if r["point"] == point:
+            by.setdefault(r["sample"], {})[r["controller"]] = r
+    return [(v["smc"], v["fl"]) for _, v in sorted(by.items()) if len(v) == 2]
+
+
+def _ok(r: dict) -> bool:
+    return r["status"] == "ok"
+
+
+def _rms(r: dict, k: int) -> float:
+    return float(r[f"rms_steady_{AXES[k]}_{UNITS[k]}"])
+
+
+def _fmt_level(g: dict) -> str:
+    return ", ".join(f"{k.split('.')[-1]} {v:g}" if isinstance(v, float) else
+                     f"{k.split('.')[-1]} {v}" for k, v in g.items())
+
+
+def claim_c(spec: StudySpec, rows: Sequence[dict]) -> list[str]:
+    out = []
+    for pt in spec.points:
+        pairs = [(s, f) for s, f in _pairs(rows, pt.index) if _ok(s) and _ok(f)]
+        k = sum(s["peak_force_N"] < f["peak_force_N"] for s, f in pairs)
+        out.append(f"{_fmt_level(pt.grid_values)}: {_p(k, len(pairs))}")
+    return out
+
+
+def claim_f(spec: StudySpec, rows: Sequence[dict]) -> tuple[list[str], dict]:
+    """(f): FL's steady RMS error >= 10x its nominal value on some axis AND SMC inside the
+    band; nominal = scale 0 of the same study (every draw is the nominal run there)."""
+    nominal = [r for r in rows if r["point"] == 0 and r["controller"] == "fl" and _ok(r)]
+    if not nominal or spec.points[0].grid_values.get("mismatch.scale") != 0.0:
+        return ["(needs the scale-0 level)"], {}
+    ref = [_rms(nominal[0], k) for k in range(3)]
+    out, probs = [], {}
+    for pt in spec.points[1:]:
+        pairs = [(s, f) for s, f in _pairs(rows, pt.index)
+                 if s["status"] != "infeasible" and f["status"] != "infeasible"]
+        n = len(pairs)
+        degr = [(_ok(f) and max(_rms(f, k) / ref[k] for k in range(3)) >= 10.0)
+                for _, f in pairs]
+        smc_in = [bool(s["success"]) for s, _ in pairs]
+        both = sum(d and s for d, s in zip(degr, smc_in))
+        probs[pt.grid_values["mismatch.scale"]] = (both, n)
+        out.append(f"scale {pt.grid_values['mismatch.scale']:g}: (f) holds in {_p(both, n)}; "
+                   f"SMC inside the band {_p(sum(smc_in), n)}; FL degraded >= 10x "
+                   f"{_p(sum(degr), n)}; FL inside the band "
+                   f"{_p(sum(bool(f['success']) for _, f in pairs), n)}")
+    return out, probs
+
+
+def claim_d_e(spec: StudySpec, rows: Sequence[dict]) -> tuple[list[str], list[str]]:
+    d_lines, e_lines = [], []
+    band_z = spec.points[0].band[2]
+    for pt in spec.points:
+        kind = pt.grid_values.get("disturbance.kind")
+        amp = pt.grid_values.get("disturbance.amplitude")
+        pairs = [(s, f) for s, f in _pairs(rows, pt.index) if _ok(s) and _ok(f)]
+        n = len(pairs)
+        if kind == "step":
+            k = sum(abs(f["mean_steady_Zc_m"]) > band_z >= abs(s["mean_steady_Zc_m"])
+                    for s, f in pairs)
+            fl_off = sorted(abs(f["mean_steady_Zc_m"]) for _, f in pairs)
+            smc_off = sorted(abs(s["mean_steady_Zc_m"]) for s, _ in pairs)
+            med = (lambda v: v[len(v) // 2] * 1e3 if v else math.nan)
+            d_lines.append(f"step {amp:g} N: {_p(k, n)}; median |Zc offset| FL "
+                           f"{med(fl_off):.3g} mm, SMC {med(smc_off):.3g} mm; SMC success "
+                           f"{_p(sum(bool(s['success']) for s, _ in pairs), n)}")
+        elif kind == "sine":
+            k = sum(all(_rms(s, j) < _rms(f, j) for j in range(3)) for s, f in pairs)
+            e_lines.append(f"sine {amp:g} N: {_p(k, n)}; SMC success "
+                           f"{_p(sum(bool(s['success']) for s, _ in pairs), n)}, FL success "
+                           f"{_p(sum(bool(f['success']) for _, f in pairs), n)}")
+    return d_lines, e_lines
+
+
+def plants_agree(an_spec: StudySpec, an_rows: Sequence[dict], mj_spec: StudySpec,
+                 mj_rows: Sequence[dict]) -> list[str]:
+    """Paired by draw: the MuJoCo study uses the same seed, so sample i is the same draw."""
+    out = []
+    an_scale = {pt.grid_values["mismatch.scale"]: pt.index for pt in an_spec.points}
+    for pt in mj_spec.points:
+        scale = pt.grid_values["mismatch.scale"]
+        if scale not in an_scale:
+            continue
+        a = {(r["sample"], r["controller"]): r for r in an_rows
+             if r["point"] == an_scale[scale]}
+        rel, succ_same, n = [], 0, 0
+        for r in mj_rows:
+            if r["point"] != pt.index or (r["sample"], r["controller"]) not in a:
+                continue
+            q = a[(r["sample"], r["controller"])]
+            if not (_ok(r) and _ok(q)):
+                continue
+            n += 1
+            succ_same += bool(r["success"]) == bool(q["success"])
+            for k in range(3):
+                if _rms(q, k) > 0:
+                    rel.append(abs(_rms(r, k) / _rms(q, k) - 1.0))
+            rel.append(abs(r["peak_force_N"] / q["peak_force_N"] - 1.0))
+        if n:
+            rel.sort()
+            out.append(f"scale {scale:g}: {n} paired runs; success verdict identical in "
+                       f"{succ_same}/{n}; |relative difference| of steady RMS errors and peak "
+                       f"force: median {rel[len(rel) // 2]:.2g}, max {rel[-1]:.2g}")
+    return out
+
+
+def write_report(out: Path, results: dict[str, tuple[StudySpec, list[dict], float]],
+                 args: argparse.Namespace) -> Path:
+    lines = ["# Robustness of the paper's claims: Monte-Carlo studies", "",
+             "Generated by `python validate/robustness.py --out docs/robustness "
+             f"--draws {args.draws} --duration {args.duration:g} --mujoco-draws "
+             f"{args.mujoco_draws}` (`rps3 sweep` folders, one per study, each with its "
+             "`spec.toml`, `summary.csv` (one row per run), `figures/` and `report.md`). "
+             "Probabilities are fractions of random draws with 95% Wilson intervals. Every "
+             "error is the TRUE error (true state minus reference) over the second half of "
+             "the run; success = inside the band (2 mrad, 2 mrad, 1 mm) on every axis over "
+             "that window.", ""]
+    for name, (spec, rows, wall) in results.items():
+        p0 = spec.points[0]
+        lines.append(f"- `{name}/`: {spec.n_runs} runs ({len(spec.points)} grid points x "
+                     f"{spec.samples} draws x 2 controllers), {p0.plant_name} plant, "
+                     f"{p0.duration:g} s per run, {wall:.0f} s wall on this machine.")
+    lines.append("")
+    if "uncertainty" in results:
+        spec, rows, _ = results["uncertainty"]
+        f_lines, _ = claim_f(spec, rows)
+        lines += ["## (f) Parameter uncertainty: FL degrades, SMC stays accurate", "",
+                  "The controller's model is off by independent uniform errors within "
+                  "`scale x` Table 1's deviations (R 12.5 %, r 16.7 %, m_p 10 %, the three "
+                  "inertias together 10 %); the plant is nominal; pose sensing. (f) holds "
+                  "for a draw when FL's steady RMS error is at least 10x its exact-model "
+                  "value on some axis and SMC stays inside the band.", ""]
+        lines += [f"- {x}" for x in f_lines]
+        lines += ["", "## (c) SMC needs less peak force than FL", "",
+                  "Same draws, both controllers; fraction of draws where SMC's peak |F_i| is "
+                  "below FL's, per uncertainty level:", ""]
+        lines += [f"- {x}" for x in claim_c(spec, rows)]
+        lines.append("")
+    if "uncertainty_mujoco" in results and "uncertainty" in results:
+        a, m = results["uncertainty"], results["uncertainty_mujoco"]
+        lines += ["## The two plants agree statistically", "",
+                  f"The MuJoCo study runs the first {m[0].samples} draws of the analytic "
+                  "study (same seed, same sample index = same draw) on the MuJoCo plant:", ""]
+        lines += [f"- {x}" for x in plants_agree(a[0], a[1], m[0], m[1])]
+        lines += ["", "Success rates on MuJoCo:", ""]
+        lines += [f"- {x}" for x in _success_lines(*m[:2])]
+        lines.append("")
+    if "disturbance" in results:
+        spec, rows, _ = results["disturbance"]
+        d_lines, e_lines = claim_d_e(spec, rows)
+        lines += ["## (d) Step disturbance: FL keeps a Zc offset beyond the band, SMC does not",
+                  "", "With the uncertainty box at scale 1 (the paper's magnitude of model "
+                  "error, random direction); (d) holds for a draw when FL's |mean steady Zc "
+                  "error| exceeds 1 mm and SMC's does not.", ""]
+        lines += [f"- {x}" for x in d_lines]
+        lines += ["", "## (e) 1 Hz sine disturbance: SMC tracks every axis better than FL", "",
+                  "(e) holds for a draw when SMC's steady RMS error is below FL's on every "
+                  "axis.", ""]
+        lines += [f"- {x}" for x in e_lines]
+        lines += ["", "(c) under disturbances (SMC's peak force below FL's):", ""]
+        lines += [f"- {x}" for x in claim_c(spec, rows)]
+        lines.append("")
+    for name, what in (("sensing_pose", "pose sensor"), ("sensing_encoders", "leg encoders")):
+        if name in results:
+            spec, rows, _ = results[name]
+            lines += [f"## Sensing: white noise on the {what}", "",
+                      "Success rate per (model error scale, noise std):", ""]
+            lines += [f"- {x}" for x in _success_lines(spec, rows)]
+            lines.append("")
+    lines += ["## Where the claims break", "", "(filled in from the numbers above)", ""]
+    path = out / "report.md"
+    atomic_write(path, "\n".join(lines))
+    return path
+
+
+def _success_lines(spec: StudySpec, rows: Sequence[dict]) -> list[str]:
+    out = []
+    for pt in spec.points:
+        parts = []
+        for c in spec.controllers:
+            rs = [r for r in rows if r["point"] == pt.index and r["controller"] == c
+                  and r["status"] != "infeasible"]
+            parts.append(f"{c.upper()} {_p(sum(bool(r['success']) for r in rs), len(rs))}")
+            div = sum(r["status"] == "diverged" for r in rs)
+            if div:
+                parts[-1] += f", {div} diverged"
+        out.append(f"{_fmt_level(pt.grid_values)}: " + "; ".join(parts))
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+def _progress(name: str):
+    t0 = time.perf_counter()
+
+    def show(done: int, total: int) -> None:
+        wall = time.perf_counter() - t0
+        sys.stderr.write(f"\r{name}: {done}/{total} runs, {wall:.0f} s")
+        sys.stderr.flush()
+    return show
+
+
+def bench(args: argparse.Namespace) -> int:
+    raw = {"study": {"name": "bench", "controllers": ["smc", "fl"], "plant": "analytic",
+                     "duration": args.duration, "samples": args.draws // 2, "seed": 1,
+                     "chunk": args.chunk},
+           "mismatch": _box()}
+    spec = parse_spec(raw)
+    out = Path(args.out) / "bench"
+    if (out / "spec.json").exists():
+        sys.stderr.write(f"{out} exists: remove it to time a fresh sweep\n")
+        return 2
+    t0 = time.perf_counter()
+    run_study(spec, out, workers=args.workers, scheduler=args.scheduler,
+              progress=_progress("bench"))
+    wall = time.perf_counter() - t0
+    sys.stderr.write("\n")
+    print(f"sweep_analytic: {spec.n_runs} runs of {args.duration:g} s (analytic plant, SMC + "
+          f"FL, random model error), {args.workers} worker(s): {wall:.1f} s wall, "
+          f"{spec.n_runs / wall:.2f} runs/s, "
+          f"{wall / (spec.n_runs * args.duration / 1e-3) * 1e6 * args.workers:.0f} "
+          f"us per run-step per worker")
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--out", type=Path, default=Path("docs/robustness"))
+    ap.add_argument("--draws", type=int, default=1000,
+                    help="draws per uncertainty level (the other studies use draws / 5)")
+    ap.add_argument("--mujoco-draws", type=int, default=100)
+    ap.add_argument("--duration", type=float, default=10.0, help="s per run")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--scheduler", default=None)
+    ap.add_argument("--chunk", type=int, default=50, help="--bench: runs per chunk")
+    ap.add_argument("--study", action="append", choices=STUDIES,
+                    help="run only these studies (default: all)")
+    ap.add_argument("--bench", action="store_true",
+                    help="time one sweep of --draws analytic runs instead")
+    args = ap.parse_args(argv)
+    if args.bench:
+        return bench(args)
+    results: dict[str, tuple[StudySpec, list[dict], float]] = {}
+    for name in args.study or STUDIES:
+        spec = study_spec(name, draws=args.draws, duration=args.duration,
+                          mujoco_draws=args.mujoco_draws)
+        t0 = time.perf_counter()
+        store, _ = run_study(spec, args.out / name, workers=args.workers,
+                             scheduler=args.scheduler, progress=_progress(name))
+        wall = time.perf_counter() - t0
+        sys.stderr.write("\n")
+        write_outputs(store, elapsed_s=wall)
+        results[name] = (spec, store.rows(), wall)
+    path = write_report(args.out, results, args)
+    print(f"wrote {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
