@@ -31,7 +31,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from rps3_mj.studies.robustness.execute import run_study
-from rps3_mj.studies.robustness.report import write_outputs
+from rps3_mj.outputs.sweep_report import write_outputs
 from rps3_mj.studies.robustness.spec import StudySpec, parse_spec
 from rps3_mj.studies.robustness.store import atomic_write
 from rps3_mj.studies.robustness.summary import wilson_interval

@@ -121,7 +121,7 @@ def run_sweep(args: argparse.Namespace, *, stdout: TextIO | None = None,
         raise ValueError("give a spec file and --out DIR (or --example for a spec to start "
                          "from)")
     from rps3_mj.studies.robustness.execute import run_study
-    from rps3_mj.studies.robustness.report import write_outputs
+    from rps3_mj.outputs.sweep_report import write_outputs
     from rps3_mj.studies.robustness.spec import load_spec
 
     spec = load_spec(args.spec)

@@ -1,4 +1,5 @@
-"""A finished study's outputs in its folder: figures (``figures/*.png``) and ``report.md``."""
+"""A finished robustness study's outputs in its folder: figures (``figures/*.png``) and
+``report.md`` (the numbers from :mod:`rps3_mj.studies.robustness.summary`)."""
 
 from __future__ import annotations
 
