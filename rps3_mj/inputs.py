@@ -1,11 +1,12 @@
 """Input coercion at the public boundary: one place for shape and finiteness checks.
 
-Every function returns float data and raises ``ValueError`` with a message that names the
-argument and says what was expected and what was given:
+Every function returns float data and raises ``ValueError`` with a message in plain words that
+names the argument and says what was expected and what was given (no numpy reprs):
+``x must be finite; x[0] is nan``, ``trailing dimension of q must be 6, got shape (5,)``.
 
 * :func:`vector`: exactly shape ``(n,)``, finite (the MuJoCo layer's single states);
-* :func:`batch`: trailing dimension ``n``, any leading batch dimensions, finite (the
-  analytic model's batched arrays);
+* :func:`batch` (alias :func:`array`): trailing dimension ``n``, any leading batch dimensions,
+  finite (the analytic model's batched arrays);
 * :func:`same_batch`: two batched arrays whose leading dimensions broadcast;
 * :func:`per_axis`: a scalar (broadcast) or 3 values (phi, theta, Zc) as a tuple of floats
   (gains, amplitudes), optionally > 0;
@@ -19,34 +20,48 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["vector", "batch", "same_batch", "per_axis", "shaped"]
+__all__ = ["vector", "batch", "array", "same_batch", "per_axis", "shaped"]
 
 
-def vector(value: Any, n: int, name: str) -> np.ndarray:
+def _where(name: str, index: tuple[int, ...]) -> str:
+    return f"{name}[{', '.join(str(int(i)) for i in index)}]"
+
+
+def _check_finite(a: NDArray[np.float64], name: str) -> None:
+    if not np.all(np.isfinite(a)):
+        index = tuple(np.argwhere(~np.isfinite(a))[0])
+        raise ValueError(f"{name} must be finite; {_where(name, index)} is {float(a[index])}")
+
+
+def vector(value: Any, n: int, name: str) -> NDArray[np.float64]:
     """``value`` as a float array of shape ``(n,)``; ValueError naming ``name`` otherwise."""
     a = np.asarray(value, dtype=float)
     if a.shape != (n,):
         raise ValueError(f"{name} must have shape ({n},), got {a.shape}")
-    if not np.all(np.isfinite(a)):
-        raise ValueError(f"{name} must be finite, got {a.tolist()}")
+    _check_finite(a, name)
     return a
 
 
-def batch(value: ArrayLike, n: int, name: str) -> NDArray[np.float64]:
-    """``value`` as a float array with trailing dimension ``n`` (any leading batch
-    dimensions), every entry finite; ValueError naming ``name`` and the first bad entry."""
-    arr = np.asarray(value, dtype=float)
-    if arr.ndim == 0 or arr.shape[-1] != n:
-        raise ValueError(
-            f"trailing dimension of {name} must be {n}, got shape {np.shape(value)}")
-    if not np.all(np.isfinite(arr)):
-        idx = np.argwhere(~np.isfinite(arr))[0]
-        raise ValueError(f"{name} must be finite, got {arr[tuple(idx)]!r} at index {tuple(idx)}")
-    return arr
+def batch(value: Any, n: int, name: str) -> NDArray[np.float64]:
+    """``value`` as a float array with trailing dimension ``n`` (any leading batch dimensions),
+    every entry finite; ValueError naming ``name`` and the first bad entry otherwise."""
+    try:
+        a = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be an array of numbers with trailing dimension {n}, got "
+                         f"{type(value).__name__}") from None
+    if a.ndim == 0 or a.shape[-1] != n:
+        raise ValueError(f"trailing dimension of {name} must be {n}, got shape {a.shape}")
+    _check_finite(a, name)
+    return a
 
 
-def same_batch(a: NDArray, b: NDArray, na: str, nb: str) -> None:
-    """Raise ValueError unless the batch (leading) dimensions of ``a`` and ``b`` broadcast."""
+#: The same check under the name the physics core's entry points use.
+array = batch
+
+
+def same_batch(a: NDArray[Any], b: NDArray[Any], na: str, nb: str) -> None:
+    """ValueError unless the batch shapes (all but the last axis) of a and b broadcast."""
     if a.shape[:-1] != b.shape[:-1]:
         try:
             np.broadcast_shapes(a.shape[:-1], b.shape[:-1])
