@@ -148,13 +148,14 @@ def _fmt_level(g: dict) -> str:
                      f"{k.split('.')[-1]} {v}" for k, v in g.items())
 
 
-def claim_c(spec: StudySpec, rows: Sequence[dict]) -> list[str]:
-    out = []
+def claim_c(spec: StudySpec, rows: Sequence[dict]) -> tuple[list[str], dict]:
+    out, probs = [], {}
     for pt in spec.points:
         pairs = [(s, f) for s, f in _pairs(rows, pt.index) if _ok(s) and _ok(f)]
         k = sum(s["peak_force_N"] < f["peak_force_N"] for s, f in pairs)
+        probs[_fmt_level(pt.grid_values)] = (k, len(pairs))
         out.append(f"{_fmt_level(pt.grid_values)}: {_p(k, len(pairs))}")
-    return out
+    return out, probs
 
 
 def claim_f(spec: StudySpec, rows: Sequence[dict]) -> tuple[list[str], dict]:
@@ -173,7 +174,7 @@ def claim_f(spec: StudySpec, rows: Sequence[dict]) -> tuple[list[str], dict]:
                 for _, f in pairs]
         smc_in = [bool(s["success"]) for s, _ in pairs]
         both = sum(d and s for d, s in zip(degr, smc_in))
-        probs[pt.grid_values["mismatch.scale"]] = (both, n)
+        probs[f"scale {pt.grid_values['mismatch.scale']:g}"] = (both, n)
         out.append(f"scale {pt.grid_values['mismatch.scale']:g}: (f) holds in {_p(both, n)}; "
                    f"SMC inside the band {_p(sum(smc_in), n)}; FL degraded >= 10x "
                    f"{_p(sum(degr), n)}; FL inside the band "
@@ -181,8 +182,9 @@ def claim_f(spec: StudySpec, rows: Sequence[dict]) -> tuple[list[str], dict]:
     return out, probs
 
 
-def claim_d_e(spec: StudySpec, rows: Sequence[dict]) -> tuple[list[str], list[str]]:
-    d_lines, e_lines = [], []
+def claim_d_e(spec: StudySpec, rows: Sequence[dict]
+              ) -> tuple[list[str], list[str], dict, dict]:
+    d_lines, e_lines, d_probs, e_probs = [], [], {}, {}
     band_z = spec.points[0].band[2]
     for pt in spec.points:
         kind = pt.grid_values.get("disturbance.kind")
@@ -194,16 +196,34 @@ def claim_d_e(spec: StudySpec, rows: Sequence[dict]) -> tuple[list[str], list[st
                     for s, f in pairs)
             fl_off = sorted(abs(f["mean_steady_Zc_m"]) for _, f in pairs)
             smc_off = sorted(abs(s["mean_steady_Zc_m"]) for s, _ in pairs)
-            med = (lambda v: v[len(v) // 2] * 1e3 if v else math.nan)
+            margin = sorted(float(s["smc_eps_margin"]) for s, _ in pairs)
+            med = (lambda v: v[len(v) // 2] if v else math.nan)
+            d_probs[f"step {amp:g} N"] = (k, n)
             d_lines.append(f"step {amp:g} N: {_p(k, n)}; median |Zc offset| FL "
-                           f"{med(fl_off):.3g} mm, SMC {med(smc_off):.3g} mm; SMC success "
-                           f"{_p(sum(bool(s['success']) for s, _ in pairs), n)}")
+                           f"{med(fl_off) * 1e3:.3g} mm, SMC {med(smc_off) * 1e3:.3g} mm; "
+                           f"SMC success {_p(sum(bool(s['success']) for s, _ in pairs), n)}; "
+                           f"median SMC eps / f_m {med(margin):.3g}")
         elif kind == "sine":
             k = sum(all(_rms(s, j) < _rms(f, j) for j in range(3)) for s, f in pairs)
+            e_probs[f"sine {amp:g} N"] = (k, n)
             e_lines.append(f"sine {amp:g} N: {_p(k, n)}; SMC success "
                            f"{_p(sum(bool(s['success']) for s, _ in pairs), n)}, FL success "
                            f"{_p(sum(bool(f['success']) for _, f in pairs), n)}")
-    return d_lines, e_lines
+    return d_lines, e_lines, d_probs, e_probs
+
+
+def where(probs: dict) -> str:
+    """Levels where a claim holds (P >= 0.95), is uncertain, or breaks (P < 0.5)."""
+    groups: dict[str, list[str]] = {"holds (P >= 0.95)": [], "uncertain (0.5 <= P < 0.95)": [],
+                                    "breaks (P < 0.5)": []}
+    for level, (k, n) in probs.items():
+        if n == 0:
+            continue
+        p = k / n
+        key = "holds (P >= 0.95)" if p >= 0.95 else "breaks (P < 0.5)" if p < 0.5 else \
+            "uncertain (0.5 <= P < 0.95)"
+        groups[key].append(f"{level} ({p:.2f})")
+    return "; ".join(f"{k}: {', '.join(v)}" for k, v in groups.items() if v) or "no runs"
 
 
 def plants_agree(an_spec: StudySpec, an_rows: Sequence[dict], mj_spec: StudySpec,
@@ -249,15 +269,20 @@ def write_report(out: Path, results: dict[str, tuple[StudySpec, list[dict], floa
              "error is the TRUE error (true state minus reference) over the second half of "
              "the run; success = inside the band (2 mrad, 2 mrad, 1 mm) on every axis over "
              "that window.", ""]
+    for note in args.note or ():
+        lines += [f"**Note.** {note}", ""]
     for name, (spec, rows, wall) in results.items():
         p0 = spec.points[0]
         lines.append(f"- `{name}/`: {spec.n_runs} runs ({len(spec.points)} grid points x "
                      f"{spec.samples} draws x 2 controllers), {p0.plant_name} plant, "
                      f"{p0.duration:g} s per run, {wall:.0f} s wall on this machine.")
     lines.append("")
+    head = len(lines)
+    verdicts: list[str] = []
     if "uncertainty" in results:
         spec, rows, _ = results["uncertainty"]
-        f_lines, _ = claim_f(spec, rows)
+        f_lines, f_probs = claim_f(spec, rows)
+        verdicts.append(f"- **(f)** model error (pose sensing): {where(f_probs)}.")
         lines += ["## (f) Parameter uncertainty: FL degrades, SMC stays accurate", "",
                   "The controller's model is off by independent uniform errors within "
                   "`scale x` Table 1's deviations (R 12.5 %, r 16.7 %, m_p 10 %, the three "
@@ -268,7 +293,9 @@ def write_report(out: Path, results: dict[str, tuple[StudySpec, list[dict], floa
         lines += ["", "## (c) SMC needs less peak force than FL", "",
                   "Same draws, both controllers; fraction of draws where SMC's peak |F_i| is "
                   "below FL's, per uncertainty level:", ""]
-        lines += [f"- {x}" for x in claim_c(spec, rows)]
+        c_lines, c_probs = claim_c(spec, rows)
+        lines += [f"- {x}" for x in c_lines]
+        verdicts.append(f"- **(c)** peak force, model error: {where(c_probs)}.")
         lines.append("")
     if "uncertainty_mujoco" in results and "uncertainty" in results:
         a, m = results["uncertainty"], results["uncertainty_mujoco"]
@@ -281,7 +308,11 @@ def write_report(out: Path, results: dict[str, tuple[StudySpec, list[dict], floa
         lines.append("")
     if "disturbance" in results:
         spec, rows, _ = results["disturbance"]
-        d_lines, e_lines = claim_d_e(spec, rows)
+        d_lines, e_lines, d_probs, e_probs = claim_d_e(spec, rows)
+        verdicts.append(f"- **(d)** step disturbance, model error at scale 1: "
+                        f"{where(d_probs)}.")
+        verdicts.append(f"- **(e)** sine disturbance, model error at scale 1: "
+                        f"{where(e_probs)}.")
         lines += ["## (d) Step disturbance: FL keeps a Zc offset beyond the band, SMC does not",
                   "", "With the uncertainty box at scale 1 (the paper's magnitude of model "
                   "error, random direction); (d) holds for a draw when FL's |mean steady Zc "
@@ -292,7 +323,9 @@ def write_report(out: Path, results: dict[str, tuple[StudySpec, list[dict], floa
                   "axis.", ""]
         lines += [f"- {x}" for x in e_lines]
         lines += ["", "(c) under disturbances (SMC's peak force below FL's):", ""]
-        lines += [f"- {x}" for x in claim_c(spec, rows)]
+        c_lines, c_probs = claim_c(spec, rows)
+        lines += [f"- {x}" for x in c_lines]
+        verdicts.append(f"- **(c)** peak force, disturbances: {where(c_probs)}.")
         lines.append("")
     for name, what in (("sensing_pose", "pose sensor"), ("sensing_encoders", "leg encoders")):
         if name in results:
@@ -301,7 +334,16 @@ def write_report(out: Path, results: dict[str, tuple[StudySpec, list[dict], floa
                       "Success rate per (model error scale, noise std):", ""]
             lines += [f"- {x}" for x in _success_lines(spec, rows)]
             lines.append("")
-    lines += ["## Where the claims break", "", "(filled in from the numbers above)", ""]
+            smc = {f"{_fmt_level(pt.grid_values)}": (
+                sum(bool(r["success"]) for r in rows if r["point"] == pt.index
+                    and r["controller"] == "smc" and r["status"] != "infeasible"),
+                sum(1 for r in rows if r["point"] == pt.index and r["controller"] == "smc"
+                    and r["status"] != "infeasible")) for pt in spec.points}
+            verdicts.append(f"- **SMC inside the band**, {what}: {where(smc)}.")
+    lines[head:head] = ["## Where each claim holds and where it breaks", "",
+                        "Per level, the probability that the claim holds for a random draw "
+                        "(fraction of draws in brackets; the sections below give the counts "
+                        "and 95% intervals):", ""] + verdicts + [""]
     path = out / "report.md"
     atomic_write(path, "\n".join(lines))
     return path
@@ -368,6 +410,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--chunk", type=int, default=50, help="--bench: runs per chunk")
     ap.add_argument("--study", action="append", choices=STUDIES,
                     help="run only these studies (default: all)")
+    ap.add_argument("--note", action="append",
+                    help="a paragraph for the top of report.md (e.g. why a study is smaller)")
     ap.add_argument("--bench", action="store_true",
                     help="time one sweep of --draws analytic runs instead")
     args = ap.parse_args(argv)
