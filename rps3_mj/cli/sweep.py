@@ -132,11 +132,11 @@ def run_sweep(args: argparse.Namespace, *, stdout: TextIO | None = None,
     try:
         store, outcome = run_study(spec, args.out, workers=workers, scheduler=args.scheduler,
                                    progress=bar)
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:      # SIGINT, or SIGTERM via the CLI's catch_signals
         bar.close()
         err.write(f"rps3 sweep: interrupted; finished chunks are kept in {args.out}/chunks; "
                   f"run the same command again to resume\n")
-        return 130
+        return int(getattr(exc, "exit_status", 130))
     bar.close()
     elapsed = time.perf_counter() - t0
     report = write_outputs(store, figures=args.figures, elapsed_s=elapsed)

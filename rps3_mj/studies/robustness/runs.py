@@ -90,9 +90,18 @@ def _eps_margin(point: PointSpec, d: Draw) -> float:
         return float(np.min(np.where(fm > 0.0, eps / np.maximum(fm, 1e-300), np.inf)))
 
 
+def _wrapped(point: PointSpec) -> bool:
+    """Does the run need :class:`NoisySensing` (noise on its sensor)? Noise-free encoders are
+    the batch's own (``sensor="encoders"``: leg lengths of the plant, the controller's FK)."""
+    n = point.noise
+    keys = ("pose_std", "pose_rate_std") if point.sensor == "pose" else \
+        ("encoder_std", "encoder_rate_std")
+    return any(max(n[k]) > 0.0 for k in keys)
+
+
 def _controller(point: PointSpec, d: Draw, controller: str, *, seed: int,
                 x0: np.ndarray) -> Any:
-    """The run's controller, behind the noisy / encoder sensing when the spec asks for it."""
+    """The run's controller, behind the noisy sensing when the spec asks for noise."""
     sc = point.scenario
     if controller == "fl":
         ctrl: Any = FeedbackLinearization(d.controller_params, point.fl_gains)
@@ -101,7 +110,7 @@ def _controller(point: PointSpec, d: Draw, controller: str, *, seed: int,
     n = point.noise
     std = n["pose_std"] if point.sensor == "pose" else n["encoder_std"]
     rate_std = n["pose_rate_std"] if point.sensor == "pose" else n["encoder_rate_std"]
-    if point.sensor == "encoders" or max(std) > 0.0 or max(rate_std) > 0.0:
+    if _wrapped(point):
         samples = int(round(point.duration / sc.control_dt)) + 1
         ctrl = NoisySensing(ctrl, point.sensor, d.plant_params, std=std, rate_std=rate_std,
                             rng=noise_rng(seed, d.sample), samples=samples,
@@ -129,9 +138,10 @@ def run_batch(jobs: Sequence[tuple[PointSpec, Draw, str]], *, seed: int) -> list
         outs.append(out)
         if d.feasible:
             sc = point.scenario
-            groups.setdefault((point.plant_name, point.duration, sc.dt, sc.control_dt),
-                              []).append(j)
-    for (plant, duration, dt, control_dt), idx in groups.items():
+            sensor = "pose" if _wrapped(point) else point.sensor
+            groups.setdefault((point.plant_name, point.duration, sc.dt, sc.control_dt,
+                               sensor), []).append(j)
+    for (plant, duration, dt, control_dt, sensor), idx in groups.items():
         x0s, ctrls = [], []
         for j in idx:
             point, d, controller = jobs[j]
@@ -143,7 +153,7 @@ def run_batch(jobs: Sequence[tuple[PointSpec, Draw, str]], *, seed: int) -> list
             xd0=np.zeros((len(idx), 3)), duration=duration,
             plant_params=[jobs[j][1].plant_params for j in idx], plant=plant, dt=dt,
             control_dt=control_dt, disturbance=[jobs[j][1].disturbance for j in idx],
-            force_limit=[jobs[j][0].scenario.force_limit for j in idx], sensor="pose",
+            force_limit=[jobs[j][0].scenario.force_limit for j in idx], sensor=sensor,
             record=("x", "e", "F"), on_infeasible="mark")
         for b, j in enumerate(idx):
             out, point = outs[j], jobs[j][0]

@@ -9,7 +9,8 @@ controller what the chosen sensor would read:
 * ``encoders``: the leg lengths and rates of the TRUE pose with the PLANT's geometry
   (``l = l(x)``, ``S = J_x x'``), plus white noise of std ``encoder_std`` (m),
   ``encoder_rate_std`` (m/s) per leg, then forward kinematics with the CONTROLLER's geometry
-  (Newton from the previous estimate, :func:`rps3_mj.sim.plants.legs_to_task`), as a real
+  (guarded Newton from the previous estimate, :func:`rps3_mj.model.kinematics.task_from_legs`),
+  as a real
   robot would. On MuJoCo this reads the legs from the platform pose instead of the slide
   joints; the two agree to the loop-closure gap (~1e-7 m, docs/model_vs_mujoco/report.md).
 
@@ -24,8 +25,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from rps3_mj.control.controllers import ControlOutput, Controller, TaskModel, TaskState
 from rps3_mj.control.references import ReferenceSample
+from rps3_mj.model.kinematics import task_from_legs
 from rps3_mj.model.params import Params
-from rps3_mj.sim.plants import legs_to_task
 
 __all__ = ["NoisySensing"]
 
@@ -59,7 +60,6 @@ class NoisySensing:
         self._noise: NDArray[np.float64] = rng.standard_normal((samples, 2, 3))
         self._dt = float(control_dt)
         self._plant = TaskModel(plant_params)
-        self._estimator = TaskModel(controller.params) if sensor == "encoders" else None
         self._x_est = np.array(x0, dtype=float).reshape(3)
 
     def measure(self, t: float, state: TaskState) -> TaskState:
@@ -72,7 +72,7 @@ class NoisySensing:
         m = self._plant.terms(x, xd)
         l = m.l + self._std * n[0]
         S = m.S + self._rate_std * n[1]
-        xm, xdm = legs_to_task(self._estimator, l, S, self._x_est)
+        xm, xdm = task_from_legs(l, S, self.params, self._x_est)
         self._x_est = xm
         return TaskState(xm, xdm)
 
