@@ -10,11 +10,11 @@ summary.csv, figures/ and report.md):
 * ``uncertainty``: the controller's model off by uniform random errors within
   ``scale x`` Table 1's deviations (R -12.5 %, r -16.7 %, m_p -10 %, inertias -10 % as one
   factor), scale 0, 0.5, 1, 1.5, 2; both controllers; analytic plant.
-  ``uncertainty_mujoco``: the same draws (same seed) at scale 0 and 1 on the MuJoCo plant.
+  ``uncertainty_mujoco``: the first draws (same seed) at scale 1 and 2 on the MuJoCo plant.
 * ``disturbance``: step and 1 Hz sine leg-force disturbances of 0-300 N with the uncertainty
   box at scale 1.
 * ``sensing_pose`` / ``sensing_encoders``: white noise on the pose sensor (rad, rad, m) or on
-  the leg encoders (m), exact model (scale 0) and the box at scale 1.
+  the leg encoders (m), exact model (scale 0) and the box at scale 1 (draws / 10 each).
 
 Then ``report.md`` in ``--out``: where each of the paper's claims (c)-(f) holds, with what
 probability (95% Wilson intervals), and where it breaks. Only the public API is used.
@@ -56,13 +56,13 @@ def study_raw(name: str, *, draws: int, duration: float, mujoco_draws: int,
     """The spec dict of a built-in study."""
     base = {"name": name, "scenario": "nominal", "controllers": ["smc", "fl"],
             "plant": "analytic", "duration": duration, "samples": draws, "seed": seed,
-            "chunk": 25}
+            "chunk": 100}
     if name == "uncertainty":
         return {"study": base, "mismatch": _box(),
                 "grid": {"mismatch.scale": [0.0, 0.5, 1.0, 1.5, 2.0]}}
     if name == "uncertainty_mujoco":
-        return {"study": dict(base, plant="mujoco", samples=mujoco_draws, chunk=10),
-                "mismatch": _box(), "grid": {"mismatch.scale": [0.0, 1.0]}}
+        return {"study": dict(base, plant="mujoco", samples=mujoco_draws, chunk=20),
+                "mismatch": _box(), "grid": {"mismatch.scale": [1.0, 2.0]}}
     if name == "disturbance":
         onset = min(2.0, duration / 3.0)
         return {"study": dict(base, samples=max(1, draws // 5)), "mismatch": _box(),
@@ -71,12 +71,12 @@ def study_raw(name: str, *, draws: int, duration: float, mujoco_draws: int,
                          "disturbance.amplitude": [0.0, 50.0, 100.0, 150.0, 200.0, 250.0,
                                                    300.0]}}
     if name == "sensing_pose":
-        return {"study": dict(base, samples=max(1, draws // 5), sensor="pose"),
+        return {"study": dict(base, samples=max(1, draws // 10), sensor="pose", chunk=40),
                 "mismatch": _box(),
                 "grid": {"mismatch.scale": [0.0, 1.0],
                          "noise.pose_std": [0.0, 1e-5, 1e-4, 1e-3]}}
     if name == "sensing_encoders":
-        return {"study": dict(base, samples=max(1, draws // 5), sensor="encoders"),
+        return {"study": dict(base, samples=max(1, draws // 10), sensor="encoders", chunk=40),
                 "mismatch": _box(),
                 "grid": {"mismatch.scale": [0.0, 1.0],
                          "noise.encoder_std": [0.0, 1e-6, 1e-5, 1e-4]}}
@@ -402,7 +402,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--out", type=Path, default=Path("docs/robustness"))
     ap.add_argument("--draws", type=int, default=1000,
-                    help="draws per uncertainty level (the other studies use draws / 5)")
+                    help="draws per uncertainty level (disturbance: draws / 5, sensing: "
+                         "draws / 10)")
     ap.add_argument("--mujoco-draws", type=int, default=100)
     ap.add_argument("--duration", type=float, default=10.0, help="s per run")
     ap.add_argument("--workers", type=int, default=2)

@@ -106,8 +106,8 @@ def success_figure(spec: StudySpec, stats: Sequence[Any],
         x = np.array([g.grid_values[keys[0]] for g in gs], dtype=float) if numeric else \
             np.array([g.point for g in gs], dtype=float) + 0.1 * (j - 0.5)
         y = np.array([g.rate for g in gs])
-        lo = y - np.array([g.ci[0] for g in gs])
-        hi = np.array([g.ci[1] for g in gs]) - y
+        lo = np.maximum(y - np.array([g.ci[0] for g in gs]), 0.0)   # rounding at 0 and 1
+        hi = np.maximum(np.array([g.ci[1] for g in gs]) - y, 0.0)
         ax.errorbar(x, y, yerr=[lo, hi], marker="o", capsize=3, color=_COLORS.get(c),
                     label=c.upper())
     ax.set_ylim(-0.03, 1.03)

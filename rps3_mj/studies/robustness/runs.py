@@ -154,7 +154,7 @@ def run_batch(jobs: Sequence[tuple[PointSpec, Draw, str]], *, seed: int) -> list
             plant_params=[jobs[j][1].plant_params for j in idx], plant=plant, dt=dt,
             control_dt=control_dt, disturbance=[jobs[j][1].disturbance for j in idx],
             force_limit=[jobs[j][0].scenario.force_limit for j in idx], sensor=sensor,
-            record=("x", "e", "F"), on_infeasible="mark")
+            record=("e", "F"), on_infeasible="mark")
         for b, j in enumerate(idx):
             out, point = outs[j], jobs[j][0]
             status = str(batch.status[b])

@@ -31,7 +31,8 @@ def wilson_interval(successes: int, n: int, *, z: float = _Z95) -> tuple[float, 
     den = 1.0 + z * z / n
     centre = (p + z * z / (2 * n)) / den
     half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
-    return max(0.0, centre - half), min(1.0, centre + half)
+    # the interval always contains p (exact arithmetic); keep it so after rounding
+    return max(0.0, min(p, centre - half)), min(1.0, max(p, centre + half))
 
 
 def finite(values: Iterable[float]) -> np.ndarray:
