@@ -14,7 +14,8 @@ summary.csv, figures/ and report.md):
 * ``disturbance``: step and 1 Hz sine leg-force disturbances of 0-300 N with the uncertainty
   box at scale 1.
 * ``sensing_pose`` / ``sensing_encoders``: white noise on the pose sensor (rad, rad, m) or on
-  the leg encoders (m), exact model (scale 0) and the box at scale 1 (draws / 10 each).
+  the leg encoders (m), exact model (scale 0) and the box at scale 1 (draws / 10 and
+  draws / 40 each: the noisy encoder runs go through the forward kinematics run by run).
 
 Then ``report.md`` in ``--out``: where each of the paper's claims (c)-(f) holds, with what
 probability (95% Wilson intervals), and where it breaks. Only the public API is used.
@@ -76,7 +77,7 @@ def study_raw(name: str, *, draws: int, duration: float, mujoco_draws: int,
                 "grid": {"mismatch.scale": [0.0, 1.0],
                          "noise.pose_std": [0.0, 1e-5, 1e-4, 1e-3]}}
     if name == "sensing_encoders":
-        return {"study": dict(base, samples=max(1, draws // 10), sensor="encoders", chunk=40),
+        return {"study": dict(base, samples=max(1, draws // 40), sensor="encoders", chunk=10),
                 "mismatch": _box(),
                 "grid": {"mismatch.scale": [0.0, 1.0],
                          "noise.encoder_std": [0.0, 1e-6, 1e-5, 1e-4]}}
@@ -398,12 +399,25 @@ def bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def _timing(folder: Path, wall: float, ran: int) -> float:
+    """Total wall time spent simulating the study (s), summed over resumed invocations in
+    ``folder/timing.json``."""
+    import json
+
+    path = folder / "timing.json"
+    t = json.loads(path.read_text()) if path.exists() else {"wall_s": 0.0, "runs": 0}
+    if ran:
+        t = {"wall_s": t["wall_s"] + wall, "runs": t["runs"] + ran}
+        atomic_write(path, json.dumps(t) + "\n")
+    return float(t["wall_s"])
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--out", type=Path, default=Path("docs/robustness"))
     ap.add_argument("--draws", type=int, default=1000,
-                    help="draws per uncertainty level (disturbance: draws / 5, sensing: "
-                         "draws / 10)")
+                    help="draws per uncertainty level (disturbance: draws / 5, pose "
+                         "sensing: draws / 10, encoder sensing: draws / 40)")
     ap.add_argument("--mujoco-draws", type=int, default=100)
     ap.add_argument("--duration", type=float, default=10.0, help="s per run")
     ap.add_argument("--workers", type=int, default=2)
@@ -423,9 +437,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         spec = study_spec(name, draws=args.draws, duration=args.duration,
                           mujoco_draws=args.mujoco_draws)
         t0 = time.perf_counter()
-        store, _ = run_study(spec, args.out / name, workers=args.workers,
-                             scheduler=args.scheduler, progress=_progress(name))
-        wall = time.perf_counter() - t0
+        store, outcome = run_study(spec, args.out / name, workers=args.workers,
+                                   scheduler=args.scheduler, progress=_progress(name))
+        wall = _timing(args.out / name, time.perf_counter() - t0, outcome.ran_runs)
         sys.stderr.write("\n")
         write_outputs(store, elapsed_s=wall)
         results[name] = (spec, store.rows(), wall)
