@@ -36,7 +36,7 @@ sensor = "pose"               # or "encoders": leg lengths + the controller's fo
 duration = 1.5                # s per run (the paper's runs last 10 s)
 samples = 4                   # draws per grid point
 seed = 1                      # same seed and run id = same draw, on any machine, in any order
-chunk = 4                     # runs per chunk: the unit of work and of resuming
+chunk = 8                     # runs per chunk: the unit of work and of resuming
 # band = [2e-3, 2e-3, 1e-3]   # success band on phi, theta (rad), Zc (m); default the scenario's
 
 # What the controller believes, relative to the plant: plant * (1 + scale * delta).
