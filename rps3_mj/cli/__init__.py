@@ -29,6 +29,7 @@ from rps3_mj.cli.render import add_render
 from rps3_mj.cli.session import Interrupted, Session, catch_signals
 from rps3_mj.cli.simulate import (add_simulate, add_simulate_arguments,
                                   format_table, run_simulate)
+from rps3_mj.cli.sweep import add_sweep
 from rps3_mj.cli.view import add_view
 from rps3_mj.outputs.progress import ProgressBar
 
@@ -37,7 +38,8 @@ __all__ = ["main", "build_parser", "run_simulate", "add_simulate_arguments", "SU
 
 
 #: Subcommand registrars, ``add(subparsers)``; append to add a subcommand.
-SUBCOMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [add_simulate, add_render, add_view]
+SUBCOMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [add_simulate, add_render,
+                                                                  add_view, add_sweep]
 
 
 def build_parser() -> argparse.ArgumentParser:
