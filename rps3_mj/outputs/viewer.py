@@ -69,7 +69,8 @@ def display_problem() -> str | None:
     """Why no interactive viewer window can be opened here, or ``None`` when one can.
 
     On Linux a display is needed (``DISPLAY`` for X11, e.g. under ``xvfb-run``, or
-    ``WAYLAND_DISPLAY``) and GLFW must initialise on it; on macOS ``launch_passive`` needs the
+    ``WAYLAND_DISPLAY``), GLFW must initialise on it and open an (invisible) OpenGL window; on
+    macOS ``launch_passive`` needs the
     ``mjpython`` launcher.
     """
     if sys.platform == "darwin":
@@ -83,11 +84,19 @@ def display_problem() -> str | None:
         import glfw
     except ImportError:
         return "the MuJoCo viewer needs the glfw package (pip install glfw)"
-    with warnings.catch_warnings():  # glfw reports the failure as a GLFWError warning too
+    with warnings.catch_warnings():  # glfw reports failures as GLFWError warnings too
         warnings.simplefilter("ignore")
-        ok = glfw.init()
-    if not ok:
-        return f"GLFW cannot open the display {os.environ.get('DISPLAY', '')!r}"
+        if not glfw.init():
+            return f"GLFW cannot open the display {os.environ.get('DISPLAY', '')!r}"
+        # an OpenGL window must be possible too: launch_passive waits forever for a window
+        # its thread failed to create
+        glfw.window_hint(glfw.VISIBLE, glfw.FALSE)
+        window = glfw.create_window(64, 64, "rps3 probe", None, None)
+        if not window:
+            return (f"no OpenGL window on the display {os.environ.get('DISPLAY', '')!r} "
+                    "(GLFW could not create an OpenGL context)")
+        glfw.destroy_window(window)
+        glfw.default_window_hints()
     return None
 
 
