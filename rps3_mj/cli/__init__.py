@@ -33,6 +33,7 @@ from rps3_mj.cli.render import add_render  # noqa: E402
 from rps3_mj.cli.session import Interrupted, Session, catch_signals  # noqa: E402
 from rps3_mj.cli.simulate import (add_simulate, add_simulate_arguments,  # noqa: E402
                                   format_table, run_simulate)
+from rps3_mj.cli.sweep import add_sweep  # noqa: E402
 from rps3_mj.cli.view import add_view  # noqa: E402
 from rps3_mj.outputs.progress import ProgressBar  # noqa: E402
 
@@ -41,7 +42,8 @@ __all__ = ["main", "build_parser", "run_simulate", "add_simulate_arguments", "SU
 
 
 #: Subcommand registrars, ``add(subparsers)``; append to add a subcommand.
-SUBCOMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [add_simulate, add_render, add_view]
+SUBCOMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [add_simulate, add_render,
+                                                                  add_view, add_sweep]
 
 
 def build_parser() -> argparse.ArgumentParser:
