@@ -23,6 +23,7 @@ from typing import TextIO
 
 import numpy as np
 
+from rps3_mj.cli.argtypes import duration_seconds, positive_number, scenario_name
 from rps3_mj.cli.session import Session, format_bytes, memory_limit
 from rps3_mj.outputs.progress import ProgressBar
 from rps3_mj.sim.results import ARRAY_FIELDS, Metrics, Result, metrics
@@ -114,33 +115,6 @@ def memory_needed(duration: float, control_dt: float, runs: int) -> float:
 # ---------------------------------------------------------------------------------------------
 # the command
 
-def _duration_type(value: str) -> float:
-    try:
-        d = float(value)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"duration must be a number of seconds, got {value!r}")
-    if not (math.isfinite(d) and d > 0):
-        raise argparse.ArgumentTypeError(f"duration must be > 0 s, got {value!r}")
-    return d
-
-
-def _memory_type(value: str) -> float:
-    try:
-        v = float(value)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--max-memory must be a number of GB, got {value!r}")
-    if not (math.isfinite(v) and v > 0):
-        raise argparse.ArgumentTypeError(f"--max-memory must be > 0 GB, got {value!r}")
-    return v
-
-
-def _scenario_type(name: str) -> str:
-    try:
-        return scenarios.get(name).name
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from None
-
-
 def add_overwrite_argument(p: argparse.ArgumentParser) -> None:
     """``--overwrite`` (alias ``--force``): replace files that existed before this run."""
     p.add_argument("--overwrite", "--force", action="store_true", dest="overwrite",
@@ -150,7 +124,7 @@ def add_overwrite_argument(p: argparse.ArgumentParser) -> None:
 
 def add_simulate_arguments(p: argparse.ArgumentParser) -> None:
     """The options of ``rps3 simulate``."""
-    p.add_argument("--scenario", type=_scenario_type, default="nominal",
+    p.add_argument("--scenario", type=scenario_name, default="nominal",
                    help=f"one of {', '.join(scenarios.names())} (default: nominal)")
     p.add_argument("--controller", choices=("smc", "fl", "both"), default="both",
                    help="controller(s) to run (default: both)")
@@ -159,12 +133,12 @@ def add_simulate_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--sensor", choices=("pose", "encoders"), default="pose",
                    help="controller reads the platform pose, or the leg encoders + forward "
                         "kinematics with its own model (either plant; default: pose)")
-    p.add_argument("--duration", type=_duration_type, default=None,
+    p.add_argument("--duration", type=duration_seconds, default=None,
                    help="simulated time in s (default: the scenario's, 10 s)")
     p.add_argument("--out", type=Path, default=Path("rps3_out"),
                    help="output directory (default: ./rps3_out/)")
     add_overwrite_argument(p)
-    p.add_argument("--max-memory", type=_memory_type, default=None, metavar="GB",
+    p.add_argument("--max-memory", type=positive_number("--max-memory", "GB"), default=None, metavar="GB",
                    help="refuse a run that needs more memory (checked before anything runs; "
                         "default: 3/4 of the memory available)")
     p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,

@@ -11,29 +11,11 @@ it prints a one-line error and exits with status 2. The work is in
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 
+from rps3_mj.cli.argtypes import duration_seconds, scenario_name
+
 __all__ = ["add_view"]
-
-
-def _scenario(name: str) -> str:
-    from rps3_mj.studies import scenarios
-
-    try:
-        return scenarios.get(name).name
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from None
-
-
-def _seconds(value: str) -> float:
-    try:
-        d = float(value)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"duration must be a number of seconds, got {value!r}")
-    if not (math.isfinite(d) and d > 0):
-        raise argparse.ArgumentTypeError(f"duration must be > 0 s, got {value!r}")
-    return d
 
 
 def _cmd_view(args: argparse.Namespace) -> int:
@@ -65,11 +47,11 @@ def add_view(subparsers: argparse._SubParsersAction) -> None:
                     "controller in the loop at real time, with a translucent ghost of the "
                     "reference pose. Push the platform with the mouse (double-click it, then "
                     "Ctrl + right-drag) to see the controller react. Needs a display.")
-    p.add_argument("--scenario", type=_scenario, default="nominal",
+    p.add_argument("--scenario", type=scenario_name, default="nominal",
                    help=f"one of {', '.join(scenarios.names())} (default: nominal)")
     p.add_argument("--controller", choices=("smc", "fl"), default="smc",
                    help="controller in the loop (default: smc)")
-    p.add_argument("--duration", type=_seconds, default=None,
+    p.add_argument("--duration", type=duration_seconds, default=None,
                    help="stop after this much simulated time in s (default: when the window "
                         "is closed)")
     p.set_defaults(func=_cmd_view)

@@ -1,0 +1,40 @@
+"""Argument types shared by the ``rps3`` subcommands: each turns a bad value into argparse's
+one-line usage error (exit status 2) that names the option and what it expected."""
+
+from __future__ import annotations
+
+import argparse
+import math
+from collections.abc import Callable
+
+__all__ = ["positive_number", "scenario_name", "duration_seconds"]
+
+
+def positive_number(what: str, unit: str) -> Callable[[str], float]:
+    """An argparse type for a finite number > 0; messages read ``{what} must be > 0 {unit}``."""
+
+    def parse(value: str) -> float:
+        try:
+            v = float(value)
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"{what} must be a number ({unit}), got {value!r}") from None
+        if not (math.isfinite(v) and v > 0):
+            raise argparse.ArgumentTypeError(f"{what} must be > 0 {unit}, got {value!r}")
+        return v
+
+    return parse
+
+
+#: ``--duration``: simulated time in seconds.
+duration_seconds = positive_number("duration", "s")
+
+
+def scenario_name(name: str) -> str:
+    """The canonical name of a scenario of :mod:`rps3_mj.studies.scenarios`."""
+    from rps3_mj.studies import scenarios
+
+    try:
+        return scenarios.get(name).name
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
