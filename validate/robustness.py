@@ -422,7 +422,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--duration", type=float, default=10.0, help="s per run")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--scheduler", default=None)
-    ap.add_argument("--chunk", type=int, default=50, help="--bench: runs per chunk")
+    ap.add_argument("--chunk", type=int, default=500,
+                    help="--bench: runs per chunk (one batch each; 500: one chunk per worker)")
     ap.add_argument("--study", action="append", choices=STUDIES,
                     help="run only these studies (default: all)")
     ap.add_argument("--note", action="append",
