@@ -17,6 +17,8 @@ import time
 from pathlib import Path
 from typing import TextIO
 
+from rps3_mj.outputs.progress import ProgressBar
+
 __all__ = ["add_sweep", "EXAMPLE_SPEC", "SweepProgress", "run_sweep"]
 
 EXAMPLE_SPEC = '''\
@@ -77,36 +79,10 @@ I = { dist = "uniform", spread = 0.10 }     # Ixx, Iyy, Izz together
 '''
 
 
-class SweepProgress:
-    """A one-line stderr progress bar: runs done, runs/s, ETA."""
-
-    def __init__(self, stream: TextIO, *, enabled: bool, width: int = 28) -> None:
-        self.stream = stream
-        self.enabled = enabled
-        self.width = width
-        self._t0: float | None = None
-        self._first = 0
-
-    def __call__(self, done: int, total: int) -> None:
-        now = time.perf_counter()
-        if self._t0 is None:
-            self._t0, self._first = now, done
-        if not self.enabled:
-            return
-        frac = done / total if total else 1.0
-        n = int(round(frac * self.width))
-        wall = now - self._t0
-        ran = done - self._first
-        rate = ran / wall if wall > 0 and ran > 0 else 0.0
-        eta = f"{(total - done) / rate:6.0f} s" if rate > 0 else "     ? s"
-        self.stream.write(f"\rsweep [{'#' * n}{'.' * (self.width - n)}] {done}/{total} runs  "
-                          f"{rate:6.2f} runs/s  ETA {eta}")
-        self.stream.flush()
-
-    def close(self) -> None:
-        if self.enabled:
-            self.stream.write("\n")
-            self.stream.flush()
+def SweepProgress(stream: TextIO, *, enabled: bool, width: int = 28) -> ProgressBar:  # noqa: N802
+    """The sweep's progress bar: runs done, runs/s and ETA (one :class:`ProgressBar`)."""
+    return ProgressBar("sweep", stream=stream, enabled=enabled, width=width, unit="runs",
+                       integer=True, rate=True, eta=True)
 
 
 def run_sweep(args: argparse.Namespace, *, stdout: TextIO | None = None,
