@@ -333,11 +333,16 @@ def test_importing_the_package_has_no_side_effects(repo: dict[str, Module],
 
 def test_scripts_use_the_public_api_only(repo: dict[str, Module]) -> None:
     """validate/*.py are thin scripts: no private names of the package (checked above) and
-    every script has a main(argv)."""
-    for name, mod in repo.items():
-        if name.startswith("validate."):
-            funcs = {n.name for n in mod.tree.body if isinstance(n, ast.FunctionDef)}
-            assert "main" in funcs, f"{name} has no main(argv)"
+    every script has a main(argv); a helper module that the scripts import (e.g. benchlib, the
+    shared timing code of the bench scripts) is not a script."""
+    scripts = {n: m for n, m in repo.items() if n.startswith("validate.")}
+    helpers = {node.module for m in scripts.values() for node in ast.walk(m.tree)
+               if isinstance(node, ast.ImportFrom) and node.module}
+    for name, mod in scripts.items():
+        if name.split(".", 1)[1] in helpers:
+            continue
+        funcs = {n.name for n in mod.tree.body if isinstance(n, ast.FunctionDef)}
+        assert "main" in funcs, f"{name} has no main(argv)"
 
 
 # --------------------------------------------------------------------------------------------

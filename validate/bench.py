@@ -44,32 +44,16 @@ import sys
 import tempfile
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
 from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import numpy as np  # noqa: E402
+from benchlib import Line  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 LINES = ("closed_loop", "closed_loop_batch", "analytic_batch", "batched_dynamics",
          "simulate_cli", "paper_figures", "render")
-
-
-@dataclass(frozen=True)
-class Line:
-    """One summary line: ``name: ratio (project X, reference Y)``."""
-
-    name: str
-    ratio: float
-    project: str
-    reference: str
-    note: str = ""
-
-    def __str__(self) -> str:
-        extra = f"; {self.note}" if self.note else ""
-        return (f"{self.name}: {self.ratio:.2f}x (project {self.project}, reference "
-                f"{self.reference}{extra})")
 
 
 def _load_script(name: str, path: Path):

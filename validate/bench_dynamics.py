@@ -35,50 +35,12 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from benchlib import Line, best, per_call
 
 ROOT = Path(__file__).resolve().parent.parent
-
-
-@dataclass(frozen=True)
-class Line:
-    """One measurement: ``ratio`` = project / reference (lower is better)."""
-
-    name: str
-    ratio: float
-    project: str
-    reference: str
-    note: str = ""
-
-    def __str__(self) -> str:
-        tail = f"  [{self.note}]" if self.note else ""
-        return f"{self.name}: {self.ratio:.3g} (project {self.project}, reference " \
-               f"{self.reference}){tail}"
-
-
-def _best(fn: Callable[[], object], repeat: int = 3) -> float:
-    """Best wall time (s) of ``repeat`` calls (the machine is shared: the minimum is the least
-    disturbed)."""
-    best = float("inf")
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t0)
-    return best
-
-
-def _per_call(fn: Callable[[], object], n: int, repeat: int = 3) -> float:
-    """Best mean time per call (s) over ``repeat`` loops of ``n`` calls."""
-    fn()
-
-    def loop() -> None:
-        for _ in range(n):
-            fn()
-    return _best(loop, repeat) / n
 
 
 def _states(n: int, seed: int = 0):
@@ -124,7 +86,7 @@ def _mj_forward_time(p, q, S, F, n_states: int = 2000, calls: int = 100_000,
             d.ctrl[:] = ctrl[i]
             if call:
                 fwd(m, d)
-    t = _best(lambda: loop(True), repeat) - _best(lambda: loop(False), repeat)
+    t = best(lambda: loop(True), repeat) - best(lambda: loop(False), repeat)
     integ = mujoco.mjtIntegrator(m.opt.integrator).name.replace("mjINT_", "")
     return t / calls, f"{integ}, {m.nv} dof"
 
@@ -135,15 +97,15 @@ def bench_batched(n: int) -> list[Line]:
 
     p, x, xd, q, S, F = _states(n)
     dynamics.forward_dynamics(q[:10], S[:10], F[:10], p)   # compile / load the kernel
-    t_pub = _best(lambda: dynamics.forward_dynamics(q, S, F, p), 5) / n
+    t_pub = best(lambda: dynamics.forward_dynamics(q, S, F, p), 5) / n
     m = core.model(p)
-    t_ker = _best(lambda: core.fill(m, q, S, forces=F, what=0), 5) / n
+    t_ker = best(lambda: core.fill(m, q, S, forces=F, what=0), 5) / n
     # short calls are often scheduled uncontended on a shared machine: their best is the
     # closest to the machine's own speed
     n_s = min(n, 10_000)
-    t_short = _best(lambda: dynamics.forward_dynamics(q[:n_s], S[:n_s], F[:n_s], p), 30) / n_s
+    t_short = best(lambda: dynamics.forward_dynamics(q[:n_s], S[:n_s], F[:n_s], p), 30) / n_s
     n_np = min(n, 20_000)
-    t_np = _best(lambda: core.fill(m, q[:n_np], S[:n_np], forces=F[:n_np], what=0,
+    t_np = best(lambda: core.fill(m, q[:n_np], S[:n_np], forces=F[:n_np], what=0,
                                    backend="numpy"), 2) / n_np
     t_mj, what = _mj_forward_time(p, q, S, F, calls=min(n, 100_000))
     us = 1e6
@@ -190,21 +152,21 @@ def bench_single(quick: bool) -> list[Line]:
     x = np.array([0.08, -0.06, 0.48])
     xd = np.array([0.1, 0.3, -0.02])
     tm, old = TaskModel(p), OldTaskModel(p)
-    t_new = _per_call(lambda: tm.terms(x, xd), reps)
-    t_old = _per_call(lambda: old.terms(x, xd), reps // 4)
+    t_new = per_call(lambda: tm.terms(x, xd), reps)
+    t_old = per_call(lambda: old.terms(x, xd), reps // 4)
     smc = SlidingModeController(p, SMCGains(gamma=15.0, eta=2.0, beta=30.0, eps=8.0,
                                             boundary=0.02))
     st = TaskState(x=x, xd=xd)
     ref = ReferenceSample(x=x + 0.01, xd=xd, xdd=np.zeros(3))
-    t_ctrl = _per_call(lambda: smc.compute(0.0, st, ref), reps)
+    t_ctrl = per_call(lambda: smc.compute(0.0, st, ref), reps)
     m = builder.build(p, visual=False)
     d = mujoco.MjData(m)
     q = core.fill(core.model(p), x, xd, task=True, what=core.POSE)
     state.set_state(m, d, q.q, q.S, params=p)
-    t_step = _per_call(lambda: mujoco.mj_step(m, d), reps)
+    t_step = per_call(lambda: mujoco.mj_step(m, d), reps)
     mc = core.model(p)
-    t_fill = _per_call(lambda: core.fill(mc, x, xd, task=True), reps)
-    t_fill_np = _per_call(lambda: core.fill(mc, x, xd, task=True, backend="numpy"), reps // 20)
+    t_fill = per_call(lambda: core.fill(mc, x, xd, task=True), reps)
+    t_fill_np = per_call(lambda: core.fill(mc, x, xd, task=True, backend="numpy"), reps // 20)
     integ = mujoco.mjtIntegrator(m.opt.integrator).name.replace("mjINT_", "")
     us = 1e6
     return [

@@ -14,22 +14,11 @@ from __future__ import annotations
 import argparse
 import csv
 import os
-import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
-
-
-def _per_call(fn: Callable[[], object], n: int) -> float:
-    """Best of 5 repetitions of n calls, seconds per call."""
-    best = float("inf")
-    for _ in range(5):
-        t0 = time.perf_counter()
-        for _ in range(n):
-            fn()
-        best = min(best, (time.perf_counter() - t0) / n)
-    return best
+from benchlib import per_call
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -53,10 +42,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         tm = TaskModel(p)
         rows.append({
             "model": label,
-            f"reduced_model_batch{n}_ms": 1e3 * _per_call(lambda: dynamics.reduced_model(q, S, p), 3),
-            "reduced_model_single_us": 1e6 * _per_call(
+            f"reduced_model_batch{n}_ms": 1e3 * per_call(lambda: dynamics.reduced_model(q, S, p), 3, repeat=5),
+            "reduced_model_single_us": 1e6 * per_call(
                 lambda: dynamics.reduced_model(q[0], S[0], p), 100),
-            "TaskModel_terms_us": 1e6 * _per_call(lambda: tm.terms(x[0], xd[0]), 500),
+            "TaskModel_terms_us": 1e6 * per_call(lambda: tm.terms(x[0], xd[0]), 500),
         })
     keys = [k for k in rows[0] if k != "model"]
     rows.append({"model": "ratio legs/massless",

@@ -20,23 +20,13 @@ import csv
 import os
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import numpy as np  # noqa: E402
-
-
-def _per_call(fn: Callable[[], object], n: int) -> float:
-    """Best of 3 repetitions of n calls, seconds per call."""
-    best = float("inf")
-    for _ in range(3):
-        t0 = time.perf_counter()
-        for _ in range(n):
-            fn()
-        best = min(best, (time.perf_counter() - t0) / n)
-    return best
+from benchlib import per_call  # noqa: E402
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -88,17 +78,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     tm = TaskModel(p)
     x = np.array([0.05, -0.04, 0.52])
     xd = np.array([0.2, 0.1, 0.05])
-    rows.append(("TaskModel.terms (one state)", _per_call(lambda: tm.terms(x, xd), 2000) * 1e6,
+    rows.append(("TaskModel.terms (one state)", per_call(lambda: tm.terms(x, xd), 2000) * 1e6,
                  "us/call"))
     ctrl = sc.controller("smc")
     st = TaskState(x, xd)
     ref = sc.reference(0.3)
-    rows.append(("SMC controller call", _per_call(lambda: ctrl(0.3, st, ref), 2000) * 1e6,
+    rows.append(("SMC controller call", per_call(lambda: ctrl(0.3, st, ref), 2000) * 1e6,
                  "us/call"))
     q, qd = kinematics.full_pose_rates(x, xd, p)
     S = kinematics.leg_rates(q, qd, p)
     rows.append(("dynamics.reduced_model (batched reference, one state)",
-                 _per_call(lambda: dynamics.reduced_model(q, S, p), 200) * 1e6, "us/call"))
+                 per_call(lambda: dynamics.reduced_model(q, S, p), 200) * 1e6, "us/call"))
 
     width = max(len(r[0]) for r in rows)
     print(f"rps3 closed-loop benchmark ({args.duration:g} s simulated per run, "
