@@ -324,6 +324,17 @@ def leg_rates(q: ArrayLike, qd: ArrayLike, params: Params) -> NDArray[np.float64
     return _pose(q, params, core.POSE, qd, "qd")[1].S
 
 
+def _fill_accelerations(q: ArrayLike, qd: ArrayLike, qdd: ArrayLike,
+                        params: Params) -> core.Data:
+    """Validated (q, q', q'') -> the core's per-state data with accelerations (one fill)."""
+    qa = inputs.array(q, 6, "q")
+    qda = inputs.array(qd, 6, "qd")
+    qdda = inputs.array(qdd, 6, "qdd")
+    inputs.same_batch(qa, qda, "q", "qd")
+    inputs.same_batch(qa, qdda, "q", "qdd")
+    return core.fill(core.model(params), qa, qda, qdd=qdda, what=core.DIAG)
+
+
 def leg_accelerations(q: ArrayLike, qd: ArrayLike, qdd: ArrayLike,
                       params: Params) -> NDArray[np.float64]:
     """(..., 3) leg accelerations ``l'' = B_i'' . n_i + B_i' . n_i'`` (m/s^2), eqs. (16)-(18).
@@ -334,12 +345,7 @@ def leg_accelerations(q: ArrayLike, qd: ArrayLike, qdd: ArrayLike,
     Args:
         q, qd, qdd: (..., 6) pose, pose rates and pose accelerations (Euler-angle rates).
     """
-    qa = inputs.array(q, 6, "q")
-    qda = inputs.array(qd, 6, "qd")
-    qdda = inputs.array(qdd, 6, "qdd")
-    inputs.same_batch(qa, qda, "q", "qd")
-    inputs.same_batch(qa, qdda, "q", "qdd")
-    return core.fill(core.model(params), qa, qda, qdd=qdda, what=core.DIAG).l_ddot
+    return _fill_accelerations(q, qd, qdd, params).l_ddot
 
 
 def ball_accelerations(q: ArrayLike, qd: ArrayLike, qdd: ArrayLike,
@@ -350,12 +356,7 @@ def ball_accelerations(q: ArrayLike, qd: ArrayLike, qdd: ArrayLike,
     Args:
         q, qd, qdd: (..., 6) pose, pose rates and pose accelerations (Euler-angle rates).
     """
-    qa = inputs.array(q, 6, "q")
-    qda = inputs.array(qd, 6, "qd")
-    qdda = inputs.array(qdd, 6, "qdd")
-    inputs.same_batch(qa, qda, "q", "qd")
-    inputs.same_batch(qa, qdda, "q", "qdd")
-    return core.fill(core.model(params), qa, qda, qdd=qdda, what=core.DIAG).B_ddot
+    return _fill_accelerations(q, qd, qdd, params).B_ddot
 
 
 # --------------------------------------------------------------------------------------------
