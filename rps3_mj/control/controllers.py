@@ -68,6 +68,8 @@ __all__ = [
     "FeedbackLinearization",
     "SlidingModeController",
     "matched_perturbation_bound",
+    "law_forces",
+    "register_jitables",
 ]
 
 _AXES = X_NAMES
@@ -286,34 +288,79 @@ def _law(kind, sw, e, ed, g0, g1, g2, g3, w):
     return g1 * ed - (g2 * np.abs(e) + g3) * f, s
 
 
-def _law_loop(kind, sw, X, XD, R, RD, RDD, G, out):  # compiled by numba (see _law_kernel)
-    """out[0..3, i, k] = e, e_dot, s, x_ddot* of state i, axis k; inputs with 1 row broadcast."""
-    nb = out.shape[1]
-    for i in range(nb):
-        ix = 0 if X.shape[0] == 1 else i
-        ixd = 0 if XD.shape[0] == 1 else i
-        ir = 0 if R.shape[0] == 1 else i
-        ird = 0 if RD.shape[0] == 1 else i
-        irdd = 0 if RDD.shape[0] == 1 else i
-        ig = 0 if G.shape[0] == 1 else i
-        for k in range(3):
-            e = X[ix, k] - R[ir, k]
-            ed = XD[ixd, k] - RD[ird, k]
-            edd, s = _law(kind, sw, e, ed, G[ig, 0, k], G[ig, 1, k], G[ig, 2, k], G[ig, 3, k],
-                          G[ig, 4, k])
-            out[0, i, k] = e
-            out[1, i, k] = ed
-            out[2, i, k] = s
-            out[3, i, k] = RDD[irdd, k] + edd
+def law_forces(kind, sw, G, gi, par, pi, flags, X, XD, R, RD, RDD, i, st, buf, out, oi):
+    """The whole control law for ONE state, for compiled code (a numba jitable; register
+    with :func:`register_jitables`, compile with :func:`rps3_mj.model.jit.compile_cached`
+    listing this module and :mod:`rps3_mj.model.core`).
+
+    Row ``i`` of the (n, 3) arrays X, XD (measured x, x' in rad, rad, m and rates), R, RD, RDD
+    (reference x_r, x_r', x_r''); gains row ``gi`` of G (n_g, 5, 3) and the law (kind, sw)
+    of :meth:`_ComputedTorque.kernel_args`; the controller model's parameter row ``pi`` of
+    ``par`` (``core.Model.kpar``) with the core ``flags`` (``core.LEGS`` for legs with mass,
+    else 0). Scratch: ``st`` (3, 3), ``buf`` (core.ROWS, 1). Writes ``out[0..5, oi]`` = e,
+    e', s, x_ddot*, S_dot* (m/s^2), F (N) (each (3,)): exactly what :meth:`compute` returns.
+    """
+    for k in range(3):
+        e = X[i, k] - R[i, k]
+        ed = XD[i, k] - RD[i, k]
+        edd, s = _law(kind, sw, e, ed, G[gi, 0, k], G[gi, 1, k], G[gi, 2, k], G[gi, 3, k],
+                      G[gi, 4, k])
+        out[0, oi, k] = e
+        out[1, oi, k] = ed
+        out[2, oi, k] = s
+        out[3, oi, k] = RDD[i, k] + edd
+        st[0, k] = X[i, k]
+        st[1, k] = XD[i, k]
+        st[2, k] = RDD[i, k] + edd
+    core.fill_kernel(par, pi, st[0:1], st[1:2], st[2:3], 0, core.MODE_TASK,
+                     flags | core.INVERSE, buf, 0)
+    for k in range(3):
+        out[4, oi, k] = buf[core.O_SDD + k, 0]
+        out[5, oi, k] = buf[core.O_F + k, 0]
+
+
+def register_jitables() -> None:
+    """Register the law and the core's kernel with numba (imports numba)."""
+    from rps3_mj.model import jit
+
+    core.register_jitables()
+    jit.register([_law, law_forces])
+
+
+def _law_forces_factory(digest):
+    def law_forces_loop(kind, sw, G, par, flags, X, XD, R, RD, RDD, out):
+        """out[0..5, i] for every state i (inputs with 1 row broadcast; G and par too)."""
+        if digest == 0:
+            return
+        nb = out.shape[1]
+        st = np.empty((3, 3))
+        buf = np.empty((core.ROWS, 1))
+        Xr = np.empty((1, 3))
+        XDr = np.empty((1, 3))
+        Rr = np.empty((1, 3))
+        RDr = np.empty((1, 3))
+        RDDr = np.empty((1, 3))
+        for i in range(nb):
+            for k in range(3):
+                Xr[0, k] = X[0 if X.shape[0] == 1 else i, k]
+                XDr[0, k] = XD[0 if XD.shape[0] == 1 else i, k]
+                Rr[0, k] = R[0 if R.shape[0] == 1 else i, k]
+                RDr[0, k] = RD[0 if RD.shape[0] == 1 else i, k]
+                RDDr[0, k] = RDD[0 if RDD.shape[0] == 1 else i, k]
+            law_forces(kind, sw, G, 0 if G.shape[0] == 1 else i, par,
+                       0 if par.shape[0] == 1 else i, flags, Xr, XDr, Rr, RDr, RDDr, 0, st,
+                       buf, out, i)
+    return law_forces_loop
 
 
 @functools.cache
 def _law_kernel():
-    import numba
-    from numba.extending import register_jitable
+    import sys
 
-    register_jitable(_law)
-    return numba.njit(cache=True, nogil=True, error_model="numpy")(_law_loop)
+    from rps3_mj.model import jit
+
+    register_jitables()
+    return jit.compile_cached(_law_forces_factory, (core, sys.modules[__name__]))
 
 
 def _rows(a: NDArray[np.float64], shape: tuple[int, ...]) -> NDArray[np.float64]:
@@ -362,6 +409,13 @@ class _ComputedTorque:
         return _law(kind, sw, np.asarray(e, dtype=float), np.asarray(e_dot, dtype=float),
                     G[..., 0, :], G[..., 1, :], G[..., 2, :], G[..., 3, :], G[..., 4, :])
 
+    def kernel_args(self) -> tuple[int, int, NDArray[np.float64], core.Model]:
+        """``(kind, sw, G, model)`` for :func:`law_forces` in compiled code: the law codes,
+        the gains (n_g, 5, 3) (n_g = 1 or the flattened per-run batch) and the controller's
+        :class:`rps3_mj.model.core.Model` (``model.kpar`` rows per parameter set)."""
+        kind, sw = self._law
+        return kind, sw, self._G, self._model
+
     def compute(self, t: float, state: TaskState, reference: ReferenceSample) -> ControlOutput:
         """Leg forces and internals at time t (s) for the measured state(s) and the reference.
 
@@ -387,20 +441,25 @@ class _ComputedTorque:
             G = self._G if gshape in ((), shape) else np.array(
                 np.broadcast_to(self._G.reshape(gshape + (5, 3)), shape + (5, 3)).reshape(
                     -1, 5, 3), order="C")
-            out = np.empty((4, nb, 3))
-            _law_kernel()(kind, sw, _rows(x, shape), _rows(xd, shape), _rows(r, shape),
-                          _rows(rd, shape), _rows(rdd, shape), G, out)
+            m = self._model
+            par = m.kpar if m.shape in ((), shape) else np.array(
+                np.broadcast_to(m.par.reshape(m.shape + (-1,)), shape + m.par.shape[-1:])
+                .reshape(-1, m.par.shape[-1]), order="C")
+            out = np.empty((6, nb, 3))
+            _law_kernel()(kind, sw, G, par, core.LEGS if m.has_legs else 0, _rows(x, shape),
+                          _rows(xd, shape), _rows(r, shape), _rows(rd, shape),
+                          _rows(rdd, shape), out)
             if shape:
-                e, e_dot, s, xdd_star = (out[k].reshape(shape + (3,)) for k in range(4))
+                e, e_dot, s, xdd_star, Sd, F = (out[k].reshape(shape + (3,)) for k in range(6))
             else:
-                e, e_dot, s, xdd_star = out[0, 0], out[1, 0], out[2, 0], out[3, 0]
-        else:
-            e = x - r
-            e_dot = xd - rd
-            edd, s = self._error_acceleration(e, e_dot)
-            xdd_star = rdd + edd
-            e, e_dot, s, xdd_star = (np.broadcast_to(a, shape + (3,)).copy()
-                                     for a in (e, e_dot, s, xdd_star))
+                e, e_dot, s, xdd_star, Sd, F = (out[k, 0] for k in range(6))
+            return ControlOutput(F=F, e=e, e_dot=e_dot, s=s, xdd_star=xdd_star, S_dot_star=Sd)
+        e = x - r
+        e_dot = xd - rd
+        edd, s = self._error_acceleration(e, e_dot)
+        xdd_star = rdd + edd
+        e, e_dot, s, xdd_star = (np.broadcast_to(a, shape + (3,)).copy()
+                                 for a in (e, e_dot, s, xdd_star))
         d = core.fill(self._model, x, xd, task=True, accel=xdd_star, what=0)
         return ControlOutput(F=d.F, e=e, e_dot=e_dot, s=s, xdd_star=xdd_star,
                              S_dot_star=d.S_dot)

@@ -90,6 +90,13 @@ __all__ = [
     "INVERSE",
     "ALL",
     "LACC",
+    "ROWS",
+    "LEGS",
+    "MODE_POSE",
+    "MODE_TASK",
+    "MODE_QD",
+    "fill_kernel",
+    "register_jitables",
 ]
 
 #: cos/sin of the leg angles 0, 120, 240 deg, exactly np.cos/np.sin(np.deg2rad(...)), the values
@@ -180,6 +187,12 @@ class Model:
         object.__setattr__(self, "_kpar", kpar)
         object.__setattr__(self, "par", view)
 
+    @property
+    def kpar(self) -> NDArray[np.float64]:
+        """The kernel's writable C-contiguous copy of :attr:`par` (for compiled callers of
+        :func:`fill_kernel`; do not modify)."""
+        return self._kpar
+
     @classmethod
     def stack(cls, params: "Params | Sequence[Any]") -> "Model":
         """A model of a batch of parameter sets (nested sequences of ``Params``)."""
@@ -259,6 +272,10 @@ def _layout() -> tuple[dict[str, tuple[int, int, tuple[int, ...], int]], int]:
 
 
 _LAYOUT, _ROWS = _layout()
+#: Rows of the struct-of-arrays buffer that :func:`fill_kernel` writes (``out[:, oi]``).
+ROWS = _ROWS
+#: Flag for :func:`fill_kernel`: add the legs' terms (the parameter set has legs with mass).
+LEGS = _LEGS
 
 
 def _o(name: str) -> int:
@@ -770,6 +787,23 @@ def _scale3(s, M):
     return (_scale(s, M[0]), _scale(s, M[1]), _scale(s, M[2]))
 
 
+#: The per-state kernel under its public name, for compiled code in other modules (call
+#: :func:`register_jitables` first and compile with :func:`rps3_mj.model.jit.compile_cached`
+#: listing this module as a dependency): ``fill_kernel(par, pi, pos, vel, frc, si, mode,
+#: flags, out, oi)`` writes state ``si`` (rows of the (n, 3|6) arrays pos, vel, frc) with
+#: parameter row ``pi`` of ``par`` (``Model.kpar``) into column ``oi`` of ``out`` (ROWS, m);
+#: ``flags`` an OR of the groups (plus :data:`LEGS` for legs with mass), ``mode`` one of
+#: MODE_POSE, MODE_TASK, MODE_QD; fields at the row offsets ``O_*`` (e.g. ``O_F``).
+fill_kernel = _fill
+
+
+def register_jitables() -> None:
+    """Register the kernel and its helpers with numba (imports numba)."""
+    from rps3_mj.model import jit
+
+    jit.register(_JITABLE)
+
+
 def _fill_loop(par, pos, vel, frc, mode, flags, out):  # compiled by numba (see _kernel)
     nb = pos.shape[0]
     one_set = par.shape[0] == 1
@@ -796,10 +830,8 @@ PARALLEL_MIN = 50_000
 def _kernel(parallel: bool = False) -> Any:
     """The numba-compiled batch loop (compiled, or loaded from numba's cache, on first use)."""
     import numba
-    from numba.extending import register_jitable
 
-    for fn in _JITABLE:
-        register_jitable(fn)
+    register_jitables()
     if parallel:
         global _prange
         _prange = numba.prange

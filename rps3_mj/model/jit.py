@@ -1,0 +1,75 @@
+"""Compiling kernels with numba: the one place that knows numba's cache rules.
+
+numba's on-disk cache (``cache=True``) is keyed on the source file of the compiled function
+(its modification time and size) and on the function's bytecode and closure values; it does
+NOT see a change in a jitable helper that lives in ANOTHER file. A kernel that calls the
+physics core (:func:`rps3_mj.model.core.fill_kernel`) from another module would then load
+stale machine code after the core changed. :func:`compile_cached` closes that hole: the
+kernel is built by a factory that receives a digest of every source file it depends on as a
+closure value, so a changed dependency is a cache miss (recompile), never stale code.
+
+Importing this module does not import numba.
+
+Example::
+
+    def _factory(digest):
+        def loop(a, out):
+            if digest == 0:        # reference the digest: it must be a closure value
+                return
+            ...
+        return loop
+
+    kernel = jit.compile_cached(_factory, (core, this_module))   # a numba dispatcher
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import inspect
+from collections.abc import Callable, Sequence
+from types import ModuleType
+from typing import Any
+
+__all__ = ["source_digest", "compile_cached", "register"]
+
+
+@functools.cache
+def _file_digest(path: str) -> bytes:
+    with open(path, "rb") as f:
+        return hashlib.sha256(f.read()).digest()
+
+
+def source_digest(modules: Sequence[ModuleType]) -> int:
+    """A positive 62-bit integer digest of the source files of ``modules`` (their bytes)."""
+    h = hashlib.sha256()
+    for mod in modules:
+        path = inspect.getsourcefile(mod)
+        if path is None:   # pragma: no cover - modules always come from .py files here
+            raise ValueError(f"no source file for module {mod.__name__}")
+        h.update(_file_digest(path))
+    return int.from_bytes(h.digest()[:8], "little") >> 2 or 1
+
+
+def register(functions: Sequence[Callable[..., Any]]) -> None:
+    """Make plain Python kernel helpers callable from compiled code (numba's
+    ``register_jitable``; they stay plain Python for the numpy path)."""
+    from numba.extending import register_jitable
+
+    for fn in functions:
+        register_jitable(fn)
+
+
+def compile_cached(factory: Callable[[int], Callable[..., Any]],
+                   deps: Sequence[ModuleType], *, parallel: bool = False) -> Any:
+    """``numba.njit(cache=True, nogil=True, error_model="numpy")`` of ``factory(digest)``,
+    ``digest = source_digest(deps)``: the compiled function is recompiled (not loaded from
+    numba's cache) whenever one of the ``deps`` source files changed. ``deps`` must include
+    every module whose jitable helpers the kernel calls, and the factory's own module.
+    ``parallel=True`` compiles with numba's ``prange`` support (``parallel=True``)."""
+    import numba
+
+    fn = factory(source_digest(deps))
+    if parallel:
+        return numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy")(fn)
+    return numba.njit(cache=True, nogil=True, error_model="numpy")(fn)
