@@ -65,6 +65,7 @@ from rps3_mj.control.references import ReferenceSample, SinusoidalReference, che
 from rps3_mj.errors import SingularityError, WorkspaceError
 from rps3_mj.model.params import Params
 from rps3_mj.sim.plants import (AnalyticPlant, MujocoBatch, Plant, Sensor, encoders_to_task)
+from rps3_mj.sim.lockstep import LoopOutput, LoopSpec
 from rps3_mj.sim.results import ARRAY_FIELDS, Result
 from rps3_mj.sim.scenario import Disturbance, disturbance_values
 
@@ -301,6 +302,151 @@ def _control(fused: Sequence[tuple[NDArray, Any]], ctrls: Sequence[Any], t: floa
 # --------------------------------------------------------------------------------------------
 # the loop
 # --------------------------------------------------------------------------------------------
+def _general_loop(spec: LoopSpec, res: LoopOutput) -> None:
+    """The reference loop: any controller, disturbance callable, plant and sensor. Per
+    control period the active runs are measured, the controllers evaluated for the whole
+    batch (fused), the forces limited and recorded and the plant advanced for all of them."""
+    plant, sensor, n_ctrl, n_sub = spec.plant, spec.sensor, spec.n_ctrl, spec.n_sub
+    dt, control_dt, run, L = spec.dt, spec.control_dt, spec.run, spec.size
+    n = n_ctrl + 1
+    duration = spec.duration
+    progress = spec.progress
+    rec, samples, div_time, saturated = (res.rec, res.samples, res.divergence_time,
+                                         res.saturated)
+    active, fail_msg = res.active, res.messages
+    B = samples.shape[0]
+    if plant is Plant.ANALYTIC:
+        sim: Any = AnalyticPlant(list(spec.params), spec.x0, spec.xd0)
+    else:
+        nthreads = min(L, os.cpu_count() or 1) if spec.threads is None else spec.threads
+        sim = MujocoBatch(list(spec.params), spec.x0, spec.xd0, dt=dt,
+                          models=list(spec.models), threads=nthreads)
+        res.integrator = _integrator(sim)
+    c_live = list(spec.controllers)
+    estimators = [c.params for c in c_live]
+    fused = _fuse(c_live)
+    x_est = spec.x0.copy()
+    noise = noise_l = spec.noise
+    flim_l = spec.force_limit
+    ref_tab, ref_of = spec.ref_tab, spec.ref_of
+    if len(ref_tab) > 1:
+        ref_x, ref_xd, ref_xdd = (np.stack([getattr(r, a) for r in ref_tab])
+                                  for a in ("x", "xd", "xdd"))
+    rx, rxd, rxdd = np.empty((L, 3)), np.empty((L, 3)), np.empty((L, 3))
+    dist_live, dist_zero, dist_tab, dist_of = (spec.disturbances, spec.dist_zero,
+                                               spec.dist_tab, spec.dist_of)
+    n_dist = 0 if dist_tab is None else dist_tab.shape[0]
+    sub_t = np.arange(n_sub) * dt
+    D = np.zeros((L, n_sub, 3))
+    X0 = spec.x0
+    out = tuple(np.full((L, 3), np.nan) for _ in range(4))
+    F, s_var, xdd_star, Sd_star = out
+    limited = bool(np.isfinite(flim_l).any())
+    lo, hi = -flim_l[:, None], flim_l[:, None]
+    report_every = max(1, n_ctrl // 100)
+    want = {name: arr for name, arr in rec.items()}
+    need_e, need_ed = "e" in want, "e_dot" in want
+    need_gap = "loop_violation" in want
+    state = {"idx": np.arange(L), "changed": False}
+
+    def mark(fails: Mapping[int, str], t: float) -> None:
+        for j, msg in fails.items():
+            if active[j]:
+                active[j] = False
+                fail_msg[j] = msg
+                div_time[run[j]] = t
+                state["changed"] = True
+
+    def current() -> NDArray:
+        if state["changed"]:
+            state["idx"] = np.flatnonzero(active)
+            state["changed"] = False
+        return state["idx"]
+
+    try:
+        for k in range(n):
+            idx = current()
+            if idx.size == 0:
+                break
+            t = k * control_dt
+            x, xd = sim.state()
+            l, S = sim.legs_batch()
+            if len(ref_tab) == 1:
+                rx[:] = ref_tab[0].x[k]
+                rxd[:] = ref_tab[0].xd[k]
+                rxdd[:] = ref_tab[0].xdd[k]
+            else:
+                rx[:], rxd[:], rxdd[:] = ref_x[ref_of, k], ref_xd[ref_of, k], ref_xdd[ref_of, k]
+            if noise is not None:
+                nk = noise_l[:, k]
+            if sensor is Sensor.POSE:
+                xm, xdm = (x, xd) if noise is None else (x + nk[:, 0], xd + nk[:, 1])
+            else:
+                lm, Sm = (l, S) if noise is None else (l + nk[:, 0], S + nk[:, 1])
+                xm, xdm, fk_fail = encoders_to_task(estimators, lm, Sm, x_est, idx)
+                ok_rows = np.isfinite(xm[:, 0])
+                x_est[ok_rows] = xm[ok_rows]
+                mark(fk_fail, t)
+                idx = current()
+            c_fail = _control(fused, c_live, t, xm, xdm, (rx, rxd, rxdd), idx, out,
+                              X0)
+            if limited:
+                with np.errstate(invalid="ignore"):
+                    Fc = np.minimum(np.maximum(F, lo), hi)
+                    sat = np.any(Fc != F, axis=1)
+                if idx.size == L:
+                    saturated[run] += sat
+                else:
+                    saturated[run[idx]] += sat[idx]
+            else:
+                Fc = F
+            if not dist_zero:
+                if dist_tab is None:
+                    D[:] = disturbance_values(dist_live, t + sub_t)
+                elif n_dist == 1:
+                    D[:] = dist_tab[0, k]
+                else:
+                    D[:] = dist_tab[dist_of, k]
+            values = {"x": x, "xd": xd, "x_ref": rx, "xd_ref": rxd, "F": Fc,
+                      "disturbance": D[:, 0], "s": s_var, "xdd_star": xdd_star,
+                      "S_dot_star": Sd_star, "l": l}
+            if need_e:
+                values["e"] = x - rx
+            if need_ed:
+                values["e_dot"] = xd - rxd
+            if need_gap:
+                values["loop_violation"] = sim.loop_violation_batch()
+            if idx.size == L:
+                if L == B:
+                    for name, arr in want.items():
+                        arr[:, k] = values[name]
+                else:
+                    for name, arr in want.items():
+                        arr[run, k] = values[name]
+                samples[run] = k + 1
+            else:
+                rows = run[idx]
+                for name, arr in want.items():
+                    arr[rows, k] = values[name][idx]
+                samples[rows] = k + 1
+            mark(c_fail, t)
+            if not np.isfinite(Fc[idx]).all():
+                bad_F = ~np.all(np.isfinite(Fc[idx]), axis=1)
+                mark({int(j): f"controller returned non-finite forces {Fc[j].tolist()}"
+                      for j in idx[bad_F] if j not in c_fail}, t)
+            idx = current()
+            if k == n_ctrl:
+                mark(sim.finish_batch(idx), t)
+                break
+            if idx.size:
+                mark(sim.step_batch(Fc, None if dist_zero else D, idx, dt, n_sub), t)
+            if progress is not None and (k + 1) % report_every == 0:
+                progress((k + 1) * control_dt, float(duration))
+    finally:
+        if isinstance(sim, MujocoBatch):
+            sim.close()
+
+
 def simulate_batch(controllers: Controller | Sequence[Controller],
                    reference: SinusoidalReference | Sequence[SinusoidalReference], *,
                    x0: ArrayLike, duration: float,
@@ -438,41 +584,17 @@ def simulate_batch(controllers: Controller | Sequence[Controller],
     t_grid = np.arange(n) * control_dt
     rec = {name: np.full((B, n, w) if w > 1 else (B, n), np.nan)
            for name, w in ARRAY_FIELDS.items() if name in fields and name != "t"}
-    samples = np.zeros(B, dtype=np.int64)
-    div_time = np.full(B, np.nan)
-    saturated = np.zeros(B, dtype=np.int64)
-    sim: Any = None
-    if live.size:
-        if plant is Plant.ANALYTIC:
-            sim = AnalyticPlant([params[i] for i in live], X0[live], XD0[live])
-        else:
-            nthreads = min(live.size, os.cpu_count() or 1) if threads is None else int(threads)
-            if nthreads < 1:
-                raise ValueError(f"threads must be >= 1, got {threads!r}")
-            sim = MujocoBatch([params[i] for i in live], X0[live], XD0[live], dt=dt,
-                              models=[models[i] for i in live], threads=nthreads)
-    # the loop works on the L live runs (rows of the plant); `run[j]` is the batch index
+    if threads is not None and int(threads) < 1:
+        raise ValueError(f"threads must be >= 1, got {threads!r}")
+    # the loop works on the L live runs; `run[j]` is the batch index of live run j
     run = live
-    L = live.size
-    active = np.ones(L, dtype=bool)
-    c_live = [ctrls[i] for i in run]
-    estimators = [c.params for c in c_live]
-    fused = _fuse(c_live)
-    x_est = X0[run].copy()
-    noise_l = None if noise is None else noise[run]
-    flim_l = flim[run]
     ref_ids: dict[SinusoidalReference, int] = {}
     ref_of = np.array([ref_ids.setdefault(refs[i], len(ref_ids)) for i in run], dtype=int)
     ref_tab = [r(t_grid) for r in ref_ids]       # each distinct reference over the horizon
-    if len(ref_tab) > 1:
-        ref_x, ref_xd, ref_xdd = (np.stack([getattr(r, a) for r in ref_tab])
-                                  for a in ("x", "xd", "xdd"))
-    rx, rxd, rxdd = np.empty((L, 3)), np.empty((L, 3)), np.empty((L, 3))
     # disturbances at the integration instants t_k + j dt: a table per distinct one when
-    # there are few, else evaluated per step; None when every run has none
-    dist_live = dists if L == B else [dists[i] for i in run]
+    # there are few, else evaluated per step
+    dist_live = dists if run.size == B else [dists[i] for i in run]
     sub_t = np.arange(n_sub) * dt
-    D = np.zeros((L, n_sub, 3))
     dist_zero = all(isinstance(d, Disturbance) and d.kind == "none" for d in dist_live)
     dist_ids: dict[Any, int] = {}
     dist_of = np.array([dist_ids.setdefault(d, len(dist_ids)) for d in dist_live], dtype=int)
@@ -484,118 +606,27 @@ def simulate_batch(controllers: Controller | Sequence[Controller],
     else:   # any callable d(t) -> (3,) (N)
         dist_tab = np.array([[[d(tk + tj) for tj in sub_t] for tk in t_grid]
                              for d in dist_ids])
-    out = tuple(np.full((L, 3), np.nan) for _ in range(4))
-    F, s_var, xdd_star, Sd_star = out
-    limited = bool(np.isfinite(flim_l).any())
-    lo, hi = -flim_l[:, None], flim_l[:, None]
-    report_every = max(1, n_ctrl // 100)
-    fail_msg: dict[int, str] = {}
-    want = {name: arr for name, arr in rec.items()}
-    need_e, need_ed = "e" in want, "e_dot" in want
-    need_gap = "loop_violation" in want
-    state = {"idx": np.arange(L), "changed": False}
-
-    def mark(fails: Mapping[int, str], t: float) -> None:
-        for j, msg in fails.items():
-            if active[j]:
-                active[j] = False
-                fail_msg[j] = msg
-                div_time[run[j]] = t
-                state["changed"] = True
-
-    def current() -> NDArray:
-        if state["changed"]:
-            state["idx"] = np.flatnonzero(active)
-            state["changed"] = False
-        return state["idx"]
-
-    try:
-        for k in range(n):
-            idx = current()
-            if idx.size == 0:
-                break
-            t = k * control_dt
-            x, xd = sim.state()
-            l, S = sim.legs_batch()
-            if len(ref_tab) == 1:
-                rx[:] = ref_tab[0].x[k]
-                rxd[:] = ref_tab[0].xd[k]
-                rxdd[:] = ref_tab[0].xdd[k]
-            else:
-                rx[:], rxd[:], rxdd[:] = ref_x[ref_of, k], ref_xd[ref_of, k], ref_xdd[ref_of, k]
-            if noise is not None:
-                nk = noise_l[:, k]
-            if sensor is Sensor.POSE:
-                xm, xdm = (x, xd) if noise is None else (x + nk[:, 0], xd + nk[:, 1])
-            else:
-                lm, Sm = (l, S) if noise is None else (l + nk[:, 0], S + nk[:, 1])
-                xm, xdm, fk_fail = encoders_to_task(estimators, lm, Sm, x_est, idx)
-                ok_rows = np.isfinite(xm[:, 0])
-                x_est[ok_rows] = xm[ok_rows]
-                mark(fk_fail, t)
-                idx = current()
-            c_fail = _control(fused, c_live, t, xm, xdm, (rx, rxd, rxdd), idx, out,
-                              X0[run])
-            if limited:
-                with np.errstate(invalid="ignore"):
-                    Fc = np.minimum(np.maximum(F, lo), hi)
-                    sat = np.any(Fc != F, axis=1)
-                if idx.size == L:
-                    saturated[run] += sat
-                else:
-                    saturated[run[idx]] += sat[idx]
-            else:
-                Fc = F
-            if not dist_zero:
-                if dist_tab is None:
-                    D[:] = disturbance_values(dist_live, t + sub_t)
-                elif len(dist_ids) == 1:
-                    D[:] = dist_tab[0, k]
-                else:
-                    D[:] = dist_tab[dist_of, k]
-            values = {"x": x, "xd": xd, "x_ref": rx, "xd_ref": rxd, "F": Fc,
-                      "disturbance": D[:, 0], "s": s_var, "xdd_star": xdd_star,
-                      "S_dot_star": Sd_star, "l": l}
-            if need_e:
-                values["e"] = x - rx
-            if need_ed:
-                values["e_dot"] = xd - rxd
-            if need_gap:
-                values["loop_violation"] = sim.loop_violation_batch()
-            if idx.size == L:
-                if L == B:
-                    for name, arr in want.items():
-                        arr[:, k] = values[name]
-                else:
-                    for name, arr in want.items():
-                        arr[run, k] = values[name]
-                samples[run] = k + 1
-            else:
-                rows = run[idx]
-                for name, arr in want.items():
-                    arr[rows, k] = values[name][idx]
-                samples[rows] = k + 1
-            mark(c_fail, t)
-            if not np.isfinite(Fc[idx]).all():
-                bad_F = ~np.all(np.isfinite(Fc[idx]), axis=1)
-                mark({int(j): f"controller returned non-finite forces {Fc[j].tolist()}"
-                      for j in idx[bad_F] if j not in c_fail}, t)
-            idx = current()
-            if k == n_ctrl:
-                mark(sim.finish_batch(idx), t)
-                break
-            if idx.size:
-                mark(sim.step_batch(Fc, None if dist_zero else D, idx, dt, n_sub), t)
-            if progress is not None and (k + 1) % report_every == 0:
-                progress((k + 1) * control_dt, float(duration))
-    finally:
-        if isinstance(sim, MujocoBatch):
-            sim.close()
+    spec = LoopSpec(plant=plant, sensor=sensor, n_ctrl=n_ctrl, n_sub=n_sub, dt=float(dt),
+                    control_dt=float(control_dt), run=run,
+                    controllers=[ctrls[i] for i in run], params=[params[i] for i in run],
+                    models=[models[i] for i in run], x0=X0[run], xd0=XD0[run],
+                    force_limit=flim[run], noise=None if noise is None else noise[run],
+                    ref_tab=ref_tab, ref_of=ref_of, disturbances=dist_live,
+                    dist_zero=dist_zero, dist_tab=dist_tab, dist_of=dist_of,
+                    threads=None if threads is None else int(threads), progress=progress)
+    out = LoopOutput(rec=rec, samples=np.zeros(B, dtype=np.int64),
+                     divergence_time=np.full(B, np.nan),
+                     saturated=np.zeros(B, dtype=np.int64),
+                     active=np.ones(run.size, dtype=bool),
+                     integrator="RK4" if plant is Plant.ANALYTIC else "mujoco")
+    if run.size:
+        _general_loop(spec, out)
     wall = time.perf_counter() - wall0
+    samples, div_time, saturated = out.samples, out.divergence_time, out.saturated
+    active, fail_msg, integrator = out.active, out.messages, out.integrator
+    L = run.size
 
     # metadata per run
-    integrator = "RK4" if plant is Plant.ANALYTIC else (
-        _integrator(sim) if sim is not None else "mujoco")
     ref_desc: dict[SinusoidalReference, dict] = {}
     metas_out = []
     for i in range(B):
