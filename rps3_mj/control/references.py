@@ -4,12 +4,17 @@ A reference gives x_r(t) (rad, rad, m) and its first and second time derivatives
 form; the dependent pose coordinates (Xc, Yc, psi) follow from the loop-closure constraints
 through :func:`rps3_mj.kinematics.full_pose_accelerations`. :func:`check_feasible` samples the
 whole horizon before any simulation starts and raises if a leg leaves its stroke or the pose
-comes close to a singularity.
+comes close to a singularity; :func:`feasibility_errors` gives its verdicts for many
+(reference, parameters, extra states) cases at once (one batched core evaluation).
 """
 
 from __future__ import annotations
 
+import functools
 import math
+import os
+import threading
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -17,12 +22,13 @@ from numpy.typing import ArrayLike, NDArray
 
 from rps3_mj.inputs import per_axis
 
+from rps3_mj.model import checks, core
 from rps3_mj.model import kinematics as kin
 from rps3_mj.errors import SingularityError, WorkspaceError
 from rps3_mj.model.params import Params
 
 __all__ = ["ReferenceSample", "SinusoidalReference", "Feasibility", "check_feasible",
-           "jacobian_condition"]
+           "feasibility_errors", "jacobian_condition"]
 
 
 @dataclass(frozen=True)
@@ -176,3 +182,191 @@ def check_feasible(reference: SinusoidalReference, params: Params, duration: flo
     l = kin.leg_lengths(q, params)
     return Feasibility(t=t, l_min=float(l.min()), l_max=float(l.max()),
                        cond_max=float(c.max()))
+
+
+#: Relative margin of the batched screen's certain-pass tests (:func:`feasibility_errors`):
+#: a state within this margin of a threshold is left to :func:`check_feasible` itself, so the
+#: screen never passes a state the exact check would reject (round-off of the bounds is
+#: ~1e-15 relative, far inside it).
+_MARGIN = 1e-9
+
+
+def feasibility_errors(cases: Sequence[tuple[SinusoidalReference, Params, ArrayLike | None]],
+                       duration: float, *, dt: float = 0.005, cond_max: float = 20.0,
+                       chunk: int = 16384) -> list[WorkspaceError | SingularityError | None]:
+    """:func:`check_feasible` for many cases at once: the verdict of
+    ``check_feasible(reference, params, duration, dt=dt, cond_max=cond_max,
+    extra_states=extra)`` for each ``(reference, params, extra)`` of ``cases``: None where it
+    passes, else the WorkspaceError / SingularityError it raises (the same exception: type,
+    message and attributes).
+
+    Every sample of every case (the reference over the horizon, then the extra states) is
+    evaluated in one batched call of the physics core per ``chunk`` states, each with its
+    case's parameters, and passes for certain when (with a relative margin of 1e-9 on every
+    threshold) ``Zc > 0``, ``cos(phi) + cos(theta) > 0``, the ball joints on their leg planes
+    (<= 1e-6 m), the legs inside their stroke, the Frobenius bounds of the condition numbers
+    of J^-1 (eq. 15) and J_x below ``checks.COND_MAX`` and the Frobenius bound of the
+    scaled task Jacobian ``J_x diag(1/r, 1/r, 1)`` (>= its 2-norm condition number, the one
+    :func:`jacobian_condition` gives) below ``cond_max``; states whose bound is above
+    ``cond_max`` get the exact 2-norm condition number. A case with a sample that does not
+    pass for certain is decided by :func:`check_feasible` itself, so the verdicts and
+    messages are exactly its own; the batch only makes the (usual) feasible cases cheap
+    (about 0.5 us per sample instead of ~6 us).
+
+    Args:
+        cases: (reference, params, extra_states or None); extra_states (M, 3) x (rad, rad, m).
+        duration: horizon (s), > 0; dt: sampling step (s); cond_max: as :func:`check_feasible`.
+        chunk: states per core evaluation (memory: ~2.5 kB per state).
+
+    Raises:
+        ValueError: bad duration or dt, non-finite extra states (as :func:`check_feasible`).
+    """
+    if not (math.isfinite(duration) and duration > 0.0):
+        raise ValueError(f"duration must be finite and > 0 s, got {duration!r}")
+    if not (math.isfinite(dt) and dt > 0.0):
+        raise ValueError(f"dt must be finite and > 0 s, got {dt!r}")
+    cases = list(cases)
+    if not cases:
+        return []
+    t = np.linspace(0.0, duration, int(math.ceil(duration / dt)) + 1)
+    ref_x: dict[SinusoidalReference, NDArray[np.float64]] = {}
+    blocks, counts = [], []
+    for ref, _, extra in cases:
+        x = ref_x.get(ref)
+        if x is None:
+            x = ref_x[ref] = np.asarray(ref(t).x, dtype=float)
+        if extra is not None:
+            x = np.concatenate([x, np.atleast_2d(np.asarray(extra, dtype=float))], axis=0)
+        blocks.append(x)
+        counts.append(len(x))
+    pos = np.concatenate(blocks, axis=0)
+    case_of = np.repeat(np.arange(len(cases)), counts)
+    par = np.array(core.Model.stack([p for _, p, _ in cases]).par, order="C")
+    lmin = np.array([-math.inf if p.l_min is None else p.l_min for _, p, _ in cases])
+    lmax = np.array([math.inf if p.l_max is None else p.l_max for _, p, _ in cases])
+    lim = checks.COND_MAX * (1.0 - _MARGIN)
+    cmax = cond_max * (1.0 - _MARGIN)
+    if core.active_backend() == "numba":
+        flag = np.empty(len(pos), dtype=np.int8)
+        parallel = (threading.current_thread() is threading.main_thread()
+                    and (os.cpu_count() or 1) > 1)
+        _screen_kernel(parallel)(pos, case_of, par, lmin, lmax, lim, cmax, _MARGIN, flag)
+    else:
+        flag = np.concatenate([_screen_numpy(pos[s:s + chunk], case_of[s:s + chunk], par, lmin,
+                                             lmax, lim, cmax)
+                               for s in range(0, len(pos), chunk)])
+    doubt = np.flatnonzero(flag == 2)
+    if doubt.size:   # the scaled-Jacobian bound above cond_max: its exact 2-norm value
+        pc = par[case_of[doubt]]
+        d = core.fill(core.Model(params=None, shape=(doubt.size,), par=pc), pos[doubt],
+                      task=True, what=core.TASK)
+        scale = np.stack([pc[:, 1], pc[:, 1], np.ones(doubt.size)], axis=-1)
+        with np.errstate(all="ignore"):
+            c2 = np.linalg.cond(d.Jx / scale[:, None, :])
+        flag[doubt] = np.where(c2 <= cmax, 1, 0)
+    ok = flag == 1
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    passed = np.logical_and.reduceat(ok, starts)
+    out: list[WorkspaceError | SingularityError | None] = []
+    for (ref, p, extra), fine in zip(cases, passed):
+        if fine:
+            out.append(None)
+            continue
+        try:
+            check_feasible(ref, p, duration, dt=dt, cond_max=cond_max, extra_states=extra)
+            out.append(None)
+        except (WorkspaceError, SingularityError) as exc:
+            out.append(exc)
+    return out
+
+
+def _screen_numpy(pos, case_of, par, lmin, lmax, lim, cmax):
+    """The certain-pass flags of :func:`feasibility_errors` (1 pass, 0 not certain, 2 pass but
+    the scaled-Jacobian bound is above cond_max) for a chunk of states, vectorized."""
+    pc = par[case_of]
+    d = core.fill(core.Model(params=None, shape=(len(pos),), par=pc), pos, task=True,
+                  what=core.COND | core.TASK)
+    r = pc[:, 1]
+    with np.errstate(all="ignore"):
+        Jx, Ji = d.Jx, d.Jx_inv
+        nJ = np.sqrt(np.sum(Jx * Jx, axis=(-2, -1)))
+        nJi = np.sqrt(np.sum(Ji * Ji, axis=(-2, -1)))
+        scale = np.stack([r, r, np.ones_like(r)], axis=-1)
+        Js = Jx / scale[:, None, :]          # J_x diag(1/r, 1/r, 1)
+        Jsi = Ji * scale[:, :, None]         # its inverse diag(r, r, 1) J_x^-1
+        cs = np.sqrt(np.sum(Js * Js, axis=(-2, -1)) * np.sum(Jsi * Jsi, axis=(-2, -1)))
+        l = d.l
+        good = ((pos[:, 2] > 0.0) & (d.den > _MARGIN)
+                & np.all(np.abs(d.res) <= 1e-6 * (1.0 - _MARGIN), axis=-1)
+                & np.all(l >= lmin[case_of, None] + _MARGIN, axis=-1)
+                & np.all(l <= lmax[case_of, None] - _MARGIN, axis=-1)
+                & (d.cond_bound <= lim) & (nJ * nJi <= lim))
+    return np.where(good, np.where(cs <= cmax, 1, 2), 0).astype(np.int8)
+
+
+def _screen_factory(digest):
+    import numba
+
+    prange = numba.prange
+    O_RES, O_DEN, O_L, O_COND = core.O_RES, core.O_DEN, core.O_L, core.O_COND
+    O_JX, O_JXI = core.O_JX, core.O_JXI
+    MODE_TASK, WHAT = core.MODE_TASK, core.COND | core.TASK
+    fill = core.fill_kernel
+
+    def screen(pos, case_of, par, lmin, lmax, lim, cmax, margin, flag):
+        """flag[i] for every state i, as :func:`_screen_numpy` (one state at a time)."""
+        if digest == 0:
+            return
+        n = pos.shape[0]
+        nchunk = 64
+        for c in prange(nchunk):
+            buf = np.empty((core.ROWS, 1))
+            vel = np.zeros((1, 3))
+            x = np.empty((1, 3))
+            lo = c * n // nchunk
+            hi = (c + 1) * n // nchunk
+            for i in range(lo, hi):
+                ci = case_of[i]
+                for k in range(3):
+                    x[0, k] = pos[i, k]
+                fill(par, ci, x, vel, vel, 0, MODE_TASK, WHAT, buf, 0)
+                r = par[ci, 1]
+                good = pos[i, 2] > 0.0 and buf[O_DEN, 0] > margin
+                good = good and buf[O_COND, 0] <= lim
+                for k in range(3):
+                    lk = buf[O_L + k, 0]
+                    good = (good and abs(buf[O_RES + k, 0]) <= 1e-6 * (1.0 - margin)
+                            and lk >= lmin[ci] + margin and lk <= lmax[ci] - margin)
+                nJ = 0.0
+                nJi = 0.0
+                nS = 0.0
+                nSi = 0.0
+                for a in range(3):
+                    for b in range(3):
+                        j = buf[O_JX + 3 * a + b, 0]
+                        ji = buf[O_JXI + 3 * a + b, 0]
+                        nJ += j * j
+                        nJi += ji * ji
+                        js = j / r if b < 2 else j
+                        jsi = ji * r if a < 2 else ji
+                        nS += js * js
+                        nSi += jsi * jsi
+                good = good and np.sqrt(nJ) * np.sqrt(nJi) <= lim
+                if not good:
+                    flag[i] = 0
+                elif np.sqrt(nS * nSi) <= cmax:
+                    flag[i] = 1
+                else:
+                    flag[i] = 2
+    return screen
+
+
+@functools.cache
+def _screen_kernel(parallel: bool):
+    """The compiled screen (numba; prange over the states when ``parallel``)."""
+    import sys
+
+    from rps3_mj.model import jit
+
+    core.register_jitables()
+    return jit.compile_cached(_screen_factory, (core, sys.modules[__name__]), parallel=parallel)

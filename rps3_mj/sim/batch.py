@@ -61,8 +61,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from rps3_mj.control.controllers import (Controller, FeedbackLinearization, FLGains,
                                           SlidingModeController, SMCGains, TaskState)
-from rps3_mj.control.references import ReferenceSample, SinusoidalReference, check_feasible
-from rps3_mj.errors import SingularityError, WorkspaceError
+from rps3_mj.control.references import (ReferenceSample, SinusoidalReference,
+                                         feasibility_errors)
 from rps3_mj.model.params import Params
 from rps3_mj.sim.plants import (AnalyticPlant, MujocoBatch, Plant, Sensor, encoders_to_task)
 from rps3_mj.sim.lockstep import LoopOutput, LoopSpec
@@ -487,8 +487,10 @@ def simulate_batch(controllers: Controller | Sequence[Controller],
             (the WorkspaceError / SingularityError of the first infeasible run, before any
             run starts).
         check_feasibility: False skips the feasibility check (for callers that screened
-            their runs already, e.g. a sweep; it costs ~15-45 ms per distinct reference and
-            geometry R, r, stroke); an infeasible run then diverges in the loop instead.
+            their runs already, e.g. a sweep; all distinct references and geometries R, r,
+            stroke are screened in one batched core evaluation,
+            :func:`~rps3_mj.control.references.feasibility_errors`, ~0.5 ms per geometry
+            over a 10 s horizon); an infeasible run then diverges in the loop instead.
 
     Returns:
         The :class:`BatchResult`.
@@ -559,18 +561,19 @@ def simulate_batch(controllers: Controller | Sequence[Controller],
                 rows.append(i)
     first_exc: dict[int, Exception] = {}
     check0 = time.perf_counter()
-    for (ref, *_), (p, rows) in (groups.items() if check_feasibility else ()):
-        try:
-            check_feasible(ref, p, duration, extra_states=np.unique(X0[rows], axis=0))
-            continue
-        except (WorkspaceError, SingularityError):
-            pass
+    # all groups in one batched screen (feasibility_errors: check_feasible's own verdicts and
+    # messages); the runs of the failing groups likewise, assigned in group order
+    items = list(groups.items()) if check_feasibility else []
+    verdicts = feasibility_errors([(ref, p, np.unique(X0[rows], axis=0))
+                                   for (ref, *_), (p, rows) in items], duration)
+    redo = [(ref, p, rows) for ((ref, *_), (p, rows)), err in zip(items, verdicts)
+            if err is not None]
+    per_run = iter(feasibility_errors([(ref, p, X0[i:i + 1]) for ref, p, rows in redo
+                                       for i in rows], duration))
+    for ref, p, rows in redo:
         for i in rows:
-            if i in first_exc:
-                continue
-            try:
-                check_feasible(ref, p, duration, extra_states=[X0[i]])
-            except (WorkspaceError, SingularityError) as exc:
+            exc = next(per_run)
+            if exc is not None and i not in first_exc:
                 first_exc[i] = exc
     for i in sorted(first_exc):
         if raise_infeasible:
