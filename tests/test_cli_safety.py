@@ -32,10 +32,12 @@ def rps3(*args: str, cwd: Path, timeout: float = 300) -> subprocess.CompletedPro
 
 
 def assert_one_line_error(proc: subprocess.CompletedProcess, *needles: str) -> str:
-    """Exit status 2, no traceback, the last stderr line is the message and holds needles."""
+    """Exit status 2, no traceback, stderr is ONE line (the message) and holds needles."""
     assert proc.returncode == 2, proc.stderr
     assert "Traceback" not in proc.stderr, proc.stderr
-    last = proc.stderr.strip().splitlines()[-1]
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1, proc.stderr
+    last = lines[0]
     for n in needles:
         assert n in last, last
     return last
@@ -222,6 +224,20 @@ def test_render_bad_inputs_say_which_file_and_what(good, tmp_path) -> None:
         proc = rps3("render", name, "--out", "v.mp4", "--no-progress", cwd=tmp_path)
         assert_one_line_error(proc, name, why)
     assert not (tmp_path / "v.mp4").exists()
+
+
+def test_usage_mistakes_are_one_line_naming_the_option(tmp_path) -> None:
+    # argparse's own errors (unknown option, bad value, missing argument): one line, no usage
+    # block above it, and where to look
+    cases = {("simulate", "--bogus"): "unrecognized arguments: --bogus",
+             ("simulate", "--duration", "-1"): "argument --duration",
+             ("simulate", "--scenario", "nope"): "unknown scenario 'nope'",
+             ("render",): "the following arguments are required",
+             (): "COMMAND"}
+    for args, why in cases.items():
+        line = assert_one_line_error(rps3(*args, cwd=tmp_path), why)
+        assert "--help" in line, line
+        assert not line.startswith("usage:"), line
 
 
 def test_requests_too_large_are_refused_with_the_numbers(good, tmp_path) -> None:

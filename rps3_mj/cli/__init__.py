@@ -25,6 +25,7 @@ import argparse
 import sys
 from collections.abc import Callable, Sequence
 
+from rps3_mj.cli.argtypes import OneLineParser
 from rps3_mj.cli.render import add_render
 from rps3_mj.cli.session import Interrupted, Session, catch_signals
 from rps3_mj.cli.simulate import (add_simulate, add_simulate_arguments,
@@ -44,7 +45,7 @@ SUBCOMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [add_simulate,
 
 def build_parser() -> argparse.ArgumentParser:
     """The ``rps3`` argument parser with every registered subcommand."""
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="rps3", description="3-RPS parallel manipulator (Shahidi et al. 2017): SMC and "
                                  "FL control on an analytic and a MuJoCo model")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")

@@ -6,8 +6,20 @@ from __future__ import annotations
 import argparse
 import math
 from collections.abc import Callable
+from typing import NoReturn
 
-__all__ = ["positive_number", "scenario_name", "duration_seconds"]
+__all__ = ["positive_number", "scenario_name", "duration_seconds", "OneLineParser"]
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """An ``ArgumentParser`` whose usage errors are ONE line on stderr (what was wrong and
+    where to look), exit status 2: ``rps3 simulate: error: argument --fps: ... (rps3 simulate
+    --help lists the options)``. argparse itself prints the usage block above the message.
+    Subparsers made by :meth:`add_subparsers` are of the same class."""
+
+    def error(self, message: str) -> "NoReturn":  # type: ignore[override]
+        text = " ".join(str(message).split())
+        self.exit(2, f"{self.prog}: error: {text} ({self.prog} --help lists the options)\n")
 
 
 def positive_number(what: str, unit: str) -> Callable[[str], float]:
