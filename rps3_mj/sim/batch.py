@@ -64,6 +64,7 @@ from rps3_mj.control.controllers import (Controller, FeedbackLinearization, FLGa
 from rps3_mj.control.references import (ReferenceSample, SinusoidalReference,
                                          feasibility_errors)
 from rps3_mj.model.params import Params
+from rps3_mj.sim import analytic_rollout
 from rps3_mj.sim.plants import (AnalyticPlant, MujocoBatch, Plant, Sensor, encoders_to_task)
 from rps3_mj.sim.lockstep import LoopOutput, LoopSpec
 from rps3_mj.sim.results import ARRAY_FIELDS, Result
@@ -461,7 +462,8 @@ def simulate_batch(controllers: Controller | Sequence[Controller],
                    metadata: dict | Sequence[dict] | None = None,
                    sensor_noise: ArrayLike | None = None,
                    on_infeasible: str = "mark",
-                   check_feasibility: bool = True) -> BatchResult:
+                   check_feasibility: bool = True,
+                   compiled: bool = True) -> BatchResult:
     """Simulate B closed loops in lockstep (see the module docstring for what is per run).
 
     Args:
@@ -491,6 +493,10 @@ def simulate_batch(controllers: Controller | Sequence[Controller],
             stroke are screened in one batched core evaluation,
             :func:`~rps3_mj.control.references.feasibility_errors`, ~0.5 ms per geometry
             over a 10 s horizon); an infeasible run then diverges in the loop instead.
+        compiled: use a compiled loop where one applies (the analytic plant with the pose
+            sensor, FL / SMC controllers and :class:`Disturbance` s on the numba backend:
+            :mod:`rps3_mj.sim.analytic_rollout`, the same samples to round-off); False
+            forces the general numpy loop.
 
     Returns:
         The :class:`BatchResult`.
@@ -623,7 +629,10 @@ def simulate_batch(controllers: Controller | Sequence[Controller],
                      active=np.ones(run.size, dtype=bool),
                      integrator="RK4" if plant is Plant.ANALYTIC else "mujoco")
     if run.size:
-        _general_loop(spec, out)
+        if compiled and analytic_rollout.applies(spec):
+            analytic_rollout.run(spec, out)   # the same samples, compiled (its docstring)
+        else:
+            _general_loop(spec, out)
     wall = time.perf_counter() - wall0
     samples, div_time, saturated = out.samples, out.divergence_time, out.saturated
     active, fail_msg, integrator = out.active, out.messages, out.integrator

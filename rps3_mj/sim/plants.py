@@ -33,7 +33,8 @@ from rps3_mj.model.params import Params
 from rps3_mj.model.task_dynamics import TaskModel
 
 __all__ = ["Plant", "Sensor", "PlantDiverged", "AnalyticPlant", "MujocoPlant", "MujocoBatch",
-           "legs_to_task", "encoders_to_task"]
+           "legs_to_task", "encoders_to_task", "task_state_message", "stroke_message",
+           "singularity_message"]
 
 
 class Plant(str, enum.Enum):
@@ -104,6 +105,17 @@ def _stroke_problems(l: NDArray, lmin: NDArray, lmax: NDArray) -> NDArray[np.boo
     return ~inside
 
 
+def _singularity_message(x: NDArray) -> str:
+    return f"crossed a singularity (det J_x changed sign) at x = {x.tolist()}"
+
+
+#: The analytic plant's divergence messages, for compiled loops that record a failure and
+#: build its text in Python (:mod:`rps3_mj.sim.analytic_rollout`): ``task_state_message(x,
+#: x_dot)``, ``stroke_message(l, params)`` (None inside the stroke), ``singularity_message(x)``.
+task_state_message = _task_state_message
+singularity_message = _singularity_message
+
+
 def _stroke_message(l: NDArray, p: Params) -> str | None:
     if not np.all(np.isfinite(l)):
         return f"non-finite leg lengths {l.tolist()}"
@@ -112,6 +124,9 @@ def _stroke_message(l: NDArray, p: Params) -> str | None:
     if p.l_max is not None and np.any(l > p.l_max):
         return f"leg beyond its stroke: l = {l.tolist()} > l_max = {p.l_max} m"
     return None
+
+
+stroke_message = _stroke_message
 
 
 # --------------------------------------------------------------------------------------------
@@ -230,8 +245,8 @@ class AnalyticPlant:
         out = _stroke_problems(m.l, self._lmin, self._lmax) & go
         flip = (np.sign(_det3(m.J)) != np.sign(self._det0)) & go
         for j in np.flatnonzero(out | flip):
-            fails[int(j)] = _stroke_message(m.l[j], self._params[j]) or (
-                f"crossed a singularity (det J_x changed sign) at x = {self.x[j].tolist()}")
+            fails[int(j)] = (_stroke_message(m.l[j], self._params[j])
+                             or _singularity_message(self.x[j]))
         return fails
 
     def finish_batch(self, idx: NDArray) -> dict[int, str]:
