@@ -629,6 +629,47 @@ def _simplify_materials(m: mujoco.MjModel) -> None:
         m.mat_reflectance[mat] = 0.0
 
 
+def _drop_unused_gl_resources(m: mujoco.MjModel) -> None:
+    """Shrink what ``MjrContext`` uploads but a FAST frame never samples (in place).
+
+    After :func:`_simplify_materials` no material references a texture, and FAST scenes draw no
+    skybox and no shadows; yet ``mjr_makeContext`` uploads every texture (with mipmaps) and
+    allocates the shadow map (``shadowsize`` squared, 4096 x 4096 by default). On Mesa llvmpipe
+    that is most of a context's creation time (~0.25 s of ~0.3 s at 640x480, measured by
+    ``validate/bench_render.py``). Each texture becomes its first texel (a cube/skybox texture
+    1 x 6, its six faces) and the shadow map 1 x 1: the frames are pixel-identical
+    (tests/test_render.py compares them with a context that uploads everything).
+    """
+    for tex in range(m.ntex):
+        cube = int(m.tex_type[tex]) in (int(mujoco.mjtTexture.mjTEXTURE_CUBE),
+                                        int(mujoco.mjtTexture.mjTEXTURE_SKYBOX))
+        m.tex_width[tex] = 1
+        m.tex_height[tex] = 6 if cube else 1
+    m.vis.quality.shadowsize = 1
+
+
+def _gl_flush_function() -> Callable[[], None] | None:
+    """``glFlush`` of the current context (PyOpenGL), or None if it cannot be bound: then a
+    frame's rasterization starts at ``mjr_readPixels`` instead (same pixels, less overlap)."""
+    try:
+        from OpenGL import GL
+
+        gl_flush, gl_error = GL.glFlush, GL.GLError
+        try:
+            gl_flush()
+        except gl_error:
+            pass
+    except Exception:  # noqa: BLE001 - no PyOpenGL for this platform: nothing to overlap
+        return None
+
+    def flush() -> None:
+        try:
+            gl_flush()
+        except gl_error:  # PyOpenGL reports an error flag an earlier call left; flushed anyway
+            pass
+    return flush
+
+
 @dataclass
 class _Panel:
     data: mujoco.MjData
@@ -700,6 +741,7 @@ class FrameRenderer:
         if self.quality is Quality.FAST:
             _simplify_materials(m)
             m.vis.quality.offsamples = 0  # no multisampling
+            _drop_unused_gl_resources(m)
         # the framebuffer exactly the frame size (the scene's offwidth/offheight do not limit)
         m.vis.global_.offwidth = width
         m.vis.global_.offheight = height
@@ -730,6 +772,8 @@ class FrameRenderer:
         self._bars = [self._colorbar_layout(p.rect) for p in self._panels]
         self._raw = np.empty((height, width, 3), dtype=np.uint8)
         self.frame = np.empty((height, width, 3), dtype=np.uint8)
+        self._full_rect = mujoco.MjrRect(0, 0, width, height)
+        self._gl_flush = _gl_flush_function()
         self.seconds: dict[str, float] = {"state": 0.0, "render": 0.0, "overlay": 0.0}
 
     # -- lifecycle
@@ -803,6 +847,8 @@ class FrameRenderer:
     def render(self, texts: Sequence[tuple[str, str, str, str]] | None = None) -> NDArray[np.uint8]:
         """Render all panels (after :meth:`set_state` of each) and return the frame.
 
+        The same as :meth:`draw` then :meth:`read`.
+
         Args:
             texts: per panel ``(top_left_labels, top_left_values, bottom_left_labels,
                 bottom_left_values)`` for MuJoCo's overlay (newline-separated lines); ignored
@@ -811,6 +857,14 @@ class FrameRenderer:
         Returns:
             (height, width, 3) uint8 RGB, row 0 at the top; a buffer reused by the next call.
         """
+        self.draw(texts)
+        return self.read()
+
+    def draw(self, texts: Sequence[tuple[str, str, str, str]] | None = None) -> None:
+        """Issue the OpenGL commands of a frame (panels, then the overlay, see :meth:`render`)
+        and flush them, without waiting for the pixels: a software renderer (Mesa llvmpipe)
+        rasterizes on its own threads meanwhile, so the caller can prepare the next frame
+        (:meth:`set_state`, which does not touch OpenGL) before :meth:`read`."""
         t0 = perf_counter()
         for p in self._panels:
             mujoco.mjr_render(p.rect, p.scene, self._con)
@@ -823,15 +877,32 @@ class FrameRenderer:
                                    mujoco.mjtGridPos.mjGRID_BOTTOMLEFT, p.rect, bl1, bl2,
                                    self._con)
                 self._colorbar(i)
+        if self._gl_flush is not None:
+            self._gl_flush()
         t2 = perf_counter()
-        mujoco.mjr_readPixels(self._raw, None, mujoco.MjrRect(0, 0, self.width, self.height),
-                              self._con)
-        np.copyto(self.frame, self._raw[::-1])  # OpenGL rows start at the bottom
-        t3 = perf_counter()
-        # llvmpipe executes GL commands lazily: the overlay's cost lands partly in readPixels.
-        self.seconds["render"] += (t1 - t0) + (t3 - t2)
+        self.seconds["render"] += t1 - t0
         self.seconds["overlay"] += t2 - t1
-        return self.frame
+
+    def read(self, out: NDArray[np.uint8] | None = None) -> NDArray[np.uint8]:
+        """The pixels of the last :meth:`draw` (waits for OpenGL to finish them).
+
+        Args:
+            out: (height, width, 3) uint8 C-contiguous array to write the frame into; default
+                a buffer of the renderer, reused by the next call.
+
+        Returns:
+            ``out`` (or that buffer): RGB, row 0 at the top.
+        """
+        t0 = perf_counter()
+        frame = self.frame if out is None else out
+        if frame.shape != (self.height, self.width, 3) or frame.dtype != np.uint8:
+            raise ValueError(f"out must be a ({self.height}, {self.width}, 3) uint8 array, got "
+                             f"{frame.shape} {frame.dtype}")
+        mujoco.mjr_readPixels(self._raw, None, self._full_rect, self._con)
+        np.copyto(frame, self._raw[::-1])  # OpenGL rows start at the bottom
+        # llvmpipe executes GL commands lazily: the overlay's cost lands partly in readPixels.
+        self.seconds["render"] += perf_counter() - t0
+        return frame
 
     def _colorbar_layout(self, rect: mujoco.MjrRect) -> tuple[list[tuple[Any, float, float, float]],
                                                               Any]:
@@ -957,6 +1028,94 @@ def _interp(t_frames: NDArray[np.float64], t: NDArray[np.float64],
     return np.stack([np.interp(t_frames, t, a[:, j]) for j in range(a.shape[1])], axis=1)
 
 
+class _Encoder:
+    """libx264 in ffmpeg (``imageio_ffmpeg.write_frames``) driven from a thread of its own.
+
+    The thread starts ffmpeg and writes the frames into its pipe, so the caller's rendering of
+    the next frame overlaps the write (which blocks whenever ffmpeg is busy). Frames travel in
+    a pool of ``buffers`` arrays: :meth:`buffer` hands out a free one (waiting while all are
+    queued), :meth:`put` queues it, :meth:`finish` closes the file, :meth:`abort` kills ffmpeg.
+    An error of the thread (e.g. ffmpeg gone) is raised in the caller by the next call.
+    The bytes ffmpeg receives are those of the synchronous ``writer.send(frame)`` loop this
+    replaced: the video is the same.
+    """
+
+    _ABORT = object()
+
+    def __init__(self, path: Path, size: tuple[int, int], *, fps: float, crf: int,
+                 preset: str, buffers: int = 3) -> None:
+        import queue
+        import threading
+
+        self._free: "queue.Queue[Any]" = queue.Queue()
+        self._todo: "queue.Queue[Any]" = queue.Queue()
+        for _ in range(buffers):
+            self._free.put(np.empty((size[1], size[0], 3), dtype=np.uint8))
+        self.error: BaseException | None = None
+        args = (str(path), size, fps, crf, preset)
+        self._thread = threading.Thread(target=self._run, args=args, name="rps3-ffmpeg",
+                                        daemon=True)
+        self._thread.start()
+
+    def _run(self, path: str, size: tuple[int, int], fps: float, crf: int, preset: str) -> None:
+        import imageio_ffmpeg
+
+        writer = imageio_ffmpeg.write_frames(
+            path, size, fps=fps, codec="libx264", quality=None, macro_block_size=2,
+            output_params=["-crf", str(int(crf)), "-preset", preset], ffmpeg_log_level="error")
+        try:
+            writer.send(None)  # start ffmpeg
+            while True:
+                item = self._todo.get()
+                if item is None:
+                    writer.close()  # waits for ffmpeg to finish the file
+                    return
+                if item is self._ABORT:
+                    raise KeyboardInterrupt
+                writer.send(item)
+                self._free.put(item)
+        except BaseException as err:  # noqa: BLE001 - handed to the caller
+            if self.error is None:
+                self.error = err
+            try:  # stop ffmpeg without waiting (imageio kills it on KeyboardInterrupt)
+                writer.throw(KeyboardInterrupt)
+            except BaseException:  # noqa: BLE001 - the generator re-raises what it is given
+                pass
+            self._free.put(None)  # wake a caller waiting for a buffer
+
+    def _raise(self) -> None:
+        if self.error is not None:
+            raise self.error
+
+    def buffer(self) -> NDArray[np.uint8]:
+        """A free (height, width, 3) uint8 frame buffer."""
+        self._raise()
+        buf = self._free.get()
+        if buf is None:
+            self._raise()
+            raise RuntimeError("the ffmpeg writer stopped")  # pragma: no cover
+        return buf
+
+    def put(self, frame: NDArray[np.uint8]) -> None:
+        """Queue a frame obtained from :meth:`buffer`."""
+        self._raise()
+        self._todo.put(frame)
+
+    def finish(self) -> None:
+        """Write the queued frames, close the file and wait for ffmpeg."""
+        self._todo.put(None)
+        self._thread.join()
+        self._raise()
+
+    def abort(self) -> None:
+        """Kill ffmpeg (idempotent); the file it was writing is incomplete."""
+        if self._thread.is_alive():
+            if self.error is None:
+                self.error = RuntimeError("aborted")
+            self._todo.put(self._ABORT)
+            self._thread.join()
+
+
 def render_video(episodes: Episode | Sequence[Episode], out: str | os.PathLike[str], *,
                  fps: float = DEFAULT_FPS, size: str | Sequence[int] = DEFAULT_SIZE,
                  camera: str = DEFAULT_CAMERA, slowmo: float = 1.0,
@@ -999,8 +1158,6 @@ def render_video(episodes: Episode | Sequence[Episode], out: str | os.PathLike[s
         ValueError: bad arguments (size, fps, camera, episode arrays).
         GLBackendError: no OpenGL context (the message says what to install).
     """
-    import imageio_ffmpeg
-
     eps = [episodes] if isinstance(episodes, Episode) else list(episodes)
     if not eps:
         raise ValueError("episodes must hold at least one Episode, got none")
@@ -1028,46 +1185,51 @@ def render_video(episodes: Episode | Sequence[Episode], out: str | os.PathLike[s
     n = t_frames.shape[0]
     seconds = {"encode": 0.0}
     t_start = perf_counter()
-    with FrameRenderer(model, width=width, height=height, panels=len(eps), camera=camera,
-                       f_max=f_max, overlay=overlay, quality=quality) as fr:
-        t0 = perf_counter()
-        frames = []
-        for ep in eps:
-            x = _interp(t_frames, ep.t, ep.q[:, list(kin.X_INDEX)])
-            x_ref = _interp(t_frames, ep.t, ep.q_ref[:, list(kin.X_INDEX)])
-            # the reference's dependent coordinates come from the same closed form
-            frames.append((kin.full_pose(x, fr.params), kin.full_pose(x_ref, fr.params),
-                           _interp(t_frames, ep.t, ep.F), _interp(t_frames, ep.t, ep.error)))
-        fr.seconds["state"] += perf_counter() - t0
-        with atomic_path(path, overwrite=overwrite) as tmp:
-            writer = imageio_ffmpeg.write_frames(
-                str(tmp), (width, height), fps=float(fps), codec="libx264", quality=None,
-                macro_block_size=2, output_params=["-crf", str(int(crf)), "-preset", preset],
-                ffmpeg_log_level="error")
-            try:
-                writer.send(None)  # start ffmpeg
-                for k in range(n):
+    with atomic_path(path, overwrite=overwrite) as tmp:
+        # ffmpeg starts on its own thread while the OpenGL context is made, and is fed from it:
+        # rendering frame k+1 overlaps writing frame k into ffmpeg's pipe
+        encoder = _Encoder(tmp, (width, height), fps=float(fps), crf=crf, preset=preset)
+        try:
+            with FrameRenderer(model, width=width, height=height, panels=len(eps),
+                               camera=camera, f_max=f_max, overlay=overlay,
+                               quality=quality) as fr:
+                t0 = perf_counter()
+                frames = []
+                for ep in eps:
+                    x = _interp(t_frames, ep.t, ep.q[:, list(kin.X_INDEX)])
+                    x_ref = _interp(t_frames, ep.t, ep.q_ref[:, list(kin.X_INDEX)])
+                    # the reference's dependent coordinates come from the same closed form
+                    frames.append((kin.full_pose(x, fr.params), kin.full_pose(x_ref, fr.params),
+                                   _interp(t_frames, ep.t, ep.F),
+                                   _interp(t_frames, ep.t, ep.error)))
+                fr.seconds["state"] += perf_counter() - t0
+
+                def pose(k: int) -> list[tuple[str, str, str, str]]:
                     texts = []
                     for i, (ep, (q, q_ref, F, e)) in enumerate(zip(eps, frames)):
                         fr.set_state(i, q[k], q_ref[k], F[k])
                         texts.append(overlay_texts(ep, float(t_frames[k]), F[k], e[k]))
-                    img = fr.render(texts)
+                    return texts
+
+                texts = pose(0)
+                for k in range(n):
+                    fr.draw(texts)
+                    if k + 1 < n:  # the CPU work of the next frame while OpenGL rasterizes
+                        texts = pose(k + 1)
                     t1 = perf_counter()
-                    writer.send(img)
+                    buf = encoder.buffer()  # blocks only when ffmpeg falls behind
                     seconds["encode"] += perf_counter() - t1
+                    encoder.put(fr.read(buf))
                     if progress is not None:
                         progress(k + 1, n)
                 t1 = perf_counter()
-                writer.close()  # waits for ffmpeg to finish the file
+                encoder.finish()  # waits for ffmpeg to finish the file
                 seconds["encode"] += perf_counter() - t1
-            except BaseException:
-                try:  # stop ffmpeg without waiting for a file nobody keeps
-                    writer.throw(KeyboardInterrupt)
-                except BaseException:  # noqa: BLE001 - the generator re-raises what it is given
-                    pass
-                raise
-        seconds.update(fr.seconds)
-        backend = fr.backend
+                seconds.update(fr.seconds)
+                backend = fr.backend
+        except BaseException:
+            encoder.abort()  # stop ffmpeg without waiting for a file nobody keeps
+            raise
     seconds["total"] = perf_counter() - t_start
     return RenderStats(path=path, frames=n, fps=float(fps), size=(width, height),
                        backend=backend, seconds=seconds)

@@ -1,0 +1,164 @@
+"""The render pipeline's speed-ups change no pixel: a FAST context that skips unused uploads
+draws what a full upload draws, and render_video's threaded encoder with the next frame's state
+prepared during rasterization hands ffmpeg exactly the frames of a plain render loop.
+
+ffmpeg is replaced by a recorder (``imageio_ffmpeg.write_frames`` patched) where the test is
+about the bytes it receives; tests skip cleanly when no OpenGL context can be made.
+"""
+
+from __future__ import annotations
+
+import copy
+import threading
+
+import numpy as np
+import pytest
+
+from rps3_mj import Params, kinematics as kin, mjmodel
+from rps3_mj.outputs import video as render
+
+
+def _gl_reason() -> str | None:
+    try:
+        with render.FrameRenderer(width=16, height=16):
+            return None
+    except render.GLBackendError as err:
+        return f"no OpenGL backend for offscreen rendering: {err}"
+
+
+_NO_GL = _gl_reason()
+pytestmark = pytest.mark.skipif(_NO_GL is not None, reason=_NO_GL or "")
+
+W, H = 240, 180
+
+
+def _episode(n: int = 31, controller: str = "SMC") -> render.Episode:
+    t = np.linspace(0.0, 1.0, n)
+    x_ref = np.column_stack([0.1 * np.sin(6 * t), 0.1 * np.cos(6 * t), 0.5 + 0.05 * t])
+    x = x_ref + 0.03 * np.exp(-3 * t)[:, None] * np.array([1.0, -1.0, 0.3])
+    F = 170 + np.column_stack([150 * np.sin(6 * t + a) for a in (0.0, 2.1, 4.2)])
+    p = Params()
+    return render.Episode(t, kin.full_pose(x, p), kin.full_pose(x_ref, p), F,
+                          controller=controller, scenario="test")
+
+
+def _frame(fr: render.FrameRenderer, ep: render.Episode, k: int) -> np.ndarray:
+    fr.set_state(0, ep.q[k], ep.q_ref[k], ep.F[k])
+    return fr.render([render.overlay_texts(ep, ep.t[k], ep.F[k], ep.error[k])]).copy()
+
+
+def test_fast_context_without_unused_uploads_is_pixel_identical(monkeypatch):
+    ep = _episode()
+    with render.FrameRenderer(width=W, height=H, f_max=400.0) as fr:
+        shrunk = [_frame(fr, ep, k) for k in (0, 15, 30)]
+        assert fr.model.vis.quality.shadowsize == 1
+    with monkeypatch.context() as mp:  # the same renderer uploading every texture + shadow map
+        mp.setattr(render, "_drop_unused_gl_resources", lambda m: None)
+        with render.FrameRenderer(width=W, height=H, f_max=400.0) as fr:
+            full = [_frame(fr, ep, k) for k in (0, 15, 30)]
+            assert fr.model.vis.quality.shadowsize > 1
+    for a, b in zip(shrunk, full):
+        assert a.std() > 10  # a rendered scene, not a blank frame
+        np.testing.assert_array_equal(a, b)
+
+
+def test_the_pixel_comparison_sees_a_dropped_texture_that_is_used():
+    """The comparison above can fail: with FULL quality the floor is textured, and the same
+    shrinking then changes the frame."""
+    ep = _episode()
+    m = mjmodel.load()
+    shrunk_model = copy.deepcopy(m)
+    render._drop_unused_gl_resources(shrunk_model)
+    with render.FrameRenderer(m, width=W, height=H, quality="full") as fr:
+        a = _frame(fr, ep, 0)
+    with render.FrameRenderer(shrunk_model, width=W, height=H, quality="full") as fr:
+        b = _frame(fr, ep, 0)
+    assert np.abs(a.astype(int) - b).max() > 20
+
+
+class _Recorder:
+    """Stands in for ``imageio_ffmpeg.write_frames``: keeps copies of the frames it receives,
+    optionally fails at frame ``fail_at``; records how it was stopped."""
+
+    def __init__(self, fail_at: int | None = None) -> None:
+        self.frames: list[np.ndarray] = []
+        self.fail_at = fail_at
+        self.stopped = ""
+        self.thread = ""
+
+    def __call__(self, path, size, **kwargs):
+        self.size, self.kwargs = size, kwargs
+
+        def gen():
+            self.thread = threading.current_thread().name
+            try:
+                while True:
+                    frame = yield
+                    if self.fail_at is not None and len(self.frames) == self.fail_at:
+                        raise OSError("ffmpeg: No space left on device")
+                    self.frames.append(np.array(frame, copy=True))
+            except GeneratorExit:
+                self.stopped = "closed"
+                with open(path, "wb") as fh:
+                    fh.write(b"fake mp4")
+            except KeyboardInterrupt:
+                self.stopped = "killed"
+                raise
+        return gen()
+
+
+def test_encoder_receives_the_frames_of_a_plain_render_loop(monkeypatch, tmp_path):
+    import imageio_ffmpeg
+
+    left, right = _episode(), _episode(controller="FL")
+    rec = _Recorder()
+    monkeypatch.setattr(imageio_ffmpeg, "write_frames", rec)
+    stats = render.render_video([left, right], tmp_path / "v.mp4", fps=30.0, size=(2 * W, H),
+                                f_max=400.0)
+    assert rec.stopped == "closed" and rec.thread != threading.current_thread().name
+    assert rec.size == (2 * W, H) and stats.frames == len(rec.frames) == 31
+    assert rec.kwargs["codec"] == "libx264"
+    assert rec.kwargs["output_params"] == ["-crf", "23", "-preset", "veryfast"]
+    # the reference: each frame posed, drawn and read before the next one is posed
+    t_frames = render.frame_times(0.0, 1.0, 30.0)
+    with render.FrameRenderer(width=2 * W, height=H, panels=2, f_max=400.0) as fr:
+        for k in (0, 1, 17, 30):
+            texts = []
+            for i, ep in enumerate((left, right)):
+                x = np.array([np.interp(t_frames[k], ep.t, ep.q[:, j]) for j in kin.X_INDEX])
+                xr = np.array([np.interp(t_frames[k], ep.t, ep.q_ref[:, j])
+                               for j in kin.X_INDEX])
+                F = np.array([np.interp(t_frames[k], ep.t, ep.F[:, j]) for j in range(3)])
+                e = np.array([np.interp(t_frames[k], ep.t, ep.error[:, j]) for j in range(3)])
+                fr.set_state(i, kin.full_pose(x, fr.params), kin.full_pose(xr, fr.params), F)
+                texts.append(render.overlay_texts(ep, float(t_frames[k]), F, e))
+            np.testing.assert_array_equal(rec.frames[k], fr.render(texts), err_msg=f"frame {k}")
+
+
+def test_encoder_failure_reaches_the_caller_and_leaves_no_file(monkeypatch, tmp_path):
+    import imageio_ffmpeg
+
+    rec = _Recorder(fail_at=5)
+    monkeypatch.setattr(imageio_ffmpeg, "write_frames", rec)
+    with pytest.raises(OSError, match="No space left"):
+        render.render_video(_episode(), tmp_path / "v.mp4", size=(W, H))
+    assert len(rec.frames) == 5
+    assert list(tmp_path.iterdir()) == []
+    assert not [t for t in threading.enumerate() if t.name == "rps3-ffmpeg"]
+
+
+def test_interrupt_kills_the_encoder_and_leaves_no_file(monkeypatch, tmp_path):
+    import imageio_ffmpeg
+
+    rec = _Recorder()
+    monkeypatch.setattr(imageio_ffmpeg, "write_frames", rec)
+
+    def progress(k: int, n: int) -> None:
+        if k == 3:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        render.render_video(_episode(), tmp_path / "v.mp4", size=(W, H), progress=progress)
+    assert rec.stopped == "killed"
+    assert list(tmp_path.iterdir()) == []
+    assert not [t for t in threading.enumerate() if t.name == "rps3-ffmpeg"]
