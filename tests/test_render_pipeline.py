@@ -53,7 +53,7 @@ def test_fast_context_without_unused_uploads_is_pixel_identical(monkeypatch):
         shrunk = [_frame(fr, ep, k) for k in (0, 15, 30)]
         assert fr.model.vis.quality.shadowsize == 1
     with monkeypatch.context() as mp:  # the same renderer uploading every texture + shadow map
-        mp.setattr(render, "_drop_unused_gl_resources", lambda m: None)
+        mp.setattr(render, "drop_unused_gl_resources", lambda m: None)
         with render.FrameRenderer(width=W, height=H, f_max=400.0) as fr:
             full = [_frame(fr, ep, k) for k in (0, 15, 30)]
             assert fr.model.vis.quality.shadowsize > 1
@@ -68,7 +68,7 @@ def test_the_pixel_comparison_sees_a_dropped_texture_that_is_used():
     ep = _episode()
     m = mjmodel.load()
     shrunk_model = copy.deepcopy(m)
-    render._drop_unused_gl_resources(shrunk_model)
+    render.drop_unused_gl_resources(shrunk_model)
     with render.FrameRenderer(m, width=W, height=H, quality="full") as fr:
         a = _frame(fr, ep, 0)
     with render.FrameRenderer(shrunk_model, width=W, height=H, quality="full") as fr:

@@ -75,6 +75,7 @@ __all__ = [
     "GHOST_BODY",
     "GHOST_INFLATE",
     "ghost_scale",
+    "drop_unused_gl_resources",
 ]
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -629,8 +630,9 @@ def _simplify_materials(m: mujoco.MjModel) -> None:
         m.mat_reflectance[mat] = 0.0
 
 
-def _drop_unused_gl_resources(m: mujoco.MjModel) -> None:
-    """Shrink what ``MjrContext`` uploads but a FAST frame never samples (in place).
+def drop_unused_gl_resources(m: mujoco.MjModel) -> None:
+    """Shrink what ``MjrContext`` uploads but a FAST frame never samples (in place; the
+    :class:`FrameRenderer` does it to its private copy of the model with ``Quality.FAST``).
 
     After :func:`_simplify_materials` no material references a texture, and FAST scenes draw no
     skybox and no shadows; yet ``mjr_makeContext`` uploads every texture (with mipmaps) and
@@ -741,7 +743,7 @@ class FrameRenderer:
         if self.quality is Quality.FAST:
             _simplify_materials(m)
             m.vis.quality.offsamples = 0  # no multisampling
-            _drop_unused_gl_resources(m)
+            drop_unused_gl_resources(m)
         # the framebuffer exactly the frame size (the scene's offwidth/offheight do not limit)
         m.vis.global_.offwidth = width
         m.vis.global_.offheight = height
