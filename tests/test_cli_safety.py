@@ -161,8 +161,10 @@ def _one_line_interrupt(proc: subprocess.CompletedProcess, sig: int, status: int
 def test_sigterm_during_the_simulation_leaves_nothing(tmp_path) -> None:
     sig, status = signal.SIGTERM, 143
     out = tmp_path / "out"
-    proc = _interrupt_when(["simulate", "--plant", "analytic", "--duration", "20", "--out",
-                            str(out), "--no-progress"], tmp_path,
+    # encoders: the general numpy loop, seconds long (the compiled pose-sensor loop finishes
+    # these 2 x 20 s in a fraction of a second, before the interrupt could arrive)
+    proc = _interrupt_when(["simulate", "--plant", "analytic", "--sensor", "encoders",
+                            "--duration", "20", "--out", str(out), "--no-progress"], tmp_path,
                            lambda: _existed_for(out, 1.0), sig)  # made once all checks passed
     line = _one_line_interrupt(proc, sig, status)
     assert "while simulating SMC and FL" in line and "no file was completed" in line
