@@ -65,6 +65,7 @@ from rps3_mj.control.references import ReferenceSample, SinusoidalReference, che
 from rps3_mj.errors import SingularityError, WorkspaceError
 from rps3_mj.model.params import Params
 from rps3_mj.sim.plants import (AnalyticPlant, MujocoBatch, Plant, Sensor, encoders_to_task)
+from rps3_mj.sim import mujoco_rollout
 from rps3_mj.sim.lockstep import LoopOutput, LoopSpec
 from rps3_mj.sim.results import ARRAY_FIELDS, Result
 from rps3_mj.sim.scenario import Disturbance, disturbance_values
@@ -461,7 +462,7 @@ def simulate_batch(controllers: Controller | Sequence[Controller],
                    metadata: dict | Sequence[dict] | None = None,
                    sensor_noise: ArrayLike | None = None,
                    on_infeasible: str = "mark",
-                   check_feasibility: bool = True) -> BatchResult:
+                   check_feasibility: bool = True, loop: str = "auto") -> BatchResult:
     """Simulate B closed loops in lockstep (see the module docstring for what is per run).
 
     Args:
@@ -489,6 +490,10 @@ def simulate_batch(controllers: Controller | Sequence[Controller],
         check_feasibility: False skips the feasibility check (for callers that screened
             their runs already, e.g. a sweep; it costs ~15-45 ms per distinct reference and
             geometry R, r, stroke); an infeasible run then diverges in the loop instead.
+        loop: ``"auto"`` (a compiled loop where one implements the case, e.g.
+            :mod:`rps3_mj.sim.mujoco_rollout` for FL / SMC on MuJoCo with the pose sensor;
+            else the general loop) or ``"general"`` (always the general loop: the reference
+            the compiled loops are tested against).
 
     Returns:
         The :class:`BatchResult`.
@@ -498,6 +503,8 @@ def simulate_batch(controllers: Controller | Sequence[Controller],
     """
     if on_infeasible not in ("mark", "raise"):
         raise ValueError(f"on_infeasible must be 'mark' or 'raise', got {on_infeasible!r}")
+    if loop not in ("auto", "general"):
+        raise ValueError(f"loop must be 'auto' or 'general', got {loop!r}")
     raise_infeasible = on_infeasible == "raise"
     plant = Plant(plant)
     sensor = Sensor(sensor)
@@ -620,7 +627,10 @@ def simulate_batch(controllers: Controller | Sequence[Controller],
                      active=np.ones(run.size, dtype=bool),
                      integrator="RK4" if plant is Plant.ANALYTIC else "mujoco")
     if run.size:
-        _general_loop(spec, out)
+        if loop == "auto" and mujoco_rollout.supports(spec):
+            mujoco_rollout.run(spec, out)
+        else:
+            _general_loop(spec, out)
     wall = time.perf_counter() - wall0
     samples, div_time, saturated = out.samples, out.divergence_time, out.saturated
     active, fail_msg, integrator = out.active, out.messages, out.integrator

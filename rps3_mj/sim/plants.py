@@ -33,7 +33,7 @@ from rps3_mj.model.params import Params
 from rps3_mj.model.task_dynamics import TaskModel
 
 __all__ = ["Plant", "Sensor", "PlantDiverged", "AnalyticPlant", "MujocoPlant", "MujocoBatch",
-           "legs_to_task", "encoders_to_task"]
+           "legs_to_task", "encoders_to_task", "task_state_message", "stroke_message"]
 
 
 class Plant(str, enum.Enum):
@@ -76,7 +76,9 @@ def _task_state_problems(x: NDArray, xd: NDArray) -> NDArray[np.bool_]:
     return ~(finite & inside)
 
 
-def _task_state_message(x: NDArray, xd: NDArray) -> str:
+def task_state_message(x: NDArray, xd: NDArray) -> str:
+    """Why a state (x, x') (3,) (rad, rad, m and rates) failed the workspace check of the
+    plants: non-finite values or the workspace left (the message of a diverged run)."""
     if not (np.all(np.isfinite(x)) and np.all(np.isfinite(xd))):
         return f"non-finite state x = {x.tolist()}, x_dot = {xd.tolist()}"
     return f"platform left the workspace: x = {x.tolist()}"
@@ -104,7 +106,8 @@ def _stroke_problems(l: NDArray, lmin: NDArray, lmax: NDArray) -> NDArray[np.boo
     return ~inside
 
 
-def _stroke_message(l: NDArray, p: Params) -> str | None:
+def stroke_message(l: NDArray, p: Params) -> str | None:
+    """Why leg lengths l (3,) (m) are outside the stroke of ``p`` (None: inside)."""
     if not np.all(np.isfinite(l)):
         return f"non-finite leg lengths {l.tolist()}"
     if p.l_min is not None and np.any(l < p.l_min):
@@ -112,6 +115,10 @@ def _stroke_message(l: NDArray, p: Params) -> str | None:
     if p.l_max is not None and np.any(l > p.l_max):
         return f"leg beyond its stroke: l = {l.tolist()} > l_max = {p.l_max} m"
     return None
+
+
+_task_state_message = task_state_message
+_stroke_message = stroke_message
 
 
 # --------------------------------------------------------------------------------------------
@@ -527,6 +534,9 @@ class MujocoBatch:
                                            _frames=(frames, k)))
         self.frames = frames
         self.index = ix0
+        # slide limits per run: the runs' models may differ in them (same structure)
+        self._slide_limited = np.array([p.index.slide_limited for p in self.plants])
+        self._slide_range = np.array([p.index.slide_range for p in self.plants])
         self.params = plist
         self._lmin, self._lmax = _stroke_limits(plist)
         self._strokes = bool(np.isfinite(self._lmin).any() or np.isfinite(self._lmax).any())
@@ -593,9 +603,9 @@ class MujocoBatch:
             l = q[:, ix.slide_qpos]
             with np.errstate(invalid="ignore"):
                 bad_q = ~(np.isfinite(q).all(axis=1) & np.isfinite(v).all(axis=1))
-                rng = ix.slide_range
-                at_range = np.any(ix.slide_limited & ((l < rng[:, 0]) | (l > rng[:, 1])),
-                                  axis=1)
+                rng = self._slide_range if full else self._slide_range[ok]
+                lim = self._slide_limited if full else self._slide_limited[ok]
+                at_range = np.any(lim & ((l < rng[..., 0]) | (l > rng[..., 1])), axis=1)
             bad_x = _task_state_problems(x, xd)
             bad_l = _stroke_problems(l, self._lmin[ok], self._lmax[ok]) if self._strokes \
                 else np.zeros(ok.size, dtype=bool)
