@@ -1,5 +1,5 @@
 """The compiled analytic loop (rps3_mj.sim.analytic_rollout) gives the samples of the general
-numpy loop (the reference, forced with ``compiled=False``) on a mixed batch: FL and SMC
+numpy loop (the reference, forced with ``loop="general"``) on a mixed batch: FL and SMC
 (saturation, sigmoid and sign switching), per-run plant and controller parameters (also legs
 with mass), per-run gains, step and sine disturbances (table and formula), a saturating force
 limit, sensor noise, two integration steps per control period, a run that diverges and one that
@@ -65,9 +65,9 @@ def _mixed():
 
 def _both(spy: bool = False, **kw):
     a = simulate_batch(reference=NOM.reference, duration=DURATION, dt=DT,
-                       control_dt=CONTROL_DT, compiled=True, **kw)
+                       control_dt=CONTROL_DT, loop="auto", **kw)
     b = simulate_batch(reference=NOM.reference, duration=DURATION, dt=DT,
-                       control_dt=CONTROL_DT, compiled=False, **kw)
+                       control_dt=CONTROL_DT, loop="general", **kw)
     return a, b
 
 
@@ -150,7 +150,7 @@ def test_dispatch_picks_the_compiled_loop_when_it_applies(monkeypatch) -> None:
               plant_params=NOM.plant_params)
     simulate_batch([NOM.controller("smc"), NOM.controller("fl")], **kw)
     assert calls == [2]
-    simulate_batch(NOM.controller("smc"), compiled=False, **kw)
+    simulate_batch(NOM.controller("smc"), loop="general", **kw)
     simulate_batch(NOM.controller("smc"), sensor="encoders", **kw)
     with core.backend("numpy"):
         simulate_batch(NOM.controller("smc"), **kw)
@@ -168,7 +168,8 @@ def test_progress_and_threads_match_the_general_loop() -> None:
               plant_params=NOM.plant_params, record=("x", "F"))
     seen: dict[bool, list] = {True: [], False: []}
     for compiled in (True, False):
-        simulate_batch(reference=NOM.reference, duration=0.25, compiled=compiled,
+        simulate_batch(reference=NOM.reference, duration=0.25,
+                       loop="auto" if compiled else "general",
                        progress=lambda t, d, c=compiled: seen[c].append((t, d)), **kw)
     assert seen[True] == seen[False] and len(seen[True]) >= 90
     # from another thread (numba's prange must not be launched there): the same samples
@@ -179,5 +180,5 @@ def test_progress_and_threads_match_the_general_loop() -> None:
     th = threading.Thread(target=work)
     th.start()
     th.join()
-    ref = simulate_batch(reference=NOM.reference, duration=0.05, compiled=False, **kw)
+    ref = simulate_batch(reference=NOM.reference, duration=0.05, loop="general", **kw)
     np.testing.assert_array_equal(out["b"].arrays["x"], ref.arrays["x"])

@@ -1,7 +1,7 @@
 """The analytic closed loop compiled with numba: each run's whole time loop in compiled code.
 
 :func:`rps3_mj.sim.batch.simulate_batch` hands its :class:`~rps3_mj.sim.lockstep.LoopSpec` here
-instead of to the general numpy loop when :func:`applies` (the numba backend, the analytic
+instead of to the general numpy loop when :func:`supports` (the numba backend, the analytic
 plant, the pose sensor, every controller exactly a
 :class:`~rps3_mj.control.controllers.FeedbackLinearization` or
 :class:`~rps3_mj.control.controllers.SlidingModeController` with one parameter set, every
@@ -61,7 +61,7 @@ from rps3_mj.sim.plants import (Plant, Sensor, singularity_message, stroke_messa
                                 task_state_message)
 from rps3_mj.sim.scenario import Disturbance
 
-__all__ = ["applies", "run", "RECORDED", "SLICES"]
+__all__ = ["supports", "run", "RECORDED", "SLICES"]
 
 #: The fields the compiled loop writes, in the order of its record tuple (``loop_violation``
 #: is NaN for the analytic plant: the rows are left as allocated).
@@ -382,7 +382,7 @@ def _kernel(parallel: bool) -> Any:
 # --------------------------------------------------------------------------------------------
 # Python side
 # --------------------------------------------------------------------------------------------
-def applies(spec: LoopSpec) -> bool:
+def supports(spec: LoopSpec) -> bool:
     """True when the compiled loop can run ``spec`` (numba backend, analytic plant, pose
     sensor, every controller exactly FL or SMC with one parameter set and one gain row, every
     disturbance a :class:`~rps3_mj.sim.scenario.Disturbance`)."""
@@ -410,7 +410,7 @@ def _group_legs(controllers) -> list[bool]:
 
 
 def run(spec: LoopSpec, out: LoopOutput, *, mode: str | None = None) -> None:
-    """Run ``spec`` (``applies(spec)`` must hold) and write ``out`` as the general loop does.
+    """Run ``spec`` (``supports(spec)`` must hold) and write ``out`` as the general loop does.
 
     Args:
         spec, out: as for :func:`rps3_mj.sim.batch.simulate_batch`'s loops.

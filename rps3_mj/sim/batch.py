@@ -66,6 +66,7 @@ from rps3_mj.control.references import (ReferenceSample, SinusoidalReference,
 from rps3_mj.model.params import Params
 from rps3_mj.sim import analytic_rollout
 from rps3_mj.sim.plants import (AnalyticPlant, MujocoBatch, Plant, Sensor, encoders_to_task)
+from rps3_mj.sim import mujoco_rollout
 from rps3_mj.sim.lockstep import LoopOutput, LoopSpec
 from rps3_mj.sim.results import ARRAY_FIELDS, Result
 from rps3_mj.sim.scenario import Disturbance, disturbance_values
@@ -462,8 +463,7 @@ def simulate_batch(controllers: Controller | Sequence[Controller],
                    metadata: dict | Sequence[dict] | None = None,
                    sensor_noise: ArrayLike | None = None,
                    on_infeasible: str = "mark",
-                   check_feasibility: bool = True,
-                   compiled: bool = True) -> BatchResult:
+                   check_feasibility: bool = True, loop: str = "auto") -> BatchResult:
     """Simulate B closed loops in lockstep (see the module docstring for what is per run).
 
     Args:
@@ -493,10 +493,12 @@ def simulate_batch(controllers: Controller | Sequence[Controller],
             stroke are screened in one batched core evaluation,
             :func:`~rps3_mj.control.references.feasibility_errors`, ~0.5 ms per geometry
             over a 10 s horizon); an infeasible run then diverges in the loop instead.
-        compiled: use a compiled loop where one applies (the analytic plant with the pose
-            sensor, FL / SMC controllers and :class:`Disturbance` s on the numba backend:
-            :mod:`rps3_mj.sim.analytic_rollout`, the same samples to round-off); False
-            forces the general numpy loop.
+        loop: ``"auto"`` (a compiled loop where one implements the case:
+            :mod:`rps3_mj.sim.mujoco_rollout` for FL / SMC on MuJoCo with the pose sensor,
+            :mod:`rps3_mj.sim.analytic_rollout` for FL / SMC and :class:`Disturbance` s on
+            the analytic plant with the pose sensor, numba backend; else the general loop)
+            or ``"general"`` (always the general loop: the reference the compiled loops are
+            tested against).
 
     Returns:
         The :class:`BatchResult`.
@@ -506,6 +508,8 @@ def simulate_batch(controllers: Controller | Sequence[Controller],
     """
     if on_infeasible not in ("mark", "raise"):
         raise ValueError(f"on_infeasible must be 'mark' or 'raise', got {on_infeasible!r}")
+    if loop not in ("auto", "general"):
+        raise ValueError(f"loop must be 'auto' or 'general', got {loop!r}")
     raise_infeasible = on_infeasible == "raise"
     plant = Plant(plant)
     sensor = Sensor(sensor)
@@ -629,7 +633,9 @@ def simulate_batch(controllers: Controller | Sequence[Controller],
                      active=np.ones(run.size, dtype=bool),
                      integrator="RK4" if plant is Plant.ANALYTIC else "mujoco")
     if run.size:
-        if compiled and analytic_rollout.applies(spec):
+        if loop == "auto" and mujoco_rollout.supports(spec):
+            mujoco_rollout.run(spec, out)
+        elif loop == "auto" and analytic_rollout.supports(spec):
             analytic_rollout.run(spec, out)   # the same samples, compiled (its docstring)
         else:
             _general_loop(spec, out)

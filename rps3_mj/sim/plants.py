@@ -77,7 +77,9 @@ def _task_state_problems(x: NDArray, xd: NDArray) -> NDArray[np.bool_]:
     return ~(finite & inside)
 
 
-def _task_state_message(x: NDArray, xd: NDArray) -> str:
+def task_state_message(x: NDArray, xd: NDArray) -> str:
+    """Why a state (x, x') (3,) (rad, rad, m and rates) failed the workspace check of the
+    plants: non-finite values or the workspace left (the message of a diverged run)."""
     if not (np.all(np.isfinite(x)) and np.all(np.isfinite(xd))):
         return f"non-finite state x = {x.tolist()}, x_dot = {xd.tolist()}"
     return f"platform left the workspace: x = {x.tolist()}"
@@ -105,18 +107,8 @@ def _stroke_problems(l: NDArray, lmin: NDArray, lmax: NDArray) -> NDArray[np.boo
     return ~inside
 
 
-def _singularity_message(x: NDArray) -> str:
-    return f"crossed a singularity (det J_x changed sign) at x = {x.tolist()}"
-
-
-#: The analytic plant's divergence messages, for compiled loops that record a failure and
-#: build its text in Python (:mod:`rps3_mj.sim.analytic_rollout`): ``task_state_message(x,
-#: x_dot)``, ``stroke_message(l, params)`` (None inside the stroke), ``singularity_message(x)``.
-task_state_message = _task_state_message
-singularity_message = _singularity_message
-
-
-def _stroke_message(l: NDArray, p: Params) -> str | None:
+def stroke_message(l: NDArray, p: Params) -> str | None:
+    """Why leg lengths l (3,) (m) are outside the stroke of ``p`` (None: inside)."""
     if not np.all(np.isfinite(l)):
         return f"non-finite leg lengths {l.tolist()}"
     if p.l_min is not None and np.any(l < p.l_min):
@@ -126,7 +118,14 @@ def _stroke_message(l: NDArray, p: Params) -> str | None:
     return None
 
 
-stroke_message = _stroke_message
+def singularity_message(x: NDArray) -> str:
+    """The analytic plant's message for a run whose det J_x changed sign (x (3,) rad, rad,
+    m: the state after the control period)."""
+    return f"crossed a singularity (det J_x changed sign) at x = {x.tolist()}"
+
+
+_task_state_message = task_state_message
+_stroke_message = stroke_message
 
 
 # --------------------------------------------------------------------------------------------
@@ -246,7 +245,7 @@ class AnalyticPlant:
         flip = (np.sign(_det3(m.J)) != np.sign(self._det0)) & go
         for j in np.flatnonzero(out | flip):
             fails[int(j)] = (_stroke_message(m.l[j], self._params[j])
-                             or _singularity_message(self.x[j]))
+                             or singularity_message(self.x[j]))
         return fails
 
     def finish_batch(self, idx: NDArray) -> dict[int, str]:
@@ -542,6 +541,9 @@ class MujocoBatch:
                                            _frames=(frames, k)))
         self.frames = frames
         self.index = ix0
+        # slide limits per run: the runs' models may differ in them (same structure)
+        self._slide_limited = np.array([p.index.slide_limited for p in self.plants])
+        self._slide_range = np.array([p.index.slide_range for p in self.plants])
         self.params = plist
         self._lmin, self._lmax = _stroke_limits(plist)
         self._strokes = bool(np.isfinite(self._lmin).any() or np.isfinite(self._lmax).any())
@@ -608,9 +610,9 @@ class MujocoBatch:
             l = q[:, ix.slide_qpos]
             with np.errstate(invalid="ignore"):
                 bad_q = ~(np.isfinite(q).all(axis=1) & np.isfinite(v).all(axis=1))
-                rng = ix.slide_range
-                at_range = np.any(ix.slide_limited & ((l < rng[:, 0]) | (l > rng[:, 1])),
-                                  axis=1)
+                rng = self._slide_range if full else self._slide_range[ok]
+                lim = self._slide_limited if full else self._slide_limited[ok]
+                at_range = np.any(lim & ((l < rng[..., 0]) | (l > rng[..., 1])), axis=1)
             bad_x = _task_state_problems(x, xd)
             bad_l = _stroke_problems(l, self._lmin[ok], self._lmax[ok]) if self._strokes \
                 else np.zeros(ok.size, dtype=bool)
