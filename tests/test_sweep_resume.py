@@ -265,3 +265,52 @@ def test_example_runs_as_is(tmp_path, capsys):
               "figures/success_rate.png", "figures/force_distribution.png",
               "figures/error_vs_parameters.png"):
         assert (tmp_path / "o" / f).exists(), f
+
+
+# --------------------------------------------------------------------------------------------
+# validate/robustness.py stops cleanly on SIGINT and SIGTERM
+# --------------------------------------------------------------------------------------------
+def _group_alive(pgid: int) -> bool:
+    try:
+        os.killpg(pgid, 0)
+    except ProcessLookupError:
+        return False
+    return True
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_builtin_studies_script_stops_cleanly_and_resumes(tmp_path, sig):
+    script = Path(__file__).resolve().parents[1] / "validate" / "robustness.py"
+    out = tmp_path / "rob"
+    cmd = [sys.executable, str(script), "--out", str(out), "--study", "uncertainty",
+           "--draws", "20", "--duration", "1", "--workers", "2"]   # 200 runs, 4 chunks
+    proc = subprocess.Popen(cmd, start_new_session=True, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    chunks = out / "uncertainty" / "chunks"
+    deadline = time.monotonic() + 180
+    try:
+        while not list(chunks.glob("chunk-*.json")):
+            if proc.poll() is not None or time.monotonic() > deadline:
+                raise AssertionError(f"ended or stalled before a chunk: {proc.communicate()}")
+            time.sleep(0.02)
+        proc.send_signal(sig)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert proc.returncode == 128 + sig
+    last = err.strip().splitlines()[-1]
+    assert f"interrupted ({signal.Signals(sig).name})" in last and "resume" in last
+    assert "Traceback" not in err
+    deadline = time.monotonic() + 10   # multiprocessing's resource tracker leaves once it
+    while _group_alive(proc.pid):      # sees the script gone: allow it a moment
+        assert time.monotonic() < deadline, "a process of the script outlived it"
+        time.sleep(0.05)
+    assert not list(chunks.glob(".chunk-*"))     # only whole chunks
+    done = len(list(chunks.glob("chunk-*.json")))
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    assert (out / "uncertainty" / "summary.csv").exists() and (out / "report.md").exists()
+    assert done >= 1

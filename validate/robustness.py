@@ -25,12 +25,14 @@ from __future__ import annotations
 
 import argparse
 import math
+import signal
 import sys
 import time
 import tomllib
 from collections.abc import Sequence
 from pathlib import Path
 
+from rps3_mj.cli.session import Interrupted, catch_signals
 from rps3_mj.studies.robustness.execute import run_study
 from rps3_mj.outputs.sweep_report import write_outputs
 from rps3_mj.studies.robustness.spec import StudySpec, parse_spec
@@ -56,13 +58,12 @@ def study_raw(name: str, *, draws: int, duration: float, mujoco_draws: int,
               seed: int = 2017) -> dict:
     """The spec dict of a built-in study."""
     base = {"name": name, "scenario": "nominal", "controllers": ["smc", "fl"],
-            "plant": "analytic", "duration": duration, "samples": draws, "seed": seed,
-            "chunk": 100}
+            "plant": "analytic", "duration": duration, "samples": draws, "seed": seed}
     if name == "uncertainty":
         return {"study": base, "mismatch": _box(),
                 "grid": {"mismatch.scale": [0.0, 0.5, 1.0, 1.5, 2.0]}}
     if name == "uncertainty_mujoco":
-        return {"study": dict(base, plant="mujoco", samples=mujoco_draws, chunk=20),
+        return {"study": dict(base, plant="mujoco", samples=mujoco_draws),
                 "mismatch": _box(), "grid": {"mismatch.scale": [1.0, 2.0]}}
     if name == "disturbance":
         onset = min(2.0, duration / 3.0)
@@ -72,12 +73,12 @@ def study_raw(name: str, *, draws: int, duration: float, mujoco_draws: int,
                          "disturbance.amplitude": [0.0, 50.0, 100.0, 150.0, 200.0, 250.0,
                                                    300.0]}}
     if name == "sensing_pose":
-        return {"study": dict(base, samples=max(1, draws // 10), sensor="pose", chunk=40),
+        return {"study": dict(base, samples=max(1, draws // 10), sensor="pose"),
                 "mismatch": _box(),
                 "grid": {"mismatch.scale": [0.0, 1.0],
                          "noise.pose_std": [0.0, 1e-5, 1e-4, 1e-3]}}
     if name == "sensing_encoders":
-        return {"study": dict(base, samples=max(1, draws // 40), sensor="encoders", chunk=10),
+        return {"study": dict(base, samples=max(1, draws // 40), sensor="encoders"),
                 "mismatch": _box(),
                 "grid": {"mismatch.scale": [0.0, 1.0],
                          "noise.encoder_std": [0.0, 1e-6, 1e-5, 1e-4]}}
@@ -378,25 +379,33 @@ def _progress(name: str):
 
 def bench(args: argparse.Namespace) -> int:
     raw = {"study": {"name": "bench", "controllers": ["smc", "fl"], "plant": "analytic",
-                     "duration": args.duration, "samples": args.draws // 2, "seed": 1,
-                     "chunk": args.chunk},
+                     "duration": args.duration, "samples": args.draws // 2, "seed": 1},
            "mismatch": _box()}
+    if args.chunk is not None:
+        raw["study"]["chunk"] = args.chunk
     spec = parse_spec(raw)
     out = Path(args.out) / "bench"
     if (out / "spec.json").exists():
         sys.stderr.write(f"{out} exists: remove it to time a fresh sweep\n")
         return 2
     t0 = time.perf_counter()
-    run_study(spec, out, workers=args.workers, scheduler=args.scheduler,
-              progress=_progress("bench"))
+    store, _ = run_study(spec, out, workers=args.workers, scheduler=args.scheduler,
+                         progress=_progress("bench"))
     wall = time.perf_counter() - t0
     sys.stderr.write("\n")
     print(f"sweep_analytic: {spec.n_runs} runs of {args.duration:g} s (analytic plant, SMC + "
-          f"FL, random model error), {args.workers} worker(s): {wall:.1f} s wall, "
+          f"FL, random model error), {args.workers} worker(s), chunks of "
+          f"{store.spec.chunk}: {wall:.1f} s wall, load {_load()}, "
           f"{spec.n_runs / wall:.2f} runs/s, "
           f"{wall / (spec.n_runs * args.duration / 1e-3) * 1e6 * args.workers:.0f} "
           f"us per run-step per worker")
     return 0
+
+
+def _load() -> str:
+    import os
+
+    return " ".join(f"{v:.2f}" for v in os.getloadavg()) + f" on {os.cpu_count()} cores"
 
 
 def _timing(folder: Path, wall: float, ran: int) -> float:
@@ -413,6 +422,24 @@ def _timing(folder: Path, wall: float, ran: int) -> float:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """Run the studies (or ``--bench``); SIGINT / SIGTERM stop it cleanly: the finished
+    chunks stay in each study's folder (the same command resumes), one line on stderr, exit
+    status 130 / 143."""
+    args = _parser().parse_args(argv)
+    state = {"study": None}
+    with catch_signals():
+        try:
+            return bench(args) if args.bench else run_all(args, state)
+        except KeyboardInterrupt as exc:
+            signum = exc.signum if isinstance(exc, Interrupted) else int(signal.SIGINT)
+            where = args.out / (state["study"] or "bench")
+            sys.stderr.write(f"\nrobustness: interrupted ({signal.Signals(signum).name}); "
+                             f"finished chunks are kept in {where}/chunks; run the same "
+                             f"command again to resume\n")
+            return 128 + signum
+
+
+def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--out", type=Path, default=Path("docs/robustness"))
     ap.add_argument("--draws", type=int, default=1000,
@@ -422,19 +449,23 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--duration", type=float, default=10.0, help="s per run")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--scheduler", default=None)
-    ap.add_argument("--chunk", type=int, default=500,
-                    help="--bench: runs per chunk (one batch each; 500: one chunk per worker)")
+    ap.add_argument("--chunk", type=int, default=None,
+                    help="--bench: runs per chunk (default: chosen by run_study, as rps3 sweep)")
     ap.add_argument("--study", action="append", choices=STUDIES,
                     help="run only these studies (default: all)")
     ap.add_argument("--note", action="append",
                     help="a paragraph for the top of report.md (e.g. why a study is smaller)")
     ap.add_argument("--bench", action="store_true",
                     help="time one sweep of --draws analytic runs instead")
-    args = ap.parse_args(argv)
-    if args.bench:
-        return bench(args)
+    return ap
+
+
+def run_all(args: argparse.Namespace, state: dict) -> int:
+    """Run the selected studies into ``args.out`` and write the report (``state["study"]``
+    names the study running, for the interrupt message)."""
     results: dict[str, tuple[StudySpec, list[dict], float]] = {}
     for name in args.study or STUDIES:
+        state["study"] = name
         spec = study_spec(name, draws=args.draws, duration=args.duration,
                           mujoco_draws=args.mujoco_draws)
         t0 = time.perf_counter()

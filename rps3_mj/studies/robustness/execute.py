@@ -13,10 +13,22 @@
 
 Whatever the executor, every finished chunk is written to the store as soon as it arrives,
 and the rows do not depend on the executor (pure function of spec and chunk index).
+
+Chunk size. A spec without ``study.chunk`` gets :func:`auto_chunk` when the study starts,
+recorded in ``DIR/spec.json`` and reused by every resume (whatever ``--workers`` is then).
+Why it matters (measured on this 2-core machine, analytic plant, 10 s runs): a chunk is one
+lockstep :func:`~rps3_mj.sim.batch.simulate_batch` loop, which pays a fixed ~0.2-0.3 ms of
+Python per control step whatever the batch size (2-3 s per 10 s chunk) on top of ~4 us per
+run and step. Chunks of 20 spend most of their time in that fixed part (1,000 runs in 50
+chunks: ~100 s of it); a few large chunks amortise it. The other per-chunk costs are small:
+a worker process starts once (import and numba cache load ~1.5-2 s), the feasibility checks
+are per distinct geometry (~10 ms, the same in any chunking) and a chunk's rows are a few kB
+of JSON.
 """
 
 from __future__ import annotations
 
+import math
 import multiprocessing
 import os
 import signal
@@ -30,7 +42,19 @@ from rps3_mj.studies.robustness.spec import StudySpec, parse_spec
 from rps3_mj.studies.robustness.store import ChunkStore
 
 __all__ = ["ChunkFn", "ProgressFn", "Outcome", "run_study", "run_chunks_local",
-           "run_chunks_dask", "WorkerLost"]
+           "run_chunks_dask", "WorkerLost", "auto_chunk", "CHUNKS_PER_WORKER",
+           "MAX_RUN_SAMPLES", "MUJOCO_MAX_CHUNK"]
+
+#: Chunks per worker a chosen chunk size aims at: few and large amortise the loop's fixed
+#: cost per step (module docstring); two rather than one halve what an interrupt loses and
+#: let a worker that is faster (a less loaded core) take more.
+CHUNKS_PER_WORKER = 2
+#: At most this many run-samples per chunk: memory, ~100 bytes per run-sample (the recorded
+#: error and force, and the sensor noise when there is some), so ~0.5 GB per worker.
+MAX_RUN_SAMPLES = 5_000_000
+#: MuJoCo runs cost ~10-50x an analytic run per step, so the fixed part matters less and
+#: smaller chunks keep resuming fine-grained: at most this many runs per chunk.
+MUJOCO_MAX_CHUNK = 25
 
 #: ``chunk_fn(spec_raw, k) -> rows``: the work of one chunk (module-level, picklable).
 ChunkFn = Callable[[dict, int], list[dict]]
@@ -49,6 +73,22 @@ def chunk_task(raw: dict, k: int) -> list[dict]:
     if spec is None:
         spec = _SPEC_CACHE.setdefault(key, parse_spec(raw))
     return run_chunk(spec, k)
+
+
+def auto_chunk(spec: StudySpec, workers: int) -> int:
+    """The chunk size for ``spec`` on ``workers`` workers: ``CHUNKS_PER_WORKER`` chunks per
+    worker, more when a chunk would exceed ``MAX_RUN_SAMPLES`` run-samples or (MuJoCo)
+    ``MUJOCO_MAX_CHUNK`` runs, rounded up to a multiple of ``workers`` chunks so that every
+    worker gets the same number."""
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
+    n = spec.n_runs
+    per_run = max(int(round(p.duration / p.scenario.control_dt)) + 1 for p in spec.points)
+    n_chunks = max(workers * CHUNKS_PER_WORKER, math.ceil(n * per_run / MAX_RUN_SAMPLES))
+    if any(p.plant_name == "mujoco" for p in spec.points):
+        n_chunks = max(n_chunks, math.ceil(n / MUJOCO_MAX_CHUNK))
+    n_chunks = math.ceil(n_chunks / workers) * workers
+    return max(1, math.ceil(n / n_chunks))
 
 
 class WorkerLost(RuntimeError):
@@ -230,7 +270,9 @@ def run_study(spec: StudySpec, out: str | os.PathLike[str], *, workers: int = 1,
     """Run every chunk of ``spec`` not yet stored in ``out``; write ``summary.csv``.
 
     Args:
-        spec: the study; out: its output folder (see :mod:`.store`).
+        spec: the study; out: its output folder (see :mod:`.store`). A spec without
+            ``study.chunk`` is run in the chunks ``out`` holds it in, else in
+            :func:`auto_chunk` (``store.spec.chunk`` says which).
         workers: worker processes (local or LocalCluster); 1 without a scheduler runs in
             this process.
         scheduler: None (local processes), ``"local"`` (Dask LocalCluster) or a Dask
@@ -247,6 +289,9 @@ def run_study(spec: StudySpec, out: str | os.PathLike[str], *, workers: int = 1,
     """
     if not isinstance(workers, int) or workers < 1:
         raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
+    if spec.chunk_auto:                   # the folder's size if it holds the study already
+        stored = ChunkStore.stored_chunk(out, spec)
+        spec = spec.with_chunk(stored if stored is not None else auto_chunk(spec, workers))
     store = ChunkStore(out, spec)
     done = store.done()
     todo = [k for k in range(spec.n_chunks) if k not in done]
@@ -262,7 +307,7 @@ def run_study(spec: StudySpec, out: str | os.PathLike[str], *, workers: int = 1,
             progress(state["runs"], spec.n_runs)
 
     restarts = 0
-    raw = spec.raw
+    raw = spec.task_raw
     if todo:
         if scheduler is not None:
             restarts = run_chunks_dask(raw, todo, scheduler=scheduler, workers=workers,

@@ -3,7 +3,9 @@
 A chunk is the unit of work (one task on a worker) and of the store: run ids
 ``[k chunk, (k + 1) chunk)``, simulated together as one batch
 (:func:`rps3_mj.sim.batch.simulate_batch`) per time grid. :func:`run_chunk` is a pure function of the spec and the chunk
-index, so a chunk redone after a crash gives the same rows.
+index, so a chunk redone after a crash gives the same rows. Measurement noise goes into the
+batch too (``sensor_noise``: per run the table of :func:`sensor_noise`, zeros for the
+noise-free runs of the batch), with ``sensor="encoders"`` for the leg encoders.
 
 Row columns (units in the names; angles in rad, Zc in m): ``run_id``, ``point``, ``sample``,
 ``controller``, ``status`` (``ok``/``diverged``/``infeasible``), ``reason``,
@@ -29,12 +31,11 @@ import numpy as np
 from rps3_mj.control.controllers import (FeedbackLinearization, SlidingModeController,
                                          matched_perturbation_bound)
 from rps3_mj.sim.batch import simulate_batch
-from rps3_mj.sim.results import Result, metrics
+from rps3_mj.sim.results import ARRAY_FIELDS, Result, metrics
 from rps3_mj.studies.robustness.sampling import Draw, draw, noise_rng
-from rps3_mj.studies.robustness.sensing import NoisySensing
 from rps3_mj.studies.robustness.spec import AXES, PointSpec, StudySpec
 
-__all__ = ["run_chunk", "run_batch", "run_one", "METRIC_COLUMNS"]
+__all__ = ["run_chunk", "run_batch", "run_one", "sensor_noise", "METRIC_COLUMNS"]
 
 _UNITS = ("rad", "rad", "m")
 
@@ -90,32 +91,63 @@ def _eps_margin(point: PointSpec, d: Draw) -> float:
         return float(np.min(np.where(fm > 0.0, eps / np.maximum(fm, 1e-300), np.inf)))
 
 
-def _wrapped(point: PointSpec) -> bool:
-    """Does the run need :class:`NoisySensing` (noise on its sensor)? Noise-free encoders are
-    the batch's own (``sensor="encoders"``: leg lengths of the plant, the controller's FK)."""
+def _noise_std(point: PointSpec) -> tuple[np.ndarray, np.ndarray]:
+    """(position std, rate std), each (3,), of the point's sensor (pose: rad, rad, m and per
+    second; encoders: m and m/s per leg)."""
     n = point.noise
-    keys = ("pose_std", "pose_rate_std") if point.sensor == "pose" else \
-        ("encoder_std", "encoder_rate_std")
-    return any(max(n[k]) > 0.0 for k in keys)
-
-
-def _controller(point: PointSpec, d: Draw, controller: str, *, seed: int,
-                x0: np.ndarray) -> Any:
-    """The run's controller, behind the noisy sensing when the spec asks for noise."""
-    sc = point.scenario
-    if controller == "fl":
-        ctrl: Any = FeedbackLinearization(d.controller_params, point.fl_gains)
+    if point.sensor == "pose":
+        std, rate = n["pose_std"], n["pose_rate_std"]
     else:
-        ctrl = SlidingModeController(d.controller_params, point.smc_gains)
-    n = point.noise
-    std = n["pose_std"] if point.sensor == "pose" else n["encoder_std"]
-    rate_std = n["pose_rate_std"] if point.sensor == "pose" else n["encoder_rate_std"]
-    if _wrapped(point):
-        samples = int(round(point.duration / sc.control_dt)) + 1
-        ctrl = NoisySensing(ctrl, point.sensor, d.plant_params, std=std, rate_std=rate_std,
-                            rng=noise_rng(seed, d.sample), samples=samples,
-                            control_dt=sc.control_dt, x0=x0)
-    return ctrl
+        std, rate = n["encoder_std"], n["encoder_rate_std"]
+    return (np.broadcast_to(np.asarray(std, dtype=float), (3,)),
+            np.broadcast_to(np.asarray(rate, dtype=float), (3,)))
+
+
+def _noisy(point: PointSpec) -> bool:
+    """Does the run's sensor carry noise?"""
+    std, rate = _noise_std(point)
+    return bool(np.any(std > 0.0) or np.any(rate > 0.0))
+
+
+def sensor_noise(point: PointSpec, *, seed: int, sample: int) -> np.ndarray | None:
+    """The additive measurement noise of sample ``sample`` at ``point``, (N, 2, 3) with
+    N = duration / control_dt + 1 (row k is added at t_k = k control_dt; ``[0]`` position,
+    ``[1]`` rate channel of the point's sensor), or None without noise.
+
+    It is ``std * z`` with ``z`` the (N, 2, 3) standard normals of
+    :func:`~rps3_mj.studies.robustness.sampling.noise_rng` (seed, sample): the same numbers
+    :class:`~rps3_mj.studies.robustness.sensing.NoisySensing` draws for that run, so the
+    batched sweep reads what the run-by-run wrapper read."""
+    if not _noisy(point):
+        return None
+    std, rate = _noise_std(point)
+    samples = int(round(point.duration / point.scenario.control_dt)) + 1
+    z = noise_rng(seed, sample).standard_normal((samples, 2, 3))
+    z[:, 0] *= std
+    z[:, 1] *= rate
+    return z
+
+
+def _controller(point: PointSpec, d: Draw, controller: str) -> Any:
+    """The run's controller (its model is the draw's controller parameters)."""
+    if controller == "fl":
+        return FeedbackLinearization(d.controller_params, point.fl_gains)
+    return SlidingModeController(d.controller_params, point.smc_gains)
+
+
+def _run_result(batch: Any, b: int) -> Result:
+    """Run b of a batch as a :class:`Result` over the batch's arrays (views; the fields that
+    were not recorded are broadcast NaN, so a chunk's rows cost no copy of its samples)."""
+    n = int(batch.samples[b])
+    kw = {}
+    for name, w in ARRAY_FIELDS.items():
+        if name == "t":
+            kw[name] = batch.t[:n]
+        elif name in batch.arrays:
+            kw[name] = batch.arrays[name][b, :n]
+        else:
+            kw[name] = np.broadcast_to(np.nan, (n, w) if w > 1 else (n,))
+    return Result(metadata=batch.metadata[b], **kw)
 
 
 def _first_line(msg: str | None) -> str:
@@ -123,9 +155,10 @@ def _first_line(msg: str | None) -> str:
 
 
 def run_batch(jobs: Sequence[tuple[PointSpec, Draw, str]], *, seed: int) -> list[dict]:
-    """Simulate runs ``(point, draw, controller)`` as batches (one per time grid and plant)
-    with :func:`rps3_mj.sim.batch.simulate_batch`; returns each run's status and metric
-    columns, in the order of ``jobs``."""
+    """Simulate runs ``(point, draw, controller)`` as batches (one per time grid, plant and
+    sensor) with :func:`rps3_mj.sim.batch.simulate_batch`, measurement noise included
+    (``sensor_noise``, drawn per run by :func:`sensor_noise`); returns each run's status and
+    metric columns, in the order of ``jobs``."""
     outs: list[dict] = []
     groups: dict[tuple, list[int]] = {}
     for j, (point, d, controller) in enumerate(jobs):
@@ -138,23 +171,31 @@ def run_batch(jobs: Sequence[tuple[PointSpec, Draw, str]], *, seed: int) -> list
         outs.append(out)
         if d.feasible:
             sc = point.scenario
-            sensor = "pose" if _wrapped(point) else point.sensor
             groups.setdefault((point.plant_name, point.duration, sc.dt, sc.control_dt,
-                               sensor), []).append(j)
+                               point.sensor), []).append(j)
     for (plant, duration, dt, control_dt, sensor), idx in groups.items():
-        x0s, ctrls = [], []
+        x0s, ctrls, noises = [], [], []
         for j in idx:
             point, d, controller = jobs[j]
-            x0 = point.scenario.reference(0.0).x + np.asarray(d.initial_offset)
-            x0s.append(x0)
-            ctrls.append(_controller(point, d, controller, seed=seed, x0=x0))
+            x0s.append(point.scenario.reference(0.0).x + np.asarray(d.initial_offset))
+            ctrls.append(_controller(point, d, controller))
+            noises.append(sensor_noise(point, seed=seed, sample=d.sample))
+        noise = None
+        if any(n is not None for n in noises):
+            n_samples = int(round(duration / control_dt)) + 1
+            noise = np.zeros((len(idx), n_samples, 2, 3))
+            for b, nb in enumerate(noises):
+                if nb is not None:
+                    noise[b] = nb
+        del noises
         batch = simulate_batch(
             ctrls, [jobs[j][0].scenario.reference for j in idx], x0=np.array(x0s),
             xd0=np.zeros((len(idx), 3)), duration=duration,
             plant_params=[jobs[j][1].plant_params for j in idx], plant=plant, dt=dt,
             control_dt=control_dt, disturbance=[jobs[j][1].disturbance for j in idx],
             force_limit=[jobs[j][0].scenario.force_limit for j in idx], sensor=sensor,
-            record=("e", "F"), on_infeasible="mark")
+            record=("e", "F"), on_infeasible="mark", sensor_noise=noise)
+        del noise
         for b, j in enumerate(idx):
             out, point = outs[j], jobs[j][0]
             status = str(batch.status[b])
@@ -164,11 +205,11 @@ def run_batch(jobs: Sequence[tuple[PointSpec, Draw, str]], *, seed: int) -> list
             elif status == "diverged":
                 out.update(status="diverged", reason=_first_line(batch.errors[b]),
                            divergence_time_s=float(batch.divergence_time[b]))
-                res = batch[b]
+                res = _run_result(batch, b)
                 if len(res):
                     out["peak_force_N"] = float(np.max(np.abs(res.F)))
             else:
-                out.update(_row_metrics(batch[b], point))
+                out.update(_row_metrics(_run_result(batch, b), point))
     return outs
 
 

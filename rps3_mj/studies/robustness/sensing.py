@@ -16,6 +16,12 @@ controller what the chosen sensor would read:
 
 The noise of sample k (the control instant t_k = k control_dt) is row k of a table drawn once
 from the run's generator, so it does not depend on how often the controller is called.
+
+``rps3 sweep`` no longer goes through this wrapper (it ran one run at a time): it hands the
+same noise table, :func:`rps3_mj.studies.robustness.runs.sensor_noise`, to the batch
+(``simulate_batch(sensor_noise=...)``, with ``sensor="encoders"`` for the leg encoders). The
+wrapper stays for single runs and as the reference the batched noise is tested against
+(``tests/test_sweep_batching.py``: the same metrics; bit for bit with the pose sensor).
 """
 
 from __future__ import annotations

@@ -7,7 +7,10 @@ vary around it. Sections and keys (every other key is an error naming it):
     ``name`` (str), ``scenario`` (str, default ``"nominal"``), ``controllers`` (list of
     ``"smc"``/``"fl"``, default both), ``plant`` (``"analytic"``/``"mujoco"``), ``sensor``
     (``"pose"``/``"encoders"``), ``duration`` (s), ``samples`` (draws per grid point), ``seed``
-    (int >= 0), ``chunk`` (runs per chunk, default 20), ``band`` (3 values: the success band on
+    (int >= 0), ``chunk`` (runs per chunk; default: chosen when the study starts from the
+    run count, the plant and the worker count, see
+    :func:`rps3_mj.studies.robustness.execute.auto_chunk`, and kept in the output folder
+    for every resume), ``band`` (3 values: the success band on
     (phi, theta, Zc) (rad, rad, m), default the scenario's reaching band), ``steady_fraction``
     (the final fraction of the run the steady metrics use, default 0.5).
 ``[plant]``
@@ -51,6 +54,7 @@ Errors are :class:`SpecError` (a ``ValueError``) with one line naming the key.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import hashlib
 import itertools
 import json
@@ -65,7 +69,7 @@ from rps3_mj.studies import scenarios
 from rps3_mj.sim.scenario import CONTROLLER_NAMES, Disturbance, Scenario
 
 __all__ = ["SpecError", "Dist", "StudySpec", "PointSpec", "load_spec", "parse_spec",
-           "PARAM_NAMES", "PARAM_UNITS", "INERTIA_KEY"]
+           "PARAM_NAMES", "PARAM_UNITS", "INERTIA_KEY", "DEFAULT_CHUNK"]
 
 #: The uncertain parameters of the manipulator, in draw order, and their units.
 PARAM_NAMES = ("R", "r", "m_p", "Ixx", "Iyy", "Izz")
@@ -75,6 +79,9 @@ PARAM_NAMES = ("R", "r", "m_p", "Ixx", "Iyy", "Izz")
 INERTIA_KEY = "I"
 PARAM_UNITS = {"R": "m", "r": "m", "m_p": "kg", "Ixx": "kgm2", "Iyy": "kgm2", "Izz": "kgm2"}
 AXES = ("phi", "theta", "Zc")
+#: Runs per chunk of a spec without ``study.chunk`` until the runner chooses (the size of
+#: before the choice became automatic; also what a folder from then has stored).
+DEFAULT_CHUNK = 20
 
 _STUDY_KEYS = {"name", "scenario", "controllers", "plant", "sensor", "duration", "samples",
                "seed", "chunk", "band", "steady_fraction"}
@@ -248,11 +255,15 @@ class StudySpec:
         name: study name.
         controllers: the controllers run on every draw (same draw for each: paired).
         samples: draws per grid point; seed: the study's random seed.
-        chunk: runs per chunk (the unit of work and of the store).
+        chunk: runs per chunk (the unit of work and of the store); when the spec does not
+            say (``chunk_auto``), a provisional 20 until
+            :func:`~rps3_mj.studies.robustness.execute.run_study` chooses it.
         grid: ``[(key, [values])]`` in file order.
         points: one :class:`PointSpec` per grid point (full factorial, last key fastest).
         raw: the spec as a plain dict (what the hash is computed from).
         text: the TOML text it was read from ('' when built from a dict).
+        chunk_auto: the spec gives no ``study.chunk`` (the runner chooses it; the digest
+            does not depend on it).
     """
 
     name: str
@@ -264,6 +275,24 @@ class StudySpec:
     points: tuple[PointSpec, ...]
     raw: dict = field(repr=False)
     text: str = field(default="", repr=False)
+    chunk_auto: bool = False
+
+    def with_chunk(self, chunk: int) -> "StudySpec":
+        """The same study in chunks of ``chunk`` runs (same digest: the runs do not depend
+        on the chunking)."""
+        if isinstance(chunk, bool) or not isinstance(chunk, int) or chunk < 1:
+            raise ValueError(f"chunk must be an integer >= 1, got {chunk!r}")
+        return dataclasses.replace(self, chunk=chunk)
+
+    @property
+    def task_raw(self) -> dict:
+        """The spec dict a worker parses to run chunks: ``raw`` with ``study.chunk`` set to
+        this spec's chunk (so a chosen chunk size reaches the workers)."""
+        if not self.chunk_auto:
+            return self.raw
+        out = dict(self.raw)
+        out["study"] = dict(out.get("study", {}), chunk=self.chunk)
+        return out
 
     @property
     def n_runs(self) -> int:
@@ -511,7 +540,8 @@ def parse_spec(raw: dict, *, text: str = "") -> StudySpec:
     seed = study.get("seed", 0)
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise SpecError(f"study.seed: expected an integer >= 0, got {seed!r}")
-    chunk = study.get("chunk", 20)
+    chunk_auto = "chunk" not in study
+    chunk = study.get("chunk", DEFAULT_CHUNK)
     if isinstance(chunk, bool) or not isinstance(chunk, int) or chunk < 1:
         raise SpecError(f"study.chunk: expected an integer >= 1, got {chunk!r}")
     grid_tab = raw.get("grid", {})
@@ -540,7 +570,8 @@ def parse_spec(raw: dict, *, text: str = "") -> StudySpec:
                 raise SpecError(f"{exc} (at grid point {gv})") from None
             raise
     return StudySpec(name=name, controllers=tuple(ctrls), samples=samples, seed=seed,
-                     chunk=chunk, grid=tuple(grid), points=tuple(points), raw=raw, text=text)
+                     chunk=chunk, grid=tuple(grid), points=tuple(points), raw=raw, text=text,
+                     chunk_auto=chunk_auto)
 
 
 def _flatten_grid(tab: dict, prefix: str = "") -> list[tuple[str, Any]]:

@@ -102,6 +102,10 @@ class ChunkStore:
                 raise StoreError(f"{self.root} holds a different study (changed: "
                                  f"{', '.join(keys) or 'spec'}); use a new --out folder or "
                                  f"the original spec")
+            if meta.get("chunk", self.spec.chunk) != self.spec.chunk:
+                raise StoreError(f"{self.root} holds this study in chunks of {meta['chunk']} "
+                                 f"runs, not {self.spec.chunk}; resume it with "
+                                 f"StudySpec.with_chunk({meta['chunk']}) (run_study does)")
         else:
             stray = [n for n in _OURS if (self.root / n).exists()]
             if stray:
@@ -119,6 +123,20 @@ class ChunkStore:
                  "spec": json.loads(canonical_json(self.spec.raw))}, indent=1) + "\n")
         elif not os.access(self.chunk_dir, os.W_OK):
             raise StoreError(f"output folder {self.chunk_dir} is not writable")
+
+    @staticmethod
+    def stored_chunk(root: str | os.PathLike[str], spec: StudySpec) -> int | None:
+        """The chunk size a folder holds ``spec`` in (its ``spec.json``), or None when the
+        folder does not hold this study (yet)."""
+        try:
+            meta = json.loads((Path(root) / "spec.json").read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            return None
+        if not isinstance(meta, dict) or meta.get("digest") != spec.digest:
+            return None
+        chunk = meta.get("chunk")
+        return chunk if isinstance(chunk, int) and not isinstance(chunk, bool) and chunk > 0 \
+            else None
 
     # ---------------------------------------------------------------------------------------
     def chunk_path(self, k: int) -> Path:
