@@ -266,13 +266,7 @@ def test_varying_columns_skip_duplicates_and_constants():
 
 
 def test_builtin_studies_parse_and_round_trip_through_toml():
-    import importlib.util
-    from pathlib import Path
-
-    path = Path(__file__).resolve().parents[1] / "validate" / "robustness.py"
-    spec_ = importlib.util.spec_from_file_location("robustness_script", path)
-    mod = importlib.util.module_from_spec(spec_)
-    spec_.loader.exec_module(mod)
+    mod = _script()
     for name in mod.STUDIES:
         s = mod.study_spec(name, draws=10, duration=1.0, mujoco_draws=4)
         assert tomllib.loads(s.text) == s.raw
@@ -280,3 +274,37 @@ def test_builtin_studies_parse_and_round_trip_through_toml():
     # the scale-1 box reaches Table 1's uncertain column exactly at its corner
     assert unc.points[2].mismatch["R"].a == pytest.approx(-0.125)
     assert unc.points[2].mismatch["r"].a == pytest.approx(-1 / 6, abs=1e-6)
+
+
+def _script():
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "validate" / "robustness.py"
+    spec_ = importlib.util.spec_from_file_location("robustness_script", path)
+    mod = importlib.util.module_from_spec(spec_)
+    spec_.loader.exec_module(mod)
+    return mod
+
+
+def test_claim_f_compares_each_draw_with_its_own_exact_model_run():
+    # with sensor noise the exact-model FL error differs per draw (its noise): (f) must
+    # compare a draw with the same draw at scale 0, not with one nominal run
+    mod = _script()
+    s = parse_spec({"study": {"samples": 2, "duration": 0.2},
+                    "noise": {"pose_std": 1e-4},
+                    "grid": {"mismatch.scale": [0.0, 1.0]}})
+
+    def row(point, sample, controller, rms, success):
+        r = {"point": point, "sample": sample, "controller": controller, "status": "ok",
+             "success": success}
+        r.update({f"rms_steady_{a}_{u}": rms for a, u in
+                  zip(("phi", "theta", "Zc"), ("rad", "rad", "m"))})
+        return r
+
+    rows = [row(0, 0, "fl", 1e-4, True), row(0, 0, "smc", 1e-5, True),
+            row(0, 1, "fl", 1e-5, True), row(0, 1, "smc", 1e-5, True),
+            row(1, 0, "fl", 5e-4, False), row(1, 0, "smc", 1e-5, True),   # 5x its own
+            row(1, 1, "fl", 5e-4, False), row(1, 1, "smc", 1e-5, True)]   # 50x its own
+    _, probs = mod.claim_f(s, rows)
+    assert probs == {"scale 1": (1, 2)}

@@ -173,26 +173,40 @@ def claim_c(spec: StudySpec, rows: Sequence[dict]) -> tuple[list[str], dict]:
 
 
 def claim_f(spec: StudySpec, rows: Sequence[dict]) -> tuple[list[str], dict]:
-    """(f): FL's steady RMS error >= 10x its nominal value on some axis AND SMC inside the
-    band; nominal = scale 0 of the same study (every draw is the nominal run there)."""
-    nominal = [r for r in rows if r["point"] == 0 and r["controller"] == "fl" and _ok(r)]
-    if not nominal or spec.points[0].grid_values.get("mismatch.scale") != 0.0:
+    """(f): FL's steady RMS error >= 10x its exact-model value on some axis AND SMC inside
+    the band. The exact-model value of a draw is FL's run of the same sample at the grid point
+    with ``mismatch.scale = 0`` and the same other grid values (the same sensor noise: the
+    noise depends on the sample only)."""
+    scale_key = "mismatch.scale"
+    if not any(pt.grid_values.get(scale_key) == 0.0 for pt in spec.points):
         return ["(needs the scale-0 level)"], {}
-    ref = [_rms(nominal[0], k) for k in range(3)]
+
+    def others(pt):
+        return tuple((k, v) for k, v in pt.grid_values.items() if k != scale_key)
+
+    zero = {others(pt): pt.index for pt in spec.points if pt.grid_values[scale_key] == 0.0}
+    fl_rms = {(r["point"], r["sample"]): [_rms(r, k) for k in range(3)] for r in rows
+              if r["controller"] == "fl" and _ok(r)}
     out, probs = [], {}
-    for pt in spec.points[1:]:
+    for pt in spec.points:
+        if pt.grid_values[scale_key] == 0.0 or others(pt) not in zero:
+            continue
+        z = zero[others(pt)]
         pairs = [(s, f) for s, f in _pairs(rows, pt.index)
                  if s["status"] != "infeasible" and f["status"] != "infeasible"]
         n = len(pairs)
-        degr = [(_ok(f) and max(_rms(f, k) / ref[k] for k in range(3)) >= 10.0)
-                for _, f in pairs]
+        degr = []
+        for _, f in pairs:
+            ref = fl_rms.get((z, f["sample"]))
+            degr.append(bool(_ok(f) and ref is not None and max(
+                _rms(f, k) / ref[k] if ref[k] > 0 else math.inf for k in range(3)) >= 10.0))
         smc_in = [bool(s["success"]) for s, _ in pairs]
         both = sum(d and s for d, s in zip(degr, smc_in))
-        probs[f"scale {pt.grid_values['mismatch.scale']:g}"] = (both, n)
-        out.append(f"scale {pt.grid_values['mismatch.scale']:g}: (f) holds in {_p(both, n)}; "
-                   f"SMC inside the band {_p(sum(smc_in), n)}; FL degraded >= 10x "
-                   f"{_p(sum(degr), n)}; FL inside the band "
-                   f"{_p(sum(bool(f['success']) for _, f in pairs), n)}")
+        level = _fmt_level(pt.grid_values)
+        probs[level] = (both, n)
+        out.append(f"{level}: (f) holds in {_p(both, n)}; SMC inside the band "
+                   f"{_p(sum(smc_in), n)}; FL degraded >= 10x {_p(sum(degr), n)}; FL inside "
+                   f"the band {_p(sum(bool(f['success']) for _, f in pairs), n)}")
     return out, probs
 
 
@@ -227,16 +241,18 @@ def claim_d_e(spec: StudySpec, rows: Sequence[dict]
 
 
 def where(probs: dict) -> str:
-    """Levels where a claim holds (P >= 0.95), is uncertain, or breaks (P < 0.5)."""
+    """Levels where a claim holds (P >= 0.95), is uncertain, or breaks (P < 0.5), each with
+    its fraction and 95% Wilson interval."""
     groups: dict[str, list[str]] = {"holds (P >= 0.95)": [], "uncertain (0.5 <= P < 0.95)": [],
                                     "breaks (P < 0.5)": []}
     for level, (k, n) in probs.items():
         if n == 0:
             continue
         p = k / n
+        lo, hi = wilson_interval(k, n)
         key = "holds (P >= 0.95)" if p >= 0.95 else "breaks (P < 0.5)" if p < 0.5 else \
             "uncertain (0.5 <= P < 0.95)"
-        groups[key].append(f"{level} ({p:.2f})")
+        groups[key].append(f"{level} {p:.3f} [{lo:.3f}, {hi:.3f}]")
     return "; ".join(f"{k}: {', '.join(v)}" for k, v in groups.items() if v) or "no runs"
 
 
@@ -351,13 +367,28 @@ def write_report(out: Path, results: dict[str, tuple[StudySpec, list[dict], floa
             lines += [f"## Sensing: white noise on the {what}", "",
                       "Success rate per (model error scale, noise std):", ""]
             lines += [f"- {x}" for x in _success_lines(spec, rows)]
+            f_lines, f_probs = claim_f(spec, rows)
+            lines += ["", f"(f) with the {what} (FL's exact-model value: the same draw's "
+                      "noise at scale 0):", ""]
+            lines += [f"- {x}" for x in f_lines]
+            acc = {}
+            for pt in spec.points:
+                pairs = [(s_, f) for s_, f in _pairs(rows, pt.index) if _ok(s_) and _ok(f)]
+                acc[_fmt_level(pt.grid_values)] = (
+                    sum(all(_rms(s_, j) < _rms(f, j) for j in range(3)) for s_, f in pairs),
+                    len(pairs))
+            lines += ["", "SMC's steady RMS error below FL's on every axis:", ""]
+            lines += [f"- {lv}: {_p(k, n)}" for lv, (k, n) in acc.items()]
             lines.append("")
             smc = {f"{_fmt_level(pt.grid_values)}": (
                 sum(bool(r["success"]) for r in rows if r["point"] == pt.index
                     and r["controller"] == "smc" and r["status"] != "infeasible"),
                 sum(1 for r in rows if r["point"] == pt.index and r["controller"] == "smc"
                     and r["status"] != "infeasible")) for pt in spec.points}
+            verdicts.append(f"- **(f)** model error, {what}: {where(f_probs)}.")
             verdicts.append(f"- **SMC inside the band**, {what}: {where(smc)}.")
+            verdicts.append(f"- **SMC more accurate than FL on every axis**, {what}: "
+                            f"{where(acc)}.")
     lines[head:head] = ["## Where each claim holds and where it breaks", "",
                         "Per level, the probability that the claim holds for a random draw "
                         "(fraction of draws in brackets; the sections below give the counts "
