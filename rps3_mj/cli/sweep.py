@@ -5,7 +5,9 @@ The spec format is documented in :mod:`rps3_mj.studies.robustness.spec`;
 local worker processes (``--workers``, default: the CPU count) or to a Dask cluster
 (``--scheduler local`` starts a ``LocalCluster``; ``--scheduler tcp://HOST:8786`` uses a
 running one). Interrupted (Ctrl-C, killed), the same command resumes: finished chunks are
-kept and skipped, and the table is the same as an uninterrupted run's.
+kept and skipped, and the table is the same as an uninterrupted run's. A spec without
+``study.chunk`` is cut into chunks when the study starts
+(:func:`rps3_mj.studies.robustness.execute.auto_chunk`); a resume keeps that size.
 """
 
 from __future__ import annotations
@@ -38,7 +40,8 @@ sensor = "pose"               # or "encoders": leg lengths + the controller's fo
 duration = 1.5                # s per run (the paper's runs last 10 s)
 samples = 4                   # draws per grid point
 seed = 1                      # same seed and run id = same draw, on any machine, in any order
-chunk = 8                     # runs per chunk: the unit of work and of resuming
+# chunk = 8                   # runs per chunk (the unit of work and of resuming); default:
+#                             # 2 chunks per worker, chosen at the start and kept on resume
 # band = [2e-3, 2e-3, 1e-3]   # success band on phi, theta (rad), Zc (m); default the scenario's
 
 # What the controller believes, relative to the plant: plant * (1 + scale * delta).
@@ -164,7 +167,9 @@ def add_sweep(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--out", type=Path, help="output folder (created; resumed if it exists)")
     p.add_argument("--workers", type=_workers_type, default=None,
                    help="worker processes (default: the CPU count; with --scheduler local the "
-                        "LocalCluster's size)")
+                        "LocalCluster's size; with a scheduler address give the cluster's "
+                        "worker count). A new study without study.chunk is cut into 2 chunks "
+                        "per worker (fewer, larger batches are faster), kept on resume")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS|local",
                    help="run the chunks on Dask: 'local' (LocalCluster) or a scheduler address")
     p.add_argument("--example", action="store_true",
