@@ -12,9 +12,10 @@ import pytest
 from rps3_mj.control.controllers import FeedbackLinearization, SlidingModeController
 from rps3_mj.sim.batch import simulate_batch
 from rps3_mj.sim.results import metrics
-from rps3_mj.studies.robustness.execute import (CHUNKS_PER_WORKER, MAX_RUN_SAMPLES,
-                                                MUJOCO_MAX_CHUNK, auto_chunk, chunk_task,
-                                                run_study)
+from rps3_mj.model import core
+from rps3_mj.studies.robustness.execute import (CHUNKS_PER_WORKER, COMPILED_CHUNK,
+                                                MAX_RUN_SAMPLES, MUJOCO_MAX_CHUNK, auto_chunk,
+                                                chunk_task, run_study)
 from rps3_mj.studies.robustness.runs import run_chunk, run_one, sensor_noise
 from rps3_mj.studies.robustness.sampling import draw, noise_rng
 from rps3_mj.studies.robustness.sensing import NoisySensing
@@ -107,15 +108,20 @@ def test_sensor_noise_has_the_stated_std_per_channel_and_is_white():
 # --------------------------------------------------------------------------------------------
 def test_auto_chunk_gives_every_worker_the_same_number_of_chunks():
     s = _spec({"samples": 500, "duration": 10.0})          # 1,000 runs of 10,001 samples
+    enc = _spec({"samples": 500, "duration": 10.0, "sensor": "encoders"})
     for workers in (1, 2, 3, 8):
-        c = auto_chunk(s, workers)
-        n_chunks = math.ceil(s.n_runs / c)
-        assert n_chunks >= CHUNKS_PER_WORKER * workers or c == 1
-        assert c * 10_001 <= MAX_RUN_SAMPLES                # memory bound
-        assert n_chunks <= 2 * CHUNKS_PER_WORKER * workers  # not needlessly small
-    assert auto_chunk(s, 2) == 250                          # 4 chunks: 2 per worker
+        for spec_ in (s, enc):
+            c = auto_chunk(spec_, workers)
+            n_chunks = math.ceil(spec_.n_runs / c)
+            assert n_chunks >= CHUNKS_PER_WORKER * workers
+            assert c * 10_001 <= MAX_RUN_SAMPLES                # memory bound
+    # the general loop (encoders): few large chunks; the compiled pose loop: small ones
+    assert auto_chunk(enc, 2) == 250                        # 4 chunks: 2 per worker
+    assert auto_chunk(s, 2) == COMPILED_CHUNK               # 40 chunks
+    with core.backend("numpy"):                             # no compiled loop: large chunks
+        assert auto_chunk(s, 2) == 250
     assert auto_chunk(_spec({"samples": 1, "controllers": ["smc"]}), 4) == 1
-    mj = _spec({"samples": 100, "plant": "mujoco"})
+    mj = _spec({"samples": 100, "plant": "mujoco", "sensor": "encoders"})
     assert auto_chunk(mj, 2) <= MUJOCO_MAX_CHUNK
     with pytest.raises(ValueError, match="workers"):
         auto_chunk(s, 0)

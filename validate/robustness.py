@@ -390,9 +390,10 @@ def write_report(out: Path, results: dict[str, tuple[StudySpec, list[dict], floa
             verdicts.append(f"- **SMC more accurate than FL on every axis**, {what}: "
                             f"{where(acc)}.")
     lines[head:head] = ["## Where each claim holds and where it breaks", "",
-                        "Per level, the probability that the claim holds for a random draw "
-                        "(fraction of draws in brackets; the sections below give the counts "
-                        "and 95% intervals):", ""] + verdicts + [""]
+                        "Per level, the probability that the claim holds for a random draw: "
+                        "the fraction of draws, then its 95% Wilson interval in brackets "
+                        "(the sections below give the counts and what was measured). A level "
+                        "is listed as holding when P >= 0.95, breaking when P < 0.5:", ""] + verdicts + [""]
     path = out / "report.md"
     atomic_write(path, "\n".join(lines))
     return path

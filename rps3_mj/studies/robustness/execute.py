@@ -16,14 +16,23 @@ and the rows do not depend on the executor (pure function of spec and chunk inde
 
 Chunk size. A spec without ``study.chunk`` gets :func:`auto_chunk` when the study starts,
 recorded in ``DIR/spec.json`` and reused by every resume (whatever ``--workers`` is then).
-Why it matters (measured on this 2-core machine, analytic plant, 10 s runs): a chunk is one
-lockstep :func:`~rps3_mj.sim.batch.simulate_batch` loop, which pays a fixed ~0.2-0.3 ms of
-Python per control step whatever the batch size (2-3 s per 10 s chunk) on top of ~4 us per
-run and step. Chunks of 20 spend most of their time in that fixed part (1,000 runs in 50
-chunks: ~100 s of it); a few large chunks amortise it. The other per-chunk costs are small:
-a worker process starts once (import and numba cache load ~1.5-2 s), the feasibility checks
-are per distinct geometry (~10 ms, the same in any chunking) and a chunk's rows are a few kB
-of JSON.
+Why it matters (measured on this shared 2-core machine, analytic plant, 10 s runs, noisy):
+
+* the general lockstep loop of :func:`~rps3_mj.sim.batch.simulate_batch` (the encoder
+  sensor, the numpy backend) pays a fixed ~0.2-0.3 ms of Python per control step whatever
+  the batch size (2-3 s per 10 s chunk) on top of ~4 us per run and step: chunks of 20 spent
+  most of their time in that fixed part (1,000 runs in 50 chunks: ~100 s of it), so these
+  studies get few large chunks (``CHUNKS_PER_WORKER`` per worker);
+* the compiled loops (pose sensor: ``sim.analytic_rollout``, ``sim.mujoco_rollout``) have no
+  such fixed part (~20 ms of CPU per analytic run in chunks of 25 or 250 alike), and there
+  small chunks were faster end to end: 1,000 runs in chunks of 20-25 took 20-24 s (4 runs),
+  in chunks of 250 24-49 s (5 runs), load average 4-7 from other sessions: many chunks keep
+  both workers busy to the end when the load on the cores changes. These get chunks of
+  ``COMPILED_CHUNK`` runs.
+
+The other per-chunk costs are small: a worker process starts once (import and numba cache
+load ~1.5-2 s), the feasibility checks are batched per chunk, a chunk's rows are a few kB of
+JSON.
 """
 
 from __future__ import annotations
@@ -43,7 +52,7 @@ from rps3_mj.studies.robustness.store import ChunkStore
 
 __all__ = ["ChunkFn", "ProgressFn", "Outcome", "run_study", "run_chunks_local",
            "run_chunks_dask", "WorkerLost", "auto_chunk", "CHUNKS_PER_WORKER",
-           "MAX_RUN_SAMPLES", "MUJOCO_MAX_CHUNK"]
+           "MAX_RUN_SAMPLES", "MUJOCO_MAX_CHUNK", "COMPILED_CHUNK"]
 
 #: Chunks per worker a chosen chunk size aims at: few and large amortise the loop's fixed
 #: cost per step (module docstring); two rather than one halve what an interrupt loses and
@@ -55,6 +64,8 @@ MAX_RUN_SAMPLES = 5_000_000
 #: MuJoCo runs cost ~10-50x an analytic run per step, so the fixed part matters less and
 #: smaller chunks keep resuming fine-grained: at most this many runs per chunk.
 MUJOCO_MAX_CHUNK = 25
+#: Runs per chunk of a study that the compiled loops run (pose sensor, numba backend).
+COMPILED_CHUNK = 25
 
 #: ``chunk_fn(spec_raw, k) -> rows``: the work of one chunk (module-level, picklable).
 ChunkFn = Callable[[dict, int], list[dict]]
@@ -76,15 +87,21 @@ def chunk_task(raw: dict, k: int) -> list[dict]:
 
 
 def auto_chunk(spec: StudySpec, workers: int) -> int:
-    """The chunk size for ``spec`` on ``workers`` workers: ``CHUNKS_PER_WORKER`` chunks per
-    worker, more when a chunk would exceed ``MAX_RUN_SAMPLES`` run-samples or (MuJoCo)
-    ``MUJOCO_MAX_CHUNK`` runs, rounded up to a multiple of ``workers`` chunks so that every
-    worker gets the same number."""
+    """The chunk size for ``spec`` on ``workers`` workers (module docstring): at least
+    ``CHUNKS_PER_WORKER`` chunks per worker; chunks of at most ``COMPILED_CHUNK`` runs when
+    every grid point uses the pose sensor with the numba backend (the compiled loops), of at
+    most ``MUJOCO_MAX_CHUNK`` runs on MuJoCo, and of at most ``MAX_RUN_SAMPLES`` run-samples;
+    rounded up to a multiple of ``workers`` chunks so that every worker gets the same
+    number."""
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
+    from rps3_mj.model import core
+
     n = spec.n_runs
     per_run = max(int(round(p.duration / p.scenario.control_dt)) + 1 for p in spec.points)
     n_chunks = max(workers * CHUNKS_PER_WORKER, math.ceil(n * per_run / MAX_RUN_SAMPLES))
+    if all(p.sensor == "pose" for p in spec.points) and core.active_backend() == "numba":
+        n_chunks = max(n_chunks, math.ceil(n / COMPILED_CHUNK))
     if any(p.plant_name == "mujoco" for p in spec.points):
         n_chunks = max(n_chunks, math.ceil(n / MUJOCO_MAX_CHUNK))
     n_chunks = math.ceil(n_chunks / workers) * workers
