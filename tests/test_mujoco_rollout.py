@@ -183,3 +183,26 @@ def test_single_run_through_simulate_and_run_scenario() -> None:
     assert str(fast.value) == general.errors[0]
     assert fast.value.time == general.divergence_time[0]
     assert len(fast.value.result) == general.samples[0]
+
+
+def test_kernel_loads_from_numba_cache_in_a_new_process() -> None:
+    """The kernel is compiled once per source change, not once per process: numba keys its
+    cache on the pickled closure values, so the kernel closes over nothing but the digest of
+    its sources (a numba type there pickles with a per-process code: a miss every time), and
+    a second process loads the entry the first (this one) saved."""
+    import subprocess
+    import sys
+
+    fn = mujoco_rollout.kernel()
+    simulate_batch(NOM.controller("smc"), NOM.reference, x0=NOM.x0, duration=0.002,
+                   plant_params=NOM.plant_params, plant="mujoco")    # compiled or loaded
+    cells = [c.cell_contents for c in (fn.py_func.__closure__ or ())]
+    assert all(type(v) is int for v in cells), cells
+    code = ("from rps3_mj import scenarios; from rps3_mj.sim import mujoco_rollout as mr; "
+            "from rps3_mj.sim.batch import simulate_batch; sc = scenarios.get('nominal'); "
+            "simulate_batch(sc.controller('smc'), sc.reference, x0=sc.x0, duration=0.002, "
+            "plant_params=sc.plant_params, plant='mujoco'); s = mr.kernel().stats; "
+            "print(sum(s.cache_hits.values()), sum(s.cache_misses.values()))")
+    out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True,
+                         text=True).stdout.split()
+    assert out == ["1", "0"], out

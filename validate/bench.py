@@ -8,6 +8,8 @@ are noisy: the load average is printed with the results) and the summary is prin
 * ``closed_loop``: the 10 s SMC ``nominal`` run, B = 1, on the MuJoCo plant (pose sensor) vs
   raw ``mj_step`` of the same model (its integrator and dt are named on the line) for the same
   number of steps, replaying the forces of the closed-loop run open loop. Goal <= 1.5.
+* ``closed_loop_kernel``: cold compile vs cached load (s) of the compiled MuJoCo loop's numba
+  kernel (``rps3_mj.sim.mujoco_rollout``), each in a fresh process.
 * ``closed_loop_batch``: B runs (default 64, initial off-track varied per run) on the MuJoCo
   plant vs B x the raw ``mj_step`` time / the thread count. Goal <= 1.2.
   ``closed_loop_threads``: the same batch on 1 vs 2 threads (the ratio is the speed-up;
@@ -25,7 +27,8 @@ are noisy: the load average is printed with the results) and the summary is prin
 
 Without the batch API (``rps3_mj.sim.batch``, before issue 11) the batch lines run the runs one
 by one on a subset and extrapolate (marked ``extrapolated``). ``--profile`` adds a cProfile
-summary of a B = 1 MuJoCo closed-loop run. Never imported by the tests (no timing assertions).
+summary of a B = 1 MuJoCo closed-loop run and, for the compiled MuJoCo loop, where its
+control period goes (raw mj_step, the MuJoCo state read, the control law, the rest). Never imported by the tests (no timing assertions).
 
 Usage: ``python validate/bench.py [--only closed_loop,analytic_batch,...] [--quick]
 [--analytic-runs 1000] [--batch 64] [--batch-duration 2] [--profile]``
@@ -52,7 +55,8 @@ import numpy as np  # noqa: E402
 from benchlib import Line  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
-LINES = ("closed_loop", "closed_loop_batch", "analytic_batch", "batched_dynamics",
+LINES = ("closed_loop", "closed_loop_kernel", "closed_loop_batch", "analytic_batch",
+         "batched_dynamics",
          "simulate_cli", "paper_figures", "render")
 
 
@@ -117,24 +121,83 @@ def _integrator_name(model) -> str:
 # ----------------------------------------------------------------------------------------------
 # lines
 # ----------------------------------------------------------------------------------------------
-def bench_closed_loop(duration: float) -> list[Line]:
+def bench_closed_loop(duration: float, repeat: int = 2) -> list[Line]:
     from rps3_mj.sim.loop import run_scenario
     from rps3_mj.studies import scenarios
 
     sc = scenarios.get("nominal")
     model = _mj_model(sc.plant_params, sc.dt)
     run_scenario(sc, "smc", plant="mujoco", duration=0.05, mj_model=model)  # warm up
-    t0 = time.perf_counter()
-    res = run_scenario(sc, "smc", plant="mujoco", duration=duration, mj_model=model)
-    proj = time.perf_counter() - t0
+    proj = float("inf")
+    for _ in range(repeat):     # best of `repeat` (shared machine)
+        t0 = time.perf_counter()
+        res = run_scenario(sc, "smc", plant="mujoco", duration=duration, mj_model=model)
+        proj = min(proj, time.perf_counter() - t0)
     steps = len(res) - 1
     n_sub = round(sc.control_dt / sc.dt)
-    raw = min(_raw_mj_step(model, sc.plant_params, sc.x0, res.F[:-1], n_sub) for _ in range(2))
+    raw = min(_raw_mj_step(model, sc.plant_params, sc.x0, res.F[:-1], n_sub)
+              for _ in range(repeat + 1))
     name = f"{_integrator_name(model)}, dt {sc.dt * 1e3:g} ms"
     return [Line("closed_loop", proj / raw,
                  f"{proj:.2f} s = {proj / steps * 1e6:.0f} us/step",
                  f"raw mj_step {raw:.2f} s = {raw / (steps * n_sub) * 1e6:.0f} us/step",
-                 f"{duration:g} s SMC nominal, {steps} control steps, {name}")]
+                 f"{duration:g} s SMC nominal, {steps} control steps, {name}, best of "
+                 f"{repeat}, {_loop_name()}")]
+
+
+def _loop_name() -> str:
+    """Which closed loop the MuJoCo lines run (the compiled one when it applies)."""
+    try:
+        from rps3_mj.sim import mujoco_rollout
+    except ImportError:
+        return "general loop"
+    return "compiled MuJoCo loop" if mujoco_rollout.available() else "general loop"
+
+
+_KERNEL_PROBE = """
+import time
+from rps3_mj.sim import mujoco_rollout
+from rps3_mj.sim.batch import simulate_batch
+from rps3_mj.studies import scenarios
+sc = scenarios.get("nominal")
+kw = dict(x0=sc.x0, duration=0.002, plant_params=sc.plant_params, plant="mujoco")
+simulate_batch(sc.controller("smc"), sc.reference, loop="general", **kw)  # the rest warm
+t0 = time.perf_counter()
+simulate_batch(sc.controller("smc"), sc.reference, **kw)
+t1 = time.perf_counter()
+simulate_batch(sc.controller("smc"), sc.reference, **kw)
+t2 = time.perf_counter()
+print((t1 - t0) - (t2 - t1))
+"""
+
+
+def bench_closed_loop_kernel() -> list[Line]:
+    """Compile and load times of the compiled MuJoCo loop's numba kernel, each the first
+    fast-loop call minus the second in a fresh process sharing one temporary numba cache:
+    (1) nothing cached (a fresh machine: the general loop's warm-up compiles the control law
+    first, which the kernel then reuses), (2) the kernel's own cache entry deleted, everything
+    else cached (a changed mujoco_rollout.py), (3) everything cached."""
+    from rps3_mj.sim import mujoco_rollout
+
+    if not mujoco_rollout.available():
+        return [Line("closed_loop_kernel", float("nan"), "skipped", "-",
+                     "compiled MuJoCo loop unavailable here")]
+    times = []
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+        for k in range(3):
+            if k == 1:
+                for f in Path(cache).rglob("mujoco_rollout.*"):
+                    f.unlink()
+            out = subprocess.run([sys.executable, "-c", _KERNEL_PROBE], env=env, check=True,
+                                 capture_output=True, text=True)
+            times.append(float(out.stdout.strip().splitlines()[-1]))
+    fresh, own, cached = times
+    return [Line("closed_loop_kernel", cached / own, f"cached load {cached:.2f} s",
+                 f"cold compile {own:.1f} s",
+                 f"numba kernel of rps3_mj.sim.mujoco_rollout, first call minus second; "
+                 f"on a fresh machine (nothing cached) {fresh:.1f} s more than the general "
+                 f"loop's own compile")]
 
 
 def _batch_inputs(B: int):
@@ -146,7 +209,8 @@ def _batch_inputs(B: int):
     return sc, x0
 
 
-def bench_closed_loop_batch(B: int, duration: float, threads: int) -> list[Line]:
+def bench_closed_loop_batch(B: int, duration: float, threads: int,
+                            rounds: int = 3) -> list[Line]:
     from rps3_mj.sim.loop import simulate
 
     sc, x0 = _batch_inputs(B)
@@ -174,28 +238,45 @@ def bench_closed_loop_batch(B: int, duration: float, threads: int) -> list[Line]
         out.append(Line("closed_loop_threads", 1.0, "no threads", "1 thread",
                         "no batch API: 1 thread only"))
         return out
-    times = {}
-    res = None
-    for nt in sorted({1, threads}):
-        t0 = time.perf_counter()
-        res = batch([ctrl] * B, sc.reference, x0=x0, mj_model=model, threads=nt,
-                    record=("F",), **kw)
-        times[nt] = time.perf_counter() - t0
-    assert res is not None
+    # interleaved rounds (the shared machine's load changes within seconds): each round
+    # times the batch on every thread count, raw mj_step of n_raw runs one after the other,
+    # and raw mj_step of nt runs on nt threads; the best of each over the rounds counts
+    res = batch([ctrl] * min(B, 4), sc.reference, x0=x0[:min(B, 4)], mj_model=model,
+                record=("F",), **kw)        # warm (compiled kernel loaded)
     F = res.arrays["F"]
-    raw = 0.0
-    for i in range(min(B, 8)):
-        raw += _raw_mj_step(model, sc.plant_params, x0[i], F[i, :steps], n_sub)
-    raw *= B / min(B, 8)
-    nt = max(times)
+    n_raw = min(B, 8)
+    counts = sorted({1, threads})
+    nt = max(counts)
+    times = {c: float("inf") for c in counts}
+    raw1 = raw_par = raw_ser = float("inf")
+    from concurrent.futures import ThreadPoolExecutor
+
+    def one(i: int) -> float:
+        return _raw_mj_step(model, sc.plant_params, x0[i], F[i % F.shape[0], :steps], n_sub)
+
+    with ThreadPoolExecutor(nt) as pool:
+        for _ in range(rounds):
+            for c in counts:
+                t0 = time.perf_counter()
+                res = batch([ctrl] * B, sc.reference, x0=x0, mj_model=model, threads=c,
+                            record=("F",), **kw)
+                times[c] = min(times[c], time.perf_counter() - t0)
+            raw1 = min(raw1, sum(one(i) for i in range(n_raw)))
+            t0 = time.perf_counter()
+            list(pool.map(one, range(nt)))
+            raw_par = min(raw_par, time.perf_counter() - t0)
+            raw_ser = min(raw_ser, sum(one(i) for i in range(nt)))
+    raw = raw1 * B / n_raw
     out.append(Line("closed_loop_batch", times[nt] / (raw / nt),
                     f"{times[nt]:.2f} s on {nt} threads",
                     f"{B} x raw mj_step {raw:.2f} s / {nt} threads = {raw / nt:.2f} s",
-                    f"B = {B}, {duration:g} s each, {np.count_nonzero(res.ok)} ok"))
-    if 1 in times and nt > 1:
+                    f"B = {B}, {duration:g} s each, {np.count_nonzero(res.ok)} ok, "
+                    f"{_loop_name()}, best of {rounds} interleaved rounds"))
+    if nt > 1:
         out.append(Line("closed_loop_threads", times[1] / times[nt],
                         f"{nt} threads {times[nt]:.2f} s", f"1 thread {times[1]:.2f} s",
-                        "speed-up, goal >= 1.7"))
+                        f"speed-up, goal >= 1.7; raw mj_step on {nt} vs 1 threads in the same "
+                        f"rounds: {raw_ser / raw_par:.2f}x (what the shared machine gives)"))
     return out
 
 
@@ -331,6 +412,94 @@ def profile_closed_loop(duration: float, top: int = 14) -> str:
     return "\n".join(keep[-(top + 1):])
 
 
+def profile_mujoco_loop(duration: float) -> str:
+    """Per control period of the compiled MuJoCo loop (B = 1, SMC nominal): the whole loop,
+    its parts measured alone (raw mj_step; mj_kinematics + mj_comPos + mj_comVel +
+    mj_objectVelocity through the bindings, so with their call overhead; the compiled
+    control law), the per-run setup spread over the steps, and the rest (recording, checks,
+    limits: the difference)."""
+    import mujoco
+    import numba
+
+    from rps3_mj.control.controllers import law_forces, register_jitables
+    from rps3_mj.model import core
+    from rps3_mj.sim.loop import run_scenario
+    from rps3_mj.sim.plants import MujocoPlant
+    from rps3_mj.studies import scenarios
+
+    sc = scenarios.get("nominal")
+    model = _mj_model(sc.plant_params, sc.dt)
+    run_scenario(sc, "smc", plant="mujoco", duration=0.05, mj_model=model)  # warm up
+
+    def wall(d: float) -> float:
+        t_best = float("inf")
+        for _ in range(3):
+            t0 = time.perf_counter()
+            run_scenario(sc, "smc", plant="mujoco", duration=d, mj_model=model)
+            t_best = min(t_best, time.perf_counter() - t0)
+        return t_best
+
+    steps = round(duration / sc.control_dt)
+    setup = wall(sc.control_dt)
+    loop = (wall(duration) - setup) / steps
+    res = run_scenario(sc, "smc", plant="mujoco", duration=duration, mj_model=model)
+    raw = min(_raw_mj_step(model, sc.plant_params, sc.x0, res.F[:-1]) for _ in range(3)) / steps
+    plant = MujocoPlant(sc.plant_params, sc.x0, np.zeros(3), dt=sc.dt, model=model)
+    m, d, vel = plant.model, plant.data, np.zeros(6)
+    body = mujoco.mjtObj.mjOBJ_BODY
+    kin, cpos, cvel, ovel = (mujoco.mj_kinematics, mujoco.mj_comPos, mujoco.mj_comVel,
+                             mujoco.mj_objectVelocity)
+    pid = plant.index.platform
+
+    def read() -> None:
+        kin(m, d)
+        cpos(m, d)
+        cvel(m, d)
+        ovel(m, d, body, pid, vel, 0)
+
+    n = 20000
+    t_read = float("inf")
+    for _ in range(3):
+        t0 = time.perf_counter()
+        for _ in range(n):
+            read()
+        t_read = min(t_read, (time.perf_counter() - t0) / n)
+    register_jitables()
+
+    @numba.njit(nogil=True)
+    def laws(kind, sw, G, par, flags, X, XD, R, RD, RDD, n):
+        st = np.empty((3, 3))
+        buf = np.empty((core.ROWS, 1))
+        out = np.empty((6, 1, 3))
+        acc = 0.0
+        for _ in range(n):
+            law_forces(kind, sw, G, 0, par, 0, flags, X, XD, R, RD, RDD, 0, st, buf, out, 0)
+            acc += out[5, 0, 0]
+        return acc
+
+    kind, sw, G, cm = sc.controller("smc").kernel_args()
+    ref = sc.reference(np.zeros(1))
+    X, XD = sc.x0.reshape(1, 3).copy(), np.zeros((1, 3))
+    R, RD, RDD = (np.ascontiguousarray(getattr(ref, a)) for a in ("x", "xd", "xdd"))
+    args = (kind, sw, G, cm.kpar, core.LEGS if cm.has_legs else 0, X, XD, R, RD, RDD)
+    laws(*args, 10)
+    t_law = float("inf")
+    for _ in range(3):
+        t0 = time.perf_counter()
+        laws(*args, n)
+        t_law = min(t_law, (time.perf_counter() - t0) / n)
+    rest = loop - raw - t_read - t_law
+    us = 1e6
+    rows = [("whole control period", loop), ("raw mj_step (RK4)", raw),
+            ("state read (4 MuJoCo calls, via the bindings)", t_read),
+            ("control law (law_forces, compiled)", t_law),
+            ("the rest (sample, limit, checks, per-block Python)", rest)]
+    text = [f"  {name:52s} {t * us:7.1f} us  {100 * t / loop:5.1f} %" for name, t in rows]
+    text.append(f"  per-run setup (validation, feasibility, MjData, state) {setup * 1e3:.0f} ms "
+                f"= {setup / steps * us:.1f} us/step over {duration:g} s")
+    return "\n".join(text)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--only", default=",".join(LINES),
@@ -360,6 +529,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(f"rps3_mj from {Path(rps3_mj.__file__).parent}; {_load()}")
     jobs: dict[str, Callable[[], list[Line]]] = {
         "closed_loop": lambda: bench_closed_loop(args.duration),
+        "closed_loop_kernel": bench_closed_loop_kernel,
         "closed_loop_batch": lambda: bench_closed_loop_batch(args.batch, args.batch_duration,
                                                              args.threads),
         "analytic_batch": lambda: bench_analytic_batch(args.analytic_runs,
@@ -384,6 +554,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.profile:
         print("\nprofile of a 2 s B = 1 MuJoCo closed-loop SMC run (top by own time):")
         print(profile_closed_loop(2.0))
+        if _loop_name() == "compiled MuJoCo loop":
+            print("\nwhere a control period of the compiled MuJoCo loop goes (B = 1, 2 s SMC):")
+            print(profile_mujoco_loop(2.0))
     print(f"\nsummary ({_load()}):")
     for ln in lines:
         print(ln)

@@ -158,20 +158,25 @@ def _task_state(xmat, xpos, vel, p, x, xd):
     xd[0, 2] = vel[5]
 
 
-def _kernel_factory(digest):
+# MuJoCo's C functions as numba externals (declared by _declare_mujoco on first use; module
+# globals, not closure values: numba keys its cache on the pickled closure, and numba types
+# pickle with a per-process type code, which would make every process a cache miss)
+_mj_step = _mj_kinematics = _mj_com_pos = _mj_com_vel = _mj_object_velocity = None
+
+
+def _declare_mujoco() -> None:
     from numba.core import types
 
-    vp = types.intp
-    mj_step = types.ExternalFunction("mj_step", types.void(vp, vp))
-    mj_kinematics = types.ExternalFunction("mj_kinematics", types.void(vp, vp))
-    mj_com_pos = types.ExternalFunction("mj_comPos", types.void(vp, vp))
-    mj_com_vel = types.ExternalFunction("mj_comVel", types.void(vp, vp))
-    mj_object_velocity = types.ExternalFunction(
+    g = globals()
+    vp = types.intp   # mjModel*, mjData*, mjtNum* as addresses (the same ABI as a pointer)
+    for name, symbol in (("_mj_step", "mj_step"), ("_mj_kinematics", "mj_kinematics"),
+                         ("_mj_com_pos", "mj_comPos"), ("_mj_com_vel", "mj_comVel")):
+        g[name] = types.ExternalFunction(symbol, types.void(vp, vp))
+    g["_mj_object_velocity"] = types.ExternalFunction(
         "mj_objectVelocity", types.void(vp, vp, types.int32, types.int32, vp, types.int32))
-    law = controllers.law_forces
-    task_state = _task_state
-    body = np.int32(1)      # mjOBJ_BODY
 
+
+def _kernel_factory(digest):
     def block(mp, dp, qpos, qvel, xmat, xpos, site, ctrl, qfrc, warn, vel, before, ix, fp,
               kind, sw, G, par, flags, rx, rxd, rxdd, noise, dist, rec, lv, want, opt,
               samples, saturated, info):
@@ -196,7 +201,7 @@ def _kernel_factory(digest):
         out = np.empty((6, 1, 3))
         Fc = np.empty(3)
         for k in range(k0, k1):
-            task_state(xmat, xpos, vel, p, X, XD)
+            _task_state(xmat, xpos, vel, p, X, XD)
             x0, x1, x2 = X[0, 0], X[0, 1], X[0, 2]
             v0, v1, v2 = XD[0, 0], XD[0, 1], XD[0, 2]
             if has_noise:
@@ -205,7 +210,8 @@ def _kernel_factory(digest):
                     XD[0, c] += noise[k, 1, c]
             for c in range(3):
                 R[0, c], RD[0, c], RDD[0, c] = rx[k, c], rxd[k, c], rxdd[k, c]
-            law(kind, sw, G, 0, par, 0, flags, X, XD, R, RD, RDD, 0, st, buf, out, 0)
+            controllers.law_forces(kind, sw, G, 0, par, 0, flags, X, XD, R, RD, RDD, 0, st,
+                                   buf, out, 0)
             sat = False
             for c in range(3):
                 f = out[5, 0, c]
@@ -263,16 +269,17 @@ def _kernel_factory(digest):
                 if not dist_zero:
                     for c in range(3):
                         qfrc[ix[_I_SDOF + c]] = dist[k - doff, i, c]
-                mj_step(mp, dp)
+                _mj_step(mp, dp)
                 for w in range(warn.shape[0]):
                     if warn[w] > before[w]:
                         grew = True
                 if grew:
                     return _WARN
-            mj_kinematics(mp, dp)
-            mj_com_pos(mp, dp)
-            mj_com_vel(mp, dp)
-            mj_object_velocity(mp, dp, body, np.int32(p), vel.ctypes.data, np.int32(0))
+            _mj_kinematics(mp, dp)
+            _mj_com_pos(mp, dp)
+            _mj_com_vel(mp, dp)
+            _mj_object_velocity(mp, dp, np.int32(1), np.int32(p), vel.ctypes.data,
+                                np.int32(0))      # 1 = mjOBJ_BODY, world frame
             # the state checks of MujocoBatch.step_batch, in its order
             for q in range(qpos.shape[0]):
                 if not math.isfinite(qpos[q]):
@@ -289,7 +296,7 @@ def _kernel_factory(digest):
                     at_range = True
             if at_range:
                 return _RANGE
-            task_state(xmat, xpos, vel, p, X, XD)
+            _task_state(xmat, xpos, vel, p, X, XD)
             finite = True
             for c in range(3):
                 info[3 + c] = X[0, c]
@@ -318,6 +325,7 @@ def kernel() -> Any:
                            "is unavailable (use the general loop)")
     controllers.register_jitables()
     jit.register([_task_state])
+    _declare_mujoco()
     return jit.compile_cached(_kernel_factory, (core, controllers, sys.modules[__name__]))
 
 
