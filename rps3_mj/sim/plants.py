@@ -33,7 +33,8 @@ from rps3_mj.model.params import Params
 from rps3_mj.model.task_dynamics import TaskModel
 
 __all__ = ["Plant", "Sensor", "PlantDiverged", "AnalyticPlant", "MujocoPlant", "MujocoBatch",
-           "legs_to_task", "encoders_to_task", "task_state_message", "stroke_message"]
+           "legs_to_task", "encoders_to_task", "task_state_message", "stroke_message",
+           "singularity_message"]
 
 
 class Plant(str, enum.Enum):
@@ -115,6 +116,12 @@ def stroke_message(l: NDArray, p: Params) -> str | None:
     if p.l_max is not None and np.any(l > p.l_max):
         return f"leg beyond its stroke: l = {l.tolist()} > l_max = {p.l_max} m"
     return None
+
+
+def singularity_message(x: NDArray) -> str:
+    """The analytic plant's message for a run whose det J_x changed sign (x (3,) rad, rad,
+    m: the state after the control period)."""
+    return f"crossed a singularity (det J_x changed sign) at x = {x.tolist()}"
 
 
 _task_state_message = task_state_message
@@ -237,8 +244,8 @@ class AnalyticPlant:
         out = _stroke_problems(m.l, self._lmin, self._lmax) & go
         flip = (np.sign(_det3(m.J)) != np.sign(self._det0)) & go
         for j in np.flatnonzero(out | flip):
-            fails[int(j)] = _stroke_message(m.l[j], self._params[j]) or (
-                f"crossed a singularity (det J_x changed sign) at x = {self.x[j].tolist()}")
+            fails[int(j)] = (_stroke_message(m.l[j], self._params[j])
+                             or singularity_message(self.x[j]))
         return fails
 
     def finish_batch(self, idx: NDArray) -> dict[int, str]:
