@@ -206,3 +206,27 @@ def test_kernel_loads_from_numba_cache_in_a_new_process() -> None:
     out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True,
                          text=True).stdout.split()
     assert out == ["1", "0"], out
+
+
+def test_state_read_formula_against_a_solve() -> None:
+    """task_state_terms (the compiled loop's state read, via task_state_from_frames) gives
+    the pose and Euler rates of platform_pose, which takes euler_angles of the rotation and
+    solves E(phi, theta) eul' = omega: a second algorithm, on a moving state."""
+    import mujoco
+
+    from rps3_mj.mj import state
+    from rps3_mj.sim.plants import MujocoPlant
+
+    plant = MujocoPlant(NOM.plant_params, NOM.x0 + [0.03, -0.02, 0.0], [0.4, -0.3, 0.05],
+                        dt=1e-3)
+    m, d, ix = plant.model, plant.data, plant.index
+    for _ in range(20):
+        mujoco.mj_step(m, d)
+    q, qd = state.platform_pose(m, d)          # recomputes the kinematics first
+    vel = np.zeros(6)
+    mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_BODY, ix.platform, vel, 0)
+    x, xd = state.task_state_from_frames(d.xmat[ix.platform], d.xpos[ix.platform], vel)
+    # a 3x3 solve against a closed form: rounding only (rates ~0.5 rad/s)
+    np.testing.assert_allclose(x, q[[3, 4, 2]], rtol=0, atol=1e-14)
+    np.testing.assert_allclose(xd, qd[[3, 4, 2]], rtol=0, atol=1e-13)
+    assert np.abs(xd).min() > 1e-3                  # a moving state, not a trivial one

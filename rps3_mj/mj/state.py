@@ -16,7 +16,7 @@ from rps3_mj.mj.index import ModelIndex
 from rps3_mj.mj.loader import params_from_model
 
 __all__ = ['set_state', 'leg_state', 'platform_pose', 'site_positions', 'loop_violation',
-           'apply_leg_forces', 'task_state_from_frames', 'warning_counts', 'new_warnings']
+           'apply_leg_forces', 'task_state_from_frames', 'task_state_terms', 'warning_counts', 'new_warnings']
 
 # ----------------------------------------------------------------------------------------------
 # state mapping
@@ -95,6 +95,29 @@ def leg_state(model: mujoco.MjModel, data: mujoco.MjData) -> tuple[np.ndarray, n
     return data.qpos[ix.slide_qpos].copy(), data.qvel[ix.slide_dof].copy()
 
 
+def task_state_terms(T02: Any, T12: Any, T22: Any, z: Any, wx: Any, wy: Any, wz: Any,
+                     vz: Any) -> tuple[Any, Any, Any, Any, Any, Any]:
+    """The formula of :func:`task_state_from_frames` on its inputs' components: scalars or
+    arrays alike (plain numpy here; registered with numba, it is the state read of the
+    compiled MuJoCo loop, :mod:`rps3_mj.sim.mujoco_rollout`: one source for both).
+
+    Args:
+        T02, T12, T22: entries (0, 2), (1, 2), (2, 2) of the platform rotation T.
+        z: platform ``xpos`` z (m).
+        wx, wy, wz: world angular velocity (rad/s); vz: z velocity of the body origin (m/s).
+
+    Returns:
+        ``(phi, theta, Zc, phi', theta', Zc')`` (rad, rad, m, rad/s, rad/s, m/s).
+    """
+    phi = np.arctan2(-T12, T22)                       # as kinematics.euler_angles
+    theta = np.arctan2(T02, np.hypot(T12, T22))
+    # E(phi, theta)^-1 omega in closed form (E of eq. 2; tests compare with a solve):
+    # psi' = (cos phi w_z - sin phi w_y) / cos theta, theta' = cos phi w_y + sin phi w_z
+    cf, sf = np.cos(phi), np.sin(phi)
+    psi_dot = (cf * wz - sf * wy) / np.cos(theta)
+    return phi, theta, z, wx - np.sin(theta) * psi_dot, cf * wy + sf * wz, vz
+
+
 def task_state_from_frames(xmat: Any, xpos: Any, vel: Any) -> tuple[np.ndarray, np.ndarray]:
     """Independent coordinates and rates of the platform from its MuJoCo frame, batched.
 
@@ -108,21 +131,15 @@ def task_state_from_frames(xmat: Any, xpos: Any, vel: Any) -> tuple[np.ndarray, 
         ``x`` (..., 3) [phi, theta (rad), Zc (m)] and ``x_dot`` (..., 3) (Euler-angle rates).
     """
     Tm = np.asarray(xmat, dtype=float)
-    T02, T12, T22 = Tm[..., 2], Tm[..., 5], Tm[..., 8]
-    phi = np.arctan2(-T12, T22)                       # as kinematics.euler_angles
-    theta = np.arctan2(T02, np.hypot(T12, T22))
     w = np.asarray(vel, dtype=float)
-    # E(phi, theta)^-1 omega in closed form (E of eq. 2; tests compare with a solve):
-    # psi' = (cos phi w_z - sin phi w_y) / cos theta, theta' = cos phi w_y + sin phi w_z
-    cf, sf = np.cos(phi), np.sin(phi)
-    wy, wz = w[..., 1], w[..., 2]
-    psi_dot = (cf * wz - sf * wy) / np.cos(theta)
-    x = np.empty(np.shape(phi) + (3,))
+    terms = task_state_terms(Tm[..., 2], Tm[..., 5], Tm[..., 8],
+                             np.asarray(xpos, dtype=float)[..., 2], w[..., 0], w[..., 1],
+                             w[..., 2], w[..., 5])
+    x = np.empty(np.shape(terms[0]) + (3,))
     xd = np.empty_like(x)
-    x[..., 0], x[..., 1], x[..., 2] = phi, theta, np.asarray(xpos, dtype=float)[..., 2]
-    xd[..., 0] = w[..., 0] - np.sin(theta) * psi_dot
-    xd[..., 1] = cf * wy + sf * wz
-    xd[..., 2] = w[..., 5]
+    for k in range(3):
+        x[..., k] = terms[k]
+        xd[..., k] = terms[3 + k]
     return x, xd
 
 

@@ -15,9 +15,10 @@ control period it does what the general loop does for that run, in the same orde
 same arithmetic:
 
 1. the platform state from MuJoCo's frames: x = (phi, theta, Zc) (rad, rad, m) and x' from
-   ``xmat`` / ``xpos`` of the platform body and its ``mj_objectVelocity`` (world frame), as
-   :func:`rps3_mj.mj.state.task_state_from_frames`; the leg lengths from ``qpos``; the
-   loop-closure gap from ``site_xpos``;
+   ``xmat`` / ``xpos`` of the platform body and its ``mj_objectVelocity`` (world frame) by
+   :func:`rps3_mj.mj.state.task_state_terms`, the formula of
+   :func:`~rps3_mj.mj.state.task_state_from_frames` (one source, compiled here); the leg
+   lengths from ``qpos``; the loop-closure gap from ``site_xpos``;
 2. the sensor noise added, the control law :func:`rps3_mj.control.controllers.law_forces`
    (the same jitable the controllers' numba path runs), the force limit (saturated samples
    counted), the disturbance row (N) of the step;
@@ -144,30 +145,28 @@ def supports(spec: LoopSpec) -> bool:
 # the kernel
 # --------------------------------------------------------------------------------------------
 def _task_state(xmat, xpos, vel, p, x, xd):
-    """x, x' (3,) of body p from its frame and world velocity: the arithmetic of
-    :func:`rps3_mj.mj.state.task_state_from_frames`, one run (compiled)."""
-    T02, T12, T22 = xmat[p, 2], xmat[p, 5], xmat[p, 8]
-    phi = math.atan2(-T12, T22)
-    theta = math.atan2(T02, math.hypot(T12, T22))
-    cf, sf = math.cos(phi), math.sin(phi)
-    wy, wz = vel[1], vel[2]
-    psi_dot = (cf * wz - sf * wy) / math.cos(theta)
-    x[0, 0], x[0, 1], x[0, 2] = phi, theta, xpos[p, 2]
-    xd[0, 0] = vel[0] - math.sin(theta) * psi_dot
-    xd[0, 1] = cf * wy + sf * wz
-    xd[0, 2] = vel[5]
+    """x, x' (1, 3) of body p from its frame and world velocity, one run (compiled):
+    :func:`rps3_mj.mj.state.task_state_terms`, the formula of ``task_state_from_frames``."""
+    f, t, z, fd, td, zd = _state_terms(xmat[p, 2], xmat[p, 5], xmat[p, 8], xpos[p, 2],
+                                       vel[0], vel[1], vel[2], vel[5])
+    x[0, 0], x[0, 1], x[0, 2] = f, t, z
+    xd[0, 0], xd[0, 1], xd[0, 2] = fd, td, zd
 
 
 # MuJoCo's C functions as numba externals (declared by _declare_mujoco on first use; module
 # globals, not closure values: numba keys its cache on the pickled closure, and numba types
 # pickle with a per-process type code, which would make every process a cache miss)
 _mj_step = _mj_kinematics = _mj_com_pos = _mj_com_vel = _mj_object_velocity = None
+_state_terms = None    # rps3_mj.mj.state.task_state_terms (imports MuJoCo: bound on first use)
 
 
 def _declare_mujoco() -> None:
     from numba.core import types
 
+    from rps3_mj.mj import state
+
     g = globals()
+    g["_state_terms"] = state.task_state_terms
     vp = types.intp   # mjModel*, mjData*, mjtNum* as addresses (the same ABI as a pointer)
     for name, symbol in (("_mj_step", "mj_step"), ("_mj_kinematics", "mj_kinematics"),
                          ("_mj_com_pos", "mj_comPos"), ("_mj_com_vel", "mj_comVel")):
@@ -317,16 +316,19 @@ def _kernel_factory(digest):
 @functools.cache
 def kernel() -> Any:
     """The compiled block kernel (numba; compiled, or loaded from numba's cache keyed on the
-    sources of this module, the controllers and the core, on first use)."""
+    sources of this module, the controllers, the core and :mod:`rps3_mj.mj.state`, on first
+    use)."""
+    from rps3_mj.mj import state
     from rps3_mj.model import jit
 
     if _library() is None:
         raise RuntimeError("MuJoCo's shared library was not found: the compiled MuJoCo loop "
                            "is unavailable (use the general loop)")
     controllers.register_jitables()
-    jit.register([_task_state])
+    jit.register([state.task_state_terms, _task_state])
     _declare_mujoco()
-    return jit.compile_cached(_kernel_factory, (core, controllers, sys.modules[__name__]))
+    return jit.compile_cached(_kernel_factory,
+                              (core, controllers, state, sys.modules[__name__]))
 
 
 # --------------------------------------------------------------------------------------------
