@@ -248,7 +248,8 @@ def bench_closed_loop_batch(B: int, duration: float, threads: int,
     counts = sorted({1, threads})
     nt = max(counts)
     times = {c: float("inf") for c in counts}
-    raw1 = raw_par = raw_ser = float("inf")
+    cpu = {c: float("inf") for c in counts}      # process CPU time of the same calls
+    raw1 = raw_par = raw_ser = raw_cpu = float("inf")
     from concurrent.futures import ThreadPoolExecutor
 
     def one(i: int) -> float:
@@ -257,11 +258,14 @@ def bench_closed_loop_batch(B: int, duration: float, threads: int,
     with ThreadPoolExecutor(nt) as pool:
         for _ in range(rounds):
             for c in counts:
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.process_time()
                 res = batch([ctrl] * B, sc.reference, x0=x0, mj_model=model, threads=c,
                             record=("F",), **kw)
                 times[c] = min(times[c], time.perf_counter() - t0)
+                cpu[c] = min(cpu[c], time.process_time() - c0)
+            c0 = time.process_time()
             raw1 = min(raw1, sum(one(i) for i in range(n_raw)))
+            raw_cpu = min(raw_cpu, time.process_time() - c0)
             t0 = time.perf_counter()
             list(pool.map(one, range(nt)))
             raw_par = min(raw_par, time.perf_counter() - t0)
@@ -271,12 +275,17 @@ def bench_closed_loop_batch(B: int, duration: float, threads: int,
                     f"{times[nt]:.2f} s on {nt} threads",
                     f"{B} x raw mj_step {raw:.2f} s / {nt} threads = {raw / nt:.2f} s",
                     f"B = {B}, {duration:g} s each, {np.count_nonzero(res.ok)} ok, "
-                    f"{_loop_name()}, best of {rounds} interleaved rounds"))
+                    f"{_loop_name()}, best of {rounds} interleaved rounds; in CPU time "
+                    f"{cpu[nt] / (raw_cpu * B / n_raw):.2f}x ({cpu[nt]:.2f} s vs "
+                    f"{raw_cpu * B / n_raw:.2f} s)"))
     if nt > 1:
         out.append(Line("closed_loop_threads", times[1] / times[nt],
                         f"{nt} threads {times[nt]:.2f} s", f"1 thread {times[1]:.2f} s",
                         f"speed-up, goal >= 1.7; raw mj_step on {nt} vs 1 threads in the same "
-                        f"rounds: {raw_ser / raw_par:.2f}x (what the shared machine gives)"))
+                        f"rounds: {raw_ser / raw_par:.2f}x (what the shared machine gives); "
+                        f"CPU time {cpu[1]:.2f} s on 1 thread, {cpu[nt]:.2f} s on {nt} (equal: "
+                        f"the threads add no work and wait for no lock; the wall speed-up "
+                        f"then needs {nt} free cores)"))
     return out
 
 
