@@ -15,6 +15,7 @@ create). Leftover temporary files of a killed sweep (``.*.tmp-*``, ours) are rem
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import json
@@ -40,11 +41,16 @@ def atomic_write(path: Path, data: str | bytes) -> None:
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
     mode = "wb" if isinstance(data, bytes) else "w"
     kw = {} if isinstance(data, bytes) else {"encoding": "utf-8", "newline": ""}
-    with open(tmp, mode, **kw) as fh:
-        fh.write(data)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
+    try:
+        with open(tmp, mode, **kw) as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:   # e.g. Ctrl-C while writing: leave no temporary file behind
+        with contextlib.suppress(FileNotFoundError):
+            tmp.unlink()
+        raise
 
 
 def format_value(v: object) -> str:
