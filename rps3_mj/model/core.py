@@ -97,6 +97,7 @@ __all__ = [
     "MODE_QD",
     "fill_kernel",
     "register_jitables",
+    "screened_forward",
 ]
 
 #: cos/sin of the leg angles 0, 120, 240 deg, exactly np.cos/np.sin(np.deg2rad(...)), the values
@@ -821,9 +822,47 @@ def _fill_prange(par, pos, vel, frc, mode, flags, out):  # compiled with paralle
 
 _prange = range   # numba.prange when compiled (see _kernel)
 
-#: Batches at least this large are split over the cores (numba prange), when called from the
-#: main thread (numba's default threading layer must not be launched from several threads).
+#: Batches at least this large are split over the cores: chunks of states handed to a pool of
+#: threads (one per core), each running the serial compiled loop (``nogil``) on its chunk.
+#: Threads take the next chunk when done (dynamic scheduling), so a core busy with another
+#: process slows the batch down by its share only; numba's prange splits the batch statically
+#: in halves and waited for the slower half (measured here: 2 threads slower than 1 whenever
+#: the second core was busy). Any thread may call it (no numba threading layer is launched).
 PARALLEL_MIN = 50_000
+#: Chunks per worker thread of a parallel batch (load balance vs. per-chunk overhead ~20 us).
+PARALLEL_CHUNKS_PER_WORKER = 4
+
+_POOL: list[Any] = []
+_POOL_LOCK = threading.Lock()
+
+
+def _pool() -> Any:
+    """The core's thread pool (one thread per core), made at the first parallel batch."""
+    with _POOL_LOCK:
+        if not _POOL:
+            from concurrent.futures import ThreadPoolExecutor
+
+            _POOL.append(ThreadPoolExecutor(max_workers=os.cpu_count() or 1,
+                                            thread_name_prefix="rps3-core"))
+        return _POOL[0]
+
+
+def _run_chunked(par, P, Vl, Fr, mode, what, buf) -> None:
+    """The serial kernel over chunks of the batch on the thread pool (see PARALLEL_MIN)."""
+    kernel = _kernel()
+    nb = P.shape[0]
+    workers = os.cpu_count() or 1
+    size = -(-nb // (PARALLEL_CHUNKS_PER_WORKER * workers))
+    per_state = par.shape[0] != 1
+    per_force = Fr.shape[0] == nb
+
+    def run(s: int) -> None:
+        e = min(s + size, nb)
+        kernel(par[s:e] if per_state else par, P[s:e], Vl[s:e], Fr[s:e] if per_force else Fr,
+               mode, what, buf[:, s:e])
+
+    for f in [_pool().submit(run, s) for s in range(0, nb, size)]:
+        f.result()
 
 
 @functools.cache
@@ -838,6 +877,87 @@ def _kernel(parallel: bool = False) -> Any:
         return numba.njit(cache=True, nogil=True, parallel=True,
                           error_model="numpy")(_fill_prange)
     return numba.njit(cache=True, nogil=True, error_model="numpy")(_fill_loop)
+
+
+def _screened_forward_loop(par, pos, vel, frc, flags, tol, lmin, lmax, cmax, sdd):
+    """Forward dynamics of one parameter set (row 0 of ``par``) for the states ``pos`` = q,
+    ``vel`` = S, ``frc`` = F, S' into ``sdd``, judging every state with the validated entry
+    points' predicates (see :func:`screened_forward`); False at the first state that does not
+    pass them all (the rest of ``sdd`` is then unset)."""
+    scratch = np.empty((_ROWS, 1))
+    for i in range(pos.shape[0]):
+        fin = True
+        for j in range(6):
+            fin = fin and np.isfinite(pos[i, j])
+        for j in range(3):
+            fin = fin and np.isfinite(vel[i, j]) and np.isfinite(frc[i, j])
+        if not fin:
+            return False
+        _fill(par, 0, pos, vel, frc, i, MODE_POSE, flags, scratch, 0)
+        if not (scratch[O_DEN, 0] > 0.0 and pos[i, 2] > 0.0 and scratch[O_COND, 0] <= cmax):
+            return False
+        for j in range(3):
+            lj = scratch[O_L + j, 0]
+            if not (abs(scratch[O_RES + j, 0]) <= tol and lj >= lmin and lj <= lmax):
+                return False
+            sdd[i, j] = scratch[O_SDD + j, 0]
+    return True
+
+
+@functools.cache
+def _screened_kernel() -> Any:
+    import numba
+
+    register_jitables()
+    return numba.njit(cache=True, nogil=True, error_model="numpy")(_screened_forward_loop)
+
+
+def screened_forward(params: Params, q: ArrayLike, S: ArrayLike, F: ArrayLike, *,
+                     manifold_tol: float, cond_max: float) -> NDArray[np.float64] | None:
+    """Forward dynamics S' (..., 3) of a batch that certainly passes every check of
+    :func:`rps3_mj.model.dynamics.forward_dynamics`, else None (the caller then runs its
+    validated path, which raises the right error or returns the same numbers).
+
+    One compiled pass per state: the kernel (``fill(..., what=COND, forces=F)``: the same
+    flags, so S' is bit-identical) followed by the predicates of the checks on the quantities
+    it computed anyway: every entry of q, S, F finite (:func:`rps3_mj.inputs.batch`),
+    ``cos(phi) + cos(theta) > 0`` and ``Zc > 0`` (``checks.domain``), ``|u_i . B_i| <=
+    manifold_tol`` (``checks.manifold``), ``l_min <= l_i <= l_max`` (``checks.stroke``),
+    ``cond_bound <= cond_max`` (``checks.conditioning``: its fast pass). Nothing is written
+    for the other rows of the (ROWS, n) buffer and no buffer of them is allocated.
+
+    None also when this path does not apply: numpy backend, q/S/F not (n, 6)/(n, 3)/(n, 3)
+    arrays of one batch shape with n >= 1, or a batch of parameter sets.
+    """
+    if _env_backend() != "numba" or not isinstance(params, Params):
+        return None
+    qa = np.asarray(q, dtype=float)
+    Sa = np.asarray(S, dtype=float)
+    Fa = np.asarray(F, dtype=float)
+    if not (qa.ndim >= 2 and qa.shape[-1] == 6 and Sa.shape[-1:] == Fa.shape[-1:] == (3,)
+            and qa.shape[:-1] == Sa.shape[:-1] == Fa.shape[:-1]):
+        return None
+    shape = qa.shape[:-1]
+    nb = math.prod(shape)
+    if nb == 0:
+        return None
+    P, Vl, Fr = _flat(qa, shape), _flat(Sa, shape), _flat(Fa, shape)
+    m = model(params)
+    flags = COND | FORWARD | (_LEGS if m.has_legs else 0)
+    lmin = -math.inf if params.l_min is None else float(params.l_min)
+    lmax = math.inf if params.l_max is None else float(params.l_max)
+    out = np.empty((nb, 3))
+    kernel = _screened_kernel()
+    args = (flags, float(manifold_tol), lmin, lmax, float(cond_max))
+    if nb >= PARALLEL_MIN and (os.cpu_count() or 1) > 1:
+        size = -(-nb // (PARALLEL_CHUNKS_PER_WORKER * (os.cpu_count() or 1)))
+        futures = [_pool().submit(kernel, m._kpar, P[s:s + size], Vl[s:s + size],
+                                  Fr[s:s + size], *args, out[s:s + size])
+                   for s in range(0, nb, size)]
+        ok = all([f.result() for f in futures])
+    else:
+        ok = kernel(m._kpar, P, Vl, Fr, *args, out)
+    return out.reshape(shape + (3,)) if ok else None
 
 
 # --------------------------------------------------------------------------------------------
@@ -1004,9 +1124,8 @@ def fill(m: Model, pos: ArrayLike, vel: ArrayLike | None = None, *, task: bool =
         what |= _LEGS
     backend = _env_backend() if backend is None else backend
     if backend == "numba":
-        if nb >= PARALLEL_MIN and threading.current_thread() is threading.main_thread() \
-                and (os.cpu_count() or 1) > 1:
-            _kernel(True)(par, P, Vl, Fr, mode, what, buf)
+        if nb >= PARALLEL_MIN and (os.cpu_count() or 1) > 1:
+            _run_chunked(par, P, Vl, Fr, mode, what, buf)
         elif nb:
             _kernel()(par, P, Vl, Fr, mode, what, buf)
     elif backend == "numpy":

@@ -159,7 +159,15 @@ def forward_dynamics(q: ArrayLike, S: ArrayLike, F: ArrayLike, params: Params, *
     """Leg accelerations ``S' = M~^-1 (F - V~)`` (..., 3) (m/s^2) for leg forces F (N).
 
     Raises as :func:`reduced_model`; ValueError for a wrong-shaped or non-finite F.
+
+    A batch of states with one parameter set is first tried in one compiled pass that
+    evaluates every check's predicate next to the kernel (:func:`core.screened_forward`);
+    when any state does not pass them all, the validated path below decides and raises.
     """
+    fast = core.screened_forward(params, q, S, F, manifold_tol=manifold_tol,
+                                 cond_max=checks.COND_MAX)
+    if fast is not None:
+        return fast
     Fa = inputs.array(F, 3, "F")
     return _reduced_data(q, S, params, manifold_tol, 0, forces=Fa).S_dot
 
