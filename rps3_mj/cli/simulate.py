@@ -15,16 +15,19 @@ frame rate, size, camera and frame count (:func:`rps3_mj.outputs.video.check_vid
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
+import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TextIO
+from typing import Any, TextIO
 
 import numpy as np
 
 from rps3_mj.cli.argtypes import duration_seconds, positive_number, scenario_name
 from rps3_mj.cli.session import Session, format_bytes, memory_limit
+from rps3_mj.outputs.plot_worker import PlotWorker
 from rps3_mj.outputs.progress import ProgressBar
 from rps3_mj.sim.results import ARRAY_FIELDS, Metrics, Result, metrics
 from rps3_mj.studies import scenarios
@@ -171,8 +174,6 @@ def run_simulate(args: argparse.Namespace, *, stdout: TextIO | None = None,
     """
     out_stream = sys.stdout if stdout is None else stdout
     err_stream = sys.stderr if stderr is None else stderr
-    from rps3_mj.sim.loop import run_scenario
-
     session = getattr(args, "session", None)
     if session is None:
         session = Session("simulate", overwrite=getattr(args, "overwrite", False))
@@ -208,6 +209,25 @@ def run_simulate(args: argparse.Namespace, *, stdout: TextIO | None = None,
     session.outputs.check(_planned(out_dir, stems, shared, kinds, video))
     out_dir.mkdir(parents=True, exist_ok=True)
 
+    # the plots' process, warming up (imports) while this one simulates
+    with (PlotWorker.start() if _plot_worker_pays() else contextlib.nullcontext()) as plotter:
+        return _simulate_and_write(args, session, sc, kinds, stems, shared, out_dir, show,
+                                   video, out_stream, err_stream, plotter)
+
+
+def _plot_worker_pays() -> bool:
+    """A second process draws the plots when it saves time: two cores or more and matplotlib
+    not imported yet (in a process that has it, e.g. a test session, drawing here is cheap)."""
+    return (os.cpu_count() or 1) > 1 and "matplotlib" not in sys.modules \
+        and os.environ.get("RPS3_PLOT_WORKER", "1") != "0"
+
+
+def _simulate_and_write(args: argparse.Namespace, session: Session, sc: Any, kinds: list[str],
+                        stems: dict[str, str], shared: str, out_dir: Path, show: bool,
+                        video: bool, out_stream: TextIO, err_stream: TextIO,
+                        plotter: PlotWorker | None) -> tuple[int, list[Result]]:
+    from rps3_mj.sim.loop import run_scenario
+
     results: list[Result] = []
     rows: list[tuple[str, Metrics]] = []
     code = 0
@@ -218,6 +238,7 @@ def run_simulate(args: argparse.Namespace, *, stdout: TextIO | None = None,
     batch = run_scenario(sc, kinds, plant=args.plant, duration=args.duration,
                          sensor=args.sensor, progress=bar)
     bar.close()
+    done: list[tuple[str, Result]] = []
     for kind, res, status, error in zip(kinds, batch, batch.status, batch.errors):
         if status != "ok":
             err_stream.write(f"rps3 simulate: {error}\n")
@@ -231,16 +252,12 @@ def run_simulate(args: argparse.Namespace, *, stdout: TextIO | None = None,
                 err_stream.write(f"partial result written to {paths[0]}\n")
             code = 1
             continue
-        session.activity = f"writing the {kind.upper()} result"
-        session.outputs.record(res.save(out_dir / stems[kind]))
+        done.append((kind, res))
         results.append(res)
         rows.append((f"{kind.upper()} ({args.plant})", metrics(res, sc.reach_band)))
     if results:
-        from rps3_mj.outputs.plots import save_figures
-
-        session.activity = "writing the plots"
-        figs = save_figures(results, out_dir, shared)
-        session.outputs.record(figs)
+        session.activity = "writing the results and the plots"
+        figs = _write_outputs(session, done, out_dir, stems, shared, plotter)
         out_stream.write(f"scenario '{sc.name}': {sc.description}\n")
         out_stream.write(format_table(rows) + "\n")
         for res in results:
@@ -268,6 +285,44 @@ def run_simulate(args: argparse.Namespace, *, stdout: TextIO | None = None,
             session.outputs.record([stats.path])
             out_stream.write(f"wrote {stats.path} ({stats.frames} frames)\n")
     return code, results
+
+
+def _write_outputs(session: Session, done: Sequence[tuple[str, Result]], out_dir: Path,
+                   stems: dict[str, str], shared: str,
+                   plotter: PlotWorker | None = None) -> list[Path]:
+    """Write each result (``.npz``, ``.csv``) and the plots; returns the plot paths.
+
+    With a ``plotter`` (a warm :class:`PlotWorker` process) the plots are drawn there while
+    this process writes the results. Without, the results are written on a second thread
+    while this one draws the plots (the npz compression, zlib, runs without the GIL). Every
+    file completed is recorded in the session's ledger, also when the plots fail or the
+    command is interrupted (the writer is waited for: it finishes its complete, atomically
+    renamed files; the worker reports what it completed).
+    """
+    from concurrent.futures import ThreadPoolExecutor
+
+    def write_results() -> None:
+        for kind, res in done:
+            session.outputs.record(res.save(out_dir / stems[kind]))
+
+    if plotter is not None:
+        record = lambda p: session.outputs.record([p])  # noqa: E731
+        plotter.submit([res for _, res in done], out_dir, shared, on_done=record)
+        write_results()
+        return plotter.wait()
+
+    from rps3_mj.outputs.plots import save_figures
+
+    with ThreadPoolExecutor(1, thread_name_prefix="rps3-save") as pool:
+        saved = pool.submit(write_results)
+        try:
+            figs = save_figures([res for _, res in done], out_dir, shared)
+            session.outputs.record(figs)
+        finally:
+            exc = saved.exception()   # waits; the writer's own error, if the plots succeeded
+    if exc is not None:
+        raise exc
+    return figs
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:

@@ -117,9 +117,10 @@ def sliding_figure(results: Sequence[Result], path: str | os.PathLike[str] | Non
 
 
 def save_figures(results: Sequence[Result], out_dir: str | os.PathLike[str],
-                 prefix: str) -> list[Path]:
+                 prefix: str, *, on_done: Callable[[Path], None] | None = None) -> list[Path]:
     """Write ``<prefix>_tracking.png``, ``_error.png``, ``_force.png`` (and ``_sliding.png``
-    if an SMC result is given) into ``out_dir``; returns the paths."""
+    if an SMC result is given) into ``out_dir``; returns the paths. ``on_done(path)`` is
+    called as each file is complete."""
     out = Path(out_dir)
     paths = []
     for name, fn in (("tracking", tracking_figure), ("error", error_figure),
@@ -129,4 +130,6 @@ def save_figures(results: Sequence[Result], out_dir: str | os.PathLike[str],
         if fig is not None:
             plt.close(fig)
             paths.append(p)
+            if on_done is not None:
+                on_done(p)
     return paths
