@@ -64,6 +64,7 @@ from rps3_mj.control.controllers import (Controller, FeedbackLinearization, FLGa
 from rps3_mj.control.references import (ReferenceSample, SinusoidalReference,
                                          feasibility_errors)
 from rps3_mj.model.params import Params
+from rps3_mj.sim import analytic_rollout
 from rps3_mj.sim.plants import (AnalyticPlant, MujocoBatch, Plant, Sensor, encoders_to_task)
 from rps3_mj.sim import mujoco_rollout
 from rps3_mj.sim.lockstep import LoopOutput, LoopSpec
@@ -492,10 +493,12 @@ def simulate_batch(controllers: Controller | Sequence[Controller],
             stroke are screened in one batched core evaluation,
             :func:`~rps3_mj.control.references.feasibility_errors`, ~0.5 ms per geometry
             over a 10 s horizon); an infeasible run then diverges in the loop instead.
-        loop: ``"auto"`` (a compiled loop where one implements the case, e.g.
-            :mod:`rps3_mj.sim.mujoco_rollout` for FL / SMC on MuJoCo with the pose sensor;
-            else the general loop) or ``"general"`` (always the general loop: the reference
-            the compiled loops are tested against).
+        loop: ``"auto"`` (a compiled loop where one implements the case:
+            :mod:`rps3_mj.sim.mujoco_rollout` for FL / SMC on MuJoCo with the pose sensor,
+            :mod:`rps3_mj.sim.analytic_rollout` for FL / SMC and :class:`Disturbance` s on
+            the analytic plant with the pose sensor, numba backend; else the general loop)
+            or ``"general"`` (always the general loop: the reference the compiled loops are
+            tested against).
 
     Returns:
         The :class:`BatchResult`.
@@ -632,6 +635,8 @@ def simulate_batch(controllers: Controller | Sequence[Controller],
     if run.size:
         if loop == "auto" and mujoco_rollout.supports(spec):
             mujoco_rollout.run(spec, out)
+        elif loop == "auto" and analytic_rollout.supports(spec):
+            analytic_rollout.run(spec, out)   # the same samples, compiled (its docstring)
         else:
             _general_loop(spec, out)
     wall = time.perf_counter() - wall0
