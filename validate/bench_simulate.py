@@ -10,7 +10,13 @@ Prints (and with ``--out`` writes ``bench_simulate.csv``):
 * microbenchmarks: ``TaskModel.terms``, a controller call, and the batched reference
   ``dynamics.reduced_model`` on one state.
 
-Usage: ``python validate/bench_simulate.py [--duration 2] [--out DIR]``
+With ``--cli`` it instead prints where the bare ``rps3 simulate`` (the main job, a fresh
+process, as ``validate/bench.py``'s ``simulate_cli``) spends its wall time: imports, the
+simulation (``run_scenario``, with the numba kernels it loads, counted from numba's cache
+log), the results (npz + csv) and the plots (drawn by the plot worker while the results are
+written, or in-process), best of ``--repeat`` runs. The machine is shared: timings are noisy.
+
+Usage: ``python validate/bench_simulate.py [--duration 2] [--out DIR] [--cli [--repeat 3]]``
 """
 
 from __future__ import annotations
@@ -29,11 +35,82 @@ import numpy as np  # noqa: E402
 from benchlib import per_call  # noqa: E402
 
 
+_CLI_PROBE = """
+import json, sys, time
+t0 = time.perf_counter()
+import rps3_mj.cli as cli
+t_import = time.perf_counter() - t0
+from rps3_mj.sim import loop, results
+from rps3_mj.outputs import plot_worker
+phases = {"import rps3_mj.cli": t_import}
+def timed(owner, name, label):
+    f = getattr(owner, name)
+    def g(*a, **k):
+        t = time.perf_counter()
+        try:
+            return f(*a, **k)
+        finally:
+            phases[label] = phases.get(label, 0.0) + time.perf_counter() - t
+    setattr(owner, name, g)
+timed(loop, "run_scenario", "simulation (run_scenario)")
+timed(results.Result, "save", "results (npz + csv)")
+timed(plot_worker.PlotWorker, "wait", "plots (waiting for the worker)")
+t1 = time.perf_counter()
+code = cli.main(["simulate", "--out", sys.argv[1]])
+phases["main() total"] = time.perf_counter() - t1
+phases["process total"] = time.perf_counter() - t0
+sys.stderr.write("PHASES " + json.dumps(phases) + "\\n")
+"""
+
+
+def cli_breakdown(repeat: int = 3) -> list[tuple[str, float, str]]:
+    """Wall time (s) per phase of the bare ``rps3 simulate`` in a fresh process (best run)."""
+    import json
+    import subprocess
+    import tempfile
+
+    best: dict[str, float] | None = None
+    loads = saves = 0
+    for _ in range(repeat):
+        with tempfile.TemporaryDirectory() as tmp:
+            env = dict(os.environ, NUMBA_DEBUG_CACHE="1")
+            t0 = time.perf_counter()
+            proc = subprocess.run([sys.executable, "-c", _CLI_PROBE, str(Path(tmp) / "out")],
+                                  capture_output=True, text=True, env=env, cwd=tmp)
+            wall = time.perf_counter() - t0
+        if proc.returncode != 0:
+            raise RuntimeError(f"rps3 simulate failed: {proc.stderr[-2000:]}")
+        line = [ln for ln in proc.stderr.splitlines() if ln.startswith("PHASES ")][-1]
+        phases = json.loads(line[len("PHASES "):])
+        phases["wall incl. interpreter start"] = wall
+        if best is None or wall < best["wall incl. interpreter start"]:
+            best = phases
+            loads = proc.stdout.count("data loaded")
+            saves = proc.stdout.count("data saved")
+    assert best is not None
+    rows = [(k, v, "s") for k, v in best.items()]
+    rows.append(("numba dispatchers loaded from the cache (compiled)", float(loads),
+                 f"(+{saves} compiled)"))
+    return rows
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=2.0, help="simulated time per run (s)")
     ap.add_argument("--out", type=Path, default=None, help="directory for bench_simulate.csv")
+    ap.add_argument("--cli", action="store_true",
+                    help="where the bare `rps3 simulate` spends its time (fresh processes)")
+    ap.add_argument("--repeat", type=int, default=3, help="--cli runs (the best is shown)")
     args = ap.parse_args(argv)
+    if args.cli:
+        rows = cli_breakdown(args.repeat)
+        load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+        print(f"rps3 simulate (nominal, SMC + FL, MuJoCo, 10 s), best of {args.repeat}; "
+              f"load {load:.1f} on {os.cpu_count()} cores (noisy)")
+        width = max(len(r[0]) for r in rows)
+        for name, value, unit in rows:
+            print(f"{name:<{width}}  {value:8.2f}  {unit}")
+        return 0
 
     import mujoco
 

@@ -15,6 +15,7 @@ import zipfile
 import zlib
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -123,7 +124,7 @@ class Result:
         arrays = {name: getattr(self, name) for name in ARRAY_FIELDS}
         with atomic_path(npz, overwrite=overwrite) as tmp:
             with open(tmp, "wb") as fh:
-                np.savez_compressed(fh, metadata=np.array(meta_json), **arrays)
+                _savez_deflated(fh, {"metadata": np.array(meta_json), **arrays})
         cols = [getattr(self, name).reshape(len(self), -1) for name in ARRAY_FIELDS]
         with atomic_path(csv, overwrite=overwrite) as tmp:
             with open(tmp, "w", encoding="utf-8") as fh:
@@ -181,6 +182,23 @@ class Result:
             return cls(metadata=meta, **kwargs)
         except ValueError as exc:
             raise ValueError(f"{p}: not an rps3 result: {exc}") from None
+
+
+#: zlib level of the .npz members: 1 deflates a result's float columns as well as numpy's
+#: default 6 (2.11 MB either way for the 10 s nominal run) in half the time (0.24 vs 0.47 s).
+NPZ_COMPRESSLEVEL = 1
+
+
+def _savez_deflated(fh: Any, arrays: dict[str, NDArray[Any]]) -> None:
+    """``np.savez_compressed(fh, **arrays)`` with zlib level :data:`NPZ_COMPRESSLEVEL`: the
+    same archive layout (one deflated ``<name>.npy`` member per array, read by ``np.load``)."""
+    from numpy.lib import format as npy_format
+
+    with zipfile.ZipFile(fh, mode="w", compression=zipfile.ZIP_DEFLATED,
+                         compresslevel=NPZ_COMPRESSLEVEL, allowZip64=True) as zf:
+        for name, value in arrays.items():
+            with zf.open(name + ".npy", "w", force_zip64=True) as member:
+                npy_format.write_array(member, np.asanyarray(value), allow_pickle=False)
 
 
 class _NotAResult(Exception):
