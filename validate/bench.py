@@ -84,8 +84,10 @@ def _batch_api():
     return simulate_batch
 
 
-def _raw_mj_step(model, p, x0: np.ndarray, forces: np.ndarray, n_sub: int = 1) -> float:
-    """Seconds for raw ``mj_step`` replaying ``forces`` (one row per control step)."""
+def _raw_mj_step(model, p, x0: np.ndarray, forces: np.ndarray, n_sub: int = 1,
+                 clock: Callable[[], float] = time.perf_counter) -> float:
+    """Seconds (of ``clock``) for raw ``mj_step`` replaying ``forces`` (one row per control
+    step)."""
     import mujoco
 
     from rps3_mj import kinematics as kin
@@ -96,12 +98,12 @@ def _raw_mj_step(model, p, x0: np.ndarray, forces: np.ndarray, n_sub: int = 1) -
     set_state(model, data, q, np.zeros(3), params=p)
     ctrl = data.ctrl
     step = mujoco.mj_step
-    t0 = time.perf_counter()
+    t0 = clock()
     for F in forces:
         ctrl[:] = F
         for _ in range(n_sub):
             step(model, data)
-    return time.perf_counter() - t0
+    return clock() - t0
 
 
 def _mj_model(p, dt: float):
@@ -128,21 +130,25 @@ def bench_closed_loop(duration: float, repeat: int = 2) -> list[Line]:
     sc = scenarios.get("nominal")
     model = _mj_model(sc.plant_params, sc.dt)
     run_scenario(sc, "smc", plant="mujoco", duration=0.05, mj_model=model)  # warm up
-    proj = float("inf")
+    proj = proj_cpu = float("inf")
     for _ in range(repeat):     # best of `repeat` (shared machine)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         res = run_scenario(sc, "smc", plant="mujoco", duration=duration, mj_model=model)
         proj = min(proj, time.perf_counter() - t0)
+        proj_cpu = min(proj_cpu, time.process_time() - c0)
     steps = len(res) - 1
     n_sub = round(sc.control_dt / sc.dt)
     raw = min(_raw_mj_step(model, sc.plant_params, sc.x0, res.F[:-1], n_sub)
               for _ in range(repeat + 1))
+    raw_cpu = min(_raw_mj_step(model, sc.plant_params, sc.x0, res.F[:-1], n_sub,
+                               clock=time.process_time) for _ in range(repeat + 1))
     name = f"{_integrator_name(model)}, dt {sc.dt * 1e3:g} ms"
     return [Line("closed_loop", proj / raw,
                  f"{proj:.2f} s = {proj / steps * 1e6:.0f} us/step",
                  f"raw mj_step {raw:.2f} s = {raw / (steps * n_sub) * 1e6:.0f} us/step",
                  f"{duration:g} s SMC nominal, {steps} control steps, {name}, best of "
-                 f"{repeat}, {_loop_name()}")]
+                 f"{repeat}, {_loop_name()}; in CPU time {proj_cpu / raw_cpu:.2f}x "
+                 f"({proj_cpu:.2f} s vs {raw_cpu:.2f} s)")]
 
 
 def _loop_name() -> str:
@@ -426,7 +432,8 @@ def profile_mujoco_loop(duration: float) -> str:
     its parts measured alone (raw mj_step; mj_kinematics + mj_comPos + mj_comVel +
     mj_objectVelocity through the bindings, so with their call overhead; the compiled
     control law), the per-run setup spread over the steps, and the rest (recording, checks,
-    limits: the difference)."""
+    limits: the difference). All in process CPU time (the shared machine's load distorts wall
+    times by 2x within seconds; CPU time counts only this process's execution)."""
     import mujoco
     import numba
 
@@ -436,6 +443,7 @@ def profile_mujoco_loop(duration: float) -> str:
     from rps3_mj.sim.plants import MujocoPlant
     from rps3_mj.studies import scenarios
 
+    clock = time.process_time
     sc = scenarios.get("nominal")
     model = _mj_model(sc.plant_params, sc.dt)
     run_scenario(sc, "smc", plant="mujoco", duration=0.05, mj_model=model)  # warm up
@@ -443,16 +451,17 @@ def profile_mujoco_loop(duration: float) -> str:
     def wall(d: float) -> float:
         t_best = float("inf")
         for _ in range(3):
-            t0 = time.perf_counter()
+            t0 = clock()
             run_scenario(sc, "smc", plant="mujoco", duration=d, mj_model=model)
-            t_best = min(t_best, time.perf_counter() - t0)
+            t_best = min(t_best, clock() - t0)
         return t_best
 
     steps = round(duration / sc.control_dt)
     setup = wall(sc.control_dt)
     loop = (wall(duration) - setup) / steps
     res = run_scenario(sc, "smc", plant="mujoco", duration=duration, mj_model=model)
-    raw = min(_raw_mj_step(model, sc.plant_params, sc.x0, res.F[:-1]) for _ in range(3)) / steps
+    raw = min(_raw_mj_step(model, sc.plant_params, sc.x0, res.F[:-1], clock=clock)
+              for _ in range(3)) / steps
     plant = MujocoPlant(sc.plant_params, sc.x0, np.zeros(3), dt=sc.dt, model=model)
     m, d, vel = plant.model, plant.data, np.zeros(6)
     body = mujoco.mjtObj.mjOBJ_BODY
@@ -466,13 +475,13 @@ def profile_mujoco_loop(duration: float) -> str:
         cvel(m, d)
         ovel(m, d, body, pid, vel, 0)
 
-    n = 20000
+    n = 50000
     t_read = float("inf")
     for _ in range(3):
-        t0 = time.perf_counter()
+        t0 = clock()
         for _ in range(n):
             read()
-        t_read = min(t_read, (time.perf_counter() - t0) / n)
+        t_read = min(t_read, (clock() - t0) / n)
     register_jitables()
 
     @numba.njit(nogil=True)
@@ -494,9 +503,9 @@ def profile_mujoco_loop(duration: float) -> str:
     laws(*args, 10)
     t_law = float("inf")
     for _ in range(3):
-        t0 = time.perf_counter()
+        t0 = clock()
         laws(*args, n)
-        t_law = min(t_law, (time.perf_counter() - t0) / n)
+        t_law = min(t_law, (clock() - t0) / n)
     rest = loop - raw - t_read - t_law
     us = 1e6
     rows = [("whole control period", loop), ("raw mj_step (RK4)", raw),
@@ -564,7 +573,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         print("\nprofile of a 2 s B = 1 MuJoCo closed-loop SMC run (top by own time):")
         print(profile_closed_loop(2.0))
         if _loop_name() == "compiled MuJoCo loop":
-            print("\nwhere a control period of the compiled MuJoCo loop goes (B = 1, 2 s SMC):")
+            print("\nwhere a control period of the compiled MuJoCo loop goes (B = 1, 2 s SMC, "
+                  "CPU time):")
             print(profile_mujoco_loop(2.0))
     print(f"\nsummary ({_load()}):")
     for ln in lines:
