@@ -15,8 +15,13 @@ are noisy: the load average is printed with the results) and the summary is prin
   ``closed_loop_threads``: the same batch on 1 vs 2 threads (the ratio is the speed-up;
   goal >= 1.7).
 * ``analytic_batch``: N closed-loop 10 s runs (default 1,000) of the analytic plant, the
-  controller's model perturbed per run (R, r, m_p, I by +-10 %), as one batch; reference: the
-  goal of 10 s wall. Also prints runs/s and us per run-step.
+  controller's model perturbed per run (R, r, m_p, I by +-10 %), SMC, dt = control_dt, as one
+  ``simulate_batch`` call (the compiled analytic loop on the numba backend) after a short
+  warm-up call (numba's cache load); reference: the goal of 10 s wall. Also prints runs/s, us
+  per run-step, the CPU time (less load-dependent than the wall time on a shared machine) and
+  the feasibility-screen time; ``--analytic-repeat N`` takes the best of N.
+* ``analytic_kernel``: cold compile vs cached load (s) of the compiled analytic loop's numba
+  kernel (``rps3_mj.sim.analytic_rollout``), each in a fresh process.
 * ``batched_dynamics``: ``validate/bench_dynamics.py``'s ``measure()`` (skipped if absent).
 * ``simulate_cli``: the bare ``rps3 simulate`` end to end (a subprocess); reference: goal 5 s.
 * ``paper_figures``: the full ``validate/paper_figures.py --plant both`` run; reference: goal
@@ -56,7 +61,7 @@ from benchlib import Line  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 LINES = ("closed_loop", "closed_loop_kernel", "closed_loop_batch", "analytic_batch",
-         "batched_dynamics",
+         "analytic_kernel", "batched_dynamics",
          "simulate_cli", "paper_figures", "render")
 
 
@@ -297,7 +302,9 @@ def _perturbed_controllers(n: int, seed: int = 12):
     return sc, out
 
 
-def bench_analytic_batch(n_runs: int, duration: float) -> list[Line]:
+def bench_analytic_batch(n_runs: int, duration: float, repeat: int = 1) -> list[Line]:
+    """The 1,000-run analytic batch (best of ``repeat``), with its CPU time (the machine is
+    shared: wall time is the load's, CPU time less so) and the loop that ran it."""
     from rps3_mj.sim.loop import simulate
 
     sc, ctrls = _perturbed_controllers(n_runs)
@@ -315,17 +322,82 @@ def bench_analytic_batch(n_runs: int, duration: float) -> list[Line]:
         note = f"extrapolated from {n} runs one by one"
         ok = n_runs
     else:
-        t0 = time.perf_counter()
-        res = batch(ctrls, sc.reference, x0=sc.x0, record=("e",), **kw)
-        wall = time.perf_counter() - t0
+        batch(ctrls[:2], sc.reference, x0=sc.x0, record=("e",), **dict(kw, duration=0.01))
+        wall = cpu = checks = float("inf")
+        for _ in range(max(1, repeat)):
+            t0, c0 = time.perf_counter(), time.process_time()
+            res = batch(ctrls, sc.reference, x0=sc.x0, record=("e",), **kw)
+            w = time.perf_counter() - t0
+            if w < wall:
+                wall, cpu, checks = w, time.process_time() - c0, res.check_time_s
         ok = int(np.count_nonzero(res.ok))
-        checks = res.check_time_s
-        note = (f"one batch, of which ~{checks:.1f} s the per-run feasibility checks "
-                f"({n_runs} distinct controller geometries)")
+        note = (f"one batch ({_analytic_loop_name()}; cpu {cpu:.1f} s = "
+                f"{cpu / (n_runs * steps) * 1e6:.2f} us/run-step over all threads), of which "
+                f"~{checks:.1f} s the feasibility checks ({n_runs} distinct controller "
+                f"geometries, one batched screen), best of {max(1, repeat)}")
     return [Line("analytic_batch", wall / goal, f"{wall:.1f} s wall",
                  f"goal {goal:.3g} s",
                  f"{n_runs} runs x {duration:g} s, {n_runs / wall:.1f} runs/s, "
                  f"{wall / (n_runs * steps) * 1e6:.2f} us/run-step, {ok} ok, {note}")]
+
+
+def _analytic_loop_name() -> str:
+    try:
+        from rps3_mj.sim import analytic_rollout  # noqa: F401
+    except ImportError:
+        return "general loop"
+    from rps3_mj.model import core
+
+    return ("compiled analytic loop, rps3_mj.sim.analytic_rollout"
+            if core.active_backend() == "numba" else "general loop")
+
+
+_ANALYTIC_PROBE = """
+import time
+from rps3_mj.sim.batch import simulate_batch
+from rps3_mj.studies import scenarios
+sc = scenarios.get("nominal")
+kw = dict(x0=sc.x0, duration=0.002, plant_params=sc.plant_params, plant="analytic")
+c = [sc.controller("smc"), sc.controller("fl")]
+t0 = time.perf_counter()
+simulate_batch(c, sc.reference, loop="general", **kw)   # core, control law, screen kernels
+t1 = time.perf_counter()
+simulate_batch(c, sc.reference, **kw)
+t2 = time.perf_counter()
+simulate_batch(c, sc.reference, **kw)
+t3 = time.perf_counter()
+print(t1 - t0, (t2 - t1) - (t3 - t2))
+"""
+
+
+def bench_analytic_kernel() -> list[Line]:
+    """Compile and load times of the compiled analytic loop's numba kernel
+    (``rps3_mj.sim.analytic_rollout``), each the first compiled call minus the second in a
+    fresh process sharing one temporary numba cache: (1) nothing cached (a fresh machine;
+    the general-loop warm-up before it compiles the core, the control law and the
+    feasibility screen, also reported), (2) the kernel's own cache entry deleted, (3)
+    everything cached."""
+    from rps3_mj.model import core
+
+    if core.active_backend() != "numba":
+        return [Line("analytic_kernel", float("nan"), "skipped", "-", "numba backend off")]
+    times = []
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+        for k in range(3):
+            if k == 1:
+                for f in Path(cache).rglob("analytic_rollout.*"):
+                    f.unlink()
+            out = subprocess.run([sys.executable, "-c", _ANALYTIC_PROBE], env=env, check=True,
+                                 capture_output=True, text=True)
+            times.append([float(v) for v in out.stdout.strip().splitlines()[-1].split()])
+    (warm0, fresh), (_, own), (warm2, cached) = times
+    return [Line("analytic_kernel", cached / own, f"cached load {cached:.2f} s",
+                 f"cold compile {own:.1f} s",
+                 f"numba kernel of rps3_mj.sim.analytic_rollout, first call minus second; "
+                 f"on a fresh machine {fresh:.1f} s, after {warm0:.1f} s for the general "
+                 f"loop's first call (core, control law, feasibility screen; {warm2:.2f} s "
+                 f"cached)")]
 
 
 def bench_batched_dynamics() -> list[Line]:
@@ -514,6 +586,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--threads", type=int, default=2, help="threads of closed_loop_batch")
     ap.add_argument("--analytic-runs", type=int, default=1000)
     ap.add_argument("--analytic-duration", type=float, default=10.0)
+    ap.add_argument("--analytic-repeat", type=int, default=1,
+                    help="analytic_batch: best of this many batches")
     ap.add_argument("--profile", action="store_true",
                     help="cProfile summary of a 2 s B = 1 MuJoCo closed-loop run")
     args = ap.parse_args(argv)
@@ -533,7 +607,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         "closed_loop_batch": lambda: bench_closed_loop_batch(args.batch, args.batch_duration,
                                                              args.threads),
         "analytic_batch": lambda: bench_analytic_batch(args.analytic_runs,
-                                                       args.analytic_duration),
+                                                       args.analytic_duration,
+                                                       args.analytic_repeat),
+        "analytic_kernel": bench_analytic_kernel,
         "batched_dynamics": bench_batched_dynamics,
         "simulate_cli": bench_simulate_cli,
         "paper_figures": lambda: bench_paper_figures(args.quick),

@@ -374,8 +374,12 @@ def _kernel(parallel: bool) -> Any:
     """The compiled loop (numba, cached on disk; prange over runs when ``parallel``)."""
     from rps3_mj.model import jit
 
+    from numba.extending import register_jitable
+
     ctl.register_jitables()
-    jit.register(_JITABLE)
+    for fn in _JITABLE:
+        # small helpers inlined into the loop (numba IR): no call and array refcounting
+        register_jitable(inline="always")(fn) if fn is not _run_slice else register_jitable(fn)
     return jit.compile_cached(_factory, (core, ctl, sys.modules[__name__]), parallel=parallel)
 
 
