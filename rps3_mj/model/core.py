@@ -812,16 +812,6 @@ def _fill_loop(par, pos, vel, frc, mode, flags, out):  # compiled by numba (see 
         _fill(par, 0 if one_set else i, pos, vel, frc, i, mode, flags, out, i)
 
 
-def _fill_prange(par, pos, vel, frc, mode, flags, out):  # compiled with parallel=True
-    nb = pos.shape[0]
-    one_set = par.shape[0] == 1
-    for k in _prange(nb):
-        i = np.int64(k)   # prange indices are unsigned: keep one signed index type
-        _fill(par, np.int64(0) if one_set else i, pos, vel, frc, i, mode, flags, out, i)
-
-
-_prange = range   # numba.prange when compiled (see _kernel)
-
 #: Batches at least this large are split over the cores: chunks of states handed to a pool of
 #: threads (one per core), each running the serial compiled loop (``nogil``) on its chunk.
 #: Threads take the next chunk when done (dynamic scheduling), so a core busy with another
@@ -866,16 +856,11 @@ def _run_chunked(par, P, Vl, Fr, mode, what, buf) -> None:
 
 
 @functools.cache
-def _kernel(parallel: bool = False) -> Any:
+def _kernel() -> Any:
     """The numba-compiled batch loop (compiled, or loaded from numba's cache, on first use)."""
     import numba
 
     register_jitables()
-    if parallel:
-        global _prange
-        _prange = numba.prange
-        return numba.njit(cache=True, nogil=True, parallel=True,
-                          error_model="numpy")(_fill_prange)
     return numba.njit(cache=True, nogil=True, error_model="numpy")(_fill_loop)
 
 
