@@ -31,7 +31,9 @@ in scalar style with tuples (``numba.extending.register_jitable``): compiled wit
 Python with numpy arrays in place of the scalars it is the vectorized numpy path (``backend=
 "numpy"``; the default when numba is missing or ``RPS3_BACKEND=numpy``). ``tests/test_core.py``
 keeps the two equal. numba's cache is keyed on THIS file: kernel code called from here must live
-here (or the cache must be invalidated, e.g. by touching this file).
+here. Compiled code in OTHER modules that calls :data:`fill_kernel` (the compiled control law
+and closed loops) is compiled with :func:`rps3_mj.model.jit.compile_cached`, whose cache key
+includes a digest of this file, so it never runs stale machine code after a change here.
 
 Extension point for legs with mass (issue 13): the reduced model is assembled in one place,
 :func:`_reduced`, in leg space (S coordinates): further leg-space terms (M_leg, V_leg) are added
