@@ -27,8 +27,8 @@ Why it matters (measured on this shared 2-core machine, analytic plant, 10 s run
   such fixed part (~20 ms of CPU per analytic run in chunks of 25 or 250 alike), and there
   small chunks were faster end to end: 1,000 runs in chunks of 20-25 took 20-24 s (4 runs),
   in chunks of 250 24-49 s (5 runs), load average 4-7 from other sessions: many chunks keep
-  both workers busy to the end when the load on the cores changes. These get chunks of
-  ``COMPILED_CHUNK`` runs.
+  both workers busy to the end when the load on the cores changes (on a quiet machine both
+  took ~12 s). These get chunks of ``COMPILED_CHUNK`` runs.
 
 The other per-chunk costs are small: a worker process starts once (import and numba cache
 load ~1.5-2 s), the feasibility checks are batched per chunk, a chunk's rows are a few kB of
