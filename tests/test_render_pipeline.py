@@ -162,3 +162,46 @@ def test_interrupt_kills_the_encoder_and_leaves_no_file(monkeypatch, tmp_path):
     assert rec.stopped == "killed"
     assert list(tmp_path.iterdir()) == []
     assert not [t for t in threading.enumerate() if t.name == "rps3-ffmpeg"]
+
+
+def test_interrupt_that_loses_the_encoders_wake_up_still_stops(monkeypatch, tmp_path):
+    """A signal can interrupt ``Condition.notify`` between waking a waiter and removing it from
+    the waiter list; the stale entry then absorbs the next notification (abort's). The encoder
+    must stop anyway: this hung ``rps3 render`` on SIGINT under load (found in the suite)."""
+    import time
+
+    import imageio_ffmpeg
+
+    rec = _Recorder()
+    monkeypatch.setattr(imageio_ffmpeg, "write_frames", rec)
+    real_put = render._Encoder.put
+    calls = []
+
+    def put(self, frame):
+        real_put(self, frame)
+        calls.append(1)
+        if len(calls) == 3:
+            cond = self._todo.not_empty
+            t0 = time.monotonic()
+            while not cond._waiters and time.monotonic() - t0 < 10:   # the thread waits
+                time.sleep(0.001)
+            stale = threading.Lock()
+            stale.acquire()
+            cond._waiters.appendleft(stale)    # what the interrupted notify leaves behind
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(render._Encoder, "put", put)
+    done = []
+
+    def go():
+        try:
+            render.render_video(_episode(), tmp_path / "v.mp4", size=(W, H))
+        except KeyboardInterrupt:
+            done.append("interrupted")
+
+    th = threading.Thread(target=go, daemon=True)
+    th.start()
+    th.join(60)   # seconds: the render itself takes < 2 s; a lost wake-up hangs forever
+    assert done == ["interrupted"], "render_video hung in the encoder's abort"
+    assert rec.stopped == "killed"
+    assert list(tmp_path.iterdir()) == []

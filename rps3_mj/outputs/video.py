@@ -1054,12 +1054,15 @@ class _Encoder:
         for _ in range(buffers):
             self._free.put(np.empty((size[1], size[0], 3), dtype=np.uint8))
         self.error: BaseException | None = None
+        self._aborting = False
         args = (str(path), size, fps, crf, preset)
         self._thread = threading.Thread(target=self._run, args=args, name="rps3-ffmpeg",
                                         daemon=True)
         self._thread.start()
 
     def _run(self, path: str, size: tuple[int, int], fps: float, crf: int, preset: str) -> None:
+        import queue
+
         import imageio_ffmpeg
 
         writer = imageio_ffmpeg.write_frames(
@@ -1068,12 +1071,20 @@ class _Encoder:
         try:
             writer.send(None)  # start ffmpeg
             while True:
-                item = self._todo.get()
+                # poll: a signal that interrupts the caller inside Queue.put can lose the
+                # wake-up (threading.Condition is not safe against asynchronous exceptions);
+                # the abort flag is then seen within 0.1 s instead of never
+                try:
+                    item = self._todo.get(timeout=0.1)
+                except queue.Empty:
+                    if self._aborting:
+                        raise KeyboardInterrupt from None
+                    continue
+                if item is self._ABORT or self._aborting:
+                    raise KeyboardInterrupt
                 if item is None:
                     writer.close()  # waits for ffmpeg to finish the file
                     return
-                if item is self._ABORT:
-                    raise KeyboardInterrupt
                 writer.send(item)
                 self._free.put(item)
         except BaseException as err:  # noqa: BLE001 - handed to the caller
@@ -1114,6 +1125,7 @@ class _Encoder:
         if self._thread.is_alive():
             if self.error is None:
                 self.error = RuntimeError("aborted")
+            self._aborting = True
             self._todo.put(self._ABORT)
             self._thread.join()
 
