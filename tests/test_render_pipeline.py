@@ -174,7 +174,7 @@ def test_interrupt_that_loses_the_encoders_wake_up_still_stops(monkeypatch, tmp_
 
     rec = _Recorder()
     monkeypatch.setattr(imageio_ffmpeg, "write_frames", rec)
-    real_put = render._Encoder.put
+    real_put = render.FrameEncoder.put
     calls = []
 
     def put(self, frame):
@@ -190,7 +190,7 @@ def test_interrupt_that_loses_the_encoders_wake_up_still_stops(monkeypatch, tmp_
             cond._waiters.appendleft(stale)    # what the interrupted notify leaves behind
             raise KeyboardInterrupt
 
-    monkeypatch.setattr(render._Encoder, "put", put)
+    monkeypatch.setattr(render.FrameEncoder, "put", put)
     done = []
 
     def go():

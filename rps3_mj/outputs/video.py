@@ -54,6 +54,7 @@ __all__ = [
     "Episode",
     "RenderStats",
     "FrameRenderer",
+    "FrameEncoder",
     "frame_times",
     "force_colors",
     "render_video",
@@ -1030,7 +1031,7 @@ def _interp(t_frames: NDArray[np.float64], t: NDArray[np.float64],
     return np.stack([np.interp(t_frames, t, a[:, j]) for j in range(a.shape[1])], axis=1)
 
 
-class _Encoder:
+class FrameEncoder:
     """libx264 in ffmpeg (``imageio_ffmpeg.write_frames``) driven from a thread of its own.
 
     The thread starts ffmpeg and writes the frames into its pipe, so the caller's rendering of
@@ -1202,7 +1203,7 @@ def render_video(episodes: Episode | Sequence[Episode], out: str | os.PathLike[s
     with atomic_path(path, overwrite=overwrite) as tmp:
         # ffmpeg starts on its own thread while the OpenGL context is made, and is fed from it:
         # rendering frame k+1 overlaps writing frame k into ffmpeg's pipe
-        encoder = _Encoder(tmp, (width, height), fps=float(fps), crf=crf, preset=preset)
+        encoder = FrameEncoder(tmp, (width, height), fps=float(fps), crf=crf, preset=preset)
         try:
             with FrameRenderer(model, width=width, height=height, panels=len(eps),
                                camera=camera, f_max=f_max, overlay=overlay,
