@@ -16,18 +16,9 @@ import pytest
 
 from rps3_mj import Params, kinematics as kin, mjmodel
 from rps3_mj.outputs import video as render
+from test_render import needs_gl
 
-
-def _gl_reason() -> str | None:
-    try:
-        with render.FrameRenderer(width=16, height=16):
-            return None
-    except render.GLBackendError as err:
-        return f"no OpenGL backend for offscreen rendering: {err}"
-
-
-_NO_GL = _gl_reason()
-pytestmark = pytest.mark.skipif(_NO_GL is not None, reason=_NO_GL or "")
+pytestmark = needs_gl
 
 W, H = 240, 180
 

@@ -182,6 +182,23 @@ print((t1 - t0) - (t2 - t1))
 """
 
 
+def _probe_three_caches(probe: str, module: str) -> list[list[float]]:
+    """The numbers ``probe`` (Python source) prints on its last line, in three fresh
+    processes sharing one temporary numba cache: (1) nothing cached, (2) only the cache
+    entries of ``module`` (a file stem, e.g. ``"mujoco_rollout"``) deleted, (3) all cached."""
+    times = []
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+        for k in range(3):
+            if k == 1:
+                for f in Path(cache).rglob(f"{module}.*"):
+                    f.unlink()
+            out = subprocess.run([sys.executable, "-c", probe], env=env, check=True,
+                                 capture_output=True, text=True)
+            times.append([float(v) for v in out.stdout.strip().splitlines()[-1].split()])
+    return times
+
+
 def bench_closed_loop_kernel() -> list[Line]:
     """Compile and load times of the compiled MuJoCo loop's numba kernel, each the first
     fast-loop call minus the second in a fresh process sharing one temporary numba cache:
@@ -193,17 +210,7 @@ def bench_closed_loop_kernel() -> list[Line]:
     if not mujoco_rollout.available():
         return [Line("closed_loop_kernel", float("nan"), "skipped", "-",
                      "compiled MuJoCo loop unavailable here")]
-    times = []
-    with tempfile.TemporaryDirectory() as cache:
-        env = dict(os.environ, NUMBA_CACHE_DIR=cache)
-        for k in range(3):
-            if k == 1:
-                for f in Path(cache).rglob("mujoco_rollout.*"):
-                    f.unlink()
-            out = subprocess.run([sys.executable, "-c", _KERNEL_PROBE], env=env, check=True,
-                                 capture_output=True, text=True)
-            times.append(float(out.stdout.strip().splitlines()[-1]))
-    fresh, own, cached = times
+    (fresh,), (own,), (cached,) = _probe_three_caches(_KERNEL_PROBE, "mujoco_rollout")
     return [Line("closed_loop_kernel", cached / own, f"cached load {cached:.2f} s",
                  f"cold compile {own:.1f} s",
                  f"numba kernel of rps3_mj.sim.mujoco_rollout, first call minus second; "
@@ -396,17 +403,8 @@ def bench_analytic_kernel() -> list[Line]:
 
     if core.active_backend() != "numba":
         return [Line("analytic_kernel", float("nan"), "skipped", "-", "numba backend off")]
-    times = []
-    with tempfile.TemporaryDirectory() as cache:
-        env = dict(os.environ, NUMBA_CACHE_DIR=cache)
-        for k in range(3):
-            if k == 1:
-                for f in Path(cache).rglob("analytic_rollout.*"):
-                    f.unlink()
-            out = subprocess.run([sys.executable, "-c", _ANALYTIC_PROBE], env=env, check=True,
-                                 capture_output=True, text=True)
-            times.append([float(v) for v in out.stdout.strip().splitlines()[-1].split()])
-    (warm0, fresh), (_, own), (warm2, cached) = times
+    (warm0, fresh), (_, own), (warm2, cached) = _probe_three_caches(_ANALYTIC_PROBE,
+                                                                     "analytic_rollout")
     return [Line("analytic_kernel", cached / own, f"cached load {cached:.2f} s",
                  f"cold compile {own:.1f} s",
                  f"numba kernel of rps3_mj.sim.analytic_rollout, first call minus second; "

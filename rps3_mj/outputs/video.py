@@ -291,17 +291,20 @@ def _create_gl(width: int, height: int, model: mujoco.MjModel,
 
     def attempt(name: str, make: Callable[[], Any]) -> tuple[Any, Any, str] | None:
         ctx = None
-        try:
-            ctx = make()
-            ctx.make_current()
-        except Exception as err:  # noqa: BLE001 - any failure means "this backend does not work"
+
+        def failed(err: Exception) -> None:
             attempts.append((name, f"{type(err).__name__}: {err}".strip()))
             if ctx is not None:
                 try:
                     ctx.free()
                 except Exception:  # noqa: BLE001
                     pass
-            return None
+
+        try:
+            ctx = make()
+            ctx.make_current()
+        except Exception as err:  # noqa: BLE001 - any failure means "this backend does not work"
+            return failed(err)
         if check_size:  # a working context: a frame it cannot hold is the size's fault
             if not _MAX_FRAME_SIZE:
                 _MAX_FRAME_SIZE.append(_query_frame_size())
@@ -315,13 +318,7 @@ def _create_gl(width: int, height: int, model: mujoco.MjModel,
             mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, con)
             return ctx, con, name
         except Exception as err:  # noqa: BLE001 - any failure means "this backend does not work"
-            attempts.append((name, f"{type(err).__name__}: {err}".strip()))
-            if ctx is not None:
-                try:
-                    ctx.free()
-                except Exception:  # noqa: BLE001
-                    pass
-            return None
+            return failed(err)
 
     if check_size and _MAX_FRAME_SIZE:
         _check_frame_size(width, height)

@@ -328,7 +328,7 @@ def _general_loop(spec: LoopSpec, res: LoopOutput) -> None:
     estimators = [c.params for c in c_live]
     fused = _fuse(c_live)
     x_est = spec.x0.copy()
-    noise = noise_l = spec.noise
+    noise = spec.noise
     flim_l = spec.force_limit
     ref_tab, ref_of = spec.ref_tab, spec.ref_of
     if len(ref_tab) > 1:
@@ -380,7 +380,7 @@ def _general_loop(spec: LoopSpec, res: LoopOutput) -> None:
             else:
                 rx[:], rxd[:], rxdd[:] = ref_x[ref_of, k], ref_xd[ref_of, k], ref_xdd[ref_of, k]
             if noise is not None:
-                nk = noise_l[:, k]
+                nk = noise[:, k]
             if sensor is Sensor.POSE:
                 xm, xdm = (x, xd) if noise is None else (x + nk[:, 0], xd + nk[:, 1])
             else:
