@@ -5,6 +5,7 @@ Z up, X toward P1; pose q = [Xc, Yc, Zc, phi, theta, psi] with T = Rx(phi) Ry(th
 independent coordinates x = (phi, theta, Zc); pseudo-velocity S = leg extension rates.
 """
 
+from rps3_mj import dynamics, kinematics
 from rps3_mj.errors import (
     ForwardKinematicsError,
     SimulationDiverged,
@@ -13,12 +14,11 @@ from rps3_mj.errors import (
 )
 from rps3_mj.model.legs import LegParams
 from rps3_mj.model.params import Params
-from rps3_mj import dynamics, kinematics  # noqa: E402  (pure numpy, no MuJoCo import)
 
 __all__ = [
-    "Params",
-    "LegParams",
     "ForwardKinematicsError",
+    "LegParams",
+    "Params",
     "SimulationDiverged",
     "SingularityError",
     "WorkspaceError",

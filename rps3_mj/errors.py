@@ -9,10 +9,10 @@ from __future__ import annotations
 from typing import Any
 
 __all__ = [
-    "WorkspaceError",
-    "SingularityError",
     "ForwardKinematicsError",
     "SimulationDiverged",
+    "SingularityError",
+    "WorkspaceError",
 ]
 
 
@@ -29,8 +29,9 @@ class WorkspaceError(ValueError):
         index: batch index (tuple) of the first offending element, ``()`` for unbatched input.
     """
 
-    def __init__(self, message: str, *, quantity: str = "", value: Any = None,
-                 index: tuple[int, ...] = ()) -> None:
+    def __init__(
+        self, message: str, *, quantity: str = "", value: Any = None, index: tuple[int, ...] = ()
+    ) -> None:
         super().__init__(message)
         self.quantity = quantity
         self.value = value
@@ -45,8 +46,9 @@ class SingularityError(ValueError):
         index: batch index (tuple) of the first offending element.
     """
 
-    def __init__(self, message: str, *, cond: float = float("inf"),
-                 index: tuple[int, ...] = ()) -> None:
+    def __init__(
+        self, message: str, *, cond: float = float("inf"), index: tuple[int, ...] = ()
+    ) -> None:
         super().__init__(message)
         self.cond = cond
         self.index = index
@@ -61,8 +63,7 @@ class ForwardKinematicsError(ValueError):
         q: the last iterate (6,) [Xc, Yc, Zc, phi, theta, psi].
     """
 
-    def __init__(self, message: str, *, residual: float, iterations: int,
-                 q: Any = None) -> None:
+    def __init__(self, message: str, *, residual: float, iterations: int, q: Any = None) -> None:
         super().__init__(message)
         self.residual = residual
         self.iterations = iterations

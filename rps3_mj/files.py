@@ -26,7 +26,7 @@ from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
-__all__ = ["temporary_name", "atomic_path", "Outputs", "TEMP_MARK", "json_ready", "dumps_strict"]
+__all__ = ["TEMP_MARK", "Outputs", "atomic_path", "dumps_strict", "json_ready", "temporary_name"]
 
 #: Marker in the name of every temporary file (``.<name>.part-<random><suffix>``).
 TEMP_MARK = ".part-"
@@ -111,10 +111,12 @@ class Outputs:
         taken = [Path(p) for p in paths if not self.may_write(p)]
         if taken:
             names = ", ".join(str(p) for p in taken[:4]) + (
-                f" and {len(taken) - 4} more" if len(taken) > 4 else "")
+                f" and {len(taken) - 4} more" if len(taken) > 4 else ""
+            )
             raise FileExistsError(
                 f"{names} already exist{'s' if len(taken) == 1 else ''} (not written by this "
-                f"run); pass --overwrite to replace, or choose another output")
+                f"run); pass --overwrite to replace, or choose another output"
+            )
 
     @contextlib.contextmanager
     def write(self, path: str | os.PathLike[str]) -> Iterator[Path]:

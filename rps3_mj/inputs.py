@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["vector", "batch", "array", "same_batch", "per_axis", "shaped"]
+__all__ = ["array", "batch", "per_axis", "same_batch", "shaped", "vector"]
 
 
 def _where(name: str, index: tuple[int, ...]) -> str:
@@ -48,8 +48,10 @@ def batch(value: Any, n: int, name: str) -> NDArray[np.float64]:
     try:
         a = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
-        raise ValueError(f"{name} must be an array of numbers with trailing dimension {n}, got "
-                         f"{type(value).__name__}") from None
+        raise ValueError(
+            f"{name} must be an array of numbers with trailing dimension {n}, got "
+            f"{type(value).__name__}"
+        ) from None
     if a.ndim == 0 or a.shape[-1] != n:
         raise ValueError(f"trailing dimension of {name} must be {n}, got shape {a.shape}")
     _check_finite(a, name)
@@ -71,24 +73,28 @@ def same_batch(a: NDArray[Any], b: NDArray[Any], na: str, nb: str) -> None:
             ) from None
 
 
-def per_axis(value: float | ArrayLike, name: str, *, positive: bool = False
-             ) -> tuple[float, float, float]:
+def per_axis(
+    value: float | ArrayLike, name: str, *, positive: bool = False
+) -> tuple[float, float, float]:
     """A per-axis value (phi, theta, Zc) as a tuple of 3 finite floats; a scalar is
     broadcast. With ``positive`` every entry must be > 0."""
     a = np.asarray(value, dtype=float)
     if a.ndim == 0:
         a = np.full(3, float(a))
     if a.shape != (3,):
-        raise ValueError(f"{name} must be a scalar or 3 values (phi, theta, Zc), got shape "
-                         f"{a.shape}")
+        raise ValueError(
+            f"{name} must be a scalar or 3 values (phi, theta, Zc), got shape {a.shape}"
+        )
     if not np.all(np.isfinite(a)) or (positive and np.any(a <= 0.0)):
-        raise ValueError(f"{name} must be finite{' and > 0' if positive else ''} per axis, "
-                         f"got {a.tolist()}")
+        raise ValueError(
+            f"{name} must be finite{' and > 0' if positive else ''} per axis, got {a.tolist()}"
+        )
     return (float(a[0]), float(a[1]), float(a[2]))
 
 
-def shaped(value: ArrayLike, shape: tuple[int | None, ...], name: str, *,
-           finite: bool = False) -> NDArray[np.float64]:
+def shaped(
+    value: ArrayLike, shape: tuple[int | None, ...], name: str, *, finite: bool = False
+) -> NDArray[np.float64]:
     """``value`` as a float array of ``shape`` (``None``: any length along that axis);
     with ``finite`` every entry must be finite."""
     arr = np.asarray(value, dtype=float)

@@ -6,9 +6,9 @@ imports from the new path.
 
 import importlib as _importlib
 
-from rps3_mj.model.kinematics import *  # noqa: F401,F403
+from rps3_mj.model.kinematics import *  # noqa: F403
 
-_IMPLEMENTATIONS = ("rps3_mj.model.kinematics", )
+_IMPLEMENTATIONS = ("rps3_mj.model.kinematics",)
 
 
 def __getattr__(name: str):  # PEP 562: forward every other name (constants, helpers)

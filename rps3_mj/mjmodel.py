@@ -6,13 +6,19 @@ imports from the new path.
 
 import importlib as _importlib
 
-from rps3_mj.mj.builder import *  # noqa: F401,F403
-from rps3_mj.mj.loader import *  # noqa: F401,F403
-from rps3_mj.mj.index import *  # noqa: F401,F403
-from rps3_mj.mj.state import *  # noqa: F401,F403
-from rps3_mj.mj.analysis import *  # noqa: F401,F403
+from rps3_mj.mj.analysis import *  # noqa: F403
+from rps3_mj.mj.builder import *  # noqa: F403
+from rps3_mj.mj.index import *  # noqa: F403
+from rps3_mj.mj.loader import *  # noqa: F403
+from rps3_mj.mj.state import *  # noqa: F403
 
-_IMPLEMENTATIONS = ("rps3_mj.mj.builder", "rps3_mj.mj.loader", "rps3_mj.mj.index", "rps3_mj.mj.state", "rps3_mj.mj.analysis", )
+_IMPLEMENTATIONS = (
+    "rps3_mj.mj.builder",
+    "rps3_mj.mj.loader",
+    "rps3_mj.mj.index",
+    "rps3_mj.mj.state",
+    "rps3_mj.mj.analysis",
+)
 
 
 def __getattr__(name: str):  # PEP 562: forward every other name (constants, helpers)

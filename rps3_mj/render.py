@@ -6,9 +6,9 @@ imports from the new path.
 
 import importlib as _importlib
 
-from rps3_mj.outputs.video import *  # noqa: F401,F403
+from rps3_mj.outputs.video import *  # noqa: F403
 
-_IMPLEMENTATIONS = ("rps3_mj.outputs.video", )
+_IMPLEMENTATIONS = ("rps3_mj.outputs.video",)
 
 
 def __getattr__(name: str):  # PEP 562: forward every other name (constants, helpers)

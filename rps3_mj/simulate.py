@@ -6,10 +6,13 @@ imports from the new path.
 
 import importlib as _importlib
 
-from rps3_mj.sim.loop import *  # noqa: F401,F403
-from rps3_mj.sim.plants import *  # noqa: F401,F403
+from rps3_mj.sim.loop import *  # noqa: F403
+from rps3_mj.sim.plants import *  # noqa: F403
 
-_IMPLEMENTATIONS = ("rps3_mj.sim.loop", "rps3_mj.sim.plants", )
+_IMPLEMENTATIONS = (
+    "rps3_mj.sim.loop",
+    "rps3_mj.sim.plants",
+)
 
 
 def __getattr__(name: str):  # PEP 562: forward every other name (constants, helpers)

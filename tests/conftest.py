@@ -33,12 +33,13 @@ TILT, Z_MIN, Z_MAX = 0.4, 0.4, 0.8
 
 
 def task_points() -> st.SearchStrategy[np.ndarray]:
-    return st.tuples(
-        st.floats(-TILT, TILT), st.floats(-TILT, TILT), st.floats(Z_MIN, Z_MAX)
-    ).map(np.array)
+    return st.tuples(st.floats(-TILT, TILT), st.floats(-TILT, TILT), st.floats(Z_MIN, Z_MAX)).map(
+        np.array
+    )
 
 
 def random_tasks(rng: np.random.Generator, n: int) -> np.ndarray:
     """(n, 3) random x over the same region as :func:`task_points`."""
-    return np.column_stack([rng.uniform(-TILT, TILT, n), rng.uniform(-TILT, TILT, n),
-                            rng.uniform(Z_MIN, Z_MAX, n)])
+    return np.column_stack(
+        [rng.uniform(-TILT, TILT, n), rng.uniform(-TILT, TILT, n), rng.uniform(Z_MIN, Z_MAX, n)]
+    )

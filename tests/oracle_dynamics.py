@@ -4,20 +4,20 @@ M~ = N^T M N and V~ = N^T (M N_dot S + V) through the 6x6 inverse Jacobian. Not 
 from __future__ import annotations
 
 import numpy as np
+import oracle_kinematics as kin
 from numpy.typing import ArrayLike, NDArray
 
-import oracle_kinematics as kin
 from rps3_mj.model.params import Params
 
 __all__ = [
-    "mass_matrix",
     "bias_forces",
-    "lagrangian_model",
     "energy",
-    "reduced_model",
     "forward_dynamics",
     "inverse_dynamics",
+    "lagrangian_model",
+    "mass_matrix",
     "pose_accelerations",
+    "reduced_model",
 ]
 
 
@@ -60,14 +60,16 @@ def bias_forces(q: ArrayLike, qd: ArrayLike, params: Params) -> NDArray[np.float
     return V
 
 
-def lagrangian_model(q: ArrayLike, qd: ArrayLike,
-                     params: Params) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def lagrangian_model(
+    q: ArrayLike, qd: ArrayLike, params: Params
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """The 6-D Lagrangian model of eq. (23): ``(M(q) (..., 6, 6), V(q, q') (..., 6))``."""
     return mass_matrix(q, params), bias_forces(q, qd, params)
 
 
-def energy(q: ArrayLike, qd: ArrayLike,
-           params: Params) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def energy(
+    q: ArrayLike, qd: ArrayLike, params: Params
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Kinetic and potential energy (J) of the platform: ``(K (...), U (...))``.
 
     ``K = 1/2 m_p |C'|^2 + 1/2 omega_b^T I omega_b`` with the body-frame angular velocity;
@@ -82,8 +84,9 @@ def energy(q: ArrayLike, qd: ArrayLike,
     return K, U
 
 
-def reduced_model(q: ArrayLike, S: ArrayLike, params: Params, *,
-                  manifold_tol: float = 1e-6) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def reduced_model(
+    q: ArrayLike, S: ArrayLike, params: Params, *, manifold_tol: float = 1e-6
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Reduced model of eq. (36): ``M~ S' + V~ = F``.
 
     Args:
@@ -119,8 +122,9 @@ def reduced_model(q: ArrayLike, S: ArrayLike, params: Params, *,
     return Mt, Vt
 
 
-def forward_dynamics(q: ArrayLike, S: ArrayLike, F: ArrayLike, params: Params, *,
-                     manifold_tol: float = 1e-6) -> NDArray[np.float64]:
+def forward_dynamics(
+    q: ArrayLike, S: ArrayLike, F: ArrayLike, params: Params, *, manifold_tol: float = 1e-6
+) -> NDArray[np.float64]:
     """Leg accelerations ``S' = M~^-1 (F - V~)`` (..., 3) (m/s^2) for leg forces F (N).
 
     Raises as :func:`reduced_model`; ValueError for a wrong-shaped or non-finite F.
@@ -130,8 +134,9 @@ def forward_dynamics(q: ArrayLike, S: ArrayLike, F: ArrayLike, params: Params, *
     return np.linalg.solve(Mt, (Fa - Vt)[..., None])[..., 0]
 
 
-def inverse_dynamics(q: ArrayLike, S: ArrayLike, S_dot: ArrayLike, params: Params, *,
-                     manifold_tol: float = 1e-6) -> NDArray[np.float64]:
+def inverse_dynamics(
+    q: ArrayLike, S: ArrayLike, S_dot: ArrayLike, params: Params, *, manifold_tol: float = 1e-6
+) -> NDArray[np.float64]:
     """Leg forces ``F = M~ S' + V~`` (..., 3) (N) that produce leg accelerations S' (m/s^2).
 
     Raises as :func:`reduced_model`; ValueError for a wrong-shaped or non-finite S_dot.
@@ -141,8 +146,9 @@ def inverse_dynamics(q: ArrayLike, S: ArrayLike, S_dot: ArrayLike, params: Param
     return (Mt @ Sda[..., None])[..., 0] + Vt
 
 
-def pose_accelerations(q: ArrayLike, S: ArrayLike, S_dot: ArrayLike,
-                       params: Params) -> NDArray[np.float64]:
+def pose_accelerations(
+    q: ArrayLike, S: ArrayLike, S_dot: ArrayLike, params: Params
+) -> NDArray[np.float64]:
     """Pose accelerations ``q'' = N S' + N_dot S`` (..., 6), eq. (29)."""
     Sda = kin._as_array(S_dot, 3, "S_dot")
     N = kin.natural_complement(q, params)

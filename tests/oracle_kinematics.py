@@ -15,36 +15,36 @@ from rps3_mj.model.params import Params
 __all__ = [
     "LEG_ANGLES",
     "X_INDEX",
-    "rotation",
-    "euler_angles",
-    "euler_rate_matrix",
-    "euler_rate_bias",
-    "body_rate_matrix",
-    "base_points",
-    "platform_points",
-    "revolute_axes",
-    "full_pose",
-    "full_pose_rates",
-    "full_pose_accelerations",
-    "home_pose",
     "ball_positions",
-    "leg_vectors",
-    "leg_lengths",
-    "leg_unit_vectors",
     "ball_velocities",
-    "leg_rates",
-    "leg_accelerations",
-    "constraint_residual",
-    "leg_jacobian",
+    "base_points",
+    "body_rate_matrix",
+    "check_pose",
+    "check_workspace",
     "constraint_jacobian",
-    "plane_constraint_jacobian",
+    "constraint_residual",
+    "euler_angles",
+    "euler_rate_bias",
+    "euler_rate_matrix",
+    "forward_kinematics",
+    "full_pose",
+    "full_pose_accelerations",
+    "full_pose_rates",
+    "home_pose",
     "inverse_jacobian",
+    "leg_accelerations",
+    "leg_jacobian",
+    "leg_lengths",
+    "leg_rates",
+    "leg_unit_vectors",
+    "leg_vectors",
     "natural_complement",
     "natural_complement_rate",
+    "plane_constraint_jacobian",
+    "platform_points",
+    "revolute_axes",
+    "rotation",
     "task_jacobian",
-    "check_workspace",
-    "check_pose",
-    "forward_kinematics",
 ]
 
 #: Angular positions a_i of legs 1, 2, 3 on the base and platform circles (rad).
@@ -63,8 +63,7 @@ def _as_array(a: ArrayLike, n: int, name: str) -> NDArray[np.float64]:
     """``a`` as a float array with trailing dimension ``n``; ValueError otherwise."""
     arr = np.asarray(a, dtype=float)
     if arr.ndim == 0 or arr.shape[-1] != n:
-        raise ValueError(
-            f"trailing dimension of {name} must be {n}, got shape {np.shape(a)}")
+        raise ValueError(f"trailing dimension of {name} must be {n}, got shape {np.shape(a)}")
     if not np.all(np.isfinite(arr)):
         idx = np.argwhere(~np.isfinite(arr))[0]
         raise ValueError(f"{name} must be finite, got {arr[tuple(idx)]!r} at index {tuple(idx)}")
@@ -243,12 +242,18 @@ def full_pose(x: ArrayLike, params: Params) -> NDArray[np.float64]:
         raise WorkspaceError(
             f"cos(phi) + cos(theta) = {den[i]:.3g} <= 0 at x{list(i)} = {xa[i].tolist()}: the "
             f"loop-closure constraints (eq. 10) have no solution there",
-            quantity="cos(phi)+cos(theta)", value=float(den[i]), index=i)
+            quantity="cos(phi)+cos(theta)",
+            value=float(den[i]),
+            index=i,
+        )
     if np.any(z <= 0.0):
         i = _first(z <= 0.0)
         raise WorkspaceError(
             f"Zc = {z[i]:.3g} m <= 0 at x{list(i)}: the platform must be above the base",
-            quantity="Zc", value=float(z[i]), index=i)
+            quantity="Zc",
+            value=float(z[i]),
+            index=i,
+        )
     psi = np.arctan2(-np.sin(phi) * np.sin(theta), den)
     T = rotation(np.stack([phi, theta, psi], axis=-1))
     q = np.empty(xa.shape[:-1] + (6,))
@@ -267,8 +272,9 @@ def _dependent_split(q: NDArray, params: Params) -> tuple[NDArray, NDArray]:
     return A[..., :, [0, 1, 5]], A[..., :, list(X_INDEX)]
 
 
-def full_pose_rates(x: ArrayLike, xd: ArrayLike,
-                    params: Params) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def full_pose_rates(
+    x: ArrayLike, xd: ArrayLike, params: Params
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Pose and pose rates from independent coordinates and their rates.
 
     Args:
@@ -316,8 +322,7 @@ def full_pose_accelerations(
     q, qd = full_pose_rates(x, xd, params)
     Ay, Ax = _dependent_split(q, params)
     bias = _plane_constraint_bias(q, qd, params)
-    ydd = -np.linalg.solve(Ay, (Ax @ xdda[..., None])[..., 0][..., None]
-                           + bias[..., None])[..., 0]
+    ydd = -np.linalg.solve(Ay, (Ax @ xdda[..., None])[..., 0][..., None] + bias[..., None])[..., 0]
     return q, qd, _assemble(ydd, xdda)
 
 
@@ -334,14 +339,19 @@ def leg_vectors(q: ArrayLike, params: Params) -> NDArray[np.float64]:
 
 
 def _check_stroke(l: NDArray, params: Params) -> None:
-    for name, bad in (("l_min", None if params.l_min is None else l < params.l_min),
-                      ("l_max", None if params.l_max is None else l > params.l_max)):
+    for name, bad in (
+        ("l_min", None if params.l_min is None else l < params.l_min),
+        ("l_max", None if params.l_max is None else l > params.l_max),
+    ):
         if bad is not None and np.any(bad):
             i = _first(bad)
             raise WorkspaceError(
                 f"leg {i[-1] + 1} length {l[i]:.4g} m violates {name} = "
                 f"{getattr(params, name)} m at batch index {list(i[:-1])}",
-                quantity=f"leg{i[-1] + 1} length", value=float(l[i]), index=i[:-1])
+                quantity=f"leg{i[-1] + 1} length",
+                value=float(l[i]),
+                index=i[:-1],
+            )
 
 
 def leg_lengths(q: ArrayLike, params: Params) -> NDArray[np.float64]:
@@ -384,8 +394,9 @@ def leg_rates(q: ArrayLike, qd: ArrayLike, params: Params) -> NDArray[np.float64
     return np.sum(ball_velocities(q, qd, params) * leg_unit_vectors(q, params), axis=-1)
 
 
-def leg_accelerations(q: ArrayLike, qd: ArrayLike, qdd: ArrayLike,
-                      params: Params) -> NDArray[np.float64]:
+def leg_accelerations(
+    q: ArrayLike, qd: ArrayLike, qdd: ArrayLike, params: Params
+) -> NDArray[np.float64]:
     """(..., 3) leg accelerations ``l'' = B_i'' . n_i + B_i' . n_i'`` (m/s^2), eqs. (16)-(18).
 
     Uses the corrected eqs. (17)-(18): ``n_i' = (B_i' - (B_i' . n_i) n_i) / l_i`` (P_i fixed),
@@ -401,11 +412,15 @@ def leg_accelerations(q: ArrayLike, qd: ArrayLike, qdd: ArrayLike,
     _same_batch(qa, qdda, "q", "qdd")
     rho = platform_points(params) @ np.swapaxes(rotation(qa[..., 3:]), -1, -2)
     w = _omega(qa, qda)
-    alpha = (euler_rate_matrix(qa[..., 3:]) @ qdda[..., 3:, None])[..., 0] \
-        + euler_rate_bias(qa[..., 3:], qda[..., 3:])
+    alpha = (euler_rate_matrix(qa[..., 3:]) @ qdda[..., 3:, None])[..., 0] + euler_rate_bias(
+        qa[..., 3:], qda[..., 3:]
+    )
     Bd = qda[..., None, :3] + _cross(w[..., None, :], rho)
-    Bdd = (qdda[..., None, :3] + _cross(alpha[..., None, :], rho)
-           + _cross(w[..., None, :], _cross(w[..., None, :], rho)))
+    Bdd = (
+        qdda[..., None, :3]
+        + _cross(alpha[..., None, :], rho)
+        + _cross(w[..., None, :], _cross(w[..., None, :], rho))
+    )
     L = leg_vectors(qa, params)
     l = np.linalg.norm(L, axis=-1)
     n = L / l[..., None]
@@ -455,8 +470,7 @@ def _plane_constraint_bias(q: NDArray, qd: NDArray, params: Params) -> NDArray:
     rho = platform_points(params) @ np.swapaxes(rotation(q[..., 3:]), -1, -2)
     w = _omega(q, qd)
     a0 = euler_rate_bias(q[..., 3:], qd[..., 3:])
-    acc = _cross(a0[..., None, :], rho) + _cross(w[..., None, :],
-                                                     _cross(w[..., None, :], rho))
+    acc = _cross(a0[..., None, :], rho) + _cross(w[..., None, :], _cross(w[..., None, :], rho))
     return np.sum(acc * revolute_axes(), axis=-1)
 
 
@@ -486,8 +500,9 @@ def constraint_jacobian(q: ArrayLike, params: Params) -> NDArray[np.float64]:
     return A
 
 
-def inverse_jacobian(q: ArrayLike, params: Params, *,
-                     cond_max: float = COND_MAX) -> NDArray[np.float64]:
+def inverse_jacobian(
+    q: ArrayLike, params: Params, *, cond_max: float = COND_MAX
+) -> NDArray[np.float64]:
     """The paper's 6x6 inverse Jacobian J^-1 of eq. (15), (..., 6, 6).
 
     Rows 1-3 are W (eq. 14), rows 4-6 the time derivatives of the constraints
@@ -513,11 +528,15 @@ def _check_conditioning(Jinv: NDArray, params: Params, cond_max: float, what: st
         ci = float(c[i]) if c.ndim else float(c)
         raise SingularityError(
             f"{what} is singular or near singular at batch index {list(i)}: condition number "
-            f"{ci:.3g} > {cond_max:.3g}", cond=ci, index=i)
+            f"{ci:.3g} > {cond_max:.3g}",
+            cond=ci,
+            index=i,
+        )
 
 
-def natural_complement(q: ArrayLike, params: Params, *,
-                       cond_max: float = COND_MAX) -> NDArray[np.float64]:
+def natural_complement(
+    q: ArrayLike, params: Params, *, cond_max: float = COND_MAX
+) -> NDArray[np.float64]:
     """Natural orthogonal complement N (..., 6, 3): first three columns of ``J = (J^-1)^-1``.
 
     ``q' = N S`` (eq. 26), ``W N = I`` (so ``N^T W^T = I``, eq. 35) and ``A N = 0``.
@@ -535,8 +554,9 @@ def _complement(Jinv: NDArray) -> NDArray:
     return np.linalg.solve(Jinv, rhs)
 
 
-def natural_complement_rate(q: ArrayLike, S: ArrayLike, params: Params, *,
-                            N: ArrayLike | None = None) -> NDArray[np.float64]:
+def natural_complement_rate(
+    q: ArrayLike, S: ArrayLike, params: Params, *, N: ArrayLike | None = None
+) -> NDArray[np.float64]:
     """``N_dot S`` (..., 6): the velocity part of ``q'' = N S' + N_dot S`` (eq. 29).
 
     From ``[W; A_p] q' = [S; 0]`` with the plane constraints A_p (same null space as A):
@@ -553,10 +573,16 @@ def natural_complement_rate(q: ArrayLike, S: ArrayLike, params: Params, *,
     Nq = natural_complement(qa, params) if N is None else np.asarray(N, dtype=float)
     qd = (Nq @ Sa[..., None])[..., 0]
     qa_b = np.broadcast_to(qa, qd.shape)
-    bias = np.concatenate([leg_accelerations(qa_b, qd, np.zeros_like(qd), params),
-                           _plane_constraint_bias(qa_b, qd, params)], axis=-1)
-    Jp = np.concatenate([leg_jacobian(qa_b, params), plane_constraint_jacobian(qa_b, params)],
-                        axis=-2)
+    bias = np.concatenate(
+        [
+            leg_accelerations(qa_b, qd, np.zeros_like(qd), params),
+            _plane_constraint_bias(qa_b, qd, params),
+        ],
+        axis=-1,
+    )
+    Jp = np.concatenate(
+        [leg_jacobian(qa_b, params), plane_constraint_jacobian(qa_b, params)], axis=-2
+    )
     return -np.linalg.solve(Jp, bias[..., None])[..., 0]
 
 
@@ -573,16 +599,18 @@ def task_jacobian(q: ArrayLike, params: Params) -> NDArray[np.float64]:
     with np.errstate(all="ignore"):
         c = np.linalg.cond(Nx)
     if np.any(~(c <= COND_MAX)):
-        raise SingularityError(f"task Jacobian is singular (condition number {np.max(c):.3g})",
-                               cond=float(np.max(c)))
+        raise SingularityError(
+            f"task Jacobian is singular (condition number {np.max(c):.3g})", cond=float(np.max(c))
+        )
     return np.linalg.inv(Nx)
 
 
 # --------------------------------------------------------------------------------------------
 # workspace
 # --------------------------------------------------------------------------------------------
-def check_workspace(q: ArrayLike, params: Params, *, manifold_tol: float = 1e-6,
-                    cond_max: float = COND_MAX) -> None:
+def check_workspace(
+    q: ArrayLike, params: Params, *, manifold_tol: float = 1e-6, cond_max: float = COND_MAX
+) -> None:
     """Raise if a pose is outside the workspace; return None otherwise.
 
     Checks, in order: finite (..., 6) input; ``Zc > 0``; ``cos(phi) + cos(theta) > 0``;
@@ -612,7 +640,10 @@ def check_pose(q: ArrayLike, params: Params, *, manifold_tol: float = 1e-6) -> N
             f"pose is off the constraint manifold: ball joint B{i[-1] + 1} is {res[i]:.3g} m "
             f"from its leg plane (> {manifold_tol:g} m) at batch index {list(i[:-1])}; "
             f"use full_pose(x) to build a consistent pose",
-            quantity=f"B{i[-1] + 1} plane distance", value=float(res[i]), index=i[:-1])
+            quantity=f"B{i[-1] + 1} plane distance",
+            value=float(res[i]),
+            index=i[:-1],
+        )
     leg_lengths(qa, params)
 
 
@@ -635,9 +666,15 @@ def _paper_constraints(q: NDArray, params: Params) -> NDArray:
     return g
 
 
-def forward_kinematics(l: ArrayLike, params: Params, guess: ArrayLike | None = None, *,
-                       tol: float = 1e-12, max_iter: int = 50,
-                       max_step: float = 0.2) -> NDArray[np.float64]:
+def forward_kinematics(
+    l: ArrayLike,
+    params: Params,
+    guess: ArrayLike | None = None,
+    *,
+    tol: float = 1e-12,
+    max_iter: int = 50,
+    max_step: float = 0.2,
+) -> NDArray[np.float64]:
     """Forward kinematics by Newton's method on ``G(q) = l`` (eqs. 19-20).
 
     The residual stacks the leg lengths and the constraint functions of rows 4-6 of eq. (15);
@@ -668,18 +705,26 @@ def forward_kinematics(l: ArrayLike, params: Params, guess: ArrayLike | None = N
         raise ValueError(f"leg lengths must be positive, got {la.tolist()}")
     g0 = home_pose(params) if guess is None else _as_array(guess, 6, "guess")
     q = np.array(np.broadcast_to(g0, la.shape[:-1] + (6,)), dtype=float)
-    sign0 = np.sign(np.linalg.det(np.concatenate(
-        [leg_jacobian(q, params), constraint_jacobian(q, params)], axis=-2)))
+    sign0 = np.sign(
+        np.linalg.det(
+            np.concatenate([leg_jacobian(q, params), constraint_jacobian(q, params)], axis=-2)
+        )
+    )
     if np.any(sign0 == 0.0):
-        raise ForwardKinematicsError("the forward-kinematics guess is a singular configuration "
-                                     "(det J^-1 = 0); start from another guess",
-                                     residual=float("inf"), iterations=0, q=q)
+        raise ForwardKinematicsError(
+            "the forward-kinematics guess is a singular configuration "
+            "(det J^-1 = 0); start from another guess",
+            residual=float("inf"),
+            iterations=0,
+            q=q,
+        )
     res = np.inf
     it = 0
     for it in range(1, max_iter + 1):
         resid = np.concatenate(
-            [np.linalg.norm(leg_vectors(q, params), axis=-1) - la,
-             _paper_constraints(q, params)], axis=-1)
+            [np.linalg.norm(leg_vectors(q, params), axis=-1) - la, _paper_constraints(q, params)],
+            axis=-1,
+        )
         res = float(np.max(np.abs(resid))) if resid.size else 0.0
         if res <= tol:
             it -= 1
@@ -690,7 +735,11 @@ def forward_kinematics(l: ArrayLike, params: Params, guess: ArrayLike | None = N
         if np.any(~(c < 1e14)):
             raise ForwardKinematicsError(
                 f"forward kinematics hit a singular J^-1 (condition {np.max(c):.3g}) at "
-                f"iteration {it}; residual {res:.3g} m", residual=res, iterations=it, q=q)
+                f"iteration {it}; residual {res:.3g} m",
+                residual=res,
+                iterations=it,
+                q=q,
+            )
         dq = np.linalg.solve(Jinv, resid[..., None])[..., 0]
         big = np.max(np.abs(dq), axis=-1, keepdims=True)
         dq = dq * np.minimum(1.0, max_step / np.maximum(big, 1e-300))
@@ -698,23 +747,36 @@ def forward_kinematics(l: ArrayLike, params: Params, guess: ArrayLike | None = N
         if not np.all(np.isfinite(q)):
             raise ForwardKinematicsError(
                 f"forward kinematics diverged (non-finite iterate) at iteration {it}",
-                residual=float("inf"), iterations=it, q=q)
+                residual=float("inf"),
+                iterations=it,
+                q=q,
+            )
     else:
         raise ForwardKinematicsError(
             f"forward kinematics did not converge in {max_iter} iterations: residual "
-            f"{res:.3g} m > tol {tol:g} m", residual=res, iterations=max_iter, q=q)
+            f"{res:.3g} m > tol {tol:g} m",
+            residual=res,
+            iterations=max_iter,
+            q=q,
+        )
     x = q[..., list(X_INDEX)]
     den = np.cos(x[..., 0]) + np.cos(x[..., 1])
     if np.any(x[..., 2] <= 0.0) or np.any(den <= 0.0):
         raise ForwardKinematicsError(
             "forward kinematics converged to another assembly mode (platform at or below the "
             "base, or cos(phi)+cos(theta) <= 0); start from a guess closer to the true pose",
-            residual=res, iterations=it, q=q)
+            residual=res,
+            iterations=it,
+            q=q,
+        )
     q = full_pose(x, params)
     Jinv = np.concatenate([leg_jacobian(q, params), constraint_jacobian(q, params)], axis=-2)
     if np.any(np.sign(np.linalg.det(Jinv)) != sign0):
         raise ForwardKinematicsError(
             "forward kinematics crossed a singularity (sign of det J^-1 differs from the "
             "guess): the result is another assembly mode; start from a closer guess",
-            residual=res, iterations=it, q=q)
+            residual=res,
+            iterations=it,
+            q=q,
+        )
     return q

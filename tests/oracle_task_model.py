@@ -9,9 +9,9 @@ from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from oracle_kinematics import LEG_ANGLES
 
 from rps3_mj.model import legs as leg_bodies
-from oracle_kinematics import LEG_ANGLES
 from rps3_mj.model.params import Params
 
 __all__ = ["ModelTerms", "TaskModel"]
@@ -56,9 +56,11 @@ def _matvec(M, v) -> Vec3:
 
 def _vecmat(v, M) -> Vec3:
     """Row vector times matrix: ``v^T M``."""
-    return (v[0] * M[0][0] + v[1] * M[1][0] + v[2] * M[2][0],
-            v[0] * M[0][1] + v[1] * M[1][1] + v[2] * M[2][1],
-            v[0] * M[0][2] + v[1] * M[1][2] + v[2] * M[2][2])
+    return (
+        v[0] * M[0][0] + v[1] * M[1][0] + v[2] * M[2][0],
+        v[0] * M[0][1] + v[1] * M[1][1] + v[2] * M[2][1],
+        v[0] * M[0][2] + v[1] * M[1][2] + v[2] * M[2][2],
+    )
 
 
 def _matmul(A, B):
@@ -73,9 +75,11 @@ def _inv3(A):
     if det == 0.0 or not math.isfinite(det):
         raise ZeroDivisionError("singular 3x3 matrix")
     k = 1.0 / det
-    return ((c0 * k, (c * h - b * i) * k, (b * f - c * e) * k),
-            (c1 * k, (a * i - c * g) * k, (c * d - a * f) * k),
-            (c2 * k, (b * g - a * h) * k, (a * e - b * d) * k))
+    return (
+        (c0 * k, (c * h - b * i) * k, (b * f - c * e) * k),
+        (c1 * k, (a * i - c * g) * k, (c * d - a * f) * k),
+        (c2 * k, (b * g - a * h) * k, (a * e - b * d) * k),
+    )
 
 
 class TaskModel:
@@ -96,7 +100,7 @@ class TaskModel:
         self.params = params
         self._cs = [(math.cos(a), math.sin(a)) for a in LEG_ANGLES]
         self._Pxy = [(params.R * ca, params.R * sa) for ca, sa in self._cs]
-        self._uxy = [(-sa, ca) for ca, sa in self._cs]     # revolute axes u_i (u_iz = 0)
+        self._uxy = [(-sa, ca) for ca, sa in self._cs]  # revolute axes u_i (u_iz = 0)
         self._Ivec = (params.Ixx, params.Iyy, params.Izz)
 
     def terms(self, x: ArrayLike, xd: ArrayLike) -> ModelTerms:
@@ -111,42 +115,54 @@ class TaskModel:
         sf, cf, st, ct = math.sin(phi), math.cos(phi), math.sin(theta), math.cos(theta)
         psi = math.atan2(-sf * st, cf + ct)
         sp, cp = math.sin(psi), math.cos(psi)
-        T = ((ct * cp, -ct * sp, st),
-             (cf * sp + sf * st * cp, cf * cp - sf * st * sp, -sf * ct),
-             (sf * sp - cf * st * cp, sf * cp + cf * st * sp, cf * ct))
+        T = (
+            (ct * cp, -ct * sp, st),
+            (cf * sp + sf * st * cp, cf * cp - sf * st * sp, -sf * ct),
+            (sf * sp - cf * st * cp, sf * cp + cf * st * sp, cf * ct),
+        )
         E = ((1.0, 0.0, st), (0.0, cf, -sf * ct), (0.0, sf, cf * ct))
         C = (0.5 * p.r * (T[0][0] - T[1][1]), -p.r * T[1][0], z)
         r = p.r
-        rho = [(r * (T[0][0] * ca + T[0][1] * sa), r * (T[1][0] * ca + T[1][1] * sa),
-                r * (T[2][0] * ca + T[2][1] * sa)) for ca, sa in self._cs]
+        rho = [
+            (
+                r * (T[0][0] * ca + T[0][1] * sa),
+                r * (T[1][0] * ca + T[1][1] * sa),
+                r * (T[2][0] * ca + T[2][1] * sa),
+            )
+            for ca, sa in self._cs
+        ]
         # plane constraints u_i . B_i = 0: rows [u_i^T, (rho_i x u_i)^T E] in q order
         A_y, A_x = [], []
         for (ux, uy), rh in zip(self._uxy, rho):
             cu = _cross3(rh, (ux, uy, 0.0))
-            ar = _vecmat(cu, E)                      # d/d(phi, theta, psi)
-            A_y.append((ux, uy, ar[2]))              # columns Xc, Yc, psi
-            A_x.append((ar[0], ar[1], 0.0))          # columns phi, theta, Zc
+            ar = _vecmat(cu, E)  # d/d(phi, theta, psi)
+            A_y.append((ux, uy, ar[2]))  # columns Xc, Yc, psi
+            A_x.append((ar[0], ar[1], 0.0))  # columns phi, theta, Zc
         Ayi = _inv3(A_y)
-        Q_y = [tuple(-v for v in _vecmat(row, A_x)) for row in Ayi]   # d(Xc, Yc, psi)/dx
-        Qt = (Q_y[0], Q_y[1], (0.0, 0.0, 1.0))      # dC/dx
-        Qr = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), Q_y[2])   # d eul/dx
+        Q_y = [tuple(-v for v in _vecmat(row, A_x)) for row in Ayi]  # d(Xc, Yc, psi)/dx
+        Qt = (Q_y[0], Q_y[1], (0.0, 0.0, 1.0))  # dC/dx
+        Qr = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), Q_y[2])  # d eul/dx
         xdv = (xd0, xd1, xd2)
         Cd = _matvec(Qt, xdv)
         eul_d = _matvec(Qr, xdv)
         fd, td, pd = eul_d
-        w = _matvec(E, eul_d)                        # base-frame angular velocity
-        a0 = (td * pd * ct,                          # E_dot eul_dot, eq. (3)
-              -fd * td * sf - fd * pd * cf * ct + td * pd * sf * st,
-              fd * td * cf - fd * pd * sf * ct - td * pd * cf * st)
+        w = _matvec(E, eul_d)  # base-frame angular velocity
+        a0 = (
+            td * pd * ct,  # E_dot eul_dot, eq. (3)
+            -fd * td * sf - fd * pd * cf * ct + td * pd * sf * st,
+            fd * td * cf - fd * pd * sf * ct - td * pd * cf * st,
+        )
         w_rho = [_cross3(w, rh) for rh in rho]
         ww_rho = [_cross3(w, v) for v in w_rho]
-        bias = [ux * (ar[0] + b[0]) + uy * (ar[1] + b[1])
-                for (ux, uy), ar, b in zip(self._uxy, (_cross3(a0, rh) for rh in rho), ww_rho)]
-        c_y = tuple(-_dot3(row, bias) for row in Ayi)    # (Xc'', Yc'', psi'') at x'' = 0
+        bias = [
+            ux * (ar[0] + b[0]) + uy * (ar[1] + b[1])
+            for (ux, uy), ar, b in zip(self._uxy, (_cross3(a0, rh) for rh in rho), ww_rho)
+        ]
+        c_y = tuple(-_dot3(row, bias) for row in Ayi)  # (Xc'', Yc'', psi'') at x'' = 0
         c_t = (c_y[0], c_y[1], 0.0)
         # legs
         alpha0 = (a0[0] + E[0][2] * c_y[2], a0[1] + E[1][2] * c_y[2], a0[2] + E[2][2] * c_y[2])
-        Qr_E = _matmul(E, Qr)                        # omega = Qr_E x_dot
+        Qr_E = _matmul(E, Qr)  # omega = Qr_E x_dot
         l, S, Jd_xd, J, leg_rows = [], [], [], [], []
         for P, rh, wr, wwr in zip(self._Pxy, rho, w_rho, ww_rho):
             L = (C[0] + rh[0] - P[0], C[1] + rh[1] - P[1], C[2] + rh[2])
@@ -166,29 +182,42 @@ class TaskModel:
         Ix, Iy, Iz = self._Ivec
         Tt = tuple(zip(*T))
         Eb = _matmul(Tt, E)
-        EbQ = _matmul(Eb, Qr)                        # omega_b = EbQ x_dot
+        EbQ = _matmul(Eb, Qr)  # omega_b = EbQ x_dot
         IEbQ = tuple(tuple(Ii * v for v in row) for Ii, row in zip(self._Ivec, EbQ))
         wb = _matvec(Tt, w)
         ab0 = _matvec(Tt, a0)
         Iwb = (Ix * wb[0], Iy * wb[1], Iz * wb[2])
         cw = _cross3(wb, Iwb)
-        Ebc = (Eb[0][2] * c_y[2], Eb[1][2] * c_y[2], Eb[2][2] * c_y[2])   # Eb c_r
-        tau = (Ix * (ab0[0] + Ebc[0]) + cw[0], Iy * (ab0[1] + Ebc[1]) + cw[1],
-               Iz * (ab0[2] + Ebc[2]) + cw[2])
+        Ebc = (Eb[0][2] * c_y[2], Eb[1][2] * c_y[2], Eb[2][2] * c_y[2])  # Eb c_r
+        tau = (
+            Ix * (ab0[0] + Ebc[0]) + cw[0],
+            Iy * (ab0[1] + Ebc[1]) + cw[1],
+            Iz * (ab0[2] + Ebc[2]) + cw[2],
+        )
         m_p = p.m_p
         Qtt = tuple(zip(*Qt))
         EbQt = tuple(zip(*EbQ))
         IEbQt = tuple(zip(*IEbQ))
-        Mx = [[m_p * _dot3(Qtt[i], Qtt[j]) + _dot3(EbQt[i], IEbQt[j])
-               for j in range(3)] for i in range(3)]
+        Mx = [
+            [m_p * _dot3(Qtt[i], Qtt[j]) + _dot3(EbQt[i], IEbQt[j]) for j in range(3)]
+            for i in range(3)
+        ]
         ft = (m_p * c_t[0], m_p * c_t[1], m_p * p.g)
         bx = [_dot3(Qtt[i], ft) + _dot3(EbQt[i], tau) for i in range(3)]
         q = np.array([C[0], C[1], z, phi, theta, psi])
         qd = np.array([Cd[0], Cd[1], Cd[2], fd, td, pd])
         if p.legs is not None:
             self._add_legs(Mx, bx, leg_rows, J, Jd_xd, S, Qt, Qr_E)
-        return ModelTerms(q, qd, np.array(l), np.array(S), np.array(J), np.array(Jd_xd),
-                          np.array(Mx), np.array(bx))
+        return ModelTerms(
+            q,
+            qd,
+            np.array(l),
+            np.array(S),
+            np.array(J),
+            np.array(Jd_xd),
+            np.array(Mx),
+            np.array(bx),
+        )
 
     def _add_legs(self, Mx, bx, leg_rows, J, Jd_xd, S, Qt, Qr_E) -> None:
         """Add the legs' task-space terms to Mx, bx (in place), as ``rps3_mj.model.legs`` in

@@ -17,8 +17,10 @@ def _home_step(m: mujoco.MjModel) -> tuple[np.ndarray, float]:
     d = mujoco.MjData(m)
     mujoco.mj_resetDataKeyframe(m, d, mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_KEY, "home"))
     mujoco.mj_forward(m, d)
-    dof = [m.jnt_dofadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"leg{i}_slide")]
-           for i in (1, 2, 3)]
+    dof = [
+        m.jnt_dofadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"leg{i}_slide")]
+        for i in (1, 2, 3)
+    ]
     acc = d.qacc[dof].copy()
     mujoco.mj_step(m, d)
     site = lambda name: d.site_xpos[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, name)]  # noqa: E731
@@ -33,8 +35,9 @@ def test_massless_scene_bare_does_not_hold_home() -> None:
     assert gap == pytest.approx(0.49, rel=0.1)
 
 
-@pytest.mark.parametrize("name, bare", [("scene_massless.xml", False), ("scene.xml", False),
-                                        ("scene.xml", True)])
+@pytest.mark.parametrize(
+    "name, bare", [("scene_massless.xml", False), ("scene.xml", False), ("scene.xml", True)]
+)
 def test_home_holds_through_load_and_for_the_physical_file(name, bare) -> None:
     path = MODEL_DIR / name
     m = mujoco.MjModel.from_xml_path(str(path)) if bare else load(path)

@@ -10,8 +10,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from rps3_mj import Params, SimulationDiverged, WorkspaceError
-from rps3_mj import scenarios
+from rps3_mj import Params, SimulationDiverged, WorkspaceError, scenarios
 from rps3_mj.control.controllers import FeedbackLinearization, SlidingModeController
 from rps3_mj.control.references import SinusoidalReference
 from rps3_mj.mj import builder
@@ -31,11 +30,19 @@ def _runs():
     """Four different runs: per-run controller model, gains, x0, disturbance, force limit,
     plant parameters; run 2 diverges (falls out of the stroke after ~0.1 s)."""
     g = dataclasses.replace(NOM.smc_gains, eps=(9.0, 9.0, 12.0))
-    ctrls = [NOM.controller("smc"), FeedbackLinearization(UNC, NOM.fl_gains),
-             NOM.controller("fl"), SlidingModeController(UNC, g)]
+    ctrls = [
+        NOM.controller("smc"),
+        FeedbackLinearization(UNC, NOM.fl_gains),
+        NOM.controller("fl"),
+        SlidingModeController(UNC, g),
+    ]
     x0 = np.array([NOM.x0, NOM.x0 + [0.01, 0.0, 0.0], NOM.x0, NOM.x0 - [0.0, 0.01, 0.01]])
-    dist = [Disturbance(), Disturbance("step", 100.0, 0.0, 0.05), Disturbance(),
-            Disturbance("sine", 50.0, 2.0, 0.0)]
+    dist = [
+        Disturbance(),
+        Disturbance("step", 100.0, 0.0, 0.05),
+        Disturbance(),
+        Disturbance("sine", 50.0, 2.0, 0.0),
+    ]
     limits = [3000.0, None, 5.0, 3000.0]
     plants = [NOM.plant_params, NOM.plant_params, STROKE, NOM.plant_params]
     return ctrls, x0, dist, limits, plants
@@ -44,22 +51,39 @@ def _runs():
 def _one_by_one(i: int, plant: str, duration: float) -> Result:
     ctrls, x0, dist, limits, plants = _runs()
     try:
-        return simulate(ctrls[i], NOM.reference, x0=x0[i], duration=duration,
-                        plant_params=plants[i], plant=plant, disturbance=dist[i],
-                        force_limit=limits[i])
+        return simulate(
+            ctrls[i],
+            NOM.reference,
+            x0=x0[i],
+            duration=duration,
+            plant_params=plants[i],
+            plant=plant,
+            disturbance=dist[i],
+            force_limit=limits[i],
+        )
     except SimulationDiverged as exc:
         return exc.result
 
 
-@pytest.mark.parametrize("plant, duration, threads", [("analytic", 0.25, None),
-                                                      ("mujoco", 0.25, 2)])
+@pytest.mark.parametrize(
+    "plant, duration, threads", [("analytic", 0.25, None), ("mujoco", 0.25, 2)]
+)
 def test_batch_equals_runs_one_by_one(plant: str, duration: float, threads) -> None:
     ctrls, x0, dist, limits, plants = _runs()
-    batch = simulate(ctrls, NOM.reference, x0=x0, duration=duration, plant_params=plants,
-                     plant=plant, disturbance=dist, force_limit=limits, threads=threads)
+    batch = simulate(
+        ctrls,
+        NOM.reference,
+        x0=x0,
+        duration=duration,
+        plant_params=plants,
+        plant=plant,
+        disturbance=dist,
+        force_limit=limits,
+        threads=threads,
+    )
     assert isinstance(batch, BatchResult) and len(batch) == 4
     assert batch.status.tolist() == ["ok", "ok", "diverged", "ok"]
-    assert ("stroke" in batch.errors[2] or "slide range" in batch.errors[2])
+    assert "stroke" in batch.errors[2] or "slide range" in batch.errors[2]
     assert batch.errors[0] is None
     for i in range(4):
         single = _one_by_one(i, plant, duration)
@@ -68,8 +92,13 @@ def test_batch_equals_runs_one_by_one(plant: str, duration: float, threads) -> N
         for name in ARRAY_FIELDS:
             # the same operations per run; a batched numpy call may round a last bit
             # differently from a (1, 3) one (SIMD paths), hence 1e-12 instead of equality
-            np.testing.assert_allclose(getattr(got, name), getattr(single, name),
-                                       rtol=0, atol=1e-12, err_msg=f"run {i} {name}")
+            np.testing.assert_allclose(
+                getattr(got, name),
+                getattr(single, name),
+                rtol=0,
+                atol=1e-12,
+                err_msg=f"run {i} {name}",
+            )
         for key in ("status", "samples", "saturated_samples", "controller", "sensor"):
             assert got.metadata[key] == single.metadata[key], (i, key)
     # the diverged run keeps its samples up to its divergence, the others are full length
@@ -77,37 +106,62 @@ def test_batch_equals_runs_one_by_one(plant: str, duration: float, threads) -> N
     assert 1 < len(r2) < len(batch.t)
     assert batch.divergence_time[2] == pytest.approx(r2.t[-1])
     assert np.isnan(batch.divergence_time[[0, 1, 3]]).all()
-    assert np.all(np.isnan(batch.arrays["x"][2, len(r2):]))
+    assert np.all(np.isnan(batch.arrays["x"][2, len(r2) :]))
     assert all(len(batch[i]) == len(batch.t) for i in (0, 1, 3))
 
 
 def test_batch_marks_infeasible_run_and_single_run_raises() -> None:
-    bad = SinusoidalReference(mean=(0.0, 0.0, -0.1))    # below the base
+    bad = SinusoidalReference(mean=(0.0, 0.0, -0.1))  # below the base
     ctrl = NOM.controller("fl")
-    batch = simulate_batch(ctrl, [NOM.reference, bad], x0=NOM.x0, duration=0.05,
-                           plant_params=NOM.plant_params)
+    batch = simulate_batch(
+        ctrl, [NOM.reference, bad], x0=NOM.x0, duration=0.05, plant_params=NOM.plant_params
+    )
     assert batch.status.tolist() == ["ok", "infeasible"]
     assert batch.samples[1] == 0 and len(batch[1]) == 0 and "infeasible" in batch.errors[1]
-    np.testing.assert_array_equal(batch[0].x, simulate(ctrl, NOM.reference, x0=NOM.x0,
-                                                       duration=0.05,
-                                                       plant_params=NOM.plant_params).x)
+    np.testing.assert_array_equal(
+        batch[0].x,
+        simulate(ctrl, NOM.reference, x0=NOM.x0, duration=0.05, plant_params=NOM.plant_params).x,
+    )
     with pytest.raises(WorkspaceError, match="infeasible"):
         simulate(ctrl, bad, x0=NOM.x0, duration=0.05, plant_params=NOM.plant_params)
     with pytest.raises(WorkspaceError, match="infeasible"):
-        simulate_batch(ctrl, [NOM.reference, bad], x0=NOM.x0, duration=0.05,
-                       plant_params=NOM.plant_params, on_infeasible="raise")
+        simulate_batch(
+            ctrl,
+            [NOM.reference, bad],
+            x0=NOM.x0,
+            duration=0.05,
+            plant_params=NOM.plant_params,
+            on_infeasible="raise",
+        )
 
 
 def test_batch_arguments_are_checked() -> None:
     ctrl = NOM.controller("smc")
     with pytest.raises(ValueError, match="disagree"):
-        simulate(ctrl, NOM.reference, x0=np.zeros((3, 3)) + NOM.x0, duration=0.01,
-                 plant_params=[NOM.plant_params] * 2)
+        simulate(
+            ctrl,
+            NOM.reference,
+            x0=np.zeros((3, 3)) + NOM.x0,
+            duration=0.01,
+            plant_params=[NOM.plant_params] * 2,
+        )
     with pytest.raises(ValueError, match="unknown record"):
-        simulate_batch(ctrl, NOM.reference, x0=NOM.x0, duration=0.01,
-                       plant_params=NOM.plant_params, record=("bogus",))
-    b = simulate_batch([ctrl], NOM.reference, x0=NOM.x0, duration=0.01,
-                       plant_params=NOM.plant_params, record=("e",))
+        simulate_batch(
+            ctrl,
+            NOM.reference,
+            x0=NOM.x0,
+            duration=0.01,
+            plant_params=NOM.plant_params,
+            record=("bogus",),
+        )
+    b = simulate_batch(
+        [ctrl],
+        NOM.reference,
+        x0=NOM.x0,
+        duration=0.01,
+        plant_params=NOM.plant_params,
+        record=("e",),
+    )
     assert set(b.arrays) == {"e"} and np.all(np.isnan(b[0].F)) and np.isfinite(b[0].e).all()
     with pytest.raises(IndexError):
         b[1]
@@ -124,17 +178,24 @@ def test_run_scenario_batch_both_controllers() -> None:
 def test_mujoco_plant_leaves_the_callers_model_alone() -> None:
     model = builder.build(NOM.plant_params, visual=False)
     model.opt.timestep = 2e-3
-    r = simulate(NOM.controller("smc"), NOM.reference, x0=NOM.x0, duration=0.02,
-                 plant_params=NOM.plant_params, plant="mujoco", mj_model=model)
+    r = simulate(
+        NOM.controller("smc"),
+        NOM.reference,
+        x0=NOM.x0,
+        duration=0.02,
+        plant_params=NOM.plant_params,
+        plant="mujoco",
+        mj_model=model,
+    )
     assert model.opt.timestep == 2e-3 and len(r) == 21
 
 
 def test_mujoco_warning_after_any_step_is_divergence(tmp_path, monkeypatch) -> None:
     """A bad velocity makes MuJoCo warn (and reset) inside the first of several steps: the
     counters compared after every step catch it."""
-    monkeypatch.chdir(tmp_path)     # MuJoCo appends the warning to ./MUJOCO_LOG.TXT
+    monkeypatch.chdir(tmp_path)  # MuJoCo appends the warning to ./MUJOCO_LOG.TXT
     plant = MujocoPlant(NOM.plant_params, NOM.x0, np.zeros(3), dt=1e-3)
-    plant.advance(np.full(3, 160.0), np.zeros((3, 3)))       # fine
+    plant.advance(np.full(3, 160.0), np.zeros((3, 3)))  # fine
     plant.data.qvel[0] = np.nan
     with pytest.raises(PlantDiverged, match="mjWARN_BADQVEL"):
         plant.advance(np.full(3, 160.0), np.zeros((5, 3)))
@@ -164,10 +225,17 @@ def test_sensor_noise_is_what_the_controller_reads() -> None:
     n = 301
     noise = np.zeros((2, n, 2, 3))
     noise[0, :, 0, 2] = 1e-3
-    b = simulate_batch(NOM.controller("fl"), NOM.reference, x0=[NOM.x0, NOM.x0],
-                       duration=0.3, plant_params=NOM.plant_params, sensor_noise=noise)
-    clean = simulate(NOM.controller("fl"), NOM.reference, x0=NOM.x0, duration=0.3,
-                     plant_params=NOM.plant_params)
+    b = simulate_batch(
+        NOM.controller("fl"),
+        NOM.reference,
+        x0=[NOM.x0, NOM.x0],
+        duration=0.3,
+        plant_params=NOM.plant_params,
+        sensor_noise=noise,
+    )
+    clean = simulate(
+        NOM.controller("fl"), NOM.reference, x0=NOM.x0, duration=0.3, plant_params=NOM.plant_params
+    )
     np.testing.assert_array_equal(b[1].x, clean.x)
     # the difference of the two runs obeys d'' + 2w d' + w^2 d = -w^2 c (c = 1 mm) from rest:
     # d(t) = -c (1 - (1 + w t) e^(-w t)); the zero-order hold shifts it by at most
@@ -177,8 +245,14 @@ def test_sensor_noise_is_what_the_controller_reads() -> None:
     got = b[0].x[-1, 2] - clean.x[-1, 2]
     assert abs(got - expected) <= 0.5 * 1e-3 * c * w, (got, expected)
     with pytest.raises(ValueError, match="sensor_noise"):
-        simulate_batch(NOM.controller("fl"), NOM.reference, x0=NOM.x0, duration=0.3,
-                       plant_params=NOM.plant_params, sensor_noise=np.zeros((5, 2, 3)))
+        simulate_batch(
+            NOM.controller("fl"),
+            NOM.reference,
+            x0=NOM.x0,
+            duration=0.3,
+            plant_params=NOM.plant_params,
+            sensor_noise=np.zeros((5, 2, 3)),
+        )
 
 
 def test_encoder_forward_kinematics_refuses_the_mirror_mode() -> None:
@@ -192,6 +266,6 @@ def test_encoder_forward_kinematics_refuses_the_mirror_mode() -> None:
     x = np.array([0.05, -0.03, 0.5])
     l = tm.terms(x, np.zeros(3)).l
     got, _ = legs_to_task(tm, l, np.zeros(3), x + [0.01, 0.01, 0.01])
-    np.testing.assert_allclose(got, x, atol=1e-10)      # Newton to 1e-12 m over J_x
+    np.testing.assert_allclose(got, x, atol=1e-10)  # Newton to 1e-12 m over J_x
     with pytest.raises(ForwardKinematicsError, match="assembly mode"):
         legs_to_task(tm, l, np.zeros(3), [-0.05, 0.03, -0.5])

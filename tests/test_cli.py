@@ -13,15 +13,30 @@ from rps3_mj.results import Result
 
 
 def test_simulate_analytic_writes_plots_data_and_table(tmp_path, capsys) -> None:
-    code = cli.main(["simulate", "--plant", "analytic", "--duration", "0.2", "--out",
-                     str(tmp_path), "--no-progress"])
+    code = cli.main(
+        [
+            "simulate",
+            "--plant",
+            "analytic",
+            "--duration",
+            "0.2",
+            "--out",
+            str(tmp_path),
+            "--no-progress",
+        ]
+    )
     assert code == 0
     out = capsys.readouterr().out
     assert "SMC (analytic)" in out and "FL (analytic)" in out and "reaching time" in out
     # a non-default duration is part of every name (two durations never share a file)
-    for name in ("nominal_smc_analytic_200ms.npz", "nominal_fl_analytic_200ms.csv",
-                 "nominal_analytic_200ms_tracking.png", "nominal_analytic_200ms_error.png",
-                 "nominal_analytic_200ms_force.png", "nominal_analytic_200ms_sliding.png"):
+    for name in (
+        "nominal_smc_analytic_200ms.npz",
+        "nominal_fl_analytic_200ms.csv",
+        "nominal_analytic_200ms_tracking.png",
+        "nominal_analytic_200ms_error.png",
+        "nominal_analytic_200ms_force.png",
+        "nominal_analytic_200ms_sliding.png",
+    ):
         assert (tmp_path / name).stat().st_size > 0, name
     assert not [p.name for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temp left
     r = Result.load(tmp_path / "nominal_smc_analytic_200ms.npz")
@@ -30,8 +45,20 @@ def test_simulate_analytic_writes_plots_data_and_table(tmp_path, capsys) -> None
 
 
 def test_simulate_mujoco_default_plant(tmp_path, capsys) -> None:
-    code = cli.main(["simulate", "--scenario", "step+uncertain", "--controller", "fl",
-                     "--duration", "0.1", "--out", str(tmp_path), "--no-progress"])
+    code = cli.main(
+        [
+            "simulate",
+            "--scenario",
+            "step+uncertain",
+            "--controller",
+            "fl",
+            "--duration",
+            "0.1",
+            "--out",
+            str(tmp_path),
+            "--no-progress",
+        ]
+    )
     assert code == 0
     assert "FL (mujoco)" in capsys.readouterr().out
     r = Result.load(tmp_path / "uncertain_step_fl_mujoco_100ms")
@@ -40,8 +67,12 @@ def test_simulate_mujoco_default_plant(tmp_path, capsys) -> None:
 
 def test_defaults() -> None:
     args = cli.build_parser().parse_args(["simulate"])
-    assert (args.scenario, args.controller, args.plant, str(args.out)) == \
-        ("nominal", "both", "mujoco", "rps3_out")
+    assert (args.scenario, args.controller, args.plant, str(args.out)) == (
+        "nominal",
+        "both",
+        "mujoco",
+        "rps3_out",
+    )
 
 
 def test_unknown_scenario_is_a_usage_error(capsys) -> None:

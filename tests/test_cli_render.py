@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from test_render import needs_gl
 
 from rps3_mj.cli import main
-from test_render import needs_gl
 
 imageio = pytest.importorskip("imageio.v3")
 
@@ -14,8 +14,23 @@ imageio = pytest.importorskip("imageio.v3")
 @needs_gl
 def test_simulate_video_and_render(tmp_path, capsys):
     out = tmp_path / "run"
-    code = main(["simulate", "--plant", "analytic", "--duration", "0.4", "--video",
-                 "--size", "160x120", "--fps", "10", "--no-progress", "--out", str(out)])
+    code = main(
+        [
+            "simulate",
+            "--plant",
+            "analytic",
+            "--duration",
+            "0.4",
+            "--video",
+            "--size",
+            "160x120",
+            "--fps",
+            "10",
+            "--no-progress",
+            "--out",
+            str(out),
+        ]
+    )
     assert code == 0
     video = out / "nominal_analytic_400ms.mp4"
     frames = imageio.imread(video)
@@ -27,8 +42,21 @@ def test_simulate_video_and_render(tmp_path, capsys):
     assert "nominal_analytic_400ms.mp4" in capsys.readouterr().out
 
     single = tmp_path / "smc.mp4"
-    code = main(["render", str(out / "nominal_smc_analytic_400ms.npz"), "-o", str(single),
-                 "--size", "160x120", "--fps", "10", "--slowmo", "2", "--no-progress"])
+    code = main(
+        [
+            "render",
+            str(out / "nominal_smc_analytic_400ms.npz"),
+            "-o",
+            str(single),
+            "--size",
+            "160x120",
+            "--fps",
+            "10",
+            "--slowmo",
+            "2",
+            "--no-progress",
+        ]
+    )
     assert code == 0
     frames = imageio.imread(single)
     # slow motion x2: 0.4 s of simulation last 0.8 s -> 9 frames at 10 fps; one panel

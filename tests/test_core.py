@@ -11,12 +11,12 @@ execution of the one kernel agree, and batches of parameter sets equal sets eval
 from __future__ import annotations
 
 import numpy as np
-import pytest
-
 import oracle_dynamics as OD
 import oracle_kinematics as OK
+import pytest
 from conftest import PARAMS, random_tasks
 from oracle_task_model import TaskModel as OracleTaskModel
+
 from rps3_mj import LegParams, Params
 from rps3_mj.model import core
 
@@ -29,10 +29,46 @@ CASES = {**PARAMS, "asym2": ASYM}
 #: workspace bounds the amplification of rounding to < 1e-13. 1e-12 leaves a margin.
 RTOL = 1e-12
 
-FIELDS = ("res", "den", "det_Jx", "l", "cond_bound", "q", "qd", "x", "xd", "S", "Jx", "Jx_inv",
-          "Jd_xd", "Mx", "bx", "Mt", "Vt", "T", "E", "Eb", "rho", "B", "L", "n", "Bd", "n_dot",
-          "B_ddot0", "W", "A_plane", "A_paper", "Q", "N", "NdS", "qdd0", "Mr", "V", "omega",
-          "omega_b")
+FIELDS = (
+    "res",
+    "den",
+    "det_Jx",
+    "l",
+    "cond_bound",
+    "q",
+    "qd",
+    "x",
+    "xd",
+    "S",
+    "Jx",
+    "Jx_inv",
+    "Jd_xd",
+    "Mx",
+    "bx",
+    "Mt",
+    "Vt",
+    "T",
+    "E",
+    "Eb",
+    "rho",
+    "B",
+    "L",
+    "n",
+    "Bd",
+    "n_dot",
+    "B_ddot0",
+    "W",
+    "A_plane",
+    "A_paper",
+    "Q",
+    "N",
+    "NdS",
+    "qdd0",
+    "Mr",
+    "V",
+    "omega",
+    "omega_b",
+)
 
 
 def _rel(a, b) -> float:
@@ -54,21 +90,37 @@ def _states(params: Params, n: int = 60):
 def test_core_matches_batched_oracle(name, backend):
     p = CASES[name]
     x, xd, q, qd, qdd0, S, F = _states(p)
-    d = core.fill(core.model(p), q, S, forces=F, what=core.POSE | core.TASK | core.ALL,
-                  backend=backend)
-    dt = core.fill(core.model(p), x, xd, task=True, what=core.POSE | core.TASK | core.ALL,
-                   backend=backend)
+    d = core.fill(
+        core.model(p), q, S, forces=F, what=core.POSE | core.TASK | core.ALL, backend=backend
+    )
+    dt = core.fill(
+        core.model(p), x, xd, task=True, what=core.POSE | core.TASK | core.ALL, backend=backend
+    )
     Mt, Vt = OD.reduced_model(q, S, p)
     M, V = OD.lagrangian_model(q, qd, p)
     want = {
-        "q": q, "qd": qd, "S": S, "T": OK.rotation(q[:, 3:]), "E": OK.euler_rate_matrix(q[:, 3:]),
-        "Eb": OK.body_rate_matrix(q[:, 3:]), "B": OK.ball_positions(q, p),
-        "L": OK.leg_vectors(q, p), "l": OK.leg_lengths(q, p), "n": OK.leg_unit_vectors(q, p),
-        "Bd": OK.ball_velocities(q, qd, p), "W": OK.leg_jacobian(q, p),
-        "A_plane": OK.plane_constraint_jacobian(q, p), "A_paper": OK.constraint_jacobian(q, p),
-        "N": OK.natural_complement(q, p), "NdS": OK.natural_complement_rate(q, S, p),
-        "Jx": OK.task_jacobian(q, p), "Jd_xd": OK.leg_accelerations(q, qd, qdd0, p),
-        "M": M, "V": V, "Mt": Mt, "Vt": Vt,
+        "q": q,
+        "qd": qd,
+        "S": S,
+        "T": OK.rotation(q[:, 3:]),
+        "E": OK.euler_rate_matrix(q[:, 3:]),
+        "Eb": OK.body_rate_matrix(q[:, 3:]),
+        "B": OK.ball_positions(q, p),
+        "L": OK.leg_vectors(q, p),
+        "l": OK.leg_lengths(q, p),
+        "n": OK.leg_unit_vectors(q, p),
+        "Bd": OK.ball_velocities(q, qd, p),
+        "W": OK.leg_jacobian(q, p),
+        "A_plane": OK.plane_constraint_jacobian(q, p),
+        "A_paper": OK.constraint_jacobian(q, p),
+        "N": OK.natural_complement(q, p),
+        "NdS": OK.natural_complement_rate(q, S, p),
+        "Jx": OK.task_jacobian(q, p),
+        "Jd_xd": OK.leg_accelerations(q, qd, qdd0, p),
+        "M": M,
+        "V": V,
+        "Mt": Mt,
+        "Vt": Vt,
     }
     for field, ref in want.items():
         assert _rel(getattr(d, field), ref) < RTOL, (field, "pose form")
@@ -81,17 +133,27 @@ def test_core_matches_batched_oracle(name, backend):
 def test_core_matches_scalar_task_model_oracle(name):
     """Including legs with mass: the core adds legs.leg_inertia_terms (leg space S), the oracle
     its own task-space leg terms."""
-    p = {"legs": Params(legs=LegParams()),
-         "asym_legs": ASYM.replace(legs=LegParams().with_mass(3.0))}.get(name) or CASES[name]
+    p = {
+        "legs": Params(legs=LegParams()),
+        "asym_legs": ASYM.replace(legs=LegParams().with_mass(3.0)),
+    }.get(name) or CASES[name]
     x, xd, *_ = _states(p, 25)
     d = core.fill(core.model(p), x, xd, task=True)
     tm = OracleTaskModel(p)
     for k in range(len(x)):
         m = tm.terms(x[k], xd[k])
         Mt_k, Vt_k = OracleTaskModel.reduced(m)
-        for got, ref in ((d.Mx[k], m.Mx), (d.bx[k], m.bx), (d.Jx[k], m.J), (d.l[k], m.l),
-                         (d.Jd_xd[k], m.Jd_xd), (d.q[k], m.q), (d.qd[k], m.qd),
-                         (d.Mt[k], Mt_k), (d.Vt[k], Vt_k)):
+        for got, ref in (
+            (d.Mx[k], m.Mx),
+            (d.bx[k], m.bx),
+            (d.Jx[k], m.J),
+            (d.l[k], m.l),
+            (d.Jd_xd[k], m.Jd_xd),
+            (d.q[k], m.q),
+            (d.qd[k], m.qd),
+            (d.Mt[k], Mt_k),
+            (d.Vt[k], Vt_k),
+        ):
             assert _rel(got, ref) < RTOL
 
 
@@ -101,15 +163,28 @@ def test_numba_and_numpy_paths_agree():
     p = ASYM
     x, xd, q, qd, _, S, F = _states(p, 40)
     for pos, vel, task in ((q, S, False), (x, xd, True), (q, qd, False)):
-        a = core.fill(core.model(p), pos, vel, task=task, what=core.ALL | core.POSE | core.TASK,
-                      backend="numba")
-        b = core.fill(core.model(p), pos, vel, task=task, what=core.ALL | core.POSE | core.TASK,
-                      backend="numpy")
+        a = core.fill(
+            core.model(p),
+            pos,
+            vel,
+            task=task,
+            what=core.ALL | core.POSE | core.TASK,
+            backend="numba",
+        )
+        b = core.fill(
+            core.model(p),
+            pos,
+            vel,
+            task=task,
+            what=core.ALL | core.POSE | core.TASK,
+            backend="numpy",
+        )
         # numba calls libm, numpy its own SIMD sin/cos: the angles may differ by an ulp, which
         # cond(J^-1) < 30 amplifies to < 1e-14 relative
         for field in FIELDS:
-            np.testing.assert_allclose(getattr(a, field), getattr(b, field), rtol=1e-13,
-                                       atol=1e-13, err_msg=field)
+            np.testing.assert_allclose(
+                getattr(a, field), getattr(b, field), rtol=1e-13, atol=1e-13, err_msg=field
+            )
     a = core.fill(core.model(p), q, S, forces=F, backend="numba").S_dot
     b = core.fill(core.model(p), q, S, forces=F, backend="numpy").S_dot
     np.testing.assert_allclose(a, b, rtol=1e-13, atol=1e-13)
@@ -129,14 +204,16 @@ def test_batch_of_parameter_sets_equals_one_by_one():
     # one state against all parameter sets: the model's batch shape broadcasts
     many = core.fill(core.Model.stack(sets), x[0], xd[0], task=True)
     assert many.Mt.shape == (3, 3, 3)
-    np.testing.assert_array_equal(many.Mt[1], core.fill(core.model(ASYM), x[0], xd[0],
-                                                         task=True).Mt)
+    np.testing.assert_array_equal(
+        many.Mt[1], core.fill(core.model(ASYM), x[0], xd[0], task=True).Mt
+    )
 
 
 def test_cond_bound_bounds_the_condition_number(params):
     rng = np.random.default_rng(SEED)
-    x = np.concatenate([random_tasks(rng, 200),
-                        [[np.pi / 2 - 1e-3, np.pi / 2 - 1e-3, 0.5], [1.2, -1.1, 0.3]]])
+    x = np.concatenate(
+        [random_tasks(rng, 200), [[np.pi / 2 - 1e-3, np.pi / 2 - 1e-3, 0.5], [1.2, -1.1, 0.3]]]
+    )
     d = core.fill(core.model(params), x, task=True, what=core.ALL)
     exact = np.linalg.cond(d.Jinv / [1, 1, 1, params.r, params.r, params.r])
     # ||A||_2 <= ||A||_F <= sqrt(6) ||A||_2 for 6x6 matrices, twice

@@ -5,11 +5,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import PARAMS, random_tasks, task_points
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
 
-from conftest import PARAMS, random_tasks, task_points
 from rps3_mj import Params, SingularityError, WorkspaceError
 from rps3_mj import dynamics as D
 from rps3_mj import kinematics as K
@@ -35,8 +35,11 @@ def test_mass_matrix_matches_appendix_A(params):
         M = D.mass_matrix(q, p)
         ref = np.zeros((6, 6))
         ref[:3, :3] = p.m_p * np.eye(3)
-        ref[3, 3] = p.Ixx * (np.cos(t) * np.cos(s)) ** 2 + p.Iyy * (np.cos(t) * np.sin(s)) ** 2 \
+        ref[3, 3] = (
+            p.Ixx * (np.cos(t) * np.cos(s)) ** 2
+            + p.Iyy * (np.cos(t) * np.sin(s)) ** 2
             + p.Izz * np.sin(t) ** 2
+        )
         ref[3, 4] = ref[4, 3] = (p.Ixx - p.Iyy) * np.cos(t) * np.sin(s) * np.cos(s)
         ref[4, 4] = p.Ixx * np.sin(s) ** 2 + p.Iyy * np.cos(s) ** 2
         ref[3, 5] = ref[5, 3] = p.Izz * np.sin(t)
@@ -52,17 +55,21 @@ def test_V_is_lagrange_of_the_kinetic_energy(params):
         return D.energy(q, qd, params)[0]
 
     def dK_dqd(q, qd, h=1e-5):
-        return np.array([(kin_energy(q, qd + h * e) - kin_energy(q, qd - h * e)) / (2 * h)
-                         for e in np.eye(6)])
+        return np.array(
+            [(kin_energy(q, qd + h * e) - kin_energy(q, qd - h * e)) / (2 * h) for e in np.eye(6)]
+        )
 
     for _ in range(6):
         q, qd, qdd = rng.uniform(-0.5, 0.5, 6), rng.normal(size=6), rng.normal(size=6)
         t = 1e-4
-        ddt = (dK_dqd(q + qd * t + 0.5 * qdd * t * t, qd + qdd * t)
-               - dK_dqd(q - qd * t + 0.5 * qdd * t * t, qd - qdd * t)) / (2 * t)
+        ddt = (
+            dK_dqd(q + qd * t + 0.5 * qdd * t * t, qd + qdd * t)
+            - dK_dqd(q - qd * t + 0.5 * qdd * t * t, qd - qdd * t)
+        ) / (2 * t)
         h = 1e-5
-        dK_dq = np.array([(kin_energy(q + h * e, qd) - kin_energy(q - h * e, qd)) / (2 * h)
-                          for e in np.eye(6)])
+        dK_dq = np.array(
+            [(kin_energy(q + h * e, qd) - kin_energy(q - h * e, qd)) / (2 * h) for e in np.eye(6)]
+        )
         lhs = ddt - dK_dq + np.array([0, 0, params.m_p * params.g, 0, 0, 0])
         M, V = D.lagrangian_model(q, qd, params)
         # nested central differences: truncation ~t^2 + h^2 ~ 1e-8 relative; rounding
@@ -137,8 +144,9 @@ def power_balance(params):
         Sd = D.forward_dynamics(q, S, force(t), params, manifold_tol=1e-4)
         return np.concatenate([K.natural_complement(q, params) @ S, Sd, [force(t) @ S]])
 
-    sol = solve_ivp(rhs, (0.0, 0.4), np.concatenate([q0, S0, [0.0]]), method="DOP853",
-                    rtol=1e-11, atol=1e-12)
+    sol = solve_ivp(
+        rhs, (0.0, 0.4), np.concatenate([q0, S0, [0.0]]), method="DOP853", rtol=1e-11, atol=1e-12
+    )
     q1, S1, work = sol.y[:6, -1], sol.y[6:9, -1], sol.y[9, -1]
 
     def total(q, S):

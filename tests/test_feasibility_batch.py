@@ -13,16 +13,25 @@ from hypothesis import strategies as st
 
 from rps3_mj import Params
 from rps3_mj.control import references
-from rps3_mj.control.references import (SinusoidalReference, check_feasible,
-                                        feasibility_errors, jacobian_condition)
+from rps3_mj.control.references import (
+    SinusoidalReference,
+    check_feasible,
+    feasibility_errors,
+    jacobian_condition,
+)
 from rps3_mj.errors import SingularityError, WorkspaceError
 from rps3_mj.model import core
 from rps3_mj.model import kinematics as kin
 
-REF = SinusoidalReference(mean=(0.0, 0.0, 0.5), amplitude=(0.1, 0.1, 0.05),
-                          frequency=(0.5, 0.5, 0.5), phase=(0.0, 1.5707963267948966, 0.0))
-LOW = SinusoidalReference(mean=(0.0, 0.0, 0.3), amplitude=(0.0, 0.0, 0.4),
-                          frequency=(0.0, 0.0, 0.5))
+REF = SinusoidalReference(
+    mean=(0.0, 0.0, 0.5),
+    amplitude=(0.1, 0.1, 0.05),
+    frequency=(0.5, 0.5, 0.5),
+    phase=(0.0, 1.5707963267948966, 0.0),
+)
+LOW = SinusoidalReference(
+    mean=(0.0, 0.0, 0.3), amplitude=(0.0, 0.0, 0.4), frequency=(0.0, 0.0, 0.5)
+)
 LEVEL = SinusoidalReference(mean=(0.0, 0.0, 0.5))
 
 
@@ -53,22 +62,21 @@ def test_verdicts_and_messages_equal_check_feasible(backend: str) -> None:
     p = Params()
     top = _max_leg(REF, p, 2.0)
     cases = [
-        (REF, p, None),                                        # feasible
+        (REF, p, None),  # feasible
         (REF, Params(R=0.42, r=0.28), [[0.02, -0.01, 0.48]]),  # feasible, other geometry
-        (REF, Params(l_min=0.3, l_max=0.5), None),             # stroke
-        (REF, p, [[0.0, 0.0, -0.1]]),                          # below the base
-        (REF, p, [[1.6, 1.6, 0.5]]),                           # no loop closure
-        (LOW, p, None),                                        # Zc < 0 at t = 1.27 s
-        (REF, p.replace(l_max=top - 1e-13), None),             # 1e-13 m beyond: infeasible
-        (REF, p.replace(l_max=top + 1e-13), None),             # 1e-13 m inside: feasible
-        (REF, p, [[0.05, 0.0, 0.5], [0.0, -0.05, 0.45]]),      # two extra states
+        (REF, Params(l_min=0.3, l_max=0.5), None),  # stroke
+        (REF, p, [[0.0, 0.0, -0.1]]),  # below the base
+        (REF, p, [[1.6, 1.6, 0.5]]),  # no loop closure
+        (LOW, p, None),  # Zc < 0 at t = 1.27 s
+        (REF, p.replace(l_max=top - 1e-13), None),  # 1e-13 m beyond: infeasible
+        (REF, p.replace(l_max=top + 1e-13), None),  # 1e-13 m inside: feasible
+        (REF, p, [[0.05, 0.0, 0.5], [0.0, -0.05, 0.45]]),  # two extra states
     ]
     with core.backend(backend):
         got = feasibility_errors(cases, 2.0)
     want = [_oracle(c, 2.0) for c in cases]
     _same(got, want)
-    assert [w is None for w in want] == [True, True, False, False, False, False, False, True,
-                                         True]
+    assert [w is None for w in want] == [True, True, False, False, False, False, False, True, True]
 
 
 @pytest.mark.parametrize("backend", ["numba", "numpy"])
@@ -107,13 +115,19 @@ def test_bad_horizon_and_empty() -> None:
 
 
 @settings(max_examples=25, deadline=None)
-@given(R=st.floats(0.3, 0.5), r=st.floats(0.2, 0.35), mean_z=st.floats(0.1, 0.8),
-       amp=st.floats(0.0, 0.6), amp_z=st.floats(0.0, 0.3), l_max=st.floats(0.45, 0.9),
-       extra=st.lists(st.floats(-0.8, 0.8), min_size=3, max_size=3))
-def test_random_cases_agree_with_check_feasible(R, r, mean_z, amp, amp_z, l_max,
-                                                extra) -> None:
-    ref = SinusoidalReference(mean=(0.0, 0.0, mean_z), amplitude=(amp, amp / 2, amp_z),
-                              frequency=(0.5, 0.7, 0.5))
+@given(
+    R=st.floats(0.3, 0.5),
+    r=st.floats(0.2, 0.35),
+    mean_z=st.floats(0.1, 0.8),
+    amp=st.floats(0.0, 0.6),
+    amp_z=st.floats(0.0, 0.3),
+    l_max=st.floats(0.45, 0.9),
+    extra=st.lists(st.floats(-0.8, 0.8), min_size=3, max_size=3),
+)
+def test_random_cases_agree_with_check_feasible(R, r, mean_z, amp, amp_z, l_max, extra) -> None:
+    ref = SinusoidalReference(
+        mean=(0.0, 0.0, mean_z), amplitude=(amp, amp / 2, amp_z), frequency=(0.5, 0.7, 0.5)
+    )
     p = Params(R=R, r=r, l_max=l_max)
     ex = [[extra[0], extra[1], mean_z + extra[2] / 4]]
     cases = [(ref, p, ex), (ref, Params(R=R, r=r), None)]

@@ -4,8 +4,8 @@ JSON, units in every CSV header, clear errors for files that are not results."""
 from __future__ import annotations
 
 import json
-import re
 import math
+import re
 
 import numpy as np
 import pytest
@@ -19,8 +19,15 @@ def _result(n: int = 5) -> Result:
     arrays = {k: rng.normal(size=(n,) if w == 1 else (n, w)) for k, w in ARRAY_FIELDS.items()}
     arrays["t"] = np.arange(n) * 1e-3
     arrays["s"][:] = np.nan  # FL: no sliding variable
-    return Result(metadata={"controller": "fl", "margin": [math.inf, 1.5, -math.inf],
-                            "limit": math.nan, "nested": {"a": (1, np.float64(2.0))}}, **arrays)
+    return Result(
+        metadata={
+            "controller": "fl",
+            "margin": [math.inf, 1.5, -math.inf],
+            "limit": math.nan,
+            "nested": {"a": (1, np.float64(2.0))},
+        },
+        **arrays,
+    )
 
 
 def test_atomic_path_publishes_only_complete_files(tmp_path) -> None:
@@ -74,8 +81,10 @@ def test_outputs_ledger_allows_rewriting_only_its_own_files(tmp_path) -> None:
 
 def test_json_is_strict_and_null_means_not_finite() -> None:
     text = dumps_strict({"a": [math.inf, np.nan, 1.0], "b": np.array([1.5, -np.inf])})
-    assert json.loads(text, parse_constant=lambda c: pytest.fail(f"non-JSON {c}")) == \
-        {"a": [None, None, 1.0], "b": [1.5, None]}
+    assert json.loads(text, parse_constant=lambda c: pytest.fail(f"non-JSON {c}")) == {
+        "a": [None, None, 1.0],
+        "b": [1.5, None],
+    }
     assert json_ready((np.int64(3), np.float32(0.5))) == [3, 0.5]
 
 
@@ -106,13 +115,24 @@ def test_load_names_the_file_and_the_problem(tmp_path) -> None:
     (tmp_path / "empty.npz").write_bytes(b"")
     (tmp_path / "cut.npz").write_bytes(good.read_bytes()[:300])
     np.savez(tmp_path / "foreign.npz", t=np.zeros(3))
-    np.savez(tmp_path / "badmeta.npz", metadata=np.array("{not json"),
-             **{k: getattr(_result(), k) for k in ARRAY_FIELDS})
-    np.savez(tmp_path / "shape.npz", metadata=np.array("{}"),
-             **dict({k: getattr(_result(), k) for k in ARRAY_FIELDS}, F=np.zeros((5, 2))))
-    cases = {"empty.npz": "empty file", "cut.npz": "not an .npz/zip archive",
-             "foreign.npz": "missing field(s) x, xd", "badmeta.npz": "metadata is not JSON",
-             "shape.npz": "Result.F must have shape", "good.csv": "CSV export"}
+    np.savez(
+        tmp_path / "badmeta.npz",
+        metadata=np.array("{not json"),
+        **{k: getattr(_result(), k) for k in ARRAY_FIELDS},
+    )
+    np.savez(
+        tmp_path / "shape.npz",
+        metadata=np.array("{}"),
+        **dict({k: getattr(_result(), k) for k in ARRAY_FIELDS}, F=np.zeros((5, 2))),
+    )
+    cases = {
+        "empty.npz": "empty file",
+        "cut.npz": "not an .npz/zip archive",
+        "foreign.npz": "missing field(s) x, xd",
+        "badmeta.npz": "metadata is not JSON",
+        "shape.npz": "Result.F must have shape",
+        "good.csv": "CSV export",
+    }
     for name, why in cases.items():
         with pytest.raises(ValueError, match=re.escape(why)) as info:
             Result.load(tmp_path / name)

@@ -18,16 +18,18 @@ from rps3_mj import kinematics as K
 from rps3_mj.model import core
 from rps3_mj.model.legs import LegParams
 
-pytestmark = pytest.mark.skipif(core.default_backend() != "numba",
-                                reason="the screen is the compiled path")
+pytestmark = pytest.mark.skipif(
+    core.default_backend() != "numba", reason="the screen is the compiled path"
+)
 
 ASYM = Params(Ixx=4.0, Iyy=6.0, Izz=9.0)
 
 
 def _batch(p: Params, n: int, seed: int = 3):
     rng = np.random.default_rng(seed)
-    x = np.column_stack([rng.uniform(-0.3, 0.3, n), rng.uniform(-0.3, 0.3, n),
-                         rng.uniform(0.4, 0.7, n)])
+    x = np.column_stack(
+        [rng.uniform(-0.3, 0.3, n), rng.uniform(-0.3, 0.3, n), rng.uniform(0.4, 0.7, n)]
+    )
     xd = rng.normal(0.0, [0.5, 0.5, 0.1], (n, 3))
     d = core.fill(core.model(p), x, xd, task=True, what=core.POSE)
     return np.array(d.q), np.array(d.S), rng.uniform(0.0, 400.0, (n, 3))
@@ -39,12 +41,13 @@ def _validated(monkeypatch, *args, **kwargs):
         return D.forward_dynamics(*args, **kwargs)
 
 
-@pytest.mark.parametrize("p", [Params(), ASYM, Params(legs=LegParams())],
-                         ids=["nominal", "asym", "legs"])
+@pytest.mark.parametrize(
+    "p", [Params(), ASYM, Params(legs=LegParams())], ids=["nominal", "asym", "legs"]
+)
 @pytest.mark.parametrize("parallel", [False, True])
 def test_screened_batch_is_bit_identical_to_the_validated_path(monkeypatch, p, parallel):
     q, S, F = _batch(p, 200)
-    if parallel:   # chunks on the thread pool
+    if parallel:  # chunks on the thread pool
         monkeypatch.setattr(core, "PARALLEL_MIN", 16)
     assert core.screened_forward(p, q, S, F, manifold_tol=1e-6, cond_max=1e8) is not None
     fast = D.forward_dynamics(q, S, F, p)
@@ -52,9 +55,10 @@ def test_screened_batch_is_bit_identical_to_the_validated_path(monkeypatch, p, p
     assert fast.shape == ref.shape == (200, 3)
     np.testing.assert_array_equal(fast, ref)
     # batch shapes are kept
-    np.testing.assert_array_equal(D.forward_dynamics(q.reshape(10, 20, 6), S.reshape(10, 20, 3),
-                                                     F.reshape(10, 20, 3), p),
-                                  ref.reshape(10, 20, 3))
+    np.testing.assert_array_equal(
+        D.forward_dynamics(q.reshape(10, 20, 6), S.reshape(10, 20, 3), F.reshape(10, 20, 3), p),
+        ref.reshape(10, 20, 3),
+    )
 
 
 def _bad_cases(p: Params):
@@ -62,18 +66,24 @@ def _bad_cases(p: Params):
     q, S, F = _batch(p, 200)
     k = 137
     cases = []
-    qq = q.copy(); qq[k, 1] += 0.02                    # noqa: E702 - off the manifold
+    qq = q.copy()
+    qq[k, 1] += 0.02
     cases.append(("manifold", qq, S, F))
-    qq = q.copy(); qq[k, 2] *= -1.0                    # noqa: E702 - below the base
+    qq = q.copy()
+    qq[k, 2] *= -1.0
     cases.append(("Zc", qq, S, F))
     xs = np.array([np.pi / 2 - 1e-9, np.pi / 2 - 1e-9, 0.5])
-    qq = q.copy(); qq[k] = K.full_pose(xs, p)           # noqa: E702 - singular J^-1
+    qq = q.copy()
+    qq[k] = K.full_pose(xs, p)
     cases.append(("singular", qq, S, F))
-    FF = F.copy(); FF[k, 1] = np.nan                    # noqa: E702 - non-finite input
+    FF = F.copy()
+    FF[k, 1] = np.nan
     cases.append(("F nan", q, S, FF))
-    SS = S.copy(); SS[k, 0] = np.inf                    # noqa: E702
+    SS = S.copy()
+    SS[k, 0] = np.inf
     cases.append(("S inf", q, SS, F))
-    qq = q.copy(); qq[k, 4] = np.nan                    # noqa: E702
+    qq = q.copy()
+    qq[k, 4] = np.nan
     cases.append(("q nan", qq, S, F))
     return cases
 
@@ -106,7 +116,7 @@ def test_stroke_limits_are_screened():
 def test_manifold_tolerance_is_the_callers():
     p = Params()
     q, S, F = _batch(p, 50)
-    q[7, 1] += 1e-5   # 1e-5 m off the leg plane: outside 1e-6 m, inside 1e-4 m
+    q[7, 1] += 1e-5  # 1e-5 m off the leg plane: outside 1e-6 m, inside 1e-4 m
     with pytest.raises(WorkspaceError, match="off the constraint manifold"):
         D.forward_dynamics(q, S, F, p)
     assert D.forward_dynamics(q, S, F, p, manifold_tol=1e-4).shape == (50, 3)

@@ -14,10 +14,10 @@ import pytest
 from matplotlib.path import Path as PolyPath
 from scipy.ndimage import distance_transform_edt
 from scipy.spatial import ConvexHull
+from test_render import needs_gl, scene  # noqa: F401 (the fixture)
 
 from rps3_mj import render
 from rps3_mj.model import kinematics as kin
-from test_render import needs_gl, scene  # noqa: F401 (the fixture)
 
 W, H = 480, 360
 #: Allowed mismatch (pixels) between the ghost's silhouette and the platform's outline: the
@@ -31,10 +31,13 @@ def _plate_outline(fr: render.FrameRenderer, body: str) -> np.ndarray:
     """(k, 2) convex hull (col, row) of the projected mesh of ``body``'s plate geom."""
     m, d = fr.model, fr.data(0)
     bid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, body)
-    g = next(g for g in range(m.ngeom) if m.geom_bodyid[g] == bid
-             and m.geom_type[g] == mujoco.mjtGeom.mjGEOM_MESH)
+    g = next(
+        g
+        for g in range(m.ngeom)
+        if m.geom_bodyid[g] == bid and m.geom_type[g] == mujoco.mjtGeom.mjGEOM_MESH
+    )
     mesh = m.geom_dataid[g]
-    v = m.mesh_vert[m.mesh_vertadr[mesh]:m.mesh_vertadr[mesh] + m.mesh_vertnum[mesh]]
+    v = m.mesh_vert[m.mesh_vertadr[mesh] : m.mesh_vertadr[mesh] + m.mesh_vertnum[mesh]]
     world = d.geom_xpos[g] + v @ d.geom_xmat[g].reshape(3, 3).T
     px = fr.project(world)
     return px[ConvexHull(px).vertices]
@@ -89,6 +92,6 @@ def test_the_platform_mesh_normal_is_on_local_x() -> None:
     m = render.load()
     g = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "ghost_plate")
     mesh = m.geom_dataid[g]
-    v = m.mesh_vert[m.mesh_vertadr[mesh]:m.mesh_vertadr[mesh] + m.mesh_vertnum[mesh]]
+    v = m.mesh_vert[m.mesh_vertadr[mesh] : m.mesh_vertadr[mesh] + m.mesh_vertnum[mesh]]
     ext = v.max(axis=0) - v.min(axis=0)
     assert int(np.argmin(ext)) == 0 and ext[0] == pytest.approx(0.02, rel=1e-6)

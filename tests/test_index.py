@@ -17,12 +17,13 @@ def test_index_is_built_once_per_model_and_matches_mujoco_names() -> None:
     m = builder.build(Params(), visual=False)
     ix = ModelIndex.of(m)
     assert ModelIndex.of(m) is ix
-    assert ModelIndex.of(copy.copy(m)) is not ix          # a copy is another model
+    assert ModelIndex.of(copy.copy(m)) is not ix  # a copy is another model
     for j in range(m.njnt):
         name = m.joint(j).name
         adr, dof = int(m.jnt_qposadr[j]), int(m.jnt_dofadr[j])
         width = {mujoco.mjtJoint.mjJNT_BALL: (4, 3), mujoco.mjtJoint.mjJNT_FREE: (7, 6)}.get(
-            mujoco.mjtJoint(m.jnt_type[j]), (1, 1))
+            mujoco.mjtJoint(m.jnt_type[j]), (1, 1)
+        )
         assert ix.qpos[name] == slice(adr, adr + width[0])
         assert ix.dof[name] == slice(dof, dof + width[1])
     for k in (1, 2, 3):
@@ -34,11 +35,13 @@ def test_index_is_built_once_per_model_and_matches_mujoco_names() -> None:
 def test_new_warnings_names_only_grown_counters() -> None:
     m = builder.build(Params(), visual=False)
     d = mujoco.MjData(m)
-    d.warning[mujoco.mjtWarning.mjWARN_BADQPOS].number = 2   # already there before
+    d.warning[mujoco.mjtWarning.mjWARN_BADQPOS].number = 2  # already there before
     before = state.warning_counts(d)
     assert state.new_warnings(before, d) == []
     d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number += 1
     assert state.new_warnings(before, d) == ["mjWARN_BADQACC"]
     assert len(WARNING_NAMES) == len(d.warning.number)
-    np.testing.assert_array_equal(before, state.warning_counts(d) - np.eye(len(before),
-                                  dtype=int)[mujoco.mjtWarning.mjWARN_BADQACC])
+    np.testing.assert_array_equal(
+        before,
+        state.warning_counts(d) - np.eye(len(before), dtype=int)[mujoco.mjtWarning.mjWARN_BADQACC],
+    )

@@ -37,18 +37,26 @@ _KERNEL = textwrap.dedent("""
 
 
 def _run(tmp_path) -> list[str]:
-    out = subprocess.run([sys.executable, "kern.py"], cwd=tmp_path, capture_output=True,
-                         text=True, check=True, env={"NUMBA_CACHE_DIR": str(tmp_path / "c"),
-                                                     "PYTHONPATH": str(tmp_path),
-                                                     "PATH": "/usr/bin:/bin"})
+    out = subprocess.run(
+        [sys.executable, "kern.py"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        check=True,
+        env={
+            "NUMBA_CACHE_DIR": str(tmp_path / "c"),
+            "PYTHONPATH": str(tmp_path),
+            "PATH": "/usr/bin:/bin",
+        },
+    )
     return out.stdout.split()
 
 
 def test_changed_dependency_recompiles(tmp_path):
     (tmp_path / "kern.py").write_text(_KERNEL)
     (tmp_path / "dep.py").write_text("SCALE = 2.0\n")
-    assert _run(tmp_path) == ["6.0", "0", "1"]      # compiled
-    assert _run(tmp_path) == ["6.0", "1", "0"]      # loaded from the cache
+    assert _run(tmp_path) == ["6.0", "0", "1"]  # compiled
+    assert _run(tmp_path) == ["6.0", "1", "0"]  # loaded from the cache
     (tmp_path / "dep.py").write_text("SCALE = 3.0\n")
     # numba alone would load the stale 6.0 here (the kernel file did not change)
     assert _run(tmp_path) == ["9.0", "0", "1"]
@@ -60,9 +68,12 @@ def test_compiled_law_equals_numpy_law():
     x = np.array([0.05, -0.03, 0.25]) + rng.normal(size=(50, 3)) * 0.02
     xd = rng.normal(size=(50, 3)) * 0.1
     ref = ReferenceSample(np.array([0.0, 0.01, 0.24]), np.zeros(3), np.full(3, 0.1))
-    for c in (C.SlidingModeController(p, C.SMCGains(gamma=5, eta=2, beta=20, eps=1,
-                                                     boundary=0.1, switching="saturation")),
-              C.FeedbackLinearization(p, C.FLGains(kp=100.0, kd=20.0))):
+    for c in (
+        C.SlidingModeController(
+            p, C.SMCGains(gamma=5, eta=2, beta=20, eps=1, boundary=0.1, switching="saturation")
+        ),
+        C.FeedbackLinearization(p, C.FLGains(kp=100.0, kd=20.0)),
+    ):
         for X, XD in ((x, xd), (x[0], xd[0])):
             a = c.compute(0.0, C.TaskState(X, XD), ref)
             with core.backend("numpy"):

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import PARAMS, random_tasks, task_points
 from hypothesis import given, settings
 
-from conftest import PARAMS, random_tasks, task_points
 from rps3_mj import ForwardKinematicsError, Params, SingularityError, WorkspaceError
 from rps3_mj import kinematics as K
 
@@ -25,8 +25,11 @@ def test_rotation_is_x_y_z_sequence():
 
     def R(axis, a):
         c, s = np.cos(a), np.sin(a)
-        m = {0: [[1, 0, 0], [0, c, -s], [0, s, c]], 1: [[c, 0, s], [0, 1, 0], [-s, 0, c]],
-             2: [[c, -s, 0], [s, c, 0], [0, 0, 1]]}[axis]
+        m = {
+            0: [[1, 0, 0], [0, c, -s], [0, s, c]],
+            1: [[c, 0, s], [0, 1, 0], [-s, 0, c]],
+            2: [[c, -s, 0], [s, c, 0], [0, 0, 1]],
+        }[axis]
         return np.array(m)
 
     # Independent construction from elementary rotations: exact up to rounding (~1e-16).
@@ -58,7 +61,8 @@ def test_full_pose_satisfies_constraints(x):
         # O(1 m): rounding in a handful of products -> a few 1e-16 m; allow 1e-15.
         s3 = np.sqrt(3.0)
         np.testing.assert_allclose(
-            [B[0, 1], B[1, 1] + s3 * B[1, 0], B[2, 1] - s3 * B[2, 0]], 0.0, atol=1e-15)
+            [B[0, 1], B[1, 1] + s3 * B[1, 0], B[2, 1] - s3 * B[2, 0]], 0.0, atol=1e-15
+        )
         np.testing.assert_allclose(K.constraint_residual(q, p), 0.0, atol=1e-15)
         # eq. (10): t12 = t21
         T = K.rotation(q[3:])
@@ -75,8 +79,9 @@ def test_batched_shapes_and_equivalence(params):
     assert K.natural_complement(q, params).shape == (3, 4, 6, 3)
     # batched evaluation equals element-wise evaluation bit for bit (same float operations)
     np.testing.assert_array_equal(K.full_pose(x[1, 2], params), q[1, 2])
-    np.testing.assert_allclose(K.inverse_jacobian(q[2, 3], params),
-                               K.inverse_jacobian(q, params)[2, 3], rtol=0, atol=1e-15)
+    np.testing.assert_allclose(
+        K.inverse_jacobian(q[2, 3], params), K.inverse_jacobian(q, params)[2, 3], rtol=0, atol=1e-15
+    )
 
 
 def test_inverse_jacobian_rows_against_finite_differences(params):
@@ -93,15 +98,18 @@ def test_inverse_jacobian_rows_against_finite_differences(params):
         def g(qq):
             T = K.rotation(qq[3:])
             f, t = qq[3], qq[4]
-            return np.array([
-                -2 * (qq[0] - r / 2 * (T[0, 0] - T[1, 1])),          # eq. (8), scaled by -2
-                qq[1] - r * np.cos(qq[4]) * np.sin(qq[5]),           # eq. (9), t21 = t12
-                qq[5] - np.arctan(-np.sin(f) * np.sin(t) / (np.cos(f) + np.cos(t))),  # (10)
-            ])
+            return np.array(
+                [
+                    -2 * (qq[0] - r / 2 * (T[0, 0] - T[1, 1])),  # eq. (8), scaled by -2
+                    qq[1] - r * np.cos(qq[4]) * np.sin(qq[5]),  # eq. (9), t21 = t12
+                    qq[5] - np.arctan(-np.sin(f) * np.sin(t) / (np.cos(f) + np.cos(t))),  # (10)
+                ]
+            )
 
         A_fd = _fd(g, q, h)
-        scale6 = ((np.cos(q[3]) + np.cos(q[4])) ** 2 + np.sin(q[3]) ** 2 * np.sin(q[4]) ** 2) \
-            / (1 + np.cos(q[3]) * np.cos(q[4]))
+        scale6 = ((np.cos(q[3]) + np.cos(q[4])) ** 2 + np.sin(q[3]) ** 2 * np.sin(q[4]) ** 2) / (
+            1 + np.cos(q[3]) * np.cos(q[4])
+        )
         A_fd[2] *= scale6  # row 6 of eq. (15) is defined up to this factor
         np.testing.assert_allclose(Jinv[3:], A_fd, atol=1e-8)
 
@@ -112,8 +120,11 @@ def test_natural_complement_identities(params):
     N = K.natural_complement(q, params)
     W = K.leg_jacobian(q, params)
     # N solves J^-1 N = [I; 0] by LU; cond(J^-1) < 1e3 here -> residual ~1e-13 at most
-    np.testing.assert_allclose(np.swapaxes(N, -1, -2) @ np.swapaxes(W, -1, -2),
-                               np.broadcast_to(np.eye(3), (50, 3, 3)), atol=1e-13)  # eq. (35)
+    np.testing.assert_allclose(
+        np.swapaxes(N, -1, -2) @ np.swapaxes(W, -1, -2),
+        np.broadcast_to(np.eye(3), (50, 3, 3)),
+        atol=1e-13,
+    )  # eq. (35)
     np.testing.assert_allclose(K.constraint_jacobian(q, params) @ N, 0.0, atol=1e-13)
     np.testing.assert_allclose(K.plane_constraint_jacobian(q, params) @ N, 0.0, atol=1e-13)
 
@@ -149,8 +160,7 @@ def test_pose_rates_and_accelerations_against_finite_differences(params):
         h = 1e-5  # first derivative: ~h^2 = 1e-10; second: h^2 + 1e-16/h^2 ~ 1e-6
         np.testing.assert_allclose(qd, (qf(t + h) - qf(t - h)) / (2 * h), atol=1e-8)
         h2 = 1e-4
-        np.testing.assert_allclose(qdd, (qf(t + h2) - 2 * qf(t) + qf(t - h2)) / h2**2,
-                                   atol=1e-5)
+        np.testing.assert_allclose(qdd, (qf(t + h2) - 2 * qf(t) + qf(t - h2)) / h2**2, atol=1e-5)
 
 
 def leg_acceleration_error(params) -> float:
@@ -180,8 +190,9 @@ def test_leg_rates_and_accelerations_along_trajectory(params):
         # q'' = N S' + N_dot S (eq. 29) with the analytic N_dot S
         Sd = K.leg_accelerations(q, qd, qdd, params)
         N = K.natural_complement(q, params)
-        np.testing.assert_allclose(N @ Sd + K.natural_complement_rate(q, S, params), qdd,
-                                   atol=1e-12)
+        np.testing.assert_allclose(
+            N @ Sd + K.natural_complement_rate(q, S, params), qdd, atol=1e-12
+        )
     assert leg_acceleration_error(params) < 1e-5
 
 
@@ -199,9 +210,9 @@ def test_wrong_n_dot_would_be_caught(params, monkeypatch):
         return dot(n, Bdd) + (dot(Bd, Bd) - s * s) / l**2
 
     with core.backend("numpy"):
-        assert leg_acceleration_error(params) < 1e-5       # the numpy path passes as is
+        assert leg_acceleration_error(params) < 1e-5  # the numpy path passes as is
         monkeypatch.setattr(core, "_leg_acceleration", wrong)
-        assert leg_acceleration_error(params) > 1e-3      # far above the 1e-5 tolerance
+        assert leg_acceleration_error(params) > 1e-3  # far above the 1e-5 tolerance
 
 
 def test_plain_word_errors():
@@ -281,7 +292,7 @@ def test_task_from_legs_inverts_legs_and_rates(params):
     # Newton to 1e-12 m, cond(J_x) < 1e3: 1e-9 in x; x' = J_x^-1 S at that x: 1e-9 relative
     np.testing.assert_allclose(xe, x, atol=1e-9)
     np.testing.assert_allclose(xde, xd, atol=1e-9)
-    x1, xd1 = K.task_from_legs(l[3], S[3], params, guess=x[3])   # single state, converged guess
+    x1, xd1 = K.task_from_legs(l[3], S[3], params, guess=x[3])  # single state, converged guess
     np.testing.assert_allclose(x1, x[3], atol=1e-12)
     # the guard: a guess below the base converges to the mirror pose, which is refused
     with pytest.raises(ForwardKinematicsError, match="assembly mode|singularity"):

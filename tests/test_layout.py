@@ -37,8 +37,15 @@ PACKAGE = "rps3_mj"
 
 LAYERS = ("ground", "model", "mj", "control", "sim", "studies", "outputs", "cli", "faces")
 RANK = {name: k for k, name in enumerate(LAYERS)}
-_SUBPACKAGE_LAYER = {"model": "model", "mj": "mj", "control": "control", "sim": "sim",
-                     "studies": "studies", "outputs": "outputs", "cli": "cli"}
+_SUBPACKAGE_LAYER = {
+    "model": "model",
+    "mj": "mj",
+    "control": "control",
+    "sim": "sim",
+    "studies": "studies",
+    "outputs": "outputs",
+    "cli": "cli",
+}
 _GROUND = {"errors", "inputs", "files"}
 #: external packages by the lowest layer... that must NOT import them
 NO_MUJOCO = {"ground", "model", "control"}
@@ -57,7 +64,7 @@ KNOWN_ENVIRON: set[tuple[str, str]] = set()
 # --------------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class Module:
-    name: str            # dotted name, e.g. rps3_mj.model.kinematics (validate.x for scripts)
+    name: str  # dotted name, e.g. rps3_mj.model.kinematics (validate.x for scripts)
     path: Path
     tree: ast.Module
 
@@ -77,8 +84,9 @@ class Edge:
     line: int
 
 
-def collect(root: Path, package: str = PACKAGE,
-            scripts: tuple[str, ...] = ("validate", "tests")) -> dict[str, Module]:
+def collect(
+    root: Path, package: str = PACKAGE, scripts: tuple[str, ...] = ("validate", "tests")
+) -> dict[str, Module]:
     """Every module of ``root/package`` and of the script folders, parsed."""
     out: dict[str, Module] = {}
     for path in sorted((root / package).rglob("*.py")):
@@ -91,8 +99,7 @@ def collect(root: Path, package: str = PACKAGE,
     for folder in scripts:
         for path in sorted((root / folder).glob("*.py")):
             name = f"{folder}.{path.stem}"
-            out[name] = Module(name, path, ast.parse(path.read_text(encoding="utf-8"),
-                                                     str(path)))
+            out[name] = Module(name, path, ast.parse(path.read_text(encoding="utf-8"), str(path)))
     return out
 
 
@@ -102,7 +109,7 @@ def _resolve_from(mod: Module, node: ast.ImportFrom) -> str:
     base = mod.name.split(".")
     if not mod.is_package:
         base = base[:-1]
-    base = base[:len(base) - (node.level - 1)]
+    base = base[: len(base) - (node.level - 1)]
     return ".".join(base + ([node.module] if node.module else []))
 
 
@@ -140,8 +147,9 @@ def _internal(name: str, modules: dict[str, Module]) -> str | None:
     return None
 
 
-def layer_of(name: str, modules: dict[str, Module], es: list[Edge],
-             _seen: frozenset[str] = frozenset()) -> str:
+def layer_of(
+    name: str, modules: dict[str, Module], es: list[Edge], _seen: frozenset[str] = frozenset()
+) -> str:
     """The layer of module ``name``; a compatibility module takes the highest layer it
     imports."""
     parts = name.split(".")
@@ -201,16 +209,16 @@ def private_uses(modules: dict[str, Module]) -> set[tuple[str, str]]:
                 for a in node.names:
                     tgt = _internal(a.name, modules)
                     if tgt is not None:
-                        aliases[a.asname or a.name.split(".")[0]] = a.name if a.asname else \
-                            a.name.split(".")[0]
+                        aliases[a.asname or a.name.split(".")[0]] = (
+                            a.name if a.asname else a.name.split(".")[0]
+                        )
             elif isinstance(node, ast.ImportFrom):
                 target = _resolve_from(mod, node)
                 for a in node.names:
                     sub = f"{target}.{a.name}"
                     if sub in modules:
                         aliases[a.asname or a.name] = sub
-                    elif _internal(target, modules) and _private(a.name) \
-                            and target != mod.name:
+                    elif _internal(target, modules) and _private(a.name) and target != mod.name:
                         out.add((mod.name, f"{target}.{a.name}"))
         for node in ast.walk(mod.tree):
             if isinstance(node, ast.Attribute) and _private(node.attr):
@@ -267,8 +275,9 @@ print(json.dumps(changes))
 """
 
 
-def import_side_effects(root: Path, module_names: list[str], cwd: Path,
-                        package: str = PACKAGE) -> set[tuple[str, str, str]]:
+def import_side_effects(
+    root: Path, module_names: list[str], cwd: Path, package: str = PACKAGE
+) -> set[tuple[str, str, str]]:
     """Import each module in a fresh interpreter (working directory ``cwd``, empty) with
     MUJOCO_GL unset; returns ``(module, kind, detail)`` for every environment variable set by
     a module's top-level code (kind ``environ``), any output printed on import (``printed``),
@@ -277,8 +286,9 @@ def import_side_effects(root: Path, module_names: list[str], cwd: Path,
     probe = _SIDE_EFFECT_PROBE.format(root=str(root), package=package, modules=module_names)
     cwd.mkdir(parents=True, exist_ok=True)
     before = set(cwd.iterdir())
-    run = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
-                         cwd=cwd, timeout=300)
+    run = subprocess.run(
+        [sys.executable, "-c", probe], capture_output=True, text=True, cwd=cwd, timeout=300
+    )
     assert run.returncode == 0, run.stderr
     found = {tuple(c) for c in json.loads(run.stdout.strip().splitlines()[-1])}
     found |= {("?", "file", p.name) for p in set(cwd.iterdir()) - before}
@@ -297,11 +307,15 @@ def test_every_layer_is_known(repo: dict[str, Module]) -> None:
     es = edges(repo)
     for name in repo:
         parts = name.split(".")
-        if parts[0] == PACKAGE and len(parts) > 1 and parts[1] not in _GROUND | set(
-                _SUBPACKAGE_LAYER):
+        if (
+            parts[0] == PACKAGE
+            and len(parts) > 1
+            and parts[1] not in _GROUND | set(_SUBPACKAGE_LAYER)
+        ):
             # a compatibility module must forward to something
-            assert any(e.importer == name and e.target.startswith(PACKAGE + ".")
-                       for e in es), f"{name} is neither a layer module nor a forwarder"
+            assert any(e.importer == name and e.target.startswith(PACKAGE + ".") for e in es), (
+                f"{name} is neither a layer module nor a forwarder"
+            )
 
 
 def test_imports_point_downward(repo: dict[str, Module]) -> None:
@@ -314,8 +328,7 @@ def test_no_private_names_across_modules(repo: dict[str, Module]) -> None:
     assert KNOWN_PRIVATE - found == set(), "fixed: remove these from KNOWN_PRIVATE"
 
 
-def test_importing_the_package_has_no_side_effects(repo: dict[str, Module],
-                                                   tmp_path: Path) -> None:
+def test_importing_the_package_has_no_side_effects(repo: dict[str, Module], tmp_path: Path) -> None:
     names = [n for n in repo if n.split(".")[0] == PACKAGE]
     found = import_side_effects(ROOT, names, tmp_path / "cwd")
     # a module that sets a variable only if unset (configure_gl) shows only when imported
@@ -336,8 +349,12 @@ def test_scripts_use_the_public_api_only(repo: dict[str, Module]) -> None:
     every script has a main(argv); a helper module that the scripts import (e.g. benchlib, the
     shared timing code of the bench scripts) is not a script."""
     scripts = {n: m for n, m in repo.items() if n.startswith("validate.")}
-    helpers = {node.module for m in scripts.values() for node in ast.walk(m.tree)
-               if isinstance(node, ast.ImportFrom) and node.module}
+    helpers = {
+        node.module
+        for m in scripts.values()
+        for node in ast.walk(m.tree)
+        if isinstance(node, ast.ImportFrom) and node.module
+    }
     for name, mod in scripts.items():
         if name.split(".", 1)[1] in helpers:
             continue
@@ -361,8 +378,7 @@ _CLEAN = {
     f"{PACKAGE}/inputs.py": "def vector(v): return v\n",
     f"{PACKAGE}/model/__init__.py": "",
     f"{PACKAGE}/model/params.py": "P = 1\ndef _hidden(): return 0\n",
-    f"{PACKAGE}/model/kinematics.py": "from rps3_mj.inputs import vector\n"
-                                      "from . import params\n",
+    f"{PACKAGE}/model/kinematics.py": "from rps3_mj.inputs import vector\nfrom . import params\n",
     f"{PACKAGE}/mj/__init__.py": "",
     f"{PACKAGE}/mj/state.py": "import mujoco\nfrom rps3_mj.model import kinematics\n",
     f"{PACKAGE}/sim/__init__.py": "",
@@ -381,24 +397,26 @@ def test_checker_passes_a_clean_package(tmp_path: Path) -> None:
     assert layer_of(f"{PACKAGE}.kinematics", mods, edges(mods)) == "model"
 
 
-@pytest.mark.parametrize("rel, text, expect", [
-    # model importing the simulation: upward
-    (f"{PACKAGE}/model/bad.py", "from rps3_mj.sim import loop\n", "upward"),
-    # a lazy import inside a function counts too
-    (f"{PACKAGE}/model/bad.py", "def f():\n    from rps3_mj.sim.loop import x\n", "upward"),
-    # relative import resolving upward
-    (f"{PACKAGE}/model/bad.py", "from ..sim import loop\n", "upward"),
-    # the math touching MuJoCo / matplotlib
-    (f"{PACKAGE}/model/bad.py", "import mujoco\n", "imports mujoco"),
-    (f"{PACKAGE}/control/bad.py", "from mujoco import rollout\n", "imports mujoco"),
-    (f"{PACKAGE}/sim/bad.py", "import matplotlib.pyplot as plt\n", "matplotlib"),
-    # the package root pulling a high layer
-    (f"{PACKAGE}/__init__.py", "from rps3_mj.sim import loop\n", "upward"),
-    # a lower layer importing a compatibility module that forwards upward
-    (f"{PACKAGE}/mj/bad.py", "from rps3_mj import simulate\n", "upward"),
-])
-def test_checker_catches_an_upward_import(tmp_path: Path, rel: str, text: str,
-                                          expect: str) -> None:
+@pytest.mark.parametrize(
+    "rel, text, expect",
+    [
+        # model importing the simulation: upward
+        (f"{PACKAGE}/model/bad.py", "from rps3_mj.sim import loop\n", "upward"),
+        # a lazy import inside a function counts too
+        (f"{PACKAGE}/model/bad.py", "def f():\n    from rps3_mj.sim.loop import x\n", "upward"),
+        # relative import resolving upward
+        (f"{PACKAGE}/model/bad.py", "from ..sim import loop\n", "upward"),
+        # the math touching MuJoCo / matplotlib
+        (f"{PACKAGE}/model/bad.py", "import mujoco\n", "imports mujoco"),
+        (f"{PACKAGE}/control/bad.py", "from mujoco import rollout\n", "imports mujoco"),
+        (f"{PACKAGE}/sim/bad.py", "import matplotlib.pyplot as plt\n", "matplotlib"),
+        # the package root pulling a high layer
+        (f"{PACKAGE}/__init__.py", "from rps3_mj.sim import loop\n", "upward"),
+        # a lower layer importing a compatibility module that forwards upward
+        (f"{PACKAGE}/mj/bad.py", "from rps3_mj import simulate\n", "upward"),
+    ],
+)
+def test_checker_catches_an_upward_import(tmp_path: Path, rel: str, text: str, expect: str) -> None:
     files = dict(_CLEAN)
     files[f"{PACKAGE}/simulate.py"] = "from rps3_mj.sim.loop import *\n"
     files[rel] = text
@@ -407,12 +425,15 @@ def test_checker_catches_an_upward_import(tmp_path: Path, rel: str, text: str,
     assert any(expect in msg for msg in found), found
 
 
-@pytest.mark.parametrize("text", [
-    "from rps3_mj.model.params import _hidden\n",
-    "from . import params\nx = params._hidden()\n",
-    "import rps3_mj.model.params\nx = rps3_mj.model.params._hidden()\n",
-    "from rps3_mj.model import params as p\nx = p._hidden\n",
-])
+@pytest.mark.parametrize(
+    "text",
+    [
+        "from rps3_mj.model.params import _hidden\n",
+        "from . import params\nx = params._hidden()\n",
+        "import rps3_mj.model.params\nx = rps3_mj.model.params._hidden()\n",
+        "from rps3_mj.model import params as p\nx = p._hidden\n",
+    ],
+)
 def test_checker_catches_a_private_name(tmp_path: Path, text: str) -> None:
     files = dict(_CLEAN)
     files[f"{PACKAGE}/model/bad.py"] = text
@@ -424,12 +445,15 @@ def test_checker_catches_a_private_name(tmp_path: Path, text: str) -> None:
 def test_checker_catches_import_side_effects(tmp_path: Path) -> None:
     files = dict(_CLEAN)
     files[f"{PACKAGE}/model/params.py"] = "P = 1\n"
-    files[f"{PACKAGE}/model/bad.py"] = ("import os\nos.environ.setdefault('MUJOCO_GL', 'egl')\n"
-                                        "print('hello')\nopen('made_at_import.txt', 'w')\n")
+    files[f"{PACKAGE}/model/bad.py"] = (
+        "import os\nos.environ.setdefault('MUJOCO_GL', 'egl')\n"
+        "print('hello')\nopen('made_at_import.txt', 'w')\n"
+    )
     files[f"{PACKAGE}/mj/state.py"] = "from rps3_mj.model import kinematics\n"
     _write(tmp_path, files)
-    found = import_side_effects(tmp_path, [f"{PACKAGE}.model.params", f"{PACKAGE}.model.bad"],
-                                 tmp_path / "cwd")
+    found = import_side_effects(
+        tmp_path, [f"{PACKAGE}.model.params", f"{PACKAGE}.model.bad"], tmp_path / "cwd"
+    )
     assert (f"{PACKAGE}.model.bad", "environ", "MUJOCO_GL") in found
     assert any(m == f"{PACKAGE}.model.bad" and kind == "printed" for m, kind, _ in found)
     assert ("?", "file", "made_at_import.txt") in found

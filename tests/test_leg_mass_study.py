@@ -15,8 +15,9 @@ from rps3_mj import Params
 from rps3_mj.studies import leg_mass as lm
 
 ROOT = Path(__file__).resolve().parents[1]
-_spec = importlib.util.spec_from_file_location("leg_mass_study",
-                                               ROOT / "validate" / "leg_mass_study.py")
+_spec = importlib.util.spec_from_file_location(
+    "leg_mass_study", ROOT / "validate" / "leg_mass_study.py"
+)
 script = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(script)
 
@@ -37,10 +38,15 @@ def test_cases_build_the_right_models():
 
 def _row(mass, ratio):
     band = (2e-3, 2e-3, 1e-3)
-    return lm.LegMassRow(case=lm.LegMassCase(mass, "fl", "massless"), status="ok",
-                         rms_steady=(0.0, 0.0, 0.0), peak_steady=(0.0, 0.0, ratio * 1e-3),
-                         reaching_time=(0.3, 0.3, 0.4 if ratio < 1 else math.inf),
-                         peak_force=700.0, band=band)
+    return lm.LegMassRow(
+        case=lm.LegMassCase(mass, "fl", "massless"),
+        status="ok",
+        rms_steady=(0.0, 0.0, 0.0),
+        peak_steady=(0.0, 0.0, ratio * 1e-3),
+        reaching_time=(0.3, 0.3, 0.4 if ratio < 1 else math.inf),
+        peak_force=700.0,
+        band=band,
+    )
 
 
 def test_band_limit_interpolates_the_crossing():
@@ -57,14 +63,18 @@ def test_band_limit_interpolates_the_crossing():
 
 def test_script_quick_run(tmp_path):
     """0 and 3 kg, 0.5 s on the analytic plant: every file written, one row per case."""
-    assert script.main(["--out", str(tmp_path), "--plant", "analytic", "--quick",
-                        "--duration", "0.5"]) == 0
+    assert (
+        script.main(["--out", str(tmp_path), "--plant", "analytic", "--quick", "--duration", "0.5"])
+        == 0
+    )
     with open(tmp_path / "leg_mass.csv", encoding="utf-8") as fh:
         rows = list(csv.DictReader(fh))
     assert len(rows) == 2 * 2 * 2  # masses x controllers x models
     heavy = {(r["controller"], r["model"]): r for r in rows if float(r["leg_mass_kg"]) == 3.0}
     # knowing 3 kg legs costs force (the legs are accelerated and held up too)
-    assert float(heavy["fl", "legs"]["peak_force_N"]) > float(heavy["fl", "massless"]["peak_force_N"])
+    assert float(heavy["fl", "legs"]["peak_force_N"]) > float(
+        heavy["fl", "massless"]["peak_force_N"]
+    )
     md = (tmp_path / "leg_mass.md").read_text(encoding="utf-8")
     assert md.count("\n| 3.00 |") == 4
     assert (tmp_path / "leg_mass.png").stat().st_size > 10_000

@@ -23,7 +23,9 @@ def test_defaults_are_the_committed_mesh_in_solid_aluminium():
     from_stl = LegParams.from_meshes(mesh=STL)
     for f in dataclasses.fields(LegParams):
         # the STL stores float32 vertices: ~1e-7 relative on volumes and inertias
-        assert getattr(from_stl, f.name) == pytest.approx(getattr(LegParams(), f.name), rel=1e-6), f.name
+        assert getattr(from_stl, f.name) == pytest.approx(getattr(LegParams(), f.name), rel=1e-6), (
+            f.name
+        )
     # the in-memory mesh reproduces the hard-coded defaults exactly (same floating-point path)
     assert LegParams.from_meshes() == LegParams()
 
@@ -42,7 +44,8 @@ def test_defaults_against_closed_forms_of_a_solid_cylinder():
         # the polygon's polar moment differs from the circle's by < 2 % for 24 sections
         assert getattr(p, f"{body}_inertia_axial") == pytest.approx(0.5 * m * radius**2, rel=2e-2)
         assert getattr(p, f"{body}_inertia_transverse") == pytest.approx(
-            m * (3 * radius**2 + h**2) / 12, rel=2e-2)
+            m * (3 * radius**2 + h**2) / 12, rel=2e-2
+        )
     assert p.mass == pytest.approx(2.106, abs=1e-3)
 
 
@@ -93,15 +96,20 @@ def test_from_meshes_rejects_bad_input():
 
 # ----------------------------------------------------------------------------------------------
 # the extended dynamics
+from conftest import PARAMS, random_tasks, task_points  # noqa: E402
 from hypothesis import given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 from scipy.integrate import solve_ivp  # noqa: E402
 
-from conftest import PARAMS, random_tasks, task_points  # noqa: E402
 from rps3_mj import dynamics as D  # noqa: E402
 from rps3_mj import kinematics as K  # noqa: E402
 from rps3_mj.control.controllers import (  # noqa: E402
-    FeedbackLinearization, FLGains, SlidingModeController, SMCGains, TaskState)
+    FeedbackLinearization,
+    FLGains,
+    SlidingModeController,
+    SMCGains,
+    TaskState,
+)
 from rps3_mj.control.references import ReferenceSample  # noqa: E402
 from rps3_mj.model.task_dynamics import TaskModel  # noqa: E402
 
@@ -137,8 +145,11 @@ def oracle_energy(x, xd, p):
     w = np.cross(n, nd)
     vc = g.cylinder_com * nd
     vr = ld[..., None] * n + (l - g.rod_com)[..., None] * nd
-    Kl = 0.5 * (g.cylinder_mass * np.sum(vc**2, -1) + g.rod_mass * np.sum(vr**2, -1)
-                + (g.cylinder_inertia_transverse + g.rod_inertia_transverse) * np.sum(w**2, -1))
+    Kl = 0.5 * (
+        g.cylinder_mass * np.sum(vc**2, -1)
+        + g.rod_mass * np.sum(vr**2, -1)
+        + (g.cylinder_inertia_transverse + g.rod_inertia_transverse) * np.sum(w**2, -1)
+    )
     zc = g.cylinder_com * n[..., 2]
     zr = (l - g.rod_com) * n[..., 2]
     Ul = p.g * (g.cylinder_mass * zc + g.rod_mass * zr)
@@ -155,8 +166,9 @@ def leg_space_forces(q, S, Sd, p):
     qd = N @ S
     dB = np.moveaxis(K.ball_velocities(np.broadcast_to(q, (3, 6)), N.T, p), 0, -1)
     Bdd0 = K.ball_accelerations(q, qd, K.natural_complement_rate(q, S, p), p)
-    Ml, Vl = L.leg_inertia_terms(p.legs, p.g, K.revolute_axes(), l, Lv / l[:, None],
-                                 K.ball_velocities(q, qd, p), dB, Bdd0)
+    Ml, Vl = L.leg_inertia_terms(
+        p.legs, p.g, K.revolute_axes(), l, Lv / l[:, None], K.ball_velocities(q, qd, p), dB, Bdd0
+    )
     return D.inverse_dynamics(q, S, Sd, p.replace(legs=None)) + Ml @ Sd + Vl
 
 
@@ -181,8 +193,10 @@ def lagrange_residual(p, rng, n_states=6, forces=None):
         xd = rng.normal(0.0, [1.0, 1.0, 0.3])
         xdd = rng.normal(0.0, [3.0, 3.0, 1.0])
         t, h = 1e-4, 1e-5
-        ddt = (dL_dxd(x + xd * t + 0.5 * xdd * t * t, xd + xdd * t)
-               - dL_dxd(x - xd * t + 0.5 * xdd * t * t, xd - xdd * t)) / (2 * t)
+        ddt = (
+            dL_dxd(x + xd * t + 0.5 * xdd * t * t, xd + xdd * t)
+            - dL_dxd(x - xd * t + 0.5 * xdd * t * t, xd - xdd * t)
+        ) / (2 * t)
         dL_dx = np.array([(lag(x + h * e, xd) - lag(x - h * e, xd)) / (2 * h) for e in eye])
         q, qd, qdd = K.full_pose_accelerations(x, xd, xdd, p)
         S, Sd = K.leg_rates(q, qd, p), K.leg_accelerations(q, qd, qdd, p)
@@ -210,21 +224,25 @@ def test_lagrange_check_detects_a_wrong_leg_term(monkeypatch):
     Coriolis coefficient J'(l) dropped (as if J were constant), then the rod's centre of mass
     measured from P_i instead of B_i: the check fails."""
     p = ASYM_LEGS
-    assert lagrange_residual(p, np.random.default_rng(SEED), 3, leg_space_forces)[0] \
-        < LAGRANGE_TOL
+    assert lagrange_residual(p, np.random.default_rng(SEED), 3, leg_space_forces)[0] < LAGRANGE_TOL
     real = L.leg_coefficients
-    monkeypatch.setattr(L, "leg_coefficients", lambda legs, l: (real(legs, l)[0], 0.0 * l,
-                                                                  real(legs, l)[2]))
+    monkeypatch.setattr(
+        L, "leg_coefficients", lambda legs, l: (real(legs, l)[0], 0.0 * l, real(legs, l)[2])
+    )
     # measured 3.5e-2 (the legs' Coriolis forces are ~0.1 N at these rates)
-    assert lagrange_residual(p, np.random.default_rng(SEED), 3, leg_space_forces)[0] \
+    assert (
+        lagrange_residual(p, np.random.default_rng(SEED), 3, leg_space_forces)[0]
         > 100 * LAGRANGE_TOL
+    )
 
     def from_P(legs, l):
         return real(legs, np.full_like(l, 2.0 * legs.rod_com))
 
     monkeypatch.setattr(L, "leg_coefficients", from_P)
-    assert lagrange_residual(p, np.random.default_rng(SEED), 3, leg_space_forces)[0] \
+    assert (
+        lagrange_residual(p, np.random.default_rng(SEED), 3, leg_space_forces)[0]
         > 100 * LAGRANGE_TOL
+    )
 
 
 @pytest.mark.parametrize("backend", ["numba", "numpy"])
@@ -238,8 +256,9 @@ def test_core_kernel_legs_equal_the_leg_space_form(legged, backend):
     xd = rng.normal(0.0, [1.0, 1.0, 0.3], (25, 3))
     xdd = rng.normal(0.0, [3.0, 3.0, 1.0], (25, 3))
     d = core.fill(core.model(legged), x, xd, task=True, accel=xdd, backend=backend)
-    d0 = core.fill(core.model(legged.replace(legs=None)), x, xd, task=True, accel=xdd,
-                   backend=backend)
+    d0 = core.fill(
+        core.model(legged.replace(legs=None)), x, xd, task=True, accel=xdd, backend=backend
+    )
     np.testing.assert_allclose(d.S_dot, d0.S_dot, rtol=1e-12, atol=1e-12)  # kinematics only
     for k in range(len(x)):
         ref = leg_space_forces(d.q[k], d.S[k], d.S_dot[k], legged)
@@ -260,8 +279,7 @@ def test_library_energy_matches_the_oracle(legged):
 
 
 @settings(max_examples=40, deadline=None)
-@given(task_points(), st.tuples(*[st.floats(-1, 1)] * 3).map(np.array),
-       st.floats(0.0, 3.0))
+@given(task_points(), st.tuples(*[st.floats(-1, 1)] * 3).map(np.array), st.floats(0.0, 3.0))
 def test_reduced_mass_with_legs_is_spd_and_grows(x, s, mass):
     """M~ symmetric positive definite; the legs add a positive semidefinite matrix (their
     kinetic energy is >= 0 for every S)."""
@@ -314,8 +332,9 @@ def test_power_balance_along_simulated_motion(legged):
         Sd = D.forward_dynamics(q, S, force(t), p, manifold_tol=1e-4)
         return np.concatenate([K.natural_complement(q, p) @ S, Sd, [force(t) @ S]])
 
-    sol = solve_ivp(rhs, (0.0, 0.4), np.concatenate([q0, S0, [0.0]]), method="DOP853",
-                    rtol=1e-11, atol=1e-12)
+    sol = solve_ivp(
+        rhs, (0.0, 0.4), np.concatenate([q0, S0, [0.0]]), method="DOP853", rtol=1e-11, atol=1e-12
+    )
     q1, S1, work = sol.y[:6, -1], sol.y[6:9, -1], sol.y[9, -1]
 
     def total(q, S):
@@ -329,10 +348,20 @@ def test_power_balance_along_simulated_motion(legged):
     assert abs(dE - work) < 1e-6 * max(1.0, abs(work))
     # and the massless model's forces would not balance the legged energy
     p0 = p.replace(legs=None)
-    sol0 = solve_ivp(lambda t, y: np.concatenate([
-        K.natural_complement(y[:6], p0) @ y[6:9],
-        D.forward_dynamics(y[:6], y[6:9], force(t), p0, manifold_tol=1e-4), [force(t) @ y[6:9]]]),
-        (0.0, 0.4), np.concatenate([q0, S0, [0.0]]), method="DOP853", rtol=1e-11, atol=1e-12)
+    sol0 = solve_ivp(
+        lambda t, y: np.concatenate(
+            [
+                K.natural_complement(y[:6], p0) @ y[6:9],
+                D.forward_dynamics(y[:6], y[6:9], force(t), p0, manifold_tol=1e-4),
+                [force(t) @ y[6:9]],
+            ]
+        ),
+        (0.0, 0.4),
+        np.concatenate([q0, S0, [0.0]]),
+        method="DOP853",
+        rtol=1e-11,
+        atol=1e-12,
+    )
     dE0 = total(sol0.y[:6, -1], sol0.y[6:9, -1]) - total(q0, S0)
     assert abs(dE0 - sol0.y[9, -1]) > 1e3 * 1e-6 * max(1.0, abs(work))
 
@@ -354,23 +383,32 @@ def test_task_model_with_legs_matches_reduced_model(legged):
         np.testing.assert_allclose(Vt, Vr, rtol=1e-9, atol=1e-9 * np.abs(Vr).max())
 
 
-@pytest.mark.parametrize("make", [
-    lambda p: FeedbackLinearization(p, FLGains.critically_damped(15.0)),
-    lambda p: SlidingModeController(p, SMCGains(gamma=15.0, eta=2.0, beta=30.0,
-                                                eps=(8.0, 8.0, 10.0), boundary=0.02))],
-    ids=["fl", "smc"])
+@pytest.mark.parametrize(
+    "make",
+    [
+        lambda p: FeedbackLinearization(p, FLGains.critically_damped(15.0)),
+        lambda p: SlidingModeController(
+            p, SMCGains(gamma=15.0, eta=2.0, beta=30.0, eps=(8.0, 8.0, 10.0), boundary=0.02)
+        ),
+    ],
+    ids=["fl", "smc"],
+)
 def test_controllers_that_know_the_legs_get_their_acceleration(make):
     """A controller built with Params(legs=...) commands forces that give exactly its commanded
     leg accelerations on the legged model; the massless-leg controller misses them."""
     state = TaskState(x=np.array([0.08, -0.06, 0.48]), xd=np.array([0.1, 0.3, -0.02]))
-    ref = ReferenceSample(x=np.array([0.05, -0.03, 0.52]), xd=np.array([0.2, -0.1, 0.05]),
-                          xdd=np.array([-0.4, 0.3, 0.1]))
+    ref = ReferenceSample(
+        x=np.array([0.05, -0.03, 0.52]),
+        xd=np.array([0.2, -0.1, 0.05]),
+        xdd=np.array([-0.4, 0.3, 0.1]),
+    )
     q, qd = K.full_pose_rates(state.x, state.xd, ASYM_LEGS)
     S = K.leg_rates(q, qd, ASYM_LEGS)
     knows = make(ASYM_LEGS).compute(0.3, state, ref)
     blind = make(ASYM_LEGS.replace(legs=None)).compute(0.3, state, ref)
-    np.testing.assert_allclose(D.forward_dynamics(q, S, knows.F, ASYM_LEGS), knows.S_dot_star,
-                               rtol=1e-9, atol=1e-9)  # rounding of two model evaluations
+    np.testing.assert_allclose(
+        D.forward_dynamics(q, S, knows.F, ASYM_LEGS), knows.S_dot_star, rtol=1e-9, atol=1e-9
+    )  # rounding of two model evaluations
     miss = D.forward_dynamics(q, S, blind.F, ASYM_LEGS) - blind.S_dot_star
     assert np.max(np.abs(miss)) > 1e-2  # m/s^2: 2 kg legs are not negligible
 

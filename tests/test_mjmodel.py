@@ -6,7 +6,9 @@ import mujoco
 import numpy as np
 import pytest
 
-from rps3_mj import LegParams, Params, WorkspaceError, kinematics as kin, mjmodel as mm
+from rps3_mj import LegParams, Params, WorkspaceError
+from rps3_mj import kinematics as kin
+from rps3_mj import mjmodel as mm
 from rps3_mj.mj import analysis
 
 MODELS = mm.MODEL_DIR
@@ -21,15 +23,17 @@ def model() -> mujoco.MjModel:
 
 def random_poses(rng: np.random.Generator, n: int, params: Params) -> np.ndarray:
     """n poses over a generous workspace: |phi|, |theta| <= 0.3 rad, Zc in [0.35, 0.7] m."""
-    x = np.column_stack([rng.uniform(-0.3, 0.3, n), rng.uniform(-0.3, 0.3, n),
-                         rng.uniform(0.35, 0.7, n)])
+    x = np.column_stack(
+        [rng.uniform(-0.3, 0.3, n), rng.uniform(-0.3, 0.3, n), rng.uniform(0.35, 0.7, n)]
+    )
     return kin.full_pose(x, params)
 
 
 @pytest.mark.parametrize("name", mm.MODEL_FILES)
 def test_committed_xml_is_builder_output(name: str) -> None:
-    assert (MODELS / name).read_text() == mm.model_xml(name), \
+    assert (MODELS / name).read_text() == mm.model_xml(name), (
         f"models/{name} is stale: run python validate/make_models.py"
+    )
 
 
 def test_massless_file_is_the_paper_configuration() -> None:
@@ -87,10 +91,24 @@ def test_load_equals_build(name: str) -> None:
         params, kwargs = mm.physical_params(), {"ctrlrange": mm.PHYSICAL_CTRLRANGE}
     assert mm.params_from_model(loaded) == params
     built = mm.build(params, visual=False, **kwargs)
-    for field in ("body_pos", "body_quat", "body_ipos", "body_mass", "body_inertia",
-                  "body_invweight0", "site_pos", "jnt_pos", "jnt_axis", "qpos0",
-                  "body_gravcomp", "jnt_range", "jnt_limited", "key_qpos", "key_ctrl",
-                  "actuator_ctrlrange"):
+    for field in (
+        "body_pos",
+        "body_quat",
+        "body_ipos",
+        "body_mass",
+        "body_inertia",
+        "body_invweight0",
+        "site_pos",
+        "jnt_pos",
+        "jnt_axis",
+        "qpos0",
+        "body_gravcomp",
+        "jnt_range",
+        "jnt_limited",
+        "key_qpos",
+        "key_ctrl",
+        "actuator_ctrlrange",
+    ):
         np.testing.assert_array_equal(getattr(loaded, field), getattr(built, field), field)
     np.testing.assert_array_equal(loaded.opt.timestep, built.opt.timestep)
     np.testing.assert_array_equal(loaded.eq_solref, built.eq_solref)
@@ -119,10 +137,9 @@ def test_set_state_round_trip(model: mujoco.MjModel) -> None:
         np.testing.assert_allclose(l, kin.leg_lengths(q, ASYM), rtol=0, atol=1e-12)
         np.testing.assert_allclose(S_out, S, rtol=0, atol=1e-12)
         np.testing.assert_allclose(q_out, q, rtol=0, atol=1e-12)
-        np.testing.assert_allclose(qd_out, kin.natural_complement(q, ASYM) @ S, rtol=0,
-                                   atol=1e-11)
+        np.testing.assert_allclose(qd_out, kin.natural_complement(q, ASYM) @ S, rtol=0, atol=1e-11)
         assert mm.loop_violation(model, data).max() < 1e-12
-        quat = data.qpos[model.jnt_qposadr[model.joint("platform_ball").id]:][:4]
+        quat = data.qpos[model.jnt_qposadr[model.joint("platform_ball").id] :][:4]
         assert abs(np.linalg.norm(quat) - 1.0) < 1e-14
 
 
@@ -155,9 +172,9 @@ def test_old_names_still_work() -> None:
     assert analysis.mj_natural_complement is analysis.natural_complement
 
 
-def test_inverse_leg_forces_leaves_the_callers_model_alone(model: mujoco.MjModel,
-                                                          monkeypatch: pytest.MonkeyPatch
-                                                          ) -> None:
+def test_inverse_leg_forces_leaves_the_callers_model_alone(
+    model: mujoco.MjModel, monkeypatch: pytest.MonkeyPatch
+) -> None:
     """While mj_inverse runs (constraints disabled), the caller's model keeps its flags: a
     thread stepping the same model meanwhile sees the model unchanged. The spy records what
     the caller's model looks like during the call (the old code flipped its
@@ -166,8 +183,13 @@ def test_inverse_leg_forces_leaves_the_callers_model_alone(model: mujoco.MjModel
     real = mujoco.mj_inverse
 
     def spy(m: mujoco.MjModel, d: mujoco.MjData) -> None:
-        seen.append((m is model, int(model.opt.disableflags),
-                     bool(m.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)))
+        seen.append(
+            (
+                m is model,
+                int(model.opt.disableflags),
+                bool(m.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_CONSTRAINT),
+            )
+        )
         real(m, d)
 
     flags = int(model.opt.disableflags)
@@ -205,8 +227,7 @@ def test_bad_inputs(model: mujoco.MjModel) -> None:
     with pytest.raises(ValueError, match="S must be finite"):
         mm.set_state(model, data, q, [0.0, np.nan, 0.0])
     with pytest.raises(WorkspaceError, match="cannot assemble"):
-        mm.set_state(model, data, q, np.zeros(3), params=ASYM.replace(r=0.31),
-                     manifold_tol=1e-3)
+        mm.set_state(model, data, q, np.zeros(3), params=ASYM.replace(r=0.31), manifold_tol=1e-3)
     with pytest.raises(ValueError, match="leg_mass must be positive"):
         mm.build_spec(leg_mass=0.0)
     with pytest.raises(ValueError, match="integrator must be one of"):
@@ -225,12 +246,14 @@ def test_missing_model_file_is_a_clear_error(tmp_path) -> None:
 
 def test_scenes_differ_only_in_the_mechanism() -> None:
     """scene_massless.xml is scene.xml with the massless mechanism: same floor, cameras, ghost."""
+
     def body(name: str) -> str:
         text = (MODELS / name).read_text()
-        return text[text.index("-->") + 3:]  # after the header comment
+        return text[text.index("-->") + 3 :]  # after the header comment
 
     assert body("scene_massless.xml") == body("scene.xml").replace(
-        '<include file="rps3.xml"/>', '<include file="rps3_massless.xml"/>')
+        '<include file="rps3.xml"/>', '<include file="rps3_massless.xml"/>'
+    )
 
 
 def test_load_default_is_the_massless_model() -> None:
@@ -256,9 +279,16 @@ def test_stroke_limits_become_slide_ranges() -> None:
 # physical legs
 
 #: non-default legs with distinct values everywhere, so a swapped field or sign cannot hide
-ODD_LEGS = LegParams(cylinder_mass=1.3, cylinder_com=0.11, cylinder_inertia_transverse=0.021,
-                     cylinder_inertia_axial=0.0031, rod_mass=0.7, rod_com=0.17,
-                     rod_inertia_transverse=0.0052, rod_inertia_axial=0.0007)
+ODD_LEGS = LegParams(
+    cylinder_mass=1.3,
+    cylinder_com=0.11,
+    cylinder_inertia_transverse=0.021,
+    cylinder_inertia_axial=0.0031,
+    rod_mass=0.7,
+    rod_com=0.17,
+    rod_inertia_transverse=0.0052,
+    rod_inertia_axial=0.0007,
+)
 
 
 def test_physical_leg_bodies_are_legparams_exactly() -> None:
@@ -273,10 +303,12 @@ def test_physical_leg_bodies_are_legparams_exactly() -> None:
     L = ODD_LEGS
     np.testing.assert_array_equal(m.body_mass[cyl], L.cylinder_mass)
     np.testing.assert_array_equal(m.body_mass[rod], L.rod_mass)
-    np.testing.assert_array_equal(m.body_inertia[cyl], [[L.cylinder_inertia_transverse] * 2
-                                                        + [L.cylinder_inertia_axial]] * 3)
-    np.testing.assert_array_equal(m.body_inertia[rod], [[L.rod_inertia_transverse] * 2
-                                                        + [L.rod_inertia_axial]] * 3)
+    np.testing.assert_array_equal(
+        m.body_inertia[cyl], [[L.cylinder_inertia_transverse] * 2 + [L.cylinder_inertia_axial]] * 3
+    )
+    np.testing.assert_array_equal(
+        m.body_inertia[rod], [[L.rod_inertia_transverse] * 2 + [L.rod_inertia_axial]] * 3
+    )
     assert np.all(m.body_gravcomp == 0.0)
     for q in random_poses(np.random.default_rng(4), 10, p):
         mm.set_state(m, d, q, np.zeros(3))
@@ -299,7 +331,7 @@ def test_physical_home_key_holds() -> None:
     assert np.abs(d.qacc).max() < 1e-7  # measured 5e-10 (solver accuracy)
     F = mm.hold_forces(mm.physical_params())
     # legs carry weight: more force than the massless m_p g l / (3 Zc) = 166.7 N
-    assert np.all(F > mm.hold_forces(Params()) + 1.0)
+    assert np.all(mm.hold_forces(Params()) + 1.0 < F)
     np.testing.assert_array_equal(m.key_ctrl[0], F)
     # second algorithm: MuJoCo's own rigid inverse dynamics (mj_inverse + loop multipliers);
     # 1e-9 relative: two solves of a well-conditioned 9x9 system (measured 1e-15)

@@ -27,7 +27,7 @@ def states() -> list:
 def test_kinematics(model: mujoco.MjModel, states: list) -> None:
     k = mvm.kinematics_check(model, states[:20], P)
     assert k["site_vs_B"] < 1e-12  # rounding (measured 4e-16 m)
-    assert k["loop_gap"] < 1e-12   # rounding (measured 7e-16 m)
+    assert k["loop_gap"] < 1e-12  # rounding (measured 7e-16 m)
     assert k["leg_length"] < 1e-12
     assert k["fk_vs_pose"] < 1e-9  # Newton FK stopping tolerance (measured 2e-12)
 
@@ -43,9 +43,9 @@ def test_forward_and_inverse_dynamics(model: mujoco.MjModel, states: list) -> No
     (measured max 4.1e-9 over 200 states). Bounds: 1e-8 (2.5x the worst measured) and the
     issue's 1e-6 target is met with 100x margin."""
     d = mvm.dynamics_check(model, states, P)
-    assert d["rigid"].max() < 1e-9     # measured 3.4e-10
-    assert d["forward"].max() < 1e-8   # measured 4.1e-9
-    assert d["inverse"].max() < 5e-9   # measured 6.4e-10
+    assert d["rigid"].max() < 1e-9  # measured 3.4e-10
+    assert d["forward"].max() < 1e-8  # measured 4.1e-9
+    assert d["inverse"].max() < 5e-9  # measured 6.4e-10
     assert d["gravity"].max() < 1e-12  # static: no leg inertia involved (measured 5e-15)
 
 

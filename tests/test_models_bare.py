@@ -23,11 +23,20 @@ GAP_LIMIT = 1e-6
 
 def sites(model: mujoco.MjModel, pattern: str) -> list[int]:
     """Ids of the sites ``pattern.format(k)`` for legs k = 1, 2, 3."""
-    return [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, pattern.format(k)) for k in (1, 2, 3)]
+    return [
+        mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, pattern.format(k)) for k in (1, 2, 3)
+    ]
 
 
-def rollout(model: mujoco.MjModel, *, full_range: bool, seed: int, T: float = 1.0,
-            amplitude: float = 50.0, hold: float = 0.01) -> tuple[float, dict[str, int], float]:
+def rollout(
+    model: mujoco.MjModel,
+    *,
+    full_range: bool,
+    seed: int,
+    T: float = 1.0,
+    amplitude: float = 50.0,
+    hold: float = 0.01,
+) -> tuple[float, dict[str, int], float]:
     """1 s from the home key; every ``hold`` s new controls: home ctrl +/- ``amplitude`` N
     (Menagerie), or uniform over the actuator range (the viewer's sliders at random; +/-500 N
     when unlimited). Returns the largest tip-to-ball distance over all steps and legs (m), the
@@ -45,14 +54,18 @@ def rollout(model: mujoco.MjModel, *, full_range: bool, seed: int, T: float = 1.
     gap = 0.0
     for k in range(int(round(T / model.opt.timestep))):
         if k % every == 0:
-            data.ctrl[:] = (rng.uniform(lo, hi) if full_range
-                            else np.clip(ctrl0 + rng.uniform(-amplitude, amplitude, 3), lo, hi))
+            data.ctrl[:] = (
+                rng.uniform(lo, hi)
+                if full_range
+                else np.clip(ctrl0 + rng.uniform(-amplitude, amplitude, 3), lo, hi)
+            )
         mujoco.mj_step(model, data)
         mujoco.mj_kinematics(model, data)
         d = np.linalg.norm(data.site_xpos[tips] - data.site_xpos[balls], axis=1).max()
         gap = max(gap, float(d) if np.isfinite(d) else np.inf)
-    warnings = {mujoco.mjtWarning(i).name: int(w.number)
-                for i, w in enumerate(data.warning) if w.number}
+    warnings = {
+        mujoco.mjtWarning(i).name: int(w.number) for i, w in enumerate(data.warning) if w.number
+    }
     platform = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "platform")
     return gap, warnings, float(data.xpos[platform, 2])
 
@@ -78,8 +91,9 @@ def test_physical_scene_stays_assembled_bare(name: str, full_range: bool) -> Non
 def test_physical_scene_rests_on_the_stroke_limits_at_zero_control(name: str) -> None:
     model = bare(name)
     data = mujoco.MjData(model)
-    mujoco.mj_resetDataKeyframe(model, data, mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_KEY,
-                                                               "home"))
+    mujoco.mj_resetDataKeyframe(
+        model, data, mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_KEY, "home")
+    )
     data.ctrl[:] = 0.0
     for _ in range(2000):
         mujoco.mj_step(model, data)

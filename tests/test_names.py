@@ -35,21 +35,28 @@ def test_to_dict_and_describe_are_one_method() -> None:
     sc = scenarios.get("step")
     assert sc.to_dict() == sc.describe()
     assert sc.disturbance.to_dict() == sc.disturbance.describe()
-    assert sc.to_dict()["disturbance"] == {"kind": "step", "amplitude_N": 100.0,
-                                           "frequency_hz": 0.0, "onset_s": 2.0,
-                                           "channel": [1.0, 1.0, 1.0]}
+    assert sc.to_dict()["disturbance"] == {
+        "kind": "step",
+        "amplitude_N": 100.0,
+        "frequency_hz": 0.0,
+        "onset_s": 2.0,
+        "channel": [1.0, 1.0, 1.0],
+    }
 
 
 def test_mujoco_natural_complement_name() -> None:
     assert mjmodel.mj_natural_complement is analysis.natural_complement
 
 
-@pytest.mark.parametrize("value, n, match", [
-    (np.zeros((2, 4)), 3, r"trailing dimension of x must be 3, got shape \(2, 4\)"),
-    (3.0, 3, "trailing dimension of x must be 3"),
-    # plain words, no numpy reprs (issue 9)
-    ([[0.0, np.nan, 0.0]], 3, r"x must be finite; x\[0, 1\] is nan$"),
-])
+@pytest.mark.parametrize(
+    "value, n, match",
+    [
+        (np.zeros((2, 4)), 3, r"trailing dimension of x must be 3, got shape \(2, 4\)"),
+        (3.0, 3, "trailing dimension of x must be 3"),
+        # plain words, no numpy reprs (issue 9)
+        ([[0.0, np.nan, 0.0]], 3, r"x must be finite; x\[0, 1\] is nan$"),
+    ],
+)
 def test_batch_rejects(value, n: int, match: str) -> None:
     with pytest.raises(ValueError, match=match):
         inputs.batch(value, n, "x")
@@ -58,7 +65,7 @@ def test_batch_rejects(value, n: int, match: str) -> None:
 def test_batch_and_same_batch_accept_broadcasting() -> None:
     a = inputs.batch(np.zeros((4, 1, 6)), 6, "q")
     b = inputs.batch(np.zeros((5, 3)), 3, "S")
-    inputs.same_batch(a, b, "q", "S")                     # (4, 1) and (5,) broadcast
+    inputs.same_batch(a, b, "q", "S")  # (4, 1) and (5,) broadcast
     with pytest.raises(ValueError, match=r"batch shapes of q \(4, 2\) and S \(3,\)"):
         inputs.same_batch(np.zeros((4, 2, 6)), np.zeros((3, 3)), "q", "S")
 
@@ -91,5 +98,6 @@ def test_controllers_and_references_have_to_dict() -> None:
 def test_home_pose_once() -> None:
     from rps3_mj.mj import builder
     from rps3_mj.model import kinematics as kin
+
     np.testing.assert_array_equal(builder.home_pose(height=0.45), kin.home_pose(None, 0.45))
     np.testing.assert_array_equal(mjmodel.home_pose(), [0.0, 0.0, builder.HOME_HEIGHT, 0, 0, 0])

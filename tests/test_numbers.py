@@ -24,9 +24,14 @@ def _result(e_scale: np.ndarray, n: int = 1001) -> Result:
     return Result(metadata={}, **arrays)
 
 
-@pytest.mark.parametrize("scale", [np.array([3.2e-7, 3.3e-7, 1.0e-7]),  # SMC nominal: 1e-4 mrad
-                                   np.array([9.3e-6, 9.4e-6, 3.6e-6]),  # FL nominal
-                                   np.array([0.05, 0.02, 0.026])])      # a 26 mm step offset
+@pytest.mark.parametrize(
+    "scale",
+    [
+        np.array([3.2e-7, 3.3e-7, 1.0e-7]),  # SMC nominal: 1e-4 mrad
+        np.array([9.3e-6, 9.4e-6, 3.6e-6]),  # FL nominal
+        np.array([0.05, 0.02, 0.026]),
+    ],
+)  # a 26 mm step offset
 def test_table_shows_three_significant_figures_in_its_units(scale) -> None:
     r = _result(scale)
     m = metrics(r, [2e-3, 2e-3, 1e-3])
@@ -50,8 +55,12 @@ def test_table_detects_fixed_decimals() -> None:
 
 
 def test_overlay_errors_have_three_significant_figures() -> None:
-    ep = video.Episode(t=[0.0], q=np.zeros((1, 6)) + [0, 0, 0.5, 0, 0, 0],
-                       q_ref=np.zeros((1, 6)) + [0, 0, 0.5, 0, 0, 0], F=np.zeros((1, 3)))
+    ep = video.Episode(
+        t=[0.0],
+        q=np.zeros((1, 6)) + [0, 0, 0.5, 0, 0, 0],
+        q_ref=np.zeros((1, 6)) + [0, 0, 0.5, 0, 0, 0],
+        F=np.zeros((1, 3)),
+    )
     e = np.array([2.3e-7, -6.4e-6, 4.2e-2])
     _, _, labels, values = video.overlay_texts(ep, 1.0, [166.7, 150.0, -20.0], e)
     lines = values.splitlines()

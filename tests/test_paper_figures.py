@@ -55,11 +55,11 @@ def small(tmp_path_factory: pytest.TempPathFactory) -> tuple[rp.Reproduction, Pa
 
 def test_small_matrix_writes_the_figures_of_its_runs(small) -> None:
     _, out = small
-    for name in FIGURE_NAMES[:6] + EXTRA_NAMES[:2]:       # nominal tracking, forces, extras
+    for name in FIGURE_NAMES[:6] + EXTRA_NAMES[:2]:  # nominal tracking, forces, extras
         assert _is_plot(out / name), name
-    for name in FIGURE_NAMES[6:] + EXTRA_NAMES[2:]:       # their runs are not in the matrix
+    for name in FIGURE_NAMES[6:] + EXTRA_NAMES[2:]:  # their runs are not in the matrix
         assert not (out / name).exists(), name
-    assert not [p for p in out.iterdir() if TEMP_MARK in p.name]   # temporary files renamed
+    assert not [p for p in out.iterdir() if TEMP_MARK in p.name]  # temporary files renamed
 
 
 def test_small_matrix_writes_metrics_tables(small) -> None:
@@ -70,8 +70,15 @@ def test_small_matrix_writes_metrics_tables(small) -> None:
     for r in rows:
         assert r["status"] == "ok"
         assert float(r["duration_s"]) == pytest.approx(0.5)
-        for col in ("rms_phi", "rms_steady_Zc", "peak_steady_theta", "steady_error_Zc",
-                    "peak_force_N", "rms_force_N", "chattering_N_per_s"):
+        for col in (
+            "rms_phi",
+            "rms_steady_Zc",
+            "peak_steady_theta",
+            "steady_error_Zc",
+            "peak_force_N",
+            "rms_force_N",
+            "chattering_N_per_s",
+        ):
             assert math.isfinite(float(r[col])), col
     md = (out / "metrics.md").read_text(encoding="utf-8")
     assert "### analytic plant" in md and "### mujoco plant" not in md
@@ -79,7 +86,7 @@ def test_small_matrix_writes_metrics_tables(small) -> None:
     claims = json.loads((out / "claims.json").read_text(encoding="utf-8"))
     by_id = {c["claim"]: c for c in claims}
     assert by_id["a"]["verdict"] in ("holds", "does not hold")  # its runs are there
-    assert by_id["e"]["verdict"] == "not run"                   # the sine runs are not
+    assert by_id["e"]["verdict"] == "not run"  # the sine runs are not
     scen = json.loads((out / "scenarios.json").read_text(encoding="utf-8"))
     assert set(rp.SCENARIO_LABELS) <= set(scen)
     assert scen["_run"] == {"duration_override_s": 0.5}
@@ -108,10 +115,12 @@ def test_quick_run_reproduces_every_committed_verdict(tmp_path: Path) -> None:
     assert all(float(r["duration_s"]) == pytest.approx(rp.QUICK_DURATION) for r in rows)
     quick = json.loads((tmp_path / "claims.json").read_text(encoding="utf-8"))
     committed = json.loads(COMMITTED_CLAIMS.read_text(encoding="utf-8"))
-    assert [(c["plant"], c["claim"]) for c in quick] == \
-        [(c["plant"], c["claim"]) for c in committed]
-    assert {(c["plant"], c["claim"]): c["verdict"] for c in quick} == \
-        {(c["plant"], c["claim"]): c["verdict"] for c in committed}
+    assert [(c["plant"], c["claim"]) for c in quick] == [
+        (c["plant"], c["claim"]) for c in committed
+    ]
+    assert {(c["plant"], c["claim"]): c["verdict"] for c in quick} == {
+        (c["plant"], c["claim"]): c["verdict"] for c in committed
+    }
     md = (tmp_path / "claims.md").read_text(encoding="utf-8")
     assert md.count("| **holds** |") + md.count("| **does not hold** |") == len(committed)
 
@@ -119,8 +128,12 @@ def test_quick_run_reproduces_every_committed_verdict(tmp_path: Path) -> None:
 def test_encoder_claim_on_mujoco() -> None:
     """Claim (f) with the leg encoders, short MuJoCo runs: the check runs and reports the FK
     bias of the controller's wrong geometry."""
-    cases = [rp.Case(lab, c, Plant.MUJOCO, s) for lab in ("nominal", "geometric")
-             for c in ("smc", "fl") for s in (Sensor.POSE, Sensor.ENCODERS)]
+    cases = [
+        rp.Case(lab, c, Plant.MUJOCO, s)
+        for lab in ("nominal", "geometric")
+        for c in ("smc", "fl")
+        for s in (Sensor.POSE, Sensor.ENCODERS)
+    ]
     rep = rp.reproduce(cases=cases, duration=0.3)
     by_id = {c.claim: c for c in rep.claims}
     chk = by_id["f.geometric.encoders"]
@@ -142,8 +155,11 @@ def test_scenario_variants_change_only_the_controller_params() -> None:
     assert (geo.controller_params.R, geo.controller_params.r) == (unc.R, unc.r)
     assert (geo.controller_params.m_p, geo.controller_params.Izz) == (nom.m_p, nom.Izz)
     assert (ine.controller_params.R, ine.controller_params.m_p) == (nom.R, unc.m_p)
-    assert (ine.controller_params.Ixx, ine.controller_params.Iyy,
-            ine.controller_params.Izz) == (unc.Ixx, unc.Iyy, unc.Izz)
+    assert (ine.controller_params.Ixx, ine.controller_params.Iyy, ine.controller_params.Izz) == (
+        unc.Ixx,
+        unc.Iyy,
+        unc.Izz,
+    )
     for sc in (geo, ine):
         assert sc.plant_params == nom
         assert sc.disturbance.kind == "none"
@@ -167,8 +183,7 @@ def test_case_validation() -> None:
 
 def _synthetic(t: np.ndarray, e: np.ndarray, F: np.ndarray) -> Result:
     n = t.size
-    arrays = {name: np.zeros((n, w)) if w > 1 else np.zeros(n) for name, w in
-              ARRAY_FIELDS.items()}
+    arrays = {name: np.zeros((n, w)) if w > 1 else np.zeros(n) for name, w in ARRAY_FIELDS.items()}
     arrays.update(t=t, e=e, F=F)
     return Result(metadata={"status": "ok", "requested_duration_s": float(t[-1])}, **arrays)
 
@@ -176,14 +191,14 @@ def _synthetic(t: np.ndarray, e: np.ndarray, F: np.ndarray) -> Result:
 def test_case_metrics_on_known_signals() -> None:
     t = np.linspace(0.0, 10.0, 10001)
     e = np.zeros((t.size, 3))
-    e[:, 2] = np.where(t < 1.0, 0.01, 0.002)            # Zc: 2 mm offset after 1 s
+    e[:, 2] = np.where(t < 1.0, 0.01, 0.002)  # Zc: 2 mm offset after 1 s
     A, f = 50.0, 2.0
     F = np.stack([200.0 + A * np.sin(2 * np.pi * f * t)] * 3, axis=1)
     m = rp.case_metrics(rp.Case("step", "fl", Plant.ANALYTIC), _synthetic(t, e, F))
     assert m.steady_error[2] == pytest.approx(0.002)
     assert m.peak_steady[2] == pytest.approx(0.002)
     assert m.reaching_time[:2] == (0.0, 0.0)
-    assert m.reaching_time[2] == math.inf                  # never within the 1 mm band
+    assert m.reaching_time[2] == math.inf  # never within the 1 mm band
     assert not m.converged
     # total variation of A sin(2 pi f t) is 4 A f per second (sampling error ~1e-4 relative)
     assert m.chattering == pytest.approx(4 * A * f, rel=1e-3)
@@ -207,8 +222,10 @@ def test_one_metric_definition_on_the_requested_clock() -> None:
     t = np.linspace(0.0, 6.0, 601)
     e = np.zeros((t.size, 3))
     r = _synthetic(t, e, np.ones((t.size, 3)))
-    r = Result(metadata={"status": "diverged", "requested_duration_s": 10.0},
-               **{name: getattr(r, name) for name in ARRAY_FIELDS})
+    r = Result(
+        metadata={"status": "diverged", "requested_duration_s": 10.0},
+        **{name: getattr(r, name) for name in ARRAY_FIELDS},
+    )
     case = rp.Case("nominal", "smc", Plant.ANALYTIC)
     m = rp.case_metrics(case, r)
     direct = rp.metrics(r, case.build().reach_band)

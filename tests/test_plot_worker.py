@@ -17,8 +17,7 @@ from rps3_mj.studies import scenarios
 
 @pytest.fixture(scope="module")
 def results():
-    batch = run_scenario(scenarios.get("nominal"), ["smc", "fl"], plant="analytic",
-                         duration=0.3)
+    batch = run_scenario(scenarios.get("nominal"), ["smc", "fl"], plant="analytic", duration=0.3)
     return list(batch)
 
 
@@ -72,6 +71,6 @@ def test_stopping_a_drawing_worker_leaves_only_reported_complete_files(results, 
 
 def test_an_unused_worker_quits():
     worker = PlotWorker.start()
-    worker.close()   # returns (the worker read its quit request), idempotent
+    worker.close()  # returns (the worker read its quit request), idempotent
     worker.close()
     assert not worker.used

@@ -15,8 +15,8 @@ def test_eta_uses_the_rate_since_the_first_call(monkeypatch) -> None:
     monkeypatch.setattr(progress.time, "perf_counter", lambda: next(clock))
     out = io.StringIO()
     bar = SweepProgress(out, enabled=True)
-    bar(400, 1000)   # resumed: 400 runs were already on disk
-    bar(500, 1000)   # 100 runs in 10 s -> 10 runs/s, 500 left -> ETA 50 s
+    bar(400, 1000)  # resumed: 400 runs were already on disk
+    bar(500, 1000)  # 100 runs in 10 s -> 10 runs/s, 500 left -> ETA 50 s
     last = out.getvalue().split("\r")[-1]
     assert "500/1000 runs" in last
     assert "10.0 runs/s" in last

@@ -15,8 +15,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rps3_mj import render  # first: chooses MUJOCO_GL before mujoco is imported
-from rps3_mj import Params, kinematics as kin, mjmodel
+from rps3_mj import (
+    Params,
+    mjmodel,
+    render,  # first: chooses MUJOCO_GL before mujoco is imported
+)
+from rps3_mj import kinematics as kin
 
 imageio = pytest.importorskip("imageio.v3")
 
@@ -44,6 +48,7 @@ needs_gl = pytest.mark.skipif(_NO_GL is not None, reason=_NO_GL or "")
 def scene():
     """models/scene.xml with the ghost recoloured opaque magenta."""
     import mujoco
+
     m = mjmodel.load()
     ghost = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, render.GHOST_BODY)
     for g in range(m.ngeom):
@@ -53,8 +58,9 @@ def scene():
     return m
 
 
-def _episode(t_end: float = DURATION, dz_ref: float = 0.23, zc: float = 0.42,
-             controller: str = "SMC") -> render.Episode:
+def _episode(
+    t_end: float = DURATION, dz_ref: float = 0.23, zc: float = 0.42, controller: str = "SMC"
+) -> render.Episode:
     """Platform rising 2 cm and tilting slightly; the ghost ``dz_ref`` higher.
 
     The defaults keep both in the iso view at 4:3 and apart: the line of sight from the iso
@@ -65,15 +71,16 @@ def _episode(t_end: float = DURATION, dz_ref: float = 0.23, zc: float = 0.42,
     x_ref = x + [0.0, 0.0, dz_ref]
     p = Params()
     F = np.column_stack([200 + 100 * t, 150 - 300 * t, 100 * np.sin(8 * t)])
-    return render.Episode(t, kin.full_pose(x, p), kin.full_pose(x_ref, p), F,
-                          controller=controller, scenario="test")
+    return render.Episode(
+        t, kin.full_pose(x, p), kin.full_pose(x_ref, p), F, controller=controller, scenario="test"
+    )
 
 
 def _patch(frame: np.ndarray, colrow: np.ndarray, half: int = 2) -> np.ndarray:
     """Median RGB (0-255) of a (2 half + 1)^2 patch: yuv420p halves the chroma resolution and
     H.264 blurs edges, so a single pixel is not reliable."""
     c, r = np.round(colrow).astype(int)
-    return np.median(frame[r - half:r + half + 1, c - half:c + half + 1].reshape(-1, 3), axis=0)
+    return np.median(frame[r - half : r + half + 1, c - half : c + half + 1].reshape(-1, 3), axis=0)
 
 
 def _is_magenta(rgb: np.ndarray) -> bool:
@@ -89,6 +96,7 @@ def _is_platform_blue(rgb: np.ndarray) -> bool:
 
 # ----------------------------------------------------------------------------------------------
 # pure functions (no GL)
+
 
 def test_frame_times_count_and_slowmo():
     # 0.5 s at 30 fps: frames at 0, 1/30, ..., 15/30 -> 16 frames, the last at 0.5 s exactly
@@ -134,9 +142,14 @@ def test_episode_from_result_drops_diverged_tail():
     t = np.arange(n) * 0.01
     x = np.tile([0.0, 0.0, 0.5], (n, 1))
     x[-2:] = np.nan  # a diverged run
-    res = {"t": t, "x": x, "x_ref": np.tile([0.0, 0.0, 0.5], (n, 1)),
-           "F": np.ones((n, 3)), "e": np.zeros((n, 3)),
-           "metadata": {"controller": "fl", "scenario": "nominal"}}
+    res = {
+        "t": t,
+        "x": x,
+        "x_ref": np.tile([0.0, 0.0, 0.5], (n, 1)),
+        "F": np.ones((n, 3)),
+        "e": np.zeros((n, 3)),
+        "metadata": {"controller": "fl", "scenario": "nominal"},
+    }
     ep = render.Episode.from_result(res)
     assert ep.t.shape == (n - 2,)
     assert (ep.controller, ep.scenario) == ("FL", "nominal")
@@ -145,12 +158,19 @@ def test_episode_from_result_drops_diverged_tail():
 # ----------------------------------------------------------------------------------------------
 # rendering
 
+
 @needs_gl
 def test_clip_frames_size_and_content(scene, tmp_path):
     ep = _episode()
     calls = []
-    stats = render.render_video(ep, tmp_path / "clip.mp4", fps=FPS, size=SIZE, model=scene,
-                                progress=lambda k, n: calls.append((k, n)))
+    stats = render.render_video(
+        ep,
+        tmp_path / "clip.mp4",
+        fps=FPS,
+        size=SIZE,
+        model=scene,
+        progress=lambda k, n: calls.append((k, n)),
+    )
     n = len(render.frame_times(0.0, DURATION, FPS))
     assert stats.frames == n == 16
     assert calls[-1] == (n, n) and len(calls) == n
@@ -166,14 +186,12 @@ def test_clip_frames_size_and_content(scene, tmp_path):
         for k in (0, n - 1):
             x = np.array([np.interp(t_frames[k], ep.t, ep.q[:, j]) for j in kin.X_INDEX])
             x_ref = np.array([np.interp(t_frames[k], ep.t, ep.q_ref[:, j]) for j in kin.X_INDEX])
-            fr.set_state(0, kin.full_pose(x, fr.params), kin.full_pose(x_ref, fr.params),
-                         ep.F[0])
+            fr.set_state(0, kin.full_pose(x, fr.params), kin.full_pose(x_ref, fr.params), ep.F[0])
             direct = fr.render(None).copy()
             ghost_px = fr.project(fr.body_position(render.GHOST_BODY))
             plat_px = fr.project(fr.body_position("platform"))
             # the positions come from set_state's pose (mj_forward), not from q by accident
-            np.testing.assert_allclose(fr.body_position(render.GHOST_BODY)[2], x_ref[2],
-                                       atol=1e-9)
+            np.testing.assert_allclose(fr.body_position(render.GHOST_BODY)[2], x_ref[2], atol=1e-9)
             for img in (direct, frames[k]):
                 assert _is_magenta(_patch(img, ghost_px)), _patch(img, ghost_px)
                 assert _is_platform_blue(_patch(img, plat_px)), _patch(img, plat_px)
@@ -190,6 +208,7 @@ def test_projection_matches_camera_convention(scene):
         q = kin.full_pose([0.0, 0.0, 0.5], fr.params)
         fr.set_state(0, q, q, np.zeros(3))
         import mujoco
+
         scene = fr._panels[0].scene
         cam = mujoco.mjv_averageCamera(scene.camera[0], scene.camera[1])  # the mono view
         ahead = np.asarray(cam.pos) + 2.0 * np.asarray(cam.forward)
@@ -202,8 +221,9 @@ def test_projection_matches_camera_convention(scene):
 def test_side_by_side_panels(scene, tmp_path):
     # left: ghost 0.23 m above the platform; right: another height, ghost 0.1 m above
     left, right = _episode(), _episode(dz_ref=0.1, zc=0.5, controller="FL")
-    stats = render.render_video([left, right], tmp_path / "sbs.mp4", fps=FPS, size=(480, 240),
-                                model=scene, slowmo=0.5)
+    stats = render.render_video(
+        [left, right], tmp_path / "sbs.mp4", fps=FPS, size=(480, 240), model=scene, slowmo=0.5
+    )
     frames = list(imageio.imiter(tmp_path / "sbs.mp4"))
     # slowmo 0.5 = double speed: 0.5 s of simulation at 15 simulated frames/s -> 8 frames
     assert stats.frames == len(frames) == 8
@@ -227,8 +247,17 @@ def test_render_from_args_with_saved_result(tmp_path):
     Result(metadata={"controller": "smc", "scenario": "nominal"}, **arrays).save(tmp_path / "r")
     parser = argparse.ArgumentParser()
     render.add_render_arguments(parser)
-    args = parser.parse_args([str(tmp_path / "r.npz"), "--out", str(tmp_path / "v.mp4"),
-                              "--size", "160x120", "--camera", "side"])
+    args = parser.parse_args(
+        [
+            str(tmp_path / "r.npz"),
+            "--out",
+            str(tmp_path / "v.mp4"),
+            "--size",
+            "160x120",
+            "--camera",
+            "side",
+        ]
+    )
     out = render.render_from_args(args)
     assert out == tmp_path / "v.mp4"
     frames = list(imageio.imiter(out))
@@ -238,8 +267,7 @@ def test_render_from_args_with_saved_result(tmp_path):
 @needs_gl
 def test_bad_camera_and_size(scene, tmp_path):
     with pytest.raises(ValueError, match="camera 'nope' not in the scene"):
-        render.render_video(_episode(), tmp_path / "x.mp4", size=SIZE, camera="nope",
-                            model=scene)
+        render.render_video(_episode(), tmp_path / "x.mp4", size=SIZE, camera="nope", model=scene)
     assert not (tmp_path / "x.mp4").exists()
 
 
@@ -247,19 +275,28 @@ def test_missing_backend_says_what_to_install(tmp_path):
     """With a backend that cannot work here, the error names the packages to install."""
     # MuJoCo's own import crashes (AttributeError inside PyOpenGL) when MUJOCO_GL=osmesa and
     # libOSMesa is missing; rps3_mj.render turns that into a GLBackendError with the fix.
-    code = ("try:\n"
-            "    from rps3_mj import render\n"
-            "    render.FrameRenderer(width=16, height=16)\n"
-            "except Exception as e:\n"
-            "    print('ERR', type(e).__name__, e)\n"
-            "else:\n"
-            "    print('OK')\n")
+    code = (
+        "try:\n"
+        "    from rps3_mj import render\n"
+        "    render.FrameRenderer(width=16, height=16)\n"
+        "except Exception as e:\n"
+        "    print('ERR', type(e).__name__, e)\n"
+        "else:\n"
+        "    print('OK')\n"
+    )
     env = dict(os.environ, MUJOCO_GL="osmesa", PYOPENGL_PLATFORM="osmesa")
     import ctypes.util
+
     if ctypes.util.find_library("OSMesa"):
         pytest.skip("libOSMesa is installed here, so the osmesa backend may work")
-    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
-                         timeout=60, cwd=Path(__file__).parent)
+    out = subprocess.run(
+        [sys.executable, "-c", code],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        cwd=Path(__file__).parent,
+    )
     assert "ERR" in out.stdout, out.stdout + out.stderr
     assert "GLBackendError" in out.stdout
     assert "libosmesa6" in out.stdout and "libegl1" in out.stdout

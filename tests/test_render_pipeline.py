@@ -13,10 +13,11 @@ import threading
 
 import numpy as np
 import pytest
-
-from rps3_mj import Params, kinematics as kin, mjmodel
-from rps3_mj.outputs import video as render
 from test_render import needs_gl
+
+from rps3_mj import Params, mjmodel
+from rps3_mj import kinematics as kin
+from rps3_mj.outputs import video as render
 
 pytestmark = needs_gl
 
@@ -29,8 +30,9 @@ def _episode(n: int = 31, controller: str = "SMC") -> render.Episode:
     x = x_ref + 0.03 * np.exp(-3 * t)[:, None] * np.array([1.0, -1.0, 0.3])
     F = 170 + np.column_stack([150 * np.sin(6 * t + a) for a in (0.0, 2.1, 4.2)])
     p = Params()
-    return render.Episode(t, kin.full_pose(x, p), kin.full_pose(x_ref, p), F,
-                          controller=controller, scenario="test")
+    return render.Episode(
+        t, kin.full_pose(x, p), kin.full_pose(x_ref, p), F, controller=controller, scenario="test"
+    )
 
 
 def _frame(fr: render.FrameRenderer, ep: render.Episode, k: int) -> np.ndarray:
@@ -95,6 +97,7 @@ class _Recorder:
             except KeyboardInterrupt:
                 self.stopped = "killed"
                 raise
+
         return gen()
 
 
@@ -104,8 +107,9 @@ def test_encoder_receives_the_frames_of_a_plain_render_loop(monkeypatch, tmp_pat
     left, right = _episode(), _episode(controller="FL")
     rec = _Recorder()
     monkeypatch.setattr(imageio_ffmpeg, "write_frames", rec)
-    stats = render.render_video([left, right], tmp_path / "v.mp4", fps=30.0, size=(2 * W, H),
-                                f_max=400.0)
+    stats = render.render_video(
+        [left, right], tmp_path / "v.mp4", fps=30.0, size=(2 * W, H), f_max=400.0
+    )
     assert rec.stopped == "closed" and rec.thread != threading.current_thread().name
     assert rec.size == (2 * W, H) and stats.frames == len(rec.frames) == 31
     assert rec.kwargs["codec"] == "libx264"
@@ -117,8 +121,7 @@ def test_encoder_receives_the_frames_of_a_plain_render_loop(monkeypatch, tmp_pat
             texts = []
             for i, ep in enumerate((left, right)):
                 x = np.array([np.interp(t_frames[k], ep.t, ep.q[:, j]) for j in kin.X_INDEX])
-                xr = np.array([np.interp(t_frames[k], ep.t, ep.q_ref[:, j])
-                               for j in kin.X_INDEX])
+                xr = np.array([np.interp(t_frames[k], ep.t, ep.q_ref[:, j]) for j in kin.X_INDEX])
                 F = np.array([np.interp(t_frames[k], ep.t, ep.F[:, j]) for j in range(3)])
                 e = np.array([np.interp(t_frames[k], ep.t, ep.error[:, j]) for j in range(3)])
                 fr.set_state(i, kin.full_pose(x, fr.params), kin.full_pose(xr, fr.params), F)
@@ -174,11 +177,11 @@ def test_interrupt_that_loses_the_encoders_wake_up_still_stops(monkeypatch, tmp_
         if len(calls) == 3:
             cond = self._todo.not_empty
             t0 = time.monotonic()
-            while not cond._waiters and time.monotonic() - t0 < 10:   # the thread waits
+            while not cond._waiters and time.monotonic() - t0 < 10:  # the thread waits
                 time.sleep(0.001)
             stale = threading.Lock()
             stale.acquire()
-            cond._waiters.appendleft(stale)    # what the interrupted notify leaves behind
+            cond._waiters.appendleft(stale)  # what the interrupted notify leaves behind
             raise KeyboardInterrupt
 
     monkeypatch.setattr(render.FrameEncoder, "put", put)
@@ -192,7 +195,7 @@ def test_interrupt_that_loses_the_encoders_wake_up_still_stops(monkeypatch, tmp_
 
     th = threading.Thread(target=go, daemon=True)
     th.start()
-    th.join(60)   # seconds: the render itself takes < 2 s; a lost wake-up hangs forever
+    th.join(60)  # seconds: the render itself takes < 2 s; a lost wake-up hangs forever
     assert done == ["interrupted"], "render_video hung in the encoder's abort"
     assert rec.stopped == "killed"
     assert list(tmp_path.iterdir()) == []

@@ -6,11 +6,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from rps3_mj.files import json_ready
-from rps3_mj import Params, SimulationDiverged, WorkspaceError
+from rps3_mj import Params, SimulationDiverged, WorkspaceError, scenarios
 from rps3_mj import kinematics as kin
-from rps3_mj import scenarios
 from rps3_mj.controllers import TaskModel
+from rps3_mj.files import json_ready
 from rps3_mj.results import Result, metrics
 from rps3_mj.scenarios import Disturbance
 from rps3_mj.simulate import legs_to_task, run_scenario, simulate
@@ -20,8 +19,14 @@ NOMINAL = scenarios.get("nominal")
 
 
 def _run(kind: str, duration: float, *, sc=NOMINAL, **kw) -> Result:
-    return simulate(sc.controller(kind), sc.reference, x0=sc.x0, duration=duration,
-                    plant_params=sc.plant_params, **kw)
+    return simulate(
+        sc.controller(kind),
+        sc.reference,
+        x0=sc.x0,
+        duration=duration,
+        plant_params=sc.plant_params,
+        **kw,
+    )
 
 
 def _fl_closed_form(r: Result, omega: float):
@@ -60,8 +65,9 @@ def test_fl_exact_model_gives_linear_error_dynamics() -> None:
 
 def test_smc_reaches_boundary_layer_in_predicted_time_and_converges() -> None:
     ctrl = NOMINAL.controller("smc")
-    r = simulate(ctrl, NOMINAL.reference, x0=NOMINAL.x0, duration=1.0,
-                 plant_params=NOMINAL.plant_params)
+    r = simulate(
+        ctrl, NOMINAL.reference, x0=NOMINAL.x0, duration=1.0, plant_params=NOMINAL.plant_params
+    )
     phi = np.array(ctrl.gains.boundary)
     gamma = np.array(ctrl.gains.gamma)
     t_bound = ctrl.reaching_time_bound(r.s[0], f_m=np.zeros(3))
@@ -87,9 +93,13 @@ def test_step_disturbance_fl_keeps_z_error_smc_does_not() -> None:
     out = {}
     for kind in ("fl", "smc"):
         r = _run(kind, 2.5, disturbance=d)
-        late = r.t >= 1.5          # > 10 time constants (1/15 s) after the onset
-        f = np.array([np.linalg.solve(m.Mx, m.J.T @ d.peak) for m in
-                      (tm.terms(x, xd) for x, xd in zip(r.x[late], r.xd[late]))])
+        late = r.t >= 1.5  # > 10 time constants (1/15 s) after the onset
+        f = np.array(
+            [
+                np.linalg.solve(m.Mx, m.J.T @ d.peak)
+                for m in (tm.terms(x, xd) for x, xd in zip(r.x[late], r.xd[late]))
+            ]
+        )
         out[kind] = (r.e[late], f)
     e_fl, f = out["fl"]
     kp = NOMINAL.fl_gains.kp[2]
@@ -127,8 +137,14 @@ def test_mujoco_encoder_sensor_and_fast_readers() -> None:
 
     sc = NOMINAL
     x0 = sc.x0
-    plant = MujocoPlant(sc.plant_params, x0, np.array([0.2, -0.1, 0.05]), dt=1e-3,
-                         sensor=Sensor.ENCODERS, estimator=sc.plant_params)
+    plant = MujocoPlant(
+        sc.plant_params,
+        x0,
+        np.array([0.2, -0.1, 0.05]),
+        dt=1e-3,
+        sensor=Sensor.ENCODERS,
+        estimator=sc.plant_params,
+    )
     for _ in range(3):
         plant.step(np.array([170.0, 160.0, 165.0]), Disturbance(), 0.0, 5, 1e-3)
     q, qd = mjmodel.platform_pose(plant.model, plant.data)
@@ -138,7 +154,8 @@ def test_mujoco_encoder_sensor_and_fast_readers() -> None:
     l, S = mjmodel.leg_state(plant.model, plant.data)
     np.testing.assert_array_equal(plant.legs(), l)
     assert plant.loop_violation() == pytest.approx(
-        float(np.max(mjmodel.loop_violation(plant.model, plant.data))), abs=1e-15)
+        float(np.max(mjmodel.loop_violation(plant.model, plant.data))), abs=1e-15
+    )
     xm, xdm = plant.measure()
     # encoders + FK: exact up to the loop gap (~1e-9 m) divided by r
     np.testing.assert_allclose(xm, x, atol=1e-7)
@@ -154,8 +171,14 @@ def test_mujoco_warning_is_divergence() -> None:
 
     from rps3_mj.sim.plants import MujocoPlant, PlantDiverged, Sensor
 
-    plant = MujocoPlant(NOMINAL.plant_params, NOMINAL.x0, np.zeros(3), dt=1e-3,
-                         sensor=Sensor.POSE, estimator=NOMINAL.plant_params)
+    plant = MujocoPlant(
+        NOMINAL.plant_params,
+        NOMINAL.x0,
+        np.zeros(3),
+        dt=1e-3,
+        sensor=Sensor.POSE,
+        estimator=NOMINAL.plant_params,
+    )
     plant.finish()  # no warning yet
     plant.data.warning[mujoco.mjtWarning.mjWARN_BADQACC].number = 1
     with pytest.raises(PlantDiverged, match="mjWARN_BADQACC"):
@@ -183,8 +206,14 @@ def test_divergence_keeps_partial_result() -> None:
     sc = NOMINAL
     plant = Params(l_min=0.40, l_max=0.70)
     with pytest.raises(SimulationDiverged, match="stroke") as info:
-        simulate(sc.controller("fl"), sc.reference, x0=sc.x0, duration=2.0,
-                 plant_params=plant, force_limit=5.0)
+        simulate(
+            sc.controller("fl"),
+            sc.reference,
+            x0=sc.x0,
+            duration=2.0,
+            plant_params=plant,
+            force_limit=5.0,
+        )
     res = info.value.result
     assert isinstance(res, Result) and 1 < len(res) < 2001
     assert res.metadata["status"] == "diverged"
@@ -195,12 +224,19 @@ def test_divergence_keeps_partial_result() -> None:
 
 def test_bad_input_raises_before_running() -> None:
     sc = NOMINAL
-    bad_ref = SinusoidalReference(mean=(0.0, 0.0, 0.3), amplitude=(0.0, 0.0, 0.4),
-                                  frequency=(0.0, 0.0, 0.5))
+    bad_ref = SinusoidalReference(
+        mean=(0.0, 0.0, 0.3), amplitude=(0.0, 0.0, 0.4), frequency=(0.0, 0.0, 0.5)
+    )
     calls = []
     with pytest.raises(WorkspaceError, match="infeasible"):
-        simulate(sc.controller("smc"), bad_ref, x0=sc.x0, duration=3.0,
-                 plant_params=sc.plant_params, progress=lambda t, d: calls.append(t))
+        simulate(
+            sc.controller("smc"),
+            bad_ref,
+            x0=sc.x0,
+            duration=3.0,
+            plant_params=sc.plant_params,
+            progress=lambda t, d: calls.append(t),
+        )
     assert calls == []
     with pytest.raises(ValueError, match="multiple"):
         _run("fl", 1.0, dt=1e-3, control_dt=1.5e-3)
@@ -211,11 +247,22 @@ def test_bad_input_raises_before_running() -> None:
     with pytest.raises(ValueError, match="unknown controller"):
         sc.controller("pid")
     with pytest.raises(ValueError):
-        simulate(sc.controller("fl"), sc.reference, x0=[0.0, 0.0, 0.5], duration=1.0,
-                 plant_params=sc.plant_params, plant="gazebo")
-    with pytest.raises(WorkspaceError):   # initial state below the base
-        simulate(sc.controller("fl"), sc.reference, x0=[0.0, 0.0, -0.1], duration=1.0,
-                 plant_params=sc.plant_params)
+        simulate(
+            sc.controller("fl"),
+            sc.reference,
+            x0=[0.0, 0.0, 0.5],
+            duration=1.0,
+            plant_params=sc.plant_params,
+            plant="gazebo",
+        )
+    with pytest.raises(WorkspaceError):  # initial state below the base
+        simulate(
+            sc.controller("fl"),
+            sc.reference,
+            x0=[0.0, 0.0, -0.1],
+            duration=1.0,
+            plant_params=sc.plant_params,
+        )
 
 
 def test_scenarios_are_defined_once() -> None:

@@ -58,22 +58,36 @@ def _finished_copy(reference, dest: Path) -> Path:
 
 
 def _sweep_cmd(spec: Path, out: Path, *extra: str) -> list[str]:
-    return [sys.executable, "-c", "import sys; from rps3_mj.cli import main; "
-            "sys.exit(main(sys.argv[1:]))", "sweep", str(spec), "--out", str(out),
-            "--no-figures", *extra]
+    return [
+        sys.executable,
+        "-c",
+        "import sys; from rps3_mj.cli import main; sys.exit(main(sys.argv[1:]))",
+        "sweep",
+        str(spec),
+        "--out",
+        str(out),
+        "--no-figures",
+        *extra,
+    ]
 
 
 def _interrupt(spec: Path, out: Path, sig: int, *extra: str) -> int:
     """Start a sweep, wait for its first chunk, send ``sig`` (to the whole process group for
     SIGKILL: nothing survives), return its exit code."""
-    proc = subprocess.Popen(_sweep_cmd(spec, out, *extra), start_new_session=True,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc = subprocess.Popen(
+        _sweep_cmd(spec, out, *extra),
+        start_new_session=True,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
     deadline = time.monotonic() + 120
     try:
         while not list((out / "chunks").glob("chunk-*.json")):
             if proc.poll() is not None or time.monotonic() > deadline:
-                raise AssertionError(f"sweep ended or stalled before a chunk: "
-                                     f"{proc.communicate()[1].decode()[-2000:]}")
+                raise AssertionError(
+                    f"sweep ended or stalled before a chunk: "
+                    f"{proc.communicate()[1].decode()[-2000:]}"
+                )
             time.sleep(0.02)
         if sig == signal.SIGKILL:
             os.killpg(proc.pid, signal.SIGKILL)
@@ -101,8 +115,9 @@ def test_interrupt_and_resume_local_processes(reference, tmp_path, sig):
     done = _chunks(out)
     assert 1 <= done < 12, "interrupted midway"
     assert not (out / "summary.csv").exists()
-    res = subprocess.run(_sweep_cmd(spec, out, "--workers", "2"), capture_output=True,
-                         text=True, timeout=300)
+    res = subprocess.run(
+        _sweep_cmd(spec, out, "--workers", "2"), capture_output=True, text=True, timeout=300
+    )
     assert res.returncode == 0, res.stderr
     assert f"({2 * done} already done" in res.stdout
     assert (out / "summary.csv").read_bytes() == expected
@@ -117,8 +132,12 @@ def test_interrupt_and_resume_dask_local_cluster(reference, tmp_path, sig):
     _interrupt(spec, out, sig, "--scheduler", "local", "--workers", "2")
     done = _chunks(out)
     assert 1 <= done < 12, "interrupted midway"
-    res = subprocess.run(_sweep_cmd(spec, out, "--scheduler", "local", "--workers", "2"),
-                         capture_output=True, text=True, timeout=300)
+    res = subprocess.run(
+        _sweep_cmd(spec, out, "--scheduler", "local", "--workers", "2"),
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert res.returncode == 0, res.stderr
     assert (out / "summary.csv").read_bytes() == expected
 
@@ -159,8 +178,9 @@ def test_unusable_output_folder_is_one_line_before_any_run(reference, tmp_path, 
     assert err.count("\n") == 1 and str(blocker) in err
 
 
-@pytest.mark.skipif(hasattr(os, "geteuid") and os.geteuid() == 0,
-                    reason="root writes into read-only folders")
+@pytest.mark.skipif(
+    hasattr(os, "geteuid") and os.geteuid() == 0, reason="root writes into read-only folders"
+)
 def test_read_only_output_folder_is_refused(reference, tmp_path):
     spec, _ = reference
     ro = tmp_path / "ro"
@@ -187,8 +207,8 @@ def test_a_partial_chunk_file_is_not_taken_as_done(reference, tmp_path):
     s = load_spec(spec)
     store = ChunkStore(out, s)
     store.write_chunk(0, run_chunk(s, 0))
-    store.chunk_path(1).write_text('{"digest": "')              # a torn write
-    (out / "chunks" / ".chunk-000002.json.tmp-12345").write_text("{")   # a killed writer's
+    store.chunk_path(1).write_text('{"digest": "')  # a torn write
+    (out / "chunks" / ".chunk-000002.json.tmp-12345").write_text("{")  # a killed writer's
     assert store.done() == {0}
     run_study(s, out, workers=1)
     assert (out / "summary.csv").read_bytes() == expected
@@ -221,11 +241,12 @@ def test_a_killed_worker_loses_only_its_chunk(reference, tmp_path, monkeypatch):
         got[k] = rows
         order.append(k)
 
-    restarts = run_chunks_local(s.raw, range(s.n_chunks), workers=2, on_chunk=on_chunk,
-                                chunk_fn=killing_chunk_fn)
+    restarts = run_chunks_local(
+        s.raw, range(s.n_chunks), workers=2, on_chunk=on_chunk, chunk_fn=killing_chunk_fn
+    )
     assert (tmp_path / "killed").exists() and restarts == 1
     assert sorted(got) == list(range(s.n_chunks)) and len(order) == s.n_chunks
-    assert order.index(1) > order.index(0)          # chunk 1 was redone later
+    assert order.index(1) > order.index(0)  # chunk 1 was redone later
     out = tmp_path / "out"
     store = ChunkStore(out, s)
     for k, rows in got.items():
@@ -245,8 +266,7 @@ def test_a_chunk_that_always_kills_its_worker_stops_the_study(reference):
 
     s = parse_spec({"study": {"samples": 1, "duration": 0.1}})
     with pytest.raises(WorkerLost, match="chunk 0 lost its worker 3 times"):
-        run_chunks_local(s.raw, [0], workers=1, on_chunk=lambda k, r: None,
-                         chunk_fn=always_dies)
+        run_chunks_local(s.raw, [0], workers=1, on_chunk=lambda k, r: None, chunk_fn=always_dies)
 
 
 def test_example_runs_as_is(tmp_path, capsys):
@@ -257,13 +277,23 @@ def test_example_runs_as_is(tmp_path, capsys):
     assert s.n_runs == 16
     # run a shortened copy here (the full one is timed in validate/robustness.py --bench)
     (tmp_path / "short.toml").write_text(text.replace("duration = 1.5", "duration = 0.1"))
-    assert main(["sweep", str(tmp_path / "short.toml"), "--out", str(tmp_path / "o"),
-                 "--workers", "1"]) == 0
+    assert (
+        main(
+            ["sweep", str(tmp_path / "short.toml"), "--out", str(tmp_path / "o"), "--workers", "1"]
+        )
+        == 0
+    )
     out = capsys.readouterr().out
     assert "16 runs" in out
-    for f in ("summary.csv", "report.md", "spec.toml", "figures/error_ecdf.png",
-              "figures/success_rate.png", "figures/force_distribution.png",
-              "figures/error_vs_parameters.png"):
+    for f in (
+        "summary.csv",
+        "report.md",
+        "spec.toml",
+        "figures/error_ecdf.png",
+        "figures/success_rate.png",
+        "figures/force_distribution.png",
+        "figures/error_vs_parameters.png",
+    ):
         assert (tmp_path / "o" / f).exists(), f
 
 
@@ -283,10 +313,23 @@ def _group_alive(pgid: int) -> bool:
 def test_builtin_studies_script_stops_cleanly_and_resumes(tmp_path, sig):
     script = Path(__file__).resolve().parents[1] / "validate" / "robustness.py"
     out = tmp_path / "rob"
-    cmd = [sys.executable, str(script), "--out", str(out), "--study", "uncertainty",
-           "--draws", "10", "--duration", "1", "--workers", "2"]   # 100 runs, 4 chunks
-    proc = subprocess.Popen(cmd, start_new_session=True, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+    cmd = [
+        sys.executable,
+        str(script),
+        "--out",
+        str(out),
+        "--study",
+        "uncertainty",
+        "--draws",
+        "10",
+        "--duration",
+        "1",
+        "--workers",
+        "2",
+    ]  # 100 runs, 4 chunks
+    proc = subprocess.Popen(
+        cmd, start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
     chunks = out / "uncertainty" / "chunks"
     deadline = time.monotonic() + 180
     try:
@@ -304,12 +347,12 @@ def test_builtin_studies_script_stops_cleanly_and_resumes(tmp_path, sig):
     last = err.strip().splitlines()[-1]
     assert f"interrupted ({signal.Signals(sig).name})" in last and "resume" in last
     assert "Traceback" not in err
-    deadline = time.monotonic() + 10   # multiprocessing's resource tracker leaves once it
-    while _group_alive(proc.pid):      # sees the script gone: allow it a moment
+    deadline = time.monotonic() + 10  # multiprocessing's resource tracker leaves once it
+    while _group_alive(proc.pid):  # sees the script gone: allow it a moment
         assert time.monotonic() < deadline, "a process of the script outlived it"
         time.sleep(0.05)
-    assert not list(chunks.glob(".chunk-*"))     # only whole chunks
-    if sig == signal.SIGTERM:                     # the same command resumes (once: slow)
+    assert not list(chunks.glob(".chunk-*"))  # only whole chunks
+    if sig == signal.SIGTERM:  # the same command resumes (once: slow)
         res = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
         assert res.returncode == 0, res.stderr
         assert (out / "uncertainty" / "summary.csv").exists() and (out / "report.md").exists()

@@ -18,8 +18,12 @@ from rps3_mj.studies.robustness.sensing import NoisySensing
 from rps3_mj.studies.robustness.spec import SpecError, parse_spec
 from rps3_mj.studies.robustness.summary import varying_columns, wilson_interval
 
-BOX = {"R": {"dist": "uniform", "spread": 0.125}, "r": {"dist": "uniform", "spread": 0.167},
-       "m_p": {"dist": "uniform", "spread": 0.1}, "I": {"dist": "uniform", "spread": 0.1}}
+BOX = {
+    "R": {"dist": "uniform", "spread": 0.125},
+    "r": {"dist": "uniform", "spread": 0.167},
+    "m_p": {"dist": "uniform", "spread": 0.1},
+    "I": {"dist": "uniform", "spread": 0.1},
+}
 
 
 def spec(**sections):
@@ -35,29 +39,34 @@ def spec(**sections):
 # --------------------------------------------------------------------------------------------
 # spec errors: one line naming the key
 # --------------------------------------------------------------------------------------------
-@pytest.mark.parametrize("sections, key", [
-    ({"stduy": {}}, "stduy"),
-    ({"study": {"sample": 3}}, "study.sample"),
-    ({"mismatch": {"Rb": 0.1}}, "mismatch.Rb"),
-    ({"mismatch": {"R": {"dist": "uniform", "spred": 0.1}}}, "mismatch.R.spred"),
-    ({"mismatch": {"R": {"dist": "uniform", "spread": -0.1}}}, "mismatch.R.spread"),
-    ({"plant": {"m_p": {"dist": "normal", "spread": -1.0}}}, "plant.m_p.spread"),
-    ({"plant": {"R": {"dist": "uniform", "spread": 1.5}}}, "plant.R"),
-    ({"mismatch": {"r": -1.0}}, "mismatch.r"),
-    ({"plant": {"R": -0.4}}, "plant.R"),
-    ({"disturbance": {"kind": "ramp"}}, "disturbance.kind"),
-    ({"disturbance": {"amplitude": {"dist": "uniform", "low": -10, "high": 10}}},
-     "disturbance.amplitude"),
-    ({"noise": {"encoder_std": 1e-5}}, "noise.encoder_std"),
-    ({"noise": {"pose_std": -1e-5}}, "noise.pose_std"),
-    ({"gains": {"fl": {"omega": 0.0}}}, "gains.fl.omega"),
-    ({"gains": {"smc": {"beta": 1.0}}}, "gains.smc"),
-    ({"grid": {"study.seed": [1, 2]}}, "grid.study.seed"),
-    ({"grid": {"mismatch.scale": []}}, "grid.mismatch.scale"),
-    ({"study": {"duration": 0.0105}}, "study.duration"),
-    ({"study": {"scenario": "windy"}}, "study.scenario"),
-    ({"study": {"controllers": ["smc", "pid"]}}, "study.controllers"),
-])
+@pytest.mark.parametrize(
+    "sections, key",
+    [
+        ({"stduy": {}}, "stduy"),
+        ({"study": {"sample": 3}}, "study.sample"),
+        ({"mismatch": {"Rb": 0.1}}, "mismatch.Rb"),
+        ({"mismatch": {"R": {"dist": "uniform", "spred": 0.1}}}, "mismatch.R.spred"),
+        ({"mismatch": {"R": {"dist": "uniform", "spread": -0.1}}}, "mismatch.R.spread"),
+        ({"plant": {"m_p": {"dist": "normal", "spread": -1.0}}}, "plant.m_p.spread"),
+        ({"plant": {"R": {"dist": "uniform", "spread": 1.5}}}, "plant.R"),
+        ({"mismatch": {"r": -1.0}}, "mismatch.r"),
+        ({"plant": {"R": -0.4}}, "plant.R"),
+        ({"disturbance": {"kind": "ramp"}}, "disturbance.kind"),
+        (
+            {"disturbance": {"amplitude": {"dist": "uniform", "low": -10, "high": 10}}},
+            "disturbance.amplitude",
+        ),
+        ({"noise": {"encoder_std": 1e-5}}, "noise.encoder_std"),
+        ({"noise": {"pose_std": -1e-5}}, "noise.pose_std"),
+        ({"gains": {"fl": {"omega": 0.0}}}, "gains.fl.omega"),
+        ({"gains": {"smc": {"beta": 1.0}}}, "gains.smc"),
+        ({"grid": {"study.seed": [1, 2]}}, "grid.study.seed"),
+        ({"grid": {"mismatch.scale": []}}, "grid.mismatch.scale"),
+        ({"study": {"duration": 0.0105}}, "study.duration"),
+        ({"study": {"scenario": "windy"}}, "study.scenario"),
+        ({"study": {"controllers": ["smc", "pid"]}}, "study.controllers"),
+    ],
+)
 def test_invalid_spec_is_one_line_naming_the_key(sections, key):
     with pytest.raises(SpecError) as info:
         spec(**sections)
@@ -74,7 +83,7 @@ def test_a_grid_point_error_names_the_point():
 def test_example_spec_parses_and_is_small():
     s = parse_spec(tomllib.loads(EXAMPLE_SPEC))
     assert set(s.controllers) == {"smc", "fl"}
-    assert s.n_runs <= 20 and s.points[0].duration <= 2.0   # it must run in < 30 s here
+    assert s.n_runs <= 20 and s.points[0].duration <= 2.0  # it must run in < 30 s here
 
 
 # --------------------------------------------------------------------------------------------
@@ -90,8 +99,9 @@ def test_draw_depends_only_on_seed_and_sample():
     # common random numbers across grid levels: the relative error scales with the level
     lo, hi = draw(s.points[0], s.seed, 2).values, a.values
     for name in ("R", "r", "m_p", "Ixx"):
-        assert hi[f"mismatch_{name}_rel"] == pytest.approx(2 * lo[f"mismatch_{name}_rel"],
-                                                           rel=1e-12)  # rounding only
+        assert hi[f"mismatch_{name}_rel"] == pytest.approx(
+            2 * lo[f"mismatch_{name}_rel"], rel=1e-12
+        )  # rounding only
 
 
 def test_rows_do_not_depend_on_chunking():
@@ -107,13 +117,14 @@ def test_rows_do_not_depend_on_chunking():
 
 
 def test_uniform_relative_mismatch_has_the_stated_bounds_and_mean():
-    s = spec(mismatch={"R": {"dist": "uniform", "spread": 0.2, "bias": -0.1}},
-             study={"samples": 2000})
+    s = spec(
+        mismatch={"R": {"dist": "uniform", "spread": 0.2, "bias": -0.1}}, study={"samples": 2000}
+    )
     d = np.array([draw(s.points[0], s.seed, i).values["mismatch_R_rel"] for i in range(2000)])
     assert d.min() >= -0.3 - 1e-12 and d.max() <= 0.1 + 1e-12
     # mean -0.1, std of U(-0.2, 0.2) = 0.2/sqrt(3); 5 standard errors
     assert abs(d.mean() + 0.1) < 5 * 0.2 / math.sqrt(3) / math.sqrt(2000)
-    assert d.max() - d.min() > 0.39                      # it really spreads over the box
+    assert d.max() - d.min() > 0.39  # it really spreads over the box
 
 
 def test_normal_plant_draw_has_the_stated_std():
@@ -136,9 +147,11 @@ def test_inertia_factor_keeps_the_triangle_inequality():
 def test_infeasible_draws_are_rows_not_gaps():
     # huge normal mass spread: some plant masses are <= 0 (Params refuses them); the
     # initial offset down to -1 m puts half the starts below the base (workspace check)
-    s = spec(plant={"m_p": {"dist": "normal", "spread": 1.0}},
-             initial_offset={"Zc": {"dist": "uniform", "low": -1.0, "high": 0.0}},
-             study={"samples": 12, "controllers": ["fl"], "chunk": 12})
+    s = spec(
+        plant={"m_p": {"dist": "normal", "spread": 1.0}},
+        initial_offset={"Zc": {"dist": "uniform", "low": -1.0, "high": 0.0}},
+        study={"samples": 12, "controllers": ["fl"], "chunk": 12},
+    )
     rows = run_chunk(s, 0)
     assert [r["run_id"] for r in rows] == list(range(12))
     status = {r["status"] for r in rows}
@@ -152,9 +165,15 @@ def test_infeasible_draws_are_rows_not_gaps():
 
 def test_a_diverging_run_is_a_row_with_its_time():
     # 5000 N pulling every leg down against a 3000 N actuator limit: the platform falls
-    s = spec(disturbance={"kind": "step", "amplitude": 5000.0, "onset": 0.05,
-                          "channel": [-1.0, -1.0, -1.0]},
-             study={"duration": 1.0, "samples": 1, "controllers": ["smc"]})
+    s = spec(
+        disturbance={
+            "kind": "step",
+            "amplitude": 5000.0,
+            "onset": 0.05,
+            "channel": [-1.0, -1.0, -1.0],
+        },
+        study={"duration": 1.0, "samples": 1, "controllers": ["smc"]},
+    )
     (row,) = run_chunk(s, 0)
     assert row["status"] == "diverged"
     assert 0.05 < row["divergence_time_s"] < 1.0
@@ -166,25 +185,37 @@ def test_a_diverging_run_is_a_row_with_its_time():
 # --------------------------------------------------------------------------------------------
 def _sensing(sensor, std, rate_std, ctrl_params=Params(), seed=0, samples=4000):
     fl = FeedbackLinearization(ctrl_params, scenarios.FL_GAINS)
-    return NoisySensing(fl, sensor, Params(), std=std, rate_std=rate_std,
-                        rng=np.random.default_rng(seed), samples=samples, control_dt=1e-3,
-                        x0=[0.05, -0.05, 0.5])
+    return NoisySensing(
+        fl,
+        sensor,
+        Params(),
+        std=std,
+        rate_std=rate_std,
+        rng=np.random.default_rng(seed),
+        samples=samples,
+        control_dt=1e-3,
+        x0=[0.05, -0.05, 0.5],
+    )
 
 
 def test_pose_noise_has_the_stated_std_and_is_white():
     s = _sensing("pose", [1e-3, 2e-3, 3e-3], [0.0, 0.0, 0.1])
     x, xd = np.array([0.05, -0.05, 0.5]), np.zeros(3)
-    m = np.array([np.concatenate([s.measure(k * 1e-3, TaskState(x, xd)).x,
-                                  s.measure(k * 1e-3, TaskState(x, xd)).xd])
-                  for k in range(4000)])
+    m = np.array(
+        [
+            np.concatenate(
+                [s.measure(k * 1e-3, TaskState(x, xd)).x, s.measure(k * 1e-3, TaskState(x, xd)).xd]
+            )
+            for k in range(4000)
+        ]
+    )
     n = m - np.concatenate([x, xd])
     std = n.std(axis=0, ddof=1)
     # relative standard error of a std estimate: 1/sqrt(2 n); 5 of them
-    assert np.allclose(std[[0, 1, 2, 5]] / [1e-3, 2e-3, 3e-3, 0.1], 1.0,
-                       atol=5 / math.sqrt(8000))
+    assert np.allclose(std[[0, 1, 2, 5]] / [1e-3, 2e-3, 3e-3, 0.1], 1.0, atol=5 / math.sqrt(8000))
     assert np.all(std[[3, 4]] == 0.0)
     lag1 = np.corrcoef(n[:-1, 0], n[1:, 0])[0, 1]
-    assert abs(lag1) < 5 / math.sqrt(4000)              # white: no correlation between samples
+    assert abs(lag1) < 5 / math.sqrt(4000)  # white: no correlation between samples
 
 
 def test_noise_of_a_sample_does_not_depend_on_call_count():
@@ -199,7 +230,7 @@ def test_encoder_sensing_reads_the_true_pose_with_the_exact_geometry():
     s = _sensing("encoders", 0.0, 0.0)
     x, xd = np.array([0.06, -0.04, 0.52]), np.array([0.1, -0.2, 0.05])
     m = s.measure(0.0, TaskState(x, xd))
-    assert np.allclose(m.x, x, atol=1e-11)      # Newton stops at |l(x) - l| <= 1e-12 m
+    assert np.allclose(m.x, x, atol=1e-11)  # Newton stops at |l(x) - l| <= 1e-12 m
     assert np.allclose(m.xd, xd, atol=1e-9)
 
 
@@ -208,7 +239,7 @@ def test_encoder_sensing_with_a_wrong_platform_radius_misreads_the_tilt():
     s = _sensing("encoders", 0.0, 0.0, ctrl_params=Params(r=0.25))
     x = np.array([0.06, 0.0, 0.5])
     m = s.measure(0.0, TaskState(x, np.zeros(3)))
-    assert m.x[0] / x[0] == pytest.approx(0.3 / 0.25, rel=0.05)   # first-order estimate
+    assert m.x[0] / x[0] == pytest.approx(0.3 / 0.25, rel=0.05)  # first-order estimate
 
 
 def test_encoder_noise_propagates_through_the_forward_kinematics():
@@ -231,7 +262,7 @@ def _wilson_oracle(k, n, z=1.959963984540054):
     def inside(p):
         return abs(ph - p) <= z * math.sqrt(p * (1 - p) / n)
 
-    def edge(lo, hi):          # lo inside, hi outside (or the reverse)
+    def edge(lo, hi):  # lo inside, hi outside (or the reverse)
         for _ in range(200):
             mid = 0.5 * (lo + hi)
             if inside(mid) == inside(lo):
@@ -240,7 +271,7 @@ def _wilson_oracle(k, n, z=1.959963984540054):
                 hi = mid
         return 0.5 * (lo + hi)
 
-    centre = (ph + z * z / (2 * n)) / (1 + z * z / n)   # always inside
+    centre = (ph + z * z / (2 * n)) / (1 + z * z / n)  # always inside
     low = 0.0 if inside(0.0) else edge(centre, 0.0)
     high = 1.0 if inside(1.0) else edge(centre, 1.0)
     return low, high
@@ -260,8 +291,10 @@ def test_wilson_interval_detects_a_wrong_formula():
 
 
 def test_varying_columns_skip_duplicates_and_constants():
-    rows = [{"mismatch_Ixx_rel": v, "mismatch_Iyy_rel": v, "plant_R_m": 0.4,
-             "dist_kind": "none"} for v in (0.1, 0.2)]
+    rows = [
+        {"mismatch_Ixx_rel": v, "mismatch_Iyy_rel": v, "plant_R_m": 0.4, "dist_kind": "none"}
+        for v in (0.1, 0.2)
+    ]
     assert varying_columns(rows) == ["mismatch_Ixx_rel"]
 
 
@@ -291,20 +324,39 @@ def test_claim_f_compares_each_draw_with_its_own_exact_model_run():
     # with sensor noise the exact-model FL error differs per draw (its noise): (f) must
     # compare a draw with the same draw at scale 0, not with one nominal run
     mod = _script()
-    s = parse_spec({"study": {"samples": 2, "duration": 0.2},
-                    "noise": {"pose_std": 1e-4},
-                    "grid": {"mismatch.scale": [0.0, 1.0]}})
+    s = parse_spec(
+        {
+            "study": {"samples": 2, "duration": 0.2},
+            "noise": {"pose_std": 1e-4},
+            "grid": {"mismatch.scale": [0.0, 1.0]},
+        }
+    )
 
     def row(point, sample, controller, rms, success):
-        r = {"point": point, "sample": sample, "controller": controller, "status": "ok",
-             "success": success}
-        r.update({f"rms_steady_{a}_{u}": rms for a, u in
-                  zip(("phi", "theta", "Zc"), ("rad", "rad", "m"))})
+        r = {
+            "point": point,
+            "sample": sample,
+            "controller": controller,
+            "status": "ok",
+            "success": success,
+        }
+        r.update(
+            {
+                f"rms_steady_{a}_{u}": rms
+                for a, u in zip(("phi", "theta", "Zc"), ("rad", "rad", "m"))
+            }
+        )
         return r
 
-    rows = [row(0, 0, "fl", 1e-4, True), row(0, 0, "smc", 1e-5, True),
-            row(0, 1, "fl", 1e-5, True), row(0, 1, "smc", 1e-5, True),
-            row(1, 0, "fl", 5e-4, False), row(1, 0, "smc", 1e-5, True),   # 5x its own
-            row(1, 1, "fl", 5e-4, False), row(1, 1, "smc", 1e-5, True)]   # 50x its own
+    rows = [
+        row(0, 0, "fl", 1e-4, True),
+        row(0, 0, "smc", 1e-5, True),
+        row(0, 1, "fl", 1e-5, True),
+        row(0, 1, "smc", 1e-5, True),
+        row(1, 0, "fl", 5e-4, False),
+        row(1, 0, "smc", 1e-5, True),  # 5x its own
+        row(1, 1, "fl", 5e-4, False),
+        row(1, 1, "smc", 1e-5, True),
+    ]  # 50x its own
     _, probs = mod.claim_f(s, rows)
     assert probs == {"scale 1": (1, 2)}

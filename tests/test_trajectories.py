@@ -7,13 +7,16 @@ import math
 import numpy as np
 import pytest
 
-from rps3_mj import Params, SingularityError, WorkspaceError
+from rps3_mj import Params, SingularityError, WorkspaceError, scenarios
 from rps3_mj import kinematics as kin
-from rps3_mj import scenarios
 from rps3_mj.trajectories import SinusoidalReference, check_feasible, jacobian_condition
 
-REF = SinusoidalReference(mean=(0.02, -0.01, 0.5), amplitude=(0.1, 0.15, 0.05),
-                          frequency=(0.5, 0.7, 1.3), phase=(0.3, 1.0, -0.2))
+REF = SinusoidalReference(
+    mean=(0.02, -0.01, 0.5),
+    amplitude=(0.1, 0.15, 0.05),
+    frequency=(0.5, 0.7, 1.3),
+    phase=(0.3, 1.0, -0.2),
+)
 
 
 def test_derivatives_match_finite_differences() -> None:
@@ -50,8 +53,9 @@ def test_scenario_reference_is_feasible() -> None:
 
 
 def test_reference_below_base_is_rejected_with_time() -> None:
-    bad = SinusoidalReference(mean=(0.0, 0.0, 0.3), amplitude=(0.0, 0.0, 0.4),
-                              frequency=(0.0, 0.0, 0.5))
+    bad = SinusoidalReference(
+        mean=(0.0, 0.0, 0.3), amplitude=(0.0, 0.0, 0.4), frequency=(0.0, 0.0, 0.5)
+    )
     # Zc = 0.3 + 0.4 sin(pi t) first reaches 0 at t = 1 + asin(0.75)/pi = 1.27 s
     with pytest.raises(WorkspaceError, match=r"t = 1\.2[78]\d s") as info:
         check_feasible(bad, Params(), 3.0, dt=0.001)
@@ -72,8 +76,15 @@ def test_too_close_to_singularity_is_rejected() -> None:
     assert jacobian_condition(q, Params()) == pytest.approx(math.sqrt(2.0), rel=1e-9)
 
 
-@pytest.mark.parametrize("kwargs", [dict(amplitude=(-0.1, 0, 0)), dict(frequency=(0, 0, -1)),
-                                    dict(mean=(0.0, 0.5)), dict(phase=(0, 0, float("nan")))])
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        dict(amplitude=(-0.1, 0, 0)),
+        dict(frequency=(0, 0, -1)),
+        dict(mean=(0.0, 0.5)),
+        dict(phase=(0, 0, float("nan"))),
+    ],
+)
 def test_bad_reference_parameters(kwargs) -> None:
     with pytest.raises(ValueError):
         SinusoidalReference(**kwargs)

@@ -16,7 +16,9 @@ import mujoco
 import numpy as np
 import pytest
 
-from rps3_mj import Params, kinematics as kin, mjmodel as mm
+from rps3_mj import Params
+from rps3_mj import kinematics as kin
+from rps3_mj import mjmodel as mm
 from rps3_mj.cli import main
 from rps3_mj.errors import SimulationDiverged
 from rps3_mj.outputs import viewer
@@ -29,7 +31,7 @@ class FakeWindow:
     def __init__(self, syncs: int | None = None) -> None:
         self.limit, self.syncs, self.closed = syncs, 0, False
 
-    def __call__(self, model: mujoco.MjModel, data: mujoco.MjData) -> "FakeWindow":
+    def __call__(self, model: mujoco.MjModel, data: mujoco.MjData) -> FakeWindow:
         self.model, self.data = model, data
         return self
 
@@ -65,8 +67,9 @@ def test_loop_tracks_and_shows_the_reference() -> None:
 
 def test_closing_the_window_ends_the_session() -> None:
     window = FakeWindow(syncs=3)
-    stats = viewer.view(scenarios.get("nominal"), "fl", duration=None, realtime=False,
-                        launch=window)
+    stats = viewer.view(
+        scenarios.get("nominal"), "fl", duration=None, realtime=False, launch=window
+    )
     assert stats.closed_by_user and stats.syncs == 3 and 0 < stats.sim_time < 1.0
 
 
@@ -102,9 +105,13 @@ def test_unreachable_display_is_a_one_line_error() -> None:
     env.pop("WAYLAND_DISPLAY", None)
     if sys.platform == "darwin":
         pytest.skip("macOS has no DISPLAY variable")
-    r = subprocess.run([sys.executable, "-c", "from rps3_mj.cli import main; "
-                        "raise SystemExit(main(['view']))"], env=env, capture_output=True,
-                       text=True, timeout=120)
+    r = subprocess.run(
+        [sys.executable, "-c", "from rps3_mj.cli import main; raise SystemExit(main(['view']))"],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert r.returncode == 2
     assert r.stderr.count("\n") == 1 and "cannot open the display ':9999'" in r.stderr, r.stderr
 
@@ -120,13 +127,20 @@ def read_xwd(blob: bytes) -> np.ndarray:
     """(H, W, 3) uint8 RGB of an ``xwd`` dump of a TrueColor screen (X11 XWDFileHeader: 25
     big-endian CARD32, then the window name, ncolors 12-byte colour entries, the pixels)."""
     f = struct.unpack(">25I", blob[:100])
-    header, width, height, byte_order, bpp, line, ncolors = (f[0], f[4], f[5], f[7], f[11],
-                                                            f[12], f[19])
+    header, width, height, byte_order, bpp, line, ncolors = (
+        f[0],
+        f[4],
+        f[5],
+        f[7],
+        f[11],
+        f[12],
+        f[19],
+    )
     masks = f[14:17]
     k = bpp // 8
     start = header + 12 * ncolors
-    raw = np.frombuffer(blob[start:start + line * height], np.uint8).reshape(height, line)
-    px = raw[:, :width * k].reshape(height, width, k).astype(np.uint32)
+    raw = np.frombuffer(blob[start : start + line * height], np.uint8).reshape(height, line)
+    px = raw[:, : width * k].reshape(height, width, k).astype(np.uint32)
     value = sum(px[..., i] << (8 * (i if byte_order == 0 else k - 1 - i)) for i in range(k))
     out = []
     for mask in masks:
@@ -148,11 +162,17 @@ def recoloured_models(tmp: Path) -> Path:
     dst = tmp / "models"
     shutil.copytree(mm.MODEL_DIR, dst)
     mech = dst / "rps3_massless.xml"
-    mech.write_text(mech.read_text().replace('name="platform_mat" rgba="0.2 0.45 0.8 1"',
-                                             'name="platform_mat" rgba="1 0 1 1"'))
+    mech.write_text(
+        mech.read_text().replace(
+            'name="platform_mat" rgba="0.2 0.45 0.8 1"', 'name="platform_mat" rgba="1 0 1 1"'
+        )
+    )
     scene = dst / "scene_massless.xml"
-    scene.write_text(scene.read_text().replace('name="ghost_mat" rgba="0.2 0.9 0.3 0.35"',
-                                               'name="ghost_mat" rgba="0 1 0 1"'))
+    scene.write_text(
+        scene.read_text().replace(
+            'name="ghost_mat" rgba="0.2 0.9 0.3 0.35"', 'name="ghost_mat" rgba="0 1 0 1"'
+        )
+    )
     assert "1 0 1 1" in mech.read_text() and "0 1 0 1" in scene.read_text()
     return dst
 
@@ -164,9 +184,12 @@ def xvfb(tmp_path: Path):
         if shutil.which(tool) is None:
             pytest.skip(f"{tool} not installed (apt-get install xvfb x11-apps)")
     read, write = os.pipe()
-    proc = subprocess.Popen(["Xvfb", "-displayfd", str(write), "-screen", "0", "1280x800x24",
-                             "-nolisten", "tcp"], pass_fds=(write,),
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(
+        ["Xvfb", "-displayfd", str(write), "-screen", "0", "1280x800x24", "-nolisten", "tcp"],
+        pass_fds=(write,),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     os.close(write)
     with os.fdopen(read) as pipe:
         number = pipe.readline().strip()
@@ -180,17 +203,21 @@ def xvfb(tmp_path: Path):
 
 def test_view_under_xvfb_shows_platform_and_ghost(xvfb: str, tmp_path: Path) -> None:
     env = dict(os.environ, DISPLAY=xvfb, RPS3_MODELS=str(recoloured_models(tmp_path)))
-    cmd = [sys.executable, "-c", "from rps3_mj.cli import main; raise SystemExit(main("
-           "['view', '--scenario', 'nominal', '--controller', 'fl', '--duration', '4']))"]
-    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True)
+    cmd = [
+        sys.executable,
+        "-c",
+        "from rps3_mj.cli import main; raise SystemExit(main("
+        "['view', '--scenario', 'nominal', '--controller', 'fl', '--duration', '4']))",
+    ]
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     best = (0, 0)
     try:
         deadline = time.monotonic() + 240.0  # startup + 4 s simulated on a loaded machine
         while proc.poll() is None and time.monotonic() < deadline:
             time.sleep(0.5)
-            shot = subprocess.run(["xwd", "-root", "-silent", "-display", xvfb],
-                                  capture_output=True, timeout=30)
+            shot = subprocess.run(
+                ["xwd", "-root", "-silent", "-display", xvfb], capture_output=True, timeout=30
+            )
             if shot.returncode != 0 or proc.poll() is not None:
                 continue
             rgb = read_xwd(shot.stdout)

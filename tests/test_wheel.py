@@ -17,17 +17,16 @@ import sysconfig
 from pathlib import Path
 
 import pytest
-
 from test_render import needs_gl
 
 ROOT = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.slow
 
 
-def _run(cmd: list[str], cwd: Path, env: dict[str, str], timeout: float = 600
-         ) -> subprocess.CompletedProcess:
-    proc = subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True,
-                          timeout=timeout)
+def _run(
+    cmd: list[str], cwd: Path, env: dict[str, str], timeout: float = 600
+) -> subprocess.CompletedProcess:
+    proc = subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True, timeout=timeout)
     assert proc.returncode == 0, f"{cmd}\n{proc.stdout}\n{proc.stderr}"
     return proc
 
@@ -40,21 +39,61 @@ def installed(tmp_path_factory) -> Path:
     tmp = tmp_path_factory.mktemp("wheel")
     env = {k: v for k, v in os.environ.items() if k not in ("RPS3_MODELS", "PYTHONPATH")}
     src = tmp / "src"  # a clean copy: no build/ or egg-info of the checkout leaks in
-    shutil.copytree(ROOT, src, ignore=shutil.ignore_patterns(
-        ".git", ".venv", "build", "dist", "*.egg-info", "__pycache__", ".pytest_cache",
-        ".hypothesis", "rps3_out", "out"))
-    _run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "-w", str(tmp / "dist"),
-          str(src)], tmp, env)
-    wheel, = (tmp / "dist").glob("rps3_mj-*.whl")
+    shutil.copytree(
+        ROOT,
+        src,
+        ignore=shutil.ignore_patterns(
+            ".git",
+            ".venv",
+            "build",
+            "dist",
+            "*.egg-info",
+            "__pycache__",
+            ".pytest_cache",
+            ".hypothesis",
+            "rps3_out",
+            "out",
+        ),
+    )
+    _run(
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "wheel",
+            "-q",
+            "--no-deps",
+            "-w",
+            str(tmp / "dist"),
+            str(src),
+        ],
+        tmp,
+        env,
+    )
+    (wheel,) = (tmp / "dist").glob("rps3_mj-*.whl")
     venv = tmp / "venv"
     _run([sys.executable, "-m", "venv", "--without-pip", str(venv)], tmp, env)
     py = venv / "bin" / "python"
-    _run([sys.executable, "-m", "pip", "--python", str(py), "install", "-q", "--no-deps",
-          "--no-index", str(wheel)], tmp, env)
-    purelib = _run([str(py), "-c", "import sysconfig; print(sysconfig.get_path('purelib'))"],
-                   tmp, env).stdout.strip()
-    deps = [p for p in site.getsitepackages() + [sysconfig.get_path("purelib")]
-            if Path(p).is_dir()]
+    _run(
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "--python",
+            str(py),
+            "install",
+            "-q",
+            "--no-deps",
+            "--no-index",
+            str(wheel),
+        ],
+        tmp,
+        env,
+    )
+    purelib = _run(
+        [str(py), "-c", "import sysconfig; print(sysconfig.get_path('purelib'))"], tmp, env
+    ).stdout.strip()
+    deps = [p for p in site.getsitepackages() + [sysconfig.get_path("purelib")] if Path(p).is_dir()]
     (Path(purelib) / "zz_test_dependencies.pth").write_text("\n".join(dict.fromkeys(deps)) + "\n")
     return venv / "bin"
 
@@ -62,22 +101,33 @@ def installed(tmp_path_factory) -> Path:
 def test_wheel_ships_the_models_and_runs_from_an_empty_folder(installed, tmp_path) -> None:
     env = {k: v for k, v in os.environ.items() if k not in ("RPS3_MODELS", "PYTHONPATH")}
     env.setdefault("MUJOCO_GL", "egl")
-    where = _run([str(installed / "python"), "-c",
-                  "import rps3_mj, rps3_mj.mj.loader as l; print(rps3_mj.__file__); "
-                  "print(l.MODEL_DIR); print(sorted(p.name for p in l.MODEL_DIR.iterdir()))"],
-                 tmp_path, env).stdout.splitlines()
+    where = _run(
+        [
+            str(installed / "python"),
+            "-c",
+            "import rps3_mj, rps3_mj.mj.loader as l; print(rps3_mj.__file__); "
+            "print(l.MODEL_DIR); print(sorted(p.name for p in l.MODEL_DIR.iterdir()))",
+        ],
+        tmp_path,
+        env,
+    ).stdout.splitlines()
     venv = installed.parent
     assert Path(where[0]).is_relative_to(venv), where  # the wheel, not this checkout
     assert Path(where[1]).is_relative_to(venv), where
     # every file of models/ is in the package (globs pick up files added later)
-    shipped = {p.relative_to(Path(where[1])).as_posix() for p in Path(where[1]).rglob("*")
-               if p.is_file()}
-    source = {p.relative_to(ROOT / "models").as_posix() for p in (ROOT / "models").rglob("*")
-              if p.is_file() and "__pycache__" not in p.parts}
+    shipped = {
+        p.relative_to(Path(where[1])).as_posix() for p in Path(where[1]).rglob("*") if p.is_file()
+    }
+    source = {
+        p.relative_to(ROOT / "models").as_posix()
+        for p in (ROOT / "models").rglob("*")
+        if p.is_file() and "__pycache__" not in p.parts
+    }
     assert source <= shipped, source - shipped
     # the main job (MuJoCo plant: loads the shipped MJCF) from an empty folder
-    proc = _run([str(installed / "rps3"), "simulate", "--duration", "0.2", "--no-progress"],
-                tmp_path, env)
+    proc = _run(
+        [str(installed / "rps3"), "simulate", "--duration", "0.2", "--no-progress"], tmp_path, env
+    )
     assert "SMC (mujoco)" in proc.stdout
     assert (tmp_path / "rps3_out" / "nominal_smc_mujoco_200ms.npz").is_file()
 
@@ -87,11 +137,42 @@ def test_wheel_renders_a_video_from_an_empty_folder(installed, tmp_path) -> None
     imageio = pytest.importorskip("imageio.v3")
     env = {k: v for k, v in os.environ.items() if k not in ("RPS3_MODELS", "PYTHONPATH")}
     env.setdefault("MUJOCO_GL", "egl")
-    _run([str(installed / "rps3"), "simulate", "--plant", "analytic", "--controller", "smc",
-          "--duration", "0.2", "--video", "--size", "96x64", "--fps", "10", "--no-progress"],
-         tmp_path, env)
+    _run(
+        [
+            str(installed / "rps3"),
+            "simulate",
+            "--plant",
+            "analytic",
+            "--controller",
+            "smc",
+            "--duration",
+            "0.2",
+            "--video",
+            "--size",
+            "96x64",
+            "--fps",
+            "10",
+            "--no-progress",
+        ],
+        tmp_path,
+        env,
+    )
     frames = imageio.imread(tmp_path / "rps3_out" / "nominal_smc_analytic_200ms.mp4")
     assert frames.shape == (3, 64, 96, 3)
-    _run([str(installed / "rps3"), "render", "rps3_out/nominal_smc_analytic_200ms.npz", "--out",
-          "again.mp4", "--size", "96x64", "--fps", "10", "--no-progress"], tmp_path, env)
+    _run(
+        [
+            str(installed / "rps3"),
+            "render",
+            "rps3_out/nominal_smc_analytic_200ms.npz",
+            "--out",
+            "again.mp4",
+            "--size",
+            "96x64",
+            "--fps",
+            "10",
+            "--no-progress",
+        ],
+        tmp_path,
+        env,
+    )
     assert imageio.imread(tmp_path / "again.mp4").shape == (3, 64, 96, 3)

@@ -18,13 +18,16 @@ from rps3_mj import Params
 from rps3_mj import dynamics as D
 from rps3_mj import kinematics as K
 
-PARAM_SETS = {"paper": Params(), "asym": Params(R=0.45, r=0.25, m_p=30.0, Ixx=3.0, Iyy=6.0,
-                                                  Izz=8.0)}
+PARAM_SETS = {
+    "paper": Params(),
+    "asym": Params(R=0.45, r=0.25, m_p=30.0, Ixx=3.0, Iyy=6.0, Izz=8.0),
+}
 
 
 def _tasks(rng: np.random.Generator, n: int) -> np.ndarray:
-    return np.column_stack([rng.uniform(-0.4, 0.4, n), rng.uniform(-0.4, 0.4, n),
-                            rng.uniform(0.4, 0.8, n)])
+    return np.column_stack(
+        [rng.uniform(-0.4, 0.4, n), rng.uniform(-0.4, 0.4, n), rng.uniform(0.4, 0.8, n)]
+    )
 
 
 def measure(p: Params, n: int, rng: np.random.Generator) -> dict[str, float]:
@@ -39,14 +42,23 @@ def measure(p: Params, n: int, rng: np.random.Generator) -> dict[str, float]:
     Sd = K.leg_accelerations(q, qd, qdd, p)
     out: dict[str, float] = {}
     out["constraint residual of full_pose (m)"] = float(np.abs(K.constraint_residual(q, p)).max())
-    out["N^T W^T - I"] = float(np.abs(np.swapaxes(N, -1, -2) @ np.swapaxes(W, -1, -2)
-                                      - np.eye(3)).max())
+    out["N^T W^T - I"] = float(
+        np.abs(np.swapaxes(N, -1, -2) @ np.swapaxes(W, -1, -2) - np.eye(3)).max()
+    )
     out["A N"] = float(np.abs(A @ N).max())
     out["N S - q_dot"] = float(np.abs((N @ S[..., None])[..., 0] - qd).max())
     h = 1e-6
-    Wfd = np.stack([(np.linalg.norm(K.leg_vectors(q + h * e, p), axis=-1)
-                     - np.linalg.norm(K.leg_vectors(q - h * e, p), axis=-1)) / (2 * h)
-                    for e in np.eye(6)], axis=-1)
+    Wfd = np.stack(
+        [
+            (
+                np.linalg.norm(K.leg_vectors(q + h * e, p), axis=-1)
+                - np.linalg.norm(K.leg_vectors(q - h * e, p), axis=-1)
+            )
+            / (2 * h)
+            for e in np.eye(6)
+        ],
+        axis=-1,
+    )
     out["W vs central difference (h=1e-6)"] = float(np.abs(W - Wfd).max())
     qdd2 = D.pose_accelerations(q, S, Sd, p)
     out["N S' + N_dot S - q''"] = float(np.abs(qdd2 - qdd).max())
@@ -58,8 +70,9 @@ def measure(p: Params, n: int, rng: np.random.Generator) -> dict[str, float]:
     out["inverse(forward(F)) - F (N)"] = float(np.abs(D.inverse_dynamics(q, S, Sdot, p) - F).max())
     Mt, _ = D.reduced_model(q, S, p)
     out["min eigenvalue of M~ (kg)"] = float(np.linalg.eigvalsh(Mt).min())
-    out["max cond(J^-1), angles scaled by r"] = float(np.linalg.cond(
-        np.concatenate([W, A], axis=-2) / [1, 1, 1, p.r, p.r, p.r]).max())
+    out["max cond(J^-1), angles scaled by r"] = float(
+        np.linalg.cond(np.concatenate([W, A], axis=-2) / [1, 1, 1, p.r, p.r, p.r]).max()
+    )
     return out
 
 

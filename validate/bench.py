@@ -56,13 +56,21 @@ from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-import numpy as np  # noqa: E402
-from benchlib import Line  # noqa: E402
+import numpy as np
+from benchlib import Line
 
 ROOT = Path(__file__).resolve().parent.parent
-LINES = ("closed_loop", "closed_loop_kernel", "closed_loop_batch", "analytic_batch",
-         "analytic_kernel", "batched_dynamics",
-         "simulate_cli", "paper_figures", "render")
+LINES = (
+    "closed_loop",
+    "closed_loop_kernel",
+    "closed_loop_batch",
+    "analytic_batch",
+    "analytic_kernel",
+    "batched_dynamics",
+    "simulate_cli",
+    "paper_figures",
+    "render",
+)
 
 
 def _load_script(name: str, path: Path):
@@ -89,8 +97,14 @@ def _batch_api():
     return simulate_batch
 
 
-def _raw_mj_step(model, p, x0: np.ndarray, forces: np.ndarray, n_sub: int = 1,
-                 clock: Callable[[], float] = time.perf_counter) -> float:
+def _raw_mj_step(
+    model,
+    p,
+    x0: np.ndarray,
+    forces: np.ndarray,
+    n_sub: int = 1,
+    clock: Callable[[], float] = time.perf_counter,
+) -> float:
     """Seconds (of ``clock``) for raw ``mj_step`` replaying ``forces`` (one row per control
     step)."""
     import mujoco
@@ -136,24 +150,32 @@ def bench_closed_loop(duration: float, repeat: int = 2) -> list[Line]:
     model = _mj_model(sc.plant_params, sc.dt)
     run_scenario(sc, "smc", plant="mujoco", duration=0.05, mj_model=model)  # warm up
     proj = proj_cpu = float("inf")
-    for _ in range(repeat):     # best of `repeat` (shared machine)
+    for _ in range(repeat):  # best of `repeat` (shared machine)
         t0, c0 = time.perf_counter(), time.process_time()
         res = run_scenario(sc, "smc", plant="mujoco", duration=duration, mj_model=model)
         proj = min(proj, time.perf_counter() - t0)
         proj_cpu = min(proj_cpu, time.process_time() - c0)
     steps = len(res) - 1
     n_sub = round(sc.control_dt / sc.dt)
-    raw = min(_raw_mj_step(model, sc.plant_params, sc.x0, res.F[:-1], n_sub)
-              for _ in range(repeat + 1))
-    raw_cpu = min(_raw_mj_step(model, sc.plant_params, sc.x0, res.F[:-1], n_sub,
-                               clock=time.process_time) for _ in range(repeat + 1))
+    raw = min(
+        _raw_mj_step(model, sc.plant_params, sc.x0, res.F[:-1], n_sub) for _ in range(repeat + 1)
+    )
+    raw_cpu = min(
+        _raw_mj_step(model, sc.plant_params, sc.x0, res.F[:-1], n_sub, clock=time.process_time)
+        for _ in range(repeat + 1)
+    )
     name = f"{_integrator_name(model)}, dt {sc.dt * 1e3:g} ms"
-    return [Line("closed_loop", proj / raw,
-                 f"{proj:.2f} s = {proj / steps * 1e6:.0f} us/step",
-                 f"raw mj_step {raw:.2f} s = {raw / (steps * n_sub) * 1e6:.0f} us/step",
-                 f"{duration:g} s SMC nominal, {steps} control steps, {name}, best of "
-                 f"{repeat}, {_loop_name()}; in CPU time {proj_cpu / raw_cpu:.2f}x "
-                 f"({proj_cpu:.2f} s vs {raw_cpu:.2f} s)")]
+    return [
+        Line(
+            "closed_loop",
+            proj / raw,
+            f"{proj:.2f} s = {proj / steps * 1e6:.0f} us/step",
+            f"raw mj_step {raw:.2f} s = {raw / (steps * n_sub) * 1e6:.0f} us/step",
+            f"{duration:g} s SMC nominal, {steps} control steps, {name}, best of "
+            f"{repeat}, {_loop_name()}; in CPU time {proj_cpu / raw_cpu:.2f}x "
+            f"({proj_cpu:.2f} s vs {raw_cpu:.2f} s)",
+        )
+    ]
 
 
 def _loop_name() -> str:
@@ -193,8 +215,9 @@ def _probe_three_caches(probe: str, module: str) -> list[list[float]]:
             if k == 1:
                 for f in Path(cache).rglob(f"{module}.*"):
                     f.unlink()
-            out = subprocess.run([sys.executable, "-c", probe], env=env, check=True,
-                                 capture_output=True, text=True)
+            out = subprocess.run(
+                [sys.executable, "-c", probe], env=env, check=True, capture_output=True, text=True
+            )
             times.append([float(v) for v in out.stdout.strip().splitlines()[-1].split()])
     return times
 
@@ -208,14 +231,27 @@ def bench_closed_loop_kernel() -> list[Line]:
     from rps3_mj.sim import mujoco_rollout
 
     if not mujoco_rollout.available():
-        return [Line("closed_loop_kernel", float("nan"), "skipped", "-",
-                     "compiled MuJoCo loop unavailable here")]
+        return [
+            Line(
+                "closed_loop_kernel",
+                float("nan"),
+                "skipped",
+                "-",
+                "compiled MuJoCo loop unavailable here",
+            )
+        ]
     (fresh,), (own,), (cached,) = _probe_three_caches(_KERNEL_PROBE, "mujoco_rollout")
-    return [Line("closed_loop_kernel", cached / own, f"cached load {cached:.2f} s",
-                 f"cold compile {own:.1f} s",
-                 f"numba kernel of rps3_mj.sim.mujoco_rollout, first call minus second; "
-                 f"on a fresh machine (nothing cached) {fresh:.1f} s more than the general "
-                 f"loop's own compile")]
+    return [
+        Line(
+            "closed_loop_kernel",
+            cached / own,
+            f"cached load {cached:.2f} s",
+            f"cold compile {own:.1f} s",
+            f"numba kernel of rps3_mj.sim.mujoco_rollout, first call minus second; "
+            f"on a fresh machine (nothing cached) {fresh:.1f} s more than the general "
+            f"loop's own compile",
+        )
+    ]
 
 
 def _batch_inputs(B: int):
@@ -227,20 +263,25 @@ def _batch_inputs(B: int):
     return sc, x0
 
 
-def bench_closed_loop_batch(B: int, duration: float, threads: int,
-                            rounds: int = 3) -> list[Line]:
+def bench_closed_loop_batch(B: int, duration: float, threads: int, rounds: int = 3) -> list[Line]:
     from rps3_mj.sim.loop import simulate
 
     sc, x0 = _batch_inputs(B)
     model = _mj_model(sc.plant_params, sc.dt)
     ctrl = sc.controller("smc")
-    kw = dict(duration=duration, plant_params=sc.plant_params, plant="mujoco", dt=sc.dt,
-              control_dt=sc.control_dt, force_limit=sc.force_limit)
+    kw = dict(
+        duration=duration,
+        plant_params=sc.plant_params,
+        plant="mujoco",
+        dt=sc.dt,
+        control_dt=sc.control_dt,
+        force_limit=sc.force_limit,
+    )
     steps = round(duration / sc.control_dt)
     n_sub = round(sc.control_dt / sc.dt)
     batch = _batch_api()
     out: list[Line] = []
-    if batch is None:   # before the batch API: one by one on a subset, extrapolated
+    if batch is None:  # before the batch API: one by one on a subset, extrapolated
         n = min(B, 4)
         t0 = time.perf_counter()
         forces = []
@@ -248,25 +289,38 @@ def bench_closed_loop_batch(B: int, duration: float, threads: int,
             r = simulate(ctrl, sc.reference, x0=x0[i], mj_model=model, **kw)
             forces.append(r.F[:-1])
         proj = (time.perf_counter() - t0) * B / n
-        raw = sum(_raw_mj_step(model, sc.plant_params, x0[i], forces[i], n_sub)
-                  for i in range(n)) * B / n
-        out.append(Line("closed_loop_batch", proj / raw, f"{proj:.2f} s one by one",
-                        f"{B} x raw mj_step {raw:.2f} s / 1 thread",
-                        f"B = {B}, {duration:g} s each, extrapolated from {n} runs"))
-        out.append(Line("closed_loop_threads", 1.0, "no threads", "1 thread",
-                        "no batch API: 1 thread only"))
+        raw = (
+            sum(_raw_mj_step(model, sc.plant_params, x0[i], forces[i], n_sub) for i in range(n))
+            * B
+            / n
+        )
+        out.append(
+            Line(
+                "closed_loop_batch",
+                proj / raw,
+                f"{proj:.2f} s one by one",
+                f"{B} x raw mj_step {raw:.2f} s / 1 thread",
+                f"B = {B}, {duration:g} s each, extrapolated from {n} runs",
+            )
+        )
+        out.append(
+            Line(
+                "closed_loop_threads", 1.0, "no threads", "1 thread", "no batch API: 1 thread only"
+            )
+        )
         return out
     # interleaved rounds (the shared machine's load changes within seconds): each round
     # times the batch on every thread count, raw mj_step of n_raw runs one after the other,
     # and raw mj_step of nt runs on nt threads; the best of each over the rounds counts
-    res = batch([ctrl] * min(B, 4), sc.reference, x0=x0[:min(B, 4)], mj_model=model,
-                record=("F",), **kw)        # warm (compiled kernel loaded)
+    res = batch(
+        [ctrl] * min(B, 4), sc.reference, x0=x0[: min(B, 4)], mj_model=model, record=("F",), **kw
+    )  # warm (compiled kernel loaded)
     F = res.arrays["F"]
     n_raw = min(B, 8)
     counts = sorted({1, threads})
     nt = max(counts)
     times = {c: float("inf") for c in counts}
-    cpu = {c: float("inf") for c in counts}      # process CPU time of the same calls
+    cpu = {c: float("inf") for c in counts}  # process CPU time of the same calls
     raw1 = raw_par = raw_ser = raw_cpu = float("inf")
     from concurrent.futures import ThreadPoolExecutor
 
@@ -277,8 +331,9 @@ def bench_closed_loop_batch(B: int, duration: float, threads: int,
         for _ in range(rounds):
             for c in counts:
                 t0, c0 = time.perf_counter(), time.process_time()
-                res = batch([ctrl] * B, sc.reference, x0=x0, mj_model=model, threads=c,
-                            record=("F",), **kw)
+                res = batch(
+                    [ctrl] * B, sc.reference, x0=x0, mj_model=model, threads=c, record=("F",), **kw
+                )
                 times[c] = min(times[c], time.perf_counter() - t0)
                 cpu[c] = min(cpu[c], time.process_time() - c0)
             c0 = time.process_time()
@@ -289,21 +344,32 @@ def bench_closed_loop_batch(B: int, duration: float, threads: int,
             raw_par = min(raw_par, time.perf_counter() - t0)
             raw_ser = min(raw_ser, sum(one(i) for i in range(nt)))
     raw = raw1 * B / n_raw
-    out.append(Line("closed_loop_batch", times[nt] / (raw / nt),
-                    f"{times[nt]:.2f} s on {nt} threads",
-                    f"{B} x raw mj_step {raw:.2f} s / {nt} threads = {raw / nt:.2f} s",
-                    f"B = {B}, {duration:g} s each, {np.count_nonzero(res.ok)} ok, "
-                    f"{_loop_name()}, best of {rounds} interleaved rounds; in CPU time "
-                    f"{cpu[nt] / (raw_cpu * B / n_raw):.2f}x ({cpu[nt]:.2f} s vs "
-                    f"{raw_cpu * B / n_raw:.2f} s)"))
+    out.append(
+        Line(
+            "closed_loop_batch",
+            times[nt] / (raw / nt),
+            f"{times[nt]:.2f} s on {nt} threads",
+            f"{B} x raw mj_step {raw:.2f} s / {nt} threads = {raw / nt:.2f} s",
+            f"B = {B}, {duration:g} s each, {np.count_nonzero(res.ok)} ok, "
+            f"{_loop_name()}, best of {rounds} interleaved rounds; in CPU time "
+            f"{cpu[nt] / (raw_cpu * B / n_raw):.2f}x ({cpu[nt]:.2f} s vs "
+            f"{raw_cpu * B / n_raw:.2f} s)",
+        )
+    )
     if nt > 1:
-        out.append(Line("closed_loop_threads", times[1] / times[nt],
-                        f"{nt} threads {times[nt]:.2f} s", f"1 thread {times[1]:.2f} s",
-                        f"speed-up, goal >= 1.7; raw mj_step on {nt} vs 1 threads in the same "
-                        f"rounds: {raw_ser / raw_par:.2f}x (what the shared machine gives); "
-                        f"CPU time {cpu[1]:.2f} s on 1 thread, {cpu[nt]:.2f} s on {nt} (equal: "
-                        f"the threads add no work and wait for no lock; the wall speed-up "
-                        f"then needs {nt} free cores)"))
+        out.append(
+            Line(
+                "closed_loop_threads",
+                times[1] / times[nt],
+                f"{nt} threads {times[nt]:.2f} s",
+                f"1 thread {times[1]:.2f} s",
+                f"speed-up, goal >= 1.7; raw mj_step on {nt} vs 1 threads in the same "
+                f"rounds: {raw_ser / raw_par:.2f}x (what the shared machine gives); "
+                f"CPU time {cpu[1]:.2f} s on 1 thread, {cpu[nt]:.2f} s on {nt} (equal: "
+                f"the threads add no work and wait for no lock; the wall speed-up "
+                f"then needs {nt} free cores)",
+            )
+        )
     return out
 
 
@@ -318,8 +384,14 @@ def _perturbed_controllers(n: int, seed: int = 12):
     for _ in range(n):
         f = 1.0 + rng.uniform(-0.1, 0.1, 6)
         ixx, iyy = p.Ixx * f[3], p.Iyy * f[4]
-        believed = p.replace(R=p.R * f[0], r=p.r * f[1], m_p=p.m_p * f[2], Ixx=ixx, Iyy=iyy,
-                             Izz=min(p.Izz * f[5], ixx + iyy))   # triangle inequality
+        believed = p.replace(
+            R=p.R * f[0],
+            r=p.r * f[1],
+            m_p=p.m_p * f[2],
+            Ixx=ixx,
+            Iyy=iyy,
+            Izz=min(p.Izz * f[5], ixx + iyy),
+        )  # triangle inequality
         out.append(SlidingModeController(believed, sc.smc_gains))
     return sc, out
 
@@ -330,8 +402,14 @@ def bench_analytic_batch(n_runs: int, duration: float, repeat: int = 1) -> list[
     from rps3_mj.sim.loop import simulate
 
     sc, ctrls = _perturbed_controllers(n_runs)
-    kw = dict(duration=duration, plant_params=sc.plant_params, plant="analytic", dt=sc.dt,
-              control_dt=sc.control_dt, force_limit=sc.force_limit)
+    kw = dict(
+        duration=duration,
+        plant_params=sc.plant_params,
+        plant="analytic",
+        dt=sc.dt,
+        control_dt=sc.control_dt,
+        force_limit=sc.force_limit,
+    )
     steps = round(duration / sc.control_dt)
     batch = _batch_api()
     goal = 10.0 * duration / 10.0 * n_runs / 1000.0
@@ -353,14 +431,22 @@ def bench_analytic_batch(n_runs: int, duration: float, repeat: int = 1) -> list[
             if w < wall:
                 wall, cpu, checks = w, time.process_time() - c0, res.check_time_s
         ok = int(np.count_nonzero(res.ok))
-        note = (f"one batch ({_analytic_loop_name()}; cpu {cpu:.1f} s = "
-                f"{cpu / (n_runs * steps) * 1e6:.2f} us/run-step over all threads), of which "
-                f"~{checks:.1f} s the feasibility checks ({n_runs} distinct controller "
-                f"geometries, one batched screen), best of {max(1, repeat)}")
-    return [Line("analytic_batch", wall / goal, f"{wall:.1f} s wall",
-                 f"goal {goal:.3g} s",
-                 f"{n_runs} runs x {duration:g} s, {n_runs / wall:.1f} runs/s, "
-                 f"{wall / (n_runs * steps) * 1e6:.2f} us/run-step, {ok} ok, {note}")]
+        note = (
+            f"one batch ({_analytic_loop_name()}; cpu {cpu:.1f} s = "
+            f"{cpu / (n_runs * steps) * 1e6:.2f} us/run-step over all threads), of which "
+            f"~{checks:.1f} s the feasibility checks ({n_runs} distinct controller "
+            f"geometries, one batched screen), best of {max(1, repeat)}"
+        )
+    return [
+        Line(
+            "analytic_batch",
+            wall / goal,
+            f"{wall:.1f} s wall",
+            f"goal {goal:.3g} s",
+            f"{n_runs} runs x {duration:g} s, {n_runs / wall:.1f} runs/s, "
+            f"{wall / (n_runs * steps) * 1e6:.2f} us/run-step, {ok} ok, {note}",
+        )
+    ]
 
 
 def _analytic_loop_name() -> str:
@@ -370,8 +456,11 @@ def _analytic_loop_name() -> str:
         return "general loop"
     from rps3_mj.model import core
 
-    return ("compiled analytic loop, rps3_mj.sim.analytic_rollout"
-            if core.active_backend() == "numba" else "general loop")
+    return (
+        "compiled analytic loop, rps3_mj.sim.analytic_rollout"
+        if core.active_backend() == "numba"
+        else "general loop"
+    )
 
 
 _ANALYTIC_PROBE = """
@@ -403,66 +492,121 @@ def bench_analytic_kernel() -> list[Line]:
 
     if core.active_backend() != "numba":
         return [Line("analytic_kernel", float("nan"), "skipped", "-", "numba backend off")]
-    (warm0, fresh), (_, own), (warm2, cached) = _probe_three_caches(_ANALYTIC_PROBE,
-                                                                     "analytic_rollout")
-    return [Line("analytic_kernel", cached / own, f"cached load {cached:.2f} s",
-                 f"cold compile {own:.1f} s",
-                 f"numba kernel of rps3_mj.sim.analytic_rollout, first call minus second; "
-                 f"on a fresh machine {fresh:.1f} s, after {warm0:.1f} s for the general "
-                 f"loop's first call (core, control law, feasibility screen; {warm2:.2f} s "
-                 f"cached)")]
+    (warm0, fresh), (_, own), (warm2, cached) = _probe_three_caches(
+        _ANALYTIC_PROBE, "analytic_rollout"
+    )
+    return [
+        Line(
+            "analytic_kernel",
+            cached / own,
+            f"cached load {cached:.2f} s",
+            f"cold compile {own:.1f} s",
+            f"numba kernel of rps3_mj.sim.analytic_rollout, first call minus second; "
+            f"on a fresh machine {fresh:.1f} s, after {warm0:.1f} s for the general "
+            f"loop's first call (core, control law, feasibility screen; {warm2:.2f} s "
+            f"cached)",
+        )
+    ]
 
 
 def bench_batched_dynamics() -> list[Line]:
     path = ROOT / "validate" / "bench_dynamics.py"
     if not path.is_file():
-        return [Line("batched_dynamics", float("nan"), "skipped", "-",
-                     "validate/bench_dynamics.py is absent")]
+        return [
+            Line(
+                "batched_dynamics",
+                float("nan"),
+                "skipped",
+                "-",
+                "validate/bench_dynamics.py is absent",
+            )
+        ]
     mod = _load_script("bench_dynamics", path)
     if not hasattr(mod, "measure"):
-        return [Line("batched_dynamics", float("nan"), "skipped", "-",
-                     "validate/bench_dynamics.py has no measure()")]
+        return [
+            Line(
+                "batched_dynamics",
+                float("nan"),
+                "skipped",
+                "-",
+                "validate/bench_dynamics.py has no measure()",
+            )
+        ]
     out = mod.measure()
     lines = []
-    for item in (out if isinstance(out, (list, tuple)) else [out]):
+    for item in out if isinstance(out, (list, tuple)) else [out]:
         if isinstance(item, Line):
             lines.append(item)
         elif isinstance(item, str):
             lines.append(Line("batched_dynamics", float("nan"), item, "-"))
         else:  # anything printable with name/ratio/project/reference
-            lines.append(Line(getattr(item, "name", "batched_dynamics"),
-                              float(getattr(item, "ratio", float("nan"))),
-                              str(getattr(item, "project", item)),
-                              str(getattr(item, "reference", "-")),
-                              str(getattr(item, "note", ""))))
+            lines.append(
+                Line(
+                    getattr(item, "name", "batched_dynamics"),
+                    float(getattr(item, "ratio", float("nan"))),
+                    str(getattr(item, "project", item)),
+                    str(getattr(item, "reference", "-")),
+                    str(getattr(item, "note", "")),
+                )
+            )
     return lines
 
 
 def _timed_subprocess(cmd: Sequence[str], cwd: Path) -> float:
     env = dict(os.environ)
     t0 = time.perf_counter()
-    subprocess.run(list(cmd), cwd=cwd, env=env, check=True, stdout=subprocess.DEVNULL,
-                   stderr=subprocess.DEVNULL)
+    subprocess.run(
+        list(cmd),
+        cwd=cwd,
+        env=env,
+        check=True,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     return time.perf_counter() - t0
 
 
 def bench_simulate_cli() -> list[Line]:
     with tempfile.TemporaryDirectory() as tmp:
-        code = ("import sys; from rps3_mj.cli import main; "
-                f"sys.exit(main(['simulate', '--out', {str(Path(tmp) / 'out')!r}]))")
+        code = (
+            "import sys; from rps3_mj.cli import main; "
+            f"sys.exit(main(['simulate', '--out', {str(Path(tmp) / 'out')!r}]))"
+        )
         wall = _timed_subprocess([sys.executable, "-c", code], Path(tmp))
-    return [Line("simulate_cli", wall / 5.0, f"{wall:.1f} s", "goal 5 s",
-                 "rps3 simulate (nominal, SMC + FL, MuJoCo, 10 s) end to end")]
+    return [
+        Line(
+            "simulate_cli",
+            wall / 5.0,
+            f"{wall:.1f} s",
+            "goal 5 s",
+            "rps3 simulate (nominal, SMC + FL, MuJoCo, 10 s) end to end",
+        )
+    ]
 
 
 def bench_paper_figures(quick: bool) -> list[Line]:
     args = ["--plant", "both"] + (["--quick"] if quick else [])
     with tempfile.TemporaryDirectory() as tmp:
-        wall = _timed_subprocess([sys.executable, str(ROOT / "validate" / "paper_figures.py"),
-                                  "--out", str(Path(tmp) / "figs"), *args], Path(tmp))
+        wall = _timed_subprocess(
+            [
+                sys.executable,
+                str(ROOT / "validate" / "paper_figures.py"),
+                "--out",
+                str(Path(tmp) / "figs"),
+                *args,
+            ],
+            Path(tmp),
+        )
     goal = 60.0
-    return [Line("paper_figures", wall / goal, f"{wall:.1f} s", f"goal {goal:.0f} s",
-                 "validate/paper_figures.py " + " ".join(args))]
+    return [
+        Line(
+            "paper_figures",
+            wall / goal,
+            f"{wall:.1f} s",
+            f"goal {goal:.0f} s",
+            "validate/paper_figures.py " + " ".join(args),
+        )
+    ]
 
 
 def bench_render(seconds: float = 2.0) -> list[Line]:
@@ -475,8 +619,15 @@ def bench_render(seconds: float = 2.0) -> list[Line]:
         stats = render.render_video(ep, Path(tmp) / "bench.mp4", size=(640, 480))
         wall = time.perf_counter() - t0
     fps = stats.frames / wall
-    return [Line("render", 60.0 / fps, f"{fps:.1f} frames/s", "goal 60 frames/s",
-                 f"640x480, {stats.frames} frames incl. encoding, {stats.backend}")]
+    return [
+        Line(
+            "render",
+            60.0 / fps,
+            f"{fps:.1f} frames/s",
+            "goal 60 frames/s",
+            f"640x480, {stats.frames} frames incl. encoding, {stats.backend}",
+        )
+    ]
 
 
 def profile_closed_loop(duration: float, top: int = 14) -> str:
@@ -494,7 +645,7 @@ def profile_closed_loop(duration: float, top: int = 14) -> str:
     st.sort_stats("tottime").print_stats(top)
     lines = [ln for ln in buf.getvalue().splitlines() if ln.strip()]
     keep = [ln for ln in lines if "ncalls" in ln or ln[:1].isspace() or ln[:1].isdigit()]
-    return "\n".join(keep[-(top + 1):])
+    return "\n".join(keep[-(top + 1) :])
 
 
 def profile_mujoco_loop(duration: float) -> str:
@@ -530,13 +681,19 @@ def profile_mujoco_loop(duration: float) -> str:
     setup = wall(sc.control_dt)
     loop = (wall(duration) - setup) / steps
     res = run_scenario(sc, "smc", plant="mujoco", duration=duration, mj_model=model)
-    raw = min(_raw_mj_step(model, sc.plant_params, sc.x0, res.F[:-1], clock=clock)
-              for _ in range(3)) / steps
+    raw = (
+        min(_raw_mj_step(model, sc.plant_params, sc.x0, res.F[:-1], clock=clock) for _ in range(3))
+        / steps
+    )
     plant = MujocoPlant(sc.plant_params, sc.x0, np.zeros(3), dt=sc.dt, model=model)
     m, d, vel = plant.model, plant.data, np.zeros(6)
     body = mujoco.mjtObj.mjOBJ_BODY
-    kin, cpos, cvel, ovel = (mujoco.mj_kinematics, mujoco.mj_comPos, mujoco.mj_comVel,
-                             mujoco.mj_objectVelocity)
+    kin, cpos, cvel, ovel = (
+        mujoco.mj_kinematics,
+        mujoco.mj_comPos,
+        mujoco.mj_comVel,
+        mujoco.mj_objectVelocity,
+    )
     pid = plant.index.platform
 
     def read() -> None:
@@ -578,34 +735,51 @@ def profile_mujoco_loop(duration: float) -> str:
         t_law = min(t_law, (clock() - t0) / n)
     rest = loop - raw - t_read - t_law
     us = 1e6
-    rows = [("whole control period", loop), ("raw mj_step (RK4)", raw),
-            ("state read (4 MuJoCo calls, via the bindings)", t_read),
-            ("control law (law_forces, compiled)", t_law),
-            ("the rest (sample, limit, checks, per-block Python)", rest)]
+    rows = [
+        ("whole control period", loop),
+        ("raw mj_step (RK4)", raw),
+        ("state read (4 MuJoCo calls, via the bindings)", t_read),
+        ("control law (law_forces, compiled)", t_law),
+        ("the rest (sample, limit, checks, per-block Python)", rest),
+    ]
     text = [f"  {name:52s} {t * us:7.1f} us  {100 * t / loop:5.1f} %" for name, t in rows]
-    text.append(f"  per-run setup (validation, feasibility, MjData, state) {setup * 1e3:.0f} ms "
-                f"= {setup / steps * us:.1f} us/step over {duration:g} s")
+    text.append(
+        f"  per-run setup (validation, feasibility, MjData, state) {setup * 1e3:.0f} ms "
+        f"= {setup / steps * us:.1f} us/step over {duration:g} s"
+    )
     return "\n".join(text)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--only", default=",".join(LINES),
-                    help=f"comma-separated subset of {', '.join(LINES)}")
-    ap.add_argument("--quick", action="store_true",
-                    help="short runs (1 s closed loop, 100 analytic runs, B = 16, "
-                         "paper figures --quick); not the issue's numbers")
+    ap.add_argument(
+        "--only", default=",".join(LINES), help=f"comma-separated subset of {', '.join(LINES)}"
+    )
+    ap.add_argument(
+        "--quick",
+        action="store_true",
+        help="short runs (1 s closed loop, 100 analytic runs, B = 16, "
+        "paper figures --quick); not the issue's numbers",
+    )
     ap.add_argument("--duration", type=float, default=10.0, help="closed_loop run (s)")
     ap.add_argument("--batch", type=int, default=64, help="B of closed_loop_batch")
-    ap.add_argument("--batch-duration", type=float, default=2.0,
-                    help="simulated time per run of closed_loop_batch (s)")
+    ap.add_argument(
+        "--batch-duration",
+        type=float,
+        default=2.0,
+        help="simulated time per run of closed_loop_batch (s)",
+    )
     ap.add_argument("--threads", type=int, default=2, help="threads of closed_loop_batch")
     ap.add_argument("--analytic-runs", type=int, default=1000)
     ap.add_argument("--analytic-duration", type=float, default=10.0)
-    ap.add_argument("--analytic-repeat", type=int, default=1,
-                    help="analytic_batch: best of this many batches")
-    ap.add_argument("--profile", action="store_true",
-                    help="cProfile summary of a 2 s B = 1 MuJoCo closed-loop run")
+    ap.add_argument(
+        "--analytic-repeat", type=int, default=1, help="analytic_batch: best of this many batches"
+    )
+    ap.add_argument(
+        "--profile",
+        action="store_true",
+        help="cProfile summary of a 2 s B = 1 MuJoCo closed-loop run",
+    )
     args = ap.parse_args(argv)
     only = [s.strip() for s in args.only.split(",") if s.strip()]
     unknown = set(only) - set(LINES)
@@ -620,11 +794,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     jobs: dict[str, Callable[[], list[Line]]] = {
         "closed_loop": lambda: bench_closed_loop(args.duration),
         "closed_loop_kernel": bench_closed_loop_kernel,
-        "closed_loop_batch": lambda: bench_closed_loop_batch(args.batch, args.batch_duration,
-                                                             args.threads),
-        "analytic_batch": lambda: bench_analytic_batch(args.analytic_runs,
-                                                       args.analytic_duration,
-                                                       args.analytic_repeat),
+        "closed_loop_batch": lambda: bench_closed_loop_batch(
+            args.batch, args.batch_duration, args.threads
+        ),
+        "analytic_batch": lambda: bench_analytic_batch(
+            args.analytic_runs, args.analytic_duration, args.analytic_repeat
+        ),
         "analytic_kernel": bench_analytic_kernel,
         "batched_dynamics": bench_batched_dynamics,
         "simulate_cli": bench_simulate_cli,
@@ -647,8 +822,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         print("\nprofile of a 2 s B = 1 MuJoCo closed-loop SMC run (top by own time):")
         print(profile_closed_loop(2.0))
         if _loop_name() == "compiled MuJoCo loop":
-            print("\nwhere a control period of the compiled MuJoCo loop goes (B = 1, 2 s SMC, "
-                  "CPU time):")
+            print(
+                "\nwhere a control period of the compiled MuJoCo loop goes (B = 1, 2 s SMC, "
+                "CPU time):"
+            )
             print(profile_mujoco_loop(2.0))
     print(f"\nsummary ({_load()}):")
     for ln in lines:

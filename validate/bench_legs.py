@@ -32,24 +32,27 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     rng = np.random.default_rng(0)
     n = args.batch
-    x = np.column_stack([rng.uniform(-0.3, 0.3, n), rng.uniform(-0.3, 0.3, n),
-                         rng.uniform(0.45, 0.7, n)])
+    x = np.column_stack(
+        [rng.uniform(-0.3, 0.3, n), rng.uniform(-0.3, 0.3, n), rng.uniform(0.45, 0.7, n)]
+    )
     xd = rng.normal(0.0, [1.0, 1.0, 0.3], (n, 3))
     rows = []
     for label, p in (("massless", Params()), ("legs", Params(legs=LegParams()))):
         q, qd = kinematics.full_pose_rates(x, xd, p)
         S = kinematics.leg_rates(q, qd, p)
         tm = TaskModel(p)
-        rows.append({
-            "model": label,
-            f"reduced_model_batch{n}_ms": 1e3 * per_call(lambda: dynamics.reduced_model(q, S, p), 3, repeat=5),
-            "reduced_model_single_us": 1e6 * per_call(
-                lambda: dynamics.reduced_model(q[0], S[0], p), 100),
-            "TaskModel_terms_us": 1e6 * per_call(lambda: tm.terms(x[0], xd[0]), 500),
-        })
+        rows.append(
+            {
+                "model": label,
+                f"reduced_model_batch{n}_ms": 1e3
+                * per_call(lambda: dynamics.reduced_model(q, S, p), 3, repeat=5),
+                "reduced_model_single_us": 1e6
+                * per_call(lambda: dynamics.reduced_model(q[0], S[0], p), 100),
+                "TaskModel_terms_us": 1e6 * per_call(lambda: tm.terms(x[0], xd[0]), 500),
+            }
+        )
     keys = [k for k in rows[0] if k != "model"]
-    rows.append({"model": "ratio legs/massless",
-                 **{k: rows[1][k] / rows[0][k] for k in keys}})
+    rows.append({"model": "ratio legs/massless", **{k: rows[1][k] / rows[0][k] for k in keys}})
     print(f"{'':22}" + "".join(f"{k:>28}" for k in keys))
     for r in rows:
         print(f"{r['model']:22}" + "".join(f"{r[k]:28.3f}" for k in keys))

@@ -21,11 +21,13 @@ import csv
 import sys
 from pathlib import Path
 
-from rps3_mj import render  # first: chooses MUJOCO_GL before mujoco is imported
+import numpy as np
 
-import numpy as np  # noqa: E402
-
-from rps3_mj import Params, kinematics as kin  # noqa: E402
+from rps3_mj import (
+    Params,
+    render,  # first: chooses MUJOCO_GL before mujoco is imported
+)
+from rps3_mj import kinematics as kin
 
 
 def synthetic_episode(duration: float, controller: str = "SMC") -> render.Episode:
@@ -36,24 +38,44 @@ def synthetic_episode(duration: float, controller: str = "SMC") -> render.Episod
     x = x_ref + 0.02 * np.exp(-2 * t)[:, None] * np.array([1.0, -1.0, 0.3])
     F = 170 + np.column_stack([150 * np.sin(w * t + a) for a in (0.0, 2.1, 4.2)])
     p = Params()
-    return render.Episode(t, kin.full_pose(x, p), kin.full_pose(x_ref, p), F,
-                          controller=controller, scenario="bench")
+    return render.Episode(
+        t, kin.full_pose(x, p), kin.full_pose(x_ref, p), F, controller=controller, scenario="bench"
+    )
 
 
-def run_case(out: Path, name: str, episodes: list[render.Episode], size: tuple[int, int],
-             quality: str, overlay: bool) -> dict[str, float]:
-    stats = render.render_video(episodes, out / f"{name}.mp4", size=size, quality=quality,
-                                overlay=overlay)
+def run_case(
+    out: Path,
+    name: str,
+    episodes: list[render.Episode],
+    size: tuple[int, int],
+    quality: str,
+    overlay: bool,
+) -> dict[str, float]:
+    stats = render.render_video(
+        episodes, out / f"{name}.mp4", size=size, quality=quality, overlay=overlay
+    )
     ms = stats.ms_per_frame()
-    return {"case": name, "width": size[0], "height": size[1], "panels": len(episodes),
-            "quality": quality, "overlay": overlay, "frames": stats.frames,
-            "backend": stats.backend, **{f"{k}_ms": round(v, 2) for k, v in ms.items()}}
+    return {
+        "case": name,
+        "width": size[0],
+        "height": size[1],
+        "panels": len(episodes),
+        "quality": quality,
+        "overlay": overlay,
+        "frames": stats.frames,
+        "backend": stats.backend,
+        **{f"{k}_ms": round(v, 2) for k, v in ms.items()},
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", type=Path, default=Path("build/bench_render"),
-                    help="folder for the CSV and the videos")
+    ap.add_argument(
+        "--out",
+        type=Path,
+        default=Path("build/bench_render"),
+        help="folder for the CSV and the videos",
+    )
     ap.add_argument("--seconds", type=float, default=2.0, help="simulated (= video) seconds")
     ap.add_argument("--quick", action="store_true", help="only 640x480 and 1280x720, fast")
     args = ap.parse_args(argv)
@@ -64,8 +86,16 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     for w, h in sizes:
         for overlay in (False, True):
-            rows.append(run_case(args.out, f"single_{w}x{h}_{'ov' if overlay else 'plain'}",
-                                 [smc], (w, h), "fast", overlay))
+            rows.append(
+                run_case(
+                    args.out,
+                    f"single_{w}x{h}_{'ov' if overlay else 'plain'}",
+                    [smc],
+                    (w, h),
+                    "fast",
+                    overlay,
+                )
+            )
     if not args.quick:
         rows.append(run_case(args.out, "single_1280x720_full", [smc], (1280, 720), "full", True))
     rows.append(run_case(args.out, "sbs_1280x480", [smc, fl], (1280, 480), "fast", True))
@@ -76,11 +106,16 @@ def main(argv: list[str] | None = None) -> int:
         writer.writeheader()
         writer.writerows(rows)
 
-    plain = {(r["width"], r["height"]): r for r in rows
-             if r["panels"] == 1 and not r["overlay"] and r["quality"] == "fast"}
+    plain = {
+        (r["width"], r["height"]): r
+        for r in rows
+        if r["panels"] == 1 and not r["overlay"] and r["quality"] == "fast"
+    }
     print(f"backend {rows[0]['backend']}; {rows[0]['frames']} frames per case; ms per frame")
-    print(f"{'case':28s} {'state':>7s} {'render':>7s} {'overlay':>7s} {'encode':>7s} "
-          f"{'total':>7s} {'frames/s':>8s}")
+    print(
+        f"{'case':28s} {'state':>7s} {'render':>7s} {'overlay':>7s} {'encode':>7s} "
+        f"{'total':>7s} {'frames/s':>8s}"
+    )
     for r in rows:
         base = plain.get((r["width"], r["height"]))
         render_ms = r["render_ms"] + r["overlay_ms"]
@@ -90,8 +125,10 @@ def main(argv: list[str] | None = None) -> int:
         else:
             overlay_ms = r["overlay_ms"]
             render_ms = r["render_ms"]
-        print(f"{r['case']:28s} {r['state_ms']:7.1f} {render_ms:7.1f} {overlay_ms:7.1f} "
-              f"{r['encode_ms']:7.1f} {r['total_ms']:7.1f} {1e3 / r['total_ms']:8.1f}")
+        print(
+            f"{r['case']:28s} {r['state_ms']:7.1f} {render_ms:7.1f} {overlay_ms:7.1f} "
+            f"{r['encode_ms']:7.1f} {r['total_ms']:7.1f} {1e3 / r['total_ms']:8.1f}"
+        )
     print(f"wrote {args.out / 'bench_render.csv'}")
     return 0
 

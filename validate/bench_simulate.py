@@ -31,9 +31,8 @@ from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-import numpy as np  # noqa: E402
-from benchlib import per_call  # noqa: E402
-
+import numpy as np
+from benchlib import per_call
 
 _CLI_PROBE = """
 import json, sys, time
@@ -75,13 +74,18 @@ def cli_breakdown(repeat: int = 3) -> list[tuple[str, float, str]]:
         with tempfile.TemporaryDirectory() as tmp:
             env = dict(os.environ, NUMBA_DEBUG_CACHE="1")
             t0 = time.perf_counter()
-            proc = subprocess.run([sys.executable, "-c", _CLI_PROBE, str(Path(tmp) / "out")],
-                                  capture_output=True, text=True, env=env, cwd=tmp)
+            proc = subprocess.run(
+                [sys.executable, "-c", _CLI_PROBE, str(Path(tmp) / "out")],
+                capture_output=True,
+                text=True,
+                env=env,
+                cwd=tmp,
+            )
             wall = time.perf_counter() - t0
         if proc.returncode != 0:
             raise RuntimeError(f"rps3 simulate failed: {proc.stderr[-2000:]}")
         line = [ln for ln in proc.stderr.splitlines() if ln.startswith("PHASES ")][-1]
-        phases = json.loads(line[len("PHASES "):])
+        phases = json.loads(line[len("PHASES ") :])
         phases["wall incl. interpreter start"] = wall
         if best is None or wall < best["wall incl. interpreter start"]:
             best = phases
@@ -89,8 +93,9 @@ def cli_breakdown(repeat: int = 3) -> list[tuple[str, float, str]]:
             saves = proc.stdout.count("data saved")
     assert best is not None
     rows = [(k, v, "s") for k, v in best.items()]
-    rows.append(("numba dispatchers loaded from the cache (compiled)", float(loads),
-                 f"(+{saves} compiled)"))
+    rows.append(
+        ("numba dispatchers loaded from the cache (compiled)", float(loads), f"(+{saves} compiled)")
+    )
     return rows
 
 
@@ -98,15 +103,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=2.0, help="simulated time per run (s)")
     ap.add_argument("--out", type=Path, default=None, help="directory for bench_simulate.csv")
-    ap.add_argument("--cli", action="store_true",
-                    help="where the bare `rps3 simulate` spends its time (fresh processes)")
+    ap.add_argument(
+        "--cli",
+        action="store_true",
+        help="where the bare `rps3 simulate` spends its time (fresh processes)",
+    )
     ap.add_argument("--repeat", type=int, default=3, help="--cli runs (the best is shown)")
     args = ap.parse_args(argv)
     if args.cli:
         rows = cli_breakdown(args.repeat)
         load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
-        print(f"rps3 simulate (nominal, SMC + FL, MuJoCo, 10 s), best of {args.repeat}; "
-              f"load {load:.1f} on {os.cpu_count()} cores (noisy)")
+        print(
+            f"rps3 simulate (nominal, SMC + FL, MuJoCo, 10 s), best of {args.repeat}; "
+            f"load {load:.1f} on {os.cpu_count()} cores (noisy)"
+        )
         width = max(len(r[0]) for r in rows)
         for name, value, unit in rows:
             print(f"{name:<{width}}  {value:8.2f}  {unit}")
@@ -137,10 +147,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     rows.append(("mj_step (RK4, 1 ms), open loop", raw * 1e6, "us/step"))
 
     steps = round(args.duration / sc.control_dt)
-    for label, plant, sensor in (("closed loop MuJoCo, pose sensor", "mujoco", "pose"),
-                                 ("closed loop MuJoCo, leg encoders + FK", "mujoco",
-                                  "encoders"),
-                                 ("closed loop analytic plant (RK4)", "analytic", "pose")):
+    for label, plant, sensor in (
+        ("closed loop MuJoCo, pose sensor", "mujoco", "pose"),
+        ("closed loop MuJoCo, leg encoders + FK", "mujoco", "encoders"),
+        ("closed loop analytic plant (RK4)", "analytic", "pose"),
+    ):
         for kind in ("smc", "fl"):
             t0 = time.perf_counter()
             run_scenario(sc, kind, plant=plant, duration=args.duration, sensor=sensor)
@@ -155,21 +166,30 @@ def main(argv: Sequence[str] | None = None) -> int:
     tm = TaskModel(p)
     x = np.array([0.05, -0.04, 0.52])
     xd = np.array([0.2, 0.1, 0.05])
-    rows.append(("TaskModel.terms (one state)", per_call(lambda: tm.terms(x, xd), 2000) * 1e6,
-                 "us/call"))
+    rows.append(
+        ("TaskModel.terms (one state)", per_call(lambda: tm.terms(x, xd), 2000) * 1e6, "us/call")
+    )
     ctrl = sc.controller("smc")
     st = TaskState(x, xd)
     ref = sc.reference(0.3)
-    rows.append(("SMC controller call", per_call(lambda: ctrl(0.3, st, ref), 2000) * 1e6,
-                 "us/call"))
+    rows.append(
+        ("SMC controller call", per_call(lambda: ctrl(0.3, st, ref), 2000) * 1e6, "us/call")
+    )
     q, qd = kinematics.full_pose_rates(x, xd, p)
     S = kinematics.leg_rates(q, qd, p)
-    rows.append(("dynamics.reduced_model (batched reference, one state)",
-                 per_call(lambda: dynamics.reduced_model(q, S, p), 200) * 1e6, "us/call"))
+    rows.append(
+        (
+            "dynamics.reduced_model (batched reference, one state)",
+            per_call(lambda: dynamics.reduced_model(q, S, p), 200) * 1e6,
+            "us/call",
+        )
+    )
 
     width = max(len(r[0]) for r in rows)
-    print(f"rps3 closed-loop benchmark ({args.duration:g} s simulated per run, "
-          f"control {1 / sc.control_dt:g} Hz, dt {sc.dt * 1e3:g} ms; {os.cpu_count()} cores)")
+    print(
+        f"rps3 closed-loop benchmark ({args.duration:g} s simulated per run, "
+        f"control {1 / sc.control_dt:g} Hz, dt {sc.dt * 1e3:g} ms; {os.cpu_count()} cores)"
+    )
     for name, value, unit in rows:
         print(f"{name:<{width}}  {value:12.2f}  {unit}")
     if args.out is not None:

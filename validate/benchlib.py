@@ -27,8 +27,10 @@ class Line:
 
     def __str__(self) -> str:
         extra = f"; {self.note}" if self.note else ""
-        return (f"{self.name}: {self.ratio:.2f}x (project {self.project}, reference "
-                f"{self.reference}{extra})")
+        return (
+            f"{self.name}: {self.ratio:.2f}x (project {self.project}, reference "
+            f"{self.reference}{extra})"
+        )
 
 
 def best(fn: Callable[[], object], repeat: int = 3) -> float:
@@ -49,4 +51,5 @@ def per_call(fn: Callable[[], object], n: int, repeat: int = 3) -> float:
     def loop() -> None:
         for _ in range(n):
             fn()
+
     return best(loop, repeat) / n

@@ -22,7 +22,7 @@ from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-import numpy as np  # noqa: E402
+import numpy as np
 
 #: Ixx != Iyy (conventions: errors in the (Ixx - Iyy) terms are invisible otherwise)
 BASE = dict(R=0.45, r=0.25, m_p=30.0, Ixx=3.0, Iyy=6.0, Izz=8.0)
@@ -43,8 +43,9 @@ def compare(mass: float, n: int, seed: int) -> dict[str, np.ndarray]:
     m = mjmodel.build(p, visual=False)
     d = mujoco.MjData(m)
     rng = np.random.default_rng(seed)
-    x = np.column_stack([rng.uniform(-0.4, 0.4, n), rng.uniform(-0.4, 0.4, n),
-                         rng.uniform(0.4, 0.8, n)])
+    x = np.column_stack(
+        [rng.uniform(-0.4, 0.4, n), rng.uniform(-0.4, 0.4, n), rng.uniform(0.4, 0.8, n)]
+    )
     out: dict[str, list[float]] = {k: [] for k in ("forward", "rigid", "inverse", "massless")}
 
     def rel(u, v):
@@ -59,8 +60,7 @@ def compare(mass: float, n: int, seed: int) -> dict[str, np.ndarray]:
         out["forward"].append(rel(a_mj, a))
         out["rigid"].append(rel(mjmodel.rigid_slide_accelerations(m, d, q, S, F, params=p), a))
         out["inverse"].append(rel(mjmodel.inverse_leg_forces(m, d, q, S, a, params=p)[0], F))
-        out["massless"].append(rel(dynamics.forward_dynamics(q, S, F, p.replace(legs=None)),
-                                   a_mj))
+        out["massless"].append(rel(dynamics.forward_dynamics(q, S, F, p.replace(legs=None)), a_mj))
     return {k: np.array(v) for k, v in out.items()}
 
 
@@ -74,29 +74,41 @@ def main(argv: Sequence[str] | None = None) -> int:
     rows = []
     for k, mass in enumerate(args.masses):
         e = compare(mass, args.states, seed=100 + k)
-        rows.append({"leg_mass_kg": mass, "states": args.states,
-                     **{f"{key}_max": float(v.max()) for key, v in e.items()},
-                     **{f"{key}_median": float(np.median(v)) for key, v in e.items()}})
-        print(f"{mass:6.3f} kg: mj_forward max {e['forward'].max():.2e} (median "
-              f"{np.median(e['forward']):.2e}), rigid {e['rigid'].max():.2e}, mj_inverse "
-              f"{e['inverse'].max():.2e}; massless model {np.median(e['massless']):.2e}",
-              flush=True)
+        rows.append(
+            {
+                "leg_mass_kg": mass,
+                "states": args.states,
+                **{f"{key}_max": float(v.max()) for key, v in e.items()},
+                **{f"{key}_median": float(np.median(v)) for key, v in e.items()},
+            }
+        )
+        print(
+            f"{mass:6.3f} kg: mj_forward max {e['forward'].max():.2e} (median "
+            f"{np.median(e['forward']):.2e}), rigid {e['rigid'].max():.2e}, mj_inverse "
+            f"{e['inverse'].max():.2e}; massless model {np.median(e['massless']):.2e}",
+            flush=True,
+        )
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=list(rows[0]), lineterminator="\n")
     w.writeheader()
     w.writerows(rows)
     _write(args.out / "legs_vs_mujoco.csv", buf.getvalue())
-    md = ["Extended analytic model (`Params(legs=LegParams().with_mass(m))`) vs MuJoCo "
-          "(`mjmodel.build` of the same Params: physical legs, leg gravity on, loops stiffened), "
-          f"{args.states} random states per mass, platform {BASE}. Relative errors "
-          "|a - a_ref| / |a_ref| of the leg accelerations (forces for mj_inverse).", "",
-          "| leg mass (kg) | mj_forward max (median) | rigid solve from MuJoCo's M, J max | "
-          "mj_inverse forces max | paper's massless model vs MuJoCo, median (max) |",
-          "|---|---|---|---|---|"]
+    md = [
+        "Extended analytic model (`Params(legs=LegParams().with_mass(m))`) vs MuJoCo "
+        "(`mjmodel.build` of the same Params: physical legs, leg gravity on, loops stiffened), "
+        f"{args.states} random states per mass, platform {BASE}. Relative errors "
+        "|a - a_ref| / |a_ref| of the leg accelerations (forces for mj_inverse).",
+        "",
+        "| leg mass (kg) | mj_forward max (median) | rigid solve from MuJoCo's M, J max | "
+        "mj_inverse forces max | paper's massless model vs MuJoCo, median (max) |",
+        "|---|---|---|---|---|",
+    ]
     for r in rows:
-        md.append(f"| {r['leg_mass_kg']:.3g} | {r['forward_max']:.1e} ({r['forward_median']:.1e}) "
-                  f"| {r['rigid_max']:.1e} | {r['inverse_max']:.1e} | "
-                  f"{r['massless_median']:.1e} ({r['massless_max']:.1e}) |")
+        md.append(
+            f"| {r['leg_mass_kg']:.3g} | {r['forward_max']:.1e} ({r['forward_median']:.1e}) "
+            f"| {r['rigid_max']:.1e} | {r['inverse_max']:.1e} | "
+            f"{r['massless_median']:.1e} ({r['massless_max']:.1e}) |"
+        )
     _write(args.out / "legs_vs_mujoco.md", "\n".join(md) + "\n")
     return 0
 

@@ -26,7 +26,8 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from rps3_mj import kinematics as kin, mjmodel
+from rps3_mj import kinematics as kin
+from rps3_mj import mjmodel
 from rps3_mj.mj.index import ModelIndex
 
 #: The scenes shipped in models/ (each includes one mechanism file).
@@ -68,8 +69,15 @@ def accel_errors(path: Path, n: int = 200, seed: int = 0) -> np.ndarray:
     return np.array(errs)
 
 
-def rollout(model: mujoco.MjModel, *, full_range: bool, seed: int = 0, T: float = 1.0,
-            amplitude: float = 50.0, hold: float = 0.01) -> dict[str, Any]:
+def rollout(
+    model: mujoco.MjModel,
+    *,
+    full_range: bool,
+    seed: int = 0,
+    T: float = 1.0,
+    amplitude: float = 50.0,
+    hold: float = 0.01,
+) -> dict[str, Any]:
     """1 s from the ``home`` key with random controls held ``hold`` s: home ctrl +/- amplitude
     (Menagerie's test), or uniform over the actuator range (+/-1000 N when unlimited: the
     viewer's sliders at random). Largest loop gap over every step (m), warning counters."""
@@ -87,15 +95,20 @@ def rollout(model: mujoco.MjModel, *, full_range: bool, seed: int = 0, T: float 
     gap = 0.0
     for k in range(int(round(T / model.opt.timestep))):
         if k % every == 0:
-            data.ctrl[:] = (rng.uniform(lo, hi) if full_range
-                            else np.clip(ctrl0 + rng.uniform(-amplitude, amplitude, model.nu),
-                                         lo, hi))
+            data.ctrl[:] = (
+                rng.uniform(lo, hi)
+                if full_range
+                else np.clip(ctrl0 + rng.uniform(-amplitude, amplitude, model.nu), lo, hi)
+            )
         mujoco.mj_step(model, data)
         mujoco.mj_kinematics(model, data)
-        gap = max(gap, float(np.linalg.norm(data.site_xpos[tips] - data.site_xpos[balls],
-                                            axis=1).max()))
-    return {"gap": gap if np.isfinite(gap) else float("inf"),
-            "warnings": int(sum(w.number for w in data.warning))}
+        gap = max(
+            gap, float(np.linalg.norm(data.site_xpos[tips] - data.site_xpos[balls], axis=1).max())
+        )
+    return {
+        "gap": gap if np.isfinite(gap) else float("inf"),
+        "warnings": int(sum(w.number for w in data.warning)),
+    }
 
 
 def measure(folder: Path, seeds: int = 5) -> str:
@@ -113,9 +126,12 @@ def measure(folder: Path, seeds: int = 5) -> str:
 
 
 def _measure(folder: Path, seeds: int) -> str:
-    rows = ["| scene | accel error bare vs load() (median / max, 200 states) | 1 s home +/-50 N: "
-            "max loop gap, warnings | 1 s random over ctrl range: max loop gap, warnings | "
-            "same through load() (+/-50 N; range) |", "|---|---|---|---|---|"]
+    rows = [
+        "| scene | accel error bare vs load() (median / max, 200 states) | 1 s home +/-50 N: "
+        "max loop gap, warnings | 1 s random over ctrl range: max loop gap, warnings | "
+        "same through load() (+/-50 N; range) |",
+        "|---|---|---|---|---|",
+    ]
     for name in SCENES:
         path = folder / name
         err = accel_errors(path)
@@ -126,19 +142,27 @@ def _measure(folder: Path, seeds: int) -> str:
             for full in (False, True):
                 rs = [rollout(model, full_range=full, seed=s) for s in range(seeds)]
                 cells.append((max(r["gap"] for r in rs), sum(r["warnings"] for r in rs)))
-        rows.append(f"| `{name}` | {np.median(err):.2g} / {err.max():.2g} | "
-                    f"{cells[0][0]:.2g} m, {cells[0][1]} | {cells[1][0]:.2g} m, {cells[1][1]} | "
-                    f"{cells[2][0]:.2g} m, {cells[2][1]}; {cells[3][0]:.2g} m, {cells[3][1]} |")
+        rows.append(
+            f"| `{name}` | {np.median(err):.2g} / {err.max():.2g} | "
+            f"{cells[0][0]:.2g} m, {cells[0][1]} | {cells[1][0]:.2g} m, {cells[1][1]} | "
+            f"{cells[2][0]:.2g} m, {cells[2][1]}; {cells[3][0]:.2g} m, {cells[3][1]} |"
+        )
     return "\n".join(rows)
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", type=Path, default=mjmodel.MODEL_DIR,
-                        help="model folder to write the mechanism files and assets/ into "
-                             "(default: %(default)s)")
-    parser.add_argument("--measure", action="store_true",
-                        help="only print the bare-load table of every shipped scene (5 seeds)")
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=mjmodel.MODEL_DIR,
+        help="model folder to write the mechanism files and assets/ into (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--measure",
+        action="store_true",
+        help="only print the bare-load table of every shipped scene (5 seeds)",
+    )
     args = parser.parse_args(argv)
     if args.measure:
         print(measure(args.out))

@@ -27,30 +27,39 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
-from rps3_mj.outputs.progress import ProgressBar
 from rps3_mj.outputs.paper_figures import EXTRA_NAMES, FIGURE_NAMES, write_figures
 from rps3_mj.outputs.paper_tables import write_claims, write_metrics, write_scenarios
+from rps3_mj.outputs.progress import ProgressBar
 from rps3_mj.sim.plants import Plant
 from rps3_mj.studies import paper as rp
 from rps3_mj.studies.paper import QUICK_DURATION
 
-__all__ = ["main", "build_parser", "FIGURE_NAMES", "EXTRA_NAMES", "QUICK_DURATION"]
+__all__ = ["EXTRA_NAMES", "FIGURE_NAMES", "QUICK_DURATION", "build_parser", "main"]
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     p.add_argument("--out", required=True, type=Path, help="output directory")
-    p.add_argument("--plant", choices=("mujoco", "analytic", "both"), default="mujoco",
-                   help="plant(s) to simulate (default mujoco)")
-    p.add_argument("--quick", action="store_true",
-                   help=f"{QUICK_DURATION} s per run instead of 10 s (pipeline test)")
+    p.add_argument(
+        "--plant",
+        choices=("mujoco", "analytic", "both"),
+        default="mujoco",
+        help="plant(s) to simulate (default mujoco)",
+    )
+    p.add_argument(
+        "--quick",
+        action="store_true",
+        help=f"{QUICK_DURATION} s per run instead of 10 s (pipeline test)",
+    )
     p.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
     return p
 
 
-def write_all(rep: rp.Reproduction, plants: Sequence[Plant], out: Path,
-              duration: float | None) -> None:
+def write_all(
+    rep: rp.Reproduction, plants: Sequence[Plant], out: Path, duration: float | None
+) -> None:
     """Figures per plant (MuJoCo in ``out``, others in ``out/<plant>``) and the tables."""
     for plant in plants:
         write_figures(rep, plant, out if plant is Plant.MUJOCO else out / plant.value)
@@ -69,15 +78,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    bar = ProgressBar("paper runs", enabled=sys.stderr.isatty(), unit="runs", integer=True,
-                      close_at_end=True)
-    rep = rp.reproduce(plants, duration=duration, workers=args.workers,
-                       progress=lambda done, total, case: bar(done, total))
+    bar = ProgressBar(
+        "paper runs", enabled=sys.stderr.isatty(), unit="runs", integer=True, close_at_end=True
+    )
+    rep = rp.reproduce(
+        plants,
+        duration=duration,
+        workers=args.workers,
+        progress=lambda done, total, case: bar(done, total),
+    )
     bar.close()
     write_all(rep, plants, out, duration)
     total = time.perf_counter() - t0
-    print(f"{len(rep.results)} runs in {rep.wall_time:.1f} s, all files in {total:.1f} s "
-          f"-> {out}")
+    print(f"{len(rep.results)} runs in {rep.wall_time:.1f} s, all files in {total:.1f} s -> {out}")
     for c in rep.claims:
         print(f"  ({c.plant:8}) {c.claim:<22} {c.verdict}")
     diverged = [m.case.key for m in rep.metrics.values() if m.status != "ok"]

@@ -38,8 +38,8 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from rps3_mj.cli.session import Interrupted, catch_signals
-from rps3_mj.studies.robustness.execute import run_study
 from rps3_mj.outputs.sweep_report import write_outputs
+from rps3_mj.studies.robustness.execute import run_study
 from rps3_mj.studies.robustness.spec import StudySpec, parse_spec
 from rps3_mj.studies.robustness.store import atomic_write
 from rps3_mj.studies.robustness.summary import wilson_interval
@@ -48,8 +48,7 @@ from rps3_mj.studies.robustness.summary import wilson_interval
 TABLE1 = {"R": 0.35 / 0.4 - 1, "r": 0.25 / 0.3 - 1, "m_p": 45 / 50 - 1, "I": 4.5 / 5 - 1}
 AXES = ("phi", "theta", "Zc")
 UNITS = ("rad", "rad", "m")
-STUDIES = ("uncertainty", "uncertainty_mujoco", "disturbance", "sensing_pose",
-           "sensing_encoders")
+STUDIES = ("uncertainty", "uncertainty_mujoco", "disturbance", "sensing_pose", "sensing_encoders")
 
 
 # --------------------------------------------------------------------------------------------
@@ -59,41 +58,68 @@ def _box() -> dict:
     return {k: {"dist": "uniform", "spread": round(abs(v), 6)} for k, v in TABLE1.items()}
 
 
-def study_raw(name: str, *, draws: int, duration: float, mujoco_draws: int,
-              seed: int = 2017, disturbance_draws: int | None = None,
-              pose_draws: int | None = None, encoder_draws: int | None = None) -> dict:
+def study_raw(
+    name: str,
+    *,
+    draws: int,
+    duration: float,
+    mujoco_draws: int,
+    seed: int = 2017,
+    disturbance_draws: int | None = None,
+    pose_draws: int | None = None,
+    encoder_draws: int | None = None,
+) -> dict:
     """The spec dict of a built-in study (``draws`` per uncertainty level; the other studies'
     draws per grid point default to draws / 10 (disturbance, pose noise) and draws / 25
     (encoder noise: its runs go through the batched general loop and a forward kinematics
     per run and step, ~40x an analytic pose run))."""
-    base = {"name": name, "scenario": "nominal", "controllers": ["smc", "fl"],
-            "plant": "analytic", "duration": duration, "samples": draws, "seed": seed}
+    base = {
+        "name": name,
+        "scenario": "nominal",
+        "controllers": ["smc", "fl"],
+        "plant": "analytic",
+        "duration": duration,
+        "samples": draws,
+        "seed": seed,
+    }
     if name == "uncertainty":
-        return {"study": base, "mismatch": _box(),
-                "grid": {"mismatch.scale": [0.0, 0.5, 1.0, 1.5, 2.0]}}
+        return {
+            "study": base,
+            "mismatch": _box(),
+            "grid": {"mismatch.scale": [0.0, 0.5, 1.0, 1.5, 2.0]},
+        }
     if name == "uncertainty_mujoco":
-        return {"study": dict(base, plant="mujoco", samples=mujoco_draws),
-                "mismatch": _box(), "grid": {"mismatch.scale": [1.0, 2.0]}}
+        return {
+            "study": dict(base, plant="mujoco", samples=mujoco_draws),
+            "mismatch": _box(),
+            "grid": {"mismatch.scale": [1.0, 2.0]},
+        }
     if name == "disturbance":
         onset = min(2.0, duration / 3.0)
         n = disturbance_draws if disturbance_draws is not None else max(1, draws // 10)
-        return {"study": dict(base, samples=n), "mismatch": _box(),
-                "disturbance": {"frequency": 1.0, "onset": round(onset, 3)},
-                "grid": {"disturbance.kind": ["step", "sine"],
-                         "disturbance.amplitude": [0.0, 50.0, 100.0, 150.0, 200.0, 250.0,
-                                                   300.0]}}
+        return {
+            "study": dict(base, samples=n),
+            "mismatch": _box(),
+            "disturbance": {"frequency": 1.0, "onset": round(onset, 3)},
+            "grid": {
+                "disturbance.kind": ["step", "sine"],
+                "disturbance.amplitude": [0.0, 50.0, 100.0, 150.0, 200.0, 250.0, 300.0],
+            },
+        }
     if name == "sensing_pose":
         n = pose_draws if pose_draws is not None else max(1, draws // 10)
-        return {"study": dict(base, samples=n, sensor="pose"),
-                "mismatch": _box(),
-                "grid": {"mismatch.scale": [0.0, 1.0],
-                         "noise.pose_std": [0.0, 1e-5, 1e-4, 1e-3]}}
+        return {
+            "study": dict(base, samples=n, sensor="pose"),
+            "mismatch": _box(),
+            "grid": {"mismatch.scale": [0.0, 1.0], "noise.pose_std": [0.0, 1e-5, 1e-4, 1e-3]},
+        }
     if name == "sensing_encoders":
         n = encoder_draws if encoder_draws is not None else max(1, draws // 25)
-        return {"study": dict(base, samples=n, sensor="encoders"),
-                "mismatch": _box(),
-                "grid": {"mismatch.scale": [0.0, 1.0],
-                         "noise.encoder_std": [0.0, 1e-6, 1e-5, 1e-4]}}
+        return {
+            "study": dict(base, samples=n, sensor="encoders"),
+            "mismatch": _box(),
+            "grid": {"mismatch.scale": [0.0, 1.0], "noise.encoder_std": [0.0, 1e-6, 1e-5, 1e-4]},
+        }
     raise ValueError(f"unknown study {name!r}; expected one of {', '.join(STUDIES)}")
 
 
@@ -158,8 +184,10 @@ def _rms(r: dict, k: int) -> float:
 
 
 def _fmt_level(g: dict) -> str:
-    return ", ".join(f"{k.split('.')[-1]} {v:g}" if isinstance(v, float) else
-                     f"{k.split('.')[-1]} {v}" for k, v in g.items())
+    return ", ".join(
+        f"{k.split('.')[-1]} {v:g}" if isinstance(v, float) else f"{k.split('.')[-1]} {v}"
+        for k, v in g.items()
+    )
 
 
 def claim_c(spec: StudySpec, rows: Sequence[dict]) -> tuple[list[str], dict]:
@@ -185,33 +213,46 @@ def claim_f(spec: StudySpec, rows: Sequence[dict]) -> tuple[list[str], dict]:
         return tuple((k, v) for k, v in pt.grid_values.items() if k != scale_key)
 
     zero = {others(pt): pt.index for pt in spec.points if pt.grid_values[scale_key] == 0.0}
-    fl_rms = {(r["point"], r["sample"]): [_rms(r, k) for k in range(3)] for r in rows
-              if r["controller"] == "fl" and _ok(r)}
+    fl_rms = {
+        (r["point"], r["sample"]): [_rms(r, k) for k in range(3)]
+        for r in rows
+        if r["controller"] == "fl" and _ok(r)
+    }
     out, probs = [], {}
     for pt in spec.points:
         if pt.grid_values[scale_key] == 0.0 or others(pt) not in zero:
             continue
         z = zero[others(pt)]
-        pairs = [(s, f) for s, f in _pairs(rows, pt.index)
-                 if s["status"] != "infeasible" and f["status"] != "infeasible"]
+        pairs = [
+            (s, f)
+            for s, f in _pairs(rows, pt.index)
+            if s["status"] != "infeasible" and f["status"] != "infeasible"
+        ]
         n = len(pairs)
         degr = []
         for _, f in pairs:
             ref = fl_rms.get((z, f["sample"]))
-            degr.append(bool(_ok(f) and ref is not None and max(
-                _rms(f, k) / ref[k] if ref[k] > 0 else math.inf for k in range(3)) >= 10.0))
+            degr.append(
+                bool(
+                    _ok(f)
+                    and ref is not None
+                    and max(_rms(f, k) / ref[k] if ref[k] > 0 else math.inf for k in range(3))
+                    >= 10.0
+                )
+            )
         smc_in = [bool(s["success"]) for s, _ in pairs]
         both = sum(d and s for d, s in zip(degr, smc_in))
         level = _fmt_level(pt.grid_values)
         probs[level] = (both, n)
-        out.append(f"{level}: (f) holds in {_p(both, n)}; SMC inside the band "
-                   f"{_p(sum(smc_in), n)}; FL degraded >= 10x {_p(sum(degr), n)}; FL inside "
-                   f"the band {_p(sum(bool(f['success']) for _, f in pairs), n)}")
+        out.append(
+            f"{level}: (f) holds in {_p(both, n)}; SMC inside the band "
+            f"{_p(sum(smc_in), n)}; FL degraded >= 10x {_p(sum(degr), n)}; FL inside "
+            f"the band {_p(sum(bool(f['success']) for _, f in pairs), n)}"
+        )
     return out, probs
 
 
-def claim_d_e(spec: StudySpec, rows: Sequence[dict]
-              ) -> tuple[list[str], list[str], dict, dict]:
+def claim_d_e(spec: StudySpec, rows: Sequence[dict]) -> tuple[list[str], list[str], dict, dict]:
     d_lines, e_lines, d_probs, e_probs = [], [], {}, {}
     band_z = spec.points[0].band[2]
     for pt in spec.points:
@@ -220,44 +261,58 @@ def claim_d_e(spec: StudySpec, rows: Sequence[dict]
         pairs = [(s, f) for s, f in _pairs(rows, pt.index) if _ok(s) and _ok(f)]
         n = len(pairs)
         if kind == "step":
-            k = sum(abs(f["mean_steady_Zc_m"]) > band_z >= abs(s["mean_steady_Zc_m"])
-                    for s, f in pairs)
+            k = sum(
+                abs(f["mean_steady_Zc_m"]) > band_z >= abs(s["mean_steady_Zc_m"]) for s, f in pairs
+            )
             fl_off = sorted(abs(f["mean_steady_Zc_m"]) for _, f in pairs)
             smc_off = sorted(abs(s["mean_steady_Zc_m"]) for s, _ in pairs)
             margin = sorted(float(s["smc_eps_margin"]) for s, _ in pairs)
-            med = (lambda v: v[len(v) // 2] if v else math.nan)
+            med = lambda v: v[len(v) // 2] if v else math.nan
             d_probs[f"step {amp:g} N"] = (k, n)
-            d_lines.append(f"step {amp:g} N: {_p(k, n)}; median |Zc offset| FL "
-                           f"{med(fl_off) * 1e3:.3g} mm, SMC {med(smc_off) * 1e3:.3g} mm; "
-                           f"SMC success {_p(sum(bool(s['success']) for s, _ in pairs), n)}; "
-                           f"median SMC eps / f_m {med(margin):.3g}")
+            d_lines.append(
+                f"step {amp:g} N: {_p(k, n)}; median |Zc offset| FL "
+                f"{med(fl_off) * 1e3:.3g} mm, SMC {med(smc_off) * 1e3:.3g} mm; "
+                f"SMC success {_p(sum(bool(s['success']) for s, _ in pairs), n)}; "
+                f"median SMC eps / f_m {med(margin):.3g}"
+            )
         elif kind == "sine":
             k = sum(all(_rms(s, j) < _rms(f, j) for j in range(3)) for s, f in pairs)
             e_probs[f"sine {amp:g} N"] = (k, n)
-            e_lines.append(f"sine {amp:g} N: {_p(k, n)}; SMC success "
-                           f"{_p(sum(bool(s['success']) for s, _ in pairs), n)}, FL success "
-                           f"{_p(sum(bool(f['success']) for _, f in pairs), n)}")
+            e_lines.append(
+                f"sine {amp:g} N: {_p(k, n)}; SMC success "
+                f"{_p(sum(bool(s['success']) for s, _ in pairs), n)}, FL success "
+                f"{_p(sum(bool(f['success']) for _, f in pairs), n)}"
+            )
     return d_lines, e_lines, d_probs, e_probs
 
 
 def where(probs: dict) -> str:
     """Levels where a claim holds (P >= 0.95), is uncertain, or breaks (P < 0.5), each with
     its fraction and 95% Wilson interval."""
-    groups: dict[str, list[str]] = {"holds (P >= 0.95)": [], "uncertain (0.5 <= P < 0.95)": [],
-                                    "breaks (P < 0.5)": []}
+    groups: dict[str, list[str]] = {
+        "holds (P >= 0.95)": [],
+        "uncertain (0.5 <= P < 0.95)": [],
+        "breaks (P < 0.5)": [],
+    }
     for level, (k, n) in probs.items():
         if n == 0:
             continue
         p = k / n
         lo, hi = wilson_interval(k, n)
-        key = "holds (P >= 0.95)" if p >= 0.95 else "breaks (P < 0.5)" if p < 0.5 else \
-            "uncertain (0.5 <= P < 0.95)"
+        key = (
+            "holds (P >= 0.95)"
+            if p >= 0.95
+            else "breaks (P < 0.5)"
+            if p < 0.5
+            else "uncertain (0.5 <= P < 0.95)"
+        )
         groups[key].append(f"{level} {p:.3f} [{lo:.3f}, {hi:.3f}]")
     return "; ".join(f"{k}: {', '.join(v)}" for k, v in groups.items() if v) or "no runs"
 
 
-def plants_agree(an_spec: StudySpec, an_rows: Sequence[dict], mj_spec: StudySpec,
-                 mj_rows: Sequence[dict]) -> list[str]:
+def plants_agree(
+    an_spec: StudySpec, an_rows: Sequence[dict], mj_spec: StudySpec, mj_rows: Sequence[dict]
+) -> list[str]:
     """Paired by draw: the MuJoCo study uses the same seed, so sample i is the same draw."""
     out = []
     an_scale = {pt.grid_values["mismatch.scale"]: pt.index for pt in an_spec.points}
@@ -265,8 +320,7 @@ def plants_agree(an_spec: StudySpec, an_rows: Sequence[dict], mj_spec: StudySpec
         scale = pt.grid_values["mismatch.scale"]
         if scale not in an_scale:
             continue
-        a = {(r["sample"], r["controller"]): r for r in an_rows
-             if r["point"] == an_scale[scale]}
+        a = {(r["sample"], r["controller"]): r for r in an_rows if r["point"] == an_scale[scale]}
         rel, succ_same, n = [], 0, 0
         for r in mj_rows:
             if r["point"] != pt.index or (r["sample"], r["controller"]) not in a:
@@ -282,34 +336,45 @@ def plants_agree(an_spec: StudySpec, an_rows: Sequence[dict], mj_spec: StudySpec
             rel.append(abs(r["peak_force_N"] / q["peak_force_N"] - 1.0))
         if n:
             rel.sort()
-            out.append(f"scale {scale:g}: {n} paired runs; success verdict identical in "
-                       f"{succ_same}/{n}; |relative difference| of steady RMS errors and peak "
-                       f"force: median {rel[len(rel) // 2]:.2g}, max {rel[-1]:.2g}")
+            out.append(
+                f"scale {scale:g}: {n} paired runs; success verdict identical in "
+                f"{succ_same}/{n}; |relative difference| of steady RMS errors and peak "
+                f"force: median {rel[len(rel) // 2]:.2g}, max {rel[-1]:.2g}"
+            )
     return out
 
 
-def write_report(out: Path, results: dict[str, tuple[StudySpec, list[dict], float]],
-                 args: argparse.Namespace) -> Path:
-    lines = ["# Robustness of the paper's claims: Monte-Carlo studies", "",
-             "Generated by `python validate/robustness.py --out docs/robustness "
-             f"--draws {args.draws} --duration {args.duration:g} --mujoco-draws "
-             f"{args.mujoco_draws}" + "".join(
-                 f" --{k.replace('_', '-')} {getattr(args, k)}"
-                 for k in ("disturbance_draws", "pose_draws", "encoder_draws")
-                 if getattr(args, k, None) is not None)
-             + "` (`rps3 sweep` folders, one per study, each with its "
-             "`spec.toml`, `summary.csv` (one row per run), `figures/` and `report.md`). "
-             "Probabilities are fractions of random draws with 95% Wilson intervals. Every "
-             "error is the TRUE error (true state minus reference) over the second half of "
-             "the run; success = inside the band (2 mrad, 2 mrad, 1 mm) on every axis over "
-             "that window.", ""]
+def write_report(
+    out: Path, results: dict[str, tuple[StudySpec, list[dict], float]], args: argparse.Namespace
+) -> Path:
+    lines = [
+        "# Robustness of the paper's claims: Monte-Carlo studies",
+        "",
+        "Generated by `python validate/robustness.py --out docs/robustness "
+        f"--draws {args.draws} --duration {args.duration:g} --mujoco-draws "
+        f"{args.mujoco_draws}"
+        + "".join(
+            f" --{k.replace('_', '-')} {getattr(args, k)}"
+            for k in ("disturbance_draws", "pose_draws", "encoder_draws")
+            if getattr(args, k, None) is not None
+        )
+        + "` (`rps3 sweep` folders, one per study, each with its "
+        "`spec.toml`, `summary.csv` (one row per run), `figures/` and `report.md`). "
+        "Probabilities are fractions of random draws with 95% Wilson intervals. Every "
+        "error is the TRUE error (true state minus reference) over the second half of "
+        "the run; success = inside the band (2 mrad, 2 mrad, 1 mm) on every axis over "
+        "that window.",
+        "",
+    ]
     for note in args.note or ():
         lines += [f"**Note.** {note}", ""]
     for name, (spec, rows, wall) in results.items():
         p0 = spec.points[0]
-        lines.append(f"- `{name}/`: {spec.n_runs} runs ({len(spec.points)} grid points x "
-                     f"{spec.samples} draws x 2 controllers), {p0.plant_name} plant, "
-                     f"{p0.duration:g} s per run, {wall:.0f} s wall on this machine.")
+        lines.append(
+            f"- `{name}/`: {spec.n_runs} runs ({len(spec.points)} grid points x "
+            f"{spec.samples} draws x 2 controllers), {p0.plant_name} plant, "
+            f"{p0.duration:g} s per run, {wall:.0f} s wall on this machine."
+        )
     lines.append("")
     head = len(lines)
     verdicts: list[str] = []
@@ -317,25 +382,38 @@ def write_report(out: Path, results: dict[str, tuple[StudySpec, list[dict], floa
         spec, rows, _ = results["uncertainty"]
         f_lines, f_probs = claim_f(spec, rows)
         verdicts.append(f"- **(f)** model error (pose sensing): {where(f_probs)}.")
-        lines += ["## (f) Parameter uncertainty: FL degrades, SMC stays accurate", "",
-                  "The controller's model is off by independent uniform errors within "
-                  "`scale x` Table 1's deviations (R 12.5 %, r 16.7 %, m_p 10 %, the three "
-                  "inertias together 10 %); the plant is nominal; pose sensing. (f) holds "
-                  "for a draw when FL's steady RMS error is at least 10x its exact-model "
-                  "value on some axis and SMC stays inside the band.", ""]
+        lines += [
+            "## (f) Parameter uncertainty: FL degrades, SMC stays accurate",
+            "",
+            "The controller's model is off by independent uniform errors within "
+            "`scale x` Table 1's deviations (R 12.5 %, r 16.7 %, m_p 10 %, the three "
+            "inertias together 10 %); the plant is nominal; pose sensing. (f) holds "
+            "for a draw when FL's steady RMS error is at least 10x its exact-model "
+            "value on some axis and SMC stays inside the band.",
+            "",
+        ]
         lines += [f"- {x}" for x in f_lines]
-        lines += ["", "## (c) SMC needs less peak force than FL", "",
-                  "Same draws, both controllers; fraction of draws where SMC's peak |F_i| is "
-                  "below FL's, per uncertainty level:", ""]
+        lines += [
+            "",
+            "## (c) SMC needs less peak force than FL",
+            "",
+            "Same draws, both controllers; fraction of draws where SMC's peak |F_i| is "
+            "below FL's, per uncertainty level:",
+            "",
+        ]
         c_lines, c_probs = claim_c(spec, rows)
         lines += [f"- {x}" for x in c_lines]
         verdicts.append(f"- **(c)** peak force, model error: {where(c_probs)}.")
         lines.append("")
     if "uncertainty_mujoco" in results and "uncertainty" in results:
         a, m = results["uncertainty"], results["uncertainty_mujoco"]
-        lines += ["## The two plants agree statistically", "",
-                  f"The MuJoCo study runs the first {m[0].samples} draws of the analytic "
-                  "study (same seed, same sample index = same draw) on the MuJoCo plant:", ""]
+        lines += [
+            "## The two plants agree statistically",
+            "",
+            f"The MuJoCo study runs the first {m[0].samples} draws of the analytic "
+            "study (same seed, same sample index = same draw) on the MuJoCo plant:",
+            "",
+        ]
         lines += [f"- {x}" for x in plants_agree(a[0], a[1], m[0], m[1])]
         lines += ["", "Success rates on MuJoCo:", ""]
         lines += [f"- {x}" for x in _success_lines(*m[:2])]
@@ -343,18 +421,24 @@ def write_report(out: Path, results: dict[str, tuple[StudySpec, list[dict], floa
     if "disturbance" in results:
         spec, rows, _ = results["disturbance"]
         d_lines, e_lines, d_probs, e_probs = claim_d_e(spec, rows)
-        verdicts.append(f"- **(d)** step disturbance, model error at scale 1: "
-                        f"{where(d_probs)}.")
-        verdicts.append(f"- **(e)** sine disturbance, model error at scale 1: "
-                        f"{where(e_probs)}.")
-        lines += ["## (d) Step disturbance: FL keeps a Zc offset beyond the band, SMC does not",
-                  "", "With the uncertainty box at scale 1 (the paper's magnitude of model "
-                  "error, random direction); (d) holds for a draw when FL's |mean steady Zc "
-                  "error| exceeds 1 mm and SMC's does not.", ""]
+        verdicts.append(f"- **(d)** step disturbance, model error at scale 1: {where(d_probs)}.")
+        verdicts.append(f"- **(e)** sine disturbance, model error at scale 1: {where(e_probs)}.")
+        lines += [
+            "## (d) Step disturbance: FL keeps a Zc offset beyond the band, SMC does not",
+            "",
+            "With the uncertainty box at scale 1 (the paper's magnitude of model "
+            "error, random direction); (d) holds for a draw when FL's |mean steady Zc "
+            "error| exceeds 1 mm and SMC's does not.",
+            "",
+        ]
         lines += [f"- {x}" for x in d_lines]
-        lines += ["", "## (e) 1 Hz sine disturbance: SMC tracks every axis better than FL", "",
-                  "(e) holds for a draw when SMC's steady RMS error is below FL's on every "
-                  "axis.", ""]
+        lines += [
+            "",
+            "## (e) 1 Hz sine disturbance: SMC tracks every axis better than FL",
+            "",
+            "(e) holds for a draw when SMC's steady RMS error is below FL's on every axis.",
+            "",
+        ]
         lines += [f"- {x}" for x in e_lines]
         lines += ["", "(c) under disturbances (SMC's peak force below FL's):", ""]
         c_lines, c_probs = claim_c(spec, rows)
@@ -364,36 +448,65 @@ def write_report(out: Path, results: dict[str, tuple[StudySpec, list[dict], floa
     for name, what in (("sensing_pose", "pose sensor"), ("sensing_encoders", "leg encoders")):
         if name in results:
             spec, rows, _ = results[name]
-            lines += [f"## Sensing: white noise on the {what}", "",
-                      "Success rate per (model error scale, noise std):", ""]
+            lines += [
+                f"## Sensing: white noise on the {what}",
+                "",
+                "Success rate per (model error scale, noise std):",
+                "",
+            ]
             lines += [f"- {x}" for x in _success_lines(spec, rows)]
             f_lines, f_probs = claim_f(spec, rows)
-            lines += ["", f"(f) with the {what} (FL's exact-model value: the same draw's "
-                      "noise at scale 0):", ""]
+            lines += [
+                "",
+                f"(f) with the {what} (FL's exact-model value: the same draw's noise at scale 0):",
+                "",
+            ]
             lines += [f"- {x}" for x in f_lines]
             acc = {}
             for pt in spec.points:
                 pairs = [(s_, f) for s_, f in _pairs(rows, pt.index) if _ok(s_) and _ok(f)]
                 acc[_fmt_level(pt.grid_values)] = (
                     sum(all(_rms(s_, j) < _rms(f, j) for j in range(3)) for s_, f in pairs),
-                    len(pairs))
+                    len(pairs),
+                )
             lines += ["", "SMC's steady RMS error below FL's on every axis:", ""]
             lines += [f"- {lv}: {_p(k, n)}" for lv, (k, n) in acc.items()]
             lines.append("")
-            smc = {f"{_fmt_level(pt.grid_values)}": (
-                sum(bool(r["success"]) for r in rows if r["point"] == pt.index
-                    and r["controller"] == "smc" and r["status"] != "infeasible"),
-                sum(1 for r in rows if r["point"] == pt.index and r["controller"] == "smc"
-                    and r["status"] != "infeasible")) for pt in spec.points}
+            smc = {
+                f"{_fmt_level(pt.grid_values)}": (
+                    sum(
+                        bool(r["success"])
+                        for r in rows
+                        if r["point"] == pt.index
+                        and r["controller"] == "smc"
+                        and r["status"] != "infeasible"
+                    ),
+                    sum(
+                        1
+                        for r in rows
+                        if r["point"] == pt.index
+                        and r["controller"] == "smc"
+                        and r["status"] != "infeasible"
+                    ),
+                )
+                for pt in spec.points
+            }
             verdicts.append(f"- **(f)** model error, {what}: {where(f_probs)}.")
             verdicts.append(f"- **SMC inside the band**, {what}: {where(smc)}.")
-            verdicts.append(f"- **SMC more accurate than FL on every axis**, {what}: "
-                            f"{where(acc)}.")
-    lines[head:head] = ["## Where each claim holds and where it breaks", "",
-                        "Per level, the probability that the claim holds for a random draw: "
-                        "the fraction of draws, then its 95% Wilson interval in brackets "
-                        "(the sections below give the counts and what was measured). A level "
-                        "is listed as holding when P >= 0.95, breaking when P < 0.5:", ""] + verdicts + [""]
+            verdicts.append(f"- **SMC more accurate than FL on every axis**, {what}: {where(acc)}.")
+    lines[head:head] = (
+        [
+            "## Where each claim holds and where it breaks",
+            "",
+            "Per level, the probability that the claim holds for a random draw: "
+            "the fraction of draws, then its 95% Wilson interval in brackets "
+            "(the sections below give the counts and what was measured). A level "
+            "is listed as holding when P >= 0.95, breaking when P < 0.5:",
+            "",
+        ]
+        + verdicts
+        + [""]
+    )
     path = out / "report.md"
     atomic_write(path, "\n".join(lines))
     return path
@@ -404,8 +517,11 @@ def _success_lines(spec: StudySpec, rows: Sequence[dict]) -> list[str]:
     for pt in spec.points:
         parts = []
         for c in spec.controllers:
-            rs = [r for r in rows if r["point"] == pt.index and r["controller"] == c
-                  and r["status"] != "infeasible"]
+            rs = [
+                r
+                for r in rows
+                if r["point"] == pt.index and r["controller"] == c and r["status"] != "infeasible"
+            ]
             parts.append(f"{c.upper()} {_p(sum(bool(r['success']) for r in rs), len(rs))}")
             div = sum(r["status"] == "diverged" for r in rs)
             if div:
@@ -422,13 +538,22 @@ def _progress(name: str):
         wall = time.perf_counter() - t0
         sys.stderr.write(f"\r{name}: {done}/{total} runs, {wall:.0f} s")
         sys.stderr.flush()
+
     return show
 
 
 def bench(args: argparse.Namespace) -> int:
-    raw = {"study": {"name": "bench", "controllers": ["smc", "fl"], "plant": "analytic",
-                     "duration": args.duration, "samples": args.draws // 2, "seed": 1},
-           "mismatch": _box()}
+    raw = {
+        "study": {
+            "name": "bench",
+            "controllers": ["smc", "fl"],
+            "plant": "analytic",
+            "duration": args.duration,
+            "samples": args.draws // 2,
+            "seed": 1,
+        },
+        "mismatch": _box(),
+    }
     if args.chunk is not None:
         raw["study"]["chunk"] = args.chunk
     spec = parse_spec(raw)
@@ -437,16 +562,19 @@ def bench(args: argparse.Namespace) -> int:
         sys.stderr.write(f"{out} exists: remove it to time a fresh sweep\n")
         return 2
     t0 = time.perf_counter()
-    store, _ = run_study(spec, out, workers=args.workers, scheduler=args.scheduler,
-                         progress=_progress("bench"))
+    store, _ = run_study(
+        spec, out, workers=args.workers, scheduler=args.scheduler, progress=_progress("bench")
+    )
     wall = time.perf_counter() - t0
     sys.stderr.write("\n")
-    print(f"sweep_analytic: {spec.n_runs} runs of {args.duration:g} s (analytic plant, SMC + "
-          f"FL, random model error), {args.workers} worker(s), chunks of "
-          f"{store.spec.chunk}: {wall:.1f} s wall, load {_load()}, "
-          f"{spec.n_runs / wall:.2f} runs/s, "
-          f"{wall / (spec.n_runs * args.duration / 1e-3) * 1e6 * args.workers:.0f} "
-          f"us per run-step per worker")
+    print(
+        f"sweep_analytic: {spec.n_runs} runs of {args.duration:g} s (analytic plant, SMC + "
+        f"FL, random model error), {args.workers} worker(s), chunks of "
+        f"{store.spec.chunk}: {wall:.1f} s wall, load {_load()}, "
+        f"{spec.n_runs / wall:.2f} runs/s, "
+        f"{wall / (spec.n_runs * args.duration / 1e-3) * 1e6 * args.workers:.0f} "
+        f"us per run-step per worker"
+    )
     return 0
 
 
@@ -481,9 +609,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         except KeyboardInterrupt as exc:
             signum = exc.signum if isinstance(exc, Interrupted) else int(signal.SIGINT)
             where = args.out / (state["study"] or "bench")
-            sys.stderr.write(f"\nrobustness: interrupted ({signal.Signals(signum).name}); "
-                             f"finished chunks are kept in {where}/chunks; run the same "
-                             f"command again to resume\n")
+            sys.stderr.write(
+                f"\nrobustness: interrupted ({signal.Signals(signum).name}); "
+                f"finished chunks are kept in {where}/chunks; run the same "
+                f"command again to resume\n"
+            )
             return 128 + signum
 
 
@@ -491,25 +621,50 @@ def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--out", type=Path, default=Path("docs/robustness"))
     ap.add_argument("--draws", type=int, default=1000, help="draws per uncertainty level")
-    ap.add_argument("--mujoco-draws", type=int, default=100,
-                    help="draws per level of the MuJoCo subset (the analytic study's first)")
-    ap.add_argument("--disturbance-draws", type=int, default=None,
-                    help="draws per disturbance level (default draws / 10)")
-    ap.add_argument("--pose-draws", type=int, default=None,
-                    help="draws per pose-noise level (default draws / 10)")
-    ap.add_argument("--encoder-draws", type=int, default=None,
-                    help="draws per encoder-noise level (default draws / 25)")
+    ap.add_argument(
+        "--mujoco-draws",
+        type=int,
+        default=100,
+        help="draws per level of the MuJoCo subset (the analytic study's first)",
+    )
+    ap.add_argument(
+        "--disturbance-draws",
+        type=int,
+        default=None,
+        help="draws per disturbance level (default draws / 10)",
+    )
+    ap.add_argument(
+        "--pose-draws",
+        type=int,
+        default=None,
+        help="draws per pose-noise level (default draws / 10)",
+    )
+    ap.add_argument(
+        "--encoder-draws",
+        type=int,
+        default=None,
+        help="draws per encoder-noise level (default draws / 25)",
+    )
     ap.add_argument("--duration", type=float, default=10.0, help="s per run")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--scheduler", default=None)
-    ap.add_argument("--chunk", type=int, default=None,
-                    help="--bench: runs per chunk (default: chosen by run_study, as rps3 sweep)")
-    ap.add_argument("--study", action="append", choices=STUDIES,
-                    help="run only these studies (default: all)")
-    ap.add_argument("--note", action="append",
-                    help="a paragraph for the top of report.md (e.g. why a study is smaller)")
-    ap.add_argument("--bench", action="store_true",
-                    help="time one sweep of --draws analytic runs instead")
+    ap.add_argument(
+        "--chunk",
+        type=int,
+        default=None,
+        help="--bench: runs per chunk (default: chosen by run_study, as rps3 sweep)",
+    )
+    ap.add_argument(
+        "--study", action="append", choices=STUDIES, help="run only these studies (default: all)"
+    )
+    ap.add_argument(
+        "--note",
+        action="append",
+        help="a paragraph for the top of report.md (e.g. why a study is smaller)",
+    )
+    ap.add_argument(
+        "--bench", action="store_true", help="time one sweep of --draws analytic runs instead"
+    )
     return ap
 
 
@@ -519,13 +674,23 @@ def run_all(args: argparse.Namespace, state: dict) -> int:
     results: dict[str, tuple[StudySpec, list[dict], float]] = {}
     for name in args.study or STUDIES:
         state["study"] = name
-        spec = study_spec(name, draws=args.draws, duration=args.duration,
-                          mujoco_draws=args.mujoco_draws,
-                          disturbance_draws=args.disturbance_draws,
-                          pose_draws=args.pose_draws, encoder_draws=args.encoder_draws)
+        spec = study_spec(
+            name,
+            draws=args.draws,
+            duration=args.duration,
+            mujoco_draws=args.mujoco_draws,
+            disturbance_draws=args.disturbance_draws,
+            pose_draws=args.pose_draws,
+            encoder_draws=args.encoder_draws,
+        )
         t0 = time.perf_counter()
-        store, outcome = run_study(spec, args.out / name, workers=args.workers,
-                                   scheduler=args.scheduler, progress=_progress(name))
+        store, outcome = run_study(
+            spec,
+            args.out / name,
+            workers=args.workers,
+            scheduler=args.scheduler,
+            progress=_progress(name),
+        )
         wall = _timing(args.out / name, time.perf_counter() - t0, outcome.ran_runs)
         sys.stderr.write("\n")
         write_outputs(store, elapsed_s=wall)

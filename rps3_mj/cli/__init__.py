@@ -28,26 +28,38 @@ from collections.abc import Callable, Sequence
 from rps3_mj.cli.argtypes import OneLineParser
 from rps3_mj.cli.render import add_render
 from rps3_mj.cli.session import Interrupted, Session, catch_signals
-from rps3_mj.cli.simulate import (add_simulate, add_simulate_arguments,
-                                  format_table, run_simulate)
+from rps3_mj.cli.simulate import add_simulate, add_simulate_arguments, format_table, run_simulate
 from rps3_mj.cli.sweep import add_sweep
 from rps3_mj.cli.view import add_view
 from rps3_mj.outputs.progress import ProgressBar
 
-__all__ = ["main", "build_parser", "run_simulate", "add_simulate_arguments", "SUBCOMMANDS",
-           "ProgressBar", "format_table"]
+__all__ = [
+    "SUBCOMMANDS",
+    "ProgressBar",
+    "add_simulate_arguments",
+    "build_parser",
+    "format_table",
+    "main",
+    "run_simulate",
+]
 
 
 #: Subcommand registrars, ``add(subparsers)``; append to add a subcommand.
-SUBCOMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [add_simulate, add_render,
-                                                                  add_view, add_sweep]
+SUBCOMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [
+    add_simulate,
+    add_render,
+    add_view,
+    add_sweep,
+]
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The ``rps3`` argument parser with every registered subcommand."""
     parser = OneLineParser(
-        prog="rps3", description="3-RPS parallel manipulator (Shahidi et al. 2017): SMC and "
-                                 "FL control on an analytic and a MuJoCo model")
+        prog="rps3",
+        description="3-RPS parallel manipulator (Shahidi et al. 2017): SMC and "
+        "FL control on an analytic and a MuJoCo model",
+    )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     for add in SUBCOMMANDS:

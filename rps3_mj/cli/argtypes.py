@@ -8,7 +8,7 @@ import math
 from collections.abc import Callable
 from typing import NoReturn
 
-__all__ = ["positive_number", "scenario_name", "duration_seconds", "OneLineParser"]
+__all__ = ["OneLineParser", "duration_seconds", "positive_number", "scenario_name"]
 
 
 class OneLineParser(argparse.ArgumentParser):
@@ -17,7 +17,7 @@ class OneLineParser(argparse.ArgumentParser):
     --help lists the options)``. argparse itself prints the usage block above the message.
     Subparsers made by :meth:`add_subparsers` are of the same class."""
 
-    def error(self, message: str) -> "NoReturn":  # type: ignore[override]
+    def error(self, message: str) -> NoReturn:  # type: ignore[override]
         text = " ".join(str(message).split())
         self.exit(2, f"{self.prog}: error: {text} ({self.prog} --help lists the options)\n")
 
@@ -30,7 +30,8 @@ def positive_number(what: str, unit: str) -> Callable[[str], float]:
             v = float(value)
         except ValueError:
             raise argparse.ArgumentTypeError(
-                f"{what} must be a number ({unit}), got {value!r}") from None
+                f"{what} must be a number ({unit}), got {value!r}"
+            ) from None
         if not (math.isfinite(v) and v > 0):
             raise argparse.ArgumentTypeError(f"{what} must be > 0 {unit}, got {value!r}")
         return v

@@ -34,21 +34,39 @@ def run_render(args: argparse.Namespace) -> int:
     for src in sources:
         if src.resolve() == out.resolve():
             raise ValueError(f"--out {out} is one of the results to render")
-    render.check_video_request(duration=0.0, panels=len(sources), fps=opts["fps"],
-                               size=opts["size"], camera=opts["camera"], slowmo=opts["slowmo"],
-                               out=out, max_frames=None)
+    render.check_video_request(
+        duration=0.0,
+        panels=len(sources),
+        fps=opts["fps"],
+        size=opts["size"],
+        camera=opts["camera"],
+        slowmo=opts["slowmo"],
+        out=out,
+        max_frames=None,
+    )
     session.outputs.check([out])
     results = [Result.load(src) for src in sources]
     eps = [render.Episode.from_result(r) for r in results]
     span = max(float(e.t[-1]) for e in eps) - min(float(e.t[0]) for e in eps)
-    render.check_video_request(duration=span, panels=len(eps), fps=opts["fps"],
-                               size=opts["size"], camera=opts["camera"], slowmo=opts["slowmo"],
-                               out=out, max_frames=opts["max_frames"])
+    render.check_video_request(
+        duration=span,
+        panels=len(eps),
+        fps=opts["fps"],
+        size=opts["size"],
+        camera=opts["camera"],
+        slowmo=opts["slowmo"],
+        out=out,
+        max_frames=opts["max_frames"],
+    )
     show = sys.stderr.isatty() if args.progress is None else bool(args.progress)
     session.activity = f"rendering {out}"
-    stats = render.render_video(eps, out, progress=render.progress_printer(sys.stderr)
-                                if show else None, overwrite=session.outputs.overwrite,
-                                **opts)
+    stats = render.render_video(
+        eps,
+        out,
+        progress=render.progress_printer(sys.stderr) if show else None,
+        overwrite=session.outputs.overwrite,
+        **opts,
+    )
     session.outputs.record([stats.path])
     sys.stdout.write(f"wrote {stats.path} ({stats.frames} frames)\n")
     return 0
@@ -59,14 +77,20 @@ def add_render(subparsers: argparse._SubParsersAction) -> None:
     from rps3_mj.outputs.video import add_render_arguments
 
     p = subparsers.add_parser(
-        "render", help="render saved result(s) into an H.264 mp4 (offscreen)",
+        "render",
+        help="render saved result(s) into an H.264 mp4 (offscreen)",
         description="Render one saved simulation result (.npz from rps3 simulate), or several "
-                    "side by side, into an mp4 with MuJoCo's offscreen renderer: the platform, "
-                    "a translucent ghost of the reference pose, legs coloured by force and an "
-                    "overlay with time, controller, scenario and tracking error. An existing "
-                    "--out is never replaced without --overwrite.")
+        "side by side, into an mp4 with MuJoCo's offscreen renderer: the platform, "
+        "a translucent ghost of the reference pose, legs coloured by force and an "
+        "overlay with time, controller, scenario and tracking error. An existing "
+        "--out is never replaced without --overwrite.",
+    )
     add_render_arguments(p)
     add_overwrite_argument(p)
-    p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
-                   help="progress bar on stderr (default: when stderr is a terminal)")
+    p.add_argument(
+        "--progress",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="progress bar on stderr (default: when stderr is a terminal)",
+    )
     p.set_defaults(func=run_render)

@@ -21,8 +21,16 @@ from collections.abc import Iterator
 
 from rps3_mj.files import Outputs
 
-__all__ = ["Interrupted", "Session", "catch_signals", "available_memory", "memory_limit",
-           "format_bytes", "EXIT_SIGINT", "EXIT_SIGTERM"]
+__all__ = [
+    "EXIT_SIGINT",
+    "EXIT_SIGTERM",
+    "Interrupted",
+    "Session",
+    "available_memory",
+    "catch_signals",
+    "format_bytes",
+    "memory_limit",
+]
 
 #: Exit statuses of an interrupted command (128 + signal number, the shell's convention).
 EXIT_SIGINT = 128 + int(signal.SIGINT)
@@ -78,8 +86,14 @@ def catch_signals() -> Iterator[None]:
 
 def format_bytes(n: float) -> str:
     """``1.5e9`` -> ``"1.5 GB"`` (decimal units)."""
-    for unit, scale in (("EB", 1e18), ("PB", 1e15), ("TB", 1e12), ("GB", 1e9), ("MB", 1e6),
-                        ("kB", 1e3)):
+    for unit, scale in (
+        ("EB", 1e18),
+        ("PB", 1e15),
+        ("TB", 1e12),
+        ("GB", 1e9),
+        ("MB", 1e6),
+        ("kB", 1e3),
+    ):
         if abs(n) >= scale:
             return f"{n / scale:.3g} {unit}"
     return f"{n:.0f} B"
@@ -128,10 +142,12 @@ class Session:
         kept = self.outputs.created
         if kept:
             shown = ", ".join(str(p) for p in kept[:6]) + (
-                f" and {len(kept) - 6} more" if len(kept) > 6 else "")
+                f" and {len(kept) - 6} more" if len(kept) > 6 else ""
+            )
             what = f"kept {len(kept)} complete file(s): {shown}"
         else:
             what = "no file was completed, none was left"
-        return (f"rps3 {self.command}: interrupted by {name} while {self.activity}; {what}; "
-                f"nothing half-written remains")
-
+        return (
+            f"rps3 {self.command}: interrupted by {name} while {self.activity}; {what}; "
+            f"nothing half-written remains"
+        )

@@ -32,8 +32,15 @@ from rps3_mj.outputs.progress import ProgressBar
 from rps3_mj.sim.results import ARRAY_FIELDS, Metrics, Result, metrics
 from rps3_mj.studies import scenarios
 
-__all__ = ["add_simulate", "add_simulate_arguments", "run_simulate", "format_table",
-           "output_stem", "memory_needed", "PLOT_NAMES"]
+__all__ = [
+    "PLOT_NAMES",
+    "add_simulate",
+    "add_simulate_arguments",
+    "format_table",
+    "memory_needed",
+    "output_stem",
+    "run_simulate",
+]
 
 #: Suffixes of the plots :func:`rps3_mj.outputs.plots.save_figures` writes (``_sliding``
 #: only with an SMC run).
@@ -42,6 +49,7 @@ PLOT_NAMES: tuple[str, ...] = ("tracking", "error", "force", "sliding")
 
 # ---------------------------------------------------------------------------------------------
 # the summary table
+
 
 def _sig(v: float, width: int = 8) -> str:
     """A number with 3 significant figures (scientific notation when small or large)."""
@@ -57,25 +65,33 @@ def format_table(rows: Sequence[tuple[str, Metrics]]) -> str:
     """The summary table, per axis phi / theta / Zc: RMS and peak error over the second half of
     the run (steady tracking) in mrad, mrad, mm; reaching time (s); peak force (N). Numbers
     carry 3 significant figures (``2.32e-04`` mrad, not ``0.00``)."""
+
     def trip(v: np.ndarray, scale: float = 1e3) -> str:
         return " ".join(_sig(float(x) * scale) for x in v)
 
     w = 26
-    head = (f"{'run':<18} | {'RMS e, 2nd half':^{w}} | {'peak |e|, 2nd half':^{w}} | "
-            f"{'reaching time':^{w}} | {'peak |F|':>8}")
+    head = (
+        f"{'run':<18} | {'RMS e, 2nd half':^{w}} | {'peak |e|, 2nd half':^{w}} | "
+        f"{'reaching time':^{w}} | {'peak |F|':>8}"
+    )
     axes = f"{'phi':>8} {'theta':>8} {'Zc':>8}"
     sub = f"{'':<18} | {axes} | {axes} | {axes} | {'':>8}"
-    units = (f"{'':<18} | {'(mrad, mrad, mm)':^{w}} | {'(mrad, mrad, mm)':^{w}} | "
-             f"{'(s, s, s)':^{w}} | {'(N)':>8}")
+    units = (
+        f"{'':<18} | {'(mrad, mrad, mm)':^{w}} | {'(mrad, mrad, mm)':^{w}} | "
+        f"{'(s, s, s)':^{w}} | {'(N)':>8}"
+    )
     lines = [head, sub, units, "-" * len(head)]
     for name, m in rows:
-        lines.append(f"{name:<18} | {trip(m.rms_steady)} | {trip(m.peak_steady)} | "
-                     f"{trip(m.reaching_time, 1.0)} | {_sig(m.peak_force)}")
+        lines.append(
+            f"{name:<18} | {trip(m.rms_steady)} | {trip(m.peak_steady)} | "
+            f"{trip(m.reaching_time, 1.0)} | {_sig(m.peak_force)}"
+        )
     return "\n".join(lines)
 
 
 # ---------------------------------------------------------------------------------------------
 # names and limits
+
 
 def _duration_tag(duration: float) -> str:
     ms = duration * 1e3
@@ -85,8 +101,15 @@ def _duration_tag(duration: float) -> str:
     return f"{duration:g}".replace(".", "p") + "s"
 
 
-def output_stem(scenario: str, controller: str | None, plant: str, *, sensor: str = "pose",
-                duration: float | None = None, default_duration: float | None = None) -> str:
+def output_stem(
+    scenario: str,
+    controller: str | None,
+    plant: str,
+    *,
+    sensor: str = "pose",
+    duration: float | None = None,
+    default_duration: float | None = None,
+) -> str:
     """The file name stem of a run: ``<scenario>[_<controller>]_<plant>[_<sensor>][_<dur>]``.
 
     ``+`` in combined scenario names becomes ``_`` (``uncertain_step``); ``controller=None``
@@ -100,8 +123,9 @@ def output_stem(scenario: str, controller: str | None, plant: str, *, sensor: st
     parts.append(plant)
     if sensor != "pose":
         parts.append(sensor)
-    if duration is not None and (default_duration is None or
-                                 abs(duration - default_duration) > 1e-12):
+    if duration is not None and (
+        default_duration is None or abs(duration - default_duration) > 1e-12
+    ):
         parts.append(_duration_tag(duration))
     return "_".join(parts)
 
@@ -118,54 +142,97 @@ def memory_needed(duration: float, control_dt: float, runs: int) -> float:
 # ---------------------------------------------------------------------------------------------
 # the command
 
+
 def add_overwrite_argument(p: argparse.ArgumentParser) -> None:
     """``--overwrite`` (alias ``--force``): replace files that existed before this run."""
-    p.add_argument("--overwrite", "--force", action="store_true", dest="overwrite",
-                   help="replace output files that already exist (default: refuse, before "
-                        "anything runs)")
+    p.add_argument(
+        "--overwrite",
+        "--force",
+        action="store_true",
+        dest="overwrite",
+        help="replace output files that already exist (default: refuse, before anything runs)",
+    )
 
 
 def add_simulate_arguments(p: argparse.ArgumentParser) -> None:
     """The options of ``rps3 simulate``."""
-    p.add_argument("--scenario", type=scenario_name, default="nominal",
-                   help=f"one of {', '.join(scenarios.names())} (default: nominal)")
-    p.add_argument("--controller", choices=("smc", "fl", "both"), default="both",
-                   help="controller(s) to run (default: both)")
-    p.add_argument("--plant", choices=("mujoco", "analytic"), default="mujoco",
-                   help="simulated manipulator (default: mujoco)")
-    p.add_argument("--sensor", choices=("pose", "encoders"), default="pose",
-                   help="controller reads the platform pose, or the leg encoders + forward "
-                        "kinematics with its own model (either plant; default: pose)")
-    p.add_argument("--duration", type=duration_seconds, default=None,
-                   help="simulated time in s (default: the scenario's, 10 s)")
-    p.add_argument("--out", type=Path, default=Path("rps3_out"),
-                   help="output directory (default: ./rps3_out/)")
+    p.add_argument(
+        "--scenario",
+        type=scenario_name,
+        default="nominal",
+        help=f"one of {', '.join(scenarios.names())} (default: nominal)",
+    )
+    p.add_argument(
+        "--controller",
+        choices=("smc", "fl", "both"),
+        default="both",
+        help="controller(s) to run (default: both)",
+    )
+    p.add_argument(
+        "--plant",
+        choices=("mujoco", "analytic"),
+        default="mujoco",
+        help="simulated manipulator (default: mujoco)",
+    )
+    p.add_argument(
+        "--sensor",
+        choices=("pose", "encoders"),
+        default="pose",
+        help="controller reads the platform pose, or the leg encoders + forward "
+        "kinematics with its own model (either plant; default: pose)",
+    )
+    p.add_argument(
+        "--duration",
+        type=duration_seconds,
+        default=None,
+        help="simulated time in s (default: the scenario's, 10 s)",
+    )
+    p.add_argument(
+        "--out", type=Path, default=Path("rps3_out"), help="output directory (default: ./rps3_out/)"
+    )
     add_overwrite_argument(p)
-    p.add_argument("--max-memory", type=positive_number("--max-memory", "GB"), default=None, metavar="GB",
-                   help="refuse a run that needs more memory (checked before anything runs; "
-                        "default: 3/4 of the memory available)")
-    p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
-                   help="progress bar on stderr (default: when stderr is a terminal)")
-    p.add_argument("--video", action="store_true",
-                   help="render an mp4 of the run(s) right after simulating (two controllers: "
-                        "side by side); the video options below apply")
+    p.add_argument(
+        "--max-memory",
+        type=positive_number("--max-memory", "GB"),
+        default=None,
+        metavar="GB",
+        help="refuse a run that needs more memory (checked before anything runs; "
+        "default: 3/4 of the memory available)",
+    )
+    p.add_argument(
+        "--progress",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="progress bar on stderr (default: when stderr is a terminal)",
+    )
+    p.add_argument(
+        "--video",
+        action="store_true",
+        help="render an mp4 of the run(s) right after simulating (two controllers: "
+        "side by side); the video options below apply",
+    )
     from rps3_mj.outputs.video import add_render_arguments
 
     add_render_arguments(p, positional=False)
 
 
-def _planned(out_dir: Path, stems: dict[str, str], shared: str, kinds: Sequence[str],
-             video: bool) -> list[Path]:
+def _planned(
+    out_dir: Path, stems: dict[str, str], shared: str, kinds: Sequence[str], video: bool
+) -> list[Path]:
     files = [out_dir / f"{stems[k]}.{ext}" for k in kinds for ext in ("npz", "csv")]
-    files += [out_dir / f"{shared}_{name}.png" for name in PLOT_NAMES
-              if name != "sliding" or "smc" in kinds]
+    files += [
+        out_dir / f"{shared}_{name}.png"
+        for name in PLOT_NAMES
+        if name != "sliding" or "smc" in kinds
+    ]
     if video:
         files.append(out_dir / f"{shared}.mp4")
     return files
 
 
-def run_simulate(args: argparse.Namespace, *, stdout: TextIO | None = None,
-                 stderr: TextIO | None = None) -> tuple[int, list[Result]]:
+def run_simulate(
+    args: argparse.Namespace, *, stdout: TextIO | None = None, stderr: TextIO | None = None
+) -> tuple[int, list[Result]]:
     """Do ``rps3 simulate``; returns (exit code, results).
 
     ``args.session`` (a :class:`rps3_mj.cli.session.Session`, made if absent) records the files
@@ -195,48 +262,82 @@ def run_simulate(args: argparse.Namespace, *, stdout: TextIO | None = None,
         raise ValueError(
             f"--duration {duration:g} s needs about {format_bytes(need)} of memory "
             f"({len(kinds)} run(s) of {samples:,} samples); the limit is {format_bytes(limit)} "
-            f"(--max-memory GB to change it)")
+            f"(--max-memory GB to change it)"
+        )
     if video:
         from rps3_mj.outputs import video as render
 
         opts = render.render_options_from_args(args)
-        render.check_video_request(duration=duration, panels=len(kinds), fps=opts["fps"],
-                                   size=opts["size"], camera=opts["camera"],
-                                   slowmo=opts["slowmo"], out=out_dir / f"{shared}.mp4",
-                                   max_frames=opts["max_frames"])
+        render.check_video_request(
+            duration=duration,
+            panels=len(kinds),
+            fps=opts["fps"],
+            size=opts["size"],
+            camera=opts["camera"],
+            slowmo=opts["slowmo"],
+            out=out_dir / f"{shared}.mp4",
+            max_frames=opts["max_frames"],
+        )
     if out_dir.exists() and not out_dir.is_dir():
         raise NotADirectoryError(f"--out {out_dir} exists and is not a directory")
     session.outputs.check(_planned(out_dir, stems, shared, kinds, video))
     out_dir.mkdir(parents=True, exist_ok=True)
 
     # the plots' process, warming up (imports) while this one simulates
-    with (PlotWorker.start() if _plot_worker_pays() else contextlib.nullcontext()) as plotter:
-        return _simulate_and_write(args, session, sc, kinds, stems, shared, out_dir, show,
-                                   video, out_stream, err_stream, plotter)
+    with PlotWorker.start() if _plot_worker_pays() else contextlib.nullcontext() as plotter:
+        return _simulate_and_write(
+            args,
+            session,
+            sc,
+            kinds,
+            stems,
+            shared,
+            out_dir,
+            show,
+            video,
+            out_stream,
+            err_stream,
+            plotter,
+        )
 
 
 def _plot_worker_pays() -> bool:
     """A second process draws the plots when it saves time: two cores or more and matplotlib
     not imported yet (in a process that has it, e.g. a test session, drawing here is cheap)."""
-    return (os.cpu_count() or 1) > 1 and "matplotlib" not in sys.modules \
+    return (
+        (os.cpu_count() or 1) > 1
+        and "matplotlib" not in sys.modules
         and os.environ.get("RPS3_PLOT_WORKER", "1") != "0"
+    )
 
 
-def _simulate_and_write(args: argparse.Namespace, session: Session, sc: Any, kinds: list[str],
-                        stems: dict[str, str], shared: str, out_dir: Path, show: bool,
-                        video: bool, out_stream: TextIO, err_stream: TextIO,
-                        plotter: PlotWorker | None) -> tuple[int, list[Result]]:
+def _simulate_and_write(
+    args: argparse.Namespace,
+    session: Session,
+    sc: Any,
+    kinds: list[str],
+    stems: dict[str, str],
+    shared: str,
+    out_dir: Path,
+    show: bool,
+    video: bool,
+    out_stream: TextIO,
+    err_stream: TextIO,
+    plotter: PlotWorker | None,
+) -> tuple[int, list[Result]]:
     from rps3_mj.sim.loop import run_scenario
 
     results: list[Result] = []
     rows: list[tuple[str, Metrics]] = []
     code = 0
     # all controllers as one batch (run in lockstep, MuJoCo runs on parallel threads)
-    session.activity = (f"simulating {' and '.join(k.upper() for k in kinds)} on the "
-                        f"{args.plant} plant")
+    session.activity = (
+        f"simulating {' and '.join(k.upper() for k in kinds)} on the {args.plant} plant"
+    )
     bar = ProgressBar(f"{'+'.join(kinds)} {args.plant}", stream=err_stream, enabled=show)
-    batch = run_scenario(sc, kinds, plant=args.plant, duration=args.duration,
-                         sensor=args.sensor, progress=bar)
+    batch = run_scenario(
+        sc, kinds, plant=args.plant, duration=args.duration, sensor=args.sensor, progress=bar
+    )
     bar.close()
     done: list[tuple[str, Result]] = []
     for kind, res, status, error in zip(kinds, batch, batch.status, batch.errors):
@@ -245,8 +346,12 @@ def _simulate_and_write(args: argparse.Namespace, session: Session, sc: Any, kin
             if len(res):
                 partial = out_dir / f"{stems[kind]}_partial"
                 session.activity = f"writing the partial {kind.upper()} result"
-                session.outputs.check([partial.with_name(partial.name + ".npz"),
-                                       partial.with_name(partial.name + ".csv")])
+                session.outputs.check(
+                    [
+                        partial.with_name(partial.name + ".npz"),
+                        partial.with_name(partial.name + ".csv"),
+                    ]
+                )
                 paths = res.save(partial)
                 session.outputs.record(paths)
                 err_stream.write(f"partial result written to {paths[0]}\n")
@@ -266,13 +371,18 @@ def _simulate_and_write(args: argparse.Namespace, session: Session, sc: Any, kin
             if bound is not None and max(bound) > 0:
                 fm = ", ".join(f"{v:.3g}" for v in cfg["perturbation_bound"])
                 mg = ", ".join(f"{v:.3g}" for v in cfg["eps_margin"])
-                out_stream.write(f"SMC: matched perturbation of the disturbance f_m = ({fm}) "
-                                 f"(rad/s^2, rad/s^2, m/s^2); eps / f_m = ({mg})\n")
+                out_stream.write(
+                    f"SMC: matched perturbation of the disturbance f_m = ({fm}) "
+                    f"(rad/s^2, rad/s^2, m/s^2); eps / f_m = ({mg})\n"
+                )
         band = sc.reach_band
-        out_stream.write(f"reaching time: |e| stays within ({band[0] * 1e3:g} mrad, "
-                         f"{band[1] * 1e3:g} mrad, {band[2] * 1e3:g} mm)\n")
-        out_stream.write(f"wrote {len(results)} result(s) (.npz, .csv) and "
-                         f"{len(figs)} plot(s) to {out_dir}/\n")
+        out_stream.write(
+            f"reaching time: |e| stays within ({band[0] * 1e3:g} mrad, "
+            f"{band[1] * 1e3:g} mrad, {band[2] * 1e3:g} mm)\n"
+        )
+        out_stream.write(
+            f"wrote {len(results)} result(s) (.npz, .csv) and {len(figs)} plot(s) to {out_dir}/\n"
+        )
         if video:
             from rps3_mj.outputs import video as render
 
@@ -280,16 +390,25 @@ def _simulate_and_write(args: argparse.Namespace, session: Session, sc: Any, kin
             path = out_dir / f"{shared}.mp4"
             session.outputs.check([path])
             stats = render.render_result(
-                results, path, progress=render.progress_printer(err_stream) if show else None,
-                overwrite=session.outputs.overwrite, **render.render_options_from_args(args))
+                results,
+                path,
+                progress=render.progress_printer(err_stream) if show else None,
+                overwrite=session.outputs.overwrite,
+                **render.render_options_from_args(args),
+            )
             session.outputs.record([stats.path])
             out_stream.write(f"wrote {stats.path} ({stats.frames} frames)\n")
     return code, results
 
 
-def _write_outputs(session: Session, done: Sequence[tuple[str, Result]], out_dir: Path,
-                   stems: dict[str, str], shared: str,
-                   plotter: PlotWorker | None = None) -> list[Path]:
+def _write_outputs(
+    session: Session,
+    done: Sequence[tuple[str, Result]],
+    out_dir: Path,
+    stems: dict[str, str],
+    shared: str,
+    plotter: PlotWorker | None = None,
+) -> list[Path]:
     """Write each result (``.npz``, ``.csv``) and the plots; returns the plot paths.
 
     With a ``plotter`` (a warm :class:`PlotWorker` process) the plots are drawn there while
@@ -319,7 +438,7 @@ def _write_outputs(session: Session, done: Sequence[tuple[str, Result]], out_dir
             figs = save_figures([res for _, res in done], out_dir, shared)
             session.outputs.record(figs)
         finally:
-            exc = saved.exception()   # waits; the writer's own error, if the plots succeeded
+            exc = saved.exception()  # waits; the writer's own error, if the plots succeeded
     if exc is not None:
         raise exc
     return figs
@@ -332,10 +451,12 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 def add_simulate(subparsers: argparse._SubParsersAction) -> None:
     """Register ``rps3 simulate``."""
     p = subparsers.add_parser(
-        "simulate", help="run a scenario of the paper and plot it",
+        "simulate",
+        help="run a scenario of the paper and plot it",
         description="Simulate the 3-RPS tracking the paper's sinusoidal reference under SMC "
-                    "and/or FL; write plots (PNG) and data (.npz, .csv); print a summary. "
-                    "Existing files are never replaced without --overwrite; every option and "
-                    "the memory the run needs are checked before anything runs.")
+        "and/or FL; write plots (PNG) and data (.npz, .csv); print a summary. "
+        "Existing files are never replaced without --overwrite; every option and "
+        "the memory the run needs are checked before anything runs.",
+    )
     add_simulate_arguments(p)
     p.set_defaults(func=_cmd_simulate)

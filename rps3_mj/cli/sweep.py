@@ -21,9 +21,9 @@ from typing import TextIO
 
 from rps3_mj.outputs.progress import ProgressBar
 
-__all__ = ["add_sweep", "EXAMPLE_SPEC", "SweepProgress", "run_sweep"]
+__all__ = ["EXAMPLE_SPEC", "SweepProgress", "add_sweep", "run_sweep"]
 
-EXAMPLE_SPEC = '''\
+EXAMPLE_SPEC = """\
 # rps3 sweep example: SMC and FL on the analytic plant while the controller's model is off by
 # random errors of up to Table 1's deviations (R -12.5 %, r -16.7 %, m_p and inertias -10 %),
 # at two levels (exact model, and the full box). Every key is documented in
@@ -79,17 +79,26 @@ I = { dist = "uniform", spread = 0.10 }     # Ixx, Iyy, Izz together
 # "gains.fl.omega" = [10, 15, 20] or "study.sensor" = ["pose", "encoders"].
 [grid]
 "mismatch.scale" = [0.0, 1.0]
-'''
+"""
 
 
-def SweepProgress(stream: TextIO, *, enabled: bool, width: int = 28) -> ProgressBar:  # noqa: N802
+def SweepProgress(stream: TextIO, *, enabled: bool, width: int = 28) -> ProgressBar:
     """The sweep's progress bar: runs done, runs/s and ETA (one :class:`ProgressBar`)."""
-    return ProgressBar("sweep", stream=stream, enabled=enabled, width=width, unit="runs",
-                       integer=True, rate=True, eta=True)
+    return ProgressBar(
+        "sweep",
+        stream=stream,
+        enabled=enabled,
+        width=width,
+        unit="runs",
+        integer=True,
+        rate=True,
+        eta=True,
+    )
 
 
-def run_sweep(args: argparse.Namespace, *, stdout: TextIO | None = None,
-              stderr: TextIO | None = None) -> int:
+def run_sweep(
+    args: argparse.Namespace, *, stdout: TextIO | None = None, stderr: TextIO | None = None
+) -> int:
     """Do ``rps3 sweep``; returns the exit code."""
     out = sys.stdout if stdout is None else stdout
     err = sys.stderr if stderr is None else stderr
@@ -97,10 +106,9 @@ def run_sweep(args: argparse.Namespace, *, stdout: TextIO | None = None,
         out.write(EXAMPLE_SPEC)
         return 0
     if args.spec is None or args.out is None:
-        raise ValueError("give a spec file and --out DIR (or --example for a spec to start "
-                         "from)")
-    from rps3_mj.studies.robustness.execute import run_study
+        raise ValueError("give a spec file and --out DIR (or --example for a spec to start from)")
     from rps3_mj.outputs.sweep_report import write_outputs
+    from rps3_mj.studies.robustness.execute import run_study
     from rps3_mj.studies.robustness.spec import load_spec
 
     spec = load_spec(args.spec)
@@ -109,25 +117,33 @@ def run_sweep(args: argparse.Namespace, *, stdout: TextIO | None = None,
     bar = SweepProgress(err, enabled=show)
     t0 = time.perf_counter()
     try:
-        store, outcome = run_study(spec, args.out, workers=workers, scheduler=args.scheduler,
-                                   progress=bar)
-    except KeyboardInterrupt as exc:      # SIGINT, or SIGTERM via the CLI's catch_signals
+        store, outcome = run_study(
+            spec, args.out, workers=workers, scheduler=args.scheduler, progress=bar
+        )
+    except KeyboardInterrupt as exc:  # SIGINT, or SIGTERM via the CLI's catch_signals
         bar.close()
-        err.write(f"rps3 sweep: interrupted; finished chunks are kept in {args.out}/chunks; "
-                  f"run the same command again to resume\n")
+        err.write(
+            f"rps3 sweep: interrupted; finished chunks are kept in {args.out}/chunks; "
+            f"run the same command again to resume\n"
+        )
         return int(getattr(exc, "exit_status", 130))
     bar.close()
     elapsed = time.perf_counter() - t0
     report = write_outputs(store, figures=args.figures, elapsed_s=elapsed)
     rows = store.rows()
     counts = {s: sum(r["status"] == s for r in rows) for s in ("ok", "diverged", "infeasible")}
-    out.write(f"study '{spec.name}': {outcome.total_runs} runs ({outcome.skipped_runs} already "
-              f"done, {outcome.ran_runs} run now in {elapsed:.1f} s); ok {counts['ok']}, "
-              f"diverged {counts['diverged']}, infeasible {counts['infeasible']}\n")
+    out.write(
+        f"study '{spec.name}': {outcome.total_runs} runs ({outcome.skipped_runs} already "
+        f"done, {outcome.ran_runs} run now in {elapsed:.1f} s); ok {counts['ok']}, "
+        f"diverged {counts['diverged']}, infeasible {counts['infeasible']}\n"
+    )
     for c in spec.controllers:
         for p in spec.points:
-            rs = [r for r in rows if r["controller"] == c and r["point"] == p.index
-                  and r["status"] != "infeasible"]
+            rs = [
+                r
+                for r in rows
+                if r["controller"] == c and r["point"] == p.index and r["status"] != "infeasible"
+            ]
             if rs:
                 k = sum(bool(r["success"]) for r in rs)
                 g = ", ".join(f"{key} = {v}" for key, v in p.grid_values.items())
@@ -153,29 +169,50 @@ def _workers_type(value: str) -> int:
 def add_sweep(subparsers: argparse._SubParsersAction) -> None:
     """Register ``rps3 sweep``."""
     p = subparsers.add_parser(
-        "sweep", help="Monte-Carlo study / parameter sweep from a TOML spec (resumable)",
+        "sweep",
+        help="Monte-Carlo study / parameter sweep from a TOML spec (resumable)",
         description="Run a robustness study: random draws of parameters, model mismatch, "
-                    "disturbances, initial off-track and sensor noise, and/or a grid over "
-                    "any of them, with SMC and FL, in chunks on local processes or Dask. "
-                    "Writes summary.csv (one row per run), figures/ and report.md to --out. "
-                    "Re-running the same command on the same --out resumes.",
+        "disturbances, initial off-track and sensor noise, and/or a grid over "
+        "any of them, with SMC and FL, in chunks on local processes or Dask. "
+        "Writes summary.csv (one row per run), figures/ and report.md to --out. "
+        "Re-running the same command on the same --out resumes.",
         epilog="Dask: pip install 'rps3_mj[dask]'. On a cluster, start 'dask scheduler' on "
-               "one machine and 'dask worker tcp://HOST:8786 --nthreads 1' on each worker "
-               "machine (same rps3_mj version installed), then pass --scheduler "
-               "tcp://HOST:8786. Only this process writes to --out.")
+        "one machine and 'dask worker tcp://HOST:8786 --nthreads 1' on each worker "
+        "machine (same rps3_mj version installed), then pass --scheduler "
+        "tcp://HOST:8786. Only this process writes to --out.",
+    )
     p.add_argument("spec", nargs="?", type=Path, help="the study spec (TOML)")
     p.add_argument("--out", type=Path, help="output folder (created; resumed if it exists)")
-    p.add_argument("--workers", type=_workers_type, default=None,
-                   help="worker processes (default: the CPU count; with --scheduler local the "
-                        "LocalCluster's size; with a scheduler address give the cluster's "
-                        "worker count). A new study without study.chunk is cut into 2 chunks "
-                        "per worker (fewer, larger batches are faster), kept on resume")
-    p.add_argument("--scheduler", default=None, metavar="ADDRESS|local",
-                   help="run the chunks on Dask: 'local' (LocalCluster) or a scheduler address")
-    p.add_argument("--example", action="store_true",
-                   help="print a commented example spec that runs as it is, and exit")
-    p.add_argument("--figures", action=argparse.BooleanOptionalAction, default=True,
-                   help="write figures/*.png (default: yes)")
-    p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
-                   help="progress bar on stderr (default: when stderr is a terminal)")
+    p.add_argument(
+        "--workers",
+        type=_workers_type,
+        default=None,
+        help="worker processes (default: the CPU count; with --scheduler local the "
+        "LocalCluster's size; with a scheduler address give the cluster's "
+        "worker count). A new study without study.chunk is cut into 2 chunks "
+        "per worker (fewer, larger batches are faster), kept on resume",
+    )
+    p.add_argument(
+        "--scheduler",
+        default=None,
+        metavar="ADDRESS|local",
+        help="run the chunks on Dask: 'local' (LocalCluster) or a scheduler address",
+    )
+    p.add_argument(
+        "--example",
+        action="store_true",
+        help="print a commented example spec that runs as it is, and exit",
+    )
+    p.add_argument(
+        "--figures",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="write figures/*.png (default: yes)",
+    )
+    p.add_argument(
+        "--progress",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="progress bar on stderr (default: when stderr is a terminal)",
+    )
     p.set_defaults(func=_cmd_sweep)

@@ -29,11 +29,17 @@ def _cmd_view(args: argparse.Namespace) -> int:
     sc = scenarios.get(args.scenario)
     stats = viewer.view(sc, args.controller, duration=args.duration)
     e = stats.max_abs_error
-    tail = (f"; peak |e| over the 2nd half {e[0] * 1e3:.2f} mrad, {e[1] * 1e3:.2f} mrad, "
-            f"{e[2] * 1e3:.2f} mm" if args.duration is not None else "")
-    sys.stdout.write(f"rps3 view: {sc.name} / {args.controller}: {stats.sim_time:.2f} s simulated "
-                     f"in {stats.wall_time:.2f} s, max loop gap {stats.max_loop_gap:.1e} m"
-                     f"{tail}\n")
+    tail = (
+        f"; peak |e| over the 2nd half {e[0] * 1e3:.2f} mrad, {e[1] * 1e3:.2f} mrad, "
+        f"{e[2] * 1e3:.2f} mm"
+        if args.duration is not None
+        else ""
+    )
+    sys.stdout.write(
+        f"rps3 view: {sc.name} / {args.controller}: {stats.sim_time:.2f} s simulated "
+        f"in {stats.wall_time:.2f} s, max loop gap {stats.max_loop_gap:.1e} m"
+        f"{tail}\n"
+    )
     return 0
 
 
@@ -42,16 +48,29 @@ def add_view(subparsers: argparse._SubParsersAction) -> None:
     from rps3_mj.studies import scenarios
 
     p = subparsers.add_parser(
-        "view", help="watch a scenario live in MuJoCo's viewer (controller in the loop)",
+        "view",
+        help="watch a scenario live in MuJoCo's viewer (controller in the loop)",
         description="Open MuJoCo's interactive viewer on the 3-RPS scene and run a scenario's "
-                    "controller in the loop at real time, with a translucent ghost of the "
-                    "reference pose. Push the platform with the mouse (double-click it, then "
-                    "Ctrl + right-drag) to see the controller react. Needs a display.")
-    p.add_argument("--scenario", type=scenario_name, default="nominal",
-                   help=f"one of {', '.join(scenarios.names())} (default: nominal)")
-    p.add_argument("--controller", choices=("smc", "fl"), default="smc",
-                   help="controller in the loop (default: smc)")
-    p.add_argument("--duration", type=duration_seconds, default=None,
-                   help="stop after this much simulated time in s (default: when the window "
-                        "is closed)")
+        "controller in the loop at real time, with a translucent ghost of the "
+        "reference pose. Push the platform with the mouse (double-click it, then "
+        "Ctrl + right-drag) to see the controller react. Needs a display.",
+    )
+    p.add_argument(
+        "--scenario",
+        type=scenario_name,
+        default="nominal",
+        help=f"one of {', '.join(scenarios.names())} (default: nominal)",
+    )
+    p.add_argument(
+        "--controller",
+        choices=("smc", "fl"),
+        default="smc",
+        help="controller in the loop (default: smc)",
+    )
+    p.add_argument(
+        "--duration",
+        type=duration_seconds,
+        default=None,
+        help="stop after this much simulated time in s (default: when the window is closed)",
+    )
     p.set_defaults(func=_cmd_view)

@@ -50,25 +50,25 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from rps3_mj.control.references import ReferenceSample
 from rps3_mj.model import core
 from rps3_mj.model.kinematics import X_NAMES
 from rps3_mj.model.params import Params
 from rps3_mj.model.task_dynamics import ModelTerms, TaskModel
-from rps3_mj.control.references import ReferenceSample
 
 __all__ = [
-    "TaskState",
-    "TaskModel",
-    "ModelTerms",
-    "Switching",
-    "FLGains",
-    "SMCGains",
     "ControlOutput",
     "Controller",
+    "FLGains",
     "FeedbackLinearization",
+    "ModelTerms",
+    "SMCGains",
     "SlidingModeController",
-    "matched_perturbation_bound",
+    "Switching",
+    "TaskModel",
+    "TaskState",
     "law_forces",
+    "matched_perturbation_bound",
     "register_jitables",
 ]
 
@@ -110,12 +110,13 @@ class Switching(str, enum.Enum):
         if self is Switching.SIGN:
             return np.sign(s)
         if self is Switching.SATURATION:
-            return np.minimum(np.maximum(s / width, -1.0), 1.0)   # = clip, cheaper
+            return np.minimum(np.maximum(s / width, -1.0), 1.0)  # = clip, cheaper
         return np.tanh(s / width)
 
 
-def _triple(value: float | ArrayLike, name: str, *,
-            positive: bool = True) -> tuple[float, ...] | NDArray[np.float64]:
+def _triple(
+    value: float | ArrayLike, name: str, *, positive: bool = True
+) -> tuple[float, ...] | NDArray[np.float64]:
     """A per-axis gain: a tuple of 3 finite floats (a scalar is broadcast), or for per-run gains
     a read-only array of shape (..., 3) (trailing axis phi, theta, Zc)."""
     if isinstance(value, np.ndarray) and value.ndim == 1 and value.shape == (3,):
@@ -125,15 +126,18 @@ def _triple(value: float | ArrayLike, name: str, *,
     if a.ndim == 0:
         a = np.broadcast_to(a, (3,))
     if a.shape[-1:] != (3,):
-        raise ValueError(f"{name} must be a scalar or 3 values (phi, theta, Zc) per run, got "
-                         f"shape {a.shape}")
+        raise ValueError(
+            f"{name} must be a scalar or 3 values (phi, theta, Zc) per run, got shape {a.shape}"
+        )
     bad = ~np.isfinite(a) | ((a <= 0.0) if positive else False)
     if np.any(bad):
         i = tuple(int(v) for v in np.argwhere(bad)[0])
         where = f" (run {list(i[:-1])})" if a.ndim > 1 else ""
-        raise ValueError(f"{name} must be finite{' and > 0' if positive else ''} per axis, "
-                         f"got {a.tolist() if a.ndim == 1 else float(a[i])} on "
-                         f"{_AXES[i[-1]]}{where}")
+        raise ValueError(
+            f"{name} must be finite{' and > 0' if positive else ''} per axis, "
+            f"got {a.tolist() if a.ndim == 1 else float(a[i])} on "
+            f"{_AXES[i[-1]]}{where}"
+        )
     if a.ndim == 1:
         return tuple(float(v) for v in a)
     a = a.copy()
@@ -162,7 +166,7 @@ class FLGains:
         object.__setattr__(self, "kd", _triple(self.kd, "FLGains.kd"))
 
     @classmethod
-    def critically_damped(cls, omega: float | ArrayLike) -> "FLGains":
+    def critically_damped(cls, omega: float | ArrayLike) -> FLGains:
         """``Kp = omega^2, Kd = 2 omega`` (double pole at -omega, 1/s)."""
         w = np.asarray(_triple(omega, "omega"))
         if w.ndim == 1:
@@ -210,12 +214,15 @@ class SMCGains:
                 ax = _AXES[i[-1]] + (f" (run {list(i[:-1])})" if len(i) > 1 else "")
                 b, e, gg = float(beta[i]), float(eta[i]), float(g[i])
                 if what == "beta > eta":
-                    raise ValueError(f"SMCGains: beta > eta required (paper, eq. 44) on {ax}, "
-                                     f"got beta = {b:g}, eta = {e:g}")
+                    raise ValueError(
+                        f"SMCGains: beta > eta required (paper, eq. 44) on {ax}, "
+                        f"got beta = {b:g}, eta = {e:g}"
+                    )
                 raise ValueError(
                     f"SMCGains: beta >= eta * gamma required for dV/dt < 0 on {ax} (the "
                     f"paper's beta > eta suffices only for gamma <= 1), got beta = {b:g} < "
-                    f"eta * gamma = {e * gg:g}")
+                    f"eta * gamma = {e * gg:g}"
+                )
 
 
 # --------------------------------------------------------------------------------------------
@@ -248,14 +255,11 @@ class Controller(Protocol):
     name: str
     params: Params
 
-    def compute(self, t: float, state: TaskState, reference: ReferenceSample) -> ControlOutput:
-        ...
+    def compute(self, t: float, state: TaskState, reference: ReferenceSample) -> ControlOutput: ...
 
-    def __call__(self, t: float, state: TaskState, reference: ReferenceSample) -> NDArray:
-        ...
+    def __call__(self, t: float, state: TaskState, reference: ReferenceSample) -> NDArray: ...
 
-    def describe(self) -> dict:
-        ...
+    def describe(self) -> dict: ...
 
     #: The same JSON-ready dict under the package-wide name (``describe`` kept).
     to_dict = describe
@@ -303,8 +307,9 @@ def law_forces(kind, sw, G, gi, par, pi, flags, X, XD, R, RD, RDD, i, st, buf, o
     for k in range(3):
         e = X[i, k] - R[i, k]
         ed = XD[i, k] - RD[i, k]
-        edd, s = _law(kind, sw, e, ed, G[gi, 0, k], G[gi, 1, k], G[gi, 2, k], G[gi, 3, k],
-                      G[gi, 4, k])
+        edd, s = _law(
+            kind, sw, e, ed, G[gi, 0, k], G[gi, 1, k], G[gi, 2, k], G[gi, 3, k], G[gi, 4, k]
+        )
         out[0, oi, k] = e
         out[1, oi, k] = ed
         out[2, oi, k] = s
@@ -312,8 +317,9 @@ def law_forces(kind, sw, G, gi, par, pi, flags, X, XD, R, RD, RDD, i, st, buf, o
         st[0, k] = X[i, k]
         st[1, k] = XD[i, k]
         st[2, k] = RDD[i, k] + edd
-    core.fill_kernel(par, pi, st[0:1], st[1:2], st[2:3], 0, core.MODE_TASK,
-                     flags | core.INVERSE, buf, 0)
+    core.fill_kernel(
+        par, pi, st[0:1], st[1:2], st[2:3], 0, core.MODE_TASK, flags | core.INVERSE, buf, 0
+    )
     for k in range(3):
         out[4, oi, k] = buf[core.O_SDD + k, 0]
         out[5, oi, k] = buf[core.O_F + k, 0]
@@ -347,9 +353,26 @@ def _law_forces_factory(digest):
                 Rr[0, k] = R[0 if R.shape[0] == 1 else i, k]
                 RDr[0, k] = RD[0 if RD.shape[0] == 1 else i, k]
                 RDDr[0, k] = RDD[0 if RDD.shape[0] == 1 else i, k]
-            law_forces(kind, sw, G, 0 if G.shape[0] == 1 else i, par,
-                       0 if par.shape[0] == 1 else i, flags, Xr, XDr, Rr, RDr, RDDr, 0, st,
-                       buf, out, i)
+            law_forces(
+                kind,
+                sw,
+                G,
+                0 if G.shape[0] == 1 else i,
+                par,
+                0 if par.shape[0] == 1 else i,
+                flags,
+                Xr,
+                XDr,
+                Rr,
+                RDr,
+                RDDr,
+                0,
+                st,
+                buf,
+                out,
+                i,
+            )
+
     return law_forces_loop
 
 
@@ -385,11 +408,14 @@ class _ComputedTorque:
             try:
                 self._model = core.Model.stack(params)
             except TypeError:
-                raise TypeError(f"params must be a rps3_mj.Params or a sequence of them, got "
-                                f"{type(params).__name__}") from None
+                raise TypeError(
+                    f"params must be a rps3_mj.Params or a sequence of them, got "
+                    f"{type(params).__name__}"
+                ) from None
         if not isinstance(gains, self._gains_type):
-            raise TypeError(f"gains must be {self._gains_type.__name__}, got "
-                            f"{type(gains).__name__}")
+            raise TypeError(
+                f"gains must be {self._gains_type.__name__}, got {type(gains).__name__}"
+            )
         self.params = params
         self.gains = gains
 
@@ -406,8 +432,17 @@ class _ComputedTorque:
         """``(e_ddot*, s)`` (..., 3) by the law in numpy (gains broadcast)."""
         G = self._G.reshape(self._gshape + (5, 3))
         kind, sw = self._law
-        return _law(kind, sw, np.asarray(e, dtype=float), np.asarray(e_dot, dtype=float),
-                    G[..., 0, :], G[..., 1, :], G[..., 2, :], G[..., 3, :], G[..., 4, :])
+        return _law(
+            kind,
+            sw,
+            np.asarray(e, dtype=float),
+            np.asarray(e_dot, dtype=float),
+            G[..., 0, :],
+            G[..., 1, :],
+            G[..., 2, :],
+            G[..., 3, :],
+            G[..., 4, :],
+        )
 
     def kernel_args(self) -> tuple[int, int, NDArray[np.float64], core.Model]:
         """``(kind, sw, G, model)`` for :func:`law_forces` in compiled code: the law codes,
@@ -433,22 +468,47 @@ class _ComputedTorque:
         if x.ndim == xd.ndim == r.ndim == rd.ndim == rdd.ndim == 1 and not gshape:
             shape: tuple[int, ...] = ()
         else:
-            shape = np.broadcast_shapes(x.shape[:-1], xd.shape[:-1], r.shape[:-1],
-                                        rd.shape[:-1], rdd.shape[:-1], gshape)
+            shape = np.broadcast_shapes(
+                x.shape[:-1], xd.shape[:-1], r.shape[:-1], rd.shape[:-1], rdd.shape[:-1], gshape
+            )
         nb = math.prod(shape)
         kind, sw = self._law
         if core.active_backend() == "numba":
-            G = self._G if gshape in ((), shape) else np.array(
-                np.broadcast_to(self._G.reshape(gshape + (5, 3)), shape + (5, 3)).reshape(
-                    -1, 5, 3), order="C")
+            G = (
+                self._G
+                if gshape in ((), shape)
+                else np.array(
+                    np.broadcast_to(self._G.reshape(gshape + (5, 3)), shape + (5, 3)).reshape(
+                        -1, 5, 3
+                    ),
+                    order="C",
+                )
+            )
             m = self._model
-            par = m.kpar if m.shape in ((), shape) else np.array(
-                np.broadcast_to(m.par.reshape(m.shape + (-1,)), shape + m.par.shape[-1:])
-                .reshape(-1, m.par.shape[-1]), order="C")
+            par = (
+                m.kpar
+                if m.shape in ((), shape)
+                else np.array(
+                    np.broadcast_to(
+                        m.par.reshape(m.shape + (-1,)), shape + m.par.shape[-1:]
+                    ).reshape(-1, m.par.shape[-1]),
+                    order="C",
+                )
+            )
             out = np.empty((6, nb, 3))
-            _law_kernel()(kind, sw, G, par, core.LEGS if m.has_legs else 0, _rows(x, shape),
-                          _rows(xd, shape), _rows(r, shape), _rows(rd, shape),
-                          _rows(rdd, shape), out)
+            _law_kernel()(
+                kind,
+                sw,
+                G,
+                par,
+                core.LEGS if m.has_legs else 0,
+                _rows(x, shape),
+                _rows(xd, shape),
+                _rows(r, shape),
+                _rows(rd, shape),
+                _rows(rdd, shape),
+                out,
+            )
             if shape:
                 e, e_dot, s, xdd_star, Sd, F = (out[k].reshape(shape + (3,)) for k in range(6))
             else:
@@ -458,11 +518,11 @@ class _ComputedTorque:
         e_dot = xd - rd
         edd, s = self._error_acceleration(e, e_dot)
         xdd_star = rdd + edd
-        e, e_dot, s, xdd_star = (np.broadcast_to(a, shape + (3,)).copy()
-                                 for a in (e, e_dot, s, xdd_star))
+        e, e_dot, s, xdd_star = (
+            np.broadcast_to(a, shape + (3,)).copy() for a in (e, e_dot, s, xdd_star)
+        )
         d = core.fill(self._model, x, xd, task=True, accel=xdd_star, what=0)
-        return ControlOutput(F=d.F, e=e, e_dot=e_dot, s=s, xdd_star=xdd_star,
-                             S_dot_star=d.S_dot)
+        return ControlOutput(F=d.F, e=e, e_dot=e_dot, s=s, xdd_star=xdd_star, S_dot_star=d.S_dot)
 
     def __call__(self, t: float, state: TaskState, reference: ReferenceSample) -> NDArray:
         """Leg forces F (3,) (N); see :meth:`compute`."""
@@ -488,8 +548,12 @@ class FeedbackLinearization(_ComputedTorque):
 
     def describe(self) -> dict:
         """JSON-ready description (name, gains, model params)."""
-        return {"controller": self.name, "kp": _listed(self.gains.kp),
-                "kd": _listed(self.gains.kd), "model_params": _params_dict(self.params)}
+        return {
+            "controller": self.name,
+            "kp": _listed(self.gains.kp),
+            "kd": _listed(self.gains.kd),
+            "model_params": _params_dict(self.params),
+        }
 
     #: The same JSON-ready dict under the package-wide name (``describe`` kept).
     to_dict = describe
@@ -516,17 +580,20 @@ class SlidingModeController(_ComputedTorque):
     name = "smc"
     _gains_type = SMCGains
 
-    def __init__(self, params: Params, gains: SMCGains, *,
-                 perturbation_bound: ArrayLike | None = None) -> None:
+    def __init__(
+        self, params: Params, gains: SMCGains, *, perturbation_bound: ArrayLike | None = None
+    ) -> None:
         super().__init__(params, gains)
         self._gamma = np.array(gains.gamma)
         self._eta = np.array(gains.eta)
         self._beta = np.array(gains.beta)
         self._eps = np.array(gains.eps)
         self._width = np.array(gains.boundary)
-        self._set_law(_SMC, _SW_CODE[gains.switching.value],
-                      [self._gamma, -(self._eta + self._gamma), self._beta, self._eps,
-                       self._width])
+        self._set_law(
+            _SMC,
+            _SW_CODE[gains.switching.value],
+            [self._gamma, -(self._eta + self._gamma), self._beta, self._eps, self._width],
+        )
         if perturbation_bound is None:
             self.perturbation_bound = None
             self.margin = np.full(self._eps.shape, np.inf)
@@ -542,7 +609,8 @@ class SlidingModeController(_ComputedTorque):
                 raise ValueError(
                     f"SMC requires eps > f_m (eq. 44) on every axis: on {ax} eps = "
                     f"{float(eps[i]):g} <= f_m = {float(fmb[i]):g}; raise SMCGains.eps above "
-                    f"the perturbation bound")
+                    f"the perturbation bound"
+                )
             self.perturbation_bound = fm
             with np.errstate(divide="ignore"):
                 self.margin = np.where(fm > 0.0, self._eps / np.maximum(fm, 1e-300), np.inf)
@@ -551,8 +619,9 @@ class SlidingModeController(_ComputedTorque):
         """``s = e_dot + gamma e`` (eq. 41), (..., 3)."""
         return np.asarray(e_dot, dtype=float) + self._gamma * np.asarray(e, dtype=float)
 
-    def reaching_time_bound(self, s0: ArrayLike, *,
-                            f_m: ArrayLike | None = None) -> NDArray[np.float64]:
+    def reaching_time_bound(
+        self, s0: ArrayLike, *, f_m: ArrayLike | None = None
+    ) -> NDArray[np.float64]:
         """Upper bound (3,) (s) on the time for |s| to fall from |s0| to the boundary layer.
 
         From ``d|s|/dt <= -eta |s| - c`` with ``c = eps - f_m`` (outside the layer every
@@ -569,10 +638,14 @@ class SlidingModeController(_ComputedTorque):
             (..., 3) per axis (and run); all inf for a run where some axis has ``c <= 0``.
         """
         s0 = np.abs(np.asarray(s0, dtype=float))
-        fm = (self.perturbation_bound if self.perturbation_bound is not None else np.zeros(3)) \
-            if f_m is None else np.asarray(f_m, dtype=float)
-        level = {Switching.SIGN: 1.0, Switching.SATURATION: 1.0,
-                 Switching.SIGMOID: math.tanh(1.0)}[self.gains.switching]
+        fm = (
+            (self.perturbation_bound if self.perturbation_bound is not None else np.zeros(3))
+            if f_m is None
+            else np.asarray(f_m, dtype=float)
+        )
+        level = {Switching.SIGN: 1.0, Switching.SATURATION: 1.0, Switching.SIGMOID: math.tanh(1.0)}[
+            self.gains.switching
+        ]
         c = level * self._eps - fm
         target = np.zeros(3) if self.gains.switching is Switching.SIGN else self._width
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -584,13 +657,20 @@ class SlidingModeController(_ComputedTorque):
     def describe(self) -> dict:
         """JSON-ready description (name, gains, perturbation bound and margin, model params)."""
         g = self.gains
-        return {"controller": self.name, "gamma": _listed(g.gamma), "eta": _listed(g.eta),
-                "beta": _listed(g.beta), "eps": _listed(g.eps), "boundary": _listed(g.boundary),
-                "switching": g.switching.value,
-                "perturbation_bound": (None if self.perturbation_bound is None
-                                       else self.perturbation_bound.tolist()),
-                "eps_margin": np.asarray(self.margin, dtype=float).tolist(),
-                "model_params": _params_dict(self.params)}
+        return {
+            "controller": self.name,
+            "gamma": _listed(g.gamma),
+            "eta": _listed(g.eta),
+            "beta": _listed(g.beta),
+            "eps": _listed(g.eps),
+            "boundary": _listed(g.boundary),
+            "switching": g.switching.value,
+            "perturbation_bound": (
+                None if self.perturbation_bound is None else self.perturbation_bound.tolist()
+            ),
+            "eps_margin": np.asarray(self.margin, dtype=float).tolist(),
+            "model_params": _params_dict(self.params),
+        }
 
     #: The same JSON-ready dict under the package-wide name (``describe`` kept).
     to_dict = describe
@@ -602,8 +682,9 @@ def _params_dict(params: Params | object) -> dict | list:
     return [_params_dict(p) for p in params]
 
 
-def matched_perturbation_bound(params: Params, x: ArrayLike, xd: ArrayLike,
-                               peak_force: ArrayLike) -> NDArray[np.float64]:
+def matched_perturbation_bound(
+    params: Params, x: ArrayLike, xd: ArrayLike, peak_force: ArrayLike
+) -> NDArray[np.float64]:
     """Bound f_m (3,) of the task acceleration caused by a leg-force disturbance.
 
     Under the computed-torque law an additive leg force d shifts the task acceleration by

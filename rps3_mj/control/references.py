@@ -20,15 +20,20 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from rps3_mj.errors import SingularityError, WorkspaceError
 from rps3_mj.inputs import per_axis
-
 from rps3_mj.model import checks, core
 from rps3_mj.model import kinematics as kin
-from rps3_mj.errors import SingularityError, WorkspaceError
 from rps3_mj.model.params import Params
 
-__all__ = ["ReferenceSample", "SinusoidalReference", "Feasibility", "check_feasible",
-           "feasibility_errors", "jacobian_condition"]
+__all__ = [
+    "Feasibility",
+    "ReferenceSample",
+    "SinusoidalReference",
+    "check_feasible",
+    "feasibility_errors",
+    "jacobian_condition",
+]
 
 
 @dataclass(frozen=True)
@@ -67,11 +72,14 @@ class SinusoidalReference:
 
     def __post_init__(self) -> None:
         for name in ("mean", "amplitude", "frequency", "phase"):
-            object.__setattr__(self, name, _vec3(getattr(self, name),
-                                                 f"SinusoidalReference.{name}"))
+            object.__setattr__(
+                self, name, _vec3(getattr(self, name), f"SinusoidalReference.{name}")
+            )
         if min(self.amplitude) < 0.0 or min(self.frequency) < 0.0:
-            raise ValueError("SinusoidalReference: amplitude and frequency must be >= 0, got "
-                             f"{self.amplitude}, {self.frequency}")
+            raise ValueError(
+                "SinusoidalReference: amplitude and frequency must be >= 0, got "
+                f"{self.amplitude}, {self.frequency}"
+            )
 
     def __call__(self, t: ArrayLike) -> ReferenceSample:
         """Reference at time(s) t (s), scalar or (...,): arrays (..., 3)."""
@@ -80,8 +88,7 @@ class SinusoidalReference:
         a = np.asarray(self.amplitude)
         arg = w * ta + np.asarray(self.phase)
         sn, cs = np.sin(arg), np.cos(arg)
-        return ReferenceSample(x=np.asarray(self.mean) + a * sn, xd=a * w * cs,
-                               xdd=-a * w**2 * sn)
+        return ReferenceSample(x=np.asarray(self.mean) + a * sn, xd=a * w * cs, xdd=-a * w**2 * sn)
 
     def pose(self, t: ArrayLike, params: Params) -> tuple[NDArray, NDArray, NDArray]:
         """Full reference pose, rates and accelerations (..., 6) at time(s) t (s)."""
@@ -90,9 +97,13 @@ class SinusoidalReference:
 
     def describe(self) -> dict:
         """JSON-ready description."""
-        return {"type": "sinusoidal", "mean": list(self.mean),
-                "amplitude": list(self.amplitude), "frequency_hz": list(self.frequency),
-                "phase": list(self.phase)}
+        return {
+            "type": "sinusoidal",
+            "mean": list(self.mean),
+            "amplitude": list(self.amplitude),
+            "frequency_hz": list(self.frequency),
+            "phase": list(self.phase),
+        }
 
     #: The same JSON-ready dict under the package-wide name (``describe`` kept).
     to_dict = describe
@@ -123,9 +134,15 @@ def jacobian_condition(q: ArrayLike, params: Params) -> NDArray[np.float64]:
     return np.linalg.cond(J / np.array([params.r, params.r, 1.0]))
 
 
-def check_feasible(reference: SinusoidalReference, params: Params, duration: float, *,
-                   dt: float = 0.005, cond_max: float = 20.0,
-                   extra_states: ArrayLike | None = None) -> Feasibility:
+def check_feasible(
+    reference: SinusoidalReference,
+    params: Params,
+    duration: float,
+    *,
+    dt: float = 0.005,
+    cond_max: float = 20.0,
+    extra_states: ArrayLike | None = None,
+) -> Feasibility:
     """Check the reference over [0, duration] before any simulation.
 
     Every sample must be inside the workspace (``kinematics.check_workspace``: above the
@@ -165,23 +182,28 @@ def check_feasible(reference: SinusoidalReference, params: Params, duration: flo
         kin.check_workspace(q, params)
     except WorkspaceError as exc:
         k = exc.index[0] if exc.index else 0
-        raise WorkspaceError(f"reference infeasible at {labels[k]} (x = {x[k].tolist()}): "
-                             f"{exc}", quantity=exc.quantity, value=exc.value,
-                             index=exc.index) from exc
+        raise WorkspaceError(
+            f"reference infeasible at {labels[k]} (x = {x[k].tolist()}): {exc}",
+            quantity=exc.quantity,
+            value=exc.value,
+            index=exc.index,
+        ) from exc
     except SingularityError as exc:
         k = exc.index[0] if exc.index else 0
-        raise SingularityError(f"reference singular at {labels[k]}: {exc}", cond=exc.cond,
-                               index=exc.index) from exc
+        raise SingularityError(
+            f"reference singular at {labels[k]}: {exc}", cond=exc.cond, index=exc.index
+        ) from exc
     c = jacobian_condition(q, params)
     if np.any(~(c <= cond_max)):
         k = int(np.argmax(~(c <= cond_max)))
         raise SingularityError(
             f"reference too close to a singularity at {labels[k]} (x = {x[k].tolist()}): "
             f"condition number of the scaled task Jacobian {c[k]:.3g} > {cond_max:g}",
-            cond=float(c[k]), index=(k,))
+            cond=float(c[k]),
+            index=(k,),
+        )
     l = kin.leg_lengths(q, params)
-    return Feasibility(t=t, l_min=float(l.min()), l_max=float(l.max()),
-                       cond_max=float(c.max()))
+    return Feasibility(t=t, l_min=float(l.min()), l_max=float(l.max()), cond_max=float(c.max()))
 
 
 #: Relative margin of the batched screen's certain-pass tests (:func:`feasibility_errors`):
@@ -191,9 +213,14 @@ def check_feasible(reference: SinusoidalReference, params: Params, duration: flo
 _MARGIN = 1e-9
 
 
-def feasibility_errors(cases: Sequence[tuple[SinusoidalReference, Params, ArrayLike | None]],
-                       duration: float, *, dt: float = 0.005, cond_max: float = 20.0,
-                       chunk: int = 16384) -> list[WorkspaceError | SingularityError | None]:
+def feasibility_errors(
+    cases: Sequence[tuple[SinusoidalReference, Params, ArrayLike | None]],
+    duration: float,
+    *,
+    dt: float = 0.005,
+    cond_max: float = 20.0,
+    chunk: int = 16384,
+) -> list[WorkspaceError | SingularityError | None]:
     """:func:`check_feasible` for many cases at once: the verdict of
     ``check_feasible(reference, params, duration, dt=dt, cond_max=cond_max,
     extra_states=extra)`` for each ``(reference, params, extra)`` of ``cases``: None where it
@@ -248,18 +275,28 @@ def feasibility_errors(cases: Sequence[tuple[SinusoidalReference, Params, ArrayL
     cmax = cond_max * (1.0 - _MARGIN)
     if core.active_backend() == "numba":
         flag = np.empty(len(pos), dtype=np.int8)
-        parallel = (threading.current_thread() is threading.main_thread()
-                    and (os.cpu_count() or 1) > 1)
+        parallel = (
+            threading.current_thread() is threading.main_thread() and (os.cpu_count() or 1) > 1
+        )
         _screen_kernel(parallel)(pos, case_of, par, lmin, lmax, lim, cmax, _MARGIN, flag)
     else:
-        flag = np.concatenate([_screen_numpy(pos[s:s + chunk], case_of[s:s + chunk], par, lmin,
-                                             lmax, lim, cmax)
-                               for s in range(0, len(pos), chunk)])
+        flag = np.concatenate(
+            [
+                _screen_numpy(
+                    pos[s : s + chunk], case_of[s : s + chunk], par, lmin, lmax, lim, cmax
+                )
+                for s in range(0, len(pos), chunk)
+            ]
+        )
     doubt = np.flatnonzero(flag == 2)
-    if doubt.size:   # the scaled-Jacobian bound above cond_max: its exact 2-norm value
+    if doubt.size:  # the scaled-Jacobian bound above cond_max: its exact 2-norm value
         pc = par[case_of[doubt]]
-        d = core.fill(core.Model(params=None, shape=(doubt.size,), par=pc), pos[doubt],
-                      task=True, what=core.TASK)
+        d = core.fill(
+            core.Model(params=None, shape=(doubt.size,), par=pc),
+            pos[doubt],
+            task=True,
+            what=core.TASK,
+        )
         scale = np.stack([pc[:, 1], pc[:, 1], np.ones(doubt.size)], axis=-1)
         with np.errstate(all="ignore"):
             c2 = np.linalg.cond(d.Jx / scale[:, None, :])
@@ -284,23 +321,31 @@ def _screen_numpy(pos, case_of, par, lmin, lmax, lim, cmax):
     """The certain-pass flags of :func:`feasibility_errors` (1 pass, 0 not certain, 2 pass but
     the scaled-Jacobian bound is above cond_max) for a chunk of states, vectorized."""
     pc = par[case_of]
-    d = core.fill(core.Model(params=None, shape=(len(pos),), par=pc), pos, task=True,
-                  what=core.COND | core.TASK)
+    d = core.fill(
+        core.Model(params=None, shape=(len(pos),), par=pc),
+        pos,
+        task=True,
+        what=core.COND | core.TASK,
+    )
     r = pc[:, 1]
     with np.errstate(all="ignore"):
         Jx, Ji = d.Jx, d.Jx_inv
         nJ = np.sqrt(np.sum(Jx * Jx, axis=(-2, -1)))
         nJi = np.sqrt(np.sum(Ji * Ji, axis=(-2, -1)))
         scale = np.stack([r, r, np.ones_like(r)], axis=-1)
-        Js = Jx / scale[:, None, :]          # J_x diag(1/r, 1/r, 1)
-        Jsi = Ji * scale[:, :, None]         # its inverse diag(r, r, 1) J_x^-1
+        Js = Jx / scale[:, None, :]  # J_x diag(1/r, 1/r, 1)
+        Jsi = Ji * scale[:, :, None]  # its inverse diag(r, r, 1) J_x^-1
         cs = np.sqrt(np.sum(Js * Js, axis=(-2, -1)) * np.sum(Jsi * Jsi, axis=(-2, -1)))
         l = d.l
-        good = ((pos[:, 2] > 0.0) & (d.den > _MARGIN)
-                & np.all(np.abs(d.res) <= 1e-6 * (1.0 - _MARGIN), axis=-1)
-                & np.all(l >= lmin[case_of, None] + _MARGIN, axis=-1)
-                & np.all(l <= lmax[case_of, None] - _MARGIN, axis=-1)
-                & (d.cond_bound <= lim) & (nJ * nJi <= lim))
+        good = (
+            (pos[:, 2] > 0.0)
+            & (d.den > _MARGIN)
+            & np.all(np.abs(d.res) <= 1e-6 * (1.0 - _MARGIN), axis=-1)
+            & np.all(l >= lmin[case_of, None] + _MARGIN, axis=-1)
+            & np.all(l <= lmax[case_of, None] - _MARGIN, axis=-1)
+            & (d.cond_bound <= lim)
+            & (nJ * nJi <= lim)
+        )
     return np.where(good, np.where(cs <= cmax, 1, 2), 0).astype(np.int8)
 
 
@@ -335,8 +380,12 @@ def _screen_factory(digest):
                 good = good and buf[O_COND, 0] <= lim
                 for k in range(3):
                     lk = buf[O_L + k, 0]
-                    good = (good and abs(buf[O_RES + k, 0]) <= 1e-6 * (1.0 - margin)
-                            and lk >= lmin[ci] + margin and lk <= lmax[ci] - margin)
+                    good = (
+                        good
+                        and abs(buf[O_RES + k, 0]) <= 1e-6 * (1.0 - margin)
+                        and lk >= lmin[ci] + margin
+                        and lk <= lmax[ci] - margin
+                    )
                 nJ = 0.0
                 nJi = 0.0
                 nS = 0.0
@@ -358,6 +407,7 @@ def _screen_factory(digest):
                     flag[i] = 1
                 else:
                     flag[i] = 2
+
     return screen
 
 

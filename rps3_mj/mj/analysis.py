@@ -8,18 +8,30 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from rps3_mj.model import kinematics as kin
-from rps3_mj.model.params import Params
 from rps3_mj.inputs import vector
 from rps3_mj.mj.index import ModelIndex
-from rps3_mj.mj.state import set_state, apply_leg_forces
+from rps3_mj.mj.state import apply_leg_forces, set_state
+from rps3_mj.model import kinematics as kin
+from rps3_mj.model.params import Params
 
-__all__ = ['slide_accelerations', 'rigid_slide_accelerations', 'inverse_leg_forces',
-           'natural_complement', 'mj_natural_complement']
+__all__ = [
+    "inverse_leg_forces",
+    "mj_natural_complement",
+    "natural_complement",
+    "rigid_slide_accelerations",
+    "slide_accelerations",
+]
 
 
-def slide_accelerations(model: mujoco.MjModel, data: mujoco.MjData, q: Any, S: Any, F: Any,
-                        *, params: Params | None = None) -> np.ndarray:
+def slide_accelerations(
+    model: mujoco.MjModel,
+    data: mujoco.MjData,
+    q: Any,
+    S: Any,
+    F: Any,
+    *,
+    params: Params | None = None,
+) -> np.ndarray:
     """MuJoCo's leg accelerations ``l_ddot`` (3,) (m/s^2) from ``mj_forward`` at (q, S, F).
 
     Writes the state with :func:`set_state` and the controls with :func:`apply_leg_forces`.
@@ -31,8 +43,9 @@ def slide_accelerations(model: mujoco.MjModel, data: mujoco.MjData, q: Any, S: A
     return data.qacc[ix.slide_dof].copy()
 
 
-def _loop_jacobians(model: mujoco.MjModel, data: mujoco.MjData,
-                    ix: ModelIndex) -> tuple[np.ndarray, np.ndarray]:
+def _loop_jacobians(
+    model: mujoco.MjModel, data: mujoco.MjData, ix: ModelIndex
+) -> tuple[np.ndarray, np.ndarray]:
     """Jacobian (6, nv) of the two connect residuals (tip - ball) and its ``J_dot qvel`` (6,)."""
     rows, bias = [], []
     for k in (1, 2):
@@ -51,8 +64,15 @@ def _loop_jacobians(model: mujoco.MjModel, data: mujoco.MjData,
     return np.vstack(rows), np.concatenate(bias)
 
 
-def rigid_slide_accelerations(model: mujoco.MjModel, data: mujoco.MjData, q: Any, S: Any,
-                              F: Any, *, params: Params | None = None) -> np.ndarray:
+def rigid_slide_accelerations(
+    model: mujoco.MjModel,
+    data: mujoco.MjData,
+    q: Any,
+    S: Any,
+    F: Any,
+    *,
+    params: Params | None = None,
+) -> np.ndarray:
     """Leg accelerations (3,) (m/s^2) of the RIGID loops, from MuJoCo's own quantities.
 
     Solves ``[M J^T; J 0] [qacc; -lambda] = [tau; -J_dot qvel]`` with MuJoCo's joint-space inertia
@@ -74,8 +94,15 @@ def rigid_slide_accelerations(model: mujoco.MjModel, data: mujoco.MjData, q: Any
     return sol[ix.slide_dof].copy()
 
 
-def inverse_leg_forces(model: mujoco.MjModel, data: mujoco.MjData, q: Any, S: Any,
-                       S_dot: Any, *, params: Params | None = None) -> tuple[np.ndarray, float]:
+def inverse_leg_forces(
+    model: mujoco.MjModel,
+    data: mujoco.MjData,
+    q: Any,
+    S: Any,
+    S_dot: Any,
+    *,
+    params: Params | None = None,
+) -> tuple[np.ndarray, float]:
     """Leg forces F (3,) (N) that give leg accelerations ``S_dot``, from ``mj_inverse``.
 
     The joint accelerations are the rigid-loop ones with slide accelerations ``S_dot``

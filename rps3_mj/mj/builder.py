@@ -45,32 +45,33 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from rps3_mj.model import dynamics as dyn, kinematics as kin
+from rps3_mj.model import dynamics as dyn
+from rps3_mj.model import kinematics as kin
 from rps3_mj.model.legs import CYLINDER_RADIUS, ROD_RADIUS, LegParams
 from rps3_mj.model.params import Params
 
 __all__ = [
+    "ACTUATOR_NAMES",
     "HOME_HEIGHT",
-    "LEG_MASS",
     "INVWEIGHT_SCALE",
     "JOINT_NAMES",
-    "ACTUATOR_NAMES",
-    "build_spec",
-    "build",
-    "to_xml",
-    "stiffen_loops",
-    "visual_meshes",
-    "hold_forces",
-    "physical_params",
-    "STROKE",
-    "PHYSICAL_CTRLRANGE",
-    "stroke_range",
+    "LEG_MASS",
     "MODEL_FILES",
-    "model_xml",
-    "home_pose",
-    "quat_from_matrix",
+    "PHYSICAL_CTRLRANGE",
     "SOLVER_ITERATIONS",
+    "STROKE",
     "TIMESTEP",
+    "build",
+    "build_spec",
+    "hold_forces",
+    "home_pose",
+    "model_xml",
+    "physical_params",
+    "quat_from_matrix",
+    "stiffen_loops",
+    "stroke_range",
+    "to_xml",
+    "visual_meshes",
 ]
 
 #: Home platform height Zc (m) used for the reference configuration and the ``home`` keyframe.
@@ -108,8 +109,14 @@ PHYSICAL_CTRLRANGE: tuple[float, float] = (-500.0, 500.0)
 INVWEIGHT_SCALE: float = 1e-6
 
 JOINT_NAMES: tuple[str, ...] = (
-    "leg1_hinge", "leg1_slide", "leg2_hinge", "leg2_slide", "leg3_hinge", "leg3_slide",
-    "platform_ball")
+    "leg1_hinge",
+    "leg1_slide",
+    "leg2_hinge",
+    "leg2_slide",
+    "leg3_hinge",
+    "leg3_slide",
+    "platform_ball",
+)
 ACTUATOR_NAMES: tuple[str, ...] = ("leg1", "leg2", "leg3")
 
 # Solver / integrator settings (justified in models/README.md and the XML header comment).
@@ -123,8 +130,11 @@ _PLATE_THICKNESS = 0.02
 _CYL_RADIUS = CYLINDER_RADIUS  # the leg meshes' radii; LegParams() derives its mass from them
 _ROD_RADIUS = ROD_RADIUS
 _JOINT_RADIUS = 0.03
-_MESH_FILES = {"base_plate": "base_plate.stl", "platform_plate": "platform_plate.stl",
-               "leg_cylinder": "leg_cylinder.stl"}
+_MESH_FILES = {
+    "base_plate": "base_plate.stl",
+    "platform_plate": "platform_plate.stl",
+    "leg_cylinder": "leg_cylinder.stl",
+}
 
 _HEADER_MASSLESS = """
 rps3_mj: 3-RPS parallel manipulator (Shahidi et al. 2017), MASSLESS-LEG paper configuration,
@@ -180,6 +190,7 @@ Settings: integrator {integrator}, timestep {timestep} s; solver Newton, toleran
 # ----------------------------------------------------------------------------------------------
 # small geometry helpers (rotations about coordinate axes; quaternions [w, x, y, z])
 
+
 def _rot_y(angle: float) -> np.ndarray:
     c, s = math.cos(angle), math.sin(angle)
     return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
@@ -217,6 +228,7 @@ def home_pose(params: Params = Params(), height: float = HOME_HEIGHT) -> np.ndar
 # ----------------------------------------------------------------------------------------------
 # visual meshes
 
+
 def visual_meshes() -> dict[str, bytes]:
     """Unit-size visual meshes as binary STL bytes, keyed by file name.
 
@@ -248,8 +260,11 @@ def visual_meshes() -> dict[str, bytes]:
     cylinder = trimesh.creation.cylinder(radius=1.0, height=1.0, sections=24)
     cylinder.apply_translation([0.0, 0.0, 0.5])
     out = {}
-    for key, mesh in (("base_plate", base), ("platform_plate", platform),
-                      ("leg_cylinder", cylinder)):
+    for key, mesh in (
+        ("base_plate", base),
+        ("platform_plate", platform),
+        ("leg_cylinder", cylinder),
+    ):
         buffer = io.BytesIO()
         mesh.export(buffer, file_type="stl")
         out[_MESH_FILES[key]] = buffer.getvalue()
@@ -259,14 +274,16 @@ def visual_meshes() -> dict[str, bytes]:
 # ----------------------------------------------------------------------------------------------
 # builder
 
+
 def _leg_inertia(mass: float, length: float, radius: float) -> list[float]:
     """Principal inertia (kg m^2) of a solid cylinder about its centre, axis along z."""
     perp = mass * (3.0 * radius**2 + length**2) / 12.0
     return [perp, perp, 0.5 * mass * radius**2]
 
 
-def _leg_inertials(params: Params, leg_mass: float,
-                   visual_length: float) -> tuple[dict[str, Any], dict[str, Any]]:
+def _leg_inertials(
+    params: Params, leg_mass: float, visual_length: float
+) -> tuple[dict[str, Any], dict[str, Any]]:
     """Inertial attributes (mass, ipos, inertia) of the cylinder and the rod body of a leg.
 
     Cylinder body frame: origin P_i, z along the leg; rod body frame: origin B_i, z along the
@@ -279,31 +296,47 @@ def _leg_inertials(params: Params, leg_mass: float,
     legs = params.legs
     if legs is None:
         half = 0.5 * leg_mass
-        cyl = {"mass": half, "ipos": [0.0, 0.0, 0.5 * visual_length],
-               "inertia": _leg_inertia(half, visual_length, _CYL_RADIUS)}
-        rod = {"mass": half, "ipos": [0.0, 0.0, -0.5 * visual_length],
-               "inertia": _leg_inertia(half, visual_length, _ROD_RADIUS)}
+        cyl = {
+            "mass": half,
+            "ipos": [0.0, 0.0, 0.5 * visual_length],
+            "inertia": _leg_inertia(half, visual_length, _CYL_RADIUS),
+        }
+        rod = {
+            "mass": half,
+            "ipos": [0.0, 0.0, -0.5 * visual_length],
+            "inertia": _leg_inertia(half, visual_length, _ROD_RADIUS),
+        }
         return cyl, rod
     for name in ("cylinder_mass", "rod_mass"):
         if not getattr(legs, name) > 0.0:
-            raise ValueError(f"LegParams.{name} must be > 0 for MuJoCo (a body with a joint needs "
-                             f"mass), got {getattr(legs, name)!r}; Params(legs=None) is the "
-                             f"massless-leg model")
-    cyl = {"mass": float(legs.cylinder_mass), "ipos": [0.0, 0.0, float(legs.cylinder_com)],
-           "inertia": [float(legs.cylinder_inertia_transverse)] * 2
-           + [float(legs.cylinder_inertia_axial)]}
-    rod = {"mass": float(legs.rod_mass), "ipos": [0.0, 0.0, -float(legs.rod_com)],
-           "inertia": [float(legs.rod_inertia_transverse)] * 2 + [float(legs.rod_inertia_axial)]}
+            raise ValueError(
+                f"LegParams.{name} must be > 0 for MuJoCo (a body with a joint needs "
+                f"mass), got {getattr(legs, name)!r}; Params(legs=None) is the "
+                f"massless-leg model"
+            )
+    cyl = {
+        "mass": float(legs.cylinder_mass),
+        "ipos": [0.0, 0.0, float(legs.cylinder_com)],
+        "inertia": [float(legs.cylinder_inertia_transverse)] * 2
+        + [float(legs.cylinder_inertia_axial)],
+    }
+    rod = {
+        "mass": float(legs.rod_mass),
+        "ipos": [0.0, 0.0, -float(legs.rod_com)],
+        "inertia": [float(legs.rod_inertia_transverse)] * 2 + [float(legs.rod_inertia_axial)],
+    }
     return cyl, rod
 
 
 def _describe_legs(legs: LegParams) -> str:
     """LegParams in words for the XML header (6 significant digits)."""
-    return (f"cylinder {legs.cylinder_mass:.6g} kg, centre of mass {legs.cylinder_com:.6g} m "
-            f"from P_i,\n  inertia (transverse, axial) {legs.cylinder_inertia_transverse:.6g}, "
-            f"{legs.cylinder_inertia_axial:.6g} kg m^2;\n  rod {legs.rod_mass:.6g} kg, centre of "
-            f"mass {legs.rod_com:.6g} m from B_i, inertia {legs.rod_inertia_transverse:.6g}, "
-            f"{legs.rod_inertia_axial:.6g} kg m^2.")
+    return (
+        f"cylinder {legs.cylinder_mass:.6g} kg, centre of mass {legs.cylinder_com:.6g} m "
+        f"from P_i,\n  inertia (transverse, axial) {legs.cylinder_inertia_transverse:.6g}, "
+        f"{legs.cylinder_inertia_axial:.6g} kg m^2;\n  rod {legs.rod_mass:.6g} kg, centre of "
+        f"mass {legs.rod_com:.6g} m from B_i, inertia {legs.rod_inertia_transverse:.6g}, "
+        f"{legs.rod_inertia_axial:.6g} kg m^2."
+    )
 
 
 def physical_params(params: Params = Params()) -> Params:
@@ -333,13 +366,19 @@ def stroke_range(params: Params) -> tuple[float, float] | None:
     return None
 
 
-def build_spec(params: Params = Params(), *, leg_mass: float = LEG_MASS,
-               leg_gravcomp: bool = True, height: float = HOME_HEIGHT,
-               integrator: str = "RK4", timestep: float = TIMESTEP,
-               solref: tuple[float, float] = EQ_SOLREF,
-               solimp: tuple[float, float, float, float, float] = EQ_SOLIMP,
-               ctrlrange: tuple[float, float] | None = None,
-               visual: bool = True) -> mujoco.MjSpec:
+def build_spec(
+    params: Params = Params(),
+    *,
+    leg_mass: float = LEG_MASS,
+    leg_gravcomp: bool = True,
+    height: float = HOME_HEIGHT,
+    integrator: str = "RK4",
+    timestep: float = TIMESTEP,
+    solref: tuple[float, float] = EQ_SOLREF,
+    solimp: tuple[float, float, float, float, float] = EQ_SOLIMP,
+    ctrlrange: tuple[float, float] | None = None,
+    visual: bool = True,
+) -> mujoco.MjSpec:
     """Build the 3-RPS mechanism as an :class:`mujoco.MjSpec` (not compiled).
 
     Args:
@@ -368,10 +407,12 @@ def build_spec(params: Params = Params(), *, leg_mass: float = LEG_MASS,
         raise ValueError(f"height must be positive and finite (m), got {height!r}")
     if not (math.isfinite(timestep) and timestep > 0.0):
         raise ValueError(f"timestep must be positive and finite (s), got {timestep!r}")
-    integrators = {"euler": mujoco.mjtIntegrator.mjINT_EULER,
-                   "rk4": mujoco.mjtIntegrator.mjINT_RK4,
-                   "implicit": mujoco.mjtIntegrator.mjINT_IMPLICIT,
-                   "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST}
+    integrators = {
+        "euler": mujoco.mjtIntegrator.mjINT_EULER,
+        "rk4": mujoco.mjtIntegrator.mjINT_RK4,
+        "implicit": mujoco.mjtIntegrator.mjINT_IMPLICIT,
+        "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
+    }
     if integrator.lower() not in integrators:
         raise ValueError(f"integrator must be one of {sorted(integrators)}, got {integrator!r}")
 
@@ -380,18 +421,29 @@ def build_spec(params: Params = Params(), *, leg_mass: float = LEG_MASS,
     stroke = stroke_range(params)
     spec = mujoco.MjSpec()
     spec.modelname = "rps3"
-    common = dict(zc=height, solref=" ".join(f"{v:g}" for v in solref),
-                  solimp=" ".join(f"{v:g}" for v in solimp), integrator=integrator,
-                  timestep=f"{timestep:g}", iterations=SOLVER_ITERATIONS)
+    common = dict(
+        zc=height,
+        solref=" ".join(f"{v:g}" for v in solref),
+        solimp=" ".join(f"{v:g}" for v in solimp),
+        integrator=integrator,
+        timestep=f"{timestep:g}",
+        iterations=SOLVER_ITERATIONS,
+    )
     if legs is None:
-        spec.comment = _HEADER_MASSLESS.format(leg_mass=f"{leg_mass:g}",
-                                               scale=f"{INVWEIGHT_SCALE:g}",
-                                               gravcomp="on" if leg_gravcomp else "off", **common)
+        spec.comment = _HEADER_MASSLESS.format(
+            leg_mass=f"{leg_mass:g}",
+            scale=f"{INVWEIGHT_SCALE:g}",
+            gravcomp="on" if leg_gravcomp else "off",
+            **common,
+        )
     else:
         spec.comment = _HEADER_PHYSICAL.format(
-            legs=_describe_legs(legs), ctrlrange=None if ctrlrange is None else tuple(ctrlrange),
+            legs=_describe_legs(legs),
+            ctrlrange=None if ctrlrange is None else tuple(ctrlrange),
             l_min="-inf" if stroke is None else f"{stroke[0]:g}",
-            l_max="inf" if stroke is None else f"{stroke[1]:g}", **common)
+            l_max="inf" if stroke is None else f"{stroke[1]:g}",
+            **common,
+        )
     spec.compiler.autolimits = True
     spec.compiler.degree = False
     spec.compiler.inertiafromgeom = mujoco.mjtInertiaFromGeom.mjINERTIAFROMGEOM_FALSE
@@ -428,24 +480,41 @@ def build_spec(params: Params = Params(), *, leg_mass: float = LEG_MASS,
         spec.add_material(name="cylinder_mat", rgba=[0.55, 0.55, 0.58, 1.0])
         spec.add_material(name="rod_mat", rgba=[0.85, 0.85, 0.88, 1.0])
         spec.add_material(name="joint_mat", rgba=[0.90, 0.55, 0.15, 1.0])
-        spec.add_mesh(name="base_plate", file=_MESH_FILES["base_plate"],
-                      scale=[params.R, params.R, _PLATE_THICKNESS])
-        spec.add_mesh(name="platform_plate", file=_MESH_FILES["platform_plate"],
-                      scale=[1.15 * params.r, 1.15 * params.r, _PLATE_THICKNESS])
+        spec.add_mesh(
+            name="base_plate",
+            file=_MESH_FILES["base_plate"],
+            scale=[params.R, params.R, _PLATE_THICKNESS],
+        )
+        spec.add_mesh(
+            name="platform_plate",
+            file=_MESH_FILES["platform_plate"],
+            scale=[1.15 * params.r, 1.15 * params.r, _PLATE_THICKNESS],
+        )
         # cylinder and rod are each 0.6 x the home leg length: they overlap (the leg looks
         # continuous) for leg lengths up to 1.2 x the home length
         visual_length = 0.6 * float(geo["length"][0])
-        spec.add_mesh(name="leg_cylinder", file=_MESH_FILES["leg_cylinder"],
-                      scale=[_CYL_RADIUS, _CYL_RADIUS, visual_length])
-        spec.add_mesh(name="leg_rod", file=_MESH_FILES["leg_cylinder"],
-                      scale=[_ROD_RADIUS, _ROD_RADIUS, visual_length])
+        spec.add_mesh(
+            name="leg_cylinder",
+            file=_MESH_FILES["leg_cylinder"],
+            scale=[_CYL_RADIUS, _CYL_RADIUS, visual_length],
+        )
+        spec.add_mesh(
+            name="leg_rod",
+            file=_MESH_FILES["leg_cylinder"],
+            scale=[_ROD_RADIUS, _ROD_RADIUS, visual_length],
+        )
         spec.assets = visual_meshes()
 
     world = spec.worldbody
     base = world.add_body(name="base")
     if visual:
-        base.add_geom(name="base_plate", default=vis, meshname="base_plate",
-                      material="base_mat", pos=[0.0, 0.0, -0.5 * _PLATE_THICKNESS])
+        base.add_geom(
+            name="base_plate",
+            default=vis,
+            meshname="base_plate",
+            material="base_mat",
+            pos=[0.0, 0.0, -0.5 * _PLATE_THICKNESS],
+        )
 
     visual_length = 0.6 * float(geo["length"][0])
     cyl_inertial, rod_inertial = _leg_inertials(params, leg_mass, visual_length)
@@ -459,61 +528,104 @@ def build_spec(params: Params = Params(), *, leg_mass: float = LEG_MASS,
         l0 = float(geo["length"][i])
         frame = _rot_z(a) @ _rot_y(beta0)
         base.add_site(name=f"base_p{k}", default=marker, pos=geo["base"][i].tolist())
-        cyl = world.add_body(name=f"leg{k}_cylinder", pos=geo["base"][i].tolist(),
-                             quat=quat_from_matrix(frame).tolist(), gravcomp=gravcomp,
-                             explicitinertial=True, **cyl_inertial)
-        cyl.add_joint(name=f"leg{k}_hinge", type=mujoco.mjtJoint.mjJNT_HINGE,
-                      axis=[0.0, 1.0, 0.0], ref=beta0)
+        cyl = world.add_body(
+            name=f"leg{k}_cylinder",
+            pos=geo["base"][i].tolist(),
+            quat=quat_from_matrix(frame).tolist(),
+            gravcomp=gravcomp,
+            explicitinertial=True,
+            **cyl_inertial,
+        )
+        cyl.add_joint(
+            name=f"leg{k}_hinge", type=mujoco.mjtJoint.mjJNT_HINGE, axis=[0.0, 1.0, 0.0], ref=beta0
+        )
         if visual:
-            cyl.add_geom(name=f"leg{k}_cylinder", default=vis, meshname="leg_cylinder",
-                         material="cylinder_mat")
-            cyl.add_geom(name=f"leg{k}_revolute", default=vis,
-                         type=mujoco.mjtGeom.mjGEOM_CYLINDER, material="joint_mat",
-                         size=[0.8 * _JOINT_RADIUS, 1.3 * _JOINT_RADIUS, 0.0],
-                         quat=quat_from_matrix(np.array([[1.0, 0, 0], [0, 0, -1.0], [0, 1.0, 0]])).tolist())
-        rod = cyl.add_body(name=f"leg{k}_rod", pos=[0.0, 0.0, l0], gravcomp=gravcomp,
-                           explicitinertial=True, **rod_inertial)
-        slide = rod.add_joint(name=f"leg{k}_slide", type=mujoco.mjtJoint.mjJNT_SLIDE,
-                              axis=[0.0, 0.0, 1.0], ref=l0)
+            cyl.add_geom(
+                name=f"leg{k}_cylinder",
+                default=vis,
+                meshname="leg_cylinder",
+                material="cylinder_mat",
+            )
+            cyl.add_geom(
+                name=f"leg{k}_revolute",
+                default=vis,
+                type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+                material="joint_mat",
+                size=[0.8 * _JOINT_RADIUS, 1.3 * _JOINT_RADIUS, 0.0],
+                quat=quat_from_matrix(np.array([[1.0, 0, 0], [0, 0, -1.0], [0, 1.0, 0]])).tolist(),
+            )
+        rod = cyl.add_body(
+            name=f"leg{k}_rod",
+            pos=[0.0, 0.0, l0],
+            gravcomp=gravcomp,
+            explicitinertial=True,
+            **rod_inertial,
+        )
+        slide = rod.add_joint(
+            name=f"leg{k}_slide", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[0.0, 0.0, 1.0], ref=l0
+        )
         if stroke is not None:
             slide.range = list(stroke)
             slide.limited = mujoco.mjtLimited.mjLIMITED_TRUE
         if visual:
-            rod.add_geom(name=f"leg{k}_rod", default=vis, meshname="leg_rod",
-                         material="rod_mat", pos=[0.0, 0.0, -visual_length])
+            rod.add_geom(
+                name=f"leg{k}_rod",
+                default=vis,
+                meshname="leg_rod",
+                material="rod_mat",
+                pos=[0.0, 0.0, -visual_length],
+            )
         rod.add_site(name=f"leg{k}_tip", default=marker)
         rods.append((rod, frame))
 
     rod1, frame1 = rods[0]
     c_home = np.array([0.0, 0.0, height])
-    platform = rod1.add_body(name="platform",
-                             pos=(frame1.T @ (c_home - geo["tips"][0])).tolist(),
-                             quat=quat_from_matrix(frame1.T).tolist(), mass=params.m_p,
-                             ipos=[0.0, 0.0, 0.0],
-                             inertia=[params.Ixx, params.Iyy, params.Izz], explicitinertial=True)
-    platform.add_joint(name="platform_ball", type=mujoco.mjtJoint.mjJNT_BALL,
-                       pos=[params.r, 0.0, 0.0])
+    platform = rod1.add_body(
+        name="platform",
+        pos=(frame1.T @ (c_home - geo["tips"][0])).tolist(),
+        quat=quat_from_matrix(frame1.T).tolist(),
+        mass=params.m_p,
+        ipos=[0.0, 0.0, 0.0],
+        inertia=[params.Ixx, params.Iyy, params.Izz],
+        explicitinertial=True,
+    )
+    platform.add_joint(
+        name="platform_ball", type=mujoco.mjtJoint.mjJNT_BALL, pos=[params.r, 0.0, 0.0]
+    )
     if visual:
-        platform.add_geom(name="platform_plate", default=vis, meshname="platform_plate",
-                          material="platform_mat")
+        platform.add_geom(
+            name="platform_plate", default=vis, meshname="platform_plate", material="platform_mat"
+        )
     platform.add_site(name="platform_center", default=marker)
     for i in range(3):
         k = i + 1
         b_i = (params.r * geo["radial"][i]).tolist()
         platform.add_site(name=f"platform_b{k}", default=marker, pos=b_i)
         if visual:
-            platform.add_geom(name=f"platform_ball{k}", default=vis,
-                              type=mujoco.mjtGeom.mjGEOM_SPHERE, material="joint_mat",
-                              size=[_JOINT_RADIUS, 0.0, 0.0], pos=b_i)
+            platform.add_geom(
+                name=f"platform_ball{k}",
+                default=vis,
+                type=mujoco.mjtGeom.mjGEOM_SPHERE,
+                material="joint_mat",
+                size=[_JOINT_RADIUS, 0.0, 0.0],
+                pos=b_i,
+            )
 
     for k in (2, 3):
-        spec.add_equality(name=f"loop{k}", type=mujoco.mjtEq.mjEQ_CONNECT,
-                          objtype=mujoco.mjtObj.mjOBJ_SITE, name1=f"leg{k}_tip",
-                          name2=f"platform_b{k}", solref=list(solref), solimp=list(solimp))
+        spec.add_equality(
+            name=f"loop{k}",
+            type=mujoco.mjtEq.mjEQ_CONNECT,
+            objtype=mujoco.mjtObj.mjOBJ_SITE,
+            name1=f"leg{k}_tip",
+            name2=f"platform_b{k}",
+            solref=list(solref),
+            solimp=list(solimp),
+        )
 
     for k in (1, 2, 3):
-        act = spec.add_actuator(name=f"leg{k}", target=f"leg{k}_slide",
-                                trntype=mujoco.mjtTrn.mjTRN_JOINT)
+        act = spec.add_actuator(
+            name=f"leg{k}", target=f"leg{k}_slide", trntype=mujoco.mjtTrn.mjTRN_JOINT
+        )
         act.set_to_motor()
         act.gear = [1.0, 0.0, 0.0, 0.0, 0.0, 0.0]
         if ctrlrange is not None:
@@ -559,8 +671,13 @@ def stiffen_loops(model: mujoco.MjModel, scale: float = INVWEIGHT_SCALE) -> mujo
     return model
 
 
-def build(params: Params = Params(), *, leg_mass: float = LEG_MASS,
-          invweight_scale: float | None = INVWEIGHT_SCALE, **kwargs: Any) -> mujoco.MjModel:
+def build(
+    params: Params = Params(),
+    *,
+    leg_mass: float = LEG_MASS,
+    invweight_scale: float | None = INVWEIGHT_SCALE,
+    **kwargs: Any,
+) -> mujoco.MjModel:
     """Build and compile the 3-RPS model, with the loop stiffening applied.
 
     Args:
@@ -604,5 +721,3 @@ def model_xml(name: str) -> str:
     if name == "rps3.xml":
         return to_xml(physical_params(), ctrlrange=PHYSICAL_CTRLRANGE)
     raise ValueError(f"no generated model file {name!r}; files: {', '.join(MODEL_FILES)}")
-
-

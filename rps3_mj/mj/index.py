@@ -16,13 +16,14 @@ from typing import Any
 import mujoco
 import numpy as np
 
-__all__ = ['ModelIndex', 'WARNING_NAMES']
+__all__ = ["WARNING_NAMES", "ModelIndex"]
 
 #: MuJoCo's warning names, in the order of ``MjData.warning`` (``mjWARN_BADQACC``, ...).
-WARNING_NAMES: tuple[str, ...] = tuple(mujoco.mjtWarning(i).name
-                                       for i in range(int(mujoco.mjtWarning.mjNWARNING)))
+WARNING_NAMES: tuple[str, ...] = tuple(
+    mujoco.mjtWarning(i).name for i in range(int(mujoco.mjtWarning.mjNWARNING))
+)
 
-_CACHE: "weakref.WeakKeyDictionary[Any, ModelIndex]" = weakref.WeakKeyDictionary()
+_CACHE: weakref.WeakKeyDictionary[Any, ModelIndex] = weakref.WeakKeyDictionary()
 
 _QPOS_WIDTH = {int(mujoco.mjtJoint.mjJNT_FREE): 7, int(mujoco.mjtJoint.mjJNT_BALL): 4}
 _DOF_WIDTH = {int(mujoco.mjtJoint.mjJNT_FREE): 6, int(mujoco.mjtJoint.mjJNT_BALL): 3}
@@ -96,7 +97,7 @@ class ModelIndex:
             self.dof[name] = slice(b, b + _DOF_WIDTH.get(kind, 1))
 
     @classmethod
-    def of(cls, model: mujoco.MjModel) -> "ModelIndex":
+    def of(cls, model: mujoco.MjModel) -> ModelIndex:
         """The index of ``model``, built on first use and cached for the model's lifetime.
 
         The addresses depend only on the compiled structure, which an ``MjModel`` cannot

@@ -10,12 +10,13 @@ from typing import Any
 import mujoco
 import numpy as np
 
+from rps3_mj.mj.builder import INVWEIGHT_SCALE, build, stiffen_loops
+from rps3_mj.mj.index import ModelIndex
 from rps3_mj.model.legs import LegParams
 from rps3_mj.model.params import Params
-from rps3_mj.mj.builder import build, stiffen_loops, INVWEIGHT_SCALE
-from rps3_mj.mj.index import ModelIndex
 
-__all__ = ['load', 'params_from_model', 'MODEL_DIR']
+__all__ = ["MODEL_DIR", "load", "params_from_model"]
+
 
 def _default_model_dir() -> Path:
     """``rps3_mj/models`` of an installed wheel (package data, a copy of the repository's
@@ -45,14 +46,20 @@ def _snap_geometry(model: mujoco.MjModel) -> None:
     """
     hid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_NUMERIC, "rps3_home_height")
     if hid < 0:
-        raise ValueError("model has no numeric 'rps3_home_height'; regenerate it with "
-                         "validate/make_models.py")
+        raise ValueError(
+            "model has no numeric 'rps3_home_height'; regenerate it with validate/make_models.py"
+        )
     height = float(model.numeric_data[model.numeric_adr[hid]])
     cyl = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "leg1_cylinder")
     leg_mass = 2.0 * float(model.body_mass[cyl])
-    exact = build(params_from_model(model), leg_mass=leg_mass, height=height,
-                  leg_gravcomp=bool(model.body_gravcomp[cyl] > 0), visual=False,
-                  invweight_scale=None)
+    exact = build(
+        params_from_model(model),
+        leg_mass=leg_mass,
+        height=height,
+        leg_gravcomp=bool(model.body_gravcomp[cyl] > 0),
+        visual=False,
+        invweight_scale=None,
+    )
 
     def pairs(kind: Any, count: int) -> list[tuple[int, int]]:
         out = []
@@ -66,8 +73,14 @@ def _snap_geometry(model: mujoco.MjModel) -> None:
         return out
 
     for i, j in pairs(mujoco.mjtObj.mjOBJ_BODY, exact.nbody):
-        for field in ("body_pos", "body_quat", "body_mass", "body_ipos", "body_iquat",
-                      "body_inertia"):
+        for field in (
+            "body_pos",
+            "body_quat",
+            "body_mass",
+            "body_ipos",
+            "body_iquat",
+            "body_inertia",
+        ):
             getattr(model, field)[j] = getattr(exact, field)[i]
     for i, j in pairs(mujoco.mjtObj.mjOBJ_SITE, exact.nsite):
         model.site_pos[j] = exact.site_pos[i]
@@ -77,8 +90,8 @@ def _snap_geometry(model: mujoco.MjModel) -> None:
         model.jnt_axis[j] = exact.jnt_axis[i]
         n = {0: 7, 1: 4}.get(int(exact.jnt_type[i]), 1)
         a, b = exact.jnt_qposadr[i], model.jnt_qposadr[j]
-        model.qpos0[b:b + n] = exact.qpos0[a:a + n]
-        model.qpos_spring[b:b + n] = exact.qpos_spring[a:a + n]
+        model.qpos0[b : b + n] = exact.qpos0[a : a + n]
+        model.qpos_spring[b : b + n] = exact.qpos_spring[a : a + n]
     for i, j in pairs(mujoco.mjtObj.mjOBJ_KEY, exact.nkey):
         model.key_qpos[j] = exact.key_qpos[i]
         model.key_ctrl[j] = exact.key_ctrl[i]
@@ -86,8 +99,11 @@ def _snap_geometry(model: mujoco.MjModel) -> None:
     mujoco.mj_setConst(model, data)  # derived constants (invweight0, ...) at the exact qpos0
 
 
-def load(path: str | os.PathLike[str] = MODEL_DIR / "scene_massless.xml", *,
-         invweight_scale: float = INVWEIGHT_SCALE) -> mujoco.MjModel:
+def load(
+    path: str | os.PathLike[str] = MODEL_DIR / "scene_massless.xml",
+    *,
+    invweight_scale: float = INVWEIGHT_SCALE,
+) -> mujoco.MjModel:
     """Load an rps3 MJCF file (``rps3.xml`` or a scene including it) with what MJCF cannot hold.
 
     Applies, in order: the full-precision geometry (the XML keeps 6 significant digits, see
@@ -108,7 +124,8 @@ def load(path: str | os.PathLike[str] = MODEL_DIR / "scene_massless.xml", *,
         raise FileNotFoundError(
             f"MJCF file {os.fspath(path)!r} not found. rps3_mj reads models/ from the repository "
             f"checkout (install it with `pip install -e .` from a clone) or from the folder "
-            f"named by the environment variable RPS3_MODELS")
+            f"named by the environment variable RPS3_MODELS"
+        )
     model = mujoco.MjModel.from_xml_path(os.fspath(path))
     _snap_geometry(model)
     return stiffen_loops(model, invweight_scale)
@@ -122,14 +139,16 @@ def _legs_from_model(model: mujoco.MjModel) -> LegParams | None:
     rod = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "leg1_rod")
     if cyl < 0 or rod < 0 or model.body_gravcomp[cyl] > 0:
         return None
-    read = LegParams(cylinder_mass=float(model.body_mass[cyl]),
-                     cylinder_com=float(model.body_ipos[cyl, 2]),
-                     cylinder_inertia_transverse=float(model.body_inertia[cyl, 0]),
-                     cylinder_inertia_axial=float(model.body_inertia[cyl, 2]),
-                     rod_mass=float(model.body_mass[rod]),
-                     rod_com=float(-model.body_ipos[rod, 2]),
-                     rod_inertia_transverse=float(model.body_inertia[rod, 0]),
-                     rod_inertia_axial=float(model.body_inertia[rod, 2]))
+    read = LegParams(
+        cylinder_mass=float(model.body_mass[cyl]),
+        cylinder_com=float(model.body_ipos[cyl, 2]),
+        cylinder_inertia_transverse=float(model.body_inertia[cyl, 0]),
+        cylinder_inertia_axial=float(model.body_inertia[cyl, 2]),
+        rod_mass=float(model.body_mass[rod]),
+        rod_com=float(-model.body_ipos[rod, 2]),
+        rod_inertia_transverse=float(model.body_inertia[rod, 0]),
+        rod_inertia_axial=float(model.body_inertia[rod, 2]),
+    )
     default = LegParams()
     fields = default.to_dict()
     if all(float(f"{fields[k]:.6g}") == v or fields[k] == v for k, v in read.to_dict().items()):
@@ -154,8 +173,16 @@ def params_from_model(model: mujoco.MjModel) -> Params:
     if not np.allclose(model.body_iquat[ix.platform], [1.0, 0.0, 0.0, 0.0], atol=1e-12):
         raise ValueError("body 'platform' has a rotated inertial frame; pass params explicitly")
     slide = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, "leg1_slide")
-    stroke = (model.jnt_range[slide].tolist() if model.jnt_limited[slide] else [None, None])
-    return Params(R=R, r=r, m_p=float(model.body_mass[ix.platform]), Ixx=float(inertia[0]),
-                  Iyy=float(inertia[1]), Izz=float(inertia[2]), g=float(-model.opt.gravity[2]),
-                  l_min=stroke[0], l_max=stroke[1], legs=_legs_from_model(model))
-
+    stroke = model.jnt_range[slide].tolist() if model.jnt_limited[slide] else [None, None]
+    return Params(
+        R=R,
+        r=r,
+        m_p=float(model.body_mass[ix.platform]),
+        Ixx=float(inertia[0]),
+        Iyy=float(inertia[1]),
+        Izz=float(inertia[2]),
+        g=float(-model.opt.gravity[2]),
+        l_min=stroke[0],
+        l_max=stroke[1],
+        legs=_legs_from_model(model),
+    )

@@ -7,23 +7,41 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from rps3_mj.model import kinematics as kin
 from rps3_mj.errors import WorkspaceError
-from rps3_mj.model.params import Params
 from rps3_mj.inputs import vector
 from rps3_mj.mj.builder import quat_from_matrix
 from rps3_mj.mj.index import ModelIndex
 from rps3_mj.mj.loader import params_from_model
+from rps3_mj.model import kinematics as kin
+from rps3_mj.model.params import Params
 
-__all__ = ['set_state', 'leg_state', 'platform_pose', 'site_positions', 'loop_violation',
-           'apply_leg_forces', 'task_state_from_frames', 'task_state_terms', 'warning_counts', 'new_warnings']
+__all__ = [
+    "apply_leg_forces",
+    "leg_state",
+    "loop_violation",
+    "new_warnings",
+    "platform_pose",
+    "set_state",
+    "site_positions",
+    "task_state_from_frames",
+    "task_state_terms",
+    "warning_counts",
+]
 
 # ----------------------------------------------------------------------------------------------
 # state mapping
 
-def set_state(model: mujoco.MjModel, data: mujoco.MjData, q: Any, S: Any, *,
-              params: Params | None = None, manifold_tol: float = 1e-8,
-              assembly_tol: float = 1e-6) -> None:
+
+def set_state(
+    model: mujoco.MjModel,
+    data: mujoco.MjData,
+    q: Any,
+    S: Any,
+    *,
+    params: Params | None = None,
+    manifold_tol: float = 1e-8,
+    assembly_tol: float = 1e-6,
+) -> None:
     """Write the constraint-consistent joint state of a platform pose and leg rates.
 
     Sets ``qpos`` (hinge inclinations, slide lengths, ball quaternion ``[w, x, y, z]``) and
@@ -65,19 +83,19 @@ def set_state(model: mujoco.MjModel, data: mujoco.MjData, q: Any, S: Any, *,
 
     data.qpos[ix.hinge_qpos] = beta
     data.qpos[ix.slide_qpos] = length
-    data.qpos[ix.ball_qpos:ix.ball_qpos + 4] = [1.0, 0.0, 0.0, 0.0]
+    data.qpos[ix.ball_qpos : ix.ball_qpos + 4] = [1.0, 0.0, 0.0, 0.0]
     data.qvel[:] = 0.0
     mujoco.mj_kinematics(model, data)
     # platform world rotation T = R_rod1 R_bodyquat R_ball  =>  R_ball = (R_rod1 R_bodyquat)^T T
     T = kin.rotation(qa[3:])
     reference = data.xmat[ix.platform].reshape(3, 3)  # platform orientation at identity ball
     quat = quat_from_matrix(reference.T @ T)
-    data.qpos[ix.ball_qpos:ix.ball_qpos + 4] = quat
+    data.qpos[ix.ball_qpos : ix.ball_qpos + 4] = quat
     omega = kin.euler_rate_matrix(qa[3:]) @ qd[3:]
     axis1 = data.xaxis[ix.hinge_jnt[0]].copy()  # world hinge-1 axis (the rod's spin axis)
     data.qvel[ix.hinge_dof] = beta_dot
     data.qvel[ix.slide_dof] = Sa
-    data.qvel[ix.ball_dof:ix.ball_dof + 3] = T.T @ (omega - beta_dot[0] * axis1)
+    data.qvel[ix.ball_dof : ix.ball_dof + 3] = T.T @ (omega - beta_dot[0] * axis1)
     mujoco.mj_forward(model, data)
     gap = loop_violation(model, data)
     centre_gap = float(np.linalg.norm(data.xpos[ix.platform] - qa[:3]))
@@ -86,7 +104,9 @@ def set_state(model: mujoco.MjModel, data: mujoco.MjData, q: Any, S: Any, *,
             f"MuJoCo cannot assemble pose q = {qa.tolist()}: loop gaps {gap.tolist()} m and "
             f"platform-centre error {centre_gap:.3g} m exceed assembly_tol = {assembly_tol:g} m; "
             f"do params match the model? (params_from_model gives {params_from_model(model)})",
-            quantity="loop gap", value=max(float(np.max(gap)), centre_gap))
+            quantity="loop gap",
+            value=max(float(np.max(gap)), centre_gap),
+        )
 
 
 def leg_state(model: mujoco.MjModel, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
@@ -95,8 +115,9 @@ def leg_state(model: mujoco.MjModel, data: mujoco.MjData) -> tuple[np.ndarray, n
     return data.qpos[ix.slide_qpos].copy(), data.qvel[ix.slide_dof].copy()
 
 
-def task_state_terms(T02: Any, T12: Any, T22: Any, z: Any, wx: Any, wy: Any, wz: Any,
-                     vz: Any) -> tuple[Any, Any, Any, Any, Any, Any]:
+def task_state_terms(
+    T02: Any, T12: Any, T22: Any, z: Any, wx: Any, wy: Any, wz: Any, vz: Any
+) -> tuple[Any, Any, Any, Any, Any, Any]:
     """The formula of :func:`task_state_from_frames` on its inputs' components: scalars or
     arrays alike (plain numpy here; registered with numba, it is the state read of the
     compiled MuJoCo loop, :mod:`rps3_mj.sim.mujoco_rollout`: one source for both).
@@ -109,7 +130,7 @@ def task_state_terms(T02: Any, T12: Any, T22: Any, z: Any, wx: Any, wy: Any, wz:
     Returns:
         ``(phi, theta, Zc, phi', theta', Zc')`` (rad, rad, m, rad/s, rad/s, m/s).
     """
-    phi = np.arctan2(-T12, T22)                       # as kinematics.euler_angles
+    phi = np.arctan2(-T12, T22)  # as kinematics.euler_angles
     theta = np.arctan2(T02, np.hypot(T12, T22))
     # E(phi, theta)^-1 omega in closed form (E of eq. 2; tests compare with a solve):
     # psi' = (cos phi w_z - sin phi w_y) / cos theta, theta' = cos phi w_y + sin phi w_z
@@ -132,9 +153,16 @@ def task_state_from_frames(xmat: Any, xpos: Any, vel: Any) -> tuple[np.ndarray, 
     """
     Tm = np.asarray(xmat, dtype=float)
     w = np.asarray(vel, dtype=float)
-    terms = task_state_terms(Tm[..., 2], Tm[..., 5], Tm[..., 8],
-                             np.asarray(xpos, dtype=float)[..., 2], w[..., 0], w[..., 1],
-                             w[..., 2], w[..., 5])
+    terms = task_state_terms(
+        Tm[..., 2],
+        Tm[..., 5],
+        Tm[..., 8],
+        np.asarray(xpos, dtype=float)[..., 2],
+        w[..., 0],
+        w[..., 1],
+        w[..., 2],
+        w[..., 5],
+    )
     x = np.empty(np.shape(terms[0]) + (3,))
     xd = np.empty_like(x)
     for k in range(3):
@@ -184,9 +212,11 @@ def site_positions(model: mujoco.MjModel, data: mujoco.MjData) -> dict[str, np.n
     rows P_i."""
     ix = ModelIndex.of(model)
     mujoco.mj_kinematics(model, data)
-    return {"tip": data.site_xpos[ix.tip_sites].copy(),
-            "ball": data.site_xpos[ix.ball_sites].copy(),
-            "base": data.site_xpos[ix.base_sites].copy()}
+    return {
+        "tip": data.site_xpos[ix.tip_sites].copy(),
+        "ball": data.site_xpos[ix.ball_sites].copy(),
+        "base": data.site_xpos[ix.base_sites].copy(),
+    }
 
 
 def loop_violation(model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
@@ -203,4 +233,3 @@ def apply_leg_forces(model: mujoco.MjModel, data: mujoco.MjData, F: Any) -> None
     """Set the leg forces ``F`` (3,) (N, > 0 extends the leg) as the actuator controls."""
     ix = ModelIndex.of(model)
     data.ctrl[ix.actuators] = vector(F, 3, "F")
-

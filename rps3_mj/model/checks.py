@@ -14,7 +14,7 @@ from numpy.typing import NDArray
 from rps3_mj.errors import SingularityError, WorkspaceError
 from rps3_mj.model import core
 
-__all__ = ["COND_MAX", "first", "at", "domain", "manifold", "stroke", "conditioning"]
+__all__ = ["COND_MAX", "at", "conditioning", "domain", "first", "manifold", "stroke"]
 
 #: Default bound on the condition number of the (column-scaled) inverse Jacobian.
 COND_MAX = 1e8
@@ -44,13 +44,20 @@ def domain(data: core.Data, x: NDArray[np.float64], name: str = "x") -> None:
         raise WorkspaceError(
             f"cos(phi) + cos(theta) = {float(den[i]):.3g} <= 0{at(i)} ({name} = "
             f"{np.asarray(x[i]).tolist()}): the loop-closure constraints (eq. 10) have no "
-            f"solution there", quantity="cos(phi)+cos(theta)", value=float(den[i]), index=i)
+            f"solution there",
+            quantity="cos(phi)+cos(theta)",
+            value=float(den[i]),
+            index=i,
+        )
     z = x[..., 2]
     if np.any(~(z > 0.0)):
         i = first(~(z > 0.0))
         raise WorkspaceError(
             f"Zc = {float(z[i]):.3g} m <= 0{at(i)}: the platform must be above the base",
-            quantity="Zc", value=float(z[i]), index=i)
+            quantity="Zc",
+            value=float(z[i]),
+            index=i,
+        )
 
 
 def manifold(data: core.Data, manifold_tol: float) -> None:
@@ -63,7 +70,10 @@ def manifold(data: core.Data, manifold_tol: float) -> None:
             f"pose is off the constraint manifold: ball joint B{i[-1] + 1} is {res[i]:.3g} m "
             f"from its leg plane (> {manifold_tol:g} m){at(i[:-1])}; use full_pose(x) to "
             f"build a consistent pose",
-            quantity=f"B{i[-1] + 1} plane distance", value=float(res[i]), index=i[:-1])
+            quantity=f"B{i[-1] + 1} plane distance",
+            value=float(res[i]),
+            index=i[:-1],
+        )
 
 
 def stroke(l: NDArray[np.float64], m: core.Model) -> None:
@@ -81,11 +91,18 @@ def stroke(l: NDArray[np.float64], m: core.Model) -> None:
             raise WorkspaceError(
                 f"leg {i[-1] + 1} length {float(l[i]):.4g} m violates {name} = {li:g} m"
                 f"{at(i[:-1])}",
-                quantity=f"leg{i[-1] + 1} length", value=float(l[i]), index=i[:-1])
+                quantity=f"leg{i[-1] + 1} length",
+                value=float(l[i]),
+                index=i[:-1],
+            )
 
 
-def conditioning(data: core.Data, q: NDArray[np.float64], cond_max: float,
-                 what: str = "inverse Jacobian J^-1 (eq. 15)") -> None:
+def conditioning(
+    data: core.Data,
+    q: NDArray[np.float64],
+    cond_max: float,
+    what: str = "inverse Jacobian J^-1 (eq. 15)",
+) -> None:
     """The paper's J^-1 (columns scaled to a common length unit, angles times r) must have a
     2-norm condition number <= ``cond_max``.
 
@@ -104,8 +121,9 @@ def conditioning(data: core.Data, q: NDArray[np.float64], cond_max: float,
     idx = np.argwhere(doubt)
     qb = np.broadcast_to(q, data.shape + (6,))[doubt]
     width = data.model.par.shape[-1]
-    par = np.broadcast_to(data.model.par.reshape(data.model.shape + (width,)),
-                          data.shape + (width,))[doubt]
+    par = np.broadcast_to(
+        data.model.par.reshape(data.model.shape + (width,)), data.shape + (width,)
+    )[doubt]
     sub = core.Model(params=None, shape=(len(qb),), par=par)
     Jinv = core.fill(sub, qb, what=core.ALL).Jinv
     scale = np.ones((len(qb), 6))
@@ -118,4 +136,7 @@ def conditioning(data: core.Data, q: NDArray[np.float64], cond_max: float,
         i = tuple(int(v) for v in idx[k])
         raise SingularityError(
             f"{what} is singular or near singular{at(i)}: condition number {float(c[k]):.3g} > "
-            f"{cond_max:.3g}", cond=float(c[k]), index=i)
+            f"{cond_max:.3g}",
+            cond=float(c[k]),
+            index=i,
+        )

@@ -70,35 +70,36 @@ def _jitable(fn: Any) -> Any:
     _JITABLE.append(fn)
     return fn
 
+
 __all__ = [
-    "Model",
-    "Data",
-    "model",
-    "fill",
-    "reduced_from_task",
-    "rotation_rows",
-    "euler_rate_rows",
-    "body_rate_rows",
-    "euler_rate_bias_terms",
-    "default_backend",
-    "active_backend",
-    "backend",
+    "ALL",
     "BACKENDS",
-    "DIAG",
     "COND",
-    "POSE",
-    "TASK",
+    "DIAG",
     "FORWARD",
     "INVERSE",
-    "ALL",
     "LACC",
-    "ROWS",
     "LEGS",
     "MODE_POSE",
-    "MODE_TASK",
     "MODE_QD",
+    "MODE_TASK",
+    "POSE",
+    "ROWS",
+    "TASK",
+    "Data",
+    "Model",
+    "active_backend",
+    "backend",
+    "body_rate_rows",
+    "default_backend",
+    "euler_rate_bias_terms",
+    "euler_rate_rows",
+    "fill",
     "fill_kernel",
+    "model",
+    "reduced_from_task",
     "register_jitables",
+    "rotation_rows",
     "screened_forward",
 ]
 
@@ -110,16 +111,22 @@ _SA = (0.0, 0.8660254037844387, -0.8660254037844384)
 #: Parameter columns of Model.par: the platform's, then the legs' (``Params.legs``, zeros for
 #: massless legs; the axial inertias never enter the dynamics, see rps3_mj.model.legs).
 _PAR_FIELDS = ("R", "r", "m_p", "Ixx", "Iyy", "Izz", "g")
-_LEG_FIELDS = ("cylinder_mass", "cylinder_com", "cylinder_inertia_transverse", "rod_mass",
-               "rod_com", "rod_inertia_transverse")
+_LEG_FIELDS = (
+    "cylinder_mass",
+    "cylinder_com",
+    "cylinder_inertia_transverse",
+    "rod_mass",
+    "rod_com",
+    "rod_inertia_transverse",
+)
 _NPAR = len(_PAR_FIELDS) + len(_LEG_FIELDS)
 
 
 def _par_row(p: Params) -> list[float]:
     """One row of Model.par for ``p``."""
-    legs = [0.0] * len(_LEG_FIELDS) if p.legs is None else [getattr(p.legs, f)
-                                                             for f in _LEG_FIELDS]
+    legs = [0.0] * len(_LEG_FIELDS) if p.legs is None else [getattr(p.legs, f) for f in _LEG_FIELDS]
     return [getattr(p, f) for f in _PAR_FIELDS] + legs
+
 
 BACKENDS = ("numba", "numpy")
 
@@ -181,8 +188,9 @@ class Model:
 
     def __post_init__(self) -> None:
         sets = (self.params,) if isinstance(self.params, Params) else (self.params or ())
-        object.__setattr__(self, "has_legs",
-                           any(getattr(p, "legs", None) is not None for p in sets))
+        object.__setattr__(
+            self, "has_legs", any(getattr(p, "legs", None) is not None for p in sets)
+        )
         # the kernel gets a writable private copy (numba compiles read-only arrays separately)
         kpar = np.array(self.par, dtype=float, order="C").reshape(-1, _NPAR)
         view = kpar.view()
@@ -197,7 +205,7 @@ class Model:
         return self._kpar
 
     @classmethod
-    def stack(cls, params: "Params | Sequence[Any]") -> "Model":
+    def stack(cls, params: Params | Sequence[Any]) -> Model:
         """A model of a batch of parameter sets (nested sequences of ``Params``)."""
         if isinstance(params, Params):
             return model(params)
@@ -241,27 +249,63 @@ def model(params: Params) -> Model:
 DIAG, COND, POSE, TASK, FORWARD, INVERSE, ALL, LACC = 1, 2, 4, 8, 16, 32, 64, 128
 #: Internal flag: add the legs' terms (set by fill() when the model has legs with mass).
 _LEGS = 256
-_GROUP_NAMES = {DIAG: "DIAG", COND: "COND", POSE: "POSE", TASK: "TASK",
-                FORWARD | INVERSE: "FORWARD or INVERSE", ALL: "ALL", LACC: "LACC"}
+_GROUP_NAMES = {
+    DIAG: "DIAG",
+    COND: "COND",
+    POSE: "POSE",
+    TASK: "TASK",
+    FORWARD | INVERSE: "FORWARD or INVERSE",
+    ALL: "ALL",
+    LACC: "LACC",
+}
 #: Input modes: pose q + leg rates S; task x + x_dot; pose q + pose rates q_dot (6-D).
 MODE_POSE, MODE_TASK, MODE_QD = 0, 1, 2
 
 _FIELDS: list[tuple[str, tuple[int, ...], int]] = [
-    ("res", (3,), DIAG), ("den", (), DIAG), ("det_Jx", (), DIAG), ("l", (3,), DIAG),
+    ("res", (3,), DIAG),
+    ("den", (), DIAG),
+    ("det_Jx", (), DIAG),
+    ("l", (3,), DIAG),
     ("cond_bound", (), COND | ALL),
-    ("q", (6,), POSE), ("qd", (6,), POSE), ("x", (3,), POSE), ("xd", (3,), POSE),
+    ("q", (6,), POSE),
+    ("qd", (6,), POSE),
+    ("x", (3,), POSE),
+    ("xd", (3,), POSE),
     ("S", (3,), POSE),
-    ("Jx", (3, 3), TASK), ("Jx_inv", (3, 3), TASK), ("Jd_xd", (3,), TASK),
-    ("Mx", (3, 3), TASK), ("bx", (3,), TASK), ("Mt", (3, 3), TASK), ("Vt", (3,), TASK),
-    ("S_dot", (3,), FORWARD | INVERSE), ("xdd", (3,), FORWARD | INVERSE),
-    ("F", (3,), FORWARD | INVERSE), ("l_ddot", (3,), LACC), ("B_ddot", (3, 3), LACC),
-    ("T", (3, 3), ALL), ("E", (3, 3), ALL), ("Eb", (3, 3), ALL), ("rho", (3, 3), ALL),
-    ("B", (3, 3), ALL), ("L", (3, 3), ALL), ("n", (3, 3), ALL), ("Bd", (3, 3), ALL),
-    ("n_dot", (3, 3), ALL), ("B_ddot0", (3, 3), ALL), ("B_ddot_S0", (3, 3), ALL),
+    ("Jx", (3, 3), TASK),
+    ("Jx_inv", (3, 3), TASK),
+    ("Jd_xd", (3,), TASK),
+    ("Mx", (3, 3), TASK),
+    ("bx", (3,), TASK),
+    ("Mt", (3, 3), TASK),
+    ("Vt", (3,), TASK),
+    ("S_dot", (3,), FORWARD | INVERSE),
+    ("xdd", (3,), FORWARD | INVERSE),
+    ("F", (3,), FORWARD | INVERSE),
+    ("l_ddot", (3,), LACC),
+    ("B_ddot", (3, 3), LACC),
+    ("T", (3, 3), ALL),
+    ("E", (3, 3), ALL),
+    ("Eb", (3, 3), ALL),
+    ("rho", (3, 3), ALL),
+    ("B", (3, 3), ALL),
+    ("L", (3, 3), ALL),
+    ("n", (3, 3), ALL),
+    ("Bd", (3, 3), ALL),
+    ("n_dot", (3, 3), ALL),
+    ("B_ddot0", (3, 3), ALL),
+    ("B_ddot_S0", (3, 3), ALL),
     ("W", (3, 6), ALL),
-    ("A_plane", (3, 6), ALL), ("A_paper", (3, 6), ALL), ("Q", (6, 3), ALL),
-    ("N", (6, 3), ALL), ("NdS", (6,), ALL), ("qdd0", (6,), ALL), ("Mr", (3, 3), ALL),
-    ("V", (6,), ALL), ("omega", (3,), ALL), ("omega_b", (3,), ALL),
+    ("A_plane", (3, 6), ALL),
+    ("A_paper", (3, 6), ALL),
+    ("Q", (6, 3), ALL),
+    ("N", (6, 3), ALL),
+    ("NdS", (6,), ALL),
+    ("qdd0", (6,), ALL),
+    ("Mr", (3, 3), ALL),
+    ("V", (6,), ALL),
+    ("omega", (3,), ALL),
+    ("omega_b", (3,), ALL),
 ]
 
 
@@ -289,15 +333,32 @@ def _o(name: str) -> int:
 O_RES, O_DEN, O_DET, O_L, O_COND = _o("res"), _o("den"), _o("det_Jx"), _o("l"), _o("cond_bound")
 O_Q, O_QD, O_X, O_XD, O_S = _o("q"), _o("qd"), _o("x"), _o("xd"), _o("S")
 O_JX, O_JXI, O_JD, O_MX, O_BX = _o("Jx"), _o("Jx_inv"), _o("Jd_xd"), _o("Mx"), _o("bx")
-O_MT, O_VT, O_SDD, O_XDD, O_F, O_LDD = (_o("Mt"), _o("Vt"), _o("S_dot"), _o("xdd"), _o("F"),
-                                         _o("l_ddot"))
+O_MT, O_VT, O_SDD, O_XDD, O_F, O_LDD = (
+    _o("Mt"),
+    _o("Vt"),
+    _o("S_dot"),
+    _o("xdd"),
+    _o("F"),
+    _o("l_ddot"),
+)
 O_T, O_E, O_EB, O_RHO, O_B, O_LV = _o("T"), _o("E"), _o("Eb"), _o("rho"), _o("B"), _o("L")
-O_N3, O_BD, O_NDOT, O_BDD0, O_BDDS = (_o("n"), _o("Bd"), _o("n_dot"), _o("B_ddot0"),
-                                      _o("B_ddot_S0"))
+O_N3, O_BD, O_NDOT, O_BDD0, O_BDDS = (
+    _o("n"),
+    _o("Bd"),
+    _o("n_dot"),
+    _o("B_ddot0"),
+    _o("B_ddot_S0"),
+)
 O_BDDL = _o("B_ddot")
 O_W, O_AP, O_AC, O_QQ, O_NN = _o("W"), _o("A_plane"), _o("A_paper"), _o("Q"), _o("N")
-O_NDS, O_QDD0, O_MR, O_V, O_W3, O_WB = (_o("NdS"), _o("qdd0"), _o("Mr"), _o("V"), _o("omega"),
-                                        _o("omega_b"))
+O_NDS, O_QDD0, O_MR, O_V, O_W3, O_WB = (
+    _o("NdS"),
+    _o("qdd0"),
+    _o("Mr"),
+    _o("V"),
+    _o("omega"),
+    _o("omega_b"),
+)
 
 
 # --------------------------------------------------------------------------------------------
@@ -337,15 +398,16 @@ def _mv(M, v):
 @_jitable
 def _mtv(M, v):
     """M^T v."""
-    return (M[0][0] * v[0] + M[1][0] * v[1] + M[2][0] * v[2],
-            M[0][1] * v[0] + M[1][1] * v[1] + M[2][1] * v[2],
-            M[0][2] * v[0] + M[1][2] * v[1] + M[2][2] * v[2])
+    return (
+        M[0][0] * v[0] + M[1][0] * v[1] + M[2][0] * v[2],
+        M[0][1] * v[0] + M[1][1] * v[1] + M[2][1] * v[2],
+        M[0][2] * v[0] + M[1][2] * v[1] + M[2][2] * v[2],
+    )
 
 
 @_jitable
 def _tr(M):
-    return ((M[0][0], M[1][0], M[2][0]), (M[0][1], M[1][1], M[2][1]),
-            (M[0][2], M[1][2], M[2][2]))
+    return ((M[0][0], M[1][0], M[2][0]), (M[0][1], M[1][1], M[2][1]), (M[0][2], M[1][2], M[2][2]))
 
 
 @_jitable
@@ -365,9 +427,14 @@ def _inv3(A):
     c2 = d * h - e * g
     det = a * c0 + b * c1 + c * c2
     k = 1.0 / det
-    return (((c0 * k, (c * h - b * i) * k, (b * f - c * e) * k),
-             (c1 * k, (a * i - c * g) * k, (c * d - a * f) * k),
-             (c2 * k, (b * g - a * h) * k, (a * e - b * d) * k)), det)
+    return (
+        (
+            (c0 * k, (c * h - b * i) * k, (b * f - c * e) * k),
+            (c1 * k, (a * i - c * g) * k, (c * d - a * f) * k),
+            (c2 * k, (b * g - a * h) * k, (a * e - b * d) * k),
+        ),
+        det,
+    )
 
 
 @_jitable
@@ -397,9 +464,11 @@ def _put33(out, k, oi, M):
 @_jitable
 def rotation_rows(cf, sf, ct, st, cp, sp):
     """T = Rx(phi) Ry(theta) Rz(psi) (eq. 1), body -> base."""
-    return ((ct * cp, -ct * sp, st),
-            (cf * sp + sf * st * cp, cf * cp - sf * st * sp, -sf * ct),
-            (sf * sp - cf * st * cp, sf * cp + cf * st * sp, cf * ct))
+    return (
+        (ct * cp, -ct * sp, st),
+        (cf * sp + sf * st * cp, cf * cp - sf * st * sp, -sf * ct),
+        (sf * sp - cf * st * cp, sf * cp + cf * st * sp, cf * ct),
+    )
 
 
 @_jitable
@@ -419,9 +488,11 @@ def body_rate_rows(ct, st, cp, sp):
 @_jitable
 def euler_rate_bias_terms(cf, sf, ct, st, fd, td, pd):
     """E_dot eul' (eq. 3): alpha = E eul'' + E_dot eul'."""
-    return (td * pd * ct,
-            -fd * td * sf - fd * pd * cf * ct + td * pd * sf * st,
-            fd * td * cf - fd * pd * sf * ct - td * pd * cf * st)
+    return (
+        td * pd * ct,
+        -fd * td * sf - fd * pd * cf * ct + td * pd * sf * st,
+        fd * td * cf - fd * pd * sf * ct - td * pd * cf * st,
+    )
 
 
 # --------------------------------------------------------------------------------------------
@@ -492,32 +563,50 @@ def _fill(par, pi, pos, vel, frc, si, mode, flags, out, oi):
 
     # ---- legs: rho_i = T b_i, B_i, L_i, l_i, n_i; W rows and plane rows -------------------
     rho0 = _scale(r, (T[0][0], T[1][0], T[2][0]))
-    rho1 = _scale(r, (_CA[1] * T[0][0] + _SA[1] * T[0][1], _CA[1] * T[1][0] + _SA[1] * T[1][1],
-                      _CA[1] * T[2][0] + _SA[1] * T[2][1]))
-    rho2 = _scale(r, (_CA[2] * T[0][0] + _SA[2] * T[0][1], _CA[2] * T[1][0] + _SA[2] * T[1][1],
-                      _CA[2] * T[2][0] + _SA[2] * T[2][1]))
+    rho1 = _scale(
+        r,
+        (
+            _CA[1] * T[0][0] + _SA[1] * T[0][1],
+            _CA[1] * T[1][0] + _SA[1] * T[1][1],
+            _CA[1] * T[2][0] + _SA[1] * T[2][1],
+        ),
+    )
+    rho2 = _scale(
+        r,
+        (
+            _CA[2] * T[0][0] + _SA[2] * T[0][1],
+            _CA[2] * T[1][0] + _SA[2] * T[1][1],
+            _CA[2] * T[2][0] + _SA[2] * T[2][1],
+        ),
+    )
     rho = (rho0, rho1, rho2)
     B0 = _add(C, rho0)
     B1 = _add(C, rho1)
     B2 = _add(C, rho2)
-    Lv = ((B0[0] - R * _CA[0], B0[1] - R * _SA[0], B0[2]),
-          (B1[0] - R * _CA[1], B1[1] - R * _SA[1], B1[2]),
-          (B2[0] - R * _CA[2], B2[1] - R * _SA[2], B2[2]))
+    Lv = (
+        (B0[0] - R * _CA[0], B0[1] - R * _SA[0], B0[2]),
+        (B1[0] - R * _CA[1], B1[1] - R * _SA[1], B1[2]),
+        (B2[0] - R * _CA[2], B2[1] - R * _SA[2], B2[2]),
+    )
     l = (np.sqrt(_dot(Lv[0], Lv[0])), np.sqrt(_dot(Lv[1], Lv[1])), np.sqrt(_dot(Lv[2], Lv[2])))
     n = (_scale(1.0 / l[0], Lv[0]), _scale(1.0 / l[1], Lv[1]), _scale(1.0 / l[2], Lv[2]))
-    u = ((-_SA[0] + z0, _CA[0] + z0, z0), (-_SA[1] + z0, _CA[1] + z0, z0),
-         (-_SA[2] + z0, _CA[2] + z0, z0))
+    u = (
+        (-_SA[0] + z0, _CA[0] + z0, z0),
+        (-_SA[1] + z0, _CA[1] + z0, z0),
+        (-_SA[2] + z0, _CA[2] + z0, z0),
+    )
     res = (_dot(u[0], B0), _dot(u[1], B1), _dot(u[2], B2))
     we = (_mtv(E, _cross(rho0, n[0])), _mtv(E, _cross(rho1, n[1])), _mtv(E, _cross(rho2, n[2])))
     ae = (_mtv(E, _cross(rho0, u[0])), _mtv(E, _cross(rho1, u[1])), _mtv(E, _cross(rho2, u[2])))
     # columns split into y = (Xc, Yc, psi) and x = (phi, theta, Zc)
-    Ay = ((u[0][0], u[0][1], ae[0][2]), (u[1][0], u[1][1], ae[1][2]),
-          (u[2][0], u[2][1], ae[2][2]))
+    Ay = ((u[0][0], u[0][1], ae[0][2]), (u[1][0], u[1][1], ae[1][2]), (u[2][0], u[2][1], ae[2][2]))
     Ax = ((ae[0][0], ae[0][1], z0), (ae[1][0], ae[1][1], z0), (ae[2][0], ae[2][1], z0))
-    Wy = ((n[0][0], n[0][1], we[0][2]), (n[1][0], n[1][1], we[1][2]),
-          (n[2][0], n[2][1], we[2][2]))
-    Wx = ((we[0][0], we[0][1], n[0][2]), (we[1][0], we[1][1], n[1][2]),
-          (we[2][0], we[2][1], n[2][2]))
+    Wy = ((n[0][0], n[0][1], we[0][2]), (n[1][0], n[1][1], we[1][2]), (n[2][0], n[2][1], we[2][2]))
+    Wx = (
+        (we[0][0], we[0][1], n[0][2]),
+        (we[1][0], we[1][1], n[1][2]),
+        (we[2][0], we[2][1], n[2][2]),
+    )
     Ayi, _ = _inv3(Ay)
     AyiAx = _mm(Ayi, Ax)
     Qy = (_scale(-1.0, AyiAx[0]), _scale(-1.0, AyiAx[1]), _scale(-1.0, AyiAx[2]))  # dy/dx
@@ -549,52 +638,71 @@ def _fill(par, pi, pos, vel, frc, si, mode, flags, out, oi):
     wr = (_cross(w, rho0), _cross(w, rho1), _cross(w, rho2))
     Bd = (_add(Cd, wr[0]), _add(Cd, wr[1]), _add(Cd, wr[2]))
     ww = (_cross(w, wr[0]), _cross(w, wr[1]), _cross(w, wr[2]))
-    acc0 = (_add(_cross(a0, rho0), ww[0]), _add(_cross(a0, rho1), ww[1]),
-            _add(_cross(a0, rho2), ww[2]))
+    acc0 = (
+        _add(_cross(a0, rho0), ww[0]),
+        _add(_cross(a0, rho1), ww[1]),
+        _add(_cross(a0, rho2), ww[2]),
+    )
     bA = (_dot(u[0], acc0[0]), _dot(u[1], acc0[1]), _dot(u[2], acc0[2]))
     cy0 = _mv(Ayi, bA)
     cy = (-cy0[0], -cy0[1], -cy0[2])  # (Xc'', Yc'', psi'') at x'' = 0
     alpha0 = (a0[0] + E[0][2] * cy[2], a0[1] + E[1][2] * cy[2], a0[2] + E[2][2] * cy[2])
     ct0 = (cy[0], cy[1], z0)
-    Bdd0 = (_add(ct0, _add(_cross(alpha0, rho0), ww[0])),
-            _add(ct0, _add(_cross(alpha0, rho1), ww[1])),
-            _add(ct0, _add(_cross(alpha0, rho2), ww[2])))
+    Bdd0 = (
+        _add(ct0, _add(_cross(alpha0, rho0), ww[0])),
+        _add(ct0, _add(_cross(alpha0, rho1), ww[1])),
+        _add(ct0, _add(_cross(alpha0, rho2), ww[2])),
+    )
     Sb = (_dot(n[0], Bd[0]), _dot(n[1], Bd[1]), _dot(n[2], Bd[2]))
     # J_x_dot x_dot = l'' at x'' = 0 = B'' . n + (|B'|^2 - (B' . n)^2) / l (eqs. 16-18 fixed)
-    Jd = (_leg_acceleration(n[0], l[0], Bd[0], Bdd0[0]),
-          _leg_acceleration(n[1], l[1], Bd[1], Bdd0[1]),
-          _leg_acceleration(n[2], l[2], Bd[2], Bdd0[2]))
+    Jd = (
+        _leg_acceleration(n[0], l[0], Bd[0], Bdd0[0]),
+        _leg_acceleration(n[1], l[1], Bd[1], Bdd0[1]),
+        _leg_acceleration(n[2], l[2], Bd[2], Bdd0[2]),
+    )
 
     # ---- dynamics: M = blockdiag(m I, Eb^T I Eb), V = [m g e_z, Eb^T (I Eb' eul' + wb x I wb)],
     # in task space: Mx = Q^T M Q, bx = Q^T (M q''(x''=0) + V) --------------------------------
-    Qt = (Qy[0], Qy[1], (z0, z0, one))          # dC/dx
+    Qt = (Qy[0], Qy[1], (z0, z0, one))  # dC/dx
     Qr = ((one, z0, z0), (z0, one, z0), Qy[2])  # d eul/dx
-    EbQ = _mm(Eb, Qr)                           # omega_b = EbQ x_dot
+    EbQ = _mm(Eb, Qr)  # omega_b = EbQ x_dot
     QtT = _tr(Qt)
     EbQT = _tr(EbQ)
-    IEbQT = ((Iv[0] * EbQ[0][0], Iv[1] * EbQ[1][0], Iv[2] * EbQ[2][0]),
-             (Iv[0] * EbQ[0][1], Iv[1] * EbQ[1][1], Iv[2] * EbQ[2][1]),
-             (Iv[0] * EbQ[0][2], Iv[1] * EbQ[1][2], Iv[2] * EbQ[2][2]))
-    Mx = ((mp * _dot(QtT[0], QtT[0]) + _dot(EbQT[0], IEbQT[0]),
-           mp * _dot(QtT[0], QtT[1]) + _dot(EbQT[0], IEbQT[1]),
-           mp * _dot(QtT[0], QtT[2]) + _dot(EbQT[0], IEbQT[2])),
-          (mp * _dot(QtT[1], QtT[0]) + _dot(EbQT[1], IEbQT[0]),
-           mp * _dot(QtT[1], QtT[1]) + _dot(EbQT[1], IEbQT[1]),
-           mp * _dot(QtT[1], QtT[2]) + _dot(EbQT[1], IEbQT[2])),
-          (mp * _dot(QtT[2], QtT[0]) + _dot(EbQT[2], IEbQT[0]),
-           mp * _dot(QtT[2], QtT[1]) + _dot(EbQT[2], IEbQT[1]),
-           mp * _dot(QtT[2], QtT[2]) + _dot(EbQT[2], IEbQT[2])))
-    ab0 = _mtv(T, a0)                           # Eb_dot eul' = T^T (E_dot eul')
+    IEbQT = (
+        (Iv[0] * EbQ[0][0], Iv[1] * EbQ[1][0], Iv[2] * EbQ[2][0]),
+        (Iv[0] * EbQ[0][1], Iv[1] * EbQ[1][1], Iv[2] * EbQ[2][1]),
+        (Iv[0] * EbQ[0][2], Iv[1] * EbQ[1][2], Iv[2] * EbQ[2][2]),
+    )
+    Mx = (
+        (
+            mp * _dot(QtT[0], QtT[0]) + _dot(EbQT[0], IEbQT[0]),
+            mp * _dot(QtT[0], QtT[1]) + _dot(EbQT[0], IEbQT[1]),
+            mp * _dot(QtT[0], QtT[2]) + _dot(EbQT[0], IEbQT[2]),
+        ),
+        (
+            mp * _dot(QtT[1], QtT[0]) + _dot(EbQT[1], IEbQT[0]),
+            mp * _dot(QtT[1], QtT[1]) + _dot(EbQT[1], IEbQT[1]),
+            mp * _dot(QtT[1], QtT[2]) + _dot(EbQT[1], IEbQT[2]),
+        ),
+        (
+            mp * _dot(QtT[2], QtT[0]) + _dot(EbQT[2], IEbQT[0]),
+            mp * _dot(QtT[2], QtT[1]) + _dot(EbQT[2], IEbQT[1]),
+            mp * _dot(QtT[2], QtT[2]) + _dot(EbQT[2], IEbQT[2]),
+        ),
+    )
+    ab0 = _mtv(T, a0)  # Eb_dot eul' = T^T (E_dot eul')
     Iwb = (Iv[0] * wb[0], Iv[1] * wb[1], Iv[2] * wb[2])
     cw = _cross(wb, Iwb)
     Ebc = (Eb[0][2] * cy[2], Eb[1][2] * cy[2], Eb[2][2] * cy[2])
-    tau = (Iv[0] * (ab0[0] + Ebc[0]) + cw[0], Iv[1] * (ab0[1] + Ebc[1]) + cw[1],
-           Iv[2] * (ab0[2] + Ebc[2]) + cw[2])
+    tau = (
+        Iv[0] * (ab0[0] + Ebc[0]) + cw[0],
+        Iv[1] * (ab0[1] + Ebc[1]) + cw[1],
+        Iv[2] * (ab0[2] + Ebc[2]) + cw[2],
+    )
     ft = (mp * cy[0], mp * cy[1], mp * g)
     bx = _add(_mv(QtT, ft), _mv(EbQT, tau))
     if flags & _LEGS:
-        Mx, bx = _leg_terms(par, pi, g, Mx, bx, l, n, rho, u, Bd, Bdd0, Sb, Jx, Jd, Qt,
-                            _mm(E, Qr))
+        Mx, bx = _leg_terms(par, pi, g, Mx, bx, l, n, rho, u, Bd, Bdd0, Sb, Jx, Jd, Qt, _mm(E, Qr))
     Mt, Vt = _reduced(Mx, bx, Jxi, Jd)
 
     # ---- outputs -------------------------------------------------------------------------
@@ -621,7 +729,7 @@ def _fill(par, pi, pos, vel, frc, si, mode, flags, out, oi):
         Mti, _ = _inv3(Mt)
         rhs = _sub(F, Vt)
         Sdd = _mv(Mti, rhs)
-        Sdd = _add(Sdd, _mv(Mti, _sub(rhs, _mv(Mt, Sdd))))   # one refinement step
+        Sdd = _add(Sdd, _mv(Mti, _sub(rhs, _mv(Mt, Sdd))))  # one refinement step
         _put(out, O_SDD, oi, Sdd)
         _put(out, O_XDD, oi, _mv(Jxi, _sub(Sdd, Jd)))
         _put(out, O_F, oi, F)
@@ -629,24 +737,33 @@ def _fill(par, pi, pos, vel, frc, si, mode, flags, out, oi):
         acc = (frc[si, 0], frc[si, 1], frc[si, 2])
         if mode == MODE_TASK:
             xdd = acc
-            Sdd = _add(_mv(Jx, xdd), Jd)        # S' = J_x x'' + J_x_dot x_dot
+            Sdd = _add(_mv(Jx, xdd), Jd)  # S' = J_x x'' + J_x_dot x_dot
         else:
             Sdd = acc
             xdd = _mv(Jxi, _sub(Sdd, Jd))
         _put(out, O_SDD, oi, Sdd)
         _put(out, O_XDD, oi, xdd)
-        _put(out, O_F, oi, _add(_mv(Mt, Sdd), Vt))   # eq. (36)
+        _put(out, O_F, oi, _add(_mv(Mt, Sdd), Vt))  # eq. (36)
     if flags & LACC:
         # leg accelerations for a given q'' (6): B'' = C'' + alpha x rho + w x (w x rho)
         eul_dd = (frc[si, 3], frc[si, 4], frc[si, 5])
         alpha = _add(_mv(E, eul_dd), a0)
         Cdd = (frc[si, 0], frc[si, 1], frc[si, 2])
-        Bdd = (_add(Cdd, _add(_cross(alpha, rho0), ww[0])),
-               _add(Cdd, _add(_cross(alpha, rho1), ww[1])),
-               _add(Cdd, _add(_cross(alpha, rho2), ww[2])))
-        _put(out, O_LDD, oi, (_leg_acceleration(n[0], l[0], Bd[0], Bdd[0]),
-                              _leg_acceleration(n[1], l[1], Bd[1], Bdd[1]),
-                              _leg_acceleration(n[2], l[2], Bd[2], Bdd[2])))
+        Bdd = (
+            _add(Cdd, _add(_cross(alpha, rho0), ww[0])),
+            _add(Cdd, _add(_cross(alpha, rho1), ww[1])),
+            _add(Cdd, _add(_cross(alpha, rho2), ww[2])),
+        )
+        _put(
+            out,
+            O_LDD,
+            oi,
+            (
+                _leg_acceleration(n[0], l[0], Bd[0], Bdd[0]),
+                _leg_acceleration(n[1], l[1], Bd[1], Bdd[1]),
+                _leg_acceleration(n[2], l[2], Bd[2], Bdd[2]),
+            ),
+        )
         _put33(out, O_BDDL, oi, Bdd)
     if flags & (COND | ALL):
         cb, Npx, Npy = _paper_inverse(r, cf, sf, ct, st, cp, sp, we, Wy, Wx)
@@ -660,9 +777,16 @@ def _fill(par, pi, pos, vel, frc, si, mode, flags, out, oi):
         _put33(out, O_LV, oi, Lv)
         _put33(out, O_N3, oi, n)
         _put33(out, O_BD, oi, Bd)
-        _put33(out, O_NDOT, oi, (_scale(1.0 / l[0], _sub(Bd[0], _scale(Sb[0], n[0]))),
-                                 _scale(1.0 / l[1], _sub(Bd[1], _scale(Sb[1], n[1]))),
-                                 _scale(1.0 / l[2], _sub(Bd[2], _scale(Sb[2], n[2])))))
+        _put33(
+            out,
+            O_NDOT,
+            oi,
+            (
+                _scale(1.0 / l[0], _sub(Bd[0], _scale(Sb[0], n[0]))),
+                _scale(1.0 / l[1], _sub(Bd[1], _scale(Sb[1], n[1]))),
+                _scale(1.0 / l[2], _sub(Bd[2], _scale(Sb[2], n[2]))),
+            ),
+        )
         _put33(out, O_BDD0, oi, Bdd0)
         for i in range(3):
             _put(out, O_W + 6 * i, oi, n[i])
@@ -670,8 +794,19 @@ def _fill(par, pi, pos, vel, frc, si, mode, flags, out, oi):
             _put(out, O_AP + 6 * i, oi, u[i])
             _put(out, O_AP + 6 * i + 3, oi, ae[i])
         a25 = ((cf + ct) ** 2 + sf * sf * st * st) / (1.0 + cf * ct)
-        _put(out, O_AC, oi, (-2.0 + z0, z0, z0, r * (cf * st * sp + sf * cp),
-                             r * (sf * ct * sp - st * cp), r * (sf * st * cp + sp * (cf - ct))))
+        _put(
+            out,
+            O_AC,
+            oi,
+            (
+                -2.0 + z0,
+                z0,
+                z0,
+                r * (cf * st * sp + sf * cp),
+                r * (sf * ct * sp - st * cp),
+                r * (sf * st * cp + sp * (cf - ct)),
+            ),
+        )
         _put(out, O_AC + 6, oi, (z0, one, z0, z0, r * st * sp, -r * ct * cp))
         _put(out, O_AC + 12, oi, (z0, z0, z0, st, sf, a25))
         # rows in q order (Xc, Yc, Zc, phi, theta, psi) of Q = dq/dx and N = Q J_x^-1
@@ -688,9 +823,16 @@ def _fill(par, pi, pos, vel, frc, si, mode, flags, out, oi):
         # B_i'' at S' = 0 (q'' = N_dot S): C'' + alpha x rho_i + w x (w x rho_i)
         aS = _add(_mv(E, (NdS[3], NdS[4], NdS[5])), a0)
         CS = (NdS[0], NdS[1], NdS[2])
-        _put33(out, O_BDDS, oi, (_add(CS, _add(_cross(aS, rho0), ww[0])),
-                                 _add(CS, _add(_cross(aS, rho1), ww[1])),
-                                 _add(CS, _add(_cross(aS, rho2), ww[2]))))
+        _put33(
+            out,
+            O_BDDS,
+            oi,
+            (
+                _add(CS, _add(_cross(aS, rho0), ww[0])),
+                _add(CS, _add(_cross(aS, rho1), ww[1])),
+                _add(CS, _add(_cross(aS, rho2), ww[2])),
+            ),
+        )
         _put(out, O_QDD0, oi, (cy[0], cy[1], z0, z0, z0, cy[2]))
         IEb = (_scale(Iv[0], Eb[0]), _scale(Iv[1], Eb[1]), _scale(Iv[2], Eb[2]))
         _put33(out, O_MR, oi, _mm(_tr(Eb), IEb))
@@ -767,8 +909,8 @@ def _paper_inverse(r, cf, sf, ct, st, cp, sp, we, Wy, Wx):
     WyKAx = _mm(Wy, KAx)
     Jp = (_sub(Wx[0], WyKAx[0]), _sub(Wx[1], WyKAx[1]), _sub(Wx[2], WyKAx[2]))
     Jpi, _ = _inv3(Jp)
-    Xx1 = _mm(Jpi, _mm(Wy, K))    # minus the right block of the x rows
-    Xy0 = _mm(KAx, Jpi)           # minus the left block of the y rows
+    Xx1 = _mm(Jpi, _mm(Wy, K))  # minus the right block of the x rows
+    Xy0 = _mm(KAx, Jpi)  # minus the left block of the y rows
     Xy1 = _mm(KAx, Xx1)
     r2 = r * r
     # rows of D J: y rows Xc, Yc (x 1), psi (x r); x rows phi, theta (x r), Zc (x 1)
@@ -780,8 +922,21 @@ def _paper_inverse(r, cf, sf, ct, st, cp, sp, we, Wy, Wx):
         inv2 = inv2 + fy[i] * (_dot(Xy0[i], Xy0[i]) + _dot(Ky, Ky))
         inv2 = inv2 + fx[i] * (_dot(Jpi[i], Jpi[i]) + _dot(Xx1[i], Xx1[i]))
     fwd2 = 3.0 + (_dot(we[0], we[0]) + _dot(we[1], we[1]) + _dot(we[2], we[2])) / r2
-    fwd2 = fwd2 + 5.0 + (a03 * a03 + a04 * a04 + a05 * a05 + a14 * a14 + a15 * a15
-                         + st * st + sf * sf + a25 * a25) / r2
+    fwd2 = (
+        fwd2
+        + 5.0
+        + (
+            a03 * a03
+            + a04 * a04
+            + a05 * a05
+            + a14 * a14
+            + a15 * a15
+            + st * st
+            + sf * sf
+            + a25 * a25
+        )
+        / r2
+    )
     return np.sqrt(fwd2 * inv2), Jpi, _scale3(-1.0, Xy0)
 
 
@@ -834,8 +989,9 @@ def _pool() -> Any:
         if not _POOL:
             from concurrent.futures import ThreadPoolExecutor
 
-            _POOL.append(ThreadPoolExecutor(max_workers=os.cpu_count() or 1,
-                                            thread_name_prefix="rps3-core"))
+            _POOL.append(
+                ThreadPoolExecutor(max_workers=os.cpu_count() or 1, thread_name_prefix="rps3-core")
+            )
         return _POOL[0]
 
 
@@ -850,8 +1006,15 @@ def _run_chunked(par, P, Vl, Fr, mode, what, buf) -> None:
 
     def run(s: int) -> None:
         e = min(s + size, nb)
-        kernel(par[s:e] if per_state else par, P[s:e], Vl[s:e], Fr[s:e] if per_force else Fr,
-               mode, what, buf[:, s:e])
+        kernel(
+            par[s:e] if per_state else par,
+            P[s:e],
+            Vl[s:e],
+            Fr[s:e] if per_force else Fr,
+            mode,
+            what,
+            buf[:, s:e],
+        )
 
     for f in [_pool().submit(run, s) for s in range(0, nb, size)]:
         f.result()
@@ -899,8 +1062,15 @@ def _screened_kernel() -> Any:
     return numba.njit(cache=True, nogil=True, error_model="numpy")(_screened_forward_loop)
 
 
-def screened_forward(params: Params, q: ArrayLike, S: ArrayLike, F: ArrayLike, *,
-                     manifold_tol: float, cond_max: float) -> NDArray[np.float64] | None:
+def screened_forward(
+    params: Params,
+    q: ArrayLike,
+    S: ArrayLike,
+    F: ArrayLike,
+    *,
+    manifold_tol: float,
+    cond_max: float,
+) -> NDArray[np.float64] | None:
     """Forward dynamics S' (..., 3) of a batch that certainly passes every check of
     :func:`rps3_mj.model.dynamics.forward_dynamics`, else None (the caller then runs its
     validated path, which raises the right error or returns the same numbers).
@@ -921,8 +1091,12 @@ def screened_forward(params: Params, q: ArrayLike, S: ArrayLike, F: ArrayLike, *
     qa = np.asarray(q, dtype=float)
     Sa = np.asarray(S, dtype=float)
     Fa = np.asarray(F, dtype=float)
-    if not (qa.ndim >= 2 and qa.shape[-1] == 6 and Sa.shape[-1:] == Fa.shape[-1:] == (3,)
-            and qa.shape[:-1] == Sa.shape[:-1] == Fa.shape[:-1]):
+    if not (
+        qa.ndim >= 2
+        and qa.shape[-1] == 6
+        and Sa.shape[-1:] == Fa.shape[-1:] == (3,)
+        and qa.shape[:-1] == Sa.shape[:-1] == Fa.shape[:-1]
+    ):
         return None
     shape = qa.shape[:-1]
     nb = math.prod(shape)
@@ -938,9 +1112,18 @@ def screened_forward(params: Params, q: ArrayLike, S: ArrayLike, F: ArrayLike, *
     args = (flags, float(manifold_tol), lmin, lmax, float(cond_max))
     if nb >= PARALLEL_MIN and (os.cpu_count() or 1) > 1:
         size = -(-nb // (PARALLEL_CHUNKS_PER_WORKER * (os.cpu_count() or 1)))
-        futures = [_pool().submit(kernel, m._kpar, P[s:s + size], Vl[s:s + size],
-                                  Fr[s:s + size], *args, out[s:s + size])
-                   for s in range(0, nb, size)]
+        futures = [
+            _pool().submit(
+                kernel,
+                m._kpar,
+                P[s : s + size],
+                Vl[s : s + size],
+                Fr[s : s + size],
+                *args,
+                out[s : s + size],
+            )
+            for s in range(0, nb, size)
+        ]
         ok = all([f.result() for f in futures])
     else:
         ok = kernel(m._kpar, P, Vl, Fr, *args, out)
@@ -973,8 +1156,9 @@ class Data:
       computed on access: ``M`` (6, 6), ``Jinv`` (6, 6), ``JB`` (3, 3, 3) = dB_i/dS, ``g``.
     """
 
-    def __init__(self, buf: NDArray[np.float64], shape: tuple[int, ...], flags: int,
-                 model: Model) -> None:
+    def __init__(
+        self, buf: NDArray[np.float64], shape: tuple[int, ...], flags: int, model: Model
+    ) -> None:
         self._buf = buf
         self.shape = shape
         self.flags = flags | DIAG
@@ -988,9 +1172,11 @@ class Data:
         except KeyError:
             raise AttributeError(f"Data has no field {name!r}") from None
         if not self.flags & group:
-            raise AttributeError(f"Data.{name} was not computed: fill(..., what=...) needs the "
-                                 f"{_GROUP_NAMES[group]} group")
-        return self._buf[k:k + size].T.reshape(self.shape + fshape)
+            raise AttributeError(
+                f"Data.{name} was not computed: fill(..., what=...) needs the "
+                f"{_GROUP_NAMES[group]} group"
+            )
+        return self._buf[k : k + size].T.reshape(self.shape + fshape)
 
     @property
     def g(self) -> NDArray[np.float64]:
@@ -1018,12 +1204,17 @@ class Data:
     def JB(self) -> NDArray[np.float64]:
         """dB_i/dS (..., 3 legs, 3, 3): ``B_i' = JB_i S = (N_t - [rho_i]x E N_r) S``."""
         N = self.N
-        Nt, Wr = N[..., :3, :], self.E @ N[..., 3:, :]     # C' = Nt S, omega = Wr S
+        Nt, Wr = N[..., :3, :], self.E @ N[..., 3:, :]  # C' = Nt S, omega = Wr S
         a = self.rho
         z = np.zeros(a.shape[:-1])
-        skew = np.stack([np.stack([z, -a[..., 2], a[..., 1]], -1),
-                         np.stack([a[..., 2], z, -a[..., 0]], -1),
-                         np.stack([-a[..., 1], a[..., 0], z], -1)], -2)
+        skew = np.stack(
+            [
+                np.stack([z, -a[..., 2], a[..., 1]], -1),
+                np.stack([a[..., 2], z, -a[..., 0]], -1),
+                np.stack([-a[..., 1], a[..., 0], z], -1),
+            ],
+            -2,
+        )
         return Nt[..., None, :, :] - skew @ Wr[..., None, :, :]
 
 
@@ -1041,10 +1232,18 @@ def active_backend() -> str:
     return _env_backend()
 
 
-def fill(m: Model, pos: ArrayLike, vel: ArrayLike | None = None, *, task: bool = False,
-         forces: ArrayLike | None = None, accel: ArrayLike | None = None,
-         qdd: ArrayLike | None = None, what: int = POSE | TASK,
-         backend: str | None = None) -> Data:
+def fill(
+    m: Model,
+    pos: ArrayLike,
+    vel: ArrayLike | None = None,
+    *,
+    task: bool = False,
+    forces: ArrayLike | None = None,
+    accel: ArrayLike | None = None,
+    qdd: ArrayLike | None = None,
+    what: int = POSE | TASK,
+    backend: str | None = None,
+) -> Data:
     """Evaluate every per-state quantity once (no input validation).
 
     Args:
@@ -1088,8 +1287,11 @@ def fill(m: Model, pos: ArrayLike, vel: ArrayLike | None = None, *, task: bool =
         nb = 1
         P = pos.reshape(1, -1) if pos.flags.writeable else pos.reshape(1, -1).copy()
         Vl = vel.reshape(1, -1) if vel.flags.writeable else vel.reshape(1, -1).copy()
-        Fr = _NO_INPUT if extra is None else (
-            extra.reshape(1, -1) if extra.flags.writeable else extra.reshape(1, -1).copy())
+        Fr = (
+            _NO_INPUT
+            if extra is None
+            else (extra.reshape(1, -1) if extra.flags.writeable else extra.reshape(1, -1).copy())
+        )
         par = m._kpar
     else:
         shapes = [pos.shape[:-1], vel.shape[:-1], m.shape]
@@ -1103,8 +1305,12 @@ def fill(m: Model, pos: ArrayLike, vel: ArrayLike | None = None, *, task: bool =
         if m.shape in ((), shape):
             par = m._kpar
         else:
-            par = np.array(np.broadcast_to(m.par.reshape(m.shape + (_NPAR,)),
-                                           shape + (_NPAR,)).reshape(-1, _NPAR), order="C")
+            par = np.array(
+                np.broadcast_to(m.par.reshape(m.shape + (_NPAR,)), shape + (_NPAR,)).reshape(
+                    -1, _NPAR
+                ),
+                order="C",
+            )
     buf = np.empty((_ROWS, nb))
     dyn = what & (FORWARD | INVERSE)
     if m.has_legs:
@@ -1128,18 +1334,25 @@ def fill(m: Model, pos: ArrayLike, vel: ArrayLike | None = None, *, task: bool =
 def _rows(d: Data, name: str, value: NDArray[np.float64]) -> None:
     """Write ``value`` (batch shape + field shape) into the buffer rows of field ``name``."""
     k, size, _, _ = _LAYOUT[name]
-    d._buf[k:k + size] = np.reshape(value, (-1, size)).T
+    d._buf[k : k + size] = np.reshape(value, (-1, size)).T
 
 
-def reduced_from_task(Mx: ArrayLike, bx: ArrayLike, Jx_inv: ArrayLike,
-                      Jd_xd: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def reduced_from_task(
+    Mx: ArrayLike, bx: ArrayLike, Jx_inv: ArrayLike, Jd_xd: ArrayLike
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """``(M~ (..., 3, 3), V~ (..., 3))`` from task-space terms, by the kernel's own assembly
     :func:`_reduced` (numpy arrays, batch dimensions leading)."""
     mv = lambda a: np.moveaxis(np.asarray(a, dtype=float), (-2, -1), (0, 1))  # noqa: E731
-    Mt, Vt = _reduced(mv(Mx), np.moveaxis(np.asarray(bx, dtype=float), -1, 0), mv(Jx_inv),
-                      np.moveaxis(np.asarray(Jd_xd, dtype=float), -1, 0))
-    return (np.moveaxis(np.array([[np.asarray(v) for v in row] for row in Mt]), (0, 1), (-2, -1)),
-            np.moveaxis(np.array([np.asarray(v) for v in Vt]), 0, -1))
+    Mt, Vt = _reduced(
+        mv(Mx),
+        np.moveaxis(np.asarray(bx, dtype=float), -1, 0),
+        mv(Jx_inv),
+        np.moveaxis(np.asarray(Jd_xd, dtype=float), -1, 0),
+    )
+    return (
+        np.moveaxis(np.array([[np.asarray(v) for v in row] for row in Mt]), (0, 1), (-2, -1)),
+        np.moveaxis(np.array([np.asarray(v) for v in Vt]), 0, -1),
+    )
 
 
 def _broadcast(shapes: list[tuple[int, ...]]) -> tuple[int, ...]:

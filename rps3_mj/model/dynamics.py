@@ -41,14 +41,14 @@ from rps3_mj.model.kinematics import X_INDEX, revolute_axes
 from rps3_mj.model.params import Params
 
 __all__ = [
-    "mass_matrix",
     "bias_forces",
-    "lagrangian_model",
     "energy",
-    "reduced_model",
     "forward_dynamics",
     "inverse_dynamics",
+    "lagrangian_model",
+    "mass_matrix",
     "pose_accelerations",
+    "reduced_model",
 ]
 
 _XI = list(X_INDEX)
@@ -60,8 +60,7 @@ def _six(q: ArrayLike, qd: ArrayLike | None, params: Params, what: int) -> core.
     if qd is not None:
         qda = inputs.array(qd, 6, "qd")
         inputs.same_batch(qa, qda, "q", "qd")
-    return core.fill(core.model(params), qa, qda if qda is not None else np.zeros(6),
-                     what=what)
+    return core.fill(core.model(params), qa, qda if qda is not None else np.zeros(6), what=what)
 
 
 def mass_matrix(q: ArrayLike, params: Params) -> NDArray[np.float64]:
@@ -80,8 +79,9 @@ def bias_forces(q: ArrayLike, qd: ArrayLike, params: Params) -> NDArray[np.float
     return _six(q, qd, params, core.ALL).V
 
 
-def lagrangian_model(q: ArrayLike, qd: ArrayLike,
-                     params: Params) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def lagrangian_model(
+    q: ArrayLike, qd: ArrayLike, params: Params
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """The 6-D Lagrangian model of eq. (23): ``(M(q) (..., 6, 6), V(q, q') (..., 6))``.
 
     The platform's terms only (as :func:`mass_matrix`, :func:`bias_forces`): ``params.legs``
@@ -91,8 +91,9 @@ def lagrangian_model(q: ArrayLike, qd: ArrayLike,
     return d.M, d.V
 
 
-def energy(q: ArrayLike, qd: ArrayLike,
-           params: Params) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def energy(
+    q: ArrayLike, qd: ArrayLike, params: Params
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Kinetic and potential energy (J) of the mechanism: ``(K (...), U (...))``.
 
     Platform: ``K = 1/2 m_p |C'|^2 + 1/2 omega_b^T I omega_b`` with the body-frame angular
@@ -114,8 +115,9 @@ def energy(q: ArrayLike, qd: ArrayLike,
     return K, U
 
 
-def _reduced_data(q: ArrayLike, S: ArrayLike, params: Params, manifold_tol: float, what: int,
-                  **extra: ArrayLike) -> core.Data:
+def _reduced_data(
+    q: ArrayLike, S: ArrayLike, params: Params, manifold_tol: float, what: int, **extra: ArrayLike
+) -> core.Data:
     """Validated (q, S) -> data with the workspace, manifold, stroke and J^-1 checks."""
     qa = inputs.array(q, 6, "q")
     Sa = inputs.array(S, 3, "S")
@@ -129,8 +131,9 @@ def _reduced_data(q: ArrayLike, S: ArrayLike, params: Params, manifold_tol: floa
     return d
 
 
-def reduced_model(q: ArrayLike, S: ArrayLike, params: Params, *,
-                  manifold_tol: float = 1e-6) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def reduced_model(
+    q: ArrayLike, S: ArrayLike, params: Params, *, manifold_tol: float = 1e-6
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Reduced model of eq. (36): ``M~ S' + V~ = F``.
 
     Args:
@@ -154,8 +157,9 @@ def reduced_model(q: ArrayLike, S: ArrayLike, params: Params, *,
     return d.Mt, d.Vt
 
 
-def forward_dynamics(q: ArrayLike, S: ArrayLike, F: ArrayLike, params: Params, *,
-                     manifold_tol: float = 1e-6) -> NDArray[np.float64]:
+def forward_dynamics(
+    q: ArrayLike, S: ArrayLike, F: ArrayLike, params: Params, *, manifold_tol: float = 1e-6
+) -> NDArray[np.float64]:
     """Leg accelerations ``S' = M~^-1 (F - V~)`` (..., 3) (m/s^2) for leg forces F (N).
 
     Raises as :func:`reduced_model`; ValueError for a wrong-shaped or non-finite F.
@@ -164,16 +168,18 @@ def forward_dynamics(q: ArrayLike, S: ArrayLike, F: ArrayLike, params: Params, *
     evaluates every check's predicate next to the kernel (:func:`core.screened_forward`);
     when any state does not pass them all, the validated path below decides and raises.
     """
-    fast = core.screened_forward(params, q, S, F, manifold_tol=manifold_tol,
-                                 cond_max=checks.COND_MAX)
+    fast = core.screened_forward(
+        params, q, S, F, manifold_tol=manifold_tol, cond_max=checks.COND_MAX
+    )
     if fast is not None:
         return fast
     Fa = inputs.array(F, 3, "F")
     return _reduced_data(q, S, params, manifold_tol, 0, forces=Fa).S_dot
 
 
-def inverse_dynamics(q: ArrayLike, S: ArrayLike, S_dot: ArrayLike, params: Params, *,
-                     manifold_tol: float = 1e-6) -> NDArray[np.float64]:
+def inverse_dynamics(
+    q: ArrayLike, S: ArrayLike, S_dot: ArrayLike, params: Params, *, manifold_tol: float = 1e-6
+) -> NDArray[np.float64]:
     """Leg forces ``F = M~ S' + V~`` (..., 3) (N) that produce leg accelerations S' (m/s^2).
 
     Raises as :func:`reduced_model`; ValueError for a wrong-shaped or non-finite S_dot.
@@ -182,8 +188,9 @@ def inverse_dynamics(q: ArrayLike, S: ArrayLike, S_dot: ArrayLike, params: Param
     return _reduced_data(q, S, params, manifold_tol, 0, accel=Sda).F
 
 
-def pose_accelerations(q: ArrayLike, S: ArrayLike, S_dot: ArrayLike,
-                       params: Params) -> NDArray[np.float64]:
+def pose_accelerations(
+    q: ArrayLike, S: ArrayLike, S_dot: ArrayLike, params: Params
+) -> NDArray[np.float64]:
     """Pose accelerations ``q'' = N S' + N_dot S`` (..., 6), eq. (29).
 
     Raises:

@@ -31,7 +31,7 @@ from collections.abc import Callable, Sequence
 from types import ModuleType
 from typing import Any
 
-__all__ = ["source_digest", "compile_cached", "register"]
+__all__ = ["compile_cached", "register", "source_digest"]
 
 
 @functools.cache
@@ -45,7 +45,7 @@ def source_digest(modules: Sequence[ModuleType]) -> int:
     h = hashlib.sha256()
     for mod in modules:
         path = inspect.getsourcefile(mod)
-        if path is None:   # pragma: no cover - modules always come from .py files here
+        if path is None:  # pragma: no cover - modules always come from .py files here
             raise ValueError(f"no source file for module {mod.__name__}")
         h.update(_file_digest(path))
     return int.from_bytes(h.digest()[:8], "little") >> 2 or 1
@@ -60,8 +60,12 @@ def register(functions: Sequence[Callable[..., Any]]) -> None:
         register_jitable(fn)
 
 
-def compile_cached(factory: Callable[[int], Callable[..., Any]],
-                   deps: Sequence[ModuleType], *, parallel: bool = False) -> Any:
+def compile_cached(
+    factory: Callable[[int], Callable[..., Any]],
+    deps: Sequence[ModuleType],
+    *,
+    parallel: bool = False,
+) -> Any:
     """``numba.njit(cache=True, nogil=True, error_model="numpy")`` of ``factory(digest)``,
     ``digest = source_digest(deps)``: the compiled function is recompiled (not loaded from
     numba's cache) whenever one of the ``deps`` source files changed. ``deps`` must include

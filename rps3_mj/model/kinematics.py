@@ -30,7 +30,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from rps3_mj import inputs
-from rps3_mj.errors import ForwardKinematicsError, SingularityError, WorkspaceError
+from rps3_mj.errors import ForwardKinematicsError, SingularityError
 from rps3_mj.model import checks, core
 from rps3_mj.model.params import Params
 
@@ -38,39 +38,39 @@ __all__ = [
     "LEG_ANGLES",
     "X_INDEX",
     "X_NAMES",
-    "rotation",
-    "euler_angles",
-    "euler_rate_matrix",
-    "euler_rate_bias",
-    "body_rate_matrix",
-    "base_points",
-    "platform_points",
-    "revolute_axes",
-    "full_pose",
-    "full_pose_rates",
-    "full_pose_accelerations",
-    "home_pose",
-    "ball_positions",
-    "leg_vectors",
-    "leg_lengths",
-    "leg_unit_vectors",
-    "ball_velocities",
     "ball_accelerations",
-    "leg_rates",
-    "leg_accelerations",
-    "constraint_residual",
-    "leg_jacobian",
+    "ball_positions",
+    "ball_velocities",
+    "base_points",
+    "body_rate_matrix",
+    "check_pose",
+    "check_workspace",
     "constraint_jacobian",
-    "plane_constraint_jacobian",
+    "constraint_residual",
+    "euler_angles",
+    "euler_rate_bias",
+    "euler_rate_matrix",
+    "forward_kinematics",
+    "full_pose",
+    "full_pose_accelerations",
+    "full_pose_rates",
+    "home_pose",
     "inverse_jacobian",
+    "leg_accelerations",
+    "leg_jacobian",
+    "leg_lengths",
+    "leg_rates",
+    "leg_unit_vectors",
+    "leg_vectors",
     "natural_complement",
     "natural_complement_rate",
-    "task_jacobian",
-    "check_workspace",
-    "check_pose",
-    "forward_kinematics",
-    "task_from_legs",
+    "plane_constraint_jacobian",
+    "platform_points",
     "reachability_bound",
+    "revolute_axes",
+    "rotation",
+    "task_from_legs",
+    "task_jacobian",
 ]
 
 #: Angular positions a_i of legs 1, 2, 3 on the base and platform circles (rad).
@@ -90,8 +90,9 @@ _as_array = inputs.array
 _same_batch = inputs.same_batch
 
 
-def _pose(q: ArrayLike, params: Params, what: int, vel: ArrayLike | None = None,
-          vel_name: str = "S") -> tuple[NDArray[np.float64], core.Data]:
+def _pose(
+    q: ArrayLike, params: Params, what: int, vel: ArrayLike | None = None, vel_name: str = "S"
+) -> tuple[NDArray[np.float64], core.Data]:
     """Validated q (and rates) -> (q array, filled data)."""
     qa = inputs.array(q, 6, "q")
     va = None
@@ -105,8 +106,14 @@ def _pose(q: ArrayLike, params: Params, what: int, vel: ArrayLike | None = None,
 # rotations
 # --------------------------------------------------------------------------------------------
 def _trig(e: NDArray[np.float64]) -> tuple[NDArray[np.float64], ...]:
-    return (np.cos(e[..., 0]), np.sin(e[..., 0]), np.cos(e[..., 1]), np.sin(e[..., 1]),
-            np.cos(e[..., 2]), np.sin(e[..., 2]))
+    return (
+        np.cos(e[..., 0]),
+        np.sin(e[..., 0]),
+        np.cos(e[..., 1]),
+        np.sin(e[..., 1]),
+        np.cos(e[..., 2]),
+        np.sin(e[..., 2]),
+    )
 
 
 def _matrix(rows: tuple, batch: tuple[int, ...]) -> NDArray[np.float64]:
@@ -215,8 +222,13 @@ def home_pose(params: Params, Zc: float = 0.5) -> NDArray[np.float64]:
     return np.array([0.0, 0.0, float(Zc), 0.0, 0.0, 0.0])
 
 
-def _task(x: ArrayLike, params: Params, what: int, xd: ArrayLike | None = None,
-          xdd: ArrayLike | None = None) -> core.Data:
+def _task(
+    x: ArrayLike,
+    params: Params,
+    what: int,
+    xd: ArrayLike | None = None,
+    xdd: ArrayLike | None = None,
+) -> core.Data:
     """Validated x (and rates) -> filled data; WorkspaceError outside the domain."""
     xa = inputs.array(x, 3, "x")
     xda = None if xd is None else inputs.array(xd, 3, "xd")
@@ -247,8 +259,9 @@ def full_pose(x: ArrayLike, params: Params) -> NDArray[np.float64]:
     return _task(x, params, core.POSE).q
 
 
-def full_pose_rates(x: ArrayLike, xd: ArrayLike,
-                    params: Params) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def full_pose_rates(
+    x: ArrayLike, xd: ArrayLike, params: Params
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Pose and pose rates from independent coordinates and their rates.
 
     Args:
@@ -324,8 +337,7 @@ def leg_rates(q: ArrayLike, qd: ArrayLike, params: Params) -> NDArray[np.float64
     return _pose(q, params, core.POSE, qd, "qd")[1].S
 
 
-def _fill_accelerations(q: ArrayLike, qd: ArrayLike, qdd: ArrayLike,
-                        params: Params) -> core.Data:
+def _fill_accelerations(q: ArrayLike, qd: ArrayLike, qdd: ArrayLike, params: Params) -> core.Data:
     """Validated (q, q', q'') -> the core's per-state data with accelerations (one fill)."""
     qa = inputs.array(q, 6, "q")
     qda = inputs.array(qd, 6, "qd")
@@ -335,8 +347,9 @@ def _fill_accelerations(q: ArrayLike, qd: ArrayLike, qdd: ArrayLike,
     return core.fill(core.model(params), qa, qda, qdd=qdda, what=core.DIAG)
 
 
-def leg_accelerations(q: ArrayLike, qd: ArrayLike, qdd: ArrayLike,
-                      params: Params) -> NDArray[np.float64]:
+def leg_accelerations(
+    q: ArrayLike, qd: ArrayLike, qdd: ArrayLike, params: Params
+) -> NDArray[np.float64]:
     """(..., 3) leg accelerations ``l'' = B_i'' . n_i + B_i' . n_i'`` (m/s^2), eqs. (16)-(18).
 
     Uses the corrected eqs. (17)-(18): ``n_i' = (B_i' - (B_i' . n_i) n_i) / l_i`` (P_i fixed),
@@ -348,8 +361,9 @@ def leg_accelerations(q: ArrayLike, qd: ArrayLike, qdd: ArrayLike,
     return _fill_accelerations(q, qd, qdd, params).l_ddot
 
 
-def ball_accelerations(q: ArrayLike, qd: ArrayLike, qdd: ArrayLike,
-                       params: Params) -> NDArray[np.float64]:
+def ball_accelerations(
+    q: ArrayLike, qd: ArrayLike, qdd: ArrayLike, params: Params
+) -> NDArray[np.float64]:
     """(..., 3, 3) ball-joint accelerations ``B_i'' = C'' + alpha x T b_i + w x (w x T b_i)``
     (base frame, m/s^2), with ``alpha = E eul'' + E_dot eul'`` (eq. 3).
 
@@ -395,8 +409,9 @@ def constraint_jacobian(q: ArrayLike, params: Params) -> NDArray[np.float64]:
     return _pose(q, params, core.ALL)[1].A_paper
 
 
-def inverse_jacobian(q: ArrayLike, params: Params, *,
-                     cond_max: float = COND_MAX) -> NDArray[np.float64]:
+def inverse_jacobian(
+    q: ArrayLike, params: Params, *, cond_max: float = COND_MAX
+) -> NDArray[np.float64]:
     """The paper's 6x6 inverse Jacobian J^-1 of eq. (15), (..., 6, 6).
 
     Rows 1-3 are W (eq. 14), rows 4-6 the time derivatives of the constraints
@@ -411,8 +426,9 @@ def inverse_jacobian(q: ArrayLike, params: Params, *,
     return d.Jinv
 
 
-def natural_complement(q: ArrayLike, params: Params, *,
-                       cond_max: float = COND_MAX) -> NDArray[np.float64]:
+def natural_complement(
+    q: ArrayLike, params: Params, *, cond_max: float = COND_MAX
+) -> NDArray[np.float64]:
     """Natural orthogonal complement N (..., 6, 3): first three columns of ``J = (J^-1)^-1``.
 
     ``q' = N S`` (eq. 26), ``W N = I`` (so ``N^T W^T = I``, eq. 35) and ``A N = 0``. Computed
@@ -427,8 +443,9 @@ def natural_complement(q: ArrayLike, params: Params, *,
     return d.N
 
 
-def natural_complement_rate(q: ArrayLike, S: ArrayLike, params: Params, *,
-                            N: ArrayLike | None = None) -> NDArray[np.float64]:
+def natural_complement_rate(
+    q: ArrayLike, S: ArrayLike, params: Params, *, N: ArrayLike | None = None
+) -> NDArray[np.float64]:
     """``N_dot S`` (..., 6): the velocity part of ``q'' = N S' + N_dot S`` (eq. 29).
 
     The pose acceleration at ``S' = 0``: the dependent accelerations from the second time
@@ -462,16 +479,18 @@ def task_jacobian(q: ArrayLike, params: Params) -> NDArray[np.float64]:
     with np.errstate(all="ignore"):
         c = np.linalg.cond(Jx)
     if np.any(~(c <= COND_MAX)):
-        raise SingularityError(f"task Jacobian is singular (condition number {np.max(c):.3g})",
-                               cond=float(np.max(c)))
+        raise SingularityError(
+            f"task Jacobian is singular (condition number {np.max(c):.3g})", cond=float(np.max(c))
+        )
     return Jx
 
 
 # --------------------------------------------------------------------------------------------
 # workspace
 # --------------------------------------------------------------------------------------------
-def check_workspace(q: ArrayLike, params: Params, *, manifold_tol: float = 1e-6,
-                    cond_max: float = COND_MAX) -> None:
+def check_workspace(
+    q: ArrayLike, params: Params, *, manifold_tol: float = 1e-6, cond_max: float = COND_MAX
+) -> None:
     """Raise if a pose is outside the workspace; return None otherwise.
 
     Checks, in order: finite (..., 6) input; ``Zc > 0``; ``cos(phi) + cos(theta) > 0``;
@@ -521,18 +540,35 @@ def reachability_bound(l: ArrayLike, params: Params) -> tuple[float, str]:
     for i, j in ((0, 1), (1, 2), (0, 2)):
         s, dif = float(la[i] + la[j]), float(abs(la[i] - la[j]))
         if lo - s > worst:
-            worst, why = lo - s, (f"l{i + 1} + l{j + 1} = {s:.4g} m < sqrt(3) |R - r| = "
-                                  f"{lo:.4g} m (the legs are too short to span the revolute "
-                                  f"joints and the ball joints)")
+            worst, why = (
+                lo - s,
+                (
+                    f"l{i + 1} + l{j + 1} = {s:.4g} m < sqrt(3) |R - r| = "
+                    f"{lo:.4g} m (the legs are too short to span the revolute "
+                    f"joints and the ball joints)"
+                ),
+            )
         if dif - hi > worst:
-            worst, why = dif - hi, (f"|l{i + 1} - l{j + 1}| = {dif:.4g} m > sqrt(3) (R + r) = "
-                                    f"{hi:.4g} m (the legs differ more than the geometry "
-                                    f"allows)")
+            worst, why = (
+                dif - hi,
+                (
+                    f"|l{i + 1} - l{j + 1}| = {dif:.4g} m > sqrt(3) (R + r) = "
+                    f"{hi:.4g} m (the legs differ more than the geometry "
+                    f"allows)"
+                ),
+            )
     return worst, why
 
 
-def _solve_task(m: core.Model, l: NDArray[np.float64], x0: NDArray[np.float64], *, tol: float,
-                max_iter: int, max_step: float) -> tuple[core.Data, int, float]:
+def _solve_task(
+    m: core.Model,
+    l: NDArray[np.float64],
+    x0: NDArray[np.float64],
+    *,
+    tol: float,
+    max_iter: int,
+    max_step: float,
+) -> tuple[core.Data, int, float]:
     """Guarded Newton on ``l(x) = l`` in x = (phi, theta, Zc) (batched, no input checks).
 
     Returns the data filled at the solution (POSE and TASK groups at zero rates: x, q, l,
@@ -544,7 +580,11 @@ def _solve_task(m: core.Model, l: NDArray[np.float64], x0: NDArray[np.float64], 
     if np.any(~(np.abs(det0) > 0.0)):
         raise ForwardKinematicsError(
             "the forward-kinematics guess is a singular configuration (det J_x = 0); start "
-            "from another guess", residual=float("inf"), iterations=0, q=x)
+            "from another guess",
+            residual=float("inf"),
+            iterations=0,
+            q=x,
+        )
     sign0 = np.sign(det0)
     res = math.inf
     it = 0
@@ -558,14 +598,19 @@ def _solve_task(m: core.Model, l: NDArray[np.float64], x0: NDArray[np.float64], 
             worst = int(np.argmax(resn.reshape(-1))) if resn.ndim else 0
             lw = l.reshape(-1, 3)[worst]
             short, why = reachability_bound(lw, m.params if m.shape == () else m.params[0])
-            hint = (f"; the leg lengths {lw.tolist()} m are outside the reachable set: {why}"
-                    if short > 0.0 else
-                    "; the leg lengths may be outside the reachable set, or the guess too far "
-                    "from the pose")
+            hint = (
+                f"; the leg lengths {lw.tolist()} m are outside the reachable set: {why}"
+                if short > 0.0
+                else "; the leg lengths may be outside the reachable set, or the guess too far "
+                "from the pose"
+            )
             raise ForwardKinematicsError(
                 f"forward kinematics did not converge in {max_iter} iterations: residual "
-                f"{res:.3g} m > tol {tol:g} m{hint}", residual=res, iterations=max_iter,
-                q=_q_or_none(m, x))
+                f"{res:.3g} m > tol {tol:g} m{hint}",
+                residual=res,
+                iterations=max_iter,
+                q=_q_or_none(m, x),
+            )
         it += 1
         with np.errstate(all="ignore"):
             dx = (d.Jx_inv @ r[..., None])[..., 0]
@@ -576,7 +621,10 @@ def _solve_task(m: core.Model, l: NDArray[np.float64], x0: NDArray[np.float64], 
         if not np.all(np.isfinite(x)):
             raise ForwardKinematicsError(
                 f"forward kinematics diverged (non-finite iterate) at iteration {it}",
-                residual=float("inf"), iterations=it, q=None)
+                residual=float("inf"),
+                iterations=it,
+                q=None,
+            )
         d = core.fill(m, x, task=True, what=core.TASK | core.POSE)
     # polish: one more Newton step from the converged iterate (quadratic convergence takes the
     # residual from <= tol to rounding level), then the data at the polished x
@@ -588,12 +636,18 @@ def _solve_task(m: core.Model, l: NDArray[np.float64], x0: NDArray[np.float64], 
         raise ForwardKinematicsError(
             "forward kinematics converged to another assembly mode (platform at or below the "
             "base, or cos(phi)+cos(theta) <= 0); start from a guess closer to the true pose",
-            residual=res, iterations=it, q=_q_or_none(m, x))
+            residual=res,
+            iterations=it,
+            q=_q_or_none(m, x),
+        )
     if np.any(np.sign(d.det_Jx) != sign0):
         raise ForwardKinematicsError(
             "forward kinematics crossed a singularity (sign of det J_x differs from the "
             "guess's): the result is another assembly mode; start from a closer guess",
-            residual=res, iterations=it, q=_q_or_none(m, x))
+            residual=res,
+            iterations=it,
+            q=_q_or_none(m, x),
+        )
     return d, it, res
 
 
@@ -606,8 +660,9 @@ def _check_lengths(l: ArrayLike, name: str = "l") -> NDArray[np.float64]:
     la = inputs.array(l, 3, name)
     if np.any(la <= 0.0):
         i = checks.first(la <= 0.0)
-        raise ValueError(f"leg lengths must be positive; {name}[{', '.join(map(str, i))}] is "
-                         f"{float(la[i])}")
+        raise ValueError(
+            f"leg lengths must be positive; {name}[{', '.join(map(str, i))}] is {float(la[i])}"
+        )
     return la
 
 
@@ -619,12 +674,22 @@ def _check_reachable(la: NDArray[np.float64], params: Params) -> None:
             where = f" at batch index {k}" if la.ndim > 1 else ""
             raise ForwardKinematicsError(
                 f"leg lengths {lk.tolist()} m{where} are outside the reachable set of this "
-                f"geometry: {why}", residual=short, iterations=0, q=None)
+                f"geometry: {why}",
+                residual=short,
+                iterations=0,
+                q=None,
+            )
 
 
-def forward_kinematics(l: ArrayLike, params: Params, guess: ArrayLike | None = None, *,
-                       tol: float = 1e-12, max_iter: int = 50,
-                       max_step: float = 0.2) -> NDArray[np.float64]:
+def forward_kinematics(
+    l: ArrayLike,
+    params: Params,
+    guess: ArrayLike | None = None,
+    *,
+    tol: float = 1e-12,
+    max_iter: int = 50,
+    max_step: float = 0.2,
+) -> NDArray[np.float64]:
     """Forward kinematics: the pose with leg lengths ``l`` (eqs. 19-20), by guarded Newton.
 
     Newton's method on ``l(full_pose(x)) = l`` in the independent coordinates x (so every
@@ -655,14 +720,22 @@ def forward_kinematics(l: ArrayLike, params: Params, guess: ArrayLike | None = N
     _check_reachable(la, params)
     batch = np.broadcast_shapes(la.shape, g0.shape[:-1] + (3,))
     la = np.broadcast_to(la, batch)
-    d, _, _ = _solve_task(core.model(params), la, g0[..., _XI], tol=tol, max_iter=max_iter,
-                          max_step=max_step)
+    d, _, _ = _solve_task(
+        core.model(params), la, g0[..., _XI], tol=tol, max_iter=max_iter, max_step=max_step
+    )
     return d.q
 
 
-def task_from_legs(l: ArrayLike, S: ArrayLike, params: Params, guess: ArrayLike, *,
-                   tol: float = 1e-12, max_iter: int = 20,
-                   max_step: float = 0.2) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def task_from_legs(
+    l: ArrayLike,
+    S: ArrayLike,
+    params: Params,
+    guess: ArrayLike,
+    *,
+    tol: float = 1e-12,
+    max_iter: int = 20,
+    max_step: float = 0.2,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Leg encoders to the task state: ``x`` with ``l(x) = l`` (guarded Newton from ``guess``,
     as :func:`forward_kinematics`), then ``x_dot = J_x^-1 S``. Batched.
 
@@ -686,6 +759,5 @@ def task_from_legs(l: ArrayLike, S: ArrayLike, params: Params, guess: ArrayLike,
     la = np.broadcast_to(la, batch)
     Sa = np.broadcast_to(Sa, batch)
     _check_reachable(la, params)
-    d, _, _ = _solve_task(core.model(params), la, ga, tol=tol, max_iter=max_iter,
-                          max_step=max_step)
+    d, _, _ = _solve_task(core.model(params), la, ga, tol=tol, max_iter=max_iter, max_step=max_step)
     return d.x, (d.Jx_inv @ Sa[..., None])[..., 0]

@@ -49,17 +49,17 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 __all__ = [
-    "LegParams",
+    "CYLINDER_LENGTH",
+    "CYLINDER_RADIUS",
     "DENSITY",
     "MATERIAL",
-    "CYLINDER_RADIUS",
-    "ROD_RADIUS",
-    "CYLINDER_LENGTH",
     "ROD_LENGTH",
-    "unit_cylinder_mesh",
+    "ROD_RADIUS",
+    "LegParams",
     "leg_coefficients",
-    "leg_inertia_terms",
     "leg_energy",
+    "leg_inertia_terms",
+    "unit_cylinder_mesh",
 ]
 
 #: Density of the default legs (kg/m^3): aluminium (6061), 2700 kg/m^3.
@@ -78,8 +78,12 @@ CYLINDER_LENGTH: float = 0.6 * math.hypot(0.1, 0.5)
 ROD_LENGTH: float = CYLINDER_LENGTH
 
 _FIELDS_MASS = ("cylinder_mass", "rod_mass")
-_FIELDS_INERTIA = ("cylinder_inertia_transverse", "cylinder_inertia_axial",
-                   "rod_inertia_transverse", "rod_inertia_axial")
+_FIELDS_INERTIA = (
+    "cylinder_inertia_transverse",
+    "cylinder_inertia_axial",
+    "rod_inertia_transverse",
+    "rod_inertia_axial",
+)
 _FIELDS_COM = ("cylinder_com", "rod_com")
 
 
@@ -131,22 +135,24 @@ class LegParams:
             if ia > 2.0 * it * (1.0 + 1e-12):
                 raise ValueError(
                     f"LegParams.{body}_inertia_axial = {ia!r} violates the triangle inequality of "
-                    f"principal inertias (<= 2 x {body}_inertia_transverse = {2.0 * it!r})")
+                    f"principal inertias (<= 2 x {body}_inertia_transverse = {2.0 * it!r})"
+                )
 
     @property
     def mass(self) -> float:
         """Mass of one leg, cylinder plus rod (kg)."""
         return self.cylinder_mass + self.rod_mass
 
-    def scaled(self, factor: float) -> "LegParams":
+    def scaled(self, factor: float) -> LegParams:
         """The same legs with every mass and inertia times ``factor`` (>= 0): the same shapes in
         a denser or lighter material. Centre-of-mass distances are unchanged."""
         if not (isinstance(factor, (int, float)) and math.isfinite(factor) and factor >= 0.0):
             raise ValueError(f"factor must be finite and >= 0, got {factor!r}")
         return dataclasses.replace(
-            self, **{k: factor * getattr(self, k) for k in _FIELDS_MASS + _FIELDS_INERTIA})
+            self, **{k: factor * getattr(self, k) for k in _FIELDS_MASS + _FIELDS_INERTIA}
+        )
 
-    def with_mass(self, mass: float) -> "LegParams":
+    def with_mass(self, mass: float) -> LegParams:
         """The same legs scaled (:meth:`scaled`) to a total mass per leg of ``mass`` (kg)."""
         if not (isinstance(mass, (int, float)) and math.isfinite(mass) and mass >= 0.0):
             raise ValueError(f"mass must be finite and >= 0 (kg), got {mass!r}")
@@ -154,7 +160,7 @@ class LegParams:
             raise ValueError("cannot scale massless LegParams to a mass")
         return self.scaled(mass / self.mass)
 
-    def replace(self, **changes: float) -> "LegParams":
+    def replace(self, **changes: float) -> LegParams:
         """A copy with some fields changed (validated again)."""
         return dataclasses.replace(self, **changes)
 
@@ -163,11 +169,16 @@ class LegParams:
         return dataclasses.asdict(self)
 
     @classmethod
-    def from_meshes(cls, *, density: float = DENSITY,
-                    cylinder_radius: float = CYLINDER_RADIUS,
-                    cylinder_length: float = CYLINDER_LENGTH,
-                    rod_radius: float = ROD_RADIUS, rod_length: float = ROD_LENGTH,
-                    mesh: Any = None) -> "LegParams":
+    def from_meshes(
+        cls,
+        *,
+        density: float = DENSITY,
+        cylinder_radius: float = CYLINDER_RADIUS,
+        cylinder_length: float = CYLINDER_LENGTH,
+        rod_radius: float = ROD_RADIUS,
+        rod_length: float = ROD_LENGTH,
+        mesh: Any = None,
+    ) -> LegParams:
         """Mass properties of solid leg meshes of uniform density, computed with trimesh.
 
         The cylinder mesh spans ``z in [0, cylinder_length]`` from P_i along the leg; the rod
@@ -187,9 +198,13 @@ class LegParams:
         """
         import trimesh  # local import: only needed to derive mass properties
 
-        for name, value in (("density", density), ("cylinder_radius", cylinder_radius),
-                            ("cylinder_length", cylinder_length), ("rod_radius", rod_radius),
-                            ("rod_length", rod_length)):
+        for name, value in (
+            ("density", density),
+            ("cylinder_radius", cylinder_radius),
+            ("cylinder_length", cylinder_length),
+            ("rod_radius", rod_radius),
+            ("rod_length", rod_length),
+        ):
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"{name} must be positive and finite, got {value!r}")
         if mesh is None:
@@ -206,14 +221,25 @@ class LegParams:
             m.apply_transform(np.diag([radius, radius, length, 1.0]))
             m.density = density
             inertia = np.asarray(m.moment_inertia)  # about the centre of mass, mesh axes
-            return (float(m.mass), float(m.center_mass[2]),
-                    float(0.5 * (inertia[0, 0] + inertia[1, 1])), float(inertia[2, 2]))
+            return (
+                float(m.mass),
+                float(m.center_mass[2]),
+                float(0.5 * (inertia[0, 0] + inertia[1, 1])),
+                float(inertia[2, 2]),
+            )
 
         mc, zc, itc, iac = props(cylinder_radius, cylinder_length)
         mr, zr, itr, iar = props(rod_radius, rod_length)
-        return cls(cylinder_mass=mc, cylinder_com=zc, cylinder_inertia_transverse=itc,
-                   cylinder_inertia_axial=iac, rod_mass=mr, rod_com=rod_length - zr,
-                   rod_inertia_transverse=itr, rod_inertia_axial=iar)
+        return cls(
+            cylinder_mass=mc,
+            cylinder_com=zc,
+            cylinder_inertia_transverse=itc,
+            cylinder_inertia_axial=iac,
+            rod_mass=mr,
+            rod_com=rod_length - zr,
+            rod_inertia_transverse=itr,
+            rod_inertia_axial=iar,
+        )
 
 
 def unit_cylinder_mesh() -> Any:
@@ -229,12 +255,17 @@ def unit_cylinder_mesh() -> Any:
 # ----------------------------------------------------------------------------------------------
 # dynamics of the leg bodies
 
+
 def leg_coefficients(legs: LegParams, l: Any) -> tuple[Any, Any, Any]:
     """``J(l)`` (kg m^2), ``J'(l)/2 = m_r (l - d_r)`` (kg m) and ``h(l)`` (kg m) of the module
     docstring, for leg lengths l (m; a float or an array)."""
     arm = l - legs.rod_com
-    J = (legs.cylinder_mass * legs.cylinder_com**2 + legs.cylinder_inertia_transverse
-         + legs.rod_mass * arm**2 + legs.rod_inertia_transverse)
+    J = (
+        legs.cylinder_mass * legs.cylinder_com**2
+        + legs.cylinder_inertia_transverse
+        + legs.rod_mass * arm**2
+        + legs.rod_inertia_transverse
+    )
     half_dJ = legs.rod_mass * arm
     h = legs.cylinder_mass * legs.cylinder_com + half_dJ
     return J, half_dJ, h
@@ -242,14 +273,26 @@ def leg_coefficients(legs: LegParams, l: Any) -> tuple[Any, Any, Any]:
 
 def _beta_direction(t: NDArray, n: NDArray) -> NDArray:
     """``e_beta = t_i x n_i`` (..., 3, 3): d n_i / d beta_i, in the leg plane, across the leg."""
-    return np.stack([t[:, 1] * n[..., 2] - t[:, 2] * n[..., 1],
-                     t[:, 2] * n[..., 0] - t[:, 0] * n[..., 2],
-                     t[:, 0] * n[..., 1] - t[:, 1] * n[..., 0]], axis=-1)
+    return np.stack(
+        [
+            t[:, 1] * n[..., 2] - t[:, 2] * n[..., 1],
+            t[:, 2] * n[..., 0] - t[:, 0] * n[..., 2],
+            t[:, 0] * n[..., 1] - t[:, 1] * n[..., 0],
+        ],
+        axis=-1,
+    )
 
 
-def leg_inertia_terms(legs: LegParams, g: float, axes: ArrayLike, l: ArrayLike, n: ArrayLike,
-                      B_dot: ArrayLike, dB: ArrayLike, B_ddot0: ArrayLike
-                      ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def leg_inertia_terms(
+    legs: LegParams,
+    g: float,
+    axes: ArrayLike,
+    l: ArrayLike,
+    n: ArrayLike,
+    B_dot: ArrayLike,
+    dB: ArrayLike,
+    B_ddot0: ArrayLike,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """The legs' ``M~_leg`` (..., 3, 3) and ``V~_leg`` (..., 3) of eq. (36), in v = S.
 
     Leg i's inertia and gravity forces on its own coordinates (beta_i, l_i) (module docstring),
@@ -276,12 +319,12 @@ def leg_inertia_terms(legs: LegParams, g: float, axes: ArrayLike, l: ArrayLike, 
     dB = np.asarray(dB, dtype=float)
     t = np.asarray(axes, dtype=float)
     e = _beta_direction(t, n)
-    S = np.sum(Bd * n, axis=-1)                                     # l'
-    beta_d = np.sum(Bd * e, axis=-1) / l                           # beta'
-    G = np.sum(e[..., None] * dB, axis=-2) / l[..., None]           # (..., 3, 3) d beta / dS
+    S = np.sum(Bd * n, axis=-1)  # l'
+    beta_d = np.sum(Bd * e, axis=-1) / l  # beta'
+    G = np.sum(e[..., None] * dB, axis=-2) / l[..., None]  # (..., 3, 3) d beta / dS
     b_beta = (np.sum(np.asarray(B_ddot0, dtype=float) * e, axis=-1) - 2.0 * beta_d * S) / l
     J, half_dJ, h = leg_coefficients(legs, l)
-    sin_b = n[..., 0] * t[:, 1] - n[..., 1] * t[:, 0]              # n . (t x Z)
+    sin_b = n[..., 0] * t[:, 1] - n[..., 1] * t[:, 0]  # n . (t x Z)
     cos_b = n[..., 2]
     Q_beta = J * b_beta + 2.0 * half_dJ * S * beta_d - g * h * sin_b
     Q_l = -half_dJ * beta_d**2 + g * legs.rod_mass * cos_b
@@ -291,8 +334,9 @@ def leg_inertia_terms(legs: LegParams, g: float, axes: ArrayLike, l: ArrayLike, 
     return M, b
 
 
-def leg_energy(legs: LegParams, g: float, axes: ArrayLike, l: ArrayLike, n: ArrayLike,
-               B_dot: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def leg_energy(
+    legs: LegParams, g: float, axes: ArrayLike, l: ArrayLike, n: ArrayLike, B_dot: ArrayLike
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Kinetic and potential energy (J) of the three legs: ``(K (...), U (...))``.
 
     ``K = sum_i 1/2 m_r l_i'^2 + 1/2 J(l_i) beta_i'^2``, ``U = sum_i g h(l_i) n_iz`` (zero

@@ -60,32 +60,37 @@ class Params:
             if i[k] > others * (1.0 + 1e-12):
                 raise ValueError(
                     f"Params.{names[k]} = {i[k]!r} violates the triangle inequality of principal "
-                    f"inertias ({names[k]} <= sum of the other two = {others!r})")
+                    f"inertias ({names[k]} <= sum of the other two = {others!r})"
+                )
         for name in ("l_min", "l_max"):
             value = getattr(self, name)
             if value is not None and (not math.isfinite(value) or value <= 0.0):
-                raise ValueError(f"Params.{name} must be positive and finite or None, got {value!r}")
+                raise ValueError(
+                    f"Params.{name} must be positive and finite or None, got {value!r}"
+                )
         if self.l_min is not None and self.l_max is not None and self.l_min >= self.l_max:
             raise ValueError(
-                f"Params.l_min ({self.l_min!r}) must be smaller than Params.l_max ({self.l_max!r})")
+                f"Params.l_min ({self.l_min!r}) must be smaller than Params.l_max ({self.l_max!r})"
+            )
         if self.legs is not None and not isinstance(self.legs, LegParams):
             raise ValueError(
-                f"Params.legs must be a LegParams or None, got {type(self.legs).__name__}")
+                f"Params.legs must be a LegParams or None, got {type(self.legs).__name__}"
+            )
 
     @classmethod
-    def paper_nominal(cls) -> "Params":
+    def paper_nominal(cls) -> Params:
         """The paper's nominal ("certain") column of Table 1 (same as ``Params()``)."""
         return cls()
 
     @classmethod
-    def paper_uncertain(cls) -> "Params":
+    def paper_uncertain(cls) -> Params:
         """The paper's uncertain column of Table 1 (what the controller believes)."""
         return cls(R=0.35, r=0.25, m_p=45.0, Ixx=4.5, Iyy=4.5, Izz=9.0)
 
-    def replace(self, **changes: "float | LegParams | None") -> "Params":
+    def replace(self, **changes: float | LegParams | None) -> Params:
         """A copy with some fields changed (validated again)."""
         return dataclasses.replace(self, **changes)
 
-    def to_dict(self) -> dict[str, "float | dict[str, float] | None"]:
+    def to_dict(self) -> dict[str, float | dict[str, float] | None]:
         """The fields as a plain dict (for metadata; ``legs`` as a nested dict or None)."""
         return dataclasses.asdict(self)

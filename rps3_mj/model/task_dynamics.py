@@ -59,8 +59,7 @@ class TaskModel:
 
     def __init__(self, params: Params | object) -> None:
         self.params = params
-        self.model = core.model(params) if isinstance(params, Params) else \
-            core.Model.stack(params)
+        self.model = core.model(params) if isinstance(params, Params) else core.Model.stack(params)
 
     def terms(self, x: ArrayLike, xd: ArrayLike) -> ModelTerms:
         """All model quantities at (x, x_dot); x (..., 3) [rad, rad, m], xd (..., 3)."""

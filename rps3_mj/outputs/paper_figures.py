@@ -19,18 +19,27 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
-from rps3_mj.control.controllers import Switching  # noqa: E402
-from rps3_mj.files import atomic_path  # noqa: E402
-from rps3_mj.sim.plants import Plant, Sensor  # noqa: E402
-from rps3_mj.sim.results import Result  # noqa: E402
-from rps3_mj.studies import paper as rp  # noqa: E402
+from rps3_mj.control.controllers import Switching
+from rps3_mj.files import atomic_path
+from rps3_mj.sim.plants import Plant, Sensor
+from rps3_mj.sim.results import Result
+from rps3_mj.studies import paper as rp
 
-__all__ = ["FIGURE_NAMES", "EXTRA_NAMES", "ZOOM", "paper_tracking_figure", "paper_force_figure",
-           "paper_error_figure", "switching_figure", "breakdown_figure", "encoder_bias_figure",
-           "write_figures"]
+__all__ = [
+    "EXTRA_NAMES",
+    "FIGURE_NAMES",
+    "ZOOM",
+    "breakdown_figure",
+    "encoder_bias_figure",
+    "paper_error_figure",
+    "paper_force_figure",
+    "paper_tracking_figure",
+    "switching_figure",
+    "write_figures",
+]
 
 #: the axes' spelling in the figures' file names (``fig06_z_tracking.png``; the names are
 #: committed, see docs/paper_reproduction.md)
@@ -41,29 +50,44 @@ AXIS_WORD = ("angle $\\varphi$", "angle $\\theta$", "$Z_c$")
 E_SCALE, E_UNIT = 1e3, ("mrad", "mrad", "mm")
 #: tracking plots: angles in deg, Zc in m
 X_SCALE, X_UNIT = (180.0 / math.pi, 180.0 / math.pi, 1.0), ("deg", "deg", "m")
-STYLE = {"smc": {"color": "tab:blue", "lw": 1.4, "label": "SMC"},
-         "fl": {"color": "tab:red", "lw": 1.4, "ls": "-.", "label": "FL"}}
-ERROR_FIGS = (("step", 10, "step", "under the 100 N step disturbance"),
-              ("sine", 13, "sine", "under the 1 Hz, 100 N sinusoidal disturbance"),
-              ("uncertain", 16, "uncertain", "with Table 1's parameter uncertainties"))
+STYLE = {
+    "smc": {"color": "tab:blue", "lw": 1.4, "label": "SMC"},
+    "fl": {"color": "tab:red", "lw": 1.4, "ls": "-.", "label": "FL"},
+}
+ERROR_FIGS = (
+    ("step", 10, "step", "under the 100 N step disturbance"),
+    ("sine", 13, "sine", "under the 1 Hz, 100 N sinusoidal disturbance"),
+    ("uncertain", 16, "uncertain", "with Table 1's parameter uncertainties"),
+)
 
 #: the paper's file names, in order
 FIGURE_NAMES = tuple(
     [f"fig{4 + k:02d}_{AXIS_FILE[k]}_tracking.png" for k in range(3)]
     + [f"fig{7 + k:02d}_force_leg{k + 1}.png" for k in range(3)]
-    + [f"fig{first + k:02d}_{AXIS_FILE[k]}_error_{suffix}.png"
-       for _, first, suffix, _ in ERROR_FIGS for k in range(3)])
-EXTRA_NAMES = ("extra_switching_force.png", "extra_uncertainty_breakdown.png",
-               "extra_encoder_bias.png")
+    + [
+        f"fig{first + k:02d}_{AXIS_FILE[k]}_error_{suffix}.png"
+        for _, first, suffix, _ in ERROR_FIGS
+        for k in range(3)
+    ]
+)
+EXTRA_NAMES = (
+    "extra_switching_force.png",
+    "extra_uncertainty_breakdown.png",
+    "extra_encoder_bias.png",
+)
 
 
 # --------------------------------------------------------------------------------------------
 # figures
 # --------------------------------------------------------------------------------------------
-def _pair(results: Mapping[rp.Case, Result], plant: Plant, label: str,
-          sensor: Sensor = Sensor.POSE) -> dict[str, Result]:
-    return {c: results[rp.Case(label, c, plant, sensor)] for c in ("smc", "fl")
-            if rp.Case(label, c, plant, sensor) in results}
+def _pair(
+    results: Mapping[rp.Case, Result], plant: Plant, label: str, sensor: Sensor = Sensor.POSE
+) -> dict[str, Result]:
+    return {
+        c: results[rp.Case(label, c, plant, sensor)]
+        for c in ("smc", "fl")
+        if rp.Case(label, c, plant, sensor) in results
+    }
 
 
 def _save(fig: plt.Figure, path: Path) -> Path:
@@ -83,8 +107,9 @@ def _title(plant: Plant, text: str) -> str:
 
 def _two_panels() -> tuple[plt.Figure, plt.Axes, plt.Axes]:
     """A wide panel for the whole run and a narrow one for the reaching phase."""
-    fig, (main, zoom) = plt.subplots(1, 2, figsize=(10, 3.8),
-                                     gridspec_kw={"width_ratios": [2.3, 1]})
+    fig, (main, zoom) = plt.subplots(
+        1, 2, figsize=(10, 3.8), gridspec_kw={"width_ratios": [2.3, 1]}
+    )
     for ax in (main, zoom):
         ax.grid(alpha=0.3)
         ax.set_xlabel("t (s)")
@@ -103,13 +128,18 @@ def paper_tracking_figure(pair: Mapping[str, Result], k: int, plant: Plant, path
     fig, ax, zoom = _two_panels()
     first = next(iter(pair.values()))
     for a, sel in ((ax, slice(None)), (zoom, _zoom_window(first, ZOOM))):
-        a.plot(first.t[sel], first.x_ref[sel, k] * X_SCALE[k], color="k", ls="--", lw=1.1,
-               label="reference")
+        a.plot(
+            first.t[sel],
+            first.x_ref[sel, k] * X_SCALE[k],
+            color="k",
+            ls="--",
+            lw=1.1,
+            label="reference",
+        )
         for c, r in pair.items():
             a.plot(r.t[sel], r.x[sel, k] * X_SCALE[k], **STYLE[c])
         a.set_ylabel(f"${AXIS_TEX[k]}$ ({X_UNIT[k]})")
-    ax.set_title(_title(plant, f"Fig. {4 + k}: tracking of {AXIS_WORD[k]}, nominal"),
-                 fontsize=10)
+    ax.set_title(_title(plant, f"Fig. {4 + k}: tracking of {AXIS_WORD[k]}, nominal"), fontsize=10)
     zoom.set_title(f"reaching phase (first {ZOOM} s)", fontsize=9)
     ax.legend(fontsize=8, loc="upper right")
     return _save(fig, path)
@@ -124,15 +154,24 @@ def paper_force_figure(pair: Mapping[str, Result], leg: int, plant: Plant, path:
         zoom.plot(r.t[sel], r.F[sel, leg], **STYLE[c])
     for a in (ax, zoom):
         a.set_ylabel(f"$F_{leg + 1}$ (N)")
-    ax.set_title(_title(plant, f"Fig. {7 + leg}: force of prismatic joint {leg + 1}, "
-                               f"nominal"), fontsize=10)
+    ax.set_title(
+        _title(plant, f"Fig. {7 + leg}: force of prismatic joint {leg + 1}, nominal"), fontsize=10
+    )
     zoom.set_title(f"reaching phase (first {ZOOM} s)", fontsize=9)
     ax.legend(fontsize=8, loc="upper right")
     return _save(fig, path)
 
 
-def paper_error_figure(pair: Mapping[str, Result], k: int, plant: Plant, path: Path, *,
-                 number: int, what: str, onset: float | None) -> Path:
+def paper_error_figure(
+    pair: Mapping[str, Result],
+    k: int,
+    plant: Plant,
+    path: Path,
+    *,
+    number: int,
+    what: str,
+    onset: float | None,
+) -> Path:
     """Figs. 10-18: tracking error of x_k, SMC and FL; the left panel's y range is zoomed on
     the response after the initial transient, the right panel shows the transient."""
     fig, ax, zoom = _two_panels()
@@ -161,14 +200,17 @@ def switching_figure(results: Mapping[rp.Case, Result], plant: Plant, path: Path
     """Claim (g): force of leg 1 and the phi error of the SMC with sign / saturation /
     sigmoid (nominal), over a 0.1 s window of the steady phase."""
     fig, axes = plt.subplots(2, 1, figsize=(7, 5.5), sharex=True)
-    styles = ((Switching.SIGN, "tab:orange", "-"), (None, "tab:blue", "-"),
-              (Switching.SIGMOID, "tab:green", "--"))
+    styles = (
+        (Switching.SIGN, "tab:orange", "-"),
+        (None, "tab:blue", "-"),
+        (Switching.SIGMOID, "tab:green", "--"),
+    )
     for sw, color, ls in styles:
         r = results.get(rp.Case("nominal", "smc", plant, switching=sw))
         if r is None:
             continue
         t_end = r.t[-1]
-        sel = (r.t >= t_end - 0.1)
+        sel = r.t >= t_end - 0.1
         name = "saturation" if sw is None else sw.value
         axes[0].plot(r.t[sel], r.F[sel, 0], color=color, ls=ls, lw=1.0, label=f"SMC, {name}")
         axes[1].plot(r.t[sel], r.e[sel, 0] * E_SCALE, color=color, ls=ls, lw=1.0)
@@ -187,13 +229,13 @@ def switching_figure(results: Mapping[rp.Case, Result], plant: Plant, path: Path
     return _save(fig, path)
 
 
-def breakdown_figure(metrics: Mapping[rp.Case, rp.CaseMetrics], plant: Plant,
-                     path: Path) -> Path:
+def breakdown_figure(metrics: Mapping[rp.Case, rp.CaseMetrics], plant: Plant, path: Path) -> Path:
     """Claim (f): TRUE steady RMS error per axis, per uncertainty and sensing, SMC vs FL
     (log scale), with the nominal FL error and the reaching band for scale."""
     sensors = (Sensor.POSE, Sensor.ENCODERS) if plant is Plant.MUJOCO else (Sensor.POSE,)
-    groups = [(lab, s) for s in sensors for lab in ("nominal", "geometric", "inertial",
-                                                    "uncertain")]
+    groups = [
+        (lab, s) for s in sensors for lab in ("nominal", "geometric", "inertial", "uncertain")
+    ]
     fig, axes = plt.subplots(1, 3, figsize=(11, 4), sharey=False)
     width = 0.38
     xs = np.arange(len(groups))
@@ -203,25 +245,33 @@ def breakdown_figure(metrics: Mapping[rp.Case, rp.CaseMetrics], plant: Plant,
             for lab, s in groups:
                 m = metrics.get(rp.Case(lab, c, plant, s))
                 vals.append(m.rms_steady[k] * E_SCALE if m is not None else np.nan)
-            ax.bar(xs + (j - 0.5) * width, vals, width, color=STYLE[c]["color"],
-                   label=STYLE[c]["label"])
+            ax.bar(
+                xs + (j - 0.5) * width,
+                vals,
+                width,
+                color=STYLE[c]["color"],
+                label=STYLE[c]["label"],
+            )
         band = rp.scenario("nominal").reach_band[k] * E_SCALE
         ax.axhline(band, color="k", lw=0.8, ls="--", label="reaching band")
         ax.set_yscale("log")
         ax.set_xticks(xs)
-        ax.set_xticklabels([f"{lab}\n{s.value}" for lab, s in groups], fontsize=7,
-                           rotation=45, ha="right")
+        ax.set_xticklabels(
+            [f"{lab}\n{s.value}" for lab, s in groups], fontsize=7, rotation=45, ha="right"
+        )
         ax.set_ylabel(f"steady RMS ${AXIS_TEX[k]}$ error ({E_UNIT[k]})")
         ax.grid(alpha=0.3, axis="y")
     handles, labels = axes[0].get_legend_handles_labels()
     fig.legend(handles, labels, fontsize=8, loc="upper right", ncol=3)
-    fig.suptitle(_title(plant, "Claim (f): true tracking error by uncertainty and sensing"),
-                 fontsize=10, x=0.35)
+    fig.suptitle(
+        _title(plant, "Claim (f): true tracking error by uncertainty and sensing"),
+        fontsize=10,
+        x=0.35,
+    )
     return _save(fig, path)
 
 
-def encoder_bias_figure(results: Mapping[rp.Case, Result], plant: Plant,
-                        path: Path) -> Path | None:
+def encoder_bias_figure(results: Mapping[rp.Case, Result], plant: Plant, path: Path) -> Path | None:
     """Claim (f) with encoders: the SMC's true phi, theta error vs the error it believes
     (FK of the leg lengths with its wrong R, r), geometric-only uncertainty."""
     if plant is not Plant.MUJOCO:
@@ -234,8 +284,14 @@ def encoder_bias_figure(results: Mapping[rp.Case, Result], plant: Plant,
     fig, axes = plt.subplots(2, 1, figsize=(7, 5.5), sharex=True)
     for k, ax in enumerate(axes):
         ax.plot(r.t, r.e[:, k] * E_SCALE, color="tab:blue", lw=1.2, label="true error")
-        ax.plot(t, believed[:, k] * E_SCALE, color="tab:purple", ls="--", lw=1.2,
-                label="error the SMC believes (its FK)")
+        ax.plot(
+            t,
+            believed[:, k] * E_SCALE,
+            color="tab:purple",
+            ls="--",
+            lw=1.2,
+            label="error the SMC believes (its FK)",
+        )
         sel = r.t >= min(1.0, 0.4 * r.t[-1])
         lim = 1.3 * max(np.max(np.abs(r.e[sel, k])), 1e-9) * E_SCALE
         ax.set_ylim(-lim, lim)
@@ -243,8 +299,9 @@ def encoder_bias_figure(results: Mapping[rp.Case, Result], plant: Plant,
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=8, loc="upper right")
     axes[1].set_xlabel("t (s)")
-    axes[0].set_title(_title(plant, "SMC with leg encoders, geometric-only uncertainty"),
-                      fontsize=10)
+    axes[0].set_title(
+        _title(plant, "SMC with leg encoders, geometric-only uncertainty"), fontsize=10
+    )
     return _save(fig, path)
 
 
@@ -267,11 +324,19 @@ def write_figures(rep: rp.Reproduction, plant: Plant, out: Path) -> list[Path]:
         onset = sc.disturbance.onset if sc.disturbance.kind != "none" else None
         for k in range(3):
             if pair:
-                paths.append(paper_error_figure(pair, k, plant, out / FIGURE_NAMES[n],
-                                                number=first + k, what=what, onset=onset))
+                paths.append(
+                    paper_error_figure(
+                        pair,
+                        k,
+                        plant,
+                        out / FIGURE_NAMES[n],
+                        number=first + k,
+                        what=what,
+                        onset=onset,
+                    )
+                )
             n += 1
-    if any(c.plant is plant and c.scenario == "nominal" and c.controller == "smc"
-           for c in res):
+    if any(c.plant is plant and c.scenario == "nominal" and c.controller == "smc" for c in res):
         paths.append(switching_figure(res, plant, out / EXTRA_NAMES[0]))
     if any(c.plant is plant for c in rep.metrics):
         paths.append(breakdown_figure(rep.metrics, plant, out / EXTRA_NAMES[1]))

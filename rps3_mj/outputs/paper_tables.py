@@ -19,8 +19,15 @@ from rps3_mj.files import atomic_path
 from rps3_mj.sim.plants import Plant
 from rps3_mj.studies import paper as rp
 
-__all__ = ["METRIC_COLUMNS", "metrics_markdown", "claims_markdown", "write_metrics",
-           "write_claims", "write_scenarios", "write_text"]
+__all__ = [
+    "METRIC_COLUMNS",
+    "claims_markdown",
+    "metrics_markdown",
+    "write_claims",
+    "write_metrics",
+    "write_scenarios",
+    "write_text",
+]
 
 #: errors: rad -> mrad, m -> mm
 _E_SCALE = 1e3
@@ -59,10 +66,12 @@ METRIC_COLUMNS: tuple[tuple[str, Callable[[rp.CaseMetrics], str]], ...] = (
     ("status", lambda m: m.status),
 )
 
-_METRICS_NOTE = ("Errors are phi / theta (mrad) / Zc (mm), on the true state. Steady window: "
-                 "second half of the run; steady-state error: signed mean over the last "
-                 "fifth; chattering: total variation of F per second (steady window, mean "
-                 "over legs).")
+_METRICS_NOTE = (
+    "Errors are phi / theta (mrad) / Zc (mm), on the true state. Steady window: "
+    "second half of the run; steady-state error: signed mean over the last "
+    "fifth; chattering: total variation of F per second (steady window, mean "
+    "over legs)."
+)
 
 
 def _row(cells: Sequence[str]) -> str:
@@ -76,9 +85,14 @@ def metrics_markdown(rows: Sequence[rp.CaseMetrics]) -> str:
         sel = [m for m in rows if m.case.plant is plant]
         if not sel:
             continue
-        lines += [f"### {plant.value} plant", "", _METRICS_NOTE, "",
-                  _row([h for h, _ in METRIC_COLUMNS]),
-                  "|" + "---|" * len(METRIC_COLUMNS)]
+        lines += [
+            f"### {plant.value} plant",
+            "",
+            _METRICS_NOTE,
+            "",
+            _row([h for h, _ in METRIC_COLUMNS]),
+            "|" + "---|" * len(METRIC_COLUMNS),
+        ]
         lines += [_row([cell(m) for _, cell in METRIC_COLUMNS]) for m in sel]
         lines.append("")
     return "\n".join(lines)
@@ -110,18 +124,21 @@ _VERDICT_CELL = {True: "**holds**", False: "**does not hold**", None: "not run"}
 def claims_markdown(claims: Sequence[rp.ClaimCheck]) -> str:
     """One row a claim: id, plant, verdict, what was measured, the paper's claim and the
     criterion."""
-    lines = [_row(["claim", "plant", "verdict", "measured", "paper's claim and criterion"]),
-             "|---|---|---|---|---|"]
-    lines += [_row([_cell(c.claim), c.plant, _VERDICT_CELL[c.holds], _cell(c.detail),
-                    _cell(c.statement)]) for c in claims]
+    lines = [
+        _row(["claim", "plant", "verdict", "measured", "paper's claim and criterion"]),
+        "|---|---|---|---|---|",
+    ]
+    lines += [
+        _row([_cell(c.claim), c.plant, _VERDICT_CELL[c.holds], _cell(c.detail), _cell(c.statement)])
+        for c in claims
+    ]
     return "\n".join(lines) + "\n"
 
 
 def write_claims(claims: Sequence[rp.ClaimCheck], out: Path) -> tuple[Path, Path]:
     """``claims.md`` and ``claims.json`` (:meth:`ClaimCheck.to_dict` per claim) in ``out``."""
     md_path = write_text(out / "claims.md", "# Claims\n\n" + claims_markdown(claims))
-    json_path = write_text(out / "claims.json",
-                           json.dumps([c.to_dict() for c in claims], indent=1))
+    json_path = write_text(out / "claims.json", json.dumps([c.to_dict() for c in claims], indent=1))
     return md_path, json_path
 
 

@@ -49,23 +49,33 @@ class PlotWorker:
         self.used = False
 
     @classmethod
-    def start(cls) -> "PlotWorker":
+    def start(cls) -> PlotWorker:
         """Start the worker (returns at once; it imports matplotlib in the background). A
         worker that cannot start gives a PlotWorker that draws in this process."""
         env = dict(os.environ)
         # the worker must import the same rps3_mj as this process, from wherever it came
         env["PYTHONPATH"] = os.pathsep.join(p for p in sys.path if p)
         try:
-            proc = subprocess.Popen([sys.executable, "-m", __name__], stdin=subprocess.PIPE,
-                                    stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
-                                    env=env)
+            proc = subprocess.Popen(
+                [sys.executable, "-m", __name__],
+                stdin=subprocess.PIPE,
+                stdout=subprocess.PIPE,
+                stderr=subprocess.DEVNULL,
+                env=env,
+            )
         except OSError:
             proc = None
         return cls(proc)
 
     # -- the caller's side
-    def submit(self, results: Sequence[Any], out_dir: str | os.PathLike[str], prefix: str, *,
-               on_done: Callable[[Path], None] | None = None) -> None:
+    def submit(
+        self,
+        results: Sequence[Any],
+        out_dir: str | os.PathLike[str],
+        prefix: str,
+        *,
+        on_done: Callable[[Path], None] | None = None,
+    ) -> None:
         """Send the figures of ``results`` to the worker (returns at once); :meth:`wait`
         collects them. ``on_done(path)`` is called (by :meth:`wait` or :meth:`close`) for
         every figure completed."""
@@ -97,9 +107,14 @@ class PlotWorker:
                 self._done(p)
         return paths
 
-    def save_figures(self, results: Sequence[Any], out_dir: str | os.PathLike[str],
-                     prefix: str, *, on_done: Callable[[Path], None] | None = None
-                     ) -> list[Path]:
+    def save_figures(
+        self,
+        results: Sequence[Any],
+        out_dir: str | os.PathLike[str],
+        prefix: str,
+        *,
+        on_done: Callable[[Path], None] | None = None,
+    ) -> list[Path]:
         """:func:`rps3_mj.outputs.plots.save_figures` by the worker: submit and wait."""
         self.submit(results, out_dir, prefix, on_done=on_done)
         return self.wait()
@@ -123,7 +138,7 @@ class PlotWorker:
                 proc.send_signal(signal.SIGTERM)
         self._stop(collect=True)
 
-    def __enter__(self) -> "PlotWorker":
+    def __enter__(self) -> PlotWorker:
         return self
 
     def __exit__(self, *exc: Any) -> None:
@@ -182,6 +197,7 @@ class PlotWorker:
 # ----------------------------------------------------------------------------------------------
 # the worker's side
 
+
 def _send(out: BinaryIO, msg: tuple[str, Any]) -> None:
     pickle.dump(msg, out, protocol=pickle.HIGHEST_PROTOCOL)
     out.flush()
@@ -201,8 +217,9 @@ def serve(stdin: BinaryIO, stdout: BinaryIO) -> int:
         return 0
     results, out_dir, prefix = request
     try:
-        paths = plots.save_figures(results, out_dir, prefix,
-                                   on_done=lambda p: _send(stdout, ("done", os.fspath(p))))
+        paths = plots.save_figures(
+            results, out_dir, prefix, on_done=lambda p: _send(stdout, ("done", os.fspath(p)))
+        )
     except BaseException as exc:  # noqa: BLE001 - reported; the caller redraws to raise it
         _send(stdout, ("error", f"{type(exc).__name__}: {exc}"))
         return 1

@@ -33,9 +33,19 @@ class ProgressBar:
             (a resumed job that starts at ``done > 0`` is not credited with earlier work).
     """
 
-    def __init__(self, label: str, *, stream: TextIO | None = None, enabled: bool = True,
-                 width: int = 30, unit: str = "s sim", integer: bool = False,
-                 rate: bool = False, close_at_end: bool = False, eta: bool = False) -> None:
+    def __init__(
+        self,
+        label: str,
+        *,
+        stream: TextIO | None = None,
+        enabled: bool = True,
+        width: int = 30,
+        unit: str = "s sim",
+        integer: bool = False,
+        rate: bool = False,
+        close_at_end: bool = False,
+        eta: bool = False,
+    ) -> None:
         self.label = label
         self.stream = sys.stderr if stream is None else stream
         self.enabled = enabled
@@ -58,7 +68,7 @@ class ProgressBar:
         frac = min(1.0, max(0.0, done / total)) if total > 0 else 1.0
         n = int(round(frac * self.width))
         wall = now - self._t0
-        nums = (f"{int(done)}/{int(total)}" if self.integer else f"{done:5.1f}/{total:.1f}")
+        nums = f"{int(done)}/{int(total)}" if self.integer else f"{done:5.1f}/{total:.1f}"
         speed = done / max(wall, 1e-9)
         if self.eta:  # the rate since the first call: work done before it is not this run's
             t1, d1 = self._first
@@ -66,8 +76,10 @@ class ProgressBar:
         extra = f"  {speed:.1f} {self.unit}/s" if self.rate else ""
         if self.eta:
             extra += f"  ETA {(total - done) / speed:6.0f} s" if speed > 0 else "  ETA      ? s"
-        self.stream.write(f"\r{self.label:<12} [{'#' * n}{'.' * (self.width - n)}] "
-                          f"{100 * frac:3.0f}%  {nums} {self.unit}  {wall:5.1f} s wall{extra}")
+        self.stream.write(
+            f"\r{self.label:<12} [{'#' * n}{'.' * (self.width - n)}] "
+            f"{100 * frac:3.0f}%  {nums} {self.unit}  {wall:5.1f} s wall{extra}"
+        )
         self.stream.flush()
         self._open = True
         if self.close_at_end and done >= total:
@@ -84,5 +96,12 @@ class ProgressBar:
 def progress_printer(stream: TextIO, width: int = 30) -> Callable[[int, int], None]:
     """A ``progress(frames_done, frames_total)`` callback for video rendering (a
     :class:`ProgressBar` counting frames, with the frame rate; ends its line at the last frame)."""
-    return ProgressBar("rendering", stream=stream, width=width, unit="frames", integer=True,
-                       rate=True, close_at_end=True)
+    return ProgressBar(
+        "rendering",
+        stream=stream,
+        width=width,
+        unit="frames",
+        integer=True,
+        rate=True,
+        close_at_end=True,
+    )

@@ -20,20 +20,27 @@ from typing import Any
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.figure import Figure
 
+StudySpec = Any  # duck-typed, see the module docstring
 
-StudySpec = Any          # duck-typed, see the module docstring
-
-__all__ = ["error_ecdf_figure", "success_figure", "scatter_figure", "force_figure",
-           "save_sweep_figures"]
+__all__ = [
+    "error_ecdf_figure",
+    "force_figure",
+    "save_sweep_figures",
+    "scatter_figure",
+    "success_figure",
+]
 
 AXES = ("phi", "theta", "Zc")
 _UNITS = ("rad", "rad", "m")
-_LABELS = (r"$\varphi$ steady RMS error (mrad)", r"$\theta$ steady RMS error (mrad)",
-           r"$Z_c$ steady RMS error (mm)")
+_LABELS = (
+    r"$\varphi$ steady RMS error (mrad)",
+    r"$\theta$ steady RMS error (mrad)",
+    r"$Z_c$ steady RMS error (mm)",
+)
 _COLORS = {"smc": "tab:blue", "fl": "tab:red"}
 
 
@@ -58,8 +65,9 @@ def _point_label(spec: StudySpec, p: int) -> str:
     return ", ".join(f"{k.split('.')[-1]}={v}" for k, v in g.items())
 
 
-def error_ecdf_figure(spec: StudySpec, rows: Sequence[dict],
-                      path: str | os.PathLike[str] | None = None) -> Figure:
+def error_ecdf_figure(
+    spec: StudySpec, rows: Sequence[dict], path: str | os.PathLike[str] | None = None
+) -> Figure:
     """Empirical CDFs of the steady RMS error per axis, per controller (and grid point), with
     the success band as a dashed line."""
     fig, axes = plt.subplots(1, 3, figsize=(13, 4))
@@ -70,14 +78,31 @@ def error_ecdf_figure(spec: StudySpec, rows: Sequence[dict],
     for k, (ax, a, u) in enumerate(zip(axes, AXES, _UNITS)):
         for c in spec.controllers:
             for j, p in enumerate(shown):
-                v = np.sort(_vals([r for r in rows if r["controller"] == c and r["point"] == p
-                                   and r["status"] == "ok"], f"rms_steady_{a}_{u}")) * 1e3
+                v = (
+                    np.sort(
+                        _vals(
+                            [
+                                r
+                                for r in rows
+                                if r["controller"] == c and r["point"] == p and r["status"] == "ok"
+                            ],
+                            f"rms_steady_{a}_{u}",
+                        )
+                    )
+                    * 1e3
+                )
                 if v.size == 0:
                     continue
                 y = np.arange(1, v.size + 1) / v.size
                 lab = c.upper() + (f" ({_point_label(spec, p)})" if npts > 1 else "")
-                ax.step(np.maximum(v, 1e-9), y, where="post", color=_COLORS.get(c),
-                        ls=styles[j % len(styles)], label=lab)
+                ax.step(
+                    np.maximum(v, 1e-9),
+                    y,
+                    where="post",
+                    color=_COLORS.get(c),
+                    ls=styles[j % len(styles)],
+                    label=lab,
+                )
         ax.axvline(band[k] * 1e3, color="k", ls=":", lw=1, label="band")
         ax.set_xscale("log")
         ax.set_xlabel(_LABELS[k])
@@ -88,8 +113,9 @@ def error_ecdf_figure(spec: StudySpec, rows: Sequence[dict],
     return _save(fig, path)
 
 
-def success_figure(spec: StudySpec, stats: Sequence[Any],
-                   path: str | os.PathLike[str] | None = None) -> Figure:
+def success_figure(
+    spec: StudySpec, stats: Sequence[Any], path: str | os.PathLike[str] | None = None
+) -> Figure:
     """Success rate (inside the band over the steady window) with its 95% Wilson interval,
     against the grid value (one numeric grid key) or per grid point.
 
@@ -97,27 +123,36 @@ def success_figure(spec: StudySpec, stats: Sequence[Any],
     ``grid_values``, ``rate`` and ``ci`` (``summary.GroupStats``)."""
     fig, ax = plt.subplots(figsize=(7, 4))
     keys = [k for k, _ in spec.grid]
-    numeric = len(keys) == 1 and all(isinstance(v, (int, float)) and not isinstance(v, bool)
-                                     for v in spec.grid[0][1])
+    numeric = len(keys) == 1 and all(
+        isinstance(v, (int, float)) and not isinstance(v, bool) for v in spec.grid[0][1]
+    )
     for j, c in enumerate(spec.controllers):
         gs = [g for g in stats if g.controller == c and not math.isnan(g.rate)]
         if not gs:
             continue
-        x = np.array([g.grid_values[keys[0]] for g in gs], dtype=float) if numeric else \
-            np.array([g.point for g in gs], dtype=float) + 0.1 * (j - 0.5)
+        x = (
+            np.array([g.grid_values[keys[0]] for g in gs], dtype=float)
+            if numeric
+            else np.array([g.point for g in gs], dtype=float) + 0.1 * (j - 0.5)
+        )
         y = np.array([g.rate for g in gs])
-        lo = np.maximum(y - np.array([g.ci[0] for g in gs]), 0.0)   # rounding at 0 and 1
+        lo = np.maximum(y - np.array([g.ci[0] for g in gs]), 0.0)  # rounding at 0 and 1
         hi = np.maximum(np.array([g.ci[1] for g in gs]) - y, 0.0)
-        ax.errorbar(x, y, yerr=[lo, hi], marker="o", capsize=3, color=_COLORS.get(c),
-                    label=c.upper())
+        ax.errorbar(
+            x, y, yerr=[lo, hi], marker="o", capsize=3, color=_COLORS.get(c), label=c.upper()
+        )
     ax.set_ylim(-0.03, 1.03)
     ax.set_ylabel("success rate (95% Wilson CI)")
     if numeric:
         ax.set_xlabel(keys[0])
     else:
         ax.set_xticks(range(len(spec.points)))
-        ax.set_xticklabels([_point_label(spec, p.index) or "all" for p in spec.points],
-                           rotation=30, ha="right", fontsize=7)
+        ax.set_xticklabels(
+            [_point_label(spec, p.index) or "all" for p in spec.points],
+            rotation=30,
+            ha="right",
+            fontsize=7,
+        )
     ax.grid(True, alpha=0.3)
     ax.legend()
     ax.set_title(f"{spec.name}: runs inside the band over the steady window")
@@ -128,9 +163,14 @@ def _worst(r: dict, band: Sequence[float]) -> float:
     return max(float(r[f"rms_steady_{a}_{u}"]) / b for a, u, b in zip(AXES, _UNITS, band))
 
 
-def scatter_figure(spec: StudySpec, rows: Sequence[dict], columns: Sequence[str],
-                   path: str | os.PathLike[str] | None = None, *, max_panels: int = 9
-                   ) -> Figure | None:
+def scatter_figure(
+    spec: StudySpec,
+    rows: Sequence[dict],
+    columns: Sequence[str],
+    path: str | os.PathLike[str] | None = None,
+    *,
+    max_panels: int = 9,
+) -> Figure | None:
     """Worst-axis steady RMS error over the band against each of ``columns`` (the drawn
     values that vary: what drives the error); None without columns."""
     ok = [r for r in rows if r["status"] == "ok"]
@@ -145,8 +185,14 @@ def scatter_figure(spec: StudySpec, rows: Sequence[dict], columns: Sequence[str]
     for ax, col in zip(axes.flat, cols):
         for c in spec.controllers:
             rs = [r for r in ok if r["controller"] == c]
-            ax.scatter([float(r[col]) for r in rs], [max(_worst(r, band), 1e-9) for r in rs],
-                       s=6, alpha=0.5, color=_COLORS.get(c), label=c.upper())
+            ax.scatter(
+                [float(r[col]) for r in rs],
+                [max(_worst(r, band), 1e-9) for r in rs],
+                s=6,
+                alpha=0.5,
+                color=_COLORS.get(c),
+                label=c.upper(),
+            )
         ax.axhline(1.0, color="k", ls=":", lw=1)
         ax.set_yscale("log")
         ax.set_xlabel(col)
@@ -159,12 +205,12 @@ def scatter_figure(spec: StudySpec, rows: Sequence[dict], columns: Sequence[str]
     return _save(fig, path)
 
 
-def force_figure(spec: StudySpec, rows: Sequence[dict],
-                 path: str | os.PathLike[str] | None = None) -> Figure:
+def force_figure(
+    spec: StudySpec, rows: Sequence[dict], path: str | os.PathLike[str] | None = None
+) -> Figure:
     """Histograms of the peak and the RMS leg force per controller (ok runs)."""
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
-    for ax, col, lab in zip(axes, ("peak_force_N", "rms_force_N"),
-                            ("peak |F_i| (N)", "RMS F (N)")):
+    for ax, col, lab in zip(axes, ("peak_force_N", "rms_force_N"), ("peak |F_i| (N)", "RMS F (N)")):
         allv = _vals([r for r in rows if r["status"] == "ok"], col)
         bins = np.linspace(allv.min(), allv.max() + 1e-9, 31) if allv.size else 10
         for c in spec.controllers:
@@ -179,17 +225,22 @@ def force_figure(spec: StudySpec, rows: Sequence[dict],
     return _save(fig, path)
 
 
-def save_sweep_figures(spec: StudySpec, rows: Sequence[dict], stats: Sequence[Any],
-                       scatter_columns: Sequence[str],
-                       out_dir: str | os.PathLike[str]) -> list[str]:
+def save_sweep_figures(
+    spec: StudySpec,
+    rows: Sequence[dict],
+    stats: Sequence[Any],
+    scatter_columns: Sequence[str],
+    out_dir: str | os.PathLike[str],
+) -> list[str]:
     """Write every figure into ``out_dir``; returns their file names."""
     out = Path(out_dir)
     names = []
-    jobs = (("error_ecdf.png", lambda p: error_ecdf_figure(spec, rows, p)),
-            ("success_rate.png", lambda p: success_figure(spec, stats, p)),
-            ("error_vs_parameters.png", lambda p: scatter_figure(spec, rows, scatter_columns,
-                                                                 p)),
-            ("force_distribution.png", lambda p: force_figure(spec, rows, p)))
+    jobs = (
+        ("error_ecdf.png", lambda p: error_ecdf_figure(spec, rows, p)),
+        ("success_rate.png", lambda p: success_figure(spec, stats, p)),
+        ("error_vs_parameters.png", lambda p: scatter_figure(spec, rows, scatter_columns, p)),
+        ("force_distribution.png", lambda p: force_figure(spec, rows, p)),
+    )
     for name, fn in jobs:
         fig = fn(out / name)
         if fig is not None:

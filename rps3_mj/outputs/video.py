@@ -47,36 +47,36 @@ from time import perf_counter
 from typing import TYPE_CHECKING, Any
 
 __all__ = [
-    "GLBackendError",
-    "configure_gl",
-    "gl_backend",
-    "Quality",
-    "Episode",
-    "RenderStats",
-    "FrameRenderer",
-    "FrameEncoder",
-    "frame_times",
-    "force_colors",
-    "render_video",
-    "render_result",
-    "add_render_arguments",
-    "render_options_from_args",
-    "render_from_args",
-    "progress_printer",
-    "overlay_texts",
-    "parse_size",
-    "size_arg",
-    "max_frame_size",
-    "check_video_request",
-    "VIDEO_SUFFIXES",
+    "DEFAULT_CAMERA",
+    "DEFAULT_FPS",
     "DEFAULT_MAX_FRAMES",
     "DEFAULT_SIZE",
-    "DEFAULT_FPS",
-    "DEFAULT_CAMERA",
     "GHOST_BODY",
     "GHOST_INFLATE",
-    "ghost_scale",
+    "VIDEO_SUFFIXES",
+    "Episode",
+    "FrameEncoder",
+    "FrameRenderer",
+    "GLBackendError",
+    "Quality",
+    "RenderStats",
+    "add_render_arguments",
+    "check_video_request",
+    "configure_gl",
     "drop_unused_gl_resources",
+    "force_colors",
+    "frame_times",
+    "ghost_scale",
+    "gl_backend",
+    "max_frame_size",
+    "overlay_texts",
+    "parse_size",
+    "progress_printer",
+    "render_from_args",
+    "render_options_from_args",
+    "render_result",
+    "render_video",
+    "size_arg",
 ]
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -112,7 +112,8 @@ _INSTALL_HINT = (
     "Install an OpenGL backend: EGL with Mesa's software driver (Debian/Ubuntu: "
     "`apt-get install libegl1 libgl1-mesa-dri`), then run with MUJOCO_GL=egl; or OSMesa "
     "(`apt-get install libosmesa6`), then run with MUJOCO_GL=osmesa. MUJOCO_GL must be set "
-    "before mujoco is imported.")
+    "before mujoco is imported."
+)
 
 
 def configure_gl(backend: str | None = None) -> str:
@@ -144,23 +145,24 @@ def configure_gl(backend: str | None = None) -> str:
 
 
 try:
-    import mujoco  # noqa: E402
+    import mujoco
 except (ImportError, AttributeError, OSError) as _err:  # e.g. MUJOCO_GL=osmesa, no libOSMesa
     raise GLBackendError(
         f"importing mujoco failed with MUJOCO_GL={os.environ.get('MUJOCO_GL', '')!r} "
         f"({type(_err).__name__}: {_err}). " + _INSTALL_HINT,
-        attempts=[(os.environ.get("MUJOCO_GL", ""), str(_err))]) from _err
+        attempts=[(os.environ.get("MUJOCO_GL", ""), str(_err))],
+    ) from _err
 import numpy as np  # noqa: E402
 from numpy.typing import ArrayLike, NDArray  # noqa: E402
 
 from rps3_mj.files import atomic_path  # noqa: E402
-from rps3_mj.model import kinematics as kin  # noqa: E402
 from rps3_mj.mj.builder import quat_from_matrix  # noqa: E402
 from rps3_mj.mj.index import ModelIndex  # noqa: E402
 from rps3_mj.mj.loader import load, params_from_model  # noqa: E402
 from rps3_mj.mj.state import set_state  # noqa: E402
+from rps3_mj.model import kinematics as kin  # noqa: E402
 from rps3_mj.model.params import Params  # noqa: E402
-from rps3_mj.outputs.progress import progress_printer  # noqa: E402,F401 (re-exported)
+from rps3_mj.outputs.progress import progress_printer  # noqa: E402 (re-exported)
 
 #: Default video size (width, height) in pixels (whole video; panels share the width).
 DEFAULT_SIZE: tuple[int, int] = (1280, 720)
@@ -177,7 +179,8 @@ VIDEO_SUFFIXES: tuple[str, ...] = (".mp4", ".m4v", ".mov", ".mkv")
 GHOST_BODY: str = "ghost"
 #: Geoms recoloured by the leg force, per leg (names from :mod:`rps3_mj.mjmodel`).
 LEG_GEOMS: tuple[tuple[str, ...], ...] = tuple(
-    (f"leg{k}_cylinder", f"leg{k}_rod") for k in (1, 2, 3))
+    (f"leg{k}_cylinder", f"leg{k}_rod") for k in (1, 2, 3)
+)
 
 #: Scale factors (in-plane, in-plane, normal) of the drawn ghost plate: 3% wider and 60% thicker
 #: than the platform plate (2 cm), so that at zero tracking error the ghost encloses the platform
@@ -188,14 +191,22 @@ GHOST_INFLATE: NDArray[np.float64] = np.array([1.03, 1.03, 1.6])
 
 # Diverging "coolwarm" colormap (Moreland 2009), anchors at -1, -0.5, 0, 0.5, 1 of F / F_max.
 _CMAP_X = np.array([-1.0, -0.5, 0.0, 0.5, 1.0])
-_CMAP_RGB = np.array([[0.230, 0.299, 0.754], [0.552, 0.690, 0.996], [0.865, 0.865, 0.865],
-                      [0.958, 0.604, 0.483], [0.706, 0.016, 0.150]])
+_CMAP_RGB = np.array(
+    [
+        [0.230, 0.299, 0.754],
+        [0.552, 0.690, 0.996],
+        [0.865, 0.865, 0.865],
+        [0.958, 0.604, 0.483],
+        [0.706, 0.016, 0.150],
+    ]
+)
 
 
 def gl_backend() -> str:
     """The OpenGL backend MuJoCo loaded in this process (``"egl"``, ``"osmesa"``, ``"glfw"``...)."""
     try:
         from mujoco.rendering.classic import gl_context
+
         return str(getattr(gl_context, "_MUJOCO_GL", "")) or "glfw"
     except ImportError:  # pragma: no cover - older mujoco layouts
         return os.environ.get("MUJOCO_GL", "") or "glfw"
@@ -211,6 +222,7 @@ def _egl_context(width: int, height: int) -> Any:
     if not _pyopengl_free_for("egl"):
         raise ImportError(f"PyOpenGL is already bound to {os.environ.get('PYOPENGL_PLATFORM')!r}")
     from mujoco.egl import GLContext as EGLContext  # sets PYOPENGL_PLATFORM=egl if unset
+
     return EGLContext(width, height)
 
 
@@ -219,6 +231,7 @@ def _osmesa_context(width: int, height: int) -> Any:
         raise ImportError(f"PyOpenGL is already bound to {os.environ.get('PYOPENGL_PLATFORM')!r}")
     os.environ["PYOPENGL_PLATFORM"] = "osmesa"
     from mujoco.osmesa import GLContext as OSMesaContext
+
     return OSMesaContext(width, height)
 
 
@@ -253,8 +266,7 @@ def max_frame_size() -> tuple[int, int]:
     if _MAX_FRAME_SIZE:
         return _MAX_FRAME_SIZE[0]
     m = mujoco.MjModel.from_xml_string("<mujoco/>")
-    ctx, con, _ = _create_gl(16, 16, m, int(mujoco.mjtFontScale.mjFONTSCALE_100),
-                             check_size=False)
+    ctx, con, _ = _create_gl(16, 16, m, int(mujoco.mjtFontScale.mjFONTSCALE_100), check_size=False)
     try:
         size = _query_frame_size()
     finally:
@@ -279,12 +291,15 @@ def _query_frame_size() -> tuple[int, int]:
 def _check_frame_size(width: int, height: int) -> None:
     limit = _MAX_FRAME_SIZE[0]
     if width > limit[0] or height > limit[1]:
-        raise ValueError(f"size {width}x{height} exceeds the offscreen buffer this OpenGL can "
-                         f"allocate (at most {limit[0]}x{limit[1]} pixels)")
+        raise ValueError(
+            f"size {width}x{height} exceeds the offscreen buffer this OpenGL can "
+            f"allocate (at most {limit[0]}x{limit[1]} pixels)"
+        )
 
 
-def _create_gl(width: int, height: int, model: mujoco.MjModel,
-               font_scale: int, *, check_size: bool = True) -> tuple[Any, Any, str]:
+def _create_gl(
+    width: int, height: int, model: mujoco.MjModel, font_scale: int, *, check_size: bool = True
+) -> tuple[Any, Any, str]:
     """A current OpenGL context and an ``MjrContext`` for ``model``: the backend MuJoCo loaded
     in the order of :func:`_gl_candidates`; :class:`GLBackendError` otherwise."""
     attempts: list[tuple[str, str]] = []
@@ -327,12 +342,15 @@ def _create_gl(width: int, height: int, model: mujoco.MjModel,
         if got is not None:
             return got
     tried = "; ".join(f"{name}: {msg}" for name, msg in attempts)
-    raise GLBackendError(f"cannot create an OpenGL context for offscreen rendering ({tried}). "
-                         + _INSTALL_HINT, attempts=attempts)
+    raise GLBackendError(
+        f"cannot create an OpenGL context for offscreen rendering ({tried}). " + _INSTALL_HINT,
+        attempts=attempts,
+    )
 
 
 # ----------------------------------------------------------------------------------------------
 # inputs
+
 
 def _float_array(a: ArrayLike, shape: tuple[int | None, ...], name: str) -> NDArray[np.float64]:
     arr = np.asarray(a, dtype=float)
@@ -392,7 +410,7 @@ class Episode:
         object.__setattr__(self, "scenario", str(self.scenario))
 
     @classmethod
-    def from_result(cls, result: Any, params: Params | None = None) -> "Episode":
+    def from_result(cls, result: Any, params: Params | None = None) -> Episode:
         """Adapt a :class:`rps3_mj.results.Result` (or a dict with its field names).
 
         Uses ``t`` (n,), ``x`` and ``x_ref`` (n, 3) [phi, theta, Zc] (full poses via
@@ -406,8 +424,11 @@ class Episode:
                 the poses from ``x`` with the scene's geometry anyway).
         """
         p = Params() if params is None else params
-        get = (lambda k: result.get(k)) if isinstance(result, dict) else (
-            lambda k: getattr(result, k, None))
+        get = (
+            (lambda k: result.get(k))
+            if isinstance(result, dict)
+            else (lambda k: getattr(result, k, None))
+        )
         missing = [k for k in ("t", "x", "x_ref", "F") if get(k) is None]
         if missing:
             raise ValueError(f"result lacks the field(s) {missing}")
@@ -423,11 +444,15 @@ class Episode:
         if n == 0:
             raise ValueError("result has no finite sample to render")
         e = get("e")
-        return cls(t=t[:n], q=kin.full_pose(x[:n], p), q_ref=kin.full_pose(x_ref[:n], p),
-                   F=np.asarray(get("F"), dtype=float)[:n],
-                   error=None if e is None else np.asarray(e, dtype=float)[:n],
-                   controller=_label(meta.get("controller", get("controller"))).upper(),
-                   scenario=_label(meta.get("scenario", get("scenario"))))
+        return cls(
+            t=t[:n],
+            q=kin.full_pose(x[:n], p),
+            q_ref=kin.full_pose(x_ref[:n], p),
+            F=np.asarray(get("F"), dtype=float)[:n],
+            error=None if e is None else np.asarray(e, dtype=float)[:n],
+            controller=_label(meta.get("controller", get("controller"))).upper(),
+            scenario=_label(meta.get("scenario", get("scenario"))),
+        )
 
 
 def _label(value: Any) -> str:
@@ -440,8 +465,9 @@ def _label(value: Any) -> str:
     return str(value)
 
 
-def frame_times(t0: float, t1: float, fps: float = DEFAULT_FPS,
-                slowmo: float = 1.0) -> NDArray[np.float64]:
+def frame_times(
+    t0: float, t1: float, fps: float = DEFAULT_FPS, slowmo: float = 1.0
+) -> NDArray[np.float64]:
     """Simulation times (s) of the video frames.
 
     Frame k shows simulation time ``t0 + k / (fps * slowmo)``, for k = 0 .. floor((t1 - t0) *
@@ -477,8 +503,7 @@ def parse_size(text: str | Sequence[int]) -> tuple[int, int]:
     else:
         w, h = (int(v) for v in text)
     if w <= 0 or h <= 0 or w % 2 or h % 2:
-        raise ValueError(f"width and height must be positive and even (H.264 yuv420p), "
-                         f"got {w}x{h}")
+        raise ValueError(f"width and height must be positive and even (H.264 yuv420p), got {w}x{h}")
     return w, h
 
 
@@ -504,6 +529,7 @@ def _positive_arg(what: str, unit: str = "") -> Callable[[str], float]:
         if not (np.isfinite(v) and v > 0):
             raise argparse.ArgumentTypeError(f"{what} must be finite and > 0{unit}, got {text!r}")
         return v
+
     convert.__name__ = what
     return convert
 
@@ -532,11 +558,18 @@ def scene_cameras(model: mujoco.MjModel | None = None) -> list[str]:
     return [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_CAMERA, i) for i in range(model.ncam)]
 
 
-def check_video_request(*, duration: float, panels: int = 1, fps: float = DEFAULT_FPS,
-                        size: str | Sequence[int] = DEFAULT_SIZE, camera: str = DEFAULT_CAMERA,
-                        slowmo: float = 1.0, out: str | os.PathLike[str] | None = None,
-                        max_frames: int | None = DEFAULT_MAX_FRAMES,
-                        model: mujoco.MjModel | None = None) -> int:
+def check_video_request(
+    *,
+    duration: float,
+    panels: int = 1,
+    fps: float = DEFAULT_FPS,
+    size: str | Sequence[int] = DEFAULT_SIZE,
+    camera: str = DEFAULT_CAMERA,
+    slowmo: float = 1.0,
+    out: str | os.PathLike[str] | None = None,
+    max_frames: int | None = DEFAULT_MAX_FRAMES,
+    model: mujoco.MjModel | None = None,
+) -> int:
     """Check a video request before any work is done; returns the number of frames.
 
     Checks the frame rate and slow motion, the size (even, at least 16 px per panel, within
@@ -555,16 +588,20 @@ def check_video_request(*, duration: float, panels: int = 1, fps: float = DEFAUL
     if out is not None:
         suffix = Path(out).suffix.lower()
         if suffix not in VIDEO_SUFFIXES:
-            raise ValueError(f"video file {os.fspath(out)!r} must end in "
-                             f"{' or '.join(VIDEO_SUFFIXES)} (H.264 containers), got "
-                             f"{suffix or 'no suffix'!r}")
+            raise ValueError(
+                f"video file {os.fspath(out)!r} must end in "
+                f"{' or '.join(VIDEO_SUFFIXES)} (H.264 containers), got "
+                f"{suffix or 'no suffix'!r}"
+            )
     t = frame_times(0.0, 0.0, fps, slowmo)  # checks fps and slowmo
     del t
     frames = int(np.floor(float(duration) * fps * slowmo + 1e-9)) + 1
     if max_frames is not None and frames > max_frames:
-        raise ValueError(f"the video would have {frames:,} frames ({duration:g} s x {fps:g} fps "
-                         f"x slowmo {slowmo:g}); the limit is {max_frames:,} "
-                         f"(--max-frames N to raise it)")
+        raise ValueError(
+            f"the video would have {frames:,} frames ({duration:g} s x {fps:g} fps "
+            f"x slowmo {slowmo:g}); the limit is {max_frames:,} "
+            f"(--max-frames N to raise it)"
+        )
     if width // panels < 16:
         raise ValueError(f"width {width} is too small for {panels} panels (16 px each)")
     cams = scene_cameras(model)
@@ -572,8 +609,10 @@ def check_video_request(*, duration: float, panels: int = 1, fps: float = DEFAUL
         raise ValueError(f"camera {camera!r} not in the scene; cameras: {', '.join(cams)}")
     limit = max_frame_size()
     if width > limit[0] or height > limit[1]:
-        raise ValueError(f"size {width}x{height} exceeds the offscreen buffer this OpenGL can "
-                         f"allocate (at most {limit[0]}x{limit[1]} pixels)")
+        raise ValueError(
+            f"size {width}x{height} exceeds the offscreen buffer this OpenGL can "
+            f"allocate (at most {limit[0]}x{limit[1]} pixels)"
+        )
     return frames
 
 
@@ -597,13 +636,14 @@ def _geom_extent(m: mujoco.MjModel, g: int) -> NDArray[np.float64]:
     mesh = int(m.geom_dataid[g])
     if int(m.geom_type[g]) == int(mujoco.mjtGeom.mjGEOM_MESH) and mesh >= 0:
         a, n = int(m.mesh_vertadr[mesh]), int(m.mesh_vertnum[mesh])
-        v = np.asarray(m.mesh_vert[a:a + n], dtype=float)
+        v = np.asarray(m.mesh_vert[a : a + n], dtype=float)
         return v.max(axis=0) - v.min(axis=0)
     return 2.0 * np.asarray(m.geom_size[g], dtype=float)
 
 
 # ----------------------------------------------------------------------------------------------
 # frame renderer
+
 
 def _font_scale(height: int) -> int:
     if height <= 300:
@@ -622,7 +662,7 @@ def _simplify_materials(m: mujoco.MjModel) -> None:
             tex = int(texids[0])
             adr, nc = int(m.tex_adr[tex]), int(m.tex_nchannel[tex])
             npix = int(m.tex_width[tex] * m.tex_height[tex])
-            pix = np.asarray(m.tex_data[adr:adr + npix * nc]).reshape(npix, nc)[:, :3]
+            pix = np.asarray(m.tex_data[adr : adr + npix * nc]).reshape(npix, nc)[:, :3]
             m.mat_rgba[mat, :3] = m.mat_rgba[mat, :3] * pix.mean(axis=0) / 255.0
         m.mat_texid[mat] = -1
         m.mat_reflectance[mat] = 0.0
@@ -641,8 +681,10 @@ def drop_unused_gl_resources(m: mujoco.MjModel) -> None:
     (tests/test_render.py compares them with a context that uploads everything).
     """
     for tex in range(m.ntex):
-        cube = int(m.tex_type[tex]) in (int(mujoco.mjtTexture.mjTEXTURE_CUBE),
-                                        int(mujoco.mjtTexture.mjTEXTURE_SKYBOX))
+        cube = int(m.tex_type[tex]) in (
+            int(mujoco.mjtTexture.mjTEXTURE_CUBE),
+            int(mujoco.mjtTexture.mjTEXTURE_SKYBOX),
+        )
         m.tex_width[tex] = 1
         m.tex_height[tex] = 6 if cube else 1
     m.vis.quality.shadowsize = 1
@@ -667,6 +709,7 @@ def _gl_flush_function() -> Callable[[], None] | None:
             gl_flush()
         except gl_error:  # PyOpenGL reports an error flag an earlier call left; flushed anyway
             pass
+
     return flush
 
 
@@ -697,10 +740,19 @@ class FrameRenderer:
         quality: :class:`Quality` (``"fast"`` default, or ``"full"``).
     """
 
-    def __init__(self, model: mujoco.MjModel | None = None, *, width: int = DEFAULT_SIZE[0],
-                 height: int = DEFAULT_SIZE[1], panels: int = 1, camera: str = DEFAULT_CAMERA,
-                 f_max: float = 500.0, overlay: bool = True, params: Params | None = None,
-                 quality: Quality | str = Quality.FAST) -> None:
+    def __init__(
+        self,
+        model: mujoco.MjModel | None = None,
+        *,
+        width: int = DEFAULT_SIZE[0],
+        height: int = DEFAULT_SIZE[1],
+        panels: int = 1,
+        camera: str = DEFAULT_CAMERA,
+        f_max: float = 500.0,
+        overlay: bool = True,
+        params: Params | None = None,
+        quality: Quality | str = Quality.FAST,
+    ) -> None:
         if panels < 1:
             raise ValueError(f"panels must be >= 1, got {panels}")
         width, height = parse_size((width, height))
@@ -720,14 +772,17 @@ class FrameRenderer:
             raise ValueError(f"camera {camera!r} not in the scene; cameras: {names}")
         ghost = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, GHOST_BODY)
         if ghost < 0 or m.body_mocapid[ghost] < 0:
-            raise ValueError(f"the scene has no mocap body {GHOST_BODY!r} (the reference ghost); "
-                             "use models/scene.xml or models/scene_massless.xml")
+            raise ValueError(
+                f"the scene has no mocap body {GHOST_BODY!r} (the reference ghost); "
+                "use models/scene.xml or models/scene_massless.xml"
+            )
         self._ghost_mocap = int(m.body_mocapid[ghost])
         #: per ghost geom id: its drawn scale (3,) in the geom's own frame (:func:`ghost_scale`)
         self.ghost_scales: dict[int, NDArray[np.float64]] = {
-            g: ghost_scale(_geom_extent(m, g)) for g in range(m.ngeom) if m.geom_bodyid[g] == ghost}
+            g: ghost_scale(_geom_extent(m, g)) for g in range(m.ngeom) if m.geom_bodyid[g] == ghost
+        }
         self._ghost_body = ghost
-        self._platform_body = ModelIndex.of(m).platform   # the one named index per model
+        self._platform_body = ModelIndex.of(m).platform  # the one named index per model
         self._leg_geoms: list[list[int]] = []
         for names in LEG_GEOMS:
             ids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, g) for g in names]
@@ -760,9 +815,13 @@ class FrameRenderer:
         for i in range(panels):
             scene = mujoco.MjvScene(m, maxgeom=1000)
             if self.quality is Quality.FAST:
-                for flag in (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION,
-                             mujoco.mjtRndFlag.mjRND_SKYBOX, mujoco.mjtRndFlag.mjRND_HAZE,
-                             mujoco.mjtRndFlag.mjRND_FOG):
+                for flag in (
+                    mujoco.mjtRndFlag.mjRND_SHADOW,
+                    mujoco.mjtRndFlag.mjRND_REFLECTION,
+                    mujoco.mjtRndFlag.mjRND_SKYBOX,
+                    mujoco.mjtRndFlag.mjRND_HAZE,
+                    mujoco.mjtRndFlag.mjRND_FOG,
+                ):
                     scene.flags[flag] = 0
             cam = mujoco.MjvCamera()
             cam.type = mujoco.mjtCamera.mjCAMERA_FIXED
@@ -786,7 +845,7 @@ class FrameRenderer:
             self._ctx.free()
             self._ctx = None
 
-    def __enter__(self) -> "FrameRenderer":
+    def __enter__(self) -> FrameRenderer:
         return self
 
     def __exit__(self, *exc: Any) -> None:
@@ -823,8 +882,9 @@ class FrameRenderer:
         rgba = force_colors(F, self.f_max)
         for ids, c in zip(self._leg_geoms, rgba):
             m.geom_rgba[ids] = c
-        mujoco.mjv_updateScene(m, d, self._option, None, p.camera,
-                               mujoco.mjtCatBit.mjCAT_ALL, p.scene)
+        mujoco.mjv_updateScene(
+            m, d, self._option, None, p.camera, mujoco.mjtCatBit.mjCAT_ALL, p.scene
+        )
         self._inflate_ghost(p.scene)
         self.seconds["state"] += perf_counter() - t0
 
@@ -871,11 +931,22 @@ class FrameRenderer:
         t1 = perf_counter()
         if self.overlay and texts is not None:
             for i, (p, (tl1, tl2, bl1, bl2)) in enumerate(zip(self._panels, texts)):
-                mujoco.mjr_overlay(mujoco.mjtFont.mjFONT_NORMAL, mujoco.mjtGridPos.mjGRID_TOPLEFT,
-                                   p.rect, tl1, tl2, self._con)
-                mujoco.mjr_overlay(mujoco.mjtFont.mjFONT_NORMAL,
-                                   mujoco.mjtGridPos.mjGRID_BOTTOMLEFT, p.rect, bl1, bl2,
-                                   self._con)
+                mujoco.mjr_overlay(
+                    mujoco.mjtFont.mjFONT_NORMAL,
+                    mujoco.mjtGridPos.mjGRID_TOPLEFT,
+                    p.rect,
+                    tl1,
+                    tl2,
+                    self._con,
+                )
+                mujoco.mjr_overlay(
+                    mujoco.mjtFont.mjFONT_NORMAL,
+                    mujoco.mjtGridPos.mjGRID_BOTTOMLEFT,
+                    p.rect,
+                    bl1,
+                    bl2,
+                    self._con,
+                )
                 self._colorbar(i)
         if self._gl_flush is not None:
             self._gl_flush()
@@ -896,16 +967,19 @@ class FrameRenderer:
         t0 = perf_counter()
         frame = self.frame if out is None else out
         if frame.shape != (self.height, self.width, 3) or frame.dtype != np.uint8:
-            raise ValueError(f"out must be a ({self.height}, {self.width}, 3) uint8 array, got "
-                             f"{frame.shape} {frame.dtype}")
+            raise ValueError(
+                f"out must be a ({self.height}, {self.width}, 3) uint8 array, got "
+                f"{frame.shape} {frame.dtype}"
+            )
         mujoco.mjr_readPixels(self._raw, None, self._full_rect, self._con)
         np.copyto(frame, self._raw[::-1])  # OpenGL rows start at the bottom
         # llvmpipe executes GL commands lazily: the overlay's cost lands partly in readPixels.
         self.seconds["render"] += perf_counter() - t0
         return frame
 
-    def _colorbar_layout(self, rect: mujoco.MjrRect) -> tuple[list[tuple[Any, float, float, float]],
-                                                              Any]:
+    def _colorbar_layout(
+        self, rect: mujoco.MjrRect
+    ) -> tuple[list[tuple[Any, float, float, float]], Any]:
         """The colour bar of a panel (static): its bands ``(MjrRect, r, g, b)`` and the label
         rectangle. Computed once per panel, drawn every frame by :meth:`_colorbar`."""
         bar_w = max(8, rect.width // 60)
@@ -929,10 +1003,22 @@ class FrameRenderer:
         rects, label = self._bars[panel]
         for r, red, green, blue in rects:
             mujoco.mjr_rectangle(r, red, green, blue, 1.0)
-        mujoco.mjr_overlay(mujoco.mjtFont.mjFONT_NORMAL, mujoco.mjtGridPos.mjGRID_TOPRIGHT, label,
-                           f"F +{self.f_max:.0f} N", "", self._con)
-        mujoco.mjr_overlay(mujoco.mjtFont.mjFONT_NORMAL, mujoco.mjtGridPos.mjGRID_BOTTOMRIGHT,
-                           label, f"F -{self.f_max:.0f} N", "", self._con)
+        mujoco.mjr_overlay(
+            mujoco.mjtFont.mjFONT_NORMAL,
+            mujoco.mjtGridPos.mjGRID_TOPRIGHT,
+            label,
+            f"F +{self.f_max:.0f} N",
+            "",
+            self._con,
+        )
+        mujoco.mjr_overlay(
+            mujoco.mjtFont.mjFONT_NORMAL,
+            mujoco.mjtGridPos.mjGRID_BOTTOMRIGHT,
+            label,
+            f"F -{self.f_max:.0f} N",
+            "",
+            self._con,
+        )
 
     def project(self, points: ArrayLike, panel: int = 0) -> NDArray[np.float64]:
         """Pixel coordinates (..., 2) ``(column, row)`` (row 0 at the top) of world points
@@ -967,6 +1053,7 @@ class FrameRenderer:
 
 # ----------------------------------------------------------------------------------------------
 # video
+
 
 @dataclass(frozen=True)
 class RenderStats:
@@ -1004,8 +1091,10 @@ def overlay_texts(ep: Episode, t: float, F: ArrayLike, e: ArrayLike) -> tuple[st
     top1 = "time\ncontroller\nscenario"
     top2 = f"{t:7.3f} s\n{ep.controller or '-'}\n{ep.scenario or '-'}"
     bot1 = "e phi\ne theta\ne Zc\nF1  F2  F3"
-    bot2 = (f"{_sig3(1e3 * e[0])} mrad\n{_sig3(1e3 * e[1])} mrad\n"
-            f"{_sig3(1e3 * e[2])} mm\n{F[0]:.0f}  {F[1]:.0f}  {F[2]:.0f} N")
+    bot2 = (
+        f"{_sig3(1e3 * e[0])} mrad\n{_sig3(1e3 * e[1])} mrad\n"
+        f"{_sig3(1e3 * e[2])} mm\n{F[0]:.0f}  {F[1]:.0f}  {F[2]:.0f} N"
+    )
     return top1, top2, bot1, bot2
 
 
@@ -1020,8 +1109,9 @@ def _sig3(v: float) -> str:
     return f"{text.rstrip('.') if text.endswith('.') else text:>9}"
 
 
-def _interp(t_frames: NDArray[np.float64], t: NDArray[np.float64],
-            a: NDArray[np.float64]) -> NDArray[np.float64]:
+def _interp(
+    t_frames: NDArray[np.float64], t: NDArray[np.float64], a: NDArray[np.float64]
+) -> NDArray[np.float64]:
     """Linear interpolation of the columns of ``a`` (n, k) at ``t_frames``; held at the ends."""
     if t.shape[0] == 1:
         return np.repeat(a, t_frames.shape[0], axis=0)
@@ -1042,20 +1132,29 @@ class FrameEncoder:
 
     _ABORT = object()
 
-    def __init__(self, path: Path, size: tuple[int, int], *, fps: float, crf: int,
-                 preset: str, buffers: int = 3) -> None:
+    def __init__(
+        self,
+        path: Path,
+        size: tuple[int, int],
+        *,
+        fps: float,
+        crf: int,
+        preset: str,
+        buffers: int = 3,
+    ) -> None:
         import queue
         import threading
 
-        self._free: "queue.Queue[Any]" = queue.Queue()
-        self._todo: "queue.Queue[Any]" = queue.Queue()
+        self._free: queue.Queue[Any] = queue.Queue()
+        self._todo: queue.Queue[Any] = queue.Queue()
         for _ in range(buffers):
             self._free.put(np.empty((size[1], size[0], 3), dtype=np.uint8))
         self.error: BaseException | None = None
         self._aborting = False
         args = (str(path), size, fps, crf, preset)
-        self._thread = threading.Thread(target=self._run, args=args, name="rps3-ffmpeg",
-                                        daemon=True)
+        self._thread = threading.Thread(
+            target=self._run, args=args, name="rps3-ffmpeg", daemon=True
+        )
         self._thread.start()
 
     def _run(self, path: str, size: tuple[int, int], fps: float, crf: int, preset: str) -> None:
@@ -1064,8 +1163,15 @@ class FrameEncoder:
         import imageio_ffmpeg
 
         writer = imageio_ffmpeg.write_frames(
-            path, size, fps=fps, codec="libx264", quality=None, macro_block_size=2,
-            output_params=["-crf", str(int(crf)), "-preset", preset], ffmpeg_log_level="error")
+            path,
+            size,
+            fps=fps,
+            codec="libx264",
+            quality=None,
+            macro_block_size=2,
+            output_params=["-crf", str(int(crf)), "-preset", preset],
+            ffmpeg_log_level="error",
+        )
         try:
             writer.send(None)  # start ffmpeg
             while True:
@@ -1128,14 +1234,24 @@ class FrameEncoder:
             self._thread.join()
 
 
-def render_video(episodes: Episode | Sequence[Episode], out: str | os.PathLike[str], *,
-                 fps: float = DEFAULT_FPS, size: str | Sequence[int] = DEFAULT_SIZE,
-                 camera: str = DEFAULT_CAMERA, slowmo: float = 1.0,
-                 model: mujoco.MjModel | None = None, f_max: float | None = None,
-                 overlay: bool = True, quality: Quality | str = Quality.FAST,
-                 crf: int = 23, preset: str = "veryfast",
-                 progress: Callable[[int, int], None] | None = None,
-                 overwrite: bool = True, max_frames: int | None = None) -> RenderStats:
+def render_video(
+    episodes: Episode | Sequence[Episode],
+    out: str | os.PathLike[str],
+    *,
+    fps: float = DEFAULT_FPS,
+    size: str | Sequence[int] = DEFAULT_SIZE,
+    camera: str = DEFAULT_CAMERA,
+    slowmo: float = 1.0,
+    model: mujoco.MjModel | None = None,
+    f_max: float | None = None,
+    overlay: bool = True,
+    quality: Quality | str = Quality.FAST,
+    crf: int = 23,
+    preset: str = "veryfast",
+    progress: Callable[[int, int], None] | None = None,
+    overwrite: bool = True,
+    max_frames: int | None = None,
+) -> RenderStats:
     """Render one simulation, or several side by side, into an H.264 mp4.
 
     Frames are streamed to ffmpeg as they are rendered. Frame k shows simulation time
@@ -1178,15 +1294,19 @@ def render_video(episodes: Episode | Sequence[Episode], out: str | os.PathLike[s
         raise ValueError(f"width {width} is too small for {len(eps)} panels")
     suffix = Path(out).suffix.lower()
     if suffix not in VIDEO_SUFFIXES:
-        raise ValueError(f"video file {os.fspath(out)!r} must end in "
-                         f"{' or '.join(VIDEO_SUFFIXES)} (H.264 containers), got "
-                         f"{suffix or 'no suffix'!r}")
+        raise ValueError(
+            f"video file {os.fspath(out)!r} must end in "
+            f"{' or '.join(VIDEO_SUFFIXES)} (H.264 containers), got "
+            f"{suffix or 'no suffix'!r}"
+        )
     t_lo, t_hi = min(float(e.t[0]) for e in eps), max(float(e.t[-1]) for e in eps)
     if max_frames is not None:
         n_req = int(np.floor((t_hi - t_lo) * fps * slowmo + 1e-9)) + 1
         if n_req > max_frames:
-            raise ValueError(f"the video would have {n_req:,} frames ({t_hi - t_lo:g} s x "
-                             f"{fps:g} fps x slowmo {slowmo:g}); the limit is {max_frames:,}")
+            raise ValueError(
+                f"the video would have {n_req:,} frames ({t_hi - t_lo:g} s x "
+                f"{fps:g} fps x slowmo {slowmo:g}); the limit is {max_frames:,}"
+            )
     t_frames = frame_times(t_lo, t_hi, fps, slowmo)
     if f_max is None:
         finite = [np.abs(e.F[np.isfinite(e.F)]) for e in eps]
@@ -1202,18 +1322,30 @@ def render_video(episodes: Episode | Sequence[Episode], out: str | os.PathLike[s
         # rendering frame k+1 overlaps writing frame k into ffmpeg's pipe
         encoder = FrameEncoder(tmp, (width, height), fps=float(fps), crf=crf, preset=preset)
         try:
-            with FrameRenderer(model, width=width, height=height, panels=len(eps),
-                               camera=camera, f_max=f_max, overlay=overlay,
-                               quality=quality) as fr:
+            with FrameRenderer(
+                model,
+                width=width,
+                height=height,
+                panels=len(eps),
+                camera=camera,
+                f_max=f_max,
+                overlay=overlay,
+                quality=quality,
+            ) as fr:
                 t0 = perf_counter()
                 frames = []
                 for ep in eps:
                     x = _interp(t_frames, ep.t, ep.q[:, list(kin.X_INDEX)])
                     x_ref = _interp(t_frames, ep.t, ep.q_ref[:, list(kin.X_INDEX)])
                     # the reference's dependent coordinates come from the same closed form
-                    frames.append((kin.full_pose(x, fr.params), kin.full_pose(x_ref, fr.params),
-                                   _interp(t_frames, ep.t, ep.F),
-                                   _interp(t_frames, ep.t, ep.error)))
+                    frames.append(
+                        (
+                            kin.full_pose(x, fr.params),
+                            kin.full_pose(x_ref, fr.params),
+                            _interp(t_frames, ep.t, ep.F),
+                            _interp(t_frames, ep.t, ep.error),
+                        )
+                    )
                 fr.seconds["state"] += perf_counter() - t0
 
                 def pose(k: int) -> list[tuple[str, str, str, str]]:
@@ -1243,21 +1375,29 @@ def render_video(episodes: Episode | Sequence[Episode], out: str | os.PathLike[s
             encoder.abort()  # stop ffmpeg without waiting for a file nobody keeps
             raise
     seconds["total"] = perf_counter() - t_start
-    return RenderStats(path=path, frames=n, fps=float(fps), size=(width, height),
-                       backend=backend, seconds=seconds)
+    return RenderStats(
+        path=path, frames=n, fps=float(fps), size=(width, height), backend=backend, seconds=seconds
+    )
 
 
 # ----------------------------------------------------------------------------------------------
 # Result / .npz adapter and the command-line hooks
 
+
 def _load_result(path: str | os.PathLike[str]) -> Any:
     """A result saved by :meth:`rps3_mj.results.Result.save` (the ``.npz``)."""
     from rps3_mj.sim.results import Result  # a sibling at the bottom layer; imported when needed
+
     return Result.load(path)
 
 
-def render_result(results: Any | Sequence[Any], out: str | os.PathLike[str], *,
-                  params: Params | None = None, **kwargs: Any) -> RenderStats:
+def render_result(
+    results: Any | Sequence[Any],
+    out: str | os.PathLike[str],
+    *,
+    params: Params | None = None,
+    **kwargs: Any,
+) -> RenderStats:
     """Render saved or in-memory results (one, or several side by side) into an mp4.
 
     Args:
@@ -1275,7 +1415,7 @@ def render_result(results: Any | Sequence[Any], out: str | os.PathLike[str], *,
     return render_video(eps, out, **kwargs)
 
 
-def add_render_arguments(parser: "argparse.ArgumentParser", *, positional: bool = True) -> None:
+def add_render_arguments(parser: argparse.ArgumentParser, *, positional: bool = True) -> None:
     """Add the ``rps3 render`` arguments to ``parser``.
 
     Args:
@@ -1284,48 +1424,90 @@ def add_render_arguments(parser: "argparse.ArgumentParser", *, positional: bool 
             ``--out``; ``False`` adds only the video options (e.g. for ``rps3 simulate --video``).
     """
     if positional:
-        parser.add_argument("results", nargs="+", metavar="RESULT.npz",
-                            help="saved result(s); two or more render side by side")
-        parser.add_argument("--out", "-o", required=True, metavar="VIDEO.mp4",
-                            help="the H.264 mp4 to write")
-    parser.add_argument("--fps", type=_positive_arg("fps", " frames/s"), default=DEFAULT_FPS,
-                        help=f"video frame rate (default {DEFAULT_FPS:g})")
-    parser.add_argument("--size", type=size_arg, default=DEFAULT_SIZE, metavar="WxH",
-                        help="video size in pixels, even numbers (default "
-                             f"{DEFAULT_SIZE[0]}x{DEFAULT_SIZE[1]})")
-    parser.add_argument("--camera", default=DEFAULT_CAMERA,
-                        help="camera of models/scene.xml: iso, side or track (default "
-                             f"{DEFAULT_CAMERA})")
-    parser.add_argument("--slowmo", type=_positive_arg("slowmo"), default=1.0, metavar="F",
-                        help="slow-motion factor, 2 = half speed (default 1, real time)")
-    parser.add_argument("--force-range", type=_positive_arg("force range", " N"), default=None,
-                        metavar="N",
-                        help="leg force (N) at the ends of the colormap (default: largest |F|)")
-    parser.add_argument("--quality", choices=[q.value for q in Quality], default="fast",
-                        help="fast (default: no shadows/reflections/textures) or full")
-    parser.add_argument("--no-overlay", action="store_true",
-                        help="no text overlay and colour bar")
-    parser.add_argument("--max-frames", type=_count_arg, default=DEFAULT_MAX_FRAMES,
-                        metavar="N",
-                        help="refuse a video of more frames, checked before anything runs "
-                             f"(default {DEFAULT_MAX_FRAMES:,}: ~1 h of rendering)")
+        parser.add_argument(
+            "results",
+            nargs="+",
+            metavar="RESULT.npz",
+            help="saved result(s); two or more render side by side",
+        )
+        parser.add_argument(
+            "--out", "-o", required=True, metavar="VIDEO.mp4", help="the H.264 mp4 to write"
+        )
+    parser.add_argument(
+        "--fps",
+        type=_positive_arg("fps", " frames/s"),
+        default=DEFAULT_FPS,
+        help=f"video frame rate (default {DEFAULT_FPS:g})",
+    )
+    parser.add_argument(
+        "--size",
+        type=size_arg,
+        default=DEFAULT_SIZE,
+        metavar="WxH",
+        help=f"video size in pixels, even numbers (default {DEFAULT_SIZE[0]}x{DEFAULT_SIZE[1]})",
+    )
+    parser.add_argument(
+        "--camera",
+        default=DEFAULT_CAMERA,
+        help=f"camera of models/scene.xml: iso, side or track (default {DEFAULT_CAMERA})",
+    )
+    parser.add_argument(
+        "--slowmo",
+        type=_positive_arg("slowmo"),
+        default=1.0,
+        metavar="F",
+        help="slow-motion factor, 2 = half speed (default 1, real time)",
+    )
+    parser.add_argument(
+        "--force-range",
+        type=_positive_arg("force range", " N"),
+        default=None,
+        metavar="N",
+        help="leg force (N) at the ends of the colormap (default: largest |F|)",
+    )
+    parser.add_argument(
+        "--quality",
+        choices=[q.value for q in Quality],
+        default="fast",
+        help="fast (default: no shadows/reflections/textures) or full",
+    )
+    parser.add_argument("--no-overlay", action="store_true", help="no text overlay and colour bar")
+    parser.add_argument(
+        "--max-frames",
+        type=_count_arg,
+        default=DEFAULT_MAX_FRAMES,
+        metavar="N",
+        help="refuse a video of more frames, checked before anything runs "
+        f"(default {DEFAULT_MAX_FRAMES:,}: ~1 h of rendering)",
+    )
 
 
-def render_options_from_args(args: "argparse.Namespace") -> dict[str, Any]:
+def render_options_from_args(args: argparse.Namespace) -> dict[str, Any]:
     """The :func:`render_video` keyword options from arguments of :func:`add_render_arguments`."""
-    return {"fps": args.fps, "size": args.size, "camera": args.camera, "slowmo": args.slowmo,
-            "f_max": args.force_range, "overlay": not args.no_overlay,
-            "quality": args.quality,
-            "max_frames": getattr(args, "max_frames", DEFAULT_MAX_FRAMES)}
+    return {
+        "fps": args.fps,
+        "size": args.size,
+        "camera": args.camera,
+        "slowmo": args.slowmo,
+        "f_max": args.force_range,
+        "overlay": not args.no_overlay,
+        "quality": args.quality,
+        "max_frames": getattr(args, "max_frames", DEFAULT_MAX_FRAMES),
+    }
 
 
-def render_from_args(args: "argparse.Namespace", *,
-                     progress: Callable[[int, int], None] | None = None) -> Path:
+def render_from_args(
+    args: argparse.Namespace, *, progress: Callable[[int, int], None] | None = None
+) -> Path:
     """Run ``rps3 render`` from parsed arguments; returns the mp4 path.
 
     Pass ``progress=progress_printer(sys.stderr)`` for a progress bar (this function itself
     writes nothing but the video).
     """
-    stats = render_result([Path(p) for p in args.results], args.out, progress=progress,
-                          **render_options_from_args(args))
+    stats = render_result(
+        [Path(p) for p in args.results],
+        args.out,
+        progress=progress,
+        **render_options_from_args(args),
+    )
     return stats.path

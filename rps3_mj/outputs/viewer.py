@@ -33,7 +33,7 @@ from rps3_mj.model import kinematics as kin
 from rps3_mj.model.params import Params
 from rps3_mj.sim.scenario import Scenario
 
-__all__ = ["ViewStats", "display_problem", "scene_model", "view", "GHOST_BODY", "SYNC_HZ"]
+__all__ = ["GHOST_BODY", "SYNC_HZ", "ViewStats", "display_problem", "scene_model", "view"]
 
 #: The mocap body of the scenes that shows the reference pose (visual only).
 GHOST_BODY: str = "ghost"
@@ -74,11 +74,14 @@ def display_problem() -> str | None:
     ``mjpython`` launcher.
     """
     if sys.platform == "darwin":
-        if "mjpython" not in os.path.basename(sys.executable) and not os.environ.get("MJPYTHON_BIN"):
+        if "mjpython" not in os.path.basename(sys.executable) and not os.environ.get(
+            "MJPYTHON_BIN"
+        ):
             return "on macOS the MuJoCo viewer needs the mjpython launcher (mjpython -m rps3_mj.cli view)"
         return None
-    if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY")
-                                                 or os.environ.get("WAYLAND_DISPLAY")):
+    if sys.platform.startswith("linux") and not (
+        os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")
+    ):
         return "no display (DISPLAY is not set); run it in a desktop session or under xvfb-run"
     try:
         import glfw
@@ -93,8 +96,10 @@ def display_problem() -> str | None:
         glfw.window_hint(glfw.VISIBLE, glfw.FALSE)
         window = glfw.create_window(64, 64, "rps3 probe", None, None)
         if not window:
-            return (f"no OpenGL window on the display {os.environ.get('DISPLAY', '')!r} "
-                    "(GLFW could not create an OpenGL context)")
+            return (
+                f"no OpenGL window on the display {os.environ.get('DISPLAY', '')!r} "
+                "(GLFW could not create an OpenGL context)"
+            )
         glfw.destroy_window(window)
         glfw.default_window_hints()
     return None
@@ -114,14 +119,22 @@ def scene_model(params: Params) -> Any:
     shipped = params_from_model(model)
     # the stroke is checked by the plant; everything else must match
     if shipped.replace(l_min=params.l_min, l_max=params.l_max) != params:
-        raise ValueError(f"the scenario's plant parameters {params} differ from those of "
-                         f"models/{name} ({shipped}); the viewer shows the shipped models")
+        raise ValueError(
+            f"the scenario's plant parameters {params} differ from those of "
+            f"models/{name} ({shipped}); the viewer shows the shipped models"
+        )
     return model
 
 
-def view(scenario: Scenario, controller: str = "smc", *, duration: float | None = None,
-         realtime: bool = True, model: Any = None,
-         launch: Callable[..., Any] | None = None) -> ViewStats:
+def view(
+    scenario: Scenario,
+    controller: str = "smc",
+    *,
+    duration: float | None = None,
+    realtime: bool = True,
+    model: Any = None,
+    launch: Callable[..., Any] | None = None,
+) -> ViewStats:
     """Run ``scenario`` under ``controller`` live in MuJoCo's viewer.
 
     Args:
@@ -162,11 +175,14 @@ def view(scenario: Scenario, controller: str = "smc", *, duration: float | None 
     m = scene_model(params) if model is None else model
     ghost = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, GHOST_BODY)
     if ghost < 0 or m.body_mocapid[ghost] < 0:
-        raise ValueError(f"the model has no mocap body {GHOST_BODY!r} (the reference ghost); "
-                         "use models/scene.xml or models/scene_massless.xml")
+        raise ValueError(
+            f"the model has no mocap body {GHOST_BODY!r} (the reference ghost); "
+            "use models/scene.xml or models/scene_massless.xml"
+        )
     mocap = int(m.body_mocapid[ghost])
-    plant = MujocoPlant(params, sc.x0, sc.xd0, dt=sc.dt, sensor=Sensor.POSE,
-                        estimator=ctrl.params, model=m)
+    plant = MujocoPlant(
+        params, sc.x0, sc.xd0, dt=sc.dt, sensor=Sensor.POSE, estimator=ctrl.params, model=m
+    )
     m, data = plant.model, plant.data  # the plant's (a copy if the timestep differed)
     base = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "base")
     base_pos, base_R = data.xpos[base].copy(), data.xmat[base].reshape(3, 3).copy()
@@ -215,14 +231,18 @@ def view(scenario: Scenario, controller: str = "smc", *, duration: float | None 
             if realtime and t > wall:
                 time.sleep(t - wall)
     except (PlantDiverged, np.linalg.LinAlgError, ZeroDivisionError, ValueError) as exc:
-        raise SimulationDiverged(f"viewer run diverged at t = {t:.3f} s: {exc}",
-                                 time=t) from exc
+        raise SimulationDiverged(f"viewer run diverged at t = {t:.3f} s: {exc}", time=t) from exc
     finally:
         closed = not handle.is_running()
         handle.close()
         for th in ui_threads:  # let the window close before the interpreter may exit
             th.join(timeout=5.0)
-    return ViewStats(sim_time=t, wall_time=time.perf_counter() - wall0, control_steps=k,
-                     syncs=syncs, max_loop_gap=gap,
-                     max_abs_error=(float(err_max[0]), float(err_max[1]), float(err_max[2])),
-                     closed_by_user=closed and (duration is None or t < duration - 1e-12))
+    return ViewStats(
+        sim_time=t,
+        wall_time=time.perf_counter() - wall0,
+        control_steps=k,
+        syncs=syncs,
+        max_loop_gap=gap,
+        max_abs_error=(float(err_max[0]), float(err_max[1]), float(err_max[2])),
+        closed_by_user=closed and (duration is None or t < duration - 1e-12),
+    )

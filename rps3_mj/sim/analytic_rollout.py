@@ -57,24 +57,40 @@ from rps3_mj.control import controllers as ctl
 from rps3_mj.control.controllers import FeedbackLinearization, SlidingModeController
 from rps3_mj.model import core
 from rps3_mj.sim.lockstep import LoopOutput, LoopSpec
-from rps3_mj.sim.plants import (Plant, Sensor, singularity_message, stroke_message,
-                                task_state_message)
+from rps3_mj.sim.plants import (
+    Plant,
+    Sensor,
+    singularity_message,
+    stroke_message,
+    task_state_message,
+)
 from rps3_mj.sim.scenario import Disturbance
 
-__all__ = ["supports", "run", "RECORDED", "SLICES"]
+__all__ = ["RECORDED", "SLICES", "run", "supports"]
 
 #: The fields the compiled loop writes, in the order of its record tuple (``loop_violation``
 #: is NaN for the analytic plant: the rows are left as allocated).
-RECORDED = ("x", "xd", "x_ref", "xd_ref", "e", "e_dot", "F", "disturbance", "s", "xdd_star",
-            "S_dot_star", "l")
+RECORDED = (
+    "x",
+    "xd",
+    "x_ref",
+    "xd_ref",
+    "e",
+    "e_dot",
+    "F",
+    "disturbance",
+    "s",
+    "xdd_star",
+    "S_dot_star",
+    "l",
+)
 #: Time slices per run of the loop (progress reports between them).
 SLICES = 100
 
 # columns of the per-run state ST: x, x', l, S, J_x (row-major), Mx, bx
 _X, _XD, _LL, _SS, _JJ, _MM, _BB, _NST = 0, 3, 6, 9, 12, 21, 30, 33
 # columns of the per-run integers RI
-(_KIND, _SW, _CFL, _POF, _REF, _DOF, _DKIND, _ACT, _CODE, _FK, _NS, _SAT,
- _NRI) = range(13)
+(_KIND, _SW, _CFL, _POF, _REF, _DOF, _DKIND, _ACT, _CODE, _FK, _NS, _SAT, _NRI) = range(13)
 # columns of the per-run floats RP: force limit, stroke, disturbance, det J_x at x0
 _FLIM, _LMIN, _LMAX, _DAMP, _DFRQ, _DON, _DCH, _DET0, _NRP = 0, 1, 2, 3, 4, 5, 6, 9, 10
 # failure codes (RI[:, _CODE]); FV holds the values of the message
@@ -160,8 +176,9 @@ def _terms(ppar, pi, pflags, ST, j, pos, vel, frc, buf):
     for c in range(3):
         pos[0, c] = ST[j, _X + c]
         vel[0, c] = ST[j, _XD + c]
-    core.fill_kernel(ppar, pi, pos, vel, frc, 0, core.MODE_TASK,
-                     pflags | core.POSE | core.TASK, buf, 0)
+    core.fill_kernel(
+        ppar, pi, pos, vel, frc, 0, core.MODE_TASK, pflags | core.POSE | core.TASK, buf, 0
+    )
     for c in range(3):
         ST[j, _LL + c] = buf[core.O_L + c, 0]
         ST[j, _SS + c] = buf[core.O_S + c, 0]
@@ -180,9 +197,34 @@ def _fail(RI, FV, j, k, code, a, b):
         FV[j, 3 + c] = b[c]
 
 
-def _run_slice(j, k0, k1, n_ctrl, n_sub, dt, control_dt, limited, pflags, dist_mode,
-               has_noise, ppar, cpar, G, RI, RP, ST, FV, noise, RX, RXD, RXDD, dtab, recs,
-               want, rows):
+def _run_slice(
+    j,
+    k0,
+    k1,
+    n_ctrl,
+    n_sub,
+    dt,
+    control_dt,
+    limited,
+    pflags,
+    dist_mode,
+    has_noise,
+    ppar,
+    cpar,
+    G,
+    RI,
+    RP,
+    ST,
+    FV,
+    noise,
+    RX,
+    RXD,
+    RXDD,
+    dtab,
+    recs,
+    want,
+    rows,
+):
     """Samples k0..k1-1 of live run j (see the module docstring); state in ST/RI/RP/FV."""
     if RI[j, _ACT] == 0:
         return
@@ -229,8 +271,7 @@ def _run_slice(j, k0, k1, n_ctrl, n_sub, dt, control_dt, limited, pflags, dist_m
             else:
                 Xm[0, c] = ST[j, _X + c]
                 XDm[0, c] = ST[j, _XD + c]
-        ctl.law_forces(kind, sw, G, j, cpar, j, cflags, Xm, XDm, Rr, RDr, RDDr, 0, st, buf,
-                       cout, 0)
+        ctl.law_forces(kind, sw, G, j, cpar, j, cflags, Xm, XDm, Rr, RDr, RDDr, 0, st, buf, cout, 0)
         F0, F1, F2 = cout[5, 0, 0], cout[5, 0, 1], cout[5, 0, 2]
         if limited:
             F0, s0 = _clip(F0, lim)
@@ -298,15 +339,21 @@ def _run_slice(j, k0, k1, n_ctrl, n_sub, dt, control_dt, limited, pflags, dist_m
             else:
                 u = (F0 + D[i, 0], F1 + D[i, 1], F2 + D[i, 2])
             if i == 0:
-                J = ((ST[j, _JJ], ST[j, _JJ + 1], ST[j, _JJ + 2]),
-                     (ST[j, _JJ + 3], ST[j, _JJ + 4], ST[j, _JJ + 5]),
-                     (ST[j, _JJ + 6], ST[j, _JJ + 7], ST[j, _JJ + 8]))
-                Mx = ((ST[j, _MM], ST[j, _MM + 1], ST[j, _MM + 2]),
-                      (ST[j, _MM + 3], ST[j, _MM + 4], ST[j, _MM + 5]),
-                      (ST[j, _MM + 6], ST[j, _MM + 7], ST[j, _MM + 8]))
-                rhs = (J[0][0] * u[0] + J[1][0] * u[1] + J[2][0] * u[2] - ST[j, _BB],
-                       J[0][1] * u[0] + J[1][1] * u[1] + J[2][1] * u[2] - ST[j, _BB + 1],
-                       J[0][2] * u[0] + J[1][2] * u[1] + J[2][2] * u[2] - ST[j, _BB + 2])
+                J = (
+                    (ST[j, _JJ], ST[j, _JJ + 1], ST[j, _JJ + 2]),
+                    (ST[j, _JJ + 3], ST[j, _JJ + 4], ST[j, _JJ + 5]),
+                    (ST[j, _JJ + 6], ST[j, _JJ + 7], ST[j, _JJ + 8]),
+                )
+                Mx = (
+                    (ST[j, _MM], ST[j, _MM + 1], ST[j, _MM + 2]),
+                    (ST[j, _MM + 3], ST[j, _MM + 4], ST[j, _MM + 5]),
+                    (ST[j, _MM + 6], ST[j, _MM + 7], ST[j, _MM + 8]),
+                )
+                rhs = (
+                    J[0][0] * u[0] + J[1][0] * u[1] + J[2][0] * u[2] - ST[j, _BB],
+                    J[0][1] * u[0] + J[1][1] * u[1] + J[2][1] * u[2] - ST[j, _BB + 1],
+                    J[0][2] * u[0] + J[1][2] * u[1] + J[2][2] * u[2] - ST[j, _BB + 2],
+                )
                 a1, ok = _solve3(Mx, rhs)
                 if not ok:
                     _fail(RI, FV, j, k, _SINGULAR_M, x, v)
@@ -322,14 +369,24 @@ def _run_slice(j, k0, k1, n_ctrl, n_sub, dt, control_dt, limited, pflags, dist_m
             x4 = (x[0] + dt * v3[0], x[1] + dt * v3[1], x[2] + dt * v3[2])
             v4 = (v[0] + dt * a3[0], v[1] + dt * a3[1], v[2] + dt * a3[2])
             a4 = _forward(ppar, pi, pflags, x4, v4, u, pos, vel, frc, buf)
-            x = (x[0] + h6 * (v[0] + 2.0 * v2[0] + 2.0 * v3[0] + v4[0]),
-                 x[1] + h6 * (v[1] + 2.0 * v2[1] + 2.0 * v3[1] + v4[1]),
-                 x[2] + h6 * (v[2] + 2.0 * v2[2] + 2.0 * v3[2] + v4[2]))
-            v = (v[0] + h6 * (a1[0] + 2.0 * a2[0] + 2.0 * a3[0] + a4[0]),
-                 v[1] + h6 * (a1[1] + 2.0 * a2[1] + 2.0 * a3[1] + a4[1]),
-                 v[2] + h6 * (a1[2] + 2.0 * a2[2] + 2.0 * a3[2] + a4[2]))
-            fine = (np.isfinite(x[0]) and np.isfinite(x[1]) and np.isfinite(x[2])
-                    and np.isfinite(v[0]) and np.isfinite(v[1]) and np.isfinite(v[2]))
+            x = (
+                x[0] + h6 * (v[0] + 2.0 * v2[0] + 2.0 * v3[0] + v4[0]),
+                x[1] + h6 * (v[1] + 2.0 * v2[1] + 2.0 * v3[1] + v4[1]),
+                x[2] + h6 * (v[2] + 2.0 * v2[2] + 2.0 * v3[2] + v4[2]),
+            )
+            v = (
+                v[0] + h6 * (a1[0] + 2.0 * a2[0] + 2.0 * a3[0] + a4[0]),
+                v[1] + h6 * (a1[1] + 2.0 * a2[1] + 2.0 * a3[1] + a4[1]),
+                v[2] + h6 * (a1[2] + 2.0 * a2[2] + 2.0 * a3[2] + a4[2]),
+            )
+            fine = (
+                np.isfinite(x[0])
+                and np.isfinite(x[1])
+                and np.isfinite(x[2])
+                and np.isfinite(v[0])
+                and np.isfinite(v[1])
+                and np.isfinite(v[2])
+            )
             if not (fine and x[2] > 0.0 and np.cos(x[0]) + np.cos(x[1]) > 0.0):
                 _fail(RI, FV, j, k, _STATE, x, v)
                 return
@@ -352,17 +409,69 @@ def _factory(digest):
 
     prange = numba.prange
 
-    def rollout(j0, j1, k0, k1, n_ctrl, n_sub, dt, control_dt, limited, pflags, dist_mode,
-                has_noise, ppar, cpar, G, RI, RP, ST, FV, noise, RX, RXD, RXDD, dtab, recs,
-                want, rows):
+    def rollout(
+        j0,
+        j1,
+        k0,
+        k1,
+        n_ctrl,
+        n_sub,
+        dt,
+        control_dt,
+        limited,
+        pflags,
+        dist_mode,
+        has_noise,
+        ppar,
+        cpar,
+        G,
+        RI,
+        RP,
+        ST,
+        FV,
+        noise,
+        RX,
+        RXD,
+        RXDD,
+        dtab,
+        recs,
+        want,
+        rows,
+    ):
         """Samples k0..k1-1 of the live runs j0..j1-1 (prange when compiled parallel)."""
         if digest == 0:
             return
         for jj in prange(j1 - j0):
             j = j0 + np.int64(jj)
-            _run_slice(j, k0, k1, n_ctrl, n_sub, dt, control_dt, limited, pflags, dist_mode,
-                       has_noise, ppar, cpar, G, RI, RP, ST, FV, noise, RX, RXD, RXDD, dtab,
-                       recs, want, rows)
+            _run_slice(
+                j,
+                k0,
+                k1,
+                n_ctrl,
+                n_sub,
+                dt,
+                control_dt,
+                limited,
+                pflags,
+                dist_mode,
+                has_noise,
+                ppar,
+                cpar,
+                G,
+                RI,
+                RP,
+                ST,
+                FV,
+                noise,
+                RX,
+                RXD,
+                RXDD,
+                dtab,
+                recs,
+                want,
+                rows,
+            )
+
     return rollout
 
 
@@ -372,9 +481,9 @@ _JITABLE = [_solve3, _clip, _sgn, _det_rows, _forward, _terms, _fail, _run_slice
 @functools.cache
 def _kernel(parallel: bool) -> Any:
     """The compiled loop (numba, cached on disk; prange over runs when ``parallel``)."""
-    from rps3_mj.model import jit
-
     from numba.extending import register_jitable
+
+    from rps3_mj.model import jit
 
     ctl.register_jitables()
     for fn in _JITABLE:
@@ -390,8 +499,11 @@ def supports(spec: LoopSpec) -> bool:
     """True when the compiled loop can run ``spec`` (numba backend, analytic plant, pose
     sensor, every controller exactly FL or SMC with one parameter set and one gain row, every
     disturbance a :class:`~rps3_mj.sim.scenario.Disturbance`)."""
-    if core.active_backend() != "numba" or spec.plant is not Plant.ANALYTIC \
-            or spec.sensor is not Sensor.POSE:
+    if (
+        core.active_backend() != "numba"
+        or spec.plant is not Plant.ANALYTIC
+        or spec.sensor is not Sensor.POSE
+    ):
         return False
     for c in spec.controllers:
         if type(c) not in (FeedbackLinearization, SlidingModeController):
@@ -405,8 +517,10 @@ def _group_legs(controllers) -> list[bool]:
     """Per run: does the fused controller group of the general loop (FL; SMC per switching
     function) have legs with mass (its core flags then add the legs' terms, zeros for the
     massless members)."""
-    keys = [("fl",) if type(c) is FeedbackLinearization else ("smc", c.gains.switching)
-            for c in controllers]
+    keys = [
+        ("fl",) if type(c) is FeedbackLinearization else ("smc", c.gains.switching)
+        for c in controllers
+    ]
     legs: dict[Any, bool] = {}
     for key, c in zip(keys, controllers):
         legs[key] = legs.get(key, False) or c.params.legs is not None
@@ -427,8 +541,7 @@ def run(spec: LoopSpec, out: LoopOutput, *, mode: str | None = None) -> None:
     L, n_ctrl, n_sub = spec.size, spec.n_ctrl, spec.n_sub
     n = n_ctrl + 1
     plist = list(spec.params)
-    pmodel = core.model(plist[0]) if all(p == plist[0] for p in plist) else \
-        core.Model.stack(plist)
+    pmodel = core.model(plist[0]) if all(p == plist[0] for p in plist) else core.Model.stack(plist)
     ppar = np.array(pmodel.kpar, order="C")
     pflags = core.LEGS if pmodel.has_legs else 0
     RI = np.zeros((L, _NRI), dtype=np.int64)
@@ -450,8 +563,8 @@ def run(spec: LoopSpec, out: LoopOutput, *, mode: str | None = None) -> None:
     RP[:, _FLIM] = spec.force_limit
     RP[:, _LMIN] = [-math.inf if p.l_min is None else p.l_min for p in plist]
     RP[:, _LMAX] = [math.inf if p.l_max is None else p.l_max for p in plist]
-    ST[:, _X:_X + 3] = spec.x0
-    ST[:, _XD:_XD + 3] = spec.xd0
+    ST[:, _X : _X + 3] = spec.x0
+    ST[:, _XD : _XD + 3] = spec.xd0
     limited = bool(np.isfinite(spec.force_limit).any())
     if spec.dist_zero:
         dist_mode, dtab = _DIST_ZERO, np.zeros((1, 1, 1, 3))
@@ -463,12 +576,13 @@ def run(spec: LoopSpec, out: LoopOutput, *, mode: str | None = None) -> None:
         for j, d in enumerate(spec.disturbances):
             RI[j, _DKIND] = _KINDS[d.kind]
             RP[j, _DAMP], RP[j, _DFRQ], RP[j, _DON] = d.amplitude, d.frequency, d.onset
-            RP[j, _DCH:_DCH + 3] = d.channel
+            RP[j, _DCH : _DCH + 3] = d.channel
     has_noise = spec.noise is not None
-    noise = np.ascontiguousarray(spec.noise, dtype=float) if has_noise else \
-        np.zeros((1, 1, 2, 3))
-    RX, RXD, RXDD = (np.ascontiguousarray(np.stack([getattr(r, a) for r in spec.ref_tab]),
-                                          dtype=float) for a in ("x", "xd", "xdd"))
+    noise = np.ascontiguousarray(spec.noise, dtype=float) if has_noise else np.zeros((1, 1, 2, 3))
+    RX, RXD, RXDD = (
+        np.ascontiguousarray(np.stack([getattr(r, a) for r in spec.ref_tab]), dtype=float)
+        for a in ("x", "xd", "xdd")
+    )
     dummy = np.zeros((1, 1, 3))
     recs = tuple(out.rec[name] if name in out.rec else dummy for name in RECORDED)
     for a in recs:
@@ -479,15 +593,37 @@ def run(spec: LoopSpec, out: LoopOutput, *, mode: str | None = None) -> None:
     if mode is None:
         mode = "threads" if L > 1 and (os.cpu_count() or 1) > 1 else "serial"
     if mode == "prange" and threading.current_thread() is not threading.main_thread():
-        mode = "serial"   # numba's default threading layer: never from several threads
+        mode = "serial"  # numba's default threading layer: never from several threads
     kernel = _kernel(mode == "prange")
     nthreads = min(L, os.cpu_count() or 1) if mode == "threads" else 1
     bounds = [(L * i // nthreads, L * (i + 1) // nthreads) for i in range(nthreads)]
     report_every = max(1, n_ctrl // SLICES)
     progress = spec.progress
-    args = (n_ctrl, n_sub, float(spec.dt), float(spec.control_dt), limited, pflags, dist_mode,
-            has_noise, ppar, cpar, G, RI, RP, ST, FV, noise, RX, RXD, RXDD, dtab, recs, want,
-            rows)
+    args = (
+        n_ctrl,
+        n_sub,
+        float(spec.dt),
+        float(spec.control_dt),
+        limited,
+        pflags,
+        dist_mode,
+        has_noise,
+        ppar,
+        cpar,
+        G,
+        RI,
+        RP,
+        ST,
+        FV,
+        noise,
+        RX,
+        RXD,
+        RXDD,
+        dtab,
+        recs,
+        want,
+        rows,
+    )
     pool = ThreadPoolExecutor(nthreads) if nthreads > 1 else None
     try:
         k0 = 0
@@ -525,4 +661,3 @@ def _write(spec: LoopSpec, out: LoopOutput, RI: NDArray[np.int64], FV: NDArray) 
         else:
             msg = "analytic model failed: Singular matrix"
         out.fail(spec, int(j), int(RI[j, _FK]) * spec.control_dt, msg)
-

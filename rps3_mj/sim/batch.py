@@ -59,19 +59,23 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from rps3_mj.control.controllers import (Controller, FeedbackLinearization, FLGains,
-                                          SlidingModeController, SMCGains, TaskState)
-from rps3_mj.control.references import (ReferenceSample, SinusoidalReference,
-                                         feasibility_errors)
+from rps3_mj.control.controllers import (
+    Controller,
+    FeedbackLinearization,
+    FLGains,
+    SlidingModeController,
+    SMCGains,
+    TaskState,
+)
+from rps3_mj.control.references import ReferenceSample, SinusoidalReference, feasibility_errors
 from rps3_mj.model.params import Params
-from rps3_mj.sim import analytic_rollout
-from rps3_mj.sim.plants import (AnalyticPlant, MujocoBatch, Plant, Sensor, encoders_to_task)
-from rps3_mj.sim import mujoco_rollout
+from rps3_mj.sim import analytic_rollout, mujoco_rollout
 from rps3_mj.sim.lockstep import LoopOutput, LoopSpec
+from rps3_mj.sim.plants import AnalyticPlant, MujocoBatch, Plant, Sensor, encoders_to_task
 from rps3_mj.sim.results import ARRAY_FIELDS, Result
 from rps3_mj.sim.scenario import Disturbance, disturbance_values
 
-__all__ = ["BatchResult", "simulate_batch", "batch_size", "STATUS"]
+__all__ = ["STATUS", "BatchResult", "batch_size", "simulate_batch"]
 
 #: The run statuses of a :class:`BatchResult`.
 STATUS = ("ok", "diverged", "infeasible")
@@ -151,9 +155,17 @@ def _is_seq(v: Any) -> bool:
     return isinstance(v, (list, tuple))
 
 
-def batch_size(controllers: Any, reference: Any = None, x0: Any = None, xd0: Any = None,
-               plant_params: Any = None, disturbance: Any = None, force_limit: Any = None,
-               mj_model: Any = None, metadata: Any = None) -> int | None:
+def batch_size(
+    controllers: Any,
+    reference: Any = None,
+    x0: Any = None,
+    xd0: Any = None,
+    plant_params: Any = None,
+    disturbance: Any = None,
+    force_limit: Any = None,
+    mj_model: Any = None,
+    metadata: Any = None,
+) -> int | None:
     """B implied by the per-run arguments (sequences, (B, 3) states), or None if every
     argument is a single value (one run).
 
@@ -161,10 +173,15 @@ def batch_size(controllers: Any, reference: Any = None, x0: Any = None, xd0: Any
         ValueError: sequences of different lengths.
     """
     sizes = {}
-    for name, v in (("controllers", controllers), ("reference", reference),
-                    ("plant_params", plant_params), ("disturbance", disturbance),
-                    ("force_limit", force_limit), ("mj_model", mj_model),
-                    ("metadata", metadata)):
+    for name, v in (
+        ("controllers", controllers),
+        ("reference", reference),
+        ("plant_params", plant_params),
+        ("disturbance", disturbance),
+        ("force_limit", force_limit),
+        ("mj_model", mj_model),
+        ("metadata", metadata),
+    ):
         if _is_seq(v):
             sizes[name] = len(v)
     for name, v in (("x0", x0), ("xd0", xd0)):
@@ -173,8 +190,10 @@ def batch_size(controllers: Any, reference: Any = None, x0: Any = None, xd0: Any
     if not sizes:
         return None
     if len(set(sizes.values())) > 1:
-        raise ValueError("per-run arguments disagree on the number of runs: "
-                         + ", ".join(f"{k} {v}" for k, v in sizes.items()))
+        raise ValueError(
+            "per-run arguments disagree on the number of runs: "
+            + ", ".join(f"{k} {v}" for k, v in sizes.items())
+        )
     B = next(iter(sizes.values()))
     if B < 1:
         raise ValueError("a batch needs at least one run")
@@ -242,22 +261,34 @@ def _fuse(ctrls: Sequence[Any]) -> list[tuple[NDArray, Any]]:
         if all(p == plist[0] for p in plist):
             plist = plist[0]
         if key[0] == "fl":
-            g = FLGains(kp=_stacked([c.gains.kp for c in cs]),
-                        kd=_stacked([c.gains.kd for c in cs]))
+            g = FLGains(
+                kp=_stacked([c.gains.kp for c in cs]), kd=_stacked([c.gains.kd for c in cs])
+            )
             fused: Any = FeedbackLinearization(plist, g)
         else:
-            g = SMCGains(**{n: _stacked([getattr(c.gains, n) for c in cs])
-                            for n in ("gamma", "eta", "beta", "eps", "boundary")},
-                         switching=key[1])
+            g = SMCGains(
+                **{
+                    n: _stacked([getattr(c.gains, n) for c in cs])
+                    for n in ("gamma", "eta", "beta", "eps", "boundary")
+                },
+                switching=key[1],
+            )
             fused = SlidingModeController(plist, g)
         out.append((np.array(rows), fused))
     return out
 
 
-def _control(fused: Sequence[tuple[NDArray, Any]], ctrls: Sequence[Any], t: float,
-             X: NDArray, XD: NDArray, R: tuple[NDArray, NDArray, NDArray], idx: NDArray,
-             out: tuple[NDArray, NDArray, NDArray, NDArray], safe_x: NDArray
-             ) -> dict[int, str]:
+def _control(
+    fused: Sequence[tuple[NDArray, Any]],
+    ctrls: Sequence[Any],
+    t: float,
+    X: NDArray,
+    XD: NDArray,
+    R: tuple[NDArray, NDArray, NDArray],
+    idx: NDArray,
+    out: tuple[NDArray, NDArray, NDArray, NDArray],
+    safe_x: NDArray,
+) -> dict[int, str]:
     """Evaluate the controllers of the active runs ``idx`` into ``out`` = (F, s, xdd*,
     S_dot*) (B, 3): one vectorized call per fused controller; rows of inactive runs are
     evaluated at a safe state (their x0, at rest) and set to NaN. A failing call is redone
@@ -279,11 +310,15 @@ def _control(fused: Sequence[tuple[NDArray, Any]], ctrls: Sequence[Any], t: floa
         try:
             with np.errstate(all="ignore"):
                 if single:
-                    o = c.compute(t, TaskState(xr[0], xdr[0]),
-                                  ReferenceSample(rx[rows[0]], rxd[rows[0]], rxdd[rows[0]]))
+                    o = c.compute(
+                        t,
+                        TaskState(xr[0], xdr[0]),
+                        ReferenceSample(rx[rows[0]], rxd[rows[0]], rxdd[rows[0]]),
+                    )
                 else:
-                    o = c.compute(t, TaskState(xr, xdr),
-                                  ReferenceSample(rx[rows], rxd[rows], rxdd[rows]))
+                    o = c.compute(
+                        t, TaskState(xr, xdr), ReferenceSample(rx[rows], rxd[rows], rxdd[rows])
+                    )
         except (ZeroDivisionError, np.linalg.LinAlgError, ValueError, ArithmeticError) as exc:
             if single:
                 fails[int(rows[0])] = f"controller failed: {exc}"
@@ -291,8 +326,19 @@ def _control(fused: Sequence[tuple[NDArray, Any]], ctrls: Sequence[Any], t: floa
                 continue
             for j, i in enumerate(rows):
                 if act[j]:
-                    fails.update(_control([(np.array([i]), ctrls[i])], ctrls, t, X, XD, R,
-                                          np.array([i]), out, safe_x))
+                    fails.update(
+                        _control(
+                            [(np.array([i]), ctrls[i])],
+                            ctrls,
+                            t,
+                            X,
+                            XD,
+                            R,
+                            np.array([i]),
+                            out,
+                            safe_x,
+                        )
+                    )
             continue
         F[rows], s[rows], xdd[rows], Sd[rows] = o.F, o.s, o.xdd_star, o.S_dot_star
         if not act.all():
@@ -313,16 +359,16 @@ def _general_loop(spec: LoopSpec, res: LoopOutput) -> None:
     n = n_ctrl + 1
     duration = spec.duration
     progress = spec.progress
-    rec, samples, div_time, saturated = (res.rec, res.samples, res.divergence_time,
-                                         res.saturated)
+    rec, samples, div_time, saturated = (res.rec, res.samples, res.divergence_time, res.saturated)
     active, fail_msg = res.active, res.messages
     B = samples.shape[0]
     if plant is Plant.ANALYTIC:
         sim: Any = AnalyticPlant(list(spec.params), spec.x0, spec.xd0)
     else:
         nthreads = min(L, os.cpu_count() or 1) if spec.threads is None else spec.threads
-        sim = MujocoBatch(list(spec.params), spec.x0, spec.xd0, dt=dt,
-                          models=list(spec.models), threads=nthreads)
+        sim = MujocoBatch(
+            list(spec.params), spec.x0, spec.xd0, dt=dt, models=list(spec.models), threads=nthreads
+        )
         res.integrator = _integrator(sim)
     c_live = list(spec.controllers)
     estimators = [c.params for c in c_live]
@@ -332,11 +378,16 @@ def _general_loop(spec: LoopSpec, res: LoopOutput) -> None:
     flim_l = spec.force_limit
     ref_tab, ref_of = spec.ref_tab, spec.ref_of
     if len(ref_tab) > 1:
-        ref_x, ref_xd, ref_xdd = (np.stack([getattr(r, a) for r in ref_tab])
-                                  for a in ("x", "xd", "xdd"))
+        ref_x, ref_xd, ref_xdd = (
+            np.stack([getattr(r, a) for r in ref_tab]) for a in ("x", "xd", "xdd")
+        )
     rx, rxd, rxdd = np.empty((L, 3)), np.empty((L, 3)), np.empty((L, 3))
-    dist_live, dist_zero, dist_tab, dist_of = (spec.disturbances, spec.dist_zero,
-                                               spec.dist_tab, spec.dist_of)
+    dist_live, dist_zero, dist_tab, dist_of = (
+        spec.disturbances,
+        spec.dist_zero,
+        spec.dist_tab,
+        spec.dist_of,
+    )
     n_dist = 0 if dist_tab is None else dist_tab.shape[0]
     sub_t = np.arange(n_sub) * dt
     D = np.zeros((L, n_sub, 3))
@@ -390,8 +441,7 @@ def _general_loop(spec: LoopSpec, res: LoopOutput) -> None:
                 x_est[ok_rows] = xm[ok_rows]
                 mark(fk_fail, t)
                 idx = current()
-            c_fail = _control(fused, c_live, t, xm, xdm, (rx, rxd, rxdd), idx, out,
-                              X0)
+            c_fail = _control(fused, c_live, t, xm, xdm, (rx, rxd, rxdd), idx, out, X0)
             if limited:
                 with np.errstate(invalid="ignore"):
                     Fc = np.minimum(np.maximum(F, lo), hi)
@@ -409,9 +459,18 @@ def _general_loop(spec: LoopSpec, res: LoopOutput) -> None:
                     D[:] = dist_tab[0, k]
                 else:
                     D[:] = dist_tab[dist_of, k]
-            values = {"x": x, "xd": xd, "x_ref": rx, "xd_ref": rxd, "F": Fc,
-                      "disturbance": D[:, 0], "s": s_var, "xdd_star": xdd_star,
-                      "S_dot_star": Sd_star, "l": l}
+            values = {
+                "x": x,
+                "xd": xd,
+                "x_ref": rx,
+                "xd_ref": rxd,
+                "F": Fc,
+                "disturbance": D[:, 0],
+                "s": s_var,
+                "xdd_star": xdd_star,
+                "S_dot_star": Sd_star,
+                "l": l,
+            }
             if need_e:
                 values["e"] = x - rx
             if need_ed:
@@ -434,8 +493,14 @@ def _general_loop(spec: LoopSpec, res: LoopOutput) -> None:
             mark(c_fail, t)
             if not np.isfinite(Fc[idx]).all():
                 bad_F = ~np.all(np.isfinite(Fc[idx]), axis=1)
-                mark({int(j): f"controller returned non-finite forces {Fc[j].tolist()}"
-                      for j in idx[bad_F] if j not in c_fail}, t)
+                mark(
+                    {
+                        int(j): f"controller returned non-finite forces {Fc[j].tolist()}"
+                        for j in idx[bad_F]
+                        if j not in c_fail
+                    },
+                    t,
+                )
             idx = current()
             if k == n_ctrl:
                 mark(sim.finish_batch(idx), t)
@@ -449,21 +514,30 @@ def _general_loop(spec: LoopSpec, res: LoopOutput) -> None:
             sim.close()
 
 
-def simulate_batch(controllers: Controller | Sequence[Controller],
-                   reference: SinusoidalReference | Sequence[SinusoidalReference], *,
-                   x0: ArrayLike, duration: float,
-                   plant_params: Params | Sequence[Params],
-                   xd0: ArrayLike | None = None, plant: Plant | str = Plant.ANALYTIC,
-                   dt: float = 1e-3, control_dt: float = 1e-3,
-                   disturbance: Disturbance | Sequence[Disturbance] | None = None,
-                   force_limit: float | None | Sequence[float | None] = None,
-                   sensor: Sensor | str = Sensor.POSE, mj_model: Any = None,
-                   threads: int | None = None, record: Sequence[str] | None = None,
-                   progress: ProgressFn | None = None,
-                   metadata: dict | Sequence[dict] | None = None,
-                   sensor_noise: ArrayLike | None = None,
-                   on_infeasible: str = "mark",
-                   check_feasibility: bool = True, loop: str = "auto") -> BatchResult:
+def simulate_batch(
+    controllers: Controller | Sequence[Controller],
+    reference: SinusoidalReference | Sequence[SinusoidalReference],
+    *,
+    x0: ArrayLike,
+    duration: float,
+    plant_params: Params | Sequence[Params],
+    xd0: ArrayLike | None = None,
+    plant: Plant | str = Plant.ANALYTIC,
+    dt: float = 1e-3,
+    control_dt: float = 1e-3,
+    disturbance: Disturbance | Sequence[Disturbance] | None = None,
+    force_limit: float | Sequence[float | None] | None = None,
+    sensor: Sensor | str = Sensor.POSE,
+    mj_model: Any = None,
+    threads: int | None = None,
+    record: Sequence[str] | None = None,
+    progress: ProgressFn | None = None,
+    metadata: dict | Sequence[dict] | None = None,
+    sensor_noise: ArrayLike | None = None,
+    on_infeasible: str = "mark",
+    check_feasibility: bool = True,
+    loop: str = "auto",
+) -> BatchResult:
     """Simulate B closed loops in lockstep (see the module docstring for what is per run).
 
     Args:
@@ -519,8 +593,20 @@ def simulate_batch(controllers: Controller | Sequence[Controller],
         raise ValueError(f"dt must be finite and > 0 s, got {dt!r}")
     n_sub = _steps(control_dt, dt, "control_dt")
     n_ctrl = _steps(duration, control_dt, "duration")
-    B = batch_size(controllers, reference, x0, xd0, plant_params, disturbance, force_limit,
-                   mj_model, metadata) or 1
+    B = (
+        batch_size(
+            controllers,
+            reference,
+            x0,
+            xd0,
+            plant_params,
+            disturbance,
+            force_limit,
+            mj_model,
+            metadata,
+        )
+        or 1
+    )
     ctrls = _per_run(controllers, B)
     refs = _per_run(reference, B)
     params = _per_run(plant_params, B)
@@ -536,10 +622,14 @@ def simulate_batch(controllers: Controller | Sequence[Controller],
         if noise.shape == (n_ctrl + 1, 2, 3):
             noise = np.broadcast_to(noise, (B,) + noise.shape)
         if noise.shape != (B, n_ctrl + 1, 2, 3) or not np.all(np.isfinite(noise)):
-            raise ValueError(f"sensor_noise must be finite with shape ({n_ctrl + 1}, 2, 3) or "
-                             f"({B}, {n_ctrl + 1}, 2, 3), got {noise.shape}")
-    for name, vals, typ in (("plant_params", params, Params),
-                            ("reference", refs, SinusoidalReference)):
+            raise ValueError(
+                f"sensor_noise must be finite with shape ({n_ctrl + 1}, 2, 3) or "
+                f"({B}, {n_ctrl + 1}, 2, 3), got {noise.shape}"
+            )
+    for name, vals, typ in (
+        ("plant_params", params, Params),
+        ("reference", refs, SinusoidalReference),
+    ):
         bad = [v for v in vals if not isinstance(v, typ)]
         if bad:
             raise ValueError(f"{name} must be {typ.__name__}, got {type(bad[0]).__name__}")
@@ -574,12 +664,17 @@ def simulate_batch(controllers: Controller | Sequence[Controller],
     # all groups in one batched screen (feasibility_errors: check_feasible's own verdicts and
     # messages); the runs of the failing groups likewise, assigned in group order
     items = list(groups.items()) if check_feasibility else []
-    verdicts = feasibility_errors([(ref, p, np.unique(X0[rows], axis=0))
-                                   for (ref, *_), (p, rows) in items], duration)
-    redo = [(ref, p, rows) for ((ref, *_), (p, rows)), err in zip(items, verdicts)
-            if err is not None]
-    per_run = iter(feasibility_errors([(ref, p, X0[i:i + 1]) for ref, p, rows in redo
-                                       for i in rows], duration))
+    verdicts = feasibility_errors(
+        [(ref, p, np.unique(X0[rows], axis=0)) for (ref, *_), (p, rows) in items], duration
+    )
+    redo = [
+        (ref, p, rows) for ((ref, *_), (p, rows)), err in zip(items, verdicts) if err is not None
+    ]
+    per_run = iter(
+        feasibility_errors(
+            [(ref, p, X0[i : i + 1]) for ref, p, rows in redo for i in rows], duration
+        )
+    )
     for ref, p, rows in redo:
         for i in rows:
             exc = next(per_run)
@@ -595,15 +690,18 @@ def simulate_batch(controllers: Controller | Sequence[Controller],
     live = np.flatnonzero(status == "ok")
     n = n_ctrl + 1
     t_grid = np.arange(n) * control_dt
-    rec = {name: np.full((B, n, w) if w > 1 else (B, n), np.nan)
-           for name, w in ARRAY_FIELDS.items() if name in fields and name != "t"}
+    rec = {
+        name: np.full((B, n, w) if w > 1 else (B, n), np.nan)
+        for name, w in ARRAY_FIELDS.items()
+        if name in fields and name != "t"
+    }
     if threads is not None and int(threads) < 1:
         raise ValueError(f"threads must be >= 1, got {threads!r}")
     # the loop works on the L live runs; `run[j]` is the batch index of live run j
     run = live
     ref_ids: dict[SinusoidalReference, int] = {}
     ref_of = np.array([ref_ids.setdefault(refs[i], len(ref_ids)) for i in run], dtype=int)
-    ref_tab = [r(t_grid) for r in ref_ids]       # each distinct reference over the horizon
+    ref_tab = [r(t_grid) for r in ref_ids]  # each distinct reference over the horizon
     # disturbances at the integration instants t_k + j dt: a table per distinct one when
     # there are few, else evaluated per step
     dist_live = dists if run.size == B else [dists[i] for i in run]
@@ -616,27 +714,45 @@ def simulate_batch(controllers: Controller | Sequence[Controller],
             dist_tab = disturbance_values(tuple(dist_ids), t_grid[:, None] + sub_t)
         else:
             dist_tab = None
-    else:   # any callable d(t) -> (3,) (N)
-        dist_tab = np.array([[[d(tk + tj) for tj in sub_t] for tk in t_grid]
-                             for d in dist_ids])
-    spec = LoopSpec(plant=plant, sensor=sensor, n_ctrl=n_ctrl, n_sub=n_sub, dt=float(dt),
-                    control_dt=float(control_dt), run=run,
-                    controllers=[ctrls[i] for i in run], params=[params[i] for i in run],
-                    models=[models[i] for i in run], x0=X0[run], xd0=XD0[run],
-                    force_limit=flim[run], noise=None if noise is None else noise[run],
-                    ref_tab=ref_tab, ref_of=ref_of, disturbances=dist_live,
-                    dist_zero=dist_zero, dist_tab=dist_tab, dist_of=dist_of,
-                    threads=None if threads is None else int(threads), progress=progress)
-    out = LoopOutput(rec=rec, samples=np.zeros(B, dtype=np.int64),
-                     divergence_time=np.full(B, np.nan),
-                     saturated=np.zeros(B, dtype=np.int64),
-                     active=np.ones(run.size, dtype=bool),
-                     integrator="RK4" if plant is Plant.ANALYTIC else "mujoco")
+    else:  # any callable d(t) -> (3,) (N)
+        dist_tab = np.array([[[d(tk + tj) for tj in sub_t] for tk in t_grid] for d in dist_ids])
+    spec = LoopSpec(
+        plant=plant,
+        sensor=sensor,
+        n_ctrl=n_ctrl,
+        n_sub=n_sub,
+        dt=float(dt),
+        control_dt=float(control_dt),
+        run=run,
+        controllers=[ctrls[i] for i in run],
+        params=[params[i] for i in run],
+        models=[models[i] for i in run],
+        x0=X0[run],
+        xd0=XD0[run],
+        force_limit=flim[run],
+        noise=None if noise is None else noise[run],
+        ref_tab=ref_tab,
+        ref_of=ref_of,
+        disturbances=dist_live,
+        dist_zero=dist_zero,
+        dist_tab=dist_tab,
+        dist_of=dist_of,
+        threads=None if threads is None else int(threads),
+        progress=progress,
+    )
+    out = LoopOutput(
+        rec=rec,
+        samples=np.zeros(B, dtype=np.int64),
+        divergence_time=np.full(B, np.nan),
+        saturated=np.zeros(B, dtype=np.int64),
+        active=np.ones(run.size, dtype=bool),
+        integrator="RK4" if plant is Plant.ANALYTIC else "mujoco",
+    )
     if run.size:
         if loop == "auto" and mujoco_rollout.supports(spec):
             mujoco_rollout.run(spec, out)
         elif loop == "auto" and analytic_rollout.supports(spec):
-            analytic_rollout.run(spec, out)   # the same samples, compiled (its docstring)
+            analytic_rollout.run(spec, out)  # the same samples, compiled (its docstring)
         else:
             _general_loop(spec, out)
     wall = time.perf_counter() - wall0
@@ -652,30 +768,51 @@ def simulate_batch(controllers: Controller | Sequence[Controller],
         j = int(np.searchsorted(run, i)) if L else 0
         if status[i] == "ok" and not active[j]:
             status[i] = "diverged"
-            errors[i] = (f"simulation diverged at t = {div_time[i]:.4f} s ({plant.value} "
-                         f"plant, {c.name}): {fail_msg[j]}")
-        m = {"plant": plant.value,
-             "sensor": sensor.value if (plant is Plant.MUJOCO or sensor is Sensor.ENCODERS)
-             else "state",
-             "controller": c.name,
-             "controller_config": c.describe() if hasattr(c, "describe") else {},
-             "plant_params": params[i].to_dict(),
-             "reference": ref_desc.setdefault(refs[i], refs[i].describe()),
-             "disturbance": dists[i].describe() if isinstance(dists[i], Disturbance)
-             else repr(dists[i]),
-             "x0": X0[i].tolist(), "xd0": XD0[i].tolist(), "duration_s": float(duration),
-             "dt_s": dt, "control_dt_s": control_dt, "integrator": integrator,
-             "force_limit_N": limits[i]}
+            errors[i] = (
+                f"simulation diverged at t = {div_time[i]:.4f} s ({plant.value} "
+                f"plant, {c.name}): {fail_msg[j]}"
+            )
+        m = {
+            "plant": plant.value,
+            "sensor": sensor.value
+            if (plant is Plant.MUJOCO or sensor is Sensor.ENCODERS)
+            else "state",
+            "controller": c.name,
+            "controller_config": c.describe() if hasattr(c, "describe") else {},
+            "plant_params": params[i].to_dict(),
+            "reference": ref_desc.setdefault(refs[i], refs[i].describe()),
+            "disturbance": dists[i].describe()
+            if isinstance(dists[i], Disturbance)
+            else repr(dists[i]),
+            "x0": X0[i].tolist(),
+            "xd0": XD0[i].tolist(),
+            "duration_s": float(duration),
+            "dt_s": dt,
+            "control_dt_s": control_dt,
+            "integrator": integrator,
+            "force_limit_N": limits[i],
+        }
         if noise is not None:
             m["sensor_noise"] = True
         m.update(metas[i] or {})
-        m.update(status=str(status[i]), samples=int(samples[i]),
-                 saturated_samples=int(saturated[i]), wall_time_s=wall)
+        m.update(
+            status=str(status[i]),
+            samples=int(samples[i]),
+            saturated_samples=int(saturated[i]),
+            wall_time_s=wall,
+        )
         if errors[i] is not None:
             m["error"] = errors[i]
         metas_out.append(m)
     # NaN after the last sample of a diverged run (its rows were not written after it)
-    return BatchResult(t=t_grid, arrays=rec, samples=samples, status=status,
-                       divergence_time=div_time, errors=tuple(errors),
-                       metadata=tuple(metas_out), wall_time_s=wall,
-                       check_time_s=check_time)
+    return BatchResult(
+        t=t_grid,
+        arrays=rec,
+        samples=samples,
+        status=status,
+        divergence_time=div_time,
+        errors=tuple(errors),
+        metadata=tuple(metas_out),
+        wall_time_s=wall,
+        check_time_s=check_time,
+    )

@@ -23,7 +23,7 @@ from numpy.typing import NDArray
 from rps3_mj.control.references import ReferenceSample
 from rps3_mj.model.params import Params
 
-__all__ = ["LoopSpec", "LoopOutput"]
+__all__ = ["LoopOutput", "LoopSpec"]
 
 
 @dataclass(frozen=True, eq=False)

@@ -44,25 +44,41 @@ from rps3_mj.sim.plants import Plant, Sensor, legs_to_task
 from rps3_mj.sim.results import Result
 from rps3_mj.sim.scenario import Disturbance, Scenario
 
-__all__ = ["Plant", "Sensor", "simulate", "run_scenario", "legs_to_task", "simulate_batch",
-           "BatchResult"]
+__all__ = [
+    "BatchResult",
+    "Plant",
+    "Sensor",
+    "legs_to_task",
+    "run_scenario",
+    "simulate",
+    "simulate_batch",
+]
 
 ProgressFn = Callable[[float, float], None]
+
 
 # --------------------------------------------------------------------------------------------
 # one run (B = 1) or a batch
 # --------------------------------------------------------------------------------------------
-def simulate(controller: Controller | Sequence[Controller],
-             reference: SinusoidalReference | Sequence[SinusoidalReference], *, x0: ArrayLike,
-             duration: float, plant_params: Params | Sequence[Params],
-             xd0: ArrayLike | None = None, plant: Plant | str = Plant.ANALYTIC,
-             dt: float = 1e-3, control_dt: float = 1e-3,
-             disturbance: Disturbance | Sequence[Disturbance] | None = None,
-             force_limit: float | None | Sequence[float | None] = None,
-             sensor: Sensor | str = Sensor.POSE, mj_model: Any = None,
-             progress: ProgressFn | None = None,
-             metadata: dict | Sequence[dict] | None = None,
-             threads: int | None = None) -> Result | BatchResult:
+def simulate(
+    controller: Controller | Sequence[Controller],
+    reference: SinusoidalReference | Sequence[SinusoidalReference],
+    *,
+    x0: ArrayLike,
+    duration: float,
+    plant_params: Params | Sequence[Params],
+    xd0: ArrayLike | None = None,
+    plant: Plant | str = Plant.ANALYTIC,
+    dt: float = 1e-3,
+    control_dt: float = 1e-3,
+    disturbance: Disturbance | Sequence[Disturbance] | None = None,
+    force_limit: float | Sequence[float | None] | None = None,
+    sensor: Sensor | str = Sensor.POSE,
+    mj_model: Any = None,
+    progress: ProgressFn | None = None,
+    metadata: dict | Sequence[dict] | None = None,
+    threads: int | None = None,
+) -> Result | BatchResult:
     """Run a closed-loop simulation (or B of them: see below).
 
     Args:
@@ -100,26 +116,58 @@ def simulate(controller: Controller | Sequence[Controller],
             the controller model (checked before anything runs).
         SimulationDiverged: the run diverged (``.result`` holds the samples up to then).
     """
-    kw = dict(x0=x0, duration=duration, plant_params=plant_params, xd0=xd0, plant=plant,
-              dt=dt, control_dt=control_dt, disturbance=disturbance, force_limit=force_limit,
-              sensor=sensor, mj_model=mj_model, threads=threads, record=None,
-              progress=progress, metadata=metadata)
-    if batch_size(controller, reference, x0, xd0, plant_params, disturbance, force_limit,
-                  mj_model, metadata) is not None:
+    kw = dict(
+        x0=x0,
+        duration=duration,
+        plant_params=plant_params,
+        xd0=xd0,
+        plant=plant,
+        dt=dt,
+        control_dt=control_dt,
+        disturbance=disturbance,
+        force_limit=force_limit,
+        sensor=sensor,
+        mj_model=mj_model,
+        threads=threads,
+        record=None,
+        progress=progress,
+        metadata=metadata,
+    )
+    if (
+        batch_size(
+            controller,
+            reference,
+            x0,
+            xd0,
+            plant_params,
+            disturbance,
+            force_limit,
+            mj_model,
+            metadata,
+        )
+        is not None
+    ):
         return simulate_batch(controller, reference, **kw)
     batch = simulate_batch(controller, reference, on_infeasible="raise", **kw)
     res = batch[0]
     if batch.status[0] == "diverged":
-        raise SimulationDiverged(str(batch.errors[0]), result=res,
-                                 time=float(batch.divergence_time[0]))
+        raise SimulationDiverged(
+            str(batch.errors[0]), result=res, time=float(batch.divergence_time[0])
+        )
     return res
 
 
-def run_scenario(scenario: Scenario | Sequence[Scenario], controller: str | Sequence[str] = "smc",
-                 *, plant: Plant | str = Plant.MUJOCO, duration: float | None = None,
-                 sensor: Sensor | str = Sensor.POSE, mj_model: Any = None,
-                 progress: ProgressFn | None = None,
-                 threads: int | None = None) -> Result | BatchResult:
+def run_scenario(
+    scenario: Scenario | Sequence[Scenario],
+    controller: str | Sequence[str] = "smc",
+    *,
+    plant: Plant | str = Plant.MUJOCO,
+    duration: float | None = None,
+    sensor: Sensor | str = Sensor.POSE,
+    mj_model: Any = None,
+    progress: ProgressFn | None = None,
+    threads: int | None = None,
+) -> Result | BatchResult:
     """Simulate a named scenario (``rps3_mj.scenarios``) with the ``"smc"`` or ``"fl"``
     controller it defines; ``duration`` overrides the scenario's (s).
 
@@ -130,34 +178,53 @@ def run_scenario(scenario: Scenario | Sequence[Scenario], controller: str | Sequ
     """
     if not isinstance(scenario, (list, tuple)) and not isinstance(controller, (list, tuple)):
         ctrl = scenario.controller(controller)
-        return simulate(ctrl, scenario.reference, x0=scenario.x0, xd0=scenario.xd0,
-                        duration=scenario.duration if duration is None else duration,
-                        plant_params=scenario.plant_params, plant=plant, dt=scenario.dt,
-                        control_dt=scenario.control_dt, disturbance=scenario.disturbance,
-                        force_limit=scenario.force_limit, sensor=sensor, mj_model=mj_model,
-                        progress=progress,
-                        metadata={"scenario": scenario.name,
-                                  "scenario_config": scenario.describe()})
+        return simulate(
+            ctrl,
+            scenario.reference,
+            x0=scenario.x0,
+            xd0=scenario.xd0,
+            duration=scenario.duration if duration is None else duration,
+            plant_params=scenario.plant_params,
+            plant=plant,
+            dt=scenario.dt,
+            control_dt=scenario.control_dt,
+            disturbance=scenario.disturbance,
+            force_limit=scenario.force_limit,
+            sensor=sensor,
+            mj_model=mj_model,
+            progress=progress,
+            metadata={"scenario": scenario.name, "scenario_config": scenario.describe()},
+        )
     scs = list(scenario) if isinstance(scenario, (list, tuple)) else None
     kinds = list(controller) if isinstance(controller, (list, tuple)) else None
     B = len(scs) if scs is not None else len(kinds)  # type: ignore[arg-type]
     if scs is not None and kinds is not None and len(scs) != len(kinds):
         raise ValueError(f"{len(scs)} scenarios for {len(kinds)} controllers")
-    scs = scs or [scenario] * B          # type: ignore[list-item]
-    kinds = kinds or [controller] * B    # type: ignore[list-item]
+    scs = scs or [scenario] * B  # type: ignore[list-item]
+    kinds = kinds or [controller] * B  # type: ignore[list-item]
     if B < 1:
         raise ValueError("run_scenario needs at least one scenario")
     grid = {(s.duration if duration is None else duration, s.dt, s.control_dt) for s in scs}
     if len(grid) > 1:
-        raise ValueError(f"a batch of scenarios must share duration, dt and control_dt, got "
-                         f"{sorted(grid)}")
+        raise ValueError(
+            f"a batch of scenarios must share duration, dt and control_dt, got {sorted(grid)}"
+        )
     dur, dt, cdt = grid.pop()
-    return simulate_batch([s.controller(k) for s, k in zip(scs, kinds)],
-                          [s.reference for s in scs], x0=np.array([s.x0 for s in scs]),
-                          xd0=np.array([s.xd0 for s in scs]), duration=dur,
-                          plant_params=[s.plant_params for s in scs], plant=plant, dt=dt,
-                          control_dt=cdt, disturbance=[s.disturbance for s in scs],
-                          force_limit=[s.force_limit for s in scs], sensor=sensor,
-                          mj_model=mj_model, threads=threads, progress=progress,
-                          metadata=[{"scenario": s.name, "scenario_config": s.describe()}
-                                    for s in scs])
+    return simulate_batch(
+        [s.controller(k) for s, k in zip(scs, kinds)],
+        [s.reference for s in scs],
+        x0=np.array([s.x0 for s in scs]),
+        xd0=np.array([s.xd0 for s in scs]),
+        duration=dur,
+        plant_params=[s.plant_params for s in scs],
+        plant=plant,
+        dt=dt,
+        control_dt=cdt,
+        disturbance=[s.disturbance for s in scs],
+        force_limit=[s.force_limit for s in scs],
+        sensor=sensor,
+        mj_model=mj_model,
+        threads=threads,
+        progress=progress,
+        metadata=[{"scenario": s.name, "scenario_config": s.describe()} for s in scs],
+    )

@@ -67,12 +67,24 @@ from rps3_mj.sim.lockstep import LoopOutput, LoopSpec
 from rps3_mj.sim.plants import MujocoBatch, Plant, Sensor, stroke_message, task_state_message
 from rps3_mj.sim.scenario import Disturbance, disturbance_values
 
-__all__ = ["available", "supports", "run", "kernel", "RECORDED"]
+__all__ = ["RECORDED", "available", "kernel", "run", "supports"]
 
 #: The 3-wide recorded fields, in the order of the kernel's record tuple; ``loop_violation``
 #: (1 wide) is passed apart.
-RECORDED = ("x", "xd", "x_ref", "xd_ref", "e", "e_dot", "F", "disturbance", "s", "xdd_star",
-            "S_dot_star", "l")
+RECORDED = (
+    "x",
+    "xd",
+    "x_ref",
+    "xd_ref",
+    "e",
+    "e_dot",
+    "F",
+    "disturbance",
+    "s",
+    "xdd_star",
+    "S_dot_star",
+    "l",
+)
 
 # kernel status codes (the kernel's return value); OK: the block ran to its end
 _OK, _DONE, _FORCE, _FINISH, _WARN, _NONFINITE, _RANGE, _TASK, _STROKE = range(9)
@@ -147,8 +159,9 @@ def supports(spec: LoopSpec) -> bool:
 def _task_state(xmat, xpos, vel, p, x, xd):
     """x, x' (1, 3) of body p from its frame and world velocity, one run (compiled):
     :func:`rps3_mj.mj.state.task_state_terms`, the formula of ``task_state_from_frames``."""
-    f, t, z, fd, td, zd = _state_terms(xmat[p, 2], xmat[p, 5], xmat[p, 8], xpos[p, 2],
-                                       vel[0], vel[1], vel[2], vel[5])
+    f, t, z, fd, td, zd = _state_terms(
+        xmat[p, 2], xmat[p, 5], xmat[p, 8], xpos[p, 2], vel[0], vel[1], vel[2], vel[5]
+    )
     x[0, 0], x[0, 1], x[0, 2] = f, t, z
     xd[0, 0], xd[0, 1], xd[0, 2] = fd, td, zd
 
@@ -157,7 +170,7 @@ def _task_state(xmat, xpos, vel, p, x, xd):
 # globals, not closure values: numba keys its cache on the pickled closure, and numba types
 # pickle with a per-process type code, which would make every process a cache miss)
 _mj_step = _mj_kinematics = _mj_com_pos = _mj_com_vel = _mj_object_velocity = None
-_state_terms = None    # rps3_mj.mj.state.task_state_terms (imports MuJoCo: bound on first use)
+_state_terms = None  # rps3_mj.mj.state.task_state_terms (imports MuJoCo: bound on first use)
 
 
 def _declare_mujoco() -> None:
@@ -167,26 +180,66 @@ def _declare_mujoco() -> None:
 
     g = globals()
     g["_state_terms"] = state.task_state_terms
-    vp = types.intp   # mjModel*, mjData*, mjtNum* as addresses (the same ABI as a pointer)
-    for name, symbol in (("_mj_step", "mj_step"), ("_mj_kinematics", "mj_kinematics"),
-                         ("_mj_com_pos", "mj_comPos"), ("_mj_com_vel", "mj_comVel")):
+    vp = types.intp  # mjModel*, mjData*, mjtNum* as addresses (the same ABI as a pointer)
+    for name, symbol in (
+        ("_mj_step", "mj_step"),
+        ("_mj_kinematics", "mj_kinematics"),
+        ("_mj_com_pos", "mj_comPos"),
+        ("_mj_com_vel", "mj_comVel"),
+    ):
         g[name] = types.ExternalFunction(symbol, types.void(vp, vp))
     g["_mj_object_velocity"] = types.ExternalFunction(
-        "mj_objectVelocity", types.void(vp, vp, types.int32, types.int32, vp, types.int32))
+        "mj_objectVelocity", types.void(vp, vp, types.int32, types.int32, vp, types.int32)
+    )
 
 
 def _kernel_factory(digest):
-    def block(mp, dp, qpos, qvel, xmat, xpos, site, ctrl, qfrc, warn, vel, before, ix, fp,
-              kind, sw, G, par, flags, rx, rxd, rxdd, noise, dist, rec, lv, want, opt,
-              samples, saturated, info):
+    def block(
+        mp,
+        dp,
+        qpos,
+        qvel,
+        xmat,
+        xpos,
+        site,
+        ctrl,
+        qfrc,
+        warn,
+        vel,
+        before,
+        ix,
+        fp,
+        kind,
+        sw,
+        G,
+        par,
+        flags,
+        rx,
+        rxd,
+        rxdd,
+        noise,
+        dist,
+        rec,
+        lv,
+        want,
+        opt,
+        samples,
+        saturated,
+        info,
+    ):
         """Advance one run over control periods ``opt[K0] .. opt[K1] - 1``; returns a
         status code (see the module's ``_OK`` ...) and writes the failure's values into
         ``info``."""
         if digest == 0:
             return -1
         k0, k1, n_ctrl, n_sub = opt[0], opt[1], opt[2], opt[3]
-        has_noise, dist_zero, limited, doff, row = opt[4] != 0, opt[5] != 0, opt[6] != 0, \
-            opt[7], opt[8]
+        has_noise, dist_zero, limited, doff, row = (
+            opt[4] != 0,
+            opt[5] != 0,
+            opt[6] != 0,
+            opt[7],
+            opt[8],
+        )
         p = ix[_I_PLATFORM]
         lo, hi = -fp[_F_FLIM], fp[_F_FLIM]
         lmin, lmax = fp[_F_LMIN], fp[_F_LMAX]
@@ -209,8 +262,9 @@ def _kernel_factory(digest):
                     XD[0, c] += noise[k, 1, c]
             for c in range(3):
                 R[0, c], RD[0, c], RDD[0, c] = rx[k, c], rxd[k, c], rxdd[k, c]
-            controllers.law_forces(kind, sw, G, 0, par, 0, flags, X, XD, R, RD, RDD, 0, st,
-                                   buf, out, 0)
+            controllers.law_forces(
+                kind, sw, G, 0, par, 0, flags, X, XD, R, RD, RDD, 0, st, buf, out, 0
+            )
             sat = False
             for c in range(3):
                 f = out[5, 0, c]
@@ -220,7 +274,7 @@ def _kernel_factory(digest):
                         v = lo
                     if v > hi:
                         v = hi
-                    if v != f:      # NaN counts, as numpy's Fc != F
+                    if v != f:  # NaN counts, as numpy's Fc != F
                         sat = True
                 Fc[c] = v
             if sat:
@@ -231,8 +285,20 @@ def _kernel_factory(digest):
                 lc = qpos[ix[_I_SQPOS + c]]
                 xc = (x0, x1, x2)[c]
                 vc = (v0, v1, v2)[c]
-                vals = (xc, vc, rx[k, c], rxd[k, c], xc - rx[k, c], vc - rxd[k, c], Fc[c], d0,
-                        out[2, 0, c], out[3, 0, c], out[4, 0, c], lc)
+                vals = (
+                    xc,
+                    vc,
+                    rx[k, c],
+                    rxd[k, c],
+                    xc - rx[k, c],
+                    vc - rxd[k, c],
+                    Fc[c],
+                    d0,
+                    out[2, 0, c],
+                    out[3, 0, c],
+                    out[4, 0, c],
+                    lc,
+                )
                 for r in range(12):
                     if want[r]:
                         rec[r][k, c] = vals[r]
@@ -277,8 +343,9 @@ def _kernel_factory(digest):
             _mj_kinematics(mp, dp)
             _mj_com_pos(mp, dp)
             _mj_com_vel(mp, dp)
-            _mj_object_velocity(mp, dp, np.int32(1), np.int32(p), vel.ctypes.data,
-                                np.int32(0))      # 1 = mjOBJ_BODY, world frame
+            _mj_object_velocity(
+                mp, dp, np.int32(1), np.int32(p), vel.ctypes.data, np.int32(0)
+            )  # 1 = mjOBJ_BODY, world frame
             # the state checks of MujocoBatch.step_batch, in its order
             for q in range(qpos.shape[0]):
                 if not math.isfinite(qpos[q]):
@@ -290,8 +357,9 @@ def _kernel_factory(digest):
             for c in range(3):
                 lc = qpos[ix[_I_SQPOS + c]]
                 info[c] = lc
-                if ix[_I_LIMITED + c] != 0 and (lc < fp[_F_RANGE + 2 * c]
-                                                 or lc > fp[_F_RANGE + 2 * c + 1]):
+                if ix[_I_LIMITED + c] != 0 and (
+                    lc < fp[_F_RANGE + 2 * c] or lc > fp[_F_RANGE + 2 * c + 1]
+                ):
                     at_range = True
             if at_range:
                 return _RANGE
@@ -322,13 +390,14 @@ def kernel() -> Any:
     from rps3_mj.model import jit
 
     if _library() is None:
-        raise RuntimeError("MuJoCo's shared library was not found: the compiled MuJoCo loop "
-                           "is unavailable (use the general loop)")
+        raise RuntimeError(
+            "MuJoCo's shared library was not found: the compiled MuJoCo loop "
+            "is unavailable (use the general loop)"
+        )
     controllers.register_jitables()
     jit.register([state.task_state_terms, _task_state])
     _declare_mujoco()
-    return jit.compile_cached(_kernel_factory,
-                              (core, controllers, state, sys.modules[__name__]))
+    return jit.compile_cached(_kernel_factory, (core, controllers, state, sys.modules[__name__]))
 
 
 # --------------------------------------------------------------------------------------------
@@ -337,18 +406,19 @@ def kernel() -> Any:
 def _index_row(ix: Any) -> NDArray[np.int64]:
     row = np.zeros(_NIDX, dtype=np.int64)
     row[_I_PLATFORM] = ix.platform
-    row[_I_SQPOS:_I_SQPOS + 3] = ix.slide_qpos
-    row[_I_SDOF:_I_SDOF + 3] = ix.slide_dof
-    row[_I_ACT:_I_ACT + 3] = ix.actuators
-    row[_I_TIP:_I_TIP + 3] = ix.tip_sites
-    row[_I_BALL:_I_BALL + 3] = ix.ball_sites
-    row[_I_LIMITED:_I_LIMITED + 3] = ix.slide_limited
+    row[_I_SQPOS : _I_SQPOS + 3] = ix.slide_qpos
+    row[_I_SDOF : _I_SDOF + 3] = ix.slide_dof
+    row[_I_ACT : _I_ACT + 3] = ix.actuators
+    row[_I_TIP : _I_TIP + 3] = ix.tip_sites
+    row[_I_BALL : _I_BALL + 3] = ix.ball_sites
+    row[_I_LIMITED : _I_LIMITED + 3] = ix.slide_limited
     return row
 
 
 def _law_flags(ctrls: list[Any]) -> list[int]:
     """Per run, the core flags the general loop's fused controller of its kind uses (LEGS if
     any controller of the same kind and switching function has legs with mass)."""
+
     def key(c: Any) -> Any:
         return ("fl",) if type(c) is FeedbackLinearization else ("smc", c.gains.switching)
 
@@ -365,8 +435,9 @@ def run(spec: LoopSpec, out: LoopOutput) -> None:
     fn = kernel()
     L, n_ctrl, n_sub, cdt = spec.size, spec.n_ctrl, spec.n_sub, spec.control_dt
     n = n_ctrl + 1
-    sim = MujocoBatch(list(spec.params), spec.x0, spec.xd0, dt=spec.dt,
-                      models=list(spec.models), threads=1)
+    sim = MujocoBatch(
+        list(spec.params), spec.x0, spec.xd0, dt=spec.dt, models=list(spec.models), threads=1
+    )
     out.integrator = "mujoco:" + str(int(sim.model.opt.integrator))
     report_every = max(1, n_ctrl // 100)
     blocks = [(k0, min(n, k0 + report_every)) for k0 in range(0, n, report_every)]
@@ -374,8 +445,9 @@ def run(spec: LoopSpec, out: LoopOutput) -> None:
     t_grid = np.arange(n) * cdt
     dummy3 = np.zeros((1, 3))
     dummy1 = np.zeros(1)
-    want = np.array([name in out.rec for name in RECORDED] + ["loop_violation" in out.rec],
-                    dtype=np.bool_)
+    want = np.array(
+        [name in out.rec for name in RECORDED] + ["loop_violation" in out.rec], dtype=np.bool_
+    )
     limited = bool(np.isfinite(spec.force_limit).any())
     flags = _law_flags(list(spec.controllers))
     args: list[list[Any]] = []
@@ -386,10 +458,11 @@ def run(spec: LoopSpec, out: LoopOutput) -> None:
         b = int(spec.run[j])
         kind, sw, G, cm = spec.controllers[j].kernel_args()
         ref = spec.ref_tab[int(spec.ref_of[j])]
-        rx, rxd, rxdd = (np.ascontiguousarray(getattr(ref, a), dtype=float)
-                         for a in ("x", "xd", "xdd"))
+        rx, rxd, rxdd = (
+            np.ascontiguousarray(getattr(ref, a), dtype=float) for a in ("x", "xd", "xdd")
+        )
         fp = np.zeros(_NFPAR)
-        fp[_F_RANGE:_F_RANGE + 6] = ix.slide_range.reshape(-1)
+        fp[_F_RANGE : _F_RANGE + 6] = ix.slide_range.reshape(-1)
         fp[_F_FLIM] = spec.force_limit[j]
         p = spec.params[j]
         fp[_F_LMIN] = -math.inf if p.l_min is None else p.l_min
@@ -398,23 +471,55 @@ def run(spec: LoopSpec, out: LoopOutput) -> None:
             dist = np.zeros((1, n_sub, 3))
         elif spec.dist_tab is not None:
             dist = np.ascontiguousarray(spec.dist_tab[int(spec.dist_of[j])])
-        else:       # many distinct disturbances: this run's rows per block
+        else:  # many distinct disturbances: this run's rows per block
             dist = np.zeros((report_every, n_sub, 3))
             dist_own[j] = (spec.disturbances[j], dist)
-        noise = (np.zeros((1, 2, 3)) if spec.noise is None
-                 else np.ascontiguousarray(spec.noise[j]))
+        noise = np.zeros((1, 2, 3)) if spec.noise is None else np.ascontiguousarray(spec.noise[j])
         rec = tuple(out.rec[name][b] if name in out.rec else dummy3 for name in RECORDED)
         lv = out.rec["loop_violation"][b] if "loop_violation" in out.rec else dummy1
-        opt = np.array([0, 0, n_ctrl, n_sub, spec.noise is not None, spec.dist_zero, limited,
-                        0, b], dtype=np.int64)
+        opt = np.array(
+            [0, 0, n_ctrl, n_sub, spec.noise is not None, spec.dist_zero, limited, 0, b],
+            dtype=np.int64,
+        )
         vel = np.array(sim.frames.vel[j], dtype=float)
         before = np.zeros(d.warning.number.shape[0], dtype=d.warning.number.dtype)
         info = np.zeros(9)
-        args.append([m._address, d._address, d.qpos, d.qvel, d.xmat, d.xpos, d.site_xpos,
-                     d.ctrl, d.qfrc_applied, d.warning.number, vel, before, _index_row(ix), fp,
-                     kind, sw, G, cm.kpar, flags[j], rx, rxd, rxdd, noise, dist, rec, lv, want,
-                     opt, out.samples, out.saturated, info])
-    last_k = np.full(L, n_ctrl, dtype=np.int64)      # last control period each run started
+        args.append(
+            [
+                m._address,
+                d._address,
+                d.qpos,
+                d.qvel,
+                d.xmat,
+                d.xpos,
+                d.site_xpos,
+                d.ctrl,
+                d.qfrc_applied,
+                d.warning.number,
+                vel,
+                before,
+                _index_row(ix),
+                fp,
+                kind,
+                sw,
+                G,
+                cm.kpar,
+                flags[j],
+                rx,
+                rxd,
+                rxdd,
+                noise,
+                dist,
+                rec,
+                lv,
+                want,
+                opt,
+                out.samples,
+                out.saturated,
+                info,
+            ]
+        )
+    last_k = np.full(L, n_ctrl, dtype=np.int64)  # last control period each run started
 
     def fail(j: int, k: int, msg: str) -> None:
         last_k[j] = k
@@ -427,15 +532,14 @@ def run(spec: LoopSpec, out: LoopOutput) -> None:
         if j in dist_own:
             dst, tab = dist_own[j]
             opt[_O_DOFF] = k0
-            tab[:k1 - k0] = disturbance_values((dst,), t_grid[k0:k1, None] + sub_t)[0]
+            tab[: k1 - k0] = disturbance_values((dst,), t_grid[k0:k1, None] + sub_t)[0]
         d = sim.plants[j].data
         t_start = d.time
         code = fn(*a)
         if code in (_OK, _DONE):
             steps = (min(k1, n_ctrl) - k0) * n_sub
             if abs(d.time - (t_start + steps * spec.dt)) > 1e-9 * max(1.0, steps):
-                fail(j, min(k1, n_ctrl + 1) - 1,
-                     "MuJoCo reset the simulation (bad qacc/qpos/qvel)")
+                fail(j, min(k1, n_ctrl + 1) - 1, "MuJoCo reset the simulation (bad qacc/qpos/qvel)")
             return
         k = int(out.samples[int(spec.run[j])]) - 1
         info = a[30]
@@ -455,7 +559,7 @@ def run(spec: LoopSpec, out: LoopOutput) -> None:
             msg = task_state_message(info[3:6].copy(), info[6:9].copy())
         elif code == _STROKE:
             msg = stroke_message(info[:3].copy(), spec.params[j]) or "leg out of stroke"
-        else:   # pragma: no cover - the kernel returns the codes above only
+        else:  # pragma: no cover - the kernel returns the codes above only
             raise RuntimeError(f"compiled MuJoCo loop returned status {code}")
         fail(j, k, msg)
 
@@ -479,7 +583,7 @@ def run(spec: LoopSpec, out: LoopOutput) -> None:
                 with cond:
                     done[w] = bi + 1
                     cond.notify_all()
-        except BaseException as exc:   # re-raised by the main thread
+        except BaseException as exc:  # re-raised by the main thread
             errors.append(exc)
             stop.set()
             with cond:
@@ -489,8 +593,11 @@ def run(spec: LoopSpec, out: LoopOutput) -> None:
     def report(bi: int) -> None:
         k1 = blocks[bi][1]
         # the general loop reports after period k1 - 1 if a run was still active at its start
-        if progress is not None and k1 <= n_ctrl and (
-                out.active.any() or int(last_k.max()) >= k1 - 1):
+        if (
+            progress is not None
+            and k1 <= n_ctrl
+            and (out.active.any() or int(last_k.max()) >= k1 - 1)
+        ):
             progress(k1 * cdt, float(spec.duration))
 
     try:
@@ -503,8 +610,10 @@ def run(spec: LoopSpec, out: LoopOutput) -> None:
                         advance(int(j), k0, k1)
                 report(bi)
             return
-        threads = [threading.Thread(target=work, args=(w,), name=f"rps3-mj-{w}", daemon=True)
-                   for w in range(len(chunks))]
+        threads = [
+            threading.Thread(target=work, args=(w,), name=f"rps3-mj-{w}", daemon=True)
+            for w in range(len(chunks))
+        ]
         for th in threads:
             th.start()
         reported = 0

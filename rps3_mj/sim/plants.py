@@ -32,9 +32,19 @@ from rps3_mj.model import kinematics as kin
 from rps3_mj.model.params import Params
 from rps3_mj.model.task_dynamics import TaskModel
 
-__all__ = ["Plant", "Sensor", "PlantDiverged", "AnalyticPlant", "MujocoPlant", "MujocoBatch",
-           "legs_to_task", "encoders_to_task", "task_state_message", "stroke_message",
-           "singularity_message"]
+__all__ = [
+    "AnalyticPlant",
+    "MujocoBatch",
+    "MujocoPlant",
+    "Plant",
+    "PlantDiverged",
+    "Sensor",
+    "encoders_to_task",
+    "legs_to_task",
+    "singularity_message",
+    "stroke_message",
+    "task_state_message",
+]
 
 
 class Plant(str, enum.Enum):
@@ -145,8 +155,7 @@ class AnalyticPlant:
     are discarded: one batched call serves every run.
     """
 
-    def __init__(self, params: Params | Sequence[Params], x0: ArrayLike,
-                 xd0: ArrayLike) -> None:
+    def __init__(self, params: Params | Sequence[Params], x0: ArrayLike, xd0: ArrayLike) -> None:
         x0a = np.asarray(x0, dtype=float)
         self._single = x0a.ndim == 1
         self.x = np.array(np.atleast_2d(x0a), dtype=float)
@@ -186,8 +195,9 @@ class AnalyticPlant:
     def loop_violation(self) -> float:
         return math.nan
 
-    def step_batch(self, F: NDArray, D: NDArray | None, idx: NDArray, dt: float,
-                   n_sub: int) -> dict[int, str]:
+    def step_batch(
+        self, F: NDArray, D: NDArray | None, idx: NDArray, dt: float, n_sub: int
+    ) -> dict[int, str]:
         """One control period (``n_sub`` RK4 steps of ``dt``) for the runs ``idx``; D (B,
         n_sub, 3) disturbances (N) or None (none)."""
         fails: dict[int, str] = {}
@@ -199,11 +209,18 @@ class AnalyticPlant:
                 fails.setdefault(int(i), f"analytic model failed: {exc}")
             return fails
 
-    def _rk4(self, F: NDArray, D: NDArray | None, idx: NDArray, dt: float, n_sub: int,
-             fails: dict[int, str]) -> dict[int, str]:
+    def _rk4(
+        self,
+        F: NDArray,
+        D: NDArray | None,
+        idx: NDArray,
+        dt: float,
+        n_sub: int,
+        fails: dict[int, str],
+    ) -> dict[int, str]:
         B = self.x.shape[0]
         go = np.zeros(B, dtype=bool)
-        go[idx] = True                       # rows integrated; the others stay put
+        go[idx] = True  # rows integrated; the others stay put
         x0, v0 = self.x, self.xd
         fwd = self._model.forward
         J, Mx, bx = self._terms
@@ -244,16 +261,18 @@ class AnalyticPlant:
         out = _stroke_problems(m.l, self._lmin, self._lmax) & go
         flip = (np.sign(_det3(m.J)) != np.sign(self._det0)) & go
         for j in np.flatnonzero(out | flip):
-            fails[int(j)] = (_stroke_message(m.l[j], self._params[j])
-                             or singularity_message(self.x[j]))
+            fails[int(j)] = _stroke_message(m.l[j], self._params[j]) or singularity_message(
+                self.x[j]
+            )
         return fails
 
     def finish_batch(self, idx: NDArray) -> dict[int, str]:
         return {}
 
     # single-run API of before the batch (kept for callers of one plant)
-    def step(self, F: NDArray, disturbance: Callable[[float], NDArray], t: float,
-             n_sub: int, dt: float) -> None:
+    def step(
+        self, F: NDArray, disturbance: Callable[[float], NDArray], t: float, n_sub: int, dt: float
+    ) -> None:
         if not self._single:
             raise ValueError("AnalyticPlant.step drives one run; use step_batch")
         D = np.array([[disturbance(t + k * dt) for k in range(n_sub)]])
@@ -265,8 +284,15 @@ class AnalyticPlant:
 # --------------------------------------------------------------------------------------------
 # encoders -> task state (the controller's forward kinematics)
 # --------------------------------------------------------------------------------------------
-def legs_to_task(model: TaskModel, l: ArrayLike, S: ArrayLike, guess: ArrayLike, *,
-                 tol: float = 1e-12, max_iter: int = 20) -> tuple[NDArray, NDArray]:
+def legs_to_task(
+    model: TaskModel,
+    l: ArrayLike,
+    S: ArrayLike,
+    guess: ArrayLike,
+    *,
+    tol: float = 1e-12,
+    max_iter: int = 20,
+) -> tuple[NDArray, NDArray]:
     """Deprecated alias of :func:`rps3_mj.model.kinematics.task_from_legs` (the guarded
     forward kinematics) with the estimator given as a :class:`TaskModel`.
 
@@ -284,8 +310,9 @@ def legs_to_task(model: TaskModel, l: ArrayLike, S: ArrayLike, guess: ArrayLike,
     return kin.task_from_legs(l, S, model.params, guess, tol=tol, max_iter=max_iter)
 
 
-def encoders_to_task(estimators: Sequence[Params], l: NDArray, S: NDArray, guess: NDArray,
-                     idx: NDArray) -> tuple[NDArray, NDArray, dict[int, str]]:
+def encoders_to_task(
+    estimators: Sequence[Params], l: NDArray, S: NDArray, guess: NDArray, idx: NDArray
+) -> tuple[NDArray, NDArray, dict[int, str]]:
     """Guarded forward kinematics (:func:`rps3_mj.model.kinematics.task_from_legs`) of the
     runs ``idx`` (rows of the (B, 3) arrays), each with its estimator ``estimators[i]``: one
     batched call per distinct estimator (run by run only to find a failing run). Returns
@@ -301,14 +328,17 @@ def encoders_to_task(estimators: Sequence[Params], l: NDArray, S: NDArray, guess
         try:
             x[r], xd[r] = kin.task_from_legs(l[r], S[r], p, guess[r])
             continue
-        except (ForwardKinematicsError, np.linalg.LinAlgError, ZeroDivisionError,
-                ValueError):
+        except (ForwardKinematicsError, np.linalg.LinAlgError, ZeroDivisionError, ValueError):
             pass
         for i in rows:
             try:
                 x[i], xd[i] = kin.task_from_legs(l[i], S[i], p, guess[i])
-            except (ForwardKinematicsError, np.linalg.LinAlgError, ZeroDivisionError,
-                    ValueError) as exc:
+            except (
+                ForwardKinematicsError,
+                np.linalg.LinAlgError,
+                ZeroDivisionError,
+                ValueError,
+            ) as exc:
                 fails[i] = str(exc)
     return x, xd, fails
 
@@ -347,9 +377,18 @@ class MujocoPlant:
             ``rps3_mj.mj.builder.build(params, visual=False)``).
     """
 
-    def __init__(self, params: Params, x0: ArrayLike, xd0: ArrayLike, *, dt: float,
-                 sensor: Sensor | str = Sensor.POSE, estimator: Params | None = None,
-                 model: Any = None, _frames: tuple[_Frames, int] | None = None) -> None:
+    def __init__(
+        self,
+        params: Params,
+        x0: ArrayLike,
+        xd0: ArrayLike,
+        *,
+        dt: float,
+        sensor: Sensor | str = Sensor.POSE,
+        estimator: Params | None = None,
+        model: Any = None,
+        _frames: tuple[_Frames, int] | None = None,
+    ) -> None:
         import mujoco
 
         from rps3_mj.mj import builder, state
@@ -361,27 +400,29 @@ class MujocoPlant:
             m = builder.build(params, visual=False)
             m.opt.timestep = dt
         elif model.opt.timestep != dt:
-            m = copy.copy(model)   # never change the caller's model
+            m = copy.copy(model)  # never change the caller's model
             m.opt.timestep = dt
         else:
             m = model
         self.model = m
         self.index = ix = ModelIndex.of(m)
         self.data = mujoco.MjData(m)
-        q, qd = kin.full_pose_rates(np.asarray(x0, dtype=float), np.asarray(xd0, dtype=float),
-                                    params)
+        q, qd = kin.full_pose_rates(
+            np.asarray(x0, dtype=float), np.asarray(xd0, dtype=float), params
+        )
         S = kin.leg_rates(q, qd, params)
         state.set_state(m, self.data, q, S, params=params)
         self.dt = float(m.opt.timestep)
-        self._frames, self._row = (_Frames(1, ix.nq, ix.nv, ix.nsite), 0) if _frames is None \
-            else _frames
+        self._frames, self._row = (
+            (_Frames(1, ix.nq, ix.nv, ix.nsite), 0) if _frames is None else _frames
+        )
         self._refresh()
         self.sensor = Sensor(sensor)
         self._estimator = params if estimator is None else estimator
         self._x_est = self.true_state()[0]
         if self.sensor is Sensor.ENCODERS:
             l0, _ = self._leg_state()
-            q_est = kin.forward_kinematics(l0, self._estimator)   # from the home guess
+            q_est = kin.forward_kinematics(l0, self._estimator)  # from the home guess
             self._x_est = q_est[list(kin.X_INDEX)]
 
     def _refresh(self) -> None:
@@ -443,7 +484,7 @@ class MujocoPlant:
             d.ctrl[ix.actuators] = F
         steps = len(D) if D is not None else int(n_sub or 1)
         t_end = d.time + steps * self.dt
-        warn = d.warning.number          # a live view of the counters
+        warn = d.warning.number  # a live view of the counters
         before = warn.copy()
         step = mj.mj_step
         if D is None:
@@ -475,14 +516,16 @@ class MujocoPlant:
         if np.any(ix.slide_limited & ((l < rng[:, 0]) | (l > rng[:, 1]))):
             raise PlantDiverged(f"leg reached its slide range: l = {l.tolist()}")
 
-    def step(self, F: NDArray, disturbance: Callable[[float], NDArray], t: float,
-             n_sub: int, dt: float) -> None:
+    def step(
+        self, F: NDArray, disturbance: Callable[[float], NDArray], t: float, n_sub: int, dt: float
+    ) -> None:
         """One control period of ``n_sub`` steps of ``dt`` (must equal the model's) with the
         disturbance evaluated at the start of each step; then the workspace checks."""
         if abs(dt - self.dt) > 1e-15:
             raise ValueError(f"dt = {dt!r} s differs from the plant's timestep {self.dt!r} s")
-        self.advance(np.asarray(F, dtype=float),
-                     np.array([disturbance(t + k * dt) for k in range(n_sub)]))
+        self.advance(
+            np.asarray(F, dtype=float), np.array([disturbance(t + k * dt) for k in range(n_sub)])
+        )
         self.check_state()
         x, xd = self.true_state()
         if _task_state_problems(x, xd):
@@ -508,10 +551,17 @@ class MujocoBatch:
         threads: worker threads (1: no pool).
     """
 
-    def __init__(self, params: Params | Sequence[Params], x0: NDArray, xd0: NDArray, *,
-                 dt: float, models: Any = None, threads: int = 1) -> None:
+    def __init__(
+        self,
+        params: Params | Sequence[Params],
+        x0: NDArray,
+        xd0: NDArray,
+        *,
+        dt: float,
+        models: Any = None,
+        threads: int = 1,
+    ) -> None:
         from rps3_mj.mj import builder
-
         from rps3_mj.mj.index import ModelIndex
 
         B = x0.shape[0]
@@ -525,7 +575,7 @@ class MujocoBatch:
                     built[p] = builder.build(p, visual=False)
                     built[p].opt.timestep = dt
                 mlist[k] = built[p]
-            elif m.opt.timestep != dt:   # one copy per caller's model, never modified
+            elif m.opt.timestep != dt:  # one copy per caller's model, never modified
                 if id(m) not in copies:
                     copies[id(m)] = copy.copy(m)
                     copies[id(m)].opt.timestep = dt
@@ -537,8 +587,9 @@ class MujocoBatch:
             ix = ModelIndex.of(mlist[k])
             if (ix.nq, ix.nv, ix.nsite) != (ix0.nq, ix0.nv, ix0.nsite):
                 raise ValueError("all MuJoCo models of a batch must have the same structure")
-            self.plants.append(MujocoPlant(plist[k], x0[k], xd0[k], dt=dt, model=mlist[k],
-                                           _frames=(frames, k)))
+            self.plants.append(
+                MujocoPlant(plist[k], x0[k], xd0[k], dt=dt, model=mlist[k], _frames=(frames, k))
+            )
         self.frames = frames
         self.index = ix0
         # slide limits per run: the runs' models may differ in them (same structure)
@@ -561,8 +612,9 @@ class MujocoBatch:
         if idx.size == f.xmat.shape[0]:
             self._x[:], self._xd[:] = task_state_from_frames(f.xmat, f.xpos, f.vel)
         else:
-            self._x[idx], self._xd[idx] = task_state_from_frames(f.xmat[idx], f.xpos[idx],
-                                                                 f.vel[idx])
+            self._x[idx], self._xd[idx] = task_state_from_frames(
+                f.xmat[idx], f.xpos[idx], f.vel[idx]
+            )
 
     def close(self) -> None:
         if self._pool is not None:
@@ -581,8 +633,9 @@ class MujocoBatch:
         gap = f.site[:, ix.tip_sites] - f.site[:, ix.ball_sites]
         return np.sqrt(np.max(np.sum(gap * gap, axis=-1), axis=-1))
 
-    def step_batch(self, F: NDArray, D: NDArray | None, idx: NDArray, dt: float,
-                   n_sub: int) -> dict[int, str]:
+    def step_batch(
+        self, F: NDArray, D: NDArray | None, idx: NDArray, dt: float, n_sub: int
+    ) -> dict[int, str]:
         fails: dict[int, str] = {}
         plants = self.plants
 
@@ -614,8 +667,11 @@ class MujocoBatch:
                 lim = self._slide_limited if full else self._slide_limited[ok]
                 at_range = np.any(lim & ((l < rng[..., 0]) | (l > rng[..., 1])), axis=1)
             bad_x = _task_state_problems(x, xd)
-            bad_l = _stroke_problems(l, self._lmin[ok], self._lmax[ok]) if self._strokes \
+            bad_l = (
+                _stroke_problems(l, self._lmin[ok], self._lmax[ok])
+                if self._strokes
                 else np.zeros(ok.size, dtype=bool)
+            )
             for j in np.flatnonzero(bad_q | at_range | bad_x | bad_l):
                 i = int(ok[j])
                 if bad_q[j]:

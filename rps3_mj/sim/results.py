@@ -22,13 +22,34 @@ from numpy.typing import ArrayLike, NDArray
 
 from rps3_mj.files import atomic_path, dumps_strict
 
-__all__ = ["Result", "Metrics", "metrics", "reaching_time", "ARRAY_FIELDS", "STEADY_FRACTION",
-           "FINAL_FRACTION", "CSV_COLUMNS"]
+__all__ = [
+    "ARRAY_FIELDS",
+    "CSV_COLUMNS",
+    "FINAL_FRACTION",
+    "STEADY_FRACTION",
+    "Metrics",
+    "Result",
+    "metrics",
+    "reaching_time",
+]
 
 #: Array fields of :class:`Result`, in file order, with their per-sample width.
-ARRAY_FIELDS = {"t": 1, "x": 3, "xd": 3, "x_ref": 3, "xd_ref": 3, "e": 3, "e_dot": 3,
-                "F": 3, "disturbance": 3, "s": 3, "xdd_star": 3, "S_dot_star": 3, "l": 3,
-                "loop_violation": 1}
+ARRAY_FIELDS = {
+    "t": 1,
+    "x": 3,
+    "xd": 3,
+    "x_ref": 3,
+    "xd_ref": 3,
+    "e": 3,
+    "e_dot": 3,
+    "F": 3,
+    "disturbance": 3,
+    "s": 3,
+    "xdd_star": 3,
+    "S_dot_star": 3,
+    "l": 3,
+    "loop_violation": 1,
+}
 
 
 @dataclass(frozen=True)
@@ -134,7 +155,7 @@ class Result:
         return npz, csv
 
     @classmethod
-    def load(cls, path: str | os.PathLike[str]) -> "Result":
+    def load(cls, path: str | os.PathLike[str]) -> Result:
         """Read a result written by :meth:`save` (the ``.npz``; the suffix may be omitted).
 
         Metadata values written as ``null`` (not a finite number) come back as ``None``.
@@ -147,8 +168,10 @@ class Result:
         """
         p = Path(path)
         if p.suffix.lower() == ".csv":
-            raise ValueError(f"{p}: a CSV export is not read back; give the .npz result "
-                             f"({p.with_suffix('.npz').name})")
+            raise ValueError(
+                f"{p}: a CSV export is not read back; give the .npz result "
+                f"({p.with_suffix('.npz').name})"
+            )
         if not p.exists() and p.suffix != ".npz" and p.with_name(p.name + ".npz").exists():
             p = p.with_name(p.name + ".npz")
         if p.is_dir():
@@ -158,8 +181,9 @@ class Result:
         if p.stat().st_size == 0:
             raise ValueError(f"{p}: empty file, not an rps3 result")
         if not zipfile.is_zipfile(p):
-            raise ValueError(f"{p}: not an rps3 result (not an .npz/zip archive; truncated or "
-                             f"another format)")
+            raise ValueError(
+                f"{p}: not an rps3 result (not an .npz/zip archive; truncated or another format)"
+            )
         try:
             with np.load(p, allow_pickle=False) as z:
                 missing = [k for k in (*ARRAY_FIELDS, "metadata") if k not in z.files]
@@ -170,8 +194,9 @@ class Result:
         except _NotAResult as exc:
             raise ValueError(f"{p}: not an rps3 result: {exc}") from None
         except (ValueError, OSError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
-            raise ValueError(f"{p}: damaged or not an rps3 result ({type(exc).__name__}: "
-                             f"{exc})") from None
+            raise ValueError(
+                f"{p}: damaged or not an rps3 result ({type(exc).__name__}: {exc})"
+            ) from None
         try:
             meta = json.loads(meta_text)
         except ValueError as exc:
@@ -194,8 +219,13 @@ def _savez_deflated(fh: Any, arrays: dict[str, NDArray[Any]]) -> None:
     same archive layout (one deflated ``<name>.npy`` member per array, read by ``np.load``)."""
     from numpy.lib import format as npy_format
 
-    with zipfile.ZipFile(fh, mode="w", compression=zipfile.ZIP_DEFLATED,
-                         compresslevel=NPZ_COMPRESSLEVEL, allowZip64=True) as zf:
+    with zipfile.ZipFile(
+        fh,
+        mode="w",
+        compression=zipfile.ZIP_DEFLATED,
+        compresslevel=NPZ_COMPRESSLEVEL,
+        allowZip64=True,
+    ) as zf:
         for name, value in arrays.items():
             with zf.open(name + ".npy", "w", force_zip64=True) as member:
                 npy_format.write_array(member, np.asanyarray(value), allow_pickle=False)
@@ -206,21 +236,26 @@ class _NotAResult(Exception):
 
 
 def _csv_columns() -> tuple[str, ...]:
-    axes = {"x": ("phi_rad", "theta_rad", "Zc_m"),
-            "xd": ("phi_dot_rad_per_s", "theta_dot_rad_per_s", "Zc_dot_m_per_s"),
-            "x_ref": ("phi_ref_rad", "theta_ref_rad", "Zc_ref_m"),
-            "xd_ref": ("phi_ref_dot_rad_per_s", "theta_ref_dot_rad_per_s", "Zc_ref_dot_m_per_s"),
-            "e": ("e_phi_rad", "e_theta_rad", "e_Zc_m"),
-            "e_dot": ("e_phi_dot_rad_per_s", "e_theta_dot_rad_per_s", "e_Zc_dot_m_per_s"),
-            "F": ("F1_N", "F2_N", "F3_N"),
-            "disturbance": ("d1_N", "d2_N", "d3_N"),
-            "s": ("s_phi_rad_per_s", "s_theta_rad_per_s", "s_Zc_m_per_s"),
-            "xdd_star": ("phi_ddot_star_rad_per_s2", "theta_ddot_star_rad_per_s2",
-                         "Zc_ddot_star_m_per_s2"),
-            "S_dot_star": ("S1_dot_star_m_per_s2", "S2_dot_star_m_per_s2",
-                           "S3_dot_star_m_per_s2"),
-            "l": ("l1_m", "l2_m", "l3_m"),
-            "t": ("t_s",), "loop_violation": ("loop_violation_m",)}
+    axes = {
+        "x": ("phi_rad", "theta_rad", "Zc_m"),
+        "xd": ("phi_dot_rad_per_s", "theta_dot_rad_per_s", "Zc_dot_m_per_s"),
+        "x_ref": ("phi_ref_rad", "theta_ref_rad", "Zc_ref_m"),
+        "xd_ref": ("phi_ref_dot_rad_per_s", "theta_ref_dot_rad_per_s", "Zc_ref_dot_m_per_s"),
+        "e": ("e_phi_rad", "e_theta_rad", "e_Zc_m"),
+        "e_dot": ("e_phi_dot_rad_per_s", "e_theta_dot_rad_per_s", "e_Zc_dot_m_per_s"),
+        "F": ("F1_N", "F2_N", "F3_N"),
+        "disturbance": ("d1_N", "d2_N", "d3_N"),
+        "s": ("s_phi_rad_per_s", "s_theta_rad_per_s", "s_Zc_m_per_s"),
+        "xdd_star": (
+            "phi_ddot_star_rad_per_s2",
+            "theta_ddot_star_rad_per_s2",
+            "Zc_ddot_star_m_per_s2",
+        ),
+        "S_dot_star": ("S1_dot_star_m_per_s2", "S2_dot_star_m_per_s2", "S3_dot_star_m_per_s2"),
+        "l": ("l1_m", "l2_m", "l3_m"),
+        "t": ("t_s",),
+        "loop_violation": ("loop_violation_m",),
+    }
     cols: list[str] = []
     for name, width in ARRAY_FIELDS.items():
         names = axes[name]
@@ -297,13 +332,18 @@ class Metrics:
     def converged(self) -> bool:
         """The run finished, reached the band on every axis and stayed within it over the
         steady window."""
-        return (self.status == "ok" and math.isfinite(self.reach)
-                and bool(np.all(np.asarray(self.peak_steady) <= np.asarray(self.band))))
+        return (
+            self.status == "ok"
+            and math.isfinite(self.reach)
+            and bool(np.all(np.asarray(self.peak_steady) <= np.asarray(self.band)))
+        )
 
     def to_dict(self) -> dict:
         """JSON-ready dict (per-axis values as lists)."""
-        return {k: (v.tolist() if isinstance(v, np.ndarray) else v)
-                for k, v in dataclasses.asdict(self).items()}
+        return {
+            k: (v.tolist() if isinstance(v, np.ndarray) else v)
+            for k, v in dataclasses.asdict(self).items()
+        }
 
 
 def reaching_time(t: ArrayLike, e: ArrayLike, band: ArrayLike) -> NDArray[np.float64]:
@@ -328,8 +368,14 @@ def _check_fraction(name: str, f: float) -> None:
         raise ValueError(f"{name} must be in (0, 1], got {f!r}")
 
 
-def metrics(result: Result, band: ArrayLike, *, steady_fraction: float = STEADY_FRACTION,
-            final_fraction: float = FINAL_FRACTION, duration: float | None = None) -> Metrics:
+def metrics(
+    result: Result,
+    band: ArrayLike,
+    *,
+    steady_fraction: float = STEADY_FRACTION,
+    final_fraction: float = FINAL_FRACTION,
+    duration: float | None = None,
+) -> Metrics:
     """Metrics of a run (definitions in :class:`Metrics`).
 
     The windows are fractions of the run's *requested* duration ``T``, so a run that diverged
@@ -372,8 +418,19 @@ def metrics(result: Result, band: ArrayLike, *, steady_fraction: float = STEADY_
     ss = np.mean(e[final], axis=0) if np.count_nonzero(final) else _nan3()
     rt = reaching_time(t, e, bnd) if status == "ok" else np.full(3, np.inf)
     absF = np.abs(F)
-    return Metrics(rms=np.sqrt(np.mean(e**2, axis=0)), rms_steady=rms_s, peak_steady=peak_s,
-                   reaching_time=rt, peak_force=float(np.max(absF)), band=bnd,
-                   steady_error=ss, peak_force_time=float(t[np.argmax(np.max(absF, axis=1))]),
-                   rms_force=float(np.sqrt(np.mean(F**2))), chattering=chat, status=status,
-                   duration=float(t[-1] - t[0]), steady_start=t_steady, final_start=t_final)
+    return Metrics(
+        rms=np.sqrt(np.mean(e**2, axis=0)),
+        rms_steady=rms_s,
+        peak_steady=peak_s,
+        reaching_time=rt,
+        peak_force=float(np.max(absF)),
+        band=bnd,
+        steady_error=ss,
+        peak_force_time=float(t[np.argmax(np.max(absF, axis=1))]),
+        rms_force=float(np.sqrt(np.mean(F**2))),
+        chattering=chat,
+        status=status,
+        duration=float(t[-1] - t[0]),
+        steady_start=t_steady,
+        final_start=t_final,
+    )

@@ -23,7 +23,7 @@ from rps3_mj.control.controllers import (
 from rps3_mj.control.references import SinusoidalReference
 from rps3_mj.model.params import Params
 
-__all__ = ["Disturbance", "DisturbanceKind", "Scenario", "CONTROLLER_NAMES", "disturbance_values"]
+__all__ = ["CONTROLLER_NAMES", "Disturbance", "DisturbanceKind", "Scenario", "disturbance_values"]
 
 #: The controllers a scenario can build.
 CONTROLLER_NAMES = ("smc", "fl")
@@ -61,8 +61,9 @@ class Disturbance:
         try:
             object.__setattr__(self, "kind", DisturbanceKind(self.kind))
         except ValueError:
-            raise ValueError(f"Disturbance.kind must be 'none', 'step' or 'sine', got "
-                             f"{self.kind!r}") from None
+            raise ValueError(
+                f"Disturbance.kind must be 'none', 'step' or 'sine', got {self.kind!r}"
+            ) from None
         for name in ("amplitude", "frequency", "onset"):
             v = getattr(self, name)
             if not math.isfinite(v) or v < 0.0:
@@ -84,9 +85,13 @@ class Disturbance:
 
     def to_dict(self) -> dict:
         """JSON-ready dict of every value (N, Hz, s)."""
-        return {"kind": self.kind.value, "amplitude_N": self.amplitude,
-                "frequency_hz": self.frequency, "onset_s": self.onset,
-                "channel": list(self.channel)}
+        return {
+            "kind": self.kind.value,
+            "amplitude_N": self.amplitude,
+            "frequency_hz": self.frequency,
+            "onset_s": self.onset,
+            "channel": list(self.channel),
+        }
 
     #: Former name of :meth:`to_dict` (kept working).
     describe = to_dict
@@ -95,8 +100,9 @@ class Disturbance:
 _KINDS = {"none": 0, "step": 1, "sine": 2}
 
 
-def disturbance_values(disturbances: "tuple[Disturbance, ...] | list[Disturbance]",
-                       t: float | NDArray[np.float64]) -> NDArray[np.float64]:
+def disturbance_values(
+    disturbances: tuple[Disturbance, ...] | list[Disturbance], t: float | NDArray[np.float64]
+) -> NDArray[np.float64]:
     """d(t) of B disturbances at once: (B, *shape(t), 3) (N); the one formula of
     :meth:`Disturbance.__call__`. ``t`` (s) is a scalar or an array of times."""
     ds = tuple(disturbances)
@@ -164,8 +170,7 @@ class Scenario:
             return np.zeros(3)
         t = np.linspace(0.0, self.duration, samples)
         r = self.reference(t)
-        return matched_perturbation_bound(self.controller_params, r.x, r.xd,
-                                          self.disturbance.peak)
+        return matched_perturbation_bound(self.controller_params, r.x, r.xd, self.disturbance.peak)
 
     def controller(self, kind: str) -> FeedbackLinearization | SlidingModeController:
         """Build the ``"smc"`` or ``"fl"`` controller of this scenario.
@@ -176,22 +181,27 @@ class Scenario:
         if kind == "fl":
             return FeedbackLinearization(self.controller_params, self.fl_gains)
         if kind == "smc":
-            return SlidingModeController(self.controller_params, self.smc_gains,
-                                         perturbation_bound=self.perturbation_bound())
+            return SlidingModeController(
+                self.controller_params, self.smc_gains, perturbation_bound=self.perturbation_bound()
+            )
         raise ValueError(f"unknown controller {kind!r}; expected one of {CONTROLLER_NAMES}")
 
     def to_dict(self) -> dict:
         """JSON-ready description of every value."""
-        return {"name": self.name, "description": self.description,
-                "reference": self.reference.describe(),
-                "initial_offset": list(self.initial_offset),
-                "disturbance": self.disturbance.to_dict(),
-                "plant_params": self.plant_params.to_dict(),
-                "controller_params": self.controller_params.to_dict(),
-                "duration_s": self.duration, "dt_s": self.dt, "control_dt_s": self.control_dt,
-                "force_limit_N": self.force_limit, "reach_band": list(self.reach_band)}
+        return {
+            "name": self.name,
+            "description": self.description,
+            "reference": self.reference.describe(),
+            "initial_offset": list(self.initial_offset),
+            "disturbance": self.disturbance.to_dict(),
+            "plant_params": self.plant_params.to_dict(),
+            "controller_params": self.controller_params.to_dict(),
+            "duration_s": self.duration,
+            "dt_s": self.dt,
+            "control_dt_s": self.control_dt,
+            "force_limit_N": self.force_limit,
+            "reach_band": list(self.reach_band),
+        }
 
     #: Former name of :meth:`to_dict` (kept working).
     describe = to_dict
-
-

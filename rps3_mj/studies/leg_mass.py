@@ -34,8 +34,17 @@ from rps3_mj.sim.results import metrics
 from rps3_mj.sim.scenario import Scenario
 from rps3_mj.studies import scenarios
 
-__all__ = ["MASSES", "MODELS", "LegMassCase", "LegMassRow", "plant_params", "case_scenario",
-           "run_case", "run_study", "band_limit"]
+__all__ = [
+    "MASSES",
+    "MODELS",
+    "LegMassCase",
+    "LegMassRow",
+    "band_limit",
+    "case_scenario",
+    "plant_params",
+    "run_case",
+    "run_study",
+]
 
 #: Default leg masses (kg per leg): 0 to 3 kg in 0.25 kg steps.
 MASSES: tuple[float, ...] = tuple(0.25 * k for k in range(13))
@@ -75,8 +84,7 @@ def case_scenario(case: LegMassCase) -> Scenario:
     """The scenario of ``case``: the named one with the legged plant and the case's model."""
     base = scenarios.get(case.scenario)
     plant = plant_params(case.mass, base.plant_params)
-    believed = base.controller_params.replace(
-        legs=plant.legs if case.model == "legs" else None)
+    believed = base.controller_params.replace(legs=plant.legs if case.model == "legs" else None)
     return dataclasses.replace(base, plant_params=plant, controller_params=believed)
 
 
@@ -121,7 +129,8 @@ def _check_plant_model(model, params: Params) -> None:
         raise RuntimeError(
             f"the MuJoCo model's leg1_cylinder has mass {float(cyl.mass[0]):.3g} kg, the plant's "
             f"LegParams {params.legs.cylinder_mass:.3g} kg: rps3_mj.mj.builder.build does not "
-            f"build physical legs from Params.legs")
+            f"build physical legs from Params.legs"
+        )
 
 
 def run_case(case: LegMassCase) -> LegMassRow:
@@ -135,8 +144,9 @@ def run_case(case: LegMassCase) -> LegMassRow:
         _check_plant_model(mj_model, scen.plant_params)
     status = "ok"
     try:
-        result = run_scenario(scen, case.controller, plant=case.plant,
-                              duration=case.duration, mj_model=mj_model)
+        result = run_scenario(
+            scen, case.controller, plant=case.plant, duration=case.duration, mj_model=mj_model
+        )
     except SimulationDiverged as exc:
         result, status = exc.result, "diverged"
     m = metrics(result, scen.reach_band)
@@ -144,15 +154,27 @@ def run_case(case: LegMassCase) -> LegMassRow:
     def triple(a: NDArray) -> tuple[float, float, float]:
         return (float(a[0]), float(a[1]), float(a[2]))
 
-    return LegMassRow(case=case, status=status, rms_steady=triple(m.rms_steady),
-                      peak_steady=triple(m.peak_steady), reaching_time=triple(m.reaching_time),
-                      peak_force=float(m.peak_force), band=triple(m.band))
+    return LegMassRow(
+        case=case,
+        status=status,
+        rms_steady=triple(m.rms_steady),
+        peak_steady=triple(m.peak_steady),
+        reaching_time=triple(m.reaching_time),
+        peak_force=float(m.peak_force),
+        band=triple(m.band),
+    )
 
 
-def run_study(masses: Iterable[float] = MASSES, controllers: Sequence[str] = ("fl", "smc"), *,
-              scenario: str = "nominal", plant: str = "mujoco", duration: float | None = None,
-              workers: int = 1,
-              progress: Callable[[LegMassRow], None] | None = None) -> list[LegMassRow]:
+def run_study(
+    masses: Iterable[float] = MASSES,
+    controllers: Sequence[str] = ("fl", "smc"),
+    *,
+    scenario: str = "nominal",
+    plant: str = "mujoco",
+    duration: float | None = None,
+    workers: int = 1,
+    progress: Callable[[LegMassRow], None] | None = None,
+) -> list[LegMassRow]:
     """Every (mass, controller, model) case; at mass 0 both models are the same, so only
     ``"massless"`` runs there (and is reported for both). Rows in (mass, controller, model)
     order. ``workers > 1`` runs cases in that many processes."""
@@ -183,12 +205,14 @@ def run_study(masses: Iterable[float] = MASSES, controllers: Sequence[str] = ("f
         src = by_case[dataclasses.replace(a, model="massless")]
         by_case[a] = dataclasses.replace(src, case=a)
     order = {m: k for k, m in enumerate(MODELS)}
-    return sorted(by_case.values(),
-                  key=lambda r: (r.case.mass, r.case.controller, order[r.case.model]))
+    return sorted(
+        by_case.values(), key=lambda r: (r.case.mass, r.case.controller, order[r.case.model])
+    )
 
 
-def band_limit(rows: Sequence[LegMassRow], controller: str, model: str = "massless"
-               ) -> tuple[float | None, float | None]:
+def band_limit(
+    rows: Sequence[LegMassRow], controller: str, model: str = "massless"
+) -> tuple[float | None, float | None]:
     """Where ``(controller, model)`` stops meeting the band.
 
     Returns:
@@ -198,8 +222,10 @@ def band_limit(rows: Sequence[LegMassRow], controller: str, model: str = "massle
         interpolated linearly between the neighbouring studied masses (None if it stays below
         1, or is already >= 1 at the lightest one).
     """
-    sel = sorted((r for r in rows if r.case.controller == controller and r.case.model == model),
-                 key=lambda r: r.case.mass)
+    sel = sorted(
+        (r for r in rows if r.case.controller == controller and r.case.model == model),
+        key=lambda r: r.case.mass,
+    )
     first = next((r.case.mass for r in sel if not r.meets_band), None)
     k = next((k for k, r in enumerate(sel) if r.band_ratio >= 1.0), None)
     if k is None or k == 0:

@@ -35,34 +35,39 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from rps3_mj.studies import scenarios
 from rps3_mj.control.controllers import Switching, TaskModel
 from rps3_mj.errors import ForwardKinematicsError
-from rps3_mj.model.params import Params
 from rps3_mj.model.kinematics import X_NAMES
-from rps3_mj.sim.results import (FINAL_FRACTION, STEADY_FRACTION, Metrics, Result,
-                                 metrics, reaching_time)
-from rps3_mj.sim.scenario import Scenario
+from rps3_mj.model.params import Params
 from rps3_mj.sim.loop import Plant, Sensor, legs_to_task, run_scenario
+from rps3_mj.sim.results import (
+    FINAL_FRACTION,
+    STEADY_FRACTION,
+    Metrics,
+    Result,
+    metrics,
+)
+from rps3_mj.sim.scenario import Scenario
+from rps3_mj.studies import scenarios
 
 __all__ = [
-    "SCENARIO_LABELS",
-    "QUICK_DURATION",
-    "STATEMENTS",
-    "DETAILS",
     "AXES",
+    "DETAILS",
+    "QUICK_DURATION",
+    "SCENARIO_LABELS",
+    "STATEMENTS",
     "Case",
     "CaseMetrics",
     "ClaimCheck",
     "Reproduction",
-    "scenario",
-    "standard_cases",
-    "run_case",
-    "run_cases",
-    "case_metrics",
     "believed_error",
+    "case_metrics",
     "check_claims",
     "reproduce",
+    "run_case",
+    "run_cases",
+    "scenario",
+    "standard_cases",
 ]
 
 #: Simulated time per run of the quick reproduction (s): past the disturbance onset (2 s), short
@@ -91,8 +96,9 @@ def scenario(label: str) -> Scenario:
     if label in ("nominal", "step", "sine", "uncertain"):
         return scenarios.get(label)
     if label not in ("geometric", "inertial"):
-        raise ValueError(f"unknown scenario label {label!r}; expected one of "
-                         f"{', '.join(SCENARIO_LABELS)}")
+        raise ValueError(
+            f"unknown scenario label {label!r}; expected one of {', '.join(SCENARIO_LABELS)}"
+        )
     base = scenarios.get("uncertain")
     nominal, wrong = base.plant_params, Params.paper_uncertain()
     if label == "geometric":
@@ -102,8 +108,9 @@ def scenario(label: str) -> Scenario:
         believed = nominal.replace(m_p=wrong.m_p, Ixx=wrong.Ixx, Iyy=wrong.Iyy, Izz=wrong.Izz)
         what = "controller believes Table 1's uncertain m_p, I (nominal geometry), plant nominal"
     desc = base.description.split("; ")[0] + "; " + what
-    return dataclasses.replace(base, name=label, description=desc, controller_params=believed,
-                               tags=(label,))
+    return dataclasses.replace(
+        base, name=label, description=desc, controller_params=believed, tags=(label,)
+    )
 
 
 @dataclass(frozen=True)
@@ -128,21 +135,27 @@ class Case:
 
     def __post_init__(self) -> None:
         if self.scenario not in SCENARIO_LABELS:
-            raise ValueError(f"Case.scenario must be one of {SCENARIO_LABELS}, got "
-                             f"{self.scenario!r}")
+            raise ValueError(
+                f"Case.scenario must be one of {SCENARIO_LABELS}, got {self.scenario!r}"
+            )
         if self.controller not in scenarios.CONTROLLER_NAMES:
-            raise ValueError(f"Case.controller must be one of {scenarios.CONTROLLER_NAMES}, "
-                             f"got {self.controller!r}")
+            raise ValueError(
+                f"Case.controller must be one of {scenarios.CONTROLLER_NAMES}, "
+                f"got {self.controller!r}"
+            )
         object.__setattr__(self, "plant", Plant(self.plant))
         object.__setattr__(self, "sensor", Sensor(self.sensor))
         if self.plant is Plant.ANALYTIC and self.sensor is not Sensor.POSE:
-            raise ValueError("Case.sensor: the analytic plant gives the true state; only "
-                             "Sensor.POSE is meaningful there")
+            raise ValueError(
+                "Case.sensor: the analytic plant gives the true state; only "
+                "Sensor.POSE is meaningful there"
+            )
         if self.switching is not None:
             object.__setattr__(self, "switching", Switching(self.switching))
             if self.controller != "smc":
-                raise ValueError(f"Case.switching applies to the SMC only, got controller "
-                                 f"{self.controller!r}")
+                raise ValueError(
+                    f"Case.switching applies to the SMC only, got controller {self.controller!r}"
+                )
 
     @property
     def controller_label(self) -> str:
@@ -160,8 +173,9 @@ class Case:
         """The scenario with this case's switching function."""
         sc = scenario(self.scenario)
         if self.switching is not None:
-            sc = dataclasses.replace(sc, smc_gains=dataclasses.replace(
-                sc.smc_gains, switching=self.switching))
+            sc = dataclasses.replace(
+                sc, smc_gains=dataclasses.replace(sc.smc_gains, switching=self.switching)
+            )
         return sc
 
 
@@ -179,8 +193,10 @@ def standard_cases(plants: Iterable[Plant | str] = (Plant.MUJOCO,)) -> tuple[Cas
         for label in SCENARIO_LABELS:
             cases += [Case(label, c, plant) for c in ("smc", "fl")]
         for label in ("nominal", "step"):
-            cases += [Case(label, "smc", plant, switching=sw)
-                      for sw in (Switching.SIGN, Switching.SIGMOID)]
+            cases += [
+                Case(label, "smc", plant, switching=sw)
+                for sw in (Switching.SIGN, Switching.SIGMOID)
+            ]
         if plant is Plant.MUJOCO:
             for label in ("nominal", *_UNCERTAIN_LABELS):
                 cases += [Case(label, c, plant, Sensor.ENCODERS) for c in ("smc", "fl")]
@@ -201,19 +217,33 @@ def run_case(case: Case, *, duration: float | None = None) -> Result:
 def _run_batch(cases: Sequence[Case], duration: float | None) -> list[tuple[Case, Result]]:
     """Cases of one plant and sensor as one batched simulation (``run_scenario`` of a list)."""
     scs = [c.build() for c in cases]
-    batch = run_scenario(scs, [c.controller for c in cases], plant=cases[0].plant,
-                         duration=duration, sensor=cases[0].sensor, threads=1)
+    batch = run_scenario(
+        scs,
+        [c.controller for c in cases],
+        plant=cases[0].plant,
+        duration=duration,
+        sensor=cases[0].sensor,
+        threads=1,
+    )
     out = []
     for case, sc, res in zip(cases, scs, batch):
-        meta = dict(res.metadata, case=case.key, scenario_label=case.scenario,
-                    requested_duration_s=sc.duration if duration is None else float(duration))
+        meta = dict(
+            res.metadata,
+            case=case.key,
+            scenario_label=case.scenario,
+            requested_duration_s=sc.duration if duration is None else float(duration),
+        )
         out.append((case, dataclasses.replace(res, metadata=meta)))
     return out
 
 
-def run_cases(cases: Sequence[Case], *, duration: float | None = None, workers: int = 1,
-              progress: Callable[[int, int, Case], None] | None = None
-              ) -> dict[Case, Result]:
+def run_cases(
+    cases: Sequence[Case],
+    *,
+    duration: float | None = None,
+    workers: int = 1,
+    progress: Callable[[int, int, Case], None] | None = None,
+) -> dict[Case, Result]:
     """Run every case: the cases of one plant and sensor as batched simulations
     (:mod:`rps3_mj.sim.batch`), split into chunks over ``workers`` processes (1: in this
     process, one batch per plant and sensor).
@@ -235,12 +265,14 @@ def run_cases(cases: Sequence[Case], *, duration: float | None = None, workers: 
         groups.setdefault((c.plant, c.sensor), []).append(c)
     if workers == 1 or len(unique) <= 1:
         jobs = list(groups.values())
-    else:   # about 2 chunks per worker, balanced by count; MuJoCo encoder runs first
+    else:  # about 2 chunks per worker, balanced by count; MuJoCo encoder runs first
         n_chunks = max(workers, min(len(unique), 2 * workers))
         per = max(1, -(-len(unique) // n_chunks))
-        order = sorted(groups.values(), key=lambda g: (g[0].plant is not Plant.MUJOCO,
-                                                       g[0].sensor is not Sensor.ENCODERS))
-        jobs = [g[k:k + per] for g in order for k in range(0, len(g), per)]
+        order = sorted(
+            groups.values(),
+            key=lambda g: (g[0].plant is not Plant.MUJOCO, g[0].sensor is not Sensor.ENCODERS),
+        )
+        jobs = [g[k : k + per] for g in order for k in range(0, len(g), per)]
     done: dict[Case, Result] = {}
     if workers == 1 or len(jobs) <= 1:
         for job in jobs:
@@ -272,11 +304,14 @@ def _per_axis(a: NDArray) -> Triple:
 
 def _through(name: str, *, per_axis: bool = False) -> property:
     """A read-only property returning ``self.metrics.<name>`` (per-axis arrays as tuples)."""
-    def get(self: "CaseMetrics"):
+
+    def get(self: CaseMetrics):
         value = getattr(self.metrics, name)
         return _per_axis(value) if per_axis else value
-    return property(get, doc=f"``metrics.{name}``" + (" as a (phi, theta, Zc) tuple"
-                                                     if per_axis else ""))
+
+    return property(
+        get, doc=f"``metrics.{name}``" + (" as a (phi, theta, Zc) tuple" if per_axis else "")
+    )
 
 
 @dataclass(frozen=True)
@@ -318,21 +353,36 @@ class CaseMetrics:
     def to_dict(self) -> dict:
         """Flat JSON/CSV-ready dict (per-axis values as ``<name>_<axis>``)."""
         c = self.case
-        out: dict = {"case": c.key, "plant": c.plant.value, "sensor": c.sensor.value,
-                     "scenario": c.scenario, "controller": c.controller_label,
-                     "status": self.status, "duration_s": self.duration}
+        out: dict = {
+            "case": c.key,
+            "plant": c.plant.value,
+            "sensor": c.sensor.value,
+            "scenario": c.scenario,
+            "controller": c.controller_label,
+            "status": self.status,
+            "duration_s": self.duration,
+        }
         for name in ("rms", "rms_steady", "peak_steady", "steady_error", "reaching_time"):
             for ax, v in zip(AXES, getattr(self, name)):
                 out[f"{name}_{ax}"] = v
-        out.update(reach_s=self.reach, peak_force_N=self.peak_force,
-                   peak_force_time_s=self.peak_force_time,
-                   rms_force_N=self.rms_force, chattering_N_per_s=self.chattering,
-                   converged=self.converged)
+        out.update(
+            reach_s=self.reach,
+            peak_force_N=self.peak_force,
+            peak_force_time_s=self.peak_force_time,
+            rms_force_N=self.rms_force,
+            chattering_N_per_s=self.chattering,
+            converged=self.converged,
+        )
         return out
 
 
-def case_metrics(case: Case, result: Result, *, steady_fraction: float = STEADY_FRACTION,
-                 final_fraction: float = FINAL_FRACTION) -> CaseMetrics:
+def case_metrics(
+    case: Case,
+    result: Result,
+    *,
+    steady_fraction: float = STEADY_FRACTION,
+    final_fraction: float = FINAL_FRACTION,
+) -> CaseMetrics:
     """:func:`rps3_mj.sim.results.metrics` of one run with its scenario's reaching band.
 
     Args:
@@ -347,13 +397,20 @@ def case_metrics(case: Case, result: Result, *, steady_fraction: float = STEADY_
     """
     if len(result) < 2:
         raise ValueError(f"result of {case.key} has {len(result)} samples; need at least 2")
-    return CaseMetrics(case, metrics(result, case.build().reach_band,
-                                     steady_fraction=steady_fraction,
-                                     final_fraction=final_fraction))
+    return CaseMetrics(
+        case,
+        metrics(
+            result,
+            case.build().reach_band,
+            steady_fraction=steady_fraction,
+            final_fraction=final_fraction,
+        ),
+    )
 
 
-def believed_error(case: Case, result: Result, *, every: int = 10
-                   ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+def believed_error(
+    case: Case, result: Result, *, every: int = 10
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     """What an encoder-sensing controller believes: forward kinematics of the recorded leg
     lengths with the CONTROLLER's parameters, against the true state.
 
@@ -418,10 +475,15 @@ class ClaimCheck:
         return {True: "holds", False: "does not hold", None: "not run"}[self.holds]
 
     def to_dict(self) -> dict:
-        return {"claim": self.claim, "plant": self.plant, "statement": self.statement,
-                "verdict": self.verdict, "holds": self.holds,
-                "numbers": {k: _json_float(v) for k, v in self.numbers.items()},
-                "detail": self.detail}
+        return {
+            "claim": self.claim,
+            "plant": self.plant,
+            "statement": self.statement,
+            "verdict": self.verdict,
+            "holds": self.holds,
+            "numbers": {k: _json_float(v) for k, v in self.numbers.items()},
+            "detail": self.detail,
+        }
 
 
 def _json_float(v: float) -> float | str:
@@ -448,131 +510,157 @@ class _Lookup:
     def __init__(self, rows: Mapping[Case, CaseMetrics], plant: Plant) -> None:
         self.rows, self.plant = rows, plant
 
-    def __call__(self, label: str, controller: str, sensor: Sensor = Sensor.POSE,
-                 switching: Switching | None = None) -> CaseMetrics | None:
+    def __call__(
+        self,
+        label: str,
+        controller: str,
+        sensor: Sensor = Sensor.POSE,
+        switching: Switching | None = None,
+    ) -> CaseMetrics | None:
         return self.rows.get(Case(label, controller, self.plant, sensor, switching))
 
 
 def _missing(claim: str, plant: Plant, statement: str) -> ClaimCheck:
-    return ClaimCheck(claim, plant.value, statement, None, {}, "a run this check needs was "
-                      "not in the matrix")
+    return ClaimCheck(
+        claim, plant.value, statement, None, {}, "a run this check needs was not in the matrix"
+    )
 
 
 # The paper's claims and the criteria used, as written in the tables (``{...}``: filled in per
 # run). Keys are claim ids; (f) and (g) are templates over the uncertainty / run label.
 STATEMENTS: dict[str, str] = {
     "a": "(a) Without disturbance and uncertainty both controllers converge to the reference "
-         "(figs. 4-6). Criterion: each reaches the band (2 mrad, 2 mrad, 1 mm) on every axis "
-         "and stays in it over the steady window.",
+    "(figs. 4-6). Criterion: each reaches the band (2 mrad, 2 mrad, 1 mm) on every axis "
+    "and stays in it over the steady window.",
     "b": "(b) From the large initial off-track SMC reaches the reference faster than FL "
-         "(figs. 4-6). Criterion: SMC's reaching time (slowest axis) < FL's.",
+    "(figs. 4-6). Criterion: SMC's reaching time (slowest axis) < FL's.",
     "c": "(c) SMC's actuator forces are lower than FL's (figs. 7-9, conclusion). Criterion: "
-         "SMC's peak |F_i| < FL's in the nominal run; also counted over all pose-sensor "
-         "scenarios.",
+    "SMC's peak |F_i| < FL's in the nominal run; also counted over all pose-sensor "
+    "scenarios.",
     "d": "(d) Under the 100 N step FL leaves a remarkable steady-state Zc error, SMC does not "
-         "(fig. 12). Criterion: FL's |steady-state Zc error| exceeds the 1 mm band, SMC's is "
-         "within it.",
+    "(fig. 12). Criterion: FL's |steady-state Zc error| exceeds the 1 mm band, SMC's is "
+    "within it.",
     "d'": "(d') Under the step FL's steady-state phi, theta errors are smaller than SMC's "
-          "(figs. 10-11). Criterion: FL's |steady-state error| < SMC's on phi and on theta.",
+    "(figs. 10-11). Criterion: FL's |steady-state error| < SMC's on phi and on theta.",
     "e": "(e) Under the 1 Hz, 100 N sinusoidal disturbance SMC tracks phi, theta and Zc more "
-         "accurately than FL (figs. 13-15). Criterion: SMC's steady RMS error < FL's on "
-         "every axis.",
+    "accurately than FL (figs. 13-15). Criterion: SMC's steady RMS error < FL's on "
+    "every axis.",
     "f": "(f) With {names} parameter errors ({sense}) FL degrades and SMC stays accurate "
-         "(figs. 16-18). Criterion, on the TRUE error: FL's steady RMS error grows >= 10x over "
-         "its nominal value on some axis, and SMC stays within the reaching band over the "
-         "steady window on every axis.",
+    "(figs. 16-18). Criterion, on the TRUE error: FL's steady RMS error grows >= 10x over "
+    "its nominal value on some axis, and SMC stays within the reaching band over the "
+    "steady window on every axis.",
     "f'": "(f') FL's degradation comes especially from the geometric parameters (figs. 16-17). "
-          "Criterion (pose sensing): FL's steady RMS phi and theta errors are larger with the "
-          "geometric-only than with the inertial-only errors.",
+    "Criterion (pose sensing): FL's steady RMS phi and theta errors are larger with the "
+    "geometric-only than with the inertial-only errors.",
     "f''": "(f'') The geometric errors hardly affect FL's Zc tracking; its Zc error stays "
-           "short (fig. 18). Criterion (pose sensing): FL's steady RMS Zc error within the "
-           "1 mm band with geometric-only errors, and with all of Table 1's.",
+    "short (fig. 18). Criterion (pose sensing): FL's steady RMS Zc error within the "
+    "1 mm band with geometric-only errors, and with all of Table 1's.",
     "g": "(g) The sign function makes the SMC chatter; saturation and sigmoid reduce it "
-         "(section 3, '{label}' run). Criterion: the total variation of F per second "
-         "(steady window) with sign is >= 10x that with saturation and with sigmoid.",
+    "(section 3, '{label}' run). Criterion: the total variation of F per second "
+    "(steady window) with sign is >= 10x that with saturation and with sigmoid.",
 }
 
 # What was measured, per claim (``{...}`` filled with formatted numbers: ``_mm``/``_mrad``/
 # ``_ax`` strings or floats with their format).
 DETAILS: dict[str, str] = {
     "a": "SMC reaches the band at {smc_reach:.3f} s and then stays within {smc_peak}; FL at "
-         "{fl_reach:.3f} s, within {fl_peak}.",
+    "{fl_reach:.3f} s, within {fl_peak}.",
     "b": "SMC/FL reaching times: {per_axis}; slowest axis {smc_reach:.3f} s vs {fl_reach:.3f} s "
-         "({faster:.0f}% faster). Both share the slope 15 1/s (SMC gamma, FL double pole); the "
-         "SMC's lead comes from its reaching terms eta s + eps sw(s).",
+    "({faster:.0f}% faster). Both share the slope 15 1/s (SMC gamma, FL double pole); the "
+    "SMC's lead comes from its reaching terms eta s + eps sw(s).",
     "c": "Peak |F|: SMC {smc_peak:.0f} N (at t = {smc_t:.3f} s) vs FL {fl_peak:.0f} N (at "
-         "t = {fl_t:.3f} s); RMS {smc_rms:.0f} vs {fl_rms:.0f} N; SMC's peak is lower in "
-         "{lower} of {compared} scenarios. At the initial off-track FL commands |e_ddot*| = "
-         "Kp |e(0)| = ({fl0[0]:.3g}, {fl0[1]:.3g}, {fl0[2]:.3g}), the SMC beta |e(0)| + eps = "
-         "({smc0[0]:.3g}, {smc0[1]:.3g}, {smc0[2]:.3g}) (rad/s^2, rad/s^2, m/s^2).",
+    "t = {fl_t:.3f} s); RMS {smc_rms:.0f} vs {fl_rms:.0f} N; SMC's peak is lower in "
+    "{lower} of {compared} scenarios. At the initial off-track FL commands |e_ddot*| = "
+    "Kp |e(0)| = ({fl0[0]:.3g}, {fl0[1]:.3g}, {fl0[2]:.3g}), the SMC beta |e(0)| + eps = "
+    "({smc0[0]:.3g}, {smc0[1]:.3g}, {smc0[2]:.3g}) (rad/s^2, rad/s^2, m/s^2).",
     "d": "Steady-state Zc error: FL {fl} (f_Z/Kp predicts {fl_pred}), SMC {smc} "
-         "(boundary-layer estimate f_Z Phi/(gamma eps) = {smc_pred}).{sign}",
+    "(boundary-layer estimate f_Z Phi/(gamma eps) = {smc_pred}).{sign}",
     "d.sign": " With sign switching the SMC's offset is {offset} (no boundary layer, but the "
-              "1 kHz sampled sign law chatters about s = 0 instead of sliding on it).",
+    "1 kHz sampled sign law chatters about s = 0 instead of sliding on it).",
     "d'": "Steady-state error FL vs SMC: phi {fl_phi} vs {smc_phi}, theta {fl_theta} vs "
-          "{smc_theta} (steady RMS phi {fl_rms_phi} vs {smc_rms_phi}). The equal-leg "
-          "disturbance acts on phi, theta only through the coupling of Mx^-1 J_x^T; against it "
-          "FL has the stiffness Kp = {kp:g} 1/s^2, the SMC inside its boundary layer about "
-          "eps/Phi gamma = {stiff:g} 1/s^2.",
+    "{smc_theta} (steady RMS phi {fl_rms_phi} vs {smc_rms_phi}). The equal-leg "
+    "disturbance acts on phi, theta only through the coupling of Mx^-1 J_x^T; against it "
+    "FL has the stiffness Kp = {kp:g} 1/s^2, the SMC inside its boundary layer about "
+    "eps/Phi gamma = {stiff:g} 1/s^2.",
     "e": "Steady RMS error SMC: {smc}; FL: {fl} (FL/SMC {ratio}).",
     "f": "True steady RMS error SMC: {smc} (peak {smc_peak}); FL: {fl}, i.e. x{growth:.3g} its "
-         "nominal error.",
+    "nominal error.",
     "f.encoders": " Why the SMC fails: its FK with the wrong geometry misreads the pose by "
-                  "{bias} RMS (phi, theta); it drives the error it believes to ~0, so the true "
-                  "error is that bias, which no feedback on the encoders can remove. "
-                  "Leg-length differences are ~r x tilt, so FK with r_c reads the tilt r/r_c "
-                  "too large and the platform settles at r_c/r of the reference tilt: a true "
-                  "error of (1 - r_c/r) x {amp:g} rad = {peak} peak.",
+    "{bias} RMS (phi, theta); it drives the error it believes to ~0, so the true "
+    "error is that bias, which no feedback on the encoders can remove. "
+    "Leg-length differences are ~r x tilt, so FK with r_c reads the tilt r/r_c "
+    "too large and the platform settles at r_c/r of the reference tilt: a true "
+    "error of (1 - r_c/r) x {amp:g} rad = {peak} peak.",
     "f.fl_ok": " FL's error does not grow by an order of magnitude.",
     "f'": "FL steady RMS with geometric-only errors: {geo}; inertial-only: {ine}. The mass "
-          "error mis-compensates gravity by {dm:.0f}%: a Zc offset of about "
-          "(m - m_c) g / (m_c Kp) = {dz}.",
+    "error mis-compensates gravity by {dm:.0f}%: a Zc offset of about "
+    "(m - m_c) g / (m_c Kp) = {dz}.",
     "f''": "FL steady RMS Zc error: geometric-only {geo}, inertial-only {ine}, all of Table 1 "
-           "{both}. The geometric part alone matches fig. 18; with the mass error included "
-           "FL's Zc offset is {both}, not short.",
+    "{both}. The geometric part alone matches fig. 18; with the mass error included "
+    "FL's Zc offset is {both}, not short.",
     "g": "Force total variation: sign {sign:.3g} N/s, saturation {sat:.3g} N/s, sigmoid "
-         "{sig:.3g} N/s{fl}. Steady RMS error with sign: {sign_rms}; with saturation: "
-         "{sat_rms} (the 1 kHz sampled sign law rattles around s = 0).",
+    "{sig:.3g} N/s{fl}. Steady RMS error with sign: {sign_rms}; with saturation: "
+    "{sat_rms} (the 1 kHz sampled sign law rattles around s = 0).",
     "g.fl": "; FL (no switching) {fl:.3g} N/s",
 }
 
-_UNCERTAINTY_NAMES = {"geometric": "geometric-only (R, r)", "inertial": "inertial-only (m_p, I)",
-                      "uncertain": "all of Table 1's"}
+_UNCERTAINTY_NAMES = {
+    "geometric": "geometric-only (R, r)",
+    "inertial": "inertial-only (m_p, I)",
+    "uncertain": "all of Table 1's",
+}
 
 
-def _per_controller(name: str, pairs: Sequence[tuple[str, CaseMetrics]],
-                    axes: Sequence[str] = AXES) -> dict[str, float]:
+def _per_controller(
+    name: str, pairs: Sequence[tuple[str, CaseMetrics]], axes: Sequence[str] = AXES
+) -> dict[str, float]:
     """``{"<who>_<name>_<axis>": value}`` of the per-axis metric ``name``."""
-    return {f"{who}_{name}_{ax}": v for who, m in pairs
-            for ax, v in zip(axes, getattr(m, name))}
+    return {f"{who}_{name}_{ax}": v for who, m in pairs for ax, v in zip(axes, getattr(m, name))}
 
 
 def _claim_a(get: _Lookup) -> list[ClaimCheck]:
     smc, fl = get("nominal", "smc"), get("nominal", "fl")
     if smc is None or fl is None:
         return [_missing("a", get.plant, STATEMENTS["a"])]
-    nums = {f"{c}_{q}_{ax}": v for c, m in (("smc", smc), ("fl", fl))
-            for q, vals in (("reach_s", m.reaching_time), ("peak_steady", m.peak_steady))
-            for ax, v in zip(AXES, vals)}
-    detail = DETAILS["a"].format(smc_reach=smc.reach, smc_peak=_ax(smc.peak_steady),
-                                 fl_reach=fl.reach, fl_peak=_ax(fl.peak_steady))
-    return [ClaimCheck("a", get.plant.value, STATEMENTS["a"], smc.converged and fl.converged,
-                       nums, detail)]
+    nums = {
+        f"{c}_{q}_{ax}": v
+        for c, m in (("smc", smc), ("fl", fl))
+        for q, vals in (("reach_s", m.reaching_time), ("peak_steady", m.peak_steady))
+        for ax, v in zip(AXES, vals)
+    }
+    detail = DETAILS["a"].format(
+        smc_reach=smc.reach,
+        smc_peak=_ax(smc.peak_steady),
+        fl_reach=fl.reach,
+        fl_peak=_ax(fl.peak_steady),
+    )
+    return [
+        ClaimCheck(
+            "a", get.plant.value, STATEMENTS["a"], smc.converged and fl.converged, nums, detail
+        )
+    ]
 
 
 def _claim_b(get: _Lookup) -> list[ClaimCheck]:
     smc, fl = get("nominal", "smc"), get("nominal", "fl")
     if smc is None or fl is None:
         return [_missing("b", get.plant, STATEMENTS["b"])]
-    nums = {f"{c}_reach_{ax}": v for c, m in (("smc", smc), ("fl", fl))
-            for ax, v in zip(AXES, m.reaching_time)}
+    nums = {
+        f"{c}_reach_{ax}": v
+        for c, m in (("smc", smc), ("fl", fl))
+        for ax, v in zip(AXES, m.reaching_time)
+    }
     nums.update(smc_reach=smc.reach, fl_reach=fl.reach)
-    per_axis = ", ".join(f"{ax} {a:.3f}/{b:.3f} s" for ax, a, b in
-                         zip(AXES, smc.reaching_time, fl.reaching_time))
-    detail = DETAILS["b"].format(per_axis=per_axis, smc_reach=smc.reach, fl_reach=fl.reach,
-                                 faster=100 * (1 - smc.reach / fl.reach))
-    return [ClaimCheck("b", get.plant.value, STATEMENTS["b"], smc.reach < fl.reach, nums,
-                       detail)]
+    per_axis = ", ".join(
+        f"{ax} {a:.3f}/{b:.3f} s" for ax, a, b in zip(AXES, smc.reaching_time, fl.reaching_time)
+    )
+    detail = DETAILS["b"].format(
+        per_axis=per_axis,
+        smc_reach=smc.reach,
+        fl_reach=fl.reach,
+        faster=100 * (1 - smc.reach / fl.reach),
+    )
+    return [ClaimCheck("b", get.plant.value, STATEMENTS["b"], smc.reach < fl.reach, nums, detail)]
 
 
 def _claim_c(get: _Lookup) -> list[ClaimCheck]:
@@ -582,56 +670,86 @@ def _claim_c(get: _Lookup) -> list[ClaimCheck]:
     pairs = [(lab, get(lab, "smc"), get(lab, "fl")) for lab in SCENARIO_LABELS]
     pairs = [(lab, a, b) for lab, a, b in pairs if a is not None and b is not None]
     lower = [lab for lab, a, b in pairs if a.peak_force < b.peak_force]
-    nums = {"smc_peak_force_N": smc.peak_force, "fl_peak_force_N": fl.peak_force,
-            "smc_rms_force_N": smc.rms_force, "fl_rms_force_N": fl.rms_force,
-            "scenarios_smc_lower": float(len(lower)), "scenarios_compared": float(len(pairs)),
-            "smc_peak_force_time_s": smc.peak_force_time,
-            "fl_peak_force_time_s": fl.peak_force_time}
+    nums = {
+        "smc_peak_force_N": smc.peak_force,
+        "fl_peak_force_N": fl.peak_force,
+        "smc_rms_force_N": smc.rms_force,
+        "fl_rms_force_N": fl.rms_force,
+        "scenarios_smc_lower": float(len(lower)),
+        "scenarios_compared": float(len(pairs)),
+        "smc_peak_force_time_s": smc.peak_force_time,
+        "fl_peak_force_time_s": fl.peak_force_time,
+    }
     sc = scenario("nominal")
     e0 = np.abs(np.asarray(sc.initial_offset))
     fl0 = np.asarray(sc.fl_gains.kp) * e0
     smc0 = np.asarray(sc.smc_gains.beta) * e0 + np.asarray(sc.smc_gains.eps)
-    detail = DETAILS["c"].format(smc_peak=smc.peak_force, smc_t=smc.peak_force_time,
-                                 fl_peak=fl.peak_force, fl_t=fl.peak_force_time,
-                                 smc_rms=smc.rms_force, fl_rms=fl.rms_force, lower=len(lower),
-                                 compared=len(pairs), fl0=fl0, smc0=smc0)
-    return [ClaimCheck("c", get.plant.value, STATEMENTS["c"], smc.peak_force < fl.peak_force,
-                       nums, detail)]
+    detail = DETAILS["c"].format(
+        smc_peak=smc.peak_force,
+        smc_t=smc.peak_force_time,
+        fl_peak=fl.peak_force,
+        fl_t=fl.peak_force_time,
+        smc_rms=smc.rms_force,
+        fl_rms=fl.rms_force,
+        lower=len(lower),
+        compared=len(pairs),
+        fl0=fl0,
+        smc0=smc0,
+    )
+    return [
+        ClaimCheck(
+            "c", get.plant.value, STATEMENTS["c"], smc.peak_force < fl.peak_force, nums, detail
+        )
+    ]
 
 
 def _claim_d(get: _Lookup) -> list[ClaimCheck]:
     smc, fl = get("step", "smc"), get("step", "fl")
     if smc is None or fl is None:
-        return [_missing("d", get.plant, STATEMENTS["d"]),
-                _missing("d'", get.plant, STATEMENTS["d'"])]
+        return [
+            _missing("d", get.plant, STATEMENTS["d"]),
+            _missing("d'", get.plant, STATEMENTS["d'"]),
+        ]
     sc = scenario("step")
     f_m = sc.perturbation_bound()
     kp = np.asarray(sc.fl_gains.kp)
     g = sc.smc_gains
     smc_pred = f_m[2] * g.boundary[2] / (g.gamma[2] * g.eps[2])
-    nums = {"fl_steady_error_Zc_m": fl.steady_error[2], "smc_steady_error_Zc_m":
-            smc.steady_error[2], "band_Zc_m": fl.band[2],
-            "fl_predicted_f_Z_over_Kp_m": f_m[2] / kp[2],
-            "smc_predicted_f_Z_Phi_over_gamma_eps_m": smc_pred}
+    nums = {
+        "fl_steady_error_Zc_m": fl.steady_error[2],
+        "smc_steady_error_Zc_m": smc.steady_error[2],
+        "band_Zc_m": fl.band[2],
+        "fl_predicted_f_Z_over_Kp_m": f_m[2] / kp[2],
+        "smc_predicted_f_Z_Phi_over_gamma_eps_m": smc_pred,
+    }
     sign = get("step", "smc", switching=Switching.SIGN)
     extra = ""
     if sign is not None:
         nums["smc_sign_steady_error_Zc_m"] = sign.steady_error[2]
         extra = DETAILS["d.sign"].format(offset=_mm(abs(sign.steady_error[2])))
     holds = abs(fl.steady_error[2]) > fl.band[2] and abs(smc.steady_error[2]) <= smc.band[2]
-    detail = DETAILS["d"].format(fl=_mm(fl.steady_error[2]), fl_pred=_mm(f_m[2] / kp[2]),
-                                 smc=_mm(smc.steady_error[2]), smc_pred=_mm(smc_pred),
-                                 sign=extra)
+    detail = DETAILS["d"].format(
+        fl=_mm(fl.steady_error[2]),
+        fl_pred=_mm(f_m[2] / kp[2]),
+        smc=_mm(smc.steady_error[2]),
+        smc_pred=_mm(smc_pred),
+        sign=extra,
+    )
     out = [ClaimCheck("d", get.plant.value, STATEMENTS["d"], holds, nums, detail)]
     both = (("smc", smc), ("fl", fl))
     nums2 = _per_controller("steady_error", both, AXES[:2])
     nums2.update(_per_controller("rms_steady", both, AXES[:2]))
     holds2 = all(abs(fl.steady_error[k]) < abs(smc.steady_error[k]) for k in (0, 1))
     detail2 = DETAILS["d'"].format(
-        fl_phi=_mrad(fl.steady_error[0]), smc_phi=_mrad(smc.steady_error[0]),
-        fl_theta=_mrad(fl.steady_error[1]), smc_theta=_mrad(smc.steady_error[1]),
-        fl_rms_phi=_mrad(fl.rms_steady[0]), smc_rms_phi=_mrad(smc.rms_steady[0]),
-        kp=kp[0], stiff=g.eps[0] / g.boundary[0] * g.gamma[0])
+        fl_phi=_mrad(fl.steady_error[0]),
+        smc_phi=_mrad(smc.steady_error[0]),
+        fl_theta=_mrad(fl.steady_error[1]),
+        smc_theta=_mrad(smc.steady_error[1]),
+        fl_rms_phi=_mrad(fl.rms_steady[0]),
+        smc_rms_phi=_mrad(smc.rms_steady[0]),
+        kp=kp[0],
+        stiff=g.eps[0] / g.boundary[0] * g.gamma[0],
+    )
     out.append(ClaimCheck("d'", get.plant.value, STATEMENTS["d'"], holds2, nums2, detail2))
     return out
 
@@ -642,8 +760,10 @@ def _claim_e(get: _Lookup) -> list[ClaimCheck]:
         return [_missing("e", get.plant, STATEMENTS["e"])]
     nums = _per_controller("rms_steady", (("smc", smc), ("fl", fl)))
     holds = all(a < b for a, b in zip(smc.rms_steady, fl.rms_steady))
-    ratio = ", ".join(f"{ax} x{b / a:.3g}" if a > 0 else f"{ax} -" for ax, a, b in
-                      zip(AXES, smc.rms_steady, fl.rms_steady))
+    ratio = ", ".join(
+        f"{ax} x{b / a:.3g}" if a > 0 else f"{ax} -"
+        for ax, a, b in zip(AXES, smc.rms_steady, fl.rms_steady)
+    )
     detail = DETAILS["e"].format(smc=_ax(smc.rms_steady), fl=_ax(fl.rms_steady), ratio=ratio)
     return [ClaimCheck("e", get.plant.value, STATEMENTS["e"], holds, nums, detail)]
 
@@ -653,8 +773,11 @@ def _claim_f(get: _Lookup, bias: Mapping[Case, float]) -> list[ClaimCheck]:
     fl_nom = get("nominal", "fl")
     sensors = (Sensor.POSE, Sensor.ENCODERS) if get.plant is Plant.MUJOCO else (Sensor.POSE,)
     for sensor in sensors:
-        sense = ("pose sensor" if get.plant is Plant.MUJOCO else "true state") \
-            if sensor is Sensor.POSE else "leg encoders + the controller's FK"
+        sense = (
+            ("pose sensor" if get.plant is Plant.MUJOCO else "true state")
+            if sensor is Sensor.POSE
+            else "leg encoders + the controller's FK"
+        )
         for label in _UNCERTAIN_LABELS:
             cid = f"f.{label}.{sensor.value}"
             st = STATEMENTS["f"].format(names=_UNCERTAINTY_NAMES[label], sense=sense)
@@ -662,16 +785,20 @@ def _claim_f(get: _Lookup, bias: Mapping[Case, float]) -> list[ClaimCheck]:
             if smc is None or fl is None or fl_nom is None:
                 out.append(_missing(cid, get.plant, st))
                 continue
-            growth = [a / b if b > 0 else math.inf for a, b in
-                      zip(fl.rms_steady, fl_nom.rms_steady)]
+            growth = [
+                a / b if b > 0 else math.inf for a, b in zip(fl.rms_steady, fl_nom.rms_steady)
+            ]
             fl_degrades = max(growth) >= 10.0
-            smc_ok = smc.status == "ok" and all(p <= b for p, b in
-                                                zip(smc.peak_steady, smc.band))
+            smc_ok = smc.status == "ok" and all(p <= b for p, b in zip(smc.peak_steady, smc.band))
             nums = _per_controller("rms_steady", (("smc", smc), ("fl", fl)))
             nums.update(_per_controller("peak_steady", (("smc", smc),)))
             nums.update({f"fl_growth_{ax}": v for ax, v in zip(AXES, growth)})
-            detail = DETAILS["f"].format(smc=_ax(smc.rms_steady), smc_peak=_ax(smc.peak_steady),
-                                         fl=_ax(fl.rms_steady), growth=max(growth))
+            detail = DETAILS["f"].format(
+                smc=_ax(smc.rms_steady),
+                smc_peak=_ax(smc.peak_steady),
+                fl=_ax(fl.rms_steady),
+                growth=max(growth),
+            )
             b = bias.get(Case(label, "smc", get.plant, sensor))
             if b is not None and sensor is Sensor.ENCODERS:
                 nums["smc_fk_bias_rms_angles_rad"] = b
@@ -679,32 +806,39 @@ def _claim_f(get: _Lookup, bias: Mapping[Case, float]) -> list[ClaimCheck]:
                     sc = scenario(label)
                     shrink = 1.0 - sc.controller_params.r / sc.plant_params.r
                     amp = max(sc.reference.amplitude[:2])
-                    detail += DETAILS["f.encoders"].format(bias=_mrad(b), amp=amp,
-                                                           peak=_mrad(shrink * amp))
+                    detail += DETAILS["f.encoders"].format(
+                        bias=_mrad(b), amp=amp, peak=_mrad(shrink * amp)
+                    )
             if not fl_degrades:
                 detail += DETAILS["f.fl_ok"]
-            out.append(ClaimCheck(cid, get.plant.value, st, fl_degrades and smc_ok, nums,
-                                  detail))
+            out.append(ClaimCheck(cid, get.plant.value, st, fl_degrades and smc_ok, nums, detail))
     # "especially through the geometric parameters" (figs. 16-17) and fig. 18's remark
     geo, ine, both = get("geometric", "fl"), get("inertial", "fl"), get("uncertain", "fl")
     if geo is None or ine is None or both is None:
-        return out + [_missing("f'", get.plant, STATEMENTS["f'"]),
-                      _missing("f''", get.plant, STATEMENTS["f''"])]
+        return out + [
+            _missing("f'", get.plant, STATEMENTS["f'"]),
+            _missing("f''", get.plant, STATEMENTS["f''"]),
+        ]
     nums = _per_controller("rms_steady", (("fl_geometric", geo), ("fl_inertial", ine)))
     holds = all(geo.rms_steady[k] > ine.rms_steady[k] for k in (0, 1))
     sc = scenario("inertial")
     m_c, m_true = sc.controller_params.m_p, sc.plant_params.m_p
     dz = (m_true - m_c) * sc.plant_params.g / (m_c * sc.fl_gains.kp[2])
     nums["fl_gravity_offset_prediction_m"] = dz
-    detail = DETAILS["f'"].format(geo=_ax(geo.rms_steady), ine=_ax(ine.rms_steady),
-                                  dm=100 * (1.0 - m_c / m_true), dz=_mm(dz))
+    detail = DETAILS["f'"].format(
+        geo=_ax(geo.rms_steady), ine=_ax(ine.rms_steady), dm=100 * (1.0 - m_c / m_true), dz=_mm(dz)
+    )
     out.append(ClaimCheck("f'", get.plant.value, STATEMENTS["f'"], holds, nums, detail))
-    nums2 = {"fl_geometric_rms_steady_Zc_m": geo.rms_steady[2],
-             "fl_uncertain_rms_steady_Zc_m": both.rms_steady[2],
-             "fl_inertial_rms_steady_Zc_m": ine.rms_steady[2], "band_Zc_m": geo.band[2]}
+    nums2 = {
+        "fl_geometric_rms_steady_Zc_m": geo.rms_steady[2],
+        "fl_uncertain_rms_steady_Zc_m": both.rms_steady[2],
+        "fl_inertial_rms_steady_Zc_m": ine.rms_steady[2],
+        "band_Zc_m": geo.band[2],
+    }
     holds2 = geo.rms_steady[2] <= geo.band[2] and both.rms_steady[2] <= both.band[2]
-    detail2 = DETAILS["f''"].format(geo=_mm(geo.rms_steady[2]), ine=_mm(ine.rms_steady[2]),
-                                    both=_mm(both.rms_steady[2]))
+    detail2 = DETAILS["f''"].format(
+        geo=_mm(geo.rms_steady[2]), ine=_mm(ine.rms_steady[2]), both=_mm(both.rms_steady[2])
+    )
     out.append(ClaimCheck("f''", get.plant.value, STATEMENTS["f''"], holds2, nums2, detail2))
     return out
 
@@ -720,25 +854,34 @@ def _claim_g(get: _Lookup) -> list[ClaimCheck]:
         if sat is None or sgn is None or sig is None:
             out.append(_missing(f"g.{label}", get.plant, st))
             continue
-        nums = {"sign_chattering_N_per_s": sgn.chattering,
-                "saturation_chattering_N_per_s": sat.chattering,
-                "sigmoid_chattering_N_per_s": sig.chattering}
-        nums.update(_per_controller("rms_steady", (("sign", sgn), ("saturation", sat),
-                                                   ("sigmoid", sig))))
+        nums = {
+            "sign_chattering_N_per_s": sgn.chattering,
+            "saturation_chattering_N_per_s": sat.chattering,
+            "sigmoid_chattering_N_per_s": sig.chattering,
+        }
+        nums.update(
+            _per_controller("rms_steady", (("sign", sgn), ("saturation", sat), ("sigmoid", sig)))
+        )
         ref = ""
         if fl is not None:
             nums["fl_chattering_N_per_s"] = fl.chattering
             ref = DETAILS["g.fl"].format(fl=fl.chattering)
         holds = sgn.chattering >= 10.0 * max(sat.chattering, sig.chattering)
-        detail = DETAILS["g"].format(sign=sgn.chattering, sat=sat.chattering,
-                                     sig=sig.chattering, fl=ref, sign_rms=_ax(sgn.rms_steady),
-                                     sat_rms=_ax(sat.rms_steady))
+        detail = DETAILS["g"].format(
+            sign=sgn.chattering,
+            sat=sat.chattering,
+            sig=sig.chattering,
+            fl=ref,
+            sign_rms=_ax(sgn.rms_steady),
+            sat_rms=_ax(sat.rms_steady),
+        )
         out.append(ClaimCheck(f"g.{label}", get.plant.value, st, holds, nums, detail))
     return out
 
 
-def check_claims(rows: Mapping[Case, CaseMetrics], *,
-                 fk_bias: Mapping[Case, float] | None = None) -> tuple[ClaimCheck, ...]:
+def check_claims(
+    rows: Mapping[Case, CaseMetrics], *, fk_bias: Mapping[Case, float] | None = None
+) -> tuple[ClaimCheck, ...]:
     """The paper's claims (a)-(g), per plant present in ``rows``.
 
     Args:
@@ -783,10 +926,14 @@ class Reproduction:
     wall_time: float
 
 
-def reproduce(plants: Iterable[Plant | str] = (Plant.MUJOCO,), *,
-              duration: float | None = None, workers: int = 1,
-              cases: Sequence[Case] | None = None,
-              progress: Callable[[int, int, Case], None] | None = None) -> Reproduction:
+def reproduce(
+    plants: Iterable[Plant | str] = (Plant.MUJOCO,),
+    *,
+    duration: float | None = None,
+    workers: int = 1,
+    cases: Sequence[Case] | None = None,
+    progress: Callable[[int, int, Case], None] | None = None,
+) -> Reproduction:
     """Run the matrix, compute its metrics, the encoder FK bias and the claim checks.
 
     Args:
@@ -809,5 +956,10 @@ def reproduce(plants: Iterable[Plant | str] = (Plant.MUJOCO,), *,
             sel = t >= rows[c].steady_start - 1e-12
             bias[c] = float(np.sqrt(np.nanmean(b[sel, :2] ** 2))) if np.any(sel) else math.nan
     claims = check_claims(rows, fk_bias=bias)
-    return Reproduction(results=results, metrics=rows, fk_bias=bias, claims=claims,
-                        wall_time=time.perf_counter() - t0)
+    return Reproduction(
+        results=results,
+        metrics=rows,
+        fk_bias=bias,
+        claims=claims,
+        wall_time=time.perf_counter() - t0,
+    )

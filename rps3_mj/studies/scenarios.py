@@ -39,7 +39,6 @@ Scenarios: ``nominal`` (exact model, no disturbance), ``step``, ``sine``, ``unce
 ``uncertain+step`` and ``uncertain+sine`` (any order of the parts).
 """
 
-
 from __future__ import annotations
 
 import math
@@ -49,13 +48,17 @@ from rps3_mj.control.references import SinusoidalReference
 from rps3_mj.model.params import Params
 from rps3_mj.sim.scenario import CONTROLLER_NAMES, Disturbance, Scenario
 
-__all__ = ["Disturbance", "Scenario", "SCENARIO_NAMES", "CONTROLLER_NAMES", "get", "names"]
+__all__ = ["CONTROLLER_NAMES", "SCENARIO_NAMES", "Disturbance", "Scenario", "get", "names"]
 
 # --------------------------------------------------------------------------------------------
 # the chosen values (see the module docstring)
 # --------------------------------------------------------------------------------------------
-REFERENCE = SinusoidalReference(mean=(0.0, 0.0, 0.5), amplitude=(0.10, 0.10, 0.05),
-                                frequency=(0.5, 0.5, 0.5), phase=(0.0, math.pi / 2, 0.0))
+REFERENCE = SinusoidalReference(
+    mean=(0.0, 0.0, 0.5),
+    amplitude=(0.10, 0.10, 0.05),
+    frequency=(0.5, 0.5, 0.5),
+    phase=(0.0, math.pi / 2, 0.0),
+)
 INITIAL_OFFSET = (0.10, -0.10, -0.05)
 DURATION = 10.0
 DT = 1e-3
@@ -66,14 +69,24 @@ DISTURBANCE_AMPLITUDE = 100.0
 SINE_FREQUENCY = 1.0
 REACH_BAND = (2e-3, 2e-3, 1e-3)
 FL_GAINS = FLGains.critically_damped(15.0)
-SMC_GAINS = SMCGains(gamma=15.0, eta=2.0, beta=30.0, eps=(8.0, 8.0, 10.0),
-                     boundary=(0.02, 0.02, 0.02), switching=Switching.SATURATION)
+SMC_GAINS = SMCGains(
+    gamma=15.0,
+    eta=2.0,
+    beta=30.0,
+    eps=(8.0, 8.0, 10.0),
+    boundary=(0.02, 0.02, 0.02),
+    switching=Switching.SATURATION,
+)
 
 _DISTURBANCES = {
-    "step": ("100 N step on every leg from t = 2 s",
-             Disturbance("step", DISTURBANCE_AMPLITUDE, 0.0, DISTURBANCE_ONSET)),
-    "sine": ("1 Hz, 100 N sinusoid on every leg from t = 2 s",
-             Disturbance("sine", DISTURBANCE_AMPLITUDE, SINE_FREQUENCY, DISTURBANCE_ONSET)),
+    "step": (
+        "100 N step on every leg from t = 2 s",
+        Disturbance("step", DISTURBANCE_AMPLITUDE, 0.0, DISTURBANCE_ONSET),
+    ),
+    "sine": (
+        "1 Hz, 100 N sinusoid on every leg from t = 2 s",
+        Disturbance("sine", DISTURBANCE_AMPLITUDE, SINE_FREQUENCY, DISTURBANCE_ONSET),
+    ),
 }
 
 #: The named scenarios (combinations join parts with '+', in any order).
@@ -95,12 +108,18 @@ def get(name: str) -> Scenario:
         raise ValueError(f"scenario name must be a string, got {name!r}")
     parts = [p.strip() for p in name.strip().lower().split("+") if p.strip()]
     known = {"nominal", "uncertain", *(_DISTURBANCES)}
-    if not parts or any(p not in known for p in parts) or len(set(parts)) != len(parts) \
-            or ("nominal" in parts and len(parts) > 1) \
-            or sum(p in _DISTURBANCES for p in parts) > 1:
-        raise ValueError(f"unknown scenario {name!r}; expected one of "
-                         f"{', '.join(SCENARIO_NAMES)} (parts may be joined with '+' in any "
-                         f"order)")
+    if (
+        not parts
+        or any(p not in known for p in parts)
+        or len(set(parts)) != len(parts)
+        or ("nominal" in parts and len(parts) > 1)
+        or sum(p in _DISTURBANCES for p in parts) > 1
+    ):
+        raise ValueError(
+            f"unknown scenario {name!r}; expected one of "
+            f"{', '.join(SCENARIO_NAMES)} (parts may be joined with '+' in any "
+            f"order)"
+        )
     plant = Params()
     uncertain = "uncertain" in parts
     dist_part = next((p for p in parts if p in _DISTURBANCES), None)
@@ -113,12 +132,24 @@ def get(name: str) -> Scenario:
         desc.append("controller model from Table 1's uncertain column, plant nominal")
     else:
         desc.append("exact model")
-    canonical = "+".join(([ "uncertain"] if uncertain else []) + ([dist_part] if dist_part
-                                                                     else [])) or "nominal"
+    canonical = (
+        "+".join((["uncertain"] if uncertain else []) + ([dist_part] if dist_part else []))
+        or "nominal"
+    )
     return Scenario(
-        name=canonical, description="; ".join(desc), reference=REFERENCE,
-        initial_offset=INITIAL_OFFSET, disturbance=disturbance, plant_params=plant,
+        name=canonical,
+        description="; ".join(desc),
+        reference=REFERENCE,
+        initial_offset=INITIAL_OFFSET,
+        disturbance=disturbance,
+        plant_params=plant,
         controller_params=Params.paper_uncertain() if uncertain else plant,
-        fl_gains=FL_GAINS, smc_gains=SMC_GAINS, duration=DURATION, dt=DT,
-        control_dt=CONTROL_DT, force_limit=FORCE_LIMIT, reach_band=REACH_BAND,
-        tags=tuple(parts))
+        fl_gains=FL_GAINS,
+        smc_gains=SMC_GAINS,
+        duration=DURATION,
+        dt=DT,
+        control_dt=CONTROL_DT,
+        force_limit=FORCE_LIMIT,
+        reach_band=REACH_BAND,
+        tags=tuple(parts),
+    )

@@ -50,9 +50,20 @@ from rps3_mj.studies.robustness.runs import run_chunk
 from rps3_mj.studies.robustness.spec import StudySpec, parse_spec
 from rps3_mj.studies.robustness.store import ChunkStore
 
-__all__ = ["ChunkFn", "ProgressFn", "Outcome", "run_study", "run_chunks_local",
-           "run_chunks_dask", "WorkerLost", "auto_chunk", "CHUNKS_PER_WORKER",
-           "MAX_RUN_SAMPLES", "MUJOCO_MAX_CHUNK", "COMPILED_CHUNK"]
+__all__ = [
+    "CHUNKS_PER_WORKER",
+    "COMPILED_CHUNK",
+    "MAX_RUN_SAMPLES",
+    "MUJOCO_MAX_CHUNK",
+    "ChunkFn",
+    "Outcome",
+    "ProgressFn",
+    "WorkerLost",
+    "auto_chunk",
+    "run_chunks_dask",
+    "run_chunks_local",
+    "run_study",
+]
 
 #: Chunks per worker a chosen chunk size aims at: few and large amortise the loop's fixed
 #: cost per step (module docstring); two rather than one halve what an interrupt loses and
@@ -176,9 +187,15 @@ class _Worker:
         self.conn.close()
 
 
-def run_chunks_local(raw: dict, chunks: Sequence[int], *, workers: int,
-                     on_chunk: Callable[[int, list[dict]], None],
-                     chunk_fn: ChunkFn = chunk_task, retries: int = 2) -> int:
+def run_chunks_local(
+    raw: dict,
+    chunks: Sequence[int],
+    *,
+    workers: int,
+    on_chunk: Callable[[int, list[dict]], None],
+    chunk_fn: ChunkFn = chunk_task,
+    retries: int = 2,
+) -> int:
     """Run ``chunks`` on ``workers`` local processes; ``on_chunk(k, rows)`` in this process
     as each one finishes. Returns the number of workers that died and were replaced.
 
@@ -187,7 +204,7 @@ def run_chunks_local(raw: dict, chunks: Sequence[int], *, workers: int,
         RuntimeError: a chunk raised (the message names the chunk).
     """
     ctx = multiprocessing.get_context("spawn")
-    pending = list(chunks)[::-1]                  # pop() from the end: ascending order
+    pending = list(chunks)[::-1]  # pop() from the end: ascending order
     failures: dict[int, int] = {}
     pool: list[_Worker] = []
     restarts = 0
@@ -215,12 +232,14 @@ def run_chunks_local(raw: dict, chunks: Sequence[int], *, workers: int,
                         msg = w.conn.recv()
                 except (EOFError, OSError):
                     msg = None
-                if msg is None:                   # the worker died while running chunk k
+                if msg is None:  # the worker died while running chunk k
                     w.proc.join()
                     failures[k] = failures.get(k, 0) + 1
                     if failures[k] > retries:
-                        raise WorkerLost(f"chunk {k} lost its worker {failures[k]} times "
-                                         f"(last exit code {w.proc.exitcode}); giving up")
+                        raise WorkerLost(
+                            f"chunk {k} lost its worker {failures[k]} times "
+                            f"(last exit code {w.proc.exitcode}); giving up"
+                        )
                     w.chunk = None
                     w.stop()
                     pool.remove(w)
@@ -241,9 +260,15 @@ def run_chunks_local(raw: dict, chunks: Sequence[int], *, workers: int,
     return restarts
 
 
-def run_chunks_dask(raw: dict, chunks: Sequence[int], *, scheduler: str, workers: int,
-                    on_chunk: Callable[[int, list[dict]], None],
-                    chunk_fn: ChunkFn = chunk_task) -> int:
+def run_chunks_dask(
+    raw: dict,
+    chunks: Sequence[int],
+    *,
+    scheduler: str,
+    workers: int,
+    on_chunk: Callable[[int, list[dict]], None],
+    chunk_fn: ChunkFn = chunk_task,
+) -> int:
     """Run ``chunks`` on Dask (``scheduler``: ``"local"`` or an address). Returns 0 (Dask
     reschedules lost chunks itself).
 
@@ -253,26 +278,34 @@ def run_chunks_dask(raw: dict, chunks: Sequence[int], *, scheduler: str, workers
     try:
         from dask.distributed import Client, LocalCluster, as_completed
     except ImportError:
-        raise RuntimeError("--scheduler needs dask.distributed: pip install 'rps3_mj[dask]' "
-                           "(or pip install 'dask[distributed]')") from None
+        raise RuntimeError(
+            "--scheduler needs dask.distributed: pip install 'rps3_mj[dask]' "
+            "(or pip install 'dask[distributed]')"
+        ) from None
     cluster = None
     if scheduler == "local":
-        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                               dashboard_address=None)
+        cluster = LocalCluster(
+            n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None
+        )
         client = Client(cluster)
     else:
         client = Client(scheduler, timeout="20s")
     try:
-        futures = [client.submit(chunk_fn, raw, k, pure=False, key=f"rps3-chunk-{k}-"
-                                 f"{os.getpid()}-{id(raw):x}") for k in chunks]
+        futures = [
+            client.submit(
+                chunk_fn, raw, k, pure=False, key=f"rps3-chunk-{k}-{os.getpid()}-{id(raw):x}"
+            )
+            for k in chunks
+        ]
         index = {f.key: k for f, k in zip(futures, chunks)}
         for fut in as_completed(futures):
             k = index[fut.key]
             try:
                 rows = fut.result()
             except Exception as exc:
-                raise RuntimeError(f"chunk {k} failed on Dask: {type(exc).__name__}: "
-                                   f"{exc}") from None
+                raise RuntimeError(
+                    f"chunk {k} failed on Dask: {type(exc).__name__}: {exc}"
+                ) from None
             on_chunk(k, rows)
     finally:
         client.close()
@@ -281,9 +314,15 @@ def run_chunks_dask(raw: dict, chunks: Sequence[int], *, scheduler: str, workers
     return 0
 
 
-def run_study(spec: StudySpec, out: str | os.PathLike[str], *, workers: int = 1,
-              scheduler: str | None = None, progress: ProgressFn | None = None,
-              chunk_fn: ChunkFn = chunk_task) -> tuple[ChunkStore, Outcome]:
+def run_study(
+    spec: StudySpec,
+    out: str | os.PathLike[str],
+    *,
+    workers: int = 1,
+    scheduler: str | None = None,
+    progress: ProgressFn | None = None,
+    chunk_fn: ChunkFn = chunk_task,
+) -> tuple[ChunkStore, Outcome]:
     """Run every chunk of ``spec`` not yet stored in ``out``; write ``summary.csv``.
 
     Args:
@@ -306,7 +345,7 @@ def run_study(spec: StudySpec, out: str | os.PathLike[str], *, workers: int = 1,
     """
     if not isinstance(workers, int) or workers < 1:
         raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
-    if spec.chunk_auto:                   # the folder's size if it holds the study already
+    if spec.chunk_auto:  # the folder's size if it holds the study already
         stored = ChunkStore.stored_chunk(out, spec)
         spec = spec.with_chunk(stored if stored is not None else auto_chunk(spec, workers))
     store = ChunkStore(out, spec)
@@ -327,14 +366,25 @@ def run_study(spec: StudySpec, out: str | os.PathLike[str], *, workers: int = 1,
     raw = spec.task_raw
     if todo:
         if scheduler is not None:
-            restarts = run_chunks_dask(raw, todo, scheduler=scheduler, workers=workers,
-                                       on_chunk=on_chunk, chunk_fn=chunk_fn)
+            restarts = run_chunks_dask(
+                raw,
+                todo,
+                scheduler=scheduler,
+                workers=workers,
+                on_chunk=on_chunk,
+                chunk_fn=chunk_fn,
+            )
         elif workers == 1:
             for k in todo:
                 on_chunk(k, chunk_fn(raw, k))
         else:
-            restarts = run_chunks_local(raw, todo, workers=workers, on_chunk=on_chunk,
-                                        chunk_fn=chunk_fn)
+            restarts = run_chunks_local(
+                raw, todo, workers=workers, on_chunk=on_chunk, chunk_fn=chunk_fn
+            )
     store.write_summary()
-    return store, Outcome(total_runs=spec.n_runs, skipped_runs=skipped,
-                          ran_runs=spec.n_runs - skipped, worker_restarts=restarts)
+    return store, Outcome(
+        total_runs=spec.n_runs,
+        skipped_runs=skipped,
+        ran_runs=spec.n_runs - skipped,
+        worker_restarts=restarts,
+    )

@@ -28,14 +28,17 @@ from typing import Any
 
 import numpy as np
 
-from rps3_mj.control.controllers import (FeedbackLinearization, SlidingModeController,
-                                         matched_perturbation_bound)
+from rps3_mj.control.controllers import (
+    FeedbackLinearization,
+    SlidingModeController,
+    matched_perturbation_bound,
+)
 from rps3_mj.sim.batch import simulate_batch
 from rps3_mj.sim.results import ARRAY_FIELDS, Result, metrics
 from rps3_mj.studies.robustness.sampling import Draw, draw, noise_rng
 from rps3_mj.studies.robustness.spec import AXES, PointSpec, StudySpec
 
-__all__ = ["run_chunk", "run_batch", "run_one", "sensor_noise", "METRIC_COLUMNS"]
+__all__ = ["METRIC_COLUMNS", "run_batch", "run_chunk", "run_one", "sensor_noise"]
 
 _UNITS = ("rad", "rad", "m")
 
@@ -45,8 +48,8 @@ METRIC_COLUMNS = tuple(
     + [f"peak_steady_{a}_{u}" for a, u in zip(AXES, _UNITS)]
     + [f"mean_steady_{a}_{u}" for a, u in zip(AXES, _UNITS)]
     + [f"reaching_time_{a}_s" for a in AXES]
-    + ["reach_s", "peak_force_N", "rms_force_N", "chattering_N_per_s", "success",
-       "smc_eps_margin"])
+    + ["reach_s", "peak_force_N", "rms_force_N", "chattering_N_per_s", "success", "smc_eps_margin"]
+)
 
 
 def _empty_metrics() -> dict:
@@ -58,8 +61,11 @@ def _row_metrics(res: Result, point: PointSpec) -> dict:
     t, F = res.t, res.F
     steady = t >= t[0] + (1.0 - point.steady_fraction) * (t[-1] - t[0])
     Fs, ts = F[steady], t[steady]
-    chat = float(np.mean(np.sum(np.abs(np.diff(Fs, axis=0)), axis=0)) / (ts[-1] - ts[0])) \
-        if len(ts) >= 2 else math.nan
+    chat = (
+        float(np.mean(np.sum(np.abs(np.diff(Fs, axis=0)), axis=0)) / (ts[-1] - ts[0]))
+        if len(ts) >= 2
+        else math.nan
+    )
     out = {}
     for a, u, v in zip(AXES, _UNITS, m.rms_steady):
         out[f"rms_steady_{a}_{u}"] = float(v)
@@ -73,8 +79,9 @@ def _row_metrics(res: Result, point: PointSpec) -> dict:
     out["peak_force_N"] = float(m.peak_force)
     out["rms_force_N"] = float(np.sqrt(np.mean(F**2)))
     out["chattering_N_per_s"] = chat
-    out["success"] = bool(math.isfinite(out["reach_s"])
-                          and all(p <= b for p, b in zip(m.peak_steady, point.band)))
+    out["success"] = bool(
+        math.isfinite(out["reach_s"]) and all(p <= b for p, b in zip(m.peak_steady, point.band))
+    )
     return out
 
 
@@ -99,8 +106,10 @@ def _noise_std(point: PointSpec) -> tuple[np.ndarray, np.ndarray]:
         std, rate = n["pose_std"], n["pose_rate_std"]
     else:
         std, rate = n["encoder_std"], n["encoder_rate_std"]
-    return (np.broadcast_to(np.asarray(std, dtype=float), (3,)),
-            np.broadcast_to(np.asarray(rate, dtype=float), (3,)))
+    return (
+        np.broadcast_to(np.asarray(std, dtype=float), (3,)),
+        np.broadcast_to(np.asarray(rate, dtype=float), (3,)),
+    )
 
 
 def _noisy(point: PointSpec) -> bool:
@@ -171,8 +180,9 @@ def run_batch(jobs: Sequence[tuple[PointSpec, Draw, str]], *, seed: int) -> list
         outs.append(out)
         if d.feasible:
             sc = point.scenario
-            groups.setdefault((point.plant_name, point.duration, sc.dt, sc.control_dt,
-                               point.sensor), []).append(j)
+            groups.setdefault(
+                (point.plant_name, point.duration, sc.dt, sc.control_dt, point.sensor), []
+            ).append(j)
     for (plant, duration, dt, control_dt, sensor), idx in groups.items():
         x0s, ctrls, noises = [], [], []
         for j in idx:
@@ -189,22 +199,38 @@ def run_batch(jobs: Sequence[tuple[PointSpec, Draw, str]], *, seed: int) -> list
                     noise[b] = nb
         del noises
         batch = simulate_batch(
-            ctrls, [jobs[j][0].scenario.reference for j in idx], x0=np.array(x0s),
-            xd0=np.zeros((len(idx), 3)), duration=duration,
-            plant_params=[jobs[j][1].plant_params for j in idx], plant=plant, dt=dt,
-            control_dt=control_dt, disturbance=[jobs[j][1].disturbance for j in idx],
-            force_limit=[jobs[j][0].scenario.force_limit for j in idx], sensor=sensor,
-            record=("e", "F"), on_infeasible="mark", sensor_noise=noise)
+            ctrls,
+            [jobs[j][0].scenario.reference for j in idx],
+            x0=np.array(x0s),
+            xd0=np.zeros((len(idx), 3)),
+            duration=duration,
+            plant_params=[jobs[j][1].plant_params for j in idx],
+            plant=plant,
+            dt=dt,
+            control_dt=control_dt,
+            disturbance=[jobs[j][1].disturbance for j in idx],
+            force_limit=[jobs[j][0].scenario.force_limit for j in idx],
+            sensor=sensor,
+            record=("e", "F"),
+            on_infeasible="mark",
+            sensor_noise=noise,
+        )
         del noise
         for b, j in enumerate(idx):
             out, point = outs[j], jobs[j][0]
             status = str(batch.status[b])
             if status == "infeasible":
-                out.update(status="infeasible", reason=_first_line(batch.errors[b]),
-                           smc_eps_margin=math.nan)
+                out.update(
+                    status="infeasible",
+                    reason=_first_line(batch.errors[b]),
+                    smc_eps_margin=math.nan,
+                )
             elif status == "diverged":
-                out.update(status="diverged", reason=_first_line(batch.errors[b]),
-                           divergence_time_s=float(batch.divergence_time[b]))
+                out.update(
+                    status="diverged",
+                    reason=_first_line(batch.errors[b]),
+                    divergence_time_s=float(batch.divergence_time[b]),
+                )
                 res = _run_result(batch, b)
                 if len(res):
                     out["peak_force_N"] = float(np.max(np.abs(res.F)))
@@ -230,13 +256,15 @@ def run_chunk(spec: StudySpec, k: int) -> list[dict]:
         point = spec.points[p]
         if (p, s) not in draws:
             draws[(p, s)] = draw(point, spec.seed, s)
-        heads.append({"run_id": run_id, "point": p, "sample": s,
-                      "controller": spec.controllers[c]})
+        heads.append({"run_id": run_id, "point": p, "sample": s, "controller": spec.controllers[c]})
         jobs.append((point, draws[(p, s)], spec.controllers[c]))
     rows = []
     for row, (point, d, _), res in zip(heads, jobs, run_batch(jobs, seed=spec.seed)):
-        row.update(status=res.pop("status"), reason=res.pop("reason"),
-                   divergence_time_s=res.pop("divergence_time_s"))
+        row.update(
+            status=res.pop("status"),
+            reason=res.pop("reason"),
+            divergence_time_s=res.pop("divergence_time_s"),
+        )
         for key, value in point.grid_values.items():
             row[f"grid_{key}"] = value
         row.update(d.values)

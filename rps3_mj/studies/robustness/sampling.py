@@ -25,10 +25,16 @@ from scipy.special import ndtri
 
 from rps3_mj.model.params import Params
 from rps3_mj.sim.scenario import Disturbance
-from rps3_mj.studies.robustness.spec import (AXES, INERTIA_KEY, PARAM_NAMES, PARAM_UNITS, Dist,
-                                             PointSpec)
+from rps3_mj.studies.robustness.spec import (
+    AXES,
+    INERTIA_KEY,
+    PARAM_NAMES,
+    PARAM_UNITS,
+    Dist,
+    PointSpec,
+)
 
-__all__ = ["Draw", "draw", "noise_rng", "N_SLOTS"]
+__all__ = ["N_SLOTS", "Draw", "draw", "noise_rng"]
 
 #: Uniform variates consumed per sample.
 N_SLOTS = 2 * (len(PARAM_NAMES) + 1) + 3 + 3
@@ -104,7 +110,7 @@ def draw(point: PointSpec, seed: int, sample: int) -> Draw:
     for name in PARAM_NAMES:
         ratio = getattr(base_ctrl, name) / getattr(base, name)
         d = point.mismatch[name]
-        delta = d.bias + _raw(d, u[k])                # mismatch Dists are relative
+        delta = d.bias + _raw(d, u[k])  # mismatch Dists are relative
         ctrl_kw[name] = plant_kw[name] * ratio * (1.0 + scale * delta)
         k += 1
     d = point.mismatch[INERTIA_KEY]
@@ -124,10 +130,17 @@ def draw(point: PointSpec, seed: int, sample: int) -> Draw:
         unit = PARAM_UNITS[name]
         values[f"ctrl_{name}_{unit}"] = ctrl_kw[name]
     for name in PARAM_NAMES:
-        values[f"mismatch_{name}_rel"] = ctrl_kw[name] / plant_kw[name] - 1.0 \
-            if plant_kw[name] != 0.0 else math.nan
-    values.update({"dist_kind": point.disturbance_kind, "dist_amplitude_N": amp,
-                   "dist_frequency_Hz": freq, "dist_onset_s": onset})
+        values[f"mismatch_{name}_rel"] = (
+            ctrl_kw[name] / plant_kw[name] - 1.0 if plant_kw[name] != 0.0 else math.nan
+        )
+    values.update(
+        {
+            "dist_kind": point.disturbance_kind,
+            "dist_amplitude_N": amp,
+            "dist_frequency_Hz": freq,
+            "dist_onset_s": onset,
+        }
+    )
     for ax, unit, v in zip(AXES, ("rad", "rad", "m"), offset):
         values[f"x0_offset_{ax}_{unit}"] = v
     reason = ""
@@ -146,6 +159,13 @@ def draw(point: PointSpec, seed: int, sample: int) -> Draw:
             dist = Disturbance(point.disturbance_kind, amp, freq, onset, point.channel)
         except ValueError as exc:
             reason = f"disturbance: {exc}"
-    return Draw(point=point.index, sample=sample, values=values, plant_params=plant,
-                controller_params=ctrl, disturbance=dist,
-                initial_offset=offset, reason=reason)  # type: ignore[arg-type]
+    return Draw(
+        point=point.index,
+        sample=sample,
+        values=values,
+        plant_params=plant,
+        controller_params=ctrl,
+        disturbance=dist,
+        initial_offset=offset,
+        reason=reason,
+    )  # type: ignore[arg-type]

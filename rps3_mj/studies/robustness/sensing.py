@@ -29,7 +29,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from rps3_mj.control.controllers import ControlOutput, Controller, TaskModel, TaskState
+from rps3_mj.control.controllers import Controller, ControlOutput, TaskModel, TaskState
 from rps3_mj.control.references import ReferenceSample
 from rps3_mj.model.kinematics import task_from_legs
 from rps3_mj.model.params import Params
@@ -52,9 +52,19 @@ class NoisySensing:
         x0: (3,) initial guess of the encoders' forward kinematics (rad, rad, m).
     """
 
-    def __init__(self, controller: Controller, sensor: str, plant_params: Params, *,
-                 std: ArrayLike, rate_std: ArrayLike, rng: np.random.Generator, samples: int,
-                 control_dt: float, x0: ArrayLike) -> None:
+    def __init__(
+        self,
+        controller: Controller,
+        sensor: str,
+        plant_params: Params,
+        *,
+        std: ArrayLike,
+        rate_std: ArrayLike,
+        rng: np.random.Generator,
+        samples: int,
+        control_dt: float,
+        x0: ArrayLike,
+    ) -> None:
         if sensor not in ("pose", "encoders"):
             raise ValueError(f"sensor must be 'pose' or 'encoders', got {sensor!r}")
         self.inner = controller
@@ -90,5 +100,9 @@ class NoisySensing:
         return self.compute(t, state, reference).F
 
     def describe(self) -> dict:
-        return dict(self.inner.describe(), sensing=self.sensor, noise_std=self._std.tolist(),
-                    noise_rate_std=self._rate_std.tolist())
+        return dict(
+            self.inner.describe(),
+            sensing=self.sensor,
+            noise_std=self._std.tolist(),
+            noise_rate_std=self._rate_std.tolist(),
+        )

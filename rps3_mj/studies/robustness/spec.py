@@ -65,11 +65,21 @@ from pathlib import Path
 from typing import Any
 
 from rps3_mj.control.controllers import FLGains, SMCGains, Switching
+from rps3_mj.sim.scenario import CONTROLLER_NAMES, Scenario
 from rps3_mj.studies import scenarios
-from rps3_mj.sim.scenario import CONTROLLER_NAMES, Disturbance, Scenario
 
-__all__ = ["SpecError", "Dist", "StudySpec", "PointSpec", "load_spec", "parse_spec",
-           "PARAM_NAMES", "PARAM_UNITS", "INERTIA_KEY", "DEFAULT_CHUNK"]
+__all__ = [
+    "DEFAULT_CHUNK",
+    "INERTIA_KEY",
+    "PARAM_NAMES",
+    "PARAM_UNITS",
+    "Dist",
+    "PointSpec",
+    "SpecError",
+    "StudySpec",
+    "load_spec",
+    "parse_spec",
+]
 
 #: The uncertain parameters of the manipulator, in draw order, and their units.
 PARAM_NAMES = ("R", "r", "m_p", "Ixx", "Iyy", "Izz")
@@ -83,10 +93,29 @@ AXES = ("phi", "theta", "Zc")
 #: before the choice became automatic; also what a folder from then has stored).
 DEFAULT_CHUNK = 20
 
-_STUDY_KEYS = {"name", "scenario", "controllers", "plant", "sensor", "duration", "samples",
-               "seed", "chunk", "band", "steady_fraction"}
-_SECTIONS = {"study", "plant", "mismatch", "disturbance", "initial_offset", "noise", "gains",
-             "grid"}
+_STUDY_KEYS = {
+    "name",
+    "scenario",
+    "controllers",
+    "plant",
+    "sensor",
+    "duration",
+    "samples",
+    "seed",
+    "chunk",
+    "band",
+    "steady_fraction",
+}
+_SECTIONS = {
+    "study",
+    "plant",
+    "mismatch",
+    "disturbance",
+    "initial_offset",
+    "noise",
+    "gains",
+    "grid",
+}
 _DIST_KEYS = {"amplitude", "frequency", "onset"}
 _NOISE_KEYS = {"pose_std", "pose_rate_std", "encoder_std", "encoder_rate_std"}
 _FL_KEYS = {"omega", "kp", "kd"}
@@ -130,8 +159,13 @@ class Dist:
         return lo, hi
 
     def to_json(self) -> dict:
-        return {"kind": self.kind, "relative": self.relative, "a": self.a, "b": self.b,
-                "bias": self.bias}
+        return {
+            "kind": self.kind,
+            "relative": self.relative,
+            "a": self.a,
+            "b": self.b,
+            "bias": self.bias,
+        }
 
 
 def _num(value: Any, key: str, *, positive: bool = False, nonneg: bool = False) -> float:
@@ -154,16 +188,19 @@ def _dist(value: Any, key: str, *, relative_only: bool = False) -> Dist:
         return Dist("fixed", relative=True, bias=v) if relative_only else Dist("fixed", a=v)
     extra = set(value) - {"dist", "low", "high", "mean", "std", "spread", "bias"}
     if extra:
-        raise SpecError(f"{key}.{sorted(extra)[0]}: unknown key (expected dist, low, high, "
-                        f"mean, std, spread, bias)")
+        raise SpecError(
+            f"{key}.{sorted(extra)[0]}: unknown key (expected dist, low, high, "
+            f"mean, std, spread, bias)"
+        )
     kind = value.get("dist")
     if kind not in ("uniform", "normal"):
         raise SpecError(f"{key}.dist: expected 'uniform' or 'normal', got {kind!r}")
     bias = _num(value.get("bias", 0.0), f"{key}.bias")
     if "spread" in value:
         if {"low", "high", "mean", "std"} & set(value):
-            raise SpecError(f"{key}: give either spread (relative) or low/high, mean/std "
-                            f"(absolute), not both")
+            raise SpecError(
+                f"{key}: give either spread (relative) or low/high, mean/std (absolute), not both"
+            )
         s = _num(value["spread"], f"{key}.spread")
         if s < 0.0:
             raise SpecError(f"{key}.spread: must be >= 0, got {value['spread']!r}")
@@ -277,7 +314,7 @@ class StudySpec:
     text: str = field(default="", repr=False)
     chunk_auto: bool = False
 
-    def with_chunk(self, chunk: int) -> "StudySpec":
+    def with_chunk(self, chunk: int) -> StudySpec:
         """The same study in chunks of ``chunk`` runs (same digest: the runs do not depend
         on the chunking)."""
         if isinstance(chunk, bool) or not isinstance(chunk, int) or chunk < 1:
@@ -331,8 +368,9 @@ def _check_keys(table: Any, allowed: set[str], where: str) -> dict:
         raise SpecError(f"{where}: expected a table, got {table!r}")
     for k in table:
         if k not in allowed:
-            raise SpecError(f"{where}.{k}: unknown key (expected one of "
-                            f"{', '.join(sorted(allowed))})")
+            raise SpecError(
+                f"{where}.{k}: unknown key (expected one of {', '.join(sorted(allowed))})"
+            )
     return table
 
 
@@ -361,8 +399,9 @@ def _grid_key_ok(key: str) -> bool:
     if len(parts) == 2 and parts[0] == "noise":
         return parts[1] in _NOISE_KEYS
     if len(parts) == 3 and parts[0] == "gains":
-        return (parts[1] == "fl" and parts[2] in _FL_KEYS) or \
-            (parts[1] == "smc" and parts[2] in _SMC_KEYS)
+        return (parts[1] == "fl" and parts[2] in _FL_KEYS) or (
+            parts[1] == "smc" and parts[2] in _SMC_KEYS
+        )
     return False
 
 
@@ -384,8 +423,10 @@ def _parse_point(raw: dict, index: int, grid_values: dict) -> PointSpec:
     duration = _num(study.get("duration", sc.duration), "study.duration", positive=True)
     n_ctrl = round(duration / sc.control_dt)
     if n_ctrl < 2 or abs(n_ctrl * sc.control_dt - duration) > 1e-9 * max(1.0, duration):
-        raise SpecError(f"study.duration: {duration!r} s must be a multiple of the control "
-                        f"period {sc.control_dt!r} s (and at least 2 of them)")
+        raise SpecError(
+            f"study.duration: {duration!r} s must be a multiple of the control "
+            f"period {sc.control_dt!r} s (and at least 2 of them)"
+        )
     band = _triple(study.get("band", list(sc.reach_band)), "study.band")
     if min(band) <= 0.0:
         raise SpecError(f"study.band: must be > 0 on every axis, got {list(band)}")
@@ -396,52 +437,71 @@ def _parse_point(raw: dict, index: int, grid_values: dict) -> PointSpec:
     plant_tab = _check_keys(raw.get("plant", {}), set(PARAM_NAMES) | {INERTIA_KEY}, "plant")
     plant = {}
     base = sc.plant_params
-    plant[INERTIA_KEY] = _dist(plant_tab[INERTIA_KEY], f"plant.{INERTIA_KEY}",
-                               relative_only=True) if INERTIA_KEY in plant_tab else \
-        Dist("fixed", relative=True)
-    if plant[INERTIA_KEY].kind != "normal" and \
-            1.0 + plant[INERTIA_KEY].bias + plant[INERTIA_KEY].a <= 0.0:
+    plant[INERTIA_KEY] = (
+        _dist(plant_tab[INERTIA_KEY], f"plant.{INERTIA_KEY}", relative_only=True)
+        if INERTIA_KEY in plant_tab
+        else Dist("fixed", relative=True)
+    )
+    if (
+        plant[INERTIA_KEY].kind != "normal"
+        and 1.0 + plant[INERTIA_KEY].bias + plant[INERTIA_KEY].a <= 0.0
+    ):
         raise SpecError(f"plant.{INERTIA_KEY}: the distribution allows inertias <= 0")
     for name in PARAM_NAMES:
-        d = _dist(plant_tab[name], f"plant.{name}") if name in plant_tab else Dist("fixed",
-                                                                                 relative=True)
+        d = (
+            _dist(plant_tab[name], f"plant.{name}")
+            if name in plant_tab
+            else Dist("fixed", relative=True)
+        )
         lo, _ = d.bounds(getattr(base, name))
         if name in ("R", "r") and lo <= 0.0:
-            raise SpecError(f"plant.{name}: impossible geometry: the distribution allows "
-                            f"{name} = {lo:g} m <= 0")
+            raise SpecError(
+                f"plant.{name}: impossible geometry: the distribution allows {name} = {lo:g} m <= 0"
+            )
         plant[name] = d
-    mis_tab = _check_keys(raw.get("mismatch", {}), set(PARAM_NAMES) | {"scale", INERTIA_KEY},
-                          "mismatch")
+    mis_tab = _check_keys(
+        raw.get("mismatch", {}), set(PARAM_NAMES) | {"scale", INERTIA_KEY}, "mismatch"
+    )
     scale = _num(mis_tab.get("scale", 1.0), "mismatch.scale", nonneg=True)
     mismatch = {}
     for name in (*PARAM_NAMES, INERTIA_KEY):
-        d = _dist(mis_tab[name], f"mismatch.{name}", relative_only=True) if name in mis_tab \
+        d = (
+            _dist(mis_tab[name], f"mismatch.{name}", relative_only=True)
+            if name in mis_tab
             else Dist("fixed", relative=True)
-        lowest = 1.0 + scale * (d.bias + d.a)     # smallest controller/plant factor
+        )
+        lowest = 1.0 + scale * (d.bias + d.a)  # smallest controller/plant factor
         if d.kind in ("uniform", "fixed") and lowest <= 0.0:
             what = "impossible geometry" if name in ("R", "r") else "non-physical model"
-            raise SpecError(f"mismatch.{name}: {what}: the controller's {name} can reach "
-                            f"{lowest:g} x the plant's (<= 0)")
+            raise SpecError(
+                f"mismatch.{name}: {what}: the controller's {name} can reach "
+                f"{lowest:g} x the plant's (<= 0)"
+            )
         mismatch[name] = d
 
-    dist_tab = _check_keys(raw.get("disturbance", {}), _DIST_KEYS | {"kind", "channel"},
-                           "disturbance")
+    dist_tab = _check_keys(
+        raw.get("disturbance", {}), _DIST_KEYS | {"kind", "channel"}, "disturbance"
+    )
     kind = dist_tab.get("kind", sc.disturbance.kind)
     if kind not in ("none", "step", "sine"):
         raise SpecError(f"disturbance.kind: expected 'none', 'step' or 'sine', got {kind!r}")
-    channel = _triple(dist_tab.get("channel", list(sc.disturbance.channel)),
-                      "disturbance.channel", nonneg=False)
+    channel = _triple(
+        dist_tab.get("channel", list(sc.disturbance.channel)), "disturbance.channel", nonneg=False
+    )
     dd = {}
     for name in ("amplitude", "frequency", "onset"):
-        d = _dist(dist_tab[name], f"disturbance.{name}") if name in dist_tab else \
-            Dist("fixed", a=getattr(sc.disturbance, name))
+        d = (
+            _dist(dist_tab[name], f"disturbance.{name}")
+            if name in dist_tab
+            else Dist("fixed", a=getattr(sc.disturbance, name))
+        )
         if d.relative:
-            raise SpecError(f"disturbance.{name}: give an absolute value or low/high, "
-                            f"mean/std (no spread)")
+            raise SpecError(
+                f"disturbance.{name}: give an absolute value or low/high, mean/std (no spread)"
+            )
         lo, _ = d.bounds()
         if d.kind != "normal" and lo < 0.0:
-            raise SpecError(f"disturbance.{name}: must be >= 0, the distribution allows "
-                            f"{lo:g}")
+            raise SpecError(f"disturbance.{name}: must be >= 0, the distribution allows {lo:g}")
         dd[name] = d
     if kind == "sine" and dd["frequency"].kind == "fixed" and dd["frequency"].a <= 0.0:
         raise SpecError("disturbance.frequency: a sine disturbance needs a frequency > 0 Hz")
@@ -449,11 +509,16 @@ def _parse_point(raw: dict, index: int, grid_values: dict) -> PointSpec:
     off_tab = _check_keys(raw.get("initial_offset", {}), set(AXES), "initial_offset")
     offsets = []
     for k, ax in enumerate(AXES):
-        d = _dist(off_tab[ax], f"initial_offset.{ax}") if ax in off_tab else \
-            Dist("fixed", a=sc.initial_offset[k])
+        d = (
+            _dist(off_tab[ax], f"initial_offset.{ax}")
+            if ax in off_tab
+            else Dist("fixed", a=sc.initial_offset[k])
+        )
         if d.relative:
-            raise SpecError(f"initial_offset.{ax}: give an absolute value (rad or m), "
-                            f"low/high or mean/std (no spread)")
+            raise SpecError(
+                f"initial_offset.{ax}: give an absolute value (rad or m), "
+                f"low/high or mean/std (no spread)"
+            )
         offsets.append(d)
 
     noise_tab = _check_keys(raw.get("noise", {}), _NOISE_KEYS, "noise")
@@ -461,8 +526,9 @@ def _parse_point(raw: dict, index: int, grid_values: dict) -> PointSpec:
     other = "encoder" if sensor == "pose" else "pose"
     for k in (f"{other}_std", f"{other}_rate_std"):
         if max(noise[k]) > 0.0:
-            raise SpecError(f"noise.{k}: noise on the {other} sensor, but study.sensor = "
-                            f"{sensor!r}")
+            raise SpecError(
+                f"noise.{k}: noise on the {other} sensor, but study.sensor = {sensor!r}"
+            )
 
     gains_tab = _check_keys(raw.get("gains", {}), {"fl", "smc"}, "gains")
     fl_tab = _check_keys(gains_tab.get("fl", {}), _FL_KEYS, "gains.fl")
@@ -473,8 +539,10 @@ def _parse_point(raw: dict, index: int, grid_values: dict) -> PointSpec:
                 raise SpecError("gains.fl: give omega or kp/kd, not both")
             fl = FLGains.critically_damped(_gain(fl_tab["omega"], "gains.fl.omega"))
         else:
-            fl = FLGains(kp=_gain(fl_tab.get("kp", list(sc.fl_gains.kp)), "gains.fl.kp"),
-                         kd=_gain(fl_tab.get("kd", list(sc.fl_gains.kd)), "gains.fl.kd"))
+            fl = FLGains(
+                kp=_gain(fl_tab.get("kp", list(sc.fl_gains.kp)), "gains.fl.kp"),
+                kd=_gain(fl_tab.get("kd", list(sc.fl_gains.kd)), "gains.fl.kd"),
+            )
     except SpecError:
         raise
     except ValueError as exc:
@@ -487,26 +555,45 @@ def _parse_point(raw: dict, index: int, grid_values: dict) -> PointSpec:
     try:
         smc_kw["switching"] = Switching(sw)
     except ValueError:
-        raise SpecError(f"gains.smc.switching: expected one of "
-                        f"{', '.join(s.value for s in Switching)}, got {sw!r}") from None
+        raise SpecError(
+            f"gains.smc.switching: expected one of "
+            f"{', '.join(s.value for s in Switching)}, got {sw!r}"
+        ) from None
     try:
         smc = SMCGains(**smc_kw)
     except ValueError as exc:
         raise SpecError(f"gains.smc: {exc}") from None
 
     # a fixed plant must be a valid manipulator (drawn ones are checked per run)
-    fixed = {n: plant[n].bounds(getattr(base, n))[0] for n in PARAM_NAMES
-             if plant[n].kind == "fixed"}
+    fixed = {
+        n: plant[n].bounds(getattr(base, n))[0] for n in PARAM_NAMES if plant[n].kind == "fixed"
+    }
     try:
         base.replace(**fixed)
     except ValueError as exc:
         raise SpecError(f"plant: {exc}") from None
-    return PointSpec(index=index, grid_values=grid_values, scenario=sc, plant_name=plant_name,
-                     sensor=sensor, duration=duration, plant=plant, mismatch=mismatch,
-                     mismatch_scale=scale, disturbance_kind=kind, channel=channel,
-                     amplitude=dd["amplitude"], frequency=dd["frequency"], onset=dd["onset"],
-                     initial_offset=tuple(offsets), noise=noise, fl_gains=fl, smc_gains=smc,
-                     band=band, steady_fraction=steady)
+    return PointSpec(
+        index=index,
+        grid_values=grid_values,
+        scenario=sc,
+        plant_name=plant_name,
+        sensor=sensor,
+        duration=duration,
+        plant=plant,
+        mismatch=mismatch,
+        mismatch_scale=scale,
+        disturbance_kind=kind,
+        channel=channel,
+        amplitude=dd["amplitude"],
+        frequency=dd["frequency"],
+        onset=dd["onset"],
+        initial_offset=tuple(offsets),
+        noise=noise,
+        fl_gains=fl,
+        smc_gains=smc,
+        band=band,
+        steady_fraction=steady,
+    )
 
 
 def parse_spec(raw: dict, *, text: str = "") -> StudySpec:
@@ -519,8 +606,9 @@ def parse_spec(raw: dict, *, text: str = "") -> StudySpec:
         raise SpecError(f"spec: expected a table, got {type(raw).__name__}")
     for k in raw:
         if k not in _SECTIONS:
-            raise SpecError(f"{k}: unknown section (expected one of "
-                            f"{', '.join(sorted(_SECTIONS))})")
+            raise SpecError(
+                f"{k}: unknown section (expected one of {', '.join(sorted(_SECTIONS))})"
+            )
     raw = copy.deepcopy(raw)
     study = _check_keys(raw.get("study", {}), _STUDY_KEYS, "study")
     name = study.get("name", "study")
@@ -529,11 +617,16 @@ def parse_spec(raw: dict, *, text: str = "") -> StudySpec:
     ctrls = study.get("controllers", list(CONTROLLER_NAMES))
     if isinstance(ctrls, str):
         ctrls = [ctrls]
-    if not isinstance(ctrls, list) or not ctrls or any(c not in CONTROLLER_NAMES
-                                                         for c in ctrls) \
-            or len(set(ctrls)) != len(ctrls):
-        raise SpecError(f"study.controllers: expected distinct names among "
-                        f"{', '.join(CONTROLLER_NAMES)}, got {ctrls!r}")
+    if (
+        not isinstance(ctrls, list)
+        or not ctrls
+        or any(c not in CONTROLLER_NAMES for c in ctrls)
+        or len(set(ctrls)) != len(ctrls)
+    ):
+        raise SpecError(
+            f"study.controllers: expected distinct names among "
+            f"{', '.join(CONTROLLER_NAMES)}, got {ctrls!r}"
+        )
     samples = study.get("samples", 1)
     if isinstance(samples, bool) or not isinstance(samples, int) or samples < 1:
         raise SpecError(f"study.samples: expected an integer >= 1, got {samples!r}")
@@ -569,9 +662,18 @@ def parse_spec(raw: dict, *, text: str = "") -> StudySpec:
             if gv:
                 raise SpecError(f"{exc} (at grid point {gv})") from None
             raise
-    return StudySpec(name=name, controllers=tuple(ctrls), samples=samples, seed=seed,
-                     chunk=chunk, grid=tuple(grid), points=tuple(points), raw=raw, text=text,
-                     chunk_auto=chunk_auto)
+    return StudySpec(
+        name=name,
+        controllers=tuple(ctrls),
+        samples=samples,
+        seed=seed,
+        chunk=chunk,
+        grid=tuple(grid),
+        points=tuple(points),
+        raw=raw,
+        text=text,
+        chunk_auto=chunk_auto,
+    )
 
 
 def _flatten_grid(tab: dict, prefix: str = "") -> list[tuple[str, Any]]:

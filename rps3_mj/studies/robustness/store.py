@@ -26,7 +26,7 @@ from pathlib import Path
 
 from rps3_mj.studies.robustness.spec import StudySpec, canonical_json
 
-__all__ = ["StoreError", "ChunkStore", "atomic_write", "format_value", "FORMAT_VERSION"]
+__all__ = ["FORMAT_VERSION", "ChunkStore", "StoreError", "atomic_write", "format_value"]
 
 FORMAT_VERSION = 1
 _OURS = ("spec.toml", "spec.json", "summary.csv", "report.md", "chunks", "figures")
@@ -47,7 +47,7 @@ def atomic_write(path: Path, data: str | bytes) -> None:
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, path)
-    except BaseException:   # e.g. Ctrl-C while writing: leave no temporary file behind
+    except BaseException:  # e.g. Ctrl-C while writing: leave no temporary file behind
         with contextlib.suppress(FileNotFoundError):
             tmp.unlink()
         raise
@@ -85,11 +85,13 @@ class ChunkStore:
         try:
             self._open()
         except PermissionError as exc:
-            raise StoreError(f"output folder {self.root} is not writable: "
-                             f"{exc.strerror or exc}") from None
+            raise StoreError(
+                f"output folder {self.root} is not writable: {exc.strerror or exc}"
+            ) from None
         except OSError as exc:
-            raise StoreError(f"output folder {self.root} cannot be used: "
-                             f"{exc.strerror or exc}") from None
+            raise StoreError(
+                f"output folder {self.root} cannot be used: {exc.strerror or exc}"
+            ) from None
 
     def _open(self) -> None:
         if self.root.exists() and not self.root.is_dir():
@@ -101,32 +103,49 @@ class ChunkStore:
                 meta = json.loads(meta_path.read_text(encoding="utf-8"))
                 digest = meta["digest"]
             except (ValueError, KeyError, TypeError):
-                raise StoreError(f"{meta_path} is not a study spec written by rps3 sweep; "
-                                 f"use another --out") from None
+                raise StoreError(
+                    f"{meta_path} is not a study spec written by rps3 sweep; use another --out"
+                ) from None
             if digest != self.spec.digest:
                 keys = _changed_keys(meta.get("spec", {}), self.spec.raw)
-                raise StoreError(f"{self.root} holds a different study (changed: "
-                                 f"{', '.join(keys) or 'spec'}); use a new --out folder or "
-                                 f"the original spec")
+                raise StoreError(
+                    f"{self.root} holds a different study (changed: "
+                    f"{', '.join(keys) or 'spec'}); use a new --out folder or "
+                    f"the original spec"
+                )
             if meta.get("chunk", self.spec.chunk) != self.spec.chunk:
-                raise StoreError(f"{self.root} holds this study in chunks of {meta['chunk']} "
-                                 f"runs, not {self.spec.chunk}; resume it with "
-                                 f"StudySpec.with_chunk({meta['chunk']}) (run_study does)")
+                raise StoreError(
+                    f"{self.root} holds this study in chunks of {meta['chunk']} "
+                    f"runs, not {self.spec.chunk}; resume it with "
+                    f"StudySpec.with_chunk({meta['chunk']}) (run_study does)"
+                )
         else:
             stray = [n for n in _OURS if (self.root / n).exists()]
             if stray:
-                raise StoreError(f"{self.root} has {stray[0]} but no spec.json: not a sweep "
-                                 f"folder of rps3; use another --out")
+                raise StoreError(
+                    f"{self.root} has {stray[0]} but no spec.json: not a sweep "
+                    f"folder of rps3; use another --out"
+                )
         self.chunk_dir.mkdir(exist_ok=True)
         for tmp in self.chunk_dir.glob(".chunk-*.json.tmp-*"):
-            tmp.unlink()                          # ours, left by a killed sweep
+            tmp.unlink()  # ours, left by a killed sweep
         if not meta_path.exists():
             if self.spec.text:
                 atomic_write(self.root / "spec.toml", self.spec.text)
-            atomic_write(meta_path, json.dumps(
-                {"format": FORMAT_VERSION, "digest": self.spec.digest,
-                 "n_runs": self.spec.n_runs, "chunk": self.spec.chunk,
-                 "spec": json.loads(canonical_json(self.spec.raw))}, indent=1) + "\n")
+            atomic_write(
+                meta_path,
+                json.dumps(
+                    {
+                        "format": FORMAT_VERSION,
+                        "digest": self.spec.digest,
+                        "n_runs": self.spec.n_runs,
+                        "chunk": self.spec.chunk,
+                        "spec": json.loads(canonical_json(self.spec.raw)),
+                    },
+                    indent=1,
+                )
+                + "\n",
+            )
         elif not os.access(self.chunk_dir, os.W_OK):
             raise StoreError(f"output folder {self.chunk_dir} is not writable")
 
@@ -141,8 +160,9 @@ class ChunkStore:
         if not isinstance(meta, dict) or meta.get("digest") != spec.digest:
             return None
         chunk = meta.get("chunk")
-        return chunk if isinstance(chunk, int) and not isinstance(chunk, bool) and chunk > 0 \
-            else None
+        return (
+            chunk if isinstance(chunk, int) and not isinstance(chunk, bool) and chunk > 0 else None
+        )
 
     # ---------------------------------------------------------------------------------------
     def chunk_path(self, k: int) -> Path:
@@ -162,19 +182,27 @@ class ChunkStore:
             data = json.loads(p.read_text(encoding="utf-8"))
         except (OSError, ValueError):
             return False
-        return (data.get("digest") == self.spec.digest
-                and data.get("run_ids") == list(self.spec.chunk_runs(k))
-                and [r.get("run_id") for r in data.get("rows", [])] == data["run_ids"])
+        return (
+            data.get("digest") == self.spec.digest
+            and data.get("run_ids") == list(self.spec.chunk_runs(k))
+            and [r.get("run_id") for r in data.get("rows", [])] == data["run_ids"]
+        )
 
     def write_chunk(self, k: int, rows: Sequence[dict]) -> None:
         """Store the rows of chunk k atomically."""
         ids = list(self.spec.chunk_runs(k))
         if [r["run_id"] for r in rows] != ids:
-            raise ValueError(f"chunk {k}: rows for run ids {[r['run_id'] for r in rows]}, "
-                             f"expected {ids}")
-        atomic_write(self.chunk_path(k), json.dumps(
-            {"digest": self.spec.digest, "chunk": k, "run_ids": ids, "rows": list(rows)},
-            default=_json_default) + "\n")
+            raise ValueError(
+                f"chunk {k}: rows for run ids {[r['run_id'] for r in rows]}, expected {ids}"
+            )
+        atomic_write(
+            self.chunk_path(k),
+            json.dumps(
+                {"digest": self.spec.digest, "chunk": k, "run_ids": ids, "rows": list(rows)},
+                default=_json_default,
+            )
+            + "\n",
+        )
 
     def rows(self) -> list[dict]:
         """Every stored row, in run-id order."""

@@ -15,10 +15,16 @@ import numpy as np
 
 from rps3_mj.studies.robustness.spec import AXES, StudySpec
 
-__all__ = ["wilson_interval", "GroupStats", "group_stats", "report_markdown", "varying_columns",
-           "finite"]
+__all__ = [
+    "GroupStats",
+    "finite",
+    "group_stats",
+    "report_markdown",
+    "varying_columns",
+    "wilson_interval",
+]
 
-_Z95 = 1.959963984540054      # two-sided 95% normal quantile
+_Z95 = 1.959963984540054  # two-sided 95% normal quantile
 
 
 def wilson_interval(successes: int, n: int, *, z: float = _Z95) -> tuple[float, float]:
@@ -86,21 +92,39 @@ def group_stats(spec: StudySpec, rows: Sequence[dict]) -> list[GroupStats]:
             units = ("rad", "rad", "m")
             rms = [finite(r[f"rms_steady_{a}_{u}"] for r in ok) for a, u in zip(AXES, units)]
             pf = finite(r["peak_force_N"] for r in ok)
-            out.append(GroupStats(
-                point=point.index, controller=c, grid_values=dict(point.grid_values),
-                n=len(rs), ok=len(ok), diverged=sum(r["status"] == "diverged" for r in rs),
-                infeasible=len(rs) - len(feas), success=succ,
-                rate=succ / len(feas) if feas else math.nan,
-                ci=wilson_interval(succ, len(feas)),
-                rms_median=tuple(_q(a, 0.5) for a in rms),  # type: ignore[arg-type]
-                rms_p95=tuple(_q(a, 0.95) for a in rms),  # type: ignore[arg-type]
-                peak_force_median=_q(pf, 0.5), peak_force_p95=_q(pf, 0.95)))
+            out.append(
+                GroupStats(
+                    point=point.index,
+                    controller=c,
+                    grid_values=dict(point.grid_values),
+                    n=len(rs),
+                    ok=len(ok),
+                    diverged=sum(r["status"] == "diverged" for r in rs),
+                    infeasible=len(rs) - len(feas),
+                    success=succ,
+                    rate=succ / len(feas) if feas else math.nan,
+                    ci=wilson_interval(succ, len(feas)),
+                    rms_median=tuple(_q(a, 0.5) for a in rms),  # type: ignore[arg-type]
+                    rms_p95=tuple(_q(a, 0.95) for a in rms),  # type: ignore[arg-type]
+                    peak_force_median=_q(pf, 0.5),
+                    peak_force_p95=_q(pf, 0.95),
+                )
+            )
     return out
 
 
-def varying_columns(rows: Sequence[dict], prefixes: Sequence[str] = (
-        "grid_", "mismatch_", "plant_", "dist_amplitude", "dist_frequency", "dist_onset",
-        "x0_offset_")) -> list[str]:
+def varying_columns(
+    rows: Sequence[dict],
+    prefixes: Sequence[str] = (
+        "grid_",
+        "mismatch_",
+        "plant_",
+        "dist_amplitude",
+        "dist_frequency",
+        "dist_onset",
+        "x0_offset_",
+    ),
+) -> list[str]:
     """Grid/drawn columns that take more than one numeric value across ``rows``, in the
     order of ``prefixes``; a column equal to an earlier one on every row (e.g. the three
     inertia mismatches drawn as one factor) is left out. The controller's absolute values
@@ -114,9 +138,11 @@ def varying_columns(rows: Sequence[dict], prefixes: Sequence[str] = (
             if not c.startswith(prefix) or c in out:
                 continue
             vals = tuple(r.get(c) for r in rows)
-            if len(set(vals)) > 1 and all(isinstance(v, (int, float))
-                                          and not isinstance(v, bool) for v in vals) \
-                    and vals not in seen:
+            if (
+                len(set(vals)) > 1
+                and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in vals)
+                and vals not in seen
+            ):
                 out.append(c)
                 seen.append(vals)
     return out
@@ -133,48 +159,65 @@ def _grid_label(g: dict) -> str:
     return ", ".join(f"{k} = {v}" for k, v in g.items()) or "-"
 
 
-def report_markdown(spec: StudySpec, rows: Sequence[dict], *, figures: Sequence[str] = (),
-                    elapsed_s: float | None = None) -> str:
+def report_markdown(
+    spec: StudySpec,
+    rows: Sequence[dict],
+    *,
+    figures: Sequence[str] = (),
+    elapsed_s: float | None = None,
+) -> str:
     """The study's ``report.md``: what was run and its findings in numbers."""
     stats = group_stats(spec, rows)
     p0 = spec.points[0]
     band = p0.band
-    lines = [f"# Study `{spec.name}`", "",
-             f"{spec.n_runs} runs: {len(spec.points)} grid point(s) x {spec.samples} draw(s) "
-             f"x {len(spec.controllers)} controller(s) ({', '.join(spec.controllers)}); "
-             f"scenario `{p0.scenario.name}`, {p0.plant_name} plant, {p0.sensor} sensing, "
-             f"{p0.duration:g} s per run, seed {spec.seed}."
-             + (f" Wall time {elapsed_s:.1f} s." if elapsed_s is not None else ""), "",
-             f"Success: the run finished, reached the band |e| <= ({band[0] * 1e3:g} mrad, "
-             f"{band[1] * 1e3:g} mrad, {band[2] * 1e3:g} mm) and stayed inside it over the "
-             f"final {p0.steady_fraction:.0%} of the run, on every axis. Rate among the "
-             f"feasible draws, with its 95% Wilson interval. Errors: steady RMS of the TRUE "
-             f"error (phi / theta in mrad, Zc in mm), median and 95th percentile of the ok "
-             f"runs.", "",
-             "| grid point | controller | runs | ok | diverged | infeasible | success rate "
-             "(95% CI) | median steady RMS | p95 steady RMS | median / p95 peak force (N) |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        f"# Study `{spec.name}`",
+        "",
+        f"{spec.n_runs} runs: {len(spec.points)} grid point(s) x {spec.samples} draw(s) "
+        f"x {len(spec.controllers)} controller(s) ({', '.join(spec.controllers)}); "
+        f"scenario `{p0.scenario.name}`, {p0.plant_name} plant, {p0.sensor} sensing, "
+        f"{p0.duration:g} s per run, seed {spec.seed}."
+        + (f" Wall time {elapsed_s:.1f} s." if elapsed_s is not None else ""),
+        "",
+        f"Success: the run finished, reached the band |e| <= ({band[0] * 1e3:g} mrad, "
+        f"{band[1] * 1e3:g} mrad, {band[2] * 1e3:g} mm) and stayed inside it over the "
+        f"final {p0.steady_fraction:.0%} of the run, on every axis. Rate among the "
+        f"feasible draws, with its 95% Wilson interval. Errors: steady RMS of the TRUE "
+        f"error (phi / theta in mrad, Zc in mm), median and 95th percentile of the ok "
+        f"runs.",
+        "",
+        "| grid point | controller | runs | ok | diverged | infeasible | success rate "
+        "(95% CI) | median steady RMS | p95 steady RMS | median / p95 peak force (N) |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for g in stats:
-        rate = "-" if math.isnan(g.rate) else \
-            f"{g.rate:.3f} ({g.ci[0]:.3f}-{g.ci[1]:.3f})"
-        lines.append(f"| {_grid_label(g.grid_values)} | {g.controller.upper()} | {g.n} | "
-                     f"{g.ok} | {g.diverged} | {g.infeasible} | {rate} | "
-                     f"{_fmt_axes(g.rms_median)} | {_fmt_axes(g.rms_p95)} | "
-                     f"{g.peak_force_median:.0f} / {g.peak_force_p95:.0f} |")
+        rate = "-" if math.isnan(g.rate) else f"{g.rate:.3f} ({g.ci[0]:.3f}-{g.ci[1]:.3f})"
+        lines.append(
+            f"| {_grid_label(g.grid_values)} | {g.controller.upper()} | {g.n} | "
+            f"{g.ok} | {g.diverged} | {g.infeasible} | {rate} | "
+            f"{_fmt_axes(g.rms_median)} | {_fmt_axes(g.rms_p95)} | "
+            f"{g.peak_force_median:.0f} / {g.peak_force_p95:.0f} |"
+        )
     paired = _paired_lines(spec, rows)
     if paired:
         lines += ["", "Paired comparison (same draw, both controllers), per grid point:", ""]
         lines += paired
     div = [r for r in rows if r["status"] == "diverged"]
     if div:
-        lines += ["", f"{len(div)} run(s) diverged; earliest at "
-                      f"{min(r['divergence_time_s'] for r in div):.3f} s "
-                      f"(run {min(div, key=lambda r: r['divergence_time_s'])['run_id']}: "
-                      f"{min(div, key=lambda r: r['divergence_time_s'])['reason']})."]
+        lines += [
+            "",
+            f"{len(div)} run(s) diverged; earliest at "
+            f"{min(r['divergence_time_s'] for r in div):.3f} s "
+            f"(run {min(div, key=lambda r: r['divergence_time_s'])['run_id']}: "
+            f"{min(div, key=lambda r: r['divergence_time_s'])['reason']}).",
+        ]
     inf = [r for r in rows if r["status"] == "infeasible"]
     if inf:
-        lines += ["", f"{len(inf)} run(s) infeasible (recorded, not simulated); first "
-                      f"reason: {inf[0]['reason']}"]
+        lines += [
+            "",
+            f"{len(inf)} run(s) infeasible (recorded, not simulated); first "
+            f"reason: {inf[0]['reason']}",
+        ]
     if figures:
         lines += ["", "## Figures", ""] + [f"![{f}]({f})" for f in figures]
     return "\n".join(lines) + "\n"
@@ -195,12 +238,19 @@ def _paired_lines(spec: StudySpec, rows: Sequence[dict]) -> list[str]:
         n = len(pairs)
         force = sum(p["smc"]["peak_force_N"] < p["fl"]["peak_force_N"] for p in pairs)
         units = ("rad", "rad", "m")
-        better = sum(all(p["smc"][f"rms_steady_{a}_{u}"] < p["fl"][f"rms_steady_{a}_{u}"]
-                         for a, u in zip(AXES, units)) for p in pairs)
+        better = sum(
+            all(
+                p["smc"][f"rms_steady_{a}_{u}"] < p["fl"][f"rms_steady_{a}_{u}"]
+                for a, u in zip(AXES, units)
+            )
+            for p in pairs
+        )
         lo_f, hi_f = wilson_interval(force, n)
         lo_b, hi_b = wilson_interval(better, n)
-        out.append(f"- {_grid_label(point.grid_values)}: SMC's peak force below FL's in "
-                   f"{force}/{n} draws ({force / n:.3f}, CI {lo_f:.3f}-{hi_f:.3f}); SMC's "
-                   f"steady RMS error below FL's on every axis in {better}/{n} "
-                   f"({better / n:.3f}, CI {lo_b:.3f}-{hi_b:.3f}).")
+        out.append(
+            f"- {_grid_label(point.grid_values)}: SMC's peak force below FL's in "
+            f"{force}/{n} draws ({force / n:.3f}, CI {lo_f:.3f}-{hi_f:.3f}); SMC's "
+            f"steady RMS error below FL's on every axis in {better}/{n} "
+            f"({better / n:.3f}, CI {lo_b:.3f}-{hi_b:.3f})."
+        )
     return out
