@@ -89,3 +89,29 @@ def test_bad_shapes_are_refused() -> None:
         effort.total_variation_rate(np.zeros(5), np.zeros((4, 3)))
     with pytest.raises(ValueError, match="S must have the shape"):
         effort.actuator_energy(np.zeros(5), np.zeros((5, 3)), np.zeros((5, 2)))
+
+
+def test_metrics_carry_the_effort_of_a_real_run() -> None:
+    # Metrics' actuator energy takes S from second-order differences of the recorded leg
+    # lengths; the exact S from the closed-form kinematics (q, q' from x, x') is the independent
+    # check. Measured 3.1e-5 relative over the paper's nominal 2 s FL run (the difference sits in
+    # the first steps, where the initial off-track makes l''' large); 3e-4 is 10x that, and
+    # far below the differences between controllers this measure is used to rank (> 1e-2).
+    from rps3_mj import kinematics as kin
+    from rps3_mj import scenarios
+    from rps3_mj.sim.loop import run_scenario
+    from rps3_mj.sim.results import metrics
+
+    sc = scenarios.get("nominal")
+    r = run_scenario(sc, controller="fl", plant="analytic", duration=2.0)
+    m = metrics(r, [2e-3, 2e-3, 1e-3])
+    q, qd = kin.full_pose_rates(r.x, r.xd, sc.plant_params)
+    exact = effort.actuator_energy(r.t, r.F, kin.leg_rates(q, qd, sc.plant_params))
+    assert m.actuator_energy == pytest.approx(exact, rel=3e-4)
+    assert m.force_squared_integral == pytest.approx(effort.force_squared_integral(r.t, r.F))
+    # The reaching phase is the run up to the slowest axis' reaching time.
+    reach = r.t <= m.reach + 1e-12
+    assert m.tv_reaching == pytest.approx(effort.total_variation_rate(r.t[reach], r.F[reach]))
+    assert 0.0 <= m.hf_share <= 1.0
+    assert m.saturation_time == 0.0  # the nominal scenario has no force limit reached
+    assert {"tv_reaching", "hf_share", "actuator_energy"} <= set(m.to_dict())

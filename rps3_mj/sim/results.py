@@ -21,6 +21,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from rps3_mj.files import atomic_path, dumps_strict
+from rps3_mj.sim import effort
 
 __all__ = [
     "ARRAY_FIELDS",
@@ -302,6 +303,16 @@ class Metrics:
             steady window, ``mean_i sum_k |F_i(t_k+1) - F_i(t_k)| / T`` (N/s). A smooth force
             tracking the 0.5 Hz reference has a few tens of N/s; switching at the 1 kHz
             control rate gives ~1e6 N/s.
+        tv_reaching: force total variation per second over the reaching phase, from the start
+            to ``reach`` (N/s; NaN if the band is never reached). Definitions of this and the
+            following effort measures, once: :mod:`rps3_mj.sim.effort`.
+        hf_share: share of the force power above ``effort.HF_CUTOFF_HZ`` (20 Hz) in the steady
+            window (1).
+        force_squared_integral: ``sum_i integral F_i^2 dt`` over the run (N^2 s).
+        actuator_energy: ``integral sum_i |F_i S_i| dt`` over the run (J), with the leg rates
+            ``S`` taken as second-order differences of the recorded leg lengths (3e-5 relative
+            to the exact leg rates on the nominal FL run).
+        saturation_time: time any leg is at ``metadata["force_limit_N"]`` (s; 0 without one).
         status: the result's ``metadata["status"]`` (``"ok"`` or ``"diverged"``: then the
             numbers cover the samples up to the divergence).
         duration: simulated time covered (s).
@@ -318,6 +329,11 @@ class Metrics:
     peak_force_time: float = math.nan
     rms_force: float = math.nan
     chattering: float = math.nan
+    tv_reaching: float = math.nan
+    hf_share: float = math.nan
+    force_squared_integral: float = math.nan
+    actuator_energy: float = math.nan
+    saturation_time: float = math.nan
     status: str = "ok"
     duration: float = math.nan
     steady_start: float = math.nan
@@ -412,11 +428,19 @@ def metrics(
     if np.count_nonzero(steady) >= 2:
         es, Fs, ts = e[steady], F[steady], t[steady]
         rms_s, peak_s = np.sqrt(np.mean(es**2, axis=0)), np.max(np.abs(es), axis=0)
-        chat = float(np.mean(np.sum(np.abs(np.diff(Fs, axis=0)), axis=0)) / (ts[-1] - ts[0]))
+        chat = effort.total_variation_rate(ts, Fs)
+        hf = effort.high_frequency_share(ts, Fs)
     else:
-        rms_s, peak_s, chat = _nan3(), _nan3(), math.nan
+        rms_s, peak_s, chat, hf = _nan3(), _nan3(), math.nan, math.nan
     ss = np.mean(e[final], axis=0) if np.count_nonzero(final) else _nan3()
     rt = reaching_time(t, e, bnd) if status == "ok" else np.full(3, np.inf)
+    reach = float(np.max(rt))
+    reaching = t <= reach + 1e-12
+    tv_reach = (
+        effort.total_variation_rate(t[reaching], F[reaching]) if math.isfinite(reach) else math.nan
+    )
+    S = np.gradient(result.l, t, axis=0, edge_order=2)
+    limit = meta.get("force_limit_N")
     absF = np.abs(F)
     return Metrics(
         rms=np.sqrt(np.mean(e**2, axis=0)),
@@ -429,6 +453,11 @@ def metrics(
         peak_force_time=float(t[np.argmax(np.max(absF, axis=1))]),
         rms_force=float(np.sqrt(np.mean(F**2))),
         chattering=chat,
+        tv_reaching=tv_reach,
+        hf_share=hf,
+        force_squared_integral=effort.force_squared_integral(t, F),
+        actuator_energy=effort.actuator_energy(t, F, S),
+        saturation_time=effort.saturation_time(t, F, None if limit is None else float(limit)),
         status=status,
         duration=float(t[-1] - t[0]),
         steady_start=t_steady,
