@@ -206,8 +206,10 @@ def test_view_under_xvfb_shows_platform_and_ghost(xvfb: str, tmp_path: Path) -> 
     cmd = [
         sys.executable,
         "-c",
-        "from rps3_mj.cli import main; raise SystemExit(main("
-        "['view', '--scenario', 'nominal', '--controller', 'fl', '--duration', '4']))",
+        (
+            "from rps3_mj.cli import main; raise SystemExit(main("
+            "['view', '--scenario', 'nominal', '--controller', 'fl', '--duration', '4']))"
+        ),
     ]
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     best = (0, 0)

@@ -105,8 +105,10 @@ def test_wheel_ships_the_models_and_runs_from_an_empty_folder(installed, tmp_pat
         [
             str(installed / "python"),
             "-c",
-            "import rps3_mj, rps3_mj.mj.loader as l; print(rps3_mj.__file__); "
-            "print(l.MODEL_DIR); print(sorted(p.name for p in l.MODEL_DIR.iterdir()))",
+            (
+                "import rps3_mj, rps3_mj.mj.loader as l; print(rps3_mj.__file__); "
+                "print(l.MODEL_DIR); print(sorted(p.name for p in l.MODEL_DIR.iterdir()))"
+            ),
         ],
         tmp_path,
         env,

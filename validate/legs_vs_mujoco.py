@@ -94,13 +94,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     w.writerows(rows)
     _write(args.out / "legs_vs_mujoco.csv", buf.getvalue())
     md = [
-        "Extended analytic model (`Params(legs=LegParams().with_mass(m))`) vs MuJoCo "
-        "(`mjmodel.build` of the same Params: physical legs, leg gravity on, loops stiffened), "
-        f"{args.states} random states per mass, platform {BASE}. Relative errors "
-        "|a - a_ref| / |a_ref| of the leg accelerations (forces for mj_inverse).",
+        (
+            "Extended analytic model (`Params(legs=LegParams().with_mass(m))`) vs MuJoCo "
+            "(`mjmodel.build` of the same Params: physical legs, leg gravity on, loops stiffened), "
+            f"{args.states} random states per mass, platform {BASE}. Relative errors "
+            "|a - a_ref| / |a_ref| of the leg accelerations (forces for mj_inverse)."
+        ),
         "",
-        "| leg mass (kg) | mj_forward max (median) | rigid solve from MuJoCo's M, J max | "
-        "mj_inverse forces max | paper's massless model vs MuJoCo, median (max) |",
+        (
+            "| leg mass (kg) | mj_forward max (median) | rigid solve from MuJoCo's M, J max | "
+            "mj_inverse forces max | paper's massless model vs MuJoCo, median (max) |"
+        ),
         "|---|---|---|---|---|",
     ]
     for r in rows:

@@ -127,9 +127,11 @@ def measure(folder: Path, seeds: int = 5) -> str:
 
 def _measure(folder: Path, seeds: int) -> str:
     rows = [
-        "| scene | accel error bare vs load() (median / max, 200 states) | 1 s home +/-50 N: "
-        "max loop gap, warnings | 1 s random over ctrl range: max loop gap, warnings | "
-        "same through load() (+/-50 N; range) |",
+        (
+            "| scene | accel error bare vs load() (median / max, 200 states) | 1 s home +/-50 N: "
+            "max loop gap, warnings | 1 s random over ctrl range: max loop gap, warnings | "
+            "same through load() (+/-50 N; range) |"
+        ),
         "|---|---|---|---|---|",
     ]
     for name in SCENES:

@@ -76,12 +76,14 @@ def header(ctx: Context) -> None:
     ctx.md += [
         "# Analytic 3-RPS model vs MuJoCo",
         "",
-        f"MuJoCo {mujoco.__version__}; parameters {p} (Ixx != Iyy on purpose); "
-        f"{len(ctx.states)} random states (seed {mvm.SEED}): |phi|, |theta| <= 0.3 rad, "
-        "Zc in [0.35, 0.7] m, |S| <= 1 m/s, F in [0, 400] N. Model: `mjmodel.build()` "
-        f"defaults (leg mass {builder.LEG_MASS:g} kg, invweight scale "
-        f"{builder.INVWEIGHT_SCALE:g}, RK4 dt {builder.TIMESTEP:g} s, Newton tolerance 0 x "
-        f"{builder.SOLVER_ITERATIONS} iterations).",
+        (
+            f"MuJoCo {mujoco.__version__}; parameters {p} (Ixx != Iyy on purpose); "
+            f"{len(ctx.states)} random states (seed {mvm.SEED}): |phi|, |theta| <= 0.3 rad, "
+            "Zc in [0.35, 0.7] m, |S| <= 1 m/s, F in [0, 400] N. Model: `mjmodel.build()` "
+            f"defaults (leg mass {builder.LEG_MASS:g} kg, invweight scale "
+            f"{builder.INVWEIGHT_SCALE:g}, RK4 dt {builder.TIMESTEP:g} s, Newton tolerance 0 x "
+            f"{builder.SOLVER_ITERATIONS} iterations)."
+        ),
         "",
     ]
 
@@ -91,9 +93,11 @@ def kinematics_section(ctx: Context) -> None:
     ctx.md += ["## 1. Kinematics (max abs error)", "", "| quantity | max error |", "|---|---|"]
     ctx.md += [f"| {k} | {v:.2e} m |" for k, v in ctx.res["kinematics"].items()] + [""]
     ctx.md += [
-        "site_vs_B: MuJoCo's leg-tip and platform sites vs analytic B_i; loop_gap: "
-        "tip-to-ball site distance after set_state; fk_vs_pose: analytic Newton FK from "
-        "the MuJoCo leg lengths vs MuJoCo's platform pose (FK tolerance bound).",
+        (
+            "site_vs_B: MuJoCo's leg-tip and platform sites vs analytic B_i; loop_gap: "
+            "tip-to-ball site distance after set_state; fk_vs_pose: analytic Newton FK from "
+            "the MuJoCo leg lengths vs MuJoCo's platform pose (FK tolerance bound)."
+        ),
         "",
     ]
 
@@ -103,9 +107,11 @@ def jacobian_section(ctx: Context) -> None:
     ctx.md += [
         "## 2. Jacobians",
         "",
-        f"- max |N_analytic - N_mujoco| = {j['N']:.2e} "
-        "(N_mujoco: null space of the connect Jacobians from `mj_jacSite`, platform rows "
-        "from `mj_jacBody`, rotational rows mapped by E^-1)",
+        (
+            f"- max |N_analytic - N_mujoco| = {j['N']:.2e} "
+            "(N_mujoco: null space of the connect Jacobians from `mj_jacSite`, platform rows "
+            "from `mj_jacBody`, rotational rows mapped by E^-1)"
+        ),
         f"- max |W N_mujoco - I| = {j['W_N_mj']:.2e}",
         "",
     ]
@@ -142,12 +148,14 @@ def dynamics_section(ctx: Context) -> None:
     ]
     ctx.md += [
         "",
-        "forward: `mj_forward` slide qacc vs `forward_dynamics`; rigid: exact "
-        "rigid-loop solve from MuJoCo's M (`mj_fullM`), bias and connect Jacobians "
-        "(`mj_jacSite`, `mj_jacDot`); inverse: `mj_inverse` (constraints disabled, then "
-        "[A_slide; J]^T [F; lambda] = qfrc_inverse) vs `inverse_dynamics`; gravity: the "
-        "same at rest. The floor ~3e-10 is the 1e-8 kg leg inertia (it scales with leg "
-        "mass).",
+        (
+            "forward: `mj_forward` slide qacc vs `forward_dynamics`; rigid: exact "
+            "rigid-loop solve from MuJoCo's M (`mj_fullM`), bias and connect Jacobians "
+            "(`mj_jacSite`, `mj_jacDot`); inverse: `mj_inverse` (constraints disabled, then "
+            "[A_slide; J]^T [F; lambda] = qfrc_inverse) vs `inverse_dynamics`; gravity: the "
+            "same at rest. The floor ~3e-10 is the 1e-8 kg leg inertia (it scales with leg "
+            "mass)."
+        ),
         "",
         f"![dynamics]({fig})",
         "",
@@ -225,10 +233,12 @@ def open_loop_section(ctx: Context) -> None:
     ctx.md += [
         "## 4. Open-loop trajectories (1 s)",
         "",
-        f"From q0 = {np.round(q0, 4).tolist()}, S0 = {S0.tolist()} m/s under static "
-        f"forces plus {ol_ref['amplitude']:g} N quasi-random terms held for "
-        f"{mvm.HOLD:g} s (identical in both models). Reference: the massless-leg model "
-        "integrated with DOP853, rtol 1e-12. connect solref = 2 dt for each dt.",
+        (
+            f"From q0 = {np.round(q0, 4).tolist()}, S0 = {S0.tolist()} m/s under static "
+            f"forces plus {ol_ref['amplitude']:g} N quasi-random terms held for "
+            f"{mvm.HOLD:g} s (identical in both models). Reference: the massless-leg model "
+            "integrated with DOP853, rtol 1e-12. connect solref = 2 dt for each dt."
+        ),
         "",
         "| integrator | max pose error | max loop gap (m) | warnings |",
         "|---|---|---|---|",
@@ -272,11 +282,15 @@ def leg_mass_section(ctx: Context) -> None:
     ctx.md += [
         "## 5. The massless-leg assumption: leg-mass sweep",
         "",
-        "Each leg: two uniform cylinders (0.6 x home length each), mass split equally. "
-        "'gravcomp': leg gravity cancelled (inertia only); otherwise physical legs.",
+        (
+            "Each leg: two uniform cylinders (0.6 x home length each), mass split equally. "
+            "'gravcomp': leg gravity cancelled (inertia only); otherwise physical legs."
+        ),
         "",
-        "| leg mass (kg) | acc. max (gc) | acc. median (gc) | traj. err (gc) | acc. max | "
-        "acc. median | traj. err |",
+        (
+            "| leg mass (kg) | acc. max (gc) | acc. median (gc) | traj. err (gc) | acc. max | "
+            "acc. median | traj. err |"
+        ),
         "|---|---|---|---|---|---|---|",
     ]
     ctx.md += ["| " + " | ".join(f"{v:.2e}" for v in row) + " |" for row in sweep]
@@ -286,13 +300,15 @@ def leg_mass_section(ctx: Context) -> None:
 
     ctx.md += [
         "",
-        "The paper's model stops being good to 1 % (relative leg-acceleration error, "
-        "log-log interpolated between swept masses) at a mass per leg of "
-        f"{fmt(lm_res['first_mass_over_1pct_acc_median'])} (median over states) / "
-        f"{fmt(lm_res['first_mass_over_1pct_acc_max'])} (worst state) for physical "
-        f"legs, and {fmt(lm_res['first_mass_over_1pct_acc_median_gravcomp'])} / "
-        f"{fmt(lm_res['first_mass_over_1pct_acc_max_gravcomp'])} when leg gravity is "
-        "compensated (inertia only). Errors grow linearly with leg mass.",
+        (
+            "The paper's model stops being good to 1 % (relative leg-acceleration error, "
+            "log-log interpolated between swept masses) at a mass per leg of "
+            f"{fmt(lm_res['first_mass_over_1pct_acc_median'])} (median over states) / "
+            f"{fmt(lm_res['first_mass_over_1pct_acc_max'])} (worst state) for physical "
+            f"legs, and {fmt(lm_res['first_mass_over_1pct_acc_median_gravcomp'])} / "
+            f"{fmt(lm_res['first_mass_over_1pct_acc_max_gravcomp'])} when leg gravity is "
+            "compensated (inertia only). Errors grow linearly with leg mass."
+        ),
         "",
         f"![leg mass]({f3})",
         "",
@@ -304,8 +320,10 @@ def warnings_section(ctx: Context) -> None:
     ctx.md += [
         "## 6. Warning-free rollout",
         "",
-        "`mjmodel.load(models/scene_massless.xml)` (the default), 1 s from the `home` "
-        "key under home ctrl +/- 50 N uniform noise held 10 ms:",
+        (
+            "`mjmodel.load(models/scene_massless.xml)` (the default), 1 s from the `home` "
+            "key under home ctrl +/- 50 N uniform noise held 10 ms:"
+        ),
         "",
         "```",
         json.dumps(ctx.res["warning_free"], indent=1),

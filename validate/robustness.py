@@ -385,11 +385,13 @@ def write_report(
         lines += [
             "## (f) Parameter uncertainty: FL degrades, SMC stays accurate",
             "",
-            "The controller's model is off by independent uniform errors within "
-            "`scale x` Table 1's deviations (R 12.5 %, r 16.7 %, m_p 10 %, the three "
-            "inertias together 10 %); the plant is nominal; pose sensing. (f) holds "
-            "for a draw when FL's steady RMS error is at least 10x its exact-model "
-            "value on some axis and SMC stays inside the band.",
+            (
+                "The controller's model is off by independent uniform errors within "
+                "`scale x` Table 1's deviations (R 12.5 %, r 16.7 %, m_p 10 %, the three "
+                "inertias together 10 %); the plant is nominal; pose sensing. (f) holds "
+                "for a draw when FL's steady RMS error is at least 10x its exact-model "
+                "value on some axis and SMC stays inside the band."
+            ),
             "",
         ]
         lines += [f"- {x}" for x in f_lines]
@@ -397,8 +399,10 @@ def write_report(
             "",
             "## (c) SMC needs less peak force than FL",
             "",
-            "Same draws, both controllers; fraction of draws where SMC's peak |F_i| is "
-            "below FL's, per uncertainty level:",
+            (
+                "Same draws, both controllers; fraction of draws where SMC's peak |F_i| is "
+                "below FL's, per uncertainty level:"
+            ),
             "",
         ]
         c_lines, c_probs = claim_c(spec, rows)
@@ -410,8 +414,10 @@ def write_report(
         lines += [
             "## The two plants agree statistically",
             "",
-            f"The MuJoCo study runs the first {m[0].samples} draws of the analytic "
-            "study (same seed, same sample index = same draw) on the MuJoCo plant:",
+            (
+                f"The MuJoCo study runs the first {m[0].samples} draws of the analytic "
+                "study (same seed, same sample index = same draw) on the MuJoCo plant:"
+            ),
             "",
         ]
         lines += [f"- {x}" for x in plants_agree(a[0], a[1], m[0], m[1])]
@@ -426,9 +432,11 @@ def write_report(
         lines += [
             "## (d) Step disturbance: FL keeps a Zc offset beyond the band, SMC does not",
             "",
-            "With the uncertainty box at scale 1 (the paper's magnitude of model "
-            "error, random direction); (d) holds for a draw when FL's |mean steady Zc "
-            "error| exceeds 1 mm and SMC's does not.",
+            (
+                "With the uncertainty box at scale 1 (the paper's magnitude of model "
+                "error, random direction); (d) holds for a draw when FL's |mean steady Zc "
+                "error| exceeds 1 mm and SMC's does not."
+            ),
             "",
         ]
         lines += [f"- {x}" for x in d_lines]
@@ -498,10 +506,12 @@ def write_report(
         [
             "## Where each claim holds and where it breaks",
             "",
-            "Per level, the probability that the claim holds for a random draw: "
-            "the fraction of draws, then its 95% Wilson interval in brackets "
-            "(the sections below give the counts and what was measured). A level "
-            "is listed as holding when P >= 0.95, breaking when P < 0.5:",
+            (
+                "Per level, the probability that the claim holds for a random draw: "
+                "the fraction of draws, then its 95% Wilson interval in brackets "
+                "(the sections below give the counts and what was measured). A level "
+                "is listed as holding when P >= 0.95, breaking when P < 0.5:"
+            ),
             "",
         ]
         + verdicts

@@ -179,15 +179,19 @@ def report_markdown(
         f"{p0.duration:g} s per run, seed {spec.seed}."
         + (f" Wall time {elapsed_s:.1f} s." if elapsed_s is not None else ""),
         "",
-        f"Success: the run finished, reached the band |e| <= ({band[0] * 1e3:g} mrad, "
-        f"{band[1] * 1e3:g} mrad, {band[2] * 1e3:g} mm) and stayed inside it over the "
-        f"final {p0.steady_fraction:.0%} of the run, on every axis. Rate among the "
-        f"feasible draws, with its 95% Wilson interval. Errors: steady RMS of the TRUE "
-        f"error (phi / theta in mrad, Zc in mm), median and 95th percentile of the ok "
-        f"runs.",
+        (
+            f"Success: the run finished, reached the band |e| <= ({band[0] * 1e3:g} mrad, "
+            f"{band[1] * 1e3:g} mrad, {band[2] * 1e3:g} mm) and stayed inside it over the "
+            f"final {p0.steady_fraction:.0%} of the run, on every axis. Rate among the "
+            f"feasible draws, with its 95% Wilson interval. Errors: steady RMS of the TRUE "
+            f"error (phi / theta in mrad, Zc in mm), median and 95th percentile of the ok "
+            f"runs."
+        ),
         "",
-        "| grid point | controller | runs | ok | diverged | infeasible | success rate "
-        "(95% CI) | median steady RMS | p95 steady RMS | median / p95 peak force (N) |",
+        (
+            "| grid point | controller | runs | ok | diverged | infeasible | success rate "
+            "(95% CI) | median steady RMS | p95 steady RMS | median / p95 peak force (N) |"
+        ),
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for g in stats:
@@ -206,17 +210,21 @@ def report_markdown(
     if div:
         lines += [
             "",
-            f"{len(div)} run(s) diverged; earliest at "
-            f"{min(r['divergence_time_s'] for r in div):.3f} s "
-            f"(run {min(div, key=lambda r: r['divergence_time_s'])['run_id']}: "
-            f"{min(div, key=lambda r: r['divergence_time_s'])['reason']}).",
+            (
+                f"{len(div)} run(s) diverged; earliest at "
+                f"{min(r['divergence_time_s'] for r in div):.3f} s "
+                f"(run {min(div, key=lambda r: r['divergence_time_s'])['run_id']}: "
+                f"{min(div, key=lambda r: r['divergence_time_s'])['reason']})."
+            ),
         ]
     inf = [r for r in rows if r["status"] == "infeasible"]
     if inf:
         lines += [
             "",
-            f"{len(inf)} run(s) infeasible (recorded, not simulated); first "
-            f"reason: {inf[0]['reason']}",
+            (
+                f"{len(inf)} run(s) infeasible (recorded, not simulated); first "
+                f"reason: {inf[0]['reason']}"
+            ),
         ]
     if figures:
         lines += ["", "## Figures", ""] + [f"![{f}]({f})" for f in figures]
