@@ -28,7 +28,13 @@ pytestmark = pytest.mark.skipif(not RPS3.exists(), reason=f"no rps3 console scri
 def rps3(*args: str, cwd: Path, timeout: float = 300) -> subprocess.CompletedProcess:
     env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
     return subprocess.run(
-        [str(RPS3), *args], cwd=cwd, capture_output=True, text=True, timeout=timeout, env=env
+        [str(RPS3), *args],
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env=env,
+        check=False,
     )
 
 

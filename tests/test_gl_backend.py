@@ -27,7 +27,12 @@ def test_render_without_mujoco_gl_picks_a_headless_backend() -> None:
     env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "PYOPENGL_PLATFORM")}
     env.pop("DISPLAY", None)  # headless, as on CI: GLFW could not serve it
     proc = subprocess.run(
-        [sys.executable, "-c", SCRIPT], env=env, capture_output=True, text=True, timeout=120
+        [sys.executable, "-c", SCRIPT],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
     )
     if proc.returncode != 0 and "cannot create an OpenGL context" in proc.stderr:
         pytest.skip("no OpenGL backend on this machine: " + proc.stderr.strip()[-200:])

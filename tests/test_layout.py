@@ -287,7 +287,12 @@ def import_side_effects(
     cwd.mkdir(parents=True, exist_ok=True)
     before = set(cwd.iterdir())
     run = subprocess.run(
-        [sys.executable, "-c", probe], capture_output=True, text=True, cwd=cwd, timeout=300
+        [sys.executable, "-c", probe],
+        capture_output=True,
+        text=True,
+        cwd=cwd,
+        timeout=300,
+        check=False,
     )
     assert run.returncode == 0, run.stderr
     found = {tuple(c) for c in json.loads(run.stdout.strip().splitlines()[-1])}

@@ -296,6 +296,7 @@ def test_missing_backend_says_what_to_install(tmp_path):
         text=True,
         timeout=60,
         cwd=Path(__file__).parent,
+        check=False,
     )
     assert "ERR" in out.stdout, out.stdout + out.stderr
     assert "GLBackendError" in out.stdout

@@ -116,7 +116,11 @@ def test_interrupt_and_resume_local_processes(reference, tmp_path, sig):
     assert 1 <= done < 12, "interrupted midway"
     assert not (out / "summary.csv").exists()
     res = subprocess.run(
-        _sweep_cmd(spec, out, "--workers", "2"), capture_output=True, text=True, timeout=300
+        _sweep_cmd(spec, out, "--workers", "2"),
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
     )
     assert res.returncode == 0, res.stderr
     assert f"({2 * done} already done" in res.stdout
@@ -137,6 +141,7 @@ def test_interrupt_and_resume_dask_local_cluster(reference, tmp_path, sig):
         capture_output=True,
         text=True,
         timeout=300,
+        check=False,
     )
     assert res.returncode == 0, res.stderr
     assert (out / "summary.csv").read_bytes() == expected
@@ -353,6 +358,6 @@ def test_builtin_studies_script_stops_cleanly_and_resumes(tmp_path, sig):
         time.sleep(0.05)
     assert not list(chunks.glob(".chunk-*"))  # only whole chunks
     if sig == signal.SIGTERM:  # the same command resumes (once: slow)
-        res = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+        res = subprocess.run(cmd, capture_output=True, text=True, timeout=300, check=False)
         assert res.returncode == 0, res.stderr
         assert (out / "uncertainty" / "summary.csv").exists() and (out / "report.md").exists()

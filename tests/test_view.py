@@ -111,6 +111,7 @@ def test_unreachable_display_is_a_one_line_error() -> None:
         capture_output=True,
         text=True,
         timeout=120,
+        check=False,
     )
     assert r.returncode == 2
     assert r.stderr.count("\n") == 1 and "cannot open the display ':9999'" in r.stderr, r.stderr
@@ -218,7 +219,10 @@ def test_view_under_xvfb_shows_platform_and_ghost(xvfb: str, tmp_path: Path) -> 
         while proc.poll() is None and time.monotonic() < deadline:
             time.sleep(0.5)
             shot = subprocess.run(
-                ["xwd", "-root", "-silent", "-display", xvfb], capture_output=True, timeout=30
+                ["xwd", "-root", "-silent", "-display", xvfb],
+                capture_output=True,
+                timeout=30,
+                check=False,
             )
             if shot.returncode != 0 or proc.poll() is not None:
                 continue

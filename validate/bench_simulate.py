@@ -80,6 +80,7 @@ def cli_breakdown(repeat: int = 3) -> list[tuple[str, float, str]]:
                 text=True,
                 env=env,
                 cwd=tmp,
+                check=False,
             )
             wall = time.perf_counter() - t0
         if proc.returncode != 0:
