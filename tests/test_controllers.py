@@ -218,7 +218,7 @@ def test_bad_smc_gains_raise(kwargs, match) -> None:
 
 
 def test_eps_must_exceed_perturbation_bound() -> None:
-    with pytest.raises(ValueError, match="eps > f_m .* on Zc"):
+    with pytest.raises(ValueError, match=r"eps > f_m .* on Zc"):
         SlidingModeController(Params(), SMC, perturbation_bound=(1.0, 1.0, 12.0))
     c = SlidingModeController(Params(), SMC, perturbation_bound=(1.0, 2.0, 5.0))
     np.testing.assert_allclose(c.margin, [8.0, 4.0, 2.0])
@@ -360,7 +360,7 @@ def test_per_run_gain_conditions_name_the_run() -> None:
         SMCGains(gamma=1.0, eta=2.0, beta=np.array([[3.0, 3.0, 3.0], [3.0, 1.0, 3.0]]), eps=8.0)
     with pytest.raises(ValueError, match=r"kp must be finite and > 0 .* on Zc \(run \[0\]\)"):
         FLGains(kp=np.array([[1.0, 1.0, 0.0]]), kd=1.0)
-    with pytest.raises(TypeError, match="params must be a rps3_mj.Params or a sequence"):
+    with pytest.raises(TypeError, match=r"params must be a rps3_mj\.Params or a sequence"):
         FeedbackLinearization(3.0, FLGains.critically_damped(1.0))
 
 

@@ -49,7 +49,7 @@ def test_atomic_path_publishes_only_complete_files(tmp_path) -> None:
 def test_atomic_path_without_overwrite_refuses(tmp_path) -> None:
     final = tmp_path / "a.txt"
     final.write_text("theirs")
-    with pytest.raises(FileExistsError, match="a.txt already exists"):
+    with pytest.raises(FileExistsError, match=r"a\.txt already exists"):
         with atomic_path(final, overwrite=False) as tmp:
             tmp.write_text("mine")
     # someone else creates the file while we write: still not replaced
@@ -139,6 +139,6 @@ def test_load_names_the_file_and_the_problem(tmp_path) -> None:
         assert name in str(info.value)
     with pytest.raises(IsADirectoryError):
         Result.load(tmp_path)
-    with pytest.raises(FileNotFoundError, match="nope.npz"):
+    with pytest.raises(FileNotFoundError, match=r"nope\.npz"):
         Result.load(tmp_path / "nope.npz")
     assert len(Result.load(tmp_path / "good")) == 5  # the suffix may be omitted

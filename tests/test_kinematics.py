@@ -255,7 +255,7 @@ def test_forward_kinematics_refuses_mirror_assembly_mode(params):
     q = K.full_pose([0.1, 0.2, 0.5], params)
     l = K.leg_lengths(q, params)
     mirror_guess = q * np.array([1, 1, -1, 1, 1, 1])  # below the base
-    with pytest.raises(ForwardKinematicsError, match="assembly mode|singularity") as e:
+    with pytest.raises(ForwardKinematicsError, match=r"assembly mode|singularity") as e:
         K.forward_kinematics(l, params, guess=mirror_guess)
     assert e.value.iterations >= 0 and np.isfinite(e.value.residual)
 
@@ -269,7 +269,7 @@ def test_forward_kinematics_unreachable_lengths_raise(params):
     with pytest.raises(ForwardKinematicsError, match="differ more than the geometry allows"):
         K.forward_kinematics([0.2, 2.0, 0.5], params)
     # lengths that pass the cheap bound: Newton's failure says what may be wrong
-    with pytest.raises(ForwardKinematicsError, match="did not converge.*reachable set"):
+    with pytest.raises(ForwardKinematicsError, match=r"did not converge.*reachable set"):
         K.forward_kinematics([0.5, 0.9, 0.5], params, max_iter=3)
 
 
@@ -295,7 +295,7 @@ def test_task_from_legs_inverts_legs_and_rates(params):
     x1, xd1 = K.task_from_legs(l[3], S[3], params, guess=x[3])  # single state, converged guess
     np.testing.assert_allclose(x1, x[3], atol=1e-12)
     # the guard: a guess below the base converges to the mirror pose, which is refused
-    with pytest.raises(ForwardKinematicsError, match="assembly mode|singularity"):
+    with pytest.raises(ForwardKinematicsError, match=r"assembly mode|singularity"):
         K.task_from_legs(l[3], S[3], params, guess=x[3] * [1, 1, -1])
 
 

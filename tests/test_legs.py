@@ -72,9 +72,9 @@ def test_bad_values_name_the_field(field):
 
 
 def test_triangle_inequality_and_params_field():
-    with pytest.raises(ValueError, match="rod_inertia_axial.*triangle"):
+    with pytest.raises(ValueError, match=r"rod_inertia_axial.*triangle"):
         LegParams(rod_inertia_transverse=1e-3, rod_inertia_axial=3e-3)
-    with pytest.raises(ValueError, match="Params.legs must be a LegParams"):
+    with pytest.raises(ValueError, match=r"Params\.legs must be a LegParams"):
         Params(legs={"rod_mass": 1.0})  # type: ignore[arg-type]
     assert Params().legs is None  # the paper's massless legs
     p = Params(legs=LegParams())

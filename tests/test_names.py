@@ -27,7 +27,7 @@ def test_disturbance_kind_is_an_enum_and_strings_still_work() -> None:
     assert Disturbance().kind is DisturbanceKind.NONE
     np.testing.assert_array_equal(d(2.5), [100.0, 100.0, 100.0])
     assert json.loads(json.dumps(d.to_dict()))["kind"] == "step"
-    with pytest.raises(ValueError, match="Disturbance.kind must be 'none', 'step' or 'sine'"):
+    with pytest.raises(ValueError, match=r"Disturbance\.kind must be 'none', 'step' or 'sine'"):
         Disturbance("ramp")
 
 

@@ -172,7 +172,7 @@ def test_case_validation() -> None:
         rp.Case("nominal", "fl", switching=Switching.SIGN)
     with pytest.raises(ValueError, match="analytic plant gives the true state"):
         rp.Case("nominal", "smc", Plant.ANALYTIC, Sensor.ENCODERS)
-    with pytest.raises(ValueError, match="Case.controller"):
+    with pytest.raises(ValueError, match=r"Case\.controller"):
         rp.Case("nominal", "pid")
     c = rp.Case("step", "smc", "mujoco", "encoders", "sign")
     assert c.key == "mujoco/encoders/step/smc-sign"

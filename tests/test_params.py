@@ -26,7 +26,7 @@ def test_bad_values_name_the_field(field, bad):
 
 
 def test_triangle_inequality():
-    with pytest.raises(ValueError, match="Izz.*triangle"):
+    with pytest.raises(ValueError, match=r"Izz.*triangle"):
         Params(Ixx=1.0, Iyy=1.0, Izz=2.5)
     Params(Ixx=1.0, Iyy=1.0, Izz=2.0)  # planar lamina: equality is allowed
 

@@ -176,7 +176,7 @@ def test_unusable_output_folder_is_one_line_before_any_run(reference, tmp_path, 
     spec, _ = reference
     blocker = tmp_path / "a_file"
     blocker.write_text("not a folder")
-    with pytest.raises(StoreError, match="cannot be used|is a file"):
+    with pytest.raises(StoreError, match=r"cannot be used|is a file"):
         run_study(load_spec(spec), blocker / "out", chunk_fn=_fails)
     assert main(["sweep", str(spec), "--out", str(blocker)]) == 2
     err = capsys.readouterr().err
@@ -201,7 +201,7 @@ def test_read_only_output_folder_is_refused(reference, tmp_path):
 def test_folder_with_foreign_files_is_refused(reference, tmp_path):
     spec, _ = reference
     (tmp_path / "summary.csv").write_text("someone else's table\n")
-    with pytest.raises(StoreError, match="no spec.json"):
+    with pytest.raises(StoreError, match=r"no spec\.json"):
         ChunkStore(tmp_path, load_spec(spec))
     assert (tmp_path / "summary.csv").read_text() == "someone else's table\n"
 

@@ -75,7 +75,7 @@ def test_closing_the_window_ends_the_session() -> None:
 
 def test_viewer_refuses_parameters_it_has_no_scene_for() -> None:
     sc = dataclasses.replace(scenarios.get("nominal"), plant_params=Params(R=0.41))
-    with pytest.raises(ValueError, match="differ from those of models/scene_massless.xml"):
+    with pytest.raises(ValueError, match=r"differ from those of models/scene_massless\.xml"):
         viewer.view(sc, "smc", duration=0.1, realtime=False, launch=FakeWindow())
 
 
