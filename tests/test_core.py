@@ -223,7 +223,7 @@ def test_cond_bound_bounds_the_condition_number(params):
 
 def test_leg_space_data_for_leg_models(params):
     """JB S = B' (ball-joint Jacobian), n_dot . n = 0, B_ddot0 = B'' at x'' = 0."""
-    x, xd, q, qd, qdd0, S, _ = _states(params, 10)
+    x, xd, q, _qd, _qdd0, S, _ = _states(params, 10)
     d = core.fill(core.model(params), q, S, what=core.ALL | core.POSE)
     np.testing.assert_allclose(np.einsum("...ijk,...k->...ij", d.JB, S), d.Bd, atol=1e-14)
     np.testing.assert_allclose(np.sum(d.n_dot * d.n, -1), 0.0, atol=1e-14)
@@ -256,7 +256,7 @@ def test_reduced_from_task_is_the_kernel_assembly(params):
 def test_parallel_kernel_equals_serial(monkeypatch):
     """Large batches run over the cores (prange); every state is independent: bit-identical."""
     p = ASYM
-    x, xd, q, qd, _, S, F = _states(p, 64)
+    _x, _xd, q, _qd, _, S, F = _states(p, 64)
     serial = core.fill(core.model(p), q, S, forces=F, what=core.TASK | core.POSE)
     monkeypatch.setattr(core, "PARALLEL_MIN", 16)
     par = core.fill(core.model(p), q, S, forces=F, what=core.TASK | core.POSE)

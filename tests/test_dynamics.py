@@ -82,9 +82,9 @@ def test_V_is_lagrange_of_the_kinetic_energy(params):
 def test_reduced_mass_is_spd_and_equals_projection(x, s):
     for p in PARAMS.values():
         q = K.full_pose(x, p)
-        Mt, Vt = D.reduced_model(q, s, p)
+        Mt, _Vt = D.reduced_model(q, s, p)
         N = K.natural_complement(q, p)
-        M, V = D.lagrangian_model(q, N @ s, p)
+        M, _V = D.lagrangian_model(q, N @ s, p)
         np.testing.assert_allclose(Mt, N.T @ M @ N, rtol=1e-12, atol=1e-9)
         np.testing.assert_allclose(Mt, Mt.T, atol=1e-9)
         assert np.all(np.linalg.eigvalsh(Mt) > 0.0)
@@ -101,7 +101,7 @@ def test_reduced_bias_with_finite_difference_N_dot(params):
         Ndot = (Nf(h) - Nf(-h)) / (2 * h)  # error ~h^2 + 1e-16/h ~ 1e-10
         M, V = D.lagrangian_model(q, qd, params)
         N = K.natural_complement(q, params)
-        Mt, Vt = D.reduced_model(q, S, params)
+        _Mt, Vt = D.reduced_model(q, S, params)
         # the path x + xd t has x'' = 0 but N_dot depends only on q and q' = N S: exact
         np.testing.assert_allclose(Vt, N.T @ (M @ Ndot @ S + V), atol=1e-6)
 
@@ -109,7 +109,7 @@ def test_reduced_bias_with_finite_difference_N_dot(params):
 def test_gravity_compensation_is_static_balance(params):
     """At rest, V~ = F holds the platform: N^T [0,0,m g,0,0,0] (virtual work)."""
     q = K.full_pose([0.0, 0.0, 0.5], params)
-    Mt, Vt = D.reduced_model(q, np.zeros(3), params)
+    _Mt, Vt = D.reduced_model(q, np.zeros(3), params)
     # level symmetric pose: each leg carries m g / 3 vertically, along n_i: F_i n_iz = m g / 3
     n = K.leg_unit_vectors(q, params)
     np.testing.assert_allclose(Vt * n[:, 2], params.m_p * params.g / 3, rtol=1e-12)

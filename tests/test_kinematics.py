@@ -155,7 +155,7 @@ def _trajectory(params, t):
 def test_pose_rates_and_accelerations_against_finite_differences(params):
     for t in np.linspace(0, 2, 7):
         x, xd, xdd = _trajectory(params, t)
-        q, qd, qdd = K.full_pose_accelerations(x, xd, xdd, params)
+        _q, qd, qdd = K.full_pose_accelerations(x, xd, xdd, params)
         qf = lambda tt: K.full_pose(_trajectory(params, tt)[0], params)  # noqa: E731
         h = 1e-5  # first derivative: ~h^2 = 1e-10; second: h^2 + 1e-16/h^2 ~ 1e-6
         np.testing.assert_allclose(qd, (qf(t + h) - qf(t - h)) / (2 * h), atol=1e-8)
@@ -294,6 +294,7 @@ def test_task_from_legs_inverts_legs_and_rates(params):
     np.testing.assert_allclose(xde, xd, atol=1e-9)
     x1, xd1 = K.task_from_legs(l[3], S[3], params, guess=x[3])  # single state, converged guess
     np.testing.assert_allclose(x1, x[3], atol=1e-12)
+    np.testing.assert_allclose(xd1, xd[3], atol=1e-9)  # as the batch above
     # the guard: a guess below the base converges to the mirror pose, which is refused
     with pytest.raises(ForwardKinematicsError, match=r"assembly mode|singularity"):
         K.task_from_legs(l[3], S[3], params, guess=x[3] * [1, 1, -1])

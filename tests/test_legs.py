@@ -376,7 +376,7 @@ def test_task_model_with_legs_matches_reduced_model(legged):
         xd = rng.normal(0.0, [1.0, 1.0, 0.3])
         m = tm.terms(x, xd)
         Mt, Vt = TaskModel.reduced(m)
-        q, qd = K.full_pose_rates(x, xd, legged)
+        q, _qd = K.full_pose_rates(x, xd, legged)
         Mr, Vr = D.reduced_model(q, m.S, legged)
         # two evaluations of the same equations (3x3 vs 6x6 solve): rounding x cond(J^-1)
         np.testing.assert_allclose(Mt, Mr, rtol=1e-9, atol=1e-9 * np.abs(Mr).max())

@@ -64,7 +64,7 @@ def test_open_loop_agreement(model: mujoco.MjModel) -> None:
     piecewise-constant forces. Measured max pose error 3e-10 over 1 s (the open-loop
     instability amplifies errors ~e^(1.5 t)); bound 1e-8."""
     q0, S0, F0 = mvm.open_loop_start(P)
-    ts, q_ref = mvm.analytic_rollout(q0, S0, F0, 20.0, 0.3, P)
+    _ts, q_ref = mvm.analytic_rollout(q0, S0, F0, 20.0, 0.3, P)
     r = mvm.mujoco_rollout(model, q0, S0, F0, 20.0, 0.3)
     assert np.abs(r["q"] - q_ref).max() < 1e-8
     assert r["gap"].max() < 5e-9  # measured 6e-10 m (loop-error time constant 2 ms)

@@ -45,7 +45,7 @@ def reference(tmp_path_factory) -> tuple[Path, bytes]:
     """The uninterrupted run, in this process (workers = 1): (spec path, summary.csv)."""
     d = tmp_path_factory.mktemp("sweep")
     (d / "spec.toml").write_text(SPEC)
-    store, outcome = run_study(load_spec(d / "spec.toml"), d / "ref", workers=1)
+    _store, outcome = run_study(load_spec(d / "spec.toml"), d / "ref", workers=1)
     assert outcome.ran_runs == 24 and outcome.skipped_runs == 0
     return d / "spec.toml", (d / "ref" / "summary.csv").read_bytes()
 
@@ -161,7 +161,7 @@ def _fails(*_a, **_k):
 
 
 def test_changed_spec_is_refused_before_any_run(reference, tmp_path, capsys):
-    spec, _ = reference
+    _spec, _ = reference
     out = _finished_copy(reference, tmp_path / "out")
     changed = tmp_path / "changed.toml"
     changed.write_text(SPEC.replace("seed = 3", "seed = 4"))

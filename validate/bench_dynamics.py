@@ -98,7 +98,7 @@ def bench_batched(n: int) -> list[Line]:
     from rps3_mj import dynamics
     from rps3_mj.model import core
 
-    p, x, xd, q, S, F = _states(n)
+    p, _x, _xd, q, S, F = _states(n)
     dynamics.forward_dynamics(q[:10], S[:10], F[:10], p)  # compile / load the kernel
     t_pub = best(lambda: dynamics.forward_dynamics(q, S, F, p), 5) / n
     m = core.model(p)
