@@ -98,7 +98,9 @@ def shaped(
     """``value`` as a float array of ``shape`` (``None``: any length along that axis);
     with ``finite`` every entry must be finite."""
     arr = np.asarray(value, dtype=float)
-    if arr.ndim != len(shape) or any(s is not None and s != k for s, k in zip(shape, arr.shape)):
+    if arr.ndim != len(shape) or any(
+        s is not None and s != k for s, k in zip(shape, arr.shape, strict=True)
+    ):
         want = "(" + ", ".join("n" if s is None else str(s) for s in shape) + ")"
         raise ValueError(f"{name} must have shape {want}, got {arr.shape}")
     if finite and not np.all(np.isfinite(arr)):

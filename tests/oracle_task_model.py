@@ -133,7 +133,7 @@ class TaskModel:
         ]
         # plane constraints u_i . B_i = 0: rows [u_i^T, (rho_i x u_i)^T E] in q order
         A_y, A_x = [], []
-        for (ux, uy), rh in zip(self._uxy, rho):
+        for (ux, uy), rh in zip(self._uxy, rho, strict=True):
             cu = _cross3(rh, (ux, uy, 0.0))
             ar = _vecmat(cu, E)  # d/d(phi, theta, psi)
             A_y.append((ux, uy, ar[2]))  # columns Xc, Yc, psi
@@ -156,7 +156,9 @@ class TaskModel:
         ww_rho = [_cross3(w, v) for v in w_rho]
         bias = [
             ux * (ar[0] + b[0]) + uy * (ar[1] + b[1])
-            for (ux, uy), ar, b in zip(self._uxy, (_cross3(a0, rh) for rh in rho), ww_rho)
+            for (ux, uy), ar, b in zip(
+                self._uxy, (_cross3(a0, rh) for rh in rho), ww_rho, strict=True
+            )
         ]
         c_y = tuple(-_dot3(row, bias) for row in Ayi)  # (Xc'', Yc'', psi'') at x'' = 0
         c_t = (c_y[0], c_y[1], 0.0)
@@ -164,12 +166,12 @@ class TaskModel:
         alpha0 = (a0[0] + E[0][2] * c_y[2], a0[1] + E[1][2] * c_y[2], a0[2] + E[2][2] * c_y[2])
         Qr_E = _matmul(E, Qr)  # omega = Qr_E x_dot
         l, S, Jd_xd, J, leg_rows = [], [], [], [], []
-        for P, rh, wr, wwr in zip(self._Pxy, rho, w_rho, ww_rho):
+        for P, rh, wr, wwr in zip(self._Pxy, rho, w_rho, ww_rho, strict=True):
             L = (C[0] + rh[0] - P[0], C[1] + rh[1] - P[1], C[2] + rh[2])
             li = math.sqrt(_dot3(L, L))
             n = (L[0] / li, L[1] / li, L[2] / li)
             rn = _cross3(rh, n)
-            J.append(tuple(a + b for a, b in zip(_vecmat(n, Qt), _vecmat(rn, Qr_E))))
+            J.append(tuple(a + b for a, b in zip(_vecmat(n, Qt), _vecmat(rn, Qr_E), strict=True)))
             Bd = (Cd[0] + wr[0], Cd[1] + wr[1], Cd[2] + wr[2])
             Si = _dot3(n, Bd)
             ar = _cross3(alpha0, rh)
@@ -180,10 +182,10 @@ class TaskModel:
             leg_rows.append((li, n, rh, Bd, Bdd0))
         # dynamics: M = blockdiag(m I, Eb^T I Eb), V = [m g ez, Eb^T (I Eb_dot eul' + wb x I wb)]
         Ix, Iy, Iz = self._Ivec
-        Tt = tuple(zip(*T))
+        Tt = tuple(zip(*T, strict=True))
         Eb = _matmul(Tt, E)
         EbQ = _matmul(Eb, Qr)  # omega_b = EbQ x_dot
-        IEbQ = tuple(tuple(Ii * v for v in row) for Ii, row in zip(self._Ivec, EbQ))
+        IEbQ = tuple(tuple(Ii * v for v in row) for Ii, row in zip(self._Ivec, EbQ, strict=True))
         wb = _matvec(Tt, w)
         ab0 = _matvec(Tt, a0)
         Iwb = (Ix * wb[0], Iy * wb[1], Iz * wb[2])
@@ -195,9 +197,9 @@ class TaskModel:
             Iz * (ab0[2] + Ebc[2]) + cw[2],
         )
         m_p = p.m_p
-        Qtt = tuple(zip(*Qt))
-        EbQt = tuple(zip(*EbQ))
-        IEbQt = tuple(zip(*IEbQ))
+        Qtt = tuple(zip(*Qt, strict=True))
+        EbQt = tuple(zip(*EbQ, strict=True))
+        IEbQt = tuple(zip(*IEbQ, strict=True))
         Mx = [
             [m_p * _dot3(Qtt[i], Qtt[j]) + _dot3(EbQt[i], IEbQt[j]) for j in range(3)]
             for i in range(3)
@@ -225,10 +227,15 @@ class TaskModel:
         ``l' = J_x x'`` (virtual power); ``G_i = (e_i Qt + (rho_i x e_i) E Qr) / l_i``,
         ``e_i = t_i x n_i``, and ``l''|_{x''=0} = J_x_dot x'``."""
         legs, g = self.params.legs, self.params.g
-        for (li, n, rh, Bd, Bdd0), (ux, uy), Ji, ldd0, Si in zip(leg_rows, self._uxy, J, Jd_xd, S):
+        for (li, n, rh, Bd, Bdd0), (ux, uy), Ji, ldd0, Si in zip(
+            leg_rows, self._uxy, J, Jd_xd, S, strict=True
+        ):
             e = (uy * n[2], -ux * n[2], ux * n[1] - uy * n[0])
             beta_d = _dot3(Bd, e) / li
-            G = tuple((a + b) / li for a, b in zip(_vecmat(e, Qt), _vecmat(_cross3(rh, e), Qr_E)))
+            G = tuple(
+                (a + b) / li
+                for a, b in zip(_vecmat(e, Qt), _vecmat(_cross3(rh, e), Qr_E), strict=True)
+            )
             b_beta = (_dot3(Bdd0, e) - 2.0 * beta_d * Si) / li
             Jl, half_dJ, h = leg_bodies.leg_coefficients(legs, li)
             q_beta = Jl * b_beta + 2.0 * half_dJ * Si * beta_d - g * h * (n[0] * uy - n[1] * ux)

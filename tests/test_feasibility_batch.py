@@ -46,7 +46,7 @@ def _oracle(case, duration, **kw):
 
 def _same(got, want) -> None:
     assert len(got) == len(want)
-    for g, w in zip(got, want):
+    for g, w in zip(got, want, strict=True):
         assert type(g) is type(w)
         if w is not None:
             assert str(g) == str(w)

@@ -434,7 +434,7 @@ def legged_mujoco_model(p: Params):
     if np.allclose(m.body_mass[cyl], lg.cylinder_mass, rtol=1e-12):
         return m
     m = mm.build(p.replace(legs=None), visual=False, leg_gravcomp=False, invweight_scale=None)
-    for c, r in zip(cyl, rod):
+    for c, r in zip(cyl, rod, strict=True):
         m.body_mass[c], m.body_mass[r] = lg.cylinder_mass, lg.rod_mass
         m.body_ipos[c], m.body_ipos[r] = [0.0, 0.0, lg.cylinder_com], [0.0, 0.0, -lg.rod_com]
         m.body_iquat[c] = m.body_iquat[r] = [1.0, 0.0, 0.0, 0.0]

@@ -50,7 +50,7 @@ def test_fast_context_without_unused_uploads_is_pixel_identical(monkeypatch):
         with render.FrameRenderer(width=W, height=H, f_max=400.0) as fr:
             full = [_frame(fr, ep, k) for k in (0, 15, 30)]
             assert fr.model.vis.quality.shadowsize > 1
-    for a, b in zip(shrunk, full):
+    for a, b in zip(shrunk, full, strict=True):
         assert a.std() > 10  # a rendered scene, not a blank frame
         np.testing.assert_array_equal(a, b)
 

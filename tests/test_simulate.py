@@ -97,7 +97,7 @@ def test_step_disturbance_fl_keeps_z_error_smc_does_not() -> None:
         f = np.array(
             [
                 np.linalg.solve(m.Mx, m.J.T @ d.peak)
-                for m in (tm.terms(x, xd) for x, xd in zip(r.x[late], r.xd[late]))
+                for m in (tm.terms(x, xd) for x, xd in zip(r.x[late], r.xd[late], strict=True))
             ]
         )
         out[kind] = (r.e[late], f)

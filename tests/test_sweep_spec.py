@@ -343,7 +343,7 @@ def test_claim_f_compares_each_draw_with_its_own_exact_model_run():
         r.update(
             {
                 f"rms_steady_{a}_{u}": rms
-                for a, u in zip(("phi", "theta", "Zc"), ("rad", "rad", "m"))
+                for a, u in zip(("phi", "theta", "Zc"), ("rad", "rad", "m"), strict=True)
             }
         )
         return r

@@ -47,7 +47,7 @@ def _fmt_t(t: float) -> str:
 
 
 def _fmt3(values) -> str:
-    return " / ".join(f"{s * v:.3g}" for s, v in zip(SCALE, values))
+    return " / ".join(f"{s * v:.3g}" for s, v in zip(SCALE, values, strict=True))
 
 
 def table_md(rows: list[lm.LegMassRow]) -> str:
@@ -113,7 +113,7 @@ def figure(rows: list[lm.LegMassRow], band, title: str) -> bytes:
             ax[0].semilogy(m, [r.band_ratio for r in sel], **kw)
             reach = [max(r.reaching_time) for r in sel]
             ax[1].semilogy(m, [t if math.isfinite(t) else math.nan for t in reach], **kw)
-            never = [mm for mm, t in zip(m, reach) if not math.isfinite(t)]
+            never = [mm for mm, t in zip(m, reach, strict=True) if not math.isfinite(t)]
             if never:
                 ax[1].plot(never, [10.0] * len(never), ls="", marker="x", color=colors[c])
             ax[2].plot(m, [r.peak_force for r in sel], **kw)
@@ -205,12 +205,22 @@ def main(argv: list[str] | None = None) -> int:
         sim_wall = time.perf_counter() - t0
     band = rows[0].band
     limits = {
-        c: dict(zip(("first_failing_mass_kg", "band_crossing_mass_kg"), lm.band_limit(rows, c)))
+        c: dict(
+            zip(
+                ("first_failing_mass_kg", "band_crossing_mass_kg"),
+                lm.band_limit(rows, c),
+                strict=True,
+            )
+        )
         for c in ("fl", "smc")
     }
     limits_b = {
         c: dict(
-            zip(("first_failing_mass_kg", "band_crossing_mass_kg"), lm.band_limit(rows, c, "legs"))
+            zip(
+                ("first_failing_mass_kg", "band_crossing_mass_kg"),
+                lm.band_limit(rows, c, "legs"),
+                strict=True,
+            )
         )
         for c in ("fl", "smc")
     }

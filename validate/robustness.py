@@ -241,7 +241,7 @@ def claim_f(spec: StudySpec, rows: Sequence[dict]) -> tuple[list[str], dict]:
                 )
             )
         smc_in = [bool(s["success"]) for s, _ in pairs]
-        both = sum(d and s for d, s in zip(degr, smc_in))
+        both = sum(d and s for d, s in zip(degr, smc_in, strict=True))
         level = _fmt_level(pt.grid_values)
         probs[level] = (both, n)
         out.append(

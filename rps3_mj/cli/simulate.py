@@ -340,7 +340,7 @@ def _simulate_and_write(
     )
     bar.close()
     done: list[tuple[str, Result]] = []
-    for kind, res, status, error in zip(kinds, batch, batch.status, batch.errors):
+    for kind, res, status, error in zip(kinds, batch, batch.status, batch.errors, strict=True):
         if status != "ok":
             err_stream.write(f"rps3 simulate: {error}\n")
             if len(res):

@@ -305,7 +305,7 @@ def feasibility_errors(
     starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
     passed = np.logical_and.reduceat(ok, starts)
     out: list[WorkspaceError | SingularityError | None] = []
-    for (ref, p, extra), fine in zip(cases, passed):
+    for (ref, p, extra), fine in zip(cases, passed, strict=True):
         if fine:
             out.append(None)
             continue

@@ -126,7 +126,7 @@ def sliding_figure(
     fig, _ = _panels(
         smc,
         "Sliding variables (grey: boundary layer)",
-        [f"$s_{k}$ ({u})" for k, u in zip((1, 2, 3), ("rad/s", "rad/s", "m/s"))],
+        [f"$s_{k}$ ({u})" for k, u in zip((1, 2, 3), ("rad/s", "rad/s", "m/s"), strict=True)],
         lambda r, k: r.s[:, k],
         decorate=layer,
         height=6.0,

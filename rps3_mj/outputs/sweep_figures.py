@@ -75,7 +75,7 @@ def error_ecdf_figure(
     band = spec.points[0].band
     npts = len(spec.points)
     shown = range(npts) if npts <= 4 else sorted({0, npts // 2, npts - 1})
-    for k, (ax, a, u) in enumerate(zip(axes, AXES, _UNITS)):
+    for k, (ax, a, u) in enumerate(zip(axes, AXES, _UNITS, strict=True)):
         for c in spec.controllers:
             for j, p in enumerate(shown):
                 v = (
@@ -160,7 +160,9 @@ def success_figure(
 
 
 def _worst(r: dict, band: Sequence[float]) -> float:
-    return max(float(r[f"rms_steady_{a}_{u}"]) / b for a, u, b in zip(AXES, _UNITS, band))
+    return max(
+        float(r[f"rms_steady_{a}_{u}"]) / b for a, u, b in zip(AXES, _UNITS, band, strict=True)
+    )
 
 
 def scatter_figure(
@@ -182,7 +184,7 @@ def scatter_figure(
     ncol = min(3, n)
     nrow = -(-n // ncol)
     fig, axes = plt.subplots(nrow, ncol, figsize=(4.3 * ncol, 3.2 * nrow), squeeze=False)
-    for ax, col in zip(axes.flat, cols):
+    for ax, col in zip(axes.flat, cols, strict=False):  # the grid may have spare axes
         for c in spec.controllers:
             rs = [r for r in ok if r["controller"] == c]
             ax.scatter(
@@ -210,7 +212,9 @@ def force_figure(
 ) -> Figure:
     """Histograms of the peak and the RMS leg force per controller (ok runs)."""
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
-    for ax, col, lab in zip(axes, ("peak_force_N", "rms_force_N"), ("peak |F_i| (N)", "RMS F (N)")):
+    for ax, col, lab in zip(
+        axes, ("peak_force_N", "rms_force_N"), ("peak |F_i| (N)", "RMS F (N)"), strict=True
+    ):
         allv = _vals([r for r in rows if r["status"] == "ok"], col)
         bins = np.linspace(allv.min(), allv.max() + 1e-9, 31) if allv.size else 10
         for c in spec.controllers:

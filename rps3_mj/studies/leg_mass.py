@@ -117,7 +117,7 @@ class LegMassRow:
     @property
     def band_ratio(self) -> float:
         """Largest steady peak |e| / band over the axes (< 1: inside the band)."""
-        return float(max(p / b for p, b in zip(self.peak_steady, self.band)))
+        return float(max(p / b for p, b in zip(self.peak_steady, self.band, strict=True)))
 
 
 def _check_plant_model(model, params: Params) -> None:

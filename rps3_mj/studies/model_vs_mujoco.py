@@ -21,6 +21,7 @@ rates S (m/s), leg forces F (N). Relative errors are 2-norms over the three legs
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Sequence
 from typing import Any
 
@@ -185,7 +186,7 @@ def analytic_rollout(
     ts = np.arange(int(round(T / HOLD)) + 1) * HOLD
     y = np.concatenate([q0[xi], S0])
     poses = [q0]
-    for a, b in zip(ts[:-1], ts[1:]):
+    for a, b in itertools.pairwise(ts):
         F = force_history(a, F0, amplitude)
 
         def rhs(_t: float, y: np.ndarray, F: np.ndarray = F) -> np.ndarray:

@@ -226,7 +226,7 @@ def _run_batch(cases: Sequence[Case], duration: float | None) -> list[tuple[Case
         threads=1,
     )
     out = []
-    for case, sc, res in zip(cases, scs, batch):
+    for case, sc, res in zip(cases, scs, batch, strict=True):
         meta = dict(
             res.metadata,
             case=case.key,
@@ -363,7 +363,7 @@ class CaseMetrics:
             "duration_s": self.duration,
         }
         for name in ("rms", "rms_steady", "peak_steady", "steady_error", "reaching_time"):
-            for ax, v in zip(AXES, getattr(self, name)):
+            for ax, v in zip(AXES, getattr(self, name), strict=True):
                 out[f"{name}_{ax}"] = v
         out.update(
             reach_s=self.reach,
@@ -615,7 +615,11 @@ def _per_controller(
     name: str, pairs: Sequence[tuple[str, CaseMetrics]], axes: Sequence[str] = AXES
 ) -> dict[str, float]:
     """``{"<who>_<name>_<axis>": value}`` of the per-axis metric ``name``."""
-    return {f"{who}_{name}_{ax}": v for who, m in pairs for ax, v in zip(axes, getattr(m, name))}
+    return {
+        f"{who}_{name}_{ax}": v
+        for who, m in pairs
+        for ax, v in zip(axes, getattr(m, name), strict=True)
+    }
 
 
 def _claim_a(get: _Lookup) -> list[ClaimCheck]:
@@ -626,7 +630,7 @@ def _claim_a(get: _Lookup) -> list[ClaimCheck]:
         f"{c}_{q}_{ax}": v
         for c, m in (("smc", smc), ("fl", fl))
         for q, vals in (("reach_s", m.reaching_time), ("peak_steady", m.peak_steady))
-        for ax, v in zip(AXES, vals)
+        for ax, v in zip(AXES, vals, strict=True)
     }
     detail = DETAILS["a"].format(
         smc_reach=smc.reach,
@@ -648,11 +652,12 @@ def _claim_b(get: _Lookup) -> list[ClaimCheck]:
     nums = {
         f"{c}_reach_{ax}": v
         for c, m in (("smc", smc), ("fl", fl))
-        for ax, v in zip(AXES, m.reaching_time)
+        for ax, v in zip(AXES, m.reaching_time, strict=True)
     }
     nums.update(smc_reach=smc.reach, fl_reach=fl.reach)
     per_axis = ", ".join(
-        f"{ax} {a:.3f}/{b:.3f} s" for ax, a, b in zip(AXES, smc.reaching_time, fl.reaching_time)
+        f"{ax} {a:.3f}/{b:.3f} s"
+        for ax, a, b in zip(AXES, smc.reaching_time, fl.reaching_time, strict=True)
     )
     detail = DETAILS["b"].format(
         per_axis=per_axis,
@@ -759,10 +764,10 @@ def _claim_e(get: _Lookup) -> list[ClaimCheck]:
     if smc is None or fl is None:
         return [_missing("e", get.plant, STATEMENTS["e"])]
     nums = _per_controller("rms_steady", (("smc", smc), ("fl", fl)))
-    holds = all(a < b for a, b in zip(smc.rms_steady, fl.rms_steady))
+    holds = all(a < b for a, b in zip(smc.rms_steady, fl.rms_steady, strict=True))
     ratio = ", ".join(
         f"{ax} x{b / a:.3g}" if a > 0 else f"{ax} -"
-        for ax, a, b in zip(AXES, smc.rms_steady, fl.rms_steady)
+        for ax, a, b in zip(AXES, smc.rms_steady, fl.rms_steady, strict=True)
     )
     detail = DETAILS["e"].format(smc=_ax(smc.rms_steady), fl=_ax(fl.rms_steady), ratio=ratio)
     return [ClaimCheck("e", get.plant.value, STATEMENTS["e"], holds, nums, detail)]
@@ -786,13 +791,16 @@ def _claim_f(get: _Lookup, bias: Mapping[Case, float]) -> list[ClaimCheck]:
                 out.append(_missing(cid, get.plant, st))
                 continue
             growth = [
-                a / b if b > 0 else math.inf for a, b in zip(fl.rms_steady, fl_nom.rms_steady)
+                a / b if b > 0 else math.inf
+                for a, b in zip(fl.rms_steady, fl_nom.rms_steady, strict=True)
             ]
             fl_degrades = max(growth) >= 10.0
-            smc_ok = smc.status == "ok" and all(p <= b for p, b in zip(smc.peak_steady, smc.band))
+            smc_ok = smc.status == "ok" and all(
+                p <= b for p, b in zip(smc.peak_steady, smc.band, strict=True)
+            )
             nums = _per_controller("rms_steady", (("smc", smc), ("fl", fl)))
             nums.update(_per_controller("peak_steady", (("smc", smc),)))
-            nums.update({f"fl_growth_{ax}": v for ax, v in zip(AXES, growth)})
+            nums.update({f"fl_growth_{ax}": v for ax, v in zip(AXES, growth, strict=True)})
             detail = DETAILS["f"].format(
                 smc=_ax(smc.rms_steady),
                 smc_peak=_ax(smc.peak_steady),

@@ -297,7 +297,7 @@ def run_chunks_dask(
             )
             for k in chunks
         ]
-        index = {f.key: k for f, k in zip(futures, chunks)}
+        index = {f.key: k for f, k in zip(futures, chunks, strict=True)}
         for fut in as_completed(futures):
             k = index[fut.key]
             try:

@@ -44,9 +44,9 @@ _UNITS = ("rad", "rad", "m")
 
 #: Metric columns of a row, in order.
 METRIC_COLUMNS = tuple(
-    [f"rms_steady_{a}_{u}" for a, u in zip(AXES, _UNITS)]
-    + [f"peak_steady_{a}_{u}" for a, u in zip(AXES, _UNITS)]
-    + [f"mean_steady_{a}_{u}" for a, u in zip(AXES, _UNITS)]
+    [f"rms_steady_{a}_{u}" for a, u in zip(AXES, _UNITS, strict=True)]
+    + [f"peak_steady_{a}_{u}" for a, u in zip(AXES, _UNITS, strict=True)]
+    + [f"mean_steady_{a}_{u}" for a, u in zip(AXES, _UNITS, strict=True)]
     + [f"reaching_time_{a}_s" for a in AXES]
     + ["reach_s", "peak_force_N", "rms_force_N", "chattering_N_per_s", "success", "smc_eps_margin"]
 )
@@ -67,20 +67,21 @@ def _row_metrics(res: Result, point: PointSpec) -> dict:
         else math.nan
     )
     out = {}
-    for a, u, v in zip(AXES, _UNITS, m.rms_steady):
+    for a, u, v in zip(AXES, _UNITS, m.rms_steady, strict=True):
         out[f"rms_steady_{a}_{u}"] = float(v)
-    for a, u, v in zip(AXES, _UNITS, m.peak_steady):
+    for a, u, v in zip(AXES, _UNITS, m.peak_steady, strict=True):
         out[f"peak_steady_{a}_{u}"] = float(v)
-    for a, u, v in zip(AXES, _UNITS, np.mean(res.e[steady], axis=0)):
+    for a, u, v in zip(AXES, _UNITS, np.mean(res.e[steady], axis=0), strict=True):
         out[f"mean_steady_{a}_{u}"] = float(v)
-    for a, v in zip(AXES, m.reaching_time):
+    for a, v in zip(AXES, m.reaching_time, strict=True):
         out[f"reaching_time_{a}_s"] = float(v)
     out["reach_s"] = float(max(m.reaching_time))
     out["peak_force_N"] = float(m.peak_force)
     out["rms_force_N"] = float(np.sqrt(np.mean(F**2)))
     out["chattering_N_per_s"] = chat
     out["success"] = bool(
-        math.isfinite(out["reach_s"]) and all(p <= b for p, b in zip(m.peak_steady, point.band))
+        math.isfinite(out["reach_s"])
+        and all(p <= b for p, b in zip(m.peak_steady, point.band, strict=True))
     )
     return out
 
@@ -259,7 +260,7 @@ def run_chunk(spec: StudySpec, k: int) -> list[dict]:
         heads.append({"run_id": run_id, "point": p, "sample": s, "controller": spec.controllers[c]})
         jobs.append((point, draws[(p, s)], spec.controllers[c]))
     rows = []
-    for row, (point, d, _), res in zip(heads, jobs, run_batch(jobs, seed=spec.seed)):
+    for row, (point, d, _), res in zip(heads, jobs, run_batch(jobs, seed=spec.seed), strict=True):
         row.update(
             status=res.pop("status"),
             reason=res.pop("reason"),

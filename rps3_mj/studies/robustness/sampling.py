@@ -141,7 +141,7 @@ def draw(point: PointSpec, seed: int, sample: int) -> Draw:
             "dist_onset_s": onset,
         }
     )
-    for ax, unit, v in zip(AXES, ("rad", "rad", "m"), offset):
+    for ax, unit, v in zip(AXES, ("rad", "rad", "m"), offset, strict=True):
         values[f"x0_offset_{ax}_{unit}"] = v
     reason = ""
     plant = ctrl = dist = None

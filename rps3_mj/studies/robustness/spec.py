@@ -653,7 +653,7 @@ def parse_spec(raw: dict, *, text: str = "") -> StudySpec:
     for index, combo in enumerate(combos):
         pr = copy.deepcopy(base)
         gv = {}
-        for (key, _), value in zip(grid, combo):
+        for (key, _), value in zip(grid, combo, strict=True):
             _set_path(pr, key, value)
             gv[key] = value
         try:

@@ -90,7 +90,10 @@ def group_stats(spec: StudySpec, rows: Sequence[dict]) -> list[GroupStats]:
             feas = [r for r in rs if r["status"] != "infeasible"]
             succ = sum(1 for r in ok if r["success"])
             units = ("rad", "rad", "m")
-            rms = [finite(r[f"rms_steady_{a}_{u}"] for r in ok) for a, u in zip(AXES, units)]
+            rms = [
+                finite(r[f"rms_steady_{a}_{u}"] for r in ok)
+                for a, u in zip(AXES, units, strict=True)
+            ]
             pf = finite(r["peak_force_N"] for r in ok)
             out.append(
                 GroupStats(
@@ -150,7 +153,7 @@ def varying_columns(
 
 def _fmt_axes(v: Sequence[float]) -> str:
     s = []
-    for x, scale in zip(v, (1e3, 1e3, 1e3)):
+    for x, scale in zip(v, (1e3, 1e3, 1e3), strict=True):
         s.append("-" if not math.isfinite(x) else f"{x * scale:.3g}")
     return " / ".join(s)
 
@@ -249,7 +252,7 @@ def _paired_lines(spec: StudySpec, rows: Sequence[dict]) -> list[str]:
         better = sum(
             all(
                 p["smc"][f"rms_steady_{a}_{u}"] < p["fl"][f"rms_steady_{a}_{u}"]
-                for a, u in zip(AXES, units)
+                for a, u in zip(AXES, units, strict=True)
             )
             for p in pairs
         )
