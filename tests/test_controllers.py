@@ -270,7 +270,7 @@ def test_reaching_time_bound_from_the_s_dynamics() -> None:
     for k in range(3):
         c = g.eps[k] - f_m[k]
         t_cmp = _first_entry(
-            lambda t, y: [-2.0 * y[0] - c * np.sign(y[0])], [s0[k]], lambda y: y[0], 0.02, 5.0
+            lambda t, y, c=c: [-2.0 * y[0] - c * np.sign(y[0])], [s0[k]], lambda y: y[0], 0.02, 5.0
         )
         assert t_cmp == pytest.approx(bound[k], rel=1e-6)  # event location to rtol 1e-10
 

@@ -45,10 +45,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             {
                 "model": label,
                 f"reduced_model_batch{n}_ms": 1e3
-                * per_call(lambda: dynamics.reduced_model(q, S, p), 3, repeat=5),
+                * per_call(lambda q=q, S=S, p=p: dynamics.reduced_model(q, S, p), 3, repeat=5),
                 "reduced_model_single_us": 1e6
-                * per_call(lambda: dynamics.reduced_model(q[0], S[0], p), 100),
-                "TaskModel_terms_us": 1e6 * per_call(lambda: tm.terms(x[0], xd[0]), 500),
+                * per_call(lambda q=q, S=S, p=p: dynamics.reduced_model(q[0], S[0], p), 100),
+                "TaskModel_terms_us": 1e6 * per_call(lambda tm=tm: tm.terms(x[0], xd[0]), 500),
             }
         )
     keys = [k for k in rows[0] if k != "model"]
