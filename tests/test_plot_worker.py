@@ -5,6 +5,7 @@ in-process when it cannot do the job; stopped mid-way it leaves no temporary fil
 from __future__ import annotations
 
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -67,6 +68,23 @@ def test_stopping_a_drawing_worker_leaves_only_reported_complete_files(results, 
     assert names == sorted(p.name for p in reported)  # no temporary file, nothing unreported
     for p in reported:
         assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_an_error_in_on_done_while_stopping_is_not_hidden(results, tmp_path):
+    """close() reports the completed figures to on_done; an exception raised there is the
+    caller's bug and must reach it (it was swallowed with the end of the worker's stream)."""
+
+    def on_done(path: Path) -> None:
+        raise RuntimeError(f"on_done failed for {path.name}")
+
+    worker = PlotWorker.start()
+    worker.submit(results, tmp_path, "run", on_done=on_done)
+    deadline = time.monotonic() + 240.0  # worker start + one figure on a loaded machine
+    while not list(tmp_path.glob("run*.png")) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert list(tmp_path.glob("run*.png")), "the worker completed no figure"
+    with pytest.raises(RuntimeError, match=r"on_done failed for run.*\.png"):
+        worker.close()
 
 
 def test_an_unused_worker_quits():

@@ -184,7 +184,8 @@ class PlotWorker:
                     kind, value = pickle.load(proc.stdout)
                     if kind == "done":
                         self._done(Path(value))
-            except Exception:  # noqa: BLE001 - end of the stream, or a cut-off frame
+            # the end of the stream or a cut-off frame (as in _collect); on_done's errors propagate
+            except (OSError, EOFError, pickle.UnpicklingError, ValueError, TypeError):
                 pass
         for f in (proc.stdin, proc.stdout):
             try:
