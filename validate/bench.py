@@ -813,7 +813,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         t0 = time.perf_counter()
         try:
             got = jobs[name]()
-        except Exception as exc:  # a broken line must not hide the others
+        except Exception as exc:  # noqa: BLE001 - a broken line must not hide the others
             got = [Line(name, float("nan"), "failed", "-", f"{type(exc).__name__}: {exc}")]
         for ln in got:
             print(f"  {ln}   [{time.perf_counter() - t0:.0f} s, {_load()}]", flush=True)

@@ -160,7 +160,7 @@ def _workers_type(value: str) -> int:
     try:
         n = int(value)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"--workers must be an integer, got {value!r}")
+        raise argparse.ArgumentTypeError(f"--workers must be an integer, got {value!r}") from None
     if n < 1:
         raise argparse.ArgumentTypeError(f"--workers must be >= 1, got {n}")
     return n

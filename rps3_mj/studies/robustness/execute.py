@@ -153,7 +153,7 @@ def _worker_main(conn: Any, chunk_fn: ChunkFn, raw: dict) -> None:
         try:
             rows = chunk_fn(raw, k)
             msg = ("ok", k, rows)
-        except Exception as exc:  # a bug or a bad spec: report it, do not hang the parent
+        except Exception as exc:  # noqa: BLE001 - a bug or a bad spec: reported to the parent, not hung
             msg = ("error", k, f"{type(exc).__name__}: {exc}")
         try:
             conn.send(msg)
@@ -305,7 +305,7 @@ def run_chunks_dask(
             except Exception as exc:
                 raise RuntimeError(
                     f"chunk {k} failed on Dask: {type(exc).__name__}: {exc}"
-                ) from None
+                ) from exc
             on_chunk(k, rows)
     finally:
         client.close()
