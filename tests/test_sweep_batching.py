@@ -100,7 +100,7 @@ def test_batched_noise_is_the_wrappers_noise(sensor, noise, rel):
         got = run_one(point, d, controller, seed=s.seed)
         want = _wrapped_run(point, d, controller, s.seed)
         for k, ax in enumerate(("phi", "theta", "Zc")):
-            key = [c for c in got if c.startswith(f"rms_steady_{ax}_")][0]
+            key = next(c for c in got if c.startswith(f"rms_steady_{ax}_"))
             assert got[key] == pytest.approx(want.rms_steady[k], rel=rel, abs=0.0)
         assert got["peak_force_N"] == pytest.approx(want.peak_force, rel=rel, abs=0.0)
 

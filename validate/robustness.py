@@ -267,7 +267,10 @@ def claim_d_e(spec: StudySpec, rows: Sequence[dict]) -> tuple[list[str], list[st
             fl_off = sorted(abs(f["mean_steady_Zc_m"]) for _, f in pairs)
             smc_off = sorted(abs(s["mean_steady_Zc_m"]) for s, _ in pairs)
             margin = sorted(float(s["smc_eps_margin"]) for s, _ in pairs)
-            med = lambda v: v[len(v) // 2] if v else math.nan
+
+            def med(v: list[float]) -> float:
+                return v[len(v) // 2] if v else math.nan
+
             d_probs[f"step {amp:g} N"] = (k, n)
             d_lines.append(
                 f"step {amp:g} N: {_p(k, n)}; median |Zc offset| FL "
@@ -368,7 +371,7 @@ def write_report(
     ]
     for note in args.note or ():
         lines += [f"**Note.** {note}", ""]
-    for name, (spec, rows, wall) in results.items():
+    for name, (spec, _rows, wall) in results.items():
         p0 = spec.points[0]
         lines.append(
             f"- `{name}/`: {spec.n_runs} runs ({len(spec.points)} grid points x "

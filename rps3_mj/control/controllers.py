@@ -94,7 +94,7 @@ class TaskState:
 # --------------------------------------------------------------------------------------------
 # gains
 # --------------------------------------------------------------------------------------------
-class Switching(str, enum.Enum):
+class Switching(enum.StrEnum):
     """Switching function ``sw(s)`` of the SMC law, per axis with boundary-layer width Phi.
 
     * ``SIGN``: ``sgn(s)`` (eq. 44 exactly; chatters at the control rate).

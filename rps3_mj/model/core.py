@@ -1124,7 +1124,8 @@ def screened_forward(
             )
             for s in range(0, nb, size)
         ]
-        ok = all([f.result() for f in futures])
+        done = [f.result() for f in futures]  # wait for every chunk (a generator would stop early)
+        ok = all(done)
     else:
         ok = kernel(m._kpar, P, Vl, Fr, *args, out)
     return out.reshape(shape + (3,)) if ok else None
@@ -1312,7 +1313,6 @@ def fill(
                 order="C",
             )
     buf = np.empty((_ROWS, nb))
-    dyn = what & (FORWARD | INVERSE)
     if m.has_legs:
         what |= _LEGS
     backend = _env_backend() if backend is None else backend
