@@ -41,7 +41,7 @@ import os
 import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from enum import Enum
+from enum import StrEnum
 from pathlib import Path
 from time import perf_counter
 from typing import TYPE_CHECKING, Any
@@ -83,7 +83,7 @@ if TYPE_CHECKING:  # pragma: no cover
     import argparse
 
 
-class Quality(str, Enum):
+class Quality(StrEnum):
     """Render quality.
 
     ``FAST`` (default): no shadows, reflections, skybox, haze, fog, textures or multisampling;
@@ -312,7 +312,7 @@ def _create_gl(
             if ctx is not None:
                 try:
                     ctx.free()
-                except Exception:  # noqa: BLE001
+                except Exception:  # noqa: BLE001, S110 - best effort: the error that matters is recorded
                     pass
 
         try:
@@ -354,7 +354,9 @@ def _create_gl(
 
 def _float_array(a: ArrayLike, shape: tuple[int | None, ...], name: str) -> NDArray[np.float64]:
     arr = np.asarray(a, dtype=float)
-    if arr.ndim != len(shape) or any(s is not None and s != n for s, n in zip(shape, arr.shape)):
+    if arr.ndim != len(shape) or any(
+        s is not None and s != n for s, n in zip(shape, arr.shape, strict=True)
+    ):
         want = "(" + ", ".join("n" if s is None else str(s) for s in shape) + ")"
         raise ValueError(f"{name} must have shape {want}, got {arr.shape}")
     return arr
@@ -499,7 +501,9 @@ def parse_size(text: str | Sequence[int]) -> tuple[int, int]:
         try:
             w, h = (int(p) for p in parts)
         except ValueError:
-            raise ValueError(f"size must look like WIDTHxHEIGHT, e.g. 1280x720, got {text!r}")
+            raise ValueError(
+                f"size must look like WIDTHxHEIGHT, e.g. 1280x720, got {text!r}"
+            ) from None
     else:
         w, h = (int(v) for v in text)
     if w <= 0 or h <= 0 or w % 2 or h % 2:
@@ -525,7 +529,9 @@ def _positive_arg(what: str, unit: str = "") -> Callable[[str], float]:
         try:
             v = float(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"{what} must be a number{unit}, got {text!r}")
+            raise argparse.ArgumentTypeError(
+                f"{what} must be a number{unit}, got {text!r}"
+            ) from None
         if not (np.isfinite(v) and v > 0):
             raise argparse.ArgumentTypeError(f"{what} must be finite and > 0{unit}, got {text!r}")
         return v
@@ -540,7 +546,7 @@ def _count_arg(text: str) -> int:
     try:
         v = int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a whole number, got {text!r}")
+        raise argparse.ArgumentTypeError(f"must be a whole number, got {text!r}") from None
     if v < 1:
         raise argparse.ArgumentTypeError(f"must be >= 1, got {text!r}")
     return v
@@ -854,7 +860,7 @@ class FrameRenderer:
     def __del__(self) -> None:  # pragma: no cover - best effort
         try:
             self.close()
-        except Exception:  # noqa: BLE001
+        except Exception:  # noqa: BLE001, S110 - __del__ must not raise
             pass
 
     @property
@@ -880,7 +886,7 @@ class FrameRenderer:
         d.mocap_quat[self._ghost_mocap] = quat_from_matrix(self._base_R @ kin.rotation(q_ref[3:6]))
         set_state(m, d, q, np.zeros(3), params=self.params)  # runs mj_forward
         rgba = force_colors(F, self.f_max)
-        for ids, c in zip(self._leg_geoms, rgba):
+        for ids, c in zip(self._leg_geoms, rgba, strict=True):
             m.geom_rgba[ids] = c
         mujoco.mjv_updateScene(
             m, d, self._option, None, p.camera, mujoco.mjtCatBit.mjCAT_ALL, p.scene
@@ -930,7 +936,7 @@ class FrameRenderer:
             mujoco.mjr_render(p.rect, p.scene, self._con)
         t1 = perf_counter()
         if self.overlay and texts is not None:
-            for i, (p, (tl1, tl2, bl1, bl2)) in enumerate(zip(self._panels, texts)):
+            for i, (p, (tl1, tl2, bl1, bl2)) in enumerate(zip(self._panels, texts, strict=True)):
                 mujoco.mjr_overlay(
                     mujoco.mjtFont.mjFONT_NORMAL,
                     mujoco.mjtGridPos.mjGRID_TOPLEFT,
@@ -1196,7 +1202,7 @@ class FrameEncoder:
                 self.error = err
             try:  # stop ffmpeg without waiting (imageio kills it on KeyboardInterrupt)
                 writer.throw(KeyboardInterrupt)
-            except BaseException:  # noqa: BLE001 - the generator re-raises what it is given
+            except BaseException:  # noqa: BLE001, S110 - the generator re-raises what it is given
                 pass
             self._free.put(None)  # wake a caller waiting for a buffer
 
@@ -1350,7 +1356,7 @@ def render_video(
 
                 def pose(k: int) -> list[tuple[str, str, str, str]]:
                     texts = []
-                    for i, (ep, (q, q_ref, F, e)) in enumerate(zip(eps, frames)):
+                    for i, (ep, (q, q_ref, F, e)) in enumerate(zip(eps, frames, strict=True)):
                         fr.set_state(i, q[k], q_ref[k], F[k])
                         texts.append(overlay_texts(ep, float(t_frames[k]), F[k], e[k]))
                     return texts

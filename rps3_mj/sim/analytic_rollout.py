@@ -522,7 +522,7 @@ def _group_legs(controllers) -> list[bool]:
         for c in controllers
     ]
     legs: dict[Any, bool] = {}
-    for key, c in zip(keys, controllers):
+    for key, c in zip(keys, controllers, strict=True):
         legs[key] = legs.get(key, False) or c.params.legs is not None
     return [legs[k] for k in keys]
 
@@ -584,7 +584,7 @@ def run(spec: LoopSpec, out: LoopOutput, *, mode: str | None = None) -> None:
         for a in ("x", "xd", "xdd")
     )
     dummy = np.zeros((1, 1, 3))
-    recs = tuple(out.rec[name] if name in out.rec else dummy for name in RECORDED)
+    recs = tuple(out.rec.get(name, dummy) for name in RECORDED)
     for a in recs:
         if not (a.flags.c_contiguous and a.flags.writeable and a.dtype == np.float64):
             raise ValueError("LoopOutput.rec arrays must be writable C-contiguous float64")
@@ -632,7 +632,7 @@ def run(spec: LoopSpec, out: LoopOutput, *, mode: str | None = None) -> None:
             if pool is None:
                 kernel(0, L, k0, k1, *args)
             else:
-                list(pool.map(lambda b: kernel(b[0], b[1], k0, k1, *args), bounds))
+                list(pool.map(lambda b, k0=k0, k1=k1: kernel(b[0], b[1], k0, k1, *args), bounds))
             if progress is not None and k1 - 1 < n_ctrl and k1 % report_every == 0:
                 progress(k1 * spec.control_dt, float(spec.duration))
             k0 = k1

@@ -397,7 +397,7 @@ def _general_loop(spec: LoopSpec, res: LoopOutput) -> None:
     limited = bool(np.isfinite(flim_l).any())
     lo, hi = -flim_l[:, None], flim_l[:, None]
     report_every = max(1, n_ctrl // 100)
-    want = {name: arr for name, arr in rec.items()}
+    want = dict(rec)
     need_e, need_ed = "e" in want, "e_dot" in want
     need_gap = "loop_violation" in want
     state = {"idx": np.arange(L), "changed": False}
@@ -668,14 +668,16 @@ def simulate_batch(
         [(ref, p, np.unique(X0[rows], axis=0)) for (ref, *_), (p, rows) in items], duration
     )
     redo = [
-        (ref, p, rows) for ((ref, *_), (p, rows)), err in zip(items, verdicts) if err is not None
+        (ref, p, rows)
+        for ((ref, *_), (p, rows)), err in zip(items, verdicts, strict=True)
+        if err is not None
     ]
     per_run = iter(
         feasibility_errors(
             [(ref, p, X0[i : i + 1]) for ref, p, rows in redo for i in rows], duration
         )
     )
-    for ref, p, rows in redo:
+    for _ref, _p, rows in redo:
         for i in rows:
             exc = next(per_run)
             if exc is not None and i not in first_exc:

@@ -211,7 +211,7 @@ def run_scenario(
         )
     dur, dt, cdt = grid.pop()
     return simulate_batch(
-        [s.controller(k) for s, k in zip(scs, kinds)],
+        [s.controller(k) for s, k in zip(scs, kinds, strict=True)],
         [s.reference for s in scs],
         x0=np.array([s.x0 for s in scs]),
         xd0=np.array([s.xd0 for s in scs]),

@@ -583,7 +583,7 @@ def run(spec: LoopSpec, out: LoopOutput) -> None:
                 with cond:
                     done[w] = bi + 1
                     cond.notify_all()
-        except BaseException as exc:  # re-raised by the main thread
+        except BaseException as exc:  # noqa: BLE001 - re-raised by the main thread
             errors.append(exc)
             stop.set()
             with cond:

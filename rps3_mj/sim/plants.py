@@ -47,14 +47,14 @@ __all__ = [
 ]
 
 
-class Plant(str, enum.Enum):
+class Plant(enum.StrEnum):
     """The simulated manipulator: the analytic reduced model or MuJoCo."""
 
     ANALYTIC = "analytic"
     MUJOCO = "mujoco"
 
 
-class Sensor(str, enum.Enum):
+class Sensor(enum.StrEnum):
     """What the controller reads: the platform pose and rate (``POSE``; on the analytic plant
     the true state), or the leg encoders (l, S) followed by forward kinematics with the
     controller's own model parameters (``ENCODERS``, both plants)."""
@@ -256,7 +256,7 @@ class AnalyticPlant:
         ok = np.flatnonzero(go)
         self.x[ok], self.xd[ok] = x[ok], xd[ok]
         self._l[ok], self._S[ok] = m.l[ok], m.S[ok]
-        for arr, new in zip(self._terms, (m.J, m.Mx, m.bx)):
+        for arr, new in zip(self._terms, (m.J, m.Mx, m.bx), strict=True):
             arr[ok] = new[ok]
         out = _stroke_problems(m.l, self._lmin, self._lmax) & go
         flip = (np.sign(_det3(m.J)) != np.sign(self._det0)) & go
@@ -569,7 +569,7 @@ class MujocoBatch:
         mlist = _runs(models, B, "mj_model")
         built: dict[Params, Any] = {}
         copies: dict[int, Any] = {}
-        for k, (p, m) in enumerate(zip(plist, mlist)):
+        for k, (p, m) in enumerate(zip(plist, mlist, strict=True)):
             if m is None:
                 if p not in built:
                     built[p] = builder.build(p, visual=False)
