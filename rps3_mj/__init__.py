@@ -25,4 +25,34 @@ __all__ = [
     "dynamics",
     "kinematics",
 ]
-__version__ = "0.1.0"
+
+
+def __getattr__(name: str) -> str:
+    """``rps3_mj.__version__``, looked up when first read (no file read at import)."""
+    if name == "__version__":
+        return _version()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def _version() -> str:
+    """The package version, defined once in pyproject.toml.
+
+    From a source checkout (``pyproject.toml`` of this project next to the package) that file is
+    read: an editable install's metadata keeps the version of the day it was installed. Otherwise
+    the installed distribution's metadata; ``"0+unknown"`` when neither exists (a copied tree).
+    """
+    import importlib.metadata
+    import tomllib
+    from pathlib import Path
+
+    pyproject = Path(__file__).resolve().parent.parent / "pyproject.toml"
+    try:
+        project = tomllib.loads(pyproject.read_text(encoding="utf-8")).get("project", {})
+        if project.get("name") == "rps3_mj":
+            return str(project["version"])
+    except (OSError, tomllib.TOMLDecodeError, KeyError):
+        pass
+    try:
+        return importlib.metadata.version("rps3_mj")
+    except importlib.metadata.PackageNotFoundError:
+        return "0+unknown"

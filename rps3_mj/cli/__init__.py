@@ -32,6 +32,7 @@ from rps3_mj.cli.simulate import add_simulate, add_simulate_arguments, format_ta
 from rps3_mj.cli.sweep import add_sweep
 from rps3_mj.cli.view import add_view
 from rps3_mj.outputs.progress import ProgressBar
+from rps3_mj.sim.results import software_versions
 
 __all__ = [
     "SUBCOMMANDS",
@@ -41,6 +42,7 @@ __all__ = [
     "format_table",
     "main",
     "run_simulate",
+    "version_line",
 ]
 
 
@@ -60,11 +62,19 @@ def build_parser() -> argparse.ArgumentParser:
         description="3-RPS parallel manipulator (Shahidi et al. 2017): SMC and "
         "FL control on an analytic and a MuJoCo model",
     )
+    parser.add_argument("--version", action="version", version=version_line())
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     for add in SUBCOMMANDS:
         add(sub)
     return parser
+
+
+def version_line() -> str:
+    """``rps3 <version> (mujoco X, numpy Y, numba Z)``: what ``rps3 --version`` prints."""
+    v = software_versions()
+    deps = ", ".join(f"{k} {v[k]}" for k in ("mujoco", "numpy", "numba"))
+    return f"rps3 {v['rps3_mj']} ({deps})"
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -72,7 +72,7 @@ from rps3_mj.model.params import Params
 from rps3_mj.sim import analytic_rollout, mujoco_rollout
 from rps3_mj.sim.lockstep import LoopOutput, LoopSpec
 from rps3_mj.sim.plants import AnalyticPlant, MujocoBatch, Plant, Sensor, encoders_to_task
-from rps3_mj.sim.results import ARRAY_FIELDS, Result
+from rps3_mj.sim.results import ARRAY_FIELDS, Result, software_versions
 from rps3_mj.sim.scenario import Disturbance, disturbance_values
 
 __all__ = ["STATUS", "BatchResult", "batch_size", "simulate_batch"]
@@ -793,6 +793,7 @@ def simulate_batch(
             "control_dt_s": control_dt,
             "integrator": integrator,
             "force_limit_N": limits[i],
+            "versions": software_versions(),
         }
         if noise is not None:
             m["sensor_noise"] = True

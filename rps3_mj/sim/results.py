@@ -8,6 +8,7 @@ radians; x = (phi, theta, Zc) as everywhere in the package.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import math
 import os
@@ -31,6 +32,7 @@ __all__ = [
     "Result",
     "metrics",
     "reaching_time",
+    "software_versions",
 ]
 
 #: Array fields of :class:`Result`, in file order, with their per-sample width.
@@ -50,6 +52,30 @@ ARRAY_FIELDS = {
     "l": 3,
     "loop_violation": 1,
 }
+
+
+def software_versions() -> dict[str, str]:
+    """The versions a result was computed with, recorded in every result's metadata
+    (``metadata["versions"]``): this package, MuJoCo (the models were validated with 4.0.x; the
+    measured agreement depends on its solver), numpy and numba (the kernels' compiler).
+    A fresh dict each call; the look-ups are made once per process."""
+    return dict(_versions())
+
+
+@functools.cache
+def _versions() -> tuple[tuple[str, str], ...]:
+    import importlib.metadata
+
+    import mujoco
+
+    import rps3_mj
+
+    return (
+        ("rps3_mj", rps3_mj.__version__),
+        ("mujoco", mujoco.__version__),
+        ("numpy", np.__version__),
+        ("numba", importlib.metadata.version("numba")),
+    )
 
 
 @dataclass(frozen=True)

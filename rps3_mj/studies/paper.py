@@ -618,7 +618,7 @@ def _per_controller(
     return {
         f"{who}_{name}_{ax}": v
         for who, m in pairs
-        for ax, v in zip(axes, getattr(m, name), strict=True)
+        for ax, v in zip(axes, getattr(m, name), strict=False)  # axes may be a leading subset
     }
 
 
