@@ -72,9 +72,9 @@ def test_bad_values_name_the_field(field):
 
 
 def test_triangle_inequality_and_params_field():
-    with pytest.raises(ValueError, match="rod_inertia_axial.*triangle"):
+    with pytest.raises(ValueError, match=r"rod_inertia_axial.*triangle"):
         LegParams(rod_inertia_transverse=1e-3, rod_inertia_axial=3e-3)
-    with pytest.raises(ValueError, match="Params.legs must be a LegParams"):
+    with pytest.raises(ValueError, match=r"Params\.legs must be a LegParams"):
         Params(legs={"rod_mass": 1.0})  # type: ignore[arg-type]
     assert Params().legs is None  # the paper's massless legs
     p = Params(legs=LegParams())
@@ -376,7 +376,7 @@ def test_task_model_with_legs_matches_reduced_model(legged):
         xd = rng.normal(0.0, [1.0, 1.0, 0.3])
         m = tm.terms(x, xd)
         Mt, Vt = TaskModel.reduced(m)
-        q, qd = K.full_pose_rates(x, xd, legged)
+        q, _qd = K.full_pose_rates(x, xd, legged)
         Mr, Vr = D.reduced_model(q, m.S, legged)
         # two evaluations of the same equations (3x3 vs 6x6 solve): rounding x cond(J^-1)
         np.testing.assert_allclose(Mt, Mr, rtol=1e-9, atol=1e-9 * np.abs(Mr).max())
@@ -434,7 +434,7 @@ def legged_mujoco_model(p: Params):
     if np.allclose(m.body_mass[cyl], lg.cylinder_mass, rtol=1e-12):
         return m
     m = mm.build(p.replace(legs=None), visual=False, leg_gravcomp=False, invweight_scale=None)
-    for c, r in zip(cyl, rod):
+    for c, r in zip(cyl, rod, strict=True):
         m.body_mass[c], m.body_mass[r] = lg.cylinder_mass, lg.rod_mass
         m.body_ipos[c], m.body_ipos[r] = [0.0, 0.0, lg.cylinder_com], [0.0, 0.0, -lg.rod_com]
         m.body_iquat[c] = m.body_iquat[r] = [1.0, 0.0, 0.0, 0.0]

@@ -45,7 +45,7 @@ def reference(tmp_path_factory) -> tuple[Path, bytes]:
     """The uninterrupted run, in this process (workers = 1): (spec path, summary.csv)."""
     d = tmp_path_factory.mktemp("sweep")
     (d / "spec.toml").write_text(SPEC)
-    store, outcome = run_study(load_spec(d / "spec.toml"), d / "ref", workers=1)
+    _store, outcome = run_study(load_spec(d / "spec.toml"), d / "ref", workers=1)
     assert outcome.ran_runs == 24 and outcome.skipped_runs == 0
     return d / "spec.toml", (d / "ref" / "summary.csv").read_bytes()
 
@@ -116,7 +116,11 @@ def test_interrupt_and_resume_local_processes(reference, tmp_path, sig):
     assert 1 <= done < 12, "interrupted midway"
     assert not (out / "summary.csv").exists()
     res = subprocess.run(
-        _sweep_cmd(spec, out, "--workers", "2"), capture_output=True, text=True, timeout=300
+        _sweep_cmd(spec, out, "--workers", "2"),
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
     )
     assert res.returncode == 0, res.stderr
     assert f"({2 * done} already done" in res.stdout
@@ -137,6 +141,7 @@ def test_interrupt_and_resume_dask_local_cluster(reference, tmp_path, sig):
         capture_output=True,
         text=True,
         timeout=300,
+        check=False,
     )
     assert res.returncode == 0, res.stderr
     assert (out / "summary.csv").read_bytes() == expected
@@ -156,7 +161,7 @@ def _fails(*_a, **_k):
 
 
 def test_changed_spec_is_refused_before_any_run(reference, tmp_path, capsys):
-    spec, _ = reference
+    _spec, _ = reference
     out = _finished_copy(reference, tmp_path / "out")
     changed = tmp_path / "changed.toml"
     changed.write_text(SPEC.replace("seed = 3", "seed = 4"))
@@ -171,7 +176,7 @@ def test_unusable_output_folder_is_one_line_before_any_run(reference, tmp_path, 
     spec, _ = reference
     blocker = tmp_path / "a_file"
     blocker.write_text("not a folder")
-    with pytest.raises(StoreError, match="cannot be used|is a file"):
+    with pytest.raises(StoreError, match=r"cannot be used|is a file"):
         run_study(load_spec(spec), blocker / "out", chunk_fn=_fails)
     assert main(["sweep", str(spec), "--out", str(blocker)]) == 2
     err = capsys.readouterr().err
@@ -196,7 +201,7 @@ def test_read_only_output_folder_is_refused(reference, tmp_path):
 def test_folder_with_foreign_files_is_refused(reference, tmp_path):
     spec, _ = reference
     (tmp_path / "summary.csv").write_text("someone else's table\n")
-    with pytest.raises(StoreError, match="no spec.json"):
+    with pytest.raises(StoreError, match=r"no spec\.json"):
         ChunkStore(tmp_path, load_spec(spec))
     assert (tmp_path / "summary.csv").read_text() == "someone else's table\n"
 
@@ -353,6 +358,6 @@ def test_builtin_studies_script_stops_cleanly_and_resumes(tmp_path, sig):
         time.sleep(0.05)
     assert not list(chunks.glob(".chunk-*"))  # only whole chunks
     if sig == signal.SIGTERM:  # the same command resumes (once: slow)
-        res = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+        res = subprocess.run(cmd, capture_output=True, text=True, timeout=300, check=False)
         assert res.returncode == 0, res.stderr
         assert (out / "uncertainty" / "summary.csv").exists() and (out / "report.md").exists()

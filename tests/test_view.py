@@ -75,7 +75,7 @@ def test_closing_the_window_ends_the_session() -> None:
 
 def test_viewer_refuses_parameters_it_has_no_scene_for() -> None:
     sc = dataclasses.replace(scenarios.get("nominal"), plant_params=Params(R=0.41))
-    with pytest.raises(ValueError, match="differ from those of models/scene_massless.xml"):
+    with pytest.raises(ValueError, match=r"differ from those of models/scene_massless\.xml"):
         viewer.view(sc, "smc", duration=0.1, realtime=False, launch=FakeWindow())
 
 
@@ -111,6 +111,7 @@ def test_unreachable_display_is_a_one_line_error() -> None:
         capture_output=True,
         text=True,
         timeout=120,
+        check=False,
     )
     assert r.returncode == 2
     assert r.stderr.count("\n") == 1 and "cannot open the display ':9999'" in r.stderr, r.stderr
@@ -206,8 +207,10 @@ def test_view_under_xvfb_shows_platform_and_ghost(xvfb: str, tmp_path: Path) -> 
     cmd = [
         sys.executable,
         "-c",
-        "from rps3_mj.cli import main; raise SystemExit(main("
-        "['view', '--scenario', 'nominal', '--controller', 'fl', '--duration', '4']))",
+        (
+            "from rps3_mj.cli import main; raise SystemExit(main("
+            "['view', '--scenario', 'nominal', '--controller', 'fl', '--duration', '4']))"
+        ),
     ]
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     best = (0, 0)
@@ -216,7 +219,10 @@ def test_view_under_xvfb_shows_platform_and_ghost(xvfb: str, tmp_path: Path) -> 
         while proc.poll() is None and time.monotonic() < deadline:
             time.sleep(0.5)
             shot = subprocess.run(
-                ["xwd", "-root", "-silent", "-display", xvfb], capture_output=True, timeout=30
+                ["xwd", "-root", "-silent", "-display", xvfb],
+                capture_output=True,
+                timeout=30,
+                check=False,
             )
             if shot.returncode != 0 or proc.poll() is not None:
                 continue

@@ -26,7 +26,9 @@ pytestmark = pytest.mark.slow
 def _run(
     cmd: list[str], cwd: Path, env: dict[str, str], timeout: float = 600
 ) -> subprocess.CompletedProcess:
-    proc = subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True, timeout=timeout)
+    proc = subprocess.run(
+        cmd, cwd=cwd, env=env, capture_output=True, text=True, timeout=timeout, check=False
+    )
     assert proc.returncode == 0, f"{cmd}\n{proc.stdout}\n{proc.stderr}"
     return proc
 
@@ -105,8 +107,10 @@ def test_wheel_ships_the_models_and_runs_from_an_empty_folder(installed, tmp_pat
         [
             str(installed / "python"),
             "-c",
-            "import rps3_mj, rps3_mj.mj.loader as l; print(rps3_mj.__file__); "
-            "print(l.MODEL_DIR); print(sorted(p.name for p in l.MODEL_DIR.iterdir()))",
+            (
+                "import rps3_mj, rps3_mj.mj.loader as l; print(rps3_mj.__file__); "
+                "print(l.MODEL_DIR); print(sorted(p.name for p in l.MODEL_DIR.iterdir()))"
+            ),
         ],
         tmp_path,
         env,

@@ -72,7 +72,7 @@ from rps3_mj.model.params import Params
 from rps3_mj.sim import analytic_rollout, mujoco_rollout
 from rps3_mj.sim.lockstep import LoopOutput, LoopSpec
 from rps3_mj.sim.plants import AnalyticPlant, MujocoBatch, Plant, Sensor, encoders_to_task
-from rps3_mj.sim.results import ARRAY_FIELDS, Result
+from rps3_mj.sim.results import ARRAY_FIELDS, Result, software_versions
 from rps3_mj.sim.scenario import Disturbance, disturbance_values
 
 __all__ = ["STATUS", "BatchResult", "batch_size", "simulate_batch"]
@@ -397,7 +397,7 @@ def _general_loop(spec: LoopSpec, res: LoopOutput) -> None:
     limited = bool(np.isfinite(flim_l).any())
     lo, hi = -flim_l[:, None], flim_l[:, None]
     report_every = max(1, n_ctrl // 100)
-    want = {name: arr for name, arr in rec.items()}
+    want = dict(rec)
     need_e, need_ed = "e" in want, "e_dot" in want
     need_gap = "loop_violation" in want
     state = {"idx": np.arange(L), "changed": False}
@@ -668,14 +668,16 @@ def simulate_batch(
         [(ref, p, np.unique(X0[rows], axis=0)) for (ref, *_), (p, rows) in items], duration
     )
     redo = [
-        (ref, p, rows) for ((ref, *_), (p, rows)), err in zip(items, verdicts) if err is not None
+        (ref, p, rows)
+        for ((ref, *_), (p, rows)), err in zip(items, verdicts, strict=True)
+        if err is not None
     ]
     per_run = iter(
         feasibility_errors(
             [(ref, p, X0[i : i + 1]) for ref, p, rows in redo for i in rows], duration
         )
     )
-    for ref, p, rows in redo:
+    for _ref, _p, rows in redo:
         for i in rows:
             exc = next(per_run)
             if exc is not None and i not in first_exc:
@@ -791,6 +793,7 @@ def simulate_batch(
             "control_dt_s": control_dt,
             "integrator": integrator,
             "force_limit_N": limits[i],
+            "versions": software_versions(),
         }
         if noise is not None:
             m["sensor_noise"] = True
