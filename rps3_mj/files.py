@@ -18,15 +18,27 @@ This module is part of the ground layer (no rps3_mj imports); it never prints.
 from __future__ import annotations
 
 import contextlib
+import csv
 import json
 import math
 import os
 import secrets
 from collections.abc import Iterable, Iterator
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-__all__ = ["TEMP_MARK", "Outputs", "atomic_path", "dumps_strict", "json_ready", "temporary_name"]
+__all__ = [
+    "TEMP_MARK",
+    "CsvTable",
+    "Outputs",
+    "atomic_path",
+    "dumps_strict",
+    "json_ready",
+    "read_csv",
+    "sidecar_path",
+    "temporary_name",
+]
 
 #: Marker in the name of every temporary file (``.<name>.part-<random><suffix>``).
 TEMP_MARK = ".part-"
@@ -155,3 +167,66 @@ def json_ready(obj: Any) -> Any:
 def dumps_strict(obj: Any, **kwargs: Any) -> str:
     """``json.dumps`` of :func:`json_ready` ``(obj)`` with ``allow_nan=False`` (strict JSON)."""
     return json.dumps(json_ready(obj), allow_nan=False, **kwargs)
+
+
+def sidecar_path(table: str | os.PathLike[str]) -> Path:
+    """The metadata sidecar of a CSV table: ``run.csv`` -> ``run.json`` (same folder)."""
+    p = Path(table)
+    return (
+        p.with_name(p.stem + ".json")
+        if p.suffix.lower() == ".csv"
+        else p.with_name(p.name + ".json")
+    )
+
+
+@dataclass(frozen=True)
+class CsvTable:
+    """A CSV table as :func:`read_csv` reads it.
+
+    Attributes:
+        header: the column names (first line of the table).
+        rows: the data rows, as strings (one list per line, as ``csv.reader`` gives them).
+        metadata: the table's metadata: its sidecar ``<name>.json``, or the ``# {json}`` line
+            that began rps3 CSVs before the sidecar existed; ``None`` when it has neither.
+    """
+
+    header: list[str]
+    rows: list[list[str]]
+    metadata: dict | None
+
+
+def read_csv(path: str | os.PathLike[str]) -> CsvTable:
+    """Read a CSV table rps3_mj wrote, in either layout.
+
+    The current layout begins with the header (any CSV reader takes it as it is) and keeps its
+    metadata in the sidecar :func:`sidecar_path`; the old layout (``rps3 simulate`` before the
+    sidecar) began with one ``# {json}`` line, then the header. Both are read; a sidecar wins
+    over a comment line if a file has both.
+
+    Raises:
+        FileNotFoundError: no such file. ValueError: no header, or metadata that is not a
+            JSON object; the message names the file.
+    """
+    p = Path(path)
+    with open(p, encoding="utf-8", newline="") as fh:
+        first = fh.readline()
+        meta: Any = None
+        if first.startswith("#"):
+            try:
+                meta = json.loads(first[1:])
+            except ValueError as exc:
+                raise ValueError(f"{p}: the leading '#' line is not JSON ({exc})") from None
+        else:
+            fh.seek(0)
+        lines = list(csv.reader(fh))
+    if not lines:
+        raise ValueError(f"{p}: no header line (empty table)")
+    side = sidecar_path(p)
+    if side.exists():
+        try:
+            meta = json.loads(side.read_text(encoding="utf-8"))
+        except ValueError as exc:
+            raise ValueError(f"{side}: the metadata sidecar is not JSON ({exc})") from None
+    if meta is not None and not isinstance(meta, dict):
+        raise ValueError(f"{p}: metadata is not a JSON object")
+    return CsvTable(header=lines[0], rows=[r for r in lines[1:] if r], metadata=meta)

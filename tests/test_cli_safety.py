@@ -6,6 +6,7 @@ and opens every file left behind.
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -58,8 +59,10 @@ def open_everything(folder: Path) -> list[str]:
         if p.suffix == ".npz":
             assert len(Result.load(p)) > 1
         elif p.suffix == ".csv":
-            data = np.loadtxt(p, delimiter=",", skiprows=2)
+            data = np.loadtxt(p, delimiter=",", skiprows=1)  # the header, then the rows
             assert data.shape[1] == len(CSV_COLUMNS)
+        elif p.suffix == ".json":  # the CSV's metadata sidecar, the same as the npz's
+            assert json.loads(p.read_text()) == Result.load(p.with_suffix(".npz")).metadata
         elif p.suffix == ".png":
             assert iio.imread(p).ndim == 3
         elif p.suffix == ".mp4":

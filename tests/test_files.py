@@ -10,7 +10,15 @@ import re
 import numpy as np
 import pytest
 
-from rps3_mj.files import TEMP_MARK, Outputs, atomic_path, dumps_strict, json_ready
+from rps3_mj.files import (
+    TEMP_MARK,
+    CsvTable,
+    Outputs,
+    atomic_path,
+    dumps_strict,
+    json_ready,
+    read_csv,
+)
 from rps3_mj.sim.results import ARRAY_FIELDS, CSV_COLUMNS, Result
 
 
@@ -90,28 +98,79 @@ def test_json_is_strict_and_null_means_not_finite() -> None:
 
 def test_result_files_are_strict_json_with_units_in_every_column(tmp_path) -> None:
     r = _result()
-    npz, csv = r.save(tmp_path / "run.v2")  # a dot in the stem is kept, not taken as suffix
-    assert (npz.name, csv.name) == ("run.v2.npz", "run.v2.csv")
-    lines = csv.read_text().splitlines()
-    meta = json.loads(lines[0][2:], parse_constant=lambda c: pytest.fail(f"non-JSON {c}"))
+    npz, csv_path, side = r.save(tmp_path / "run.v2")  # a dot in the stem is kept
+    assert (npz.name, csv_path.name, side.name) == ("run.v2.npz", "run.v2.csv", "run.v2.json")
+    lines = csv_path.read_text().splitlines()
+    header = lines[0].split(",")  # the header is the first line (no metadata comment)
+    meta = json.loads(side.read_text(), parse_constant=lambda c: pytest.fail(f"non-JSON {c}"))
     assert meta["margin"] == [None, 1.5, None] and meta["limit"] is None
-    header = lines[1].split(",")
     assert tuple(header) == CSV_COLUMNS and len(header) == sum(ARRAY_FIELDS.values())
     units = ("_s", "_rad", "_m", "_N", "_rad_per_s", "_m_per_s", "_rad_per_s2", "_m_per_s2")
     assert all(h.endswith(units) for h in header), [h for h in header if not h.endswith(units)]
     assert len(set(header)) == len(header)
-    data = np.loadtxt(csv, delimiter=",", skiprows=2)
+    data = np.loadtxt(csv_path, delimiter=",", skiprows=1)
     np.testing.assert_allclose(data[:, header.index("F2_N")], r.F[:, 1], rtol=1e-9)
     np.testing.assert_allclose(data[:, header.index("Zc_m")], r.x[:, 2], rtol=1e-9)
     back = Result.load(npz)
-    assert back.metadata == json_ready(r.metadata)
+    assert back.metadata == json_ready(r.metadata) == meta
     np.testing.assert_array_equal(back.e, r.e)
     with pytest.raises(FileExistsError):
         r.save(tmp_path / "run.v2", overwrite=False)
+    # the sidecar alone counts as "taken": nothing is written over it
+    npz.unlink(), csv_path.unlink()
+    side.write_text("someone else's\n")
+    with pytest.raises(FileExistsError, match=r"run\.v2\.json"):
+        r.save(tmp_path / "run.v2", overwrite=False)
+    assert side.read_text() == "someone else's\n" and not npz.exists() and not csv_path.exists()
+
+
+def test_result_csv_reads_with_csv_module_and_pandas(tmp_path) -> None:
+    """Other tools read the table with no options: csv.reader, and pandas where installed."""
+    import csv
+
+    r = _result()
+    _, csv_path, _ = r.save(tmp_path / "run")
+    with open(csv_path, newline="", encoding="utf-8") as fh:
+        rows = list(csv.reader(fh))
+    assert tuple(rows[0]) == CSV_COLUMNS and len(rows) == 1 + len(r)
+    assert float(rows[3][CSV_COLUMNS.index("F1_N")]) == pytest.approx(r.F[2, 0], rel=1e-9)
+    try:
+        import pandas as pd
+    except ImportError:
+        pass  # the csv module above is the option-free reader then
+    else:
+        df = pd.read_csv(csv_path)
+        assert tuple(df.columns) == CSV_COLUMNS and len(df) == len(r)
+        np.testing.assert_allclose(df["Zc_m"].to_numpy(), r.x[:, 2], rtol=1e-9)
+
+
+def test_result_csv_is_read_back_in_both_layouts(tmp_path) -> None:
+    """The current layout (header first, sidecar) and the old one (a leading '# {json}' line,
+    no sidecar, as rps3 simulate wrote before) give the same table and metadata."""
+    r = _result()
+    _, csv_path, side = r.save(tmp_path / "new")
+    old = tmp_path / "old.csv"
+    old.write_text("# " + side.read_text().replace("\n", "") + "\n" + csv_path.read_text())
+    new_t, old_t = read_csv(csv_path), read_csv(old)
+    assert new_t.header == old_t.header == list(CSV_COLUMNS)
+    assert new_t.rows == old_t.rows and len(new_t.rows) == len(r)
+    assert new_t.metadata == old_t.metadata == json_ready(r.metadata)
+    for path in (csv_path, old):
+        back = Result.from_csv(path)
+        np.testing.assert_allclose(back.F, r.F, rtol=1e-9)
+        np.testing.assert_allclose(back.x, r.x, rtol=1e-9, atol=1e-300)
+        assert back.metadata == json_ready(r.metadata)
+    (tmp_path / "plain.csv").write_text("a,b\n1,2\n")
+    assert read_csv(tmp_path / "plain.csv") == CsvTable(["a", "b"], [["1", "2"]], None)
+    with pytest.raises(ValueError, match=r"plain\.csv.*missing column"):
+        Result.from_csv(tmp_path / "plain.csv")
+    (tmp_path / "bad.csv").write_text("# {not json\na\n")
+    with pytest.raises(ValueError, match=r"bad\.csv.*not JSON"):
+        read_csv(tmp_path / "bad.csv")
 
 
 def test_load_names_the_file_and_the_problem(tmp_path) -> None:
-    good, _ = _result().save(tmp_path / "good")
+    good, *_ = _result().save(tmp_path / "good")
     (tmp_path / "empty.npz").write_bytes(b"")
     (tmp_path / "cut.npz").write_bytes(good.read_bytes()[:300])
     np.savez(tmp_path / "foreign.npz", t=np.zeros(3))

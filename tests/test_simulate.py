@@ -3,6 +3,8 @@ divergence and bad input. Gains and scenario values come from rps3_mj.scenarios.
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -280,13 +282,14 @@ def test_scenarios_are_defined_once() -> None:
 
 def test_result_roundtrip(tmp_path) -> None:
     r = _run("smc", 0.05, metadata={"scenario": "nominal"})
-    npz, csv = r.save(tmp_path / "run")
+    npz, csv, side = r.save(tmp_path / "run")
     back = Result.load(npz)
     for name in ("t", "x", "F", "s", "loop_violation"):
         np.testing.assert_array_equal(getattr(back, name), getattr(r, name))
     assert back.metadata == json_ready(r.metadata)  # strict JSON: non-finite -> null/None
     lines = csv.read_text().splitlines()
-    assert lines[1].startswith("t_s,phi_rad,theta_rad,Zc_m,")  # units in the header
-    assert len(lines) == 2 + len(r)
+    assert lines[0].startswith("t_s,phi_rad,theta_rad,Zc_m,")  # units in the header
+    assert len(lines) == 1 + len(r)
+    assert json.loads(side.read_text()) == back.metadata
     m = metrics(r, NOMINAL.reach_band)
     assert m.peak_force == pytest.approx(np.abs(r.F).max())

@@ -1,7 +1,7 @@
 """``rps3 simulate``: run a scenario of the paper, write results and plots, print a summary.
 
 Files (in ``--out``, default ``./rps3_out/``), named by what distinguishes the run
-(:func:`output_stem`): ``<scenario>_<controller>_<plant>[_<sensor>][_<duration>].npz/.csv`` per
+(:func:`output_stem`): ``<scenario>_<controller>_<plant>[_<sensor>][_<duration>].npz/.csv/.json`` per
 controller and ``<scenario>[_<controller>]_<plant>[...]_tracking.png`` (``_error``, ``_force``,
 ``_sliding``) and ``.mp4`` for the run. The sensor appears when it is not ``pose``, the duration
 when it is not the scenario's. Nothing that existed before the run is replaced unless
@@ -29,7 +29,7 @@ from rps3_mj.cli.argtypes import duration_seconds, positive_number, scenario_nam
 from rps3_mj.cli.session import Session, format_bytes, memory_limit
 from rps3_mj.outputs.plot_worker import PlotWorker
 from rps3_mj.outputs.progress import ProgressBar
-from rps3_mj.sim.results import ARRAY_FIELDS, Metrics, Result, metrics
+from rps3_mj.sim.results import ARRAY_FIELDS, Metrics, Result, metrics, result_files
 from rps3_mj.studies import scenarios
 
 __all__ = [
@@ -219,7 +219,7 @@ def add_simulate_arguments(p: argparse.ArgumentParser) -> None:
 def _planned(
     out_dir: Path, stems: dict[str, str], shared: str, kinds: Sequence[str], video: bool
 ) -> list[Path]:
-    files = [out_dir / f"{stems[k]}.{ext}" for k in kinds for ext in ("npz", "csv")]
+    files = [f for k in kinds for f in result_files(out_dir / stems[k])]
     files += [
         out_dir / f"{shared}_{name}.png"
         for name in PLOT_NAMES
@@ -346,12 +346,7 @@ def _simulate_and_write(
             if len(res):
                 partial = out_dir / f"{stems[kind]}_partial"
                 session.activity = f"writing the partial {kind.upper()} result"
-                session.outputs.check(
-                    [
-                        partial.with_name(partial.name + ".npz"),
-                        partial.with_name(partial.name + ".csv"),
-                    ]
-                )
+                session.outputs.check(result_files(partial))
                 paths = res.save(partial)
                 session.outputs.record(paths)
                 err_stream.write(f"partial result written to {paths[0]}\n")
@@ -381,7 +376,7 @@ def _simulate_and_write(
             f"{band[1] * 1e3:g} mrad, {band[2] * 1e3:g} mm)\n"
         )
         out_stream.write(
-            f"wrote {len(results)} result(s) (.npz, .csv) and {len(figs)} plot(s) to {out_dir}/\n"
+            f"wrote {len(results)} result(s) (.npz, .csv, .json) and {len(figs)} plot(s) to {out_dir}/\n"
         )
         if video:
             from rps3_mj.outputs import video as render
@@ -409,7 +404,7 @@ def _write_outputs(
     shared: str,
     plotter: PlotWorker | None = None,
 ) -> list[Path]:
-    """Write each result (``.npz``, ``.csv``) and the plots; returns the plot paths.
+    """Write each result (``.npz``, ``.csv``, ``.json``) and the plots; returns the plot paths.
 
     With a ``plotter`` (a warm :class:`PlotWorker` process) the plots are drawn there while
     this process writes the results. Without, the results are written on a second thread
@@ -454,7 +449,7 @@ def add_simulate(subparsers: argparse._SubParsersAction) -> None:
         "simulate",
         help="run a scenario of the paper and plot it",
         description="Simulate the 3-RPS tracking the paper's sinusoidal reference under SMC "
-        "and/or FL; write plots (PNG) and data (.npz, .csv); print a summary. "
+        "and/or FL; write plots (PNG) and data (.npz; .csv with its header first and the metadata in a .json sidecar); print a summary. "
         "Existing files are never replaced without --overwrite; every option and "
         "the memory the run needs are checked before anything runs.",
     )

@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from rps3_mj.files import atomic_path, dumps_strict
+from rps3_mj.files import atomic_path, dumps_strict, read_csv
 
 __all__ = [
     "ARRAY_FIELDS",
@@ -31,6 +31,7 @@ __all__ = [
     "Result",
     "metrics",
     "reaching_time",
+    "result_files",
 ]
 
 #: Array fields of :class:`Result`, in file order, with their per-sample width.
@@ -113,32 +114,35 @@ class Result:
     # ---------------------------------------------------------------------------------------
     # files
     # ---------------------------------------------------------------------------------------
-    def save(self, path: str | os.PathLike[str], *, overwrite: bool = True) -> tuple[Path, Path]:
-        """Write ``<path>.npz`` (arrays + metadata JSON) and ``<path>.csv`` (one row a sample).
+    def save(
+        self, path: str | os.PathLike[str], *, overwrite: bool = True
+    ) -> tuple[Path, Path, Path]:
+        """Write ``<path>.npz`` (arrays + metadata JSON), ``<path>.csv`` (one row a sample) and
+        ``<path>.json`` (the metadata: the CSV's sidecar).
 
-        Both are written to a temporary name in the same folder and renamed when complete
+        The CSV begins with its header line (:data:`CSV_COLUMNS`), so ``pandas.read_csv``,
+        ``csv.reader`` and spreadsheets read it with no options; the metadata is in the sidecar
+        and in the npz (:func:`rps3_mj.files.read_csv` reads the table with its metadata, also
+        in the old layout with a leading ``# {json}`` line). Every file is written to a
+        temporary name in the same folder and renamed when complete
         (:func:`rps3_mj.files.atomic_path`): an interrupted save leaves no partial file under
-        either name. Units (both files): SI and radians, as the attributes above; the CSV
-        column names carry them (:data:`CSV_COLUMNS`, e.g. ``phi_rad``, ``F1_N``). The metadata
-        is strict JSON: a value that is not a finite number (NaN, Infinity) is written as
-        ``null`` (:func:`rps3_mj.files.json_ready`).
+        any of the names. Units: SI and radians, as the attributes above; the CSV column names
+        carry them (e.g. ``phi_rad``, ``F1_N``). The metadata is strict JSON: a value that is
+        not a finite number (NaN, Infinity) is written as ``null``
+        (:func:`rps3_mj.files.json_ready`).
 
         Args:
             path: file path without (or with) the ``.npz``/``.csv`` suffix; parent directories
                 are created.
             overwrite: replace existing files (default); ``False`` raises ``FileExistsError``
-                instead and writes neither file if the ``.npz`` exists.
+                instead and writes none of the files if any of them exists.
 
         Returns:
-            The two paths written.
+            The three paths written (npz, csv, json), as :func:`result_files`.
         """
-        base = Path(path)
-        if base.suffix in (".npz", ".csv"):
-            base = base.with_suffix("")
-        npz = base.with_name(base.name + ".npz")
-        csv = base.with_name(base.name + ".csv")
+        npz, csv, side = result_files(path)
         if not overwrite:
-            taken = [p for p in (npz, csv) if p.exists()]
+            taken = [p for p in (npz, csv, side) if p.exists()]
             if taken:
                 raise FileExistsError(f"{taken[0]} already exists; not replaced")
         meta_json = dumps_strict(self.metadata)
@@ -149,10 +153,36 @@ class Result:
         cols = [getattr(self, name).reshape(len(self), -1) for name in ARRAY_FIELDS]
         with atomic_path(csv, overwrite=overwrite) as tmp:
             with open(tmp, "w", encoding="utf-8") as fh:
-                fh.write("# " + meta_json + "\n")
                 fh.write(",".join(CSV_COLUMNS) + "\n")
                 np.savetxt(fh, np.concatenate(cols, axis=1), delimiter=",", fmt="%.10g")
-        return npz, csv
+        with atomic_path(side, overwrite=overwrite) as tmp:
+            tmp.write_text(dumps_strict(self.metadata, indent=1) + "\n", encoding="utf-8")
+        return npz, csv, side
+
+    @classmethod
+    def from_csv(cls, path: str | os.PathLike[str]) -> Result:
+        """Read a result's CSV export (either layout, :func:`rps3_mj.files.read_csv`); the
+        metadata comes from its sidecar or its old ``# {json}`` line (``{}`` if neither).
+        Values carry the CSV's 10 significant digits; the ``.npz`` (:meth:`load`) is exact.
+
+        Raises:
+            ValueError: a column of :data:`CSV_COLUMNS` missing, or a cell that is not a
+                number; the message names the file.
+        """
+        table = read_csv(path)
+        missing = [c for c in CSV_COLUMNS if c not in table.header]
+        if missing:
+            raise ValueError(f"{path}: not an rps3 result CSV: missing column(s) {missing[:3]}")
+        try:
+            data = np.array(table.rows, dtype=float).reshape(len(table.rows), len(table.header))
+        except ValueError as exc:
+            raise ValueError(f"{path}: not an rps3 result CSV ({exc})") from None
+        fields, k = {}, 0
+        for name, width in ARRAY_FIELDS.items():
+            idx = [table.header.index(c) for c in CSV_COLUMNS[k : k + width]]
+            fields[name] = data[:, idx[0]] if width == 1 else data[:, idx]
+            k += width
+        return cls(metadata=table.metadata or {}, **fields)
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> Result:
@@ -263,6 +293,16 @@ def _csv_columns() -> tuple[str, ...]:
             raise AssertionError(f"CSV column names of {name!r} missing")
         cols += names
     return tuple(cols)
+
+
+def result_files(path: str | os.PathLike[str]) -> tuple[Path, Path, Path]:
+    """The files :meth:`Result.save` writes for ``path``: ``(<path>.npz, <path>.csv,
+    <path>.json)``; a ``.npz``/``.csv`` suffix of ``path`` is dropped first, any other dot is
+    kept (``run.v2`` -> ``run.v2.npz``)."""
+    base = Path(path)
+    if base.suffix in (".npz", ".csv"):
+        base = base.with_suffix("")
+    return tuple(base.with_name(base.name + ext) for ext in (".npz", ".csv", ".json"))  # type: ignore[return-value]
 
 
 #: CSV column names of :meth:`Result.save`, with units (SI, radians; ``_per_s`` = "/s").
