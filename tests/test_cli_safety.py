@@ -270,11 +270,11 @@ def test_sigint_during_the_video_keeps_the_finished_results_and_plots(tmp_path) 
         sig,
     )
     line = _one_line_interrupt(proc, sig, status)
-    assert "while rendering the video" in line and "kept 8 complete file(s)" in line
+    assert "while rendering the video" in line and "kept 10 complete file(s)" in line
     # the finished runs and plots are complete and valid; no video, no temporary file
     names = open_everything(out)
     assert names == sorted(
-        [f"nominal_{k}_analytic_2s.{e}" for k in ("fl", "smc") for e in ("csv", "npz")]
+        [f"nominal_{k}_analytic_2s.{e}" for k in ("fl", "smc") for e in ("csv", "json", "npz")]
         + [f"nominal_analytic_2s_{n}.png" for n in PLOT_NAMES]
     )
     assert len(Result.load(out / "nominal_smc_analytic_2s.npz")) == 2001

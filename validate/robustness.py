@@ -42,7 +42,14 @@ from rps3_mj.outputs.sweep_report import write_outputs
 from rps3_mj.studies.robustness.execute import run_study
 from rps3_mj.studies.robustness.spec import StudySpec, parse_spec
 from rps3_mj.studies.robustness.store import atomic_write
-from rps3_mj.studies.robustness.summary import wilson_interval
+from rps3_mj.studies.robustness.summary import read_summary
+from rps3_mj.studies.statistics import (
+    identical_rows,
+    margins,
+    median,
+    paired_test,
+    proportion,
+)
 
 #: Table 1: uncertain / nominal - 1 (R, r, m_p, inertias).
 TABLE1 = {"R": 0.35 / 0.4 - 1, "r": 0.25 / 0.3 - 1, "m_p": 45 / 50 - 1, "I": 4.5 / 5 - 1}
@@ -160,11 +167,18 @@ def study_spec(name: str, **kw) -> StudySpec:
 # --------------------------------------------------------------------------------------------
 # the claims
 # --------------------------------------------------------------------------------------------
-def _p(k: int, n: int) -> str:
-    if n == 0:
-        return "n/a (no runs)"
-    lo, hi = wilson_interval(k, n)
-    return f"{k}/{n} = {k / n:.3f} (95% CI {lo:.3f}-{hi:.3f})"
+def _p(k: int, n: int, det: bool = False) -> str:
+    """``k/n = p (95% CI lo-hi)``, or ``holds (deterministic, n identical runs)``."""
+    return proportion(k, n, deterministic=det).text()
+
+
+def _det(rows: Sequence[dict], point: int) -> bool:
+    """Every run of the grid point is identical per controller (nothing drawn enters it)."""
+    by: dict[str, list[dict]] = {}
+    for r in rows:
+        if r["point"] == point:
+            by.setdefault(r["controller"], []).append(r)
+    return bool(by) and all(identical_rows(v) for v in by.values())
 
 
 def _pairs(rows: Sequence[dict], point: int) -> list[tuple[dict, dict]]:
@@ -191,18 +205,36 @@ def _fmt_level(g: dict) -> str:
 
 
 def claim_c(spec: StudySpec, rows: Sequence[dict]) -> tuple[list[str], dict]:
+    """(c) per level: SMC's peak force below FL's (the fraction of draws; the peak is at
+    t = 0, set by the fixed initial offset and the gains), with paired Wilcoxon tests of the
+    peak and of the RMS force (the whole run), which says whether SMC also uses less force
+    overall."""
     out, probs = [], {}
     for pt in spec.points:
         pairs = [(s, f) for s, f in _pairs(rows, pt.index) if _ok(s) and _ok(f)]
+        det = _det(rows, pt.index)
         k = sum(s["peak_force_N"] < f["peak_force_N"] for s, f in pairs)
-        probs[_fmt_level(pt.grid_values)] = (k, len(pairs))
-        out.append(f"{_fmt_level(pt.grid_values)}: {_p(k, len(pairs))}")
+        probs[_fmt_level(pt.grid_values)] = (k, len(pairs), det)
+        rms = paired_test(
+            [s["rms_force_N"] for s, _ in pairs],
+            [f["rms_force_N"] for _, f in pairs],
+            deterministic=det,
+        )
+        out.append(
+            f"{_fmt_level(pt.grid_values)}: peak {_p(k, len(pairs), det)}; RMS force "
+            f"median SMC {median(s['rms_force_N'] for s, _ in pairs):.1f} N vs FL "
+            f"{median(f['rms_force_N'] for _, f in pairs):.1f} N, {rms.text('SMC', 'FL')}"
+        )
     return out, probs
 
 
-def claim_f(spec: StudySpec, rows: Sequence[dict]) -> tuple[list[str], dict]:
+def claim_f(
+    spec: StudySpec, rows: Sequence[dict], fl_probs: dict | None = None
+) -> tuple[list[str], dict]:
     """(f): FL's steady RMS error >= 10x its exact-model value on some axis AND SMC inside
-    the band. The exact-model value of a draw is FL's run of the same sample at the grid point
+    the band. ``fl_probs`` (if given) receives per level the fraction of draws where FL
+    leaves the band: the informative half (10x an exact-model error of ~6 urad is still
+    small). The exact-model value of a draw is FL's run of the same sample at the grid point
     with ``mismatch.scale = 0`` and the same other grid values (the same sensor noise: the
     noise depends on the sample only)."""
     scale_key = "mismatch.scale"
@@ -243,11 +275,15 @@ def claim_f(spec: StudySpec, rows: Sequence[dict]) -> tuple[list[str], dict]:
         smc_in = [bool(s["success"]) for s, _ in pairs]
         both = sum(d and s for d, s in zip(degr, smc_in))
         level = _fmt_level(pt.grid_values)
-        probs[level] = (both, n)
+        det = _det(rows, pt.index)
+        fl_in = sum(bool(f["success"]) for _, f in pairs)
+        probs[level] = (both, n, det)
+        if fl_probs is not None:
+            fl_probs[level] = (n - fl_in, n, det)
         out.append(
-            f"{level}: (f) holds in {_p(both, n)}; SMC inside the band "
-            f"{_p(sum(smc_in), n)}; FL degraded >= 10x {_p(sum(degr), n)}; FL inside "
-            f"the band {_p(sum(bool(f['success']) for _, f in pairs), n)}"
+            f"{level}: (f) holds in {_p(both, n, det)}; SMC inside the band "
+            f"{_p(sum(smc_in), n, det)}; FL degraded >= 10x {_p(sum(degr), n, det)}; "
+            f"FL inside the band {_p(fl_in, n, det)}"
         )
     return out, probs
 
@@ -264,41 +300,54 @@ def claim_d_e(spec: StudySpec, rows: Sequence[dict]) -> tuple[list[str], list[st
             k = sum(
                 abs(f["mean_steady_Zc_m"]) > band_z >= abs(s["mean_steady_Zc_m"]) for s, f in pairs
             )
-            fl_off = sorted(abs(f["mean_steady_Zc_m"]) for _, f in pairs)
-            smc_off = sorted(abs(s["mean_steady_Zc_m"]) for s, _ in pairs)
-            margin = sorted(float(s["smc_eps_margin"]) for s, _ in pairs)
-            med = lambda v: v[len(v) // 2] if v else math.nan
-            d_probs[f"step {amp:g} N"] = (k, n)
+            det = _det(rows, pt.index)
+            fl_off = [abs(f["mean_steady_Zc_m"]) for _, f in pairs]
+            smc_off = [abs(s["mean_steady_Zc_m"]) for s, _ in pairs]
+            eps_fm = [float(s["smc_eps_margin"]) for s, _ in pairs]
+            band_margin = margins(band_z, smc_off)
+            d_probs[f"step {amp:g} N"] = (k, n, det)
             d_lines.append(
-                f"step {amp:g} N: {_p(k, n)}; median |Zc offset| FL "
-                f"{med(fl_off) * 1e3:.3g} mm, SMC {med(smc_off) * 1e3:.3g} mm; "
-                f"SMC success {_p(sum(bool(s['success']) for s, _ in pairs), n)}; "
-                f"median SMC eps / f_m {med(margin):.3g}"
+                f"step {amp:g} N: {_p(k, n, det)}; median |Zc offset| FL "
+                f"{median(fl_off) * 1e3:.3g} mm, SMC {median(smc_off) * 1e3:.3g} mm; "
+                f"SMC's Zc margin (band - |offset|) {band_margin.text(1e3, 'mm')}; "
+                f"SMC success {_p(sum(bool(s['success']) for s, _ in pairs), n, det)}; "
+                f"median SMC eps / f_m {median(eps_fm) if amp else math.inf:.3g}"
             )
         elif kind == "sine":
+            det = _det(rows, pt.index)
             k = sum(all(_rms(s, j) < _rms(f, j) for j in range(3)) for s, f in pairs)
-            e_probs[f"sine {amp:g} N"] = (k, n)
+            e_probs[f"sine {amp:g} N"] = (k, n, det)
+            tests = "; ".join(
+                f"{AXES[j]} "
+                + paired_test(
+                    [_rms(s, j) for s, _ in pairs],
+                    [_rms(f, j) for _, f in pairs],
+                    deterministic=det,
+                ).text("SMC", "FL")
+                for j in range(3)
+            )
             e_lines.append(
-                f"sine {amp:g} N: {_p(k, n)}; SMC success "
-                f"{_p(sum(bool(s['success']) for s, _ in pairs), n)}, FL success "
-                f"{_p(sum(bool(f['success']) for _, f in pairs), n)}"
+                f"sine {amp:g} N: {_p(k, n, det)}; SMC success "
+                f"{_p(sum(bool(s['success']) for s, _ in pairs), n, det)}, FL success "
+                f"{_p(sum(bool(f['success']) for _, f in pairs), n, det)}; steady RMS, "
+                f"paired: {tests}"
             )
     return d_lines, e_lines, d_probs, e_probs
 
 
 def where(probs: dict) -> str:
     """Levels where a claim holds (P >= 0.95), is uncertain, or breaks (P < 0.5), each with
-    its fraction and 95% Wilson interval."""
+    its fraction and 95% Wilson interval (a deterministic level: its verdict, no interval).
+    ``probs``: ``{level: (k, n, deterministic)}``."""
     groups: dict[str, list[str]] = {
         "holds (P >= 0.95)": [],
         "uncertain (0.5 <= P < 0.95)": [],
         "breaks (P < 0.5)": [],
     }
-    for level, (k, n) in probs.items():
+    for level, (k, n, det) in probs.items():
         if n == 0:
             continue
         p = k / n
-        lo, hi = wilson_interval(k, n)
         key = (
             "holds (P >= 0.95)"
             if p >= 0.95
@@ -306,22 +355,26 @@ def where(probs: dict) -> str:
             if p < 0.5
             else "uncertain (0.5 <= P < 0.95)"
         )
-        groups[key].append(f"{level} {p:.3f} [{lo:.3f}, {hi:.3f}]")
+        groups[key].append(f"{level} {proportion(k, n, deterministic=det).short()}")
     return "; ".join(f"{k}: {', '.join(v)}" for k, v in groups.items() if v) or "no runs"
 
 
 def plants_agree(
     an_spec: StudySpec, an_rows: Sequence[dict], mj_spec: StudySpec, mj_rows: Sequence[dict]
 ) -> list[str]:
-    """Paired by draw: the MuJoCo study uses the same seed, so sample i is the same draw."""
+    """Paired by draw: the MuJoCo study uses the same seed, so sample i is the same draw.
+    The |relative difference| per quantity (the peak force apart: it sits at t = 0, set by
+    the initial offset and the gains, identical on both plants by construction)."""
     out = []
     an_scale = {pt.grid_values["mismatch.scale"]: pt.index for pt in an_spec.points}
+    names = [f"steady RMS {a}" for a in AXES] + ["RMS force", "peak force (t = 0)"]
     for pt in mj_spec.points:
         scale = pt.grid_values["mismatch.scale"]
         if scale not in an_scale:
             continue
         a = {(r["sample"], r["controller"]): r for r in an_rows if r["point"] == an_scale[scale]}
-        rel, succ_same, n = [], 0, 0
+        rel: list[list[float]] = [[] for _ in names]
+        succ_same, n = 0, 0
         for r in mj_rows:
             if r["point"] != pt.index or (r["sample"], r["controller"]) not in a:
                 continue
@@ -332,14 +385,18 @@ def plants_agree(
             succ_same += bool(r["success"]) == bool(q["success"])
             for k in range(3):
                 if _rms(q, k) > 0:
-                    rel.append(abs(_rms(r, k) / _rms(q, k) - 1.0))
-            rel.append(abs(r["peak_force_N"] / q["peak_force_N"] - 1.0))
+                    rel[k].append(abs(_rms(r, k) / _rms(q, k) - 1.0))
+            rel[3].append(abs(r["rms_force_N"] / q["rms_force_N"] - 1.0))
+            rel[4].append(abs(r["peak_force_N"] / q["peak_force_N"] - 1.0))
         if n:
-            rel.sort()
+            per = "; ".join(
+                f"{name} median {median(v):.2g}, max {max(v):.2g}"
+                for name, v in zip(names, rel)
+                if v
+            )
             out.append(
                 f"scale {scale:g}: {n} paired runs; success verdict identical in "
-                f"{succ_same}/{n}; |relative difference| of steady RMS errors and peak "
-                f"force: median {rel[len(rel) // 2]:.2g}, max {rel[-1]:.2g}"
+                f"{succ_same}/{n}; |relative difference| MuJoCo vs analytic: {per}"
             )
     return out
 
@@ -360,7 +417,12 @@ def write_report(
         )
         + "` (`rps3 sweep` folders, one per study, each with its "
         "`spec.toml`, `summary.csv` (one row per run), `figures/` and `report.md`). "
-        "Probabilities are fractions of random draws with 95% Wilson intervals. Every "
+        "Probabilities are fractions of random draws with 95% Wilson intervals; a level "
+        "whose runs are all identical (nothing drawn enters it: model-error scale 0 without "
+        "noise) is one experiment repeated and is reported as deterministic, without an "
+        "interval. Medians are numpy.quantile's (the mean of the two middle values for an "
+        "even count); 'SMC below FL' comes with a paired Wilcoxon signed-rank test over the "
+        "same draws (two-sided p, rank-biserial effect size r in [-1, 1]). Every "
         "error is the TRUE error (true state minus reference) over the second half of "
         "the run; success = inside the band (2 mrad, 2 mrad, 1 mm) on every axis over "
         "that window.",
@@ -380,8 +442,12 @@ def write_report(
     verdicts: list[str] = []
     if "uncertainty" in results:
         spec, rows, _ = results["uncertainty"]
-        f_lines, f_probs = claim_f(spec, rows)
+        fl_out: dict = {}
+        f_lines, f_probs = claim_f(spec, rows, fl_out)
         verdicts.append(f"- **(f)** model error (pose sensing): {where(f_probs)}.")
+        verdicts.append(
+            f"- **FL leaves the band** (the informative half of (f)), model error: {where(fl_out)}."
+        )
         lines += [
             "## (f) Parameter uncertainty: FL degrades, SMC stays accurate",
             "",
@@ -398,7 +464,10 @@ def write_report(
             "## (c) SMC needs less peak force than FL",
             "",
             "Same draws, both controllers; fraction of draws where SMC's peak |F_i| is "
-            "below FL's, per uncertainty level:",
+            "below FL's, per uncertainty level. The peak is the force at t = 0, set by the "
+            "fixed initial offset and the gains (FL commands Kp |e(0)|, the SMC "
+            "beta |e(0)| + eps): an algebraic fact rather than a finding; the RMS force over "
+            "the run, with its paired test, says whether SMC uses less force overall:",
             "",
         ]
         c_lines, c_probs = claim_c(spec, rows)
@@ -440,7 +509,11 @@ def write_report(
             "",
         ]
         lines += [f"- {x}" for x in e_lines]
-        lines += ["", "(c) under disturbances (SMC's peak force below FL's):", ""]
+        lines += [
+            "",
+            "(c) under disturbances (SMC's peak force, at t = 0, below FL's; RMS force):",
+            "",
+        ]
         c_lines, c_probs = claim_c(spec, rows)
         lines += [f"- {x}" for x in c_lines]
         verdicts.append(f"- **(c)** peak force, disturbances: {where(c_probs)}.")
@@ -468,9 +541,10 @@ def write_report(
                 acc[_fmt_level(pt.grid_values)] = (
                     sum(all(_rms(s_, j) < _rms(f, j) for j in range(3)) for s_, f in pairs),
                     len(pairs),
+                    _det(rows, pt.index),
                 )
             lines += ["", "SMC's steady RMS error below FL's on every axis:", ""]
-            lines += [f"- {lv}: {_p(k, n)}" for lv, (k, n) in acc.items()]
+            lines += [f"- {lv}: {_p(k, n, d)}" for lv, (k, n, d) in acc.items()]
             lines.append("")
             smc = {
                 f"{_fmt_level(pt.grid_values)}": (
@@ -488,6 +562,7 @@ def write_report(
                         and r["controller"] == "smc"
                         and r["status"] != "infeasible"
                     ),
+                    _det(rows, pt.index),
                 )
                 for pt in spec.points
             }
@@ -500,6 +575,7 @@ def write_report(
             "",
             "Per level, the probability that the claim holds for a random draw: "
             "the fraction of draws, then its 95% Wilson interval in brackets "
+            "(deterministic levels: the verdict of the one experiment) "
             "(the sections below give the counts and what was measured). A level "
             "is listed as holding when P >= 0.95, breaking when P < 0.5:",
             "",
@@ -522,7 +598,8 @@ def _success_lines(spec: StudySpec, rows: Sequence[dict]) -> list[str]:
                 for r in rows
                 if r["point"] == pt.index and r["controller"] == c and r["status"] != "infeasible"
             ]
-            parts.append(f"{c.upper()} {_p(sum(bool(r['success']) for r in rs), len(rs))}")
+            det = identical_rows(rs)
+            parts.append(f"{c.upper()} {_p(sum(bool(r['success']) for r in rs), len(rs), det)}")
             div = sum(r["status"] == "diverged" for r in rs)
             if div:
                 parts[-1] += f", {div} diverged"
@@ -605,6 +682,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     state = {"study": None}
     with catch_signals():
         try:
+            if args.report_only:
+                return report_only(args)
             return bench(args) if args.bench else run_all(args, state)
         except KeyboardInterrupt as exc:
             signum = exc.signum if isinstance(exc, Interrupted) else int(signal.SIGINT)
@@ -665,7 +744,49 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument(
         "--bench", action="store_true", help="time one sweep of --draws analytic runs instead"
     )
+    ap.add_argument(
+        "--report-only",
+        action="store_true",
+        help="simulate nothing: rebuild every study's report.md and the combined report from "
+        "the summary.csv, spec.toml and timing.json already in --out (e.g. the committed "
+        "docs/robustness, whose chunks are not committed); the figures are kept",
+    )
     return ap
+
+
+def report_only(args: argparse.Namespace) -> int:
+    """Rebuild the reports of the studies stored in ``args.out`` from their summary.csv
+    (:func:`rps3_mj.studies.robustness.summary.read_summary`); nothing is simulated."""
+    import json
+    import re
+
+    from rps3_mj.studies.robustness.summary import report_markdown
+
+    results: dict[str, tuple[StudySpec, list[dict], float]] = {}
+    for name in args.study or STUDIES:
+        folder = args.out / name
+        if not (folder / "summary.csv").exists():
+            continue
+        text = (folder / "spec.toml").read_text(encoding="utf-8")
+        spec = parse_spec(tomllib.loads(text), text=text)
+        rows = read_summary(folder / "summary.csv")
+        timing = folder / "timing.json"
+        wall = float(json.loads(timing.read_text())["wall_s"]) if timing.exists() else math.nan
+        old = (
+            (folder / "report.md").read_text(encoding="utf-8")
+            if (folder / "report.md").exists()
+            else ""
+        )
+        figures = re.findall(r"^!\[[^]]*\]\((figures/[^)]+)\)$", old, flags=re.M)
+        atomic_write(
+            folder / "report.md", report_markdown(spec, rows, figures=figures, elapsed_s=wall)
+        )
+        results[name] = (spec, rows, wall)
+    if not results:
+        sys.stderr.write(f"robustness: no study with a summary.csv in {args.out}\n")
+        return 2
+    print(f"wrote {write_report(args.out, results, args)}")
+    return 0
 
 
 def run_all(args: argparse.Namespace, state: dict) -> int:

@@ -1,49 +1,67 @@
 """Statistics of a study's rows and its ``report.md`` (numbers only; figures are in
 :mod:`rps3_mj.outputs.sweep_figures`).
 
-Success rates come with the 95% Wilson score interval (exact enough for small n and for
-rates near 0 or 1, where the normal approximation fails).
+The statistics are those of :mod:`rps3_mj.studies.statistics` (one definition for every
+report): success rates with the 95% Wilson score interval, none on a deterministic level (all
+its runs identical: "deterministic, n identical runs"); medians and percentiles by
+``numpy.quantile``; paired Wilcoxon tests for "SMC below FL"; margins ``band - |steady error|``.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Sequence
+import os
+from collections.abc import Sequence
 from dataclasses import dataclass
 
-import numpy as np
-
+from rps3_mj.files import read_csv
 from rps3_mj.studies.robustness.spec import AXES, StudySpec
+from rps3_mj.studies.statistics import (
+    Distribution,
+    finite,
+    identical_rows,
+    margins,
+    paired_test,
+    proportion,
+    quantile,
+    wilson_interval,
+)
 
 __all__ = [
     "GroupStats",
     "finite",
     "group_stats",
+    "parse_cell",
+    "read_summary",
     "report_markdown",
     "varying_columns",
     "wilson_interval",
 ]
 
-_Z95 = 1.959963984540054  # two-sided 95% normal quantile
+_UNITS = ("rad", "rad", "m")
 
 
-def wilson_interval(successes: int, n: int, *, z: float = _Z95) -> tuple[float, float]:
-    """The Wilson score interval (low, high) of a binomial proportion; (0, 1) for n = 0."""
-    if n <= 0:
-        return 0.0, 1.0
-    if not 0 <= successes <= n:
-        raise ValueError(f"successes must be in 0..n, got {successes} of {n}")
-    p = successes / n
-    den = 1.0 + z * z / n
-    centre = (p + z * z / (2 * n)) / den
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
-    # the interval always contains p (exact arithmetic); keep it so after rounding
-    return max(0.0, min(p, centre - half)), min(1.0, max(p, centre + half))
+def parse_cell(text: str) -> object:
+    """A ``summary.csv`` cell back to its value (the inverse of
+    :func:`rps3_mj.studies.robustness.store.format_value`): int, float (``nan``, ``inf``
+    included), bool (``true``/``false``) or the string."""
+    if text in ("true", "false"):
+        return text == "true"
+    for kind in (int, float):
+        try:
+            return kind(text)
+        except ValueError:
+            pass
+    return text
 
 
-def finite(values: Iterable[float]) -> np.ndarray:
-    a = np.asarray([float(v) for v in values], dtype=float)
-    return a[np.isfinite(a)]
+def read_summary(path: str | os.PathLike[str]) -> list[dict]:
+    """The rows of a study's ``summary.csv`` with typed values (:func:`parse_cell`), as
+    :meth:`rps3_mj.studies.robustness.store.ChunkStore.rows` gives them."""
+    table = read_csv(path)
+    return [
+        {k: parse_cell(v) for k, v in zip(table.header, row, strict=True)} for row in table.rows
+    ]
 
 
 @dataclass(frozen=True)
@@ -54,7 +72,11 @@ class GroupStats:
         point, controller, grid_values: the group.
         n: runs; ok, diverged, infeasible: counts by status.
         success: runs that succeeded (ok, inside the band over the steady window).
-        rate, ci: success rate among the feasible runs and its 95% Wilson interval.
+        rate, ci: success rate among the feasible runs and its 95% Wilson interval
+            (``(rate, rate)`` for a deterministic group: no sampling interval).
+        deterministic: every run of the group is identical (no drawn quantity enters it).
+        margin: (3,) distribution of ``band - |steady mean error|`` over the ok runs
+            (rad, rad, m).
         rms_median, rms_p95: (3,) median and 95th percentile of the steady RMS error of the
             ok runs (rad, rad, m).
         peak_force_median, peak_force_p95: of the ok runs (N).
@@ -74,10 +96,14 @@ class GroupStats:
     rms_p95: tuple[float, float, float]
     peak_force_median: float
     peak_force_p95: float
+    deterministic: bool = False
+    margin: tuple[Distribution, ...] = ()
 
-
-def _q(a: np.ndarray, q: float) -> float:
-    return float(np.quantile(a, q)) if a.size else math.nan
+    @property
+    def success_text(self) -> str:
+        """The success rate as a report writes it (:meth:`Proportion.short`)."""
+        feasible = self.n - self.infeasible
+        return proportion(self.success, feasible, deterministic=self.deterministic).short()
 
 
 def group_stats(spec: StudySpec, rows: Sequence[dict]) -> list[GroupStats]:
@@ -89,9 +115,9 @@ def group_stats(spec: StudySpec, rows: Sequence[dict]) -> list[GroupStats]:
             ok = [r for r in rs if r["status"] == "ok"]
             feas = [r for r in rs if r["status"] != "infeasible"]
             succ = sum(1 for r in ok if r["success"])
-            units = ("rad", "rad", "m")
-            rms = [finite(r[f"rms_steady_{a}_{u}"] for r in ok) for a, u in zip(AXES, units)]
+            rms = [finite(r[f"rms_steady_{a}_{u}"] for r in ok) for a, u in zip(AXES, _UNITS)]
             pf = finite(r["peak_force_N"] for r in ok)
+            det = identical_rows(rs)
             out.append(
                 GroupStats(
                     point=point.index,
@@ -103,11 +129,16 @@ def group_stats(spec: StudySpec, rows: Sequence[dict]) -> list[GroupStats]:
                     infeasible=len(rs) - len(feas),
                     success=succ,
                     rate=succ / len(feas) if feas else math.nan,
-                    ci=wilson_interval(succ, len(feas)),
-                    rms_median=tuple(_q(a, 0.5) for a in rms),  # type: ignore[arg-type]
-                    rms_p95=tuple(_q(a, 0.95) for a in rms),  # type: ignore[arg-type]
-                    peak_force_median=_q(pf, 0.5),
-                    peak_force_p95=_q(pf, 0.95),
+                    ci=(succ / len(feas),) * 2 if det else wilson_interval(succ, len(feas)),
+                    rms_median=tuple(quantile(a, 0.5) for a in rms),  # type: ignore[arg-type]
+                    rms_p95=tuple(quantile(a, 0.95) for a in rms),  # type: ignore[arg-type]
+                    peak_force_median=quantile(pf, 0.5),
+                    peak_force_p95=quantile(pf, 0.95),
+                    deterministic=det,
+                    margin=tuple(
+                        margins(point.band[k], (r[f"mean_steady_{a}_{u}"] for r in ok))
+                        for k, (a, u) in enumerate(zip(AXES, _UNITS))
+                    ),
                 )
             )
     return out
@@ -182,21 +213,26 @@ def report_markdown(
         f"Success: the run finished, reached the band |e| <= ({band[0] * 1e3:g} mrad, "
         f"{band[1] * 1e3:g} mrad, {band[2] * 1e3:g} mm) and stayed inside it over the "
         f"final {p0.steady_fraction:.0%} of the run, on every axis. Rate among the "
-        f"feasible draws, with its 95% Wilson interval. Errors: steady RMS of the TRUE "
-        f"error (phi / theta in mrad, Zc in mm), median and 95th percentile of the ok "
-        f"runs.",
+        f"feasible draws, with its 95% Wilson interval (none where every run of the group is "
+        f"identical: deterministic). Errors: steady RMS of the TRUE error (phi / theta in "
+        f"mrad, Zc in mm), median (numpy.quantile) and 95th percentile of the ok runs. Zc "
+        f"margin: band - |mean steady Zc error|, 5th percentile and median (mm; negative: "
+        f"outside the band).",
         "",
         "| grid point | controller | runs | ok | diverged | infeasible | success rate "
-        "(95% CI) | median steady RMS | p95 steady RMS | median / p95 peak force (N) |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "(95% CI) | median steady RMS | p95 steady RMS | median / p95 peak force (N) | "
+        "Zc margin p5 / median (mm) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for g in stats:
-        rate = "-" if math.isnan(g.rate) else f"{g.rate:.3f} ({g.ci[0]:.3f}-{g.ci[1]:.3f})"
+        rate = "-" if math.isnan(g.rate) else g.success_text
+        zm = g.margin[2] if g.margin else None
+        zm_text = "-" if zm is None or zm.n == 0 else f"{zm.p05 * 1e3:.3g} / {zm.median * 1e3:.3g}"
         lines.append(
             f"| {_grid_label(g.grid_values)} | {g.controller.upper()} | {g.n} | "
             f"{g.ok} | {g.diverged} | {g.infeasible} | {rate} | "
             f"{_fmt_axes(g.rms_median)} | {_fmt_axes(g.rms_p95)} | "
-            f"{g.peak_force_median:.0f} / {g.peak_force_p95:.0f} |"
+            f"{g.peak_force_median:.0f} / {g.peak_force_p95:.0f} | {zm_text} |"
         )
     paired = _paired_lines(spec, rows)
     if paired:
@@ -228,7 +264,7 @@ def _paired_lines(spec: StudySpec, rows: Sequence[dict]) -> list[str]:
         return []
     out = []
     for point in spec.points:
-        by = {}
+        by: dict = {}
         for r in rows:
             if r["point"] == point.index and r["status"] == "ok":
                 by.setdefault(r["sample"], {})[r["controller"]] = r
@@ -236,21 +272,31 @@ def _paired_lines(spec: StudySpec, rows: Sequence[dict]) -> list[str]:
         if not pairs:
             continue
         n = len(pairs)
-        force = sum(p["smc"]["peak_force_N"] < p["fl"]["peak_force_N"] for p in pairs)
-        units = ("rad", "rad", "m")
+        det = identical_rows([p["smc"] for p in pairs]) and identical_rows([p["fl"] for p in pairs])
+        force = paired_test(
+            [p["smc"]["peak_force_N"] for p in pairs],
+            [p["fl"]["peak_force_N"] for p in pairs],
+            deterministic=det,
+        )
         better = sum(
             all(
                 p["smc"][f"rms_steady_{a}_{u}"] < p["fl"][f"rms_steady_{a}_{u}"]
-                for a, u in zip(AXES, units)
+                for a, u in zip(AXES, _UNITS)
             )
             for p in pairs
         )
-        lo_f, hi_f = wilson_interval(force, n)
-        lo_b, hi_b = wilson_interval(better, n)
+        axes = "; ".join(
+            f"{a}: "
+            + paired_test(
+                [p["smc"][f"rms_steady_{a}_{u}"] for p in pairs],
+                [p["fl"][f"rms_steady_{a}_{u}"] for p in pairs],
+                deterministic=det,
+            ).text("SMC", "FL")
+            for a, u in zip(AXES, _UNITS)
+        )
         out.append(
-            f"- {_grid_label(point.grid_values)}: SMC's peak force below FL's in "
-            f"{force}/{n} draws ({force / n:.3f}, CI {lo_f:.3f}-{hi_f:.3f}); SMC's "
-            f"steady RMS error below FL's on every axis in {better}/{n} "
-            f"({better / n:.3f}, CI {lo_b:.3f}-{hi_b:.3f})."
+            f"- {_grid_label(point.grid_values)}: peak force: {force.text('SMC', 'FL')}; "
+            f"SMC's steady RMS error below FL's on every axis: "
+            f"{proportion(better, n, deterministic=det).text()}; per axis: {axes}."
         )
     return out
