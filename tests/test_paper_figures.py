@@ -122,7 +122,8 @@ def test_quick_run_reproduces_every_committed_verdict(tmp_path: Path) -> None:
         (c["plant"], c["claim"]): c["verdict"] for c in committed
     }
     md = (tmp_path / "claims.md").read_text(encoding="utf-8")
-    assert md.count("| **holds** |") + md.count("| **does not hold** |") == len(committed)
+    verdicts = ("| **holds** |", "| **does not hold", "| **not reproduced with these gains** |")
+    assert sum(md.count(v) for v in verdicts) == len(committed)
 
 
 def test_encoder_claim_on_mujoco() -> None:

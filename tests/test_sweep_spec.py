@@ -359,4 +359,4 @@ def test_claim_f_compares_each_draw_with_its_own_exact_model_run():
         row(1, 1, "smc", 1e-5, True),
     ]  # 50x its own
     _, probs = mod.claim_f(s, rows)
-    assert probs == {"scale 1": (1, 2)}
+    assert probs == {"scale 1": (1, 2, False)}  # (k, n, deterministic)

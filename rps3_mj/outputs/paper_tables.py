@@ -118,28 +118,49 @@ def _cell(text: str) -> str:
     return text.replace("|", "\\|")
 
 
-_VERDICT_CELL = {True: "**holds**", False: "**does not hold**", None: "not run"}
+def _verdict_cell(c: rp.ClaimCheck) -> str:
+    """``**holds**``, ``**does not hold** (the method)``, ``**not reproduced with these
+    gains**`` or ``not run``."""
+    if c.holds is None:
+        return "not run"
+    if c.holds is False and c.failure == "method":
+        return "**does not hold** (the method, not the gains)"
+    return f"**{c.verdict}**"
 
 
 def claims_markdown(claims: Sequence[rp.ClaimCheck]) -> str:
-    """One row a claim: id, plant, verdict, what was measured, the paper's claim and the
-    criterion."""
+    """One row a claim: id, source (the paper's statement or an extension), plant, verdict
+    (for a failure: whether it is about the method or the gains), what was measured, the
+    claim and the criterion."""
     lines = [
-        _row(["claim", "plant", "verdict", "measured", "paper's claim and criterion"]),
-        "|---|---|---|---|---|",
+        _row(["claim", "source", "plant", "verdict", "measured", "claim and criterion"]),
+        "|---|---|---|---|---|---|",
     ]
     lines += [
-        _row([_cell(c.claim), c.plant, _VERDICT_CELL[c.holds], _cell(c.detail), _cell(c.statement)])
+        _row(
+            [
+                _cell(c.claim),
+                c.source,
+                c.plant,
+                _verdict_cell(c),
+                _cell(c.detail),
+                _cell(c.statement),
+            ]
+        )
         for c in claims
     ]
     return "\n".join(lines) + "\n"
 
 
-def write_claims(claims: Sequence[rp.ClaimCheck], out: Path) -> tuple[Path, Path]:
-    """``claims.md`` and ``claims.json`` (:meth:`ClaimCheck.to_dict` per claim) in ``out``."""
+def write_claims(claims: Sequence[rp.ClaimCheck], out: Path) -> tuple[Path, Path, Path]:
+    """``claims.md``, ``claims.json`` (:meth:`ClaimCheck.to_dict` per claim) and ``claims.tex``
+    (booktabs, :func:`rps3_mj.outputs.latex.claims_latex`) in ``out``."""
+    from rps3_mj.outputs.latex import claims_latex
+
     md_path = write_text(out / "claims.md", "# Claims\n\n" + claims_markdown(claims))
     json_path = write_text(out / "claims.json", json.dumps([c.to_dict() for c in claims], indent=1))
-    return md_path, json_path
+    tex_path = write_text(out / "claims.tex", claims_latex(claims))
+    return md_path, json_path, tex_path
 
 
 def write_scenarios(out: Path, duration: float | None) -> Path:

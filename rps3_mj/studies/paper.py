@@ -53,8 +53,11 @@ from rps3_mj.studies import scenarios
 __all__ = [
     "AXES",
     "DETAILS",
+    "FAILURES",
     "QUICK_DURATION",
+    "REACHING_PHASE_S",
     "SCENARIO_LABELS",
+    "SOURCES",
     "STATEMENTS",
     "Case",
     "CaseMetrics",
@@ -73,6 +76,10 @@ __all__ = [
 #: Simulated time per run of the quick reproduction (s): past the disturbance onset (2 s), short
 #: enough for a test. Its verdicts equal the 10 s run's (tests/test_paper_figures.py pins them).
 QUICK_DURATION = 2.5
+
+#: The reaching phase left out of :attr:`CaseMetrics.late_peak_force` (s): claim (c)'s peak sits
+#: at t = 0, set by the initial offset and the gains; (c.run) compares the peak after it.
+REACHING_PHASE_S = 0.1
 #: Scenario labels of the matrix (``geometric`` and ``inertial`` are built here).
 SCENARIO_LABELS = ("nominal", "step", "sine", "uncertain", "geometric", "inertial")
 #: The independent coordinates, in order (:data:`rps3_mj.model.kinematics.X_NAMES`).
@@ -322,6 +329,8 @@ class CaseMetrics:
     Attributes:
         case: the run.
         metrics: its metrics.
+        late_peak_force: largest |F_i| after the first :data:`REACHING_PHASE_S` of the run
+            (N); NaN if not computed.
 
     Every field of :class:`~rps3_mj.sim.results.Metrics` reads through, per-axis values as
     tuples (phi, theta, Zc): ``status``, ``duration``, ``rms``, ``rms_steady``,
@@ -332,6 +341,7 @@ class CaseMetrics:
 
     case: Case
     metrics: Metrics
+    late_peak_force: float = math.nan
 
     status = _through("status")
     duration = _through("duration")
@@ -369,6 +379,7 @@ class CaseMetrics:
             reach_s=self.reach,
             peak_force_N=self.peak_force,
             peak_force_time_s=self.peak_force_time,
+            peak_force_after_reaching_N=self.late_peak_force,
             rms_force_N=self.rms_force,
             chattering_N_per_s=self.chattering,
             converged=self.converged,
@@ -397,6 +408,7 @@ def case_metrics(
     """
     if len(result) < 2:
         raise ValueError(f"result of {case.key} has {len(result)} samples; need at least 2")
+    late = result.t >= result.t[0] + REACHING_PHASE_S - 1e-12
     return CaseMetrics(
         case,
         metrics(
@@ -405,6 +417,7 @@ def case_metrics(
             steady_fraction=steady_fraction,
             final_fraction=final_fraction,
         ),
+        late_peak_force=float(np.max(np.abs(result.F[late]))) if np.any(late) else math.nan,
     )
 
 
@@ -460,6 +473,12 @@ class ClaimCheck:
         holds: True / False; None if a run it needs is missing.
         numbers: the measured values behind the verdict (SI, rad).
         detail: one or two sentences: the verdict's reason, and why where it fails.
+        source: ``"paper"`` (the paper's own statement, under the conditions of its figures)
+            or ``"extension"`` (a condition or reading the paper does not state, e.g. leg
+            encoders: the paper's figs. 16-17 imply the true pose).
+        failure: for a claim that does not hold, what it is about: ``"gains"`` (not
+            reproduced with the scenario's gains; other gains may reproduce it) or
+            ``"method"`` (no choice of gains changes it); ``""`` otherwise.
     """
 
     claim: str
@@ -468,22 +487,41 @@ class ClaimCheck:
     holds: bool | None
     numbers: Mapping[str, float] = field(default_factory=dict)
     detail: str = ""
+    source: str = "paper"
+    failure: str = ""
+
+    def __post_init__(self) -> None:
+        if self.source not in SOURCES:
+            raise ValueError(f"source must be one of {SOURCES}, got {self.source!r}")
+        if self.failure not in ("", *FAILURES):
+            raise ValueError(f"failure must be '' or one of {FAILURES}, got {self.failure!r}")
 
     @property
     def verdict(self) -> str:
-        """``"holds"``, ``"does not hold"`` or ``"not run"``."""
+        """``"holds"``, ``"not reproduced with these gains"`` (fails, ``failure="gains"``),
+        ``"does not hold"`` or ``"not run"``."""
+        if self.holds is False and self.failure == "gains":
+            return "not reproduced with these gains"
         return {True: "holds", False: "does not hold", None: "not run"}[self.holds]
 
     def to_dict(self) -> dict:
         return {
             "claim": self.claim,
             "plant": self.plant,
+            "source": self.source,
             "statement": self.statement,
             "verdict": self.verdict,
             "holds": self.holds,
+            "failure": self.failure,
             "numbers": {k: _json_float(v) for k, v in self.numbers.items()},
             "detail": self.detail,
         }
+
+
+#: :attr:`ClaimCheck.source` values.
+SOURCES = ("paper", "extension")
+#: :attr:`ClaimCheck.failure` values (what a claim that does not hold is about).
+FAILURES = ("gains", "method")
 
 
 def _json_float(v: float) -> float | str:
@@ -520,9 +558,15 @@ class _Lookup:
         return self.rows.get(Case(label, controller, self.plant, sensor, switching))
 
 
-def _missing(claim: str, plant: Plant, statement: str) -> ClaimCheck:
+def _missing(claim: str, plant: Plant, statement: str, *, source: str = "paper") -> ClaimCheck:
     return ClaimCheck(
-        claim, plant.value, statement, None, {}, "a run this check needs was not in the matrix"
+        claim,
+        plant.value,
+        statement,
+        None,
+        {},
+        "a run this check needs was not in the matrix",
+        source=source,
     )
 
 
@@ -537,6 +581,14 @@ STATEMENTS: dict[str, str] = {
     "c": "(c) SMC's actuator forces are lower than FL's (figs. 7-9, conclusion). Criterion: "
     "SMC's peak |F_i| < FL's in the nominal run; also counted over all pose-sensor "
     "scenarios.",
+    "c.run": "(c, over the run) SMC's actuator forces are lower than FL's beyond the initial "
+    "instant (our reading of figs. 7-9 and the conclusion). Criterion: SMC's RMS |F| over "
+    "the run and its peak |F_i| after the first {after:g} s are both below FL's in the "
+    "nominal run.",
+    "intro": "(intro) Disturbances do not affect the performance of the FL controller "
+    "(introduction). Criterion: under the 100 N step and the 1 Hz, 100 N sine (exact "
+    "model) FL stays inside the reaching band (2 mrad, 2 mrad, 1 mm) on every axis over "
+    "the steady window.",
     "d": "(d) Under the 100 N step FL leaves a remarkable steady-state Zc error, SMC does not "
     "(fig. 12). Criterion: FL's |steady-state Zc error| exceeds the 1 mm band, SMC's is "
     "within it.",
@@ -582,9 +634,20 @@ DETAILS: dict[str, str] = {
     "disturbance acts on phi, theta only through the coupling of Mx^-1 J_x^T; against it "
     "FL has the stiffness Kp = {kp:g} 1/s^2, the SMC inside its boundary layer about "
     "eps/Phi gamma = {stiff:g} 1/s^2.",
+    "c.run": "RMS |F| over the run: SMC {smc_rms:.1f} N vs FL {fl_rms:.1f} N; peak |F| after "
+    "the first {after:g} s: SMC {smc_late:.1f} N vs FL {fl_late:.1f} N. After the reaching "
+    "phase both track the same trajectory, which takes the same force (the inverse dynamics "
+    "of the reference), so no control law uses much less there: SMC's lower force in (c) "
+    "is the t = 0 peak only.",
+    "intro": "Under the step FL's steady-state Zc error is {step_zc} (band {band}), under the "
+    "sine its steady RMS error is {sine}: the disturbance passes to FL's error as f / Kp. "
+    "(d) and (e) measure the same (the paper's own figs. 12 and 13-15 show it). With gains "
+    "as stiff as the SMC's boundary layer (Kp = gamma eps / Phi) FL is inside the band, but "
+    "saturates the 3000 N actuators from the initial off-track (docs/paper_reproduction.md, "
+    "'Sensitivity').",
     "e": "Steady RMS error SMC: {smc}; FL: {fl} (FL/SMC {ratio}).",
     "f": "True steady RMS error SMC: {smc} (peak {smc_peak}); FL: {fl}, i.e. x{growth:.3g} its "
-    "nominal error.",
+    "nominal error; FL {fl_in} the band (peak {fl_peak}).",
     "f.encoders": " Why the SMC fails: its FK with the wrong geometry misreads the pose by "
     "{bias} RMS (phi, theta); it drives the error it believes to ~0, so the true "
     "error is that bias, which no feedback on the encoders can remove. "
@@ -696,9 +759,65 @@ def _claim_c(get: _Lookup) -> list[ClaimCheck]:
         fl0=fl0,
         smc0=smc0,
     )
-    return [
+    out = [
         ClaimCheck(
             "c", get.plant.value, STATEMENTS["c"], smc.peak_force < fl.peak_force, nums, detail
+        )
+    ]
+    st = STATEMENTS["c.run"].format(after=REACHING_PHASE_S)
+    if not (math.isfinite(smc.late_peak_force) and math.isfinite(fl.late_peak_force)):
+        return out + [_missing("c.run", get.plant, st, source="extension")]
+    nums2 = {
+        "smc_rms_force_N": smc.rms_force,
+        "fl_rms_force_N": fl.rms_force,
+        "smc_peak_force_after_reaching_N": smc.late_peak_force,
+        "fl_peak_force_after_reaching_N": fl.late_peak_force,
+        "reaching_phase_s": REACHING_PHASE_S,
+    }
+    holds2 = smc.rms_force < fl.rms_force and smc.late_peak_force < fl.late_peak_force
+    detail2 = DETAILS["c.run"].format(
+        smc_rms=smc.rms_force,
+        fl_rms=fl.rms_force,
+        smc_late=smc.late_peak_force,
+        fl_late=fl.late_peak_force,
+        after=REACHING_PHASE_S,
+    )
+    out.append(
+        ClaimCheck(
+            "c.run",
+            get.plant.value,
+            st,
+            holds2,
+            nums2,
+            detail2,
+            source="extension",
+            failure="" if holds2 else "method",
+        )
+    )
+    return out
+
+
+def _claim_intro(get: _Lookup) -> list[ClaimCheck]:
+    """The introduction's "disturbances do not affect the performance of the FL controller"."""
+    step, sine = get("step", "fl"), get("sine", "fl")
+    if step is None or sine is None:
+        return [_missing("intro", get.plant, STATEMENTS["intro"])]
+    nums = {"fl_step_steady_error_Zc_m": step.steady_error[2], "band_Zc_m": step.band[2]}
+    nums.update(_per_controller("rms_steady", (("fl_sine", sine),)))
+    nums.update(_per_controller("peak_steady", (("fl_step", step), ("fl_sine", sine))))
+    holds = step.converged and sine.converged
+    detail = DETAILS["intro"].format(
+        step_zc=_mm(step.steady_error[2]), band=_mm(step.band[2]), sine=_ax(sine.rms_steady)
+    )
+    return [
+        ClaimCheck(
+            "intro",
+            get.plant.value,
+            STATEMENTS["intro"],
+            holds,
+            nums,
+            detail,
+            failure="" if holds else "gains",
         )
     ]
 
@@ -750,7 +869,17 @@ def _claim_d(get: _Lookup) -> list[ClaimCheck]:
         kp=kp[0],
         stiff=g.eps[0] / g.boundary[0] * g.gamma[0],
     )
-    out.append(ClaimCheck("d'", get.plant.value, STATEMENTS["d'"], holds2, nums2, detail2))
+    out.append(
+        ClaimCheck(
+            "d'",
+            get.plant.value,
+            STATEMENTS["d'"],
+            holds2,
+            nums2,
+            detail2,
+            failure="" if holds2 else "gains",  # the stiffness ratio above is the gains'
+        )
+    )
     return out
 
 
@@ -782,8 +911,9 @@ def _claim_f(get: _Lookup, bias: Mapping[Case, float]) -> list[ClaimCheck]:
             cid = f"f.{label}.{sensor.value}"
             st = STATEMENTS["f"].format(names=_UNCERTAINTY_NAMES[label], sense=sense)
             smc, fl = get(label, "smc", sensor), get(label, "fl", sensor)
+            source = "extension" if sensor is Sensor.ENCODERS else "paper"
             if smc is None or fl is None or fl_nom is None:
-                out.append(_missing(cid, get.plant, st))
+                out.append(_missing(cid, get.plant, st, source=source))
                 continue
             growth = [
                 a / b if b > 0 else math.inf for a, b in zip(fl.rms_steady, fl_nom.rms_steady)
@@ -798,6 +928,8 @@ def _claim_f(get: _Lookup, bias: Mapping[Case, float]) -> list[ClaimCheck]:
                 smc_peak=_ax(smc.peak_steady),
                 fl=_ax(fl.rms_steady),
                 growth=max(growth),
+                fl_in="stays inside" if fl.converged else "leaves",
+                fl_peak=_ax(fl.peak_steady),
             )
             b = bias.get(Case(label, "smc", get.plant, sensor))
             if b is not None and sensor is Sensor.ENCODERS:
@@ -811,7 +943,21 @@ def _claim_f(get: _Lookup, bias: Mapping[Case, float]) -> list[ClaimCheck]:
                     )
             if not fl_degrades:
                 detail += DETAILS["f.fl_ok"]
-            out.append(ClaimCheck(cid, get.plant.value, st, fl_degrades and smc_ok, nums, detail))
+            nums["fl_inside_band"] = float(fl.converged)
+            holds = fl_degrades and smc_ok
+            # a sensing bias no feedback removes (encoders), or FL not degrading: not the gains
+            out.append(
+                ClaimCheck(
+                    cid,
+                    get.plant.value,
+                    st,
+                    holds,
+                    nums,
+                    detail,
+                    source=source,
+                    failure="" if holds else "method",
+                )
+            )
     # "especially through the geometric parameters" (figs. 16-17) and fig. 18's remark
     geo, ine, both = get("geometric", "fl"), get("inertial", "fl"), get("uncertain", "fl")
     if geo is None or ine is None or both is None:
@@ -839,7 +985,18 @@ def _claim_f(get: _Lookup, bias: Mapping[Case, float]) -> list[ClaimCheck]:
     detail2 = DETAILS["f''"].format(
         geo=_mm(geo.rms_steady[2]), ine=_mm(ine.rms_steady[2]), both=_mm(both.rms_steady[2])
     )
-    out.append(ClaimCheck("f''", get.plant.value, STATEMENTS["f''"], holds2, nums2, detail2))
+    # FL's Zc offset is the gravity mis-compensation over Kp: a matter of FL's gain
+    out.append(
+        ClaimCheck(
+            "f''",
+            get.plant.value,
+            STATEMENTS["f''"],
+            holds2,
+            nums2,
+            detail2,
+            failure="" if holds2 else "gains",
+        )
+    )
     return out
 
 
@@ -891,13 +1048,14 @@ def check_claims(
             :func:`believed_error`, used to explain claim (f) with encoders.
 
     Returns:
-        The checks, plant by plant (MuJoCo first), claims in order a, b, c, d, d', e, f..., g.
+        The checks, plant by plant (MuJoCo first), claims in order a, b, c, c.run, d, d', e,
+        intro, f..., g.
     """
     plants = [p for p in (Plant.MUJOCO, Plant.ANALYTIC) if any(c.plant is p for c in rows)]
     out: list[ClaimCheck] = []
     for plant in plants:
         get = _Lookup(rows, plant)
-        for fn in (_claim_a, _claim_b, _claim_c, _claim_d, _claim_e):
+        for fn in (_claim_a, _claim_b, _claim_c, _claim_d, _claim_e, _claim_intro):
             out += fn(get)
         out += _claim_f(get, fk_bias or {})
         out += _claim_g(get)
