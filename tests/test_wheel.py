@@ -176,3 +176,25 @@ def test_wheel_renders_a_video_from_an_empty_folder(installed, tmp_path) -> None
         env,
     )
     assert imageio.imread(tmp_path / "again.mp4").shape == (3, 64, 96, 3)
+
+
+def test_wheel_report_needs_from_and_reads_a_docs_folder(installed, tmp_path) -> None:
+    """The wheel does not ship the committed results: without --from ``rps3 report`` says so in
+    one line (exit 2); with --from a docs folder it writes the page (the template ships)."""
+    env = {k: v for k, v in os.environ.items() if k not in ("RPS3_MODELS", "PYTHONPATH")}
+    proc = subprocess.run(
+        [str(installed / "rps3"), "report", "--out", "r.html"],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+    )
+    lines = proc.stderr.strip().splitlines()
+    assert proc.returncode == 2 and len(lines) == 1 and "--from" in lines[0], proc.stderr
+    src = tmp_path / "docs"
+    shutil.copytree(ROOT / "docs" / "model_vs_mujoco", src / "model_vs_mujoco")
+    _run([str(installed / "rps3"), "report", "--out", "r.html", "--from", str(src)], tmp_path, env)
+    html = (tmp_path / "r.html").read_text(encoding="utf-8")
+    assert "Analytic model vs MuJoCo" in html and "Bare-scene checks" in html

@@ -29,6 +29,7 @@ are noisy: the load average is printed with the results) and the summary is prin
 * ``render``: frames/s at 640x480 of ``rps3_mj.outputs.video.render_video`` including the
   H.264 encoding; the ratio is reference (goal 60 frames/s) time per frame over ours... i.e.
   ``goal fps / measured fps`` (<= 1 meets the goal).
+* ``report``: ``rps3 report`` from a fresh ``git clone`` of the last commit; reference: goal 60 s.
 
 Without the batch API (``rps3_mj.sim.batch``, before issue 11) the batch lines run the runs one
 by one on a subset and extrapolate (marked ``extrapolated``). ``--profile`` adds a cProfile
@@ -70,6 +71,7 @@ LINES = (
     "simulate_cli",
     "paper_figures",
     "render",
+    "report",
 )
 
 
@@ -609,6 +611,39 @@ def bench_paper_figures(quick: bool) -> list[Line]:
     ]
 
 
+def bench_report() -> list[Line]:
+    """``rps3 report`` from a fresh clone of this checkout's last commit (no __pycache__,
+    no numba cache, the committed docs/), one run."""
+    with tempfile.TemporaryDirectory() as tmp:
+        clone = Path(tmp) / "clone"
+        subprocess.run(["git", "clone", "-q", str(ROOT), str(clone)], check=True)
+        code = (
+            "import sys; from rps3_mj.cli import main; "
+            f"sys.exit(main(['report', '--out', {str(Path(tmp) / 'report.html')!r}]))"
+        )
+        env = dict(os.environ, PYTHONPATH=str(clone))
+        t0 = time.perf_counter()
+        subprocess.run(
+            [sys.executable, "-c", code],
+            cwd=tmp,
+            env=env,
+            check=True,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+        wall = time.perf_counter() - t0
+    goal = 60.0
+    return [
+        Line(
+            "report",
+            wall / goal,
+            f"{wall:.1f} s",
+            f"goal {goal:.0f} s",
+            "rps3 report (the committed docs/) from a fresh clone",
+        )
+    ]
+
+
 def bench_render(seconds: float = 2.0) -> list[Line]:
     from rps3_mj.outputs import video as render
 
@@ -805,6 +840,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "simulate_cli": bench_simulate_cli,
         "paper_figures": lambda: bench_paper_figures(args.quick),
         "render": bench_render,
+        "report": bench_report,
     }
     lines: list[Line] = []
     for name in LINES:

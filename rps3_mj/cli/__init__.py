@@ -27,6 +27,7 @@ from collections.abc import Callable, Sequence
 
 from rps3_mj.cli.argtypes import OneLineParser
 from rps3_mj.cli.render import add_render
+from rps3_mj.cli.report import add_report
 from rps3_mj.cli.session import Interrupted, Session, catch_signals
 from rps3_mj.cli.simulate import add_simulate, add_simulate_arguments, format_table, run_simulate
 from rps3_mj.cli.sweep import add_sweep
@@ -50,6 +51,7 @@ SUBCOMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [
     add_render,
     add_view,
     add_sweep,
+    add_report,
 ]
 
 
