@@ -393,7 +393,7 @@ def plants_agree(
         if n:
             per = "; ".join(
                 f"{name} median {median(v):.2g}, max {max(v):.2g}"
-                for name, v in zip(names, rel)
+                for name, v in zip(names, rel, strict=True)
                 if v
             )
             out.append(
@@ -417,6 +417,7 @@ def write_report(
             for k in ("disturbance_draws", "pose_draws", "encoder_draws")
             if getattr(args, k, None) is not None
         )
+        + (" --worst-case" if (out / "worst_case.json").exists() else "")
         + "` (`rps3 sweep` folders, one per study, each with its "
         "`spec.toml`, `summary.csv` (one row per run), `figures/` and `report.md`). "
         "Probabilities are fractions of random draws with 95% Wilson intervals; a level "
@@ -475,6 +476,25 @@ def write_report(
         c_lines, c_probs = claim_c(spec, rows)
         lines += [f"- {x}" for x in c_lines]
         verdicts.append(f"- **(c)** peak force, model error: {where(c_probs)}.")
+        lines.append("")
+    wc_path = out / "worst_case.json"
+    if "uncertainty" in results and wc_path.exists():
+        import json
+
+        found = json.loads(wc_path.read_text())
+        gens = ", ".join(sorted({str(w.get("iterations", "?")) for w in found}))
+        lines += [
+            "## Worst case over the uncertainty box",
+            "",
+            "Random draws almost never visit the box's corners. Per level and controller: "
+            "every corner of the box (R, r, m_p, I: 16), then scipy's differential evolution "
+            f"over the box (population: the corners and the centre, {gens} generations; "
+            "`--worst-case`). Badness = max over the axes of peak steady error / band (> 1: "
+            "outside the band); the worst draw found, and whether any Monte-Carlo draw of the "
+            "level was as bad (`worst_case.json`):",
+            "",
+        ]
+        lines += [f"- {x}" for x in _worst_case_lines(found)]
         lines.append("")
     if "uncertainty_mujoco" in results and "uncertainty" in results:
         a, m = results["uncertainty"], results["uncertainty_mujoco"]
@@ -753,6 +773,19 @@ def _parser() -> argparse.ArgumentParser:
         "--bench", action="store_true", help="time one sweep of --draws analytic runs instead"
     )
     ap.add_argument(
+        "--worst-case",
+        action="store_true",
+        help="also search the worst case over the uncertainty box of the 'uncertainty' study "
+        "(its 16 corners, then differential evolution; a few hundred 10 s runs per level) and "
+        "write worst_case.json and its section of report.md",
+    )
+    ap.add_argument(
+        "--worst-case-iterations",
+        type=int,
+        default=6,
+        help="generations of differential evolution per search (default 6)",
+    )
+    ap.add_argument(
         "--report-only",
         action="store_true",
         help="simulate nothing: rebuild every study's report.md and the combined report from "
@@ -760,6 +793,54 @@ def _parser() -> argparse.ArgumentParser:
         "docs/robustness, whose chunks are not committed); the figures are kept",
     )
     return ap
+
+
+def worst_cases(out: Path, spec: StudySpec, rows: Sequence[dict], iterations: int) -> list[dict]:
+    """The worst case of each controller at each model-error level of ``spec`` (scale > 0),
+    with the Monte-Carlo comparison (:func:`rps3_mj.studies.robustness.worst_case.search`);
+    written to ``out/worst_case.json``."""
+    import json
+
+    from rps3_mj.studies.robustness.worst_case import search
+
+    found = []
+    for pt in spec.points:
+        if not pt.mismatch_scale:
+            continue
+        for c in spec.controllers:
+            t0 = time.perf_counter()
+            mc = [r for r in rows if r["point"] == pt.index and r["controller"] == c]
+            w = search(pt, c, seed=spec.seed, mc_rows=mc, maxiter=iterations)
+            d = w.to_dict()
+            d.update(
+                level=_fmt_level(pt.grid_values),
+                wall_s=time.perf_counter() - t0,
+                iterations=iterations,
+            )
+            found.append(d)
+            sys.stderr.write(
+                f"worst case {d['level']} {c}: {w.badness:.3g} x band ({w.runs} runs, "
+                f"{d['wall_s']:.0f} s)\n"
+            )
+    atomic_write(out / "worst_case.json", json.dumps(found, indent=1, default=str) + "\n")
+    return found
+
+
+def _worst_case_lines(found: Sequence[dict]) -> list[str]:
+    out = []
+    for w in found:
+        where = ", ".join(f"{k} {100 * v:+.1f}%" for k, v in w["mismatch"].items())
+        corner = all(abs(abs(z) - 1.0) < 1e-9 for z in w["z"])
+        inside = "inside" if w["badness"] <= 1.0 else "outside"
+        seen = f"Monte Carlo's worst of {w['mc_n']} draws {w['mc_badness']:.3g}: " + (
+            "as bad or worse" if w["mc_as_bad"] else "not as bad"
+        )
+        out.append(
+            f"{w['level']}, {w['controller'].upper()}: worst {w['badness']:.3g} x band "
+            f"({inside} the band) at {where}{' (a corner)' if corner else ''}; worst corner "
+            f"{w['corner_badness']:.3g}; {w['runs']} runs; {seen}."
+        )
+    return out
 
 
 def report_only(args: argparse.Namespace) -> int:
@@ -793,6 +874,8 @@ def report_only(args: argparse.Namespace) -> int:
     if not results:
         sys.stderr.write(f"robustness: no study with a summary.csv in {args.out}\n")
         return 2
+    if args.worst_case and "uncertainty" in results:
+        worst_cases(args.out, *results["uncertainty"][:2], args.worst_case_iterations)
     print(f"wrote {write_report(args.out, results, args)}")
     return 0
 
@@ -824,6 +907,8 @@ def run_all(args: argparse.Namespace, state: dict) -> int:
         sys.stderr.write("\n")
         write_outputs(store, elapsed_s=wall)
         results[name] = (spec, store.rows(), wall)
+    if args.worst_case and "uncertainty" in results:
+        worst_cases(args.out, *results["uncertainty"][:2], args.worst_case_iterations)
     path = write_report(args.out, results, args)
     print(f"wrote {path}")
     return 0

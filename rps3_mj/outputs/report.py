@@ -578,12 +578,53 @@ def _robustness(studies: Sequence[Path], report_md: Path | None) -> tuple[list[C
                     tuple((i,) for i in items),
                 )
             )
+    wc = report_md.parent / "worst_case.json" if report_md is not None else None
+    if wc is not None and wc.exists():
+        found = json.loads(wc.read_text(encoding="utf-8"))
+        tables.append(
+            (
+                "Worst case over the uncertainty box (corners + differential evolution)",
+                (
+                    "level",
+                    "controller",
+                    "worst peak steady error / band",
+                    "at (controller model error)",
+                    "runs",
+                    "Monte Carlo's worst",
+                    "Monte Carlo as bad",
+                ),
+                tuple(
+                    (
+                        w["level"],
+                        w["controller"].upper(),
+                        _g(w["badness"]),
+                        ", ".join(f"{k} {100 * v:+.1f}%" for k, v in w["mismatch"].items()),
+                        str(w["runs"]),
+                        f"{_g(w['mc_badness'])} ({w['mc_n']} draws)",
+                        "yes" if w["mc_as_bad"] else "no",
+                    )
+                    for w in found
+                ),
+            )
+        )
+        for w in found:
+            checks.append(
+                Check(
+                    sec,
+                    f"worst case {w['level']}, {w['controller'].upper()}: peak steady error / band",
+                    f"{_g(w['badness'])} (Monte Carlo's worst {_g(w['mc_badness'])})",
+                    "reported (<= 1: inside the band)",
+                    "reported",
+                    "the box's 16 corners and a differential-evolution search over it",
+                )
+            )
     section = Section(
         sec,
         "robustness",
         ", ".join(str(d) for d in studies),
         "python validate/robustness.py --out docs/robustness --draws 1000 --duration 10 "
-        "--mujoco-draws 100   (reports only, from the summary.csv: add --report-only)",
+        "--mujoco-draws 100 --worst-case   (reports only, from the summary.csv: add "
+        "--report-only)",
         tuple(paragraphs),
         tuple(tables),
         tuple(figs),
