@@ -50,6 +50,7 @@ from rps3_mj.studies.statistics import (
     median,
     paired_test,
     proportion,
+    ratio_interval,
 )
 
 #: Table 1: uncertain / nominal - 1 (R, r, m_p, inertias).
@@ -328,11 +329,19 @@ def claim_d_e(spec: StudySpec, rows: Sequence[dict]) -> tuple[list[str], list[st
                 ).text("SMC", "FL")
                 for j in range(3)
             )
+            ratios = ", ".join(
+                f"{AXES[j]} "
+                + ratio_interval(
+                    [_rms(f, j) for _, f in pairs], [_rms(s, j) for s, _ in pairs]
+                ).text()
+                for j in range(3)
+            )
             e_lines.append(
                 f"sine {amp:g} N: {_p(k, n, det)}; SMC success "
                 f"{_p(sum(bool(s['success']) for s, _ in pairs), n, det)}, FL success "
                 f"{_p(sum(bool(f['success']) for _, f in pairs), n, det)}; steady RMS, "
-                f"paired: {tests}"
+                f"paired: {tests}; FL/SMC ratio of median steady RMS (paired bootstrap "
+                f"95% CI): {ratios}"
             )
     return d_lines, e_lines, d_probs, e_probs
 
