@@ -6,6 +6,7 @@ and opens every file left behind.
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -64,8 +65,10 @@ def open_everything(folder: Path) -> list[str]:
         if p.suffix == ".npz":
             assert len(Result.load(p)) > 1
         elif p.suffix == ".csv":
-            data = np.loadtxt(p, delimiter=",", skiprows=2)
+            data = np.loadtxt(p, delimiter=",", skiprows=1)  # the header, then the rows
             assert data.shape[1] == len(CSV_COLUMNS)
+        elif p.suffix == ".json":  # the CSV's metadata sidecar, the same as the npz's
+            assert json.loads(p.read_text()) == Result.load(p.with_suffix(".npz")).metadata
         elif p.suffix == ".png":
             assert iio.imread(p).ndim == 3
         elif p.suffix == ".mp4":
@@ -273,11 +276,11 @@ def test_sigint_during_the_video_keeps_the_finished_results_and_plots(tmp_path) 
         sig,
     )
     line = _one_line_interrupt(proc, sig, status)
-    assert "while rendering the video" in line and "kept 8 complete file(s)" in line
+    assert "while rendering the video" in line and "kept 10 complete file(s)" in line
     # the finished runs and plots are complete and valid; no video, no temporary file
     names = open_everything(out)
     assert names == sorted(
-        [f"nominal_{k}_analytic_2s.{e}" for k in ("fl", "smc") for e in ("csv", "npz")]
+        [f"nominal_{k}_analytic_2s.{e}" for k in ("fl", "smc") for e in ("csv", "json", "npz")]
         + [f"nominal_analytic_2s_{n}.png" for n in PLOT_NAMES]
     )
     assert len(Result.load(out / "nominal_smc_analytic_2s.npz")) == 2001
