@@ -11,7 +11,7 @@ from rps3_mj.model.kinematics import *  # noqa: F403
 _IMPLEMENTATIONS = ("rps3_mj.model.kinematics",)
 
 
-def __getattr__(name: str):  # PEP 562: forward every other name (constants, helpers)
+def __getattr__(name: str) -> object:  # PEP 562: forward every other name (constants, helpers)
     for module in _IMPLEMENTATIONS:
         impl = _importlib.import_module(module)
         if hasattr(impl, name):

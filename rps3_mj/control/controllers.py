@@ -44,8 +44,9 @@ from __future__ import annotations
 import enum
 import functools
 import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -73,6 +74,10 @@ __all__ = [
 ]
 
 _AXES = X_NAMES
+#: A per-axis gain as given: a scalar (broadcast), 3 values, or per-run arrays (..., 3).
+GainLike = float | ArrayLike
+#: A per-axis gain as stored: 3 floats, or a read-only per-run array (..., 3).
+Gain = tuple[float, ...] | NDArray[np.float64]
 
 
 # --------------------------------------------------------------------------------------------
@@ -114,9 +119,7 @@ class Switching(enum.StrEnum):
         return np.tanh(s / width)
 
 
-def _triple(
-    value: float | ArrayLike, name: str, *, positive: bool = True
-) -> tuple[float, ...] | NDArray[np.float64]:
+def _triple(value: GainLike, name: str, *, positive: bool = True) -> Gain:
     """A per-axis gain: a tuple of 3 finite floats (a scalar is broadcast), or for per-run gains
     a read-only array of shape (..., 3) (trailing axis phi, theta, Zc)."""
     if isinstance(value, np.ndarray) and value.ndim == 1 and value.shape == (3,):
@@ -145,8 +148,8 @@ def _triple(
     return a
 
 
-def _listed(value: tuple[float, ...] | NDArray[np.float64]) -> list:
-    return list(value) if isinstance(value, tuple) else value.tolist()
+def _listed(value: GainLike) -> list[Any]:
+    return list(value) if isinstance(value, tuple) else np.asarray(value).tolist()
 
 
 @dataclass(frozen=True)
@@ -158,8 +161,12 @@ class FLGains:
             gains are arrays (..., 3) (kept as read-only arrays).
     """
 
-    kp: tuple[float, float, float]
-    kd: tuple[float, float, float]
+    kp: Gain
+    kd: Gain
+
+    if TYPE_CHECKING:  # what the generated __init__ accepts (normalized by __post_init__)
+
+        def __init__(self, kp: GainLike, kd: GainLike) -> None: ...
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "kp", _triple(self.kp, "FLGains.kp"))
@@ -195,12 +202,24 @@ class SMCGains:
             ``beta < eta gamma`` (needed by the Lyapunov proof, see the module docstring).
     """
 
-    gamma: tuple[float, float, float]
-    eta: tuple[float, float, float]
-    beta: tuple[float, float, float]
-    eps: tuple[float, float, float]
-    boundary: tuple[float, float, float] = (0.05, 0.05, 0.05)
+    gamma: Gain
+    eta: Gain
+    beta: Gain
+    eps: Gain
+    boundary: Gain = (0.05, 0.05, 0.05)
     switching: Switching = Switching.SATURATION
+
+    if TYPE_CHECKING:  # what the generated __init__ accepts (normalized by __post_init__)
+
+        def __init__(
+            self,
+            gamma: GainLike,
+            eta: GainLike,
+            beta: GainLike,
+            eps: GainLike,
+            boundary: GainLike = (0.05, 0.05, 0.05),
+            switching: Switching | str = Switching.SATURATION,
+        ) -> None: ...
 
     def __post_init__(self) -> None:
         for name in ("gamma", "eta", "beta", "eps", "boundary"):
@@ -253,16 +272,22 @@ class Controller(Protocol):
     """The controller interface used by the plants."""
 
     name: str
-    params: Params
+
+    @property
+    def params(self) -> Params | Sequence[Params]:
+        """The controller's model parameters (one set, or one per run)."""
+        ...
 
     def compute(self, t: float, state: TaskState, reference: ReferenceSample) -> ControlOutput: ...
 
-    def __call__(self, t: float, state: TaskState, reference: ReferenceSample) -> NDArray: ...
+    def __call__(
+        self, t: float, state: TaskState, reference: ReferenceSample
+    ) -> NDArray[np.float64]: ...
 
-    def describe(self) -> dict: ...
+    def describe(self) -> dict[str, Any]: ...
 
     #: The same JSON-ready dict under the package-wide name (``describe`` kept).
-    to_dict = describe
+    def to_dict(self) -> dict[str, Any]: ...
 
 
 # --------------------------------------------------------------------------------------------
@@ -272,7 +297,7 @@ _FL, _SMC = 0, 1
 _SW_CODE = {"sign": 1, "saturation": 2, "sigmoid": 3}
 
 
-def _law(kind, sw, e, ed, g0, g1, g2, g3, w):
+def _law(kind: int, sw: int, e: Any, ed: Any, g0: Any, g1: Any, g2: Any, g3: Any, w: Any) -> Any:
     """``(e_ddot*, s)`` for one axis (scalars) or arrays alike.
 
     FL (kind 0): g0 = Kp, g1 = Kd: ``e_ddot* = -Kd e' - Kp e``, s = NaN.
@@ -292,7 +317,25 @@ def _law(kind, sw, e, ed, g0, g1, g2, g3, w):
     return g1 * ed - (g2 * np.abs(e) + g3) * f, s
 
 
-def law_forces(kind, sw, G, gi, par, pi, flags, X, XD, R, RD, RDD, i, st, buf, out, oi):
+def law_forces(
+    kind: int,
+    sw: int,
+    G: Any,
+    gi: int,
+    par: Any,
+    pi: int,
+    flags: int,
+    X: Any,
+    XD: Any,
+    R: Any,
+    RD: Any,
+    RDD: Any,
+    i: int,
+    st: Any,
+    buf: Any,
+    out: Any,
+    oi: int,
+) -> None:
     """The whole control law for ONE state, for compiled code (a numba jitable; register
     with :func:`register_jitables`, compile with :func:`rps3_mj.model.jit.compile_cached`
     listing this module and :mod:`rps3_mj.model.core`).
@@ -333,8 +376,20 @@ def register_jitables() -> None:
     jit.register([_law, law_forces])
 
 
-def _law_forces_factory(digest):
-    def law_forces_loop(kind, sw, G, par, flags, X, XD, R, RD, RDD, out):
+def _law_forces_factory(digest: int) -> Callable[..., None]:
+    def law_forces_loop(
+        kind: int,
+        sw: int,
+        G: Any,
+        par: Any,
+        flags: int,
+        X: Any,
+        XD: Any,
+        R: Any,
+        RD: Any,
+        RDD: Any,
+        out: Any,
+    ) -> None:
         """out[0..5, i] for every state i (inputs with 1 row broadcast; G and par too)."""
         if digest == 0:
             return
@@ -377,13 +432,16 @@ def _law_forces_factory(digest):
 
 
 @functools.cache
-def _law_kernel():
+def _law_kernel() -> Callable[..., None]:
     import sys
 
     from rps3_mj.model import jit
 
     register_jitables()
-    return jit.compile_cached(_law_forces_factory, (core, sys.modules[__name__]))
+    kernel: Callable[..., None] = jit.compile_cached(
+        _law_forces_factory, (core, sys.modules[__name__])
+    )
+    return kernel
 
 
 def _rows(a: NDArray[np.float64], shape: tuple[int, ...]) -> NDArray[np.float64]:
@@ -400,8 +458,9 @@ class _ComputedTorque:
 
     name = ""
     _gains_type: type = object
+    gains: Any
 
-    def __init__(self, params: Params | object, gains: object) -> None:
+    def __init__(self, params: Params | Sequence[Params], gains: FLGains | SMCGains) -> None:
         if isinstance(params, Params):
             self._model = core.model(params)
         else:
@@ -428,11 +487,13 @@ class _ComputedTorque:
         self._gshape = gshape
         self._G = np.array(G.reshape(-1, 5, 3), order="C")
 
-    def _error_acceleration(self, e: NDArray, e_dot: NDArray) -> tuple[NDArray, NDArray]:
+    def _error_acceleration(
+        self, e: NDArray[np.float64], e_dot: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """``(e_ddot*, s)`` (..., 3) by the law in numpy (gains broadcast)."""
         G = self._G.reshape(self._gshape + (5, 3))
         kind, sw = self._law
-        return _law(
+        edd, s = _law(
             kind,
             sw,
             np.asarray(e, dtype=float),
@@ -443,6 +504,7 @@ class _ComputedTorque:
             G[..., 3, :],
             G[..., 4, :],
         )
+        return edd, s
 
     def kernel_args(self) -> tuple[int, int, NDArray[np.float64], core.Model]:
         """``(kind, sw, G, model)`` for :func:`law_forces` in compiled code: the law codes,
@@ -524,7 +586,9 @@ class _ComputedTorque:
         d = core.fill(self._model, x, xd, task=True, accel=xdd_star, what=0)
         return ControlOutput(F=d.F, e=e, e_dot=e_dot, s=s, xdd_star=xdd_star, S_dot_star=d.S_dot)
 
-    def __call__(self, t: float, state: TaskState, reference: ReferenceSample) -> NDArray:
+    def __call__(
+        self, t: float, state: TaskState, reference: ReferenceSample
+    ) -> NDArray[np.float64]:
         """Leg forces F (3,) (N); see :meth:`compute`."""
         return self.compute(t, state, reference).F
 
@@ -541,12 +605,13 @@ class FeedbackLinearization(_ComputedTorque):
 
     name = "fl"
     _gains_type = FLGains
+    gains: FLGains
 
     def __init__(self, params: Params, gains: FLGains) -> None:
         super().__init__(params, gains)
         self._set_law(_FL, 0, [gains.kp, gains.kd, np.zeros(3), np.zeros(3), np.ones(3)])
 
-    def describe(self) -> dict:
+    def describe(self) -> dict[str, Any]:
         """JSON-ready description (name, gains, model params)."""
         return {
             "controller": self.name,
@@ -579,12 +644,13 @@ class SlidingModeController(_ComputedTorque):
 
     name = "smc"
     _gains_type = SMCGains
+    gains: SMCGains
 
     def __init__(
         self, params: Params, gains: SMCGains, *, perturbation_bound: ArrayLike | None = None
     ) -> None:
         super().__init__(params, gains)
-        self._gamma = np.array(gains.gamma)
+        self._gamma: NDArray[np.float64] = np.array(gains.gamma)
         self._eta = np.array(gains.eta)
         self._beta = np.array(gains.beta)
         self._eps = np.array(gains.eps)
@@ -617,7 +683,10 @@ class SlidingModeController(_ComputedTorque):
 
     def sliding_variable(self, e: ArrayLike, e_dot: ArrayLike) -> NDArray[np.float64]:
         """``s = e_dot + gamma e`` (eq. 41), (..., 3)."""
-        return np.asarray(e_dot, dtype=float) + self._gamma * np.asarray(e, dtype=float)
+        s: NDArray[np.float64] = np.asarray(e_dot, dtype=float) + self._gamma * np.asarray(
+            e, dtype=float
+        )
+        return s
 
     def reaching_time_bound(
         self, s0: ArrayLike, *, f_m: ArrayLike | None = None
@@ -637,7 +706,7 @@ class SlidingModeController(_ComputedTorque):
         Returns:
             (..., 3) per axis (and run); all inf for a run where some axis has ``c <= 0``.
         """
-        s0 = np.abs(np.asarray(s0, dtype=float))
+        a0 = np.abs(np.asarray(s0, dtype=float))
         fm = (
             (self.perturbation_bound if self.perturbation_bound is not None else np.zeros(3))
             if f_m is None
@@ -650,11 +719,11 @@ class SlidingModeController(_ComputedTorque):
         target = np.zeros(3) if self.gains.switching is Switching.SIGN else self._width
         with np.errstate(divide="ignore", invalid="ignore"):
             r = c / self._eta
-            t = np.where(s0 > target, np.log((s0 + r) / (target + r)) / self._eta, 0.0)
+            t = np.where(a0 > target, np.log((a0 + r) / (target + r)) / self._eta, 0.0)
         # no finite bound for a run in which some axis has c <= 0
         return np.where(np.any(c <= 0.0, axis=-1, keepdims=True), np.inf, t)
 
-    def describe(self) -> dict:
+    def describe(self) -> dict[str, Any]:
         """JSON-ready description (name, gains, perturbation bound and margin, model params)."""
         g = self.gains
         return {
@@ -676,7 +745,7 @@ class SlidingModeController(_ComputedTorque):
     to_dict = describe
 
 
-def _params_dict(params: Params | object) -> dict | list:
+def _params_dict(params: Params | Sequence[Params]) -> dict[str, Any] | list[Any]:
     if isinstance(params, Params):
         return params.to_dict()
     return [_params_dict(p) for p in params]
@@ -703,4 +772,5 @@ def matched_perturbation_bound(
     d = np.asarray(peak_force, dtype=float)
     m = core.fill(core.model(params), X, XD, task=True, what=core.TASK)
     f = np.linalg.solve(m.Mx, (np.swapaxes(m.Jx, -1, -2) @ d)[..., None])[..., 0]
-    return np.max(np.abs(f), axis=0, initial=0.0)
+    out: NDArray[np.float64] = np.max(np.abs(f), axis=0, initial=0.0)
+    return out

@@ -14,8 +14,9 @@ import functools
 import math
 import os
 import threading
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -90,12 +91,14 @@ class SinusoidalReference:
         sn, cs = np.sin(arg), np.cos(arg)
         return ReferenceSample(x=np.asarray(self.mean) + a * sn, xd=a * w * cs, xdd=-a * w**2 * sn)
 
-    def pose(self, t: ArrayLike, params: Params) -> tuple[NDArray, NDArray, NDArray]:
+    def pose(
+        self, t: ArrayLike, params: Params
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
         """Full reference pose, rates and accelerations (..., 6) at time(s) t (s)."""
         r = self(t)
         return kin.full_pose_accelerations(r.x, r.xd, r.xdd, params)
 
-    def describe(self) -> dict:
+    def describe(self) -> dict[str, Any]:
         """JSON-ready description."""
         return {
             "type": "sinusoidal",
@@ -131,7 +134,8 @@ def jacobian_condition(q: ArrayLike, params: Params) -> NDArray[np.float64]:
     columns per unit of ball-joint displacement ``r dphi`` (all columns in m/m; about 1.4 at
     the level home pose of the paper's manipulator)."""
     J = kin.task_jacobian(q, params)
-    return np.linalg.cond(J / np.array([params.r, params.r, 1.0]))
+    c: NDArray[np.float64] = np.linalg.cond(J / np.array([params.r, params.r, 1.0]))
+    return c
 
 
 def check_feasible(
@@ -317,7 +321,9 @@ def feasibility_errors(
     return out
 
 
-def _screen_numpy(pos, case_of, par, lmin, lmax, lim, cmax):
+def _screen_numpy(
+    pos: Any, case_of: Any, par: Any, lmin: Any, lmax: Any, lim: Any, cmax: float
+) -> NDArray[np.int64]:
     """The certain-pass flags of :func:`feasibility_errors` (1 pass, 0 not certain, 2 pass but
     the scaled-Jacobian bound is above cond_max) for a chunk of states, vectorized."""
     pc = par[case_of]
@@ -349,7 +355,7 @@ def _screen_numpy(pos, case_of, par, lmin, lmax, lim, cmax):
     return np.where(good, np.where(cs <= cmax, 1, 2), 0).astype(np.int8)
 
 
-def _screen_factory(digest):
+def _screen_factory(digest: int) -> Callable[..., None]:
     import numba
 
     prange = numba.prange
@@ -358,7 +364,17 @@ def _screen_factory(digest):
     MODE_TASK, WHAT = core.MODE_TASK, core.COND | core.TASK
     fill = core.fill_kernel
 
-    def screen(pos, case_of, par, lmin, lmax, lim, cmax, margin, flag):
+    def screen(  # numba-compiled: arrays typed by numba at the call
+        pos: Any,
+        case_of: Any,
+        par: Any,
+        lmin: Any,
+        lmax: Any,
+        lim: Any,
+        cmax: float,
+        margin: float,
+        flag: Any,
+    ) -> None:
         """flag[i] for every state i, as :func:`_screen_numpy` (one state at a time)."""
         if digest == 0:
             return
@@ -412,11 +428,14 @@ def _screen_factory(digest):
 
 
 @functools.cache
-def _screen_kernel(parallel: bool):
+def _screen_kernel(parallel: bool) -> Callable[..., None]:
     """The compiled screen (numba; prange over the states when ``parallel``)."""
     import sys
 
     from rps3_mj.model import jit
 
     core.register_jitables()
-    return jit.compile_cached(_screen_factory, (core, sys.modules[__name__]), parallel=parallel)
+    kernel: Callable[..., None] = jit.compile_cached(
+        _screen_factory, (core, sys.modules[__name__]), parallel=parallel
+    )
+    return kernel

@@ -31,6 +31,8 @@ imports MuJoCo.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -116,7 +118,7 @@ def energy(
 
 
 def _reduced_data(
-    q: ArrayLike, S: ArrayLike, params: Params, manifold_tol: float, what: int, **extra: ArrayLike
+    q: ArrayLike, S: ArrayLike, params: Params, manifold_tol: float, what: int, **extra: Any
 ) -> core.Data:
     """Validated (q, S) -> data with the workspace, manifold, stroke and J^-1 checks."""
     qa = inputs.array(q, 6, "q")

@@ -25,6 +25,7 @@ iteration in x. Nothing here imports MuJoCo.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -116,7 +117,7 @@ def _trig(e: NDArray[np.float64]) -> tuple[NDArray[np.float64], ...]:
     )
 
 
-def _matrix(rows: tuple, batch: tuple[int, ...]) -> NDArray[np.float64]:
+def _matrix(rows: tuple[Any, ...], batch: tuple[int, ...]) -> NDArray[np.float64]:
     out = np.empty(batch + (3, 3))
     for i in range(3):
         for j in range(3):

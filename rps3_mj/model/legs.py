@@ -210,7 +210,7 @@ class LegParams:
         if mesh is None:
             unit = unit_cylinder_mesh()
         elif isinstance(mesh, (str, os.PathLike)):
-            unit = trimesh.load(mesh, force="mesh")
+            unit = trimesh.load(os.fspath(mesh), force="mesh")
         else:
             unit = mesh.copy()
         if not unit.is_watertight:
@@ -271,7 +271,7 @@ def leg_coefficients(legs: LegParams, l: Any) -> tuple[Any, Any, Any]:
     return J, half_dJ, h
 
 
-def _beta_direction(t: NDArray, n: NDArray) -> NDArray:
+def _beta_direction(t: NDArray[np.float64], n: NDArray[np.float64]) -> NDArray[np.float64]:
     """``e_beta = t_i x n_i`` (..., 3, 3): d n_i / d beta_i, in the leg plane, across the leg."""
     return np.stack(
         [

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
+from typing import Any
 
 from rps3_mj.model.legs import LegParams
 
@@ -87,7 +88,7 @@ class Params:
         """The paper's uncertain column of Table 1 (what the controller believes)."""
         return cls(R=0.35, r=0.25, m_p=45.0, Ixx=4.5, Iyy=4.5, Izz=9.0)
 
-    def replace(self, **changes: float | LegParams | None) -> Params:
+    def replace(self, **changes: Any) -> Params:
         """A copy with some fields changed (validated again)."""
         return dataclasses.replace(self, **changes)
 

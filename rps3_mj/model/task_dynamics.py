@@ -11,6 +11,7 @@ Units and frames as in the package README ("Conventions"). Nothing here imports 
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import NamedTuple
 
 import numpy as np
@@ -57,7 +58,7 @@ class TaskModel:
             one ``Params`` or a batch of them (see :meth:`rps3_mj.model.core.Model.stack`).
     """
 
-    def __init__(self, params: Params | object) -> None:
+    def __init__(self, params: Params | Sequence[Params]) -> None:
         self.params = params
         self.model = core.model(params) if isinstance(params, Params) else core.Model.stack(params)
 

@@ -30,7 +30,7 @@ The library never prints; ``progress(t, duration)`` is an optional callback.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from typing import Any
+from typing import Any, overload
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -76,7 +76,7 @@ def simulate(
     sensor: Sensor | str = Sensor.POSE,
     mj_model: Any = None,
     progress: ProgressFn | None = None,
-    metadata: dict | Sequence[dict] | None = None,
+    metadata: dict[str, Any] | Sequence[dict[str, Any]] | None = None,
     threads: int | None = None,
 ) -> Result | BatchResult:
     """Run a closed-loop simulation (or B of them: see below).
@@ -157,6 +157,42 @@ def simulate(
     return res
 
 
+@overload
+def run_scenario(
+    scenario: Scenario,
+    controller: str = ...,
+    *,
+    plant: Plant | str = ...,
+    duration: float | None = ...,
+    sensor: Sensor | str = ...,
+    mj_model: Any = ...,
+    progress: ProgressFn | None = ...,
+    threads: int | None = ...,
+) -> Result: ...
+@overload
+def run_scenario(
+    scenario: Scenario | Sequence[Scenario],
+    controller: list[str] | tuple[str, ...],
+    *,
+    plant: Plant | str = ...,
+    duration: float | None = ...,
+    sensor: Sensor | str = ...,
+    mj_model: Any = ...,
+    progress: ProgressFn | None = ...,
+    threads: int | None = ...,
+) -> BatchResult: ...
+@overload
+def run_scenario(
+    scenario: list[Scenario] | tuple[Scenario, ...],
+    controller: str | Sequence[str] = ...,
+    *,
+    plant: Plant | str = ...,
+    duration: float | None = ...,
+    sensor: Sensor | str = ...,
+    mj_model: Any = ...,
+    progress: ProgressFn | None = ...,
+    threads: int | None = ...,
+) -> BatchResult: ...
 def run_scenario(
     scenario: Scenario | Sequence[Scenario],
     controller: str | Sequence[str] = "smc",
@@ -176,7 +212,7 @@ def run_scenario(
     :class:`~rps3_mj.sim.batch.BatchResult`; the scenarios must share ``duration``, ``dt``
     and ``control_dt``.
     """
-    if not isinstance(scenario, (list, tuple)) and not isinstance(controller, (list, tuple)):
+    if isinstance(scenario, Scenario) and isinstance(controller, str):
         ctrl = scenario.controller(controller)
         return simulate(
             ctrl,
@@ -200,8 +236,8 @@ def run_scenario(
     B = len(scs) if scs is not None else len(kinds)  # type: ignore[arg-type]
     if scs is not None and kinds is not None and len(scs) != len(kinds):
         raise ValueError(f"{len(scs)} scenarios for {len(kinds)} controllers")
-    scs = scs or [scenario] * B  # type: ignore[list-item]
-    kinds = kinds or [controller] * B  # type: ignore[list-item]
+    scs = scs or [scenario] * B
+    kinds = kinds or [controller] * B
     if B < 1:
         raise ValueError("run_scenario needs at least one scenario")
     grid = {(s.duration if duration is None else duration, s.dt, s.control_dt) for s in scs}

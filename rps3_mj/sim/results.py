@@ -111,7 +111,7 @@ class Result:
     S_dot_star: NDArray[np.float64]
     l: NDArray[np.float64]
     loop_violation: NDArray[np.float64]
-    metadata: dict = dataclasses.field(default_factory=dict)
+    metadata: dict[str, Any] = dataclasses.field(default_factory=dict)
 
     def __post_init__(self) -> None:
         n = None
@@ -364,7 +364,7 @@ class Metrics:
             and bool(np.all(np.asarray(self.peak_steady) <= np.asarray(self.band)))
         )
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, Any]:
         """JSON-ready dict (per-axis values as lists)."""
         return {
             k: (v.tolist() if isinstance(v, np.ndarray) else v)
