@@ -17,7 +17,7 @@ class OneLineParser(argparse.ArgumentParser):
     --help lists the options)``. argparse itself prints the usage block above the message.
     Subparsers made by :meth:`add_subparsers` are of the same class."""
 
-    def error(self, message: str) -> NoReturn:  # type: ignore[override]
+    def error(self, message: str) -> NoReturn:
         text = " ".join(str(message).split())
         self.exit(2, f"{self.prog}: error: {text} ({self.prog} --help lists the options)\n")
 

@@ -636,8 +636,8 @@ def build_spec(
     f_home = hold_forces(params, height)
     # qpos order is MuJoCo's depth-first tree order: leg1 hinge, leg1 slide, platform ball (4),
     # leg2 hinge, leg2 slide, leg3 hinge, leg3 slide
-    legs = [[float(geo["beta"][i]), float(geo["length"][i])] for i in range(3)]
-    qpos_home = legs[0] + [1.0, 0.0, 0.0, 0.0] + legs[1] + legs[2]
+    leg_q = [[float(geo["beta"][i]), float(geo["length"][i])] for i in range(3)]
+    qpos_home = leg_q[0] + [1.0, 0.0, 0.0, 0.0] + leg_q[1] + leg_q[2]
     # exact home height for load(), which re-derives the full-precision geometry (the XML keeps
     # 6 significant digits)
     spec.add_numeric(name="rps3_home_height", data=[float(height)])

@@ -5,7 +5,7 @@ from __future__ import annotations
 import importlib.resources
 import os
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import mujoco
 import numpy as np
@@ -24,7 +24,7 @@ def _default_model_dir() -> Path:
     editable install)."""
     installed = importlib.resources.files("rps3_mj").joinpath("models")
     if installed.is_dir():
-        return Path(os.fspath(installed))
+        return Path(os.fspath(cast("os.PathLike[str]", installed)))  # installed as files
     return Path(__file__).resolve().parent.parent.parent / "models"
 
 

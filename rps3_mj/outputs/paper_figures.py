@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
@@ -50,7 +51,7 @@ AXIS_WORD = ("angle $\\varphi$", "angle $\\theta$", "$Z_c$")
 E_SCALE, E_UNIT = 1e3, ("mrad", "mrad", "mm")
 #: tracking plots: angles in deg, Zc in m
 X_SCALE, X_UNIT = (180.0 / math.pi, 180.0 / math.pi, 1.0), ("deg", "deg", "m")
-STYLE = {
+STYLE: dict[str, dict[str, Any]] = {
     "smc": {"color": "tab:blue", "lw": 1.4, "label": "SMC"},
     "fl": {"color": "tab:red", "lw": 1.4, "ls": "-.", "label": "FL"},
 }

@@ -85,6 +85,7 @@ class PlotWorker:
         if self._proc is None or self._proc.poll() is not None:
             self._proc = None
             return
+        assert self._proc.stdin is not None  # started with stdin=PIPE
         try:
             pickle.dump(self._request, self._proc.stdin, protocol=pickle.HIGHEST_PROTOCOL)
             self._proc.stdin.close()
@@ -128,6 +129,7 @@ class PlotWorker:
             return
         if proc.poll() is None:
             if not self._pending:
+                assert proc.stdin is not None  # started with stdin=PIPE
                 try:
                     if not proc.stdin.closed:
                         pickle.dump(None, proc.stdin)
@@ -152,7 +154,7 @@ class PlotWorker:
     def _collect(self) -> list[Path] | None:
         """Read the worker's replies; its paths, or None when it failed (then stopped)."""
         proc = self._proc
-        assert proc is not None
+        assert proc is not None and proc.stdout is not None  # started with stdout=PIPE
         try:
             while True:
                 kind, value = pickle.load(proc.stdout)

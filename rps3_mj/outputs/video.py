@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import copy
 import ctypes.util
+import functools
 import json
 import os
 import sys
@@ -319,7 +320,8 @@ def _create_gl(
             ctx = make()
             ctx.make_current()
         except Exception as err:  # noqa: BLE001 - any failure means "this backend does not work"
-            return failed(err)
+            failed(err)
+            return None
         if check_size:  # a working context: a frame it cannot hold is the size's fault
             if not _MAX_FRAME_SIZE:
                 _MAX_FRAME_SIZE.append(_query_frame_size())
@@ -333,12 +335,13 @@ def _create_gl(
             mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, con)
             return ctx, con, name
         except Exception as err:  # noqa: BLE001 - any failure means "this backend does not work"
-            return failed(err)
+            failed(err)
+            return None
 
     if check_size and _MAX_FRAME_SIZE:
         _check_frame_size(width, height)
     for name, make in _gl_candidates():
-        got = attempt(name, lambda make=make: make(width, height))
+        got = attempt(name, functools.partial(make, width, height))
         if got is not None:
             return got
     tried = "; ".join(f"{name}: {msg}" for name, msg in attempts)
@@ -790,10 +793,10 @@ class FrameRenderer:
         self._ghost_body = ghost
         self._platform_body = ModelIndex.of(m).platform  # the one named index per model
         self._leg_geoms: list[list[int]] = []
-        for names in LEG_GEOMS:
-            ids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, g) for g in names]
+        for geom_names in LEG_GEOMS:
+            ids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, g) for g in geom_names]
             if min(ids) < 0:
-                raise ValueError(f"the scene lacks the leg geoms {names}")
+                raise ValueError(f"the scene lacks the leg geoms {geom_names}")
             self._leg_geoms.append(ids)
         for ids in self._leg_geoms:
             m.geom_matid[ids] = -1  # so that geom_rgba (not the material) gives the colour
@@ -1341,6 +1344,7 @@ def render_video(
                 t0 = perf_counter()
                 frames = []
                 for ep in eps:
+                    assert ep.error is not None  # filled by Episode.__post_init__
                     x = _interp(t_frames, ep.t, ep.q[:, list(kin.X_INDEX)])
                     x_ref = _interp(t_frames, ep.t, ep.q_ref[:, list(kin.X_INDEX)])
                     # the reference's dependent coordinates come from the same closed form

@@ -180,8 +180,10 @@ def view(
             "use models/scene.xml or models/scene_massless.xml"
         )
     mocap = int(m.body_mocapid[ghost])
+    estimator = ctrl.params
+    assert isinstance(estimator, Params)  # one scenario's controller: one parameter set
     plant = MujocoPlant(
-        params, sc.x0, sc.xd0, dt=sc.dt, sensor=Sensor.POSE, estimator=ctrl.params, model=m
+        params, sc.x0, sc.xd0, dt=sc.dt, sensor=Sensor.POSE, estimator=estimator, model=m
     )
     m, data = plant.model, plant.data  # the plant's (a copy if the timestep differed)
     base = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "base")

@@ -657,7 +657,7 @@ def _write(spec: LoopSpec, out: LoopOutput, RI: NDArray[np.int64], FV: NDArray) 
         elif code == _STATE:
             msg = task_state_message(a, b)
         elif code == _STROKE:
-            msg = stroke_message(a, spec.params[j]) or singularity_message(b)
+            msg = stroke_message(a, spec.params[int(j)]) or singularity_message(b)
         else:
             msg = "analytic model failed: Singular matrix"
         out.fail(spec, int(j), int(RI[j, _FK]) * spec.control_dt, msg)

@@ -54,7 +54,7 @@ import os
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -266,14 +266,14 @@ def _fuse(ctrls: Sequence[Any]) -> list[tuple[NDArray, Any]]:
             )
             fused: Any = FeedbackLinearization(plist, g)
         else:
-            g = SMCGains(
+            sg = SMCGains(
                 **{
                     n: _stacked([getattr(c.gains, n) for c in cs])
                     for n in ("gamma", "eta", "beta", "eps", "boundary")
                 },
                 switching=key[1],
             )
-            fused = SlidingModeController(plist, g)
+            fused = SlidingModeController(plist, sg)
         out.append((np.array(rows), fused))
     return out
 
@@ -284,9 +284,9 @@ def _control(
     t: float,
     X: NDArray,
     XD: NDArray,
-    R: tuple[NDArray, NDArray, NDArray],
+    R: Sequence[NDArray],
     idx: NDArray,
-    out: tuple[NDArray, NDArray, NDArray, NDArray],
+    out: Sequence[NDArray],
     safe_x: NDArray,
 ) -> dict[int, str]:
     """Evaluate the controllers of the active runs ``idx`` into ``out`` = (F, s, xdd*,
@@ -400,7 +400,7 @@ def _general_loop(spec: LoopSpec, res: LoopOutput) -> None:
     want = dict(rec)
     need_e, need_ed = "e" in want, "e_dot" in want
     need_gap = "loop_violation" in want
-    state = {"idx": np.arange(L), "changed": False}
+    state: dict[str, Any] = {"idx": np.arange(L), "changed": False}
 
     def mark(fails: Mapping[int, str], t: float) -> None:
         for j, msg in fails.items():
@@ -691,7 +691,7 @@ def simulate_batch(
     check_time = wall0 - check0
     live = np.flatnonzero(status == "ok")
     n = n_ctrl + 1
-    t_grid = np.arange(n) * control_dt
+    t_grid = cast(NDArray[np.float64], np.arange(n) * control_dt)
     rec = {
         name: np.full((B, n, w) if w > 1 else (B, n), np.nan)
         for name, w in ARRAY_FIELDS.items()

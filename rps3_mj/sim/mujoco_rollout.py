@@ -55,7 +55,7 @@ import math
 import os
 import sys
 import threading
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -169,8 +169,10 @@ def _task_state(xmat, xpos, vel, p, x, xd):
 # MuJoCo's C functions as numba externals (declared by _declare_mujoco on first use; module
 # globals, not closure values: numba keys its cache on the pickled closure, and numba types
 # pickle with a per-process type code, which would make every process a cache miss)
-_mj_step = _mj_kinematics = _mj_com_pos = _mj_com_vel = _mj_object_velocity = None
-_state_terms = None  # rps3_mj.mj.state.task_state_terms (imports MuJoCo: bound on first use)
+_mj_step = _mj_kinematics = _mj_com_pos = _mj_com_vel = _mj_object_velocity = cast(Any, None)
+_state_terms = cast(
+    Any, None
+)  # rps3_mj.mj.state.task_state_terms (imports MuJoCo: bound on first use)
 
 
 def _declare_mujoco() -> None:

@@ -307,7 +307,9 @@ def legs_to_task(
     Raises:
         rps3_mj.errors.ForwardKinematicsError: no convergence, or another assembly mode.
     """
-    return kin.task_from_legs(l, S, model.params, guess, tol=tol, max_iter=max_iter)
+    params = model.params
+    assert isinstance(params, Params)  # a per-run TaskModel has no single forward kinematics
+    return kin.task_from_legs(l, S, params, guess, tol=tol, max_iter=max_iter)
 
 
 def encoders_to_task(
@@ -662,7 +664,7 @@ class MujocoBatch:
             x, xd = (self._x, self._xd) if full else (self._x[ok], self._xd[ok])
             l = q[:, ix.slide_qpos]
             with np.errstate(invalid="ignore"):
-                bad_q = ~(np.isfinite(q).all(axis=1) & np.isfinite(v).all(axis=1))
+                bad_q: Any = ~(np.isfinite(q).all(axis=1) & np.isfinite(v).all(axis=1))
                 rng = self._slide_range if full else self._slide_range[ok]
                 lim = self._slide_limited if full else self._slide_limited[ok]
                 at_range = np.any(lim & ((l < rng[..., 0]) | (l > rng[..., 1])), axis=1)

@@ -7,8 +7,10 @@ The paper's concrete scenarios are chosen in :mod:`rps3_mj.studies.scenarios`.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from enum import StrEnum
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -101,7 +103,7 @@ _KINDS = {"none": 0, "step": 1, "sine": 2}
 
 
 def disturbance_values(
-    disturbances: tuple[Disturbance, ...] | list[Disturbance], t: float | NDArray[np.float64]
+    disturbances: Sequence[Disturbance], t: float | NDArray[np.floating[Any]]
 ) -> NDArray[np.float64]:
     """d(t) of B disturbances at once: (B, *shape(t), 3) (N); the one formula of
     :meth:`Disturbance.__call__`. ``t`` (s) is a scalar or an array of times."""

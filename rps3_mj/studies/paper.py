@@ -672,8 +672,8 @@ def _claim_c(get: _Lookup) -> list[ClaimCheck]:
     smc, fl = get("nominal", "smc"), get("nominal", "fl")
     if smc is None or fl is None:
         return [_missing("c", get.plant, STATEMENTS["c"])]
-    pairs = [(lab, get(lab, "smc"), get(lab, "fl")) for lab in SCENARIO_LABELS]
-    pairs = [(lab, a, b) for lab, a, b in pairs if a is not None and b is not None]
+    found = [(lab, get(lab, "smc"), get(lab, "fl")) for lab in SCENARIO_LABELS]
+    pairs = [(lab, a, b) for lab, a, b in found if a is not None and b is not None]
     lower = [lab for lab, a, b in pairs if a.peak_force < b.peak_force]
     nums = {
         "smc_peak_force_N": smc.peak_force,

@@ -46,7 +46,7 @@ import math
 from rps3_mj.control.controllers import FLGains, SMCGains, Switching
 from rps3_mj.control.references import SinusoidalReference
 from rps3_mj.model.params import Params
-from rps3_mj.sim.scenario import CONTROLLER_NAMES, Disturbance, Scenario
+from rps3_mj.sim.scenario import CONTROLLER_NAMES, Disturbance, DisturbanceKind, Scenario
 
 __all__ = ["CONTROLLER_NAMES", "SCENARIO_NAMES", "Disturbance", "Scenario", "get", "names"]
 
@@ -81,11 +81,11 @@ SMC_GAINS = SMCGains(
 _DISTURBANCES = {
     "step": (
         "100 N step on every leg from t = 2 s",
-        Disturbance("step", DISTURBANCE_AMPLITUDE, 0.0, DISTURBANCE_ONSET),
+        Disturbance(DisturbanceKind.STEP, DISTURBANCE_AMPLITUDE, 0.0, DISTURBANCE_ONSET),
     ),
     "sine": (
         "1 Hz, 100 N sinusoid on every leg from t = 2 s",
-        Disturbance("sine", DISTURBANCE_AMPLITUDE, SINE_FREQUENCY, DISTURBANCE_ONSET),
+        Disturbance(DisturbanceKind.SINE, DISTURBANCE_AMPLITUDE, SINE_FREQUENCY, DISTURBANCE_ONSET),
     ),
 }
 

@@ -152,7 +152,7 @@ def _worker_main(conn: Any, chunk_fn: ChunkFn, raw: dict) -> None:
             return
         try:
             rows = chunk_fn(raw, k)
-            msg = ("ok", k, rows)
+            msg: tuple[str, int, Any] = ("ok", k, rows)
         except Exception as exc:  # noqa: BLE001 - a bug or a bad spec: reported to the parent, not hung
             msg = ("error", k, f"{type(exc).__name__}: {exc}")
         try:
@@ -226,6 +226,7 @@ def run_chunks_local(
                 if w.conn not in ready and w.proc.sentinel not in ready:
                     continue
                 k = w.chunk
+                assert k is not None  # busy: it holds a chunk
                 msg = None
                 try:
                     if w.conn.poll():

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 
@@ -50,6 +50,9 @@ METRIC_COLUMNS = tuple(
     + [f"reaching_time_{a}_s" for a in AXES]
     + ["reach_s", "peak_force_N", "rms_force_N", "chattering_N_per_s", "success", "smc_eps_margin"]
 )
+
+
+_T = TypeVar("_T")
 
 
 def _empty_metrics() -> dict:
@@ -93,7 +96,7 @@ def _eps_margin(point: PointSpec, d: Draw) -> float:
     sc = point.scenario
     t = np.linspace(0.0, point.duration, 201)
     r = sc.reference(t)
-    fm = matched_perturbation_bound(d.controller_params, r.x, r.xd, dist.peak)
+    fm = matched_perturbation_bound(_feasible(d.controller_params), r.x, r.xd, dist.peak)
     eps = np.asarray(point.smc_gains.eps)
     with np.errstate(divide="ignore"):
         return float(np.min(np.where(fm > 0.0, eps / np.maximum(fm, 1e-300), np.inf)))
@@ -141,8 +144,15 @@ def sensor_noise(point: PointSpec, *, seed: int, sample: int) -> np.ndarray | No
 def _controller(point: PointSpec, d: Draw, controller: str) -> Any:
     """The run's controller (its model is the draw's controller parameters)."""
     if controller == "fl":
-        return FeedbackLinearization(d.controller_params, point.fl_gains)
-    return SlidingModeController(d.controller_params, point.smc_gains)
+        return FeedbackLinearization(_feasible(d.controller_params), point.fl_gains)
+    return SlidingModeController(_feasible(d.controller_params), point.smc_gains)
+
+
+def _feasible(value: _T | None) -> _T:
+    """A feasible draw's field (an infeasible draw has None there and is never simulated)."""
+    if value is None:
+        raise AssertionError("an infeasible draw reached the simulation")
+    return value
 
 
 def _run_result(batch: Any, b: int) -> Result:
@@ -205,11 +215,11 @@ def run_batch(jobs: Sequence[tuple[PointSpec, Draw, str]], *, seed: int) -> list
             x0=np.array(x0s),
             xd0=np.zeros((len(idx), 3)),
             duration=duration,
-            plant_params=[jobs[j][1].plant_params for j in idx],
+            plant_params=[_feasible(jobs[j][1].plant_params) for j in idx],
             plant=plant,
             dt=dt,
             control_dt=control_dt,
-            disturbance=[jobs[j][1].disturbance for j in idx],
+            disturbance=[_feasible(jobs[j][1].disturbance) for j in idx],
             force_limit=[jobs[j][0].scenario.force_limit for j in idx],
             sensor=sensor,
             record=("e", "F"),

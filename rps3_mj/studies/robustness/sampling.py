@@ -24,7 +24,7 @@ import numpy as np
 from scipy.special import ndtri
 
 from rps3_mj.model.params import Params
-from rps3_mj.sim.scenario import Disturbance
+from rps3_mj.sim.scenario import Disturbance, DisturbanceKind
 from rps3_mj.studies.robustness.spec import (
     AXES,
     INERTIA_KEY,
@@ -156,7 +156,9 @@ def draw(point: PointSpec, seed: int, sample: int) -> Draw:
             reason = f"controller model: {exc}"
     if not reason:
         try:
-            dist = Disturbance(point.disturbance_kind, amp, freq, onset, point.channel)
+            dist = Disturbance(
+                DisturbanceKind(point.disturbance_kind), amp, freq, onset, point.channel
+            )
         except ValueError as exc:
             reason = f"disturbance: {exc}"
     return Draw(
@@ -166,6 +168,6 @@ def draw(point: PointSpec, seed: int, sample: int) -> Draw:
         plant_params=plant,
         controller_params=ctrl,
         disturbance=dist,
-        initial_offset=offset,
+        initial_offset=(offset[0], offset[1], offset[2]),
         reason=reason,
-    )  # type: ignore[arg-type]
+    )

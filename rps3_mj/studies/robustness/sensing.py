@@ -69,7 +69,10 @@ class NoisySensing:
             raise ValueError(f"sensor must be 'pose' or 'encoders', got {sensor!r}")
         self.inner = controller
         self.name = controller.name
-        self.params = controller.params
+        params = controller.params
+        if not isinstance(params, Params):
+            raise TypeError("encoder sensing needs a controller with one parameter set")
+        self.params = params
         self.sensor = sensor
         self._std = np.broadcast_to(np.asarray(std, dtype=float), (3,)).copy()
         self._rate_std = np.broadcast_to(np.asarray(rate_std, dtype=float), (3,)).copy()

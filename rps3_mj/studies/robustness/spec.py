@@ -524,10 +524,10 @@ def _parse_point(raw: dict, index: int, grid_values: dict) -> PointSpec:
     noise_tab = _check_keys(raw.get("noise", {}), _NOISE_KEYS, "noise")
     noise = {k: _triple(noise_tab.get(k, 0.0), f"noise.{k}") for k in sorted(_NOISE_KEYS)}
     other = "encoder" if sensor == "pose" else "pose"
-    for k in (f"{other}_std", f"{other}_rate_std"):
-        if max(noise[k]) > 0.0:
+    for name in (f"{other}_std", f"{other}_rate_std"):
+        if max(noise[name]) > 0.0:
             raise SpecError(
-                f"noise.{k}: noise on the {other} sensor, but study.sensor = {sensor!r}"
+                f"noise.{name}: noise on the {other} sensor, but study.sensor = {sensor!r}"
             )
 
     gains_tab = _check_keys(raw.get("gains", {}), {"fl", "smc"}, "gains")
@@ -587,7 +587,7 @@ def _parse_point(raw: dict, index: int, grid_values: dict) -> PointSpec:
         amplitude=dd["amplitude"],
         frequency=dd["frequency"],
         onset=dd["onset"],
-        initial_offset=tuple(offsets),
+        initial_offset=(offsets[0], offsets[1], offsets[2]),
         noise=noise,
         fl_gains=fl,
         smc_gains=smc,

@@ -23,6 +23,7 @@ import math
 import os
 from collections.abc import Iterable, Sequence
 from pathlib import Path
+from typing import Any
 
 from rps3_mj.studies.robustness.spec import StudySpec, canonical_json
 
@@ -40,7 +41,7 @@ def atomic_write(path: Path, data: str | bytes) -> None:
     """Write ``data`` to ``path`` via a temporary file in the same folder and a rename."""
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
     mode = "wb" if isinstance(data, bytes) else "w"
-    kw = {} if isinstance(data, bytes) else {"encoding": "utf-8", "newline": ""}
+    kw: dict[str, Any] = {} if isinstance(data, bytes) else {"encoding": "utf-8", "newline": ""}
     try:
         with open(tmp, mode, **kw) as fh:
             fh.write(data)

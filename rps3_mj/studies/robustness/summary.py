@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -239,7 +240,7 @@ def _paired_lines(spec: StudySpec, rows: Sequence[dict]) -> list[str]:
         return []
     out = []
     for point in spec.points:
-        by = {}
+        by: dict[Any, dict[str, Any]] = {}
         for r in rows:
             if r["point"] == point.index and r["status"] == "ok":
                 by.setdefault(r["sample"], {})[r["controller"]] = r
