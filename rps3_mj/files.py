@@ -192,7 +192,7 @@ class CsvTable:
 
     header: list[str]
     rows: list[list[str]]
-    metadata: dict | None
+    metadata: dict[str, Any] | None
 
 
 def read_csv(path: str | os.PathLike[str]) -> CsvTable:

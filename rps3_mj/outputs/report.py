@@ -35,6 +35,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
+from typing import Any
 
 from rps3_mj.files import atomic_path, read_csv
 
@@ -396,7 +397,7 @@ def _plants_agree(rows: list[dict]) -> tuple[float, str] | None:
     have (pose sensing), values above 1e-8 in magnitude (steady means near 0 are compared in
     absolute terms in docs/paper_reproduction.md)."""
     keys = ("rms_steady", "peak_steady", "rms", "reach_s", "peak_force_N", "rms_force_N")
-    by = {}
+    by: dict[tuple[Any, Any], dict[Any, Any]] = {}
     for r in rows:
         if r.get("sensor") == "pose":
             by.setdefault((r["scenario"], r["controller"]), {})[r["plant"]] = r
@@ -499,7 +500,7 @@ def _robustness(studies: Sequence[Path], report_md: Path | None) -> tuple[list[C
 
     sec = "Robustness studies (Monte Carlo)"
     checks: list[Check] = []
-    tables = []
+    tables: list[tuple[str, tuple[str, ...], tuple[tuple[str, ...], ...]]] = []
     figs: list[Figure] = []
     for d in studies:
         text = (d / "spec.toml").read_text(encoding="utf-8") if (d / "spec.toml").exists() else ""
@@ -636,7 +637,7 @@ def _leg_mass(d: Path) -> tuple[list[Check], Section]:
     res = json.loads((d / "leg_mass.json").read_text(encoding="utf-8"))
     sec = "Legs with mass"
     checks: list[Check] = []
-    tables = []
+    tables: list[tuple[str, tuple[str, ...], tuple[tuple[str, ...], ...]]] = []
     lv = d / "legs_vs_mujoco.csv"
     if lv.exists():
         t = read_csv(lv)
@@ -750,12 +751,17 @@ def build_report(sources: Sources) -> Report:
     checks: list[Check] = []
     sections: list[Section] = []
     missing = []
+
+    def found(path: Path | None) -> Path:
+        assert path is not None  # each part runs only when its folder is present (below)
+        return path
+
     parts = [
-        ("model_vs_mujoco", lambda: _model_vs_mujoco(sources.model_vs_mujoco)),
+        ("model_vs_mujoco", lambda: _model_vs_mujoco(found(sources.model_vs_mujoco))),
         ("bare scenes", _bare_scenes),
-        ("figures", lambda: _paper(sources.figures)),
+        ("figures", lambda: _paper(found(sources.figures))),
         ("robustness", lambda: _robustness(sources.robustness, sources.robustness_report)),
-        ("leg_mass", lambda: _leg_mass(sources.leg_mass)),
+        ("leg_mass", lambda: _leg_mass(found(sources.leg_mass))),
     ]
     for name, fn in parts:
         present = {

@@ -13,6 +13,7 @@ import math
 import os
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 from rps3_mj.files import read_csv
 from rps3_mj.studies.robustness.spec import AXES, StudySpec
@@ -275,7 +276,7 @@ def _paired_lines(spec: StudySpec, rows: Sequence[dict]) -> list[str]:
         return []
     out = []
     for point in spec.points:
-        by: dict = {}
+        by: dict[Any, dict[str, Any]] = {}
         for r in rows:
             if r["point"] == point.index and r["status"] == "ok":
                 by.setdefault(r["sample"], {})[r["controller"]] = r

@@ -195,7 +195,7 @@ def search(
         rng=np.random.default_rng(optimiser_seed),
     )
     worst_b, worst_z, worst_row = max(seen, key=lambda s: s[0])
-    wd = box_draw(point, worst_z, seed=seed)
+    wd = box_draw(point, [float(v) for v in worst_z], seed=seed)
     mism = {k: float(wd.values[f"mismatch_{k}_rel"]) for k in PARAM_NAMES if k in keys}
     if INERTIA_KEY in keys:
         mism[INERTIA_KEY] = float(wd.values["mismatch_Ixx_rel"])
