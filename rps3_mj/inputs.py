@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["array", "batch", "per_axis", "same_batch", "shaped", "vector"]
+__all__ = ["batch", "per_axis", "same_batch", "shaped", "vector"]
 
 
 def _where(name: str, index: tuple[int, ...]) -> str:
@@ -56,10 +56,6 @@ def batch(value: Any, n: int, name: str) -> NDArray[np.float64]:
         raise ValueError(f"trailing dimension of {name} must be {n}, got shape {a.shape}")
     _check_finite(a, name)
     return a
-
-
-#: The same check under the name the physics core's entry points use.
-array = batch
 
 
 def same_batch(a: NDArray[Any], b: NDArray[Any], na: str, nb: str) -> None:

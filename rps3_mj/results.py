@@ -1,19 +1,8 @@
-"""Compatibility path: ``rps3_mj.results`` now lives in :mod:`rps3_mj.sim.results`.
+"""Old (0.1) spelling, kept for code written against that README: the names
+:data:`rps3_mj.public.OLD_SPELLINGS` lists for ``rps3_mj.results``, nothing else. New code
+imports them from their home (see :mod:`rps3_mj.public`)."""
 
-Every name of the old module keeps working (star-exported or forwarded on access); new code
-imports from the new path.
-"""
+from rps3_mj.public import export
 
-import importlib as _importlib
-
-from rps3_mj.sim.results import *  # noqa: F403
-
-_IMPLEMENTATIONS = ("rps3_mj.sim.results",)
-
-
-def __getattr__(name: str):  # PEP 562: forward every other name (constants, helpers)
-    for module in _IMPLEMENTATIONS:
-        impl = _importlib.import_module(module)
-        if hasattr(impl, name):
-            return getattr(impl, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+__all__ = export(__name__, globals())
+del export

@@ -7,7 +7,7 @@ import numpy as np
 import oracle_kinematics as kin
 from numpy.typing import ArrayLike, NDArray
 
-from rps3_mj.model.params import Params
+from rps3_mj import Params
 
 __all__ = [
     "bias_forces",

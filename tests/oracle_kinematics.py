@@ -9,8 +9,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from rps3_mj.errors import ForwardKinematicsError, SingularityError, WorkspaceError
-from rps3_mj.model.params import Params
+from rps3_mj import ForwardKinematicsError, Params, SingularityError, WorkspaceError
 
 __all__ = [
     "LEG_ANGLES",

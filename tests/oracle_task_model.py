@@ -11,8 +11,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from oracle_kinematics import LEG_ANGLES
 
+from rps3_mj import Params
 from rps3_mj.model import legs as leg_bodies
-from rps3_mj.model.params import Params
 
 __all__ = ["ModelTerms", "TaskModel"]
 

@@ -13,13 +13,13 @@ import threading
 import numpy as np
 import pytest
 
-from rps3_mj import Params, scenarios
+from rps3_mj import LegParams, Params
 from rps3_mj.control.controllers import FeedbackLinearization, SlidingModeController, Switching
 from rps3_mj.model import core
-from rps3_mj.model.legs import LegParams
-from rps3_mj.scenarios import Disturbance
 from rps3_mj.sim import analytic_rollout
 from rps3_mj.sim.batch import simulate_batch
+from rps3_mj.sim.scenario import Disturbance
+from rps3_mj.studies import scenarios
 
 pytest.importorskip("numba")
 

@@ -10,15 +10,16 @@ import mujoco
 import numpy as np
 import pytest
 
-from rps3_mj import Params, SimulationDiverged, WorkspaceError, scenarios
+from rps3_mj import Params, SimulationDiverged, WorkspaceError
 from rps3_mj.control.controllers import FeedbackLinearization, SlidingModeController
 from rps3_mj.control.references import SinusoidalReference
 from rps3_mj.mj import builder
-from rps3_mj.results import ARRAY_FIELDS, Result
-from rps3_mj.scenarios import Disturbance
 from rps3_mj.sim.batch import BatchResult, simulate_batch
 from rps3_mj.sim.loop import run_scenario, simulate
 from rps3_mj.sim.plants import MujocoPlant, PlantDiverged
+from rps3_mj.sim.results import ARRAY_FIELDS, Result
+from rps3_mj.sim.scenario import Disturbance
+from rps3_mj.studies import scenarios
 
 NOM = scenarios.get("nominal")
 UNC = Params.paper_uncertain()
@@ -258,14 +259,14 @@ def test_sensor_noise_is_what_the_controller_reads() -> None:
 def test_encoder_forward_kinematics_refuses_the_mirror_mode() -> None:
     """Newton from a guess below the base converges to the mirrored assembly (Z < 0) of the
     same leg lengths; the guard refuses it instead of handing the controller a wrong pose."""
-    from rps3_mj.errors import ForwardKinematicsError
+    from rps3_mj import ForwardKinematicsError
+    from rps3_mj.model import kinematics as kin
     from rps3_mj.model.task_dynamics import TaskModel
-    from rps3_mj.sim.plants import legs_to_task
 
     tm = TaskModel(NOM.plant_params)
     x = np.array([0.05, -0.03, 0.5])
     l = tm.terms(x, np.zeros(3)).l
-    got, _ = legs_to_task(tm, l, np.zeros(3), x + [0.01, 0.01, 0.01])
+    got, _ = kin.task_from_legs(l, np.zeros(3), tm.params, x + [0.01, 0.01, 0.01])
     np.testing.assert_allclose(got, x, atol=1e-10)  # Newton to 1e-12 m over J_x
     with pytest.raises(ForwardKinematicsError, match="assembly mode"):
-        legs_to_task(tm, l, np.zeros(3), [-0.05, 0.03, -0.5])
+        kin.task_from_legs(l, np.zeros(3), tm.params, [-0.05, 0.03, -0.5])

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from rps3_mj import cli
-from rps3_mj.results import Result
+from rps3_mj.outputs.progress import ProgressBar
+from rps3_mj.sim.results import Result
 
 
 def test_simulate_analytic_writes_plots_data_and_table(tmp_path, capsys) -> None:
@@ -90,7 +91,7 @@ def test_bad_duration_is_a_usage_error(capsys) -> None:
 
 def test_progress_bar() -> None:
     buf = io.StringIO()
-    bar = cli.ProgressBar("smc", stream=buf)
+    bar = ProgressBar("smc", stream=buf)
     bar(5.0, 10.0)
     bar.close()
     assert "50%" in buf.getvalue() and "#" * 15 in buf.getvalue()

@@ -16,20 +16,19 @@ from scipy.integrate import solve_ivp
 from scipy.linalg import expm
 
 from rps3_mj import Params
-from rps3_mj import dynamics as dyn
-from rps3_mj import kinematics as kin
-from rps3_mj.controllers import (
+from rps3_mj.control.controllers import (
     FeedbackLinearization,
     FLGains,
-    ModelTerms,
     SlidingModeController,
     SMCGains,
     Switching,
-    TaskModel,
     TaskState,
     matched_perturbation_bound,
 )
-from rps3_mj.trajectories import ReferenceSample, SinusoidalReference
+from rps3_mj.control.references import ReferenceSample, SinusoidalReference
+from rps3_mj.model import dynamics as dyn
+from rps3_mj.model import kinematics as kin
+from rps3_mj.model.task_dynamics import ModelTerms, TaskModel
 
 # Ixx != Iyy, non-paper geometry: every term of the model matters.
 ASYM = Params(R=0.42, r=0.27, m_p=37.0, Ixx=3.0, Iyy=5.5, Izz=7.0)
@@ -222,7 +221,7 @@ def test_eps_must_exceed_perturbation_bound() -> None:
         SlidingModeController(Params(), SMC, perturbation_bound=(1.0, 1.0, 12.0))
     c = SlidingModeController(Params(), SMC, perturbation_bound=(1.0, 2.0, 5.0))
     np.testing.assert_allclose(c.margin, [8.0, 4.0, 2.0])
-    assert c.describe()["eps_margin"] == [8.0, 4.0, 2.0]
+    assert c.to_dict()["eps_margin"] == [8.0, 4.0, 2.0]
 
 
 def test_bad_fl_gains_raise() -> None:

@@ -11,8 +11,8 @@ from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
 
 from rps3_mj import Params, SingularityError, WorkspaceError
-from rps3_mj import dynamics as D
-from rps3_mj import kinematics as K
+from rps3_mj.model import dynamics as D
+from rps3_mj.model import kinematics as K
 
 SEED = 49217
 

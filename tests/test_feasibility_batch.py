@@ -11,7 +11,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from rps3_mj import Params
+from rps3_mj import Params, SingularityError, WorkspaceError
 from rps3_mj.control import references
 from rps3_mj.control.references import (
     SinusoidalReference,
@@ -19,7 +19,6 @@ from rps3_mj.control.references import (
     feasibility_errors,
     jacobian_condition,
 )
-from rps3_mj.errors import SingularityError, WorkspaceError
 from rps3_mj.model import core
 from rps3_mj.model import kinematics as kin
 

@@ -12,11 +12,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from rps3_mj import Params, SingularityError, WorkspaceError
-from rps3_mj import dynamics as D
-from rps3_mj import kinematics as K
+from rps3_mj import LegParams, Params, SingularityError, WorkspaceError
 from rps3_mj.model import core
-from rps3_mj.model.legs import LegParams
+from rps3_mj.model import dynamics as D
+from rps3_mj.model import kinematics as K
 
 pytestmark = pytest.mark.skipif(
     core.default_backend() != "numba", reason="the screen is the compiled path"

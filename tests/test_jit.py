@@ -11,10 +11,10 @@ import textwrap
 import numpy as np
 import pytest
 
+from rps3_mj import Params
 from rps3_mj.control import controllers as C
 from rps3_mj.control.references import ReferenceSample
 from rps3_mj.model import core
-from rps3_mj.model.params import Params
 
 pytest.importorskip("numba")
 

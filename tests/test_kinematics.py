@@ -8,7 +8,7 @@ from conftest import PARAMS, random_tasks, task_points
 from hypothesis import given, settings
 
 from rps3_mj import ForwardKinematicsError, Params, SingularityError, WorkspaceError
-from rps3_mj import kinematics as K
+from rps3_mj.model import kinematics as K
 
 RNG_SEED = 20170621
 

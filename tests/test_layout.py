@@ -46,7 +46,8 @@ _SUBPACKAGE_LAYER = {
     "outputs": "outputs",
     "cli": "cli",
 }
-_GROUND = {"errors", "inputs", "files"}
+#: ``public`` holds the table of public names (strings only, no imports of the package).
+_GROUND = {"errors", "inputs", "files", "public"}
 #: external packages by the lowest layer... that must NOT import them
 NO_MUJOCO = {"ground", "model", "control"}
 MATPLOTLIB_ONLY = {"outputs", "faces"}
@@ -147,6 +148,21 @@ def _internal(name: str, modules: dict[str, Module]) -> str | None:
     return None
 
 
+def _old_spelling_homes(name: str, modules: dict[str, Module]) -> list[str]:
+    """The home modules ``rps3_mj/public.py`` (if the package has one) lists for ``name``."""
+    table = modules.get(f"{PACKAGE}.public")
+    if table is None:
+        return []
+    for node in ast.walk(table.tree):
+        if isinstance(node, ast.AnnAssign) and getattr(node.target, "id", "") == "OLD_SPELLINGS":
+            value = node.value
+            assert isinstance(value, ast.Dict)
+            for k, v in zip(value.keys, value.values):
+                if isinstance(k, ast.Constant) and k.value == name and isinstance(v, ast.Dict):
+                    return [h.value for h in v.keys if isinstance(h, ast.Constant)]
+    return []
+
+
 def layer_of(
     name: str, modules: dict[str, Module], es: list[Edge], _seen: frozenset[str] = frozenset()
 ) -> str:
@@ -161,8 +177,13 @@ def layer_of(
         return "ground"
     if parts[1] in _SUBPACKAGE_LAYER:
         return _SUBPACKAGE_LAYER[parts[1]]
-    # compatibility module: the highest layer among its internal imports
+    # compatibility module: the highest layer among its internal imports and the homes that
+    # rps3_mj.public.OLD_SPELLINGS lists for it (it binds those at import through the table)
     best = "ground"
+    for home in _old_spelling_homes(name, modules):
+        lay = layer_of(home, modules, es, _seen | {name})
+        if RANK[lay] > RANK[best]:
+            best = lay
     for e in es:
         if e.importer == name:
             tgt = _internal(e.target, modules)
@@ -313,9 +334,10 @@ def test_every_layer_is_known(repo: dict[str, Module]) -> None:
             and parts[1] not in _GROUND | set(_SUBPACKAGE_LAYER)
         ):
             # a compatibility module must forward to something
-            assert any(e.importer == name and e.target.startswith(PACKAGE + ".") for e in es), (
-                f"{name} is neither a layer module nor a forwarder"
-            )
+            forwards = _old_spelling_homes(name, repo) or [
+                e.target for e in es if e.importer == name and e.target.startswith(PACKAGE + ".")
+            ]
+            assert forwards, f"{name} is neither a layer module nor a forwarder"
 
 
 def test_imports_point_downward(repo: dict[str, Module]) -> None:

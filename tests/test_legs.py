@@ -101,8 +101,6 @@ from hypothesis import given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 from scipy.integrate import solve_ivp  # noqa: E402
 
-from rps3_mj import dynamics as D  # noqa: E402
-from rps3_mj import kinematics as K  # noqa: E402
 from rps3_mj.control.controllers import (  # noqa: E402
     FeedbackLinearization,
     FLGains,
@@ -111,6 +109,8 @@ from rps3_mj.control.controllers import (  # noqa: E402
     TaskState,
 )
 from rps3_mj.control.references import ReferenceSample  # noqa: E402
+from rps3_mj.model import dynamics as D  # noqa: E402
+from rps3_mj.model import kinematics as K  # noqa: E402
 from rps3_mj.model.task_dynamics import TaskModel  # noqa: E402
 
 SEED = 8113
@@ -425,15 +425,15 @@ def legged_mujoco_model(p: Params):
     """
     import mujoco
 
-    from rps3_mj import mjmodel as mm
+    from rps3_mj.mj import builder
 
     lg = p.legs
-    m = mm.build(p, visual=False)
+    m = builder.build(p, visual=False)
     cyl = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"leg{k}_cylinder") for k in (1, 2, 3)]
     rod = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"leg{k}_rod") for k in (1, 2, 3)]
     if np.allclose(m.body_mass[cyl], lg.cylinder_mass, rtol=1e-12):
         return m
-    m = mm.build(p.replace(legs=None), visual=False, leg_gravcomp=False, invweight_scale=None)
+    m = builder.build(p.replace(legs=None), visual=False, leg_gravcomp=False, invweight_scale=None)
     for c, r in zip(cyl, rod):
         m.body_mass[c], m.body_mass[r] = lg.cylinder_mass, lg.rod_mass
         m.body_ipos[c], m.body_ipos[r] = [0.0, 0.0, lg.cylinder_com], [0.0, 0.0, -lg.rod_com]
@@ -441,7 +441,7 @@ def legged_mujoco_model(p: Params):
         m.body_inertia[c] = [lg.cylinder_inertia_transverse] * 2 + [lg.cylinder_inertia_axial]
         m.body_inertia[r] = [lg.rod_inertia_transverse] * 2 + [lg.rod_inertia_axial]
     mujoco.mj_setConst(m, mujoco.MjData(m))
-    return mm.stiffen_loops(m)
+    return builder.stiffen_loops(m)
 
 
 def mujoco_errors(p: Params, model_params: Params, n: int, seed: int) -> dict[str, np.ndarray]:
@@ -450,7 +450,7 @@ def mujoco_errors(p: Params, model_params: Params, n: int, seed: int) -> dict[st
     loop Jacobians, and mj_inverse."""
     import mujoco
 
-    from rps3_mj import mjmodel as mm
+    from rps3_mj.mj import analysis
 
     m = legged_mujoco_model(p)
     d = mujoco.MjData(m)
@@ -462,9 +462,9 @@ def mujoco_errors(p: Params, model_params: Params, n: int, seed: int) -> dict[st
         F = rng.uniform(-200.0, 800.0, 3)
         a = D.forward_dynamics(q, S, F, model_params)
         rel = lambda u, v: np.linalg.norm(u - v) / np.linalg.norm(v)  # noqa: E731
-        out["forward"].append(rel(mm.slide_accelerations(m, d, q, S, F, params=p), a))
-        out["rigid"].append(rel(mm.rigid_slide_accelerations(m, d, q, S, F, params=p), a))
-        out["inverse"].append(rel(mm.inverse_leg_forces(m, d, q, S, a, params=p)[0], F))
+        out["forward"].append(rel(analysis.slide_accelerations(m, d, q, S, F, params=p), a))
+        out["rigid"].append(rel(analysis.rigid_slide_accelerations(m, d, q, S, F, params=p), a))
+        out["inverse"].append(rel(analysis.inverse_leg_forces(m, d, q, S, a, params=p)[0], F))
     return {k: np.array(v) for k, v in out.items()}
 
 

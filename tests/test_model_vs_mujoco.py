@@ -7,8 +7,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from rps3_mj import dynamics as dyn
-from rps3_mj import mjmodel as mm
+from rps3_mj.mj import analysis, builder, loader
+from rps3_mj.model import dynamics as dyn
 from rps3_mj.studies import model_vs_mujoco as mvm
 
 P = mvm.ASYM  # Ixx != Iyy
@@ -16,7 +16,7 @@ P = mvm.ASYM  # Ixx != Iyy
 
 @pytest.fixture(scope="module")
 def model() -> mujoco.MjModel:
-    return mm.build(P, visual=False)
+    return builder.build(P, visual=False)
 
 
 @pytest.fixture(scope="module")
@@ -52,11 +52,11 @@ def test_forward_and_inverse_dynamics(model: mujoco.MjModel, states: list) -> No
 def test_default_weighting_is_rubber(states: list) -> None:
     """Why stiffen_loops exists: with MuJoCo's default body_invweight0 the accelerations are
     off by orders of magnitude (measured 1e6 relative)."""
-    m = mm.build(P, visual=False, invweight_scale=None)
+    m = builder.build(P, visual=False, invweight_scale=None)
     d = mujoco.MjData(m)
     q, S, F = states[0]
     a = dyn.forward_dynamics(q, S, F, P)
-    assert mvm.relative_error(mm.slide_accelerations(m, d, q, S, F), a) > 1.0
+    assert mvm.relative_error(analysis.slide_accelerations(m, d, q, S, F), a) > 1.0
 
 
 def test_open_loop_agreement(model: mujoco.MjModel) -> None:
@@ -72,7 +72,7 @@ def test_open_loop_agreement(model: mujoco.MjModel) -> None:
 
 
 def test_warning_free_rollout() -> None:
-    r = mvm.warning_free_rollout(mm.load(), T=1.0)
+    r = mvm.warning_free_rollout(loader.load(), T=1.0)
     assert r["finite"]
     assert all(v == 0 for v in r["warnings"].values()), r["warnings"]
     assert r["max_loop_gap"] < 1e-8  # measured ~1e-9 m under +/-50 N noise
@@ -80,7 +80,7 @@ def test_warning_free_rollout() -> None:
 
 
 def test_same_seed_same_trajectory() -> None:
-    m = mm.load()
+    m = loader.load()
     a = mvm.warning_free_rollout(m, T=0.2, seed=3)
     b = mvm.warning_free_rollout(m, T=0.2, seed=3)
     assert a == b

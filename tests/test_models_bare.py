@@ -13,7 +13,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from rps3_mj import mjmodel as mm
+from rps3_mj.mj import loader
 
 PHYSICAL = ("scene.xml", "rps3.xml")
 MASSLESS = ("scene_massless.xml", "rps3_massless.xml")
@@ -71,7 +71,7 @@ def rollout(
 
 
 def bare(name: str) -> mujoco.MjModel:
-    return mujoco.MjModel.from_xml_path(str(mm.MODEL_DIR / name))
+    return mujoco.MjModel.from_xml_path(str(loader.MODEL_DIR / name))
 
 
 @pytest.mark.parametrize("name", PHYSICAL)
@@ -138,10 +138,10 @@ def test_massless_scene_is_rubber_bare_and_sound_through_load(name: str) -> None
     (measured: 10 m gaps under home +-50 N); through mjmodel.load() they hold (1.7e-9 m)."""
     gap_bare, _, _ = rollout(bare(name), full_range=False, seed=0)
     assert gap_bare > 1e-2
-    gap, warnings, _ = rollout(mm.load(mm.MODEL_DIR / name), full_range=False, seed=0)
+    gap, warnings, _ = rollout(loader.load(loader.MODEL_DIR / name), full_range=False, seed=0)
     assert not warnings and gap < 1e-8  # measured 1.7e-9 m
 
 
 def test_every_shipped_scene_is_covered() -> None:
-    scenes = {p.name for p in mm.MODEL_DIR.glob("*.xml")}
+    scenes = {p.name for p in loader.MODEL_DIR.glob("*.xml")}
     assert scenes == set(PHYSICAL) | set(MASSLESS), scenes

@@ -18,14 +18,15 @@ import dataclasses
 import numpy as np
 import pytest
 
-from rps3_mj import Params, SimulationDiverged, scenarios
+from rps3_mj import Params, SimulationDiverged
 from rps3_mj.control.controllers import FeedbackLinearization, SlidingModeController
 from rps3_mj.model import core
-from rps3_mj.results import ARRAY_FIELDS
-from rps3_mj.scenarios import Disturbance
 from rps3_mj.sim import mujoco_rollout
 from rps3_mj.sim.batch import simulate_batch
 from rps3_mj.sim.loop import run_scenario, simulate
+from rps3_mj.sim.results import ARRAY_FIELDS
+from rps3_mj.sim.scenario import Disturbance
+from rps3_mj.studies import scenarios
 
 NOM = scenarios.get("nominal")
 UNC = Params.paper_uncertain()

@@ -8,7 +8,7 @@ import re
 import numpy as np
 import pytest
 
-from rps3_mj.cli import format_table
+from rps3_mj.cli.simulate import format_table
 from rps3_mj.outputs import video
 from rps3_mj.sim.results import ARRAY_FIELDS, Result, metrics
 

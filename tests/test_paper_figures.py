@@ -14,13 +14,13 @@ import numpy as np
 import pytest
 
 from rps3_mj import Params
-from rps3_mj import reproduction as rp
-from rps3_mj.controllers import Switching
+from rps3_mj.control.controllers import Switching
 from rps3_mj.files import TEMP_MARK
 from rps3_mj.outputs.paper_figures import EXTRA_NAMES, FIGURE_NAMES, write_figures
 from rps3_mj.outputs.paper_tables import write_claims, write_metrics, write_scenarios
-from rps3_mj.results import ARRAY_FIELDS, Result
-from rps3_mj.simulate import Plant, Sensor
+from rps3_mj.sim.plants import Plant, Sensor
+from rps3_mj.sim.results import ARRAY_FIELDS, Result, metrics
+from rps3_mj.studies import paper as rp
 
 ROOT = Path(__file__).resolve().parents[1]
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -228,7 +228,7 @@ def test_one_metric_definition_on_the_requested_clock() -> None:
     )
     case = rp.Case("nominal", "smc", Plant.ANALYTIC)
     m = rp.case_metrics(case, r)
-    direct = rp.metrics(r, case.build().reach_band)
+    direct = metrics(r, case.build().reach_band)
     for f in dataclasses.fields(direct):  # NaN == NaN here (nothing in the final window)
         np.testing.assert_array_equal(getattr(m.metrics, f.name), getattr(direct, f.name))
     assert m.rms_steady == tuple(direct.rms_steady)
@@ -237,4 +237,4 @@ def test_one_metric_definition_on_the_requested_clock() -> None:
     assert m.duration == pytest.approx(6.0)
     # without a recorded duration the samples' span is the clock
     bare = Result(metadata={}, **{name: getattr(r, name) for name in ARRAY_FIELDS})
-    assert rp.metrics(bare, case.build().reach_band).steady_start == pytest.approx(3.0)
+    assert metrics(bare, case.build().reach_band).steady_start == pytest.approx(3.0)

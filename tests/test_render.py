@@ -1,4 +1,4 @@
-"""Offscreen video rendering (rps3_mj.render): frame count, size, content at projected positions.
+"""Offscreen video rendering (rps3_mj.outputs.video): frame count, size, content at projected positions.
 
 Headless: the module sets MUJOCO_GL=egl before mujoco is imported (if nothing imported mujoco
 earlier in the pytest process); tests that need OpenGL skip with the backend's error otherwise.
@@ -15,12 +15,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rps3_mj import (
-    Params,
-    mjmodel,
-    render,  # first: chooses MUJOCO_GL before mujoco is imported
-)
-from rps3_mj import kinematics as kin
+from rps3_mj import Params
+from rps3_mj.mj import loader
+from rps3_mj.model import kinematics as kin
+from rps3_mj.outputs import video as render
 
 imageio = pytest.importorskip("imageio.v3")
 
@@ -49,7 +47,7 @@ def scene():
     """models/scene.xml with the ghost recoloured opaque magenta."""
     import mujoco
 
-    m = mjmodel.load()
+    m = loader.load()
     ghost = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, render.GHOST_BODY)
     for g in range(m.ngeom):
         if m.geom_bodyid[g] == ghost:
@@ -237,7 +235,7 @@ def test_side_by_side_panels(scene, tmp_path):
 
 @needs_gl
 def test_render_from_args_with_saved_result(tmp_path):
-    from rps3_mj.results import ARRAY_FIELDS, Result
+    from rps3_mj.sim.results import ARRAY_FIELDS, Result
 
     n = 16
     t = np.arange(n) / 30.0
@@ -274,10 +272,10 @@ def test_bad_camera_and_size(scene, tmp_path):
 def test_missing_backend_says_what_to_install(tmp_path):
     """With a backend that cannot work here, the error names the packages to install."""
     # MuJoCo's own import crashes (AttributeError inside PyOpenGL) when MUJOCO_GL=osmesa and
-    # libOSMesa is missing; rps3_mj.render turns that into a GLBackendError with the fix.
+    # libOSMesa is missing; rps3_mj.outputs.video turns that into a GLBackendError with the fix.
     code = (
         "try:\n"
-        "    from rps3_mj import render\n"
+        "    from rps3_mj.outputs import video as render\n"
         "    render.FrameRenderer(width=16, height=16)\n"
         "except Exception as e:\n"
         "    print('ERR', type(e).__name__, e)\n"

@@ -15,8 +15,9 @@ import numpy as np
 import pytest
 from test_render import needs_gl
 
-from rps3_mj import Params, mjmodel
-from rps3_mj import kinematics as kin
+from rps3_mj import Params
+from rps3_mj.mj import loader
+from rps3_mj.model import kinematics as kin
 from rps3_mj.outputs import video as render
 
 pytestmark = needs_gl
@@ -59,7 +60,7 @@ def test_the_pixel_comparison_sees_a_dropped_texture_that_is_used():
     """The comparison above can fail: with FULL quality the floor is textured, and the same
     shrinking then changes the frame."""
     ep = _episode()
-    m = mjmodel.load()
+    m = loader.load()
     shrunk_model = copy.deepcopy(m)
     render.drop_unused_gl_resources(shrunk_model)
     with render.FrameRenderer(m, width=W, height=H, quality="full") as fr:

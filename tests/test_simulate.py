@@ -6,14 +6,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from rps3_mj import Params, SimulationDiverged, WorkspaceError, scenarios
-from rps3_mj import kinematics as kin
-from rps3_mj.controllers import TaskModel
+from rps3_mj import Params, SimulationDiverged, WorkspaceError
+from rps3_mj.control.references import SinusoidalReference
 from rps3_mj.files import json_ready
-from rps3_mj.results import Result, metrics
-from rps3_mj.scenarios import Disturbance
-from rps3_mj.simulate import legs_to_task, run_scenario, simulate
-from rps3_mj.trajectories import SinusoidalReference
+from rps3_mj.model import kinematics as kin
+from rps3_mj.model.task_dynamics import TaskModel
+from rps3_mj.sim.loop import run_scenario, simulate
+from rps3_mj.sim.results import Result, metrics
+from rps3_mj.sim.scenario import Disturbance
+from rps3_mj.studies import scenarios
 
 NOMINAL = scenarios.get("nominal")
 
@@ -132,7 +133,7 @@ def test_plants_agree(kind: str) -> None:
 
 
 def test_mujoco_encoder_sensor_and_fast_readers() -> None:
-    from rps3_mj import mjmodel
+    from rps3_mj.mj import state as mj_state
     from rps3_mj.sim.plants import MujocoPlant, Sensor
 
     sc = NOMINAL
@@ -147,22 +148,22 @@ def test_mujoco_encoder_sensor_and_fast_readers() -> None:
     )
     for _ in range(3):
         plant.step(np.array([170.0, 160.0, 165.0]), Disturbance(), 0.0, 5, 1e-3)
-    q, qd = mjmodel.platform_pose(plant.model, plant.data)
+    q, qd = mj_state.platform_pose(plant.model, plant.data)
     x, xd = plant.true_state()
     np.testing.assert_allclose(x, q[[3, 4, 2]], atol=1e-14)
     np.testing.assert_allclose(xd, qd[[3, 4, 2]], atol=1e-12)
-    l, S = mjmodel.leg_state(plant.model, plant.data)
+    l, S = mj_state.leg_state(plant.model, plant.data)
     np.testing.assert_array_equal(plant.legs(), l)
     assert plant.loop_violation() == pytest.approx(
-        float(np.max(mjmodel.loop_violation(plant.model, plant.data))), abs=1e-15
+        float(np.max(mj_state.loop_violation(plant.model, plant.data))), abs=1e-15
     )
     xm, xdm = plant.measure()
     # encoders + FK: exact up to the loop gap (~1e-9 m) divided by r
     np.testing.assert_allclose(xm, x, atol=1e-7)
     np.testing.assert_allclose(xdm, xd, atol=1e-6)
-    # Newton of legs_to_task == the package's forward kinematics
+    # Newton of the encoder estimate (task_from_legs) == the package's forward kinematics
     qfk = kin.forward_kinematics(l, sc.plant_params, guess=q)
-    xe, _ = legs_to_task(TaskModel(sc.plant_params), l, S, x0)
+    xe, _ = kin.task_from_legs(l, S, sc.plant_params, x0)
     np.testing.assert_allclose(xe, qfk[[3, 4, 2]], atol=1e-11)
 
 

@@ -8,9 +8,9 @@ import tomllib
 import numpy as np
 import pytest
 
+from rps3_mj import Params
 from rps3_mj.cli.sweep import EXAMPLE_SPEC
 from rps3_mj.control.controllers import FeedbackLinearization, TaskState
-from rps3_mj.model.params import Params
 from rps3_mj.studies import scenarios
 from rps3_mj.studies.robustness.runs import run_chunk
 from rps3_mj.studies.robustness.sampling import draw

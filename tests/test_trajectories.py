@@ -7,9 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from rps3_mj import Params, SingularityError, WorkspaceError, scenarios
-from rps3_mj import kinematics as kin
-from rps3_mj.trajectories import SinusoidalReference, check_feasible, jacobian_condition
+from rps3_mj import Params, SingularityError, WorkspaceError
+from rps3_mj.control.references import SinusoidalReference, check_feasible, jacobian_condition
+from rps3_mj.model import kinematics as kin
+from rps3_mj.studies import scenarios
 
 REF = SinusoidalReference(
     mean=(0.02, -0.01, 0.5),

@@ -16,11 +16,11 @@ import mujoco
 import numpy as np
 import pytest
 
-from rps3_mj import Params
-from rps3_mj import kinematics as kin
-from rps3_mj import mjmodel as mm
+from rps3_mj import Params, SimulationDiverged
 from rps3_mj.cli import main
-from rps3_mj.errors import SimulationDiverged
+from rps3_mj.mj import loader
+from rps3_mj.mj import state as mj_state
+from rps3_mj.model import kinematics as kin
 from rps3_mj.outputs import viewer
 from rps3_mj.studies import scenarios
 
@@ -57,11 +57,11 @@ def test_loop_tracks_and_shows_the_reference() -> None:
     assert stats.max_loop_gap < 1e-8
     # the window shows the massless paper scene loaded through mjmodel.load (stiffened)
     m = window.model
-    assert mm.params_from_model(m) == Params()
+    assert loader.params_from_model(m) == Params()
     ghost = m.body_mocapid[m.body(viewer.GHOST_BODY).id]
     q_ref = kin.full_pose(sc.reference(stats.sim_time).x, sc.plant_params)
     np.testing.assert_allclose(window.data.mocap_pos[ghost], q_ref[:3], atol=1e-12)
-    q_mj, _ = mm.platform_pose(m, window.data)
+    q_mj, _ = mj_state.platform_pose(m, window.data)
     assert np.abs(q_mj[:3] - q_ref[:3]).max() < 1e-3  # platform at its ghost
 
 
@@ -160,7 +160,7 @@ def recoloured_models(tmp: Path) -> Path:
     """A copy of models/ whose massless platform is magenta and whose ghost is opaque green
     (colours that appear nowhere else in the scene or the viewer's panels)."""
     dst = tmp / "models"
-    shutil.copytree(mm.MODEL_DIR, dst)
+    shutil.copytree(loader.MODEL_DIR, dst)
     mech = dst / "rps3_massless.xml"
     mech.write_text(
         mech.read_text().replace(

@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 
 from rps3_mj import Params
-from rps3_mj import dynamics as D
-from rps3_mj import kinematics as K
+from rps3_mj.model import dynamics as D
+from rps3_mj.model import kinematics as K
 
 PARAM_SETS = {
     "paper": Params(),

@@ -109,8 +109,8 @@ def _raw_mj_step(
     step)."""
     import mujoco
 
-    from rps3_mj import kinematics as kin
     from rps3_mj.mj.state import set_state
+    from rps3_mj.model import kinematics as kin
 
     data = mujoco.MjData(model)
     q = kin.full_pose(x0, p)

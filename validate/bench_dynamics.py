@@ -95,8 +95,7 @@ def _mj_forward_time(
 
 
 def bench_batched(n: int) -> list[Line]:
-    from rps3_mj import dynamics
-    from rps3_mj.model import core
+    from rps3_mj.model import core, dynamics
 
     p, x, xd, q, S, F = _states(n)
     dynamics.forward_dynamics(q[:10], S[:10], F[:10], p)  # compile / load the kernel

@@ -27,7 +27,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=None, help="directory for bench_legs.csv")
     args = ap.parse_args(argv)
 
-    from rps3_mj import LegParams, Params, dynamics, kinematics
+    from rps3_mj import LegParams, Params
+    from rps3_mj.model import dynamics, kinematics
     from rps3_mj.model.task_dynamics import TaskModel
 
     rng = np.random.default_rng(0)

@@ -1,4 +1,4 @@
-"""Benchmark of offscreen video rendering (rps3_mj.render): ms per frame by stage, frames/s.
+"""Benchmark of offscreen video rendering (rps3_mj.outputs.video): ms per frame by stage, frames/s.
 
 Renders a synthetic 2 s motion (no simulation needed) at several sizes, with and without the
 overlay, in both qualities and side by side, and prints the cost per frame split into
@@ -23,11 +23,9 @@ from pathlib import Path
 
 import numpy as np
 
-from rps3_mj import (
-    Params,
-    render,  # first: chooses MUJOCO_GL before mujoco is imported
-)
-from rps3_mj import kinematics as kin
+from rps3_mj import Params
+from rps3_mj.model import kinematics as kin
+from rps3_mj.outputs import video as render
 
 
 def synthetic_episode(duration: float, controller: str = "SMC") -> render.Episode:

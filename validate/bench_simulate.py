@@ -124,21 +124,26 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     import mujoco
 
-    from rps3_mj import Params, dynamics, kinematics, mjmodel, scenarios
-    from rps3_mj.controllers import TaskModel, TaskState
-    from rps3_mj.simulate import run_scenario
+    from rps3_mj import Params
+    from rps3_mj.control.controllers import TaskState
+    from rps3_mj.mj import builder
+    from rps3_mj.mj import state as mj_state
+    from rps3_mj.model import dynamics, kinematics
+    from rps3_mj.model.task_dynamics import TaskModel
+    from rps3_mj.sim.loop import run_scenario
+    from rps3_mj.studies import scenarios
 
     sc = scenarios.get("nominal")
     p = Params()
     rows: list[tuple[str, float, str]] = []
 
     # raw mj_step, open loop from the home pose with the static holding forces
-    model = mjmodel.build(p)
+    model = builder.build(p)
     data = mujoco.MjData(model)
     q0 = kinematics.full_pose(np.array([0.0, 0.0, 0.5]), p)
-    mjmodel.set_state(model, data, q0, np.zeros(3), params=p)
+    mj_state.set_state(model, data, q0, np.zeros(3), params=p)
     _, Vt = dynamics.reduced_model(q0, np.zeros(3), p)
-    mjmodel.apply_leg_forces(model, data, Vt)
+    mj_state.apply_leg_forces(model, data, Vt)
     n_raw = 2000
     t0 = time.perf_counter()
     for _ in range(n_raw):

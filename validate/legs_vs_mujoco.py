@@ -37,10 +37,12 @@ def _write(path: Path, text: str) -> None:
 def compare(mass: float, n: int, seed: int) -> dict[str, np.ndarray]:
     import mujoco
 
-    from rps3_mj import LegParams, Params, dynamics, kinematics, mjmodel
+    from rps3_mj import LegParams, Params
+    from rps3_mj.mj import analysis, builder
+    from rps3_mj.model import dynamics, kinematics
 
     p = Params(**BASE, legs=LegParams().with_mass(mass))
-    m = mjmodel.build(p, visual=False)
+    m = builder.build(p, visual=False)
     d = mujoco.MjData(m)
     rng = np.random.default_rng(seed)
     x = np.column_stack(
@@ -56,10 +58,10 @@ def compare(mass: float, n: int, seed: int) -> dict[str, np.ndarray]:
         S = rng.uniform(-0.5, 0.5, 3)
         F = rng.uniform(-200.0, 800.0, 3)
         a = dynamics.forward_dynamics(q, S, F, p)
-        a_mj = mjmodel.slide_accelerations(m, d, q, S, F, params=p)
+        a_mj = analysis.slide_accelerations(m, d, q, S, F, params=p)
         out["forward"].append(rel(a_mj, a))
-        out["rigid"].append(rel(mjmodel.rigid_slide_accelerations(m, d, q, S, F, params=p), a))
-        out["inverse"].append(rel(mjmodel.inverse_leg_forces(m, d, q, S, a, params=p)[0], F))
+        out["rigid"].append(rel(analysis.rigid_slide_accelerations(m, d, q, S, F, params=p), a))
+        out["inverse"].append(rel(analysis.inverse_leg_forces(m, d, q, S, a, params=p)[0], F))
         out["massless"].append(rel(dynamics.forward_dynamics(q, S, F, p.replace(legs=None)), a_mj))
     return {k: np.array(v) for k, v in out.items()}
 

@@ -26,9 +26,9 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from rps3_mj import kinematics as kin
-from rps3_mj import mjmodel
+from rps3_mj.mj import analysis, builder, loader
 from rps3_mj.mj.index import ModelIndex
+from rps3_mj.model import kinematics as kin
 
 #: The scenes shipped in models/ (each includes one mechanism file).
 SCENES: tuple[str, ...] = ("scene.xml", "scene_massless.xml")
@@ -43,7 +43,7 @@ def _write(path: Path, blob: bytes) -> None:
 def random_states(rng: np.random.Generator, n: int, params: Any) -> list[tuple[Any, Any, Any]]:
     """n states (q, S, F) inside the stroke: |phi|, |theta| <= 0.12 rad, Zc in [0.4, 0.55] m,
     |S| <= 0.3 m/s, F = hold forces +/- 200 N."""
-    hold = mjmodel.hold_forces(params)
+    hold = builder.hold_forces(params)
     out = []
     while len(out) < n:
         x = [rng.uniform(-0.12, 0.12), rng.uniform(-0.12, 0.12), rng.uniform(0.4, 0.55)]
@@ -58,13 +58,13 @@ def random_states(rng: np.random.Generator, n: int, params: Any) -> list[tuple[A
 def accel_errors(path: Path, n: int = 200, seed: int = 0) -> np.ndarray:
     """(n,) max |l''_bare - l''_load| / max |l''_load| at random states (bare = from_xml_path)."""
     bare = mujoco.MjModel.from_xml_path(str(path))
-    good = mjmodel.load(path)
-    params = mjmodel.params_from_model(good)
+    good = loader.load(path)
+    params = loader.params_from_model(good)
     db, dg = mujoco.MjData(bare), mujoco.MjData(good)
     errs = []
     for q, S, F in random_states(np.random.default_rng(seed), n, params):
-        a_good = mjmodel.slide_accelerations(good, dg, q, S, F, params=params)
-        a_bare = mjmodel.slide_accelerations(bare, db, q, S, F, params=params)
+        a_good = analysis.slide_accelerations(good, dg, q, S, F, params=params)
+        a_bare = analysis.slide_accelerations(bare, db, q, S, F, params=params)
         errs.append(np.abs(a_bare - a_good).max() / np.abs(a_good).max())
     return np.array(errs)
 
@@ -136,7 +136,7 @@ def _measure(folder: Path, seeds: int) -> str:
         path = folder / name
         err = accel_errors(path)
         bare = mujoco.MjModel.from_xml_path(str(path))
-        good = mjmodel.load(path)
+        good = loader.load(path)
         cells = []
         for model in (bare, good):
             for full in (False, True):
@@ -155,7 +155,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--out",
         type=Path,
-        default=mjmodel.MODEL_DIR,
+        default=loader.MODEL_DIR,
         help="model folder to write the mechanism files and assets/ into (default: %(default)s)",
     )
     parser.add_argument(
@@ -169,11 +169,11 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     assets = args.out / "assets"
     assets.mkdir(parents=True, exist_ok=True)
-    for name, blob in mjmodel.visual_meshes().items():
+    for name, blob in builder.visual_meshes().items():
         _write(assets / name, blob)
         print(f"wrote {assets / name} ({len(blob)} bytes)")
-    for name in mjmodel.MODEL_FILES:
-        xml = mjmodel.model_xml(name)
+    for name in builder.MODEL_FILES:
+        xml = builder.model_xml(name)
         _write(args.out / name, xml.encode())
         print(f"wrote {args.out / name} ({len(xml)} chars)")
     return 0

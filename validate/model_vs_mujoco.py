@@ -22,9 +22,9 @@ from typing import Any
 import mujoco
 import numpy as np
 
+from rps3_mj import Params
 from rps3_mj.mj import builder
 from rps3_mj.mj.loader import load
-from rps3_mj.model.params import Params
 from rps3_mj.studies import model_vs_mujoco as mvm
 
 #: the study's names, for scripts that imported them from here

@@ -1,7 +1,7 @@
 """The ``rps3`` command line: ``rps3 simulate`` (the main job) and further subcommands.
 
 ``rps3 simulate`` (:mod:`rps3_mj.cli.simulate`) runs one of the paper's scenarios
-(``rps3_mj.scenarios``) with SMC, FL or both on the MuJoCo or the analytic plant, writes
+(:mod:`rps3_mj.studies.scenarios`) with SMC, FL or both on the MuJoCo or the analytic plant, writes
 ``<scenario>_<controller>_<plant>.npz/.csv`` and PNG plots into ``--out`` (default
 ``./rps3_out/``) and prints a table of RMS and peak error over the second half of the run,
 reaching time and peak force per controller. ``rps3 render`` (:mod:`rps3_mj.cli.render`) turns
@@ -9,9 +9,9 @@ saved results into a video.
 
 Extending: every subcommand is a function ``add(subparsers)`` in :data:`SUBCOMMANDS` that
 registers its parser and sets ``func`` (``args -> exit code``); put it in its own module of this
-package. ``rps3 simulate``'s work is in :func:`run_simulate`, which returns the results so that
+package. ``rps3 simulate``'s work is in :func:`rps3_mj.cli.simulate.run_simulate`, which returns the results so that
 e.g. a ``--video`` option can reuse them; options are added to its parser in
-:func:`add_simulate_arguments`.
+:func:`rps3_mj.cli.simulate.add_simulate_arguments`.
 
 Errors (:func:`main`): a user mistake (``ValueError``, ``OSError``, ``RuntimeError``) is one
 line on stderr and exit status 2; SIGINT / SIGTERM end the command with one line saying what was
@@ -28,19 +28,14 @@ from collections.abc import Callable, Sequence
 from rps3_mj.cli.argtypes import OneLineParser
 from rps3_mj.cli.render import add_render
 from rps3_mj.cli.session import Interrupted, Session, catch_signals
-from rps3_mj.cli.simulate import add_simulate, add_simulate_arguments, format_table, run_simulate
+from rps3_mj.cli.simulate import add_simulate
 from rps3_mj.cli.sweep import add_sweep
 from rps3_mj.cli.view import add_view
-from rps3_mj.outputs.progress import ProgressBar
 
 __all__ = [
     "SUBCOMMANDS",
-    "ProgressBar",
-    "add_simulate_arguments",
     "build_parser",
-    "format_table",
     "main",
-    "run_simulate",
 ]
 
 

@@ -19,8 +19,8 @@ plant's: the uncertainty study):
 Lyapunov (eqs. 48-50, redone): with ``s' = -eta e_dot - (beta |e| + eps) sgn(s) - f`` and
 ``e_dot = s - gamma e``,
 
-    s s' = -eta s^2 + eta gamma s e - beta |s e| - eps |s| - f s
-        <= -eta s^2 - (eps - |f|) |s|      if beta >= eta gamma.
+    s s' = -eta s^2 + eta gamma s e - beta ``|s e|`` - eps ``|s|`` - f s
+        <= -eta s^2 - (eps - ``|f|``) ``|s|``      if beta >= eta gamma.
 
 The paper states only ``beta > eta``, which suffices for the proof only when gamma <= 1; the
 gains are checked against both. ``d|s|/dt <= -eta |s| - (eps - f_m)`` then bounds the time to
@@ -28,7 +28,7 @@ reach ``|s| <= Phi`` (:meth:`SlidingModeController.reaching_time_bound`).
 
 A controller is a callable ``(t, state, reference) -> F`` without hidden state; ``compute``
 returns the internals (s, e, x_ddot*, S_dot*) as a :class:`ControlOutput`. Actuator limits
-are applied by the plant (``rps3_mj.simulate``), not here.
+are applied by the plant (:mod:`rps3_mj.sim.loop`), not here.
 
 Batches: ``compute`` takes one state ``x, xd`` (3,) or a batch (B, 3) (any leading dimensions),
 references with leading dimensions, per-run gains (gain arrays broadcastable to (B, 3)) and
@@ -54,18 +54,15 @@ from rps3_mj.control.references import ReferenceSample
 from rps3_mj.model import core
 from rps3_mj.model.kinematics import X_NAMES
 from rps3_mj.model.params import Params
-from rps3_mj.model.task_dynamics import ModelTerms, TaskModel
 
 __all__ = [
     "ControlOutput",
     "Controller",
     "FLGains",
     "FeedbackLinearization",
-    "ModelTerms",
     "SMCGains",
     "SlidingModeController",
     "Switching",
-    "TaskModel",
     "TaskState",
     "law_forces",
     "matched_perturbation_bound",
@@ -259,10 +256,7 @@ class Controller(Protocol):
 
     def __call__(self, t: float, state: TaskState, reference: ReferenceSample) -> NDArray: ...
 
-    def describe(self) -> dict: ...
-
-    #: The same JSON-ready dict under the package-wide name (``describe`` kept).
-    to_dict = describe
+    def to_dict(self) -> dict: ...
 
 
 # --------------------------------------------------------------------------------------------
@@ -546,7 +540,7 @@ class FeedbackLinearization(_ComputedTorque):
         super().__init__(params, gains)
         self._set_law(_FL, 0, [gains.kp, gains.kd, np.zeros(3), np.zeros(3), np.ones(3)])
 
-    def describe(self) -> dict:
+    def to_dict(self) -> dict:
         """JSON-ready description (name, gains, model params)."""
         return {
             "controller": self.name,
@@ -554,9 +548,6 @@ class FeedbackLinearization(_ComputedTorque):
             "kd": _listed(self.gains.kd),
             "model_params": _params_dict(self.params),
         }
-
-    #: The same JSON-ready dict under the package-wide name (``describe`` kept).
-    to_dict = describe
 
 
 class SlidingModeController(_ComputedTorque):
@@ -622,7 +613,7 @@ class SlidingModeController(_ComputedTorque):
     def reaching_time_bound(
         self, s0: ArrayLike, *, f_m: ArrayLike | None = None
     ) -> NDArray[np.float64]:
-        """Upper bound (3,) (s) on the time for |s| to fall from |s0| to the boundary layer.
+        """Upper bound (3,) (s) on the time for ``|s|`` to fall from ``|s0|`` to the boundary layer.
 
         From ``d|s|/dt <= -eta |s| - c`` with ``c = eps - f_m`` (outside the layer every
         switching function used here is at least ``sw(Phi)``; for ``SIGN`` and
@@ -654,7 +645,7 @@ class SlidingModeController(_ComputedTorque):
         # no finite bound for a run in which some axis has c <= 0
         return np.where(np.any(c <= 0.0, axis=-1, keepdims=True), np.inf, t)
 
-    def describe(self) -> dict:
+    def to_dict(self) -> dict:
         """JSON-ready description (name, gains, perturbation bound and margin, model params)."""
         g = self.gains
         return {
@@ -671,9 +662,6 @@ class SlidingModeController(_ComputedTorque):
             "eps_margin": np.asarray(self.margin, dtype=float).tolist(),
             "model_params": _params_dict(self.params),
         }
-
-    #: The same JSON-ready dict under the package-wide name (``describe`` kept).
-    to_dict = describe
 
 
 def _params_dict(params: Params | object) -> dict | list:

@@ -95,7 +95,7 @@ class SinusoidalReference:
         r = self(t)
         return kin.full_pose_accelerations(r.x, r.xd, r.xdd, params)
 
-    def describe(self) -> dict:
+    def to_dict(self) -> dict:
         """JSON-ready description."""
         return {
             "type": "sinusoidal",
@@ -104,9 +104,6 @@ class SinusoidalReference:
             "frequency_hz": list(self.frequency),
             "phase": list(self.phase),
         }
-
-    #: The same JSON-ready dict under the package-wide name (``describe`` kept).
-    to_dict = describe
 
 
 @dataclass(frozen=True)

@@ -16,7 +16,6 @@ from rps3_mj.model.params import Params
 
 __all__ = [
     "inverse_leg_forces",
-    "mj_natural_complement",
     "natural_complement",
     "rigid_slide_accelerations",
     "slide_accelerations",
@@ -160,7 +159,3 @@ def natural_complement(model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray
     mujoco.mj_jacBody(model, data, jp, jr, ix.platform)
     eul = kin.euler_angles(data.xmat[ix.platform].reshape(3, 3))
     return np.vstack([jp @ G, np.linalg.solve(kin.euler_rate_matrix(eul), jr @ G)])
-
-
-#: Former name of :func:`natural_complement` (kept working).
-mj_natural_complement = natural_complement

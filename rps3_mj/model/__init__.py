@@ -1,1 +1,3 @@
 """model layer."""
+
+__all__: list[str] = []  # the modules of the layer are the public face (rps3_mj.public)

@@ -6,7 +6,7 @@ and potential energy; ``M~ = N^T M N + M~_leg``, ``V~ = N^T (M N_dot S + V) + V~
 The kinetic energy uses the BODY-frame angular velocity ``omega_b = T^T E eul'`` (the paper's
 eq. 22 writes the fixed-frame one, which is wrong for Ixx != Izz):
 
-    K = 1/2 m_p |C'|^2 + 1/2 omega_b^T diag(Ixx, Iyy, Izz) omega_b,   U = m_p g Zc.
+    K = 1/2 m_p ``|C'|``^2 + 1/2 omega_b^T diag(Ixx, Iyy, Izz) omega_b,   U = m_p g Zc.
 
 Lagrange's equations in q = [C, eul] give ``M(q) q'' + V(q, q') = W^T F + A^T lambda`` with
 
@@ -55,10 +55,10 @@ _XI = list(X_INDEX)
 
 
 def _six(q: ArrayLike, qd: ArrayLike | None, params: Params, what: int) -> core.Data:
-    qa = inputs.array(q, 6, "q")
+    qa = inputs.batch(q, 6, "q")
     qda = None
     if qd is not None:
-        qda = inputs.array(qd, 6, "qd")
+        qda = inputs.batch(qd, 6, "qd")
         inputs.same_batch(qa, qda, "q", "qd")
     return core.fill(core.model(params), qa, qda if qda is not None else np.zeros(6), what=what)
 
@@ -100,8 +100,8 @@ def energy(
     velocity, ``U = m_p g Zc`` (zero at the base plane). With ``params.legs`` set, plus the
     legs' energy (:func:`rps3_mj.model.legs.leg_energy`).
     """
-    qa = inputs.array(q, 6, "q")
-    qda = inputs.array(qd, 6, "qd")
+    qa = inputs.batch(q, 6, "q")
+    qda = inputs.batch(qd, 6, "qd")
     inputs.same_batch(qa, qda, "q", "qd")
     d = core.fill(core.model(params), qa, qda, what=core.ALL)
     wb = d.omega_b
@@ -119,8 +119,8 @@ def _reduced_data(
     q: ArrayLike, S: ArrayLike, params: Params, manifold_tol: float, what: int, **extra: ArrayLike
 ) -> core.Data:
     """Validated (q, S) -> data with the workspace, manifold, stroke and J^-1 checks."""
-    qa = inputs.array(q, 6, "q")
-    Sa = inputs.array(S, 3, "S")
+    qa = inputs.batch(q, 6, "q")
+    Sa = inputs.batch(S, 3, "S")
     inputs.same_batch(qa, Sa, "q", "S")
     d = core.fill(core.model(params), qa, Sa, what=what | core.COND, **extra)
     qb = np.broadcast_to(qa, d.shape + (6,))
@@ -173,7 +173,7 @@ def forward_dynamics(
     )
     if fast is not None:
         return fast
-    Fa = inputs.array(F, 3, "F")
+    Fa = inputs.batch(F, 3, "F")
     return _reduced_data(q, S, params, manifold_tol, 0, forces=Fa).S_dot
 
 
@@ -184,7 +184,7 @@ def inverse_dynamics(
 
     Raises as :func:`reduced_model`; ValueError for a wrong-shaped or non-finite S_dot.
     """
-    Sda = inputs.array(S_dot, 3, "S_dot")
+    Sda = inputs.batch(S_dot, 3, "S_dot")
     return _reduced_data(q, S, params, manifold_tol, 0, accel=Sda).F
 
 
@@ -196,9 +196,9 @@ def pose_accelerations(
     Raises:
         SingularityError: J^-1 (near) singular at q.
     """
-    qa = inputs.array(q, 6, "q")
-    Sa = inputs.array(S, 3, "S")
-    Sda = inputs.array(S_dot, 3, "S_dot")
+    qa = inputs.batch(q, 6, "q")
+    Sa = inputs.batch(S, 3, "S")
+    Sda = inputs.batch(S_dot, 3, "S_dot")
     inputs.same_batch(qa, Sa, "q", "S")
     d = core.fill(core.model(params), qa, Sa, what=core.ALL | core.COND)
     checks.conditioning(d, np.broadcast_to(qa, d.shape + (6,)), checks.COND_MAX)

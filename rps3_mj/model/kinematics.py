@@ -85,19 +85,15 @@ X_NAMES = ("phi", "theta", "Zc")
 #: Default bound on the condition number of the (column-scaled) inverse Jacobian.
 COND_MAX = checks.COND_MAX
 
-# Backwards-compatible private aliases (the checks now live in rps3_mj.inputs).
-_as_array = inputs.array
-_same_batch = inputs.same_batch
-
 
 def _pose(
     q: ArrayLike, params: Params, what: int, vel: ArrayLike | None = None, vel_name: str = "S"
 ) -> tuple[NDArray[np.float64], core.Data]:
     """Validated q (and rates) -> (q array, filled data)."""
-    qa = inputs.array(q, 6, "q")
+    qa = inputs.batch(q, 6, "q")
     va = None
     if vel is not None:
-        va = inputs.array(vel, np.shape(vel)[-1] if np.ndim(vel) else 3, vel_name)
+        va = inputs.batch(vel, np.shape(vel)[-1] if np.ndim(vel) else 3, vel_name)
         inputs.same_batch(qa, va, "q", vel_name)
     return qa, core.fill(core.model(params), qa, va, what=what)
 
@@ -144,7 +140,7 @@ def euler_angles(T: ArrayLike) -> NDArray[np.float64]:
         T: (..., 3, 3) rotation matrices ``Rx(phi) Ry(theta) Rz(psi)``.
 
     Returns:
-        (..., 3) [phi, theta, psi] (rad), with |theta| <= pi/2 (unique for |theta| < pi/2).
+        (..., 3) [phi, theta, psi] (rad), with ``|theta|`` <= pi/2 (unique for ``|theta|`` < pi/2).
     """
     Ta = np.asarray(T, dtype=float)
     phi = np.arctan2(-Ta[..., 1, 2], Ta[..., 2, 2])
@@ -230,8 +226,8 @@ def _task(
     xdd: ArrayLike | None = None,
 ) -> core.Data:
     """Validated x (and rates) -> filled data; WorkspaceError outside the domain."""
-    xa = inputs.array(x, 3, "x")
-    xda = None if xd is None else inputs.array(xd, 3, "xd")
+    xa = inputs.batch(x, 3, "x")
+    xda = None if xd is None else inputs.batch(xd, 3, "xd")
     if xda is not None:
         inputs.same_batch(xa, xda, "x", "xd")
     d = core.fill(core.model(params), xa, xda, task=True, what=what)
@@ -271,7 +267,7 @@ def full_pose_rates(
         q (..., 6) and qd (..., 6) = [Xc', Yc', Zc', phi', theta', psi'], the dependent rates
         solved from the time derivative of the loop-closure constraints.
     """
-    xda = inputs.array(xd, 3, "xd")
+    xda = inputs.batch(xd, 3, "xd")
     d = _task(x, params, core.POSE, xda)
     return d.q, d.qd
 
@@ -288,8 +284,8 @@ def full_pose_accelerations(
         q, qd, qdd (..., 6); the dependent accelerations are solved from the second time
         derivative of the plane constraints ``u_i . B_i = 0``: ``q'' = dq/dx x'' + q''(x''=0)``.
     """
-    xda = inputs.array(xd, 3, "xd")
-    xdda = inputs.array(xdd, 3, "xdd")
+    xda = inputs.batch(xd, 3, "xd")
+    xdda = inputs.batch(xdd, 3, "xdd")
     d = _task(x, params, core.POSE | core.ALL, xda)
     qdd = (d.Q @ xdda[..., None])[..., 0] + d.qdd0
     return d.q, d.qd, qdd
@@ -327,21 +323,21 @@ def ball_velocities(q: ArrayLike, qd: ArrayLike, params: Params) -> NDArray[np.f
     Args:
         q: (..., 6) pose; qd: (..., 6) pose rates [Xc', Yc', Zc', phi', theta', psi'].
     """
-    inputs.array(qd, 6, "qd")
+    inputs.batch(qd, 6, "qd")
     return _pose(q, params, core.ALL, qd, "qd")[1].Bd
 
 
 def leg_rates(q: ArrayLike, qd: ArrayLike, params: Params) -> NDArray[np.float64]:
     """(..., 3) leg extension rates ``S = l' = B_i' . n_i`` (m/s), eqs. (12)-(13)."""
-    inputs.array(qd, 6, "qd")
+    inputs.batch(qd, 6, "qd")
     return _pose(q, params, core.POSE, qd, "qd")[1].S
 
 
 def _fill_accelerations(q: ArrayLike, qd: ArrayLike, qdd: ArrayLike, params: Params) -> core.Data:
     """Validated (q, q', q'') -> the core's per-state data with accelerations (one fill)."""
-    qa = inputs.array(q, 6, "q")
-    qda = inputs.array(qd, 6, "qd")
-    qdda = inputs.array(qdd, 6, "qdd")
+    qa = inputs.batch(q, 6, "q")
+    qda = inputs.batch(qd, 6, "qd")
+    qdda = inputs.batch(qdd, 6, "qdd")
     inputs.same_batch(qa, qda, "q", "qd")
     inputs.same_batch(qa, qdda, "q", "qdd")
     return core.fill(core.model(params), qa, qda, qdd=qdda, what=core.DIAG)
@@ -456,8 +452,8 @@ def natural_complement_rate(
         N: accepted for compatibility (the core computes N with everything else); when it is
             None the conditioning of J^-1 is checked as in :func:`natural_complement`.
     """
-    qa = inputs.array(q, 6, "q")
-    Sa = inputs.array(S, 3, "S")
+    qa = inputs.batch(q, 6, "q")
+    Sa = inputs.batch(S, 3, "S")
     inputs.same_batch(qa, Sa, "q", "S")
     d = core.fill(core.model(params), qa, Sa, what=core.ALL | core.COND)
     if N is None:
@@ -657,7 +653,7 @@ def _q_or_none(m: core.Model, x: NDArray[np.float64]) -> NDArray[np.float64] | N
 
 
 def _check_lengths(l: ArrayLike, name: str = "l") -> NDArray[np.float64]:
-    la = inputs.array(l, 3, name)
+    la = inputs.batch(l, 3, name)
     if np.any(la <= 0.0):
         i = checks.first(la <= 0.0)
         raise ValueError(
@@ -716,7 +712,7 @@ def forward_kinematics(
             i.e. a singularity was crossed). Carries ``residual``, ``iterations`` and ``q``.
     """
     la = _check_lengths(l)
-    g0 = home_pose(params) if guess is None else inputs.array(guess, 6, "guess")
+    g0 = home_pose(params) if guess is None else inputs.batch(guess, 6, "guess")
     _check_reachable(la, params)
     batch = np.broadcast_shapes(la.shape, g0.shape[:-1] + (3,))
     la = np.broadcast_to(la, batch)
@@ -753,8 +749,8 @@ def task_from_legs(
         ValueError, ForwardKinematicsError: as :func:`forward_kinematics`.
     """
     la = _check_lengths(l)
-    Sa = inputs.array(S, 3, "S")
-    ga = inputs.array(guess, 3, "guess")
+    Sa = inputs.batch(S, 3, "S")
+    ga = inputs.batch(guess, 3, "guess")
     batch = np.broadcast_shapes(la.shape, Sa.shape, ga.shape)
     la = np.broadcast_to(la, batch)
     Sa = np.broadcast_to(Sa, batch)

@@ -48,6 +48,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+#: LegParams is spelled rps3_mj.LegParams (rps3_mj.public.ROOT).
 __all__ = [
     "CYLINDER_LENGTH",
     "CYLINDER_RADIUS",
@@ -55,7 +56,6 @@ __all__ = [
     "MATERIAL",
     "ROD_LENGTH",
     "ROD_RADIUS",
-    "LegParams",
     "leg_coefficients",
     "leg_energy",
     "leg_inertia_terms",

@@ -71,7 +71,6 @@ __all__ = [
     "max_frame_size",
     "overlay_texts",
     "parse_size",
-    "progress_printer",
     "render_from_args",
     "render_options_from_args",
     "render_result",
@@ -162,7 +161,6 @@ from rps3_mj.mj.loader import load, params_from_model  # noqa: E402
 from rps3_mj.mj.state import set_state  # noqa: E402
 from rps3_mj.model import kinematics as kin  # noqa: E402
 from rps3_mj.model.params import Params  # noqa: E402
-from rps3_mj.outputs.progress import progress_printer  # noqa: E402 (re-exported)
 
 #: Default video size (width, height) in pixels (whole video; panels share the width).
 DEFAULT_SIZE: tuple[int, int] = (1280, 720)
@@ -1270,7 +1268,7 @@ def render_video(
         camera: camera of the scene (``"iso"``, ``"side"``, ``"track"``).
         slowmo: slow-motion factor (2 = half speed); 1 = real time.
         model: the scene; default ``models/scene_massless.xml`` via :func:`mjmodel.load`.
-        f_max: force (N) at the ends of the colormap; default the largest |F| of all episodes.
+        f_max: force (N) at the ends of the colormap; default the largest ``|F|`` of all episodes.
         overlay: draw the text overlay and the colour bar.
         quality: :class:`Quality`, ``"fast"`` (default) or ``"full"``.
         crf, preset: libx264 quality (lower crf = better, 23 = ffmpeg's default) and speed.

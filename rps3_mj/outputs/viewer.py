@@ -51,7 +51,7 @@ class ViewStats:
         control_steps: number of control samples computed.
         syncs: number of viewer refreshes.
         max_loop_gap: largest loop-closure gap seen at the control samples (m).
-        max_abs_error: largest |x - x_ref| per axis (phi, theta in rad; Zc in m) over the second
+        max_abs_error: largest ``|x - x_ref|`` per axis (phi, theta in rad; Zc in m) over the second
             half of the session.
         closed_by_user: True if the window was closed before ``duration``.
     """

@@ -778,10 +778,10 @@ def simulate_batch(
             if (plant is Plant.MUJOCO or sensor is Sensor.ENCODERS)
             else "state",
             "controller": c.name,
-            "controller_config": c.describe() if hasattr(c, "describe") else {},
+            "controller_config": c.to_dict() if hasattr(c, "to_dict") else {},
             "plant_params": params[i].to_dict(),
-            "reference": ref_desc.setdefault(refs[i], refs[i].describe()),
-            "disturbance": dists[i].describe()
+            "reference": ref_desc.setdefault(refs[i], refs[i].to_dict()),
+            "disturbance": dists[i].to_dict()
             if isinstance(dists[i], Disturbance)
             else repr(dists[i]),
             "x0": X0[i].tolist(),

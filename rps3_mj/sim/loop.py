@@ -40,18 +40,13 @@ from rps3_mj.control.references import SinusoidalReference
 from rps3_mj.errors import SimulationDiverged
 from rps3_mj.model.params import Params
 from rps3_mj.sim.batch import BatchResult, batch_size, simulate_batch
-from rps3_mj.sim.plants import Plant, Sensor, legs_to_task
+from rps3_mj.sim.plants import Plant, Sensor
 from rps3_mj.sim.results import Result
 from rps3_mj.sim.scenario import Disturbance, Scenario
 
 __all__ = [
-    "BatchResult",
-    "Plant",
-    "Sensor",
-    "legs_to_task",
     "run_scenario",
     "simulate",
-    "simulate_batch",
 ]
 
 ProgressFn = Callable[[float, float], None]
@@ -193,7 +188,7 @@ def run_scenario(
             sensor=sensor,
             mj_model=mj_model,
             progress=progress,
-            metadata={"scenario": scenario.name, "scenario_config": scenario.describe()},
+            metadata={"scenario": scenario.name, "scenario_config": scenario.to_dict()},
         )
     scs = list(scenario) if isinstance(scenario, (list, tuple)) else None
     kinds = list(controller) if isinstance(controller, (list, tuple)) else None
@@ -226,5 +221,5 @@ def run_scenario(
         mj_model=mj_model,
         threads=threads,
         progress=progress,
-        metadata=[{"scenario": s.name, "scenario_config": s.describe()} for s in scs],
+        metadata=[{"scenario": s.name, "scenario_config": s.to_dict()} for s in scs],
     )

@@ -40,7 +40,6 @@ __all__ = [
     "PlantDiverged",
     "Sensor",
     "encoders_to_task",
-    "legs_to_task",
     "singularity_message",
     "stroke_message",
     "task_state_message",
@@ -186,8 +185,6 @@ class AnalyticPlant:
         if self._single:
             return self.x[0].copy(), self.xd[0].copy()
         return self.x.copy(), self.xd.copy()
-
-    measure = true_state
 
     def legs(self) -> NDArray:
         return self._l[0].copy() if self._single else self._l.copy()

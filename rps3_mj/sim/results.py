@@ -289,10 +289,10 @@ class Metrics:
     Attributes:
         rms: (3,) RMS error over the whole run (rad, rad, m).
         rms_steady: (3,) RMS error over the steady window.
-        peak_steady: (3,) largest |error| over the steady window.
-        reaching_time: (3,) first time after which |e| stays within the band (s); inf if
+        peak_steady: (3,) largest ``|error|`` over the steady window.
+        reaching_time: (3,) first time after which ``|e|`` stays within the band (s); inf if
             the run ends outside it or diverged.
-        peak_force: largest |F_i| over the run and the three legs (N).
+        peak_force: largest ``|F_i|`` over the run and the three legs (N).
         band: (3,) the reaching band used (rad, rad, m).
         steady_error: (3,) signed mean error over the final window (rad, rad, m): the offset a
             constant disturbance or a model error leaves.

@@ -74,7 +74,7 @@ class Disturbance:
 
     @property
     def peak(self) -> NDArray[np.float64]:
-        """(3,) the largest |d| per leg (N)."""
+        """(3,) the largest ``|d|`` per leg (N)."""
         if self.kind == "none":
             return np.zeros(3)
         return self.amplitude * np.abs(np.asarray(self.channel))
@@ -92,9 +92,6 @@ class Disturbance:
             "onset_s": self.onset,
             "channel": list(self.channel),
         }
-
-    #: Former name of :meth:`to_dict` (kept working).
-    describe = to_dict
 
 
 _KINDS = {"none": 0, "step": 1, "sine": 2}
@@ -134,7 +131,7 @@ class Scenario:
         duration: simulated time (s).
         dt: integration step (s).
         control_dt: control period (s), a multiple of dt.
-        force_limit: actuator force saturation |F_i| <= force_limit (N), or None.
+        force_limit: actuator force saturation ``|F_i|`` <= force_limit (N), or None.
         reach_band: (3,) error band that defines the reaching time (rad, rad, m).
     """
 
@@ -191,7 +188,7 @@ class Scenario:
         return {
             "name": self.name,
             "description": self.description,
-            "reference": self.reference.describe(),
+            "reference": self.reference.to_dict(),
             "initial_offset": list(self.initial_offset),
             "disturbance": self.disturbance.to_dict(),
             "plant_params": self.plant_params.to_dict(),
@@ -202,6 +199,3 @@ class Scenario:
             "force_limit_N": self.force_limit,
             "reach_band": list(self.reach_band),
         }
-
-    #: Former name of :meth:`to_dict` (kept working).
-    describe = to_dict

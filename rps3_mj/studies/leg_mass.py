@@ -9,8 +9,8 @@ massless-leg model). Each controller (FL, SMC, the paper's gains of
 * ``model = "legs"``: the controller knows the legs (its Params carry the plant's LegParams).
 
 Metrics per run (all on the TRUE state, as :func:`rps3_mj.sim.results.metrics`): RMS and peak
-|e| over the second half of the run, the reaching time into the scenario's band
-(2 mrad, 2 mrad, 1 mm; inf if the run ends outside it) and the peak |F|. A run *meets the
+``|e|`` over the second half of the run, the reaching time into the scenario's band
+(2 mrad, 2 mrad, 1 mm; inf if the run ends outside it) and the peak ``|F|``. A run *meets the
 band* when every axis has a finite reaching time. Pure functions returning frozen dataclasses;
 nothing prints, plots or writes files (``validate/leg_mass_study.py`` does that).
 """
@@ -95,9 +95,9 @@ class LegMassRow:
     Attributes:
         case: the run.
         status: ``"ok"`` or ``"diverged"`` (then the metrics cover the samples up to then).
-        rms_steady, peak_steady: (3,) RMS and largest |e| over the second half of the run.
+        rms_steady, peak_steady: (3,) RMS and largest ``|e|`` over the second half of the run.
         reaching_time: (3,) s, inf when the run ends outside the band.
-        peak_force: largest |F_i| (N).
+        peak_force: largest ``|F_i|`` (N).
         band: (3,) the reaching band.
     """
 
@@ -116,7 +116,7 @@ class LegMassRow:
 
     @property
     def band_ratio(self) -> float:
-        """Largest steady peak |e| / band over the axes (< 1: inside the band)."""
+        """Largest steady peak ``|e|`` / band over the axes (< 1: inside the band)."""
         return float(max(p / b for p, b in zip(self.peak_steady, self.band)))
 
 

@@ -88,7 +88,7 @@ State = tuple[np.ndarray, np.ndarray, np.ndarray]
 def random_states(
     rng: np.random.Generator, n: int, params: Params, s_max: float = 1.0, f_max: float = 400.0
 ) -> list[State]:
-    """n random (q, S, F): |phi|,|theta| <= 0.3 rad, Zc in [0.35, 0.7] m, |S_i| <= s_max m/s,
+    """n random (q, S, F): ``|phi|``,``|theta|`` <= 0.3 rad, Zc in [0.35, 0.7] m, ``|S_i|`` <= s_max m/s,
     F_i in [0, f_max] N (the platform weighs 490 N)."""
     x = np.column_stack(
         [rng.uniform(-0.3, 0.3, n), rng.uniform(-0.3, 0.3, n), rng.uniform(0.35, 0.7, n)]
@@ -244,7 +244,7 @@ def warning_free_rollout(
     model: mujoco.MjModel, T: float = 1.0, amplitude: float = 50.0, seed: int = 0
 ) -> dict[str, Any]:
     """1 s from the home keyframe under bounded quasi-random forces (home ctrl + uniform noise
-    held 10 ms, |noise| <= amplitude N), as MuJoCo Menagerie's model test; the counters of every
+    held 10 ms, ``|noise|`` <= amplitude N), as MuJoCo Menagerie's model test; the counters of every
     data.warning entry, finiteness and the largest loop gap (m)."""
     rng = np.random.default_rng(seed)
     data = mujoco.MjData(model)

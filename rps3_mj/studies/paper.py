@@ -35,11 +35,14 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from rps3_mj.control.controllers import Switching, TaskModel
+from rps3_mj.control.controllers import Switching
 from rps3_mj.errors import ForwardKinematicsError
+from rps3_mj.model import kinematics as kin
 from rps3_mj.model.kinematics import X_NAMES
 from rps3_mj.model.params import Params
-from rps3_mj.sim.loop import Plant, Sensor, legs_to_task, run_scenario
+from rps3_mj.model.task_dynamics import TaskModel
+from rps3_mj.sim.loop import run_scenario
+from rps3_mj.sim.plants import Plant, Sensor
 from rps3_mj.sim.results import (
     FINAL_FRACTION,
     STEADY_FRACTION,
@@ -51,7 +54,6 @@ from rps3_mj.sim.scenario import Scenario
 from rps3_mj.studies import scenarios
 
 __all__ = [
-    "AXES",
     "DETAILS",
     "QUICK_DURATION",
     "SCENARIO_LABELS",
@@ -75,8 +77,6 @@ __all__ = [
 QUICK_DURATION = 2.5
 #: Scenario labels of the matrix (``geometric`` and ``inertial`` are built here).
 SCENARIO_LABELS = ("nominal", "step", "sine", "uncertain", "geometric", "inertial")
-#: The independent coordinates, in order (:data:`rps3_mj.model.kinematics.X_NAMES`).
-AXES = X_NAMES
 _UNCERTAIN_LABELS = ("geometric", "inertial", "uncertain")
 
 
@@ -363,7 +363,7 @@ class CaseMetrics:
             "duration_s": self.duration,
         }
         for name in ("rms", "rms_steady", "peak_steady", "steady_error", "reaching_time"):
-            for ax, v in zip(AXES, getattr(self, name)):
+            for ax, v in zip(X_NAMES, getattr(self, name)):
                 out[f"{name}_{ax}"] = v
         out.update(
             reach_s=self.reach,
@@ -438,7 +438,7 @@ def believed_error(
     guess = result.x[idx[0]]
     for j, k in enumerate(idx):
         try:
-            est[j], _ = legs_to_task(model, result.l[k], np.zeros(3), guess)
+            est[j], _ = kin.task_from_legs(result.l[k], np.zeros(3), model.params, guess)
         except ForwardKinematicsError:
             est[j] = np.nan
             continue
@@ -612,7 +612,7 @@ _UNCERTAINTY_NAMES = {
 
 
 def _per_controller(
-    name: str, pairs: Sequence[tuple[str, CaseMetrics]], axes: Sequence[str] = AXES
+    name: str, pairs: Sequence[tuple[str, CaseMetrics]], axes: Sequence[str] = X_NAMES
 ) -> dict[str, float]:
     """``{"<who>_<name>_<axis>": value}`` of the per-axis metric ``name``."""
     return {f"{who}_{name}_{ax}": v for who, m in pairs for ax, v in zip(axes, getattr(m, name))}
@@ -626,7 +626,7 @@ def _claim_a(get: _Lookup) -> list[ClaimCheck]:
         f"{c}_{q}_{ax}": v
         for c, m in (("smc", smc), ("fl", fl))
         for q, vals in (("reach_s", m.reaching_time), ("peak_steady", m.peak_steady))
-        for ax, v in zip(AXES, vals)
+        for ax, v in zip(X_NAMES, vals)
     }
     detail = DETAILS["a"].format(
         smc_reach=smc.reach,
@@ -648,11 +648,11 @@ def _claim_b(get: _Lookup) -> list[ClaimCheck]:
     nums = {
         f"{c}_reach_{ax}": v
         for c, m in (("smc", smc), ("fl", fl))
-        for ax, v in zip(AXES, m.reaching_time)
+        for ax, v in zip(X_NAMES, m.reaching_time)
     }
     nums.update(smc_reach=smc.reach, fl_reach=fl.reach)
     per_axis = ", ".join(
-        f"{ax} {a:.3f}/{b:.3f} s" for ax, a, b in zip(AXES, smc.reaching_time, fl.reaching_time)
+        f"{ax} {a:.3f}/{b:.3f} s" for ax, a, b in zip(X_NAMES, smc.reaching_time, fl.reaching_time)
     )
     detail = DETAILS["b"].format(
         per_axis=per_axis,
@@ -737,8 +737,8 @@ def _claim_d(get: _Lookup) -> list[ClaimCheck]:
     )
     out = [ClaimCheck("d", get.plant.value, STATEMENTS["d"], holds, nums, detail)]
     both = (("smc", smc), ("fl", fl))
-    nums2 = _per_controller("steady_error", both, AXES[:2])
-    nums2.update(_per_controller("rms_steady", both, AXES[:2]))
+    nums2 = _per_controller("steady_error", both, X_NAMES[:2])
+    nums2.update(_per_controller("rms_steady", both, X_NAMES[:2]))
     holds2 = all(abs(fl.steady_error[k]) < abs(smc.steady_error[k]) for k in (0, 1))
     detail2 = DETAILS["d'"].format(
         fl_phi=_mrad(fl.steady_error[0]),
@@ -762,7 +762,7 @@ def _claim_e(get: _Lookup) -> list[ClaimCheck]:
     holds = all(a < b for a, b in zip(smc.rms_steady, fl.rms_steady))
     ratio = ", ".join(
         f"{ax} x{b / a:.3g}" if a > 0 else f"{ax} -"
-        for ax, a, b in zip(AXES, smc.rms_steady, fl.rms_steady)
+        for ax, a, b in zip(X_NAMES, smc.rms_steady, fl.rms_steady)
     )
     detail = DETAILS["e"].format(smc=_ax(smc.rms_steady), fl=_ax(fl.rms_steady), ratio=ratio)
     return [ClaimCheck("e", get.plant.value, STATEMENTS["e"], holds, nums, detail)]
@@ -792,7 +792,7 @@ def _claim_f(get: _Lookup, bias: Mapping[Case, float]) -> list[ClaimCheck]:
             smc_ok = smc.status == "ok" and all(p <= b for p, b in zip(smc.peak_steady, smc.band))
             nums = _per_controller("rms_steady", (("smc", smc), ("fl", fl)))
             nums.update(_per_controller("peak_steady", (("smc", smc),)))
-            nums.update({f"fl_growth_{ax}": v for ax, v in zip(AXES, growth)})
+            nums.update({f"fl_growth_{ax}": v for ax, v in zip(X_NAMES, growth)})
             detail = DETAILS["f"].format(
                 smc=_ax(smc.rms_steady),
                 smc_peak=_ax(smc.peak_steady),

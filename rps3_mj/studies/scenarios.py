@@ -17,7 +17,7 @@ disturbance channel    added to all three leg forces equally (eq. 37, F_applied 
                        mostly a vertical push, hence felt mainly by Zc
 step disturbance       d_i(t) = 100 N for t >= 2 s (after the initial transient)
 sine disturbance       d_i(t) = 100 N sin(2 pi 1 Hz (t - 2 s)) for t >= 2 s
-actuator limit         |F_i| <= 3000 N (never reached in these scenarios; applied by the plant)
+actuator limit         ``|F_i|`` <= 3000 N (never reached in these scenarios; applied by the plant)
 FL gains               Kp = 225 1/s^2, Kd = 30 1/s on every axis: double pole at -15 1/s
 SMC gains              gamma = 15 1/s (same slope as FL's poles, so the comparison is about
                        the reaching law), eta = 2 1/s, beta = 30 1/s^2 (>= eta gamma),
@@ -25,13 +25,13 @@ SMC gains              gamma = 15 1/s (same slope as FL's poles, so the comparis
                        saturation with boundary layer Phi = 0.02 (rad/s, rad/s, m/s):
                        inside it the s-loop gain eps/Phi = 400-500 1/s, i.e. 0.4-0.5 per
                        1 kHz control period (the sampled loop is stable below 2)
-reaching band          |e| <= (2 mrad, 2 mrad, 1 mm) for the reaching time
+reaching band          ``|e|`` <= (2 mrad, 2 mrad, 1 mm) for the reaching time
 =====================  =====================================================================
 
 With these values FL's steady-state Zc error under the step is about f_Z / Kp (f_Z, the task
 acceleration the 100 N disturbance causes, is ~6 m/s^2: ~2.7 cm), while SMC's is bounded by
 ``f_Z Phi_Z / (gamma_Z eps_Z)`` (~0.8 mm); SMC's eps exceeds the matched perturbation bound
-computed by :func:`rps3_mj.controllers.matched_perturbation_bound` over the reference (the
+computed by :func:`rps3_mj.control.controllers.matched_perturbation_bound` over the reference (the
 margin is reported by :meth:`Scenario.controller`).
 
 Scenarios: ``nominal`` (exact model, no disturbance), ``step``, ``sine``, ``uncertain``
@@ -46,9 +46,9 @@ import math
 from rps3_mj.control.controllers import FLGains, SMCGains, Switching
 from rps3_mj.control.references import SinusoidalReference
 from rps3_mj.model.params import Params
-from rps3_mj.sim.scenario import CONTROLLER_NAMES, Disturbance, Scenario
+from rps3_mj.sim.scenario import Disturbance, Scenario
 
-__all__ = ["CONTROLLER_NAMES", "SCENARIO_NAMES", "Disturbance", "Scenario", "get", "names"]
+__all__ = ["SCENARIO_NAMES", "get", "names"]
 
 # --------------------------------------------------------------------------------------------
 # the chosen values (see the module docstring)

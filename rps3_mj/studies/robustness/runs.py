@@ -13,7 +13,7 @@ Row columns (units in the names; angles in rad, Zc in m): ``run_id``, ``point``,
 :mod:`rps3_mj.studies.robustness.sampling`), then the metrics: ``rms_steady_<axis>``,
 ``peak_steady_<axis>``, ``mean_steady_<axis>`` (signed mean: the steady-state offset) over the
 final ``steady_fraction`` of the run, ``reaching_time_<axis>_s``
-(|e| stays inside the band from then on; inf if it never does), ``reach_s`` (slowest axis),
+(``|e|`` stays inside the band from then on; inf if it never does), ``reach_s`` (slowest axis),
 ``peak_force_N``, ``rms_force_N`` (over legs and samples), ``chattering_N_per_s`` (total
 variation of F per second over the steady window, mean over legs), ``success`` (ok, reached
 the band and stayed inside it over the steady window on every axis), ``smc_eps_margin``

@@ -29,10 +29,11 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from rps3_mj.control.controllers import Controller, ControlOutput, TaskModel, TaskState
+from rps3_mj.control.controllers import Controller, ControlOutput, TaskState
 from rps3_mj.control.references import ReferenceSample
 from rps3_mj.model.kinematics import task_from_legs
 from rps3_mj.model.params import Params
+from rps3_mj.model.task_dynamics import TaskModel
 
 __all__ = ["NoisySensing"]
 
@@ -99,9 +100,9 @@ class NoisySensing:
     def __call__(self, t: float, state: TaskState, reference: ReferenceSample) -> NDArray:
         return self.compute(t, state, reference).F
 
-    def describe(self) -> dict:
+    def to_dict(self) -> dict:
         return dict(
-            self.inner.describe(),
+            self.inner.to_dict(),
             sensing=self.sensor,
             noise_std=self._std.tolist(),
             noise_rate_std=self._rate_std.tolist(),
