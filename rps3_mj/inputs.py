@@ -5,7 +5,7 @@ names the argument and says what was expected and what was given (no numpy reprs
 ``x must be finite; x[0] is nan``, ``trailing dimension of q must be 6, got shape (5,)``.
 
 * :func:`vector`: exactly shape ``(n,)``, finite (the MuJoCo layer's single states);
-* :func:`batch` (alias :func:`array`): trailing dimension ``n``, any leading batch dimensions,
+* :func:`batch`: trailing dimension ``n``, any leading batch dimensions,
   finite (the analytic model's batched arrays);
 * :func:`same_batch`: two batched arrays whose leading dimensions broadcast;
 * :func:`per_axis`: a scalar (broadcast) or 3 values (phi, theta, Zc) as a tuple of floats

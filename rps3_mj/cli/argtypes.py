@@ -15,9 +15,10 @@ class OneLineParser(argparse.ArgumentParser):
     """An ``ArgumentParser`` whose usage errors are ONE line on stderr (what was wrong and
     where to look), exit status 2: ``rps3 simulate: error: argument --fps: ... (rps3 simulate
     --help lists the options)``. argparse itself prints the usage block above the message.
-    Subparsers made by :meth:`add_subparsers` are of the same class."""
+    Subparsers made by :meth:`argparse.ArgumentParser.add_subparsers` are of the same class."""
 
     def error(self, message: str) -> NoReturn:  # type: ignore[override]
+        """Print ``message`` on one line of stderr and exit with status 2."""
         text = " ".join(str(message).split())
         self.exit(2, f"{self.prog}: error: {text} ({self.prog} --help lists the options)\n")
 

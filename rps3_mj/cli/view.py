@@ -2,7 +2,7 @@
 
 ``rps3 view [--scenario S] [--controller smc|fl] [--duration S]`` opens
 ``mujoco.viewer.launch_passive`` on the scene the scenario's plant calls for (loaded with
-``rps3_mj.mjmodel.load``), runs the controller at real time with the reference ghost, and returns
+``rps3_mj.mj.loader.load``), runs the controller at real time with the reference ghost, and returns
 when the window is closed (or after ``--duration`` seconds of simulated time). Without a display
 it prints a one-line error and exits with status 2. The work is in
 :func:`rps3_mj.outputs.viewer.view`.

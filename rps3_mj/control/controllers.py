@@ -293,10 +293,10 @@ def law_forces(kind, sw, G, gi, par, pi, flags, X, XD, R, RD, RDD, i, st, buf, o
 
     Row ``i`` of the (n, 3) arrays X, XD (measured x, x' in rad, rad, m and rates), R, RD, RDD
     (reference x_r, x_r', x_r''); gains row ``gi`` of G (n_g, 5, 3) and the law (kind, sw)
-    of :meth:`_ComputedTorque.kernel_args`; the controller model's parameter row ``pi`` of
+    of ``_ComputedTorque.kernel_args``; the controller model's parameter row ``pi`` of
     ``par`` (``core.Model.kpar``) with the core ``flags`` (``core.LEGS`` for legs with mass,
     else 0). Scratch: ``st`` (3, 3), ``buf`` (core.ROWS, 1). Writes ``out[0..5, oi]`` = e,
-    e', s, x_ddot*, S_dot* (m/s^2), F (N) (each (3,)): exactly what :meth:`compute` returns.
+    e', s, x_ddot*, S_dot* (m/s^2), F (N) (each (3,)): exactly what a controller's ``compute`` returns.
     """
     for k in range(3):
         e = X[i, k] - R[i, k]

@@ -2,7 +2,7 @@
 
 A reference gives x_r(t) (rad, rad, m) and its first and second time derivatives in closed
 form; the dependent pose coordinates (Xc, Yc, psi) follow from the loop-closure constraints
-through :func:`rps3_mj.kinematics.full_pose_accelerations`. :func:`check_feasible` samples the
+through :func:`rps3_mj.model.kinematics.full_pose_accelerations`. :func:`check_feasible` samples the
 whole horizon before any simulation starts and raises if a leg leaves its stroke or the pose
 comes close to a singularity; :func:`feasibility_errors` gives its verdicts for many
 (reference, parameters, extra states) cases at once (one batched core evaluation).
@@ -356,7 +356,7 @@ def _screen_factory(digest):
     fill = core.fill_kernel
 
     def screen(pos, case_of, par, lmin, lmax, lim, cmax, margin, flag):
-        """flag[i] for every state i, as :func:`_screen_numpy` (one state at a time)."""
+        """flag[i] for every state i, as ``_screen_numpy`` (one state at a time)."""
         if digest == 0:
             return
         n = pos.shape[0]

@@ -33,7 +33,7 @@ def slide_accelerations(
 ) -> np.ndarray:
     """MuJoCo's leg accelerations ``l_ddot`` (3,) (m/s^2) from ``mj_forward`` at (q, S, F).
 
-    Writes the state with :func:`set_state` and the controls with :func:`apply_leg_forces`.
+    Writes the state with :func:`~rps3_mj.mj.state.set_state` and the controls with :func:`apply_leg_forces`.
     This is MuJoCo's soft-constraint answer (what ``mj_step`` integrates).
     """
     apply_leg_forces(model, data, F)

@@ -31,8 +31,8 @@ README. This module never prints and never writes files.
 
 What MJCF cannot express: MuJoCo softens each equality constraint by a regulariser proportional to
 ``body_invweight0`` of the bodies involved, computed at compile time and not settable from XML.
-With near-massless legs that weight is huge and the loops become rubber. :func:`build` and
-:func:`load` therefore rescale ``body_invweight0`` after compiling (see :func:`stiffen_loops`);
+With near-massless legs that weight is huge and the loops become rubber. :func:`~rps3_mj.mj.builder.build` and
+:func:`~rps3_mj.mj.loader.load` therefore rescale ``body_invweight0`` after compiling (see :func:`stiffen_loops`);
 a bare ``MjModel.from_xml_path`` (e.g. MuJoCo's viewer) does not.
 """
 
@@ -97,7 +97,7 @@ STROKE: tuple[float, float] = (0.31, 0.61)
 #: viewer (its sliders span -1..1 for an unlimited actuator). +-500 N is about 3x the hold
 #: force (172 N per leg). Measured on the bare file, 1 s of forces drawn uniformly over the range
 #: every 10 ms (5 seeds): the loop gap stays below 7.5e-7 m at +-500 N, 1.05e-6 m at +-1000 N.
-#: The paper's controllers run on :func:`build` (unlimited) and are not affected.
+#: The paper's controllers run on :func:`~rps3_mj.mj.builder.build` (unlimited) and are not affected.
 PHYSICAL_CTRLRANGE: tuple[float, float] = (-500.0, 500.0)
 
 #: ``body_invweight0`` of every body after :func:`stiffen_loops`, as a multiple of the platform's
@@ -220,8 +220,8 @@ def _home_geometry(params: Params, height: float) -> dict[str, np.ndarray]:
 
 
 def home_pose(params: Params = Params(), height: float = HOME_HEIGHT) -> np.ndarray:
-    """The level home pose ``q = [0, 0, height, 0, 0, 0]`` (m, rad): :func:`rps3_mj.model.
-    kinematics.home_pose` with this module's default height."""
+    """The level home pose ``q = [0, 0, height, 0, 0, 0]`` (m, rad): :func:`rps3_mj.model.kinematics.home_pose`
+    with this module's default height."""
     return kin.home_pose(params, height)
 
 
@@ -399,7 +399,7 @@ def build_spec(
 
     Returns:
         The spec; ``spec.compile()`` gives a model with the DEFAULT constraint weighting: use
-        :func:`build` (or apply :func:`stiffen_loops`) for the massless-leg accuracy.
+        :func:`~rps3_mj.mj.builder.build` (or apply :func:`stiffen_loops`) for the massless-leg accuracy.
     """
     if not (isinstance(leg_mass, (int, float)) and math.isfinite(leg_mass) and leg_mass > 0.0):
         raise ValueError(f"leg_mass must be positive and finite (kg), got {leg_mass!r}")
@@ -713,7 +713,7 @@ def model_xml(name: str) -> str:
     writes it, a test checks the committed file equals it).
 
     ``rps3_massless.xml``: :func:`to_xml` of ``Params()`` (the paper's massless legs; needs
-    :func:`rps3_mj.mjmodel.load`). ``rps3.xml``: the public mechanism file, physical legs
+    :func:`rps3_mj.mj.loader.load`). ``rps3.xml``: the public mechanism file, physical legs
     (:func:`physical_params`, actuators limited to :data:`PHYSICAL_CTRLRANGE`); works bare.
     """
     if name == "rps3_massless.xml":

@@ -35,8 +35,9 @@ _DOF_WIDTH = {int(mujoco.mjtJoint.mjJNT_FREE): 6, int(mujoco.mjtJoint.mjJNT_BALL
 class ModelIndex:
     """qpos/qvel addresses and ids of the named rps3 elements in one model.
 
-    Attributes (all ids and addresses are MuJoCo's, arrays are ``int`` index arrays in leg
-    order 1, 2, 3):
+    All ids and addresses are MuJoCo's; arrays are ``int`` index arrays in leg order 1, 2, 3.
+
+    Attributes:
         hinge_jnt, slide_jnt: joint ids of ``leg<k>_hinge`` / ``leg<k>_slide``.
         hinge_qpos, hinge_dof, slide_qpos, slide_dof: their qpos / dof addresses.
         ball_qpos, ball_dof: first qpos (quaternion [w, x, y, z]) / dof address of

@@ -107,8 +107,8 @@ def load(
     """Load an rps3 MJCF file (``rps3.xml`` or a scene including it) with what MJCF cannot hold.
 
     Applies, in order: the full-precision geometry (the XML keeps 6 significant digits, see
-    :func:`_snap_geometry`) and the loop stiffening :func:`stiffen_loops`. The result equals
-    :func:`build` for the same parameters in every quantity the dynamics uses.
+    ``_snap_geometry``) and the loop stiffening :func:`stiffen_loops`. The result equals
+    :func:`~rps3_mj.mj.builder.build` for the same parameters in every quantity the dynamics uses.
 
     Args:
         path: the XML file; default the repository's ``models/scene_massless.xml`` (the

@@ -49,7 +49,7 @@ def set_state(
     from the pose and ``q_dot = N(q) S``, then runs ``mj_forward``. ``data.ctrl`` is left as is.
 
     Args:
-        model, data: an rps3 model (from :func:`build` or :func:`load`) and its data.
+        model, data: an rps3 model (from :func:`~rps3_mj.mj.builder.build` or :func:`~rps3_mj.mj.loader.load`) and its data.
         q: (6,) platform pose [Xc, Yc, Zc (m), phi, theta, psi (rad)] in the base frame, on the
             constraint manifold (e.g. ``kinematics.full_pose(x, params)``).
         S: (3,) leg extension rates l_dot (m/s).

@@ -25,7 +25,7 @@ The core does NO input validation (hot loops): ``rps3_mj.model.kinematics`` and
 ``Data.den`` (cos phi + cos theta), ``Data.det_Jx`` and ``Data.cond_bound`` let them judge a
 state without computing anything twice.
 
-Implementation: ONE source, two execution modes. The per-state kernel :func:`_fill` is written
+Implementation: ONE source, two execution modes. The per-state kernel ``_fill`` is written
 in scalar style with tuples (``numba.extending.register_jitable``): compiled with numba
 (``@njit(cache=True, nogil=True)``, a loop over the batch) it is the fast path; called as plain
 Python with numpy arrays in place of the scalars it is the vectorized numpy path (``backend=
@@ -36,7 +36,7 @@ and closed loops) is compiled with :func:`rps3_mj.model.jit.compile_cached`, who
 includes a digest of this file, so it never runs stale machine code after a change here.
 
 Extension point for legs with mass (issue 13): the reduced model is assembled in one place,
-:func:`_reduced`, in leg space (S coordinates): further leg-space terms (M_leg, V_leg) are added
+``_reduced``, in leg space (S coordinates): further leg-space terms (M_leg, V_leg) are added
 there. What a leg model needs is in :class:`Data`: ``l, n, n_dot, Bd (B_i'), S, N, NdS, JB
 (dB_i/dS), B_ddot0`` (B_i'' at x'' = 0) and ``g`` (gravity vector).
 
@@ -177,7 +177,7 @@ class Model:
             cylinder mass, centre-of-mass distance, transverse inertia, rod mass, centre-of-mass
             distance, transverse inertia (SI; zeros for massless legs); P = prod(shape).
         has_legs: some parameter set has legs with mass (``Params.legs``): the kernel then adds
-            their terms (:func:`_leg_terms`).
+            their terms (``_leg_terms``).
     """
 
     params: Any
@@ -1341,7 +1341,7 @@ def reduced_from_task(
     Mx: ArrayLike, bx: ArrayLike, Jx_inv: ArrayLike, Jd_xd: ArrayLike
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """``(M~ (..., 3, 3), V~ (..., 3))`` from task-space terms, by the kernel's own assembly
-    :func:`_reduced` (numpy arrays, batch dimensions leading)."""
+    ``_reduced`` (numpy arrays, batch dimensions leading)."""
     mv = lambda a: np.moveaxis(np.asarray(a, dtype=float), (-2, -1), (0, 1))  # noqa: E731
     Mt, Vt = _reduced(
         mv(Mx),

@@ -4,9 +4,9 @@ or with leg bodies of mass (``params.legs``: :mod:`rps3_mj.model.legs` adds each
 and potential energy; ``M~ = N^T M N + M~_leg``, ``V~ = N^T (M N_dot S + V) + V~_leg``).
 
 The kinetic energy uses the BODY-frame angular velocity ``omega_b = T^T E eul'`` (the paper's
-eq. 22 writes the fixed-frame one, which is wrong for Ixx != Izz):
+eq. 22 writes the fixed-frame one, which is wrong for Ixx != Izz)::
 
-    K = 1/2 m_p ``|C'|``^2 + 1/2 omega_b^T diag(Ixx, Iyy, Izz) omega_b,   U = m_p g Zc.
+    K = 1/2 m_p |C'|^2 + 1/2 omega_b^T diag(Ixx, Iyy, Izz) omega_b,   U = m_p g Zc.
 
 Lagrange's equations in q = [C, eul] give ``M(q) q'' + V(q, q') = W^T F + A^T lambda`` with
 

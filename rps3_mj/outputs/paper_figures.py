@@ -70,6 +70,7 @@ FIGURE_NAMES = tuple(
         for k in range(3)
     ]
 )
+#: File names of the figures beyond the paper's (switching force, uncertainty breakdown, encoder bias).
 EXTRA_NAMES = (
     "extra_switching_force.png",
     "extra_uncertainty_breakdown.png",

@@ -136,7 +136,7 @@ def claims_markdown(claims: Sequence[rp.ClaimCheck]) -> str:
 
 
 def write_claims(claims: Sequence[rp.ClaimCheck], out: Path) -> tuple[Path, Path]:
-    """``claims.md`` and ``claims.json`` (:meth:`ClaimCheck.to_dict` per claim) in ``out``."""
+    """``claims.md`` and ``claims.json`` (``ClaimCheck.to_dict()`` per claim) in ``out``."""
     md_path = write_text(out / "claims.md", "# Claims\n\n" + claims_markdown(claims))
     json_path = write_text(out / "claims.json", json.dumps([c.to_dict() for c in claims], indent=1))
     return md_path, json_path

@@ -1,4 +1,4 @@
-"""Figures from :class:`rps3_mj.results.Result` (the only module that imports matplotlib).
+"""Figures from :class:`rps3_mj.sim.results.Result` (the only module that imports matplotlib).
 
 Uses the non-interactive Agg backend; every function returns the figure and, given a path,
 writes a PNG. Angles are plotted in degrees (errors in mrad), Zc in mm where it is an error.

@@ -10,8 +10,8 @@ the independent coordinates ``x = (phi, theta, Zc)`` in mrad, mrad, mm with 3 si
 panels of one video (e.g. SMC and FL of the same scenario).
 
 How: each frame's pose is interpolated from the samples at the frame's simulation time, projected
-onto the constraint manifold with :func:`rps3_mj.kinematics.full_pose`, written with
-:func:`rps3_mj.mjmodel.set_state` (kinematics only, no stepping), rendered offscreen by MuJoCo's
+onto the constraint manifold with :func:`rps3_mj.model.kinematics.full_pose`, written with
+:func:`rps3_mj.mj.state.set_state` (kinematics only, no stepping), rendered offscreen by MuJoCo's
 OpenGL renderer into one shared framebuffer (one viewport per panel, one ``glReadPixels``), and
 streamed to ffmpeg (``imageio-ffmpeg``) frame by frame: no list of frames is held in memory.
 Playback is real time by default: video second = simulation second x ``slowmo``.
@@ -23,7 +23,7 @@ copy of the model; ``validate/bench_render.py`` measures the ms per frame.
 OpenGL backend, chosen at the first render (importing this module changes nothing): an
 explicit ``MUJOCO_GL`` (set before ``mujoco`` is imported) is used as MuJoCo loaded it; otherwise
 headless EGL, then OSMesa, then MuJoCo's default windowed GLFW context are tried in that order
-(see :func:`_gl_candidates`). :func:`configure_gl` still sets ``MUJOCO_GL`` for callers that want
+(see ``_gl_candidates``). :func:`configure_gl` still sets ``MUJOCO_GL`` for callers that want
 to fix the backend before importing mujoco.
 If no context can be created, :class:`GLBackendError` says what to install.
 
@@ -299,7 +299,7 @@ def _create_gl(
     width: int, height: int, model: mujoco.MjModel, font_scale: int, *, check_size: bool = True
 ) -> tuple[Any, Any, str]:
     """A current OpenGL context and an ``MjrContext`` for ``model``: the backend MuJoCo loaded
-    in the order of :func:`_gl_candidates`; :class:`GLBackendError` otherwise."""
+    in the order of ``_gl_candidates``; :class:`GLBackendError` otherwise."""
     attempts: list[tuple[str, str]] = []
 
     def attempt(name: str, make: Callable[[], Any]) -> tuple[Any, Any, str] | None:
@@ -409,7 +409,7 @@ class Episode:
 
     @classmethod
     def from_result(cls, result: Any, params: Params | None = None) -> Episode:
-        """Adapt a :class:`rps3_mj.results.Result` (or a dict with its field names).
+        """Adapt a :class:`rps3_mj.sim.results.Result` (or a dict with its field names).
 
         Uses ``t`` (n,), ``x`` and ``x_ref`` (n, 3) [phi, theta, Zc] (full poses via
         :func:`kinematics.full_pose`), ``F`` (n, 3), ``e`` (n, 3) and the labels
@@ -670,7 +670,7 @@ def drop_unused_gl_resources(m: mujoco.MjModel) -> None:
     """Shrink what ``MjrContext`` uploads but a FAST frame never samples (in place; the
     :class:`FrameRenderer` does it to its private copy of the model with ``Quality.FAST``).
 
-    After :func:`_simplify_materials` no material references a texture, and FAST scenes draw no
+    After ``_simplify_materials`` no material references a texture, and FAST scenes draw no
     skybox and no shadows; yet ``mjr_makeContext`` uploads every texture (with mipmaps) and
     allocates the shadow map (``shadowsize`` squared, 4096 x 4096 by default). On Mesa llvmpipe
     that is most of a context's creation time (~0.25 s of ~0.3 s at 640x480, measured by
@@ -728,13 +728,13 @@ class FrameRenderer:
 
     Args:
         model: an rps3 scene (with the mocap body :data:`GHOST_BODY`, the leg geoms and the named
-            camera); default :func:`mjmodel.load` of ``models/scene_massless.xml``.
+            camera); default :func:`rps3_mj.mj.loader.load` of ``models/scene_massless.xml``.
         width, height: size of the whole frame (pixels); the panels split the width.
         panels: number of panels (simulations shown side by side).
         camera: camera name of the scene (e.g. ``"iso"``, ``"side"``, ``"track"``).
         f_max: force magnitude (N) at the ends of the colormap, > 0.
         overlay: draw the text overlay and colour bar.
-        params: parameters the poses refer to; default :func:`mjmodel.params_from_model`.
+        params: parameters the poses refer to; default :func:`rps3_mj.mj.loader.params_from_model`.
         quality: :class:`Quality` (``"fast"`` default, or ``"full"``).
     """
 
@@ -979,7 +979,7 @@ class FrameRenderer:
         self, rect: mujoco.MjrRect
     ) -> tuple[list[tuple[Any, float, float, float]], Any]:
         """The colour bar of a panel (static): its bands ``(MjrRect, r, g, b)`` and the label
-        rectangle. Computed once per panel, drawn every frame by :meth:`_colorbar`."""
+        rectangle. Computed once per panel, drawn every frame by ``_colorbar``."""
         bar_w = max(8, rect.width // 60)
         bar_h = rect.height // 3
         x = rect.left + rect.width - bar_w - max(6, rect.width // 80)
@@ -1267,7 +1267,7 @@ def render_video(
         size: (width, height) or ``"WxH"`` of the whole video (pixels, even).
         camera: camera of the scene (``"iso"``, ``"side"``, ``"track"``).
         slowmo: slow-motion factor (2 = half speed); 1 = real time.
-        model: the scene; default ``models/scene_massless.xml`` via :func:`mjmodel.load`.
+        model: the scene; default ``models/scene_massless.xml`` via :func:`rps3_mj.mj.loader.load`.
         f_max: force (N) at the ends of the colormap; default the largest ``|F|`` of all episodes.
         overlay: draw the text overlay and the colour bar.
         quality: :class:`Quality`, ``"fast"`` (default) or ``"full"``.
@@ -1383,7 +1383,7 @@ def render_video(
 
 
 def _load_result(path: str | os.PathLike[str]) -> Any:
-    """A result saved by :meth:`rps3_mj.results.Result.save` (the ``.npz``)."""
+    """A result saved by :meth:`rps3_mj.sim.results.Result.save` (the ``.npz``)."""
     from rps3_mj.sim.results import Result  # a sibling at the bottom layer; imported when needed
 
     return Result.load(path)

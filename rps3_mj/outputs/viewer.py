@@ -2,7 +2,7 @@
 
 The controller of a scenario (``rps3_mj.studies.scenarios``) runs in the loop on the MuJoCo plant
 (:class:`rps3_mj.sim.plants.MujocoPlant`), on the model the scenario's plant parameters call for,
-loaded with :func:`rps3_mj.mjmodel.load` (stiffened loops, full-precision geometry): the massless
+loaded with :func:`rps3_mj.mj.loader.load` (stiffened loops, full-precision geometry): the massless
 paper scene ``models/scene_massless.xml``, or the physical ``models/scene.xml`` when the plant has
 legs. The mocap body ``ghost`` shows the reference pose. The loop is paced to real time (the
 viewer shows simulation time = wall time) and runs until the window is closed or ``duration``

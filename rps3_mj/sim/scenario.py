@@ -100,8 +100,8 @@ _KINDS = {"none": 0, "step": 1, "sine": 2}
 def disturbance_values(
     disturbances: tuple[Disturbance, ...] | list[Disturbance], t: float | NDArray[np.float64]
 ) -> NDArray[np.float64]:
-    """d(t) of B disturbances at once: (B, *shape(t), 3) (N); the one formula of
-    :meth:`Disturbance.__call__`. ``t`` (s) is a scalar or an array of times."""
+    """d(t) of B disturbances at once: ``(B, *shape(t), 3)`` (N); the one formula of
+    ``Disturbance.__call__``. ``t`` (s) is a scalar or an array of times."""
     ds = tuple(disturbances)
     ta = np.asarray(t, dtype=float)
     kind = np.array([_KINDS[d.kind] for d in ds])

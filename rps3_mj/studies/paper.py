@@ -86,7 +86,7 @@ _UNCERTAIN_LABELS = ("geometric", "inertial", "uncertain")
 def scenario(label: str) -> Scenario:
     """The scenario called ``label`` (one of :data:`SCENARIO_LABELS`).
 
-    ``geometric`` and ``inertial`` are :func:`rps3_mj.scenarios.get` ``("uncertain")`` with the
+    ``geometric`` and ``inertial`` are :func:`rps3_mj.studies.scenarios.get` ``("uncertain")`` with the
     controller's parameters replaced by Table 1's uncertain geometry (R, r) or inertia
     (m_p, Ixx, Iyy, Izz) only, the rest nominal.
 
