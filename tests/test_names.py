@@ -268,3 +268,41 @@ def test_tests_and_scripts_use_one_spelling() -> None:
                 ):
                     bad.append(f"{path.name}:{node.lineno} {full} (home {home})")
     assert bad == []
+
+
+def test_module_attributes_used_exist() -> None:
+    """Every ``alias.name`` on an imported rps3_mj module, in the package, tests/ and validate/,
+    exists: a name dropped from a module (a re-export removed for one home) cannot leave a
+    caller behind (statically, including code paths no other test runs)."""
+    bad = []
+    files = [
+        *ROOT_DIR.glob("rps3_mj/**/*.py"),
+        *ROOT_DIR.glob("tests/*.py"),
+        *ROOT_DIR.glob("validate/*.py"),
+    ]
+    for path in sorted(files):
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        aliases: dict[str, types.ModuleType] = {}
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom) and (node.module or "").startswith("rps3_mj"):
+                for a in node.names:
+                    try:
+                        obj = importlib.import_module(f"{node.module}.{a.name}")
+                    except ImportError:
+                        continue  # not a submodule: a name, checked where it is imported
+                    aliases[a.asname or a.name] = obj
+            elif isinstance(node, ast.Import):
+                for a in node.names:
+                    if a.name.startswith("rps3_mj.") and a.asname:
+                        aliases[a.asname] = importlib.import_module(a.name)
+        for node in ast.walk(tree):
+            if (
+                isinstance(node, ast.Attribute)
+                and isinstance(node.value, ast.Name)
+                and node.value.id in aliases
+                and not hasattr(aliases[node.value.id], node.attr)
+            ):
+                bad.append(
+                    f"{path.relative_to(ROOT_DIR)}:{node.lineno} {node.value.id}.{node.attr}"
+                )
+    assert bad == []

@@ -15,6 +15,7 @@ from pathlib import Path
 
 from rps3_mj.cli.session import Session
 from rps3_mj.cli.simulate import add_overwrite_argument
+from rps3_mj.outputs.progress import progress_printer
 
 __all__ = ["add_render", "run_render"]
 
@@ -63,7 +64,7 @@ def run_render(args: argparse.Namespace) -> int:
     stats = render.render_video(
         eps,
         out,
-        progress=render.progress_printer(sys.stderr) if show else None,
+        progress=progress_printer(sys.stderr) if show else None,
         overwrite=session.outputs.overwrite,
         **opts,
     )

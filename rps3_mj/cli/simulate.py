@@ -28,7 +28,7 @@ import numpy as np
 from rps3_mj.cli.argtypes import duration_seconds, positive_number, scenario_name
 from rps3_mj.cli.session import Session, format_bytes, memory_limit
 from rps3_mj.outputs.plot_worker import PlotWorker
-from rps3_mj.outputs.progress import ProgressBar
+from rps3_mj.outputs.progress import ProgressBar, progress_printer
 from rps3_mj.sim.results import ARRAY_FIELDS, Metrics, Result, metrics
 from rps3_mj.studies import scenarios
 
@@ -392,7 +392,7 @@ def _simulate_and_write(
             stats = render.render_result(
                 results,
                 path,
-                progress=render.progress_printer(err_stream) if show else None,
+                progress=progress_printer(err_stream) if show else None,
                 overwrite=session.outputs.overwrite,
                 **render.render_options_from_args(args),
             )

@@ -50,7 +50,7 @@ from rps3_mj.sim.results import (
     Result,
     metrics,
 )
-from rps3_mj.sim.scenario import Scenario
+from rps3_mj.sim.scenario import CONTROLLER_NAMES, Scenario
 from rps3_mj.studies import scenarios
 
 __all__ = [
@@ -138,10 +138,9 @@ class Case:
             raise ValueError(
                 f"Case.scenario must be one of {SCENARIO_LABELS}, got {self.scenario!r}"
             )
-        if self.controller not in scenarios.CONTROLLER_NAMES:
+        if self.controller not in CONTROLLER_NAMES:
             raise ValueError(
-                f"Case.controller must be one of {scenarios.CONTROLLER_NAMES}, "
-                f"got {self.controller!r}"
+                f"Case.controller must be one of {CONTROLLER_NAMES}, got {self.controller!r}"
             )
         object.__setattr__(self, "plant", Plant(self.plant))
         object.__setattr__(self, "sensor", Sensor(self.sensor))
