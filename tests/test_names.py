@@ -271,8 +271,8 @@ def test_tests_and_scripts_use_one_spelling() -> None:
 
 
 def test_module_attributes_used_exist() -> None:
-    """Every ``alias.name`` on an imported rps3_mj module, in the package, tests/ and validate/,
-    exists: a name dropped from a module (a re-export removed for one home) cannot leave a
+    """Every ``alias.name`` on an imported rps3_mj module and every ``from rps3_mj.x import name``
+    (also inside functions), in the package, tests/ and validate/, exists: a name dropped from a module (a re-export removed for one home) cannot leave a
     caller behind (statically, including code paths no other test runs)."""
     bad = []
     files = [
@@ -287,10 +287,14 @@ def test_module_attributes_used_exist() -> None:
             if isinstance(node, ast.ImportFrom) and (node.module or "").startswith("rps3_mj"):
                 for a in node.names:
                     try:
-                        obj = importlib.import_module(f"{node.module}.{a.name}")
-                    except ImportError:
-                        continue  # not a submodule: a name, checked where it is imported
-                    aliases[a.asname or a.name] = obj
+                        aliases[a.asname or a.name] = importlib.import_module(
+                            f"{node.module}.{a.name}"
+                        )
+                    except ImportError:  # a name, not a submodule: it must exist (lazy imports too)
+                        if not hasattr(importlib.import_module(node.module), a.name):
+                            bad.append(
+                                f"{path.relative_to(ROOT_DIR)}:{node.lineno} {node.module}.{a.name}"
+                            )
             elif isinstance(node, ast.Import):
                 for a in node.names:
                     if a.name.startswith("rps3_mj.") and a.asname:
