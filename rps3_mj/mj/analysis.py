@@ -16,7 +16,6 @@ from rps3_mj.model.params import Params
 
 __all__ = [
     "inverse_leg_forces",
-    "mj_natural_complement",
     "natural_complement",
     "rigid_slide_accelerations",
     "slide_accelerations",
@@ -34,7 +33,7 @@ def slide_accelerations(
 ) -> np.ndarray:
     """MuJoCo's leg accelerations ``l_ddot`` (3,) (m/s^2) from ``mj_forward`` at (q, S, F).
 
-    Writes the state with :func:`set_state` and the controls with :func:`apply_leg_forces`.
+    Writes the state with :func:`~rps3_mj.mj.state.set_state` and the controls with :func:`apply_leg_forces`.
     This is MuJoCo's soft-constraint answer (what ``mj_step`` integrates).
     """
     apply_leg_forces(model, data, F)
@@ -160,7 +159,3 @@ def natural_complement(model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray
     mujoco.mj_jacBody(model, data, jp, jr, ix.platform)
     eul = kin.euler_angles(data.xmat[ix.platform].reshape(3, 3))
     return np.vstack([jp @ G, np.linalg.solve(kin.euler_rate_matrix(eul), jr @ G)])
-
-
-#: Former name of :func:`natural_complement` (kept working).
-mj_natural_complement = natural_complement

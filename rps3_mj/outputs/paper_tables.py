@@ -153,7 +153,7 @@ def claims_markdown(claims: Sequence[rp.ClaimCheck]) -> str:
 
 
 def write_claims(claims: Sequence[rp.ClaimCheck], out: Path) -> tuple[Path, Path, Path]:
-    """``claims.md``, ``claims.json`` (:meth:`ClaimCheck.to_dict` per claim) and ``claims.tex``
+    """``claims.md``, ``claims.json`` (``ClaimCheck.to_dict()`` per claim) and ``claims.tex``
     (booktabs, :func:`rps3_mj.outputs.latex.claims_latex`) in ``out``."""
     from rps3_mj.outputs.latex import claims_latex
 
