@@ -55,11 +55,13 @@ MODULES = (
     "rps3_mj.sim.loop",
     "rps3_mj.sim.batch",
     "rps3_mj.sim.plants",
+    "rps3_mj.sim.effort",
     "rps3_mj.sim.results",
     "rps3_mj.sim.scenario",
     "rps3_mj.sim.lockstep",
     "rps3_mj.sim.analytic_rollout",
     "rps3_mj.sim.mujoco_rollout",
+    "rps3_mj.studies.statistics",
     "rps3_mj.studies.scenarios",
     "rps3_mj.studies.paper",
     "rps3_mj.studies.leg_mass",
@@ -71,6 +73,7 @@ MODULES = (
     "rps3_mj.studies.robustness.execute",
     "rps3_mj.studies.robustness.store",
     "rps3_mj.studies.robustness.summary",
+    "rps3_mj.studies.robustness.worst_case",
     "rps3_mj.outputs.plots",
     "rps3_mj.outputs.paper_figures",
     "rps3_mj.outputs.paper_tables",
@@ -78,6 +81,8 @@ MODULES = (
     "rps3_mj.outputs.sweep_report",
     "rps3_mj.outputs.plot_worker",
     "rps3_mj.outputs.progress",
+    "rps3_mj.outputs.latex",
+    "rps3_mj.outputs.report",
     "rps3_mj.outputs.video",
     "rps3_mj.outputs.viewer",
     "rps3_mj.cli",
@@ -87,6 +92,7 @@ MODULES = (
     "rps3_mj.cli.render",
     "rps3_mj.cli.sweep",
     "rps3_mj.cli.view",
+    "rps3_mj.cli.report",
 )
 
 _KINEMATICS = (

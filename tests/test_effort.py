@@ -97,10 +97,10 @@ def test_metrics_carry_the_effort_of_a_real_run() -> None:
     # check. Measured 3.1e-5 relative over the paper's nominal 2 s FL run (the difference sits in
     # the first steps, where the initial off-track makes l''' large); 3e-4 is 10x that, and
     # far below the differences between controllers this measure is used to rank (> 1e-2).
-    from rps3_mj import kinematics as kin
-    from rps3_mj import scenarios
+    from rps3_mj.model import kinematics as kin
     from rps3_mj.sim.loop import run_scenario
     from rps3_mj.sim.results import metrics
+    from rps3_mj.studies import scenarios
 
     sc = scenarios.get("nominal")
     r = run_scenario(sc, controller="fl", plant="analytic", duration=2.0)

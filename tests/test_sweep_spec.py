@@ -16,7 +16,8 @@ from rps3_mj.studies.robustness.runs import run_chunk
 from rps3_mj.studies.robustness.sampling import draw
 from rps3_mj.studies.robustness.sensing import NoisySensing
 from rps3_mj.studies.robustness.spec import SpecError, parse_spec
-from rps3_mj.studies.robustness.summary import varying_columns, wilson_interval
+from rps3_mj.studies.robustness.summary import varying_columns
+from rps3_mj.studies.statistics import wilson_interval
 
 BOX = {
     "R": {"dist": "uniform", "spread": 0.125},

@@ -30,13 +30,11 @@ from rps3_mj.studies.statistics import (
 
 __all__ = [
     "GroupStats",
-    "finite",
     "group_stats",
     "parse_cell",
     "read_summary",
     "report_markdown",
     "varying_columns",
-    "wilson_interval",
 ]
 
 _UNITS = ("rad", "rad", "m")
