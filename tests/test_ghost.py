@@ -17,6 +17,7 @@ from scipy.spatial import ConvexHull
 from test_render import needs_gl, scene  # noqa: F401 (the fixture)
 
 from rps3_mj import render
+from rps3_mj.mj.loader import load
 from rps3_mj.model import kinematics as kin
 
 W, H = 480, 360
@@ -89,7 +90,7 @@ def test_ghost_scale_puts_the_thickness_factor_on_the_thinnest_axis() -> None:
 
 def test_the_platform_mesh_normal_is_on_local_x() -> None:
     """The fact the fix rests on (MuJoCo 4.0: a mesh is re-oriented to its principal axes)."""
-    m = render.load()
+    m = load()
     g = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "ghost_plate")
     mesh = m.geom_dataid[g]
     v = m.mesh_vert[m.mesh_vertadr[mesh] : m.mesh_vertadr[mesh] + m.mesh_vertnum[mesh]]

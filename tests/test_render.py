@@ -1,7 +1,7 @@
 """Offscreen video rendering (rps3_mj.render): frame count, size, content at projected positions.
 
-Headless: the module sets MUJOCO_GL=egl before mujoco is imported (if nothing imported mujoco
-earlier in the pytest process); tests that need OpenGL skip with the backend's error otherwise.
+Headless: conftest sets MUJOCO_GL=egl before mujoco is imported; tests that need OpenGL skip
+with the backend's error otherwise.
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ import pytest
 from rps3_mj import (
     Params,
     mjmodel,
-    render,  # first: chooses MUJOCO_GL before mujoco is imported
+    render,
 )
 from rps3_mj import kinematics as kin
 
@@ -148,11 +148,28 @@ def test_episode_from_result_drops_diverged_tail():
         "x_ref": np.tile([0.0, 0.0, 0.5], (n, 1)),
         "F": np.ones((n, 3)),
         "e": np.zeros((n, 3)),
-        "metadata": {"controller": "fl", "scenario": "nominal"},
+        "metadata": {
+            "controller": "fl",
+            "scenario": "nominal",
+            "status": "diverged",
+            "error": "simulation diverged at t = 0.0700 s (analytic plant, fl): platform left "
+            "the workspace",
+        },
     }
     ep = render.Episode.from_result(res)
     assert ep.t.shape == (n - 2,)
     assert (ep.controller, ep.scenario) == ("FL", "nominal")
+    # when and why, from the last recorded sample and the run's error message
+    assert ep.divergence == "diverged at t = 0.07 s: platform left the workspace"
+    top_labels, top_values, _, _ = render.overlay_texts(ep, 0.0, np.zeros(3), np.zeros(3))
+    assert top_labels.splitlines()[-1] == "status"
+    assert top_values.splitlines()[-1] == ep.divergence
+    # the same samples in a run whose status is ok: damage, refused with the first bad sample
+    res["metadata"] = {"controller": "fl", "status": "ok"}
+    with pytest.raises(
+        ValueError, match=r"x\[8\] = \[nan, nan, nan\] is not finite \(t = 0.08 s\)"
+    ):
+        render.Episode.from_result(res)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -273,8 +290,8 @@ def test_bad_camera_and_size(scene, tmp_path):
 
 def test_missing_backend_says_what_to_install(tmp_path):
     """With a backend that cannot work here, the error names the packages to install."""
-    # MuJoCo's own import crashes (AttributeError inside PyOpenGL) when MUJOCO_GL=osmesa and
-    # libOSMesa is missing; rps3_mj.render turns that into a GLBackendError with the fix.
+    # MUJOCO_GL=osmesa without libOSMesa: the backend's probe fails in its subprocess and
+    # the GLBackendError gives the fix
     code = (
         "try:\n"
         "    from rps3_mj import render\n"

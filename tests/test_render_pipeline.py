@@ -15,9 +15,9 @@ import numpy as np
 import pytest
 from test_render import needs_gl
 
-from rps3_mj import Params, mjmodel
+from rps3_mj import Params, mjmodel, render
 from rps3_mj import kinematics as kin
-from rps3_mj.outputs import video as render
+from rps3_mj.outputs import renderer
 
 pytestmark = needs_gl
 
@@ -46,7 +46,7 @@ def test_fast_context_without_unused_uploads_is_pixel_identical(monkeypatch):
         shrunk = [_frame(fr, ep, k) for k in (0, 15, 30)]
         assert fr.model.vis.quality.shadowsize == 1
     with monkeypatch.context() as mp:  # the same renderer uploading every texture + shadow map
-        mp.setattr(render, "drop_unused_gl_resources", lambda m: None)
+        mp.setattr(renderer, "drop_unused_gl_resources", lambda m: None)
         with render.FrameRenderer(width=W, height=H, f_max=400.0) as fr:
             full = [_frame(fr, ep, k) for k in (0, 15, 30)]
             assert fr.model.vis.quality.shadowsize > 1

@@ -13,6 +13,13 @@ package. ``rps3 simulate``'s work is in :func:`run_simulate`, which returns the 
 e.g. a ``--video`` option can reuse them; options are added to its parser in
 :func:`add_simulate_arguments`.
 
+OpenGL (:func:`main`): a command that renders (``render``, ``simulate --video``, ``view``) sets
+``renders=True`` in its parser defaults (``--video`` counts too; ``"window"`` for the viewer,
+which checks its display itself); ``MUJOCO_GL`` is then checked
+and the backend probed before the first frame (one line naming the backend and the fix, exit
+status 2), while every other command runs with MuJoCo's OpenGL off
+(:func:`rps3_mj.outputs.gl_backend.opengl_environment`).
+
 Errors (:func:`main`): a user mistake (``ValueError``, ``OSError``, ``RuntimeError``) is one
 line on stderr and exit status 2; SIGINT / SIGTERM end the command with one line saying what was
 interrupted and which complete files were kept, exit status 130 / 143 (files are written under
@@ -31,6 +38,7 @@ from rps3_mj.cli.session import Interrupted, Session, catch_signals
 from rps3_mj.cli.simulate import add_simulate, add_simulate_arguments, format_table, run_simulate
 from rps3_mj.cli.sweep import add_sweep
 from rps3_mj.cli.view import add_view
+from rps3_mj.outputs.gl_backend import opengl_environment
 from rps3_mj.outputs.progress import ProgressBar
 
 __all__ = [
@@ -74,9 +82,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     session = Session(args.command, overwrite=bool(getattr(args, "overwrite", False)))
     args.session = session
+    # OpenGL before anything imports mujoco: a command that renders gets MUJOCO_GL checked and
+    # its backend probed; one that renders nothing runs without OpenGL, whatever MUJOCO_GL says
+    renders = getattr(args, "renders", False) or getattr(args, "video", False)
     with catch_signals():
         try:
-            return int(args.func(args))
+            with opengl_environment(bool(renders), probe=renders != "window"):
+                return int(args.func(args))
         except KeyboardInterrupt as exc:
             signum = exc.signum if isinstance(exc, Interrupted) else 2
             end_bar = "\n" if sys.stderr.isatty() else ""  # below a progress bar's line

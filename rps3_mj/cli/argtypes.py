@@ -8,7 +8,14 @@ import math
 from collections.abc import Callable
 from typing import NoReturn
 
-__all__ = ["OneLineParser", "duration_seconds", "positive_number", "scenario_name"]
+__all__ = [
+    "OneLineParser",
+    "duration_seconds",
+    "positive_number",
+    "scenario_name",
+    "size_arg",
+    "whole_number",
+]
 
 
 class OneLineParser(argparse.ArgumentParser):
@@ -49,5 +56,27 @@ def scenario_name(name: str) -> str:
 
     try:
         return scenarios.get(name).name
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def whole_number(value: str) -> int:
+    """An argparse type for a whole number >= 1 (e.g. ``--max-frames``)."""
+    try:
+        v = int(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a whole number, got {value!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value!r}")
+    return v
+
+
+def size_arg(value: str) -> tuple[int, int]:
+    """``WIDTHxHEIGHT`` in pixels (:func:`rps3_mj.outputs.renderer.parse_size`): its message
+    reaches the user (``--size 641x360``: "width and height must be positive and even ...")."""
+    from rps3_mj.outputs.renderer import parse_size
+
+    try:
+        return parse_size(value)
     except ValueError as exc:
         raise argparse.ArgumentTypeError(str(exc)) from None

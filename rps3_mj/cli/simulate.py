@@ -211,7 +211,7 @@ def add_simulate_arguments(p: argparse.ArgumentParser) -> None:
         help="render an mp4 of the run(s) right after simulating (two controllers: "
         "side by side); the video options below apply",
     )
-    from rps3_mj.outputs.video import add_render_arguments
+    from rps3_mj.cli.render import add_render_arguments
 
     add_render_arguments(p, positional=False)
 
@@ -265,9 +265,10 @@ def run_simulate(
             f"(--max-memory GB to change it)"
         )
     if video:
+        from rps3_mj.cli.render import render_options_from_args
         from rps3_mj.outputs import video as render
 
-        opts = render.render_options_from_args(args)
+        opts = render_options_from_args(args)
         render.check_video_request(
             duration=duration,
             panels=len(kinds),
@@ -384,7 +385,9 @@ def _simulate_and_write(
             f"wrote {len(results)} result(s) (.npz, .csv) and {len(figs)} plot(s) to {out_dir}/\n"
         )
         if video:
+            from rps3_mj.cli.render import render_options_from_args
             from rps3_mj.outputs import video as render
+            from rps3_mj.outputs.progress import progress_printer
 
             session.activity = "rendering the video"
             path = out_dir / f"{shared}.mp4"
@@ -392,9 +395,9 @@ def _simulate_and_write(
             stats = render.render_result(
                 results,
                 path,
-                progress=render.progress_printer(err_stream) if show else None,
+                progress=progress_printer(err_stream) if show else None,
                 overwrite=session.outputs.overwrite,
-                **render.render_options_from_args(args),
+                **render_options_from_args(args),
             )
             session.outputs.record([stats.path])
             out_stream.write(f"wrote {stats.path} ({stats.frames} frames)\n")

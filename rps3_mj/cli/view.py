@@ -73,4 +73,4 @@ def add_view(subparsers: argparse._SubParsersAction) -> None:
         default=None,
         help="stop after this much simulated time in s (default: when the window is closed)",
     )
-    p.set_defaults(func=_cmd_view)
+    p.set_defaults(func=_cmd_view, renders="window")  # MUJOCO_GL checked; the display below
