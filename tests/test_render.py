@@ -21,6 +21,7 @@ from rps3_mj import (
     render,
 )
 from rps3_mj import kinematics as kin
+from rps3_mj.outputs import renderer as render_module
 
 imageio = pytest.importorskip("imageio.v3")
 
@@ -162,8 +163,11 @@ def test_episode_from_result_drops_diverged_tail():
     # when and why, from the last recorded sample and the run's error message
     assert ep.divergence == "diverged at t = 0.07 s: platform left the workspace"
     top_labels, top_values, _, _ = render.overlay_texts(ep, 0.0, np.zeros(3), np.zeros(3))
-    assert top_labels.splitlines()[-1] == "status"
-    assert top_values.splitlines()[-1] == ep.divergence
+    # one "status" label, the text wrapped beside it so that it stays within a narrow panel
+    labels, values = top_labels.split("\n"), top_values.split("\n")
+    assert len(labels) == len(values) and labels[3] == "status" and not any(labels[4:])
+    assert " ".join(values[3:]) == ep.divergence
+    assert max(len(v) for v in values[3:]) <= render_module.STATUS_LINE_CHARS
     # the same samples in a run whose status is ok: damage, refused with the first bad sample
     res["metadata"] = {"controller": "fl", "status": "ok"}
     with pytest.raises(

@@ -21,25 +21,21 @@ from pathlib import Path
 from typing import Any
 
 from rps3_mj.cli.argtypes import positive_number, size_arg, whole_number
-from rps3_mj.cli.session import Session
+from rps3_mj.cli.session import Session, format_bytes, memory_limit
 from rps3_mj.cli.simulate import add_overwrite_argument
 from rps3_mj.outputs.episodes import DEFAULT_FPS
 from rps3_mj.outputs.renderer import DEFAULT_CAMERA, DEFAULT_SIZE, Quality
 from rps3_mj.outputs.video import DEFAULT_MAX_FRAMES
 
 __all__ = [
-    "MAX_PANELS",
     "add_render",
     "add_render_arguments",
     "check_output_folder",
+    "fit_overlay",
     "render_from_args",
     "render_options_from_args",
     "run_render",
 ]
-
-#: Most results one video shows side by side: each panel needs a readable overlay (about
-#: 200 px of the width at the default size's 1280 px, the top-left labels and values).
-MAX_PANELS = 4
 
 
 def check_output_folder(out: Path) -> list[Path]:
@@ -65,8 +61,7 @@ def check_output_folder(out: Path) -> list[Path]:
             pass
     except OSError as err:
         raise OSError(
-            err.errno,
-            f"--out {out}: no file can be created in {folder} ({err.strerror or err})",
+            f"--out {out}: no file can be created in {folder} ({err.strerror or err})"
         ) from None
     return missing[::-1]
 
@@ -98,10 +93,6 @@ def run_render(args: argparse.Namespace) -> int:
     opts = render_options_from_args(args)
     session.activity = "checking the inputs"
     sources = [Path(p) for p in args.results]
-    if len(sources) > MAX_PANELS:
-        raise ValueError(
-            f"{len(sources)} results given; a video shows at most {MAX_PANELS} side by side"
-        )
     for src in sources:
         if src.resolve() == out.resolve():
             raise ValueError(f"--out {out} is one of the results to render")
@@ -110,11 +101,20 @@ def run_render(args: argparse.Namespace) -> int:
     created = check_output_folder(out)
     request = {k: opts[k] for k in ("fps", "size", "camera", "slowmo")}
     video.check_video_request(duration=0.0, panels=len(sources), max_frames=None, **request)
+    need, limit = video.memory_needed(opts["size"]), memory_limit(None)
+    if need > limit:
+        w, h = opts["size"]
+        raise ValueError(
+            f"--size {w}x{h} needs about {format_bytes(need)} of memory to render; "
+            f"{format_bytes(limit)} is available (3/4 of what is free): a smaller --size"
+        )
     eps = _load_episodes(sources)
     span = max(float(e.t[-1]) for e in eps) - min(float(e.t[0]) for e in eps)
     video.check_video_request(
         duration=span, panels=len(eps), out=out, max_frames=opts["max_frames"], **request
     )
+    notes = [f"created the folder {created[0]}"] if created else []
+    notes += fit_overlay(opts, len(eps))
     show = sys.stderr.isatty() if args.progress is None else bool(args.progress)
     session.activity = f"rendering {out}"
     try:
@@ -129,7 +129,6 @@ def run_render(args: argparse.Namespace) -> int:
         _remove_empty(created)
         raise
     session.outputs.record([stats.path])
-    notes = [f"created the folder {created[0]}"] if created else []
     notes += [
         f"{src.name} {ep.divergence} (shown up to there)"
         for src, ep in zip(sources, eps, strict=True)
@@ -138,6 +137,22 @@ def run_render(args: argparse.Namespace) -> int:
     tail = "; " + "; ".join(notes) if notes else ""
     sys.stdout.write(f"wrote {stats.path} ({stats.frames} frames){tail}\n")
     return 0
+
+
+def fit_overlay(opts: dict[str, Any], panels: int) -> list[str]:
+    """Leave the overlay out of ``opts`` (render options) when its text would run into the
+    next panel (:func:`rps3_mj.outputs.video.overlay_problem`); returns the note that says so
+    (empty when the overlay fits or was not asked for)."""
+    from rps3_mj.outputs.video import overlay_problem
+
+    if not opts["overlay"]:
+        return []
+    w, h = opts["size"]
+    problem = overlay_problem(w, h, panels)
+    if problem is None:
+        return []
+    opts["overlay"] = False
+    return [f"no overlay: {problem}"]
 
 
 def _remove_empty(created: list[Path]) -> None:
@@ -162,7 +177,7 @@ def add_render_arguments(parser: argparse.ArgumentParser, *, positional: bool = 
             "results",
             nargs="+",
             metavar="RESULT.npz",
-            help=f"saved result(s); two to {MAX_PANELS} render side by side",
+            help="saved result(s); two or more render side by side",
         )
         parser.add_argument(
             "--out", "-o", required=True, metavar="VIDEO.mp4", help="the H.264 mp4 to write"

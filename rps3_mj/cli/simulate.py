@@ -385,22 +385,25 @@ def _simulate_and_write(
             f"wrote {len(results)} result(s) (.npz, .csv) and {len(figs)} plot(s) to {out_dir}/\n"
         )
         if video:
-            from rps3_mj.cli.render import render_options_from_args
+            from rps3_mj.cli.render import fit_overlay, render_options_from_args
             from rps3_mj.outputs import video as render
             from rps3_mj.outputs.progress import progress_printer
 
             session.activity = "rendering the video"
             path = out_dir / f"{shared}.mp4"
             session.outputs.check([path])
+            opts = render_options_from_args(args)
+            notes = fit_overlay(opts, len(results))
             stats = render.render_result(
                 results,
                 path,
                 progress=progress_printer(err_stream) if show else None,
                 overwrite=session.outputs.overwrite,
-                **render_options_from_args(args),
+                **opts,
             )
             session.outputs.record([stats.path])
-            out_stream.write(f"wrote {stats.path} ({stats.frames} frames)\n")
+            tail = "".join(f"; {n}" for n in notes)
+            out_stream.write(f"wrote {stats.path} ({stats.frames} frames){tail}\n")
     return code, results
 
 

@@ -98,7 +98,7 @@ def _undrawable(q: NDArray[np.float64], params: Params, name: str) -> tuple[int,
             f"the pose is {dist:.3g} m from the base, outside what a frame can show "
             f"(at most {MAX_DRAW_DISTANCE_M:g} m)"
         )
-    return k, f"{name}[{k}] = {np.round(q[k], 6).tolist()}: {msg}"
+    return k, f"{name}[{k}] (pose q = {np.round(q[k], 6).tolist()}): {msg}"
 
 
 def _first_nonfinite(a: NDArray[np.float64], name: str) -> tuple[int, str] | None:

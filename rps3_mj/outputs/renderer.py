@@ -26,6 +26,7 @@ from __future__ import annotations
 import contextlib
 import copy
 import os
+import textwrap
 from collections.abc import Sequence
 from dataclasses import dataclass
 from enum import StrEnum
@@ -49,11 +50,14 @@ __all__ = [
     "GHOST_BODY",
     "GHOST_INFLATE",
     "LEG_GEOMS",
+    "OVERLAY_WIDTH_PX",
+    "STATUS_LINE_CHARS",
     "FrameRenderer",
     "Quality",
     "drop_unused_gl_resources",
     "force_colors",
     "ghost_scale",
+    "overlay_min_width",
     "overlay_texts",
     "parse_size",
     "scene_cameras",
@@ -173,13 +177,23 @@ def _geom_extent(m: mujoco.MjModel, g: int) -> NDArray[np.float64]:
 
 
 def _font_scale(height: int) -> int:
-    import mujoco
+    """MuJoCo's font scale (percent, ``mjtFontScale``) of the overlay for a frame height."""
+    return 100 if height <= 300 else 150 if height <= 800 else 200
 
-    if height <= 300:
-        return int(mujoco.mjtFontScale.mjFONTSCALE_100)
-    if height <= 800:
-        return int(mujoco.mjtFontScale.mjFONTSCALE_150)
-    return int(mujoco.mjtFontScale.mjFONTSCALE_200)
+
+#: Width (px at font scale 100 %) a panel needs to hold the overlay: the widest block is the
+#: bottom-left one (label column ~73 px, then "-6.62e-05 mrad", 14 characters of ~6.7 px, and
+#: the margins), measured on frames of validate/bench_render.py; 5 panels of 256 px at 1280x720
+#: (scale 150 %) overlap their neighbours by ~10 px.
+OVERLAY_WIDTH_PX = 180
+#: Characters per line of the overlay's divergence status (wrapped to stay within the panel).
+STATUS_LINE_CHARS = 22
+
+
+def overlay_min_width(height: int) -> int:
+    """The narrowest panel (px) whose overlay does not run into the next panel, for a frame of
+    ``height`` pixels (the font grows with the height)."""
+    return OVERLAY_WIDTH_PX * _font_scale(height) // 100
 
 
 def _simplify_materials(m: mujoco.MjModel) -> None:
@@ -607,8 +621,9 @@ def overlay_texts(ep: Episode, t: float, F: ArrayLike, e: ArrayLike) -> tuple[st
     top1 = "time\ncontroller\nscenario"
     top2 = f"{t:7.3f} s\n{ep.controller or '-'}\n{ep.scenario or '-'}"
     if ep.divergence:
-        top1 += "\nstatus"
-        top2 += "\n" + ep.divergence
+        lines = textwrap.wrap(ep.divergence, STATUS_LINE_CHARS)
+        top1 += "\nstatus" + "\n" * (len(lines) - 1)
+        top2 += "\n" + "\n".join(lines)
     bot1 = "e phi\ne theta\ne Zc\nF1  F2  F3"
     bot2 = (
         f"{_sig3(1e3 * e[0])} mrad\n{_sig3(1e3 * e[1])} mrad\n"

@@ -37,6 +37,7 @@ from rps3_mj.outputs.renderer import (
     DEFAULT_SIZE,
     FrameRenderer,
     Quality,
+    overlay_min_width,
     overlay_texts,
     parse_size,
     scene_cameras,
@@ -44,11 +45,17 @@ from rps3_mj.outputs.renderer import (
 
 __all__ = [
     "DEFAULT_MAX_FRAMES",
+    "FFMPEG_MAX_PIXELS",
+    "MEMORY_PER_PIXEL",
+    "MIN_FPS",
     "VIDEO_SUFFIXES",
     "RenderStats",
+    "check_frame_size",
     "check_video_request",
     "check_video_suffix",
     "frame_count",
+    "memory_needed",
+    "overlay_problem",
     "render_result",
     "render_video",
 ]
@@ -58,6 +65,17 @@ __all__ = [
 DEFAULT_MAX_FRAMES: int = 100_000
 #: File suffixes of containers that hold H.264 (what ``--out`` of a video may end in).
 VIDEO_SUFFIXES: tuple[str, ...] = (".mp4", ".m4v", ".mov", ".mkv")
+#: Lowest frame rate (frames/s): imageio-ffmpeg passes the rate as a fraction with a
+#: denominator of at most 1e6 (``Fraction.limit_denominator``), so 1e-9 became ``-r 0`` and a
+#: broken pipe; at 1e-3 the fraction is exact to 0.1 %.
+MIN_FPS: float = 1e-3
+#: ffmpeg refuses a frame of ``(w + 128) * (h + 128) >= INT_MAX / 8`` pixels
+#: (``av_image_check_size``: 16384 x 16384 fails although OpenGL can render it).
+FFMPEG_MAX_PIXELS: int = (2**31 - 1) // 8
+#: Bytes of memory per pixel of a frame while rendering: 5 RGB frames of this process (3 frame
+#: buffers travelling to ffmpeg, the read buffer and the flipped frame) and about 20 frames of
+#: libx264's look-ahead in YUV 4:2:0 (1.5 bytes per pixel) at the ``veryfast`` preset.
+MEMORY_PER_PIXEL: float = 5 * 3 + 20 * 1.5
 
 
 @dataclass(frozen=True)
@@ -99,10 +117,26 @@ def check_video_suffix(out: str | os.PathLike[str]) -> None:
 
 
 def frame_count(duration: float, fps: float, slowmo: float, max_frames: int | None = None) -> int:
-    """Frames of a video of ``duration`` simulated seconds (``duration * fps * slowmo + 1``);
-    ``ValueError`` with the numbers if more than ``max_frames`` (``None``: no limit)."""
+    """Frames of a video of ``duration`` simulated seconds (``duration * fps * slowmo + 1``).
+
+    Raises:
+        ValueError: with the numbers: ``fps`` below :data:`MIN_FPS`, more than ``max_frames``
+            frames (``None``: no limit), or a run of nonzero duration in a single frame (it
+            would show only the first sample).
+    """
     frame_times(0.0, 0.0, fps, slowmo)  # checks fps and slowmo
+    if fps < MIN_FPS:
+        raise ValueError(
+            f"fps must be at least {MIN_FPS:g} frames/s (ffmpeg's frame rate is a fraction "
+            f"with a denominator of at most 1e6), got {fps:g}"
+        )
     frames = int(np.floor(float(duration) * fps * slowmo + 1e-9)) + 1
+    if frames < 2 and duration > 0:
+        raise ValueError(
+            f"the video would show {duration:g} s of simulation in 1 frame (a frame every "
+            f"{1 / (fps * slowmo):.3g} s of simulation at {fps:g} fps x slowmo {slowmo:g}): "
+            f"raise --fps or --slowmo"
+        )
     if max_frames is not None and frames > max_frames:
         raise ValueError(
             f"the video would have {frames:,} frames ({duration:g} s x {fps:g} fps "
@@ -127,8 +161,8 @@ def check_video_request(
     """Check a video request before any work is done; returns the number of frames.
 
     Checks the frame rate and slow motion, the size (even, at least 16 px per panel, within
-    :func:`max_frame_size` of this OpenGL), the camera (a camera of the scene), the file suffix
-    (:data:`VIDEO_SUFFIXES`) and the frame count (``duration * fps * slowmo + 1`` at most
+    what ffmpeg encodes and :func:`max_frame_size` of this OpenGL), the camera (a camera of the scene), the file
+    suffix (:data:`VIDEO_SUFFIXES`) and the frame count (:func:`frame_count`, at most
     ``max_frames``; ``None``: no limit).
 
     Args:
@@ -142,8 +176,7 @@ def check_video_request(
     if out is not None:
         check_video_suffix(out)
     frames = frame_count(duration, fps, slowmo, max_frames)
-    if width // panels < 16:
-        raise ValueError(f"width {width} is too small for {panels} panels (16 px each)")
+    check_frame_size(width, height, panels)
     cams = scene_cameras(model)
     if camera not in cams:
         raise ValueError(f"camera {camera!r} not in the scene; cameras: {', '.join(cams)}")
@@ -154,6 +187,41 @@ def check_video_request(
             f"allocate (at most {limit[0]}x{limit[1]} pixels)"
         )
     return frames
+
+
+def overlay_problem(width: int, height: int, panels: int) -> str | None:
+    """Why the overlay of ``panels`` panels in a ``width`` x ``height`` video would run into
+    the next panel (:func:`overlay_min_width`), with the size that holds it; None if it fits."""
+    need = overlay_min_width(height)
+    if width // panels >= need:
+        return None
+    return (
+        f"panels of {width // panels} px are narrower than the {need} px the overlay needs at "
+        f"{height} px height (--size {_even(need * panels)}x{height} or wider shows it)"
+    )
+
+
+def check_frame_size(width: int, height: int, panels: int) -> None:
+    """Raise ``ValueError`` unless a ``width`` x ``height`` frame of ``panels`` panels has
+    16 px per panel and is encodable (:data:`FFMPEG_MAX_PIXELS`)."""
+    if width // panels < 16:
+        raise ValueError(f"width {width} is too small for {panels} panels (16 px each)")
+    if (width + 128) * (height + 128) >= FFMPEG_MAX_PIXELS:
+        raise ValueError(
+            f"size {width}x{height} is larger than ffmpeg encodes ((width + 128) x (height + "
+            f"128) must stay below {FFMPEG_MAX_PIXELS:,} pixels)"
+        )
+
+
+def _even(n: int) -> int:
+    return n + (n % 2)
+
+
+def memory_needed(size: Sequence[int]) -> float:
+    """Bytes of memory rendering a video of ``size`` (width, height) takes (estimate,
+    :data:`MEMORY_PER_PIXEL`), beside the loaded results."""
+    width, height = parse_size(size)
+    return MEMORY_PER_PIXEL * width * height
 
 
 def render_video(
@@ -193,7 +261,9 @@ def render_video(
         slowmo: slow-motion factor (2 = half speed); 1 = real time.
         model: the scene; default ``models/scene_massless.xml`` via :func:`mjmodel.load`.
         f_max: force (N) at the ends of the colormap; default the largest |F| of all episodes.
-        overlay: draw the text overlay and the colour bar.
+        overlay: draw the text overlay and the colour bar (in panels narrower than
+            :func:`overlay_min_width` its text runs into the next panel: see
+            :func:`overlay_problem`).
         quality: :class:`Quality`, ``"fast"`` (default) or ``"full"``.
         crf, preset: libx264 quality (lower crf = better, 23 = ffmpeg's default) and speed.
         progress: called as ``progress(frames_done, frames_total)`` after every frame.
@@ -214,8 +284,7 @@ def render_video(
     if not eps:
         raise ValueError("episodes must hold at least one Episode, got none")
     width, height = parse_size(size)
-    if width // len(eps) < 16:
-        raise ValueError(f"width {width} is too small for {len(eps)} panels")
+    check_frame_size(width, height, len(eps))
     check_video_suffix(out)
     t_lo, t_hi = min(float(e.t[0]) for e in eps), max(float(e.t[-1]) for e in eps)
     if max_frames is not None:
@@ -265,9 +334,8 @@ def _check_writable(tmp: Path, path: Path) -> None:
             pass
     except OSError as err:
         raise OSError(
-            err.errno,
             f"cannot write the video {path}: no file can be created in {path.parent} "
-            f"({err.strerror})",
+            f"({err.strerror})"
         ) from None
 
 
