@@ -3,11 +3,12 @@
 The backend comes from ``MUJOCO_GL`` as it is when the first context is made: an explicit
 value (``egl``, ``osmesa``, ``glfw``/``glx``) is used or fails with :class:`GLBackendError`; with
 ``MUJOCO_GL`` unset, headless EGL, then OSMesa, then a windowed GLFW context are tried in that
-order. A backend can take its process down instead of raising (GLFW without a display aborts
-in libc++, SIGABRT), so every backend is first tried in a short subprocess (:func:`probe`,
-cached per process; :func:`start_probe` starts it in the background); only a backend that
-passed is created here. The same probe reports the largest offscreen frame
-(:func:`max_frame_size`).
+order. A windowed backend can take its process down instead of raising (GLFW without a
+display aborts in libc++, SIGABRT), so it is first tried in a short subprocess (:func:`probe`,
+cached per process; :func:`start_probe` starts it in the background) and created here only if
+it passed; EGL and OSMesa raise when they fail, so they are checked for their library and tried
+here directly, with the noise of a half-built context silenced. Every failure is one line:
+which backend, what failed, what to install or set.
 
 Importing this module imports neither mujoco nor PyOpenGL and changes no environment
 variable; :func:`configure_gl` and :func:`opengl_environment` do, when called.
@@ -17,6 +18,7 @@ from __future__ import annotations
 
 import contextlib
 import ctypes.util
+import gc
 import json
 import os
 import signal
@@ -28,6 +30,7 @@ from typing import Any
 __all__ = [
     "DISABLED",
     "HEADLESS_ORDER",
+    "WINDOW_BACKENDS",
     "GLBackendError",
     "configure_gl",
     "create_context",
@@ -226,6 +229,8 @@ def start_probe(backends: Sequence[str] | None = None) -> None:
         first = (backends or _requested())[0]
     except GLBackendError:
         return  # reported by the first context
+    if backends is None and first not in WINDOW_BACKENDS:
+        return  # tried in this process (see WINDOW_BACKENDS)
     if first in _PROBED or first in _RUNNING:
         return
     _RUNNING[first] = subprocess.Popen(
@@ -291,38 +296,116 @@ def _hint(backend: str) -> str:
     return f"check the display or set MUJOCO_GL=egl (headless, {_APT_EGL})"
 
 
-def _working_backend() -> str:
-    """The first backend to try that passes its probe; :class:`GLBackendError` otherwise."""
-    names = _requested()
-    failed = []
-    for name in names:
+#: Backends that can take their process down instead of raising (GLFW without a display
+#: aborts in libc++): tried in a subprocess first (:func:`probe`). EGL and OSMesa fail with
+#: Python exceptions and are tried here directly (a subprocess costs an import of mujoco,
+#: ~2 s on 2 loaded cores, and would triple a short render's setup).
+WINDOW_BACKENDS: tuple[str, ...] = ("glfw",)
+_LIBRARIES = {"egl": "EGL", "osmesa": "OSMesa"}
+#: the backend this process renders with and its frame limit (width, height), once chosen
+_CHOSEN: dict[str, tuple[str, tuple[int, int]]] = {}
+
+
+class _Unusable(Exception):
+    """A backend that does not work here (its message says what failed and the fix)."""
+
+
+def _query_frame_size() -> tuple[int, int]:
+    """(width, height) limit of the current OpenGL context (see :func:`max_frame_size`)."""
+    try:
+        import numpy as np
+        from OpenGL import GL
+
+        rb = int(GL.glGetIntegerv(GL.GL_MAX_RENDERBUFFER_SIZE))
+        vp = [int(v) for v in np.ravel(GL.glGetIntegerv(GL.GL_MAX_VIEWPORT_DIMS))]
+        return (min(rb, vp[0]), min(rb, vp[1]))
+    except Exception:  # noqa: BLE001 - no query possible: do not limit here
+        return (1 << 30, 1 << 30)
+
+
+def _current_context(name: str, width: int, height: int) -> Any:
+    """A current OpenGL context of backend ``name``; :class:`_Unusable` if it cannot be made.
+
+    A context whose constructor failed half-way is freed here with Python's "Exception
+    ignored in __del__" report silenced (osmesa without libOSMesa printed a traceback)."""
+    if name in WINDOW_BACKENDS:
         problem = probe(name)
-        if problem is None:
-            return name
-        failed.append((name, problem))
-    if len(names) == 1:
-        raise GLBackendError(
+        if problem is not None:
+            raise _Unusable(problem)
+    lib = _LIBRARIES.get(name)
+    if lib is not None and ctypes.util.find_library(lib) is None:
+        raise _Unusable(f"lib{lib} is not installed; {_hint(name)}")
+    hook = sys.unraisablehook
+    sys.unraisablehook = lambda unraisable: None
+    try:
+        try:
+            ctx = _context_factory(name)(width, height)
+            ctx.make_current()
+            return ctx
+        except Exception as err:  # noqa: BLE001 - any failure means "this backend does not work"
+            msg = f"{type(err).__name__}: {err}".strip()[:200]
+        gc.collect()  # the half-built context goes now, while its __del__ is silenced
+    finally:
+        sys.unraisablehook = hook
+    raise _Unusable(f"{msg}; {_hint(name)}")
+
+
+def _failure(failed: list[tuple[str, str]], explicit: bool) -> GLBackendError:
+    if explicit:
+        return GLBackendError(
             f"MUJOCO_GL={os.environ.get('MUJOCO_GL')}: cannot create an OpenGL context "
             f"({failed[0][1]})",
             attempts=failed,
         )
     tried = "; ".join(f"{n}: {p.split(';')[0]}" for n, p in failed)
-    raise GLBackendError(
+    return GLBackendError(
         f"no OpenGL backend works here ({tried}); install EGL with Mesa ({_APT_EGL}) and run "
         f"with MUJOCO_GL=egl, or OSMesa ({_APT_OSMESA}) with MUJOCO_GL=osmesa",
         attempts=failed,
     )
 
 
+def _context(width: int, height: int) -> tuple[Any, str]:
+    """A current context of ``width`` x ``height`` on the chosen backend; the first call of a
+    process chooses it (the first of :func:`_requested` that works) and measures its limit."""
+    if _CHOSEN:
+        name, limit = _CHOSEN[""]
+        _check_frame_size(width, height, limit)
+        try:
+            return _current_context(name, width, height), name
+        except _Unusable as err:
+            raise _failure([(name, str(err))], explicit=True) from None
+    names = _requested()
+    failed = []
+    for name in names:
+        try:
+            ctx = _current_context(name, width, height)
+        except _Unusable as err:
+            failed.append((name, str(err)))
+            continue
+        limit = _PROBED[name][1] if name in _PROBED else _query_frame_size()
+        _CHOSEN[""] = (name, limit)
+        try:
+            _check_frame_size(width, height, limit)
+        except ValueError:
+            ctx.free()
+            raise
+        return ctx, name
+    raise _failure(failed, explicit=len(names) == 1 and bool(os.environ.get("MUJOCO_GL")))
+
+
 def max_frame_size() -> tuple[int, int]:
     """The largest offscreen frame (width, height) in pixels the OpenGL backend can allocate
     (``GL_MAX_RENDERBUFFER_SIZE`` limited by ``GL_MAX_VIEWPORT_DIMS``; 16384 x 16384 on Mesa
-    llvmpipe), as the backend's probe measured it.
+    llvmpipe); the first call may make a 16 x 16 context to choose the backend.
 
     Raises:
         GLBackendError: no OpenGL context can be created (the message says what to install).
     """
-    return _PROBED[_working_backend()][1]
+    if not _CHOSEN:
+        ctx, _ = _context(16, 16)
+        ctx.free()
+    return _CHOSEN[""][1]
 
 
 # ----------------------------------------------------------------------------------------------
@@ -365,7 +448,7 @@ def _check_frame_size(width: int, height: int, limit: tuple[int, int]) -> None:
 
 def create_context(width: int, height: int, model: Any, font_scale: int) -> tuple[Any, Any, str]:
     """A current OpenGL context of ``width`` x ``height`` pixels and an ``MjrContext`` for
-    ``model`` rendering offscreen, on the backend of :func:`_working_backend`.
+    ``model`` rendering offscreen, on this process's backend (see the module doc).
 
     Returns:
         ``(GL context, MjrContext, backend name)``; free both when done.
@@ -376,22 +459,16 @@ def create_context(width: int, height: int, model: Any, font_scale: int) -> tupl
     """
     import mujoco
 
-    name = _working_backend()
-    _check_frame_size(width, height, _PROBED[name][1])
-    ctx = None
+    ctx, name = _context(width, height)
     try:
-        ctx = _context_factory(name)(width, height)
-        ctx.make_current()
         con = mujoco.MjrContext(model, font_scale)
         mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, con)
     except Exception as err:
-        if ctx is not None:
-            with contextlib.suppress(Exception):
-                ctx.free()
+        with contextlib.suppress(Exception):
+            ctx.free()
         msg = f"{type(err).__name__}: {err}".strip()
         raise GLBackendError(
-            f"OpenGL backend {name} passed its probe but failed in this process ({msg}); "
-            f"{_hint(name)}",
+            f"OpenGL backend {name}: MuJoCo cannot render with its context ({msg}); {_hint(name)}",
             attempts=[(name, msg)],
         ) from err
     return ctx, con, name
