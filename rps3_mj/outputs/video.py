@@ -176,7 +176,8 @@ def check_video_request(
     if out is not None:
         check_video_suffix(out)
     frames = frame_count(duration, fps, slowmo, max_frames)
-    check_frame_size(width, height, panels)
+    if width // panels < 16:
+        raise ValueError(f"width {width} is too small for {panels} panels (16 px each)")
     cams = scene_cameras(model)
     if camera not in cams:
         raise ValueError(f"camera {camera!r} not in the scene; cameras: {', '.join(cams)}")
@@ -186,6 +187,7 @@ def check_video_request(
             f"size {width}x{height} exceeds the offscreen buffer this OpenGL can "
             f"allocate (at most {limit[0]}x{limit[1]} pixels)"
         )
+    check_frame_size(width, height, panels)  # what ffmpeg encodes
     return frames
 
 
