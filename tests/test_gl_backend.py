@@ -174,3 +174,9 @@ def test_mujoco_gl_problem(value, renders, expect) -> None:
 
     got = gl_backend.mujoco_gl_problem(value, renders=renders)
     assert (got is None) if expect is None else (expect in got)
+
+
+def test_view_with_an_invalid_mujoco_gl_is_one_line(tmp_path) -> None:
+    """dfda6ed: a traceback ending in MuJoCo's RuntimeError (building the parser imported it)."""
+    proc = run("view", "--duration", "0.1", cwd=tmp_path, MUJOCO_GL="bogus", timeout=300)
+    assert_one_line_error(proc, "rps3 view: error:", "MUJOCO_GL='bogus'")
