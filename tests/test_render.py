@@ -166,6 +166,7 @@ def test_episode_from_result_drops_diverged_tail():
     # one "status" label, the text wrapped beside it so that it stays within a narrow panel
     labels, values = top_labels.split("\n"), top_values.split("\n")
     assert len(labels) == len(values) and labels[3] == "status" and not any(labels[4:])
+    assert values[3] == "diverged at t = 0.07 s:"
     assert " ".join(values[3:]) == ep.divergence
     assert max(len(v) for v in values[3:]) <= render_module.STATUS_LINE_CHARS
     # the same samples in a run whose status is ok: damage, refused with the first bad sample

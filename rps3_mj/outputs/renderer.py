@@ -187,7 +187,7 @@ def _font_scale(height: int) -> int:
 #: (scale 150 %) overlap their neighbours by ~10 px.
 OVERLAY_WIDTH_PX = 180
 #: Characters per line of the overlay's divergence status (wrapped to stay within the panel).
-STATUS_LINE_CHARS = 22
+STATUS_LINE_CHARS = 24
 
 
 def overlay_min_width(height: int) -> int:
@@ -621,7 +621,9 @@ def overlay_texts(ep: Episode, t: float, F: ArrayLike, e: ArrayLike) -> tuple[st
     top1 = "time\ncontroller\nscenario"
     top2 = f"{t:7.3f} s\n{ep.controller or '-'}\n{ep.scenario or '-'}"
     if ep.divergence:
-        lines = textwrap.wrap(ep.divergence, STATUS_LINE_CHARS)
+        head, _, reason = ep.divergence.partition(": ")  # "diverged at t = ... s", why
+        lines = textwrap.wrap(head + (":" if reason else ""), STATUS_LINE_CHARS)
+        lines += textwrap.wrap(reason, STATUS_LINE_CHARS)
         top1 += "\nstatus" + "\n" * (len(lines) - 1)
         top2 += "\n" + "\n".join(lines)
     bot1 = "e phi\ne theta\ne Zc\nF1  F2  F3"
