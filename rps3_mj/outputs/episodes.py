@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 import re
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -243,7 +244,7 @@ class Episode:
                 shown (the message names the field and the first bad sample).
         """
         p = Params() if params is None else params
-        get = (
+        get: Callable[[str], Any] = (
             (lambda k: result.get(k))
             if isinstance(result, dict)
             else (lambda k: getattr(result, k, None))

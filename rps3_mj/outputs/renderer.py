@@ -295,8 +295,8 @@ class FrameRenderer:
 
         cam_id = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, camera)
         if cam_id < 0:
-            names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_CAMERA, i) for i in range(m.ncam)]
-            raise ValueError(f"camera {camera!r} not in the scene; cameras: {names}")
+            cams = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_CAMERA, i) for i in range(m.ncam)]
+            raise ValueError(f"camera {camera!r} not in the scene; cameras: {cams}")
         ghost = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, GHOST_BODY)
         if ghost < 0 or m.body_mocapid[ghost] < 0:
             raise ValueError(

@@ -363,7 +363,7 @@ def _render_frames(
                 q,
                 kin.full_pose(x_ref, fr.params),
                 interpolate(t_frames, ep.t, ep.F),
-                interpolate(t_frames, ep.t, ep.error),
+                interpolate(t_frames, ep.t, np.asarray(ep.error)),  # set by Episode
             )
         )
     fr.seconds["state"] += perf_counter() - t0
