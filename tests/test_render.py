@@ -1,7 +1,7 @@
 """Offscreen video rendering (rps3_mj.outputs.video): frame count, size, content at projected positions.
 
-Headless: the module sets MUJOCO_GL=egl before mujoco is imported (if nothing imported mujoco
-earlier in the pytest process); tests that need OpenGL skip with the backend's error otherwise.
+Headless: conftest sets MUJOCO_GL=egl before mujoco is imported; tests that need OpenGL skip
+with the backend's error otherwise.
 """
 
 from __future__ import annotations
@@ -16,9 +16,10 @@ import numpy as np
 import pytest
 
 from rps3_mj import Params
+from rps3_mj.cli import render as cli_render
 from rps3_mj.mj import loader
 from rps3_mj.model import kinematics as kin
-from rps3_mj.outputs import video as render
+from rps3_mj.outputs import episodes, gl_backend, renderer, video
 
 imageio = pytest.importorskip("imageio.v3")
 
@@ -32,9 +33,9 @@ MAGENTA = np.array([1.0, 0.0, 1.0, 1.0])
 
 def _gl_reason() -> str | None:
     try:
-        with render.FrameRenderer(width=16, height=16):
+        with renderer.FrameRenderer(width=16, height=16):
             return None
-    except render.GLBackendError as err:
+    except gl_backend.GLBackendError as err:
         return f"no OpenGL backend for offscreen rendering: {err}"
 
 
@@ -48,7 +49,7 @@ def scene():
     import mujoco
 
     m = loader.load()
-    ghost = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, render.GHOST_BODY)
+    ghost = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, renderer.GHOST_BODY)
     for g in range(m.ngeom):
         if m.geom_bodyid[g] == ghost:
             m.geom_matid[g] = -1
@@ -58,7 +59,7 @@ def scene():
 
 def _episode(
     t_end: float = DURATION, dz_ref: float = 0.23, zc: float = 0.42, controller: str = "SMC"
-) -> render.Episode:
+) -> episodes.Episode:
     """Platform rising 2 cm and tilting slightly; the ghost ``dz_ref`` higher.
 
     The defaults keep both in the iso view at 4:3 and apart: the line of sight from the iso
@@ -69,7 +70,7 @@ def _episode(
     x_ref = x + [0.0, 0.0, dz_ref]
     p = Params()
     F = np.column_stack([200 + 100 * t, 150 - 300 * t, 100 * np.sin(8 * t)])
-    return render.Episode(
+    return episodes.Episode(
         t, kin.full_pose(x, p), kin.full_pose(x_ref, p), F, controller=controller, scenario="test"
     )
 
@@ -98,17 +99,17 @@ def _is_platform_blue(rgb: np.ndarray) -> bool:
 
 def test_frame_times_count_and_slowmo():
     # 0.5 s at 30 fps: frames at 0, 1/30, ..., 15/30 -> 16 frames, the last at 0.5 s exactly
-    t = render.frame_times(0.0, 0.5, 30.0)
+    t = episodes.frame_times(0.0, 0.5, 30.0)
     assert t.shape == (16,)
     assert t[-1] == pytest.approx(0.5, abs=1e-12)
     # slowmo 2: one video second covers 0.5 simulated seconds -> twice the frames
-    assert render.frame_times(0.0, 0.5, 30.0, slowmo=2.0).shape == (31,)
+    assert episodes.frame_times(0.0, 0.5, 30.0, slowmo=2.0).shape == (31,)
     with pytest.raises(ValueError, match="slowmo must be positive"):
-        render.frame_times(0.0, 1.0, 30.0, slowmo=0.0)
+        episodes.frame_times(0.0, 1.0, 30.0, slowmo=0.0)
 
 
 def test_force_colors_diverging():
-    c = render.force_colors([-100.0, 0.0, 100.0, 1e6], 100.0)
+    c = renderer.force_colors([-100.0, 0.0, 100.0, 1e6], 100.0)
     assert c.shape == (4, 4)
     assert c[0, 2] > c[0, 0]  # pulling: blue
     assert c[2, 0] > c[2, 2]  # pushing: red
@@ -117,11 +118,11 @@ def test_force_colors_diverging():
 
 
 def test_parse_size():
-    assert render.parse_size("1280x720") == (1280, 720)
+    assert renderer.parse_size("1280x720") == (1280, 720)
     with pytest.raises(ValueError, match="even"):
-        render.parse_size("321x240")
+        renderer.parse_size("321x240")
     with pytest.raises(ValueError, match="WIDTHxHEIGHT"):
-        render.parse_size("big")
+        renderer.parse_size("big")
 
 
 def test_episode_validation_and_default_error():
@@ -130,9 +131,9 @@ def test_episode_validation_and_default_error():
     np.testing.assert_allclose(ep.error[:, 2], -0.23, atol=1e-12)
     np.testing.assert_allclose(ep.error[:, :2], 0.0, atol=1e-12)
     with pytest.raises(ValueError, match=r"q must have shape \(51, 6\)"):
-        render.Episode(ep.t, ep.q[:, :5], ep.q_ref, ep.F)
+        episodes.Episode(ep.t, ep.q[:, :5], ep.q_ref, ep.F)
     with pytest.raises(ValueError, match="strictly increasing"):
-        render.Episode(ep.t[::-1], ep.q, ep.q_ref, ep.F)
+        episodes.Episode(ep.t[::-1], ep.q, ep.q_ref, ep.F)
 
 
 def test_episode_from_result_drops_diverged_tail():
@@ -146,11 +147,32 @@ def test_episode_from_result_drops_diverged_tail():
         "x_ref": np.tile([0.0, 0.0, 0.5], (n, 1)),
         "F": np.ones((n, 3)),
         "e": np.zeros((n, 3)),
-        "metadata": {"controller": "fl", "scenario": "nominal"},
+        "metadata": {
+            "controller": "fl",
+            "scenario": "nominal",
+            "status": "diverged",
+            "error": "simulation diverged at t = 0.0700 s (analytic plant, fl): platform left "
+            "the workspace",
+        },
     }
-    ep = render.Episode.from_result(res)
+    ep = episodes.Episode.from_result(res)
     assert ep.t.shape == (n - 2,)
     assert (ep.controller, ep.scenario) == ("FL", "nominal")
+    # when and why, from the last recorded sample and the run's error message
+    assert ep.divergence == "diverged at t = 0.07 s: platform left the workspace"
+    top_labels, top_values, _, _ = renderer.overlay_texts(ep, 0.0, np.zeros(3), np.zeros(3))
+    # one "status" label, the text wrapped beside it so that it stays within a narrow panel
+    labels, values = top_labels.split("\n"), top_values.split("\n")
+    assert len(labels) == len(values) and labels[3] == "status" and not any(labels[4:])
+    assert values[3] == "diverged at t = 0.07 s:"
+    assert " ".join(values[3:]) == ep.divergence
+    assert max(len(v) for v in values[3:]) <= renderer.STATUS_LINE_CHARS
+    # the same samples in a run whose status is ok: damage, refused with the first bad sample
+    res["metadata"] = {"controller": "fl", "status": "ok"}
+    with pytest.raises(
+        ValueError, match=r"x\[8\] = \[nan, nan, nan\] is not finite \(t = 0.08 s\)"
+    ):
+        episodes.Episode.from_result(res)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -161,7 +183,7 @@ def test_episode_from_result_drops_diverged_tail():
 def test_clip_frames_size_and_content(scene, tmp_path):
     ep = _episode()
     calls = []
-    stats = render.render_video(
+    stats = video.render_video(
         ep,
         tmp_path / "clip.mp4",
         fps=FPS,
@@ -169,7 +191,7 @@ def test_clip_frames_size_and_content(scene, tmp_path):
         model=scene,
         progress=lambda k, n: calls.append((k, n)),
     )
-    n = len(render.frame_times(0.0, DURATION, FPS))
+    n = len(episodes.frame_times(0.0, DURATION, FPS))
     assert stats.frames == n == 16
     assert calls[-1] == (n, n) and len(calls) == n
     frames = np.stack(list(imageio.imiter(tmp_path / "clip.mp4")))
@@ -179,17 +201,19 @@ def test_clip_frames_size_and_content(scene, tmp_path):
 
     # where the ghost and platform must be: project their world positions with the camera of
     # the same frames (re-rendered with FrameRenderer, whose poses follow the same path)
-    t_frames = render.frame_times(0.0, DURATION, FPS)
-    with render.FrameRenderer(scene, width=SIZE[0], height=SIZE[1]) as fr:
+    t_frames = episodes.frame_times(0.0, DURATION, FPS)
+    with renderer.FrameRenderer(scene, width=SIZE[0], height=SIZE[1]) as fr:
         for k in (0, n - 1):
             x = np.array([np.interp(t_frames[k], ep.t, ep.q[:, j]) for j in kin.X_INDEX])
             x_ref = np.array([np.interp(t_frames[k], ep.t, ep.q_ref[:, j]) for j in kin.X_INDEX])
             fr.set_state(0, kin.full_pose(x, fr.params), kin.full_pose(x_ref, fr.params), ep.F[0])
             direct = fr.render(None).copy()
-            ghost_px = fr.project(fr.body_position(render.GHOST_BODY))
+            ghost_px = fr.project(fr.body_position(renderer.GHOST_BODY))
             plat_px = fr.project(fr.body_position("platform"))
             # the positions come from set_state's pose (mj_forward), not from q by accident
-            np.testing.assert_allclose(fr.body_position(render.GHOST_BODY)[2], x_ref[2], atol=1e-9)
+            np.testing.assert_allclose(
+                fr.body_position(renderer.GHOST_BODY)[2], x_ref[2], atol=1e-9
+            )
             for img in (direct, frames[k]):
                 assert _is_magenta(_patch(img, ghost_px)), _patch(img, ghost_px)
                 assert _is_platform_blue(_patch(img, plat_px)), _patch(img, plat_px)
@@ -202,7 +226,7 @@ def test_clip_frames_size_and_content(scene, tmp_path):
 def test_projection_matches_camera_convention(scene):
     """A point straight ahead of the camera lands at the image centre, and a point above it
     in a higher row number... i.e. upward in the world is upward (smaller row) on screen."""
-    with render.FrameRenderer(scene, width=SIZE[0], height=SIZE[1], camera="iso") as fr:
+    with renderer.FrameRenderer(scene, width=SIZE[0], height=SIZE[1], camera="iso") as fr:
         q = kin.full_pose([0.0, 0.0, 0.5], fr.params)
         fr.set_state(0, q, q, np.zeros(3))
         import mujoco
@@ -219,7 +243,7 @@ def test_projection_matches_camera_convention(scene):
 def test_side_by_side_panels(scene, tmp_path):
     # left: ghost 0.23 m above the platform; right: another height, ghost 0.1 m above
     left, right = _episode(), _episode(dz_ref=0.1, zc=0.5, controller="FL")
-    stats = render.render_video(
+    stats = video.render_video(
         [left, right], tmp_path / "sbs.mp4", fps=FPS, size=(480, 240), model=scene, slowmo=0.5
     )
     frames = list(imageio.imiter(tmp_path / "sbs.mp4"))
@@ -244,7 +268,7 @@ def test_render_from_args_with_saved_result(tmp_path):
     arrays.update(t=t, x=x, x_ref=x, e=np.zeros((n, 3)), F=np.full((n, 3), 170.0))
     Result(metadata={"controller": "smc", "scenario": "nominal"}, **arrays).save(tmp_path / "r")
     parser = argparse.ArgumentParser()
-    render.add_render_arguments(parser)
+    cli_render.add_render_arguments(parser)
     args = parser.parse_args(
         [
             str(tmp_path / "r.npz"),
@@ -256,7 +280,7 @@ def test_render_from_args_with_saved_result(tmp_path):
             "side",
         ]
     )
-    out = render.render_from_args(args)
+    out = cli_render.render_from_args(args)
     assert out == tmp_path / "v.mp4"
     frames = list(imageio.imiter(out))
     assert len(frames) == n and frames[0].shape == (120, 160, 3)
@@ -265,18 +289,18 @@ def test_render_from_args_with_saved_result(tmp_path):
 @needs_gl
 def test_bad_camera_and_size(scene, tmp_path):
     with pytest.raises(ValueError, match="camera 'nope' not in the scene"):
-        render.render_video(_episode(), tmp_path / "x.mp4", size=SIZE, camera="nope", model=scene)
+        video.render_video(_episode(), tmp_path / "x.mp4", size=SIZE, camera="nope", model=scene)
     assert not (tmp_path / "x.mp4").exists()
 
 
 def test_missing_backend_says_what_to_install(tmp_path):
     """With a backend that cannot work here, the error names the packages to install."""
-    # MuJoCo's own import crashes (AttributeError inside PyOpenGL) when MUJOCO_GL=osmesa and
-    # libOSMesa is missing; rps3_mj.outputs.video turns that into a GLBackendError with the fix.
+    # MUJOCO_GL=osmesa without libOSMesa: the backend's probe fails in its subprocess and
+    # the GLBackendError gives the fix
     code = (
         "try:\n"
         "    from rps3_mj.outputs import video as render\n"
-        "    render.FrameRenderer(width=16, height=16)\n"
+        "    renderer.FrameRenderer(width=16, height=16)\n"
         "except Exception as e:\n"
         "    print('ERR', type(e).__name__, e)\n"
         "else:\n"

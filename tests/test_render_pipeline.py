@@ -18,37 +18,37 @@ from test_render import needs_gl
 from rps3_mj import Params
 from rps3_mj.mj import loader
 from rps3_mj.model import kinematics as kin
-from rps3_mj.outputs import video as render
+from rps3_mj.outputs import encoder, episodes, renderer, video
 
 pytestmark = needs_gl
 
 W, H = 240, 180
 
 
-def _episode(n: int = 31, controller: str = "SMC") -> render.Episode:
+def _episode(n: int = 31, controller: str = "SMC") -> episodes.Episode:
     t = np.linspace(0.0, 1.0, n)
     x_ref = np.column_stack([0.1 * np.sin(6 * t), 0.1 * np.cos(6 * t), 0.5 + 0.05 * t])
     x = x_ref + 0.03 * np.exp(-3 * t)[:, None] * np.array([1.0, -1.0, 0.3])
     F = 170 + np.column_stack([150 * np.sin(6 * t + a) for a in (0.0, 2.1, 4.2)])
     p = Params()
-    return render.Episode(
+    return episodes.Episode(
         t, kin.full_pose(x, p), kin.full_pose(x_ref, p), F, controller=controller, scenario="test"
     )
 
 
-def _frame(fr: render.FrameRenderer, ep: render.Episode, k: int) -> np.ndarray:
+def _frame(fr: renderer.FrameRenderer, ep: episodes.Episode, k: int) -> np.ndarray:
     fr.set_state(0, ep.q[k], ep.q_ref[k], ep.F[k])
-    return fr.render([render.overlay_texts(ep, ep.t[k], ep.F[k], ep.error[k])]).copy()
+    return fr.render([renderer.overlay_texts(ep, ep.t[k], ep.F[k], ep.error[k])]).copy()
 
 
 def test_fast_context_without_unused_uploads_is_pixel_identical(monkeypatch):
     ep = _episode()
-    with render.FrameRenderer(width=W, height=H, f_max=400.0) as fr:
+    with renderer.FrameRenderer(width=W, height=H, f_max=400.0) as fr:
         shrunk = [_frame(fr, ep, k) for k in (0, 15, 30)]
         assert fr.model.vis.quality.shadowsize == 1
     with monkeypatch.context() as mp:  # the same renderer uploading every texture + shadow map
-        mp.setattr(render, "drop_unused_gl_resources", lambda m: None)
-        with render.FrameRenderer(width=W, height=H, f_max=400.0) as fr:
+        mp.setattr(renderer, "drop_unused_gl_resources", lambda m: None)
+        with renderer.FrameRenderer(width=W, height=H, f_max=400.0) as fr:
             full = [_frame(fr, ep, k) for k in (0, 15, 30)]
             assert fr.model.vis.quality.shadowsize > 1
     for a, b in zip(shrunk, full, strict=True):
@@ -62,10 +62,10 @@ def test_the_pixel_comparison_sees_a_dropped_texture_that_is_used():
     ep = _episode()
     m = loader.load()
     shrunk_model = copy.deepcopy(m)
-    render.drop_unused_gl_resources(shrunk_model)
-    with render.FrameRenderer(m, width=W, height=H, quality="full") as fr:
+    renderer.drop_unused_gl_resources(shrunk_model)
+    with renderer.FrameRenderer(m, width=W, height=H, quality="full") as fr:
         a = _frame(fr, ep, 0)
-    with render.FrameRenderer(shrunk_model, width=W, height=H, quality="full") as fr:
+    with renderer.FrameRenderer(shrunk_model, width=W, height=H, quality="full") as fr:
         b = _frame(fr, ep, 0)
     assert np.abs(a.astype(int) - b).max() > 20
 
@@ -108,7 +108,7 @@ def test_encoder_receives_the_frames_of_a_plain_render_loop(monkeypatch, tmp_pat
     left, right = _episode(), _episode(controller="FL")
     rec = _Recorder()
     monkeypatch.setattr(imageio_ffmpeg, "write_frames", rec)
-    stats = render.render_video(
+    stats = video.render_video(
         [left, right], tmp_path / "v.mp4", fps=30.0, size=(2 * W, H), f_max=400.0
     )
     assert rec.stopped == "closed" and rec.thread != threading.current_thread().name
@@ -116,8 +116,8 @@ def test_encoder_receives_the_frames_of_a_plain_render_loop(monkeypatch, tmp_pat
     assert rec.kwargs["codec"] == "libx264"
     assert rec.kwargs["output_params"] == ["-crf", "23", "-preset", "veryfast"]
     # the reference: each frame posed, drawn and read before the next one is posed
-    t_frames = render.frame_times(0.0, 1.0, 30.0)
-    with render.FrameRenderer(width=2 * W, height=H, panels=2, f_max=400.0) as fr:
+    t_frames = episodes.frame_times(0.0, 1.0, 30.0)
+    with renderer.FrameRenderer(width=2 * W, height=H, panels=2, f_max=400.0) as fr:
         for k in (0, 1, 17, 30):
             texts = []
             for i, ep in enumerate((left, right)):
@@ -126,7 +126,7 @@ def test_encoder_receives_the_frames_of_a_plain_render_loop(monkeypatch, tmp_pat
                 F = np.array([np.interp(t_frames[k], ep.t, ep.F[:, j]) for j in range(3)])
                 e = np.array([np.interp(t_frames[k], ep.t, ep.error[:, j]) for j in range(3)])
                 fr.set_state(i, kin.full_pose(x, fr.params), kin.full_pose(xr, fr.params), F)
-                texts.append(render.overlay_texts(ep, float(t_frames[k]), F, e))
+                texts.append(renderer.overlay_texts(ep, float(t_frames[k]), F, e))
             np.testing.assert_array_equal(rec.frames[k], fr.render(texts), err_msg=f"frame {k}")
 
 
@@ -136,7 +136,7 @@ def test_encoder_failure_reaches_the_caller_and_leaves_no_file(monkeypatch, tmp_
     rec = _Recorder(fail_at=5)
     monkeypatch.setattr(imageio_ffmpeg, "write_frames", rec)
     with pytest.raises(OSError, match="No space left"):
-        render.render_video(_episode(), tmp_path / "v.mp4", size=(W, H))
+        video.render_video(_episode(), tmp_path / "v.mp4", size=(W, H))
     assert len(rec.frames) == 5
     assert list(tmp_path.iterdir()) == []
     assert not [t for t in threading.enumerate() if t.name == "rps3-ffmpeg"]
@@ -153,7 +153,7 @@ def test_interrupt_kills_the_encoder_and_leaves_no_file(monkeypatch, tmp_path):
             raise KeyboardInterrupt
 
     with pytest.raises(KeyboardInterrupt):
-        render.render_video(_episode(), tmp_path / "v.mp4", size=(W, H), progress=progress)
+        video.render_video(_episode(), tmp_path / "v.mp4", size=(W, H), progress=progress)
     assert rec.stopped == "killed"
     assert list(tmp_path.iterdir()) == []
     assert not [t for t in threading.enumerate() if t.name == "rps3-ffmpeg"]
@@ -169,7 +169,7 @@ def test_interrupt_that_loses_the_encoders_wake_up_still_stops(monkeypatch, tmp_
 
     rec = _Recorder()
     monkeypatch.setattr(imageio_ffmpeg, "write_frames", rec)
-    real_put = render.FrameEncoder.put
+    real_put = encoder.FrameEncoder.put
     calls = []
 
     def put(self, frame):
@@ -185,12 +185,12 @@ def test_interrupt_that_loses_the_encoders_wake_up_still_stops(monkeypatch, tmp_
             cond._waiters.appendleft(stale)  # what the interrupted notify leaves behind
             raise KeyboardInterrupt
 
-    monkeypatch.setattr(render.FrameEncoder, "put", put)
+    monkeypatch.setattr(encoder.FrameEncoder, "put", put)
     done = []
 
     def go():
         try:
-            render.render_video(_episode(), tmp_path / "v.mp4", size=(W, H))
+            video.render_video(_episode(), tmp_path / "v.mp4", size=(W, H))
         except KeyboardInterrupt:
             done.append("interrupted")
 
