@@ -24,6 +24,10 @@ are noisy: the load average is printed with the results) and the summary is prin
   kernel (``rps3_mj.sim.analytic_rollout``), each in a fresh process.
 * ``batched_dynamics``: ``validate/bench_dynamics.py``'s ``measure()`` (skipped if absent).
 * ``simulate_cli``: the bare ``rps3 simulate`` end to end (a subprocess); reference: goal 5 s.
+* ``cold_start``: the bare ``rps3 simulate`` end to end with an empty numba cache (a fresh
+  install's first run: every kernel compiled) vs the same command warm (the cache it filled),
+  each a fresh process with ``NUMBA_CACHE_DIR`` pointing at one new temporary folder; the
+  warm figure is the best of two runs. Goal: ratio <= 2.5.
 * ``paper_figures``: the full ``validate/paper_figures.py --plant both`` run; reference: goal
   60 s.
 * ``render``: frames/s at 640x480 of ``rps3_mj.outputs.video.render_video`` including the
@@ -68,6 +72,7 @@ LINES = (
     "analytic_kernel",
     "batched_dynamics",
     "simulate_cli",
+    "cold_start",
     "paper_figures",
     "render",
 )
@@ -584,6 +589,43 @@ def bench_simulate_cli() -> list[Line]:
     ]
 
 
+def bench_cold_start() -> list[Line]:
+    """Cold (empty numba cache) vs warm ``rps3 simulate``, fresh processes, one run."""
+    with tempfile.TemporaryDirectory() as tmp:
+        cache = Path(tmp) / "numba_cache"
+        cache.mkdir()
+        env = dict(os.environ, NUMBA_CACHE_DIR=str(cache))
+
+        def once(k: int) -> float:
+            code = (
+                "import sys; from rps3_mj.cli import main; "
+                f"sys.exit(main(['simulate', '--out', {str(Path(tmp) / f'out{k}')!r}]))"
+            )
+            t0 = time.perf_counter()
+            subprocess.run(
+                [sys.executable, "-c", code],
+                cwd=tmp,
+                env=env,
+                check=True,
+                stdout=subprocess.DEVNULL,
+                stderr=subprocess.DEVNULL,
+            )
+            return time.perf_counter() - t0
+
+        cold = once(0)
+        warm = min(once(1), once(2))
+    return [
+        Line(
+            "cold_start",
+            cold / warm,
+            f"cold {cold:.1f} s",
+            f"warm {warm:.1f} s",
+            "rps3 simulate (nominal, SMC + FL, MuJoCo, 10 s), empty numba cache vs the "
+            "cache it filled, fresh processes; goal <= 2.5",
+        )
+    ]
+
+
 def bench_paper_figures(quick: bool) -> list[Line]:
     args = ["--plant", "both"] + (["--quick"] if quick else [])
     with tempfile.TemporaryDirectory() as tmp:
@@ -803,6 +845,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "analytic_kernel": bench_analytic_kernel,
         "batched_dynamics": bench_batched_dynamics,
         "simulate_cli": bench_simulate_cli,
+        "cold_start": bench_cold_start,
         "paper_figures": lambda: bench_paper_figures(args.quick),
         "render": bench_render,
     }

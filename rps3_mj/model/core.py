@@ -514,7 +514,6 @@ def _reduced(Mx, bx, Jxi, Jd):
     return Mt, Vt
 
 
-@_jitable
 def _fill(par, pi, pos, vel, frc, si, mode, flags, out, oi):
     """Every per-state quantity of state ``si`` with parameters ``pi``, written to ``out[:, oi]``.
 
@@ -952,21 +951,52 @@ def _scale3(s, M):
 #: parameter row ``pi`` of ``par`` (``Model.kpar``) into column ``oi`` of ``out`` (ROWS, m);
 #: ``flags`` an OR of the groups (plus :data:`LEGS` for legs with mass), ``mode`` one of
 #: MODE_POSE, MODE_TASK, MODE_QD; fields at the row offsets ``O_*`` (e.g. ``O_F``).
-fill_kernel = _fill
+#: Plain Python until :func:`register_jitables` makes it the numba dispatcher of :func:`_fill`.
+fill_kernel: Any = _fill
+
+_DISPATCHER_LOCK = threading.Lock()
 
 
 def register_jitables() -> None:
-    """Register the kernel and its helpers with numba (imports numba)."""
+    """Register the kernel's helpers with numba and make :data:`fill_kernel` ONE compiled
+    function (a numba dispatcher, cached on disk) shared by every compiled caller (imports
+    numba).
+
+    One dispatcher, not a ``register_jitable`` overload: numba keys an overload's compiled
+    code on the caller's compile flags (parallel or not, top-level or nested), so the core
+    (~6 s of CPU to compile) was compiled again for every kind of caller, three times in one
+    ``rps3 simulate`` on an empty cache (measured; ``validate/bench.py`` ``cold_start``). A
+    dispatcher compiles once per argument types, and every caller passes the same ones.
+    """
+    global fill_kernel
+    import numba
+
     from rps3_mj.model import jit
 
     jit.register(_JITABLE)
+    with _DISPATCHER_LOCK:
+        if fill_kernel is _fill:
+            fill_kernel = numba.njit(
+                [_FILL_SIGNATURE(numba.types)], cache=True, nogil=True, error_model="numpy"
+            )(_fill)
+
+
+def _FILL_SIGNATURE(t: Any) -> tuple[Any, ...]:  # noqa: N802 - a constant, built lazily
+    """The one signature :data:`fill_kernel` is compiled for (given explicitly: called from
+    compiled code with constant arguments, a lazy dispatcher would compile a variant per
+    combination of literal values). Every array is a writable 2-D float64 array of any layout
+    (C-contiguous ones convert; ``out`` is a column slice in :func:`_run_chunked`), every
+    index, mode and flag an int64 (constants convert)."""
+    a = t.float64[:, :]
+    i = t.int64
+    return (a, i, a, a, a, i, i, i, a, i)
 
 
 def _fill_loop(par, pos, vel, frc, mode, flags, out):  # compiled by numba (see _kernel)
     nb = pos.shape[0]
     one_set = par.shape[0] == 1
     for i in range(nb):
-        _fill(par, 0 if one_set else i, pos, vel, frc, i, mode, flags, out, i)
+        fill_kernel(par, 0 if one_set else i, pos, vel, frc, i, mode, flags, out, i)
 
 
 #: Batches at least this large are split over the cores: chunks of states handed to a pool of
@@ -1043,7 +1073,7 @@ def _screened_forward_loop(par, pos, vel, frc, flags, tol, lmin, lmax, cmax, sdd
             fin = fin and np.isfinite(vel[i, j]) and np.isfinite(frc[i, j])
         if not fin:
             return False
-        _fill(par, 0, pos, vel, frc, i, MODE_POSE, flags, scratch, 0)
+        fill_kernel(par, 0, pos, vel, frc, i, MODE_POSE, flags, scratch, 0)
         if not (scratch[O_DEN, 0] > 0.0 and pos[i, 2] > 0.0 and scratch[O_COND, 0] <= cmax):
             return False
         for j in range(3):

@@ -27,11 +27,13 @@ from __future__ import annotations
 import functools
 import hashlib
 import inspect
+import os
+from pathlib import Path
 from collections.abc import Callable, Sequence
 from types import ModuleType
 from typing import Any
 
-__all__ = ["compile_cached", "register", "source_digest"]
+__all__ = ["cache_is_fresh", "compile_cached", "register", "source_digest"]
 
 
 @functools.cache
@@ -51,13 +53,24 @@ def source_digest(modules: Sequence[ModuleType]) -> int:
     return int.from_bytes(h.digest()[:8], "little") >> 2 or 1
 
 
+#: Functions already registered in this process (see :func:`register`).
+_REGISTERED: set[Callable[..., Any]] = set()
+
+
 def register(functions: Sequence[Callable[..., Any]]) -> None:
     """Make plain Python kernel helpers callable from compiled code (numba's
-    ``register_jitable``; they stay plain Python for the numpy path)."""
+    ``register_jitable``; they stay plain Python for the numpy path).
+
+    Each function is registered once per process: every ``register_jitable`` call makes a
+    new numba overload template with an empty cache of compiled signatures, so registering
+    the core's kernel again for each compiled caller compiled it again for each (three times
+    in one ``rps3 simulate``, about 6 s of CPU each)."""
     from numba.extending import register_jitable
 
     for fn in functions:
-        register_jitable(fn)
+        if fn not in _REGISTERED:
+            register_jitable(fn)
+            _REGISTERED.add(fn)
 
 
 def compile_cached(
@@ -77,3 +90,37 @@ def compile_cached(
     if parallel:
         return numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy")(fn)
     return numba.njit(cache=True, nogil=True, error_model="numpy")(fn)
+
+
+def _cache_dirs(source: str) -> list[Path]:
+    """Where numba keeps the on-disk cache of functions defined in ``source`` (numba's cache
+    locators, in its order): ``$NUMBA_CACHE_DIR/<folder>_<sha1 of the folder>`` when that is
+    set, else ``__pycache__`` beside the file, else the user-wide ``~/.cache/numba/...``."""
+    folder = os.path.dirname(os.path.abspath(source))
+    sub = f"{os.path.basename(folder)}_{hashlib.sha1(folder.encode()).hexdigest()}"
+    env = os.environ.get("NUMBA_CACHE_DIR")
+    if env:
+        return [Path(env) / sub]
+    user = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "numba" / sub
+    return [Path(folder) / "__pycache__", user]
+
+
+def cache_is_fresh(kernel_source: str, deps: Sequence[str] = ()) -> bool:
+    """Whether numba's cache holds kernels of the module file ``kernel_source`` written after
+    that file and every file of ``deps`` last changed (the files' paths), i.e. whether the
+    next run will most likely load them instead of compiling (seconds to tens of seconds).
+    A file-system check that does not import numba (fast enough for a first-run notice); a
+    heuristic, not a guarantee: numba itself decides by the sources' content."""
+    stem = os.path.splitext(os.path.basename(kernel_source))[0]
+    try:
+        changed = max(os.stat(f).st_mtime for f in (kernel_source, *deps))
+    except OSError:
+        return False
+    for folder in _cache_dirs(kernel_source):
+        try:
+            index = [p.stat().st_mtime for p in folder.glob(f"{stem}.*.nbi")]
+        except OSError:
+            continue
+        if index and max(index) >= changed:
+            return True
+    return False
