@@ -22,11 +22,19 @@ import json
 import math
 import os
 import secrets
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
-__all__ = ["TEMP_MARK", "Outputs", "atomic_path", "dumps_strict", "json_ready", "temporary_name"]
+__all__ = [
+    "TEMP_MARK",
+    "Outputs",
+    "atomic_path",
+    "describe_files",
+    "dumps_strict",
+    "json_ready",
+    "temporary_name",
+]
 
 #: Marker in the name of every temporary file (``.<name>.part-<random><suffix>``).
 TEMP_MARK = ".part-"
@@ -82,6 +90,12 @@ def atomic_path(final: str | os.PathLike[str], *, overwrite: bool = True) -> Ite
         if not tmp.exists():
             raise FileNotFoundError(f"nothing was written to the temporary file {tmp}")
         _publish(tmp, path, overwrite)
+    except OSError as exc:
+        if exc.errno is None or str(path) in str(exc):
+            raise
+        # the writer's error names the hidden temporary file, or no file (ENOSPC from a
+        # flush): name the file the user asked for
+        raise type(exc)(exc.errno, f"{exc.strerror or exc} (writing {path})") from exc
     finally:
         with contextlib.suppress(FileNotFoundError):
             tmp.unlink()
@@ -100,6 +114,7 @@ class Outputs:
     def __init__(self, *, overwrite: bool = False) -> None:
         self.overwrite = bool(overwrite)
         self.created: list[Path] = []
+        self._before: dict[Path, tuple[int, int, int] | None] = {}
 
     def may_write(self, path: str | os.PathLike[str]) -> bool:
         """Whether ``path`` may be (re)written: new, created by this run, or ``overwrite``."""
@@ -108,7 +123,11 @@ class Outputs:
 
     def check(self, paths: Iterable[str | os.PathLike[str]]) -> None:
         """Raise ``FileExistsError`` naming every path that exists and may not be replaced."""
-        taken = [Path(p) for p in paths if not self.may_write(p)]
+        paths = [Path(p) for p in paths]
+        for p in paths:
+            if p not in self._before:
+                self._before[p] = _identity(p)
+        taken = [p for p in paths if not self.may_write(p)]
         if taken:
             names = ", ".join(str(p) for p in taken[:4]) + (
                 f" and {len(taken) - 4} more" if len(taken) > 4 else ""
@@ -134,6 +153,42 @@ class Outputs:
             p = Path(path)
             if p not in self.created:
                 self.created.append(p)
+
+    def kept(self) -> list[Path]:
+        """The complete files this run left on disk, read from the disk (not from what the
+        writers reported, which an interrupt or an error can cut short): every path passed
+        to :meth:`check` or recorded that exists now and is not the file that was there
+        before the run (new, or replaced under ``overwrite``), in the order planned."""
+        out = []
+        for p in dict.fromkeys([*self._before, *self.created]):
+            now = _identity(p)
+            if now is not None and (p not in self._before or now != self._before[p]):
+                out.append(p)
+        return out
+
+
+def _identity(path: Path) -> tuple[int, int, int] | None:
+    """(inode, size, mtime in ns) of a file, None if there is none: a replaced file (a rename
+    onto it) has a new inode."""
+    try:
+        st = path.stat()
+    except OSError:
+        return None
+    return (st.st_ino, st.st_size, st.st_mtime_ns)
+
+
+def describe_files(paths: Sequence[Path], *, limit: int = 12) -> str:
+    """``"3 complete file(s) in out: a.npz, a.csv, b.png"`` (names relative to their common
+    folder; at most ``limit`` names, then ``"and N more"``); ``"no complete file"`` if none."""
+    if not paths:
+        return "no complete file"
+    folders = {p.parent for p in paths}
+    names = [p.name for p in paths] if len(folders) == 1 else [str(p) for p in paths]
+    shown = ", ".join(names[:limit]) + (
+        f" and {len(names) - limit} more" if len(names) > limit else ""
+    )
+    where = f" in {next(iter(folders))}" if len(folders) == 1 else ""
+    return f"{len(paths)} complete file(s){where}: {shown}"
 
 
 def json_ready(obj: Any) -> Any:

@@ -238,7 +238,7 @@ def test_sigterm_during_the_simulation_leaves_nothing(tmp_path) -> None:
         sig,
     )  # made once all checks passed
     line = _one_line_interrupt(proc, sig, status)
-    assert "while simulating SMC and FL" in line and "no file was completed" in line
+    assert "simulating SMC and FL" in line and "no file was written" in line
     assert list(out.iterdir()) == []
 
 

@@ -14,9 +14,15 @@ e.g. a ``--video`` option can reuse them; options are added to its parser in
 :func:`add_simulate_arguments`.
 
 Errors (:func:`main`): a user mistake (``ValueError``, ``OSError``, ``RuntimeError``) is one
-line on stderr and exit status 2; SIGINT / SIGTERM end the command with one line saying what was
-interrupted and which complete files were kept, exit status 130 / 143 (files are written under
-temporary names, so nothing half-written is left under a final name).
+line on stderr and exit status 2 (naming the complete files the command kept, if any); SIGINT /
+SIGTERM at any moment (also while the modules load or kernels compile) end the command with one
+line saying what was interrupted and which complete files are on disk, exit status 130 / 143
+(files are written under temporary names, so nothing half-written is left under a final name).
+The signal handlers are installed first, before the subcommands' modules are imported (this
+module imports them only when :func:`main` or one of the names below is used).
+
+Option values given as a fixed set of choices are case-insensitive everywhere (``--controller
+SMC``, ``--scenario Nominal``), see :class:`rps3_mj.cli.argtypes.OneLineParser`.
 """
 
 from __future__ import annotations
@@ -24,14 +30,7 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Callable, Sequence
-
-from rps3_mj.cli.argtypes import OneLineParser
-from rps3_mj.cli.render import add_render
-from rps3_mj.cli.session import Interrupted, Session, catch_signals
-from rps3_mj.cli.simulate import add_simulate, add_simulate_arguments, format_table, run_simulate
-from rps3_mj.cli.sweep import add_sweep
-from rps3_mj.cli.view import add_view
-from rps3_mj.outputs.progress import ProgressBar
+from typing import Any
 
 __all__ = [
     "SUBCOMMANDS",
@@ -43,18 +42,45 @@ __all__ = [
     "run_simulate",
 ]
 
+#: Names re-exported from the subcommand modules, imported on first use (module __getattr__).
+_LAZY = {
+    "ProgressBar": "rps3_mj.outputs.progress",
+    "add_simulate_arguments": "rps3_mj.cli.simulate",
+    "format_table": "rps3_mj.cli.simulate",
+    "run_simulate": "rps3_mj.cli.simulate",
+    "SUBCOMMANDS": "",
+}
 
-#: Subcommand registrars, ``add(subparsers)``; append to add a subcommand.
-SUBCOMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [
-    add_simulate,
-    add_render,
-    add_view,
-    add_sweep,
-]
+
+def _subcommands() -> list[Callable[[argparse._SubParsersAction], None]]:
+    from rps3_mj.cli.render import add_render
+    from rps3_mj.cli.simulate import add_simulate
+    from rps3_mj.cli.sweep import add_sweep
+    from rps3_mj.cli.view import add_view
+
+    return [add_simulate, add_render, add_view, add_sweep]
+
+
+_REGISTRARS: list[Callable[[argparse._SubParsersAction], None]] = []
+
+
+def __getattr__(name: str) -> Any:
+    if name == "SUBCOMMANDS":
+        #: Subcommand registrars, ``add(subparsers)``; append to add a subcommand.
+        if not _REGISTRARS:
+            _REGISTRARS.extend(_subcommands())
+        return _REGISTRARS
+    if name in _LAZY:
+        import importlib
+
+        return getattr(importlib.import_module(_LAZY[name]), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The ``rps3`` argument parser with every registered subcommand."""
+    from rps3_mj.cli.argtypes import OneLineParser
+
     parser = OneLineParser(
         prog="rps3",
         description="3-RPS parallel manipulator (Shahidi et al. 2017): SMC and "
@@ -62,7 +88,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
-    for add in SUBCOMMANDS:
+    for add in __getattr__("SUBCOMMANDS"):
         add(sub)
     return parser
 
@@ -70,21 +96,33 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``rps3``; returns the exit code (2: a user mistake, 130/143: SIGINT/
     SIGTERM)."""
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    session = Session(args.command, overwrite=bool(getattr(args, "overwrite", False)))
-    args.session = session
-    with catch_signals():
+    from rps3_mj.cli.session import Interrupted, Session, catch_signals
+
+    words = list(sys.argv[1:] if argv is None else argv)
+    command = next((w for w in words if not w.startswith("-")), "")
+    session = Session(command)
+    session.activity = "loading its modules"
+    with catch_signals() as fired:
         try:
+            parser = build_parser()
+            args = parser.parse_args(words)
+            session = Session(args.command, overwrite=bool(getattr(args, "overwrite", False)))
+            session.activity = "checking the options"
+            args.session = session
             return int(args.func(args))
-        except KeyboardInterrupt as exc:
-            signum = exc.signum if isinstance(exc, Interrupted) else 2
-            end_bar = "\n" if sys.stderr.isatty() else ""  # below a progress bar's line
-            sys.stderr.write(end_bar + session.interrupted_message(signum) + "\n")
-            return 128 + signum
-        except (ValueError, RuntimeError, OSError) as exc:
-            sys.stderr.write(f"rps3 {args.command}: error: {_one_line(exc)}\n")
-            return 2
+        except BaseException as exc:
+            if fired or isinstance(exc, KeyboardInterrupt):
+                # an interrupt, also one that a library turned into another exception
+                signum = fired[0] if fired else getattr(exc, "signum", 2)
+                if isinstance(exc, Interrupted):
+                    signum = exc.signum
+                end_bar = "\n" if sys.stderr.isatty() else ""  # below a progress bar's line
+                sys.stderr.write(end_bar + session.interrupted_message(signum) + "\n")
+                return 128 + signum
+            if isinstance(exc, (ValueError, RuntimeError, OSError)):
+                sys.stderr.write(session.error_message(_one_line(exc)) + "\n")
+                return 2
+            raise
 
 
 def _one_line(exc: BaseException) -> str:

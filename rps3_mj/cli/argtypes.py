@@ -4,9 +4,10 @@ one-line usage error (exit status 2) that names the option and what it expected.
 from __future__ import annotations
 
 import argparse
+import difflib
 import math
 from collections.abc import Callable
-from typing import NoReturn
+from typing import Any, NoReturn
 
 __all__ = ["OneLineParser", "duration_seconds", "positive_number", "scenario_name"]
 
@@ -20,6 +21,17 @@ class OneLineParser(argparse.ArgumentParser):
     def error(self, message: str) -> NoReturn:  # type: ignore[override]
         text = " ".join(str(message).split())
         self.exit(2, f"{self.prog}: error: {text} ({self.prog} --help lists the options)\n")
+
+    def _get_value(self, action: argparse.Action, arg_string: str) -> Any:
+        """One rule for every option with a fixed set of word choices: case-insensitive
+        (``--controller SMC`` is ``smc``, as ``--scenario Nominal`` is ``nominal``)."""
+        value = super()._get_value(action, arg_string)
+        choices = action.choices
+        if isinstance(value, str) and choices is not None and value not in choices:
+            match = [c for c in choices if isinstance(c, str) and c.lower() == value.lower()]
+            if len(match) == 1:
+                return match[0]
+        return value
 
 
 def positive_number(what: str, unit: str) -> Callable[[str], float]:
@@ -50,4 +62,6 @@ def scenario_name(name: str) -> str:
     try:
         return scenarios.get(name).name
     except ValueError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from None
+        close = difflib.get_close_matches(name.strip().lower(), scenarios.names(), n=1)
+        hint = f" (did you mean {close[0]!r}?)" if close else ""
+        raise argparse.ArgumentTypeError(f"{exc}{hint}") from None

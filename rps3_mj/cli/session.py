@@ -19,7 +19,7 @@ import signal
 import threading
 from collections.abc import Iterator
 
-from rps3_mj.files import Outputs
+from rps3_mj.files import Outputs, describe_files
 
 __all__ = [
     "EXIT_SIGINT",
@@ -54,15 +54,20 @@ class Interrupted(KeyboardInterrupt):
 
 
 @contextlib.contextmanager
-def catch_signals() -> Iterator[None]:
+def catch_signals() -> Iterator[list[int]]:
     """Within the block, SIGINT and SIGTERM raise :class:`Interrupted` (once: later signals
     while unwinding are ignored, so that cleanup finishes). Only in the main thread; handlers
     are restored afterwards. A signal the process ignores (e.g. SIGINT of a background job)
-    stays ignored."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
+    stays ignored.
+
+    Yields the list of signals received (empty until one arrives): a library may turn the
+    ``Interrupted`` raised inside it into another exception (an extension module's import
+    reports it as an ``ImportError``, which the video module reports as a missing OpenGL),
+    so the caller judges by this list, not by the exception's type."""
     fired: list[int] = []
+    if threading.current_thread() is not threading.main_thread():
+        yield fired
+        return
 
     def handler(signum: int, frame: object) -> None:
         if fired:
@@ -78,7 +83,7 @@ def catch_signals() -> Iterator[None]:
         old[sig] = prev
         signal.signal(sig, handler)
     try:
-        yield
+        yield fired
     finally:
         for sig, prev in old.items():
             signal.signal(sig, prev)
@@ -136,18 +141,28 @@ class Session:
         self.outputs = Outputs(overwrite=overwrite)
         self.activity = "starting"
 
+    def kept_message(self) -> str:
+        """``"kept 2 complete file(s) in out: a.npz, a.csv"`` or ``"no file was written"``:
+        what this command left on disk (read from the disk, see
+        :meth:`rps3_mj.files.Outputs.kept`)."""
+        kept = self.outputs.kept()
+        return f"kept {describe_files(kept)}" if kept else "no file was written"
+
     def interrupted_message(self, signum: int) -> str:
-        """One line: what was interrupted and which complete files were kept."""
+        """One line: what was interrupted and which complete files are on disk."""
         name = signal.Signals(signum).name
-        kept = self.outputs.created
-        if kept:
-            shown = ", ".join(str(p) for p in kept[:6]) + (
-                f" and {len(kept) - 6} more" if len(kept) > 6 else ""
-            )
-            what = f"kept {len(kept)} complete file(s): {shown}"
-        else:
-            what = "no file was completed, none was left"
         return (
-            f"rps3 {self.command}: interrupted by {name} while {self.activity}; {what}; "
-            f"nothing half-written remains"
+            f"rps3 {self.command}: interrupted by {name} while {self.activity}; "
+            f"{self.kept_message()}; nothing half-written remains"
+        )
+
+    def error_message(self, text: str) -> str:
+        """One line for a failed command: the error, and the files it kept if any (with how
+        to replace them: a re-run refuses to overwrite them)."""
+        kept = self.outputs.kept()
+        if not kept:
+            return f"rps3 {self.command}: error: {text}"
+        return (
+            f"rps3 {self.command}: error: {text}; kept {describe_files(kept)} "
+            f"(complete; --overwrite replaces them)"
         )

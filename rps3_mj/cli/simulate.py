@@ -26,6 +26,7 @@ from typing import Any, TextIO
 import numpy as np
 
 from rps3_mj.cli.argtypes import duration_seconds, positive_number, scenario_name
+from rps3_mj.cli.formats import sig
 from rps3_mj.cli.session import Session, format_bytes, memory_limit
 from rps3_mj.outputs.plot_worker import PlotWorker
 from rps3_mj.outputs.progress import ProgressBar
@@ -33,10 +34,12 @@ from rps3_mj.sim.results import ARRAY_FIELDS, Metrics, Result, metrics
 from rps3_mj.studies import scenarios
 
 __all__ = [
+    "FIRST_RUN_NOTICE",
     "PLOT_NAMES",
     "add_simulate",
     "add_simulate_arguments",
     "format_table",
+    "kernels_cached",
     "memory_needed",
     "output_stem",
     "run_simulate",
@@ -51,23 +54,13 @@ PLOT_NAMES: tuple[str, ...] = ("tracking", "error", "force", "sliding")
 # the summary table
 
 
-def _sig(v: float, width: int = 8) -> str:
-    """A number with 3 significant figures (scientific notation when small or large)."""
-    if not math.isfinite(v):
-        return f"{'never' if v > 0 else 'n/a':>{width}}"
-    if v == 0.0:
-        return f"{'0':>{width}}"
-    text = f"{v:#.3g}"  # '#' keeps significant trailing zeros (0.390), drop a bare point (537.)
-    return f"{text.rstrip('.') if text.endswith('.') else text:>{width}}"
-
-
 def format_table(rows: Sequence[tuple[str, Metrics]]) -> str:
     """The summary table, per axis phi / theta / Zc: RMS and peak error over the second half of
     the run (steady tracking) in mrad, mrad, mm; reaching time (s); peak force (N). Numbers
     carry 3 significant figures (``2.32e-04`` mrad, not ``0.00``)."""
 
     def trip(v: np.ndarray, scale: float = 1e3) -> str:
-        return " ".join(_sig(float(x) * scale) for x in v)
+        return " ".join(sig(float(x) * scale, 8) for x in v)
 
     w = 26
     head = (
@@ -84,7 +77,7 @@ def format_table(rows: Sequence[tuple[str, Metrics]]) -> str:
     for name, m in rows:
         lines.append(
             f"{name:<18} | {trip(m.rms_steady)} | {trip(m.peak_steady)} | "
-            f"{trip(m.reaching_time, 1.0)} | {_sig(m.peak_force)}"
+            f"{trip(m.reaching_time, 1.0)} | {sig(m.peak_force, 8)}"
         )
     return "\n".join(lines)
 
@@ -137,6 +130,38 @@ def memory_needed(duration: float, control_dt: float, runs: int) -> float:
     samples = math.floor(duration / control_dt + 0.5) + 1
     per_sample = 8 * sum(ARRAY_FIELDS.values())
     return float(samples) * per_sample * (runs + 2)
+
+
+# ---------------------------------------------------------------------------------------------
+# the first run
+
+#: The line ``rps3 simulate`` prints (stderr) when numba's cache lacks the kernels it needs.
+FIRST_RUN_NOTICE = (
+    "rps3 simulate: first run: compiling the numerical kernels (numba; once, they are cached "
+    "for later runs); this run takes about 2-3 times as long as the next ones"
+)
+
+
+def kernels_cached(plant: str, sensor: str = "pose") -> bool:
+    """Whether numba's on-disk cache holds the compiled kernels a ``rps3 simulate`` of this
+    plant and sensor uses (:func:`rps3_mj.model.jit.cache_is_fresh`; a file-system check,
+    numba is not imported): the physics core, the reference screen, and the plant's compiled
+    loop (MuJoCo plant) or the control law (the general loop of the other cases)."""
+    from rps3_mj.model import jit
+
+    pkg = Path(__file__).resolve().parent.parent
+    core = str(pkg / "model" / "core.py")
+    ctl = str(pkg / "control" / "controllers.py")
+    need = [(core, []), (str(pkg / "control" / "references.py"), [core])]
+    if plant == "mujoco" and sensor == "pose":
+        need.append(
+            (str(pkg / "sim" / "mujoco_rollout.py"), [core, ctl, str(pkg / "mj" / "state.py")])
+        )
+    elif plant == "analytic" and sensor == "pose":
+        need.append((str(pkg / "sim" / "analytic_rollout.py"), [core, ctl]))
+    else:
+        need.append((ctl, [core]))
+    return all(jit.cache_is_fresh(src, deps) for src, deps in need)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -203,7 +228,8 @@ def add_simulate_arguments(p: argparse.ArgumentParser) -> None:
         "--progress",
         action=argparse.BooleanOptionalAction,
         default=None,
-        help="progress bar on stderr (default: when stderr is a terminal)",
+        help="progress bar on stderr (default: when stderr is a terminal); --no-progress "
+        "also silences the first run's line about compiling",
     )
     p.add_argument(
         "--video",
@@ -255,13 +281,20 @@ def run_simulate(
     video = bool(getattr(args, "video", False))
 
     # --- every check before anything runs
+    steps = duration / sc.control_dt
+    if round(steps) < 1 or abs(round(steps) - steps) > 1e-9 * max(1.0, steps):
+        raise ValueError(
+            f"--duration {duration:g} s is not a whole number of control periods "
+            f"({sc.control_dt:g} s): try {max(1, round(steps)) * sc.control_dt:g}"
+        )
     need = memory_needed(duration, sc.control_dt, len(kinds))
     limit = memory_limit(getattr(args, "max_memory", None))
     if need > limit:
-        samples = math.floor(duration / sc.control_dt + 0.5) + 1
+        samples = math.floor(steps + 0.5) + 1
+        count = f"{samples:,}" if samples < 1e12 else f"{float(samples):.3g}"
         raise ValueError(
             f"--duration {duration:g} s needs about {format_bytes(need)} of memory "
-            f"({len(kinds)} run(s) of {samples:,} samples); the limit is {format_bytes(limit)} "
+            f"({len(kinds)} run(s) of {count} samples); the limit is {format_bytes(limit)} "
             f"(--max-memory GB to change it)"
         )
     if video:
@@ -281,7 +314,14 @@ def run_simulate(
     if out_dir.exists() and not out_dir.is_dir():
         raise NotADirectoryError(f"--out {out_dir} exists and is not a directory")
     session.outputs.check(_planned(out_dir, stems, shared, kinds, video))
-    out_dir.mkdir(parents=True, exist_ok=True)
+    _make_folder(out_dir)
+    if not kernels_cached(args.plant, args.sensor):
+        if args.progress is not False:
+            err_stream.write(FIRST_RUN_NOTICE + "\n")
+            err_stream.flush()
+        session.activity = "compiling the numerical kernels (first run)"
+    else:
+        session.activity = "loading the simulation's modules"
 
     # the plots' process, warming up (imports) while this one simulates
     with PlotWorker.start() if _plot_worker_pays() else contextlib.nullcontext() as plotter:
@@ -299,6 +339,19 @@ def run_simulate(
             err_stream,
             plotter,
         )
+
+
+def _make_folder(out_dir: Path) -> None:
+    """Create ``--out`` (and missing parents) and check that it takes files, before anything
+    runs; one line naming the folder otherwise."""
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        blocker = next((p for p in out_dir.parents if p.exists() and not p.is_dir()), None)
+        why = f"{blocker} is a file" if blocker is not None else (exc.strerror or str(exc))
+        raise OSError(f"--out {out_dir}: cannot create the folder ({why})") from None
+    if not os.access(out_dir, os.W_OK | os.X_OK):
+        raise PermissionError(f"--out {out_dir}: the folder is not writable")
 
 
 def _plot_worker_pays() -> bool:
@@ -331,7 +384,9 @@ def _simulate_and_write(
     rows: list[tuple[str, Metrics]] = []
     code = 0
     # all controllers as one batch (run in lockstep, MuJoCo runs on parallel threads)
+    compiling = session.activity.startswith("compiling")
     session.activity = (
+        f"{'compiling the numerical kernels (first run) and ' if compiling else ''}"
         f"simulating {' and '.join(k.upper() for k in kinds)} on the {args.plant} plant"
     )
     bar = ProgressBar(f"{'+'.join(kinds)} {args.plant}", stream=err_stream, enabled=show)

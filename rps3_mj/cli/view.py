@@ -12,10 +12,30 @@ from __future__ import annotations
 
 import argparse
 import sys
+from typing import Any
 
 from rps3_mj.cli.argtypes import duration_seconds, scenario_name
+from rps3_mj.cli.formats import sig
 
-__all__ = ["add_view"]
+__all__ = ["add_view", "summary_line"]
+
+
+def summary_line(scenario: str, controller: str, stats: Any, duration: float | None) -> str:
+    """The line ``rps3 view`` prints when the viewer closes (numbers with 3 significant
+    figures, :func:`rps3_mj.cli.formats.sig`); ``stats``: a
+    :class:`rps3_mj.outputs.viewer.ViewStats`-like record (sim_time, wall_time (s),
+    max_loop_gap (m), max_abs_error (3,) rad, rad, m)."""
+    e = stats.max_abs_error
+    tail = (
+        f"; peak |e| over the 2nd half {sig(e[0] * 1e3)} mrad, {sig(e[1] * 1e3)} mrad, "
+        f"{sig(e[2] * 1e3)} mm"
+        if duration is not None
+        else ""
+    )
+    return (
+        f"rps3 view: {scenario} / {controller}: {sig(stats.sim_time)} s simulated "
+        f"in {sig(stats.wall_time)} s, max loop gap {sig(stats.max_loop_gap)} m{tail}"
+    )
 
 
 def _cmd_view(args: argparse.Namespace) -> int:
@@ -28,18 +48,7 @@ def _cmd_view(args: argparse.Namespace) -> int:
         return 2
     sc = scenarios.get(args.scenario)
     stats = viewer.view(sc, args.controller, duration=args.duration)
-    e = stats.max_abs_error
-    tail = (
-        f"; peak |e| over the 2nd half {e[0] * 1e3:.2f} mrad, {e[1] * 1e3:.2f} mrad, "
-        f"{e[2] * 1e3:.2f} mm"
-        if args.duration is not None
-        else ""
-    )
-    sys.stdout.write(
-        f"rps3 view: {sc.name} / {args.controller}: {stats.sim_time:.2f} s simulated "
-        f"in {stats.wall_time:.2f} s, max loop gap {stats.max_loop_gap:.1e} m"
-        f"{tail}\n"
-    )
+    sys.stdout.write(summary_line(sc.name, args.controller, stats, args.duration) + "\n")
     return 0
 
 

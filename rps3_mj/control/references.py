@@ -182,8 +182,17 @@ def check_feasible(
         kin.check_workspace(q, params)
     except WorkspaceError as exc:
         k = exc.index[0] if exc.index else 0
+        # the index into the concatenated samples means nothing to the caller: the label does
+        detail = str(exc).replace(checks.at(exc.index), "") if exc.index else str(exc)
+        if k >= len(t):  # an extra state: the initial state of a simulation
+            text = (
+                f"the initial state x0 = {x[k].tolist()} (phi, theta in rad, Zc in m) is "
+                f"outside the workspace: {detail}"
+            )
+        else:
+            text = f"reference infeasible at {labels[k]} (x = {x[k].tolist()}): {detail}"
         raise WorkspaceError(
-            f"reference infeasible at {labels[k]} (x = {x[k].tolist()}): {exc}",
+            text,
             quantity=exc.quantity,
             value=exc.value,
             index=exc.index,
@@ -275,8 +284,12 @@ def feasibility_errors(
     cmax = cond_max * (1.0 - _MARGIN)
     if core.active_backend() == "numba":
         flag = np.empty(len(pos), dtype=np.int8)
+        # prange only where it pays: a small screen (one 10 s reference, 2,001 samples) takes
+        # ~1 ms serially, while compiling the prange variant costs ~4 s of CPU on a first run
         parallel = (
-            threading.current_thread() is threading.main_thread() and (os.cpu_count() or 1) > 1
+            len(pos) >= core.PARALLEL_MIN
+            and threading.current_thread() is threading.main_thread()
+            and (os.cpu_count() or 1) > 1
         )
         _screen_kernel(parallel)(pos, case_of, par, lmin, lmax, lim, cmax, _MARGIN, flag)
     else:

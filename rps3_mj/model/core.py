@@ -977,11 +977,11 @@ def register_jitables() -> None:
     with _DISPATCHER_LOCK:
         if fill_kernel is _fill:
             fill_kernel = numba.njit(
-                [_FILL_SIGNATURE(numba.types)], cache=True, nogil=True, error_model="numpy"
+                [_fill_signature(numba.types)], cache=True, nogil=True, error_model="numpy"
             )(_fill)
 
 
-def _FILL_SIGNATURE(t: Any) -> tuple[Any, ...]:  # noqa: N802 - a constant, built lazily
+def _fill_signature(t: Any) -> tuple[Any, ...]:
     """The one signature :data:`fill_kernel` is compiled for (given explicitly: called from
     compiled code with constant arguments, a lazy dispatcher would compile a variant per
     combination of literal values). Every array is a writable 2-D float64 array of any layout

@@ -28,8 +28,8 @@ import functools
 import hashlib
 import inspect
 import os
-from pathlib import Path
 from collections.abc import Callable, Sequence
+from pathlib import Path
 from types import ModuleType
 from typing import Any
 

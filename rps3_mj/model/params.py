@@ -4,7 +4,10 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 from dataclasses import dataclass
+
+import numpy as np
 
 from rps3_mj.model.legs import LegParams
 
@@ -43,13 +46,22 @@ class Params:
     legs: LegParams | None = None
 
     def __post_init__(self) -> None:
+        # every real number is accepted (Python or numpy: np.float32(50), np.int64(5)) and
+        # stored as a Python float; bool, complex, strings and arrays are not
+        for name in ("R", "r", "m_p", "Ixx", "Iyy", "Izz", "g", "l_min", "l_max"):
+            value = getattr(self, name)
+            if value is None and name in ("l_min", "l_max"):
+                continue
+            if not isinstance(value, numbers.Real) or isinstance(value, (bool, np.bool_)):
+                raise ValueError(
+                    f"Params.{name} must be a real number, got {value!r} ({type(value).__name__})"
+                )
+            object.__setattr__(self, name, float(value))
         for name in ("R", "r", "m_p", "Ixx", "Iyy", "Izz"):
             value = getattr(self, name)
-            if not isinstance(value, (int, float)) or isinstance(value, bool):
-                raise ValueError(f"Params.{name} must be a real number, got {value!r}")
             if not math.isfinite(value) or value <= 0.0:
                 raise ValueError(f"Params.{name} must be positive and finite, got {value!r}")
-        if not isinstance(self.g, (int, float)) or not math.isfinite(self.g) or self.g < 0.0:
+        if not math.isfinite(self.g) or self.g < 0.0:
             raise ValueError(f"Params.g must be finite and >= 0, got {self.g!r}")
         # Principal inertias of a rigid body satisfy the triangle inequality (equality allowed
         # for a planar lamina, e.g. the paper's Izz = Ixx + Iyy).
