@@ -7,6 +7,7 @@ from __future__ import annotations
 import subprocess
 import sys
 import textwrap
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -81,3 +82,52 @@ def test_compiled_law_equals_numpy_law():
             for name in ("F", "e", "e_dot", "s", "xdd_star", "S_dot_star"):
                 # the same source executed twice: equal to the bit (NaN s of FL included)
                 np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+
+
+_COMPILE_COUNT = textwrap.dedent("""
+    import numpy as np
+    from numba.core import event
+    names = []
+
+    class Count(event.Listener):
+        def on_start(self, ev):
+            names.append(getattr(ev.data["dispatcher"].py_func, "__qualname__", ""))
+
+        def on_end(self, ev):
+            pass
+
+    event.register("numba:compile", Count())
+    from rps3_mj.control import controllers as C
+    from rps3_mj.control.references import ReferenceSample
+    from rps3_mj.model import core
+    from rps3_mj.model.params import Params
+
+    # two kinds of compiled caller of the core: the compiled control law (the core nested in
+    # a jitable inside its loop) and the core's own top-level batch loop
+    ref = ReferenceSample(np.array([0.0, 0.01, 0.24]), np.zeros(3), np.zeros(3))
+    state = C.TaskState(np.array([0.0, 0.0, 0.25]), np.zeros(3))
+    C.FeedbackLinearization(Params(), C.FLGains(kp=100.0, kd=20.0)).compute(0.0, state, ref)
+    core.fill(core.model(Params()), np.array([0.0, 0.0, 0.5]), np.zeros(3), task=True)
+    print(names.count("_fill"))
+""")
+
+
+def test_the_core_is_compiled_once_for_all_its_callers(tmp_path):
+    """An empty numba cache: the core kernel (~6 s of CPU) is compiled once although a
+    top-level loop and a nested control law call it (as a register_jitable overload it was
+    compiled for each: numba keys an overload's code on the caller's compile flags)."""
+    (tmp_path / "count.py").write_text(_COMPILE_COUNT)
+    out = subprocess.run(
+        [sys.executable, "count.py"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        check=True,
+        env={
+            "NUMBA_CACHE_DIR": str(tmp_path / "c"),
+            "PYTHONPATH": str(Path(core.__file__).resolve().parents[2]),
+            "PATH": "/usr/bin:/bin",
+        },
+        timeout=900,
+    )
+    assert out.stdout.split()[-1] == "1", out.stdout + out.stderr
