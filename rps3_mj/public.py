@@ -91,6 +91,7 @@ MODULES = (
     "rps3_mj.outputs.viewer",
     "rps3_mj.cli",
     "rps3_mj.cli.argtypes",
+    "rps3_mj.cli.formats",
     "rps3_mj.cli.session",
     "rps3_mj.cli.simulate",
     "rps3_mj.cli.render",
