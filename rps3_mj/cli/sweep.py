@@ -13,15 +13,35 @@ kept and skipped, and the table is the same as an uninterrupted run's. A spec wi
 from __future__ import annotations
 
 import argparse
+import math
 import os
+import shutil
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
-from typing import TextIO
+from typing import TYPE_CHECKING, TextIO
 
+from rps3_mj.cli.argtypes import positive_number
+from rps3_mj.cli.session import format_bytes, memory_limit
+from rps3_mj.cli.simulate import memory_needed
 from rps3_mj.outputs.progress import ProgressBar
 
-__all__ = ["EXAMPLE_SPEC", "SweepProgress", "add_sweep", "run_sweep"]
+if TYPE_CHECKING:  # the study modules load numba kernels: imported when a sweep runs
+    from rps3_mj.studies.robustness.execute import ClusterInfo
+    from rps3_mj.studies.robustness.spec import StudySpec
+
+__all__ = [
+    "EXAMPLE_SPEC",
+    "ROW_DISK_BYTES",
+    "ROW_MEMORY_BYTES",
+    "SweepPlan",
+    "SweepProgress",
+    "add_sweep",
+    "plan_sweep",
+    "run_sweep",
+    "usable_cores",
+]
 
 EXAMPLE_SPEC = """\
 # rps3 sweep example: SMC and FL on the analytic plant while the controller's model is off by
@@ -96,10 +116,157 @@ def SweepProgress(stream: TextIO, *, enabled: bool, width: int = 28) -> Progress
     )
 
 
+#: Bytes a run's row takes on disk (its chunk file's JSON and its summary.csv line, ~1.3
+#: and ~0.9 kB measured on the example spec's rows) and in memory when summary.csv and the
+#: report are written (every row as a dict: ~6 kB measured with tracemalloc), rounded up.
+ROW_DISK_BYTES = 3_000
+ROW_MEMORY_BYTES = 8_000
+
+
+@dataclass(frozen=True)
+class SweepPlan:
+    """What a study will use, worked out before anything runs (:func:`plan_sweep`).
+
+    Attributes:
+        workers: local worker processes (or LocalCluster workers) that will run chunks.
+        chunk: runs per chunk; chunks: their number.
+        samples: the most samples of one run (duration / control period + 1).
+        chunk_memory: bytes one chunk may need at its peak (an upper bound:
+            :func:`rps3_mj.cli.simulate.memory_needed` of a chunk's runs, every field).
+        rows_memory: bytes the rows of the whole study take when summary.csv is written.
+        disk: bytes the chunk files and summary.csv take (figures and report: < 1 MB).
+        notice: one line for stderr when the worker count was capped ('' otherwise).
+    """
+
+    workers: int
+    chunk: int
+    chunks: int
+    samples: int
+    chunk_memory: float
+    rows_memory: float
+    disk: float
+    notice: str = ""
+
+
+def usable_cores() -> int:
+    """CPU cores this process may run on (its affinity mask, else the CPU count)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
+
+
+def _free_disk(folder: Path) -> float:
+    """Free bytes on the file system ``folder`` would be created on."""
+    p = folder.absolute()
+    while not p.exists() and p != p.parent:
+        p = p.parent
+    try:
+        return float(shutil.disk_usage(p).free)
+    except OSError:
+        return math.inf
+
+
+def plan_sweep(
+    spec: StudySpec,
+    out: Path,
+    *,
+    workers: int | None,
+    scheduler: str | None,
+    cluster: ClusterInfo | None = None,
+    max_memory_gb: float | None = None,
+    oversubscribe: bool = False,
+) -> SweepPlan:
+    """Check that ``spec`` can be served before anything runs: the worker count the machine
+    can serve, the memory of one chunk and of the rows, the disk of the chunk files.
+
+    Local processes and a LocalCluster run at most one worker per usable core (more only
+    with ``oversubscribe``) and as many as the memory limit (``max_memory_gb``, default 3/4
+    of the available memory) holds chunks; a remote cluster's chunk must fit its smallest
+    worker's memory limit.
+
+    Raises:
+        ValueError: a chunk or the rows need more memory than the limit, or the disk has too
+            little room; the message gives the numbers and what to change.
+    """
+    from rps3_mj.studies.robustness.execute import planned_chunk
+
+    local = scheduler is None or scheduler == "local"
+    cores = usable_cores()
+    asked = workers if workers is not None else cores
+    if not local:
+        asked = workers if workers is not None else max(1, cluster.threads if cluster else 1)
+    n = asked
+    why = []
+    if local and n > cores and not oversubscribe:
+        n = cores
+        why.append(f"{cores} usable CPU core(s)")
+    limit = memory_limit(max_memory_gb)
+    worst = max(spec.points, key=lambda p: p.duration / p.scenario.control_dt)
+    samples = math.floor(worst.duration / worst.scenario.control_dt + 0.5) + 1
+    memory_fix = "(--max-memory GB to change the limit)"
+    while True:
+        chunk = planned_chunk(spec, out, n)
+        # a chunk holds ``chunk`` runs' samples; memory_needed's two spare runs cover the
+        # per-run temporaries of the metrics
+        need = memory_needed(worst.duration, worst.scenario.control_dt, chunk)
+        if not local or n == 1 or need * n <= limit:
+            break
+        n = max(1, min(n - 1, int(limit // need)))
+        if not why or "memory" not in why[-1]:
+            why.append(f"memory for {format_bytes(need)} per worker within {format_bytes(limit)}")
+    if need > limit and local:
+        raise ValueError(
+            f"a chunk of {chunk} run(s) of {samples:,} samples (study.duration "
+            f"{worst.duration:g} s) needs about {format_bytes(need)} of memory; the limit is "
+            f"{format_bytes(limit)} {memory_fix}; shorten study.duration"
+            + (" or set a smaller study.chunk" if chunk > 1 else "")
+        )
+    if not local and cluster is not None:
+        limits = [m for m in cluster.memory_limits if m > 0]
+        if limits and need > min(limits):
+            raise ValueError(
+                f"a chunk of {chunk} run(s) of {samples:,} samples needs about "
+                f"{format_bytes(need)} of memory; the smallest Dask worker at {scheduler} has "
+                f"{format_bytes(min(limits))}; shorten study.duration"
+                + (" or set a smaller study.chunk" if chunk > 1 else "")
+            )
+    rows_memory = float(spec.n_runs) * ROW_MEMORY_BYTES
+    if rows_memory > limit:
+        raise ValueError(
+            f"{spec.n_runs:,} runs: their rows need about {format_bytes(rows_memory)} of "
+            f"memory when summary.csv is written; the limit is {format_bytes(limit)} "
+            f"{memory_fix}; use fewer samples or grid points"
+        )
+    disk = float(spec.n_runs) * ROW_DISK_BYTES
+    free = _free_disk(out)
+    if disk > free:
+        raise ValueError(
+            f"{spec.n_runs:,} runs need about {format_bytes(disk)} of disk in --out {out}; "
+            f"{format_bytes(free)} are free there"
+        )
+    notice = ""
+    if n != asked:
+        flag = "; --oversubscribe allows more processes than cores" if cores < asked else ""
+        notice = f"rps3 sweep: --workers {asked} capped to {n}: {' and '.join(why)}{flag}"
+    return SweepPlan(
+        workers=n,
+        chunk=chunk,
+        chunks=-(-spec.n_runs // chunk),
+        samples=samples,
+        chunk_memory=need,
+        rows_memory=rows_memory,
+        disk=disk,
+        notice=notice,
+    )
+
+
 def run_sweep(
     args: argparse.Namespace, *, stdout: TextIO | None = None, stderr: TextIO | None = None
 ) -> int:
-    """Do ``rps3 sweep``; returns the exit code."""
+    """Do ``rps3 sweep``; returns the exit code. Every check (the spec, the output folder,
+    the scheduler, memory, disk, the worker count) is made before the output folder is
+    created or anything runs."""
     out = sys.stdout if stdout is None else stdout
     err = sys.stderr if stderr is None else stderr
     if args.example:
@@ -108,17 +275,33 @@ def run_sweep(
     if args.spec is None or args.out is None:
         raise ValueError("give a spec file and --out DIR (or --example for a spec to start from)")
     from rps3_mj.outputs.sweep_report import write_outputs
-    from rps3_mj.studies.robustness.execute import run_study
+    from rps3_mj.studies.robustness.execute import probe_scheduler, run_study
     from rps3_mj.studies.robustness.spec import load_spec
 
+    out_dir = Path(args.out)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise NotADirectoryError(f"--out {out_dir} exists and is not a folder")
     spec = load_spec(args.spec)
-    workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
+    cluster = None
+    if args.scheduler is not None and args.scheduler != "local":
+        cluster = probe_scheduler(args.scheduler)
+    plan = plan_sweep(
+        spec,
+        out_dir,
+        workers=args.workers,
+        scheduler=args.scheduler,
+        cluster=cluster,
+        max_memory_gb=getattr(args, "max_memory", None),
+        oversubscribe=bool(getattr(args, "oversubscribe", False)),
+    )
+    if plan.notice:
+        err.write(plan.notice + "\n")
     show = err.isatty() if args.progress is None else bool(args.progress)
     bar = SweepProgress(err, enabled=show)
     t0 = time.perf_counter()
     try:
         store, outcome = run_study(
-            spec, args.out, workers=workers, scheduler=args.scheduler, progress=bar
+            spec, out_dir, workers=plan.workers, scheduler=args.scheduler, progress=bar
         )
     except KeyboardInterrupt as exc:  # SIGINT, or SIGTERM via the CLI's catch_signals
         bar.close()
@@ -129,7 +312,10 @@ def run_sweep(
         return int(getattr(exc, "exit_status", 130))
     bar.close()
     elapsed = time.perf_counter() - t0
-    report = write_outputs(store, figures=args.figures, elapsed_s=elapsed)
+    wall = store.add_wall_time(elapsed, outcome.ran_runs)
+    report = store.root / "report.md"
+    if wall is not None or not report.exists():  # else: a resume that ran nothing, no record
+        report = write_outputs(store, figures=args.figures, elapsed_s=wall)
     rows = store.rows()
     counts = {s: sum(r["status"] == s for r in rows) for s in ("ok", "diverged", "infeasible")}
     out.write(
@@ -137,6 +323,8 @@ def run_sweep(
         f"done, {outcome.ran_runs} run now in {elapsed:.1f} s); ok {counts['ok']}, "
         f"diverged {counts['diverged']}, infeasible {counts['infeasible']}\n"
     )
+    if rows and counts["infeasible"] == len(rows):
+        out.write(f"  every run was infeasible; run 0: {rows[0]['reason']}\n")
     for c in spec.controllers:
         for p in spec.points:
             rs = [
@@ -187,10 +375,24 @@ def add_sweep(subparsers: argparse._SubParsersAction) -> None:
         "--workers",
         type=_workers_type,
         default=None,
-        help="worker processes (default: the CPU count; with --scheduler local the "
-        "LocalCluster's size; with a scheduler address give the cluster's "
-        "worker count). A new study without study.chunk is cut into 2 chunks "
+        help="worker processes (default: the usable CPU cores; with --scheduler local the "
+        "LocalCluster's size; with a scheduler address the cluster's threads). Locally at "
+        "most one per core and as many as the memory limit holds chunks (a one-line notice "
+        "says so). A new study without study.chunk is cut into 2 chunks "
         "per worker (fewer, larger batches are faster), kept on resume",
+    )
+    p.add_argument(
+        "--oversubscribe",
+        action="store_true",
+        help="allow more local worker processes than CPU cores (the memory limit still holds)",
+    )
+    p.add_argument(
+        "--max-memory",
+        type=positive_number("--max-memory", "GB"),
+        default=None,
+        metavar="GB",
+        help="memory the study may use (checked before anything runs: a chunk per worker "
+        "and the rows; default: 3/4 of the memory available)",
     )
     p.add_argument(
         "--scheduler",

@@ -44,6 +44,13 @@ _LABELS = (
 _COLORS = {"smc": "tab:blue", "fl": "tab:red"}
 
 
+def _legend(ax: Any, **kw: Any) -> None:
+    """A legend when the axes have labelled artists (none when no run was ok, which
+    matplotlib would otherwise warn about)."""
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(**kw)
+
+
 def _save(fig: Figure, path: str | os.PathLike[str] | None) -> Figure:
     fig.tight_layout()
     if path is not None:
@@ -108,7 +115,7 @@ def error_ecdf_figure(
         ax.set_xlabel(_LABELS[k])
         ax.set_ylabel("fraction of runs")
         ax.grid(True, which="both", alpha=0.3)
-    axes[0].legend(fontsize=7)
+    _legend(axes[0], fontsize=7)
     fig.suptitle(f"{spec.name}: empirical CDF of the steady RMS error (ok runs)")
     return _save(fig, path)
 
@@ -154,7 +161,7 @@ def success_figure(
             fontsize=7,
         )
     ax.grid(True, alpha=0.3)
-    ax.legend()
+    _legend(ax)
     ax.set_title(f"{spec.name}: runs inside the band over the steady window")
     return _save(fig, path)
 
@@ -200,7 +207,7 @@ def scatter_figure(
         ax.grid(True, alpha=0.3)
     for ax in list(axes.flat)[n:]:
         ax.set_visible(False)
-    axes.flat[0].legend(fontsize=7)
+    _legend(axes.flat[0], fontsize=7)
     fig.suptitle(f"{spec.name}: steady error (worst axis, in bands) vs drawn values")
     return _save(fig, path)
 
@@ -220,7 +227,7 @@ def force_figure(
         ax.set_xlabel(lab)
         ax.set_ylabel("runs")
         ax.grid(True, alpha=0.3)
-        ax.legend()
+        _legend(ax)
     fig.suptitle(f"{spec.name}: actuator force distribution")
     return _save(fig, path)
 

@@ -37,10 +37,13 @@ JSON.
 
 from __future__ import annotations
 
+import json
 import math
 import multiprocessing
 import os
 import signal
+import subprocess
+import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from multiprocessing.connection import wait
@@ -55,11 +58,16 @@ __all__ = [
     "COMPILED_CHUNK",
     "MAX_RUN_SAMPLES",
     "MUJOCO_MAX_CHUNK",
+    "PROBE_DEADLINE_S",
     "ChunkFn",
+    "ClusterInfo",
     "Outcome",
     "ProgressFn",
+    "SchedulerError",
     "WorkerLost",
     "auto_chunk",
+    "planned_chunk",
+    "probe_scheduler",
     "run_chunks_dask",
     "run_chunks_local",
     "run_study",
@@ -117,6 +125,15 @@ def auto_chunk(spec: StudySpec, workers: int) -> int:
         n_chunks = max(n_chunks, math.ceil(n / MUJOCO_MAX_CHUNK))
     n_chunks = math.ceil(n_chunks / workers) * workers
     return max(1, math.ceil(n / n_chunks))
+
+
+def planned_chunk(spec: StudySpec, out: str | os.PathLike[str], workers: int) -> int:
+    """The chunk size ``spec`` runs in: its ``study.chunk``, else the one ``out`` holds it in
+    (a resume), else :func:`auto_chunk` for ``workers``."""
+    if not spec.chunk_auto:
+        return spec.chunk
+    stored = ChunkStore.stored_chunk(out, spec)
+    return stored if stored is not None else auto_chunk(spec, workers)
 
 
 class WorkerLost(RuntimeError):
@@ -260,6 +277,143 @@ def run_chunks_local(
     return restarts
 
 
+#: Seconds :func:`probe_scheduler` waits at most for an answer (the probe's interpreter and
+#: ``import distributed`` take 1-4 s of it on a loaded 2-core machine).
+PROBE_DEADLINE_S = 20.0
+
+# Run by probe_scheduler in a fresh interpreter: connect, ask the scheduler for its workers,
+# print them as one JSON line. Whatever goes wrong (a server that is not a Dask scheduler can
+# make the handshake wait forever or read a reply as a frame length of exabytes), the parent
+# kills it at its deadline or reads its exit status: this process never hangs on it.
+_PROBE_CODE = """
+import json, sys
+from dask.distributed import Client
+with Client(sys.argv[1], timeout=sys.argv[2]) as c:
+    ws = c.scheduler_info(n_workers=-1).get("workers", {})
+    print(json.dumps({"workers": len(ws),
+                      "threads": sum(int(w.get("nthreads", 0)) for w in ws.values()),
+                      "memory_limits": [float(w.get("memory_limit") or 0) for w in ws.values()]}))
+"""
+
+
+class SchedulerError(RuntimeError):
+    """The ``--scheduler`` address does not answer as a Dask scheduler (one line)."""
+
+
+@dataclass(frozen=True)
+class ClusterInfo:
+    """What a Dask scheduler reported (:func:`probe_scheduler`).
+
+    Attributes:
+        workers: connected workers; threads: their threads in total; memory_limits: each
+            worker's memory limit (bytes, 0 when it has none).
+    """
+
+    workers: int
+    threads: int
+    memory_limits: tuple[float, ...]
+
+
+def probe_scheduler(address: str, *, deadline_s: float = PROBE_DEADLINE_S) -> ClusterInfo:
+    """Ask the Dask scheduler at ``address`` for its workers, from a subprocess that is
+    killed after ``deadline_s`` seconds: a server that is not a Dask scheduler (an HTTP
+    dashboard, a silent or garbling port) gives a :class:`SchedulerError` in bounded time.
+
+    Raises:
+        SchedulerError: no answer within the deadline, refused, or not a Dask scheduler.
+        RuntimeError: dask.distributed is not installed.
+    """
+    import importlib.util
+
+    if importlib.util.find_spec("distributed") is None:
+        raise RuntimeError(
+            "--scheduler needs dask.distributed: pip install 'rps3_mj[dask]' "
+            "(or pip install 'dask[distributed]')"
+        )
+    _check_greets(address, timeout_s=min(5.0, deadline_s))
+    connect_s = max(1.0, deadline_s - 6.0)
+    try:
+        proc = subprocess.run(
+            [sys.executable, "-c", _PROBE_CODE, address, f"{connect_s:g}s"],
+            check=False,
+            capture_output=True,
+            text=True,
+            timeout=deadline_s,
+            stdin=subprocess.DEVNULL,
+        )
+    except subprocess.TimeoutExpired:
+        raise SchedulerError(
+            f"--scheduler {address}: no answer as a Dask scheduler within {deadline_s:g} s "
+            f"(is it the dashboard's port, usually 8787, instead of the scheduler's, "
+            f"usually 8786?)"
+        ) from None
+    last = (proc.stdout.strip().splitlines() or [""])[-1]
+    if proc.returncode != 0 or not last.startswith("{"):
+        lines = [ln.strip() for ln in proc.stderr.strip().splitlines() if ln.strip()]
+        why = lines[-1] if lines else f"exit status {proc.returncode}"
+        raise SchedulerError(
+            f"--scheduler {address}: not a Dask scheduler, or not reachable ({why[:200]})"
+        )
+    info = json.loads(last)
+    cluster = ClusterInfo(
+        workers=int(info["workers"]),
+        threads=int(info["threads"]),
+        memory_limits=tuple(float(m) for m in info["memory_limits"]),
+    )
+    return cluster
+
+
+#: Seconds a Dask scheduler may take to greet a new connection: its side of the handshake
+#: is sent on accept, before it reads anything (distributed.comm.core), so a server that is
+#: silent this long (an HTTP server such as the dashboard waits for a request) is not one.
+GREETING_S = 8.0
+
+
+def _check_greets(address: str, *, timeout_s: float) -> None:
+    """Fail fast on a ``tcp://HOST:PORT`` that refuses, does not exist, or does not speak
+    first as a Dask scheduler does (Dask itself retries a refused connect until its timeout
+    and can wait on a silent server forever). Other schemes (``tls://``) are left to the
+    probe."""
+    import socket
+    from urllib.parse import urlsplit
+
+    text = address if "://" in address else f"tcp://{address}"
+    parts = urlsplit(text)
+    if parts.scheme != "tcp":
+        return
+    try:
+        host, port = parts.hostname, parts.port
+    except ValueError:
+        host, port = None, None
+    if not host or port is None:
+        raise SchedulerError(
+            f"--scheduler {address}: expected tcp://HOST:PORT (e.g. tcp://10.0.0.5:8786) or 'local'"
+        )
+    try:
+        with socket.create_connection((host, port), timeout=timeout_s) as sock:
+            sock.settimeout(GREETING_S)
+            try:
+                first = sock.recv(1)
+            except TimeoutError:
+                raise SchedulerError(
+                    f"--scheduler {address}: not a Dask scheduler: connected, but it sent "
+                    f"nothing within {GREETING_S:g} s (a scheduler answers at once; an HTTP "
+                    f"server such as the Dask dashboard, usually port 8787, waits for a "
+                    f"request; the scheduler's port is usually 8786)"
+                ) from None
+            if not first:
+                raise SchedulerError(
+                    f"--scheduler {address}: not a Dask scheduler: it closed the connection"
+                )
+    except SchedulerError:
+        raise
+    except OSError as exc:
+        why = exc.strerror or type(exc).__name__
+        if isinstance(exc, TimeoutError):
+            why = f"no connection within {timeout_s:g} s"
+        raise SchedulerError(f"--scheduler {address}: cannot connect ({why})") from None
+
+
 def run_chunks_dask(
     raw: dict,
     chunks: Sequence[int],
@@ -346,8 +500,7 @@ def run_study(
     if not isinstance(workers, int) or workers < 1:
         raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
     if spec.chunk_auto:  # the folder's size if it holds the study already
-        stored = ChunkStore.stored_chunk(out, spec)
-        spec = spec.with_chunk(stored if stored is not None else auto_chunk(spec, workers))
+        spec = spec.with_chunk(planned_chunk(spec, out, workers))
     store = ChunkStore(out, spec)
     done = store.done()
     todo = [k for k in range(spec.n_chunks) if k not in done]

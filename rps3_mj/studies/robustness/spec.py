@@ -71,6 +71,7 @@ from rps3_mj.studies import scenarios
 __all__ = [
     "DEFAULT_CHUNK",
     "INERTIA_KEY",
+    "MAX_GRID_POINTS",
     "PARAM_NAMES",
     "PARAM_UNITS",
     "Dist",
@@ -92,6 +93,10 @@ AXES = ("phi", "theta", "Zc")
 #: Runs per chunk of a spec without ``study.chunk`` until the runner chooses (the size of
 #: before the choice became automatic; also what a folder from then has stored).
 DEFAULT_CHUNK = 20
+
+#: Grid points a spec may have: each is parsed and validated before anything runs (1.5 ms
+#: a point measured under load, so at most ~15 s).
+MAX_GRID_POINTS = 10_000
 
 _STUDY_KEYS = {
     "name",
@@ -235,6 +240,30 @@ def _gain(value: Any, key: str) -> float | tuple[float, float, float]:
     if isinstance(value, list):
         return _triple(value, key)
     return _num(value, key, positive=True)
+
+
+def _unit(unit: str) -> str:
+    return f" {unit.replace('kgm2', 'kg m^2')}" if unit else ""
+
+
+def _check_positive(d: Dist, base: float, key: str, name: str, unit: str) -> None:
+    """Refuse a plant :class:`Dist` whose values can leave the physical domain (> 0): a
+    fixed or uniform one anywhere in its support, a normal one (unbounded support) when its
+    mean is outside (most of its draws would be impossible; the tail's draws are recorded
+    as infeasible runs)."""
+    if d.kind == "normal":
+        mean = base * (1.0 + d.bias + d.a) if d.relative else d.a
+        if mean <= 0.0:
+            what = "impossible geometry" if name in ("R", "r") else "non-physical plant"
+            raise SpecError(
+                f"{key}: {what}: the distribution's mean is {name} = {mean:g}"
+                f"{_unit(unit)} <= 0 (most draws impossible)"
+            )
+        return
+    lo, _ = d.bounds(base)
+    if lo <= 0.0:
+        what = "impossible geometry" if name in ("R", "r") else "non-physical plant"
+        raise SpecError(f"{key}: {what}: the distribution allows {name} = {lo:g}{_unit(unit)} <= 0")
 
 
 # --------------------------------------------------------------------------------------------
@@ -442,22 +471,14 @@ def _parse_point(raw: dict, index: int, grid_values: dict) -> PointSpec:
         if INERTIA_KEY in plant_tab
         else Dist("fixed", relative=True)
     )
-    if (
-        plant[INERTIA_KEY].kind != "normal"
-        and 1.0 + plant[INERTIA_KEY].bias + plant[INERTIA_KEY].a <= 0.0
-    ):
-        raise SpecError(f"plant.{INERTIA_KEY}: the distribution allows inertias <= 0")
+    _check_positive(plant[INERTIA_KEY], 1.0, f"plant.{INERTIA_KEY}", "the inertia factor", "")
     for name in PARAM_NAMES:
         d = (
             _dist(plant_tab[name], f"plant.{name}")
             if name in plant_tab
             else Dist("fixed", relative=True)
         )
-        lo, _ = d.bounds(getattr(base, name))
-        if name in ("R", "r") and lo <= 0.0:
-            raise SpecError(
-                f"plant.{name}: impossible geometry: the distribution allows {name} = {lo:g} m <= 0"
-            )
+        _check_positive(d, getattr(base, name), f"plant.{name}", name, PARAM_UNITS[name])
         plant[name] = d
     mis_tab = _check_keys(
         raw.get("mismatch", {}), set(PARAM_NAMES) | {"scale", INERTIA_KEY}, "mismatch"
@@ -470,8 +491,9 @@ def _parse_point(raw: dict, index: int, grid_values: dict) -> PointSpec:
             if name in mis_tab
             else Dist("fixed", relative=True)
         )
-        lowest = 1.0 + scale * (d.bias + d.a)  # smallest controller/plant factor
-        if d.kind in ("uniform", "fixed") and lowest <= 0.0:
+        # smallest controller/plant factor (a normal: its mean, below which half the draws lie)
+        lowest = 1.0 + scale * (d.bias + (0.0 if d.kind == "normal" else d.a))
+        if lowest <= 0.0:
             what = "impossible geometry" if name in ("R", "r") else "non-physical model"
             raise SpecError(
                 f"mismatch.{name}: {what}: the controller's {name} can reach "
@@ -647,6 +669,13 @@ def parse_spec(raw: dict, *, text: str = "") -> StudySpec:
         if not isinstance(values, list) or not values:
             raise SpecError(f"grid.{key}: expected a non-empty list of values, got {values!r}")
         grid.append((key, tuple(values)))
+    n_points = math.prod(len(v) for _, v in grid)
+    if n_points > MAX_GRID_POINTS:
+        sizes = " x ".join(str(len(v)) for _, v in grid)
+        raise SpecError(
+            f"grid: {n_points:,} grid points ({sizes}); at most {MAX_GRID_POINTS:,} (draw the "
+            f"parameter from a distribution instead, or split the study)"
+        )
     points = []
     base = {k: v for k, v in raw.items() if k != "grid"}
     combos = list(itertools.product(*[v for _, v in grid])) if grid else [()]
@@ -692,11 +721,21 @@ def load_spec(path: str | Path) -> StudySpec:
     """Read and validate a TOML spec file.
 
     Raises:
-        SpecError: invalid TOML or spec (one line, naming the file and the key).
-        OSError: the file cannot be read.
+        SpecError: the file cannot be read, is not UTF-8, or holds invalid TOML or an
+            invalid spec (one line, naming the file and the key).
     """
     p = Path(path)
-    text = p.read_text(encoding="utf-8")
+    try:
+        data = p.read_bytes()
+    except OSError as exc:
+        raise SpecError(f"{p}: cannot read the spec: {exc.strerror or exc}") from None
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise SpecError(
+            f"{p}: not UTF-8 text (byte 0x{data[exc.start]:02x} at offset {exc.start}); "
+            f"save the spec as UTF-8 (TOML files are UTF-8)"
+        ) from None
     try:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

@@ -7,6 +7,7 @@ reader never sees half a file and a killed sweep leaves only whole chunks):
 ``DIR/spec.json``         the parsed spec, its SHA-256 and the run count: identifies the study
 ``DIR/chunks/chunk-NNNNNN.json``  one finished chunk: its run ids and rows
 ``DIR/summary.csv``       all rows in run-id order (written when every chunk is done)
+``DIR/timing.json``       wall time spent running the study, summed over its invocations
 
 Opening a folder that holds another study (different digest) is refused; a folder that holds
 files of ours without ``spec.json`` is refused too (we never overwrite files we did not
@@ -29,7 +30,7 @@ from rps3_mj.studies.robustness.spec import StudySpec, canonical_json
 __all__ = ["FORMAT_VERSION", "ChunkStore", "StoreError", "atomic_write", "format_value"]
 
 FORMAT_VERSION = 1
-_OURS = ("spec.toml", "spec.json", "summary.csv", "report.md", "chunks", "figures")
+_OURS = ("spec.toml", "spec.json", "summary.csv", "report.md", "chunks", "figures", "timing.json")
 
 
 class StoreError(ValueError):
@@ -210,6 +211,24 @@ class ChunkStore:
         for k in sorted(self.done()):
             out += json.loads(self.chunk_path(k).read_text(encoding="utf-8"))["rows"]
         return out
+
+    def add_wall_time(self, seconds: float, runs: int) -> float | None:
+        """Add ``seconds`` of wall time spent running ``runs`` runs to ``timing.json`` and
+        return the study's total (s) over every invocation; an invocation that ran nothing
+        (a resume of a finished study) adds nothing and returns the total so far (None when
+        the folder has no record, e.g. written by an older version)."""
+        path = self.root / "timing.json"
+        try:
+            t = json.loads(path.read_text(encoding="utf-8"))
+            total, done = float(t["wall_s"]), int(t["runs"])
+        except (OSError, ValueError, KeyError, TypeError):
+            if runs <= 0:
+                return None
+            total, done = 0.0, 0
+        if runs > 0:
+            total, done = total + float(seconds), done + int(runs)
+            atomic_write(path, json.dumps({"wall_s": total, "runs": done}) + "\n")
+        return total
 
     def write_summary(self, rows: Iterable[dict] | None = None) -> Path:
         """Write ``summary.csv`` (one row per run, columns in first-seen order)."""
