@@ -1,12 +1,14 @@
-"""validate/leg_mass_study.py end to end (short runs, analytic plant) and the study's pure parts."""
+"""validate/leg_mass_study.py end to end (short runs, analytic plant, run as the script it is)
+and the study's pure parts (rps3_mj.studies.leg_mass)."""
 
 from __future__ import annotations
 
 import csv
 import dataclasses
-import importlib.util
 import json
 import math
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -15,11 +17,19 @@ from rps3_mj import Params
 from rps3_mj.studies import leg_mass as lm
 
 ROOT = Path(__file__).resolve().parents[1]
-_spec = importlib.util.spec_from_file_location(
-    "leg_mass_study", ROOT / "validate" / "leg_mass_study.py"
-)
-script = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(script)
+SCRIPT = ROOT / "validate" / "leg_mass_study.py"
+
+
+def _script(*args: str) -> subprocess.CompletedProcess:
+    """Run the script as a user does, in a subprocess (nothing loaded by path here)."""
+    return subprocess.run(
+        [sys.executable, str(SCRIPT), *args],
+        capture_output=True,
+        text=True,
+        timeout=900,
+        cwd=ROOT,
+        check=False,
+    )
 
 
 def test_cases_build_the_right_models():
@@ -63,10 +73,8 @@ def test_band_limit_interpolates_the_crossing():
 
 def test_script_quick_run(tmp_path):
     """0 and 3 kg, 0.5 s on the analytic plant: every file written, one row per case."""
-    assert (
-        script.main(["--out", str(tmp_path), "--plant", "analytic", "--quick", "--duration", "0.5"])
-        == 0
-    )
+    res = _script("--out", str(tmp_path), "--plant", "analytic", "--quick", "--duration", "0.5")
+    assert res.returncode == 0, res.stderr
     with open(tmp_path / "leg_mass.csv", encoding="utf-8") as fh:
         rows = list(csv.DictReader(fh))
     assert len(rows) == 2 * 2 * 2  # masses x controllers x models
@@ -83,6 +91,8 @@ def test_script_quick_run(tmp_path):
     assert not list(tmp_path.glob(".*tmp*"))  # temporary files renamed
 
 
-def test_script_rejects_negative_mass(tmp_path, capsys):
-    assert script.main(["--out", str(tmp_path), "--masses", "-1"]) == 2
-    assert "--masses" in capsys.readouterr().err
+def test_script_rejects_negative_mass(tmp_path):
+    res = _script("--out", str(tmp_path / "o"), "--masses", "-1")
+    assert res.returncode == 2
+    assert "--masses" in res.stderr and "Traceback" not in res.stderr
+    assert not (tmp_path / "o").exists()

@@ -12,6 +12,7 @@ from rps3_mj.cli.sweep import EXAMPLE_SPEC
 from rps3_mj.control.controllers import FeedbackLinearization, TaskState
 from rps3_mj.model.params import Params
 from rps3_mj.studies import scenarios
+from rps3_mj.studies.robustness import builtin
 from rps3_mj.studies.robustness.runs import run_chunk
 from rps3_mj.studies.robustness.sampling import draw
 from rps3_mj.studies.robustness.sensing import NoisySensing
@@ -83,7 +84,7 @@ def test_a_grid_point_error_names_the_point():
 def test_example_spec_parses_and_is_small():
     s = parse_spec(tomllib.loads(EXAMPLE_SPEC))
     assert set(s.controllers) == {"smc", "fl"}
-    assert s.n_runs <= 20 and s.points[0].duration <= 2.0  # it must run in < 30 s here
+    assert s.n_runs <= 20 and s.points[0].duration <= 2.0  # small: its time is in docs/robustness
 
 
 # --------------------------------------------------------------------------------------------
@@ -299,11 +300,10 @@ def test_varying_columns_skip_duplicates_and_constants():
 
 
 def test_builtin_studies_parse_and_round_trip_through_toml():
-    mod = _script()
-    for name in mod.STUDIES:
-        s = mod.study_spec(name, draws=10, duration=1.0, mujoco_draws=4)
+    for name in builtin.STUDIES:
+        s = builtin.study_spec(name, draws=10, duration=1.0, mujoco_draws=4)
         assert tomllib.loads(s.text) == s.raw
-    unc = mod.study_spec("uncertainty", draws=10, duration=1.0, mujoco_draws=4)
+    unc = builtin.study_spec("uncertainty", draws=10, duration=1.0, mujoco_draws=4)
     # the scale-1 box reaches Table 1's uncertain column exactly at its corner
     assert unc.points[2].mismatch["R"].a == pytest.approx(-0.125)
     assert unc.points[2].mismatch["r"].a == pytest.approx(-1 / 6, abs=1e-6)

@@ -1,4 +1,4 @@
-"""The built-in robustness studies (issue 12) and the paper's claims (c)-(f) as probabilities.
+"""The built-in robustness studies and the paper's claims (c)-(f) as probabilities.
 
     python validate/robustness.py --out docs/robustness [--draws 1000] [--duration 10]
         [--mujoco-draws 100] [--disturbance-draws N] [--pose-draws N] [--encoder-draws N]
@@ -33,128 +33,19 @@ import math
 import signal
 import sys
 import time
-import tomllib
 from collections.abc import Sequence
 from pathlib import Path
 
 from rps3_mj.cli.session import Interrupted, catch_signals
 from rps3_mj.outputs.sweep_report import write_outputs
+from rps3_mj.studies.robustness.builtin import STUDIES, study_spec, table1_box
 from rps3_mj.studies.robustness.execute import run_study
 from rps3_mj.studies.robustness.spec import StudySpec, parse_spec
 from rps3_mj.studies.robustness.store import atomic_write
 from rps3_mj.studies.robustness.summary import wilson_interval
 
-#: Table 1: uncertain / nominal - 1 (R, r, m_p, inertias).
-TABLE1 = {"R": 0.35 / 0.4 - 1, "r": 0.25 / 0.3 - 1, "m_p": 45 / 50 - 1, "I": 4.5 / 5 - 1}
 AXES = ("phi", "theta", "Zc")
 UNITS = ("rad", "rad", "m")
-STUDIES = ("uncertainty", "uncertainty_mujoco", "disturbance", "sensing_pose", "sensing_encoders")
-
-
-# --------------------------------------------------------------------------------------------
-# specs
-# --------------------------------------------------------------------------------------------
-def _box() -> dict:
-    return {k: {"dist": "uniform", "spread": round(abs(v), 6)} for k, v in TABLE1.items()}
-
-
-def study_raw(
-    name: str,
-    *,
-    draws: int,
-    duration: float,
-    mujoco_draws: int,
-    seed: int = 2017,
-    disturbance_draws: int | None = None,
-    pose_draws: int | None = None,
-    encoder_draws: int | None = None,
-) -> dict:
-    """The spec dict of a built-in study (``draws`` per uncertainty level; the other studies'
-    draws per grid point default to draws / 10 (disturbance, pose noise) and draws / 25
-    (encoder noise: its runs go through the batched general loop and a forward kinematics
-    per run and step, ~40x an analytic pose run))."""
-    base = {
-        "name": name,
-        "scenario": "nominal",
-        "controllers": ["smc", "fl"],
-        "plant": "analytic",
-        "duration": duration,
-        "samples": draws,
-        "seed": seed,
-    }
-    if name == "uncertainty":
-        return {
-            "study": base,
-            "mismatch": _box(),
-            "grid": {"mismatch.scale": [0.0, 0.5, 1.0, 1.5, 2.0]},
-        }
-    if name == "uncertainty_mujoco":
-        return {
-            "study": dict(base, plant="mujoco", samples=mujoco_draws),
-            "mismatch": _box(),
-            "grid": {"mismatch.scale": [1.0, 2.0]},
-        }
-    if name == "disturbance":
-        onset = min(2.0, duration / 3.0)
-        n = disturbance_draws if disturbance_draws is not None else max(1, draws // 10)
-        return {
-            "study": dict(base, samples=n),
-            "mismatch": _box(),
-            "disturbance": {"frequency": 1.0, "onset": round(onset, 3)},
-            "grid": {
-                "disturbance.kind": ["step", "sine"],
-                "disturbance.amplitude": [0.0, 50.0, 100.0, 150.0, 200.0, 250.0, 300.0],
-            },
-        }
-    if name == "sensing_pose":
-        n = pose_draws if pose_draws is not None else max(1, draws // 10)
-        return {
-            "study": dict(base, samples=n, sensor="pose"),
-            "mismatch": _box(),
-            "grid": {"mismatch.scale": [0.0, 1.0], "noise.pose_std": [0.0, 1e-5, 1e-4, 1e-3]},
-        }
-    if name == "sensing_encoders":
-        n = encoder_draws if encoder_draws is not None else max(1, draws // 25)
-        return {
-            "study": dict(base, samples=n, sensor="encoders"),
-            "mismatch": _box(),
-            "grid": {"mismatch.scale": [0.0, 1.0], "noise.encoder_std": [0.0, 1e-6, 1e-5, 1e-4]},
-        }
-    raise ValueError(f"unknown study {name!r}; expected one of {', '.join(STUDIES)}")
-
-
-def _toml_value(v: object) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, str):
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
-    if isinstance(v, float):
-        return repr(v)
-    if isinstance(v, int):
-        return str(v)
-    if isinstance(v, list):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    if isinstance(v, dict):
-        return "{ " + ", ".join(f"{k} = {_toml_value(x)}" for k, x in v.items()) + " }"
-    raise TypeError(f"cannot write {type(v).__name__} to TOML")
-
-
-def to_toml(raw: dict, header: str = "") -> str:
-    """A spec dict as TOML text (tables of scalars, lists and inline tables)."""
-    lines = [f"# {line}" for line in header.splitlines()]
-    for section, table in raw.items():
-        lines += ["", f"[{section}]"]
-        for k, v in table.items():
-            key = f'"{k}"' if "." in k else k
-            lines.append(f"{key} = {_toml_value(v)}")
-    return "\n".join(lines).lstrip("\n") + "\n"
-
-
-def study_spec(name: str, **kw) -> StudySpec:
-    raw = study_raw(name, **kw)
-    text = to_toml(raw, f"built-in study '{name}' of validate/robustness.py (issue 12)")
-    assert tomllib.loads(text) == raw, "TOML writer round trip"
-    return parse_spec(tomllib.loads(text), text=text)
 
 
 # --------------------------------------------------------------------------------------------
@@ -552,7 +443,7 @@ def bench(args: argparse.Namespace) -> int:
             "samples": args.draws // 2,
             "seed": 1,
         },
-        "mismatch": _box(),
+        "mismatch": table1_box(),
     }
     if args.chunk is not None:
         raw["study"]["chunk"] = args.chunk
@@ -582,19 +473,6 @@ def _load() -> str:
     import os
 
     return " ".join(f"{v:.2f}" for v in os.getloadavg()) + f" on {os.cpu_count()} cores"
-
-
-def _timing(folder: Path, wall: float, ran: int) -> float:
-    """Total wall time spent simulating the study (s), summed over resumed invocations in
-    ``folder/timing.json``."""
-    import json
-
-    path = folder / "timing.json"
-    t = json.loads(path.read_text()) if path.exists() else {"wall_s": 0.0, "runs": 0}
-    if ran:
-        t = {"wall_s": t["wall_s"] + wall, "runs": t["runs"] + ran}
-        atomic_write(path, json.dumps(t) + "\n")
-    return float(t["wall_s"])
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -691,7 +569,7 @@ def run_all(args: argparse.Namespace, state: dict) -> int:
             scheduler=args.scheduler,
             progress=_progress(name),
         )
-        wall = _timing(args.out / name, time.perf_counter() - t0, outcome.ran_runs)
+        wall = store.add_wall_time(time.perf_counter() - t0, outcome.ran_runs) or 0.0
         sys.stderr.write("\n")
         write_outputs(store, elapsed_s=wall)
         results[name] = (spec, store.rows(), wall)

@@ -48,7 +48,7 @@ EXAMPLE_SPEC = """\
 # random errors of up to Table 1's deviations (R -12.5 %, r -16.7 %, m_p and inertias -10 %),
 # at two levels (exact model, and the full box). Every key is documented in
 # rps3_mj/studies/robustness/spec.py. Run it with
-#     rps3 sweep example.toml --out sweep_out/
+#     rps3 sweep study.toml --out sweep_out/
 # and again with the same command to resume after an interruption.
 
 [study]

@@ -1,1 +1,1 @@
-"""Robustness studies: Monte-Carlo draws and parameter sweeps over the closed loop (issue 12)."""
+"""Robustness studies: Monte-Carlo draws and parameter sweeps over the closed loop."""
