@@ -122,9 +122,9 @@ def test_a_scheduler_that_is_not_dask_is_one_line_within_30_s(tmp_path, kind):
             timeout=90,
         )
     _one_line_error(res, f"127.0.0.1:{port}", "not a Dask scheduler")
-    # the probe's own deadlines are 8 s (greeting) and 20 s (subprocess); 30 s is the
-    # promise, with the interpreter's start-up under load on top
-    assert wall < 40.0, wall
+    # the greeting check gives up after 8 s; 30 s is the promise, with the interpreter's
+    # start-up (2-8 s under load) on top
+    assert wall < 30.0, wall
     assert not (tmp_path / "o").exists()
 
 

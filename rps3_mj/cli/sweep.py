@@ -275,7 +275,11 @@ def run_sweep(
     if args.spec is None or args.out is None:
         raise ValueError("give a spec file and --out DIR (or --example for a spec to start from)")
     from rps3_mj.outputs.sweep_report import write_outputs
-    from rps3_mj.studies.robustness.execute import probe_scheduler, run_study
+    from rps3_mj.studies.robustness.execute import (
+        probe_scheduler,
+        require_distributed,
+        run_study,
+    )
     from rps3_mj.studies.robustness.spec import load_spec
 
     out_dir = Path(args.out)
@@ -283,7 +287,9 @@ def run_sweep(
         raise NotADirectoryError(f"--out {out_dir} exists and is not a folder")
     spec = load_spec(args.spec)
     cluster = None
-    if args.scheduler is not None and args.scheduler != "local":
+    if args.scheduler == "local":
+        require_distributed()
+    elif args.scheduler is not None:
         cluster = probe_scheduler(args.scheduler)
     plan = plan_sweep(
         spec,

@@ -56,6 +56,8 @@ from rps3_mj.studies.robustness.store import ChunkStore
 __all__ = [
     "CHUNKS_PER_WORKER",
     "COMPILED_CHUNK",
+    "GREETING_MAX_BYTES",
+    "GREETING_S",
     "MAX_RUN_SAMPLES",
     "MUJOCO_MAX_CHUNK",
     "PROBE_DEADLINE_S",
@@ -68,6 +70,7 @@ __all__ = [
     "auto_chunk",
     "planned_chunk",
     "probe_scheduler",
+    "require_distributed",
     "run_chunks_dask",
     "run_chunks_local",
     "run_study",
@@ -277,9 +280,13 @@ def run_chunks_local(
     return restarts
 
 
-#: Seconds :func:`probe_scheduler` waits at most for an answer (the probe's interpreter and
-#: ``import distributed`` take 1-4 s of it on a loaded 2-core machine).
-PROBE_DEADLINE_S = 20.0
+#: Seconds :func:`probe_scheduler`'s subprocess may take to start, ``import distributed``,
+#: connect and ask for the workers (measured 8 s at load average 2, over 20 s at load 17 on
+#: 2 cores). A server that is not a Dask scheduler is found sooner, by its greeting.
+PROBE_DEADLINE_S = 60.0
+#: Largest first message (bytes) a scheduler's greeting may announce: its handshake is a small
+#: dict (~100 B); an HTTP reply or noise read as a length is astronomically larger.
+GREETING_MAX_BYTES = 1 << 20
 
 # Run by probe_scheduler in a fresh interpreter: connect, ask the scheduler for its workers,
 # print them as one JSON line. Whatever goes wrong (a server that is not a Dask scheduler can
@@ -294,6 +301,18 @@ with Client(sys.argv[1], timeout=sys.argv[2]) as c:
                       "threads": sum(int(w.get("nthreads", 0)) for w in ws.values()),
                       "memory_limits": [float(w.get("memory_limit") or 0) for w in ws.values()]}))
 """
+
+
+def require_distributed() -> None:
+    """Raise a one-line ``RuntimeError`` with the install hint when dask.distributed is not
+    installed (checked without importing it: ~2 s)."""
+    import importlib.util
+
+    if importlib.util.find_spec("distributed") is None:
+        raise RuntimeError(
+            "--scheduler needs dask.distributed: pip install 'rps3_mj[dask]' "
+            "(or pip install 'dask[distributed]')"
+        )
 
 
 class SchedulerError(RuntimeError):
@@ -315,21 +334,17 @@ class ClusterInfo:
 
 
 def probe_scheduler(address: str, *, deadline_s: float = PROBE_DEADLINE_S) -> ClusterInfo:
-    """Ask the Dask scheduler at ``address`` for its workers, from a subprocess that is
-    killed after ``deadline_s`` seconds: a server that is not a Dask scheduler (an HTTP
-    dashboard, a silent or garbling port) gives a :class:`SchedulerError` in bounded time.
+    """Ask the Dask scheduler at ``address`` for its workers. First, on ``tcp://``, one
+    connection must be greeted within :data:`GREETING_S` as Dask does (a scheduler speaks
+    first, a size-prefixed frame): an HTTP server (the dashboard), a silent or a garbling one
+    fails here; then a Dask client in a subprocess, killed after ``deadline_s`` seconds,
+    asks for the workers. Either way a :class:`SchedulerError` comes in bounded time.
 
     Raises:
         SchedulerError: no answer within the deadline, refused, or not a Dask scheduler.
         RuntimeError: dask.distributed is not installed.
     """
-    import importlib.util
-
-    if importlib.util.find_spec("distributed") is None:
-        raise RuntimeError(
-            "--scheduler needs dask.distributed: pip install 'rps3_mj[dask]' "
-            "(or pip install 'dask[distributed]')"
-        )
+    require_distributed()
     _check_greets(address, timeout_s=min(5.0, deadline_s))
     connect_s = max(1.0, deadline_s - 6.0)
     try:
@@ -343,9 +358,8 @@ def probe_scheduler(address: str, *, deadline_s: float = PROBE_DEADLINE_S) -> Cl
         )
     except subprocess.TimeoutExpired:
         raise SchedulerError(
-            f"--scheduler {address}: no answer as a Dask scheduler within {deadline_s:g} s "
-            f"(is it the dashboard's port, usually 8787, instead of the scheduler's, "
-            f"usually 8786?)"
+            f"--scheduler {address}: it greets as a Dask scheduler, but a Dask client got "
+            f"no answer from it within {deadline_s:g} s"
         ) from None
     last = (proc.stdout.strip().splitlines() or [""])[-1]
     if proc.returncode != 0 or not last.startswith("{"):
@@ -375,6 +389,7 @@ def _check_greets(address: str, *, timeout_s: float) -> None:
     and can wait on a silent server forever). Other schemes (``tls://``) are left to the
     probe."""
     import socket
+    import struct
     from urllib.parse import urlsplit
 
     text = address if "://" in address else f"tcp://{address}"
@@ -392,8 +407,13 @@ def _check_greets(address: str, *, timeout_s: float) -> None:
     try:
         with socket.create_connection((host, port), timeout=timeout_s) as sock:
             sock.settimeout(GREETING_S)
+            first = b""
             try:
-                first = sock.recv(1)
+                while len(first) < 8:
+                    more = sock.recv(8 - len(first))
+                    if not more:
+                        break
+                    first += more
             except TimeoutError:
                 raise SchedulerError(
                     f"--scheduler {address}: not a Dask scheduler: connected, but it sent "
@@ -401,9 +421,17 @@ def _check_greets(address: str, *, timeout_s: float) -> None:
                     f"server such as the Dask dashboard, usually port 8787, waits for a "
                     f"request; the scheduler's port is usually 8786)"
                 ) from None
-            if not first:
+            if len(first) < 8:
                 raise SchedulerError(
                     f"--scheduler {address}: not a Dask scheduler: it closed the connection"
+                )
+            # Dask's TCP frames start with the message's size, a native uint64
+            # (distributed.comm.tcp); the greeting is one small message
+            (size,) = struct.unpack("Q", first)
+            if not 0 < size <= GREETING_MAX_BYTES:
+                raise SchedulerError(
+                    f"--scheduler {address}: not a Dask scheduler: its first bytes are not "
+                    f"Dask's protocol (read as a message size: {size:,} bytes)"
                 )
     except SchedulerError:
         raise
