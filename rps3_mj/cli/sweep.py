@@ -116,9 +116,10 @@ def SweepProgress(stream: TextIO, *, enabled: bool, width: int = 28) -> Progress
     )
 
 
-#: Bytes a run's row takes on disk (its chunk file's JSON and its summary.csv line, ~1.3
-#: and ~0.9 kB measured on the example spec's rows) and in memory when summary.csv and the
-#: report are written (every row as a dict: ~6 kB measured with tracemalloc), rounded up.
+#: Bytes a run's row takes on disk (measured on the example spec's rows: 1.5 kB of chunk JSON
+#: and 0.56 kB of summary.csv; more grid keys make it longer) and in memory when summary.csv
+#: and the report are written (the rows as dicts: 3.4 kB, 4.3 kB at the peak of reading
+#: them, by tracemalloc; the CSV text and the figures' columns come on top), rounded up.
 ROW_DISK_BYTES = 3_000
 ROW_MEMORY_BYTES = 8_000
 
@@ -207,8 +208,9 @@ def plan_sweep(
     memory_fix = "(--max-memory GB to change the limit)"
     while True:
         chunk = planned_chunk(spec, out, n)
-        # a chunk holds ``chunk`` runs' samples; memory_needed's two spare runs cover the
-        # per-run temporaries of the metrics
+        # an upper bound: memory_needed counts every field of every sample (a chunk records
+        # e and F, plus the noise table with sensor noise); 6 runs of 100 s peaked at 46 MB
+        # (109 MB with pose noise; tracemalloc) against its 243 MB
         need = memory_needed(worst.duration, worst.scenario.control_dt, chunk)
         if not local or n == 1 or need * n <= limit:
             break
