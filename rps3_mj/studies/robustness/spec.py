@@ -18,7 +18,9 @@ vary around it. Sections and keys (every other key is an error naming it):
     (kg m^2), each a :class:`Dist` around the scenario's plant value; ``I``, a relative
     :class:`Dist` scaling all three inertias together (independent inertia draws break the
     triangle inequality of the paper's flat platform, Izz = Ixx + Iyy, half of the time:
-    such draws are recorded as infeasible).
+    such draws are recorded as infeasible). Every value must be > 0: a fixed or uniform
+    :class:`Dist` that allows a value <= 0 anywhere, or a normal one whose mean is <= 0, is
+    refused (a normal's tail below 0 gives infeasible runs).
 ``[mismatch]``
     the controller's model relative to the plant, per parameter (same names): the controller
     believes ``plant * k * (1 + scale * delta)`` with ``k`` the scenario's own controller/plant
@@ -40,7 +42,8 @@ vary around it. Sections and keys (every other key is an error naming it):
 ``[grid]``
     ``"section.key" = [values]``: a full-factorial grid over any of the scalar keys above
     (e.g. ``"mismatch.scale" = [0, 1, 2]``, ``"gains.fl.omega" = [10, 15, 20]``,
-    ``"study.sensor" = ["pose", "encoders"]``); ``samples`` draws are made at every point.
+    ``"study.sensor" = ["pose", "encoders"]``); ``samples`` draws are made at every point;
+    at most :data:`MAX_GRID_POINTS` points.
 
 A :class:`Dist` is written as a number (fixed), or a table
 ``{dist = "uniform", low = a, high = b}`` / ``{dist = "normal", mean = m, std = s}`` (absolute)
