@@ -174,11 +174,11 @@ def test_a_run_count_whose_rows_cannot_be_held_is_refused(tmp_path):
 
 
 def test_a_huge_grid_is_refused_before_it_is_built(tmp_path):
-    # 20^4 = 160,000 points: before, each was parsed (~1.5 ms) before anything said no
+    # 20^4 = 160,000 valid points: before, each was parsed (~1.5 ms, minutes in all) first
     values = "[" + ", ".join(f"{1 + k}.0" for k in range(20)) + "]"
     grid = "\n".join(
         f'"{key}" = {values}'
-        for key in ("gains.fl.omega", "mismatch.scale", "gains.smc.gamma", "disturbance.onset")
+        for key in ("gains.fl.omega", "mismatch.scale", "initial_offset.Zc", "disturbance.onset")
     )
     spec = _spec(tmp_path, TINY + "\n[grid]\n" + grid)
     res, _ = _rps3("sweep", str(spec), "--out", str(tmp_path / "o"), timeout=120)
