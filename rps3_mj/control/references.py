@@ -269,8 +269,12 @@ def feasibility_errors(
     pos = np.concatenate(blocks, axis=0)
     case_of = np.repeat(np.arange(len(cases)), counts)
     par = np.array(core.Model.stack([p for _, p, _ in cases]).par, order="C")
-    lmin = np.array([-math.inf if p.l_min is None else p.l_min for _, p, _ in cases])
-    lmax = np.array([math.inf if p.l_max is None else p.l_max for _, p, _ in cases])
+    strokes = np.array(
+        [
+            (-math.inf if p.l_min is None else p.l_min, math.inf if p.l_max is None else p.l_max)
+            for _, p, _ in cases
+        ]
+    )
     lim = checks.COND_MAX * (1.0 - _MARGIN)
     cmax = cond_max * (1.0 - _MARGIN)
     if core.active_backend() == "numba":
@@ -278,13 +282,11 @@ def feasibility_errors(
         parallel = (
             threading.current_thread() is threading.main_thread() and (os.cpu_count() or 1) > 1
         )
-        _screen_kernel(parallel)(pos, case_of, par, lmin, lmax, lim, cmax, _MARGIN, flag)
+        _screen_kernel(parallel)(pos, case_of, par, strokes, lim, cmax, _MARGIN, flag)
     else:
         flag = np.concatenate(
             [
-                _screen_numpy(
-                    pos[s : s + chunk], case_of[s : s + chunk], par, lmin, lmax, lim, cmax
-                )
+                _screen_numpy(pos[s : s + chunk], case_of[s : s + chunk], par, strokes, lim, cmax)
                 for s in range(0, len(pos), chunk)
             ]
         )
@@ -317,7 +319,35 @@ def feasibility_errors(
     return out
 
 
-def _screen_numpy(pos, case_of, par, lmin, lmax, lim, cmax):
+def _jx_bounds(buf, j, r):
+    """Frobenius bounds (>= the 2-norm condition numbers) of J_x and of the scaled
+    ``J_x diag(1/r, 1/r, 1)`` (its inverse ``diag(r, r, 1) J_x^-1``) from column ``j`` of a
+    filled (ROWS, n) buffer (an int in compiled code, ``slice(None)`` on the numpy path)."""
+    nJ = nJi = nS = nSi = 0.0
+    for a in range(3):
+        for b in range(3):
+            jv = buf[core.O_JX + 3 * a + b, j]
+            ji = buf[core.O_JXI + 3 * a + b, j]
+            nJ = nJ + jv * jv
+            nJi = nJi + ji * ji
+            js = jv / r if b < 2 else jv
+            jsi = ji * r if a < 2 else ji
+            nS = nS + js * js
+            nSi = nSi + jsi * jsi
+    return np.sqrt(nJ) * np.sqrt(nJi), np.sqrt(nS * nSi)
+
+
+def _screen(buf, j, z, r, stroke, lim, margin):
+    """(certain pass, scaled-Jacobian bound) of the states in column(s) ``j`` of ``buf``: the
+    one predicate of :func:`feasibility_errors`, compiled or on the numpy path
+    (:func:`rps3_mj.model.core.passes` with the 1e-6 m manifold tolerance and the J^-1 bound
+    ``lim``, then the J_x bound)."""
+    bound, scaled = _jx_bounds(buf, j, r)
+    good = core.passes(buf, j, z, 1e-6, stroke, lim, margin) & (bound <= lim)
+    return good, scaled
+
+
+def _screen_numpy(pos, case_of, par, strokes, lim, cmax):
     """The certain-pass flags of :func:`feasibility_errors` (1 pass, 0 not certain, 2 pass but
     the scaled-Jacobian bound is above cond_max) for a chunk of states, vectorized."""
     pc = par[case_of]
@@ -327,24 +357,10 @@ def _screen_numpy(pos, case_of, par, lmin, lmax, lim, cmax):
         task=True,
         what=core.COND | core.TASK,
     )
-    r = pc[:, 1]
+    st = strokes[case_of]
     with np.errstate(all="ignore"):
-        Jx, Ji = d.Jx, d.Jx_inv
-        nJ = np.sqrt(np.sum(Jx * Jx, axis=(-2, -1)))
-        nJi = np.sqrt(np.sum(Ji * Ji, axis=(-2, -1)))
-        scale = np.stack([r, r, np.ones_like(r)], axis=-1)
-        Js = Jx / scale[:, None, :]  # J_x diag(1/r, 1/r, 1)
-        Jsi = Ji * scale[:, :, None]  # its inverse diag(r, r, 1) J_x^-1
-        cs = np.sqrt(np.sum(Js * Js, axis=(-2, -1)) * np.sum(Jsi * Jsi, axis=(-2, -1)))
-        l = d.l
-        good = (
-            (pos[:, 2] > 0.0)
-            & (d.den > _MARGIN)
-            & np.all(np.abs(d.res) <= 1e-6 * (1.0 - _MARGIN), axis=-1)
-            & np.all(l >= lmin[case_of, None] + _MARGIN, axis=-1)
-            & np.all(l <= lmax[case_of, None] - _MARGIN, axis=-1)
-            & (d.cond_bound <= lim)
-            & (nJ * nJi <= lim)
+        good, cs = _screen(
+            d.rows, slice(None), pos[:, 2], pc[:, 1], (st[:, 0], st[:, 1]), lim, _MARGIN
         )
     return np.where(good, np.where(cs <= cmax, 1, 2), 0).astype(np.int8)
 
@@ -353,12 +369,10 @@ def _screen_factory(digest):
     import numba
 
     prange = numba.prange
-    O_RES, O_DEN, O_L, O_COND = core.O_RES, core.O_DEN, core.O_L, core.O_COND
-    O_JX, O_JXI = core.O_JX, core.O_JXI
     MODE_TASK, WHAT = core.MODE_TASK, core.COND | core.TASK
     fill = core.fill_kernel
 
-    def screen(pos, case_of, par, lmin, lmax, lim, cmax, margin, flag):
+    def screen(pos, case_of, par, strokes, lim, cmax, margin, flag):
         """flag[i] for every state i, as :func:`_screen_numpy` (one state at a time)."""
         if digest == 0:
             return
@@ -375,35 +389,11 @@ def _screen_factory(digest):
                 for k in range(3):
                     x[0, k] = pos[i, k]
                 fill(par, ci, x, vel, vel, 0, MODE_TASK, WHAT, buf, 0)
-                r = par[ci, 1]
-                good = pos[i, 2] > 0.0 and buf[O_DEN, 0] > margin
-                good = good and buf[O_COND, 0] <= lim
-                for k in range(3):
-                    lk = buf[O_L + k, 0]
-                    good = (
-                        good
-                        and abs(buf[O_RES + k, 0]) <= 1e-6 * (1.0 - margin)
-                        and lk >= lmin[ci] + margin
-                        and lk <= lmax[ci] - margin
-                    )
-                nJ = 0.0
-                nJi = 0.0
-                nS = 0.0
-                nSi = 0.0
-                for a in range(3):
-                    for b in range(3):
-                        j = buf[O_JX + 3 * a + b, 0]
-                        ji = buf[O_JXI + 3 * a + b, 0]
-                        nJ += j * j
-                        nJi += ji * ji
-                        js = j / r if b < 2 else j
-                        jsi = ji * r if a < 2 else ji
-                        nS += js * js
-                        nSi += jsi * jsi
-                good = good and np.sqrt(nJ) * np.sqrt(nJi) <= lim
+                stroke = (strokes[ci, 0], strokes[ci, 1])
+                good, cs = _screen(buf, 0, pos[i, 2], par[ci, 1], stroke, lim, margin)
                 if not good:
                     flag[i] = 0
-                elif np.sqrt(nS * nSi) <= cmax:
+                elif cs <= cmax:
                     flag[i] = 1
                 else:
                     flag[i] = 2
@@ -419,4 +409,5 @@ def _screen_kernel(parallel: bool):
     from rps3_mj.model import jit
 
     core.register_jitables()
+    jit.register([_jx_bounds, _screen])
     return jit.compile_cached(_screen_factory, (core, sys.modules[__name__]), parallel=parallel)

@@ -97,6 +97,7 @@ __all__ = [
     "fill",
     "fill_kernel",
     "model",
+    "passes",
     "reduced_from_task",
     "register_jitables",
     "rotation_rows",
@@ -955,6 +956,28 @@ def _scale3(s, M):
 fill_kernel = _fill
 
 
+@_jitable
+def passes(buf, j, z, tol, stroke, cmax, margin):
+    """The validated entry points' conditions on a filled state, as one predicate (the
+    checks of :mod:`rps3_mj.model.checks` decide the same conditions with their messages):
+    ``Zc = z > 0``, ``cos(phi) + cos(theta) > margin`` (``checks.domain``), every ball joint
+    within ``tol (1 - margin)`` (m) of its leg plane (``checks.manifold``), the legs within
+    ``stroke = (l_min, l_max)`` by ``margin`` (``checks.stroke``) and the condition bound of
+    J^-1 below ``cmax`` (``checks.conditioning``'s fast pass). Column ``j`` of the (ROWS, n)
+    buffer ``buf``: an int in compiled code (then z, the stroke are floats and the result a
+    bool), or ``slice(None)`` on the numpy path (arrays of the n states, a bool array)."""
+    good = (z > 0.0) & (buf[O_DEN, j] > margin) & (buf[O_COND, j] <= cmax)
+    for k in range(3):
+        lk = buf[O_L + k, j]
+        good = (
+            good
+            & (np.abs(buf[O_RES + k, j]) <= tol * (1.0 - margin))
+            & (lk >= stroke[0] + margin)
+            & (lk <= stroke[1] - margin)
+        )
+    return good
+
+
 def register_jitables() -> None:
     """Register the kernel and its helpers with numba (imports numba)."""
     from rps3_mj.model import jit
@@ -1044,12 +1067,9 @@ def _screened_forward_loop(par, pos, vel, frc, flags, tol, lmin, lmax, cmax, sdd
         if not fin:
             return False
         _fill(par, 0, pos, vel, frc, i, MODE_POSE, flags, scratch, 0)
-        if not (scratch[O_DEN, 0] > 0.0 and pos[i, 2] > 0.0 and scratch[O_COND, 0] <= cmax):
+        if not passes(scratch, 0, pos[i, 2], tol, (lmin, lmax), cmax, 0.0):
             return False
         for j in range(3):
-            lj = scratch[O_L + j, 0]
-            if not (abs(scratch[O_RES + j, 0]) <= tol and lj >= lmin and lj <= lmax):
-                return False
             sdd[i, j] = scratch[O_SDD + j, 0]
     return True
 
@@ -1163,6 +1183,12 @@ class Data:
         self.shape = shape
         self.flags = flags | DIAG
         self.model = model
+
+    @property
+    def rows(self) -> NDArray[np.float64]:
+        """The filled (ROWS, n) buffer itself (fields at the row offsets ``O_*``; what
+        :func:`passes` reads on the numpy path)."""
+        return self._buf
 
     def __getattr__(self, name: str) -> NDArray[np.float64]:
         if name.startswith("_"):

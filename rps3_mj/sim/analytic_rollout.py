@@ -18,10 +18,10 @@ general loop does it, in the same order of events:
 4. ``n_sub`` RK4 steps exactly as :class:`rps3_mj.sim.plants.AnalyticPlant` takes them (first
    stage from the terms of the period's start state, the others through the physics core's
    forward dynamics :func:`rps3_mj.model.core.fill_kernel` with the plant's own parameter row),
-   with its divergence checks (non-finite or outside the workspace after every RK4 step; leg
-   stroke and a sign change of det J_x after the period), the run's failure recorded as a code
-   plus the values its message needs (the message is built in Python by the plant's own
-   message helpers).
+   then the state check of every plant (:func:`rps3_mj.sim.status.state_status`; its first
+   two conditions, finite and inside the workspace, also after every RK4 step: the forward
+   model's domain), the run's failure recorded as a :class:`~rps3_mj.sim.status.Status`
+   code plus the values its message needs (:func:`rps3_mj.sim.status.message`).
 
 Runs are independent: they are split over the cores in contiguous blocks, one thread per
 core running the serial kernel (compiled ``nogil``: the threads run in parallel; measured as
@@ -56,15 +56,11 @@ from numpy.typing import NDArray
 from rps3_mj.control import controllers as ctl
 from rps3_mj.control.controllers import FeedbackLinearization, SlidingModeController
 from rps3_mj.model import core
+from rps3_mj.sim import status
 from rps3_mj.sim.lockstep import LoopOutput, LoopSpec
-from rps3_mj.sim.plants import (
-    Plant,
-    Sensor,
-    singularity_message,
-    stroke_message,
-    task_state_message,
-)
+from rps3_mj.sim.plants import Plant, Sensor
 from rps3_mj.sim.scenario import Disturbance
+from rps3_mj.sim.status import Failure, Status
 
 __all__ = ["RECORDED", "SLICES", "run", "supports"]
 
@@ -91,10 +87,9 @@ SLICES = 100
 _X, _XD, _LL, _SS, _JJ, _MM, _BB, _NST = 0, 3, 6, 9, 12, 21, 30, 33
 # columns of the per-run integers RI
 (_KIND, _SW, _CFL, _POF, _REF, _DOF, _DKIND, _ACT, _CODE, _FK, _NS, _SAT, _NRI) = range(13)
-# columns of the per-run floats RP: force limit, stroke, disturbance, det J_x at x0
-_FLIM, _LMIN, _LMAX, _DAMP, _DFRQ, _DON, _DCH, _DET0, _NRP = 0, 1, 2, 3, 4, 5, 6, 9, 10
-# failure codes (RI[:, _CODE]); FV holds the values of the message
-_OK, _F_NONFINITE, _STATE, _STROKE, _SINGULAR_M = 0, 1, 2, 3, 4
+# columns of the per-run floats RP: force limit, disturbance, det J_x at x0
+_FLIM, _DAMP, _DFRQ, _DON, _DCH, _DET0, _NRP = 0, 1, 2, 3, 4, 7, 8
+# RI[:, _CODE]: the run's rps3_mj.sim.status.Status code; FV holds x, x', l (or F) of it
 _DIST_ZERO, _DIST_TABLE, _DIST_FORMULA = 0, 1, 2
 _KINDS = {"none": 0, "step": 1, "sine": 2}
 
@@ -140,26 +135,6 @@ def _clip(f, lim):
     return fc, fc != f
 
 
-def _sgn(v):
-    """np.sign of a float (NaN for NaN)."""
-    if v > 0.0:
-        return 1.0
-    if v < 0.0:
-        return -1.0
-    if v == 0.0:
-        return 0.0
-    return np.nan
-
-
-def _det_rows(buf, o):
-    """det of the 3x3 matrix at rows o..o+8 of buf[:, 0] (row-major), by the rule of Sarrus in
-    the order of rps3_mj.sim.plants' _det3."""
-    a, b, c = buf[o, 0], buf[o + 1, 0], buf[o + 2, 0]
-    d, e, f = buf[o + 3, 0], buf[o + 4, 0], buf[o + 5, 0]
-    g, h, i = buf[o + 6, 0], buf[o + 7, 0], buf[o + 8, 0]
-    return a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
-
-
 def _forward(ppar, pi, pflags, x, v, u, pos, vel, frc, buf):
     """x'' (tuple) of the plant at (x, x') under leg forces u (N): the core's forward
     dynamics, as AnalyticPlant's TaskModel.forward."""
@@ -188,13 +163,14 @@ def _terms(ppar, pi, pflags, ST, j, pos, vel, frc, buf):
         ST[j, _MM + c] = buf[core.O_MX + c, 0]
 
 
-def _fail(RI, FV, j, k, code, a, b):
+def _fail(RI, FV, j, k, code, a, b, c3):
     RI[j, _ACT] = 0
     RI[j, _CODE] = code
     RI[j, _FK] = k
     for c in range(3):
         FV[j, c] = a[c]
         FV[j, 3 + c] = b[c]
+        FV[j, 6 + c] = c3[c]
 
 
 def _run_slice(
@@ -216,6 +192,7 @@ def _run_slice(
     RP,
     ST,
     FV,
+    lims,
     noise,
     RX,
     RXD,
@@ -243,10 +220,8 @@ def _run_slice(
     pi = RI[j, _POF]
     if k0 == 0:
         _terms(ppar, pi, pflags, ST, j, pos, vel, frc, buf)
-        RP[j, _DET0] = _det_rows(buf, core.O_JX)
-    det0 = _sgn(RP[j, _DET0])
-    lmin = RP[j, _LMIN]
-    lmax = RP[j, _LMAX]
+        RP[j, _DET0] = buf[core.O_DET, 0]
+    det0 = RP[j, _DET0]
     lim = RP[j, _FLIM]
     ref = RI[j, _REF]
     row = rows[j]
@@ -326,7 +301,7 @@ def _run_slice(
                 recs[11][row, k, c] = ST[j, _LL + c]
         RI[j, _NS] = k + 1
         if not (np.isfinite(F0) and np.isfinite(F1) and np.isfinite(F2)):
-            _fail(RI, FV, j, k, _F_NONFINITE, Fc, Fc)
+            _fail(RI, FV, j, k, 2, Fc, Fc, Fc)  # Status.FORCE_NONFINITE
             return
         if k == n_ctrl:
             return
@@ -356,7 +331,7 @@ def _run_slice(
                 )
                 a1, ok = _solve3(Mx, rhs)
                 if not ok:
-                    _fail(RI, FV, j, k, _SINGULAR_M, x, v)
+                    _fail(RI, FV, j, k, 12, x, v, x)  # Status.MODEL_FAILED
                     return
             else:
                 a1 = _forward(ppar, pi, pflags, x, v, u, pos, vel, frc, buf)
@@ -379,28 +354,18 @@ def _run_slice(
                 v[1] + h6 * (a1[1] + 2.0 * a2[1] + 2.0 * a3[1] + a4[1]),
                 v[2] + h6 * (a1[2] + 2.0 * a2[2] + 2.0 * a3[2] + a4[2]),
             )
-            fine = (
-                np.isfinite(x[0])
-                and np.isfinite(x[1])
-                and np.isfinite(x[2])
-                and np.isfinite(v[0])
-                and np.isfinite(v[1])
-                and np.isfinite(v[2])
-            )
-            if not (fine and x[2] > 0.0 and np.cos(x[0]) + np.cos(x[1]) > 0.0):
-                _fail(RI, FV, j, k, _STATE, x, v)
+            code = status.task_status(x, v)  # after every RK4 step (the forward model's domain)
+            if code != 0:
+                _fail(RI, FV, j, k, code, x, v, x)
                 return
         for c in range(3):
             ST[j, _X + c] = x[c]
             ST[j, _XD + c] = v[c]
         _terms(ppar, pi, pflags, ST, j, pos, vel, frc, buf)
-        inside = True
-        for c in range(3):
-            lc = ST[j, _LL + c]
-            if not (lc >= lmin and lc <= lmax):
-                inside = False
-        if not inside or not (_sgn(_det_rows(buf, core.O_JX)) == det0):
-            _fail(RI, FV, j, k, _STROKE, (ST[j, _LL], ST[j, _LL + 1], ST[j, _LL + 2]), x)
+        l = (ST[j, _LL], ST[j, _LL + 1], ST[j, _LL + 2])
+        code = status.state_status(x, v, l, buf[core.O_DET, 0], det0, 0.0, lims[j])
+        if code != 0:
+            _fail(RI, FV, j, k, code, x, v, l)
             return
 
 
@@ -429,6 +394,7 @@ def _factory(digest):
         RP,
         ST,
         FV,
+        lims,
         noise,
         RX,
         RXD,
@@ -462,6 +428,7 @@ def _factory(digest):
                 RP,
                 ST,
                 FV,
+                lims,
                 noise,
                 RX,
                 RXD,
@@ -475,7 +442,7 @@ def _factory(digest):
     return rollout
 
 
-_JITABLE = [_solve3, _clip, _sgn, _det_rows, _forward, _terms, _fail, _run_slice]
+_JITABLE = [_solve3, _clip, _forward, _terms, _fail, _run_slice]
 
 
 @functools.cache
@@ -486,10 +453,13 @@ def _kernel(parallel: bool) -> Any:
     from rps3_mj.model import jit
 
     ctl.register_jitables()
+    status.register_jitables()
     for fn in _JITABLE:
         # small helpers inlined into the loop (numba IR): no call and array refcounting
         register_jitable(inline="always")(fn) if fn is not _run_slice else register_jitable(fn)
-    return jit.compile_cached(_factory, (core, ctl, sys.modules[__name__]), parallel=parallel)
+    return jit.compile_cached(
+        _factory, (core, ctl, status, sys.modules[__name__]), parallel=parallel
+    )
 
 
 # --------------------------------------------------------------------------------------------
@@ -547,7 +517,8 @@ def run(spec: LoopSpec, out: LoopOutput, *, mode: str | None = None) -> None:
     RI = np.zeros((L, _NRI), dtype=np.int64)
     RP = np.zeros((L, _NRP))
     ST = np.zeros((L, _NST))
-    FV = np.full((L, 6), np.nan)
+    FV = np.full((L, 9), np.nan)
+    lims = status.limits(plist)
     cpar = np.empty((L, ppar.shape[1]))
     G = np.empty((L, 5, 3))
     legs = _group_legs(spec.controllers)
@@ -561,8 +532,6 @@ def run(spec: LoopSpec, out: LoopOutput, *, mode: str | None = None) -> None:
     RI[:, _REF] = spec.ref_of
     RI[:, _ACT] = 1
     RP[:, _FLIM] = spec.force_limit
-    RP[:, _LMIN] = [-math.inf if p.l_min is None else p.l_min for p in plist]
-    RP[:, _LMAX] = [math.inf if p.l_max is None else p.l_max for p in plist]
     ST[:, _X : _X + 3] = spec.x0
     ST[:, _XD : _XD + 3] = spec.xd0
     limited = bool(np.isfinite(spec.force_limit).any())
@@ -615,6 +584,7 @@ def run(spec: LoopSpec, out: LoopOutput, *, mode: str | None = None) -> None:
         RP,
         ST,
         FV,
+        lims,
         noise,
         RX,
         RXD,
@@ -650,14 +620,8 @@ def _write(spec: LoopSpec, out: LoopOutput, RI: NDArray[np.int64], FV: NDArray) 
     out.samples[rows] = RI[:, _NS]
     out.saturated[rows] += RI[:, _SAT]
     for j in np.flatnonzero(RI[:, _ACT] == 0):
-        code = int(RI[j, _CODE])
-        a, b = FV[j, :3], FV[j, 3:]
-        if code == _F_NONFINITE:
-            msg = f"controller returned non-finite forces {a.tolist()}"
-        elif code == _STATE:
-            msg = task_state_message(a, b)
-        elif code == _STROKE:
-            msg = stroke_message(a, spec.params[j]) or singularity_message(b)
-        else:
-            msg = "analytic model failed: Singular matrix"
-        out.fail(spec, int(j), int(RI[j, _FK]) * spec.control_dt, msg)
+        x, xd, l = FV[j, :3], FV[j, 3:6], FV[j, 6:]
+        failure = Failure(Status(int(RI[j, _CODE])), x=x, xd=xd, l=l, F=x, error="Singular matrix")
+        out.fail(
+            spec, int(j), int(RI[j, _FK]) * spec.control_dt, status.message(failure, spec.params[j])
+        )

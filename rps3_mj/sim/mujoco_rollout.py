@@ -26,12 +26,15 @@ same arithmetic:
 4. ``ctrl`` and ``qfrc_applied`` (slide dofs) written, ``n_sub`` calls of MuJoCo's C
    ``mj_step`` with the warning counters (a live view of ``data.warning.number``) compared
    after EVERY step, then ``mj_kinematics``, ``mj_comPos``, ``mj_comVel`` and
-   ``mj_objectVelocity`` (the state read), and the state checks (finite, slide range,
-   workspace, leg stroke).
+   ``mj_objectVelocity`` (the state read), and the state checks of every plant
+   (non-finite ``qpos`` / ``qvel``, then :func:`rps3_mj.sim.status.state_status` with det J_x
+   of the plant's parameters at the state read and the loop gap, then the slide range).
 
-MuJoCo's functions are called from the compiled code through the symbols of MuJoCo's own
-shared library (the ``libmujoco`` the ``mujoco`` package ships and has loaded; the model and
-data are passed as the addresses of the bindings' ``mjModel`` / ``mjData``), so a control
+The kernel's arguments are a few named records (:class:`MjRun`, :class:`Indices`,
+:class:`Law`, :class:`Check`, :class:`Inputs`, :class:`Block`: NamedTuples numba reads by
+field). MuJoCo's functions are called from the compiled code through
+:mod:`rps3_mj.mj.native` (the one module that touches MuJoCo's C ABI: libmujoco's symbols,
+the model / data addresses, the enum values, the version check), so a control
 period costs no Python at all and threads scale: each of ``threads`` threads runs a
 contiguous chunk of runs to the end (runs never interact), taking the GIL only between blocks
 of ~1 % of the horizon (where the main thread reports ``progress``).
@@ -43,29 +46,32 @@ clock check after each period of the general loop (a reset by MuJoCo) is done pe
 a reset always raises a warning counter first (MuJoCo's ``mj_check*``), which is caught per
 step by both loops.
 
-The failure messages are those of :class:`~rps3_mj.sim.plants.MujocoBatch`. Importing this
+The failures are the :class:`~rps3_mj.sim.status.Status` codes and messages of
+:class:`~rps3_mj.sim.plants.MujocoBatch`. Importing this
 module imports neither numba nor MuJoCo.
 """
 
 from __future__ import annotations
 
 import functools
-import glob
 import math
 import os
 import sys
 import threading
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
 
 from rps3_mj.control import controllers
 from rps3_mj.control.controllers import FeedbackLinearization, SlidingModeController
+from rps3_mj.mj import native
 from rps3_mj.model import core
+from rps3_mj.sim import status
 from rps3_mj.sim.lockstep import LoopOutput, LoopSpec
-from rps3_mj.sim.plants import MujocoBatch, Plant, Sensor, stroke_message, task_state_message
+from rps3_mj.sim.plants import MujocoBatch, Plant, Sensor
 from rps3_mj.sim.scenario import Disturbance, disturbance_values
+from rps3_mj.sim.status import Failure, Status
 
 __all__ = ["RECORDED", "available", "kernel", "run", "supports"]
 
@@ -86,55 +92,95 @@ RECORDED = (
     "l",
 )
 
-# kernel status codes (the kernel's return value); OK: the block ran to its end
-_OK, _DONE, _FORCE, _FINISH, _WARN, _NONFINITE, _RANGE, _TASK, _STROKE = range(9)
-# layout of the per-run int64 index array
-_I_PLATFORM, _I_SQPOS, _I_SDOF, _I_ACT, _I_TIP, _I_BALL, _I_LIMITED = 0, 1, 4, 7, 10, 13, 16
-_NIDX = 19
-# per-run options (int64): block, horizon and switches
-_O_K0, _O_K1, _O_NCTRL, _O_NSUB, _O_NOISE, _O_DZERO, _O_LIMITED, _O_DOFF, _O_ROW = range(9)
+
+# --------------------------------------------------------------------------------------------
+# the kernel's named records (numba reads NamedTuple fields by name)
+# --------------------------------------------------------------------------------------------
+class MjRun(NamedTuple):
+    """One run's MuJoCo model and data: C addresses and live views of the data's arrays."""
+
+    model: int
+    data: int
+    qpos: NDArray
+    qvel: NDArray
+    xmat: NDArray
+    xpos: NDArray
+    site: NDArray
+    ctrl: NDArray
+    qfrc: NDArray
+    warn: NDArray  #: ``data.warning.number`` (a live view)
+    vel: NDArray  #: (6,) the platform's world velocity (mj_objectVelocity)
+    before: NDArray  #: warning counters at the start of the period
+
+
+class Indices(NamedTuple):
+    """Model indices (int64 arrays of 3 but ``platform``) and slide limits of one run."""
+
+    platform: int
+    slide_qpos: NDArray
+    slide_dof: NDArray
+    actuators: NDArray
+    tip: NDArray
+    ball: NDArray
+    limited: NDArray
+    slide_range: NDArray  #: (3, 2) (m)
+
+
+class Law(NamedTuple):
+    """The control law of one run (:func:`rps3_mj.control.controllers.law_forces`)."""
+
+    kind: int
+    switching: int
+    gains: NDArray
+    par: NDArray
+    flags: int
+    force_limit: float  #: inf: none
+
+
+class Check(NamedTuple):
+    """What the state check of one run needs: the plant's core parameters and flags, det J_x
+    at x0 and the run's :data:`rps3_mj.sim.status.LIMITS` record (array of one)."""
+
+    par: NDArray
+    flags: int
+    det0: float
+    limits: NDArray
+
+
+class Inputs(NamedTuple):
+    """Reference (N, 3) x3, sensor noise (N, 2, 3) or (1, 2, 3), disturbance rows."""
+
+    rx: NDArray
+    rxd: NDArray
+    rxdd: NDArray
+    noise: NDArray
+    dist: NDArray
+
+
+class Block(NamedTuple):
+    """Block bounds and switches (set per call) and the outputs of one run."""
+
+    opt: NDArray  #: int64: k0, k1, n_ctrl, n_sub, has noise, no disturbance, limited, dist row offset, batch row
+    rec: tuple
+    lv: NDArray
+    want: NDArray
+    samples: NDArray
+    saturated: NDArray
+    info: NDArray  #: (13,) x, x', l, F, gap of a failure
+
+
+_K0, _K1, _NCTRL, _NSUB, _NOISE, _DZERO, _LIMITED, _DOFF, _ROW = range(9)
 _NOPT = 9
-# per-run float parameters
-_F_RANGE, _F_FLIM, _F_LMIN, _F_LMAX = 0, 6, 7, 8
-_NFPAR = 9
 
 
 # --------------------------------------------------------------------------------------------
-# MuJoCo's shared library
+# MuJoCo's shared library: rps3_mj.mj.native
 # --------------------------------------------------------------------------------------------
-_PATTERNS = ("libmujoco.so*", "libmujoco*.dylib", "mujoco*.dll")
-_SYMBOLS = ("mj_step", "mj_kinematics", "mj_comPos", "mj_comVel", "mj_objectVelocity")
-
-
-@functools.cache
-def _library() -> str | None:
-    """Path of the MuJoCo shared library the ``mujoco`` package uses, made visible to numba's
-    linker (``llvmlite.binding.load_library_permanently``); None if it cannot be found or
-    lacks a symbol the kernel calls."""
-    import ctypes
-
-    import mujoco
-
-    folder = os.path.dirname(mujoco.__file__)
-    paths = sorted(p for pat in _PATTERNS for p in glob.glob(os.path.join(folder, pat)))
-    for path in paths:
-        try:
-            lib = ctypes.CDLL(path)
-            if not all(hasattr(lib, s) for s in _SYMBOLS):
-                continue
-            import llvmlite.binding as ll
-
-            ll.load_library_permanently(path)
-        except OSError:
-            continue
-        return path
-    return None
-
-
 def available() -> bool:
     """True when the compiled loop can run here: numba is the core's active backend and
-    MuJoCo's shared library exposes the functions the kernel calls."""
-    return core.active_backend() == "numba" and _library() is not None
+    :func:`rps3_mj.mj.native.available` (a validated mujoco exposing the functions the kernel
+    calls)."""
+    return core.active_backend() == "numba" and native.available()
 
 
 def supports(spec: LoopSpec) -> bool:
@@ -156,9 +202,13 @@ def supports(spec: LoopSpec) -> bool:
 # --------------------------------------------------------------------------------------------
 # the kernel
 # --------------------------------------------------------------------------------------------
-def _task_state(xmat, xpos, vel, p, x, xd):
+_state_terms = None  # rps3_mj.mj.state.task_state_terms (imports MuJoCo: bound on first use)
+
+
+def _task_state(mj, p, x, xd):
     """x, x' (1, 3) of body p from its frame and world velocity, one run (compiled):
     :func:`rps3_mj.mj.state.task_state_terms`, the formula of ``task_state_from_frames``."""
+    xmat, xpos, vel = mj.xmat, mj.xpos, mj.vel
     f, t, z, fd, td, zd = _state_terms(
         xmat[p, 2], xmat[p, 5], xmat[p, 8], xpos[p, 2], vel[0], vel[1], vel[2], vel[5]
     )
@@ -166,83 +216,102 @@ def _task_state(xmat, xpos, vel, p, x, xd):
     xd[0, 0], xd[0, 1], xd[0, 2] = fd, td, zd
 
 
-# MuJoCo's C functions as numba externals (declared by _declare_mujoco on first use; module
-# globals, not closure values: numba keys its cache on the pickled closure, and numba types
-# pickle with a per-process type code, which would make every process a cache miss)
-_mj_step = _mj_kinematics = _mj_com_pos = _mj_com_vel = _mj_object_velocity = None
-_state_terms = None  # rps3_mj.mj.state.task_state_terms (imports MuJoCo: bound on first use)
+def _loop_gap(mj, ix):
+    """The largest leg-tip to ball-joint distance (m) (NaN if any is NaN)."""
+    site = mj.site
+    g2 = 0.0
+    for leg in range(3):
+        a = ix.tip[leg]
+        b = ix.ball[leg]
+        gx = site[a, 0] - site[b, 0]
+        gy = site[a, 1] - site[b, 1]
+        gz = site[a, 2] - site[b, 2]
+        s2 = gx * gx + gy * gy + gz * gz
+        if leg == 0 or s2 > g2 or s2 != s2:
+            g2 = s2
+    return math.sqrt(g2)
 
 
-def _declare_mujoco() -> None:
-    from numba.core import types
+def _check(mj, ix, chk, X, XD, buf, info):
+    """The state check after a period (rps3_mj.sim.status.state_status; non-finite qpos /
+    qvel first, the slide range last, as MujocoBatch's); the values into ``info``."""
+    gap = _loop_gap(mj, ix)
+    info[12] = gap
+    for c in range(3):
+        info[c] = X[0, c]
+        info[3 + c] = XD[0, c]
+        info[6 + c] = mj.qpos[ix.slide_qpos[c]]
+    for q in range(mj.qpos.shape[0]):
+        if not math.isfinite(mj.qpos[q]):
+            return 5  # Status.STATE_NONFINITE
+    for q in range(mj.qvel.shape[0]):
+        if not math.isfinite(mj.qvel[q]):
+            return 5
+    code = status.task_status(X[0], XD[0])
+    if code != 0:
+        return code
+    core.fill_kernel(chk.par, 0, X, XD, XD, 0, core.MODE_TASK, chk.flags, buf, 0)
+    l = (info[6], info[7], info[8])
+    code = status.state_status(X[0], XD[0], l, buf[core.O_DET, 0], chk.det0, gap, chk.limits[0])
+    if code != 0:
+        return code
+    for c in range(3):
+        lc = l[c]
+        if ix.limited[c] != 0 and (lc < ix.slide_range[c, 0] or lc > ix.slide_range[c, 1]):
+            return 15  # Status.SLIDE_RANGE
+    return 0
 
-    from rps3_mj.mj import state
 
-    g = globals()
-    g["_state_terms"] = state.task_state_terms
-    vp = types.intp  # mjModel*, mjData*, mjtNum* as addresses (the same ABI as a pointer)
-    for name, symbol in (
-        ("_mj_step", "mj_step"),
-        ("_mj_kinematics", "mj_kinematics"),
-        ("_mj_com_pos", "mj_comPos"),
-        ("_mj_com_vel", "mj_comVel"),
-    ):
-        g[name] = types.ExternalFunction(symbol, types.void(vp, vp))
-    g["_mj_object_velocity"] = types.ExternalFunction(
-        "mj_objectVelocity", types.void(vp, vp, types.int32, types.int32, vp, types.int32)
+def _advance(mj, ix, blk, k, Fc, inp):
+    """One control period of MuJoCo: ctrl and the disturbance written, ``n_sub`` mj_step
+    (warning counters compared after every step), the state read. 13 (MUJOCO_WARNING) or 0."""
+    opt = blk.opt
+    dist_zero, doff, n_sub = opt[_DZERO] != 0, opt[_DOFF], opt[_NSUB]
+    for c in range(3):
+        mj.ctrl[ix.actuators[c]] = Fc[c]
+    for w in range(mj.warn.shape[0]):
+        mj.before[w] = mj.warn[w]
+    for i in range(n_sub):
+        if not dist_zero:
+            for c in range(3):
+                mj.qfrc[ix.slide_dof[c]] = inp.dist[k - doff, i, c]
+        native.mj_step(mj.model, mj.data)
+        for w in range(mj.warn.shape[0]):
+            if mj.warn[w] > mj.before[w]:
+                return 13
+    native.mj_kinematics(mj.model, mj.data)
+    native.mj_com_pos(mj.model, mj.data)
+    native.mj_com_vel(mj.model, mj.data)
+    native.mj_object_velocity(
+        mj.model,
+        mj.data,
+        np.int32(native.OBJ_BODY),
+        np.int32(ix.platform),
+        mj.vel.ctypes.data,
+        np.int32(0),  # world frame
     )
+    return 0
 
 
 def _kernel_factory(digest):
-    def block(
-        mp,
-        dp,
-        qpos,
-        qvel,
-        xmat,
-        xpos,
-        site,
-        ctrl,
-        qfrc,
-        warn,
-        vel,
-        before,
-        ix,
-        fp,
-        kind,
-        sw,
-        G,
-        par,
-        flags,
-        rx,
-        rxd,
-        rxdd,
-        noise,
-        dist,
-        rec,
-        lv,
-        want,
-        opt,
-        samples,
-        saturated,
-        info,
-    ):
+    def block(mj, ix, law, chk, inp, blk):
         """Advance one run over control periods ``opt[K0] .. opt[K1] - 1``; returns a
-        status code (see the module's ``_OK`` ...) and writes the failure's values into
-        ``info``."""
+        :class:`rps3_mj.sim.status.Status` code (RUNNING: the block ran to its end) and
+        writes the failure's values into ``blk.info``."""
         if digest == 0:
             return -1
-        k0, k1, n_ctrl, n_sub = opt[0], opt[1], opt[2], opt[3]
-        has_noise, dist_zero, limited, doff, row = (
-            opt[4] != 0,
-            opt[5] != 0,
-            opt[6] != 0,
-            opt[7],
-            opt[8],
+        opt = blk.opt
+        k0, k1, n_ctrl = opt[_K0], opt[_K1], opt[_NCTRL]
+        has_noise, dist_zero, limited, doff = (
+            opt[_NOISE] != 0,
+            opt[_DZERO] != 0,
+            opt[_LIMITED] != 0,
+            opt[_DOFF],
         )
-        p = ix[_I_PLATFORM]
-        lo, hi = -fp[_F_FLIM], fp[_F_FLIM]
-        lmin, lmax = fp[_F_LMIN], fp[_F_LMAX]
+        row = opt[_ROW]
+        p = ix.platform
+        lo, hi = -law.force_limit, law.force_limit
+        rx, rxd, rxdd, rec, want, info = inp.rx, inp.rxd, inp.rxdd, blk.rec, blk.want, blk.info
         X = np.empty((1, 3))
         XD = np.empty((1, 3))
         R = np.empty((1, 3))
@@ -253,17 +322,33 @@ def _kernel_factory(digest):
         out = np.empty((6, 1, 3))
         Fc = np.empty(3)
         for k in range(k0, k1):
-            _task_state(xmat, xpos, vel, p, X, XD)
+            _task_state(mj, p, X, XD)
             x0, x1, x2 = X[0, 0], X[0, 1], X[0, 2]
             v0, v1, v2 = XD[0, 0], XD[0, 1], XD[0, 2]
             if has_noise:
                 for c in range(3):
-                    X[0, c] += noise[k, 0, c]
-                    XD[0, c] += noise[k, 1, c]
+                    X[0, c] += inp.noise[k, 0, c]
+                    XD[0, c] += inp.noise[k, 1, c]
             for c in range(3):
                 R[0, c], RD[0, c], RDD[0, c] = rx[k, c], rxd[k, c], rxdd[k, c]
             controllers.law_forces(
-                kind, sw, G, 0, par, 0, flags, X, XD, R, RD, RDD, 0, st, buf, out, 0
+                law.kind,
+                law.switching,
+                law.gains,
+                0,
+                law.par,
+                0,
+                law.flags,
+                X,
+                XD,
+                R,
+                RD,
+                RDD,
+                0,
+                st,
+                buf,
+                out,
+                0,
             )
             sat = False
             for c in range(3):
@@ -278,11 +363,11 @@ def _kernel_factory(digest):
                         sat = True
                 Fc[c] = v
             if sat:
-                saturated[row] += 1
+                blk.saturated[row] += 1
             # the sample (rows of this run's recorded fields)
             for c in range(3):
-                d0 = 0.0 if dist_zero else dist[k - doff, 0, c]
-                lc = qpos[ix[_I_SQPOS + c]]
+                d0 = 0.0 if dist_zero else inp.dist[k - doff, 0, c]
+                lc = mj.qpos[ix.slide_qpos[c]]
                 xc = (x0, x1, x2)[c]
                 vc = (v0, v1, v2)[c]
                 vals = (
@@ -303,80 +388,27 @@ def _kernel_factory(digest):
                     if want[r]:
                         rec[r][k, c] = vals[r]
             if want[12]:
-                g2 = 0.0
-                for leg in range(3):
-                    a = ix[_I_TIP + leg]
-                    b = ix[_I_BALL + leg]
-                    gx = site[a, 0] - site[b, 0]
-                    gy = site[a, 1] - site[b, 1]
-                    gz = site[a, 2] - site[b, 2]
-                    s2 = gx * gx + gy * gy + gz * gz
-                    if leg == 0 or s2 > g2 or s2 != s2:
-                        g2 = s2
-                lv[k] = math.sqrt(g2)
-            samples[row] = k + 1
+                blk.lv[k] = _loop_gap(mj, ix)
+            blk.samples[row] = k + 1
             if not (math.isfinite(Fc[0]) and math.isfinite(Fc[1]) and math.isfinite(Fc[2])):
                 for c in range(3):
-                    info[c] = Fc[c]
-                return _FORCE
+                    info[9 + c] = Fc[c]
+                return 2  # Status.FORCE_NONFINITE
             if k == n_ctrl:
-                for w in range(warn.shape[0]):
-                    if warn[w] > 0:
-                        return _FINISH
-                return _DONE
-            # one control period of MuJoCo
-            for c in range(3):
-                ctrl[ix[_I_ACT + c]] = Fc[c]
-            for w in range(warn.shape[0]):
-                before[w] = warn[w]
-            grew = False
-            for i in range(n_sub):
-                if not dist_zero:
-                    for c in range(3):
-                        qfrc[ix[_I_SDOF + c]] = dist[k - doff, i, c]
-                _mj_step(mp, dp)
-                for w in range(warn.shape[0]):
-                    if warn[w] > before[w]:
-                        grew = True
-                if grew:
-                    return _WARN
-            _mj_kinematics(mp, dp)
-            _mj_com_pos(mp, dp)
-            _mj_com_vel(mp, dp)
-            _mj_object_velocity(
-                mp, dp, np.int32(1), np.int32(p), vel.ctypes.data, np.int32(0)
-            )  # 1 = mjOBJ_BODY, world frame
-            # the state checks of MujocoBatch.step_batch, in its order
-            for q in range(qpos.shape[0]):
-                if not math.isfinite(qpos[q]):
-                    return _NONFINITE
-            for q in range(qvel.shape[0]):
-                if not math.isfinite(qvel[q]):
-                    return _NONFINITE
-            at_range = False
-            for c in range(3):
-                lc = qpos[ix[_I_SQPOS + c]]
-                info[c] = lc
-                if ix[_I_LIMITED + c] != 0 and (
-                    lc < fp[_F_RANGE + 2 * c] or lc > fp[_F_RANGE + 2 * c + 1]
-                ):
-                    at_range = True
-            if at_range:
-                return _RANGE
-            _task_state(xmat, xpos, vel, p, X, XD)
-            finite = True
-            for c in range(3):
-                info[3 + c] = X[0, c]
-                info[6 + c] = XD[0, c]
-                if not (math.isfinite(X[0, c]) and math.isfinite(XD[0, c])):
-                    finite = False
-            if not (finite and X[0, 2] > 0.0 and math.cos(X[0, 0]) + math.cos(X[0, 1]) > 0.0):
-                return _TASK
-            for c in range(3):
-                lc = info[c]
-                if not (lc >= lmin and lc <= lmax):
-                    return _STROKE
-        return _OK
+                for w in range(mj.warn.shape[0]):
+                    mj.before[w] = 0
+                for w in range(mj.warn.shape[0]):
+                    if mj.warn[w] > 0:
+                        return 13  # Status.MUJOCO_WARNING (any counter at the end)
+                return 1  # Status.DONE
+            code = _advance(mj, ix, blk, k, Fc, inp)
+            if code != 0:
+                return code
+            _task_state(mj, p, X, XD)
+            code = _check(mj, ix, chk, X, XD, buf, info)
+            if code != 0:
+                return code
+        return 0
 
     return block
 
@@ -384,37 +416,28 @@ def _kernel_factory(digest):
 @functools.cache
 def kernel() -> Any:
     """The compiled block kernel (numba; compiled, or loaded from numba's cache keyed on the
-    sources of this module, the controllers, the core and :mod:`rps3_mj.mj.state`, on first
-    use)."""
+    sources of this module, the controllers, the core, the status check,
+    :mod:`rps3_mj.mj.state` and :mod:`rps3_mj.mj.native`, on first use)."""
     from rps3_mj.mj import state
     from rps3_mj.model import jit
 
-    if _library() is None:
+    if native.library() is None:
         raise RuntimeError(
             "MuJoCo's shared library was not found: the compiled MuJoCo loop "
             "is unavailable (use the general loop)"
         )
     controllers.register_jitables()
-    jit.register([state.task_state_terms, _task_state])
-    _declare_mujoco()
-    return jit.compile_cached(_kernel_factory, (core, controllers, state, sys.modules[__name__]))
+    status.register_jitables()
+    globals()["_state_terms"] = state.task_state_terms
+    jit.register([state.task_state_terms, _task_state, _loop_gap, _check, _advance])
+    native.declare()
+    deps = (core, controllers, status, state, native, sys.modules[__name__])
+    return jit.compile_cached(_kernel_factory, deps)
 
 
 # --------------------------------------------------------------------------------------------
 # the loop over runs and threads
 # --------------------------------------------------------------------------------------------
-def _index_row(ix: Any) -> NDArray[np.int64]:
-    row = np.zeros(_NIDX, dtype=np.int64)
-    row[_I_PLATFORM] = ix.platform
-    row[_I_SQPOS : _I_SQPOS + 3] = ix.slide_qpos
-    row[_I_SDOF : _I_SDOF + 3] = ix.slide_dof
-    row[_I_ACT : _I_ACT + 3] = ix.actuators
-    row[_I_TIP : _I_TIP + 3] = ix.tip_sites
-    row[_I_BALL : _I_BALL + 3] = ix.ball_sites
-    row[_I_LIMITED : _I_LIMITED + 3] = ix.slide_limited
-    return row
-
-
 def _law_flags(ctrls: list[Any]) -> list[int]:
     """Per run, the core flags the general loop's fused controller of its kind uses (LEGS if
     any controller of the same kind and switching function has legs with mass)."""
@@ -450,7 +473,9 @@ def run(spec: LoopSpec, out: LoopOutput) -> None:
     )
     limited = bool(np.isfinite(spec.force_limit).any())
     flags = _law_flags(list(spec.controllers))
-    args: list[list[Any]] = []
+    lims = status.limits(list(spec.params))
+    det0 = sim.initial_det
+    runs: list[tuple[Any, ...]] = []
     dist_own: dict[int, tuple[Disturbance, NDArray[np.float64]]] = {}
     for j in range(L):
         plant = sim.plants[j]
@@ -458,15 +483,6 @@ def run(spec: LoopSpec, out: LoopOutput) -> None:
         b = int(spec.run[j])
         kind, sw, G, cm = spec.controllers[j].kernel_args()
         ref = spec.ref_tab[int(spec.ref_of[j])]
-        rx, rxd, rxdd = (
-            np.ascontiguousarray(getattr(ref, a), dtype=float) for a in ("x", "xd", "xdd")
-        )
-        fp = np.zeros(_NFPAR)
-        fp[_F_RANGE : _F_RANGE + 6] = ix.slide_range.reshape(-1)
-        fp[_F_FLIM] = spec.force_limit[j]
-        p = spec.params[j]
-        fp[_F_LMIN] = -math.inf if p.l_min is None else p.l_min
-        fp[_F_LMAX] = math.inf if p.l_max is None else p.l_max
         if spec.dist_zero:
             dist = np.zeros((1, n_sub, 3))
         elif spec.dist_tab is not None:
@@ -474,50 +490,78 @@ def run(spec: LoopSpec, out: LoopOutput) -> None:
         else:  # many distinct disturbances: this run's rows per block
             dist = np.zeros((report_every, n_sub, 3))
             dist_own[j] = (spec.disturbances[j], dist)
-        noise = np.zeros((1, 2, 3)) if spec.noise is None else np.ascontiguousarray(spec.noise[j])
-        rec = tuple(out.rec[name][b] if name in out.rec else dummy3 for name in RECORDED)
-        lv = out.rec["loop_violation"][b] if "loop_violation" in out.rec else dummy1
-        opt = np.array(
-            [0, 0, n_ctrl, n_sub, spec.noise is not None, spec.dist_zero, limited, 0, b],
-            dtype=np.int64,
-        )
-        vel = np.array(sim.frames.vel[j], dtype=float)
-        before = np.zeros(d.warning.number.shape[0], dtype=d.warning.number.dtype)
-        info = np.zeros(9)
-        args.append(
-            [
-                m._address,
-                d._address,
-                d.qpos,
-                d.qvel,
-                d.xmat,
-                d.xpos,
-                d.site_xpos,
-                d.ctrl,
-                d.qfrc_applied,
-                d.warning.number,
-                vel,
-                before,
-                _index_row(ix),
-                fp,
-                kind,
-                sw,
-                G,
-                cm.kpar,
-                flags[j],
-                rx,
-                rxd,
-                rxdd,
-                noise,
-                dist,
-                rec,
-                lv,
-                want,
-                opt,
-                out.samples,
-                out.saturated,
-                info,
-            ]
+        pm = core.model(spec.params[j])
+        runs.append(
+            (
+                MjRun(
+                    native.address(m),
+                    native.address(d),
+                    d.qpos,
+                    d.qvel,
+                    d.xmat,
+                    d.xpos,
+                    d.site_xpos,
+                    d.ctrl,
+                    d.qfrc_applied,
+                    d.warning.number,
+                    np.array(sim.frames.vel[j], dtype=float),
+                    np.zeros(d.warning.number.shape[0], dtype=d.warning.number.dtype),
+                ),
+                Indices(
+                    int(ix.platform),
+                    *(
+                        np.ascontiguousarray(a, dtype=np.int64)
+                        for a in (
+                            ix.slide_qpos,
+                            ix.slide_dof,
+                            ix.actuators,
+                            ix.tip_sites,
+                            ix.ball_sites,
+                            ix.slide_limited,
+                        )
+                    ),
+                    np.ascontiguousarray(ix.slide_range, dtype=float),
+                ),
+                Law(int(kind), int(sw), G, cm.kpar, int(flags[j]), float(spec.force_limit[j])),
+                Check(
+                    np.array(pm.kpar, order="C"),
+                    core.LEGS if pm.has_legs else 0,
+                    float(det0[j]),
+                    lims[j : j + 1],
+                ),
+                Inputs(
+                    *(
+                        np.ascontiguousarray(getattr(ref, a), dtype=float)
+                        for a in ("x", "xd", "xdd")
+                    ),
+                    np.zeros((1, 2, 3))
+                    if spec.noise is None
+                    else np.ascontiguousarray(spec.noise[j]),
+                    dist,
+                ),
+                Block(
+                    np.array(
+                        [
+                            0,
+                            0,
+                            n_ctrl,
+                            n_sub,
+                            spec.noise is not None,
+                            spec.dist_zero,
+                            limited,
+                            0,
+                            b,
+                        ],
+                        dtype=np.int64,
+                    ),
+                    tuple(out.rec[name][b] if name in out.rec else dummy3 for name in RECORDED),
+                    out.rec["loop_violation"][b] if "loop_violation" in out.rec else dummy1,
+                    want,
+                    out.samples,
+                    out.saturated,
+                    np.full(13, np.nan),
+                ),
+            )
         )
     last_k = np.full(L, n_ctrl, dtype=np.int64)  # last control period each run started
 
@@ -526,42 +570,29 @@ def run(spec: LoopSpec, out: LoopOutput) -> None:
         out.fail(spec, j, k * cdt, msg)
 
     def advance(j: int, k0: int, k1: int) -> None:
-        a = args[j]
-        opt = a[27]
-        opt[_O_K0], opt[_O_K1] = k0, k1
+        mj, _, _, _, _, blk = runs[j]
+        opt = blk.opt
+        opt[_K0], opt[_K1] = k0, k1
         if j in dist_own:
             dst, tab = dist_own[j]
-            opt[_O_DOFF] = k0
+            opt[_DOFF] = k0
             tab[: k1 - k0] = disturbance_values((dst,), t_grid[k0:k1, None] + sub_t)[0]
         d = sim.plants[j].data
         t_start = d.time
-        code = fn(*a)
-        if code in (_OK, _DONE):
+        code = Status(int(fn(*runs[j])))
+        if code in (Status.RUNNING, Status.DONE):
             steps = (min(k1, n_ctrl) - k0) * n_sub
             if abs(d.time - (t_start + steps * spec.dt)) > 1e-9 * max(1.0, steps):
-                fail(j, min(k1, n_ctrl + 1) - 1, "MuJoCo reset the simulation (bad qacc/qpos/qvel)")
+                msg = status.message(Failure(Status.MUJOCO_RESET), spec.params[j])
+                fail(j, min(k1, n_ctrl + 1) - 1, msg)
             return
         k = int(out.samples[int(spec.run[j])]) - 1
-        info = a[30]
-        ix = sim.plants[j].index
-        if code == _FORCE:
-            msg = f"controller returned non-finite forces {info[:3].tolist()}"
-        elif code == _FINISH:
-            names = ix.new_warnings(np.zeros(len(d.warning.number), int), d)
-            msg = f"MuJoCo warning: {', '.join(names)}"
-        elif code == _WARN:
-            msg = f"MuJoCo warning: {', '.join(ix.new_warnings(a[11], d))}"
-        elif code == _NONFINITE:
-            msg = "MuJoCo state became non-finite"
-        elif code == _RANGE:
-            msg = f"leg reached its slide range: l = {info[:3].tolist()}"
-        elif code == _TASK:
-            msg = task_state_message(info[3:6].copy(), info[6:9].copy())
-        elif code == _STROKE:
-            msg = stroke_message(info[:3].copy(), spec.params[j]) or "leg out of stroke"
-        else:  # pragma: no cover - the kernel returns the codes above only
-            raise RuntimeError(f"compiled MuJoCo loop returned status {code}")
-        fail(j, k, msg)
+        info = blk.info
+        names = ", ".join(sim.plants[j].index.new_warnings(mj.before, d))
+        failure = Failure(
+            code, x=info[0:3], xd=info[3:6], l=info[6:9], F=info[9:12], gap=info[12], names=names
+        )
+        fail(j, k, status.message(failure, spec.params[j]))
 
     nthreads = min(L, os.cpu_count() or 1) if spec.threads is None else spec.threads
     nthreads = max(1, min(int(nthreads), L))

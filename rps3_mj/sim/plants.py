@@ -28,9 +28,12 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from rps3_mj.errors import ForwardKinematicsError
+from rps3_mj.model import core
 from rps3_mj.model import kinematics as kin
 from rps3_mj.model.params import Params
 from rps3_mj.model.task_dynamics import TaskModel
+from rps3_mj.sim import status
+from rps3_mj.sim.status import Failure, Status
 
 __all__ = [
     "AnalyticPlant",
@@ -41,9 +44,6 @@ __all__ = [
     "Sensor",
     "encoders_to_task",
     "legs_to_task",
-    "singularity_message",
-    "stroke_message",
-    "task_state_message",
 ]
 
 
@@ -77,65 +77,34 @@ def _runs(value: Any, B: int, what: str) -> list:
 
 
 # --------------------------------------------------------------------------------------------
-# state checks (vectorized over runs)
+# state checks: rps3_mj.sim.status (one check, one message table for every plant)
 # --------------------------------------------------------------------------------------------
-def _task_state_problems(x: NDArray, xd: NDArray) -> NDArray[np.bool_]:
-    """(n,) True where (x, x') is non-finite or outside the workspace."""
-    with np.errstate(invalid="ignore"):
-        finite = np.all(np.isfinite(x), axis=-1) & np.all(np.isfinite(xd), axis=-1)
-        inside = (x[..., 2] > 0.0) & (np.cos(x[..., 0]) + np.cos(x[..., 1]) > 0.0)
-    return ~(finite & inside)
+def _failures(
+    codes: NDArray[np.int64],
+    rows: NDArray,
+    params: Sequence[Params],
+    x: NDArray,
+    xd: NDArray,
+    l: NDArray,
+) -> dict[int, str]:
+    """{rows[j]: message} for the failed codes (rows of the (n, 3) x, x', l)."""
+    out: dict[int, str] = {}
+    for j in np.flatnonzero(codes):
+        i = int(rows[j])
+        f = Failure(Status(int(codes[j])), x=x[j], xd=xd[j], l=l[j])
+        out[i] = status.message(f, params[i])
+    return out
 
 
-def task_state_message(x: NDArray, xd: NDArray) -> str:
-    """Why a state (x, x') (3,) (rad, rad, m and rates) failed the workspace check of the
-    plants: non-finite values or the workspace left (the message of a diverged run)."""
-    if not (np.all(np.isfinite(x)) and np.all(np.isfinite(xd))):
-        return f"non-finite state x = {x.tolist()}, x_dot = {xd.tolist()}"
-    return f"platform left the workspace: x = {x.tolist()}"
+def _det0(params: Sequence[Params], x: NDArray, xd: NDArray) -> NDArray[np.float64]:
+    """(B,) det J_x at the runs' states (the sign the singularity check keeps)."""
+    return _core_fill(params, x, xd).det_Jx
 
 
-def _det3(J: NDArray) -> NDArray:
-    """det of (..., 3, 3) matrices by the rule of Sarrus (only its sign is used)."""
-    a, b, c = J[..., 0, 0], J[..., 0, 1], J[..., 0, 2]
-    d, e, f = J[..., 1, 0], J[..., 1, 1], J[..., 1, 2]
-    g, h, i = J[..., 2, 0], J[..., 2, 1], J[..., 2, 2]
-    return a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
-
-
-def _stroke_limits(params: Sequence[Params]) -> tuple[NDArray, NDArray]:
-    """(B,) l_min and l_max of each run (-inf / inf where unset)."""
-    lmin = np.array([-math.inf if p.l_min is None else p.l_min for p in params], dtype=float)
-    lmax = np.array([math.inf if p.l_max is None else p.l_max for p in params], dtype=float)
-    return lmin, lmax
-
-
-def _stroke_problems(l: NDArray, lmin: NDArray, lmax: NDArray) -> NDArray[np.bool_]:
-    """(n,) True where a leg length (n, 3) is non-finite or outside its run's stroke."""
-    with np.errstate(invalid="ignore"):
-        inside = np.all((l >= lmin[:, None]) & (l <= lmax[:, None]), axis=1)
-    return ~inside
-
-
-def stroke_message(l: NDArray, p: Params) -> str | None:
-    """Why leg lengths l (3,) (m) are outside the stroke of ``p`` (None: inside)."""
-    if not np.all(np.isfinite(l)):
-        return f"non-finite leg lengths {l.tolist()}"
-    if p.l_min is not None and np.any(l < p.l_min):
-        return f"leg below its stroke: l = {l.tolist()} < l_min = {p.l_min} m"
-    if p.l_max is not None and np.any(l > p.l_max):
-        return f"leg beyond its stroke: l = {l.tolist()} > l_max = {p.l_max} m"
-    return None
-
-
-def singularity_message(x: NDArray) -> str:
-    """The analytic plant's message for a run whose det J_x changed sign (x (3,) rad, rad,
-    m: the state after the control period)."""
-    return f"crossed a singularity (det J_x changed sign) at x = {x.tolist()}"
-
-
-_task_state_message = task_state_message
-_stroke_message = stroke_message
+def _core_fill(params: Sequence[Params], x: NDArray, xd: NDArray, what: int = 0) -> Any:
+    """The physics core at the runs' states, each with its plant's parameters."""
+    m = core.model(params[0]) if all(p == params[0] for p in params) else core.Model.stack(params)
+    return core.fill(m, x, xd, task=True, what=what)
 
 
 # --------------------------------------------------------------------------------------------
@@ -166,11 +135,11 @@ class AnalyticPlant:
         self._params = plist
         same = all(p == plist[0] for p in plist)
         self._model = TaskModel(plist[0] if same else plist)
-        self._lmin, self._lmax = _stroke_limits(plist)
-        m = self._model.terms(self.x, self.xd)
-        self._l, self._S = np.array(m.l), np.array(m.S)
-        self._terms = (np.array(m.J), np.array(m.Mx), np.array(m.bx))
-        self._det0 = _det3(self._terms[0])
+        self._lims = status.limits(plist)
+        d = _core_fill(plist, self.x, self.xd, core.POSE | core.TASK)
+        self._l, self._S = np.array(d.l), np.array(d.S)
+        self._terms = (np.array(d.Jx), np.array(d.Mx), np.array(d.bx))
+        self._det0 = np.array(d.det_Jx)
 
     def state(self) -> tuple[NDArray, NDArray]:
         return self.x, self.xd
@@ -247,23 +216,20 @@ class AnalyticPlant:
             a4 = fwd(*safe(x4, v4), u)
             x = x + dt / 6.0 * (xd + 2.0 * v2 + 2.0 * v3 + v4)
             xd = xd + dt / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
-            prob = _task_state_problems(x, xd) & go
-            for j in np.flatnonzero(prob):
-                fails[int(j)] = _task_state_message(x[j], xd[j])
-            go &= ~prob
+            codes = np.where(go, status.state_statuses(x, xd), 0)
+            fails.update(_failures(codes, np.arange(B), self._params, x, xd, x))
+            go &= codes == 0
         xs, vs = safe(x, xd)
-        m = self._model.terms(xs, vs)
+        m = _core_fill(self._params, xs, vs, core.POSE | core.TASK)
         ok = np.flatnonzero(go)
         self.x[ok], self.xd[ok] = x[ok], xd[ok]
         self._l[ok], self._S[ok] = m.l[ok], m.S[ok]
-        for arr, new in zip(self._terms, (m.J, m.Mx, m.bx)):
+        for arr, new in zip(self._terms, (m.Jx, m.Mx, m.bx)):
             arr[ok] = new[ok]
-        out = _stroke_problems(m.l, self._lmin, self._lmax) & go
-        flip = (np.sign(_det3(m.J)) != np.sign(self._det0)) & go
-        for j in np.flatnonzero(out | flip):
-            fails[int(j)] = _stroke_message(m.l[j], self._params[j]) or singularity_message(
-                self.x[j]
-            )
+        zero = np.zeros(B)
+        codes = status.state_statuses(x, xd, m.l, m.det_Jx, self._det0, zero, self._lims)
+        codes = np.where(go, codes, 0)
+        fails.update(_failures(codes, np.arange(B), self._params, x, xd, m.l))
         return fails
 
     def finish_batch(self, idx: NDArray) -> dict[int, str]:
@@ -469,7 +435,7 @@ class MujocoPlant:
     def _check_warnings(self) -> None:
         names = self.index.new_warnings(np.zeros(len(self.data.warning.number), int), self.data)
         if names:
-            raise PlantDiverged(f"MuJoCo warning: {', '.join(names)}")
+            raise PlantDiverged(_mujoco_message(Status.MUJOCO_WARNING, names=", ".join(names)))
 
     def advance(self, F: NDArray, D: NDArray | None, n_sub: int | None = None) -> None:
         """Apply leg forces F (3,) (N) for ``n_sub`` steps with disturbances D (n_sub, 3) (N;
@@ -500,42 +466,69 @@ class MujocoPlant:
                 if (warn > before).any():
                     break
         if (warn > before).any():
-            raise PlantDiverged(f"MuJoCo warning: {', '.join(ix.new_warnings(before, d))}")
+            names = ", ".join(ix.new_warnings(before, d))
+            raise PlantDiverged(_mujoco_message(Status.MUJOCO_WARNING, names=names))
         if abs(d.time - t_end) > 1e-9:
-            raise PlantDiverged("MuJoCo reset the simulation (bad qacc/qpos/qvel)")
+            raise PlantDiverged(_mujoco_message(Status.MUJOCO_RESET))
         self._refresh()
-
-    def check_state(self) -> None:
-        """Raise :class:`PlantDiverged` if the state read by :meth:`advance` is non-finite, a
-        leg is at its slide range or the platform left the workspace."""
-        f, i, ix = self._frames, self._row, self.index
-        if not (np.isfinite(f.qpos[i]).all() and np.isfinite(f.qvel[i]).all()):
-            raise PlantDiverged("MuJoCo state became non-finite")
-        l = f.qpos[i, ix.slide_qpos]
-        rng = ix.slide_range
-        if np.any(ix.slide_limited & ((l < rng[:, 0]) | (l > rng[:, 1]))):
-            raise PlantDiverged(f"leg reached its slide range: l = {l.tolist()}")
 
     def step(
         self, F: NDArray, disturbance: Callable[[float], NDArray], t: float, n_sub: int, dt: float
     ) -> None:
         """One control period of ``n_sub`` steps of ``dt`` (must equal the model's) with the
-        disturbance evaluated at the start of each step; then the workspace checks."""
+        disturbance evaluated at the start of each step; then the state checks of
+        :func:`rps3_mj.sim.status.state_status` (those of every plant), then the slide range."""
         if abs(dt - self.dt) > 1e-15:
             raise ValueError(f"dt = {dt!r} s differs from the plant's timestep {self.dt!r} s")
+        if not hasattr(self, "_det0"):
+            self._det0 = _det0([self.params], *(a[None] for a in self.true_state()))
         self.advance(
             np.asarray(F, dtype=float), np.array([disturbance(t + k * dt) for k in range(n_sub)])
         )
-        self.check_state()
+        f, i = self._frames, self._row
         x, xd = self.true_state()
-        if _task_state_problems(x, xd):
-            raise PlantDiverged(_task_state_message(x, xd))
-        msg = _stroke_message(self.legs(), self.params)
-        if msg is not None:
-            raise PlantDiverged(msg)
+        fails = _mujoco_checks(
+            [self.params],
+            self._det0,
+            (f.qpos[i : i + 1], f.qvel[i : i + 1], x[None], xd[None]),
+            np.array([self.loop_violation()]),
+            (self.index.slide_limited[None], self.index.slide_range[None], self.index),
+        )
+        if fails:
+            raise PlantDiverged(fails[0])
 
     def finish(self) -> None:
         self._check_warnings()
+
+
+def _mujoco_message(code: Status, **values: str) -> str:
+    return status.MESSAGE[code].format(**values)
+
+
+def _mujoco_checks(
+    params: Sequence[Params],
+    det0: NDArray,
+    state: tuple[NDArray, NDArray, NDArray, NDArray],
+    gap: NDArray,
+    slides: tuple[NDArray, NDArray, Any],
+) -> dict[int, str]:
+    """{row: message} of the MuJoCo runs (rows of the arrays) whose state after a control
+    period fails: non-finite ``qpos`` / ``qvel``, then :func:`rps3_mj.sim.status.state_status`
+    (x, x' from the frames, the legs from ``qpos``, det J_x of the plant's parameters at x,
+    the loop gap), then a slide at its range (MuJoCo's own limit, checked last: the stroke
+    check above names the same limit where the model was built from ``params``)."""
+    qpos, qvel, x, xd = state
+    limited, rng, ix = slides
+    l = qpos[:, ix.slide_qpos]
+    with np.errstate(invalid="ignore"):
+        bad_q = ~(np.isfinite(qpos).all(axis=1) & np.isfinite(qvel).all(axis=1))
+        at_range = np.any(limited & ((l < rng[..., 0]) | (l > rng[..., 1])), axis=1)
+        det = _core_fill(params, x, xd)  # det J_x (NaN outside the workspace: checked first)
+    codes = status.state_statuses(x, xd, l, det.det_Jx, det0, gap, status.limits(params))
+    codes[bad_q] = Status.STATE_NONFINITE
+    codes[(codes == 0) & at_range] = Status.SLIDE_RANGE
+    rows = np.arange(len(params))
+    return _failures(codes, rows, params, x, xd, l)
 
 
 class MujocoBatch:
@@ -596,14 +589,14 @@ class MujocoBatch:
         self._slide_limited = np.array([p.index.slide_limited for p in self.plants])
         self._slide_range = np.array([p.index.slide_range for p in self.plants])
         self.params = plist
-        self._lmin, self._lmax = _stroke_limits(plist)
-        self._strokes = bool(np.isfinite(self._lmin).any() or np.isfinite(self._lmax).any())
         self.model = self.plants[0].model
         self.threads = max(1, min(int(threads), B))
         self._pool = ThreadPoolExecutor(self.threads) if self.threads > 1 else None
         self._x = np.empty((B, 3))
         self._xd = np.empty((B, 3))
         self._convert(np.arange(B))
+        #: (B,) det J_x at x0 (plant parameters): the sign the singularity check keeps.
+        self.initial_det = _det0(plist, self._x, self._xd)
 
     def _convert(self, idx: NDArray) -> None:
         from rps3_mj.mj.state import task_state_from_frames
@@ -655,33 +648,17 @@ class MujocoBatch:
         ok = np.array([i for i in idx if i not in fails], dtype=int) if fails else idx
         if ok.size:
             self._convert(ok)
-            f, ix = self.frames, self.index
-            full = ok.size == f.qpos.shape[0]
-            q = f.qpos if full else f.qpos[ok]
-            v = f.qvel if full else f.qvel[ok]
-            x, xd = (self._x, self._xd) if full else (self._x[ok], self._xd[ok])
-            l = q[:, ix.slide_qpos]
-            with np.errstate(invalid="ignore"):
-                bad_q = ~(np.isfinite(q).all(axis=1) & np.isfinite(v).all(axis=1))
-                rng = self._slide_range if full else self._slide_range[ok]
-                lim = self._slide_limited if full else self._slide_limited[ok]
-                at_range = np.any(lim & ((l < rng[..., 0]) | (l > rng[..., 1])), axis=1)
-            bad_x = _task_state_problems(x, xd)
-            bad_l = (
-                _stroke_problems(l, self._lmin[ok], self._lmax[ok])
-                if self._strokes
-                else np.zeros(ok.size, dtype=bool)
+            f, ix, full = self.frames, self.index, ok.size == self.frames.qpos.shape[0]
+            sub = (lambda a: a) if full else (lambda a: a[ok])
+            params = self.params if full else [self.params[i] for i in ok]
+            found = _mujoco_checks(
+                params,
+                sub(self.initial_det),
+                (sub(f.qpos), sub(f.qvel), sub(self._x), sub(self._xd)),
+                sub(self.loop_violation_batch()),
+                (sub(self._slide_limited), sub(self._slide_range), ix),
             )
-            for j in np.flatnonzero(bad_q | at_range | bad_x | bad_l):
-                i = int(ok[j])
-                if bad_q[j]:
-                    fails[i] = "MuJoCo state became non-finite"
-                elif at_range[j]:
-                    fails[i] = f"leg reached its slide range: l = {l[j].tolist()}"
-                elif bad_x[j]:
-                    fails[i] = _task_state_message(x[j], xd[j])
-                else:
-                    fails[i] = _stroke_message(l[j], self.params[i]) or "leg out of stroke"
+            fails.update({int(ok[j]): msg for j, msg in found.items()})
         return fails
 
     def finish_batch(self, idx: NDArray) -> dict[int, str]:
