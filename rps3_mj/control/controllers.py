@@ -44,6 +44,7 @@ from __future__ import annotations
 import enum
 import functools
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol
 
@@ -67,7 +68,9 @@ __all__ = [
     "Switching",
     "TaskModel",
     "TaskState",
+    "law_flags",
     "law_forces",
+    "law_group",
     "matched_perturbation_bound",
     "register_jitables",
 ]
@@ -674,6 +677,30 @@ class SlidingModeController(_ComputedTorque):
 
     #: The same JSON-ready dict under the package-wide name (``describe`` kept).
     to_dict = describe
+
+
+def law_group(c: Any) -> tuple | None:
+    """The key under which the runs' controllers are evaluated as ONE batched law (per-run
+    models and gains stacked): ``("fl",)`` for exactly a :class:`FeedbackLinearization`,
+    ``("smc", switching)`` for exactly a :class:`SlidingModeController`; None for any other
+    object (a subclass may change ``compute``: it is evaluated on its own)."""
+    if type(c) is FeedbackLinearization:
+        return ("fl",)
+    if type(c) is SlidingModeController:
+        return ("smc", c.gains.switching)
+    return None
+
+
+def law_flags(ctrls: Sequence[Any]) -> list[int]:
+    """Per run, the core flags of its group's batched law (:func:`law_group`): ``core.LEGS``
+    if any controller of the group has legs with mass (the batched model then adds the legs'
+    terms, zeros for the massless members), so that a compiled loop evaluating each run's law
+    alone computes exactly what the batched law of the general loop does."""
+    keys = [law_group(c) or ("own", i) for i, c in enumerate(ctrls)]
+    legs: dict[Any, bool] = {}
+    for key, c in zip(keys, ctrls):
+        legs[key] = legs.get(key, False) or bool(c.kernel_args()[3].has_legs)
+    return [core.LEGS if legs[k] else 0 for k in keys]
 
 
 def _params_dict(params: Params | object) -> dict | list:

@@ -66,6 +66,7 @@ from rps3_mj.control.controllers import (
     SlidingModeController,
     SMCGains,
     TaskState,
+    law_group,
 )
 from rps3_mj.control.references import ReferenceSample, SinusoidalReference, feasibility_errors
 from rps3_mj.model.params import Params
@@ -244,13 +245,7 @@ def _fuse(ctrls: Sequence[Any]) -> list[tuple[NDArray, Any]]:
     as it is for its own row."""
     groups: dict[Any, list[int]] = {}
     for i, c in enumerate(ctrls):
-        if type(c) is FeedbackLinearization:
-            key: Any = ("fl",)
-        elif type(c) is SlidingModeController:
-            key = ("smc", c.gains.switching)
-        else:
-            key = ("own", i)
-        groups.setdefault(key, []).append(i)
+        groups.setdefault(law_group(c) or ("own", i), []).append(i)
     out: list[tuple[NDArray, Any]] = []
     for key, rows in groups.items():
         cs = [ctrls[i] for i in rows]

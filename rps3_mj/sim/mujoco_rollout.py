@@ -438,17 +438,79 @@ def kernel() -> Any:
 # --------------------------------------------------------------------------------------------
 # the loop over runs and threads
 # --------------------------------------------------------------------------------------------
-def _law_flags(ctrls: list[Any]) -> list[int]:
-    """Per run, the core flags the general loop's fused controller of its kind uses (LEGS if
-    any controller of the same kind and switching function has legs with mass)."""
-
-    def key(c: Any) -> Any:
-        return ("fl",) if type(c) is FeedbackLinearization else ("smc", c.gains.switching)
-
-    legs: dict[Any, bool] = {}
-    for c in ctrls:
-        legs[key(c)] = legs.get(key(c), False) or c.kernel_args()[3].has_legs
-    return [core.LEGS if legs[key(c)] else 0 for c in ctrls]
+def _records(
+    spec: LoopSpec,
+    out: LoopOutput,
+    sim: MujocoBatch,
+    dist_own: dict[int, tuple[Disturbance, NDArray[np.float64]]],
+    block: int,
+) -> list[tuple[Any, ...]]:
+    """The kernel's records of every live run (``dist_own`` gets the runs whose disturbance
+    rows are evaluated per block of ``block`` periods)."""
+    n_ctrl, n_sub = spec.n_ctrl, spec.n_sub
+    dummy3, dummy1 = np.zeros((1, 3)), np.zeros(1)
+    want = np.array(
+        [name in out.rec for name in RECORDED] + ["loop_violation" in out.rec], dtype=np.bool_
+    )
+    limited = bool(np.isfinite(spec.force_limit).any())
+    flags = controllers.law_flags(list(spec.controllers))
+    lims = status.limits(list(spec.params))
+    runs = []
+    for j in range(spec.size):
+        plant = sim.plants[j]
+        m, d, ix = plant.model, plant.data, plant.index
+        b = int(spec.run[j])
+        kind, sw, G, cm = spec.controllers[j].kernel_args()
+        ref = spec.ref_tab[int(spec.ref_of[j])]
+        if spec.dist_zero:
+            dist = np.zeros((1, n_sub, 3))
+        elif spec.dist_tab is not None:
+            dist = np.ascontiguousarray(spec.dist_tab[int(spec.dist_of[j])])
+        else:  # many distinct disturbances: this run's rows per block
+            dist = np.zeros((block, n_sub, 3))
+            dist_own[j] = (spec.disturbances[j], dist)
+        pm = core.model(spec.params[j])
+        ints = (ix.slide_qpos, ix.slide_dof, ix.actuators, ix.tip_sites, ix.ball_sites)
+        mj = MjRun(
+            native.address(m),
+            native.address(d),
+            d.qpos,
+            d.qvel,
+            d.xmat,
+            d.xpos,
+            d.site_xpos,
+            d.ctrl,
+            d.qfrc_applied,
+            d.warning.number,
+            np.array(sim.frames.vel[j], dtype=float),
+            np.zeros(d.warning.number.shape[0], dtype=d.warning.number.dtype),
+        )
+        indices = Indices(
+            int(ix.platform),
+            *(np.ascontiguousarray(a, dtype=np.int64) for a in (*ints, ix.slide_limited)),
+            np.ascontiguousarray(ix.slide_range, dtype=float),
+        )
+        law = Law(int(kind), int(sw), G, cm.kpar, int(flags[j]), float(spec.force_limit[j]))
+        has_legs = core.LEGS if pm.has_legs else 0
+        check = Check(
+            np.array(pm.kpar, order="C"), has_legs, float(sim.initial_det[j]), lims[j : j + 1]
+        )
+        noise = np.zeros((1, 2, 3)) if spec.noise is None else np.ascontiguousarray(spec.noise[j])
+        rx, rxd, rxdd = (
+            np.ascontiguousarray(getattr(ref, a), dtype=float) for a in ("x", "xd", "xdd")
+        )
+        opt = [0, 0, n_ctrl, n_sub, spec.noise is not None, spec.dist_zero, limited, 0, b]
+        blk = Block(
+            np.array(opt, dtype=np.int64),
+            tuple(out.rec[name][b] if name in out.rec else dummy3 for name in RECORDED),
+            out.rec["loop_violation"][b] if "loop_violation" in out.rec else dummy1,
+            want,
+            out.samples,
+            out.saturated,
+            np.full(13, np.nan),
+        )
+        runs.append((mj, indices, law, check, Inputs(rx, rxd, rxdd, noise, dist), blk))
+    return runs
 
 
 def run(spec: LoopSpec, out: LoopOutput) -> None:
@@ -466,103 +528,8 @@ def run(spec: LoopSpec, out: LoopOutput) -> None:
     blocks = [(k0, min(n, k0 + report_every)) for k0 in range(0, n, report_every)]
     sub_t = np.arange(n_sub) * spec.dt
     t_grid = np.arange(n) * cdt
-    dummy3 = np.zeros((1, 3))
-    dummy1 = np.zeros(1)
-    want = np.array(
-        [name in out.rec for name in RECORDED] + ["loop_violation" in out.rec], dtype=np.bool_
-    )
-    limited = bool(np.isfinite(spec.force_limit).any())
-    flags = _law_flags(list(spec.controllers))
-    lims = status.limits(list(spec.params))
-    det0 = sim.initial_det
-    runs: list[tuple[Any, ...]] = []
     dist_own: dict[int, tuple[Disturbance, NDArray[np.float64]]] = {}
-    for j in range(L):
-        plant = sim.plants[j]
-        m, d, ix = plant.model, plant.data, plant.index
-        b = int(spec.run[j])
-        kind, sw, G, cm = spec.controllers[j].kernel_args()
-        ref = spec.ref_tab[int(spec.ref_of[j])]
-        if spec.dist_zero:
-            dist = np.zeros((1, n_sub, 3))
-        elif spec.dist_tab is not None:
-            dist = np.ascontiguousarray(spec.dist_tab[int(spec.dist_of[j])])
-        else:  # many distinct disturbances: this run's rows per block
-            dist = np.zeros((report_every, n_sub, 3))
-            dist_own[j] = (spec.disturbances[j], dist)
-        pm = core.model(spec.params[j])
-        runs.append(
-            (
-                MjRun(
-                    native.address(m),
-                    native.address(d),
-                    d.qpos,
-                    d.qvel,
-                    d.xmat,
-                    d.xpos,
-                    d.site_xpos,
-                    d.ctrl,
-                    d.qfrc_applied,
-                    d.warning.number,
-                    np.array(sim.frames.vel[j], dtype=float),
-                    np.zeros(d.warning.number.shape[0], dtype=d.warning.number.dtype),
-                ),
-                Indices(
-                    int(ix.platform),
-                    *(
-                        np.ascontiguousarray(a, dtype=np.int64)
-                        for a in (
-                            ix.slide_qpos,
-                            ix.slide_dof,
-                            ix.actuators,
-                            ix.tip_sites,
-                            ix.ball_sites,
-                            ix.slide_limited,
-                        )
-                    ),
-                    np.ascontiguousarray(ix.slide_range, dtype=float),
-                ),
-                Law(int(kind), int(sw), G, cm.kpar, int(flags[j]), float(spec.force_limit[j])),
-                Check(
-                    np.array(pm.kpar, order="C"),
-                    core.LEGS if pm.has_legs else 0,
-                    float(det0[j]),
-                    lims[j : j + 1],
-                ),
-                Inputs(
-                    *(
-                        np.ascontiguousarray(getattr(ref, a), dtype=float)
-                        for a in ("x", "xd", "xdd")
-                    ),
-                    np.zeros((1, 2, 3))
-                    if spec.noise is None
-                    else np.ascontiguousarray(spec.noise[j]),
-                    dist,
-                ),
-                Block(
-                    np.array(
-                        [
-                            0,
-                            0,
-                            n_ctrl,
-                            n_sub,
-                            spec.noise is not None,
-                            spec.dist_zero,
-                            limited,
-                            0,
-                            b,
-                        ],
-                        dtype=np.int64,
-                    ),
-                    tuple(out.rec[name][b] if name in out.rec else dummy3 for name in RECORDED),
-                    out.rec["loop_violation"][b] if "loop_violation" in out.rec else dummy1,
-                    want,
-                    out.samples,
-                    out.saturated,
-                    np.full(13, np.nan),
-                ),
-            )
-        )
+    runs = _records(spec, out, sim, dist_own, report_every)
     last_k = np.full(L, n_ctrl, dtype=np.int64)  # last control period each run started
 
     def fail(j: int, k: int, msg: str) -> None:

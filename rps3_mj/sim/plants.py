@@ -111,41 +111,45 @@ def _core_fill(params: Sequence[Params], x: NDArray, xd: NDArray, what: int = 0)
 # analytic plant
 # --------------------------------------------------------------------------------------------
 class AnalyticPlant:
-    """RK4 on y = (x, x') with x'' = Mx^-1 (J_x^T (F + d) - bx), all runs in one integrator:
-    every model evaluation is one batched call of the physics core (per-run parameters
-    stacked, :class:`rps3_mj.model.task_dynamics.TaskModel`).
+    """RK4 on y = (x, x') with x'' = Mx^-1 (J_x^T (F + d) - bx): each active run's control
+    period is :func:`rps3_mj.sim.rk4.period` (the compiled analytic loop's own, called through
+    :func:`rps3_mj.sim.rk4.advance`), its state one :data:`rps3_mj.sim.rk4.STATE` record.
 
     Args:
         params: the simulated manipulator, one :class:`Params` or one per run.
         x0, xd0: (3,) or (B, 3) initial state (rad, rad, m) and rates.
 
-    ``true_state()`` / ``legs()`` keep the single-run shapes (3,) when ``x0`` is (3,). Runs
-    that are not advanced (diverged) are evaluated at their last valid state, whose results
-    are discarded: one batched call serves every run.
+    ``true_state()`` / ``legs()`` keep the single-run shapes (3,) when ``x0`` is (3,).
+    ``x`` / ``xd`` are (B, 3) views of the runs' states.
     """
 
     def __init__(self, params: Params | Sequence[Params], x0: ArrayLike, xd0: ArrayLike) -> None:
+        from rps3_mj.sim import rk4
+
         x0a = np.asarray(x0, dtype=float)
         self._single = x0a.ndim == 1
-        self.x = np.array(np.atleast_2d(x0a), dtype=float)
-        B = self.x.shape[0]
-        self.xd = np.array(np.broadcast_to(np.asarray(xd0, dtype=float), (B, 3)))
+        x = np.atleast_2d(x0a)
+        B = x.shape[0]
         plist = _runs(params, B, "plant params")
         self.params = plist[0] if self._single else plist
         self._params = plist
-        same = all(p == plist[0] for p in plist)
-        self._model = TaskModel(plist[0] if same else plist)
         self._lims = status.limits(plist)
-        d = _core_fill(plist, self.x, self.xd, core.POSE | core.TASK)
-        self._l, self._S = np.array(d.l), np.array(d.S)
-        self._terms = (np.array(d.Jx), np.array(d.Mx), np.array(d.bx))
-        self._det0 = np.array(d.det_Jx)
+        st = self._st = np.zeros(B, dtype=rk4.STATE)
+        st["x"] = x
+        st["xd"] = np.broadcast_to(np.asarray(xd0, dtype=float), (B, 3))
+        self.x, self.xd = st["x"], st["xd"]
+        d = _core_fill(plist, self.x, self.xd, core.POSE | core.TASK)  # rk4.terms, batched
+        st["l"], st["S"], st["bx"], st["det0"] = d.l, d.S, d.bx, d.det_Jx
+        st["J"], st["Mx"] = d.Jx.reshape(B, 9), d.Mx.reshape(B, 9)
+        m = d.model
+        self._plant = (np.array(m.kpar, order="C"), core.LEGS if m.has_legs else 0)
+        self._pof = np.zeros(B, dtype=np.int64) if m.kpar.shape[0] == 1 else np.arange(B)
 
     def state(self) -> tuple[NDArray, NDArray]:
         return self.x, self.xd
 
     def legs_batch(self) -> tuple[NDArray, NDArray]:
-        return self._l, self._S
+        return self._st["l"], self._st["S"]
 
     def loop_violation_batch(self) -> NDArray:
         return np.full(self.x.shape[0], math.nan)
@@ -159,7 +163,8 @@ class AnalyticPlant:
     measure = true_state
 
     def legs(self) -> NDArray:
-        return self._l[0].copy() if self._single else self._l.copy()
+        l = self._st["l"]
+        return l[0].copy() if self._single else l.copy()
 
     def loop_violation(self) -> float:
         return math.nan
@@ -168,69 +173,16 @@ class AnalyticPlant:
         self, F: NDArray, D: NDArray | None, idx: NDArray, dt: float, n_sub: int
     ) -> dict[int, str]:
         """One control period (``n_sub`` RK4 steps of ``dt``) for the runs ``idx``; D (B,
-        n_sub, 3) disturbances (N) or None (none)."""
-        fails: dict[int, str] = {}
-        try:
-            with np.errstate(all="ignore"):
-                return self._rk4(F, D, idx, dt, n_sub, fails)
-        except (ZeroDivisionError, np.linalg.LinAlgError, ValueError) as exc:
-            for i in idx:
-                fails.setdefault(int(i), f"analytic model failed: {exc}")
-            return fails
+        n_sub, 3) disturbances (N) or None (none). Returns {run: message} of the runs that
+        failed (their state is then the failing one)."""
+        from rps3_mj.sim import rk4
 
-    def _rk4(
-        self,
-        F: NDArray,
-        D: NDArray | None,
-        idx: NDArray,
-        dt: float,
-        n_sub: int,
-        fails: dict[int, str],
-    ) -> dict[int, str]:
         B = self.x.shape[0]
-        go = np.zeros(B, dtype=bool)
-        go[idx] = True  # rows integrated; the others stay put
-        x0, v0 = self.x, self.xd
-        fwd = self._model.forward
-        J, Mx, bx = self._terms
-        x, xd = x0.copy(), v0.copy()
-
-        def safe(a: NDArray, b: NDArray) -> tuple[NDArray, NDArray]:
-            if go.all():
-                return a, b
-            keep = go[:, None]
-            return np.where(keep, a, x0), np.where(keep, b, v0)
-
-        for k in range(n_sub):
-            u = F if D is None else F + D[:, k]
-            if k == 0:
-                rhs = np.einsum("nji,nj->ni", J, u) - bx
-                a1 = np.linalg.solve(Mx, rhs[..., None])[..., 0]
-            else:
-                a1 = fwd(*safe(x, xd), u)
-            x2, v2 = x + 0.5 * dt * xd, xd + 0.5 * dt * a1
-            a2 = fwd(*safe(x2, v2), u)
-            x3, v3 = x + 0.5 * dt * v2, xd + 0.5 * dt * a2
-            a3 = fwd(*safe(x3, v3), u)
-            x4, v4 = x + dt * v3, xd + dt * a3
-            a4 = fwd(*safe(x4, v4), u)
-            x = x + dt / 6.0 * (xd + 2.0 * v2 + 2.0 * v3 + v4)
-            xd = xd + dt / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
-            codes = np.where(go, status.state_statuses(x, xd), 0)
-            fails.update(_failures(codes, np.arange(B), self._params, x, xd, x))
-            go &= codes == 0
-        xs, vs = safe(x, xd)
-        m = _core_fill(self._params, xs, vs, core.POSE | core.TASK)
-        ok = np.flatnonzero(go)
-        self.x[ok], self.xd[ok] = x[ok], xd[ok]
-        self._l[ok], self._S[ok] = m.l[ok], m.S[ok]
-        for arr, new in zip(self._terms, (m.Jx, m.Mx, m.bx)):
-            arr[ok] = new[ok]
-        zero = np.zeros(B)
-        codes = status.state_statuses(x, xd, m.l, m.det_Jx, self._det0, zero, self._lims)
-        codes = np.where(go, codes, 0)
-        fails.update(_failures(codes, np.arange(B), self._params, x, xd, m.l))
-        return fails
+        D = np.zeros((B, n_sub, 3)) if D is None else D
+        codes = rk4.advance(self._plant, self._pof, self._st, F, D, idx, dt, self._lims)
+        st = self._st
+        bad = np.flatnonzero(codes)
+        return _failures(codes[bad], bad, self._params, st["x"][bad], st["xd"][bad], st["l"][bad])
 
     def finish_batch(self, idx: NDArray) -> dict[int, str]:
         return {}

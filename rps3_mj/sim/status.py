@@ -88,7 +88,7 @@ MESSAGE: dict[Status, str] = {
     ),
     Status.SINGULARITY: "crossed a singularity (det J_x changed sign) at x = {x}",
     Status.LOOP_GAP: "loop closure opened: gap {gap:.3g} m > {gap_max:.3g} m",
-    Status.MODEL_FAILED: "analytic model failed: {error}",
+    Status.MODEL_FAILED: "analytic model failed: Singular matrix",
     Status.MUJOCO_WARNING: "MuJoCo warning: {names}",
     Status.MUJOCO_RESET: "MuJoCo reset the simulation (bad qacc/qpos/qvel)",
     Status.SLIDE_RANGE: "leg reached its slide range: l = {l}",
