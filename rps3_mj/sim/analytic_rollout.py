@@ -43,7 +43,7 @@ import os
 import sys
 import threading
 from concurrent.futures import ThreadPoolExecutor
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -84,6 +84,63 @@ SLICES = 100
 # columns of the per-run floats RP: the force limit (N)
 _FLIM, _NRP = 0, 1
 # RI[:, _CODE]: the run's rps3_mj.sim.status.Status code; FV holds x, x', l (or F) of it
+
+
+class Options(NamedTuple):
+    """The loop's switches: periods, steps per period, step (s), force limited, disturbance
+    mode, sensor noise."""
+
+    n_ctrl: int
+    n_sub: int
+    dt: float
+    limited: bool
+    dist_mode: int
+    has_noise: bool
+
+
+class PlantArgs(NamedTuple):
+    """The plant: core parameter rows (Model.kpar), flags, the runs' rk4.STATE records and
+    rps3_mj.sim.status.LIMITS."""
+
+    par: Any
+    flags: int
+    state: Any
+    limits: Any
+
+
+class LawArgs(NamedTuple):
+    """The runs' control laws: controller-model rows and gains (L, 5, 3)."""
+
+    par: Any
+    gains: Any
+
+
+class Tables(NamedTuple):
+    """Per-run integers RI, floats RP and failure values FV (columns above)."""
+
+    ints: Any
+    floats: Any
+    values: Any
+
+
+class Inputs(NamedTuple):
+    """Sensor noise (L, N, 2, 3), reference tables (n_ref, N, 3) x3, disturbance rows."""
+
+    noise: Any
+    rx: Any
+    rxd: Any
+    rxdd: Any
+    dist: Any
+
+
+class Outputs(NamedTuple):
+    """The recorded fields (RECORDED order), which are wanted, each run's batch row."""
+
+    rec: tuple
+    want: Any
+    rows: Any
+
+
 # disturbance: none, or the rows dtab[RI[j, _DOF], k - RI[j, _KOFF]] (N) at t_k + i dt
 _DIST_ZERO, _DIST_TABLE = 0, 1
 
@@ -110,36 +167,14 @@ def _fail(RI, FV, j, k, code, a, b, c3):
         FV[j, 6 + c] = c3[c]
 
 
-def _run_slice(
-    j,
-    k0,
-    k1,
-    n_ctrl,
-    n_sub,
-    dt,
-    control_dt,
-    limited,
-    pflags,
-    dist_mode,
-    has_noise,
-    ppar,
-    cpar,
-    G,
-    RI,
-    RP,
-    ST,
-    FV,
-    lims,
-    noise,
-    RX,
-    RXD,
-    RXDD,
-    dtab,
-    recs,
-    want,
-    rows,
-):
+def _run_slice(j, k0, k1, opts, plant, law, tables, inputs, outputs):
     """Samples k0..k1-1 of live run j (see the module docstring); state in ST/RI/RP/FV."""
+    n_ctrl, n_sub, dt, limited, dist_mode, has_noise = opts
+    ppar, pflags, ST, lims = plant
+    cpar, G = law
+    RI, RP, FV = tables
+    noise, RX, RXD, RXDD, dtab = inputs
+    recs, want, rows = outputs
     if RI[j, _ACT] == 0:
         return
     work = rk4.scratch()
@@ -234,70 +269,13 @@ def _factory(digest):
 
     prange = numba.prange
 
-    def rollout(
-        j0,
-        j1,
-        k0,
-        k1,
-        n_ctrl,
-        n_sub,
-        dt,
-        control_dt,
-        limited,
-        pflags,
-        dist_mode,
-        has_noise,
-        ppar,
-        cpar,
-        G,
-        RI,
-        RP,
-        ST,
-        FV,
-        lims,
-        noise,
-        RX,
-        RXD,
-        RXDD,
-        dtab,
-        recs,
-        want,
-        rows,
-    ):
+    def rollout(j0, j1, k0, k1, opts, plant, law, tables, inputs, outputs):
         """Samples k0..k1-1 of the live runs j0..j1-1 (prange when compiled parallel)."""
         if digest == 0:
             return
         for jj in prange(j1 - j0):
             j = j0 + np.int64(jj)
-            _run_slice(
-                j,
-                k0,
-                k1,
-                n_ctrl,
-                n_sub,
-                dt,
-                control_dt,
-                limited,
-                pflags,
-                dist_mode,
-                has_noise,
-                ppar,
-                cpar,
-                G,
-                RI,
-                RP,
-                ST,
-                FV,
-                lims,
-                noise,
-                RX,
-                RXD,
-                RXDD,
-                dtab,
-                recs,
-                want,
-                rows,
-            )
+            _run_slice(j, k0, k1, opts, plant, law, tables, inputs, outputs)
 
     return rollout
 
@@ -414,30 +392,12 @@ def run(spec: LoopSpec, out: LoopOutput, *, mode: str | None = None) -> None:
     report_every = max(1, n_ctrl // SLICES)
     progress = spec.progress
     args = (
-        n_ctrl,
-        n_sub,
-        float(spec.dt),
-        float(spec.control_dt),
-        limited,
-        pflags,
-        dist_mode,
-        has_noise,
-        ppar,
-        cpar,
-        G,
-        RI,
-        RP,
-        ST,
-        FV,
-        lims,
-        noise,
-        RX,
-        RXD,
-        RXDD,
-        dtab,
-        recs,
-        want,
-        rows,
+        Options(n_ctrl, n_sub, float(spec.dt), limited, dist_mode, has_noise),
+        PlantArgs(ppar, pflags, ST, lims),
+        LawArgs(cpar, G),
+        Tables(RI, RP, FV),
+        Inputs(noise, RX, RXD, RXDD, dtab),
+        Outputs(recs, want, rows),
     )
     pool = ThreadPoolExecutor(nthreads) if nthreads > 1 else None
     try:
