@@ -216,20 +216,23 @@ def _task_state(mj, p, x, xd):
     xd[0, 0], xd[0, 1], xd[0, 2] = fd, td, zd
 
 
+def _dist2(site, a, b):
+    """Squared distance (m^2) of sites a and b."""
+    gx = site[a, 0] - site[b, 0]
+    gy = site[a, 1] - site[b, 1]
+    gz = site[a, 2] - site[b, 2]
+    return gx * gx + gy * gy + gz * gz
+
+
 def _loop_gap(mj, ix):
     """The largest leg-tip to ball-joint distance (m) (NaN if any is NaN)."""
-    site = mj.site
-    g2 = 0.0
-    for leg in range(3):
-        a = ix.tip[leg]
-        b = ix.ball[leg]
-        gx = site[a, 0] - site[b, 0]
-        gy = site[a, 1] - site[b, 1]
-        gz = site[a, 2] - site[b, 2]
-        s2 = gx * gx + gy * gy + gz * gz
-        if leg == 0 or s2 > g2 or s2 != s2:
-            g2 = s2
-    return math.sqrt(g2)
+    site, tip, ball = mj.site, ix.tip, ix.ball
+    d0 = _dist2(site, tip[0], ball[0])
+    d1 = _dist2(site, tip[1], ball[1])
+    d2 = _dist2(site, tip[2], ball[2])
+    if d0 != d0 or d1 != d1 or d2 != d2:
+        return math.nan
+    return math.sqrt(max(d0, max(d1, d2)))
 
 
 def _check(mj, ix, chk, X, XD, buf, info):
@@ -429,7 +432,13 @@ def kernel() -> Any:
     controllers.register_jitables()
     status.register_jitables()
     globals()["_state_terms"] = state.task_state_terms
-    jit.register([state.task_state_terms, _task_state, _loop_gap, _check, _advance])
+    from numba.extending import register_jitable
+
+    jit.register([state.task_state_terms])
+    for fn in (_task_state, _dist2, _loop_gap, _check, _advance):
+        # inlined into the kernel (numba IR): no call passing the records (and their
+        # arrays' reference counts) per control period; measured 4-12 % of a period without
+        register_jitable(inline="always")(fn)
     native.declare()
     deps = (core, controllers, status, state, native, sys.modules[__name__])
     return jit.compile_cached(_kernel_factory, deps)
