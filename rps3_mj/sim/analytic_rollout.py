@@ -52,29 +52,13 @@ from rps3_mj.control import controllers as ctl
 from rps3_mj.control.controllers import FeedbackLinearization, SlidingModeController
 from rps3_mj.model import core
 from rps3_mj.sim import rk4, status
-from rps3_mj.sim.lockstep import LoopOutput, LoopSpec
+from rps3_mj.sim.lockstep import RECORDED, LoopOutput, LoopSpec
 from rps3_mj.sim.plants import Plant, Sensor
 from rps3_mj.sim.scenario import Disturbance, disturbance_values
 from rps3_mj.sim.status import Failure, Status
 
-__all__ = ["RECORDED", "SLICES", "run", "supports"]
+__all__ = ["SLICES", "run", "supports"]
 
-#: The fields the compiled loop writes, in the order of its record tuple (``loop_violation``
-#: is NaN for the analytic plant: the rows are left as allocated).
-RECORDED = (
-    "x",
-    "xd",
-    "x_ref",
-    "xd_ref",
-    "e",
-    "e_dot",
-    "F",
-    "disturbance",
-    "s",
-    "xdd_star",
-    "S_dot_star",
-    "l",
-)
 #: Time slices per run of the loop (progress reports between them).
 SLICES = 100
 

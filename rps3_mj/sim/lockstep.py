@@ -23,7 +23,24 @@ from numpy.typing import NDArray
 from rps3_mj.control.references import ReferenceSample
 from rps3_mj.model.params import Params
 
-__all__ = ["LoopOutput", "LoopSpec"]
+__all__ = ["RECORDED", "LoopOutput", "LoopSpec"]
+
+#: The 3-wide recorded fields in the order the compiled loops keep them (their record tuple);
+#: ``loop_violation`` (1 wide) is passed apart (NaN on the analytic plant).
+RECORDED = (
+    "x",
+    "xd",
+    "x_ref",
+    "xd_ref",
+    "e",
+    "e_dot",
+    "F",
+    "disturbance",
+    "s",
+    "xdd_star",
+    "S_dot_star",
+    "l",
+)
 
 
 @dataclass(frozen=True, eq=False)

@@ -68,29 +68,12 @@ from rps3_mj.control.controllers import FeedbackLinearization, SlidingModeContro
 from rps3_mj.mj import native
 from rps3_mj.model import core
 from rps3_mj.sim import status
-from rps3_mj.sim.lockstep import LoopOutput, LoopSpec
+from rps3_mj.sim.lockstep import RECORDED, LoopOutput, LoopSpec
 from rps3_mj.sim.plants import MujocoBatch, Plant, Sensor
 from rps3_mj.sim.scenario import Disturbance, disturbance_values
 from rps3_mj.sim.status import Failure, Status
 
-__all__ = ["RECORDED", "available", "kernel", "run", "supports"]
-
-#: The 3-wide recorded fields, in the order of the kernel's record tuple; ``loop_violation``
-#: (1 wide) is passed apart.
-RECORDED = (
-    "x",
-    "xd",
-    "x_ref",
-    "xd_ref",
-    "e",
-    "e_dot",
-    "F",
-    "disturbance",
-    "s",
-    "xdd_star",
-    "S_dot_star",
-    "l",
-)
+__all__ = ["available", "kernel", "run", "supports"]
 
 
 # --------------------------------------------------------------------------------------------
