@@ -8,7 +8,7 @@ reaching time and peak force per controller. ``rps3 render`` (:mod:`rps3_mj.cli.
 saved results into a video, ``rps3 report`` (:mod:`rps3_mj.cli.report`) gathers the validation
 into one HTML page.
 
-Extending: every subcommand is a function ``add(subparsers)`` in :data:`SUBCOMMANDS` that
+Extending: every subcommand is a function ``add(subparsers)`` in ``SUBCOMMANDS`` that
 registers its parser and sets ``func`` (``args -> exit code``); put it in its own module of this
 package. ``rps3 simulate``'s work is in :func:`rps3_mj.cli.simulate.run_simulate`, which returns
 the results so that e.g. a ``--video`` option can reuse them; options are added to its parser in
@@ -27,7 +27,7 @@ SIGTERM at any moment (also while the modules load or kernels compile) end the c
 line saying what was interrupted and which complete files are on disk, exit status 130 / 143
 (files are written under temporary names, so nothing half-written is left under a final name).
 The signal handlers are installed first, before the subcommands' modules are imported (this
-module imports them only when :func:`main` or :data:`SUBCOMMANDS` is used).
+module imports them only when :func:`main` or ``SUBCOMMANDS`` is used).
 
 Option values given as a fixed set of choices are case-insensitive everywhere (``--controller
 SMC``, ``--scenario Nominal``), see :class:`rps3_mj.cli.argtypes.OneLineParser`.

@@ -44,7 +44,7 @@ def check_output_folder(out: Path) -> list[Path]:
 
     Raises:
         NotADirectoryError: a parent of ``out`` exists and is not a folder.
-        PermissionError / OSError: no file can be created in the nearest existing folder (a
+        OSError: (PermissionError among them) no file can be created in the nearest existing folder (a
             read-only folder, ``/proc``, a full disk...).
     """
     folder = out.parent if str(out.parent) else Path(".")

@@ -952,7 +952,7 @@ def _scale3(s, M):
 #: parameter row ``pi`` of ``par`` (``Model.kpar``) into column ``oi`` of ``out`` (ROWS, m);
 #: ``flags`` an OR of the groups (plus :data:`LEGS` for legs with mass), ``mode`` one of
 #: MODE_POSE, MODE_TASK, MODE_QD; fields at the row offsets ``O_*`` (e.g. ``O_F``).
-#: Plain Python until :func:`register_jitables` makes it the numba dispatcher of :func:`_fill`.
+#: Plain Python until :func:`register_jitables` makes it the numba dispatcher of ``_fill``.
 fill_kernel: Any = _fill
 
 _DISPATCHER_LOCK = threading.Lock()

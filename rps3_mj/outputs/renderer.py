@@ -10,7 +10,7 @@ diverged, when and why.
 
 Each pose is written with :func:`rps3_mj.mj.state.set_state` (kinematics only, no stepping) and
 every panel is rendered into one shared framebuffer (one viewport per panel, one
-``glReadPixels``). Speed on a CPU-only machine (Mesa llvmpipe): with :attr:`Quality.FAST`
+``glReadPixels``). Speed on a CPU-only machine (Mesa llvmpipe): with ``Quality.FAST``
 shadows, reflections, skybox, haze and multisampling are off on the renderer's private copy of
 the model; ``validate/bench_render.py`` measures the ms per frame. The OpenGL context comes from
 :mod:`rps3_mj.outputs.gl_backend`.
@@ -84,7 +84,7 @@ class Quality(StrEnum):
 
 #: Name of the mocap body that shows the reference pose.
 GHOST_BODY: str = "ghost"
-#: Geoms recoloured by the leg force, per leg (names from :mod:`rps3_mj.mjmodel`).
+#: Geoms recoloured by the leg force, per leg (names from :mod:`rps3_mj.mj.builder`).
 LEG_GEOMS: tuple[tuple[str, ...], ...] = tuple(
     (f"leg{k}_cylinder", f"leg{k}_rod") for k in (1, 2, 3)
 )
@@ -215,7 +215,7 @@ def drop_unused_gl_resources(m: mujoco.MjModel) -> None:
     """Shrink what ``MjrContext`` uploads but a FAST frame never samples (in place; the
     :class:`FrameRenderer` does it to its private copy of the model with ``Quality.FAST``).
 
-    After :func:`_simplify_materials` no material references a texture, and FAST scenes draw no
+    After ``_simplify_materials`` no material references a texture, and FAST scenes draw no
     skybox and no shadows; yet ``mjr_makeContext`` uploads every texture (with mipmaps) and
     allocates the shadow map (``shadowsize`` squared, 4096 x 4096 by default). On Mesa llvmpipe
     that is most of a context's creation time (~0.25 s of ~0.3 s at 640x480, measured by
@@ -252,13 +252,13 @@ class FrameRenderer:
 
     Args:
         model: an rps3 scene (with the mocap body :data:`GHOST_BODY`, the leg geoms and the named
-            camera); default :func:`mjmodel.load` of ``models/scene_massless.xml``.
+            camera); default :func:`rps3_mj.mj.loader.load` of ``models/scene_massless.xml``.
         width, height: size of the whole frame (pixels); the panels split the width.
         panels: number of panels (simulations shown side by side).
         camera: camera name of the scene (e.g. ``"iso"``, ``"side"``, ``"track"``).
         f_max: force magnitude (N) at the ends of the colormap, > 0.
         overlay: draw the text overlay and colour bar.
-        params: parameters the poses refer to; default :func:`mjmodel.params_from_model`.
+        params: parameters the poses refer to; default :func:`rps3_mj.mj.loader.params_from_model`.
         quality: :class:`Quality` (``"fast"`` default, or ``"full"``).
     """
 

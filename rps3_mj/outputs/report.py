@@ -14,7 +14,7 @@ The page gathers the committed (or freshly written) result folders:
                             ``validate/legs_vs_mujoco.py``)
 ==========================  ==================================================================
 
-plus the bare-scene table of the shipped ``models/README.md`` (:mod:`rps3_mj.models`, in the
+plus the bare-scene table of the shipped ``models/README.md`` (``rps3_mj.models``, in the
 wheel too) and the running environment. :func:`find_sources` finds those folders under the
 directories given (each either such a folder or a parent of several, e.g. a checkout's
 ``docs/``); :func:`build_report` reads them into :class:`Check` rows and sections;

@@ -30,8 +30,8 @@ same arithmetic:
    (non-finite ``qpos`` / ``qvel``, then :func:`rps3_mj.sim.status.state_status` with det J_x
    of the plant's parameters at the state read and the loop gap, then the slide range).
 
-The kernel's arguments are a few named records (:class:`MjRun`, :class:`Indices`,
-:class:`Law`, :class:`Check`, :class:`Inputs`, :class:`Block`: NamedTuples numba reads by
+The kernel's arguments are a few named records (``MjRun``, ``Indices``,
+``Law``, ``Check``, ``Inputs``, ``Block``: NamedTuples numba reads by
 field). MuJoCo's functions are called from the compiled code through
 :mod:`rps3_mj.mj.native` (the one module that touches MuJoCo's C ABI: libmujoco's symbols,
 the model / data addresses, the enum values, the version check), so a control

@@ -393,7 +393,7 @@ class MujocoPlant:
         """Apply leg forces F (3,) (N) for ``n_sub`` steps with disturbances D (n_sub, 3) (N;
         None: none, ``qfrc_applied`` untouched), then read the new state into the frame
         buffers. Raises :class:`PlantDiverged` on a MuJoCo warning (counters compared after
-        every step) or a reset clock. The state checks are :meth:`check_state` (the batch
+        every step) or a reset clock. The state checks are ``check_state`` (the batch
         does them for all runs at once)."""
         mj, m, d, ix = self._mj, self.model, self.data, self.index
         if ix.actuators_are_ctrl:
