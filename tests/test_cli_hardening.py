@@ -114,8 +114,10 @@ def test_an_interrupt_while_the_modules_load_is_an_interrupt(tmp_path, sig, dela
     the interrupt inside the extension's import surfaced as an ImportError, reported as a
     missing OpenGL) and not a traceback."""
     out = tmp_path / "out"
+    # the MuJoCo plant (an analytic run never loads libmujoco) and a run long enough that no
+    # file is complete 0.6 s after the library is mapped (5 s of MuJoCo: ~2 s warm on 2 cores)
     proc = _signal_when(
-        ["simulate", *SHORT, "--out", str(out), "--no-progress"],
+        ["simulate", "--plant", "mujoco", "--duration", "5", "--out", str(out), "--no-progress"],
         tmp_path,
         lambda p: _maps(p.pid, "libmujoco"),
         sig,

@@ -60,7 +60,8 @@ def software_versions() -> dict[str, str]:
     """The versions a result was computed with, recorded in every result's metadata
     (``metadata["versions"]``): this package, MuJoCo (the models were validated with 4.0.x; the
     measured agreement depends on its solver), numpy and numba (the kernels' compiler).
-    A fresh dict each call; the look-ups are made once per process."""
+    A fresh dict each call; the look-ups are made once per process, from the installed
+    distributions' metadata: a run on the analytic plant never loads MuJoCo's library."""
     return dict(_versions())
 
 
@@ -68,13 +69,11 @@ def software_versions() -> dict[str, str]:
 def _versions() -> tuple[tuple[str, str], ...]:
     import importlib.metadata
 
-    import mujoco
-
     import rps3_mj
 
     return (
         ("rps3_mj", rps3_mj.__version__),
-        ("mujoco", mujoco.__version__),
+        ("mujoco", importlib.metadata.version("mujoco")),
         ("numpy", np.__version__),
         ("numba", importlib.metadata.version("numba")),
     )
