@@ -128,7 +128,7 @@ def test_unset_mujoco_gl_renders_headless(result_file, tmp_path) -> None:
 
 SCRIPT = """
 import os, sys
-import rps3_mj.cli, rps3_mj.render, rps3_mj.outputs.video
+import rps3_mj.cli, rps3_mj.outputs.renderer, rps3_mj.outputs.video
 assert "MUJOCO_GL" not in os.environ, os.environ.get("MUJOCO_GL")
 assert "mujoco" not in sys.modules  # importing the CLI and the video modules loads no OpenGL
 from rps3_mj.outputs import gl_backend

@@ -299,7 +299,7 @@ def test_missing_backend_says_what_to_install(tmp_path):
     # the GLBackendError gives the fix
     code = (
         "try:\n"
-        "    from rps3_mj.outputs import video as render\n"
+        "    from rps3_mj.outputs import renderer\n"
         "    renderer.FrameRenderer(width=16, height=16)\n"
         "except Exception as e:\n"
         "    print('ERR', type(e).__name__, e)\n"

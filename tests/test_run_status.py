@@ -20,11 +20,11 @@ import warnings
 import numpy as np
 import pytest
 
-from rps3_mj import scenarios
 from rps3_mj.mj import native
 from rps3_mj.sim import mujoco_rollout, status
 from rps3_mj.sim.batch import simulate_batch
 from rps3_mj.sim.status import MESSAGE, Failure, Status
+from rps3_mj.studies import scenarios
 
 STEP = scenarios.get("step")
 
