@@ -1,5 +1,5 @@
 # The checks CI runs before the tests (.ci/run), for contributors who want them at commit time:
-#   pip install -e ".[lint]" pre-commit && pre-commit install
+#   pip install -e ".[lint,dask]" pre-commit && pre-commit install
 # Local hooks: they run the ruff and mypy of the `lint` extra (pinned in pyproject.toml, the
 # versions CI uses) from the active environment, so no hook repository is fetched; mypy needs
 # the package's dependencies installed there (their types are part of the check). Settings for
