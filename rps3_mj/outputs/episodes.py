@@ -41,7 +41,7 @@ DEFAULT_FPS: float = 30.0
 #: frame can show: the scenes are 1 m across (``<statistic extent="1.0">`` of
 #: ``models/scene*.xml``) and their cameras look at that metre, so 100 m is far outside every
 #: view; MuJoCo itself cannot assemble a pose much beyond 1e9 m in float64 (a loop gap of
-#: eps x |q| exceeds the 1e-6 m assembly tolerance of :func:`rps3_mj.mj.state.set_state`).
+#: eps x ``|q|`` exceeds the 1e-6 m assembly tolerance of :func:`rps3_mj.mj.state.set_state`).
 MAX_DRAW_DISTANCE_M: float = 100.0
 
 

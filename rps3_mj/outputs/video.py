@@ -262,7 +262,7 @@ def render_video(
         camera: camera of the scene (``"iso"``, ``"side"``, ``"track"``).
         slowmo: slow-motion factor (2 = half speed); 1 = real time.
         model: the scene; default ``models/scene_massless.xml`` via :func:`rps3_mj.mj.loader.load`.
-        f_max: force (N) at the ends of the colormap; default the largest |F| of all episodes.
+        f_max: force (N) at the ends of the colormap; default the largest ``|F|`` of all episodes.
         overlay: draw the text overlay and the colour bar (in panels narrower than
             :func:`overlay_min_width` its text runs into the next panel: see
             :func:`overlay_problem`).

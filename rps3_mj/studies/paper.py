@@ -327,7 +327,7 @@ class CaseMetrics:
     Attributes:
         case: the run.
         metrics: its metrics.
-        late_peak_force: largest |F_i| after the first :data:`REACHING_PHASE_S` of the run
+        late_peak_force: largest ``|F_i|`` after the first :data:`REACHING_PHASE_S` of the run
             (N); NaN if not computed.
 
     Every field of :class:`~rps3_mj.sim.results.Metrics` reads through, per-axis values as

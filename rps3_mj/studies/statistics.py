@@ -210,7 +210,7 @@ class PairedTest:
         p_value: two-sided p-value of "no difference" (NaN when every pair ties).
         effect: effect size in [-1, 1], positive when A is lower: for the Wilcoxon test the
             matched-pairs rank-biserial correlation ``(R- - R+) / (R- + R+)`` of the ranks of
-            |b - a| (R-: pairs with a < b); for the sign test ``(wins - losses) / (wins +
+            ``|b - a|`` (R-: pairs with a < b); for the sign test ``(wins - losses) / (wins +
             losses)``.
         median_difference: median of ``a - b`` (units of the data).
         method: ``"wilcoxon"`` or ``"sign"``.
