@@ -306,3 +306,27 @@ def test_the_view_line_carries_three_significant_figures() -> None:
     assert "0.000232 mrad, 0.000330 mrad, 1.00 mm" in line, line
     assert "10.0 s simulated in 10.0 s" in line and "3.20e-09 m" in line, line
     assert not re.search(r"\b0\.00(?!\d)", line), line
+
+
+def test_an_interrupt_inside_a_c_callback_is_raised_again_without_a_traceback(capfd) -> None:
+    """A signal whose handler runs inside a C library's callback into Python (llvmlite's object
+    cache calls back while numba compiles, on a first run) cannot propagate there: Python prints
+    "Exception ignored on calling ctypes callback function" with a traceback and drops it. The
+    CLI's signal handling raises it again once the callback returned, and prints nothing."""
+    import ctypes
+    import time
+
+    from rps3_mj.cli.session import Interrupted, catch_signals
+
+    def body() -> None:
+        os.kill(os.getpid(), signal.SIGINT)  # the handler runs inside the callback
+        time.sleep(0.05)
+
+    callback = ctypes.CFUNCTYPE(None)(body)
+    with pytest.raises(Interrupted), catch_signals() as fired:
+        callback()  # called through C: the Interrupted raised in body is dropped there
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline:  # raised again here
+            time.sleep(0.01)
+    assert fired == [signal.SIGINT]
+    assert "Traceback" not in capfd.readouterr().err

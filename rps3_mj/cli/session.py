@@ -16,8 +16,10 @@ from __future__ import annotations
 import contextlib
 import os
 import signal
+import sys
 import threading
 from collections.abc import Iterator
+from typing import Any
 
 from rps3_mj.files import Outputs, describe_files
 
@@ -69,12 +71,30 @@ def catch_signals() -> Iterator[list[int]]:
         yield fired
         return
 
-    def handler(signum: int, frame: object) -> None:
-        if fired:
-            return  # already unwinding: let the cleanup finish
-        fired.append(signum)
-        raise Interrupted(signum)
+    dropped = [False]
 
+    def handler(signum: int, frame: object) -> None:
+        if fired and not dropped[0]:
+            return  # already unwinding: let the cleanup finish
+        if not fired:
+            fired.append(signum)
+        dropped[0] = False
+        raise Interrupted(fired[0])
+
+    def unraisable(args: Any) -> None:
+        if isinstance(args.exc_value, Interrupted):
+            # Raised while Python ran a C library's callback (llvmlite's object cache while
+            # numba compiles): there Python can only print it ("Exception ignored ...") and
+            # drop it. Raise it again once the callback has returned, silently.
+            dropped[0] = True
+            timer = threading.Timer(0.02, os.kill, (os.getpid(), args.exc_value.signum))
+            timer.daemon = True
+            timer.start()
+            return
+        previous_hook(args)
+
+    previous_hook = sys.unraisablehook
+    sys.unraisablehook = unraisable
     old = {}
     for sig in (signal.SIGINT, signal.SIGTERM):
         prev = signal.getsignal(sig)
@@ -87,6 +107,7 @@ def catch_signals() -> Iterator[list[int]]:
     finally:
         for sig, prev in old.items():
             signal.signal(sig, prev)
+        sys.unraisablehook = previous_hook
 
 
 def format_bytes(n: float) -> str:
