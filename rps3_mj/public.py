@@ -52,6 +52,7 @@ MODULES = (
     "rps3_mj.mj.analysis",
     "rps3_mj.mj.native",
     "rps3_mj.control.controllers",
+    "rps3_mj.control.law",
     "rps3_mj.control.references",
     "rps3_mj.sim.loop",
     "rps3_mj.sim.batch",

@@ -1,0 +1,443 @@
+"""The control-law API: a law is ONE plain function that the compiled closed loop calls.
+
+A law is written once, as a plain Python function that numba can compile, and runs inside the
+compiled control period of both plants (analytic and MuJoCo), batched, with per-run gains::
+
+    def law(meas, ref, gains, model, mem, out):
+        ...
+
+=========  ==========================================================================
+argument   what it holds (SI units; x = (phi, theta, Zc), base frame, Euler x-y-z)
+=========  ==========================================================================
+``meas``   (4, 3) float64, read only: what the sensors give at the control instant:
+           ``meas[0]`` x (rad, rad, m), ``meas[1]`` x' (rad/s, rad/s, m/s) (the pose
+           sensor, noise included), ``meas[2]`` leg lengths l (m) and ``meas[3]`` leg
+           rates S (m/s) (the leg encoders, quantised when an encoder resolution is set)
+``ref``    (3, 3) float64, read only: x_r, x_r', x_r'' at the control instant
+``gains``  (n,) float64, read only: this run's gains, in the law's own layout
+``model``  a :class:`LawModel`: the CONTROLLER's model (its core parameter row, which
+           may differ from the plant's), the control period ``dt`` (s) and scratch space
+           for the model quantities below
+``mem``    (m,) float64: this run's controller memory (integrators, filters), zero at
+           t = 0, kept from one control period to the next; the law updates it in place
+``out``    (4, 3) float64: ``out[0]`` the leg forces F (N), which the law must write;
+           ``out[1]`` the sliding variable s, ``out[2]`` the commanded task acceleration
+           x''*, ``out[3]`` the commanded leg acceleration S'* (recorded; NaN when the law
+           does not write them)
+=========  ==========================================================================
+
+The law may call the model quantities of this module, which evaluate the physics core
+(:mod:`rps3_mj.model.core`) for the controller's model at a task state: :func:`inverse_dynamics`
+(``F = M~(q) S'* + V~(q, S)`` for a commanded x'', eq. 42), :func:`gravity_forces`
+(``V~(q, 0)``), :func:`leg_lengths` (the inverse kinematics), :func:`leg_jacobian` (J_x = dl/dx),
+:func:`mass_matrix` (M~) and :func:`bias_forces` (V~). The built-in laws (:func:`fl_law`,
+:func:`smc_law`) use exactly these: there is no other door into the loop.
+
+A :class:`LawSpec` (the law, the gains row per run, the memory size, a name) is what the
+loop needs; :meth:`rps3_mj.control.controllers.FeedbackLinearization.law_spec` and the other
+built-in controllers return theirs, and :class:`CompiledLaw` wraps a user's law as a
+controller that every ``simulate`` entry point accepts.
+
+Everything here is plain Python until compiled: the same functions run in the numpy path
+(slowly, for tests and the general loop). Importing this module does not import numba.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, NamedTuple
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from rps3_mj.model import core
+from rps3_mj.model.params import Params
+
+__all__ = [
+    "LAW_OUTPUTS",
+    "CompiledLaw",
+    "LawModel",
+    "LawSpec",
+    "bias_forces",
+    "fl_law",
+    "gravity_forces",
+    "inverse_dynamics",
+    "law_model",
+    "leg_jacobian",
+    "leg_lengths",
+    "mass_matrix",
+    "register_jitables",
+    "smc_law",
+]
+
+#: The rows of a law's ``out`` (4, 3): leg forces (N), sliding variable, x''*, S'*.
+LAW_OUTPUTS = ("F", "s", "xdd_star", "S_dot_star")
+
+
+class LawModel(NamedTuple):
+    """The controller's model as a law sees it (numba reads the fields by name).
+
+    Attributes:
+        par: (1, P) the controller model's core parameter row (:attr:`core.Model.kpar`).
+        flags: core flags (:data:`rps3_mj.model.core.LEGS` for legs with mass, else 0).
+        dt: the control period (s): the time between two calls of the law.
+        buf: (core.ROWS, 1) scratch column of the core.
+        pos, vel, acc: (1, 3) scratch rows (x, x', x'').
+    """
+
+    par: NDArray[np.float64]
+    flags: int
+    dt: float
+    buf: NDArray[np.float64]
+    pos: NDArray[np.float64]
+    vel: NDArray[np.float64]
+    acc: NDArray[np.float64]
+
+
+def law_model(
+    params: Params | NDArray[np.float64], dt: float, flags: int | None = None
+) -> LawModel:
+    """The :class:`LawModel` of a controller model (``Params`` or a (1, P) core row) and a
+    control period ``dt`` (s), with its own scratch space."""
+    if isinstance(params, Params):
+        m = core.model(params)
+        par = np.array(m.kpar, dtype=float, order="C")
+        fl = core.LEGS if m.has_legs else 0
+    else:
+        par = np.array(params, dtype=float, order="C").reshape(1, -1)
+        fl = 0
+    return LawModel(
+        par,
+        fl if flags is None else int(flags),
+        float(dt),
+        np.zeros((core.ROWS, 1)),
+        np.zeros((1, 3)),
+        np.zeros((1, 3)),
+        np.zeros((1, 3)),
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# model quantities (numba jitables; plain Python on the numpy path)
+# --------------------------------------------------------------------------------------------
+def _load(model, x, xd, xdd):
+    for c in range(3):
+        model.pos[0, c] = x[c]
+        model.vel[0, c] = xd[c]
+        model.acc[0, c] = xdd[c]
+
+
+def inverse_dynamics(model, x, xd, xdd, F, S_dot):
+    """The computed-torque forces of eq. (42) for a commanded task acceleration.
+
+    At the task state (x, x') (rad, rad, m; rates) of the controller's model:
+    ``S'* = J_x x''* + J_x' x'`` (m/s^2) into ``S_dot`` (3,) and ``F = M~(q) S'* + V~(q, S)``
+    (N) into ``F`` (3,), for ``xdd`` = x''* (3,) (rad/s^2, rad/s^2, m/s^2)."""
+    _load(model, x, xd, xdd)
+    core.fill_kernel(
+        model.par,
+        0,
+        model.pos,
+        model.vel,
+        model.acc,
+        0,
+        core.MODE_TASK,
+        model.flags | core.INVERSE,
+        model.buf,
+        0,
+    )
+    for c in range(3):
+        S_dot[c] = model.buf[core.O_SDD + c, 0]
+        F[c] = model.buf[core.O_F + c, 0]
+
+
+def gravity_forces(model, x, F):
+    """The leg forces (N) that hold the platform (and legs with mass) at rest at x:
+    ``V~(q, 0)`` (eq. 36 with S = 0, S' = 0) into ``F`` (3,)."""
+    for c in range(3):
+        model.pos[0, c] = x[c]
+        model.vel[0, c] = 0.0
+        model.acc[0, c] = 0.0
+    core.fill_kernel(
+        model.par,
+        0,
+        model.pos,
+        model.vel,
+        model.acc,
+        0,
+        core.MODE_TASK,
+        model.flags | core.INVERSE,
+        model.buf,
+        0,
+    )
+    for c in range(3):
+        F[c] = model.buf[core.O_F + c, 0]
+
+
+def _task_terms(model, x, xd):
+    for c in range(3):
+        model.pos[0, c] = x[c]
+        model.vel[0, c] = xd[c]
+        model.acc[0, c] = 0.0
+    core.fill_kernel(
+        model.par,
+        0,
+        model.pos,
+        model.vel,
+        model.acc,
+        0,
+        core.MODE_TASK,
+        model.flags | core.TASK,
+        model.buf,
+        0,
+    )
+
+
+def leg_lengths(model, x, l):
+    """The inverse kinematics: leg lengths l (m) at the task pose x into ``l`` (3,)."""
+    _task_terms(model, x, x)
+    for c in range(3):
+        l[c] = model.buf[core.O_L + c, 0]
+
+
+def leg_jacobian(model, x, J):
+    """J_x = dl/dx (3, 3) (m/rad, m/rad, 1) at the task pose x into ``J`` (row i: leg i)."""
+    _task_terms(model, x, x)
+    for i in range(3):
+        for j in range(3):
+            J[i, j] = model.buf[core.O_JX + 3 * i + j, 0]
+
+
+def mass_matrix(model, x, M):
+    """The reduced mass matrix M~(q) (3, 3) (kg) of eq. (36) at x into ``M``."""
+    _task_terms(model, x, x)
+    for i in range(3):
+        for j in range(3):
+            M[i, j] = model.buf[core.O_MT + 3 * i + j, 0]
+
+
+def bias_forces(model, x, xd, V):
+    """The reduced bias forces V~(q, S) (3,) (N) of eq. (36) at (x, x') into ``V``."""
+    _task_terms(model, x, xd)
+    for c in range(3):
+        V[c] = model.buf[core.O_VT + c, 0]
+
+
+# --------------------------------------------------------------------------------------------
+# the built-in laws, written through the API above
+# --------------------------------------------------------------------------------------------
+def _computed_torque(model, meas, ref, xdd_err, out):
+    """x''* = x_r'' + e''*, then F by :func:`inverse_dynamics` (out rows 0, 2, 3)."""
+    xdd = out[2]
+    for c in range(3):
+        xdd[c] = ref[2, c] + xdd_err[c]
+    inverse_dynamics(model, meas[0], meas[1], xdd, out[0], out[3])
+
+
+def fl_law(meas, ref, gains, model, mem, out):
+    """Feedback linearization (eq. 42): ``e''* = -Kd e' - Kp e`` per axis.
+
+    Gains: ``[Kp (3) (1/s^2), Kd (3) (1/s)]``; no memory. ``out[1]`` (s) is NaN."""
+    edd = np.empty(3)
+    for c in range(3):
+        e = meas[0, c] - ref[0, c]
+        ed = meas[1, c] - ref[1, c]
+        edd[c] = -gains[3 + c] * ed - gains[c] * e
+        out[1, c] = math.nan
+    _computed_torque(model, meas, ref, edd, out)
+
+
+#: SMC switching codes in ``gains[15]``: sign, saturation (boundary layer), tanh.
+SMC_SIGN, SMC_SATURATION, SMC_SIGMOID = 1, 2, 3
+
+
+def smc_law(meas, ref, gains, model, mem, out):
+    """The paper's sliding-mode law (eqs. 41-44, the loop of eq. 44 solved):
+    ``s = e' + gamma e``, ``e''* = -(eta + gamma) e' - (beta |e| + eps) sw(s)``.
+
+    Gains: ``[gamma (3) (1/s), eta (3) (1/s), beta (3) (1/s^2), eps (3) (rad/s^2 or m/s^2),
+    Phi (3) (boundary-layer width, units of s), switching code]`` (:data:`SMC_SIGN`,
+    :data:`SMC_SATURATION`, :data:`SMC_SIGMOID`); no memory."""
+    edd = np.empty(3)
+    sw = int(gains[15])
+    for c in range(3):
+        e = meas[0, c] - ref[0, c]
+        ed = meas[1, c] - ref[1, c]
+        g = gains[c]
+        s = ed + g * e
+        w = gains[12 + c]
+        if sw == SMC_SIGN:
+            f = np.sign(s)
+        elif sw == SMC_SATURATION:
+            f = min(max(s / w, -1.0), 1.0)
+        else:
+            f = math.tanh(s / w)
+        edd[c] = -(gains[3 + c] + g) * ed - (gains[6 + c] * abs(e) + gains[9 + c]) * f
+        out[1, c] = s
+    _computed_torque(model, meas, ref, edd, out)
+
+
+_JITABLE: list[Callable[..., Any]] = [
+    _load,
+    inverse_dynamics,
+    gravity_forces,
+    _task_terms,
+    leg_lengths,
+    leg_jacobian,
+    mass_matrix,
+    bias_forces,
+    _computed_torque,
+    fl_law,
+    smc_law,
+]
+
+
+def register_jitables() -> None:
+    """Make the model quantities and the built-in laws callable from compiled code (imports
+    numba; the core's kernel becomes its compiled dispatcher)."""
+    from rps3_mj.model import jit
+
+    core.register_jitables()
+    jit.register(_JITABLE)
+
+
+# --------------------------------------------------------------------------------------------
+# what the loop needs of a controller
+# --------------------------------------------------------------------------------------------
+@dataclass(frozen=True, eq=False)
+class LawSpec:
+    """A control law as the compiled loop runs it.
+
+    Attributes:
+        function: the law (module docstring), a plain function numba can compile.
+        gains: (n,) this run's gains row (float64, read only).
+        memory: the size m of the law's memory (0: stateless).
+        name: the controller's name (metadata, messages).
+        model: the controller's model parameters.
+    """
+
+    function: Callable[..., None]
+    gains: NDArray[np.float64]
+    memory: int
+    name: str
+    model: Params
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    @staticmethod
+    def row(values: ArrayLike) -> NDArray[np.float64]:
+        """A gains row: a read-only, C-contiguous float64 copy of ``values`` (1-D)."""
+        g = np.array(values, dtype=float, order="C").reshape(-1)
+        g.setflags(write=False)
+        return g
+
+
+class CompiledLaw:
+    """A user's law (module docstring) as a controller every ``simulate`` entry point accepts.
+
+    In the compiled loop (both plants, pose sensor) the law runs compiled, per run; anywhere
+    else (the general loop, ``compute`` called by hand) it runs as plain Python, one state at
+    a time, with the leg measurement ``meas[2:]`` computed from the measured pose by the
+    controller's model (there is no encoder there).
+
+    Args:
+        function: the law.
+        params: the controller's model parameters.
+        gains: the gains row (the law's own layout).
+        memory: size of the law's memory (0: stateless).
+        name: the controller's name (metadata; default the function's name).
+        control_dt: the control period (s) the law is told in ``model.dt`` when evaluated
+            outside the loop (the loop passes its own).
+    """
+
+    def __init__(
+        self,
+        function: Callable[..., None],
+        params: Params,
+        gains: ArrayLike,
+        *,
+        memory: int = 0,
+        name: str | None = None,
+        control_dt: float = 1e-3,
+    ) -> None:
+        if not callable(function):
+            raise TypeError(f"function must be a callable law, got {type(function).__name__}")
+        if not isinstance(params, Params):
+            raise TypeError(f"params must be a rps3_mj.Params, got {type(params).__name__}")
+        if int(memory) != memory or memory < 0:
+            raise ValueError(f"memory must be a whole number >= 0, got {memory!r}")
+        self.function = function
+        self.params = params
+        self.gains = LawSpec.row(gains)
+        self.memory = int(memory)
+        self.name: str = name or str(getattr(function, "__name__", "law"))
+        self.control_dt = float(control_dt)
+        self._mem: NDArray[np.float64] | None = None
+
+    def law_spec(self) -> LawSpec:
+        """The :class:`LawSpec` the compiled loop runs."""
+        return LawSpec(self.function, self.gains, self.memory, self.name, self.params)
+
+    def reset(self) -> None:
+        """Forget the memory (the next ``compute`` starts from zeros)."""
+        self._mem = None
+
+    def compute(self, t: float, state: Any, reference: Any) -> Any:
+        """The law at one state (3,) or a batch (B, 3) of states, in plain Python.
+
+        Returns a :class:`rps3_mj.control.controllers.ControlOutput`-like object with F, s,
+        xdd_star, S_dot_star (and e, e_dot)."""
+        from rps3_mj.control.controllers import ControlOutput
+
+        x = np.asarray(state.x, dtype=float)
+        xd = np.asarray(state.xd, dtype=float)
+        shape = np.broadcast_shapes(
+            x.shape[:-1],
+            xd.shape[:-1],
+            np.shape(reference.x)[:-1],
+            np.shape(reference.xd)[:-1],
+            np.shape(reference.xdd)[:-1],
+        )
+        X = np.broadcast_to(x, shape + (3,)).reshape(-1, 3)
+        XD = np.broadcast_to(xd, shape + (3,)).reshape(-1, 3)
+        refs = [
+            np.broadcast_to(np.asarray(a, dtype=float), shape + (3,)).reshape(-1, 3)
+            for a in (reference.x, reference.xd, reference.xdd)
+        ]
+        n = X.shape[0]
+        if self._mem is None or self._mem.shape[0] != n:
+            self._mem = np.zeros((n, self.memory))
+        model = law_model(self.params, self.control_dt)
+        res = np.full((n, 4, 3), np.nan)
+        meas = np.zeros((4, 3))
+        ref = np.zeros((3, 3))
+        J = np.zeros((3, 3))
+        for i in range(n):
+            meas[0], meas[1] = X[i], XD[i]
+            leg_lengths(model, meas[0], meas[2])
+            leg_jacobian(model, meas[0], J)
+            meas[3] = J @ meas[1]
+            for r in range(3):
+                ref[r] = refs[r][i]
+            self.function(meas, ref, self.gains, model, self._mem[i], res[i])
+        F, s, xdd, Sd = (res[:, r].reshape(shape + (3,)) for r in range(4))
+        e = X.reshape(shape + (3,)) - refs[0].reshape(shape + (3,))
+        ed = XD.reshape(shape + (3,)) - refs[1].reshape(shape + (3,))
+        return ControlOutput(F=F, e=e, e_dot=ed, s=s, xdd_star=xdd, S_dot_star=Sd)
+
+    def __call__(self, t: float, state: Any, reference: Any) -> NDArray[np.float64]:
+        """Leg forces F (N); see :meth:`compute`."""
+        F: NDArray[np.float64] = self.compute(t, state, reference).F
+        return F
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready description (name, law, gains, memory, model params)."""
+        fn = self.function
+        return {
+            "controller": self.name,
+            "law": f"{getattr(fn, '__module__', '?')}.{getattr(fn, '__qualname__', '?')}",
+            "gains": self.gains.tolist(),
+            "memory": self.memory,
+            "model_params": self.params.to_dict(),
+        }
