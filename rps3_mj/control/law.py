@@ -56,11 +56,14 @@ from rps3_mj.model import core
 from rps3_mj.model.params import Params
 
 __all__ = [
+    "FL",
     "LAW_OUTPUTS",
+    "SMC",
     "CompiledLaw",
     "LawModel",
     "LawSpec",
     "bias_forces",
+    "builtin_law",
     "fl_law",
     "gravity_forces",
     "inverse_dynamics",
@@ -85,6 +88,8 @@ class LawModel(NamedTuple):
         dt: the control period (s): the time between two calls of the law.
         buf: (core.ROWS, 1) scratch column of the core.
         pos, vel, acc: (1, 3) scratch rows (x, x', x'').
+        force_limit: the actuator limit (N) the loop applies after the law (inf: none); a
+            law with integral action reads it for its anti-windup.
     """
 
     par: NDArray[np.float64]
@@ -94,13 +99,17 @@ class LawModel(NamedTuple):
     pos: NDArray[np.float64]
     vel: NDArray[np.float64]
     acc: NDArray[np.float64]
+    force_limit: float
 
 
 def law_model(
-    params: Params | NDArray[np.float64], dt: float, flags: int | None = None
+    params: Params | NDArray[np.float64],
+    dt: float,
+    flags: int | None = None,
+    force_limit: float = math.inf,
 ) -> LawModel:
-    """The :class:`LawModel` of a controller model (``Params`` or a (1, P) core row) and a
-    control period ``dt`` (s), with its own scratch space."""
+    """The :class:`LawModel` of a controller model (``Params`` or a (1, P) core row), a
+    control period ``dt`` (s) and the force limit (N; inf: none), with its own scratch."""
     if isinstance(params, Params):
         m = core.model(params)
         par = np.array(m.kpar, dtype=float, order="C")
@@ -116,6 +125,7 @@ def law_model(
         np.zeros((1, 3)),
         np.zeros((1, 3)),
         np.zeros((1, 3)),
+        float(force_limit),
     )
 
 
@@ -279,6 +289,25 @@ def smc_law(meas, ref, gains, model, mem, out):
     _computed_torque(model, meas, ref, edd, out)
 
 
+#: Codes of the built-in laws in ``gains[0]`` of :func:`builtin_law`.
+FL, SMC = 0, 1
+
+
+def builtin_law(meas, ref, gains, model, mem, out):
+    """The built-in laws as one law (one compiled loop serves every built-in controller):
+    ``gains[0]`` is the law's code (:data:`FL`, :data:`SMC`, ...) and ``gains[1:]`` its own
+    gains row."""
+    code = int(gains[0])
+    g = gains[1:]
+    if code == FL:
+        fl_law(meas, ref, g, model, mem, out)
+    elif code == SMC:
+        smc_law(meas, ref, g, model, mem, out)
+    else:
+        for c in range(3):
+            out[0, c] = math.nan
+
+
 _JITABLE: list[Callable[..., Any]] = [
     _load,
     inverse_dynamics,
@@ -291,6 +320,7 @@ _JITABLE: list[Callable[..., Any]] = [
     _computed_torque,
     fl_law,
     smc_law,
+    builtin_law,
 ]
 
 
