@@ -250,12 +250,17 @@ def test_single_run_through_simulate_and_run_scenario() -> None:
 def test_kernel_loads_from_numba_cache_in_a_new_process() -> None:
     """The kernel is compiled once per source change, not once per process: numba keys its
     cache on the pickled closure values, so the kernel closes over nothing but the digest of
-    its sources (a numba type there pickles with a per-process code: a miss every time), and
-    a second process loads the entry the first (this one) saved."""
+    its sources and plain module-level functions (the law, the plant's four: they pickle by
+    name; a numba type or dispatcher there pickles with a per-process code: a miss every
+    time), and a second process loads the entry the first (this one) saved."""
+    import inspect
     import subprocess
     import sys
 
-    fn = mujoco_rollout.kernel()
+    from rps3_mj.control.law import builtin_law
+    from rps3_mj.sim import period
+
+    fn = period.kernel(builtin_law, mujoco_rollout.plant())
     simulate_batch(
         NOM.controller("smc"),
         NOM.reference,
@@ -265,12 +270,14 @@ def test_kernel_loads_from_numba_cache_in_a_new_process() -> None:
         plant="mujoco",
     )  # compiled or loaded
     cells = [c.cell_contents for c in (fn.py_func.__closure__ or ())]
-    assert all(type(v) is int for v in cells), cells
+    assert all(type(v) is int or inspect.isfunction(v) for v in cells), cells
     code = (
         "from rps3_mj import scenarios; from rps3_mj.sim import mujoco_rollout as mr; "
         "from rps3_mj.sim.batch import simulate_batch; sc = scenarios.get('nominal'); "
         "simulate_batch(sc.controller('smc'), sc.reference, x0=sc.x0, duration=0.002, "
-        "plant_params=sc.plant_params, plant='mujoco'); s = mr.kernel().stats; "
+        "plant_params=sc.plant_params, plant='mujoco'); from rps3_mj.sim import period; "
+        "from rps3_mj.control.law import builtin_law; "
+        "s = period.kernel(builtin_law, mr.plant()).stats; "
         "print(sum(s.cache_hits.values()), sum(s.cache_misses.values()))"
     )
     out = subprocess.run(

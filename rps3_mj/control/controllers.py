@@ -51,6 +51,8 @@ from typing import TYPE_CHECKING, Any, Protocol
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from rps3_mj.control import law
+from rps3_mj.control.law import LawSpec
 from rps3_mj.control.references import ReferenceSample
 from rps3_mj.model import core
 from rps3_mj.model.kinematics import X_NAMES
@@ -508,6 +510,21 @@ class _ComputedTorque:
         :class:`rps3_mj.model.core.Model` (``model.kpar`` rows per parameter set)."""
         kind, sw = self._law
         return kind, sw, self._G, self._model
+
+    def law_spec(self) -> LawSpec:
+        """The :class:`~rps3_mj.control.law.LawSpec` the compiled loops run: the built-in law
+        (:func:`rps3_mj.control.law.builtin_law`) with this controller's gains row (one
+        parameter set and one gain row only: a batched controller has one row per run)."""
+        kind, sw, G, m = self.kernel_args()
+        if G.shape[0] != 1 or m.kpar.shape[0] != 1 or not isinstance(self.params, Params):
+            raise ValueError(f"{self.name}: a batched controller has no single law row")
+        g = G[0]
+        if kind == _FL:
+            row = [law.FL, *g[0], *g[1]]
+        else:  # gamma, eta, beta, eps, Phi (as given: -(eta + gamma) is formed by the law)
+            e3 = np.broadcast_to(np.asarray(self.gains.eta, dtype=float), (3,))
+            row = [law.SMC, *g[0], *e3, *g[2], *g[3], *g[4], sw]
+        return LawSpec(law.builtin_law, LawSpec.row(row), 0, self.name, self.params)
 
     def compute(self, t: float, state: TaskState, reference: ReferenceSample) -> ControlOutput:
         """Leg forces and internals at time t (s) for the measured state(s) and the reference.

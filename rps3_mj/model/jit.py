@@ -78,15 +78,18 @@ def compile_cached(
     deps: Sequence[ModuleType],
     *,
     parallel: bool = False,
+    args: Sequence[Any] = (),
 ) -> Any:
     """``numba.njit(cache=True, nogil=True, error_model="numpy")`` of ``factory(digest)``,
     ``digest = source_digest(deps)``: the compiled function is recompiled (not loaded from
     numba's cache) whenever one of the ``deps`` source files changed. ``deps`` must include
     every module whose jitable helpers the kernel calls, and the factory's own module.
-    ``parallel=True`` compiles with numba's ``prange`` support (``parallel=True``)."""
+    ``parallel=True`` compiles with numba's ``prange`` support (``parallel=True``). ``args``
+    are passed to the factory after the digest (closure values too, e.g. the jitable
+    functions a generic kernel calls: part of numba's cache key)."""
     import numba
 
-    fn = factory(source_digest(deps))
+    fn = factory(source_digest(deps), *args)
     if parallel:
         return numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy")(fn)
     return numba.njit(cache=True, nogil=True, error_model="numpy")(fn)

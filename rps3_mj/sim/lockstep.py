@@ -65,6 +65,9 @@ class LoopSpec:
             (evaluate per step); ``dist_of`` (L,) run j's row.
         threads: MuJoCo worker threads (None: min(L, CPU count)).
         progress: optional ``progress(t, duration)`` callback (s), ~100 calls.
+        n_delay: measurement-to-actuation delay (plant steps).
+        force_rate_limit: (L,) force-rate limits (N/s, inf: none) or None.
+        encoder_resolution: (L,) leg-encoder resolutions (m, 0: none) or None.
     """
 
     plant: Any
@@ -89,6 +92,9 @@ class LoopSpec:
     dist_of: NDArray[np.int64]
     threads: int | None
     progress: Callable[[float, float], None] | None
+    n_delay: int = 0
+    force_rate_limit: NDArray[np.float64] | None = None
+    encoder_resolution: NDArray[np.float64] | None = None
 
     @property
     def size(self) -> int:

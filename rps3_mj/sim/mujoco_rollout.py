@@ -63,17 +63,15 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from rps3_mj.control import controllers
-from rps3_mj.control.controllers import FeedbackLinearization, SlidingModeController
 from rps3_mj.mj import native
 from rps3_mj.model import core
-from rps3_mj.sim import status
-from rps3_mj.sim.lockstep import RECORDED, LoopOutput, LoopSpec
+from rps3_mj.sim import period, status
+from rps3_mj.sim.lockstep import LoopOutput, LoopSpec
 from rps3_mj.sim.plants import MujocoBatch, Plant, Sensor
-from rps3_mj.sim.scenario import Disturbance, disturbance_values
+from rps3_mj.sim.scenario import Disturbance
 from rps3_mj.sim.status import Failure, Status
 
-__all__ = ["available", "kernel", "run", "supports"]
+__all__ = ["Check", "Indices", "MjPlant", "MjRun", "available", "plant", "run", "supports"]
 
 
 # --------------------------------------------------------------------------------------------
@@ -109,17 +107,6 @@ class Indices(NamedTuple):
     slide_range: NDArray  #: (3, 2) (m)
 
 
-class Law(NamedTuple):
-    """The control law of one run (:func:`rps3_mj.control.controllers.law_forces`)."""
-
-    kind: int
-    switching: int
-    gains: NDArray
-    par: NDArray
-    flags: int
-    force_limit: float  #: inf: none
-
-
 class Check(NamedTuple):
     """What the state check of one run needs: the plant's core parameters and flags, det J_x
     at x0 and the run's :data:`rps3_mj.sim.status.LIMITS` record (array of one)."""
@@ -128,32 +115,23 @@ class Check(NamedTuple):
     flags: int
     det0: float
     limits: NDArray
+    buf: NDArray  #: (core.ROWS, 1) scratch of the core
 
 
-class Inputs(NamedTuple):
-    """Reference (N, 3) x3, sensor noise (N, 2, 3) or (1, 2, 3), disturbance rows."""
+class MjPlant(NamedTuple):
+    """One run of the MuJoCo plant as the period's kernel sees it."""
 
-    rx: NDArray
-    rxd: NDArray
-    rxdd: NDArray
-    noise: NDArray
-    dist: NDArray
-
-
-class Block(NamedTuple):
-    """Block bounds and switches (set per call) and the outputs of one run."""
-
-    opt: NDArray  #: int64: k0, k1, n_ctrl, n_sub, has noise, no disturbance, limited, dist row offset, batch row
-    rec: tuple
-    lv: NDArray
-    want: NDArray
-    samples: NDArray
-    saturated: NDArray
-    info: NDArray  #: (13,) x, x', l, F, gap of a failure
+    mj: MjRun
+    index: Indices
+    check: Check
+    dt: float  #: the plant step (s)
 
 
-_K0, _K1, _NCTRL, _NSUB, _NOISE, _DZERO, _LIMITED, _DOFF, _ROW = range(9)
-_NOPT = 9
+_RUNNING = int(Status.RUNNING)
+_DONE = int(Status.DONE)
+_STATE_NONFINITE = int(Status.STATE_NONFINITE)
+_MUJOCO_WARNING = int(Status.MUJOCO_WARNING)
+_SLIDE_RANGE = int(Status.SLIDE_RANGE)
 
 
 # --------------------------------------------------------------------------------------------
@@ -171,12 +149,8 @@ def supports(spec: LoopSpec) -> bool:
     general loop."""
     if spec.plant is not Plant.MUJOCO or spec.sensor is not Sensor.POSE:
         return False
-    for c in spec.controllers:
-        if type(c) not in (FeedbackLinearization, SlidingModeController):
-            return False
-        _, _, G, m = c.kernel_args()
-        if G.shape[0] != 1 or m.kpar.shape[0] != 1:
-            return False
+    if not all(period.compiled_law(c) for c in spec.controllers):
+        return False
     if not all(isinstance(d, Disturbance) for d in spec.disturbances):
         return False
     return available()
@@ -188,15 +162,16 @@ def supports(spec: LoopSpec) -> bool:
 _state_terms: Any = None  # rps3_mj.mj.state.task_state_terms (imports MuJoCo: bound on first use)
 
 
-def _task_state(mj, p, x, xd):
-    """x, x' (1, 3) of body p from its frame and world velocity, one run (compiled):
-    :func:`rps3_mj.mj.state.task_state_terms`, the formula of ``task_state_from_frames``."""
+def _task_state(mj, p, true):
+    """x, x' of body p into rows 0, 1 of ``true`` from its frame and world velocity, one run
+    (compiled): :func:`rps3_mj.mj.state.task_state_terms`, the formula of
+    ``task_state_from_frames``."""
     xmat, xpos, vel = mj.xmat, mj.xpos, mj.vel
     f, t, z, fd, td, zd = _state_terms(
         xmat[p, 2], xmat[p, 5], xmat[p, 8], xpos[p, 2], vel[0], vel[1], vel[2], vel[5]
     )
-    x[0, 0], x[0, 1], x[0, 2] = f, t, z
-    xd[0, 0], xd[0, 1], xd[0, 2] = fd, td, zd
+    true[0, 0], true[0, 1], true[0, 2] = f, t, z
+    true[1, 0], true[1, 1], true[1, 2] = fd, td, zd
 
 
 def _dist2(site, a, b):
@@ -207,9 +182,9 @@ def _dist2(site, a, b):
     return gx * gx + gy * gy + gz * gz
 
 
-def _loop_gap(mj, ix):
+def _gap(plant, j):
     """The largest leg-tip to ball-joint distance (m) (NaN if any is NaN)."""
-    site, tip, ball = mj.site, ix.tip, ix.ball
+    site, tip, ball = plant.mj.site, plant.index.tip, plant.index.ball
     d0 = _dist2(site, tip[0], ball[0])
     d1 = _dist2(site, tip[1], ball[1])
     d2 = _dist2(site, tip[2], ball[2])
@@ -218,53 +193,67 @@ def _loop_gap(mj, ix):
     return math.sqrt(max(d0, max(d1, d2)))
 
 
-def _check(mj, ix, chk, X, XD, buf, info):
+def _read(plant, j, k, true):
+    """x, x' from the platform's frame, l and S from the slide joints."""
+    mj, ix = plant.mj, plant.index
+    _task_state(mj, ix.platform, true)
+    for c in range(3):
+        true[2, c] = mj.qpos[ix.slide_qpos[c]]
+        true[3, c] = mj.qvel[ix.slide_dof[c]]
+
+
+def _check(plant, true, info):
     """The state check after a period (rps3_mj.sim.status.state_status; non-finite qpos /
     qvel first, the slide range last, as MujocoBatch's); the values into ``info``."""
-    gap = _loop_gap(mj, ix)
+    mj, ix, chk = plant.mj, plant.index, plant.check
+    gap = _gap(plant, 0)
     info[12] = gap
     for c in range(3):
-        info[c] = X[0, c]
-        info[3 + c] = XD[0, c]
+        info[c] = true[0, c]
+        info[3 + c] = true[1, c]
         info[6 + c] = mj.qpos[ix.slide_qpos[c]]
     for q in range(mj.qpos.shape[0]):
         if not math.isfinite(mj.qpos[q]):
-            return 5  # Status.STATE_NONFINITE
+            return _STATE_NONFINITE
     for q in range(mj.qvel.shape[0]):
         if not math.isfinite(mj.qvel[q]):
-            return 5
-    code = status.task_status(X[0], XD[0])
-    if code != 0:
+            return _STATE_NONFINITE
+    code = status.task_status(true[0], true[1])
+    if code != _RUNNING:
         return code
-    core.fill_kernel(chk.par, 0, X, XD, XD, 0, core.MODE_TASK, chk.flags, buf, 0)
+    buf = chk.buf
+    core.fill_kernel(
+        chk.par, 0, true[0:1], true[1:2], true[1:2], 0, core.MODE_TASK, chk.flags, buf, 0
+    )
     l = (info[6], info[7], info[8])
-    code = status.state_status(X[0], XD[0], l, buf[core.O_DET, 0], chk.det0, gap, chk.limits[0])
-    if code != 0:
+    code = status.state_status(
+        true[0], true[1], l, buf[core.O_DET, 0], chk.det0, gap, chk.limits[0]
+    )
+    if code != _RUNNING:
         return code
     for c in range(3):
         lc = l[c]
         if ix.limited[c] != 0 and (lc < ix.slide_range[c, 0] or lc > ix.slide_range[c, 1]):
-            return 15  # Status.SLIDE_RANGE
-    return 0
+            return _SLIDE_RANGE
+    return _RUNNING
 
 
-def _advance(mj, ix, blk, k, Fc, inp):
-    """One control period of MuJoCo: ctrl and the disturbance written, ``n_sub`` mj_step
-    (warning counters compared after every step), the state read. 13 (MUJOCO_WARNING) or 0."""
-    opt = blk.opt
-    dist_zero, doff, n_sub = opt[_DZERO] != 0, opt[_DOFF], opt[_NSUB]
-    for c in range(3):
-        mj.ctrl[ix.actuators[c]] = Fc[c]
+def _advance(plant, j, U, D, values):
+    """One control period of MuJoCo: per step the applied forces into ``ctrl`` and the
+    disturbance into ``qfrc_applied`` (slide dofs), ``mj_step`` and the warning counters
+    compared; then the state read (mj_kinematics, mj_comPos, mj_comVel, mj_objectVelocity)
+    and :func:`_check`."""
+    mj, ix = plant.mj, plant.index
     for w in range(mj.warn.shape[0]):
         mj.before[w] = mj.warn[w]
-    for i in range(n_sub):
-        if not dist_zero:
-            for c in range(3):
-                mj.qfrc[ix.slide_dof[c]] = inp.dist[k - doff, i, c]
+    for i in range(U.shape[0]):
+        for c in range(3):
+            mj.ctrl[ix.actuators[c]] = U[i, c]
+            mj.qfrc[ix.slide_dof[c]] = D[i, c]
         native.mj_step(mj.model, mj.data)
         for w in range(mj.warn.shape[0]):
             if mj.warn[w] > mj.before[w]:
-                return 13
+                return _MUJOCO_WARNING
     native.mj_kinematics(mj.model, mj.data)
     native.mj_com_pos(mj.model, mj.data)
     native.mj_com_vel(mj.model, mj.data)
@@ -274,136 +263,31 @@ def _advance(mj, ix, blk, k, Fc, inp):
         np.int32(native.OBJ_BODY),
         np.int32(ix.platform),
         mj.vel.ctypes.data,
-        np.int32(0),  # world frame
+        np.int32(0),  # flg_local = 0: the world frame
     )
-    return 0
+    true = np.empty((4, 3))
+    _task_state(mj, ix.platform, true)
+    return _check(plant, true, values)
 
 
-def _kernel_factory(digest):
-    def block(mj, ix, law, chk, inp, blk):
-        """Advance one run over control periods ``opt[K0] .. opt[K1] - 1``; returns a
-        :class:`rps3_mj.sim.status.Status` code (RUNNING: the block ran to its end) and
-        writes the failure's values into ``blk.info``."""
-        if digest == 0:
-            return -1
-        opt = blk.opt
-        k0, k1, n_ctrl = opt[_K0], opt[_K1], opt[_NCTRL]
-        has_noise, dist_zero, limited, doff = (
-            opt[_NOISE] != 0,
-            opt[_DZERO] != 0,
-            opt[_LIMITED] != 0,
-            opt[_DOFF],
-        )
-        row = opt[_ROW]
-        p = ix.platform
-        lo, hi = -law.force_limit, law.force_limit
-        rx, rxd, rxdd, rec, want, info = inp.rx, inp.rxd, inp.rxdd, blk.rec, blk.want, blk.info
-        X = np.empty((1, 3))
-        XD = np.empty((1, 3))
-        R = np.empty((1, 3))
-        RD = np.empty((1, 3))
-        RDD = np.empty((1, 3))
-        st = np.empty((3, 3))
-        buf = np.empty((core.ROWS, 1))
-        out = np.empty((6, 1, 3))
-        Fc = np.empty(3)
-        for k in range(k0, k1):
-            _task_state(mj, p, X, XD)
-            x0, x1, x2 = X[0, 0], X[0, 1], X[0, 2]
-            v0, v1, v2 = XD[0, 0], XD[0, 1], XD[0, 2]
-            if has_noise:
-                for c in range(3):
-                    X[0, c] += inp.noise[k, 0, c]
-                    XD[0, c] += inp.noise[k, 1, c]
-            for c in range(3):
-                R[0, c], RD[0, c], RDD[0, c] = rx[k, c], rxd[k, c], rxdd[k, c]
-            controllers.law_forces(
-                law.kind,
-                law.switching,
-                law.gains,
-                0,
-                law.par,
-                0,
-                law.flags,
-                X,
-                XD,
-                R,
-                RD,
-                RDD,
-                0,
-                st,
-                buf,
-                out,
-                0,
-            )
-            sat = False
-            for c in range(3):
-                f = out[5, 0, c]
-                v = f
-                if limited:
-                    if v < lo:
-                        v = lo
-                    if v > hi:
-                        v = hi
-                    if v != f:  # NaN counts, as numpy's Fc != F
-                        sat = True
-                Fc[c] = v
-            if sat:
-                blk.saturated[row] += 1
-            # the sample (rows of this run's recorded fields)
-            for c in range(3):
-                d0 = 0.0 if dist_zero else inp.dist[k - doff, 0, c]
-                lc = mj.qpos[ix.slide_qpos[c]]
-                xc = (x0, x1, x2)[c]
-                vc = (v0, v1, v2)[c]
-                vals = (
-                    xc,
-                    vc,
-                    rx[k, c],
-                    rxd[k, c],
-                    xc - rx[k, c],
-                    vc - rxd[k, c],
-                    Fc[c],
-                    d0,
-                    out[2, 0, c],
-                    out[3, 0, c],
-                    out[4, 0, c],
-                    lc,
-                )
-                for r in range(12):
-                    if want[r]:
-                        rec[r][k, c] = vals[r]
-            if want[12]:
-                blk.lv[k] = _loop_gap(mj, ix)
-            blk.samples[row] = k + 1
-            if not (math.isfinite(Fc[0]) and math.isfinite(Fc[1]) and math.isfinite(Fc[2])):
-                for c in range(3):
-                    info[9 + c] = Fc[c]
-                return 2  # Status.FORCE_NONFINITE
-            if k == n_ctrl:
-                for w in range(mj.warn.shape[0]):
-                    mj.before[w] = 0
-                for w in range(mj.warn.shape[0]):
-                    if mj.warn[w] > 0:
-                        return 13  # Status.MUJOCO_WARNING (any counter at the end)
-                return 1  # Status.DONE
-            code = _advance(mj, ix, blk, k, Fc, inp)
-            if code != 0:
-                return code
-            _task_state(mj, p, X, XD)
-            code = _check(mj, ix, chk, X, XD, buf, info)
-            if code != 0:
-                return code
-        return 0
+def _finish(plant, j):
+    """DONE, or MUJOCO_WARNING if any warning counter is set at the end (all named)."""
+    mj = plant.mj
+    for w in range(mj.warn.shape[0]):
+        mj.before[w] = 0
+    for w in range(mj.warn.shape[0]):
+        if mj.warn[w] > 0:
+            return _MUJOCO_WARNING
+    return _DONE
 
-    return block
+
+_JITABLE = [_task_state, _dist2, _gap, _read, _check, _advance, _finish]
 
 
 @functools.cache
-def kernel() -> Any:
-    """The compiled block kernel (numba; compiled, or loaded from numba's cache keyed on the
-    sources of this module, the controllers, the core, the status check,
-    :mod:`rps3_mj.mj.state` and :mod:`rps3_mj.mj.native`, on first use)."""
+def plant() -> period.Plant:
+    """The MuJoCo plant's functions for :func:`rps3_mj.sim.period.kernel` (registers them
+    with numba; binds MuJoCo's C functions)."""
     from rps3_mj.mj import state
     from rps3_mj.model import jit
 
@@ -412,55 +296,26 @@ def kernel() -> Any:
             "MuJoCo's shared library was not found: the compiled MuJoCo loop "
             "is unavailable (use the general loop)"
         )
-    controllers.register_jitables()
     status.register_jitables()
     globals()["_state_terms"] = state.task_state_terms
-    from numba.extending import register_jitable
-
     jit.register([state.task_state_terms])
-    for fn in (_task_state, _dist2, _loop_gap, _check, _advance):
-        # inlined into the kernel (numba IR): no call passing the records (and their
-        # arrays' reference counts) per control period; measured 4-12 % of a period without
-        register_jitable(inline="always")(fn)
+    jit.register(_JITABLE)
     native.declare()
-    deps = (core, controllers, status, state, native, sys.modules[__name__])
-    return jit.compile_cached(_kernel_factory, deps)
+    return period.Plant(
+        _read, _advance, _finish, _gap, (core, status, state, native, sys.modules[__name__])
+    )
 
 
 # --------------------------------------------------------------------------------------------
 # the loop over runs and threads
 # --------------------------------------------------------------------------------------------
-def _records(
-    spec: LoopSpec,
-    out: LoopOutput,
-    sim: MujocoBatch,
-    dist_own: dict[int, tuple[Disturbance, NDArray[np.float64]]],
-    block: int,
-) -> list[tuple[Any, ...]]:
-    """The kernel's records of every live run (``dist_own`` gets the runs whose disturbance
-    rows are evaluated per block of ``block`` periods)."""
-    n_ctrl, n_sub = spec.n_ctrl, spec.n_sub
-    dummy3, dummy1 = np.zeros((1, 3)), np.zeros(1)
-    want = np.array(
-        [name in out.rec for name in RECORDED] + ["loop_violation" in out.rec], dtype=np.bool_
-    )
-    limited = bool(np.isfinite(spec.force_limit).any())
-    flags = controllers.law_flags(list(spec.controllers))
+def _plants(spec: LoopSpec, sim: MujocoBatch) -> list[MjPlant]:
+    """The kernel's plant record of every live run."""
     lims = status.limits(list(spec.params))
     runs = []
     for j in range(spec.size):
-        plant = sim.plants[j]
-        m, d, ix = plant.model, plant.data, plant.index
-        b = int(spec.run[j])
-        kind, sw, G, cm = spec.controllers[j].kernel_args()
-        ref = spec.ref_tab[int(spec.ref_of[j])]
-        if spec.dist_zero:
-            dist = np.zeros((1, n_sub, 3))
-        elif spec.dist_tab is not None:
-            dist = np.ascontiguousarray(spec.dist_tab[int(spec.dist_of[j])])
-        else:  # many distinct disturbances: this run's rows per block
-            dist = np.zeros((block, n_sub, 3))
-            dist_own[j] = (spec.disturbances[j], dist)
+        plant_j = sim.plants[j]
+        m, d, ix = plant_j.model, plant_j.data, plant_j.index
         pm = core.model(spec.params[j])
         ints = (ix.slide_qpos, ix.slide_dof, ix.actuators, ix.tip_sites, ix.ball_sites)
         mj = MjRun(
@@ -482,26 +337,14 @@ def _records(
             *(np.ascontiguousarray(a, dtype=np.int64) for a in (*ints, ix.slide_limited)),
             np.ascontiguousarray(ix.slide_range, dtype=float),
         )
-        law = Law(int(kind), int(sw), G, cm.kpar, int(flags[j]), float(spec.force_limit[j]))
-        has_legs = core.LEGS if pm.has_legs else 0
         check = Check(
-            np.array(pm.kpar, order="C"), has_legs, float(sim.initial_det[j]), lims[j : j + 1]
+            np.array(pm.kpar, order="C"),
+            core.LEGS if pm.has_legs else 0,
+            float(sim.initial_det[j]),
+            lims[j : j + 1],
+            np.empty((core.ROWS, 1)),
         )
-        noise = np.zeros((1, 2, 3)) if spec.noise is None else np.ascontiguousarray(spec.noise[j])
-        rx, rxd, rxdd = (
-            np.ascontiguousarray(getattr(ref, a), dtype=float) for a in ("x", "xd", "xdd")
-        )
-        opt = [0, 0, n_ctrl, n_sub, spec.noise is not None, spec.dist_zero, limited, 0, b]
-        blk = Block(
-            np.array(opt, dtype=np.int64),
-            tuple(out.rec[name][b] if name in out.rec else dummy3 for name in RECORDED),
-            out.rec["loop_violation"][b] if "loop_violation" in out.rec else dummy1,
-            want,
-            out.samples,
-            out.saturated,
-            np.full(13, np.nan),
-        )
-        runs.append((mj, indices, law, check, Inputs(rx, rxd, rxdd, noise, dist), blk))
+        runs.append(MjPlant(mj, indices, check, float(spec.dt)))
     return runs
 
 
@@ -509,7 +352,7 @@ def run(spec: LoopSpec, out: LoopOutput) -> None:
     """Run the live runs of ``spec`` to the end (or their divergence) and write ``out``, as
     the general loop does (same samples to rounding, statuses, messages, divergence times,
     saturated counts, progress calls)."""
-    fn = kernel()
+    the_plant = plant()
     L, n_ctrl, n_sub, cdt = spec.size, spec.n_ctrl, spec.n_sub, spec.control_dt
     n = n_ctrl + 1
     sim = MujocoBatch(
@@ -518,40 +361,43 @@ def run(spec: LoopSpec, out: LoopOutput) -> None:
     out.integrator = "mujoco:" + str(int(sim.model.opt.integrator))
     report_every = max(1, n_ctrl // 100)
     blocks = [(k0, min(n, k0 + report_every)) for k0 in range(0, n, report_every)]
-    sub_t = np.arange(n_sub) * spec.dt
-    t_grid = np.arange(n) * cdt
-    dist_own: dict[int, tuple[Disturbance, NDArray[np.float64]]] = {}
-    runs = _records(spec, out, sim, dist_own, report_every)
+    grid, laws, act, inp, outs, per_slice = period.setup(spec, out, report_every)
+    kernels = {}
+    for c in spec.controllers:
+        fn = c.law_spec().function
+        if fn not in kernels:
+            kernels[fn] = period.kernel(fn, the_plant)
+    kern_of = [kernels[c.law_spec().function] for c in spec.controllers]
+    plants = _plants(spec, sim)
+    ints = outs.ints
+    i_act, i_code, i_fk = (period.INTS.index(k) for k in ("active", "code", "fail_k"))
     last_k = np.full(L, n_ctrl, dtype=np.int64)  # last control period each run started
 
     def fail(j: int, k: int, msg: str) -> None:
         last_k[j] = k
+        ints[j, i_act] = 0
         out.fail(spec, j, k * cdt, msg)
 
     def advance(j: int, k0: int, k1: int) -> None:
-        mj, _, _, _, _, blk = runs[j]
-        opt = blk.opt
-        opt[_K0], opt[_K1] = k0, k1
-        if j in dist_own:
-            dst, tab = dist_own[j]
-            opt[_DOFF] = k0
-            tab[: k1 - k0] = disturbance_values((dst,), t_grid[k0:k1, None] + sub_t)[0]
+        if per_slice:
+            period.fill_disturbance(spec, inp, j, k0, k1)
         d = sim.plants[j].data
         t_start = d.time
-        code = Status(int(fn(*runs[j])))
-        if code in (Status.RUNNING, Status.DONE):
+        kern_of[j](j, j + 1, k0, k1, grid, plants[j], laws, act, inp, outs)
+        code = Status(int(ints[j, i_code]))
+        if ints[j, i_act] == 1 or code is Status.DONE:
             steps = (min(k1, n_ctrl) - k0) * n_sub
             if abs(d.time - (t_start + steps * spec.dt)) > 1e-9 * max(1.0, steps):
                 msg = status.message(Failure(Status.MUJOCO_RESET), spec.params[j])
                 fail(j, min(k1, n_ctrl + 1) - 1, msg)
             return
-        k = int(out.samples[int(spec.run[j])]) - 1
-        info = blk.info
-        names = ", ".join(sim.plants[j].index.new_warnings(mj.before, d))
-        failure = Failure(
-            code, x=info[0:3], xd=info[3:6], l=info[6:9], F=info[9:12], gap=info[12], names=names
-        )
-        fail(j, k, status.message(failure, spec.params[j]))
+        v = outs.values[j]
+        names = ", ".join(sim.plants[j].index.new_warnings(plants[j].mj.before, d))
+        failure = Failure(code, x=v[0:3], xd=v[3:6], l=v[6:9], F=v[9:12], gap=v[12], names=names)
+        fail(j, int(ints[j, i_fk]), status.message(failure, spec.params[j]))
+
+    def live(j: int) -> bool:
+        return bool(out.active[j]) and bool(ints[j, i_act])
 
     nthreads = min(L, os.cpu_count() or 1) if spec.threads is None else spec.threads
     nthreads = max(1, min(int(nthreads), L))
@@ -568,7 +414,7 @@ def run(spec: LoopSpec, out: LoopOutput) -> None:
                 if stop.is_set():
                     return
                 for j in chunks[w]:
-                    if out.active[j]:
+                    if live(int(j)):
                         advance(int(j), k0, k1)
                 with cond:
                     done[w] = bi + 1
@@ -593,10 +439,10 @@ def run(spec: LoopSpec, out: LoopOutput) -> None:
     try:
         if len(chunks) == 1:
             for bi, (k0, k1) in enumerate(blocks):
-                if not out.active.any():
+                if not any(live(int(j)) for j in chunks[0]):
                     break
                 for j in chunks[0]:
-                    if out.active[j]:
+                    if live(int(j)):
                         advance(int(j), k0, k1)
                 report(bi)
             return
@@ -625,4 +471,7 @@ def run(spec: LoopSpec, out: LoopOutput) -> None:
         if errors:
             raise errors[0]
     finally:
+        rows = spec.run
+        out.samples[rows] = ints[:, period.INTS.index("samples")]
+        out.saturated[rows] += ints[:, period.INTS.index("saturated")]
         sim.close()

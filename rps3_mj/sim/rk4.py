@@ -119,11 +119,11 @@ def terms(par, pi, flags, st, work):
 def period(plant, st, F, D, dt, lim, work):
     """One control period of the run whose state is the :data:`STATE` record ``st``:
     ``plant = (par, pi, flags)`` its core parameters (``Model.kpar``, row, flags), forces F
-    (3,) (N) held, the disturbance rows D (n_sub, 3) (N) at the ``n_sub`` integration
+    (n_sub, 3) (N) of each step, the disturbance rows D (n_sub, 3) (N) at the ``n_sub`` integration
     instants of step ``dt`` (s), ``lim`` its :data:`rps3_mj.sim.status.LIMITS` record, ``work``
     from :func:`scratch`. Returns a :class:`~rps3_mj.sim.status.Status` code (0: the run goes
     on); after a failure ``st`` holds the failing state (x, x', and l where the period got
-    that far)."""
+    that far). The forces may change from step to step (a delay, a force-rate limit)."""
     par, pi, flags = plant
     n_sub = D.shape[0]
     h = 0.5 * dt
@@ -133,7 +133,7 @@ def period(plant, st, F, D, dt, lim, work):
     v = (sv[0], sv[1], sv[2])
     Jr, Mr, bx = st["J"], st["Mx"], st["bx"]
     for i in range(n_sub):
-        u = (F[0] + D[i, 0], F[1] + D[i, 1], F[2] + D[i, 2])
+        u = (F[i, 0] + D[i, 0], F[i, 1] + D[i, 1], F[i, 2] + D[i, 2])
         if i == 0:
             J = ((Jr[0], Jr[1], Jr[2]), (Jr[3], Jr[4], Jr[5]), (Jr[6], Jr[7], Jr[8]))
             Mx = ((Mr[0], Mr[1], Mr[2]), (Mr[3], Mr[4], Mr[5]), (Mr[6], Mr[7], Mr[8]))
@@ -221,7 +221,8 @@ def advance(
     lim: NDArray[np.void],
 ) -> NDArray[np.int64]:
     """:func:`period` for the runs ``idx`` of the (B,) :data:`STATE` array ``st``:
-    ``plant = (par, flags)``, ``pof`` (B,) each run's parameter row, F (B, 3) forces (N),
+    ``plant = (par, flags)``, ``pof`` (B,) each run's parameter row, F (B, 3) forces (N)
+    held over the period,
     D (B, n_sub, 3) disturbance rows (N), ``lim`` (B,) LIMITS. Returns (B,) codes (0 for the
     runs not in ``idx``). Compiled on the numba backend, plain Python otherwise."""
     codes = np.zeros(st.shape[0], dtype=np.int64)
@@ -229,7 +230,7 @@ def advance(
         plant,
         pof,
         st,
-        np.ascontiguousarray(F, dtype=float),
+        np.ascontiguousarray(np.broadcast_to(np.asarray(F, dtype=float)[:, None], D.shape)),
         np.ascontiguousarray(D, dtype=float),
         np.ascontiguousarray(idx, dtype=np.int64),
         float(dt),
