@@ -378,6 +378,7 @@ def build_spec(
     solimp: tuple[float, float, float, float, float] = EQ_SOLIMP,
     ctrlrange: tuple[float, float] | None = None,
     visual: bool = True,
+    actuator_tau: float | None = None,
 ) -> mujoco.MjSpec:
     """Build the 3-RPS mechanism as an :class:`mujoco.MjSpec` (not compiled).
 
@@ -396,6 +397,10 @@ def build_spec(
         solref, solimp: of the two loop-closure ``connect`` constraints.
         ctrlrange: optional symmetric or asymmetric leg-force limits (N); default unlimited.
         visual: include the visual meshes (as in-memory assets) and joint spheres.
+        actuator_tau: optional time constant (s) of a first-order lag of each leg actuator:
+            MuJoCo's own actuator dynamics, ``dyntype="filter"`` with ``dynprm = tau`` (the
+            force is the activation, ``act' = (ctrl - act) / tau``); default none (the force
+            is ``ctrl``).
 
     Returns:
         The spec; ``spec.compile()`` gives a model with the DEFAULT constraint weighting: use
@@ -407,6 +412,8 @@ def build_spec(
         raise ValueError(f"height must be positive and finite (m), got {height!r}")
     if not (math.isfinite(timestep) and timestep > 0.0):
         raise ValueError(f"timestep must be positive and finite (s), got {timestep!r}")
+    if actuator_tau is not None and not (math.isfinite(actuator_tau) and actuator_tau > 0.0):
+        raise ValueError(f"actuator_tau must be positive and finite (s), got {actuator_tau!r}")
     integrators = {
         "euler": mujoco.mjtIntegrator.mjINT_EULER,
         "rk4": mujoco.mjtIntegrator.mjINT_RK4,
@@ -628,6 +635,9 @@ def build_spec(
         )
         act.set_to_motor()
         act.gear = [1.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+        if actuator_tau is not None:
+            act.dyntype = mujoco.mjtDyn.mjDYN_FILTER
+            act.dynprm = [float(actuator_tau)] + [0.0] * 9
         if ctrlrange is not None:
             act.ctrlrange = list(ctrlrange)
             act.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE

@@ -94,6 +94,13 @@ def _read(plant, j, k, true):
         true[3, c] = sS[c]
 
 
+def _start(plant, j, F):
+    """The actuators' forces start at the first command (used with a lag only)."""
+    sa = plant.state[j]["act"]
+    for c in range(3):
+        sa[c] = F[c]
+
+
 def _advance(plant, j, U, D, values):
     """The plant's control period (:func:`rps3_mj.sim.rk4.period`, AnalyticPlant's own)."""
     rs = plant.state[j]
@@ -118,7 +125,7 @@ def _gap(plant, j):
     return math.nan
 
 
-_JITABLE = [_read, _advance, _finish, _gap]
+_JITABLE = [_read, _start, _advance, _finish, _gap]
 
 
 def plant() -> period.Plant:
@@ -131,7 +138,7 @@ def plant() -> period.Plant:
     return _PLANT
 
 
-_PLANT = period.Plant(_read, _advance, _finish, _gap, (rk4, sys.modules[__name__]))
+_PLANT = period.Plant(_read, _start, _advance, _finish, _gap, (rk4, sys.modules[__name__]))
 #: The analytic plant for :func:`rps3_mj.sim.period.kernel` (call :func:`plant` first).
 PLANT = _PLANT
 
@@ -179,6 +186,7 @@ def run(spec: LoopSpec, out: LoopOutput, *, mode: str | None = None) -> None:
     ST = np.zeros(L, dtype=rk4.STATE)
     ST["x"] = spec.x0
     ST["xd"] = spec.xd0
+    ST["tau"] = 0.0 if spec.actuator_tau is None else spec.actuator_tau
     lims = status.limits(plist)
     report_every = max(1, n_ctrl // SLICES)
     grid, laws, act, inp, outs, per_slice = period.setup(spec, out, report_every)

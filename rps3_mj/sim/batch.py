@@ -509,6 +509,54 @@ def _general_loop(spec: LoopSpec, res: LoopOutput) -> None:
             sim.close()
 
 
+def _effects(impl: Any, dt: float, duration: float) -> dict[str, Any]:
+    """What the loop needs of an :class:`rps3_mj.sim.effects.Implementation` (or None):
+    control period (s) or None, delay (plant steps), first-order actuator time constant (s)
+    or None, force-rate limit (N/s) and encoder resolution (m) or None, noise stds."""
+    out: dict[str, Any] = {
+        "control_period": None,
+        "n_delay": 0,
+        "tau": None,
+        "rate": None,
+        "resolution": None,
+        "pose_noise": 0.0,
+        "rate_noise": 0.0,
+        "seed": None,
+        "compiled_only": False,
+        "meta": None,
+    }
+    if impl is None:
+        return out
+    impl.validate(dt, duration)
+    cp = impl.control_period
+    out["control_period"] = None if cp is None else float(cp)
+    out["n_delay"] = int(impl.steps(dt)[1])
+    bw = impl.actuator_bandwidth
+    out["tau"] = None if bw is None else 1.0 / (2.0 * math.pi * float(bw))
+    out["rate"] = impl.force_rate_limit
+    out["resolution"] = impl.encoder_resolution
+    out["pose_noise"] = float(impl.pose_noise)
+    out["rate_noise"] = float(impl.rate_noise)
+    out["seed"] = impl.seed
+    out["compiled_only"] = bool(
+        out["n_delay"] or bw is not None or out["rate"] is not None or out["resolution"]
+    )
+    out["meta"] = impl.to_dict()
+    return out
+
+
+def _effect_noise(effects: dict[str, Any], noise: NDArray | None, B: int, n: int) -> NDArray | None:
+    """The additive sensor noise table (B, n, 2, 3) with the implementation's Gaussian pose
+    and rate noise (std, SI units of x and x') added (seeded: the same draws every run of
+    the same seed), or ``noise`` unchanged."""
+    sp, sr = effects["pose_noise"], effects["rate_noise"]
+    if sp == 0.0 and sr == 0.0:
+        return noise
+    rng = np.random.default_rng(effects["seed"])
+    draw = rng.standard_normal((B, n, 2, 3)) * np.array([sp, sr])[:, None]
+    return draw if noise is None else noise + draw
+
+
 def simulate_batch(
     controllers: Controller | Sequence[Controller],
     reference: SinusoidalReference | Sequence[SinusoidalReference],
@@ -532,6 +580,7 @@ def simulate_batch(
     on_infeasible: str = "mark",
     check_feasibility: bool = True,
     loop: str = "auto",
+    implementation: Any = None,
 ) -> BatchResult:
     """Simulate B closed loops in lockstep (see the module docstring for what is per run).
 
@@ -568,6 +617,13 @@ def simulate_batch(
             the analytic plant with the pose sensor, numba backend; else the general loop)
             or ``"general"`` (always the general loop: the reference the compiled loops are
             tested against).
+        implementation: the effects of a real controller and its actuators and sensors
+            (:class:`rps3_mj.sim.effects.Implementation`: control period, delay, actuator
+            bandwidth, force-rate limit, encoder resolution, pose / rate noise), or None
+            (ideal: the control period ``control_dt``, no delay, ideal actuators and
+            sensors). Its ``control_period`` replaces ``control_dt``. Delay, actuator lag,
+            force-rate limit and encoder resolution are run by the compiled loop
+            (:mod:`rps3_mj.sim.period`); a run that needs the general loop refuses them.
 
     Returns:
         The :class:`BatchResult`.
@@ -586,6 +642,9 @@ def simulate_batch(
         raise ValueError(f"duration must be finite and > 0 s, got {duration!r}")
     if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
         raise ValueError(f"dt must be finite and > 0 s, got {dt!r}")
+    effects = _effects(implementation, float(dt), float(duration))
+    if effects["control_period"] is not None:
+        control_dt = effects["control_period"]
     n_sub = _steps(control_dt, dt, "control_dt")
     n_ctrl = _steps(duration, control_dt, "duration")
     B = (
@@ -636,6 +695,7 @@ def simulate_batch(
         if f is not None and not (isinstance(f, (int, float)) and math.isfinite(f) and f > 0):
             raise ValueError(f"force_limit must be > 0 N or None, got {f!r}")
         flim[i] = math.inf if f is None else float(f)
+    noise = _effect_noise(effects, noise, B, n_ctrl + 1)
     fields = list(ARRAY_FIELDS) if record is None else list(dict.fromkeys(["t", *record]))
     unknown = [f for f in fields if f not in ARRAY_FIELDS]
     if unknown:
@@ -736,6 +796,10 @@ def simulate_batch(
         dist_of=dist_of,
         threads=None if threads is None else int(threads),
         progress=progress,
+        n_delay=effects["n_delay"],
+        force_rate_limit=effects["rate"],
+        encoder_resolution=effects["resolution"],
+        actuator_tau=effects["tau"],
     )
     out = LoopOutput(
         rec=rec,
@@ -751,6 +815,13 @@ def simulate_batch(
         elif loop == "auto" and analytic_rollout.supports(spec):
             analytic_rollout.run(spec, out)  # the same samples, compiled (its docstring)
         else:
+            if effects["compiled_only"]:
+                raise ValueError(
+                    "implementation: a delay, an actuator bandwidth, a force-rate limit or an "
+                    "encoder resolution run in the compiled loop only (controllers with a "
+                    "law_spec, the pose sensor, the numba backend); this run needs the "
+                    "general loop"
+                )
             _general_loop(spec, out)
     wall = time.perf_counter() - wall0
     samples, div_time, saturated = out.samples, out.divergence_time, out.saturated
@@ -790,6 +861,8 @@ def simulate_batch(
             "force_limit_N": limits[i],
             "versions": software_versions(),
         }
+        if effects["meta"] is not None:
+            m["implementation"] = effects["meta"]
         if noise is not None:
             m["sensor_noise"] = True
         m.update(metas[i] or {})

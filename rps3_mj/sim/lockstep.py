@@ -68,6 +68,8 @@ class LoopSpec:
         n_delay: measurement-to-actuation delay (plant steps).
         force_rate_limit: (L,) force-rate limits (N/s, inf: none) or None.
         encoder_resolution: (L,) leg-encoder resolutions (m, 0: none) or None.
+        actuator_tau: the time constant (s) of a first-order lag of every leg actuator, or
+            None (ideal actuators).
     """
 
     plant: Any
@@ -95,6 +97,7 @@ class LoopSpec:
     n_delay: int = 0
     force_rate_limit: NDArray[np.float64] | None = None
     encoder_resolution: NDArray[np.float64] | None = None
+    actuator_tau: float | None = None
 
     @property
     def size(self) -> int:

@@ -92,6 +92,7 @@ class MjRun(NamedTuple):
     warn: NDArray  #: ``data.warning.number`` (a live view)
     vel: NDArray  #: (6,) the platform's world velocity (mj_objectVelocity)
     before: NDArray  #: warning counters at the start of the period
+    act: NDArray  #: ``data.act`` (actuator activations; empty without actuator dynamics)
 
 
 class Indices(NamedTuple):
@@ -105,6 +106,7 @@ class Indices(NamedTuple):
     ball: NDArray
     limited: NDArray
     slide_range: NDArray  #: (3, 2) (m)
+    act_adr: NDArray  #: (3,) each leg actuator's activation address (-1: none)
 
 
 class Check(NamedTuple):
@@ -238,6 +240,16 @@ def _check(plant, true, info):
     return _RUNNING
 
 
+def _start(plant, j, F):
+    """A leg actuator with a first-order lag (``dyntype="filter"``) starts at the first
+    command: its activation (N) set to F."""
+    mj, ix = plant.mj, plant.index
+    for c in range(3):
+        a = ix.act_adr[c]
+        if a >= 0:
+            mj.act[a] = F[c]
+
+
 def _advance(plant, j, U, D, values):
     """One control period of MuJoCo: per step the applied forces into ``ctrl`` and the
     disturbance into ``qfrc_applied`` (slide dofs), ``mj_step`` and the warning counters
@@ -281,7 +293,7 @@ def _finish(plant, j):
     return _DONE
 
 
-_JITABLE = [_task_state, _dist2, _gap, _read, _check, _advance, _finish]
+_JITABLE = [_task_state, _dist2, _gap, _read, _start, _check, _advance, _finish]
 
 
 @functools.cache
@@ -302,7 +314,12 @@ def plant() -> period.Plant:
     jit.register(_JITABLE)
     native.declare()
     return period.Plant(
-        _read, _advance, _finish, _gap, (core, status, state, native, sys.modules[__name__])
+        _read,
+        _start,
+        _advance,
+        _finish,
+        _gap,
+        (core, status, state, native, sys.modules[__name__]),
     )
 
 
@@ -331,11 +348,13 @@ def _plants(spec: LoopSpec, sim: MujocoBatch) -> list[MjPlant]:
             d.warning.number,
             np.array(sim.frames.vel[j], dtype=float),
             np.zeros(d.warning.number.shape[0], dtype=d.warning.number.dtype),
+            d.act,
         )
         indices = Indices(  # type: ignore[call-arg]  # mypy cannot count the unpacked six
             int(ix.platform),
             *(np.ascontiguousarray(a, dtype=np.int64) for a in (*ints, ix.slide_limited)),
             np.ascontiguousarray(ix.slide_range, dtype=float),
+            np.ascontiguousarray(m.actuator_actadr[ix.actuators], dtype=np.int64),
         )
         check = Check(
             np.array(pm.kpar, order="C"),
@@ -356,7 +375,13 @@ def run(spec: LoopSpec, out: LoopOutput) -> None:
     L, n_ctrl, n_sub, cdt = spec.size, spec.n_ctrl, spec.n_sub, spec.control_dt
     n = n_ctrl + 1
     sim = MujocoBatch(
-        list(spec.params), spec.x0, spec.xd0, dt=spec.dt, models=list(spec.models), threads=1
+        list(spec.params),
+        spec.x0,
+        spec.xd0,
+        dt=spec.dt,
+        models=list(spec.models),
+        threads=1,
+        actuator_tau=spec.actuator_tau,
     )
     out.integrator = "mujoco:" + str(int(sim.model.opt.integrator))
     report_every = max(1, n_ctrl // 100)

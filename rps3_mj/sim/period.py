@@ -12,6 +12,8 @@ functions (numba jitables) with the same signatures:
   the state check of every plant (:func:`rps3_mj.sim.status.state_status`); returns a
   :class:`~rps3_mj.sim.status.Status` code and on a failure the values its message needs
   (x, x', l, F, gap: ``values`` (13,));
+* ``start(plant, j, F)``: called once, with the first command F (3,) (N): the actuators'
+  state (a first-order actuator lag starts at F: the platform was held at x0 by it);
 * ``finish(plant, j)``: the status of a run that reached its last sample (DONE, or what the
   plant found wrong at the end);
 * ``gap(plant, j)``: the loop-closure gap (m) now (NaN where the loops are closed by
@@ -163,6 +165,7 @@ class Plant(NamedTuple):
     whose sources they depend on (the cache key)."""
 
     read: Callable[..., None]
+    start: Callable[..., None]
     advance: Callable[..., int]
     finish: Callable[..., int]
     gap: Callable[..., float]
@@ -283,7 +286,7 @@ _JITABLE = [_sense, _limit, _record, _actuate, _disturbance]
 # --------------------------------------------------------------------------------------------
 # the kernel
 # --------------------------------------------------------------------------------------------
-def _factory(digest, law, read, advance, finish, gap):
+def _factory(digest, law, read, start, advance, finish, gap):
     def block(j0, j1, k0, k1, grid, plant, laws, act, inp, out):
         """Control periods k0 .. k1 - 1 of the live runs j0 .. j1 - 1 (module docstring);
         a run that fails gets its code, failing sample and values in ``out``."""
@@ -345,6 +348,8 @@ def _factory(digest, law, read, advance, finish, gap):
                 if k == grid.n_ctrl:
                     code = finish(plant, j)
                     break
+                if k == 0:
+                    start(plant, j, F)
                 _actuate(j, k, grid, act, F, U)
                 code = advance(plant, j, U, D, out.values[j])
                 if code != _RUNNING:
@@ -388,7 +393,9 @@ def kernel(law: Callable[..., None], plant: Plant) -> Any:
     if mod is not None and getattr(mod, "__file__", None) and mod not in deps:
         deps.append(mod)
     return jit.compile_cached(
-        _factory, tuple(deps), args=(law, plant.read, plant.advance, plant.finish, plant.gap)
+        _factory,
+        tuple(deps),
+        args=(law, plant.read, plant.start, plant.advance, plant.finish, plant.gap),
     )
 
 
@@ -426,12 +433,16 @@ def law_rows(specs: list[Any], force_limit: NDArray[np.float64]) -> LawRows:
     return LawRows(gains, np.zeros((L, n_m)), par, flags, np.ascontiguousarray(force_limit, float))
 
 
+def _per_run(v: Any, L: int) -> NDArray[np.float64]:
+    return np.ascontiguousarray(np.broadcast_to(np.asarray(v, dtype=float), (L,)))
+
+
 def actuation(L: int, grid: Grid, rate: NDArray | None, resolution: NDArray | None) -> Actuation:
     """:class:`Actuation` for L runs (rate limits N/s, encoder resolutions m, or None)."""
     n_hist = grid.n_delay // grid.n_sub + 2
     return Actuation(
-        np.full(L, math.inf) if rate is None else np.ascontiguousarray(rate, float),
-        np.zeros(L) if resolution is None else np.ascontiguousarray(resolution, float),
+        np.full(L, math.inf) if rate is None else _per_run(rate, L),
+        np.zeros(L) if resolution is None else _per_run(resolution, L),
         np.zeros((L, n_hist, 3)),
         np.zeros((L, 3)),
         np.zeros((L, 3)),
@@ -478,8 +489,8 @@ def setup(
         float(spec.control_dt),
         int(spec.n_delay),
         bool(np.isfinite(spec.force_limit).any()),
-        rate is not None and bool(np.isfinite(rate).any()),
-        res is not None and bool((np.asarray(res) > 0).any()),
+        rate is not None and bool(np.isfinite(np.asarray(rate, dtype=float)).any()),
+        res is not None and bool((np.asarray(res, dtype=float) > 0).any()),
         spec.noise is not None,
         DIST_ZERO if spec.dist_zero else DIST_TABLE,
     )

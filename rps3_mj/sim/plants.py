@@ -483,6 +483,26 @@ def _mujoco_checks(
     return _failures(codes, rows, params, x, xd, l)
 
 
+def _check_actuator_lag(model: Any, tau: float | None) -> None:
+    """A caller's model must have the leg actuators' lag the run asks for (none or tau)."""
+    import mujoco
+
+    dyn = np.asarray(model.actuator_dyntype)
+    if tau is None:
+        ok = bool(np.all(dyn == mujoco.mjtDyn.mjDYN_NONE))
+    else:
+        ok = bool(
+            np.all(dyn == mujoco.mjtDyn.mjDYN_FILTER)
+            and np.allclose(model.actuator_dynprm[:, 0], tau, rtol=1e-12, atol=0.0)
+        )
+    if not ok:
+        want = "no actuator dynamics" if tau is None else f'dyntype="filter" with tau = {tau:g} s'
+        raise ValueError(
+            f"mj_model: the run needs leg actuators with {want}; build the model with "
+            "rps3_mj.mj.builder.build(params, actuator_tau=...) or pass mj_model=None"
+        )
+
+
 class MujocoBatch:
     """B MuJoCo runs, one :class:`MujocoPlant` (one ``MjData``) each, stepped in lockstep over
     ``threads`` threads (``mj_step`` releases the GIL; each thread steps a contiguous chunk of
@@ -494,6 +514,9 @@ class MujocoBatch:
         dt: integration step (s).
         models: None, one ``MjModel`` for all runs, or one per run.
         threads: worker threads (1: no pool).
+        actuator_tau: time constant (s) of a first-order lag of every leg actuator (MuJoCo's
+            ``dyntype="filter"``, :func:`rps3_mj.mj.builder.build_spec`) or None; a given
+            model must have exactly that lag already.
     """
 
     def __init__(
@@ -505,6 +528,7 @@ class MujocoBatch:
         dt: float,
         models: Any = None,
         threads: int = 1,
+        actuator_tau: float | None = None,
     ) -> None:
         from rps3_mj.mj import builder
         from rps3_mj.mj.index import ModelIndex
@@ -517,10 +541,12 @@ class MujocoBatch:
         for k, (p, m) in enumerate(zip(plist, mlist, strict=True)):
             if m is None:
                 if p not in built:
-                    built[p] = builder.build(p, visual=False)
+                    built[p] = builder.build(p, visual=False, actuator_tau=actuator_tau)
                     built[p].opt.timestep = dt
                 mlist[k] = built[p]
-            elif m.opt.timestep != dt:  # one copy per caller's model, never modified
+                continue
+            _check_actuator_lag(m, actuator_tau)
+            if m.opt.timestep != dt:  # one copy per caller's model, never modified
                 if id(m) not in copies:
                     copies[id(m)] = copy.copy(m)
                     copies[id(m)].opt.timestep = dt

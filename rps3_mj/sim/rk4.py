@@ -8,7 +8,11 @@ calls the same function through :func:`advance` (compiled over the active runs o
 numba backend, plain Python on the numpy path). There is no second RK4.
 
 Per run the state is one :data:`STATE` record: x, x' and the terms at x (leg lengths l (m),
-rates S (m/s), J_x (row-major), Mx, bx), and det J_x at x0. The first RK4 stage of each step
+rates S (m/s), J_x (row-major), Mx, bx), det J_x at x0, and the actuators: their forces
+``act`` (N) and time constant ``tau`` (s; 0: ideal actuators, the applied force is the
+command). With ``tau > 0`` each leg's force obeys ``act' = (u - act) / tau`` for the command
+u, integrated by the same RK4 stages as the platform (as MuJoCo's RK4 integrates a
+``dyntype="filter"`` actuator's activation), and the plant is driven by ``act``. The first RK4 stage of each step
 after the first uses the physics core's forward dynamics
 (:func:`rps3_mj.model.core.fill_kernel`); the first stage of a period reuses the terms of
 its start state and solves ``Mx x'' = J_x^T u - bx`` by a 3x3 elimination with partial
@@ -45,8 +49,13 @@ STATE = np.dtype(
         ("Mx", "f8", 9),
         ("bx", "f8", 3),
         ("det0", "f8"),
+        ("act", "f8", 3),
+        ("tau", "f8"),
     ]
 )
+
+_RUNNING = int(status.Status.RUNNING)
+_MODEL_FAILED = int(status.Status.MODEL_FAILED)
 
 
 def scratch() -> tuple[NDArray, NDArray, NDArray, NDArray]:
@@ -128,12 +137,35 @@ def period(plant, st, F, D, dt, lim, work):
     n_sub = D.shape[0]
     h = 0.5 * dt
     h6 = dt / 6.0
-    sx, sv = st["x"], st["xd"]
+    sx, sv, sa = st["x"], st["xd"], st["act"]
     x = (sx[0], sx[1], sx[2])
     v = (sv[0], sv[1], sv[2])
     Jr, Mr, bx = st["J"], st["Mx"], st["bx"]
+    tau = st["tau"]
+    lag = tau > 0.0
+    rt = 1.0 / tau if lag else 0.0
     for i in range(n_sub):
-        u = (F[i, 0] + D[i, 0], F[i, 1] + D[i, 1], F[i, 2] + D[i, 2])
+        if lag:  # the actuator state a' = (u - a) / tau, integrated with the plant
+            a = (sa[0], sa[1], sa[2])
+            cmd = (F[i, 0], F[i, 1], F[i, 2])
+            k1 = ((cmd[0] - a[0]) * rt, (cmd[1] - a[1]) * rt, (cmd[2] - a[2]) * rt)
+            f2 = (a[0] + h * k1[0], a[1] + h * k1[1], a[2] + h * k1[2])
+            k2 = ((cmd[0] - f2[0]) * rt, (cmd[1] - f2[1]) * rt, (cmd[2] - f2[2]) * rt)
+            f3 = (a[0] + h * k2[0], a[1] + h * k2[1], a[2] + h * k2[2])
+            k3 = ((cmd[0] - f3[0]) * rt, (cmd[1] - f3[1]) * rt, (cmd[2] - f3[2]) * rt)
+            f4 = (a[0] + dt * k3[0], a[1] + dt * k3[1], a[2] + dt * k3[2])
+            k4 = ((cmd[0] - f4[0]) * rt, (cmd[1] - f4[1]) * rt, (cmd[2] - f4[2]) * rt)
+            for c in range(3):
+                sa[c] = a[c] + h6 * (k1[c] + 2.0 * k2[c] + 2.0 * k3[c] + k4[c])
+            u = (a[0] + D[i, 0], a[1] + D[i, 1], a[2] + D[i, 2])
+            u2 = (f2[0] + D[i, 0], f2[1] + D[i, 1], f2[2] + D[i, 2])
+            u3 = (f3[0] + D[i, 0], f3[1] + D[i, 1], f3[2] + D[i, 2])
+            u4 = (f4[0] + D[i, 0], f4[1] + D[i, 1], f4[2] + D[i, 2])
+        else:
+            u = (F[i, 0] + D[i, 0], F[i, 1] + D[i, 1], F[i, 2] + D[i, 2])
+            u2 = u
+            u3 = u
+            u4 = u
         if i == 0:
             J = ((Jr[0], Jr[1], Jr[2]), (Jr[3], Jr[4], Jr[5]), (Jr[6], Jr[7], Jr[8]))
             Mx = ((Mr[0], Mr[1], Mr[2]), (Mr[3], Mr[4], Mr[5]), (Mr[6], Mr[7], Mr[8]))
@@ -144,18 +176,18 @@ def period(plant, st, F, D, dt, lim, work):
             )
             a1, ok = _solve3(Mx, rhs)
             if not ok:
-                return 12  # Status.MODEL_FAILED
+                return _MODEL_FAILED
         else:
             a1 = _forward(par, pi, flags, x, v, u, work)
         x2 = (x[0] + h * v[0], x[1] + h * v[1], x[2] + h * v[2])
         v2 = (v[0] + h * a1[0], v[1] + h * a1[1], v[2] + h * a1[2])
-        a2 = _forward(par, pi, flags, x2, v2, u, work)
+        a2 = _forward(par, pi, flags, x2, v2, u2, work)
         x3 = (x[0] + h * v2[0], x[1] + h * v2[1], x[2] + h * v2[2])
         v3 = (v[0] + h * a2[0], v[1] + h * a2[1], v[2] + h * a2[2])
-        a3 = _forward(par, pi, flags, x3, v3, u, work)
+        a3 = _forward(par, pi, flags, x3, v3, u3, work)
         x4 = (x[0] + dt * v3[0], x[1] + dt * v3[1], x[2] + dt * v3[2])
         v4 = (v[0] + dt * a3[0], v[1] + dt * a3[1], v[2] + dt * a3[2])
-        a4 = _forward(par, pi, flags, x4, v4, u, work)
+        a4 = _forward(par, pi, flags, x4, v4, u4, work)
         x = (
             x[0] + h6 * (v[0] + 2.0 * v2[0] + 2.0 * v3[0] + v4[0]),
             x[1] + h6 * (v[1] + 2.0 * v2[1] + 2.0 * v3[1] + v4[1]),
@@ -167,7 +199,7 @@ def period(plant, st, F, D, dt, lim, work):
             v[2] + h6 * (a1[2] + 2.0 * a2[2] + 2.0 * a3[2] + a4[2]),
         )
         code = status.task_status(x, v)  # after every RK4 step (the forward model's domain)
-        if code != 0:
+        if code != _RUNNING:
             for c in range(3):
                 sx[c] = x[c]
                 sv[c] = v[c]
