@@ -42,9 +42,8 @@ here imports MuJoCo.
 from __future__ import annotations
 
 import enum
-import functools
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Protocol
 
@@ -67,11 +66,8 @@ __all__ = [
     "SlidingModeController",
     "Switching",
     "TaskState",
-    "law_flags",
-    "law_forces",
     "law_group",
     "matched_perturbation_bound",
-    "register_jitables",
 ]
 
 _AXES = X_NAMES
@@ -315,142 +311,6 @@ def _law(kind: int, sw: int, e: Any, ed: Any, g0: Any, g1: Any, g2: Any, g3: Any
     return g1 * ed - (g2 * np.abs(e) + g3) * f, s
 
 
-def law_forces(
-    kind: int,
-    sw: int,
-    G: Any,
-    gi: int,
-    par: Any,
-    pi: int,
-    flags: int,
-    X: Any,
-    XD: Any,
-    R: Any,
-    RD: Any,
-    RDD: Any,
-    i: int,
-    st: Any,
-    buf: Any,
-    out: Any,
-    oi: int,
-) -> None:
-    """The whole control law for ONE state, for compiled code (a numba jitable; register
-    with :func:`register_jitables`, compile with :func:`rps3_mj.model.jit.compile_cached`
-    listing this module and :mod:`rps3_mj.model.core`).
-
-    Row ``i`` of the (n, 3) arrays X, XD (measured x, x' in rad, rad, m and rates), R, RD, RDD
-    (reference x_r, x_r', x_r''); gains row ``gi`` of G (n_g, 5, 3) and the law (kind, sw)
-    of ``_ComputedTorque.kernel_args``; the controller model's parameter row ``pi`` of
-    ``par`` (``core.Model.kpar``) with the core ``flags`` (``core.LEGS`` for legs with mass,
-    else 0). Scratch: ``st`` (3, 3), ``buf`` (core.ROWS, 1). Writes ``out[0..5, oi]`` = e,
-    e', s, x_ddot*, S_dot* (m/s^2), F (N) (each (3,)): exactly what a controller's ``compute`` returns.
-    """
-    for k in range(3):
-        e = X[i, k] - R[i, k]
-        ed = XD[i, k] - RD[i, k]
-        edd, s = _law(
-            kind, sw, e, ed, G[gi, 0, k], G[gi, 1, k], G[gi, 2, k], G[gi, 3, k], G[gi, 4, k]
-        )
-        out[0, oi, k] = e
-        out[1, oi, k] = ed
-        out[2, oi, k] = s
-        out[3, oi, k] = RDD[i, k] + edd
-        st[0, k] = X[i, k]
-        st[1, k] = XD[i, k]
-        st[2, k] = RDD[i, k] + edd
-    core.fill_kernel(
-        par, pi, st[0:1], st[1:2], st[2:3], 0, core.MODE_TASK, flags | core.INVERSE, buf, 0
-    )
-    for k in range(3):
-        out[4, oi, k] = buf[core.O_SDD + k, 0]
-        out[5, oi, k] = buf[core.O_F + k, 0]
-
-
-def register_jitables() -> None:
-    """Register the law and the core's kernel with numba (imports numba)."""
-    from rps3_mj.model import jit
-
-    core.register_jitables()
-    jit.register([_law, law_forces])
-
-
-def _law_forces_factory(digest: int) -> Callable[..., None]:
-    def law_forces_loop(
-        kind: int,
-        sw: int,
-        G: Any,
-        par: Any,
-        flags: int,
-        X: Any,
-        XD: Any,
-        R: Any,
-        RD: Any,
-        RDD: Any,
-        out: Any,
-    ) -> None:
-        """out[0..5, i] for every state i (inputs with 1 row broadcast; G and par too)."""
-        if digest == 0:
-            return
-        nb = out.shape[1]
-        st = np.empty((3, 3))
-        buf = np.empty((core.ROWS, 1))
-        Xr = np.empty((1, 3))
-        XDr = np.empty((1, 3))
-        Rr = np.empty((1, 3))
-        RDr = np.empty((1, 3))
-        RDDr = np.empty((1, 3))
-        for i in range(nb):
-            for k in range(3):
-                Xr[0, k] = X[0 if X.shape[0] == 1 else i, k]
-                XDr[0, k] = XD[0 if XD.shape[0] == 1 else i, k]
-                Rr[0, k] = R[0 if R.shape[0] == 1 else i, k]
-                RDr[0, k] = RD[0 if RD.shape[0] == 1 else i, k]
-                RDDr[0, k] = RDD[0 if RDD.shape[0] == 1 else i, k]
-            law_forces(
-                kind,
-                sw,
-                G,
-                0 if G.shape[0] == 1 else i,
-                par,
-                0 if par.shape[0] == 1 else i,
-                flags,
-                Xr,
-                XDr,
-                Rr,
-                RDr,
-                RDDr,
-                0,
-                st,
-                buf,
-                out,
-                i,
-            )
-
-    return law_forces_loop
-
-
-@functools.cache
-def _law_kernel() -> Callable[..., None]:
-    import sys
-
-    from rps3_mj.model import jit
-
-    register_jitables()
-    kernel: Callable[..., None] = jit.compile_cached(
-        _law_forces_factory, (core, sys.modules[__name__])
-    )
-    return kernel
-
-
-def _rows(a: NDArray[np.float64], shape: tuple[int, ...]) -> NDArray[np.float64]:
-    """(..., 3) -> C-contiguous writable (1, 3) (no batch) or (prod(shape), 3) rows."""
-    if a.shape[:-1] == ():
-        return a.reshape(1, 3) if a.flags.writeable else a.reshape(1, 3).copy()
-    if a.shape[:-1] == shape and a.flags.c_contiguous and a.flags.writeable:
-        return a.reshape(-1, 3)
-    return np.array(np.broadcast_to(a, shape + (3,)).reshape(-1, 3), order="C")
-
-
 class _ComputedTorque:
     """Shared part of FL and SMC: e_ddot* -> x_ddot* -> S_dot* -> F = M~ S_dot* + V~."""
 
@@ -475,6 +335,7 @@ class _ComputedTorque:
             )
         self.params = params
         self.gains = gains
+        self._eta_gain: NDArray[np.float64] = np.asarray(getattr(gains, "eta", 0.0), dtype=float)
 
     def _set_law(self, kind: int, sw: int, rows: list[Any]) -> None:
         """Gains as one (G, 5, 3) array (G = 1, or the flattened per-run batch)."""
@@ -505,26 +366,34 @@ class _ComputedTorque:
         return edd, s
 
     def kernel_args(self) -> tuple[int, int, NDArray[np.float64], core.Model]:
-        """``(kind, sw, G, model)`` for :func:`law_forces` in compiled code: the law codes,
+        """``(kind, sw, G, model)``: the law codes,
         the gains (n_g, 5, 3) (n_g = 1 or the flattened per-run batch) and the controller's
         :class:`rps3_mj.model.core.Model` (``model.kpar`` rows per parameter set)."""
         kind, sw = self._law
         return kind, sw, self._G, self._model
 
+    def _law_rows(self) -> NDArray[np.float64]:
+        """The gains rows (n_g, n) of :func:`rps3_mj.control.law.builtin_law`, one per gain
+        row of the batch: FL ``[FL, Kp, Kd]``, SMC ``[SMC, gamma, eta, beta, eps, Phi, sw]``
+        (eta as given: the law forms -(eta + gamma) as the numpy path does)."""
+        kind, sw = self._law
+        G = self._G
+        n = G.shape[0]
+        if kind == _FL:
+            return np.concatenate([np.full((n, 1), law.FL), G[:, 0], G[:, 1]], axis=1)
+        eta = np.broadcast_to(self._eta_gain, self._gshape + (3,)).reshape(-1, 3)
+        cols = [np.full((n, 1), law.SMC), G[:, 0], eta, G[:, 2], G[:, 3], G[:, 4]]
+        return np.concatenate([*cols, np.full((n, 1), sw)], axis=1)
+
     def law_spec(self) -> LawSpec:
         """The :class:`~rps3_mj.control.law.LawSpec` the compiled loops run: the built-in law
         (:func:`rps3_mj.control.law.builtin_law`) with this controller's gains row (one
         parameter set and one gain row only: a batched controller has one row per run)."""
-        kind, sw, G, m = self.kernel_args()
-        if G.shape[0] != 1 or m.kpar.shape[0] != 1 or not isinstance(self.params, Params):
+        rows = self._law_rows()
+        one = rows.shape[0] == 1 and self._model.kpar.shape[0] == 1
+        if not (one and isinstance(self.params, Params)):
             raise ValueError(f"{self.name}: a batched controller has no single law row")
-        g = G[0]
-        if kind == _FL:
-            row = [law.FL, *g[0], *g[1]]
-        else:  # gamma, eta, beta, eps, Phi (as given: -(eta + gamma) is formed by the law)
-            e3 = np.broadcast_to(np.asarray(self.gains.eta, dtype=float), (3,))
-            row = [law.SMC, *g[0], *e3, *g[2], *g[3], *g[4], sw]
-        return LawSpec(law.builtin_law, LawSpec.row(row), 0, self.name, self.params)
+        return LawSpec(law.builtin_law, LawSpec.row(rows[0]), 0, self.name, self.params)
 
     def compute(self, t: float, state: TaskState, reference: ReferenceSample) -> ControlOutput:
         """Leg forces and internals at time t (s) for the measured state(s) and the reference.
@@ -547,18 +416,14 @@ class _ComputedTorque:
                 x.shape[:-1], xd.shape[:-1], r.shape[:-1], rd.shape[:-1], rdd.shape[:-1], gshape
             )
         nb = math.prod(shape)
-        kind, sw = self._law
         if core.active_backend() == "numba":
-            G = (
-                self._G
-                if gshape in ((), shape)
-                else np.array(
-                    np.broadcast_to(self._G.reshape(gshape + (5, 3)), shape + (5, 3)).reshape(
-                        -1, 5, 3
-                    ),
+            rows = self._law_rows()
+            if gshape not in ((), shape):
+                nr = rows.shape[1]
+                rows = np.array(
+                    np.broadcast_to(rows.reshape(gshape + (nr,)), shape + (nr,)).reshape(-1, nr),
                     order="C",
                 )
-            )
             m = self._model
             par = (
                 m.kpar
@@ -570,20 +435,19 @@ class _ComputedTorque:
                     order="C",
                 )
             )
-            out = np.empty((6, nb, 3))
-            _law_kernel()(
-                kind,
-                sw,
-                G,
-                par,
-                core.LEGS if m.has_legs else 0,
-                _rows(x, shape),
-                _rows(xd, shape),
-                _rows(r, shape),
-                _rows(rd, shape),
-                _rows(rdd, shape),
-                out,
+            meas = np.full((nb, 4, 3), np.nan)
+            meas[:, 0] = np.broadcast_to(x, shape + (3,)).reshape(-1, 3)
+            meas[:, 1] = np.broadcast_to(xd, shape + (3,)).reshape(-1, 3)
+            ref = np.stack(
+                [np.broadcast_to(a, shape + (3,)).reshape(-1, 3) for a in (r, rd, rdd)], axis=1
             )
+            lo = law.evaluate(
+                law.builtin_law, meas, ref, rows, par, flags=core.LEGS if m.has_legs else 0
+            )
+            out = np.empty((6, nb, 3))
+            out[0] = meas[:, 0] - ref[:, 0]
+            out[1] = meas[:, 1] - ref[:, 1]
+            out[2], out[3], out[4], out[5] = lo[:, 1], lo[:, 2], lo[:, 3], lo[:, 0]
             if shape:
                 e, e_dot, s, xdd_star, Sd, F = (out[k].reshape(shape + (3,)) for k in range(6))
             else:
@@ -762,18 +626,6 @@ def law_group(c: Any) -> tuple[Any, ...] | None:
     if type(c) is SlidingModeController:
         return ("smc", c.gains.switching)
     return None
-
-
-def law_flags(ctrls: Sequence[Any]) -> list[int]:
-    """Per run, the core flags of its group's batched law (:func:`law_group`): ``core.LEGS``
-    if any controller of the group has legs with mass (the batched model then adds the legs'
-    terms, zeros for the massless members), so that a compiled loop evaluating each run's law
-    alone computes exactly what the batched law of the general loop does."""
-    keys = [law_group(c) or ("own", i) for i, c in enumerate(ctrls)]
-    legs: dict[Any, bool] = {}
-    for key, c in zip(keys, ctrls, strict=True):
-        legs[key] = legs.get(key, False) or bool(c.kernel_args()[3].has_legs)
-    return [core.LEGS if legs[k] else 0 for k in keys]
 
 
 def _params_dict(params: Params | Sequence[Params]) -> dict[str, Any] | list[Any]:

@@ -64,6 +64,7 @@ __all__ = [
     "LawSpec",
     "bias_forces",
     "builtin_law",
+    "evaluate",
     "fl_law",
     "gravity_forces",
     "inverse_dynamics",
@@ -471,3 +472,82 @@ class CompiledLaw:
             "memory": self.memory,
             "model_params": self.params.to_dict(),
         }
+
+
+# --------------------------------------------------------------------------------------------
+# a law over a batch of states, outside the loop
+# --------------------------------------------------------------------------------------------
+def _evaluate_factory(digest, law):
+    def evaluate(meas, ref, gains, par, flags, dt, force_limit, mem, out):
+        """``law`` at each state i: gains row i (or 0), parameter row i (or 0), memory row i."""
+        if digest == 0:
+            return
+        buf = np.empty((core.ROWS, 1))
+        pos = np.zeros((1, 3))
+        vel = np.zeros((1, 3))
+        acc = np.zeros((1, 3))
+        one_g = gains.shape[0] == 1
+        one_p = par.shape[0] == 1
+        for i in range(meas.shape[0]):
+            gi = 0 if one_g else i
+            pi = 0 if one_p else i
+            model = LawModel(par[pi : pi + 1], flags, dt, buf, pos, vel, acc, force_limit)
+            law(meas[i], ref[i], gains[gi], model, mem[i], out[i])
+
+    return evaluate
+
+
+_evaluators: dict[Any, Any] = {}
+
+
+def evaluate(
+    function: Callable[..., None],
+    meas: NDArray[np.float64],
+    ref: NDArray[np.float64],
+    gains: NDArray[np.float64],
+    par: NDArray[np.float64],
+    *,
+    flags: int = 0,
+    dt: float = 1e-3,
+    force_limit: float = math.inf,
+    mem: NDArray[np.float64] | None = None,
+) -> NDArray[np.float64]:
+    """A law at n states at once, outside the loop: ``meas`` (n, 4, 3), ``ref`` (n, 3, 3),
+    gains rows (n or 1, n_g), controller-model core rows ``par`` (n or 1, P) with their
+    ``flags``, memory (n, m) (updated in place; default zeros). Returns ``out`` (n, 4, 3)
+    (module docstring; NaN where the law wrote nothing). Compiled on the numba backend of
+    the core (once per law), plain Python otherwise."""
+    n = meas.shape[0]
+    out = np.full((n, 4, 3), np.nan)
+    mem = np.zeros((n, 1)) if mem is None else mem
+    args = (
+        np.ascontiguousarray(meas, dtype=float),
+        np.ascontiguousarray(ref, dtype=float),
+        np.ascontiguousarray(gains, dtype=float),
+        np.ascontiguousarray(par, dtype=float),
+        int(flags),
+        float(dt),
+        float(force_limit),
+        mem,
+        out,
+    )
+    if core.active_backend() != "numba":
+        _evaluate_factory(1, function)(*args)  # the same source, as plain Python
+        return out
+    fn = getattr(function, "py_func", function)
+    kern = _evaluators.get(fn)
+    if kern is None:
+        import inspect
+        import sys
+
+        from rps3_mj.model import jit
+
+        register_jitables()
+        jit.register([fn])
+        deps = [core, sys.modules[__name__]]
+        mod = inspect.getmodule(fn)
+        if mod is not None and getattr(mod, "__file__", None) and mod not in deps:
+            deps.append(mod)
+        kern = _evaluators[fn] = jit.compile_cached(_evaluate_factory, tuple(deps), args=(fn,))
+    kern(*args)
+    return out
