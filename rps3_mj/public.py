@@ -58,6 +58,7 @@ MODULES = (
     "rps3_mj.sim.batch",
     "rps3_mj.sim.status",
     "rps3_mj.sim.rk4",
+    "rps3_mj.sim.period",
     "rps3_mj.sim.plants",
     "rps3_mj.sim.effort",
     "rps3_mj.sim.results",

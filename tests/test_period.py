@@ -113,7 +113,7 @@ def _actuate_reference(cmds, n_sub, n_delay, rate, dt):
     seed=st.integers(0, 2**16),
 )
 def test_actuation_hold_delay_and_rate_limit(n_sub, n_delay, rate, seed) -> None:
-    """period._actuate (plain Python here: the same source the kernel inlines) applies the
+    """period.actuate (plain Python here: the same source the kernel inlines) applies the
     command of instant floor((s - n_delay) / n_sub), the first one before, rate-limited."""
     dt = 1e-3
     n = 12
@@ -134,7 +134,7 @@ def test_actuation_hold_delay_and_rate_limit(n_sub, n_delay, rate, seed) -> None
     got = np.empty((n * n_sub, 3))
     U = np.empty((n_sub, 3))
     for k in range(n):
-        period._actuate(0, k, grid, act, cmds[k].copy(), U)
+        period.actuate(0, k, grid, act, cmds[k].copy(), U)
         got[k * n_sub : (k + 1) * n_sub] = U
     want = _actuate_reference(cmds, n_sub, n_delay, rate, dt)
     np.testing.assert_allclose(got, want, rtol=0, atol=1e-9)  # sums of a few 100 N values

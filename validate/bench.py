@@ -8,8 +8,11 @@ are noisy: the load average is printed with the results) and the summary is prin
 * ``closed_loop``: the 10 s SMC ``nominal`` run, B = 1, on the MuJoCo plant (pose sensor) vs
   raw ``mj_step`` of the same model (its integrator and dt are named on the line) for the same
   number of steps, replaying the forces of the closed-loop run open loop. Goal <= 1.5.
-* ``closed_loop_kernel``: cold compile vs cached load (s) of the compiled MuJoCo loop's numba
-  kernel (``rps3_mj.sim.mujoco_rollout``), each in a fresh process.
+* ``effects``: the same run on MuJoCo with every implementation effect on (delay, actuator
+  lag, force-rate limit, encoder resolution, pose and rate noise) vs the default run, both
+  the compiled loop (``rps3_mj.sim.period``). Goal <= 1.3.
+* ``closed_loop_kernel``: cold compile vs cached load (s) of the one control period's numba
+  kernel (``rps3_mj.sim.period``) on the MuJoCo plant, each in a fresh process.
 * ``closed_loop_batch``: B runs (default 64, initial off-track varied per run) on the MuJoCo
   plant vs B x the raw ``mj_step`` time / the thread count. Goal <= 1.2.
   ``closed_loop_threads``: the same batch on 1 vs 2 threads (the ratio is the speed-up;
@@ -67,6 +70,7 @@ from benchlib import Line
 ROOT = Path(__file__).resolve().parent.parent
 LINES = (
     "closed_loop",
+    "effects",
     "closed_loop_kernel",
     "closed_loop_batch",
     "analytic_batch",
@@ -185,6 +189,50 @@ def bench_closed_loop(duration: float, repeat: int = 2) -> list[Line]:
     ]
 
 
+def bench_effects(duration: float, repeat: int = 2) -> list[Line]:
+    """A MuJoCo closed loop with every implementation effect on (delay, actuator lag,
+    force-rate limit, encoder resolution, pose and rate noise; control period = plant step)
+    vs the default run, same controller and horizon, best of ``repeat`` each (goal <= 1.3)."""
+    from rps3_mj.sim.effects import Implementation
+
+    from rps3_mj.sim.batch import simulate_batch
+    from rps3_mj.studies import scenarios
+
+    sc = scenarios.get("nominal")
+    every = Implementation(
+        delay=0.003,
+        actuator_bandwidth=50.0,
+        force_rate_limit=1e6,
+        encoder_resolution=1e-6,
+        pose_noise=1e-5,
+        rate_noise=1e-4,
+        seed=1,
+    )
+    kw = dict(x0=sc.x0, plant_params=sc.plant_params, plant="mujoco")
+    times = {}
+    for name, impl in (("default", None), ("effects", every)):
+        simulate_batch(sc.controller("smc"), sc.reference, duration=0.05, implementation=impl, **kw)
+        best = float("inf")
+        for _ in range(repeat):
+            t0 = time.perf_counter()
+            r = simulate_batch(
+                sc.controller("smc"), sc.reference, duration=duration, implementation=impl, **kw
+            )
+            best = min(best, time.perf_counter() - t0)
+        times[name] = (best, str(r.status[0]))
+    (t_e, st_e), (t_d, st_d) = times["effects"], times["default"]
+    return [
+        Line(
+            "effects",
+            t_e / t_d,
+            f"all effects {t_e:.2f} s ({st_e})",
+            f"default {t_d:.2f} s ({st_d})",
+            f"{duration:g} s SMC nominal on MuJoCo, best of {repeat}: delay 3 ms, 50 Hz "
+            "actuators, 1e6 N/s, 1 um encoders, pose/rate noise; goal <= 1.3",
+        )
+    ]
+
+
 def _loop_name() -> str:
     """Which closed loop the MuJoCo lines run (the compiled one when it applies)."""
     try:
@@ -247,14 +295,15 @@ def bench_closed_loop_kernel() -> list[Line]:
                 "compiled MuJoCo loop unavailable here",
             )
         ]
-    (fresh,), (own,), (cached,) = _probe_three_caches(_KERNEL_PROBE, "mujoco_rollout")
+    (fresh,), (own,), (cached,) = _probe_three_caches(_KERNEL_PROBE, "period")
     return [
         Line(
             "closed_loop_kernel",
             cached / own,
             f"cached load {cached:.2f} s",
             f"cold compile {own:.1f} s",
-            f"numba kernel of rps3_mj.sim.mujoco_rollout, first call minus second; "
+            f"numba kernel of the one control period (rps3_mj.sim.period) on the MuJoCo "
+            f"plant, first call minus second; "
             f"on a fresh machine (nothing cached) {fresh:.1f} s more than the general "
             f"loop's own compile",
         )
@@ -499,16 +548,15 @@ def bench_analytic_kernel() -> list[Line]:
 
     if core.active_backend() != "numba":
         return [Line("analytic_kernel", float("nan"), "skipped", "-", "numba backend off")]
-    (warm0, fresh), (_, own), (warm2, cached) = _probe_three_caches(
-        _ANALYTIC_PROBE, "analytic_rollout"
-    )
+    (warm0, fresh), (_, own), (warm2, cached) = _probe_three_caches(_ANALYTIC_PROBE, "period")
     return [
         Line(
             "analytic_kernel",
             cached / own,
             f"cached load {cached:.2f} s",
             f"cold compile {own:.1f} s",
-            f"numba kernel of rps3_mj.sim.analytic_rollout, first call minus second; "
+            f"numba kernel of the one control period (rps3_mj.sim.period) on the analytic "
+            f"plant, first call minus second; "
             f"on a fresh machine {fresh:.1f} s, after {warm0:.1f} s for the general "
             f"loop's first call (core, control law, feasibility screen; {warm2:.2f} s "
             f"cached)",
@@ -733,9 +781,8 @@ def profile_mujoco_loop(duration: float) -> str:
     limits: the difference). All in process CPU time (the shared machine's load distorts wall
     times by 2x within seconds; CPU time counts only this process's execution)."""
     import mujoco
-    import numba
 
-    from rps3_mj.control.controllers import law_forces, register_jitables
+    from rps3_mj.control import law
     from rps3_mj.model import core
     from rps3_mj.sim.loop import run_scenario
     from rps3_mj.sim.plants import MujocoPlant
@@ -786,29 +833,19 @@ def profile_mujoco_loop(duration: float) -> str:
         for _ in range(n):
             read()
         t_read = min(t_read, (clock() - t0) / n)
-    register_jitables()
-
-    @numba.njit(nogil=True)
-    def laws(kind, sw, G, par, flags, X, XD, R, RD, RDD, n):
-        st = np.empty((3, 3))
-        buf = np.empty((core.ROWS, 1))
-        out = np.empty((6, 1, 3))
-        acc = 0.0
-        for _ in range(n):
-            law_forces(kind, sw, G, 0, par, 0, flags, X, XD, R, RD, RDD, 0, st, buf, out, 0)
-            acc += out[5, 0, 0]
-        return acc
-
-    kind, sw, G, cm = sc.controller("smc").kernel_args()
+    spec = sc.controller("smc").law_spec()
+    meas = np.zeros((n, 4, 3))
+    meas[:, 0] = sc.x0
     ref = sc.reference(np.zeros(1))
-    X, XD = sc.x0.reshape(1, 3).copy(), np.zeros((1, 3))
-    R, RD, RDD = (np.ascontiguousarray(getattr(ref, a)) for a in ("x", "xd", "xdd"))
-    args = (kind, sw, G, cm.kpar, core.LEGS if cm.has_legs else 0, X, XD, R, RD, RDD)
-    laws(*args, 10)
+    refs = np.broadcast_to(np.stack([ref.x[0], ref.xd[0], ref.xdd[0]]), (n, 3, 3)).copy()
+    cm = core.model(spec.model)
+    flags = core.LEGS if cm.has_legs else 0
+    gains = spec.gains.reshape(1, -1)
+    law.evaluate(spec.function, meas[:10], refs[:10], gains, cm.kpar, flags=flags)  # compile
     t_law = float("inf")
     for _ in range(3):
         t0 = clock()
-        laws(*args, n)
+        law.evaluate(spec.function, meas, refs, gains, cm.kpar, flags=flags)
         t_law = min(t_law, (clock() - t0) / n)
     rest = loop - raw - t_read - t_law
     us = 1e6
@@ -816,7 +853,7 @@ def profile_mujoco_loop(duration: float) -> str:
         ("whole control period", loop),
         ("raw mj_step (RK4)", raw),
         ("state read (4 MuJoCo calls, via the bindings)", t_read),
-        ("control law (law_forces, compiled)", t_law),
+        ("control law (builtin_law via law.evaluate, compiled)", t_law),
         ("the rest (sample, limit, checks, per-block Python)", rest),
     ]
     text = [f"  {name:52s} {t * us:7.1f} us  {100 * t / loop:5.1f} %" for name, t in rows]
@@ -870,6 +907,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(f"rps3_mj from {Path(rps3_mj.__file__).parent}; {_load()}")
     jobs: dict[str, Callable[[], list[Line]]] = {
         "closed_loop": lambda: bench_closed_loop(args.duration),
+        "effects": lambda: bench_effects(args.duration),
         "closed_loop_kernel": bench_closed_loop_kernel,
         "closed_loop_batch": lambda: bench_closed_loop_batch(
             args.batch, args.batch_duration, args.threads

@@ -74,7 +74,7 @@ def register(functions: Sequence[Callable[..., Any]]) -> None:
 
 
 def compile_cached(
-    factory: Callable[[int], Callable[..., Any]],
+    factory: Callable[..., Callable[..., Any]],
     deps: Sequence[ModuleType],
     *,
     parallel: bool = False,

@@ -1,36 +1,20 @@
-"""The analytic closed loop compiled with numba: each run's whole time loop in compiled code.
+"""The analytic plant behind the one control period, and its driver.
 
 :func:`rps3_mj.sim.batch.simulate_batch` hands its :class:`~rps3_mj.sim.lockstep.LoopSpec` here
-instead of to the general numpy loop when :func:`supports` (the numba backend, the analytic
-plant, the pose sensor, every controller exactly a
-:class:`~rps3_mj.control.controllers.FeedbackLinearization` or
-:class:`~rps3_mj.control.controllers.SlidingModeController` with one parameter set, every
-disturbance a :class:`~rps3_mj.sim.scenario.Disturbance`). Per run and control period, as the
-general loop does it, in the same order of events:
+instead of to the general loop when :func:`supports` (the numba backend, the analytic plant,
+the pose sensor, every controller a compiled law: :func:`rps3_mj.sim.period.compiled_law`,
+every disturbance a :class:`~rps3_mj.sim.scenario.Disturbance`).
 
-1. the pose sensor reads the true x, x' (rad, rad, m; rates), plus the run's additive
-   ``spec.noise`` row if given; the reference row of the run's table;
-2. the control law (:func:`rps3_mj.control.controllers.law_forces`, the run's gains and
-   controller-model row), the force limit (N) and the saturation count;
-3. the disturbance (N) at each integration instant ``t_k + i dt`` (``spec.dist_tab``, or
-   :func:`rps3_mj.sim.scenario.disturbance_values`, the one formula, evaluated per time
-   slice for every run when there are too many distinct disturbances for a table), the
-   recorded fields written into the run's row of ``out.rec``;
-4. the plant's control period :func:`rps3_mj.sim.rk4.period` (``n_sub`` RK4 steps and the
-   state check of every plant; the same function :class:`rps3_mj.sim.plants.AnalyticPlant`
-   calls), the run's failure recorded as a :class:`~rps3_mj.sim.status.Status` code plus the
-   values its message needs (:func:`rps3_mj.sim.status.message`).
+The control period itself is :mod:`rps3_mj.sim.period` (written once for both plants); this
+module gives it the analytic plant: the runs' :data:`rps3_mj.sim.rk4.STATE` records and the
+four plant functions, whose ``advance`` is :func:`rps3_mj.sim.rk4.period` (``n_sub`` RK4 steps
+and the state check of every plant; the function :class:`rps3_mj.sim.plants.AnalyticPlant` of
+the general loop calls too).
 
 Runs are independent: they are split over the cores in contiguous blocks, one thread per
-core running the serial kernel (compiled ``nogil``: the threads run in parallel; measured as
-fast as numba's ``prange``, which is kept as an option, and usable from any thread, where
-numba's default threading layer must not be launched from several threads), in ~100 slices
-of the time grid so that ``spec.progress`` is called as by the general loop.
-
-The plant, the disturbance and the state check are the general loop's own code; what differs
-is the control law: compiled per run (:func:`rps3_mj.control.controllers.law_forces`) here,
-one batched numpy evaluation per controller group there (round-off only;
-``tests/test_analytic_rollout.py`` compares the two loops).
+core running the kernel (compiled ``nogil``: the threads run in parallel, from any thread),
+in ~100 slices of the time grid so that ``spec.progress`` is called as by the general loop.
+The runs are grouped by law function, one kernel each (the built-in controllers share one).
 
 Importing this module does not import numba (compiled on first use, cached on disk by
 :func:`rps3_mj.model.jit.compile_cached`).
@@ -125,7 +109,7 @@ def _gap(plant, j):
     return math.nan
 
 
-_JITABLE = [_read, _start, _advance, _finish, _gap]
+_JITABLE: list[Any] = [_read, _start, _advance, _finish, _gap]
 
 
 def plant() -> period.Plant:

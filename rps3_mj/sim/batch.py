@@ -557,6 +557,286 @@ def _effect_noise(effects: dict[str, Any], noise: NDArray | None, B: int, n: int
     return draw if noise is None else noise + draw
 
 
+@dataclass(frozen=True, eq=False)
+class _Runs:
+    """The B runs of a :func:`simulate_batch` call, validated (one value per run)."""
+
+    plant: Plant
+    sensor: Sensor
+    duration: float
+    dt: float
+    control_dt: float
+    n_sub: int
+    n_ctrl: int
+    ctrls: list[Any]
+    refs: list[Any]
+    params: list[Any]
+    dists: list[Any]
+    limits: list[Any]
+    flim: NDArray[np.float64]
+    models: list[Any]
+    metas: list[Any]
+    X0: NDArray[np.float64]
+    XD0: NDArray[np.float64]
+    noise: NDArray[np.float64] | None
+    fields: list[str]
+    threads: int | None
+    effects: dict[str, Any]
+
+    @property
+    def B(self) -> int:
+        return len(self.ctrls)
+
+    @property
+    def t_grid(self) -> NDArray[np.float64]:
+        return cast(NDArray[np.float64], np.arange(self.n_ctrl + 1) * self.control_dt)
+
+    @classmethod
+    def of(
+        cls,
+        controllers: Any,
+        reference: Any,
+        x0: Any,
+        xd0: Any,
+        plant_params: Any,
+        disturbance: Any,
+        force_limit: Any,
+        mj_model: Any,
+        metadata: Any,
+        sensor_noise: Any,
+        record: Any,
+        threads: Any,
+        *,
+        grid: tuple[Plant, Sensor, Any, Any, Any, Any],
+    ) -> _Runs:
+        """Validate :func:`simulate_batch`'s arguments (ValueError naming the bad one)."""
+        plant, sensor, duration, dt, control_dt, implementation = grid
+        if not (isinstance(duration, (int, float)) and math.isfinite(duration) and duration > 0):
+            raise ValueError(f"duration must be finite and > 0 s, got {duration!r}")
+        if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
+            raise ValueError(f"dt must be finite and > 0 s, got {dt!r}")
+        effects = _effects(implementation, float(dt), float(duration))
+        if effects["control_period"] is not None:
+            control_dt = effects["control_period"]
+        n_sub = _steps(control_dt, dt, "control_dt")
+        n_ctrl = _steps(duration, control_dt, "duration")
+        per = (controllers, reference, x0, xd0, plant_params, disturbance, force_limit)
+        B = batch_size(*per, mj_model, metadata) or 1
+        ctrls, refs, params = (_per_run(v, B) for v in (controllers, reference, plant_params))
+        for name, vals, typ in (
+            ("plant_params", params, Params),
+            ("reference", refs, SinusoidalReference),
+        ):
+            bad = [v for v in vals if not isinstance(v, typ)]
+            if bad:
+                raise ValueError(f"{name} must be {typ.__name__}, got {type(bad[0]).__name__}")
+        for c in ctrls:
+            if not (hasattr(c, "compute") and isinstance(getattr(c, "params", None), Params)):
+                raise ValueError(
+                    f"controllers must be FL / SMC controllers, got {type(c).__name__}"
+                )
+        limits = _per_run(force_limit, B)
+        flim = np.empty(B)
+        for i, f in enumerate(limits):
+            if f is not None and not (isinstance(f, (int, float)) and math.isfinite(f) and f > 0):
+                raise ValueError(f"force_limit must be > 0 N or None, got {f!r}")
+            flim[i] = math.inf if f is None else float(f)
+        fields = list(ARRAY_FIELDS) if record is None else list(dict.fromkeys(["t", *record]))
+        unknown = [f for f in fields if f not in ARRAY_FIELDS]
+        if unknown:
+            raise ValueError(f"unknown record field(s) {unknown}; known: {list(ARRAY_FIELDS)}")
+        if threads is not None and int(threads) < 1:
+            raise ValueError(f"threads must be >= 1, got {threads!r}")
+        noise = _effect_noise(effects, _noise(sensor_noise, B, n_ctrl + 1), B, n_ctrl + 1)
+        return cls(
+            plant, sensor, float(duration), float(dt), float(control_dt), n_sub, n_ctrl,
+            ctrls, refs, params,
+            [Disturbance() if d is None else d for d in _per_run(disturbance, B)],
+            limits, flim, _per_run(mj_model, B), _per_run(metadata, B),
+            _states(x0, B, "x0"), _states(xd0, B, "xd0"), noise, fields,
+            None if threads is None else int(threads), effects,
+        )  # fmt: skip
+
+
+def _noise(sensor_noise: Any, B: int, n: int) -> NDArray[np.float64] | None:
+    """The (B, n, 2, 3) additive sensor noise table of ``sensor_noise`` (or None)."""
+    if sensor_noise is None:
+        return None
+    noise = np.asarray(sensor_noise, dtype=float)
+    if noise.shape == (n, 2, 3):
+        noise = np.broadcast_to(noise, (B,) + noise.shape)
+    if noise.shape != (B, n, 2, 3) or not np.all(np.isfinite(noise)):
+        raise ValueError(
+            f"sensor_noise must be finite with shape ({n}, 2, 3) or ({B}, {n}, 2, 3), "
+            f"got {noise.shape}"
+        )
+    return noise
+
+
+def _screen(runs: _Runs, check: bool, raise_infeasible: bool) -> tuple[NDArray, list]:
+    """Feasibility before anything runs: ``(status, errors)`` per run.
+
+    Each plant must reach its reference and x0, and each controller's model must be able to
+    evaluate them. The check is kinematic (it depends on R, r and the stroke only), so it
+    runs once per reference and geometry with all the x0 of that group, in one batched
+    screen (:func:`~rps3_mj.control.references.feasibility_errors`: check_feasible's own
+    verdicts and messages); a group that fails is checked run by run to find its runs."""
+    B, X0 = runs.B, runs.X0
+    status = np.array(["ok"] * B, dtype="<U10")
+    errors: list[str | None] = [None] * B
+    groups: dict[tuple, tuple[Params, list[int]]] = {}
+    for i in range(B):
+        for p in (runs.params[i], runs.ctrls[i].params):
+            key = (runs.refs[i], p.R, p.r, p.l_min, p.l_max)
+            rows = groups.setdefault(key, (p, []))[1]
+            if not rows or rows[-1] != i:
+                rows.append(i)
+    items = list(groups.items()) if check else []
+    verdicts = feasibility_errors(
+        [(ref, p, np.unique(X0[rows], axis=0)) for (ref, *_), (p, rows) in items], runs.duration
+    )
+    redo = [
+        (ref, p, rows)
+        for ((ref, *_), (p, rows)), err in zip(items, verdicts, strict=True)
+        if err is not None
+    ]
+    per_run = iter(
+        feasibility_errors(
+            [(ref, p, X0[i : i + 1]) for ref, p, rows in redo for i in rows], runs.duration
+        )
+    )
+    first_exc: dict[int, Exception] = {}
+    for _ref, _p, rows in redo:
+        for i in rows:
+            exc = next(per_run)
+            if exc is not None and i not in first_exc:
+                first_exc[i] = exc
+    for i in sorted(first_exc):
+        if raise_infeasible:
+            raise first_exc[i]
+        status[i], errors[i] = "infeasible", str(first_exc[i])
+    return status, errors
+
+
+def _loop(runs: _Runs, run: NDArray, progress: ProgressFn | None) -> tuple[LoopSpec, LoopOutput]:
+    """The :class:`LoopSpec` of the live runs ``run`` (their batch indices) and an empty
+    :class:`LoopOutput`: each distinct reference sampled on the time grid; the disturbances
+    at the integration instants t_k + i dt as a table per distinct one when there are few
+    (else evaluated per block by the loop)."""
+    B, n, n_sub, dt = runs.B, runs.n_ctrl + 1, runs.n_sub, runs.dt
+    t_grid = runs.t_grid
+    ref_ids: dict[SinusoidalReference, int] = {}
+    ref_of = np.array([ref_ids.setdefault(runs.refs[i], len(ref_ids)) for i in run], dtype=int)
+    dist_live = runs.dists if run.size == B else [runs.dists[i] for i in run]
+    sub_t = np.arange(n_sub) * dt
+    dist_ids: dict[Any, int] = {}
+    dist_of = np.array([dist_ids.setdefault(d, len(dist_ids)) for d in dist_live], dtype=int)
+    if not all(isinstance(d, Disturbance) for d in dist_live):  # any callable d(t) (N)
+        dist_tab = np.array([[[d(tk + tj) for tj in sub_t] for tk in t_grid] for d in dist_ids])
+    elif len(dist_ids) <= 32:
+        dist_tab = disturbance_values(tuple(dist_ids), t_grid[:, None] + sub_t)
+    else:
+        dist_tab = None
+    eff = runs.effects
+    spec = LoopSpec(
+        plant=runs.plant,
+        sensor=runs.sensor,
+        n_ctrl=runs.n_ctrl,
+        n_sub=n_sub,
+        dt=dt,
+        control_dt=runs.control_dt,
+        run=run,
+        controllers=[runs.ctrls[i] for i in run],
+        params=[runs.params[i] for i in run],
+        models=[runs.models[i] for i in run],
+        x0=runs.X0[run],
+        xd0=runs.XD0[run],
+        force_limit=runs.flim[run],
+        noise=None if runs.noise is None else runs.noise[run],
+        ref_tab=[r(t_grid) for r in ref_ids],
+        ref_of=ref_of,
+        disturbances=dist_live,
+        dist_zero=all(isinstance(d, Disturbance) and d.kind == "none" for d in dist_live),
+        dist_tab=dist_tab,
+        dist_of=dist_of,
+        threads=runs.threads,
+        progress=progress,
+        n_delay=eff["n_delay"],
+        force_rate_limit=eff["rate"],
+        encoder_resolution=eff["resolution"],
+        actuator_tau=eff["tau"],
+    )
+    rec = {
+        name: np.full((B, n, w) if w > 1 else (B, n), np.nan)
+        for name, w in ARRAY_FIELDS.items()
+        if name in runs.fields and name != "t"
+    }
+    out = LoopOutput(
+        rec=rec,
+        samples=np.zeros(B, dtype=np.int64),
+        divergence_time=np.full(B, np.nan),
+        saturated=np.zeros(B, dtype=np.int64),
+        active=np.ones(run.size, dtype=bool),
+        integrator="RK4" if runs.plant is Plant.ANALYTIC else "mujoco",
+    )
+    return spec, out
+
+
+def _metadata(
+    runs: _Runs,
+    spec: LoopSpec,
+    out: LoopOutput,
+    status: NDArray,
+    errors: list,
+    i: int,
+    wall: float,
+) -> dict[str, Any]:
+    """Run i's metadata; a live run that the loop ended becomes ``"diverged"`` (``status``
+    and ``errors`` updated)."""
+    c, run, plant = runs.ctrls[i], spec.run, runs.plant
+    j = int(np.searchsorted(run, i)) if run.size else 0
+    if status[i] == "ok" and not out.active[j]:
+        status[i] = "diverged"
+        errors[i] = (
+            f"simulation diverged at t = {out.divergence_time[i]:.4f} s ({plant.value} "
+            f"plant, {c.name}): {out.messages[j]}"
+        )
+    ref, dist = runs.refs[i], runs.dists[i]
+    m = {
+        "plant": plant.value,
+        "sensor": runs.sensor.value
+        if (plant is Plant.MUJOCO or runs.sensor is Sensor.ENCODERS)
+        else "state",
+        "controller": c.name,
+        "controller_config": c.to_dict() if hasattr(c, "to_dict") else {},
+        "plant_params": runs.params[i].to_dict(),
+        "reference": ref.to_dict(),
+        "disturbance": dist.to_dict() if isinstance(dist, Disturbance) else repr(dist),
+        "x0": runs.X0[i].tolist(),
+        "xd0": runs.XD0[i].tolist(),
+        "duration_s": runs.duration,
+        "dt_s": runs.dt,
+        "control_dt_s": runs.control_dt,
+        "integrator": out.integrator,
+        "force_limit_N": runs.limits[i],
+        "versions": software_versions(),
+    }
+    if runs.effects["meta"] is not None:
+        m["implementation"] = runs.effects["meta"]
+    if runs.noise is not None:
+        m["sensor_noise"] = True
+    m.update(runs.metas[i] or {})
+    m.update(
+        status=str(status[i]),
+        samples=int(out.samples[i]),
+        saturated_samples=int(out.saturated[i]),
+        wall_time_s=wall,
+    )
+    if errors[i] is not None:
+        m["error"] = errors[i]
+    return m
+
+
 def simulate_batch(
     controllers: Controller | Sequence[Controller],
     reference: SinusoidalReference | Sequence[SinusoidalReference],
@@ -635,187 +915,32 @@ def simulate_batch(
         raise ValueError(f"on_infeasible must be 'mark' or 'raise', got {on_infeasible!r}")
     if loop not in ("auto", "general"):
         raise ValueError(f"loop must be 'auto' or 'general', got {loop!r}")
-    raise_infeasible = on_infeasible == "raise"
-    plant = Plant(plant)
-    sensor = Sensor(sensor)
-    if not (isinstance(duration, (int, float)) and math.isfinite(duration) and duration > 0):
-        raise ValueError(f"duration must be finite and > 0 s, got {duration!r}")
-    if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
-        raise ValueError(f"dt must be finite and > 0 s, got {dt!r}")
-    effects = _effects(implementation, float(dt), float(duration))
-    if effects["control_period"] is not None:
-        control_dt = effects["control_period"]
-    n_sub = _steps(control_dt, dt, "control_dt")
-    n_ctrl = _steps(duration, control_dt, "duration")
-    B = (
-        batch_size(
-            controllers,
-            reference,
-            x0,
-            xd0,
-            plant_params,
-            disturbance,
-            force_limit,
-            mj_model,
-            metadata,
-        )
-        or 1
+    runs = _Runs.of(
+        controllers,
+        reference,
+        x0,
+        xd0,
+        plant_params,
+        disturbance,
+        force_limit,
+        mj_model,
+        metadata,
+        sensor_noise,
+        record,
+        threads,
+        grid=(Plant(plant), Sensor(sensor), duration, dt, control_dt, implementation),
     )
-    ctrls = _per_run(controllers, B)
-    refs = _per_run(reference, B)
-    params = _per_run(plant_params, B)
-    dists = [Disturbance() if d is None else d for d in _per_run(disturbance, B)]
-    limits = _per_run(force_limit, B)
-    models = _per_run(mj_model, B)
-    metas = _per_run(metadata, B)
-    X0 = _states(x0, B, "x0")
-    XD0 = _states(xd0, B, "xd0")
-    noise = None
-    if sensor_noise is not None:
-        noise = np.asarray(sensor_noise, dtype=float)
-        if noise.shape == (n_ctrl + 1, 2, 3):
-            noise = np.broadcast_to(noise, (B,) + noise.shape)
-        if noise.shape != (B, n_ctrl + 1, 2, 3) or not np.all(np.isfinite(noise)):
-            raise ValueError(
-                f"sensor_noise must be finite with shape ({n_ctrl + 1}, 2, 3) or "
-                f"({B}, {n_ctrl + 1}, 2, 3), got {noise.shape}"
-            )
-    for name, vals, typ in (
-        ("plant_params", params, Params),
-        ("reference", refs, SinusoidalReference),
-    ):
-        bad = [v for v in vals if not isinstance(v, typ)]
-        if bad:
-            raise ValueError(f"{name} must be {typ.__name__}, got {type(bad[0]).__name__}")
-    for c in ctrls:
-        if not (hasattr(c, "compute") and isinstance(getattr(c, "params", None), Params)):
-            raise ValueError(f"controllers must be FL / SMC controllers, got {type(c).__name__}")
-    flim = np.empty(B)
-    for i, f in enumerate(limits):
-        if f is not None and not (isinstance(f, (int, float)) and math.isfinite(f) and f > 0):
-            raise ValueError(f"force_limit must be > 0 N or None, got {f!r}")
-        flim[i] = math.inf if f is None else float(f)
-    noise = _effect_noise(effects, noise, B, n_ctrl + 1)
-    fields = list(ARRAY_FIELDS) if record is None else list(dict.fromkeys(["t", *record]))
-    unknown = [f for f in fields if f not in ARRAY_FIELDS]
-    if unknown:
-        raise ValueError(f"unknown record field(s) {unknown}; known: {list(ARRAY_FIELDS)}")
-
-    # feasibility before anything runs: each plant must reach its reference and x0, and each
-    # controller's model must be able to evaluate them. The check is kinematic (it depends
-    # on R, r and the stroke only), so it runs once per reference and geometry with all the
-    # x0 of that group; a group that fails is checked run by run to find its runs.
-    status = np.array(["ok"] * B, dtype="<U10")
-    errors: list[str | None] = [None] * B
-    groups: dict[tuple, tuple[Params, list[int]]] = {}
-    for i in range(B):
-        for p in (params[i], ctrls[i].params):
-            key = (refs[i], p.R, p.r, p.l_min, p.l_max)
-            rows = groups.setdefault(key, (p, []))[1]
-            if not rows or rows[-1] != i:
-                rows.append(i)
-    first_exc: dict[int, Exception] = {}
     check0 = time.perf_counter()
-    # all groups in one batched screen (feasibility_errors: check_feasible's own verdicts and
-    # messages); the runs of the failing groups likewise, assigned in group order
-    items = list(groups.items()) if check_feasibility else []
-    verdicts = feasibility_errors(
-        [(ref, p, np.unique(X0[rows], axis=0)) for (ref, *_), (p, rows) in items], duration
-    )
-    redo = [
-        (ref, p, rows)
-        for ((ref, *_), (p, rows)), err in zip(items, verdicts, strict=True)
-        if err is not None
-    ]
-    per_run = iter(
-        feasibility_errors(
-            [(ref, p, X0[i : i + 1]) for ref, p, rows in redo for i in rows], duration
-        )
-    )
-    for _ref, _p, rows in redo:
-        for i in rows:
-            exc = next(per_run)
-            if exc is not None and i not in first_exc:
-                first_exc[i] = exc
-    for i in sorted(first_exc):
-        if raise_infeasible:
-            raise first_exc[i]
-        status[i], errors[i] = "infeasible", str(first_exc[i])
-
+    status, errors = _screen(runs, check_feasibility, on_infeasible == "raise")
     wall0 = time.perf_counter()
-    check_time = wall0 - check0
-    live = np.flatnonzero(status == "ok")
-    n = n_ctrl + 1
-    t_grid = cast(NDArray[np.float64], np.arange(n) * control_dt)
-    rec = {
-        name: np.full((B, n, w) if w > 1 else (B, n), np.nan)
-        for name, w in ARRAY_FIELDS.items()
-        if name in fields and name != "t"
-    }
-    if threads is not None and int(threads) < 1:
-        raise ValueError(f"threads must be >= 1, got {threads!r}")
-    # the loop works on the L live runs; `run[j]` is the batch index of live run j
-    run = live
-    ref_ids: dict[SinusoidalReference, int] = {}
-    ref_of = np.array([ref_ids.setdefault(refs[i], len(ref_ids)) for i in run], dtype=int)
-    ref_tab = [r(t_grid) for r in ref_ids]  # each distinct reference over the horizon
-    # disturbances at the integration instants t_k + j dt: a table per distinct one when
-    # there are few, else evaluated per step
-    dist_live = dists if run.size == B else [dists[i] for i in run]
-    sub_t = np.arange(n_sub) * dt
-    dist_zero = all(isinstance(d, Disturbance) and d.kind == "none" for d in dist_live)
-    dist_ids: dict[Any, int] = {}
-    dist_of = np.array([dist_ids.setdefault(d, len(dist_ids)) for d in dist_live], dtype=int)
-    if all(isinstance(d, Disturbance) for d in dist_live):
-        if len(dist_ids) <= 32:
-            dist_tab = disturbance_values(tuple(dist_ids), t_grid[:, None] + sub_t)
-        else:
-            dist_tab = None
-    else:  # any callable d(t) -> (3,) (N)
-        dist_tab = np.array([[[d(tk + tj) for tj in sub_t] for tk in t_grid] for d in dist_ids])
-    spec = LoopSpec(
-        plant=plant,
-        sensor=sensor,
-        n_ctrl=n_ctrl,
-        n_sub=n_sub,
-        dt=float(dt),
-        control_dt=float(control_dt),
-        run=run,
-        controllers=[ctrls[i] for i in run],
-        params=[params[i] for i in run],
-        models=[models[i] for i in run],
-        x0=X0[run],
-        xd0=XD0[run],
-        force_limit=flim[run],
-        noise=None if noise is None else noise[run],
-        ref_tab=ref_tab,
-        ref_of=ref_of,
-        disturbances=dist_live,
-        dist_zero=dist_zero,
-        dist_tab=dist_tab,
-        dist_of=dist_of,
-        threads=None if threads is None else int(threads),
-        progress=progress,
-        n_delay=effects["n_delay"],
-        force_rate_limit=effects["rate"],
-        encoder_resolution=effects["resolution"],
-        actuator_tau=effects["tau"],
-    )
-    out = LoopOutput(
-        rec=rec,
-        samples=np.zeros(B, dtype=np.int64),
-        divergence_time=np.full(B, np.nan),
-        saturated=np.zeros(B, dtype=np.int64),
-        active=np.ones(run.size, dtype=bool),
-        integrator="RK4" if plant is Plant.ANALYTIC else "mujoco",
-    )
-    if run.size:
+    spec, out = _loop(runs, np.flatnonzero(status == "ok"), progress)
+    if spec.size:
         if loop == "auto" and mujoco_rollout.supports(spec):
             mujoco_rollout.run(spec, out)
         elif loop == "auto" and analytic_rollout.supports(spec):
             analytic_rollout.run(spec, out)  # the same samples, compiled (its docstring)
         else:
-            if effects["compiled_only"]:
+            if runs.effects["compiled_only"]:
                 raise ValueError(
                     "implementation: a delay, an actuator bandwidth, a force-rate limit or an "
                     "encoder resolution run in the compiled loop only (controllers with a "
@@ -824,66 +949,16 @@ def simulate_batch(
                 )
             _general_loop(spec, out)
     wall = time.perf_counter() - wall0
-    samples, div_time, saturated = out.samples, out.divergence_time, out.saturated
-    active, fail_msg, integrator = out.active, out.messages, out.integrator
-    L = run.size
-
-    # metadata per run
-    ref_desc: dict[SinusoidalReference, dict] = {}
-    metas_out = []
-    for i in range(B):
-        c = ctrls[i]
-        j = int(np.searchsorted(run, i)) if L else 0
-        if status[i] == "ok" and not active[j]:
-            status[i] = "diverged"
-            errors[i] = (
-                f"simulation diverged at t = {div_time[i]:.4f} s ({plant.value} "
-                f"plant, {c.name}): {fail_msg[j]}"
-            )
-        m = {
-            "plant": plant.value,
-            "sensor": sensor.value
-            if (plant is Plant.MUJOCO or sensor is Sensor.ENCODERS)
-            else "state",
-            "controller": c.name,
-            "controller_config": c.to_dict() if hasattr(c, "to_dict") else {},
-            "plant_params": params[i].to_dict(),
-            "reference": ref_desc.setdefault(refs[i], refs[i].to_dict()),
-            "disturbance": dists[i].to_dict()
-            if isinstance(dists[i], Disturbance)
-            else repr(dists[i]),
-            "x0": X0[i].tolist(),
-            "xd0": XD0[i].tolist(),
-            "duration_s": float(duration),
-            "dt_s": dt,
-            "control_dt_s": control_dt,
-            "integrator": integrator,
-            "force_limit_N": limits[i],
-            "versions": software_versions(),
-        }
-        if effects["meta"] is not None:
-            m["implementation"] = effects["meta"]
-        if noise is not None:
-            m["sensor_noise"] = True
-        m.update(metas[i] or {})
-        m.update(
-            status=str(status[i]),
-            samples=int(samples[i]),
-            saturated_samples=int(saturated[i]),
-            wall_time_s=wall,
-        )
-        if errors[i] is not None:
-            m["error"] = errors[i]
-        metas_out.append(m)
+    metas = [_metadata(runs, spec, out, status, errors, i, wall) for i in range(runs.B)]
     # NaN after the last sample of a diverged run (its rows were not written after it)
     return BatchResult(
-        t=t_grid,
-        arrays=rec,
-        samples=samples,
+        t=runs.t_grid,
+        arrays=out.rec,
+        samples=out.samples,
         status=status,
-        divergence_time=div_time,
+        divergence_time=out.divergence_time,
         errors=tuple(errors),
-        metadata=tuple(metas_out),
+        metadata=tuple(metas),
         wall_time_s=wall,
-        check_time_s=check_time,
+        check_time_s=wall0 - check0,
     )

@@ -3,36 +3,33 @@
 :func:`rps3_mj.sim.batch.simulate_batch` hands a :class:`~rps3_mj.sim.lockstep.LoopSpec` here
 (:func:`run`) instead of to its general loop when :func:`supports` says so: numba is the
 active backend of the physics core, the plant is MuJoCo, the sensor the platform pose, every
-controller exactly a :class:`~rps3_mj.control.controllers.FeedbackLinearization` or
-:class:`~rps3_mj.control.controllers.SlidingModeController` of one parameter set and one gain
-set, and every disturbance a :class:`~rps3_mj.sim.scenario.Disturbance`.
+controller a compiled law (:func:`rps3_mj.sim.period.compiled_law`), and every disturbance a
+:class:`~rps3_mj.sim.scenario.Disturbance`.
 
 Design (as ``mujoco.rollout``, which steps open loop in C++ with the GIL released, but with a
 feedback controller inside): the runs are set up as by the general loop (one ``MjData`` per
-run, :class:`~rps3_mj.sim.plants.MujocoBatch`), then ONE compiled function (numba,
-``nogil``) advances one run over a block of control periods without returning to Python. Per
-control period it does what the general loop does for that run, in the same order and with the
-same arithmetic:
+run, :class:`~rps3_mj.sim.plants.MujocoBatch`), then the kernel of the one control period
+(:mod:`rps3_mj.sim.period`, written once for both plants; numba, ``nogil``) advances one run
+over a block of control periods without returning to Python. This module gives that period
+the MuJoCo plant, four functions over a per-run record (``MjPlant``):
 
-1. the platform state from MuJoCo's frames: x = (phi, theta, Zc) (rad, rad, m) and x' from
+1. ``read``: the platform state from MuJoCo's frames: x = (phi, theta, Zc) (rad, rad, m) and x' from
    ``xmat`` / ``xpos`` of the platform body and its ``mj_objectVelocity`` (world frame) by
    :func:`rps3_mj.mj.state.task_state_terms`, the formula of
    :func:`~rps3_mj.mj.state.task_state_from_frames` (one source, compiled here); the leg
-   lengths from ``qpos``; the loop-closure gap from ``site_xpos``;
-2. the sensor noise added, the control law :func:`rps3_mj.control.controllers.law_forces`
-   (the same jitable the controllers' numba path runs), the force limit (saturated samples
-   counted), the disturbance row (N) of the step;
-3. the sample recorded into the output rows;
-4. ``ctrl`` and ``qfrc_applied`` (slide dofs) written, ``n_sub`` calls of MuJoCo's C
-   ``mj_step`` with the warning counters (a live view of ``data.warning.number``) compared
-   after EVERY step, then ``mj_kinematics``, ``mj_comPos``, ``mj_comVel`` and
+   lengths and rates from ``qpos`` / ``qvel``; the loop-closure gap from ``site_xpos``;
+2. ``start``: a leg actuator with MuJoCo's first-order dynamics (``dyntype="filter"``) gets
+   the first command as its activation;
+3. ``advance``: per plant step the applied forces into ``ctrl`` and the disturbance into
+   ``qfrc_applied`` (slide dofs), MuJoCo's C ``mj_step`` with the warning counters (a live
+   view of ``data.warning.number``) compared after EVERY step, then ``mj_kinematics``, ``mj_comPos``, ``mj_comVel`` and
    ``mj_objectVelocity`` (the state read), and the state checks of every plant
    (non-finite ``qpos`` / ``qvel``, then :func:`rps3_mj.sim.status.state_status` with det J_x
-   of the plant's parameters at the state read and the loop gap, then the slide range).
+   of the plant's parameters at the state read and the loop gap, then the slide range);
+4. ``finish`` (a warning counter set at the end fails the run) and ``gap``.
 
-The kernel's arguments are a few named records (``MjRun``, ``Indices``,
-``Law``, ``Check``, ``Inputs``, ``Block``: NamedTuples numba reads by
-field). MuJoCo's functions are called from the compiled code through
+The plant's record is a few named records (``MjRun``, ``Indices``, ``Check``: NamedTuples
+numba reads by field). MuJoCo's functions are called from the compiled code through
 :mod:`rps3_mj.mj.native` (the one module that touches MuJoCo's C ABI: libmujoco's symbols,
 the model / data addresses, the enum values, the version check), so a control
 period costs no Python at all and threads scale: each of ``threads`` threads runs a
@@ -40,9 +37,9 @@ contiguous chunk of runs to the end (runs never interact), taking the GIL only b
 of ~1 % of the horizon (where the main thread reports ``progress``).
 
 What differs from the general loop: ``arctan2`` is libm's here and numpy's (SIMD) there; they
-differ by one unit in the last place for a few percent of the arguments, so the samples agree
-to rounding (``tests/test_mujoco_rollout.py`` compares them to 1e-12), not bit for bit. The
-clock check after each period of the general loop (a reset by MuJoCo) is done per block here;
+may differ by one unit in the last place, so the samples agree to rounding
+(``tests/test_mujoco_rollout.py`` compares them to 1e-12; measured equal on the nominal
+runs). The clock check after each period of the general loop (a reset by MuJoCo) is done per block here;
 a reset always raises a warning counter first (MuJoCo's ``mj_check*``), which is caught per
 step by both loops.
 
@@ -124,7 +121,7 @@ class MjPlant(NamedTuple):
     """One run of the MuJoCo plant as the period's kernel sees it."""
 
     mj: MjRun
-    index: Indices
+    ix: Indices
     check: Check
     dt: float  #: the plant step (s)
 
@@ -186,7 +183,7 @@ def _dist2(site, a, b):
 
 def _gap(plant, j):
     """The largest leg-tip to ball-joint distance (m) (NaN if any is NaN)."""
-    site, tip, ball = plant.mj.site, plant.index.tip, plant.index.ball
+    site, tip, ball = plant.mj.site, plant.ix.tip, plant.ix.ball
     d0 = _dist2(site, tip[0], ball[0])
     d1 = _dist2(site, tip[1], ball[1])
     d2 = _dist2(site, tip[2], ball[2])
@@ -197,7 +194,7 @@ def _gap(plant, j):
 
 def _read(plant, j, k, true):
     """x, x' from the platform's frame, l and S from the slide joints."""
-    mj, ix = plant.mj, plant.index
+    mj, ix = plant.mj, plant.ix
     _task_state(mj, ix.platform, true)
     for c in range(3):
         true[2, c] = mj.qpos[ix.slide_qpos[c]]
@@ -207,7 +204,7 @@ def _read(plant, j, k, true):
 def _check(plant, true, info):
     """The state check after a period (rps3_mj.sim.status.state_status; non-finite qpos /
     qvel first, the slide range last, as MujocoBatch's); the values into ``info``."""
-    mj, ix, chk = plant.mj, plant.index, plant.check
+    mj, ix, chk = plant.mj, plant.ix, plant.check
     gap = _gap(plant, 0)
     info[12] = gap
     for c in range(3):
@@ -243,7 +240,7 @@ def _check(plant, true, info):
 def _start(plant, j, F):
     """A leg actuator with a first-order lag (``dyntype="filter"``) starts at the first
     command: its activation (N) set to F."""
-    mj, ix = plant.mj, plant.index
+    mj, ix = plant.mj, plant.ix
     for c in range(3):
         a = ix.act_adr[c]
         if a >= 0:
@@ -255,7 +252,7 @@ def _advance(plant, j, U, D, values):
     disturbance into ``qfrc_applied`` (slide dofs), ``mj_step`` and the warning counters
     compared; then the state read (mj_kinematics, mj_comPos, mj_comVel, mj_objectVelocity)
     and :func:`_check`."""
-    mj, ix = plant.mj, plant.index
+    mj, ix = plant.mj, plant.ix
     for w in range(mj.warn.shape[0]):
         mj.before[w] = mj.warn[w]
     for i in range(U.shape[0]):
@@ -293,7 +290,7 @@ def _finish(plant, j):
     return _DONE
 
 
-_JITABLE = [_task_state, _dist2, _gap, _read, _start, _check, _advance, _finish]
+_JITABLE: list[Any] = [_task_state, _dist2, _gap, _read, _start, _check, _advance, _finish]
 
 
 @functools.cache

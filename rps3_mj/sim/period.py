@@ -72,6 +72,7 @@ __all__ = [
     "LawRows",
     "Outputs",
     "Plant",
+    "actuate",
     "actuation",
     "compiled_law",
     "failures",
@@ -243,7 +244,7 @@ def _record(j, k, inp, out, true, ref, lout, F, D, gap):
     out.ints[j, _NS] = k + 1
 
 
-def _actuate(j, k, grid, act, F, U):
+def actuate(j, k, grid, act, F, U):
     """Step 5: the applied forces U (n_sub, 3) of period k from the commands (delay, hold,
     force-rate limit)."""
     n_sub = grid.n_sub
@@ -280,7 +281,7 @@ def _disturbance(j, k, grid, inp, D):
                 D[i, c] = inp.dist[di, kk, i, c]
 
 
-_JITABLE = [_sense, _limit, _record, _actuate, _disturbance]
+_JITABLE: list[Callable[..., Any]] = [_sense, _limit, _record, actuate, _disturbance]
 
 
 # --------------------------------------------------------------------------------------------
@@ -350,7 +351,7 @@ def _factory(digest, law, read, start, advance, finish, gap):
                     break
                 if k == 0:
                     start(plant, j, F)
-                _actuate(j, k, grid, act, F, U)
+                actuate(j, k, grid, act, F, U)
                 code = advance(plant, j, U, D, out.values[j])
                 if code != _RUNNING:
                     break
