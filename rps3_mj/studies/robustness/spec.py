@@ -438,7 +438,33 @@ def _grid_key_ok(key: str) -> bool:
 
 
 def _parse_point(raw: dict, index: int, grid_values: dict) -> PointSpec:
-    study = raw.get("study", {})
+    """One grid point: each section's parser, in the order the sections are documented (the
+    first problem found is the one reported)."""
+    study = _parse_study(raw.get("study", {}))
+    sc = study["scenario"]
+    plant = _parse_plant(raw.get("plant", {}), sc)
+    mismatch = _parse_mismatch(raw.get("mismatch", {}))
+    disturbance = _parse_disturbance(raw.get("disturbance", {}), sc)
+    offsets = _parse_initial_offset(raw.get("initial_offset", {}), sc)
+    noise = _parse_noise(raw.get("noise", {}), study["sensor"])
+    gains = _parse_gains(raw.get("gains", {}), sc)
+    _check_fixed_plant(plant["plant"], sc)
+    return PointSpec(
+        index=index,
+        grid_values=grid_values,
+        **study,
+        **plant,
+        **mismatch,
+        **disturbance,
+        initial_offset=offsets,
+        noise=noise,
+        **gains,
+    )
+
+
+def _parse_study(study: dict) -> dict[str, Any]:
+    """``[study]``: the PointSpec fields scenario, plant_name, sensor, duration, band,
+    steady_fraction."""
     scen_name = study.get("scenario", "nominal")
     if not isinstance(scen_name, str):
         raise SpecError(f"study.scenario: expected a string, got {scen_name!r}")
@@ -465,10 +491,20 @@ def _parse_point(raw: dict, index: int, grid_values: dict) -> PointSpec:
     steady = _num(study.get("steady_fraction", 0.5), "study.steady_fraction", positive=True)
     if steady > 1.0:
         raise SpecError(f"study.steady_fraction: must be in (0, 1], got {steady!r}")
+    return {
+        "scenario": sc,
+        "plant_name": plant_name,
+        "sensor": sensor,
+        "duration": duration,
+        "band": band,
+        "steady_fraction": steady,
+    }
 
-    plant_tab = _check_keys(raw.get("plant", {}), set(PARAM_NAMES) | {INERTIA_KEY}, "plant")
+
+def _parse_plant(table: Any, sc: Scenario) -> dict[str, Any]:
+    """``[plant]``: the PointSpec field plant (a Dist per parameter and for ``"I"``)."""
+    plant_tab = _check_keys(table, set(PARAM_NAMES) | {INERTIA_KEY}, "plant")
     plant = {}
-    base = sc.plant_params
     plant[INERTIA_KEY] = (
         _dist(plant_tab[INERTIA_KEY], f"plant.{INERTIA_KEY}", relative_only=True)
         if INERTIA_KEY in plant_tab
@@ -481,11 +517,14 @@ def _parse_point(raw: dict, index: int, grid_values: dict) -> PointSpec:
             if name in plant_tab
             else Dist("fixed", relative=True)
         )
-        _check_positive(d, getattr(base, name), f"plant.{name}", name, PARAM_UNITS[name])
+        _check_positive(d, getattr(sc.plant_params, name), f"plant.{name}", name, PARAM_UNITS[name])
         plant[name] = d
-    mis_tab = _check_keys(
-        raw.get("mismatch", {}), set(PARAM_NAMES) | {"scale", INERTIA_KEY}, "mismatch"
-    )
+    return {"plant": plant}
+
+
+def _parse_mismatch(table: Any) -> dict[str, Any]:
+    """``[mismatch]``: the PointSpec fields mismatch and mismatch_scale."""
+    mis_tab = _check_keys(table, set(PARAM_NAMES) | {"scale", INERTIA_KEY}, "mismatch")
     scale = _num(mis_tab.get("scale", 1.0), "mismatch.scale", nonneg=True)
     mismatch = {}
     for name in (*PARAM_NAMES, INERTIA_KEY):
@@ -503,10 +542,13 @@ def _parse_point(raw: dict, index: int, grid_values: dict) -> PointSpec:
                 f"{lowest:g} x the plant's (<= 0)"
             )
         mismatch[name] = d
+    return {"mismatch": mismatch, "mismatch_scale": scale}
 
-    dist_tab = _check_keys(
-        raw.get("disturbance", {}), _DIST_KEYS | {"kind", "channel"}, "disturbance"
-    )
+
+def _parse_disturbance(table: Any, sc: Scenario) -> dict[str, Any]:
+    """``[disturbance]``: the PointSpec fields disturbance_kind, channel, amplitude, frequency,
+    onset."""
+    dist_tab = _check_keys(table, _DIST_KEYS | {"kind", "channel"}, "disturbance")
     kind = dist_tab.get("kind", sc.disturbance.kind)
     if kind not in ("none", "step", "sine"):
         raise SpecError(f"disturbance.kind: expected 'none', 'step' or 'sine', got {kind!r}")
@@ -530,8 +572,12 @@ def _parse_point(raw: dict, index: int, grid_values: dict) -> PointSpec:
         dd[name] = d
     if kind == "sine" and dd["frequency"].kind == "fixed" and dd["frequency"].a <= 0.0:
         raise SpecError("disturbance.frequency: a sine disturbance needs a frequency > 0 Hz")
+    return {"disturbance_kind": kind, "channel": channel, **dd}
 
-    off_tab = _check_keys(raw.get("initial_offset", {}), set(AXES), "initial_offset")
+
+def _parse_initial_offset(table: Any, sc: Scenario) -> tuple[Dist, Dist, Dist]:
+    """``[initial_offset]``: the (phi, theta, Zc) Dists (rad, rad, m)."""
+    off_tab = _check_keys(table, set(AXES), "initial_offset")
     offsets = []
     for k, ax in enumerate(AXES):
         d = (
@@ -545,8 +591,12 @@ def _parse_point(raw: dict, index: int, grid_values: dict) -> PointSpec:
                 f"low/high or mean/std (no spread)"
             )
         offsets.append(d)
+    return (offsets[0], offsets[1], offsets[2])
 
-    noise_tab = _check_keys(raw.get("noise", {}), _NOISE_KEYS, "noise")
+
+def _parse_noise(table: Any, sensor: str) -> dict:
+    """``[noise]``: a (3,) standard deviation per key; none on the sensor not in use."""
+    noise_tab = _check_keys(table, _NOISE_KEYS, "noise")
     noise = {k: _triple(noise_tab.get(k, 0.0), f"noise.{k}") for k in sorted(_NOISE_KEYS)}
     other = "encoder" if sensor == "pose" else "pose"
     for name in (f"{other}_std", f"{other}_rate_std"):
@@ -554,24 +604,36 @@ def _parse_point(raw: dict, index: int, grid_values: dict) -> PointSpec:
             raise SpecError(
                 f"noise.{name}: noise on the {other} sensor, but study.sensor = {sensor!r}"
             )
+    return noise
 
-    gains_tab = _check_keys(raw.get("gains", {}), {"fl", "smc"}, "gains")
+
+def _parse_gains(table: Any, sc: Scenario) -> dict[str, Any]:
+    """``[gains.fl]`` / ``[gains.smc]``: the PointSpec fields fl_gains and smc_gains."""
+    gains_tab = _check_keys(table, {"fl", "smc"}, "gains")
     fl_tab = _check_keys(gains_tab.get("fl", {}), _FL_KEYS, "gains.fl")
     smc_tab = _check_keys(gains_tab.get("smc", {}), _SMC_KEYS, "gains.smc")
+    return {"fl_gains": _fl_gains(fl_tab, sc), "smc_gains": _smc_gains(smc_tab, sc)}
+
+
+def _fl_gains(fl_tab: dict, sc: Scenario) -> FLGains:
+    """``[gains.fl]``: ``omega`` or ``kp``/``kd`` (default the scenario's)."""
     try:
         if "omega" in fl_tab:
             if {"kp", "kd"} & set(fl_tab):
                 raise SpecError("gains.fl: give omega or kp/kd, not both")
-            fl = FLGains.critically_damped(_gain(fl_tab["omega"], "gains.fl.omega"))
-        else:
-            fl = FLGains(
-                kp=_gain(fl_tab.get("kp", list(sc.fl_gains.kp)), "gains.fl.kp"),
-                kd=_gain(fl_tab.get("kd", list(sc.fl_gains.kd)), "gains.fl.kd"),
-            )
+            return FLGains.critically_damped(_gain(fl_tab["omega"], "gains.fl.omega"))
+        return FLGains(
+            kp=_gain(fl_tab.get("kp", list(sc.fl_gains.kp)), "gains.fl.kp"),
+            kd=_gain(fl_tab.get("kd", list(sc.fl_gains.kd)), "gains.fl.kd"),
+        )
     except SpecError:
         raise
     except ValueError as exc:
         raise SpecError(f"gains.fl: {exc}") from None
+
+
+def _smc_gains(smc_tab: dict, sc: Scenario) -> SMCGains:
+    """``[gains.smc]``: each gain and the switching function (default the scenario's)."""
     sg = sc.smc_gains
     smc_kw: dict[str, Any] = {}
     for name in ("gamma", "eta", "beta", "eps", "boundary"):
@@ -585,11 +647,14 @@ def _parse_point(raw: dict, index: int, grid_values: dict) -> PointSpec:
             f"{', '.join(s.value for s in Switching)}, got {sw!r}"
         ) from None
     try:
-        smc = SMCGains(**smc_kw)
+        return SMCGains(**smc_kw)
     except ValueError as exc:
         raise SpecError(f"gains.smc: {exc}") from None
 
-    # a fixed plant must be a valid manipulator (drawn ones are checked per run)
+
+def _check_fixed_plant(plant: dict, sc: Scenario) -> None:
+    """A fixed plant must be a valid manipulator (drawn ones are checked per run)."""
+    base = sc.plant_params
     fixed = {
         n: plant[n].bounds(getattr(base, n))[0] for n in PARAM_NAMES if plant[n].kind == "fixed"
     }
@@ -597,28 +662,6 @@ def _parse_point(raw: dict, index: int, grid_values: dict) -> PointSpec:
         base.replace(**fixed)
     except ValueError as exc:
         raise SpecError(f"plant: {exc}") from None
-    return PointSpec(
-        index=index,
-        grid_values=grid_values,
-        scenario=sc,
-        plant_name=plant_name,
-        sensor=sensor,
-        duration=duration,
-        plant=plant,
-        mismatch=mismatch,
-        mismatch_scale=scale,
-        disturbance_kind=kind,
-        channel=channel,
-        amplitude=dd["amplitude"],
-        frequency=dd["frequency"],
-        onset=dd["onset"],
-        initial_offset=(offsets[0], offsets[1], offsets[2]),
-        noise=noise,
-        fl_gains=fl,
-        smc_gains=smc,
-        band=band,
-        steady_fraction=steady,
-    )
 
 
 def parse_spec(raw: dict, *, text: str = "") -> StudySpec:
