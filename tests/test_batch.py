@@ -15,7 +15,7 @@ from rps3_mj.control.controllers import FeedbackLinearization, SlidingModeContro
 from rps3_mj.control.references import SinusoidalReference
 from rps3_mj.mj import builder
 from rps3_mj.sim.batch import BatchResult, simulate_batch
-from rps3_mj.sim.loop import run_scenario, simulate
+from rps3_mj.sim.loop import run_scenario, run_scenarios, simulate
 from rps3_mj.sim.plants import MujocoPlant, PlantDiverged
 from rps3_mj.sim.results import ARRAY_FIELDS, Result
 from rps3_mj.sim.scenario import Disturbance
@@ -71,7 +71,7 @@ def _one_by_one(i: int, plant: str, duration: float) -> Result:
 )
 def test_batch_equals_runs_one_by_one(plant: str, duration: float, threads) -> None:
     ctrls, x0, dist, limits, plants = _runs()
-    batch = simulate(
+    batch = simulate_batch(
         ctrls,
         NOM.reference,
         x0=x0,
@@ -139,7 +139,7 @@ def test_batch_marks_infeasible_run_and_single_run_raises() -> None:
 def test_batch_arguments_are_checked() -> None:
     ctrl = NOM.controller("smc")
     with pytest.raises(ValueError, match="disagree"):
-        simulate(
+        simulate_batch(
             ctrl,
             NOM.reference,
             x0=np.zeros((3, 3)) + NOM.x0,
@@ -168,12 +168,76 @@ def test_batch_arguments_are_checked() -> None:
         b[1]
 
 
-def test_run_scenario_batch_both_controllers() -> None:
-    batch = run_scenario(NOM, ["smc", "fl"], plant="analytic", duration=0.1)
+def test_run_scenarios_batch_both_controllers() -> None:
+    batch = run_scenarios(NOM, ["smc", "fl"], plant="analytic", duration=0.1)
     assert [r.metadata["controller"] for r in batch] == ["smc", "fl"]
     single = run_scenario(NOM, "fl", plant="analytic", duration=0.1)
     np.testing.assert_allclose(batch[1].F, single.F, rtol=0, atol=1e-12)
     assert batch[1].metadata["scenario"] == "nominal"
+    # one scenario and one name are a batch of one: the type never depends on the arguments
+    one = run_scenarios(NOM, "fl", plant="analytic", duration=0.1)
+    assert isinstance(one, BatchResult) and len(one) == 1
+    np.testing.assert_array_equal(one[0].F, single.F)
+    with pytest.raises(ValueError, match="2 scenarios for 3 controllers"):
+        run_scenarios([NOM, NOM], ["smc", "fl", "smc"], plant="analytic", duration=0.1)
+
+
+@pytest.mark.parametrize(
+    ("call", "argument", "batch_function"),
+    [
+        (
+            lambda: simulate(
+                [NOM.controller("fl")] * 2,
+                NOM.reference,
+                x0=NOM.x0,
+                duration=0.01,
+                plant_params=NOM.plant_params,
+            ),
+            "controller",
+            "simulate_batch",
+        ),
+        (
+            lambda: simulate(
+                NOM.controller("fl"),
+                NOM.reference,
+                x0=[list(NOM.x0)] * 2,
+                duration=0.01,
+                plant_params=NOM.plant_params,
+            ),
+            "x0",
+            "simulate_batch",
+        ),
+        (
+            lambda: simulate(
+                NOM.controller("fl"),
+                NOM.reference,
+                x0=NOM.x0,
+                duration=0.01,
+                plant_params=(NOM.plant_params,),
+            ),
+            "plant_params",
+            "simulate_batch",
+        ),
+        (
+            lambda: run_scenario(NOM, ["smc", "fl"], plant="analytic", duration=0.01),
+            "controller",
+            "run_scenarios",
+        ),
+        (
+            lambda: run_scenario([NOM, NOM], "fl", plant="analytic", duration=0.01),
+            "scenario",
+            "run_scenarios",
+        ),
+    ],
+)
+def test_one_run_functions_refuse_a_batch(call, argument: str, batch_function: str) -> None:
+    """simulate / run_scenario always return one Result: a batched argument is a one-line
+    TypeError naming the argument and the batch function (before, a BatchResult came back)."""
+    with pytest.raises(TypeError) as info:
+        call()
+    message = str(info.value)
+    assert "\n" not in message and f"but {argument} is a batch" in message
+    assert f"{batch_function}()" in message
 
 
 def test_mujoco_plant_leaves_the_callers_model_alone() -> None:

@@ -12,13 +12,13 @@ import pytest
 
 from rps3_mj.outputs import plots
 from rps3_mj.outputs.plot_worker import PlotWorker
-from rps3_mj.sim.loop import run_scenario
+from rps3_mj.sim.loop import run_scenarios
 from rps3_mj.studies import scenarios
 
 
 @pytest.fixture(scope="module")
 def results():
-    batch = run_scenario(scenarios.get("nominal"), ["smc", "fl"], plant="analytic", duration=0.3)
+    batch = run_scenarios(scenarios.get("nominal"), ["smc", "fl"], plant="analytic", duration=0.3)
     return list(batch)
 
 

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 import rps3_mj
-from rps3_mj.sim.loop import run_scenario
+from rps3_mj.sim.loop import run_scenarios
 from rps3_mj.sim.results import Result
 from rps3_mj.studies import scenarios
 
@@ -49,7 +49,7 @@ def test_rps3_version_prints_one_line_and_exits_0() -> None:
 
 @pytest.mark.parametrize("plant", ["analytic", "mujoco"])
 def test_every_result_records_the_versions_it_was_computed_with(plant: str, tmp_path) -> None:
-    batch = run_scenario(scenarios.get("nominal"), ["smc", "fl"], plant=plant, duration=0.02)
+    batch = run_scenarios(scenarios.get("nominal"), ["smc", "fl"], plant=plant, duration=0.02)
     results = list(batch)
     assert len(results) == 2
     for r in results:

@@ -379,7 +379,7 @@ def _simulate_and_write(
     err_stream: TextIO,
     plotter: PlotWorker | None,
 ) -> tuple[int, list[Result]]:
-    from rps3_mj.sim.loop import run_scenario
+    from rps3_mj.sim.loop import run_scenarios
 
     results: list[Result] = []
     rows: list[tuple[str, Metrics]] = []
@@ -391,7 +391,7 @@ def _simulate_and_write(
         f"simulating {' and '.join(k.upper() for k in kinds)} on the {args.plant} plant"
     )
     bar = ProgressBar(f"{'+'.join(kinds)} {args.plant}", stream=err_stream, enabled=show)
-    batch = run_scenario(
+    batch = run_scenarios(
         sc, kinds, plant=args.plant, duration=args.duration, sensor=args.sensor, progress=bar
     )
     bar.close()

@@ -18,11 +18,11 @@ over it, identically on both plants. A run that produces non-finite values, a Mu
 a leg outside ``params.l_min``/``l_max`` (or the slide range), or a pose outside the workspace
 raises :class:`rps3_mj.errors.SimulationDiverged` carrying the partial :class:`Result`.
 
-Batches: :func:`simulate` and :func:`run_scenario` also take B runs at once (per-run
-controllers, references, initial states, plant parameters, disturbances, force limits: pass
-sequences or (B, 3) arrays) and then return a :class:`rps3_mj.sim.batch.BatchResult`, in
-which a diverged run is marked instead of raised; see :mod:`rps3_mj.sim.batch`. One run is the
-B = 1 case of the same loop.
+One run, one type: :func:`simulate` and :func:`run_scenario` return a :class:`Result` and
+raise :class:`~rps3_mj.errors.SimulationDiverged`; a batched argument (a list / tuple, a (B, 3)
+state) is a TypeError. B runs at once: :func:`rps3_mj.sim.batch.simulate_batch` and
+:func:`run_scenarios` return a :class:`rps3_mj.sim.batch.BatchResult`, in which a diverged run
+is marked instead of raised. One run is the B = 1 case of the same loop.
 
 The library never prints; ``progress(t, duration)`` is an optional callback.
 """
@@ -30,7 +30,7 @@ The library never prints; ``progress(t, duration)`` is an optional callback.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from typing import Any, overload
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -39,13 +39,14 @@ from rps3_mj.control.controllers import Controller
 from rps3_mj.control.references import SinusoidalReference
 from rps3_mj.errors import SimulationDiverged
 from rps3_mj.model.params import Params
-from rps3_mj.sim.batch import BatchResult, batch_size, simulate_batch
+from rps3_mj.sim.batch import BatchResult, simulate_batch
 from rps3_mj.sim.plants import Plant, Sensor
 from rps3_mj.sim.results import Result
 from rps3_mj.sim.scenario import Disturbance, Scenario
 
 __all__ = [
     "run_scenario",
+    "run_scenarios",
     "simulate",
 ]
 
@@ -53,28 +54,27 @@ ProgressFn = Callable[[float, float], None]
 
 
 # --------------------------------------------------------------------------------------------
-# one run (B = 1) or a batch
+# one run
 # --------------------------------------------------------------------------------------------
 def simulate(
-    controller: Controller | Sequence[Controller],
-    reference: SinusoidalReference | Sequence[SinusoidalReference],
+    controller: Controller,
+    reference: SinusoidalReference,
     *,
     x0: ArrayLike,
     duration: float,
-    plant_params: Params | Sequence[Params],
+    plant_params: Params,
     xd0: ArrayLike | None = None,
     plant: Plant | str = Plant.ANALYTIC,
     dt: float = 1e-3,
     control_dt: float = 1e-3,
-    disturbance: Disturbance | Sequence[Disturbance] | None = None,
-    force_limit: float | Sequence[float | None] | None = None,
+    disturbance: Disturbance | None = None,
+    force_limit: float | None = None,
     sensor: Sensor | str = Sensor.POSE,
     mj_model: Any = None,
     progress: ProgressFn | None = None,
-    metadata: dict[str, Any] | Sequence[dict[str, Any]] | None = None,
-    threads: int | None = None,
-) -> Result | BatchResult:
-    """Run a closed-loop simulation (or B of them: see below).
+    metadata: dict[str, Any] | None = None,
+) -> Result:
+    """Run one closed-loop simulation (B runs: :func:`rps3_mj.sim.batch.simulate_batch`).
 
     Args:
         controller: an FL or SMC controller (its ``params`` is the controller's model).
@@ -94,24 +94,34 @@ def simulate(
             is not ``dt``).
         progress: optional callback ``progress(t, duration)`` (s), called ~100 times.
         metadata: extra metadata merged into the result's.
-        threads: batches on MuJoCo: worker threads (default min(B, CPU count)).
-
-    Batches: if any of ``controller``, ``reference``, ``plant_params``, ``disturbance``,
-    ``force_limit``, ``mj_model``, ``metadata`` is a list / tuple of B values or ``x0`` /
-    ``xd0`` is (B, 3), the B runs are simulated in lockstep and a
-    :class:`~rps3_mj.sim.batch.BatchResult` is returned (diverged and infeasible runs are
-    marked in it, nothing is raised for them): :func:`rps3_mj.sim.batch.simulate_batch`.
 
     Returns:
         The :class:`Result`, sampled at the control instants 0, control_dt, ..., duration.
 
     Raises:
+        TypeError: a per-run argument given as a batch (a list / tuple, or (B, 3) ``x0`` /
+            ``xd0``): that is :func:`~rps3_mj.sim.batch.simulate_batch`.
         ValueError: bad arguments.
         WorkspaceError, SingularityError: the reference or x0 is infeasible for the plant or
             the controller model (checked before anything runs).
         SimulationDiverged: the run diverged (``.result`` holds the samples up to then).
     """
-    kw = dict(
+    _refuse_batch(
+        "simulate",
+        "rps3_mj.sim.batch.simulate_batch",
+        controller=controller,
+        reference=reference,
+        x0=x0,
+        xd0=xd0,
+        plant_params=plant_params,
+        disturbance=disturbance,
+        force_limit=force_limit,
+        mj_model=mj_model,
+        metadata=metadata,
+    )
+    batch = simulate_batch(
+        controller,
+        reference,
         x0=x0,
         duration=duration,
         plant_params=plant_params,
@@ -123,27 +133,10 @@ def simulate(
         force_limit=force_limit,
         sensor=sensor,
         mj_model=mj_model,
-        threads=threads,
-        record=None,
         progress=progress,
         metadata=metadata,
+        on_infeasible="raise",
     )
-    if (
-        batch_size(
-            controller,
-            reference,
-            x0,
-            xd0,
-            plant_params,
-            disturbance,
-            force_limit,
-            mj_model,
-            metadata,
-        )
-        is not None
-    ):
-        return simulate_batch(controller, reference, **kw)
-    batch = simulate_batch(controller, reference, on_infeasible="raise", **kw)
     res = batch[0]
     if batch.status[0] == "diverged":
         raise SimulationDiverged(
@@ -152,45 +145,72 @@ def simulate(
     return res
 
 
-@overload
+def _refuse_batch(function: str, batch_function: str, **per_run: Any) -> None:
+    """A one-run function given a batch (a list / tuple; for the states ``x0`` / ``xd0``, a
+    (B, 3) array, since a (3,) list is one state): one-line TypeError that names the batch
+    function."""
+    for name, value in per_run.items():
+        state = name in ("x0", "xd0")
+        if (state and value is not None and np.ndim(value) == 2) or (
+            not state and isinstance(value, (list, tuple))
+        ):
+            raise TypeError(
+                f"{function}() runs one closed loop, but {name} is a batch "
+                f"({type(value).__name__} of {len(value)}); use {batch_function}() for B runs"
+            )
+
+
 def run_scenario(
     scenario: Scenario,
-    controller: str = ...,
+    controller: str = "smc",
     *,
-    plant: Plant | str = ...,
-    duration: float | None = ...,
-    sensor: Sensor | str = ...,
-    mj_model: Any = ...,
-    progress: ProgressFn | None = ...,
-    threads: int | None = ...,
-) -> Result: ...
-@overload
-def run_scenario(
-    scenario: Scenario | Sequence[Scenario],
-    controller: list[str] | tuple[str, ...],
-    *,
-    plant: Plant | str = ...,
-    duration: float | None = ...,
-    sensor: Sensor | str = ...,
-    mj_model: Any = ...,
-    progress: ProgressFn | None = ...,
-    threads: int | None = ...,
-) -> BatchResult: ...
-@overload
-def run_scenario(
-    scenario: list[Scenario] | tuple[Scenario, ...],
-    controller: str | Sequence[str] = ...,
-    *,
-    plant: Plant | str = ...,
-    duration: float | None = ...,
-    sensor: Sensor | str = ...,
-    mj_model: Any = ...,
-    progress: ProgressFn | None = ...,
-    threads: int | None = ...,
-) -> BatchResult: ...
-def run_scenario(
-    scenario: Scenario | Sequence[Scenario],
-    controller: str | Sequence[str] = "smc",
+    plant: Plant | str = Plant.MUJOCO,
+    duration: float | None = None,
+    sensor: Sensor | str = Sensor.POSE,
+    mj_model: Any = None,
+    progress: ProgressFn | None = None,
+) -> Result:
+    """Simulate a named scenario (``rps3_mj.scenarios``) with the ``"smc"`` or ``"fl"``
+    controller it defines; ``duration`` overrides the scenario's (s).
+
+    Several scenarios and/or controllers as one batch: :func:`run_scenarios`.
+
+    Raises:
+        TypeError: a list / tuple of scenarios or controller names (:func:`run_scenarios`).
+        and what :func:`simulate` raises.
+    """
+    _refuse_batch(
+        "run_scenario",
+        "rps3_mj.sim.loop.run_scenarios",
+        scenario=scenario,
+        controller=controller,
+        mj_model=mj_model,
+    )
+    return simulate(
+        scenario.controller(controller),
+        scenario.reference,
+        x0=scenario.x0,
+        xd0=scenario.xd0,
+        duration=scenario.duration if duration is None else duration,
+        plant_params=scenario.plant_params,
+        plant=plant,
+        dt=scenario.dt,
+        control_dt=scenario.control_dt,
+        disturbance=scenario.disturbance,
+        force_limit=scenario.force_limit,
+        sensor=sensor,
+        mj_model=mj_model,
+        progress=progress,
+        metadata=_scenario_metadata(scenario),
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# a batch of scenarios
+# --------------------------------------------------------------------------------------------
+def run_scenarios(
+    scenarios: Scenario | Sequence[Scenario],
+    controllers: str | Sequence[str] = "smc",
     *,
     plant: Plant | str = Plant.MUJOCO,
     duration: float | None = None,
@@ -198,43 +218,29 @@ def run_scenario(
     mj_model: Any = None,
     progress: ProgressFn | None = None,
     threads: int | None = None,
-) -> Result | BatchResult:
-    """Simulate a named scenario (``rps3_mj.scenarios``) with the ``"smc"`` or ``"fl"``
-    controller it defines; ``duration`` overrides the scenario's (s).
+) -> BatchResult:
+    """Simulate B scenario runs as one batch (:func:`rps3_mj.sim.batch.simulate_batch`).
 
-    A sequence of scenarios and/or of controller names (broadcast against each other, e.g.
-    ``run_scenario(sc, ["smc", "fl"])``) runs them as one batch and returns a
-    :class:`~rps3_mj.sim.batch.BatchResult`; the scenarios must share ``duration``, ``dt``
-    and ``control_dt``.
+    ``scenarios`` and ``controllers`` (``"smc"`` / ``"fl"`` names) are each one value or a
+    sequence of B, broadcast against each other: ``run_scenarios(sc, ["smc", "fl"])`` runs
+    both controllers on one scenario. The scenarios must share ``duration`` (or give
+    ``duration``, s), ``dt`` and ``control_dt``. Diverged and infeasible runs are marked in the
+    :class:`~rps3_mj.sim.batch.BatchResult`, not raised. ``threads``: MuJoCo worker threads
+    (default min(B, CPU count)).
+
+    Raises:
+        ValueError: sequences of different lengths, an empty batch, or scenarios on
+            different time grids.
     """
-    if isinstance(scenario, Scenario) and isinstance(controller, str):
-        ctrl = scenario.controller(controller)
-        return simulate(
-            ctrl,
-            scenario.reference,
-            x0=scenario.x0,
-            xd0=scenario.xd0,
-            duration=scenario.duration if duration is None else duration,
-            plant_params=scenario.plant_params,
-            plant=plant,
-            dt=scenario.dt,
-            control_dt=scenario.control_dt,
-            disturbance=scenario.disturbance,
-            force_limit=scenario.force_limit,
-            sensor=sensor,
-            mj_model=mj_model,
-            progress=progress,
-            metadata={"scenario": scenario.name, "scenario_config": scenario.to_dict()},
-        )
-    scs = list(scenario) if isinstance(scenario, (list, tuple)) else None
-    kinds = list(controller) if isinstance(controller, (list, tuple)) else None
-    B = len(scs) if scs is not None else len(kinds)  # type: ignore[arg-type]
+    scs = list(scenarios) if isinstance(scenarios, (list, tuple)) else None
+    kinds = list(controllers) if isinstance(controllers, (list, tuple)) else None
+    B = len(scs) if scs is not None else len(kinds) if kinds is not None else 1
     if scs is not None and kinds is not None and len(scs) != len(kinds):
         raise ValueError(f"{len(scs)} scenarios for {len(kinds)} controllers")
-    scs = scs or [scenario] * B
-    kinds = kinds or [controller] * B
     if B < 1:
-        raise ValueError("run_scenario needs at least one scenario")
+        raise ValueError("run_scenarios needs at least one scenario")
+    scs = scs or [scenarios] * B
+    kinds = kinds or [controllers] * B
     grid = {(s.duration if duration is None else duration, s.dt, s.control_dt) for s in scs}
     if len(grid) > 1:
         raise ValueError(
@@ -257,5 +263,10 @@ def run_scenario(
         mj_model=mj_model,
         threads=threads,
         progress=progress,
-        metadata=[{"scenario": s.name, "scenario_config": s.to_dict()} for s in scs],
+        metadata=[_scenario_metadata(s) for s in scs],
     )
+
+
+def _scenario_metadata(scenario: Scenario) -> dict[str, Any]:
+    """What a scenario run records of its scenario."""
+    return {"scenario": scenario.name, "scenario_config": scenario.to_dict()}

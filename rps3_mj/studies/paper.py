@@ -40,7 +40,7 @@ from rps3_mj.errors import ForwardKinematicsError
 from rps3_mj.model import kinematics as kin
 from rps3_mj.model.kinematics import X_NAMES
 from rps3_mj.model.params import Params
-from rps3_mj.sim.loop import run_scenario
+from rps3_mj.sim.loop import run_scenarios
 from rps3_mj.sim.plants import Plant, Sensor
 from rps3_mj.sim.results import (
     FINAL_FRACTION,
@@ -220,9 +220,9 @@ def run_case(case: Case, *, duration: float | None = None) -> Result:
 
 
 def _run_batch(cases: Sequence[Case], duration: float | None) -> list[tuple[Case, Result]]:
-    """Cases of one plant and sensor as one batched simulation (``run_scenario`` of a list)."""
+    """Cases of one plant and sensor as one batched simulation (``run_scenarios``)."""
     scs = [c.build() for c in cases]
-    batch = run_scenario(
+    batch = run_scenarios(
         scs,
         [c.controller for c in cases],
         plant=cases[0].plant,
