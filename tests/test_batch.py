@@ -182,62 +182,42 @@ def test_run_scenarios_batch_both_controllers() -> None:
         run_scenarios([NOM, NOM], ["smc", "fl", "smc"], plant="analytic", duration=0.1)
 
 
+ONE_RUN = dict(
+    controller=NOM.controller("fl"), x0=NOM.x0, duration=0.01, plant_params=NOM.plant_params
+)
+
+
 @pytest.mark.parametrize(
-    ("call", "argument", "batch_function"),
+    ("argument", "batch"),
     [
-        (
-            lambda: simulate(
-                [NOM.controller("fl")] * 2,
-                NOM.reference,
-                x0=NOM.x0,
-                duration=0.01,
-                plant_params=NOM.plant_params,
-            ),
-            "controller",
-            "simulate_batch",
-        ),
-        (
-            lambda: simulate(
-                NOM.controller("fl"),
-                NOM.reference,
-                x0=[list(NOM.x0)] * 2,
-                duration=0.01,
-                plant_params=NOM.plant_params,
-            ),
-            "x0",
-            "simulate_batch",
-        ),
-        (
-            lambda: simulate(
-                NOM.controller("fl"),
-                NOM.reference,
-                x0=NOM.x0,
-                duration=0.01,
-                plant_params=(NOM.plant_params,),
-            ),
-            "plant_params",
-            "simulate_batch",
-        ),
-        (
-            lambda: run_scenario(NOM, ["smc", "fl"], plant="analytic", duration=0.01),
-            "controller",
-            "run_scenarios",
-        ),
-        (
-            lambda: run_scenario([NOM, NOM], "fl", plant="analytic", duration=0.01),
-            "scenario",
-            "run_scenarios",
-        ),
+        ("controller", [NOM.controller("fl")] * 2),
+        ("x0", [list(NOM.x0)] * 2),  # a (2, 3) list; a (3,) list is one state
+        ("plant_params", (NOM.plant_params,)),
     ],
 )
-def test_one_run_functions_refuse_a_batch(call, argument: str, batch_function: str) -> None:
-    """simulate / run_scenario always return one Result: a batched argument is a one-line
-    TypeError naming the argument and the batch function (before, a BatchResult came back)."""
+def test_simulate_refuses_a_batch(argument: str, batch) -> None:
+    """simulate always returns one Result: a batched argument is a one-line TypeError naming
+    the argument and simulate_batch (before, a BatchResult came back)."""
+    kw = dict(ONE_RUN, **{argument: batch})
     with pytest.raises(TypeError) as info:
-        call()
+        simulate(kw.pop("controller"), NOM.reference, **kw)
     message = str(info.value)
     assert "\n" not in message and f"but {argument} is a batch" in message
-    assert f"{batch_function}()" in message
+    assert "simulate_batch()" in message
+
+
+@pytest.mark.parametrize(
+    ("scenario", "controller", "argument"),
+    [(NOM, ["smc", "fl"], "controller"), ([NOM, NOM], "fl", "scenario")],
+)
+def test_run_scenario_refuses_a_batch(scenario, controller, argument: str) -> None:
+    """run_scenario always returns one Result; a list is a one-line TypeError naming
+    run_scenarios (before, a BatchResult came back)."""
+    with pytest.raises(TypeError) as info:
+        run_scenario(scenario, controller, plant="analytic", duration=0.01)
+    message = str(info.value)
+    assert "\n" not in message and f"but {argument} is a batch" in message
+    assert "run_scenarios()" in message
 
 
 def test_mujoco_plant_leaves_the_callers_model_alone() -> None:
