@@ -335,7 +335,7 @@ def test_physical_home_key_holds() -> None:
     # second algorithm: MuJoCo's own rigid inverse dynamics (mj_inverse + loop multipliers);
     # 1e-9 relative: two solves of a well-conditioned 9x9 system (measured 1e-15)
     F_mj, residual = analysis.inverse_leg_forces(
-        m, d, builder.home_pose(), np.zeros(3), np.zeros(3)
+        m, d, kin.home_pose(Params(), builder.HOME_HEIGHT), np.zeros(3), np.zeros(3)
     )
     np.testing.assert_allclose(F, F_mj, rtol=1e-9)
     assert residual < 1e-9

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 import rps3_mj
-from rps3_mj import inputs, public
+from rps3_mj import Params, inputs, public
 from rps3_mj.mj import builder
 from rps3_mj.model.kinematics import X_INDEX, X_NAMES
 from rps3_mj.sim.scenario import Disturbance, DisturbanceKind
@@ -97,10 +97,12 @@ def test_controllers_and_references_have_to_dict() -> None:
 
 
 def test_home_pose_once() -> None:
+    """One home pose, in the lower layer; the MuJoCo home keyframe is that pose at HOME_HEIGHT."""
     from rps3_mj.model import kinematics as kin
 
-    np.testing.assert_array_equal(builder.home_pose(height=0.45), kin.home_pose(None, 0.45))
-    np.testing.assert_array_equal(builder.home_pose(), [0.0, 0.0, builder.HOME_HEIGHT, 0, 0, 0])
+    assert not hasattr(builder, "home_pose")
+    np.testing.assert_array_equal(kin.home_pose(Params(), 0.45), [0.0, 0.0, 0.45, 0, 0, 0])
+    assert kin.home_pose(Params())[2] == builder.HOME_HEIGHT
 
 
 # --------------------------------------------------------------------------------------------

@@ -64,7 +64,6 @@ __all__ = [
     "build",
     "build_spec",
     "hold_forces",
-    "home_pose",
     "model_xml",
     "physical_params",
     "quat_from_matrix",
@@ -219,12 +218,6 @@ def _home_geometry(params: Params, height: float) -> dict[str, np.ndarray]:
     return {"radial": radial, "base": base, "tips": tips, "length": length, "beta": beta}
 
 
-def home_pose(params: Params = Params(), height: float = HOME_HEIGHT) -> np.ndarray:
-    """The level home pose ``q = [0, 0, height, 0, 0, 0]`` (m, rad): :func:`rps3_mj.model.kinematics.home_pose`
-    with this module's default height."""
-    return kin.home_pose(params, height)
-
-
 # ----------------------------------------------------------------------------------------------
 # visual meshes
 
@@ -355,7 +348,7 @@ def hold_forces(params: Params = Params(), height: float = HOME_HEIGHT) -> np.nd
     geo = _home_geometry(params, height)
     if params.legs is None:
         return np.full(3, params.m_p * params.g * float(geo["length"][0]) / (3.0 * height))
-    return dyn.inverse_dynamics(home_pose(params, height), np.zeros(3), np.zeros(3), params)
+    return dyn.inverse_dynamics(kin.home_pose(params, height), np.zeros(3), np.zeros(3), params)
 
 
 def stroke_range(params: Params) -> tuple[float, float] | None:
@@ -407,20 +400,89 @@ def build_spec(
         raise ValueError(f"height must be positive and finite (m), got {height!r}")
     if not (math.isfinite(timestep) and timestep > 0.0):
         raise ValueError(f"timestep must be positive and finite (s), got {timestep!r}")
-    integrators = {
-        "euler": mujoco.mjtIntegrator.mjINT_EULER,
-        "rk4": mujoco.mjtIntegrator.mjINT_RK4,
-        "implicit": mujoco.mjtIntegrator.mjINT_IMPLICIT,
-        "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
-    }
-    if integrator.lower() not in integrators:
-        raise ValueError(f"integrator must be one of {sorted(integrators)}, got {integrator!r}")
+    if integrator.lower() not in _INTEGRATORS:
+        raise ValueError(f"integrator must be one of {sorted(_INTEGRATORS)}, got {integrator!r}")
 
     geo = _home_geometry(params, height)
-    legs = params.legs
-    stroke = stroke_range(params)
     spec = mujoco.MjSpec()
     spec.modelname = "rps3"
+    spec.comment = _header(
+        params,
+        leg_mass=leg_mass,
+        leg_gravcomp=leg_gravcomp,
+        height=height,
+        integrator=integrator,
+        timestep=timestep,
+        solref=solref,
+        solimp=solimp,
+        ctrlrange=ctrlrange,
+    )
+    spec.compiler.autolimits = True
+    spec.compiler.degree = False
+    spec.compiler.inertiafromgeom = mujoco.mjtInertiaFromGeom.mjINERTIAFROMGEOM_FALSE
+    spec.meshdir = "assets"
+    _set_options(spec.option, params, integrator, timestep)
+
+    # cylinder and rod are each 0.6 x the home leg length: they overlap (the leg looks
+    # continuous) for leg lengths up to 1.2 x the home length
+    visual_length = 0.6 * float(geo["length"][0])
+    look = _Look(spec, visual, visual_length)
+    if visual:
+        _add_assets(spec, params, visual_length)
+    base = spec.worldbody.add_body(name="base")
+    if visual:
+        base.add_geom(
+            name="base_plate",
+            default=look.vis,
+            meshname="base_plate",
+            material="base_mat",
+            pos=[0.0, 0.0, -0.5 * _PLATE_THICKNESS],
+        )
+    # physical legs carry their weight; the paper's near-massless ones are compensated
+    gravcomp = 1.0 if (params.legs is None and leg_gravcomp) else 0.0
+    inertials = _leg_inertials(params, leg_mass, visual_length)
+    rods = [
+        _add_leg(spec, base, i, geo, look, params=params, inertials=inertials, gravcomp=gravcomp)
+        for i in range(3)
+    ]
+    rod1, frame1 = rods[0]
+    _add_platform(rod1, frame1, params, geo, look, height)
+    _add_loops_and_actuators(spec, solref, solimp, ctrlrange)
+
+    # home: the reference configuration; ctrl = static leg forces holding the level platform
+    f_home = hold_forces(params, height)
+    # qpos order is MuJoCo's depth-first tree order: leg1 hinge, leg1 slide, platform ball (4),
+    # leg2 hinge, leg2 slide, leg3 hinge, leg3 slide
+    leg_q = [[float(geo["beta"][i]), float(geo["length"][i])] for i in range(3)]
+    qpos_home = leg_q[0] + [1.0, 0.0, 0.0, 0.0] + leg_q[1] + leg_q[2]
+    # exact home height for load(), which re-derives the full-precision geometry (the XML keeps
+    # 6 significant digits)
+    spec.add_numeric(name="rps3_home_height", data=[float(height)])
+    spec.add_key(name="home", qpos=qpos_home, ctrl=[float(f) for f in f_home])
+    return spec
+
+
+_INTEGRATORS = {
+    "euler": mujoco.mjtIntegrator.mjINT_EULER,
+    "rk4": mujoco.mjtIntegrator.mjINT_RK4,
+    "implicit": mujoco.mjtIntegrator.mjINT_IMPLICIT,
+    "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
+}
+
+
+def _header(
+    params: Params,
+    *,
+    leg_mass: float,
+    leg_gravcomp: bool,
+    height: float,
+    integrator: str,
+    timestep: float,
+    solref: tuple[float, float],
+    solimp: tuple[float, float, float, float, float],
+    ctrlrange: tuple[float, float] | None,
+) -> str:
+    """The XML header comment: what the model is and why its settings are what they are."""
     common = dict(
         zc=height,
         solref=" ".join(f"{v:g}" for v in solref),
@@ -429,29 +491,28 @@ def build_spec(
         timestep=f"{timestep:g}",
         iterations=SOLVER_ITERATIONS,
     )
-    if legs is None:
-        spec.comment = _HEADER_MASSLESS.format(
+    if params.legs is None:
+        return _HEADER_MASSLESS.format(
             leg_mass=f"{leg_mass:g}",
             scale=f"{INVWEIGHT_SCALE:g}",
             gravcomp="on" if leg_gravcomp else "off",
             **common,
         )
-    else:
-        spec.comment = _HEADER_PHYSICAL.format(
-            legs=_describe_legs(legs),
-            ctrlrange=None if ctrlrange is None else tuple(ctrlrange),
-            l_min="-inf" if stroke is None else f"{stroke[0]:g}",
-            l_max="inf" if stroke is None else f"{stroke[1]:g}",
-            **common,
-        )
-    spec.compiler.autolimits = True
-    spec.compiler.degree = False
-    spec.compiler.inertiafromgeom = mujoco.mjtInertiaFromGeom.mjINERTIAFROMGEOM_FALSE
-    spec.meshdir = "assets"
+    stroke = stroke_range(params)
+    return _HEADER_PHYSICAL.format(
+        legs=_describe_legs(params.legs),
+        ctrlrange=None if ctrlrange is None else tuple(ctrlrange),
+        l_min="-inf" if stroke is None else f"{stroke[0]:g}",
+        l_max="inf" if stroke is None else f"{stroke[1]:g}",
+        **common,
+    )
 
-    opt = spec.option
+
+def _set_options(opt: Any, params: Params, integrator: str, timestep: float) -> None:
+    """Physics options: the integrator, the Newton solver at a fixed iteration count, gravity,
+    no contacts."""
     opt.timestep = timestep
-    opt.integrator = integrators[integrator.lower()]
+    opt.integrator = _INTEGRATORS[integrator.lower()]
     opt.solver = mujoco.mjtSolver.mjSOL_NEWTON
     # tolerance 0: always run `iterations` Newton steps. With tolerance 1e-12 (or 1e-15) Newton
     # stopped after 1-3 steps with up to 6e-7 relative error; 5 steps reach the floor.
@@ -462,123 +523,130 @@ def build_spec(
     # nothing in the mechanism collides (legs pass through each other's visuals); skip contacts
     opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
 
-    # default classes: "visual" geoms (never collide, no mass), "joint_site" markers
-    vis = spec.add_default("visual", spec.default)
-    vis.geom.contype = 0
-    vis.geom.conaffinity = 0
-    vis.geom.group = 2
-    vis.geom.density = 0.0
-    vis.geom.type = mujoco.mjtGeom.mjGEOM_MESH
-    marker = spec.add_default("marker", spec.default)
-    marker.site.group = 4
-    marker.site.size = [0.01, 0.0, 0.0]
-    marker.site.rgba = [1.0, 0.3, 0.1, 1.0]
 
-    if visual:
-        spec.add_material(name="base_mat", rgba=[0.35, 0.37, 0.40, 1.0])
-        spec.add_material(name="platform_mat", rgba=[0.20, 0.45, 0.80, 1.0])
-        spec.add_material(name="cylinder_mat", rgba=[0.55, 0.55, 0.58, 1.0])
-        spec.add_material(name="rod_mat", rgba=[0.85, 0.85, 0.88, 1.0])
-        spec.add_material(name="joint_mat", rgba=[0.90, 0.55, 0.15, 1.0])
-        spec.add_mesh(
-            name="base_plate",
-            file=_MESH_FILES["base_plate"],
-            scale=[params.R, params.R, _PLATE_THICKNESS],
-        )
-        spec.add_mesh(
-            name="platform_plate",
-            file=_MESH_FILES["platform_plate"],
-            scale=[1.15 * params.r, 1.15 * params.r, _PLATE_THICKNESS],
-        )
-        # cylinder and rod are each 0.6 x the home leg length: they overlap (the leg looks
-        # continuous) for leg lengths up to 1.2 x the home length
-        visual_length = 0.6 * float(geo["length"][0])
-        spec.add_mesh(
-            name="leg_cylinder",
-            file=_MESH_FILES["leg_cylinder"],
-            scale=[_CYL_RADIUS, _CYL_RADIUS, visual_length],
-        )
-        spec.add_mesh(
-            name="leg_rod",
-            file=_MESH_FILES["leg_cylinder"],
-            scale=[_ROD_RADIUS, _ROD_RADIUS, visual_length],
-        )
-        spec.assets = visual_meshes()
+class _Look:
+    """The default classes (``"visual"`` geoms: never collide, no mass; ``"marker"`` sites),
+    whether visual geoms are added at all, and the length (m) of the cylinder and rod meshes."""
 
-    world = spec.worldbody
-    base = world.add_body(name="base")
-    if visual:
-        base.add_geom(
-            name="base_plate",
-            default=vis,
-            meshname="base_plate",
-            material="base_mat",
-            pos=[0.0, 0.0, -0.5 * _PLATE_THICKNESS],
-        )
+    def __init__(self, spec: mujoco.MjSpec, visual: bool, length: float) -> None:
+        self.visual = visual
+        self.length = length
+        self.vis = spec.add_default("visual", spec.default)
+        self.vis.geom.contype = 0
+        self.vis.geom.conaffinity = 0
+        self.vis.geom.group = 2
+        self.vis.geom.density = 0.0
+        self.vis.geom.type = mujoco.mjtGeom.mjGEOM_MESH
+        self.marker = spec.add_default("marker", spec.default)
+        self.marker.site.group = 4
+        self.marker.site.size = [0.01, 0.0, 0.0]
+        self.marker.site.rgba = [1.0, 0.3, 0.1, 1.0]
 
-    visual_length = 0.6 * float(geo["length"][0])
-    cyl_inertial, rod_inertial = _leg_inertials(params, leg_mass, visual_length)
-    # physical legs carry their weight; the paper's near-massless ones are compensated
-    gravcomp = 1.0 if (legs is None and leg_gravcomp) else 0.0
-    rods = []
-    for i in range(3):
-        k = i + 1
-        a = float(kin.LEG_ANGLES[i])
-        beta0 = float(geo["beta"][i])
-        l0 = float(geo["length"][i])
-        frame = _rot_z(a) @ _rot_y(beta0)
-        base.add_site(name=f"base_p{k}", default=marker, pos=geo["base"][i].tolist())
-        cyl = world.add_body(
+
+def _add_assets(spec: mujoco.MjSpec, params: Params, visual_length: float) -> None:
+    """Materials and the visual meshes (in-memory STL assets scaled to ``params``)."""
+    spec.add_material(name="base_mat", rgba=[0.35, 0.37, 0.40, 1.0])
+    spec.add_material(name="platform_mat", rgba=[0.20, 0.45, 0.80, 1.0])
+    spec.add_material(name="cylinder_mat", rgba=[0.55, 0.55, 0.58, 1.0])
+    spec.add_material(name="rod_mat", rgba=[0.85, 0.85, 0.88, 1.0])
+    spec.add_material(name="joint_mat", rgba=[0.90, 0.55, 0.15, 1.0])
+    spec.add_mesh(
+        name="base_plate",
+        file=_MESH_FILES["base_plate"],
+        scale=[params.R, params.R, _PLATE_THICKNESS],
+    )
+    spec.add_mesh(
+        name="platform_plate",
+        file=_MESH_FILES["platform_plate"],
+        scale=[1.15 * params.r, 1.15 * params.r, _PLATE_THICKNESS],
+    )
+    for name, radius in (("leg_cylinder", _CYL_RADIUS), ("leg_rod", _ROD_RADIUS)):
+        spec.add_mesh(
+            name=name, file=_MESH_FILES["leg_cylinder"], scale=[radius, radius, visual_length]
+        )
+    spec.assets = visual_meshes()
+
+
+def _add_leg(
+    spec: mujoco.MjSpec,
+    base: Any,
+    i: int,
+    geo: dict[str, np.ndarray],
+    look: _Look,
+    *,
+    params: Params,
+    inertials: tuple[dict[str, Any], dict[str, Any]],
+    gravcomp: float,
+) -> tuple[Any, np.ndarray]:
+    """Leg i (0-based): the hinged cylinder at P_i and the sliding rod; returns the rod body
+    and its frame (base frame, z along the leg)."""
+    k = i + 1
+    beta0 = float(geo["beta"][i])
+    l0 = float(geo["length"][i])
+    frame = _rot_z(float(kin.LEG_ANGLES[i])) @ _rot_y(beta0)
+    cyl_inertial, rod_inertial = inertials
+    base.add_site(name=f"base_p{k}", default=look.marker, pos=geo["base"][i].tolist())
+    cyl = spec.worldbody.add_body(
+        name=f"leg{k}_cylinder",
+        pos=geo["base"][i].tolist(),
+        quat=quat_from_matrix(frame).tolist(),
+        gravcomp=gravcomp,
+        explicitinertial=True,
+        **cyl_inertial,
+    )
+    cyl.add_joint(
+        name=f"leg{k}_hinge", type=mujoco.mjtJoint.mjJNT_HINGE, axis=[0.0, 1.0, 0.0], ref=beta0
+    )
+    if look.visual:
+        cyl.add_geom(
             name=f"leg{k}_cylinder",
-            pos=geo["base"][i].tolist(),
-            quat=quat_from_matrix(frame).tolist(),
-            gravcomp=gravcomp,
-            explicitinertial=True,
-            **cyl_inertial,
+            default=look.vis,
+            meshname="leg_cylinder",
+            material="cylinder_mat",
         )
-        cyl.add_joint(
-            name=f"leg{k}_hinge", type=mujoco.mjtJoint.mjJNT_HINGE, axis=[0.0, 1.0, 0.0], ref=beta0
+        cyl.add_geom(
+            name=f"leg{k}_revolute",
+            default=look.vis,
+            type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+            material="joint_mat",
+            size=[0.8 * _JOINT_RADIUS, 1.3 * _JOINT_RADIUS, 0.0],
+            quat=quat_from_matrix(np.array([[1.0, 0, 0], [0, 0, -1.0], [0, 1.0, 0]])).tolist(),
         )
-        if visual:
-            cyl.add_geom(
-                name=f"leg{k}_cylinder",
-                default=vis,
-                meshname="leg_cylinder",
-                material="cylinder_mat",
-            )
-            cyl.add_geom(
-                name=f"leg{k}_revolute",
-                default=vis,
-                type=mujoco.mjtGeom.mjGEOM_CYLINDER,
-                material="joint_mat",
-                size=[0.8 * _JOINT_RADIUS, 1.3 * _JOINT_RADIUS, 0.0],
-                quat=quat_from_matrix(np.array([[1.0, 0, 0], [0, 0, -1.0], [0, 1.0, 0]])).tolist(),
-            )
-        rod = cyl.add_body(
+    rod = cyl.add_body(
+        name=f"leg{k}_rod",
+        pos=[0.0, 0.0, l0],
+        gravcomp=gravcomp,
+        explicitinertial=True,
+        **rod_inertial,
+    )
+    slide = rod.add_joint(
+        name=f"leg{k}_slide", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[0.0, 0.0, 1.0], ref=l0
+    )
+    stroke = stroke_range(params)
+    if stroke is not None:
+        slide.range = list(stroke)
+        slide.limited = mujoco.mjtLimited.mjLIMITED_TRUE
+    if look.visual:
+        rod.add_geom(
             name=f"leg{k}_rod",
-            pos=[0.0, 0.0, l0],
-            gravcomp=gravcomp,
-            explicitinertial=True,
-            **rod_inertial,
+            default=look.vis,
+            meshname="leg_rod",
+            material="rod_mat",
+            pos=[0.0, 0.0, -look.length],
         )
-        slide = rod.add_joint(
-            name=f"leg{k}_slide", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[0.0, 0.0, 1.0], ref=l0
-        )
-        if stroke is not None:
-            slide.range = list(stroke)
-            slide.limited = mujoco.mjtLimited.mjLIMITED_TRUE
-        if visual:
-            rod.add_geom(
-                name=f"leg{k}_rod",
-                default=vis,
-                meshname="leg_rod",
-                material="rod_mat",
-                pos=[0.0, 0.0, -visual_length],
-            )
-        rod.add_site(name=f"leg{k}_tip", default=marker)
-        rods.append((rod, frame))
+    rod.add_site(name=f"leg{k}_tip", default=look.marker)
+    return rod, frame
 
-    rod1, frame1 = rods[0]
+
+def _add_platform(
+    rod1: Any,
+    frame1: np.ndarray,
+    params: Params,
+    geo: dict[str, np.ndarray],
+    look: _Look,
+    height: float,
+) -> None:
+    """The platform, a child of leg 1's rod through the ball joint at B_1, its origin at C."""
     c_home = np.array([0.0, 0.0, height])
     platform = rod1.add_body(
         name="platform",
@@ -592,25 +660,36 @@ def build_spec(
     platform.add_joint(
         name="platform_ball", type=mujoco.mjtJoint.mjJNT_BALL, pos=[params.r, 0.0, 0.0]
     )
-    if visual:
+    if look.visual:
         platform.add_geom(
-            name="platform_plate", default=vis, meshname="platform_plate", material="platform_mat"
+            name="platform_plate",
+            default=look.vis,
+            meshname="platform_plate",
+            material="platform_mat",
         )
-    platform.add_site(name="platform_center", default=marker)
+    platform.add_site(name="platform_center", default=look.marker)
     for i in range(3):
         k = i + 1
         b_i = (params.r * geo["radial"][i]).tolist()
-        platform.add_site(name=f"platform_b{k}", default=marker, pos=b_i)
-        if visual:
+        platform.add_site(name=f"platform_b{k}", default=look.marker, pos=b_i)
+        if look.visual:
             platform.add_geom(
                 name=f"platform_ball{k}",
-                default=vis,
+                default=look.vis,
                 type=mujoco.mjtGeom.mjGEOM_SPHERE,
                 material="joint_mat",
                 size=[_JOINT_RADIUS, 0.0, 0.0],
                 pos=b_i,
             )
 
+
+def _add_loops_and_actuators(
+    spec: mujoco.MjSpec,
+    solref: tuple[float, float],
+    solimp: tuple[float, float, float, float, float],
+    ctrlrange: tuple[float, float] | None,
+) -> None:
+    """The loop closures (connect leg 2 and 3 tips to the platform) and the three leg motors."""
     for k in (2, 3):
         spec.add_equality(
             name=f"loop{k}",
@@ -621,7 +700,6 @@ def build_spec(
             solref=list(solref),
             solimp=list(solimp),
         )
-
     for k in (1, 2, 3):
         act = spec.add_actuator(
             name=f"leg{k}", target=f"leg{k}_slide", trntype=mujoco.mjtTrn.mjTRN_JOINT
@@ -631,18 +709,6 @@ def build_spec(
         if ctrlrange is not None:
             act.ctrlrange = list(ctrlrange)
             act.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
-
-    # home: the reference configuration; ctrl = static leg forces holding the level platform
-    f_home = hold_forces(params, height)
-    # qpos order is MuJoCo's depth-first tree order: leg1 hinge, leg1 slide, platform ball (4),
-    # leg2 hinge, leg2 slide, leg3 hinge, leg3 slide
-    leg_q = [[float(geo["beta"][i]), float(geo["length"][i])] for i in range(3)]
-    qpos_home = leg_q[0] + [1.0, 0.0, 0.0, 0.0] + leg_q[1] + leg_q[2]
-    # exact home height for load(), which re-derives the full-precision geometry (the XML keeps
-    # 6 significant digits)
-    spec.add_numeric(name="rps3_home_height", data=[float(height)])
-    spec.add_key(name="home", qpos=qpos_home, ctrl=[float(f) for f in f_home])
-    return spec
 
 
 def stiffen_loops(model: mujoco.MjModel, scale: float = INVWEIGHT_SCALE) -> mujoco.MjModel:
