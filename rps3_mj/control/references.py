@@ -266,17 +266,7 @@ def feasibility_errors(
     if not cases:
         return []
     t = np.linspace(0.0, duration, int(math.ceil(duration / dt)) + 1)
-    ref_x: dict[SinusoidalReference, NDArray[np.float64]] = {}
-    blocks, counts = [], []
-    for ref, _, extra in cases:
-        x = ref_x.get(ref)
-        if x is None:
-            x = ref_x[ref] = np.asarray(ref(t).x, dtype=float)
-        if extra is not None:
-            x = np.concatenate([x, np.atleast_2d(np.asarray(extra, dtype=float))], axis=0)
-        blocks.append(x)
-        counts.append(len(x))
-    pos = np.concatenate(blocks, axis=0)
+    pos, counts = _case_states(cases, t)
     case_of = np.repeat(np.arange(len(cases)), counts)
     par = np.array(core.Model.stack([p for _, p, _ in cases]).par, order="C")
     strokes = np.array(
@@ -285,41 +275,13 @@ def feasibility_errors(
             for _, p, _ in cases
         ]
     )
-    lim = checks.COND_MAX * (1.0 - _MARGIN)
     cmax = cond_max * (1.0 - _MARGIN)
-    if core.active_backend() == "numba":
-        flag = np.empty(len(pos), dtype=np.int8)
-        # prange only where it pays: a small screen (one 10 s reference, 2,001 samples) takes
-        # ~1 ms serially, while compiling the prange variant costs ~4 s of CPU on a first run
-        parallel = (
-            len(pos) >= core.PARALLEL_MIN
-            and threading.current_thread() is threading.main_thread()
-            and (os.cpu_count() or 1) > 1
-        )
-        _screen_kernel(parallel)(pos, case_of, par, strokes, lim, cmax, _MARGIN, flag)
-    else:
-        flag = np.concatenate(
-            [
-                _screen_numpy(pos[s : s + chunk], case_of[s : s + chunk], par, strokes, lim, cmax)
-                for s in range(0, len(pos), chunk)
-            ]
-        )
+    flag = _screen_states(pos, case_of, par, strokes, cmax, chunk)
     doubt = np.flatnonzero(flag == 2)
     if doubt.size:  # the scaled-Jacobian bound above cond_max: its exact 2-norm value
-        pc = par[case_of[doubt]]
-        d = core.fill(
-            core.Model(params=None, shape=(doubt.size,), par=pc),
-            pos[doubt],
-            task=True,
-            what=core.TASK,
-        )
-        scale = np.stack([pc[:, 1], pc[:, 1], np.ones(doubt.size)], axis=-1)
-        with np.errstate(all="ignore"):
-            c2 = np.linalg.cond(d.Jx / scale[:, None, :])
-        flag[doubt] = np.where(c2 <= cmax, 1, 0)
-    ok = flag == 1
+        flag[doubt] = np.where(_scaled_condition(pos[doubt], par[case_of[doubt]]) <= cmax, 1, 0)
     starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
-    passed = np.logical_and.reduceat(ok, starts)
+    passed = np.logical_and.reduceat(flag == 1, starts)
     out: list[WorkspaceError | SingularityError | None] = []
     for (ref, p, extra), fine in zip(cases, passed, strict=True):
         if fine:
@@ -331,6 +293,65 @@ def feasibility_errors(
         except (WorkspaceError, SingularityError) as exc:
             out.append(exc)
     return out
+
+
+def _case_states(
+    cases: Sequence[tuple[SinusoidalReference, Params, ArrayLike | None]], t: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], list[int]]:
+    """The (N, 3) states of every case one after the other (its reference at the times ``t``,
+    evaluated once per distinct reference, then its extra states) and the count per case."""
+    ref_x: dict[SinusoidalReference, NDArray[np.float64]] = {}
+    blocks, counts = [], []
+    for ref, _, extra in cases:
+        x = ref_x.get(ref)
+        if x is None:
+            x = ref_x[ref] = np.asarray(ref(t).x, dtype=float)
+        if extra is not None:
+            x = np.concatenate([x, np.atleast_2d(np.asarray(extra, dtype=float))], axis=0)
+        blocks.append(x)
+        counts.append(len(x))
+    return np.concatenate(blocks, axis=0), counts
+
+
+def _screen_states(
+    pos: NDArray[np.float64],
+    case_of: NDArray[np.intp],
+    par: NDArray[np.float64],
+    strokes: NDArray[np.float64],
+    cmax: float,
+    chunk: int,
+) -> NDArray[np.int8]:
+    """Per state: 1 passes for certain, 2 passes but the scaled-Jacobian bound exceeds
+    ``cmax``, 0 does not pass for certain; compiled (numba backend) or numpy per ``chunk``."""
+    lim = checks.COND_MAX * (1.0 - _MARGIN)
+    if core.active_backend() != "numba":
+        return np.concatenate(
+            [
+                _screen_numpy(pos[s : s + chunk], case_of[s : s + chunk], par, strokes, lim, cmax)
+                for s in range(0, len(pos), chunk)
+            ]
+        )
+    flag = np.empty(len(pos), dtype=np.int8)
+    # prange only where it pays: a small screen (one 10 s reference, 2,001 samples) takes
+    # ~1 ms serially, while compiling the prange variant costs ~4 s of CPU on a first run
+    parallel = (
+        len(pos) >= core.PARALLEL_MIN
+        and threading.current_thread() is threading.main_thread()
+        and (os.cpu_count() or 1) > 1
+    )
+    _screen_kernel(parallel)(pos, case_of, par, strokes, lim, cmax, _MARGIN, flag)
+    return flag
+
+
+def _scaled_condition(pos: NDArray[np.float64], par: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The exact 2-norm condition number of ``J_x diag(1/r, 1/r, 1)`` at the states ``pos``
+    (M, 3) with per-state model parameters ``par`` (M, P) (column 1 is r, m)."""
+    d = core.fill(
+        core.Model(params=None, shape=(len(pos),), par=par), pos, task=True, what=core.TASK
+    )
+    scale = np.stack([par[:, 1], par[:, 1], np.ones(len(pos))], axis=-1)
+    with np.errstate(all="ignore"):
+        return np.asarray(np.linalg.cond(d.Jx / scale[:, None, :]), dtype=float)
 
 
 def _jx_bounds(buf: Any, j: Any, r: float) -> tuple[Any, Any]:
