@@ -179,6 +179,10 @@ class Figure:
     uri: str
 
 
+#: A report table: its title, the column headers, the rows (cells as text).
+_Table = tuple[str, tuple[str, ...], tuple[tuple[str, ...], ...]]
+
+
 @dataclass(frozen=True)
 class Section:
     """A section: title, anchor, paragraphs, tables (header, rows), figures and the command
@@ -189,7 +193,7 @@ class Section:
     source: str
     regenerate: str
     paragraphs: tuple[str, ...] = ()
-    tables: tuple[tuple[str, tuple[str, ...], tuple[tuple[str, ...], ...]], ...] = ()
+    tables: tuple[_Table, ...] = ()
     figures: tuple[Figure, ...] = ()
 
 
@@ -493,69 +497,15 @@ def _paper(d: Path) -> tuple[list[Check], Section]:
 
 
 def _robustness(studies: Sequence[Path], report_md: Path | None) -> tuple[list[Check], Section]:
-    import tomllib
-
-    from rps3_mj.studies.robustness.spec import parse_spec
-    from rps3_mj.studies.robustness.summary import group_stats, read_summary
-
     sec = "Robustness studies (Monte Carlo)"
     checks: list[Check] = []
-    tables: list[tuple[str, tuple[str, ...], tuple[tuple[str, ...], ...]]] = []
+    tables: list[_Table] = []
     figs: list[Figure] = []
     for d in studies:
-        text = (d / "spec.toml").read_text(encoding="utf-8") if (d / "spec.toml").exists() else ""
-        spec = (
-            parse_spec(tomllib.loads(text), text=text)
-            if text
-            else parse_spec(json.loads((d / "spec.json").read_text(encoding="utf-8"))["raw"])
-        )
-        rows = read_summary(d / "summary.csv")
-        stats = group_stats(spec, rows)
-        t_rows = []
-        for g in stats:
-            label = ", ".join(f"{k} = {v}" for k, v in g.grid_values.items()) or "-"
-            t_rows.append(
-                (
-                    label,
-                    g.controller.upper(),
-                    str(g.n),
-                    str(g.diverged),
-                    "-" if math.isnan(g.rate) else g.success_text,
-                    " / ".join(_g(v * 1e3) for v in g.rms_median),
-                    " / ".join(_g(v * 1e3) for v in g.rms_p95),
-                )
-            )
-        tables.append(
-            (
-                f"Study {spec.name} ({spec.n_runs} runs, {spec.points[0].plant_name} plant)",
-                (
-                    "grid point",
-                    "controller",
-                    "runs",
-                    "diverged",
-                    "success (95% CI)",
-                    "median steady RMS (mrad/mrad/mm)",
-                    "p95 steady RMS",
-                ),
-                tuple(t_rows),
-            )
-        )
-        smc = [g for g in stats if g.controller == "smc" and not math.isnan(g.rate)]
-        if smc:
-            worst = min(smc, key=lambda g: g.rate)
-            checks.append(
-                Check(
-                    sec,
-                    f"study {spec.name}: SMC success rate, lowest level",
-                    f"{worst.success_text} at {worst.grid_values}",
-                    "reported (a probability, not a pass/fail bound)",
-                    "reported",
-                    "the band (2 mrad, 2 mrad, 1 mm) over the second half of each run",
-                    f"{spec.name}: success rate",
-                )
-            )
-        for name in sorted((d / "figures").glob("*.png")) if (d / "figures").is_dir() else ():
-            figs.append(_figure(name, f"{spec.name}: {name.stem.replace('_', ' ')}"))
+        study_checks, table, study_figs = _robustness_study(d, sec)
+        checks += study_checks
+        tables.append(table)
+        figs += study_figs
     paragraphs = [
         (
             "Success rates with 95% Wilson intervals; a level whose runs are all identical is "
@@ -564,61 +514,14 @@ def _robustness(studies: Sequence[Path], report_md: Path | None) -> tuple[list[C
         ),
     ]
     if report_md is not None:
-        text = report_md.read_text(encoding="utf-8")
-        block = text.split("## Where each claim holds and where it breaks", 1)
-        if len(block) == 2:
-            items = [
-                ln[2:].replace("**", "")
-                for ln in block[1].split("\n## ", 1)[0].splitlines()
-                if ln.startswith("- ")
-            ]
-            tables.append(
-                (
-                    "Where each claim holds (report.md)",
-                    ("verdict per level",),
-                    tuple((i,) for i in items),
-                )
-            )
-    wc = report_md.parent / "worst_case.json" if report_md is not None else None
-    if wc is not None and wc.exists():
-        found = json.loads(wc.read_text(encoding="utf-8"))
-        tables.append(
-            (
-                "Worst case over the uncertainty box (corners + differential evolution)",
-                (
-                    "level",
-                    "controller",
-                    "worst peak steady error / band",
-                    "at (controller model error)",
-                    "runs",
-                    "Monte Carlo's worst",
-                    "Monte Carlo as bad",
-                ),
-                tuple(
-                    (
-                        w["level"],
-                        w["controller"].upper(),
-                        _g(w["badness"]),
-                        ", ".join(f"{k} {100 * v:+.1f}%" for k, v in w["mismatch"].items()),
-                        str(w["runs"]),
-                        f"{_g(w['mc_badness'])} ({w['mc_n']} draws)",
-                        "yes" if w["mc_as_bad"] else "no",
-                    )
-                    for w in found
-                ),
-            )
-        )
-        for w in found:
-            checks.append(
-                Check(
-                    sec,
-                    f"worst case {w['level']}, {w['controller'].upper()}: peak steady error / band",
-                    f"{_g(w['badness'])} (Monte Carlo's worst {_g(w['mc_badness'])})",
-                    "reported (<= 1: inside the band)",
-                    "reported",
-                    "the box's 16 corners and a differential-evolution search over it",
-                )
-            )
+        claims = _claim_levels(report_md)
+        if claims is not None:
+            tables.append(claims)
+        wc = report_md.parent / "worst_case.json"
+        if wc.exists():
+            wc_checks, table = _worst_case(wc, sec)
+            tables.append(table)
+            checks += wc_checks
     section = Section(
         sec,
         "robustness",
@@ -633,11 +536,132 @@ def _robustness(studies: Sequence[Path], report_md: Path | None) -> tuple[list[C
     return checks, section
 
 
+def _robustness_study(d: Path, sec: str) -> tuple[list[Check], _Table, list[Figure]]:
+    """One study folder: its table recomputed from summary.csv, the SMC check, its figures."""
+    import tomllib
+
+    from rps3_mj.studies.robustness.spec import parse_spec
+    from rps3_mj.studies.robustness.summary import group_stats, read_summary
+
+    text = (d / "spec.toml").read_text(encoding="utf-8") if (d / "spec.toml").exists() else ""
+    spec = (
+        parse_spec(tomllib.loads(text), text=text)
+        if text
+        else parse_spec(json.loads((d / "spec.json").read_text(encoding="utf-8"))["raw"])
+    )
+    stats = group_stats(spec, read_summary(d / "summary.csv"))
+    t_rows = tuple(
+        (
+            ", ".join(f"{k} = {v}" for k, v in g.grid_values.items()) or "-",
+            g.controller.upper(),
+            str(g.n),
+            str(g.diverged),
+            "-" if math.isnan(g.rate) else g.success_text,
+            " / ".join(_g(v * 1e3) for v in g.rms_median),
+            " / ".join(_g(v * 1e3) for v in g.rms_p95),
+        )
+        for g in stats
+    )
+    table = (
+        f"Study {spec.name} ({spec.n_runs} runs, {spec.points[0].plant_name} plant)",
+        (
+            "grid point",
+            "controller",
+            "runs",
+            "diverged",
+            "success (95% CI)",
+            "median steady RMS (mrad/mrad/mm)",
+            "p95 steady RMS",
+        ),
+        t_rows,
+    )
+    checks = []
+    smc = [g for g in stats if g.controller == "smc" and not math.isnan(g.rate)]
+    if smc:
+        worst = min(smc, key=lambda g: g.rate)
+        checks.append(
+            Check(
+                sec,
+                f"study {spec.name}: SMC success rate, lowest level",
+                f"{worst.success_text} at {worst.grid_values}",
+                "reported (a probability, not a pass/fail bound)",
+                "reported",
+                "the band (2 mrad, 2 mrad, 1 mm) over the second half of each run",
+                f"{spec.name}: success rate",
+            )
+        )
+    figs = [
+        _figure(name, f"{spec.name}: {name.stem.replace('_', ' ')}")
+        for name in (sorted((d / "figures").glob("*.png")) if (d / "figures").is_dir() else ())
+    ]
+    return checks, table, figs
+
+
+def _claim_levels(report_md: Path) -> _Table | None:
+    """The "where each claim holds" list of a robustness report.md as a table, if it has one."""
+    text = report_md.read_text(encoding="utf-8")
+    block = text.split("## Where each claim holds and where it breaks", 1)
+    if len(block) != 2:
+        return None
+    items = [
+        ln[2:].replace("**", "")
+        for ln in block[1].split("\n## ", 1)[0].splitlines()
+        if ln.startswith("- ")
+    ]
+    return (
+        "Where each claim holds (report.md)",
+        ("verdict per level",),
+        tuple((i,) for i in items),
+    )
+
+
+def _worst_case(wc: Path, sec: str) -> tuple[list[Check], _Table]:
+    """The worst-case search's results (worst_case.json): a table and a check per level and
+    controller."""
+    found = json.loads(wc.read_text(encoding="utf-8"))
+    table = (
+        "Worst case over the uncertainty box (corners + differential evolution)",
+        (
+            "level",
+            "controller",
+            "worst peak steady error / band",
+            "at (controller model error)",
+            "runs",
+            "Monte Carlo's worst",
+            "Monte Carlo as bad",
+        ),
+        tuple(
+            (
+                w["level"],
+                w["controller"].upper(),
+                _g(w["badness"]),
+                ", ".join(f"{k} {100 * v:+.1f}%" for k, v in w["mismatch"].items()),
+                str(w["runs"]),
+                f"{_g(w['mc_badness'])} ({w['mc_n']} draws)",
+                "yes" if w["mc_as_bad"] else "no",
+            )
+            for w in found
+        ),
+    )
+    checks = [
+        Check(
+            sec,
+            f"worst case {w['level']}, {w['controller'].upper()}: peak steady error / band",
+            f"{_g(w['badness'])} (Monte Carlo's worst {_g(w['mc_badness'])})",
+            "reported (<= 1: inside the band)",
+            "reported",
+            "the box's 16 corners and a differential-evolution search over it",
+        )
+        for w in found
+    ]
+    return checks, table
+
+
 def _leg_mass(d: Path) -> tuple[list[Check], Section]:
     res = json.loads((d / "leg_mass.json").read_text(encoding="utf-8"))
     sec = "Legs with mass"
     checks: list[Check] = []
-    tables: list[tuple[str, tuple[str, ...], tuple[tuple[str, ...], ...]]] = []
+    tables: list[_Table] = []
     lv = d / "legs_vs_mujoco.csv"
     if lv.exists():
         t = read_csv(lv)
