@@ -18,6 +18,7 @@ import pytest
 from rps3_mj import Params
 from rps3_mj.cli import render as cli_render
 from rps3_mj.mj import loader
+from rps3_mj.mj import state as mj_state
 from rps3_mj.model import kinematics as kin
 from rps3_mj.outputs import episodes, gl_backend, renderer, video
 
@@ -49,7 +50,7 @@ def scene():
     import mujoco
 
     m = loader.load()
-    ghost = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, renderer.GHOST_BODY)
+    ghost = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, mj_state.GHOST_BODY)
     for g in range(m.ngeom):
         if m.geom_bodyid[g] == ghost:
             m.geom_matid[g] = -1
@@ -208,11 +209,11 @@ def test_clip_frames_size_and_content(scene, tmp_path):
             x_ref = np.array([np.interp(t_frames[k], ep.t, ep.q_ref[:, j]) for j in kin.X_INDEX])
             fr.set_state(0, kin.full_pose(x, fr.params), kin.full_pose(x_ref, fr.params), ep.F[0])
             direct = fr.render(None).copy()
-            ghost_px = fr.project(fr.body_position(renderer.GHOST_BODY))
+            ghost_px = fr.project(fr.body_position(mj_state.GHOST_BODY))
             plat_px = fr.project(fr.body_position("platform"))
             # the positions come from set_state's pose (mj_forward), not from q by accident
             np.testing.assert_allclose(
-                fr.body_position(renderer.GHOST_BODY)[2], x_ref[2], atol=1e-9
+                fr.body_position(mj_state.GHOST_BODY)[2], x_ref[2], atol=1e-9
             )
             for img in (direct, frames[k]):
                 assert _is_magenta(_patch(img, ghost_px)), _patch(img, ghost_px)

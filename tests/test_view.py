@@ -58,7 +58,7 @@ def test_loop_tracks_and_shows_the_reference() -> None:
     # the window shows the massless paper scene loaded through mjmodel.load (stiffened)
     m = window.model
     assert loader.params_from_model(m) == Params()
-    ghost = m.body_mocapid[m.body(viewer.GHOST_BODY).id]
+    ghost = m.body_mocapid[m.body(mj_state.GHOST_BODY).id]
     q_ref = kin.full_pose(sc.reference(stats.sim_time).x, sc.plant_params)
     np.testing.assert_allclose(window.data.mocap_pos[ghost], q_ref[:3], atol=1e-12)
     q_mj, _ = mj_state.platform_pose(m, window.data)

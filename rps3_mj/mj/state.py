@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 import mujoco
@@ -16,6 +17,8 @@ from rps3_mj.model import kinematics as kin
 from rps3_mj.model.params import Params
 
 __all__ = [
+    "GHOST_BODY",
+    "Ghost",
     "apply_leg_forces",
     "leg_state",
     "loop_violation",
@@ -233,3 +236,58 @@ def apply_leg_forces(model: mujoco.MjModel, data: mujoco.MjData, F: Any) -> None
     """Set the leg forces ``F`` (3,) (N, > 0 extends the leg) as the actuator controls."""
     ix = ModelIndex.of(model)
     data.ctrl[ix.actuators] = vector(F, 3, "F")
+
+
+# ----------------------------------------------------------------------------------------------
+# the reference ghost of the shipped scenes
+
+#: Name of the mocap body of the shipped scenes (``models/scene.xml``, ``scene_massless.xml``)
+#: that shows the reference pose (visual only: it does not change the dynamics).
+GHOST_BODY: str = "ghost"
+
+
+@dataclass(frozen=True)
+class Ghost:
+    """The reference ghost of a scene: where to write a reference pose so the window or frame
+    shows it.
+
+    Attributes:
+        body: body id of :data:`GHOST_BODY`; mocap: its mocap index.
+        base_pos: (3,) position (m) and base_R: (3, 3) orientation of the base frame in world
+            coordinates (the scene may place the robot anywhere; identity without a ``base``).
+    """
+
+    body: int
+    mocap: int
+    base_pos: np.ndarray
+    base_R: np.ndarray
+
+    @classmethod
+    def of(cls, model: mujoco.MjModel) -> Ghost:
+        """The ghost of ``model``.
+
+        Raises:
+            ValueError: the model has no mocap body :data:`GHOST_BODY`.
+        """
+        body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, GHOST_BODY)
+        if body < 0 or model.body_mocapid[body] < 0:
+            raise ValueError(
+                f"the scene has no mocap body {GHOST_BODY!r} (the reference ghost); "
+                "use models/scene.xml or models/scene_massless.xml"
+            )
+        data = mujoco.MjData(model)
+        mujoco.mj_kinematics(model, data)
+        base = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "base")
+        return cls(
+            body=body,
+            mocap=int(model.body_mocapid[body]),
+            base_pos=data.xpos[base].copy() if base >= 0 else np.zeros(3),
+            base_R=data.xmat[base].reshape(3, 3).copy() if base >= 0 else np.eye(3),
+        )
+
+    def show(self, data: mujoco.MjData, q_ref: Any) -> None:
+        """Place the ghost at the pose ``q_ref`` (6,) [Xc, Yc, Zc (m), phi, theta, psi (rad)]
+        of the base frame (its mocap pose; seen after the next ``mj_forward`` / viewer sync)."""
+        q_ref = vector(q_ref, 6, "q_ref")
+        data.mocap_pos[self.mocap] = self.base_pos + self.base_R @ q_ref[:3]
+        data.mocap_quat[self.mocap] = quat_from_matrix(self.base_R @ kin.rotation(q_ref[3:6]))

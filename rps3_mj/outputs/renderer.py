@@ -36,7 +36,6 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from rps3_mj.model import kinematics as kin
 from rps3_mj.model.params import Params
 from rps3_mj.outputs.episodes import Episode, first_bad_sample
 from rps3_mj.outputs.gl_backend import create_context, gl_flush_function
@@ -47,7 +46,6 @@ if TYPE_CHECKING:  # pragma: no cover
 __all__ = [
     "DEFAULT_CAMERA",
     "DEFAULT_SIZE",
-    "GHOST_BODY",
     "GHOST_INFLATE",
     "LEG_GEOMS",
     "OVERLAY_WIDTH_PX",
@@ -82,8 +80,6 @@ class Quality(StrEnum):
     FULL = "full"
 
 
-#: Name of the mocap body that shows the reference pose.
-GHOST_BODY: str = "ghost"
 #: Geoms recoloured by the leg force, per leg (names from :mod:`rps3_mj.mj.builder`).
 LEG_GEOMS: tuple[tuple[str, ...], ...] = tuple(
     (f"leg{k}_cylinder", f"leg{k}_rod") for k in (1, 2, 3)
@@ -251,8 +247,9 @@ class FrameRenderer:
     manager or call :meth:`close`.
 
     Args:
-        model: an rps3 scene (with the mocap body :data:`GHOST_BODY`, the leg geoms and the named
-            camera); default :func:`rps3_mj.mj.loader.load` of ``models/scene_massless.xml``.
+        model: an rps3 scene (with the mocap body :data:`~rps3_mj.mj.state.GHOST_BODY`, the leg
+            geoms and the named camera); default :func:`rps3_mj.mj.loader.load` of
+            ``models/scene_massless.xml``.
         width, height: size of the whole frame (pixels); the panels split the width.
         panels: number of panels (simulations shown side by side).
         camera: camera name of the scene (e.g. ``"iso"``, ``"side"``, ``"track"``).
@@ -279,6 +276,7 @@ class FrameRenderer:
 
         from rps3_mj.mj.index import ModelIndex
         from rps3_mj.mj.loader import load, params_from_model
+        from rps3_mj.mj.state import Ghost
 
         if panels < 1:
             raise ValueError(f"panels must be >= 1, got {panels}")
@@ -297,18 +295,12 @@ class FrameRenderer:
         if cam_id < 0:
             cams = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_CAMERA, i) for i in range(m.ncam)]
             raise ValueError(f"camera {camera!r} not in the scene; cameras: {cams}")
-        ghost = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, GHOST_BODY)
-        if ghost < 0 or m.body_mocapid[ghost] < 0:
-            raise ValueError(
-                f"the scene has no mocap body {GHOST_BODY!r} (the reference ghost); "
-                "use models/scene.xml or models/scene_massless.xml"
-            )
-        self._ghost_mocap = int(m.body_mocapid[ghost])
+        self._ghost = Ghost.of(m)
+        ghost = self._ghost.body
         #: per ghost geom id: its drawn scale (3,) in the geom's own frame (:func:`ghost_scale`)
         self.ghost_scales: dict[int, NDArray[np.float64]] = {
             g: ghost_scale(_geom_extent(m, g)) for g in range(m.ngeom) if m.geom_bodyid[g] == ghost
         }
-        self._ghost_body = ghost
         self._platform_body = ModelIndex.of(m).platform  # the one named index per model
         self._leg_geoms: list[list[int]] = []
         for names in LEG_GEOMS:
@@ -327,13 +319,6 @@ class FrameRenderer:
         # the framebuffer exactly the frame size (the scene's offwidth/offheight do not limit)
         m.vis.global_.offwidth = width
         m.vis.global_.offheight = height
-
-        # the base frame in world coordinates (the scene may place the robot anywhere)
-        d0 = mujoco.MjData(m)
-        mujoco.mj_kinematics(m, d0)
-        base = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "base")
-        self._base_pos = d0.xpos[base].copy() if base >= 0 else np.zeros(3)
-        self._base_R = d0.xmat[base].reshape(3, 3).copy() if base >= 0 else np.eye(3)
 
         self._ctx, self._con, self.backend = create_context(width, height, m, _font_scale(height))
         self._option = mujoco.MjvOption()
@@ -414,15 +399,12 @@ class FrameRenderer:
         """
         import mujoco
 
-        from rps3_mj.mj.builder import quat_from_matrix
         from rps3_mj.mj.state import set_state
 
         t0 = perf_counter()
         p = self._panels[panel]
         m, d = self.model, p.data
-        q_ref = np.asarray(q_ref, dtype=float)
-        d.mocap_pos[self._ghost_mocap] = self._base_pos + self._base_R @ q_ref[:3]
-        d.mocap_quat[self._ghost_mocap] = quat_from_matrix(self._base_R @ kin.rotation(q_ref[3:6]))
+        self._ghost.show(d, q_ref)
         set_state(m, d, q, np.zeros(3), params=self.params)  # runs mj_forward
         rgba = force_colors(F, self.f_max)
         for ids, c in zip(self._leg_geoms, rgba, strict=True):

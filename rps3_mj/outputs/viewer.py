@@ -23,8 +23,8 @@ import threading
 import time
 import warnings
 from collections.abc import Callable
-from dataclasses import dataclass
-from typing import Any
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -33,10 +33,13 @@ from rps3_mj.model import kinematics as kin
 from rps3_mj.model.params import Params
 from rps3_mj.sim.scenario import Scenario
 
-__all__ = ["GHOST_BODY", "SYNC_HZ", "ViewStats", "display_problem", "scene_model", "view"]
+if TYPE_CHECKING:  # pragma: no cover
+    from rps3_mj.control.controllers import Controller
+    from rps3_mj.mj.state import Ghost
+    from rps3_mj.sim.plants import MujocoPlant
 
-#: The mocap body of the scenes that shows the reference pose (visual only).
-GHOST_BODY: str = "ghost"
+__all__ = ["SYNC_HZ", "ViewStats", "display_problem", "scene_model", "view"]
+
 #: Viewer refresh rate (Hz): ``Handle.sync`` is called at most this often.
 SYNC_HZ: float = 60.0
 
@@ -143,8 +146,8 @@ def view(
         duration: stop after this much simulated time (s); ``None`` runs until the window closes.
         realtime: pace the loop to wall-clock time (False: as fast as possible, for tests).
         model: the scene to simulate (default :func:`scene_model` of the plant's parameters); it
-            must have the mocap body :data:`GHOST_BODY`. The plant simulates it at
-            ``scenario.dt`` (a copy if its ``opt.timestep`` differs); the window shows that.
+            must have the mocap body :data:`~rps3_mj.mj.state.GHOST_BODY`. The plant simulates it
+            at ``scenario.dt`` (a copy if its ``opt.timestep`` differs); the window shows that.
         launch: ``launch(model, data)`` returning a viewer handle (``is_running``, ``sync``,
             ``close``); default ``mujoco.viewer.launch_passive``.
 
@@ -158,12 +161,9 @@ def view(
         SimulationDiverged: the run diverged (e.g. a leg reached its stroke, or a MuJoCo
             warning); ``result`` is None, ``time`` says when.
     """
-    import mujoco
-
-    from rps3_mj.control.controllers import TaskState
     from rps3_mj.control.references import check_feasible
-    from rps3_mj.mj.builder import quat_from_matrix
-    from rps3_mj.sim.plants import MujocoPlant, PlantDiverged, Sensor
+    from rps3_mj.mj.state import Ghost
+    from rps3_mj.sim.plants import MujocoPlant, Sensor
 
     if duration is not None and not (math.isfinite(duration) and duration > 0):
         raise ValueError(f"duration must be > 0 s or None, got {duration!r}")
@@ -173,78 +173,102 @@ def view(
     horizon = sc.duration if duration is None else duration
     check_feasible(sc.reference, params, horizon, extra_states=[sc.x0])
     m = scene_model(params) if model is None else model
-    ghost = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, GHOST_BODY)
-    if ghost < 0 or m.body_mocapid[ghost] < 0:
-        raise ValueError(
-            f"the model has no mocap body {GHOST_BODY!r} (the reference ghost); "
-            "use models/scene.xml or models/scene_massless.xml"
-        )
-    mocap = int(m.body_mocapid[ghost])
+    ghost = Ghost.of(m)
     estimator = ctrl.params
     assert isinstance(estimator, Params)  # one scenario's controller: one parameter set
     plant = MujocoPlant(
         params, sc.x0, sc.xd0, dt=sc.dt, sensor=Sensor.POSE, estimator=estimator, model=m
     )
-    m, data = plant.model, plant.data  # the plant's (a copy if the timestep differed)
-    base = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "base")
-    base_pos, base_R = data.xpos[base].copy(), data.xmat[base].reshape(3, 3).copy()
-    n_sub = int(round(sc.control_dt / sc.dt))
-
-    def show_reference(x_ref: np.ndarray) -> None:
-        q_ref = kin.full_pose(x_ref, params)
-        data.mocap_pos[mocap] = base_pos + base_R @ q_ref[:3]
-        data.mocap_quat[mocap] = quat_from_matrix(base_R @ kin.rotation(q_ref[3:6]))
-
-    show_reference(sc.reference(0.0).x)
+    # the plant's model and data (a copy if the timestep differed) are what the window shows
+    ghost.show(plant.data, kin.full_pose(sc.reference(0.0).x, params))
     if launch is None:
         import mujoco.viewer
 
         launch = mujoco.viewer.launch_passive
     before = set(threading.enumerate())
-    handle = launch(m, data)
+    handle = launch(plant.model, plant.data)
     ui_threads = [th for th in threading.enumerate() if th not in before]
-    k, syncs, gap = 0, 0, 0.0
-    err_max = np.zeros(3)
-    t = 0.0
     wall0 = time.perf_counter()
-    next_sync = 0.0
+    run = _Run()
     try:
-        while handle.is_running() and (duration is None or t < duration - 1e-12):
-            x, xd = plant.measure()
-            ref = sc.reference(t)
-            F = ctrl.compute(t, TaskState(x, xd), ref).F
-            if sc.force_limit is not None:
-                F = np.clip(F, -sc.force_limit, sc.force_limit)
-            if not np.all(np.isfinite(F)):
-                raise PlantDiverged(f"controller returned non-finite forces {F.tolist()}")
-            if duration is not None and t >= 0.5 * duration:
-                err_max = np.maximum(err_max, np.abs(x - ref.x))
-            gap = max(gap, plant.loop_violation())
-            # the passive viewer reads data only inside sync(): no lock needed to step
-            plant.step(F, sc.disturbance, t, n_sub, sc.dt)
-            k += 1
-            t = k * sc.control_dt
-            wall = time.perf_counter() - wall0
-            if wall >= next_sync or (duration is not None and t >= duration - 1e-12):
-                show_reference(sc.reference(t).x)
-                handle.sync()
-                syncs += 1
-                next_sync = wall + 1.0 / SYNC_HZ
-            if realtime and t > wall:
-                time.sleep(t - wall)
-    except (PlantDiverged, np.linalg.LinAlgError, ZeroDivisionError, ValueError) as exc:
-        raise SimulationDiverged(f"viewer run diverged at t = {t:.3f} s: {exc}", time=t) from exc
+        _control_loop(run, handle, plant, ctrl, sc, ghost, duration=duration, realtime=realtime)
     finally:
         closed = not handle.is_running()
         handle.close()
         for th in ui_threads:  # let the window close before the interpreter may exit
             th.join(timeout=5.0)
     return ViewStats(
-        sim_time=t,
+        sim_time=run.t,
         wall_time=time.perf_counter() - wall0,
-        control_steps=k,
-        syncs=syncs,
-        max_loop_gap=gap,
-        max_abs_error=(float(err_max[0]), float(err_max[1]), float(err_max[2])),
-        closed_by_user=closed and (duration is None or t < duration - 1e-12),
+        control_steps=run.k,
+        syncs=run.syncs,
+        max_loop_gap=run.gap,
+        max_abs_error=(float(run.err_max[0]), float(run.err_max[1]), float(run.err_max[2])),
+        closed_by_user=closed and (duration is None or run.t < duration - 1e-12),
     )
+
+
+@dataclass
+class _Run:
+    """What the control loop of :func:`view` has done so far: control steps ``k``, simulated
+    time ``t`` (s), window syncs, the largest loop gap (m) and the largest |x - x_r| over the
+    second half (rad, rad, m)."""
+
+    k: int = 0
+    t: float = 0.0
+    syncs: int = 0
+    gap: float = 0.0
+    err_max: np.ndarray = field(default_factory=lambda: np.zeros(3))
+
+
+def _control_loop(
+    run: _Run,
+    handle: Any,
+    plant: MujocoPlant,
+    ctrl: Controller,
+    sc: Scenario,
+    ghost: Ghost,
+    *,
+    duration: float | None,
+    realtime: bool,
+) -> None:
+    """Sense, control, limit and step the plant every control period until the window closes
+    or ``duration`` (s) is simulated, syncing the window at most :data:`SYNC_HZ` times a second
+    (and at the end); ``run`` is updated in place.
+
+    Raises:
+        SimulationDiverged: the run diverged (``time`` says when).
+    """
+    from rps3_mj.control.controllers import TaskState
+    from rps3_mj.sim.plants import PlantDiverged
+
+    n_sub = int(round(sc.control_dt / sc.dt))
+    wall0 = time.perf_counter()
+    next_sync = 0.0
+    try:
+        while handle.is_running() and (duration is None or run.t < duration - 1e-12):
+            x, xd = plant.measure()
+            ref = sc.reference(run.t)
+            F = ctrl.compute(run.t, TaskState(x, xd), ref).F
+            if sc.force_limit is not None:
+                F = np.clip(F, -sc.force_limit, sc.force_limit)
+            if not np.all(np.isfinite(F)):
+                raise PlantDiverged(f"controller returned non-finite forces {F.tolist()}")
+            if duration is not None and run.t >= 0.5 * duration:
+                run.err_max = np.maximum(run.err_max, np.abs(x - ref.x))
+            run.gap = max(run.gap, plant.loop_violation())
+            # the passive viewer reads data only inside sync(): no lock needed to step
+            plant.step(F, sc.disturbance, run.t, n_sub, sc.dt)
+            run.k += 1
+            run.t = run.k * sc.control_dt
+            wall = time.perf_counter() - wall0
+            if wall >= next_sync or (duration is not None and run.t >= duration - 1e-12):
+                ghost.show(plant.data, kin.full_pose(sc.reference(run.t).x, sc.plant_params))
+                handle.sync()
+                run.syncs += 1
+                next_sync = wall + 1.0 / SYNC_HZ
+            if realtime and run.t > wall:
+                time.sleep(run.t - wall)
+    except (PlantDiverged, np.linalg.LinAlgError, ZeroDivisionError, ValueError) as exc:
+        t = run.t
+        raise SimulationDiverged(f"viewer run diverged at t = {t:.3f} s: {exc}", time=t) from exc
