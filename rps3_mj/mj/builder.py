@@ -448,17 +448,7 @@ def build_spec(
     rod1, frame1 = rods[0]
     _add_platform(rod1, frame1, params, geo, look, height)
     _add_loops_and_actuators(spec, solref, solimp, ctrlrange)
-
-    # home: the reference configuration; ctrl = static leg forces holding the level platform
-    f_home = hold_forces(params, height)
-    # qpos order is MuJoCo's depth-first tree order: leg1 hinge, leg1 slide, platform ball (4),
-    # leg2 hinge, leg2 slide, leg3 hinge, leg3 slide
-    leg_q = [[float(geo["beta"][i]), float(geo["length"][i])] for i in range(3)]
-    qpos_home = leg_q[0] + [1.0, 0.0, 0.0, 0.0] + leg_q[1] + leg_q[2]
-    # exact home height for load(), which re-derives the full-precision geometry (the XML keeps
-    # 6 significant digits)
-    spec.add_numeric(name="rps3_home_height", data=[float(height)])
-    spec.add_key(name="home", qpos=qpos_home, ctrl=[float(f) for f in f_home])
+    _add_home(spec, params, geo, height)
     return spec
 
 
@@ -681,6 +671,22 @@ def _add_platform(
                 size=[_JOINT_RADIUS, 0.0, 0.0],
                 pos=b_i,
             )
+
+
+def _add_home(
+    spec: mujoco.MjSpec, params: Params, geo: dict[str, np.ndarray], height: float
+) -> None:
+    """The ``home`` keyframe: the reference configuration, ctrl = the static leg forces holding
+    the level platform; and the exact home height (m) as the numeric ``rps3_home_height``."""
+    f_home = hold_forces(params, height)
+    # qpos order is MuJoCo's depth-first tree order: leg1 hinge, leg1 slide, platform ball (4),
+    # leg2 hinge, leg2 slide, leg3 hinge, leg3 slide
+    leg_q = [[float(geo["beta"][i]), float(geo["length"][i])] for i in range(3)]
+    qpos_home = leg_q[0] + [1.0, 0.0, 0.0, 0.0] + leg_q[1] + leg_q[2]
+    # exact home height for load(), which re-derives the full-precision geometry (the XML keeps
+    # 6 significant digits)
+    spec.add_numeric(name="rps3_home_height", data=[float(height)])
+    spec.add_key(name="home", qpos=qpos_home, ctrl=[float(f) for f in f_home])
 
 
 def _add_loops_and_actuators(

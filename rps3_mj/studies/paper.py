@@ -901,73 +901,79 @@ def _claim_e(get: _Lookup) -> list[ClaimCheck]:
 
 
 def _claim_f(get: _Lookup, bias: Mapping[Case, float]) -> list[ClaimCheck]:
-    out: list[ClaimCheck] = []
-    fl_nom = get("nominal", "fl")
     sensors = (Sensor.POSE, Sensor.ENCODERS) if get.plant is Plant.MUJOCO else (Sensor.POSE,)
-    for sensor in sensors:
-        sense = (
-            ("pose sensor" if get.plant is Plant.MUJOCO else "true state")
-            if sensor is Sensor.POSE
-            else "leg encoders + the controller's FK"
-        )
-        for label in _UNCERTAIN_LABELS:
-            cid = f"f.{label}.{sensor.value}"
-            st = STATEMENTS["f"].format(names=_UNCERTAINTY_NAMES[label], sense=sense)
-            smc, fl = get(label, "smc", sensor), get(label, "fl", sensor)
-            source = "extension" if sensor is Sensor.ENCODERS else "paper"
-            if smc is None or fl is None or fl_nom is None:
-                out.append(_missing(cid, get.plant, st, source=source))
-                continue
-            growth = [
-                a / b if b > 0 else math.inf
-                for a, b in zip(fl.rms_steady, fl_nom.rms_steady, strict=True)
-            ]
-            fl_degrades = max(growth) >= 10.0
-            smc_ok = smc.status == "ok" and all(
-                p <= b for p, b in zip(smc.peak_steady, smc.band, strict=True)
-            )
-            nums = _per_controller("rms_steady", (("smc", smc), ("fl", fl)))
-            nums.update(_per_controller("peak_steady", (("smc", smc),)))
-            nums.update({f"fl_growth_{ax}": v for ax, v in zip(X_NAMES, growth, strict=True)})
-            detail = DETAILS["f"].format(
-                smc=_ax(smc.rms_steady),
-                smc_peak=_ax(smc.peak_steady),
-                fl=_ax(fl.rms_steady),
-                growth=max(growth),
-                fl_in="stays inside" if fl.converged else "leaves",
-                fl_peak=_ax(fl.peak_steady),
-            )
-            b = bias.get(Case(label, "smc", get.plant, sensor))
-            if b is not None and sensor is Sensor.ENCODERS:
-                nums["smc_fk_bias_rms_angles_rad"] = b
-                if not smc_ok:
-                    sc = scenario(label)
-                    shrink = 1.0 - sc.controller_params.r / sc.plant_params.r
-                    amp = max(sc.reference.amplitude[:2])
-                    detail += DETAILS["f.encoders"].format(
-                        bias=_mrad(b), amp=amp, peak=_mrad(shrink * amp)
-                    )
-            if not fl_degrades:
-                detail += DETAILS["f.fl_ok"]
-            nums["fl_inside_band"] = float(fl.converged)
-            holds = fl_degrades and smc_ok
-            # a sensing bias no feedback removes (encoders), or FL not degrading: not the gains
-            out.append(
-                ClaimCheck(
-                    cid,
-                    get.plant.value,
-                    st,
-                    holds,
-                    nums,
-                    detail,
-                    source=source,
-                    failure="" if holds else "method",
-                )
-            )
-    # "especially through the geometric parameters" (figs. 16-17) and fig. 18's remark
+    out = [
+        _claim_f_case(get, bias, label, sensor) for sensor in sensors for label in _UNCERTAIN_LABELS
+    ]
+    return out + _claim_f_geometric(get)
+
+
+def _claim_f_case(
+    get: _Lookup, bias: Mapping[Case, float], label: str, sensor: Sensor
+) -> ClaimCheck:
+    """Claim (f) for one uncertainty case and sensor: SMC stays in its band while FL's steady
+    error grows (>= 10x its nominal one)."""
+    fl_nom = get("nominal", "fl")
+    sense = (
+        ("pose sensor" if get.plant is Plant.MUJOCO else "true state")
+        if sensor is Sensor.POSE
+        else "leg encoders + the controller's FK"
+    )
+    cid = f"f.{label}.{sensor.value}"
+    st = STATEMENTS["f"].format(names=_UNCERTAINTY_NAMES[label], sense=sense)
+    smc, fl = get(label, "smc", sensor), get(label, "fl", sensor)
+    source = "extension" if sensor is Sensor.ENCODERS else "paper"
+    if smc is None or fl is None or fl_nom is None:
+        return _missing(cid, get.plant, st, source=source)
+    growth = [
+        a / b if b > 0 else math.inf for a, b in zip(fl.rms_steady, fl_nom.rms_steady, strict=True)
+    ]
+    fl_degrades = max(growth) >= 10.0
+    smc_ok = smc.status == "ok" and all(
+        p <= b for p, b in zip(smc.peak_steady, smc.band, strict=True)
+    )
+    nums = _per_controller("rms_steady", (("smc", smc), ("fl", fl)))
+    nums.update(_per_controller("peak_steady", (("smc", smc),)))
+    nums.update({f"fl_growth_{ax}": v for ax, v in zip(X_NAMES, growth, strict=True)})
+    detail = DETAILS["f"].format(
+        smc=_ax(smc.rms_steady),
+        smc_peak=_ax(smc.peak_steady),
+        fl=_ax(fl.rms_steady),
+        growth=max(growth),
+        fl_in="stays inside" if fl.converged else "leaves",
+        fl_peak=_ax(fl.peak_steady),
+    )
+    b = bias.get(Case(label, "smc", get.plant, sensor))
+    if b is not None and sensor is Sensor.ENCODERS:
+        nums["smc_fk_bias_rms_angles_rad"] = b
+        if not smc_ok:
+            sc = scenario(label)
+            shrink = 1.0 - sc.controller_params.r / sc.plant_params.r
+            amp = max(sc.reference.amplitude[:2])
+            detail += DETAILS["f.encoders"].format(bias=_mrad(b), amp=amp, peak=_mrad(shrink * amp))
+    if not fl_degrades:
+        detail += DETAILS["f.fl_ok"]
+    nums["fl_inside_band"] = float(fl.converged)
+    holds = fl_degrades and smc_ok
+    # a sensing bias no feedback removes (encoders), or FL not degrading: not the gains
+    return ClaimCheck(
+        cid,
+        get.plant.value,
+        st,
+        holds,
+        nums,
+        detail,
+        source=source,
+        failure="" if holds else "method",
+    )
+
+
+def _claim_f_geometric(get: _Lookup) -> list[ClaimCheck]:
+    """Claims (f') "especially through the geometric parameters" (figs. 16-17) and (f'') fig.
+    18's remark on FL's Zc error."""
     geo, ine, both = get("geometric", "fl"), get("inertial", "fl"), get("uncertain", "fl")
     if geo is None or ine is None or both is None:
-        return out + [
+        return [
             _missing("f'", get.plant, STATEMENTS["f'"]),
             _missing("f''", get.plant, STATEMENTS["f''"]),
         ]
@@ -980,7 +986,7 @@ def _claim_f(get: _Lookup, bias: Mapping[Case, float]) -> list[ClaimCheck]:
     detail = DETAILS["f'"].format(
         geo=_ax(geo.rms_steady), ine=_ax(ine.rms_steady), dm=100 * (1.0 - m_c / m_true), dz=_mm(dz)
     )
-    out.append(ClaimCheck("f'", get.plant.value, STATEMENTS["f'"], holds, nums, detail))
+    out = [ClaimCheck("f'", get.plant.value, STATEMENTS["f'"], holds, nums, detail)]
     nums2 = {
         "fl_geometric_rms_steady_Zc_m": geo.rms_steady[2],
         "fl_uncertain_rms_steady_Zc_m": both.rms_steady[2],
