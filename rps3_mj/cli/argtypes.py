@@ -11,6 +11,7 @@ from typing import Any, NoReturn
 
 __all__ = [
     "OneLineParser",
+    "add_scenario_argument",
     "duration_seconds",
     "positive_number",
     "scenario_name",
@@ -73,6 +74,19 @@ def scenario_name(name: str) -> str:
         close = difflib.get_close_matches(name.strip().lower(), scenarios.names(), n=1)
         hint = f" (did you mean {close[0]!r}?)" if close else ""
         raise argparse.ArgumentTypeError(f"{exc}{hint}") from None
+
+
+def add_scenario_argument(p: argparse.ArgumentParser) -> None:
+    """``--scenario NAME`` (default ``nominal``): a scenario of :mod:`rps3_mj.studies.scenarios`,
+    as :func:`scenario_name` checks it."""
+    from rps3_mj.studies import scenarios
+
+    p.add_argument(
+        "--scenario",
+        type=scenario_name,
+        default="nominal",
+        help=f"one of {', '.join(scenarios.names())} (default: nominal)",
+    )
 
 
 def whole_number(value: str) -> int:

@@ -25,7 +25,7 @@ from typing import Any, TextIO
 
 import numpy as np
 
-from rps3_mj.cli.argtypes import duration_seconds, positive_number, scenario_name
+from rps3_mj.cli.argtypes import add_scenario_argument, duration_seconds, positive_number
 from rps3_mj.cli.formats import sig
 from rps3_mj.cli.session import Session, format_bytes, memory_limit
 from rps3_mj.outputs.plot_worker import PlotWorker
@@ -181,12 +181,7 @@ def add_overwrite_argument(p: argparse.ArgumentParser) -> None:
 
 def add_simulate_arguments(p: argparse.ArgumentParser) -> None:
     """The options of ``rps3 simulate``."""
-    p.add_argument(
-        "--scenario",
-        type=scenario_name,
-        default="nominal",
-        help=f"one of {', '.join(scenarios.names())} (default: nominal)",
-    )
+    add_scenario_argument(p)
     p.add_argument(
         "--controller",
         choices=("smc", "fl", "both"),

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, TextIO
 
-from rps3_mj.cli.argtypes import positive_number
+from rps3_mj.cli.argtypes import positive_number, whole_number
 from rps3_mj.cli.session import format_bytes, memory_limit
 from rps3_mj.cli.simulate import memory_needed
 from rps3_mj.outputs.progress import ProgressBar
@@ -352,16 +352,6 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     return run_sweep(args)
 
 
-def _workers_type(value: str) -> int:
-    try:
-        n = int(value)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--workers must be an integer, got {value!r}") from None
-    if n < 1:
-        raise argparse.ArgumentTypeError(f"--workers must be >= 1, got {n}")
-    return n
-
-
 def add_sweep(subparsers: argparse._SubParsersAction) -> None:
     """Register ``rps3 sweep``."""
     p = subparsers.add_parser(
@@ -381,7 +371,7 @@ def add_sweep(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--out", type=Path, help="output folder (created; resumed if it exists)")
     p.add_argument(
         "--workers",
-        type=_workers_type,
+        type=whole_number,
         default=None,
         help="worker processes (default: the usable CPU cores; with --scheduler local the "
         "LocalCluster's size; with a scheduler address the cluster's threads). Locally at "

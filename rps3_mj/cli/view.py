@@ -14,7 +14,7 @@ import argparse
 import sys
 from typing import Any
 
-from rps3_mj.cli.argtypes import duration_seconds, scenario_name
+from rps3_mj.cli.argtypes import add_scenario_argument, duration_seconds
 from rps3_mj.cli.formats import sig
 
 __all__ = ["add_view", "summary_line"]
@@ -54,8 +54,6 @@ def _cmd_view(args: argparse.Namespace) -> int:
 
 def add_view(subparsers: argparse._SubParsersAction) -> None:
     """Register ``rps3 view``."""
-    from rps3_mj.studies import scenarios
-
     p = subparsers.add_parser(
         "view",
         help="watch a scenario live in MuJoCo's viewer (controller in the loop)",
@@ -64,12 +62,7 @@ def add_view(subparsers: argparse._SubParsersAction) -> None:
         "reference pose. Push the platform with the mouse (double-click it, then "
         "Ctrl + right-drag) to see the controller react. Needs a display.",
     )
-    p.add_argument(
-        "--scenario",
-        type=scenario_name,
-        default="nominal",
-        help=f"one of {', '.join(scenarios.names())} (default: nominal)",
-    )
+    add_scenario_argument(p)
     p.add_argument(
         "--controller",
         choices=("smc", "fl"),
