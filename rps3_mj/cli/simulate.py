@@ -20,6 +20,7 @@ import math
 import os
 import sys
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -321,20 +322,8 @@ def run_simulate(
 
     # the plots' process, warming up (imports) while this one simulates
     with PlotWorker.start() if _plot_worker_pays() else contextlib.nullcontext() as plotter:
-        return _simulate_and_write(
-            args,
-            session,
-            sc,
-            kinds,
-            stems,
-            shared,
-            out_dir,
-            show,
-            video,
-            out_stream,
-            err_stream,
-            plotter,
-        )
+        plan = _Plan(sc, kinds, stems, shared, out_dir, show=show, video=video)
+        return _simulate_and_write(args, session, plan, out_stream, err_stream, plotter)
 
 
 def _make_folder(out_dir: Path) -> None:
@@ -360,21 +349,32 @@ def _plot_worker_pays() -> bool:
     )
 
 
+@dataclass(frozen=True)
+class _Plan:
+    """What ``rps3 simulate`` decided before running: the scenario, the controllers, the file
+    stems per controller and shared (plots, video), the folder, the progress bar, the video."""
+
+    sc: Any
+    kinds: list[str]
+    stems: dict[str, str]
+    shared: str
+    out_dir: Path
+    show: bool
+    video: bool
+
+
 def _simulate_and_write(
     args: argparse.Namespace,
     session: Session,
-    sc: Any,
-    kinds: list[str],
-    stems: dict[str, str],
-    shared: str,
-    out_dir: Path,
-    show: bool,
-    video: bool,
+    plan: _Plan,
     out_stream: TextIO,
     err_stream: TextIO,
     plotter: PlotWorker | None,
 ) -> tuple[int, list[Result]]:
     from rps3_mj.sim.loop import run_scenarios
+
+    sc, kinds, stems, shared, out_dir = plan.sc, plan.kinds, plan.stems, plan.shared, plan.out_dir
+    show, video = plan.show, plan.video
 
     results: list[Result] = []
     rows: list[tuple[str, Metrics]] = []
