@@ -177,7 +177,7 @@ def run_scenario(
 
     Raises:
         TypeError: a list / tuple of scenarios or controller names (:func:`run_scenarios`).
-        and what :func:`simulate` raises.
+        ValueError, WorkspaceError, SingularityError, SimulationDiverged: as :func:`simulate`.
     """
     _refuse_batch(
         "run_scenario",
