@@ -73,6 +73,7 @@ def simulate(
     mj_model: Any = None,
     progress: ProgressFn | None = None,
     metadata: dict[str, Any] | None = None,
+    implementation: Any = None,
 ) -> Result:
     """Run one closed-loop simulation (B runs: :func:`rps3_mj.sim.batch.simulate_batch`).
 
@@ -94,6 +95,10 @@ def simulate(
             is not ``dt``).
         progress: optional callback ``progress(t, duration)`` (s), called ~100 times.
         metadata: extra metadata merged into the result's.
+        implementation: the effects of a real implementation
+            (:class:`rps3_mj.sim.effects.Implementation`: control period, delay, actuator
+            bandwidth, force-rate limit, encoder resolution, pose / rate noise) or None
+            (ideal); see :func:`~rps3_mj.sim.batch.simulate_batch`.
 
     Returns:
         The :class:`Result`, sampled at the control instants 0, control_dt, ..., duration.
@@ -136,6 +141,7 @@ def simulate(
         progress=progress,
         metadata=metadata,
         on_infeasible="raise",
+        implementation=implementation,
     )
     res = batch[0]
     if batch.status[0] == "diverged":
@@ -169,9 +175,11 @@ def run_scenario(
     sensor: Sensor | str = Sensor.POSE,
     mj_model: Any = None,
     progress: ProgressFn | None = None,
+    implementation: Any = None,
 ) -> Result:
     """Simulate a named scenario (``rps3_mj.scenarios``) with the ``"smc"`` or ``"fl"``
-    controller it defines; ``duration`` overrides the scenario's (s).
+    controller it defines; ``duration`` overrides the scenario's (s); ``implementation`` as
+    for :func:`simulate`.
 
     Several scenarios and/or controllers as one batch: :func:`run_scenarios`.
 
@@ -202,6 +210,7 @@ def run_scenario(
         mj_model=mj_model,
         progress=progress,
         metadata=_scenario_metadata(scenario),
+        implementation=implementation,
     )
 
 
@@ -218,6 +227,7 @@ def run_scenarios(
     mj_model: Any = None,
     progress: ProgressFn | None = None,
     threads: int | None = None,
+    implementation: Any = None,
 ) -> BatchResult:
     """Simulate B scenario runs as one batch (:func:`rps3_mj.sim.batch.simulate_batch`).
 
@@ -226,7 +236,7 @@ def run_scenarios(
     both controllers on one scenario. The scenarios must share ``duration`` (or give
     ``duration``, s), ``dt`` and ``control_dt``. Diverged and infeasible runs are marked in the
     :class:`~rps3_mj.sim.batch.BatchResult`, not raised. ``threads``: MuJoCo worker threads
-    (default min(B, CPU count)).
+    (default min(B, CPU count)); ``implementation`` as for :func:`simulate` (all runs).
 
     Raises:
         ValueError: sequences of different lengths, an empty batch, or scenarios on
@@ -264,6 +274,7 @@ def run_scenarios(
         threads=threads,
         progress=progress,
         metadata=[_scenario_metadata(s) for s in scs],
+        implementation=implementation,
     )
 
 
