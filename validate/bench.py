@@ -8,6 +8,9 @@ are noisy: the load average is printed with the results) and the summary is prin
 * ``closed_loop``: the 10 s SMC ``nominal`` run, B = 1, on the MuJoCo plant (pose sensor) vs
   raw ``mj_step`` of the same model (its integrator and dt are named on the line) for the same
   number of steps, replaying the forces of the closed-loop run open loop. Goal <= 1.5.
+* ``custom_law``: the example user law (``docs/examples/pd_gravity.py``) compiled in the loop
+  vs the built-in SMC, the same run on MuJoCo (goal <= 1.2); ``custom_law_python`` the same
+  law as a Python object in the general loop vs compiled.
 * ``effects``: the same run on MuJoCo with every implementation effect on (delay, actuator
   lag, force-rate limit, encoder resolution, pose and rate noise) vs the default run, both
   the compiled loop (``rps3_mj.sim.period``). Goal <= 1.3.
@@ -70,6 +73,7 @@ from benchlib import Line
 ROOT = Path(__file__).resolve().parent.parent
 LINES = (
     "closed_loop",
+    "custom_law",
     "effects",
     "closed_loop_kernel",
     "closed_loop_batch",
@@ -186,6 +190,51 @@ def bench_closed_loop(duration: float, repeat: int = 2) -> list[Line]:
             f"{repeat}, {_loop_name()}; in CPU time {proj_cpu / raw_cpu:.2f}x "
             f"({proj_cpu:.2f} s vs {raw_cpu:.2f} s)",
         )
+    ]
+
+
+def bench_custom_law(duration: float, repeat: int = 2) -> list[Line]:
+    """The example user law (``docs/examples/pd_gravity.py``) in the compiled loop on MuJoCo vs
+    the built-in SMC, same horizon (goal <= 1.2); and the same law as a Python controller
+    object in the general loop vs compiled (a shorter run, same per-step comparison)."""
+    from rps3_mj.control.law import CompiledLaw
+    from rps3_mj.sim.batch import simulate_batch
+    from rps3_mj.studies import scenarios
+
+    example = _load_script("pd_gravity_example", ROOT / "docs" / "examples" / "pd_gravity.py")
+    sc = scenarios.get("nominal")
+    kw = dict(x0=sc.x0, plant_params=sc.plant_params, plant="mujoco")
+
+    def user() -> CompiledLaw:
+        return CompiledLaw(example.pd_gravity, sc.controller_params, [20000.0, 1600.0])
+
+    def best(make, d: float, loop: str = "auto") -> float:
+        simulate_batch(make(), sc.reference, duration=0.05, loop=loop, **kw)  # compile / warm
+        t = float("inf")
+        for _ in range(repeat):
+            t0 = time.perf_counter()
+            simulate_batch(make(), sc.reference, duration=d, loop=loop, **kw)
+            t = min(t, time.perf_counter() - t0)
+        return t
+
+    t_user, t_smc = best(user, duration), best(lambda: sc.controller("smc"), duration)
+    short = min(duration, 1.0)
+    t_py, t_c = best(user, short, "general"), best(user, short)
+    return [
+        Line(
+            "custom_law",
+            t_user / t_smc,
+            f"pd_gravity compiled {t_user:.2f} s",
+            f"built-in SMC {t_smc:.2f} s",
+            f"{duration:g} s nominal on MuJoCo, best of {repeat}; goal <= 1.2",
+        ),
+        Line(
+            "custom_law_python",
+            t_py / t_c,
+            f"as a Python object (general loop) {t_py:.2f} s",
+            f"compiled {t_c:.2f} s",
+            f"pd_gravity, {short:g} s nominal on MuJoCo, best of {repeat}",
+        ),
     ]
 
 
@@ -907,6 +956,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(f"rps3_mj from {Path(rps3_mj.__file__).parent}; {_load()}")
     jobs: dict[str, Callable[[], list[Line]]] = {
         "closed_loop": lambda: bench_closed_loop(args.duration),
+        "custom_law": lambda: bench_custom_law(args.duration),
         "effects": lambda: bench_effects(args.duration),
         "closed_loop_kernel": bench_closed_loop_kernel,
         "closed_loop_batch": lambda: bench_closed_loop_batch(

@@ -75,6 +75,8 @@ from rps3_mj.sim.lockstep import LoopOutput, LoopSpec
 from rps3_mj.sim.plants import AnalyticPlant, MujocoBatch, Plant, Sensor, encoders_to_task
 from rps3_mj.sim.results import ARRAY_FIELDS, Result, software_versions
 from rps3_mj.sim.scenario import Disturbance, disturbance_values
+from rps3_mj.sim.status import Failure, Status
+from rps3_mj.sim.status import message as status_message
 
 __all__ = ["STATUS", "BatchResult", "batch_size", "simulate_batch"]
 
@@ -345,44 +347,76 @@ def _control(
 # --------------------------------------------------------------------------------------------
 # the loop
 # --------------------------------------------------------------------------------------------
+def _general_plant(spec: LoopSpec, res: LoopOutput) -> Any:
+    """The general loop's plant: an :class:`AnalyticPlant` or a :class:`MujocoBatch` (its
+    integrator named in ``res``) of the live runs."""
+    if spec.plant is Plant.ANALYTIC:
+        return AnalyticPlant(list(spec.params), spec.x0, spec.xd0)
+    L = spec.size
+    nthreads = min(L, os.cpu_count() or 1) if spec.threads is None else spec.threads
+    sim = MujocoBatch(
+        list(spec.params), spec.x0, spec.xd0, dt=spec.dt, models=list(spec.models), threads=nthreads
+    )
+    res.integrator = _integrator(sim)
+    return sim
+
+
+def _limited(
+    F: NDArray, lo: NDArray, hi: NDArray, res: LoopOutput, run: NDArray, idx: NDArray
+) -> NDArray:
+    """The force limit (N) on F (L, 3); the saturated samples of the active runs ``idx``
+    counted (NaN counts, as in the compiled period)."""
+    with np.errstate(invalid="ignore"):
+        Fc = np.minimum(np.maximum(F, lo), hi)
+        sat = np.any(Fc != F, axis=1)
+    if idx.size == run.size:
+        res.saturated[run] += sat
+    else:
+        res.saturated[run[idx]] += sat[idx]
+    return Fc
+
+
+def _record_sample(
+    res: LoopOutput, run: NDArray, idx: NDArray, k: int, values: dict[str, Any], sim: Any
+) -> None:
+    """Sample k of the active live runs ``idx`` (batch rows ``run[idx]``) into ``res.rec``
+    (the errors and the loop gap computed only when recorded)."""
+    want = res.rec
+    if "e" in want:
+        values["e"] = values["x"] - values["x_ref"]
+    if "e_dot" in want:
+        values["e_dot"] = values["xd"] - values["xd_ref"]
+    if "loop_violation" in want:
+        values["loop_violation"] = sim.loop_violation_batch()
+    L, B = run.size, res.samples.shape[0]
+    if idx.size == L:
+        if L == B:
+            for name, arr in want.items():
+                arr[:, k] = values[name]
+        else:
+            for name, arr in want.items():
+                arr[run, k] = values[name]
+        res.samples[run] = k + 1
+    else:
+        rows = run[idx]
+        for name, arr in want.items():
+            arr[rows, k] = values[name][idx]
+        res.samples[rows] = k + 1
+
+
 def _general_loop(spec: LoopSpec, res: LoopOutput) -> None:
     """The reference loop: any controller, disturbance callable, plant and sensor. Per
     control period the active runs are measured, the controllers evaluated for the whole
     batch (fused), the forces limited and recorded and the plant advanced for all of them."""
-    plant, sensor, n_ctrl, n_sub = spec.plant, spec.sensor, spec.n_ctrl, spec.n_sub
-    dt, control_dt, run, L = spec.dt, spec.control_dt, spec.run, spec.size
-    n = n_ctrl + 1
-    duration = spec.duration
-    progress = spec.progress
-    rec, samples, div_time, saturated = (res.rec, res.samples, res.divergence_time, res.saturated)
-    active, fail_msg = res.active, res.messages
-    B = samples.shape[0]
-    if plant is Plant.ANALYTIC:
-        sim: Any = AnalyticPlant(list(spec.params), spec.x0, spec.xd0)
-    else:
-        nthreads = min(L, os.cpu_count() or 1) if spec.threads is None else spec.threads
-        sim = MujocoBatch(
-            list(spec.params), spec.x0, spec.xd0, dt=dt, models=list(spec.models), threads=nthreads
-        )
-        res.integrator = _integrator(sim)
+    sensor, n_ctrl, n_sub, dt, control_dt = spec.sensor, spec.n_ctrl, spec.n_sub, spec.dt, spec.control_dt  # fmt: skip
+    run, L, progress = spec.run, spec.size, spec.progress
+    sim = _general_plant(spec, res)
     c_live = list(spec.controllers)
-    estimators = [c.params for c in c_live]
-    fused = _fuse(c_live)
-    x_est = spec.x0.copy()
-    noise = spec.noise
-    flim_l = spec.force_limit
-    ref_tab, ref_of = spec.ref_tab, spec.ref_of
-    if len(ref_tab) > 1:
-        ref_x, ref_xd, ref_xdd = (
-            np.stack([getattr(r, a) for r in ref_tab]) for a in ("x", "xd", "xdd")
-        )
+    estimators, fused = [c.params for c in c_live], _fuse(c_live)
+    x_est, noise, flim_l, ref_of = spec.x0.copy(), spec.noise, spec.force_limit, spec.ref_of
+    ref_rows = [np.stack([getattr(r, a) for r in spec.ref_tab]) for a in ("x", "xd", "xdd")]
     rx, rxd, rxdd = np.empty((L, 3)), np.empty((L, 3)), np.empty((L, 3))
-    dist_live, dist_zero, dist_tab, dist_of = (
-        spec.disturbances,
-        spec.dist_zero,
-        spec.dist_tab,
-        spec.dist_of,
-    )
+    dist_live, dist_zero, dist_tab, dist_of = spec.disturbances, spec.dist_zero, spec.dist_tab, spec.dist_of  # fmt: skip
     n_dist = 0 if dist_tab is None else dist_tab.shape[0]
     sub_t = np.arange(n_sub) * dt
     D = np.zeros((L, n_sub, 3))
@@ -392,39 +426,29 @@ def _general_loop(spec: LoopSpec, res: LoopOutput) -> None:
     limited = bool(np.isfinite(flim_l).any())
     lo, hi = -flim_l[:, None], flim_l[:, None]
     report_every = max(1, n_ctrl // 100)
-    want = dict(rec)
-    need_e, need_ed = "e" in want, "e_dot" in want
-    need_gap = "loop_violation" in want
     state: dict[str, Any] = {"idx": np.arange(L), "changed": False}
 
     def mark(fails: Mapping[int, str], t: float) -> None:
         for j, msg in fails.items():
-            if active[j]:
-                active[j] = False
-                fail_msg[j] = msg
-                div_time[run[j]] = t
+            if res.fail(spec, j, t, msg):
                 state["changed"] = True
 
     def current() -> NDArray:
         if state["changed"]:
-            state["idx"] = np.flatnonzero(active)
+            state["idx"] = np.flatnonzero(res.active)
             state["changed"] = False
         return state["idx"]
 
     try:
-        for k in range(n):
+        for k in range(n_ctrl + 1):
             idx = current()
             if idx.size == 0:
                 break
             t = k * control_dt
             x, xd = sim.state()
             l, S = sim.legs_batch()
-            if len(ref_tab) == 1:
-                rx[:] = ref_tab[0].x[k]
-                rxd[:] = ref_tab[0].xd[k]
-                rxdd[:] = ref_tab[0].xdd[k]
-            else:
-                rx[:], rxd[:], rxdd[:] = ref_x[ref_of, k], ref_xd[ref_of, k], ref_xdd[ref_of, k]
+            for dst, tab in zip((rx, rxd, rxdd), ref_rows, strict=True):
+                dst[:] = tab[0, k] if tab.shape[0] == 1 else tab[ref_of, k]
             if noise is not None:
                 nk = noise[:, k]
             if sensor is Sensor.POSE:
@@ -437,23 +461,13 @@ def _general_loop(spec: LoopSpec, res: LoopOutput) -> None:
                 mark(fk_fail, t)
                 idx = current()
             c_fail = _control(fused, c_live, t, xm, xdm, (rx, rxd, rxdd), idx, out, X0)
-            if limited:
-                with np.errstate(invalid="ignore"):
-                    Fc = np.minimum(np.maximum(F, lo), hi)
-                    sat = np.any(Fc != F, axis=1)
-                if idx.size == L:
-                    saturated[run] += sat
-                else:
-                    saturated[run[idx]] += sat[idx]
-            else:
-                Fc = F
+            Fc = _limited(F, lo, hi, res, run, idx) if limited else F
             if not dist_zero:
-                if dist_tab is None:
-                    D[:] = disturbance_values(dist_live, t + sub_t)
-                elif n_dist == 1:
-                    D[:] = dist_tab[0, k]
-                else:
-                    D[:] = dist_tab[dist_of, k]
+                D[:] = (
+                    disturbance_values(dist_live, t + sub_t)
+                    if dist_tab is None
+                    else dist_tab[0 if n_dist == 1 else dist_of, k]
+                )
             values = {
                 "x": x,
                 "xd": xd,
@@ -466,36 +480,18 @@ def _general_loop(spec: LoopSpec, res: LoopOutput) -> None:
                 "S_dot_star": Sd_star,
                 "l": l,
             }
-            if need_e:
-                values["e"] = x - rx
-            if need_ed:
-                values["e_dot"] = xd - rxd
-            if need_gap:
-                values["loop_violation"] = sim.loop_violation_batch()
-            if idx.size == L:
-                if L == B:
-                    for name, arr in want.items():
-                        arr[:, k] = values[name]
-                else:
-                    for name, arr in want.items():
-                        arr[run, k] = values[name]
-                samples[run] = k + 1
-            else:
-                rows = run[idx]
-                for name, arr in want.items():
-                    arr[rows, k] = values[name][idx]
-                samples[rows] = k + 1
+            _record_sample(res, run, idx, k, values, sim)
             mark(c_fail, t)
             if not np.isfinite(Fc[idx]).all():
                 bad_F = ~np.all(np.isfinite(Fc[idx]), axis=1)
-                mark(
-                    {
-                        int(j): f"controller returned non-finite forces {Fc[j].tolist()}"
-                        for j in idx[bad_F]
-                        if j not in c_fail
-                    },
-                    t,
-                )
+                msg = {
+                    int(j): status_message(
+                        Failure(Status.FORCE_NONFINITE, F=Fc[j]), spec.params[int(j)]
+                    )
+                    for j in idx[bad_F]
+                    if j not in c_fail
+                }
+                mark(msg, t)
             idx = current()
             if k == n_ctrl:
                 mark(sim.finish_batch(idx), t)
@@ -503,10 +499,17 @@ def _general_loop(spec: LoopSpec, res: LoopOutput) -> None:
             if idx.size:
                 mark(sim.step_batch(Fc, None if dist_zero else D, idx, dt, n_sub), t)
             if progress is not None and (k + 1) % report_every == 0:
-                progress((k + 1) * control_dt, float(duration))
+                progress((k + 1) * control_dt, float(spec.duration))
     finally:
         if isinstance(sim, MujocoBatch):
             sim.close()
+
+
+_COMPILED_ONLY = (
+    "implementation: a delay, an actuator bandwidth, a force-rate limit or an encoder "
+    "resolution run in the compiled loop only (controllers with a law_spec, the pose sensor, "
+    "the numba backend); this run needs the general loop"
+)
 
 
 def _effects(impl: Any, dt: float, duration: float) -> dict[str, Any]:
@@ -592,37 +595,34 @@ class _Runs:
         return cast(NDArray[np.float64], np.arange(self.n_ctrl + 1) * self.control_dt)
 
     @classmethod
-    def of(
-        cls,
-        controllers: Any,
-        reference: Any,
-        x0: Any,
-        xd0: Any,
-        plant_params: Any,
-        disturbance: Any,
-        force_limit: Any,
-        mj_model: Any,
-        metadata: Any,
-        sensor_noise: Any,
-        record: Any,
-        threads: Any,
-        *,
-        grid: tuple[Plant, Sensor, Any, Any, Any, Any],
-    ) -> _Runs:
-        """Validate :func:`simulate_batch`'s arguments (ValueError naming the bad one)."""
-        plant, sensor, duration, dt, control_dt, implementation = grid
+    def of(cls, kw: dict[str, Any]) -> _Runs:
+        """Validate :func:`simulate_batch`'s arguments ``kw`` (by name; ValueError naming the
+        bad one)."""
+        plant, sensor = Plant(kw["plant"]), Sensor(kw["sensor"])
+        duration, dt = kw["duration"], kw["dt"]
+        control_dt, threads, record = kw["control_dt"], kw["threads"], kw["record"]
         if not (isinstance(duration, (int, float)) and math.isfinite(duration) and duration > 0):
             raise ValueError(f"duration must be finite and > 0 s, got {duration!r}")
         if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
             raise ValueError(f"dt must be finite and > 0 s, got {dt!r}")
-        effects = _effects(implementation, float(dt), float(duration))
+        effects = _effects(kw["implementation"], float(dt), float(duration))
         if effects["control_period"] is not None:
             control_dt = effects["control_period"]
         n_sub = _steps(control_dt, dt, "control_dt")
         n_ctrl = _steps(duration, control_dt, "duration")
-        per = (controllers, reference, x0, xd0, plant_params, disturbance, force_limit)
-        B = batch_size(*per, mj_model, metadata) or 1
-        ctrls, refs, params = (_per_run(v, B) for v in (controllers, reference, plant_params))
+        per = (
+            "controllers",
+            "reference",
+            "x0",
+            "xd0",
+            "plant_params",
+            "disturbance",
+            "force_limit",
+        )
+        B = batch_size(**{k: kw[k] for k in (*per, "mj_model", "metadata")}) or 1
+        ctrls, refs, params = (
+            _per_run(kw[k], B) for k in ("controllers", "reference", "plant_params")
+        )
         for name, vals, typ in (
             ("plant_params", params, Params),
             ("reference", refs, SinusoidalReference),
@@ -635,7 +635,7 @@ class _Runs:
                 raise ValueError(
                     f"controllers must be FL / SMC controllers, got {type(c).__name__}"
                 )
-        limits = _per_run(force_limit, B)
+        limits = _per_run(kw["force_limit"], B)
         flim = np.empty(B)
         for i, f in enumerate(limits):
             if f is not None and not (isinstance(f, (int, float)) and math.isfinite(f) and f > 0):
@@ -647,13 +647,14 @@ class _Runs:
             raise ValueError(f"unknown record field(s) {unknown}; known: {list(ARRAY_FIELDS)}")
         if threads is not None and int(threads) < 1:
             raise ValueError(f"threads must be >= 1, got {threads!r}")
-        noise = _effect_noise(effects, _noise(sensor_noise, B, n_ctrl + 1), B, n_ctrl + 1)
+        noise = _noise(kw["sensor_noise"], B, n_ctrl + 1)
+        noise = _effect_noise(effects, noise, B, n_ctrl + 1)
         return cls(
             plant, sensor, float(duration), float(dt), float(control_dt), n_sub, n_ctrl,
             ctrls, refs, params,
-            [Disturbance() if d is None else d for d in _per_run(disturbance, B)],
-            limits, flim, _per_run(mj_model, B), _per_run(metadata, B),
-            _states(x0, B, "x0"), _states(xd0, B, "xd0"), noise, fields,
+            [Disturbance() if d is None else d for d in _per_run(kw["disturbance"], B)],
+            limits, flim, _per_run(kw["mj_model"], B), _per_run(kw["metadata"], B),
+            _states(kw["x0"], B, "x0"), _states(kw["xd0"], B, "xd0"), noise, fields,
             None if threads is None else int(threads), effects,
         )  # fmt: skip
 
@@ -887,23 +888,12 @@ def simulate_batch(
             (the WorkspaceError / SingularityError of the first infeasible run, before any
             run starts).
         check_feasibility: False skips the feasibility check (for callers that screened
-            their runs already, e.g. a sweep; all distinct references and geometries R, r,
-            stroke are screened in one batched core evaluation,
-            :func:`~rps3_mj.control.references.feasibility_errors`, ~0.5 ms per geometry
-            over a 10 s horizon); an infeasible run then diverges in the loop instead.
-        loop: ``"auto"`` (a compiled loop where one implements the case:
-            :mod:`rps3_mj.sim.mujoco_rollout` for FL / SMC on MuJoCo with the pose sensor,
-            :mod:`rps3_mj.sim.analytic_rollout` for FL / SMC and :class:`Disturbance` s on
-            the analytic plant with the pose sensor, numba backend; else the general loop)
-            or ``"general"`` (always the general loop: the reference the compiled loops are
-            tested against).
-        implementation: the effects of a real controller and its actuators and sensors
-            (:class:`rps3_mj.sim.effects.Implementation`: control period, delay, actuator
-            bandwidth, force-rate limit, encoder resolution, pose / rate noise), or None
-            (ideal: the control period ``control_dt``, no delay, ideal actuators and
-            sensors). Its ``control_period`` replaces ``control_dt``. Delay, actuator lag,
-            force-rate limit and encoder resolution are run by the compiled loop
-            (:mod:`rps3_mj.sim.period`); a run that needs the general loop refuses them.
+            their runs already, e.g. a sweep); an infeasible run then diverges instead.
+        loop: ``"auto"`` (the compiled loop, :mod:`rps3_mj.sim.period`, where it applies:
+            module docstring) or ``"general"`` (always the general loop).
+        implementation: a :class:`rps3_mj.sim.effects.Implementation` (control period,
+            delay, actuator bandwidth, force-rate limit, encoder resolution, pose / rate
+            noise; its control period replaces ``control_dt``) or None (ideal).
 
     Returns:
         The :class:`BatchResult`.
@@ -911,25 +901,12 @@ def simulate_batch(
     Raises:
         ValueError: bad arguments (shapes, steps, unknown plant / sensor / field).
     """
+    arguments = dict(locals())  # every argument, by name, for _Runs.of
     if on_infeasible not in ("mark", "raise"):
         raise ValueError(f"on_infeasible must be 'mark' or 'raise', got {on_infeasible!r}")
     if loop not in ("auto", "general"):
         raise ValueError(f"loop must be 'auto' or 'general', got {loop!r}")
-    runs = _Runs.of(
-        controllers,
-        reference,
-        x0,
-        xd0,
-        plant_params,
-        disturbance,
-        force_limit,
-        mj_model,
-        metadata,
-        sensor_noise,
-        record,
-        threads,
-        grid=(Plant(plant), Sensor(sensor), duration, dt, control_dt, implementation),
-    )
+    runs = _Runs.of(arguments)
     check0 = time.perf_counter()
     status, errors = _screen(runs, check_feasibility, on_infeasible == "raise")
     wall0 = time.perf_counter()
@@ -941,12 +918,7 @@ def simulate_batch(
             analytic_rollout.run(spec, out)  # the same samples, compiled (its docstring)
         else:
             if runs.effects["compiled_only"]:
-                raise ValueError(
-                    "implementation: a delay, an actuator bandwidth, a force-rate limit or an "
-                    "encoder resolution run in the compiled loop only (controllers with a "
-                    "law_spec, the pose sensor, the numba backend); this run needs the "
-                    "general loop"
-                )
+                raise ValueError(_COMPILED_ONLY)
             _general_loop(spec, out)
     wall = time.perf_counter() - wall0
     metas = [_metadata(runs, spec, out, status, errors, i, wall) for i in range(runs.B)]

@@ -364,6 +364,75 @@ def _plants(spec: LoopSpec, sim: MujocoBatch) -> list[MjPlant]:
     return runs
 
 
+def _drive(
+    blocks: list[tuple[int, int]],
+    chunks: list[NDArray[np.int64]],
+    advance: Any,
+    live: Any,
+    report: Any,
+) -> None:
+    """Every block of control periods ``(k0, k1)`` for the live runs of each chunk, one thread
+    per chunk (runs never interact; each thread takes the GIL only between blocks), with
+    ``report(block)`` called by the calling thread, in block order, once every chunk has
+    finished that block; an exception in a thread stops all and is raised here."""
+    if len(chunks) == 1:
+        for bi, (k0, k1) in enumerate(blocks):
+            if not any(live(int(j)) for j in chunks[0]):
+                break
+            for j in chunks[0]:
+                if live(int(j)):
+                    advance(int(j), k0, k1)
+            report(bi)
+        return
+    done = [0] * len(chunks)
+    stop = threading.Event()
+    cond = threading.Condition()
+    errors: list[BaseException] = []
+
+    def work(w: int) -> None:
+        try:
+            for bi, (k0, k1) in enumerate(blocks):
+                if stop.is_set():
+                    return
+                for j in chunks[w]:
+                    if live(int(j)):
+                        advance(int(j), k0, k1)
+                with cond:
+                    done[w] = bi + 1
+                    cond.notify_all()
+        except BaseException as exc:  # noqa: BLE001 - re-raised by the calling thread
+            errors.append(exc)
+            stop.set()
+            with cond:
+                done[w] = len(blocks)
+                cond.notify_all()
+
+    threads = [
+        threading.Thread(target=work, args=(w,), name=f"rps3-mj-{w}", daemon=True)
+        for w in range(len(chunks))
+    ]
+    for th in threads:
+        th.start()
+    reported = 0
+    try:
+        while reported < len(blocks):
+            with cond:
+                while min(done) <= reported and not errors:
+                    cond.wait(0.5)
+                upto = min(done)
+            if errors:
+                break
+            while reported < upto:
+                report(reported)
+                reported += 1
+    finally:
+        stop.set()
+        for th in threads:
+            th.join()
+    if errors:
+        raise errors[0]
+
+
 def run(spec: LoopSpec, out: LoopOutput) -> None:
     """Run the live runs of ``spec`` to the end (or their divergence) and write ``out``, as
     the general loop does (same samples to rounding, statuses, messages, divergence times,
@@ -425,28 +494,6 @@ def run(spec: LoopSpec, out: LoopOutput) -> None:
     nthreads = max(1, min(int(nthreads), L))
     chunks = [c for c in np.array_split(np.arange(L), nthreads) if c.size]
     progress = spec.progress
-    done = [0] * len(chunks)
-    stop = threading.Event()
-    cond = threading.Condition()
-    errors: list[BaseException] = []
-
-    def work(w: int) -> None:
-        try:
-            for bi, (k0, k1) in enumerate(blocks):
-                if stop.is_set():
-                    return
-                for j in chunks[w]:
-                    if live(int(j)):
-                        advance(int(j), k0, k1)
-                with cond:
-                    done[w] = bi + 1
-                    cond.notify_all()
-        except BaseException as exc:  # noqa: BLE001 - re-raised by the main thread
-            errors.append(exc)
-            stop.set()
-            with cond:
-                done[w] = len(blocks)
-                cond.notify_all()
 
     def report(bi: int) -> None:
         k1 = blocks[bi][1]
@@ -459,39 +506,7 @@ def run(spec: LoopSpec, out: LoopOutput) -> None:
             progress(k1 * cdt, float(spec.duration))
 
     try:
-        if len(chunks) == 1:
-            for bi, (k0, k1) in enumerate(blocks):
-                if not any(live(int(j)) for j in chunks[0]):
-                    break
-                for j in chunks[0]:
-                    if live(int(j)):
-                        advance(int(j), k0, k1)
-                report(bi)
-            return
-        threads = [
-            threading.Thread(target=work, args=(w,), name=f"rps3-mj-{w}", daemon=True)
-            for w in range(len(chunks))
-        ]
-        for th in threads:
-            th.start()
-        reported = 0
-        try:
-            while reported < len(blocks):
-                with cond:
-                    while min(done) <= reported and not errors:
-                        cond.wait(0.5)
-                    upto = min(done)
-                if errors:
-                    break
-                while reported < upto:
-                    report(reported)
-                    reported += 1
-        finally:
-            stop.set()
-            for th in threads:
-                th.join()
-        if errors:
-            raise errors[0]
+        _drive(blocks, chunks, advance, live, report)
     finally:
         rows = spec.run
         out.samples[rows] = ints[:, period.INTS.index("samples")]
