@@ -44,6 +44,7 @@ Everything here is plain Python until compiled: the same functions run in the nu
 
 from __future__ import annotations
 
+import inspect
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -57,8 +58,13 @@ from rps3_mj.model.params import Params
 
 __all__ = [
     "FL",
+    "FLI",
     "LAW_OUTPUTS",
+    "PID",
+    "PROBE_POSE",
     "SMC",
+    "SMC_I",
+    "STA",
     "CompiledLaw",
     "LawModel",
     "LawSpec",
@@ -71,6 +77,7 @@ __all__ = [
     "leg_jacobian",
     "leg_lengths",
     "mass_matrix",
+    "probe",
     "register_jitables",
     "smc_law",
 ]
@@ -289,8 +296,10 @@ def smc_law(meas, ref, gains, model, mem, out):
     _computed_torque(model, meas, ref, edd, out)
 
 
-#: Codes of the built-in laws in ``gains[0]`` of :func:`builtin_law`.
-FL, SMC = 0, 1
+#: Codes of the built-in laws in ``gains[0]`` of :func:`builtin_law`: FL, SMC (this module),
+#: FLI and SMC_I (:mod:`rps3_mj.control.integral_action`), PID (:mod:`rps3_mj.control.pid`),
+#: STA (:mod:`rps3_mj.control.super_twisting`).
+FL, SMC, FLI, PID, STA, SMC_I = 0, 1, 2, 3, 4, 5
 
 
 def builtin_law(meas, ref, gains, model, mem, out):
@@ -303,6 +312,14 @@ def builtin_law(meas, ref, gains, model, mem, out):
         fl_law(meas, ref, g, model, mem, out)
     elif code == SMC:
         smc_law(meas, ref, g, model, mem, out)
+    elif code == FLI:
+        integral_action.fli_law(meas, ref, g, model, mem, out)
+    elif code == PID:
+        pid.pid_law(meas, ref, g, model, mem, out)
+    elif code == STA:
+        super_twisting.sta_law(meas, ref, g, model, mem, out)
+    elif code == SMC_I:
+        integral_action.smc_i_law(meas, ref, g, model, mem, out)
     else:
         for c in range(3):
             out[0, c] = math.nan
@@ -320,8 +337,18 @@ _JITABLE: list[Callable[..., Any]] = [
     _computed_torque,
     fl_law,
     smc_law,
-    builtin_law,
 ]
+
+
+def _jitables() -> list[Callable[..., Any]]:
+    """Every function the compiled :func:`builtin_law` calls, callees first."""
+    return [
+        *_JITABLE,
+        *integral_action.JITABLE,
+        *pid.JITABLE,
+        *super_twisting.JITABLE,
+        builtin_law,
+    ]
 
 
 def register_jitables() -> None:
@@ -330,7 +357,7 @@ def register_jitables() -> None:
     from rps3_mj.model import jit
 
     core.register_jitables()
-    jit.register(_JITABLE)
+    jit.register(_jitables())
 
 
 # --------------------------------------------------------------------------------------------
@@ -379,6 +406,8 @@ class CompiledLaw:
         name: the controller's name (metadata; default the function's name).
         control_dt: the control period (s) the law is told in ``model.dt`` when evaluated
             outside the loop (the loop passes its own).
+        force_limit: the actuator limit (N) the law is told in ``model.force_limit`` when
+            evaluated outside the loop (inf: none; the loop passes its own).
     """
 
     def __init__(
@@ -390,6 +419,7 @@ class CompiledLaw:
         memory: int = 0,
         name: str | None = None,
         control_dt: float = 1e-3,
+        force_limit: float = math.inf,
     ) -> None:
         if not callable(function):
             raise TypeError(f"function must be a callable law, got {type(function).__name__}")
@@ -403,7 +433,9 @@ class CompiledLaw:
         self.memory = int(memory)
         self.name: str = name or str(getattr(function, "__name__", "law"))
         self.control_dt = float(control_dt)
+        self.force_limit = float(force_limit)
         self._mem: NDArray[np.float64] | None = None
+        probe(self.law_spec(), dt=self.control_dt, force_limit=self.force_limit)
 
     def law_spec(self) -> LawSpec:
         """The :class:`LawSpec` the compiled loop runs."""
@@ -438,7 +470,7 @@ class CompiledLaw:
         n = X.shape[0]
         if self._mem is None or self._mem.shape[0] != n:
             self._mem = np.zeros((n, self.memory))
-        model = law_model(self.params, self.control_dt)
+        model = law_model(self.params, self.control_dt, force_limit=self.force_limit)
         res = np.full((n, 4, 3), np.nan)
         meas = np.zeros((4, 3))
         ref = np.zeros((3, 3))
@@ -471,3 +503,75 @@ class CompiledLaw:
             "memory": self.memory,
             "model_params": self.params.to_dict(),
         }
+
+
+#: The task pose (rad, rad, m) at which :func:`probe` calls a law: level, at the home height.
+PROBE_POSE = (0.0, 0.0, 0.5)
+
+
+def probe(
+    spec: LawSpec,
+    params: Params | None = None,
+    *,
+    dt: float = 1e-3,
+    force_limit: float = math.inf,
+) -> None:
+    """Call a law once, in plain Python, before any run: at rest at :data:`PROBE_POSE` with
+    the reference there too (legs measured by the controller's model), the spec's gains and
+    a zero memory. :class:`CompiledLaw` calls it when it is made.
+
+    Args:
+        spec: the law (its ``function``, ``gains``, ``memory`` and ``name``).
+        params: the controller's model (default ``spec.model``).
+        dt: the control period (s) in ``model.dt``; force_limit: ``model.force_limit`` (N).
+
+    Raises:
+        ValueError: one line naming the law and what is wrong: it does not take the six
+            arguments ``(meas, ref, gains, model, mem, out)``, it raised (e.g. it reads a field
+            of the model that does not exist, or writes a wrong shape), or the leg forces
+            ``out[0]`` it left are not 3 finite numbers.
+    """
+    name = spec.name
+    fn = getattr(spec.function, "py_func", spec.function)  # a numba dispatcher: its Python
+    try:
+        sig = inspect.signature(fn)
+    except (TypeError, ValueError):  # a builtin or C function: no signature to read
+        sig = None
+    if sig is not None:
+        try:
+            sig.bind(*range(6))
+        except TypeError:
+            raise ValueError(
+                f"law {name!r} must take the 6 arguments (meas, ref, gains, model, mem, out), "
+                f"its signature is {sig}"
+            ) from None
+    model = law_model(spec.model if params is None else params, dt, force_limit=force_limit)
+    x = np.array(PROBE_POSE)
+    meas = np.zeros((4, 3))
+    meas[0] = x
+    leg_lengths(model, x, meas[2])
+    ref = np.zeros((3, 3))
+    ref[0] = x
+    for a in (meas, ref):
+        a.setflags(write=False)
+    mem = np.zeros(spec.memory)
+    out = np.full((4, 3), math.nan)
+    try:
+        with np.errstate(all="ignore"):
+            fn(meas, ref, spec.gains, model, mem, out)
+    except Exception as exc:  # noqa: BLE001 - any failure of user code: reported as one line
+        what = " ".join(str(exc).split()) or "(no message)"
+        raise ValueError(
+            f"law {name!r} raised {type(exc).__name__} when probed at rest at the home pose "
+            f"x = {list(PROBE_POSE)}: {what}"
+        ) from None
+    F = out[0]
+    if not np.all(np.isfinite(F)):
+        raise ValueError(
+            f"law {name!r} returned leg forces out[0] = {F.tolist()} when probed at rest at the "
+            f"home pose x = {list(PROBE_POSE)}: it must write 3 finite forces (N)"
+        )
+
+
+# The other built-in laws (their modules import the model quantities above from here).
+from rps3_mj.control import integral_action, pid, super_twisting  # noqa: E402
