@@ -25,8 +25,14 @@ from typing import Any
 
 import numpy as np
 
-from rps3_mj.control.law import FLI, SMC_I, inverse_dynamics
-from rps3_mj.control.law_controller import LawController, axis_gain
+from rps3_mj.control.law import (
+    FLI,
+    SMC_I,
+    LawController,
+    axis_gain,
+    integrate_unless_saturated,
+    inverse_dynamics,
+)
 
 __all__ = [
     "FLI_GAINS",
@@ -37,7 +43,6 @@ __all__ = [
     "IntegralSlidingMode",
     "SMCIGains",
     "fli_law",
-    "integrate_unless_saturated",
     "smc_i_law",
 ]
 
@@ -45,16 +50,6 @@ __all__ = [
 # --------------------------------------------------------------------------------------------
 # the laws (numba jitables; plain Python on the numpy path)
 # --------------------------------------------------------------------------------------------
-def integrate_unless_saturated(model, F, mem, rate):
-    """Conditional integration: ``mem[c] += rate[c] * model.dt`` (c = 0, 1, 2) unless some
-    ``|F_i|`` exceeds ``model.force_limit`` (N), the module's anti-windup."""
-    for i in range(3):
-        if abs(F[i]) > model.force_limit:
-            return
-    for c in range(3):
-        mem[c] += rate[c] * model.dt
-
-
 def fli_law(meas, ref, gains, model, mem, out):
     """Feedback linearization with integral action (task-space PID on the linearized plant):
     ``e''* = -Kd e' - Kp e - Ki int(e) dt`` per axis, then ``F = M~ S'* + V~`` (eq. 42).
@@ -117,7 +112,7 @@ def smc_i_law(meas, ref, gains, model, mem, out):
 
 #: This module's jitables (callees first), registered by
 #: :func:`rps3_mj.control.law.register_jitables`.
-JITABLE = [integrate_unless_saturated, fli_law, smc_i_law]
+JITABLE = [fli_law, smc_i_law]
 
 
 # --------------------------------------------------------------------------------------------
@@ -210,7 +205,7 @@ SMC_I_GAINS = SMCIGains(lam=15.0, eta=2.0, eps=(8.0, 8.0, 10.0), boundary=(0.02,
 
 class FeedbackLinearizationIntegral(LawController):
     """``fli``: feedback linearization with integral action and conditional anti-windup
-    (:func:`fli_law`). Args as :class:`rps3_mj.control.law_controller.LawController`
+    (:func:`fli_law`). Args as :class:`rps3_mj.control.law.LawController`
     (``params``, ``gains`` a :class:`FLIGains`, ``control_dt``, ``force_limit``)."""
 
     name = "fli"
@@ -222,7 +217,7 @@ class FeedbackLinearizationIntegral(LawController):
 
 class IntegralSlidingMode(LawController):
     """``smc_i``: sliding mode on an integral sliding surface (:func:`smc_i_law`). Args as
-    :class:`rps3_mj.control.law_controller.LawController` (``gains`` a :class:`SMCIGains`)."""
+    :class:`rps3_mj.control.law.LawController` (``gains`` a :class:`SMCIGains`)."""
 
     name = "smc_i"
     code = SMC_I

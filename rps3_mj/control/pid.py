@@ -16,7 +16,7 @@ tabulated offline), so the law stays "encoders alone". The integral removes what
 e_l' = 0, zero integral) F = G(x_r) exactly: the platform is held.
 
 Anti-windup: conditional integration against ``model.force_limit``
-(:func:`rps3_mj.control.integral_action.integrate_unless_saturated`).
+(:func:`rps3_mj.control.law.integrate_unless_saturated`).
 """
 
 from __future__ import annotations
@@ -27,9 +27,15 @@ from typing import Any
 
 import numpy as np
 
-from rps3_mj.control.integral_action import integrate_unless_saturated
-from rps3_mj.control.law import PID, gravity_forces, leg_jacobian, leg_lengths
-from rps3_mj.control.law_controller import LawController, axis_gain
+from rps3_mj.control.law import (
+    PID,
+    LawController,
+    axis_gain,
+    gravity_forces,
+    integrate_unless_saturated,
+    leg_jacobian,
+    leg_lengths,
+)
 
 __all__ = ["JITABLE", "PID_GAINS", "LegPID", "PIDGains", "pid_law"]
 
@@ -109,7 +115,7 @@ PID_GAINS = PIDGains.triple_pole(32.0, 15.0)
 
 class LegPID(LawController):
     """``pid``: decentralised leg-space PID with gravity compensation at the reference
-    (:func:`pid_law`). Args as :class:`rps3_mj.control.law_controller.LawController`
+    (:func:`pid_law`). Args as :class:`rps3_mj.control.law.LawController`
     (``gains`` a :class:`PIDGains`)."""
 
     name = "pid"

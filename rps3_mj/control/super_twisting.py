@@ -28,8 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from rps3_mj.control.law import STA, inverse_dynamics
-from rps3_mj.control.law_controller import LawController, axis_gain
+from rps3_mj.control.law import STA, LawController, axis_gain, inverse_dynamics
 
 __all__ = ["JITABLE", "STA_GAINS", "STA_RATE_BOUND", "STAGains", "SuperTwisting", "sta_law"]
 
@@ -121,7 +120,7 @@ STA_GAINS = STAGains.for_perturbation_rate(15.0, STA_RATE_BOUND)
 
 class SuperTwisting(LawController):
     """``sta``: super-twisting sliding mode on the paper's ``s`` (:func:`sta_law`). Args as
-    :class:`rps3_mj.control.law_controller.LawController` (``gains`` a :class:`STAGains`)."""
+    :class:`rps3_mj.control.law.LawController` (``gains`` a :class:`STAGains`)."""
 
     name = "sta"
     code = STA

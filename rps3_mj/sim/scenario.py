@@ -22,13 +22,32 @@ from rps3_mj.control.controllers import (
     SMCGains,
     matched_perturbation_bound,
 )
+from rps3_mj.control.integral_action import (
+    FLI_GAINS,
+    SMC_I_GAINS,
+    FeedbackLinearizationIntegral,
+    IntegralSlidingMode,
+)
+from rps3_mj.control.law import LawController
+from rps3_mj.control.pid import PID_GAINS, LegPID
 from rps3_mj.control.references import SinusoidalReference
+from rps3_mj.control.super_twisting import STA_GAINS, SuperTwisting
 from rps3_mj.model.params import Params
 
 __all__ = ["CONTROLLER_NAMES", "Disturbance", "DisturbanceKind", "Scenario", "disturbance_values"]
 
-#: The controllers a scenario can build.
-CONTROLLER_NAMES = ("smc", "fl")
+#: The controllers a scenario can build, by name: the paper's two (``smc``, ``fl``), then
+#: FL with integral action (``fli``), leg-space PID with gravity compensation (``pid``),
+#: super-twisting SMC (``sta``) and SMC on an integral sliding surface (``smc_i``).
+CONTROLLER_NAMES = ("smc", "fl", "fli", "pid", "sta", "smc_i")
+
+#: The controllers a scenario carries no gains for, with each module's justified defaults.
+_LAWS: dict[str, tuple[type[LawController], Any]] = {
+    "fli": (FeedbackLinearizationIntegral, FLI_GAINS),
+    "pid": (LegPID, PID_GAINS),
+    "sta": (SuperTwisting, STA_GAINS),
+    "smc_i": (IntegralSlidingMode, SMC_I_GAINS),
+}
 
 
 class DisturbanceKind(StrEnum):
@@ -171,19 +190,38 @@ class Scenario:
         r = self.reference(t)
         return matched_perturbation_bound(self.controller_params, r.x, r.xd, self.disturbance.peak)
 
-    def controller(self, kind: str) -> FeedbackLinearization | SlidingModeController:
-        """Build the ``"smc"`` or ``"fl"`` controller of this scenario.
+    def controller(
+        self, kind: str, gains: Any = None
+    ) -> FeedbackLinearization | SlidingModeController | LawController:
+        """Build the controller named ``kind`` (one of :data:`CONTROLLER_NAMES`) for this
+        scenario: its controller model, control period and actuator limit.
 
-        The SMC is given the disturbance's matched-perturbation bound, so ``eps > f_m`` is
-        checked (its ``margin`` attribute reports ``eps / f_m``).
+        ``gains`` (the controller's gains record, e.g. an
+        :class:`~rps3_mj.control.integral_action.FLIGains` for ``"fli"``) replaces the default:
+        the scenario's ``fl_gains``/``smc_gains`` for ``fl``/``smc``, each module's default
+        (e.g. :data:`~rps3_mj.control.integral_action.FLI_GAINS`) for the others. The SMC is
+        given the disturbance's matched-perturbation bound, so ``eps > f_m`` is checked (its
+        ``margin`` attribute reports ``eps / f_m``).
         """
         if kind == "fl":
-            return FeedbackLinearization(self.controller_params, self.fl_gains)
+            return FeedbackLinearization(self.controller_params, gains or self.fl_gains)
         if kind == "smc":
             return SlidingModeController(
-                self.controller_params, self.smc_gains, perturbation_bound=self.perturbation_bound()
+                self.controller_params,
+                gains or self.smc_gains,
+                perturbation_bound=self.perturbation_bound(),
             )
-        raise ValueError(f"unknown controller {kind!r}; expected one of {CONTROLLER_NAMES}")
+        if kind in _LAWS:
+            cls, default = _LAWS[kind]
+            return cls(
+                self.controller_params,
+                default if gains is None else gains,
+                control_dt=self.control_dt,
+                force_limit=self.force_limit,
+            )
+        raise ValueError(
+            f"unknown controller {kind!r}; expected one of {', '.join(CONTROLLER_NAMES)}"
+        )
 
     def to_dict(self) -> dict:
         """JSON-ready description of every value."""
