@@ -70,7 +70,7 @@ def test_defaults() -> None:
     args = cli.build_parser().parse_args(["simulate"])
     assert (args.scenario, args.controller, args.plant, str(args.out)) == (
         "nominal",
-        "both",
+        ("smc", "fl"),  # --controller both
         "mujoco",
         "rps3_out",
     )

@@ -6,6 +6,10 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import oracle_kinematics as ok
@@ -361,3 +365,23 @@ def test_a_bad_law_is_one_line_at_setup(fn, match) -> None:
 def test_probe_passes_the_built_in_laws() -> None:
     for name in CONTROLLER_NAMES[2:]:
         law.probe(scenarios.get("nominal").controller(name).law_spec())
+
+
+def test_the_example_user_law_runs(tmp_path) -> None:
+    """docs/examples/pd_gravity.py as a script: exit 0, one line, the error shrinks."""
+    script = Path(__file__).resolve().parents[1] / "docs" / "examples" / "pd_gravity.py"
+    proc = subprocess.run(
+        [sys.executable, str(script), "--duration", "0.2"],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        cwd=tmp_path,
+        check=False,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.startswith("pd_gravity on the analytic plant"), proc.stdout
+    first, last = (
+        np.array(v.split(), dtype=float) for v in re.findall(r"\[([^\]]*)\]", proc.stdout)
+    )
+    np.testing.assert_array_equal(first, [100.0, 100.0, 50.0])  # the scenario's off-track
+    assert np.all(last < first / 10.0), proc.stdout  # PD at 25 1/s: settled within 0.2 s

@@ -10,7 +10,10 @@ from collections.abc import Callable
 from typing import Any, NoReturn
 
 __all__ = [
+    "CONTROLLER_GROUPS",
     "OneLineParser",
+    "add_controller_argument",
+    "controller_list",
     "duration_seconds",
     "positive_number",
     "scenario_name",
@@ -95,3 +98,67 @@ def size_arg(value: str) -> tuple[int, int]:
         return parse_size(value)
     except ValueError as exc:
         raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+#: Names that stand for several controllers in ``--controller``: ``both`` keeps meaning the
+#: paper's two; ``all`` is every controller a scenario builds
+#: (:data:`rps3_mj.sim.scenario.CONTROLLER_NAMES`).
+CONTROLLER_GROUPS = {"both": ("smc", "fl"), "all": None}
+
+
+def controller_list(value: str) -> tuple[str, ...]:
+    """``--controller``: a comma-separated list of controller names (case-insensitive, each
+    once, in the order given), ``both`` (smc,fl) or ``all``; an unknown name is a one-line
+    error that lists the known ones."""
+    from rps3_mj.sim.scenario import CONTROLLER_NAMES
+
+    out: list[str] = []
+    for part in value.split(","):
+        name = part.strip().lower()
+        if name in CONTROLLER_GROUPS:
+            names = CONTROLLER_GROUPS[name] or CONTROLLER_NAMES
+        elif name in CONTROLLER_NAMES:
+            names = (name,)
+        else:
+            close = difflib.get_close_matches(name, CONTROLLER_NAMES, n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            known = ", ".join((*CONTROLLER_NAMES, *CONTROLLER_GROUPS))
+            raise argparse.ArgumentTypeError(
+                f"unknown controller {part.strip()!r}{hint}; known: {known} "
+                f"(a comma-separated list, e.g. smc,fl,fli)"
+            )
+        out += [n for n in names if n not in out]
+    return tuple(out)
+
+
+def add_controller_argument(
+    parser: argparse.ArgumentParser,
+    *,
+    default: str,
+    most: int | None = None,
+    what: str = "controller(s) to run",
+) -> None:
+    """The one declaration of ``--controller`` (``rps3 simulate``, ``rps3 view``): parsed by
+    :func:`controller_list` into a tuple of names; ``most`` caps how many (``rps3 view`` runs
+    one), a longer list is a one-line usage error."""
+    from rps3_mj.sim.scenario import CONTROLLER_NAMES
+
+    def parse(value: str) -> tuple[str, ...]:
+        names = controller_list(value)
+        if most is not None and len(names) > most:
+            raise argparse.ArgumentTypeError(
+                f"at most {most} controller{'s' if most > 1 else ''} here, got "
+                f"{len(names)} ({','.join(names)})"
+            )
+        return names
+
+    parse.__name__ = "controller list"  # argparse names the type in its messages
+    parser.add_argument(
+        "--controller",
+        type=parse,
+        default=parse(default),
+        metavar="NAMES" if most != 1 else "NAME",
+        help=f"{what}: {'a comma-separated list of ' if most != 1 else 'one of '}"
+        f"{', '.join(CONTROLLER_NAMES)}"
+        f"{'; both = smc,fl, all = every one' if most != 1 else ''} (default: {default})",
+    )

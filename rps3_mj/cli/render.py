@@ -28,6 +28,7 @@ from rps3_mj.outputs.renderer import DEFAULT_CAMERA, DEFAULT_SIZE, Quality
 from rps3_mj.outputs.video import DEFAULT_MAX_FRAMES
 
 __all__ = [
+    "MAX_PANELS",
     "add_render",
     "add_render_arguments",
     "check_output_folder",
@@ -36,6 +37,11 @@ __all__ = [
     "render_options_from_args",
     "run_render",
 ]
+
+
+#: The most results (controllers) one video shows side by side (``rps3 render``,
+#: ``rps3 simulate --video``): four panels of 320 px in the default 1280 px width.
+MAX_PANELS = 4
 
 
 def check_output_folder(out: Path) -> list[Path]:
@@ -93,6 +99,10 @@ def run_render(args: argparse.Namespace) -> int:
     opts = render_options_from_args(args)
     session.activity = "checking the inputs"
     sources = [Path(p) for p in args.results]
+    if len(sources) > MAX_PANELS:
+        raise ValueError(
+            f"rps3 render shows at most {MAX_PANELS} results side by side, got {len(sources)}"
+        )
     for src in sources:
         if src.resolve() == out.resolve():
             raise ValueError(f"--out {out} is one of the results to render")
@@ -177,7 +187,7 @@ def add_render_arguments(parser: argparse.ArgumentParser, *, positional: bool = 
             "results",
             nargs="+",
             metavar="RESULT.npz",
-            help="saved result(s); two or more render side by side",
+            help="saved result(s); two to four render side by side",
         )
         parser.add_argument(
             "--out", "-o", required=True, metavar="VIDEO.mp4", help="the H.264 mp4 to write"

@@ -25,12 +25,19 @@ from typing import Any, TextIO
 
 import numpy as np
 
-from rps3_mj.cli.argtypes import duration_seconds, positive_number, scenario_name
+from rps3_mj.cli.argtypes import (
+    add_controller_argument,
+    controller_list,
+    duration_seconds,
+    positive_number,
+    scenario_name,
+)
 from rps3_mj.cli.formats import sig
 from rps3_mj.cli.session import Session, format_bytes, memory_limit
 from rps3_mj.outputs.plot_worker import PlotWorker
 from rps3_mj.outputs.progress import ProgressBar
 from rps3_mj.sim.results import ARRAY_FIELDS, Metrics, Result, metrics, result_files
+from rps3_mj.sim.scenario import SLIDING_CONTROLLERS
 from rps3_mj.studies import scenarios
 
 __all__ = [
@@ -187,12 +194,7 @@ def add_simulate_arguments(p: argparse.ArgumentParser) -> None:
         default="nominal",
         help=f"one of {', '.join(scenarios.names())} (default: nominal)",
     )
-    p.add_argument(
-        "--controller",
-        choices=("smc", "fl", "both"),
-        default="both",
-        help="controller(s) to run (default: both)",
-    )
+    add_controller_argument(p, default="both")
     p.add_argument(
         "--plant",
         choices=("mujoco", "analytic"),
@@ -249,7 +251,7 @@ def _planned(
     files += [
         out_dir / f"{shared}_{name}.png"
         for name in PLOT_NAMES
-        if name != "sliding" or "smc" in kinds
+        if name != "sliding" or any(k in SLIDING_CONTROLLERS for k in kinds)
     ]
     if video:
         files.append(out_dir / f"{shared}.mp4")
@@ -271,7 +273,9 @@ def run_simulate(
     if session is None:
         session = Session("simulate", overwrite=getattr(args, "overwrite", False))
     sc = scenarios.get(args.scenario)
-    kinds = ["smc", "fl"] if args.controller == "both" else [args.controller]
+    kinds = list(
+        controller_list(args.controller) if isinstance(args.controller, str) else args.controller
+    )
     duration = sc.duration if args.duration is None else float(args.duration)
     show = err_stream.isatty() if args.progress is None else bool(args.progress)
     out_dir = Path(args.out)
@@ -298,9 +302,14 @@ def run_simulate(
             f"(--max-memory GB to change it)"
         )
     if video:
-        from rps3_mj.cli.render import render_options_from_args
+        from rps3_mj.cli.render import MAX_PANELS, render_options_from_args
         from rps3_mj.outputs import video as render
 
+        if len(kinds) > MAX_PANELS:
+            raise ValueError(
+                f"--video shows at most {MAX_PANELS} controllers side by side, got {len(kinds)} "
+                f"({','.join(kinds)}): give --controller at most {MAX_PANELS} names"
+            )
         opts = render_options_from_args(args)
         render.check_video_request(
             duration=duration,

@@ -1,6 +1,6 @@
 """``rps3 view``: a scenario live in MuJoCo's interactive viewer, the controller in the loop.
 
-``rps3 view [--scenario S] [--controller smc|fl] [--duration S]`` opens
+``rps3 view [--scenario S] [--controller NAME] [--duration S]`` opens
 ``mujoco.viewer.launch_passive`` on the scene the scenario's plant calls for (loaded with
 ``rps3_mj.mj.loader.load``), runs the controller at real time with the reference ghost, and returns
 when the window is closed (or after ``--duration`` seconds of simulated time). Without a display
@@ -14,7 +14,7 @@ import argparse
 import sys
 from typing import Any
 
-from rps3_mj.cli.argtypes import duration_seconds, scenario_name
+from rps3_mj.cli.argtypes import add_controller_argument, duration_seconds, scenario_name
 from rps3_mj.cli.formats import sig
 
 __all__ = ["add_view", "summary_line"]
@@ -47,8 +47,9 @@ def _cmd_view(args: argparse.Namespace) -> int:
         sys.stderr.write(f"rps3 view: error: {problem}\n")
         return 2
     sc = scenarios.get(args.scenario)
-    stats = viewer.view(sc, args.controller, duration=args.duration)
-    sys.stdout.write(summary_line(sc.name, args.controller, stats, args.duration) + "\n")
+    (name,) = args.controller
+    stats = viewer.view(sc, name, duration=args.duration)
+    sys.stdout.write(summary_line(sc.name, name, stats, args.duration) + "\n")
     return 0
 
 
@@ -70,12 +71,7 @@ def add_view(subparsers: argparse._SubParsersAction) -> None:
         default="nominal",
         help=f"one of {', '.join(scenarios.names())} (default: nominal)",
     )
-    p.add_argument(
-        "--controller",
-        choices=("smc", "fl"),
-        default="smc",
-        help="controller in the loop (default: smc)",
-    )
+    add_controller_argument(p, default="smc", most=1, what="controller in the loop")
     p.add_argument(
         "--duration",
         type=duration_seconds,

@@ -34,12 +34,21 @@ from rps3_mj.control.references import SinusoidalReference
 from rps3_mj.control.super_twisting import STA_GAINS, SuperTwisting
 from rps3_mj.model.params import Params
 
-__all__ = ["CONTROLLER_NAMES", "Disturbance", "DisturbanceKind", "Scenario", "disturbance_values"]
+__all__ = [
+    "CONTROLLER_NAMES",
+    "SLIDING_CONTROLLERS",
+    "Disturbance",
+    "DisturbanceKind",
+    "Scenario",
+    "disturbance_values",
+]
 
 #: The controllers a scenario can build, by name: the paper's two (``smc``, ``fl``), then
 #: FL with integral action (``fli``), leg-space PID with gravity compensation (``pid``),
 #: super-twisting SMC (``sta``) and SMC on an integral sliding surface (``smc_i``).
 CONTROLLER_NAMES = ("smc", "fl", "fli", "pid", "sta", "smc_i")
+#: The controllers whose law records a sliding variable s (the others record NaN).
+SLIDING_CONTROLLERS = ("smc", "sta", "smc_i")
 
 #: The controllers a scenario carries no gains for, with each module's justified defaults.
 _LAWS: dict[str, tuple[type[LawController], Any]] = {
