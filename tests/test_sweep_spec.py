@@ -66,7 +66,7 @@ def spec(**sections):
         ({"grid": {"mismatch.scale": []}}, "grid.mismatch.scale"),
         ({"study": {"duration": 0.0105}}, "study.duration"),
         ({"study": {"scenario": "windy"}}, "study.scenario"),
-        ({"study": {"controllers": ["smc", "pid"]}}, "study.controllers"),
+        ({"study": {"controllers": ["smc", "pd"]}}, "study.controllers"),
     ],
 )
 def test_invalid_spec_is_one_line_naming_the_key(sections, key):

@@ -22,6 +22,7 @@ the band and stayed inside it over the steady window on every axis), ``smc_eps_m
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
 from typing import Any, TypeVar
@@ -145,7 +146,10 @@ def _controller(point: PointSpec, d: Draw, controller: str) -> Any:
     """The run's controller (its model is the draw's controller parameters)."""
     if controller == "fl":
         return FeedbackLinearization(_feasible(d.controller_params), point.fl_gains)
-    return SlidingModeController(_feasible(d.controller_params), point.smc_gains)
+    if controller == "smc":
+        return SlidingModeController(_feasible(d.controller_params), point.smc_gains)
+    believed = dataclasses.replace(point.scenario, controller_params=_feasible(d.controller_params))
+    return believed.controller(controller, point.law_gains.get(controller))
 
 
 def _feasible(value: _T | None) -> _T:

@@ -5,7 +5,7 @@ vary around it. Sections and keys (every other key is an error naming it):
 
 ``[study]``
     ``name`` (str), ``scenario`` (str, default ``"nominal"``), ``controllers`` (list of
-    ``"smc"``/``"fl"``, default both), ``plant`` (``"analytic"``/``"mujoco"``), ``sensor``
+    :data:`~rps3_mj.sim.scenario.CONTROLLER_NAMES`, default ``["smc", "fl"]``), ``plant`` (``"analytic"``/``"mujoco"``), ``sensor``
     (``"pose"``/``"encoders"``), ``duration`` (s), ``samples`` (draws per grid point), ``seed``
     (int >= 0), ``chunk`` (runs per chunk; default: chosen when the study starts from the
     run count, the plant and the worker count, see
@@ -39,9 +39,16 @@ vary around it. Sections and keys (every other key is an error naming it):
 ``[gains.fl]`` / ``[gains.smc]``
     ``omega`` (FL double pole, 1/s) or ``kp``, ``kd``; SMC ``gamma``, ``eta``, ``beta``,
     ``eps``, ``boundary`` (scalars or 3 values) and ``switching``. Default: the scenario's.
+``[gains.fli]`` / ``[gains.pid]`` / ``[gains.sta]`` / ``[gains.smc_i]``
+    the fields of :class:`~rps3_mj.control.integral_action.FLIGains` (``kp``, ``kd``,
+    ``ki``), :class:`~rps3_mj.control.pid.PIDGains` (``kp``, ``ki``, ``kd``),
+    :class:`~rps3_mj.control.super_twisting.STAGains` (``gamma``, ``k1``, ``k2``),
+    :class:`~rps3_mj.control.integral_action.SMCIGains` (``lam``, ``eta``, ``eps``,
+    ``boundary``), scalars or 3 values. Default: each law's own (e.g. ``FLI_GAINS``).
 ``[grid]``
     ``"section.key" = [values]``: a full-factorial grid over any of the scalar keys above
     (e.g. ``"mismatch.scale" = [0, 1, 2]``, ``"gains.fl.omega" = [10, 15, 20]``,
+    ``"gains.fli.ki" = [0, 1000, 3375]``,
     ``"study.sensor" = ["pose", "encoders"]``); ``samples`` draws are made at every point;
     at most :data:`MAX_GRID_POINTS` points.
 
@@ -68,6 +75,9 @@ from pathlib import Path
 from typing import Any
 
 from rps3_mj.control.controllers import FLGains, SMCGains, Switching
+from rps3_mj.control.integral_action import FLI_GAINS, SMC_I_GAINS, FLIGains, SMCIGains
+from rps3_mj.control.pid import PID_GAINS, PIDGains
+from rps3_mj.control.super_twisting import STA_GAINS, STAGains
 from rps3_mj.sim.scenario import CONTROLLER_NAMES, Scenario
 from rps3_mj.studies import scenarios
 
@@ -128,6 +138,14 @@ _DIST_KEYS = {"amplitude", "frequency", "onset"}
 _NOISE_KEYS = {"pose_std", "pose_rate_std", "encoder_std", "encoder_rate_std"}
 _FL_KEYS = {"omega", "kp", "kd"}
 _SMC_KEYS = {"gamma", "eta", "beta", "eps", "boundary", "switching"}
+#: ``[gains.<law>]`` of the controllers beyond the paper's two: the gains record, its default
+#: and its keys (each one value or 3, per axis or per leg); the keys that may be 0.
+_LAW_GAINS: dict[str, tuple[type, Any, tuple[str, ...], frozenset[str]]] = {
+    "fli": (FLIGains, FLI_GAINS, ("kp", "kd", "ki"), frozenset({"ki"})),
+    "pid": (PIDGains, PID_GAINS, ("kp", "ki", "kd"), frozenset({"ki"})),
+    "sta": (STAGains, STA_GAINS, ("gamma", "k1", "k2"), frozenset()),
+    "smc_i": (SMCIGains, SMC_I_GAINS, ("lam", "eta", "eps", "boundary"), frozenset()),
+}
 
 
 class SpecError(ValueError):
@@ -291,6 +309,8 @@ class PointSpec:
         noise: ``{"pose_std": (3,), "pose_rate_std": (3,), "encoder_std": (3,),
             "encoder_rate_std": (3,)}``.
         fl_gains, smc_gains: controller gains.
+        law_gains: ``{name: gains record}`` of the other controllers (``fli``, ``pid``,
+            ``sta``, ``smc_i``; each law's default unless ``[gains.<name>]`` says).
         band: (3,) success band (rad, rad, m); steady_fraction: steady window fraction.
     """
 
@@ -314,6 +334,7 @@ class PointSpec:
     smc_gains: SMCGains
     band: tuple[float, float, float]
     steady_fraction: float
+    law_gains: dict = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -431,8 +452,10 @@ def _grid_key_ok(key: str) -> bool:
     if len(parts) == 2 and parts[0] == "noise":
         return parts[1] in _NOISE_KEYS
     if len(parts) == 3 and parts[0] == "gains":
-        return (parts[1] == "fl" and parts[2] in _FL_KEYS) or (
-            parts[1] == "smc" and parts[2] in _SMC_KEYS
+        return (
+            (parts[1] == "fl" and parts[2] in _FL_KEYS)
+            or (parts[1] == "smc" and parts[2] in _SMC_KEYS)
+            or (parts[1] in _LAW_GAINS and parts[2] in _LAW_GAINS[parts[1]][2])
         )
     return False
 
@@ -555,7 +578,7 @@ def _parse_point(raw: dict, index: int, grid_values: dict) -> PointSpec:
                 f"noise.{name}: noise on the {other} sensor, but study.sensor = {sensor!r}"
             )
 
-    gains_tab = _check_keys(raw.get("gains", {}), {"fl", "smc"}, "gains")
+    gains_tab = _check_keys(raw.get("gains", {}), {"fl", "smc", *_LAW_GAINS}, "gains")
     fl_tab = _check_keys(gains_tab.get("fl", {}), _FL_KEYS, "gains.fl")
     smc_tab = _check_keys(gains_tab.get("smc", {}), _SMC_KEYS, "gains.smc")
     try:
@@ -588,6 +611,7 @@ def _parse_point(raw: dict, index: int, grid_values: dict) -> PointSpec:
         smc = SMCGains(**smc_kw)
     except ValueError as exc:
         raise SpecError(f"gains.smc: {exc}") from None
+    law_gains = _law_gains(gains_tab)
 
     # a fixed plant must be a valid manipulator (drawn ones are checked per run)
     fixed = {
@@ -618,7 +642,24 @@ def _parse_point(raw: dict, index: int, grid_values: dict) -> PointSpec:
         smc_gains=smc,
         band=band,
         steady_fraction=steady,
+        law_gains=law_gains,
     )
+
+
+def _law_gains(gains_tab: dict) -> dict:
+    """The gains records of the controllers of :data:`_LAW_GAINS` from ``[gains.<name>]``."""
+    out = {}
+    for name, (cls, default, keys, zero_ok) in _LAW_GAINS.items():
+        tab = _check_keys(gains_tab.get(name, {}), set(keys), f"gains.{name}")
+        kw = {}
+        for k in keys:
+            key, value = f"gains.{name}.{k}", tab.get(k, list(getattr(default, k)))
+            kw[k] = _triple(value, key, nonneg=True) if k in zero_ok else _gain(value, key)
+        try:
+            out[name] = cls(**kw)
+        except ValueError as exc:
+            raise SpecError(f"gains.{name}: {exc}") from None
+    return out
 
 
 def parse_spec(raw: dict, *, text: str = "") -> StudySpec:
@@ -639,7 +680,7 @@ def parse_spec(raw: dict, *, text: str = "") -> StudySpec:
     name = study.get("name", "study")
     if not isinstance(name, str) or not name:
         raise SpecError(f"study.name: expected a non-empty string, got {name!r}")
-    ctrls = study.get("controllers", list(CONTROLLER_NAMES))
+    ctrls = study.get("controllers", ["smc", "fl"])  # the paper's two unless named
     if isinstance(ctrls, str):
         ctrls = [ctrls]
     if (
