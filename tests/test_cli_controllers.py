@@ -4,41 +4,20 @@ listed in one line (exit 2), at most one for ``rps3 view`` and four side by side
 from __future__ import annotations
 
 import argparse
-import os
-import shutil
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
+from test_cli_hardening import one_line, rps3
 
 from rps3_mj.cli.argtypes import controller_list
 from rps3_mj.sim.results import Result
 from rps3_mj.sim.scenario import CONTROLLER_NAMES
 
-RPS3 = Path(shutil.which("rps3") or Path(sys.executable).with_name("rps3"))
-
-
-def rps3(*args: str, cwd: Path) -> subprocess.CompletedProcess:
-    env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
-    return subprocess.run(
-        [str(RPS3), *args],
-        check=False,
-        cwd=cwd,
-        capture_output=True,
-        text=True,
-        timeout=600,
-        env=env,
-    )
-
 
 def error_line(proc: subprocess.CompletedProcess) -> str:
     """Exit 2, no traceback, one line on stderr: that line."""
-    assert proc.returncode == 2, proc.stderr
-    assert "Traceback" not in proc.stderr, proc.stderr
-    lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1, proc.stderr
-    return lines[0]
+    return one_line(proc, 2)
 
 
 def test_controller_lists() -> None:

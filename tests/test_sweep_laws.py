@@ -4,21 +4,18 @@
 from __future__ import annotations
 
 import pytest
+from test_sweep_spec import spec as sweep_spec
 
 from rps3_mj.control.integral_action import FLI_GAINS
 from rps3_mj.control.super_twisting import STA_GAINS
 from rps3_mj.studies.robustness.runs import run_chunk
-from rps3_mj.studies.robustness.spec import SpecError, parse_spec
+from rps3_mj.studies.robustness.spec import SpecError
 
 
 def spec(**sections):
-    raw = {"study": {"name": "t", "duration": 0.2, "samples": 1, "seed": 7, "chunk": 4}}
-    for k, v in sections.items():
-        if k == "study":
-            raw["study"].update(v)
-        else:
-            raw[k] = v
-    return parse_spec(raw)
+    """A one-sample spec, four runs a chunk (test_sweep_spec's helper)."""
+    study = {"samples": 1, "chunk": 4, **sections.pop("study", {})}
+    return sweep_spec(study=study, **sections)
 
 
 def test_law_gains_default_table_and_grid() -> None:
