@@ -115,6 +115,7 @@ def controller_list(value: str) -> tuple[str, ...]:
     out: list[str] = []
     for part in value.split(","):
         name = part.strip().lower()
+        names: tuple[str, ...]
         if name in CONTROLLER_GROUPS:
             names = CONTROLLER_GROUPS[name] or CONTROLLER_NAMES
         elif name in CONTROLLER_NAMES:

@@ -21,13 +21,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from rps3_mj.control.law import (
     FLI,
     SMC_I,
+    GainLike,
     LawController,
     axis_gain,
     integrate_unless_saturated,
@@ -132,6 +133,10 @@ class FLIGains:
     kd: tuple[float, float, float]
     ki: tuple[float, float, float]
 
+    if TYPE_CHECKING:  # what the generated __init__ accepts (normalized by __post_init__)
+
+        def __init__(self, kp: GainLike, kd: GainLike, ki: GainLike) -> None: ...
+
     def __post_init__(self) -> None:
         for name in ("kp", "kd"):
             object.__setattr__(self, name, axis_gain(getattr(self, name), f"FLIGains.{name}"))
@@ -174,6 +179,16 @@ class SMCIGains:
     eta: tuple[float, float, float]
     eps: tuple[float, float, float]
     boundary: tuple[float, float, float] = (0.02, 0.02, 0.02)
+
+    if TYPE_CHECKING:  # what the generated __init__ accepts (normalized by __post_init__)
+
+        def __init__(
+            self,
+            lam: GainLike,
+            eta: GainLike,
+            eps: GainLike,
+            boundary: GainLike = (0.02, 0.02, 0.02),
+        ) -> None: ...
 
     def __post_init__(self) -> None:
         for name in ("lam", "eta", "eps", "boundary"):

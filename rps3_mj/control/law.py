@@ -67,6 +67,7 @@ __all__ = [
     "SMC_I",
     "STA",
     "CompiledLaw",
+    "GainLike",
     "LawController",
     "LawGains",
     "LawModel",
@@ -593,6 +594,10 @@ def probe(
 # --------------------------------------------------------------------------------------------
 # a built-in law as a controller object (the laws' modules below subclass it)
 # --------------------------------------------------------------------------------------------
+#: A per-axis (or per-leg) gain as given to a gains record: a scalar (broadcast) or 3 values.
+GainLike = float | ArrayLike
+
+
 def axis_gain(
     value: float | ArrayLike, name: str, *, positive: bool = True
 ) -> tuple[float, float, float]:
@@ -642,7 +647,7 @@ class LawController:
     each run its own controller).
     """
 
-    name: ClassVar[str] = ""
+    name: str = ""
     code: ClassVar[int] = -1
     memory: ClassVar[int] = 0
     gains_type: ClassVar[type] = object
@@ -662,7 +667,7 @@ class LawController:
         if not (math.isfinite(control_dt) and control_dt > 0.0):
             raise ValueError(f"control_dt must be > 0 s, got {control_dt!r}")
         self.params = params
-        self.gains = gains
+        self.gains: Any = gains
         self.control_dt = float(control_dt)
         self.force_limit = math.inf if force_limit is None else float(force_limit)
         self._law = CompiledLaw(

@@ -23,12 +23,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from rps3_mj.control.law import (
     PID,
+    GainLike,
     LawController,
     axis_gain,
     gravity_forces,
@@ -82,6 +83,10 @@ class PIDGains:
     kp: tuple[float, float, float]
     ki: tuple[float, float, float]
     kd: tuple[float, float, float]
+
+    if TYPE_CHECKING:  # what the generated __init__ accepts (normalized by __post_init__)
+
+        def __init__(self, kp: GainLike, ki: GainLike, kd: GainLike) -> None: ...
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "kp", axis_gain(self.kp, "PIDGains.kp"))

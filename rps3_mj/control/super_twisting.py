@@ -24,11 +24,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from rps3_mj.control.law import STA, LawController, axis_gain, inverse_dynamics
+from rps3_mj.control.law import STA, GainLike, LawController, axis_gain, inverse_dynamics
 
 __all__ = ["JITABLE", "STA_GAINS", "STA_RATE_BOUND", "STAGains", "SuperTwisting", "sta_law"]
 
@@ -77,6 +77,10 @@ class STAGains:
     gamma: tuple[float, float, float]
     k1: tuple[float, float, float]
     k2: tuple[float, float, float]
+
+    if TYPE_CHECKING:  # what the generated __init__ accepts (normalized by __post_init__)
+
+        def __init__(self, gamma: GainLike, k1: GainLike, k2: GainLike) -> None: ...
 
     def __post_init__(self) -> None:
         for name in ("gamma", "k1", "k2"):
