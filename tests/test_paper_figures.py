@@ -174,7 +174,7 @@ def test_case_validation() -> None:
     with pytest.raises(ValueError, match="analytic plant gives the true state"):
         rp.Case("nominal", "smc", Plant.ANALYTIC, Sensor.ENCODERS)
     with pytest.raises(ValueError, match=r"Case\.controller"):
-        rp.Case("nominal", "pid")
+        rp.Case("nominal", "pd")
     c = rp.Case("step", "smc", "mujoco", "encoders", "sign")
     assert c.key == "mujoco/encoders/step/smc-sign"
     assert c.build().smc_gains.switching is Switching.SIGN

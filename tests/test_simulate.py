@@ -248,7 +248,7 @@ def test_bad_input_raises_before_running() -> None:
     with pytest.raises(ValueError, match="unknown scenario"):
         scenarios.get("step+sine")
     with pytest.raises(ValueError, match="unknown controller"):
-        sc.controller("pid")
+        sc.controller("pd")
     with pytest.raises(ValueError):
         simulate(
             sc.controller("fl"),
