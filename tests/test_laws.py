@@ -249,6 +249,19 @@ def test_sta_force_is_continuous_across_the_surface() -> None:
     assert jumps["sta", 1e-10] < 0.02 * jumps["sta", 1e-6]
 
 
+def test_sta_reaches_the_surface_in_finite_time_and_stays() -> None:
+    """From |s0| = gamma |e0| = 1.5 (the nominal scenario's off-track), s enters the band
+    |s| <= 2 k2 dt^2 = 1.6e-4 by t = 0.2 s and stays in it: the sampled super-twisting
+    algorithm's accuracy is O(dt^2) (Levant 1993; ~1e-4 measured), where an exponential
+    reaching at the surface's 15 1/s would still be at 1.5 e^-3 ~ 0.07."""
+    sc = dataclasses.replace(scenarios.get("nominal"), duration=0.4)
+    r = run_scenario(sc, "sta", plant="analytic")
+    band = 2.0 * max(STA_GAINS.k2) * sc.control_dt**2
+    s = np.abs(r.s)
+    assert np.max(s[0]) == pytest.approx(1.5)
+    assert np.all(s[r.t >= 0.2] < band)
+
+
 def test_sta_integrates_v_with_the_control_period() -> None:
     """v' = -k2 sgn(s): one period moves v by -k2 sgn(s) dt per axis."""
     ref = _ref([0.0, 0.0, 0.5])
