@@ -179,7 +179,8 @@ def add_render_arguments(parser: argparse.ArgumentParser, *, positional: bool = 
 
     Args:
         parser: the (sub)command parser.
-        positional: add the positional ``results`` (one .npz, or two for side by side) and
+        positional: add the positional ``results`` (one .npz, or up to :data:`MAX_PANELS` side
+            by side) and
             ``--out``; ``False`` adds only the video options (e.g. for ``rps3 simulate --video``).
     """
     if positional:

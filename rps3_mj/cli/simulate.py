@@ -236,7 +236,7 @@ def add_simulate_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--video",
         action="store_true",
-        help="render an mp4 of the run(s) right after simulating (two controllers: "
+        help="render an mp4 of the run(s) right after simulating (2 to 4 controllers: "
         "side by side); the video options below apply",
     )
     from rps3_mj.cli.render import add_render_arguments
