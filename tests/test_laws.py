@@ -11,6 +11,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import mujoco
 import numpy as np
 import oracle_kinematics as ok
 import pytest
@@ -32,6 +33,8 @@ from rps3_mj.control.integral_action import (
 from rps3_mj.control.pid import PID_GAINS, LegPID, pid_law
 from rps3_mj.control.references import ReferenceSample
 from rps3_mj.control.super_twisting import STA_GAINS, STAGains, SuperTwisting, sta_law
+from rps3_mj.mj import analysis, builder
+from rps3_mj.model import kinematics
 from rps3_mj.sim.loop import run_scenario
 from rps3_mj.sim.scenario import CONTROLLER_NAMES
 from rps3_mj.studies import scenarios
@@ -194,6 +197,22 @@ def test_pid_at_rest_on_the_reference_applies_the_gravity_forces(x) -> None:
     # central differences with h = 1e-6 m on lengths O(0.5 m): truncation ~1e-12,
     # rounding ~1e-16 / 1e-6 = 1e-10 relative
     np.testing.assert_allclose(F, _statics(x, ASYM), rtol=1e-7)
+
+
+def test_pid_gravity_compensation_is_mujocos_static_leg_forces() -> None:
+    """The same forces from the ground truth: MuJoCo's mj_inverse at rest (qfrc_bias, the
+    constraint loads solved onto the legs, rps3_mj.mj.analysis.inverse_leg_forces)."""
+    m = builder.build(ASYM, visual=False)
+    d = mujoco.MjData(m)
+    rng = np.random.default_rng(5)
+    for _ in range(5):
+        x = np.array([rng.uniform(-0.2, 0.2), rng.uniform(-0.2, 0.2), rng.uniform(0.4, 0.6)])
+        q = kinematics.full_pose(x, ASYM)
+        F_mj, residual = analysis.inverse_leg_forces(m, d, q, np.zeros(3), np.zeros(3), params=ASYM)
+        F = _call(pid_law, x, np.zeros(3), _ref(x), PID_GAINS.row(), np.zeros(3))[0]
+        # two least-squares / linear solves on O(100 N) loads: measured 4e-15 relative
+        assert residual < 1e-8
+        np.testing.assert_allclose(F, F_mj, rtol=1e-10)
 
 
 def test_pid_is_decentralised_on_the_encoders() -> None:
