@@ -34,7 +34,7 @@ from rps3_mj.control.pid import PID_GAINS, LegPID, pid_law
 from rps3_mj.control.references import ReferenceSample
 from rps3_mj.control.super_twisting import STA_GAINS, STAGains, SuperTwisting, sta_law
 from rps3_mj.mj import analysis, builder
-from rps3_mj.model import kinematics
+from rps3_mj.model import jit, kinematics
 from rps3_mj.sim.loop import run_scenario
 from rps3_mj.sim.scenario import CONTROLLER_NAMES
 from rps3_mj.studies import scenarios
@@ -417,3 +417,36 @@ def test_the_example_user_law_runs(tmp_path) -> None:
     )
     np.testing.assert_array_equal(first, [100.0, 100.0, 50.0])  # the scenario's off-track
     assert np.all(last < first / 10.0), proc.stdout  # PD at 25 1/s: settled within 0.2 s
+
+
+def _one_law_factory(digest: int):
+    def one_law(meas, ref, gains, model, mem, out):
+        if digest == 0:
+            return
+        law.builtin_law(meas, ref, gains, model, mem, out)
+
+    return one_law
+
+
+def test_the_laws_compile_and_equal_their_python() -> None:
+    """Every built-in law compiles with numba (through builtin_law's dispatch) and computes
+    what its plain Python does, bit for bit (forces, s, x''*, S'* and the memory update)."""
+    law.register_jitables()
+    kernel = jit.compile_cached(_one_law_factory, (*law.jit_modules(), sys.modules[__name__]))
+    model = law.law_model(ASYM, 1e-3, force_limit=3000.0)
+    meas = np.zeros((4, 3))
+    meas[0], meas[1] = [0.05, -0.03, 0.52], [0.1, 0.2, -0.1]
+    law.leg_lengths(model, meas[0], meas[2])
+    J = np.zeros((3, 3))
+    law.leg_jacobian(model, meas[0], J)
+    meas[3] = J @ meas[1]
+    ref = _ref([0.0, 0.0, 0.5], [0.1, 0.0, 0.05], [0.3, 0.1, -0.2])
+    for name, (cls, gains) in NEW.items():
+        g = cls(ASYM, gains).law_spec().gains
+        mem_c, mem_p = np.array([0.01, -0.02, 0.003]), np.array([0.01, -0.02, 0.003])
+        out_c, out_p = np.full((4, 3), np.nan), np.full((4, 3), np.nan)
+        kernel(meas, ref, g, model, mem_c, out_c)
+        law.builtin_law(meas, ref, g, model, mem_p, out_p)
+        np.testing.assert_array_equal(out_c, out_p, err_msg=name)
+        np.testing.assert_array_equal(mem_c, mem_p, err_msg=name)
+        assert np.all(np.isfinite(out_c[0])), name

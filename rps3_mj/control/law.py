@@ -46,8 +46,10 @@ from __future__ import annotations
 
 import inspect
 import math
+import sys
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from types import ModuleType
 from typing import Any, ClassVar, NamedTuple, Protocol
 
 import numpy as np
@@ -79,6 +81,7 @@ __all__ = [
     "gravity_forces",
     "integrate_unless_saturated",
     "inverse_dynamics",
+    "jit_modules",
     "law_model",
     "leg_jacobian",
     "leg_lengths",
@@ -367,6 +370,13 @@ def _jitables() -> list[Callable[..., Any]]:
         *super_twisting.JITABLE,
         builtin_law,
     ]
+
+
+def jit_modules() -> tuple[ModuleType, ...]:
+    """The modules whose functions a compiled caller of :func:`builtin_law` runs: the core,
+    this module and the modules of the other built-in laws (the ``deps`` of
+    :func:`rps3_mj.model.jit.compile_cached`, so that a change in any law recompiles)."""
+    return (core, sys.modules[__name__], integral_action, pid, super_twisting)
 
 
 def register_jitables() -> None:
