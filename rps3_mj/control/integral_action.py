@@ -56,12 +56,12 @@ def fli_law(meas, ref, gains, model, mem, out):
     ``e''* = -Kd e' - Kp e - Ki int(e) dt`` per axis, then ``F = M~ S'* + V~`` (eq. 42).
 
     With an exact model each axis obeys ``e''' + Kd e'' + Kp e' + Ki e = f'``: a constant
-    matched perturbation f leaves no steady error. With ``Ki = 0`` the law is :func:`fl_law`
+    matched perturbation f leaves no steady error. With ``Ki = 0`` the law is :func:`~rps3_mj.control.law.fl_law`
     exactly (the same operations in the same order).
 
     Gains: ``[Kp (3) (1/s^2), Kd (3) (1/s), Ki (3) (1/s^3)]``. Memory (3): ``int(e) dt``
     (rad s, rad s, m s), conditional anti-windup (module docstring). ``out[1]`` (s) is NaN.
-    Needs from the model: :func:`inverse_dynamics` (M~, V~, J_x), ``dt``, ``force_limit``.
+    Needs from the model: :func:`~rps3_mj.control.law.inverse_dynamics` (M~, V~, J_x), ``dt``, ``force_limit``.
     """
     edd = np.empty(3)
     e = np.empty(3)
@@ -92,7 +92,7 @@ def smc_i_law(meas, ref, gains, model, mem, out):
 
     Gains: ``[lambda (3) (1/s), eta (3) (1/s), eps (3) (rad/s^2, rad/s^2, m/s^2),
     Phi (3) (rad/s, rad/s, m/s)]``. Memory (3): ``int(e) dt``, conditional anti-windup.
-    Needs from the model: :func:`inverse_dynamics`, ``dt``, ``force_limit``.
+    Needs from the model: :func:`~rps3_mj.control.law.inverse_dynamics`, ``dt``, ``force_limit``.
     """
     edd = np.empty(3)
     e = np.empty(3)

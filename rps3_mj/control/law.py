@@ -30,8 +30,14 @@ The law may call the model quantities of this module, which evaluate the physics
 (:mod:`rps3_mj.model.core`) for the controller's model at a task state: :func:`inverse_dynamics`
 (``F = M~(q) S'* + V~(q, S)`` for a commanded x'', eq. 42), :func:`gravity_forces`
 (``V~(q, 0)``), :func:`leg_lengths` (the inverse kinematics), :func:`leg_jacobian` (J_x = dl/dx),
-:func:`mass_matrix` (M~) and :func:`bias_forces` (V~). The built-in laws (:func:`fl_law`,
-:func:`smc_law`) use exactly these: there is no other door into the loop.
+:func:`mass_matrix` (M~) and :func:`bias_forces` (V~), and :func:`integrate_unless_saturated`
+(conditional integration against ``model.force_limit``). The built-in laws use exactly these:
+:func:`fl_law` and :func:`smc_law` here, ``fli_law`` and ``smc_i_law``
+(:mod:`rps3_mj.control.integral_action`), ``pid_law`` (:mod:`rps3_mj.control.pid`) and
+``sta_law`` (:mod:`rps3_mj.control.super_twisting`), dispatched by :func:`builtin_law` on its
+code; there is no other door into the loop. :class:`LawController` is the controller object of
+a built-in law; :func:`probe` calls a law once before any run and says in one line what is
+wrong with it.
 
 A :class:`LawSpec` (the law, the gains row per run, the memory size, a name) is what the
 loop needs; :meth:`rps3_mj.control.controllers.FeedbackLinearization.law_spec` and the other
@@ -67,6 +73,9 @@ __all__ = [
     "PROBE_POSE",
     "SMC",
     "SMC_I",
+    "SMC_SATURATION",
+    "SMC_SIGMOID",
+    "SMC_SIGN",
     "STA",
     "CompiledLaw",
     "GainLike",
@@ -253,8 +262,8 @@ def bias_forces(model, x, xd, V):
 
 def integrate_unless_saturated(model, F, mem, rate):
     """Conditional integration: ``mem[c] += rate[c] * model.dt`` (c = 0, 1, 2) unless some
-    ``|F_i|`` exceeds ``model.force_limit`` (N), the anti-windup of the built-in laws with integral action
-    (conditional integration, :mod:`rps3_mj.control.integral_action`)."""
+    ``|F_i|`` exceeds ``model.force_limit`` (N): the anti-windup of the built-in laws with
+    integral action (:mod:`rps3_mj.control.integral_action`, :mod:`rps3_mj.control.pid`)."""
     for i in range(3):
         if abs(F[i]) > model.force_limit:
             return

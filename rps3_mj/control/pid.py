@@ -1,7 +1,7 @@
 """``pid``: decentralised leg-space PID with gravity compensation, the industrial baseline.
 
 Each actuator runs its own PID on its own leg error, from the leg encoders alone; the only
-model the law uses is the inverse kinematics and the gravity forces at the REFERENCE pose:
+model the law uses is the inverse kinematics and the gravity forces at the REFERENCE pose::
 
     l_r = l(x_r),  l_r' = J_x(x_r) x_r'                  (inverse kinematics of the reference)
     e_l = l_r - l,  e_l' = l_r' - S                        (l, S: the encoders, meas[2], meas[3])
@@ -47,8 +47,8 @@ def pid_law(meas, ref, gains, model, mem, out):
 
     Gains: ``[Kp (3) (N/m), Ki (3) (N/(m s)), Kd (3) (N s/m)]`` per leg. Memory (3):
     ``int(e_l) dt`` (m s), conditional anti-windup. ``out[1:]`` (s, x''*, S'*) are NaN.
-    Needs from the model: :func:`leg_lengths`, :func:`leg_jacobian` and
-    :func:`gravity_forces` at the reference pose, ``dt``, ``force_limit``; from the sensors
+    Needs from the model: :func:`~rps3_mj.control.law.leg_lengths`, :func:`~rps3_mj.control.law.leg_jacobian` and
+    :func:`~rps3_mj.control.law.gravity_forces` at the reference pose, ``dt``, ``force_limit``; from the sensors
     only ``meas[2]`` (l) and ``meas[3]`` (S).
     """
     lr = np.empty(3)

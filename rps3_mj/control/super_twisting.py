@@ -2,7 +2,7 @@
 variable ``s = e' + gamma e`` (eq. 41), e = x - x_r, x = (phi, theta, Zc) (rad, rad, m).
 
 Per axis, with the computed-torque map of eq. (42) (so that ``s' = e''* + gamma e' + f``,
-f the matched perturbation):
+f the matched perturbation)::
 
     e''* = -gamma e' - k1 |s|^(1/2) sgn(s) + v,     v' = -k2 sgn(s)
 
@@ -40,7 +40,7 @@ def sta_law(meas, ref, gains, model, mem, out):
 
     Gains: ``[gamma (3) (1/s), k1 (3) ((rad or m)^(1/2) / s^(3/2)), k2 (3) (rad/s^3 or
     m/s^3)]``. Memory (3): v (rad/s^2, rad/s^2, m/s^2). ``out[1]`` is s.
-    Needs from the model: :func:`inverse_dynamics`, ``dt``.
+    Needs from the model: :func:`~rps3_mj.control.law.inverse_dynamics`, ``dt``.
     """
     edd = np.empty(3)
     sg = np.empty(3)
