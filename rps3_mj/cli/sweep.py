@@ -54,7 +54,7 @@ EXAMPLE_SPEC = """\
 [study]
 name = "example"
 scenario = "nominal"          # nominal, step, sine, uncertain, uncertain+step, uncertain+sine
-controllers = ["smc", "fl"]   # every draw is run with each controller (paired comparison)
+controllers = ["smc", "fl"]   # each draw runs with each (paired); also fli, pid, sta, smc_i
 plant = "analytic"            # or "mujoco" (slower)
 sensor = "pose"               # or "encoders": leg lengths + the controller's forward kinematics
 duration = 1.5                # s per run (the paper's runs last 10 s)
@@ -369,7 +369,8 @@ def add_sweep(subparsers: argparse._SubParsersAction) -> None:
         help="Monte-Carlo study / parameter sweep from a TOML spec (resumable)",
         description="Run a robustness study: random draws of parameters, model mismatch, "
         "disturbances, initial off-track and sensor noise, and/or a grid over "
-        "any of them, with SMC and FL, in chunks on local processes or Dask. "
+        "any of them, with the controllers it names (SMC and FL by default; also fli, pid, "
+        "sta, smc_i), in chunks on local processes or Dask. "
         "Writes summary.csv (one row per run), figures/ and report.md to --out. "
         "Re-running the same command on the same --out resumes.",
         epilog="Dask: pip install 'rps3_mj[dask]'. On a cluster, start 'dask scheduler' on "
