@@ -26,12 +26,19 @@ from typing import Any, TextIO
 
 import numpy as np
 
-from rps3_mj.cli.argtypes import add_scenario_argument, duration_seconds, positive_number
+from rps3_mj.cli.argtypes import (
+    add_controller_argument,
+    add_scenario_argument,
+    controller_list,
+    duration_seconds,
+    positive_number,
+)
 from rps3_mj.cli.formats import sig
 from rps3_mj.cli.session import Session, format_bytes, memory_limit
 from rps3_mj.outputs.plot_worker import PlotWorker
 from rps3_mj.outputs.progress import ProgressBar
 from rps3_mj.sim.results import ARRAY_FIELDS, Metrics, Result, metrics, result_files
+from rps3_mj.sim.scenario import SLIDING_CONTROLLERS
 from rps3_mj.studies import scenarios
 
 __all__ = [
@@ -146,22 +153,28 @@ FIRST_RUN_NOTICE = (
 def kernels_cached(plant: str, sensor: str = "pose") -> bool:
     """Whether numba's on-disk cache holds the compiled kernels a ``rps3 simulate`` of this
     plant and sensor uses (:func:`rps3_mj.model.jit.cache_is_fresh`; a file-system check,
-    numba is not imported): the physics core, the reference screen, and the plant's compiled
-    loop (MuJoCo plant) or the control law (the general loop of the other cases)."""
+    numba is not imported): the physics core, the reference screen, and the one control
+    period's kernel (:mod:`rps3_mj.sim.period`) or, for the general loop (encoder sensor),
+    the law evaluator (:func:`rps3_mj.control.law.evaluate`)."""
     from rps3_mj.model import jit
 
     pkg = Path(__file__).resolve().parent.parent
     core = str(pkg / "model" / "core.py")
-    ctl = str(pkg / "control" / "controllers.py")
+    laws = [
+        str(pkg / "control" / f"{m}.py")
+        for m in ("law", "integral_action", "pid", "super_twisting")
+    ]
     need = [(core, []), (str(pkg / "control" / "references.py"), [core])]
+    period = str(pkg / "sim" / "period.py")
+    sim = [str(pkg / "sim" / f"{m}.py") for m in ("status", "period")]
     if plant == "mujoco" and sensor == "pose":
-        need.append(
-            (str(pkg / "sim" / "mujoco_rollout.py"), [core, ctl, str(pkg / "mj" / "state.py")])
-        )
+        plant_files = [str(pkg / "sim" / "mujoco_rollout.py"), str(pkg / "mj" / "state.py")]
+        need.append((period, [core, *laws, *sim, *plant_files, str(pkg / "mj" / "native.py")]))
     elif plant == "analytic" and sensor == "pose":
-        need.append((str(pkg / "sim" / "analytic_rollout.py"), [core, ctl]))
-    else:
-        need.append((ctl, [core]))
+        plant_files = [str(pkg / "sim" / f"{m}.py") for m in ("analytic_rollout", "rk4")]
+        need.append((period, [core, *laws, *sim, *plant_files]))
+    else:  # the general loop evaluates the law (rps3_mj.control.law.evaluate)
+        need.append((laws[0], [core, *laws[1:]]))
     return all(jit.cache_is_fresh(src, deps) for src, deps in need)
 
 
@@ -183,12 +196,7 @@ def add_overwrite_argument(p: argparse.ArgumentParser) -> None:
 def add_simulate_arguments(p: argparse.ArgumentParser) -> None:
     """The options of ``rps3 simulate``."""
     add_scenario_argument(p)
-    p.add_argument(
-        "--controller",
-        choices=("smc", "fl", "both"),
-        default="both",
-        help="controller(s) to run (default: both)",
-    )
+    add_controller_argument(p, default="both")
     p.add_argument(
         "--plant",
         choices=("mujoco", "analytic"),
@@ -230,7 +238,7 @@ def add_simulate_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--video",
         action="store_true",
-        help="render an mp4 of the run(s) right after simulating (two controllers: "
+        help="render an mp4 of the run(s) right after simulating (2 to 4 controllers: "
         "side by side); the video options below apply",
     )
     from rps3_mj.cli.render import add_render_arguments
@@ -245,7 +253,7 @@ def _planned(
     files += [
         out_dir / f"{shared}_{name}.png"
         for name in PLOT_NAMES
-        if name != "sliding" or "smc" in kinds
+        if name != "sliding" or any(k in SLIDING_CONTROLLERS for k in kinds)
     ]
     if video:
         files.append(out_dir / f"{shared}.mp4")
@@ -267,7 +275,9 @@ def run_simulate(
     if session is None:
         session = Session("simulate", overwrite=getattr(args, "overwrite", False))
     sc = scenarios.get(args.scenario)
-    kinds = ["smc", "fl"] if args.controller == "both" else [args.controller]
+    kinds = list(
+        controller_list(args.controller) if isinstance(args.controller, str) else args.controller
+    )
     duration = sc.duration if args.duration is None else float(args.duration)
     show = err_stream.isatty() if args.progress is None else bool(args.progress)
     out_dir = Path(args.out)
@@ -294,9 +304,14 @@ def run_simulate(
             f"(--max-memory GB to change it)"
         )
     if video:
-        from rps3_mj.cli.render import render_options_from_args
+        from rps3_mj.cli.render import MAX_PANELS, render_options_from_args
         from rps3_mj.outputs import video as render
 
+        if len(kinds) > MAX_PANELS:
+            raise ValueError(
+                f"--video shows at most {MAX_PANELS} controllers side by side, got {len(kinds)} "
+                f"({','.join(kinds)}): give --controller at most {MAX_PANELS} names"
+            )
         opts = render_options_from_args(args)
         render.check_video_request(
             duration=duration,

@@ -30,8 +30,14 @@ The law may call the model quantities of this module, which evaluate the physics
 (:mod:`rps3_mj.model.core`) for the controller's model at a task state: :func:`inverse_dynamics`
 (``F = M~(q) S'* + V~(q, S)`` for a commanded x'', eq. 42), :func:`gravity_forces`
 (``V~(q, 0)``), :func:`leg_lengths` (the inverse kinematics), :func:`leg_jacobian` (J_x = dl/dx),
-:func:`mass_matrix` (M~) and :func:`bias_forces` (V~). The built-in laws (:func:`fl_law`,
-:func:`smc_law`) use exactly these: there is no other door into the loop.
+:func:`mass_matrix` (M~) and :func:`bias_forces` (V~), and :func:`integrate_unless_saturated`
+(conditional integration against ``model.force_limit``). The built-in laws use exactly these:
+:func:`fl_law` and :func:`smc_law` here, ``fli_law`` and ``smc_i_law``
+(:mod:`rps3_mj.control.integral_action`), ``pid_law`` (:mod:`rps3_mj.control.pid`) and
+``sta_law`` (:mod:`rps3_mj.control.super_twisting`), dispatched by :func:`builtin_law` on its
+code; there is no other door into the loop. :class:`LawController` is the controller object of
+a built-in law; :func:`probe` calls a law once before any run and says in one line what is
+wrong with it.
 
 A :class:`LawSpec` (the law, the gains row per run, the memory size, a name) is what the
 loop needs; :meth:`rps3_mj.control.controllers.FeedbackLinearization.law_spec` and the other
@@ -44,34 +50,53 @@ Everything here is plain Python until compiled: the same functions run in the nu
 
 from __future__ import annotations
 
+import inspect
 import math
+import sys
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, NamedTuple
+from types import ModuleType
+from typing import Any, ClassVar, NamedTuple, Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from rps3_mj.model import core
+from rps3_mj.model.kinematics import X_NAMES
 from rps3_mj.model.params import Params
 
 __all__ = [
     "FL",
+    "FLI",
     "LAW_OUTPUTS",
+    "PID",
+    "PROBE_POSE",
     "SMC",
+    "SMC_I",
+    "SMC_SATURATION",
+    "SMC_SIGMOID",
+    "SMC_SIGN",
+    "STA",
     "CompiledLaw",
+    "GainLike",
+    "LawController",
+    "LawGains",
     "LawModel",
     "LawSpec",
+    "axis_gain",
     "bias_forces",
     "builtin_law",
     "evaluate",
     "fl_law",
     "gravity_forces",
+    "integrate_unless_saturated",
     "inverse_dynamics",
+    "jit_modules",
     "law_model",
     "leg_jacobian",
     "leg_lengths",
     "mass_matrix",
+    "probe",
     "register_jitables",
     "smc_law",
 ]
@@ -236,6 +261,17 @@ def bias_forces(model, x, xd, V):
         V[c] = model.buf[core.O_VT + c, 0]
 
 
+def integrate_unless_saturated(model, F, mem, rate):
+    """Conditional integration: ``mem[c] += rate[c] * model.dt`` (c = 0, 1, 2) unless some
+    ``|F_i|`` exceeds ``model.force_limit`` (N): the anti-windup of the built-in laws with
+    integral action (:mod:`rps3_mj.control.integral_action`, :mod:`rps3_mj.control.pid`)."""
+    for i in range(3):
+        if abs(F[i]) > model.force_limit:
+            return
+    for c in range(3):
+        mem[c] += rate[c] * model.dt
+
+
 # --------------------------------------------------------------------------------------------
 # the built-in laws, written through the API above
 # --------------------------------------------------------------------------------------------
@@ -290,8 +326,10 @@ def smc_law(meas, ref, gains, model, mem, out):
     _computed_torque(model, meas, ref, edd, out)
 
 
-#: Codes of the built-in laws in ``gains[0]`` of :func:`builtin_law`.
-FL, SMC = 0, 1
+#: Codes of the built-in laws in ``gains[0]`` of :func:`builtin_law`: FL, SMC (this module),
+#: FLI and SMC_I (:mod:`rps3_mj.control.integral_action`), PID (:mod:`rps3_mj.control.pid`),
+#: STA (:mod:`rps3_mj.control.super_twisting`).
+FL, SMC, FLI, PID, STA, SMC_I = 0, 1, 2, 3, 4, 5
 
 
 def builtin_law(meas, ref, gains, model, mem, out):
@@ -304,6 +342,14 @@ def builtin_law(meas, ref, gains, model, mem, out):
         fl_law(meas, ref, g, model, mem, out)
     elif code == SMC:
         smc_law(meas, ref, g, model, mem, out)
+    elif code == FLI:
+        integral_action.fli_law(meas, ref, g, model, mem, out)
+    elif code == PID:
+        pid.pid_law(meas, ref, g, model, mem, out)
+    elif code == STA:
+        super_twisting.sta_law(meas, ref, g, model, mem, out)
+    elif code == SMC_I:
+        integral_action.smc_i_law(meas, ref, g, model, mem, out)
     else:
         for c in range(3):
             out[0, c] = math.nan
@@ -318,11 +364,29 @@ _JITABLE: list[Callable[..., Any]] = [
     leg_jacobian,
     mass_matrix,
     bias_forces,
+    integrate_unless_saturated,
     _computed_torque,
     fl_law,
     smc_law,
-    builtin_law,
 ]
+
+
+def _jitables() -> list[Callable[..., Any]]:
+    """Every function the compiled :func:`builtin_law` calls, callees first."""
+    return [
+        *_JITABLE,
+        *integral_action.JITABLE,
+        *pid.JITABLE,
+        *super_twisting.JITABLE,
+        builtin_law,
+    ]
+
+
+def jit_modules() -> tuple[ModuleType, ...]:
+    """The modules whose functions a compiled caller of :func:`builtin_law` runs: the core,
+    this module and the modules of the other built-in laws (the ``deps`` of
+    :func:`rps3_mj.model.jit.compile_cached`, so that a change in any law recompiles)."""
+    return (core, sys.modules[__name__], integral_action, pid, super_twisting)
 
 
 def register_jitables() -> None:
@@ -331,7 +395,7 @@ def register_jitables() -> None:
     from rps3_mj.model import jit
 
     core.register_jitables()
-    jit.register(_JITABLE)
+    jit.register(_jitables())
 
 
 # --------------------------------------------------------------------------------------------
@@ -380,6 +444,8 @@ class CompiledLaw:
         name: the controller's name (metadata; default the function's name).
         control_dt: the control period (s) the law is told in ``model.dt`` when evaluated
             outside the loop (the loop passes its own).
+        force_limit: the actuator limit (N) the law is told in ``model.force_limit`` when
+            evaluated outside the loop (inf: none; the loop passes its own).
     """
 
     def __init__(
@@ -391,6 +457,7 @@ class CompiledLaw:
         memory: int = 0,
         name: str | None = None,
         control_dt: float = 1e-3,
+        force_limit: float = math.inf,
     ) -> None:
         if not callable(function):
             raise TypeError(f"function must be a callable law, got {type(function).__name__}")
@@ -404,7 +471,9 @@ class CompiledLaw:
         self.memory = int(memory)
         self.name: str = name or str(getattr(function, "__name__", "law"))
         self.control_dt = float(control_dt)
+        self.force_limit = float(force_limit)
         self._mem: NDArray[np.float64] | None = None
+        probe(self.law_spec(), dt=self.control_dt, force_limit=self.force_limit)
 
     def law_spec(self) -> LawSpec:
         """The :class:`LawSpec` the compiled loop runs."""
@@ -439,7 +508,7 @@ class CompiledLaw:
         n = X.shape[0]
         if self._mem is None or self._mem.shape[0] != n:
             self._mem = np.zeros((n, self.memory))
-        model = law_model(self.params, self.control_dt)
+        model = law_model(self.params, self.control_dt, force_limit=self.force_limit)
         res = np.full((n, 4, 3), np.nan)
         meas = np.zeros((4, 3))
         ref = np.zeros((3, 3))
@@ -537,17 +606,215 @@ def evaluate(
     fn = getattr(function, "py_func", function)
     kern = _evaluators.get(fn)
     if kern is None:
-        import inspect
-        import sys
-
         from rps3_mj.model import jit
 
         register_jitables()
         jit.register([fn])
-        deps = [core, sys.modules[__name__]]
+        deps = list(jit_modules())
         mod = inspect.getmodule(fn)
         if mod is not None and getattr(mod, "__file__", None) and mod not in deps:
             deps.append(mod)
         kern = _evaluators[fn] = jit.compile_cached(_evaluate_factory, tuple(deps), args=(fn,))
     kern(*args)
     return out
+
+
+#: The task pose (rad, rad, m) at which :func:`probe` calls a law: level, at the home height.
+PROBE_POSE = (0.0, 0.0, 0.5)
+
+
+def probe(
+    spec: LawSpec,
+    params: Params | None = None,
+    *,
+    dt: float = 1e-3,
+    force_limit: float = math.inf,
+) -> None:
+    """Call a law once, in plain Python, before any run: at rest at :data:`PROBE_POSE` with
+    the reference there too (legs measured by the controller's model), the spec's gains and
+    a zero memory. :class:`CompiledLaw` calls it when it is made.
+
+    Args:
+        spec: the law (its ``function``, ``gains``, ``memory`` and ``name``).
+        params: the controller's model (default ``spec.model``).
+        dt: the control period (s) in ``model.dt``; force_limit: ``model.force_limit`` (N).
+
+    Raises:
+        ValueError: one line naming the law and what is wrong: it does not take the six
+            arguments ``(meas, ref, gains, model, mem, out)``, it raised (e.g. it reads a field
+            of the model that does not exist, or writes a wrong shape), or the leg forces
+            ``out[0]`` it left are not 3 finite numbers.
+    """
+    name = spec.name
+    fn = getattr(spec.function, "py_func", spec.function)  # a numba dispatcher: its Python
+    try:
+        sig = inspect.signature(fn)
+    except (TypeError, ValueError):  # a builtin or C function: no signature to read
+        sig = None
+    if sig is not None:
+        try:
+            sig.bind(*range(6))
+        except TypeError:
+            raise ValueError(
+                f"law {name!r} must take the 6 arguments (meas, ref, gains, model, mem, out), "
+                f"its signature is {sig}"
+            ) from None
+    model = law_model(spec.model if params is None else params, dt, force_limit=force_limit)
+    x = np.array(PROBE_POSE)
+    meas = np.zeros((4, 3))
+    meas[0] = x
+    leg_lengths(model, x, meas[2])
+    ref = np.zeros((3, 3))
+    ref[0] = x
+    for a in (meas, ref):
+        a.setflags(write=False)
+    mem = np.zeros(spec.memory)
+    out = np.full((4, 3), math.nan)
+    try:
+        with np.errstate(all="ignore"):
+            fn(meas, ref, spec.gains, model, mem, out)
+    except Exception as exc:  # noqa: BLE001 - any failure of user code: reported as one line
+        what = " ".join(str(exc).split()) or "(no message)"
+        raise ValueError(
+            f"law {name!r} raised {type(exc).__name__} when probed at rest at the home pose "
+            f"x = {list(PROBE_POSE)}: {what}"
+        ) from None
+    F = out[0]
+    if not np.all(np.isfinite(F)):
+        raise ValueError(
+            f"law {name!r} returned leg forces out[0] = {F.tolist()} when probed at rest at the "
+            f"home pose x = {list(PROBE_POSE)}: it must write 3 finite forces (N)"
+        )
+
+
+# --------------------------------------------------------------------------------------------
+# a built-in law as a controller object (the laws' modules below subclass it)
+# --------------------------------------------------------------------------------------------
+#: A per-axis (or per-leg) gain as given to a gains record: a scalar (broadcast) or 3 values.
+GainLike = float | ArrayLike
+
+
+def axis_gain(
+    value: float | ArrayLike, name: str, *, positive: bool = True
+) -> tuple[float, float, float]:
+    """A per-axis (or per-leg) gain: 3 finite floats (a scalar is broadcast), each > 0 unless
+    ``positive`` is False (then >= 0). ``name`` is used in the message."""
+    a = np.broadcast_to(np.asarray(value, dtype=float), (3,)) if np.ndim(value) == 0 else None
+    if a is None:
+        a = np.asarray(value, dtype=float)
+        if a.shape != (3,):
+            raise ValueError(f"{name} must be a scalar or 3 values, got shape {a.shape}")
+    ok = np.isfinite(a) & ((a > 0.0) if positive else (a >= 0.0))
+    if not ok.all():
+        k = int(np.flatnonzero(~ok)[0])
+        raise ValueError(
+            f"{name} must be finite and {'> 0' if positive else '>= 0'} on every axis, got "
+            f"{a.tolist()} ({X_NAMES[k]}: {a[k]:g})"
+        )
+    return (float(a[0]), float(a[1]), float(a[2]))
+
+
+class LawGains(Protocol):
+    """What :class:`LawController` needs of a gains record."""
+
+    def row(self) -> tuple[float, ...]:
+        """The law's gains row (its own layout), without the code."""
+        ...
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready gains (lists per axis)."""
+        ...
+
+
+class LawController:
+    """A built-in law as a controller (subclasses set ``name``, ``code``, ``memory`` and
+    ``gains_type``).
+
+    Args:
+        params: the controller's model parameters.
+        gains: the law's gains record.
+        control_dt: the control period (s) the law integrates its memory with on the plain-
+            Python path (the compiled loop passes its own).
+        force_limit: the actuator limit (N) the anti-windup of a law with integral action
+            reads on that path (inf: none).
+
+    The memory (integrators) starts from zero at t = 0: ``compute`` at ``t == 0`` forgets it,
+    so one controller object can be simulated again (not two runs of one batch at once: give
+    each run its own controller).
+    """
+
+    name: str = ""
+    code: ClassVar[int] = -1
+    memory: ClassVar[int] = 0
+    gains_type: ClassVar[type] = object
+
+    def __init__(
+        self,
+        params: Params,
+        gains: Any,
+        *,
+        control_dt: float = 1e-3,
+        force_limit: float | None = math.inf,
+    ) -> None:
+        if not isinstance(params, Params):
+            raise TypeError(f"params must be a rps3_mj.Params, got {type(params).__name__}")
+        if not isinstance(gains, self.gains_type):
+            raise TypeError(f"gains must be {self.gains_type.__name__}, got {type(gains).__name__}")
+        if not (math.isfinite(control_dt) and control_dt > 0.0):
+            raise ValueError(f"control_dt must be > 0 s, got {control_dt!r}")
+        self.params = params
+        self.gains: Any = gains
+        self.control_dt = float(control_dt)
+        self.force_limit = math.inf if force_limit is None else float(force_limit)
+        self._law = CompiledLaw(
+            builtin_law,
+            params,
+            self.gains_row(),
+            memory=self.memory,
+            name=self.name,
+            control_dt=self.control_dt,
+            force_limit=self.force_limit,
+        )
+
+    def gains_row(self) -> NDArray[np.float64]:
+        """``[code, *gains.row()]``: the row :func:`~rps3_mj.control.law.builtin_law` reads."""
+        return LawSpec.row([float(self.code), *self.gains.row()])
+
+    def law_spec(self) -> LawSpec:
+        """The :class:`~rps3_mj.control.law.LawSpec` the compiled loop runs."""
+        return LawSpec(
+            builtin_law, self.gains_row(), self.memory, self.name, self.params, {"code": self.code}
+        )
+
+    def reset(self) -> None:
+        """Forget the memory (the next ``compute`` starts from zeros)."""
+        self._law.reset()
+
+    def compute(self, t: float, state: Any, reference: Any) -> Any:
+        """The law at one state (3,) or a batch (B, 3), in plain Python (a
+        :class:`rps3_mj.control.controllers.ControlOutput`); the memory advances by one
+        control period per call and restarts at ``t == 0``."""
+        if t == 0.0:
+            self._law.reset()
+        return self._law.compute(t, state, reference)
+
+    def __call__(self, t: float, state: Any, reference: Any) -> NDArray[np.float64]:
+        """Leg forces F (N); see :meth:`compute`."""
+        F: NDArray[np.float64] = self.compute(t, state, reference).F
+        return F
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready description (name, gains, memory, limits, model params)."""
+        return {
+            "controller": self.name,
+            **self.gains.to_dict(),
+            "law_code": self.code,
+            "memory": self.memory,
+            "control_dt_s": self.control_dt,
+            "force_limit_N": self.force_limit if math.isfinite(self.force_limit) else None,
+            "model_params": self.params.to_dict(),
+        }
+
+
+# The other built-in laws (their modules import the model quantities above from here).
+from rps3_mj.control import integral_action, pid, super_twisting  # noqa: E402

@@ -371,8 +371,9 @@ def _module_of(fn: Callable[..., Any]) -> ModuleType | None:
 @functools.cache
 def kernel(law: Callable[..., None], plant: Plant) -> Any:
     """The compiled period of ``law`` on ``plant`` (numba; compiled, or loaded from numba's
-    on-disk cache keyed on the sources of this module, the law's module, the law API, the
-    core, the status check and the plant's modules, on first use).
+    on-disk cache keyed on the sources of this module, the law's module, the law API and the
+    built-in laws' modules (:func:`rps3_mj.control.law.jit_modules`), the core, the status
+    check and the plant's modules, on first use).
 
     Raises:
         TypeError: the law cannot be compiled (the message names it; no numba traceback).
@@ -390,7 +391,7 @@ def kernel(law: Callable[..., None], plant: Plant) -> Any:
     for fn in _JITABLE:
         register_jitable(inline="always")(fn)
     mod = _module_of(law)
-    deps = [core, law_api, status, sys.modules[__name__], *plant.deps]
+    deps = [*law_api.jit_modules(), status, sys.modules[__name__], *plant.deps]
     if mod is not None and getattr(mod, "__file__", None) and mod not in deps:
         deps.append(mod)
     return jit.compile_cached(
