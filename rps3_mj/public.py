@@ -59,6 +59,7 @@ MODULES = (
     "rps3_mj.sim.rk4",
     "rps3_mj.sim.plants",
     "rps3_mj.sim.effort",
+    "rps3_mj.sim.effects",
     "rps3_mj.sim.results",
     "rps3_mj.sim.scenario",
     "rps3_mj.sim.lockstep",
