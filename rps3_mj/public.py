@@ -70,6 +70,7 @@ MODULES = (
     "rps3_mj.studies.paper",
     "rps3_mj.studies.leg_mass",
     "rps3_mj.studies.model_vs_mujoco",
+    "rps3_mj.studies.sampled_loop",
     "rps3_mj.studies.robustness.spec",
     "rps3_mj.studies.robustness.sampling",
     "rps3_mj.studies.robustness.sensing",
