@@ -12,6 +12,8 @@ from typing import Any, NoReturn
 __all__ = [
     "OneLineParser",
     "duration_seconds",
+    "nonnegative_integer",
+    "nonnegative_number",
     "positive_number",
     "scenario_name",
     "size_arg",
@@ -44,6 +46,17 @@ class OneLineParser(argparse.ArgumentParser):
 
 def positive_number(what: str, unit: str) -> Callable[[str], float]:
     """An argparse type for a finite number > 0; messages read ``{what} must be > 0 {unit}``."""
+    return _number(what, unit, zero_ok=False)
+
+
+def nonnegative_number(what: str, unit: str) -> Callable[[str], float]:
+    """An argparse type for a finite number >= 0; messages read ``{what} must be >= 0 {unit}``
+    (``--delay``, ``--pose-noise``: 0 is the ideal value, not a mistake)."""
+    return _number(what, unit, zero_ok=True)
+
+
+def _number(what: str, unit: str, *, zero_ok: bool) -> Callable[[str], float]:
+    bound = ">=" if zero_ok else ">"
 
     def parse(value: str) -> float:
         try:
@@ -52,11 +65,16 @@ def positive_number(what: str, unit: str) -> Callable[[str], float]:
             raise argparse.ArgumentTypeError(
                 f"{what} must be a number ({unit}), got {value!r}"
             ) from None
-        if not (math.isfinite(v) and v > 0):
-            raise argparse.ArgumentTypeError(f"{what} must be > 0 {unit}, got {value!r}")
+        if not (math.isfinite(v) and (v > 0 or (zero_ok and v == 0))):
+            raise argparse.ArgumentTypeError(f"{what} must be {bound} 0 {unit}, got {value!r}")
         return v
 
     return parse
+
+
+def nonnegative_integer(value: str) -> int:
+    """An argparse type for a whole number >= 0 (e.g. ``--seed``)."""
+    return _integer(value, 0)
 
 
 #: ``--duration``: simulated time in seconds.
@@ -77,12 +95,16 @@ def scenario_name(name: str) -> str:
 
 def whole_number(value: str) -> int:
     """An argparse type for a whole number >= 1 (e.g. ``--max-frames``)."""
+    return _integer(value, 1)
+
+
+def _integer(value: str, least: int) -> int:
     try:
         v = int(value)
     except ValueError:
         raise argparse.ArgumentTypeError(f"must be a whole number, got {value!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {value!r}")
+    if v < least:
+        raise argparse.ArgumentTypeError(f"must be >= {least}, got {value!r}")
     return v
 
 

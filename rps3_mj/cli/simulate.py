@@ -16,6 +16,8 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
+import inspect
 import math
 import os
 import sys
@@ -25,24 +27,34 @@ from typing import Any, TextIO
 
 import numpy as np
 
-from rps3_mj.cli.argtypes import duration_seconds, positive_number, scenario_name
+from rps3_mj.cli.argtypes import (
+    duration_seconds,
+    nonnegative_integer,
+    nonnegative_number,
+    positive_number,
+    scenario_name,
+)
 from rps3_mj.cli.formats import sig
 from rps3_mj.cli.session import Session, format_bytes, memory_limit
 from rps3_mj.outputs.plot_worker import PlotWorker
 from rps3_mj.outputs.progress import ProgressBar
+from rps3_mj.sim.effects import OPTIONS, Implementation
 from rps3_mj.sim.results import ARRAY_FIELDS, Metrics, Result, metrics, result_files
 from rps3_mj.studies import scenarios
 
 __all__ = [
     "FIRST_RUN_NOTICE",
     "PLOT_NAMES",
+    "add_implementation_arguments",
     "add_simulate",
     "add_simulate_arguments",
     "format_table",
+    "implementation_from_args",
     "kernels_cached",
     "memory_needed",
     "output_stem",
     "run_simulate",
+    "simulation_keywords",
 ]
 
 #: Suffixes of the plots :func:`rps3_mj.outputs.plots.save_figures` writes (``_sliding``
@@ -237,9 +249,126 @@ def add_simulate_arguments(p: argparse.ArgumentParser) -> None:
         help="render an mp4 of the run(s) right after simulating (two controllers: "
         "side by side); the video options below apply",
     )
+    add_implementation_arguments(p)
     from rps3_mj.cli.render import add_render_arguments
 
     add_render_arguments(p, positional=False)
+
+
+# ---------------------------------------------------------------------------------------------
+# implementation effects (rps3_mj.sim.effects)
+
+
+def add_implementation_arguments(p: argparse.ArgumentParser) -> None:
+    """The implementation effects of a run (:class:`rps3_mj.sim.effects.Implementation`):
+    ``--control-period``, ``--delay``, ``--actuator-bandwidth``, ``--force-rate-limit``,
+    ``--encoder-resolution``, ``--pose-noise``, ``--rate-noise``, ``--seed``."""
+    g = p.add_argument_group(
+        "implementation effects",
+        "what separates the simulated controller from one on hardware (default: none, the "
+        "paper's loop); periods and delays are whole plant steps (1 ms): a value between steps "
+        "is refused, not rounded",
+    )
+    g.add_argument(
+        "--control-period",
+        type=positive_number("--control-period", "s"),
+        metavar="S",
+        help="the controller samples and holds its force every S seconds (zero-order hold; "
+        "default: every plant step)",
+    )
+    g.add_argument(
+        "--delay",
+        type=nonnegative_number("--delay", "s"),
+        default=0.0,
+        metavar="S",
+        help="measurement-to-actuation delay in s (default: 0)",
+    )
+    g.add_argument(
+        "--actuator-bandwidth",
+        type=positive_number("--actuator-bandwidth", "Hz"),
+        metavar="HZ",
+        help="first-order actuator lag per leg, tau = 1/(2 pi HZ) (at most the Nyquist rate of "
+        "the plant step, 500 Hz; default: none)",
+    )
+    g.add_argument(
+        "--force-rate-limit",
+        type=positive_number("--force-rate-limit", "N/s"),
+        metavar="N_PER_S",
+        help="slew limit of each leg force in N/s (default: none)",
+    )
+    g.add_argument(
+        "--encoder-resolution",
+        type=positive_number("--encoder-resolution", "m"),
+        metavar="M",
+        help="leg encoder quantum in m (with --sensor encoders; default: exact)",
+    )
+    g.add_argument(
+        "--pose-noise",
+        type=nonnegative_number("--pose-noise", "(rad, rad, m)"),
+        default=0.0,
+        metavar="STD",
+        help="std of white noise on each measured pose coordinate phi, theta (rad), Zc (m)",
+    )
+    g.add_argument(
+        "--rate-noise",
+        type=nonnegative_number("--rate-noise", "(rad/s, rad/s, m/s)"),
+        default=0.0,
+        metavar="STD",
+        help="std of white noise on each measured pose rate (rad/s, rad/s, m/s)",
+    )
+    g.add_argument(
+        "--seed",
+        type=nonnegative_integer,
+        default=None,
+        help="seed of the noise (default: a fresh one each run, recorded as null)",
+    )
+
+
+def implementation_from_args(args: argparse.Namespace) -> Implementation:
+    """The :class:`Implementation` the options of ``args`` ask for (defaults: ideal)."""
+    return Implementation(
+        control_period=getattr(args, "control_period", None),
+        delay=float(getattr(args, "delay", 0.0) or 0.0),
+        actuator_bandwidth=getattr(args, "actuator_bandwidth", None),
+        force_rate_limit=getattr(args, "force_rate_limit", None),
+        encoder_resolution=getattr(args, "encoder_resolution", None),
+        pose_noise=float(getattr(args, "pose_noise", 0.0) or 0.0),
+        rate_noise=float(getattr(args, "rate_noise", 0.0) or 0.0),
+        seed=getattr(args, "seed", None),
+    )
+
+
+def simulation_keywords(
+    implementation: Implementation, dt: float, duration: float, sensor: str
+) -> dict[str, Any]:
+    """Validate ``implementation`` for a run of ``duration`` (s) at plant step ``dt`` (s) and
+    return the keywords that pass it to :func:`rps3_mj.sim.loop.run_scenario`: ``{}`` for an
+    ideal record (or a control period equal to the plant step and nothing else), else
+    ``{"implementation": ...}``.
+
+    Raises:
+        ValueError: a value :meth:`Implementation.validate` refuses (one line naming the
+            option), or effects the simulation loop does not take yet.
+    """
+    implementation.validate(dt, duration, sensor=sensor)
+    if implementation.steps(dt)[0] == 1:
+        implementation = dataclasses.replace(implementation, control_period=None)
+    if implementation.is_ideal:
+        return {}
+    from rps3_mj.sim.loop import run_scenario
+
+    if "implementation" not in inspect.signature(run_scenario).parameters:
+        # the loop of issue 20 applies the effects; until it is merged they are refused
+        on = [
+            OPTIONS[f.name]
+            for f in dataclasses.fields(implementation)
+            if f.name != "seed" and getattr(implementation, f.name) not in (None, 0.0)
+        ]
+        raise ValueError(
+            f"{', '.join(on)}: not supported yet by the simulation loop (implementation "
+            f"effects are accepted and checked, not applied)"
+        )
+    return {"implementation": implementation}
 
 
 def _planned(
@@ -312,6 +441,7 @@ def run_simulate(
             out=out_dir / f"{shared}.mp4",
             max_frames=opts["max_frames"],
         )
+    effects = simulation_keywords(implementation_from_args(args), sc.dt, duration, args.sensor)
     if out_dir.exists() and not out_dir.is_dir():
         raise NotADirectoryError(f"--out {out_dir} exists and is not a directory")
     session.outputs.check(_planned(out_dir, stems, shared, kinds, video))
@@ -339,6 +469,7 @@ def run_simulate(
             out_stream,
             err_stream,
             plotter,
+            effects,
         )
 
 
@@ -378,6 +509,7 @@ def _simulate_and_write(
     out_stream: TextIO,
     err_stream: TextIO,
     plotter: PlotWorker | None,
+    effects: dict[str, Any],
 ) -> tuple[int, list[Result]]:
     from rps3_mj.sim.loop import run_scenario
 
@@ -392,7 +524,13 @@ def _simulate_and_write(
     )
     bar = ProgressBar(f"{'+'.join(kinds)} {args.plant}", stream=err_stream, enabled=show)
     batch = run_scenario(
-        sc, kinds, plant=args.plant, duration=args.duration, sensor=args.sensor, progress=bar
+        sc,
+        kinds,
+        plant=args.plant,
+        duration=args.duration,
+        sensor=args.sensor,
+        progress=bar,
+        **effects,
     )
     bar.close()
     done: list[tuple[str, Result]] = []

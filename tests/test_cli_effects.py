@@ -1,0 +1,87 @@
+"""``rps3 simulate`` implementation-effect options (issue 20): every nonsensical value is refused
+by the real console script before anything runs, exit 2, one line naming the option; an ideal
+record reaches the loop as nothing at all."""
+
+from __future__ import annotations
+
+import inspect
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from rps3_mj.cli.simulate import FIRST_RUN_NOTICE, simulation_keywords
+from rps3_mj.sim.effects import Implementation
+from rps3_mj.sim.loop import run_scenario
+
+RPS3 = Path(sys.executable).with_name("rps3")
+SHORT = ("simulate", "--plant", "analytic", "--duration", "0.2")
+LOOP_TAKES_EFFECTS = "implementation" in inspect.signature(run_scenario).parameters
+
+
+def refused(*args: str, cwd: Path) -> str:
+    """Run ``rps3 simulate`` with ``args``: exit 2, no traceback, one line on stderr, nothing
+    written; returns the line."""
+    out = cwd / "out"
+    proc = subprocess.run(
+        [str(RPS3), *SHORT, "--out", str(out), *args],
+        check=False,
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env=dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl")),
+    )
+    assert proc.returncode == 2, proc.stderr
+    assert "Traceback" not in proc.stderr
+    lines = [ln for ln in proc.stderr.strip().splitlines() if ln != FIRST_RUN_NOTICE]
+    assert len(lines) == 1, proc.stderr
+    assert not out.exists() or not any(out.iterdir())  # refused before anything was written
+    return lines[0]
+
+
+@pytest.mark.skipif(not RPS3.exists(), reason=f"no rps3 console script at {RPS3}")
+@pytest.mark.parametrize(
+    "args, expected",
+    [
+        (("--delay", "0.0015"), "--delay 0.0015 s is not a whole number of plant steps"),
+        (("--delay", "-0.001"), "argument --delay: --delay must be >= 0 s"),
+        (("--delay", "0.2"), "--delay 0.2 s is not shorter than the run (0.2 s)"),
+        (("--control-period", "0.0005"), "--control-period 0.0005 s is below the plant step"),
+        (("--control-period", "0.0025"), "--control-period 0.0025 s is not a whole number"),
+        (("--control-period", "0.003"), "--control-period 0.003 s: the run (0.2 s) is not a"),
+        (("--control-period", "0"), "argument --control-period: --control-period must be > 0"),
+        (("--actuator-bandwidth", "600"), "--actuator-bandwidth 600 Hz is above the Nyquist"),
+        (("--actuator-bandwidth", "-3"), "argument --actuator-bandwidth: --actuator-bandwidth"),
+        (("--force-rate-limit", "nan"), "argument --force-rate-limit: --force-rate-limit must"),
+        (("--encoder-resolution", "1e-6"), "--encoder-resolution quantises the leg encoders"),
+        (("--pose-noise", "-1"), "argument --pose-noise: --pose-noise must be >= 0"),
+        (("--rate-noise", "x"), "argument --rate-noise: --rate-noise must be a number"),
+        (("--seed", "-2"), "argument --seed: must be >= 0"),
+    ],
+)
+def test_nonsense_is_refused_in_one_line(args: tuple[str, ...], expected: str, tmp_path) -> None:
+    line = refused(*args, cwd=tmp_path)
+    assert line.startswith("rps3 simulate: error: ") and expected in line, line
+
+
+@pytest.mark.skipif(not RPS3.exists(), reason=f"no rps3 console script at {RPS3}")
+@pytest.mark.skipif(LOOP_TAKES_EFFECTS, reason="the loop applies the effects now")
+def test_effects_are_refused_until_the_loop_applies_them(tmp_path) -> None:
+    line = refused("--delay", "0.002", "--actuator-bandwidth", "50", cwd=tmp_path)
+    assert "--delay, --actuator-bandwidth: not supported yet" in line, line
+
+
+def test_an_ideal_record_passes_nothing() -> None:
+    # the default and an explicit control period equal to the plant step are the paper's loop
+    assert simulation_keywords(Implementation(), 1e-3, 0.2, "pose") == {}
+    assert simulation_keywords(Implementation(control_period=1e-3), 1e-3, 0.2, "pose") == {}
+    assert simulation_keywords(Implementation(seed=4), 1e-3, 0.2, "pose") == {}
+
+
+@pytest.mark.skipif(not LOOP_TAKES_EFFECTS, reason="the loop does not take the effects yet")
+def test_a_non_ideal_record_is_passed_on() -> None:
+    imp = Implementation(delay=2e-3)
+    assert simulation_keywords(imp, 1e-3, 0.2, "pose") == {"implementation": imp}
