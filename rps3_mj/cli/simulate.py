@@ -269,72 +269,39 @@ def add_implementation_arguments(p: argparse.ArgumentParser) -> None:
         "paper's loop); periods and delays are whole plant steps (1 ms): a value between steps "
         "is refused, not rounded",
     )
-    g.add_argument(
-        "--control-period",
-        type=positive_number("--control-period", "s"),
-        metavar="S",
-        help="the controller samples and holds its force every S seconds (zero-order hold; "
-        "default: every plant step)",
-    )
-    g.add_argument(
-        "--delay",
-        type=nonnegative_number("--delay", "s"),
-        default=0.0,
-        metavar="S",
-        help="measurement-to-actuation delay in s (default: 0)",
-    )
-    g.add_argument(
-        "--actuator-bandwidth",
-        type=positive_number("--actuator-bandwidth", "Hz"),
-        metavar="HZ",
-        help="first-order actuator lag per leg, tau = 1/(2 pi HZ) (at most the Nyquist rate of "
-        "the plant step, 500 Hz; default: none)",
-    )
-    g.add_argument(
-        "--force-rate-limit",
-        type=positive_number("--force-rate-limit", "N/s"),
-        metavar="N_PER_S",
-        help="slew limit of each leg force in N/s (default: none)",
-    )
-    g.add_argument(
-        "--encoder-resolution",
-        type=positive_number("--encoder-resolution", "m"),
-        metavar="M",
-        help="leg encoder quantum in m (with --sensor encoders; default: exact)",
-    )
-    g.add_argument(
-        "--pose-noise",
-        type=nonnegative_number("--pose-noise", "(rad, rad, m)"),
-        default=0.0,
-        metavar="STD",
-        help="std of white noise on each measured pose coordinate phi, theta (rad), Zc (m)",
-    )
-    g.add_argument(
-        "--rate-noise",
-        type=nonnegative_number("--rate-noise", "(rad/s, rad/s, m/s)"),
-        default=0.0,
-        metavar="STD",
-        help="std of white noise on each measured pose rate (rad/s, rad/s, m/s)",
-    )
-    g.add_argument(
-        "--seed",
-        type=nonnegative_integer,
-        default=None,
-        help="seed of the noise (default: a fresh one each run, recorded as null)",
-    )
+    # (option, type, default, metavar, help) of each effect
+    table = (
+        ("--control-period", positive_number("--control-period", "s"), None, "S",
+         ("the controller samples and holds its force every S seconds (zero-order hold; "
+         "default: every plant step)")),
+        ("--delay", nonnegative_number("--delay", "s"), 0.0, "S",
+         "measurement-to-actuation delay in s (default: 0)"),
+        ("--actuator-bandwidth", positive_number("--actuator-bandwidth", "Hz"), None, "HZ",
+         ("first-order actuator lag per leg, tau = 1/(2 pi HZ) (at most the Nyquist rate of "
+         "the plant step, 500 Hz; default: none)")),
+        ("--force-rate-limit", positive_number("--force-rate-limit", "N/s"), None, "N_PER_S",
+         "slew limit of each leg force in N/s (default: none)"),
+        ("--encoder-resolution", positive_number("--encoder-resolution", "m"), None, "M",
+         "leg encoder quantum in m (with --sensor encoders; default: exact)"),
+        ("--pose-noise", nonnegative_number("--pose-noise", "(rad, rad, m)"), 0.0, "STD",
+         "std of white noise on each measured pose coordinate phi, theta (rad), Zc (m)"),
+        ("--rate-noise", nonnegative_number("--rate-noise", "(rad/s, rad/s, m/s)"), 0.0, "STD",
+         "std of white noise on each measured pose rate (rad/s, rad/s, m/s)"),
+        ("--seed", nonnegative_integer, None, "N",
+         "seed of the noise (default: a fresh one each run, recorded as null)"),
+    )  # fmt: skip
+    for option, kind, default, metavar, text in table:
+        g.add_argument(option, type=kind, default=default, metavar=metavar, help=text)
 
 
 def implementation_from_args(args: argparse.Namespace) -> Implementation:
-    """The :class:`Implementation` the options of ``args`` ask for (defaults: ideal)."""
+    """The :class:`Implementation` the options of ``args`` ask for (absent ones: ideal)."""
+    ideal = Implementation()
     return Implementation(
-        control_period=getattr(args, "control_period", None),
-        delay=float(getattr(args, "delay", 0.0) or 0.0),
-        actuator_bandwidth=getattr(args, "actuator_bandwidth", None),
-        force_rate_limit=getattr(args, "force_rate_limit", None),
-        encoder_resolution=getattr(args, "encoder_resolution", None),
-        pose_noise=float(getattr(args, "pose_noise", 0.0) or 0.0),
-        rate_noise=float(getattr(args, "rate_noise", 0.0) or 0.0),
-        seed=getattr(args, "seed", None),
+        **{
+            f.name: getattr(args, f.name, getattr(ideal, f.name))
+            for f in dataclasses.fields(Implementation)
+        }
     )
 
 
