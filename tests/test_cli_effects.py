@@ -85,3 +85,36 @@ def test_an_ideal_record_passes_nothing() -> None:
 def test_a_non_ideal_record_is_passed_on() -> None:
     imp = Implementation(delay=2e-3)
     assert simulation_keywords(imp, 1e-3, 0.2, "pose") == {"implementation": imp}
+
+
+@pytest.mark.skipif(not RPS3.exists(), reason=f"no rps3 console script at {RPS3}")
+def test_a_run_prints_and_records_its_effort(tmp_path) -> None:
+    import json
+
+    import numpy as np
+
+    from rps3_mj.sim.results import Result, metrics
+    from rps3_mj.studies import scenarios
+
+    out = tmp_path / "out"
+    proc = subprocess.run(
+        [str(RPS3), *SHORT, "--controller", "fl", "--out", str(out), "--no-progress"],
+        check=False,
+        capture_output=True,
+        text=True,
+        timeout=600,
+        env=dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl")),
+    )
+    assert proc.returncode == 0, proc.stderr
+    head = next(ln for ln in proc.stdout.splitlines() if ln.startswith("effort "))
+    assert "TV reach" in head and "energy" in head
+    stem = out / "nominal_fl_analytic_200ms"
+    side = json.loads(stem.with_suffix(".json").read_text())
+    res = Result.load(stem.with_suffix(".npz"))
+    assert res.metadata["metrics"] == side["metrics"]
+    # the recorded numbers are the metrics of the recorded samples
+    m = metrics(res, scenarios.get("nominal").reach_band)
+    for key in ("rms_force", "chattering", "force_squared_integral", "actuator_energy"):
+        assert side["metrics"][key] == pytest.approx(getattr(m, key), rel=1e-12), key
+    assert side["metrics"]["saturation_time"] == 0.0
+    np.testing.assert_allclose(side["metrics"]["rms_steady"], m.rms_steady, rtol=1e-12)

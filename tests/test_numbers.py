@@ -68,3 +68,29 @@ def test_overlay_errors_have_three_significant_figures() -> None:
     shown = np.array([float(NUMBER.findall(ln)[0]) for ln in lines[:3]])
     np.testing.assert_allclose(shown, 1e3 * e, rtol=5e-3)
     assert lines[3].endswith(" N") and labels.splitlines()[:3] == ["e phi", "e theta", "e Zc"]
+
+
+def test_effort_table_shows_each_metric_to_three_significant_figures() -> None:
+    from rps3_mj.cli.simulate import format_effort_table
+
+    r = _result(np.array([1e-3, 1e-3, 1e-3]))
+    F = 536.8 + 12.3 * np.sin(2 * np.pi * 50 * r.t)[:, None] * np.ones(3)  # 50 Hz chatter
+    arrays = {k: getattr(r, k) for k in ARRAY_FIELDS}
+    arrays["F"] = F
+    m = metrics(Result(metadata={}, **arrays), [2e-3, 2e-3, 1e-3])
+    table = format_effort_table([("SMC (test)", m)])
+    assert "(N/s)" in table.splitlines()[1] and "(N^2 s)" in table.splitlines()[1]
+    cells = [float(v) for v in NUMBER.findall(table.splitlines()[-1].split("|")[1])]
+    expected = [
+        m.tv_reaching,
+        m.chattering,
+        m.hf_share,
+        m.rms_force,
+        m.force_squared_integral,
+        m.actuator_energy,
+        m.saturation_time,
+    ]
+    # 'never' / 'n/a' cells (a NaN TV over a never-reached band) are not numbers
+    finite = [v for v in expected if np.isfinite(v)]
+    np.testing.assert_allclose(cells, finite, rtol=5e-3)
+    assert m.hf_share > 0.5  # the 50 Hz part dominates the mean-removed power

@@ -38,6 +38,7 @@ from rps3_mj.cli.formats import sig
 from rps3_mj.cli.session import Session, format_bytes, memory_limit
 from rps3_mj.outputs.plot_worker import PlotWorker
 from rps3_mj.outputs.progress import ProgressBar
+from rps3_mj.sim import effort
 from rps3_mj.sim.effects import OPTIONS, Implementation
 from rps3_mj.sim.results import ARRAY_FIELDS, Metrics, Result, metrics, result_files
 from rps3_mj.studies import scenarios
@@ -48,6 +49,7 @@ __all__ = [
     "add_implementation_arguments",
     "add_simulate",
     "add_simulate_arguments",
+    "format_effort_table",
     "format_table",
     "implementation_from_args",
     "kernels_cached",
@@ -91,6 +93,29 @@ def format_table(rows: Sequence[tuple[str, Metrics]]) -> str:
             f"{name:<18} | {trip(m.rms_steady)} | {trip(m.peak_steady)} | "
             f"{trip(m.reaching_time, 1.0)} | {sig(m.peak_force, 8)}"
         )
+    return "\n".join(lines)
+
+
+def format_effort_table(rows: Sequence[tuple[str, Metrics]]) -> str:
+    """The effort and chattering of each run (definitions: the guide's page "Effort and
+    chattering", :mod:`rps3_mj.sim.effort`), 3 significant figures: force total variation per
+    second over the reaching phase and the steady window (N/s), the share of the steady force
+    power above 20 Hz (1), RMS force (N), integral of F^2 (N^2 s), actuator energy (J) and
+    time at the force limit (s)."""
+    cols = (
+        ("TV reach", "(N/s)", lambda m: m.tv_reaching),
+        ("TV steady", "(N/s)", lambda m: m.chattering),
+        (f">{effort.HF_CUTOFF_HZ:g} Hz", "(1)", lambda m: m.hf_share),
+        ("RMS F", "(N)", lambda m: m.rms_force),
+        ("int F^2", "(N^2 s)", lambda m: m.force_squared_integral),
+        ("energy", "(J)", lambda m: m.actuator_energy),
+        ("saturated", "(s)", lambda m: m.saturation_time),
+    )
+    head = f"{'effort':<18} | " + " ".join(f"{h:>9}" for h, _, _ in cols)
+    units = f"{'':<18} | " + " ".join(f"{u:>9}" for _, u, _ in cols)
+    lines = [head, units, "-" * len(head)]
+    for name, m in rows:
+        lines.append(f"{name:<18} | " + " ".join(sig(get(m), 9) for _, _, get in cols))
     return "\n".join(lines)
 
 
@@ -513,14 +538,18 @@ def _simulate_and_write(
                 err_stream.write(f"partial result written to {paths[0]}\n")
             code = 1
             continue
+        m = metrics(res, sc.reach_band)
+        # the summary numbers travel with the files (npz, json sidecar of the CSV)
+        res = dataclasses.replace(res, metadata={**res.metadata, "metrics": m.to_dict()})
         done.append((kind, res))
         results.append(res)
-        rows.append((f"{kind.upper()} ({args.plant})", metrics(res, sc.reach_band)))
+        rows.append((f"{kind.upper()} ({args.plant})", m))
     if results:
         session.activity = "writing the results and the plots"
         figs = _write_outputs(session, done, out_dir, stems, shared, plotter)
         out_stream.write(f"scenario '{sc.name}': {sc.description}\n")
         out_stream.write(format_table(rows) + "\n")
+        out_stream.write(format_effort_table(rows) + "\n")
         for res in results:
             cfg = res.metadata.get("controller_config", {})
             bound = cfg.get("perturbation_bound")
