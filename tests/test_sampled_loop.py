@@ -210,3 +210,35 @@ def test_describing_function_of_the_saturation() -> None:
         y = eps * np.clip(A * np.sin(th) / phi, -1, 1)
         b1 = np.trapezoid(y * np.sin(th), th) / np.pi
         assert sl.saturation_describing_function(A, eps, phi) == pytest.approx(b1 / A, rel=1e-6)
+
+
+def test_the_study_script_prints_the_theory_and_says_why_it_skips_the_runs(tmp_path) -> None:
+    import inspect
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from rps3_mj.sim.loop import run_scenario
+
+    script = Path(__file__).resolve().parents[1] / "validate" / "implementation.py"
+    proc = subprocess.run(
+        [sys.executable, str(script), "--out", str(tmp_path), "--theory-only"]
+        if "implementation" in inspect.signature(run_scenario).parameters
+        else [sys.executable, str(script), "--out", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        check=False,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert "Traceback" not in proc.stderr
+    th = json.loads((tmp_path / "theory.json").read_text())
+    fl = th["fl"][0]
+    assert fl["critical_period_s"] == pytest.approx(2.0 / KD, rel=1e-9)
+    assert fl["critical_delay_s"] == pytest.approx(sl.critical_delay(KP, KD, H), rel=1e-12)
+    line = next(ln for ln in proc.stdout.splitlines() if ln.startswith("FL   phi"))
+    assert f"critical delay {fl['critical_delay_s'] * 1e3:.3g} ms" in line
+    if "implementation" not in inspect.signature(run_scenario).parameters:
+        assert "simulation part skipped" in proc.stderr
+        assert not (tmp_path / "implementation.csv").exists()

@@ -171,3 +171,24 @@ def test_study_report_reads_its_csv_and_states_deterministic_levels(tmp_path) ->
     assert "1 (deterministic, n = 4)" in text
     assert "0.250 [0.046, 0.699]" in text  # FL at scale 1: 1 of 4 inside, Wilson
     assert "SMC below FL in 4/4 pairs (Wilcoxon p = 0.12" in text
+
+
+def test_study_report_states_the_median_force_variation_per_group() -> None:
+    from rps3_mj.studies.robustness.summary import group_stats, report_markdown
+
+    spec, rows = _study_rows()
+    for r in rows:  # SMC chatters: TV 1e4 x (1 .. 4) N/s at scale 1; FL 60 N/s
+        k = 1.0 + (r["sample"] if r["point"] else 0)
+        r["chattering_N_per_s"] = (1e4 * k) if r["controller"] == "smc" else 60.0
+        r["hf_share"] = 0.9 if r["controller"] == "smc" else 0.01
+    stats = {(g.point, g.controller): g for g in group_stats(spec, rows)}
+    assert stats[1, "smc"].chattering_median == pytest.approx(2.5e4)  # median of 1, 2, 3, 4 e4
+    assert stats[1, "fl"].hf_share_median == pytest.approx(0.01)
+    text = report_markdown(spec, rows)
+    assert "median force TV (N/s) / >20 Hz share" in text
+    assert "| 2.5e+04 / 0.9 |" in text and "| 60 / 0.01 |" in text
+    # a summary from before the effort columns: '-' in their place, nothing breaks
+    old = [
+        {k: v for k, v in r.items() if k not in ("chattering_N_per_s", "hf_share")} for r in rows
+    ]
+    assert "| - / - |" in report_markdown(spec, old)

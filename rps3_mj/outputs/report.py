@@ -523,6 +523,10 @@ def _robustness(studies: Sequence[Path], report_md: Path | None) -> tuple[list[C
                     "-" if math.isnan(g.rate) else g.success_text,
                     " / ".join(_g(v * 1e3) for v in g.rms_median),
                     " / ".join(_g(v * 1e3) for v in g.rms_p95),
+                    " / ".join(
+                        "-" if not math.isfinite(v) else _g(v)
+                        for v in (g.chattering_median, g.hf_share_median)
+                    ),
                 )
             )
         tables.append(
@@ -536,6 +540,7 @@ def _robustness(studies: Sequence[Path], report_md: Path | None) -> tuple[list[C
                     "success (95% CI)",
                     "median steady RMS (mrad/mrad/mm)",
                     "p95 steady RMS",
+                    "median force TV (N/s) / >20 Hz share",
                 ),
                 tuple(t_rows),
             )
@@ -559,8 +564,10 @@ def _robustness(studies: Sequence[Path], report_md: Path | None) -> tuple[list[C
     paragraphs = [
         (
             "Success rates with 95% Wilson intervals; a level whose runs are all identical is "
-            "deterministic and has no interval. Medians and percentiles by numpy.quantile. Each "
-            "table is recomputed here from the study's summary.csv."
+            "deterministic and has no interval. Medians and percentiles by numpy.quantile. Force "
+            "TV: total variation of the leg forces per second over the steady window, and the "
+            "share of their power above 20 Hz (definitions: the reference's page on effort). "
+            "Each table is recomputed here from the study's summary.csv."
         ),
     ]
     if report_md is not None:

@@ -5,24 +5,12 @@ instants of a run), ``F`` (N, 3) the leg forces applied over ``[t_k, t_k+1)`` (N
 hold, as every plant of the package applies them) and ``S`` (N, 3) the leg extension rates
 (m/s). Windows are selected by the caller (see :func:`rps3_mj.sim.results.metrics`).
 
-Definitions (units in brackets):
-
-- **force total variation** [N/s]: ``mean_i sum_k |F_i(t_k+1) - F_i(t_k)| / (t_N-1 - t_0)``,
-  the mean over the legs of how far each force travels per second. A force tracking a smooth
-  0.5 Hz reference moves a few tens of N/s; a force switching sign at the 1 kHz control rate
-  ~1e6 N/s.
-- **high-frequency share** [1]: the share of the force signal's power (mean removed, per leg,
-  summed over legs) at frequencies above ``f_cut`` (default 20 Hz, a decade above the
-  reference's and far below the 500 Hz Nyquist rate of a 1 ms period), from the one-sided
-  periodogram (``scipy.signal.periodogram``, boxcar window). 0 for a force that is constant or
-  slower than ``f_cut``; close to 1 for chattering.
-- **RMS force** [N]: ``sqrt(mean_{k,i} F_i(t_k)^2)`` over legs and samples.
-- **force-squared integral** [N^2 s]: ``sum_i integral F_i^2 dt``, the zero-order-hold integral
-  ``sum_k sum_i F_i(t_k)^2 (t_k+1 - t_k)`` (the last sample holds no interval).
-- **actuator energy** [J]: ``integral sum_i |F_i S_i| dt``, the work the actuators deliver or
-  absorb (no regeneration), with the same zero-order-hold rule, ``S`` sampled at ``t_k``.
-- **time in saturation** [s]: the time any leg's ``|F_i|`` is at the force limit (within
-  1e-9 relative), zero-order hold; 0 without a limit.
+The measures, each defined once with its formula and unit in the reference's guide page
+"Effort and chattering" (``docs/reference/effort.rst``): force total variation per second
+(N/s, :func:`total_variation_rate`), the share of the force power above ``f_cut`` (1,
+:func:`high_frequency_share`), RMS force (N, :func:`rms_force`), the integral of F^2 (N^2 s,
+:func:`force_squared_integral`), actuator energy ``integral sum_i |F_i S_i| dt`` (J,
+:func:`actuator_energy`) and time at the force limit (s, :func:`saturation_time`).
 """
 
 from __future__ import annotations

@@ -15,7 +15,10 @@ Row columns (units in the names; angles in rad, Zc in m): ``run_id``, ``point``,
 final ``steady_fraction`` of the run, ``reaching_time_<axis>_s``
 (``|e|`` stays inside the band from then on; inf if it never does), ``reach_s`` (slowest axis),
 ``peak_force_N``, ``rms_force_N`` (over legs and samples), ``chattering_N_per_s`` (total
-variation of F per second over the steady window, mean over legs), ``success`` (ok, reached
+variation of F per second over the steady window, mean over legs), the effort measures of
+:data:`EFFORT_COLUMNS` (force total variation per second over the reaching phase, the share of
+the steady force power above 20 Hz, integral of F^2, actuator energy, time at the force limit:
+:mod:`rps3_mj.sim.effort`), ``success`` (ok, reached
 the band and stayed inside it over the steady window on every axis), ``smc_eps_margin``
 (``min eps / f_m`` over the axes for the SMC under a disturbance, inf without one; empty for FL).
 """
@@ -38,9 +41,19 @@ from rps3_mj.sim.results import ARRAY_FIELDS, Result, metrics
 from rps3_mj.studies.robustness.sampling import Draw, draw, noise_rng
 from rps3_mj.studies.robustness.spec import AXES, PointSpec, StudySpec
 
-__all__ = ["METRIC_COLUMNS", "run_batch", "run_chunk", "run_one", "sensor_noise"]
+__all__ = ["EFFORT_COLUMNS", "METRIC_COLUMNS", "run_batch", "run_chunk", "run_one", "sensor_noise"]
 
 _UNITS = ("rad", "rad", "m")
+
+#: Effort columns of a row -> the :class:`rps3_mj.sim.results.Metrics` attribute they hold
+#: (definitions once: :mod:`rps3_mj.sim.effort` and the guide's page on effort).
+EFFORT_COLUMNS = {
+    "tv_reaching_N_per_s": "tv_reaching",
+    "hf_share": "hf_share",
+    "force_squared_integral_N2_s": "force_squared_integral",
+    "actuator_energy_J": "actuator_energy",
+    "saturation_time_s": "saturation_time",
+}
 
 #: Metric columns of a row, in order.
 METRIC_COLUMNS = tuple(
@@ -48,7 +61,9 @@ METRIC_COLUMNS = tuple(
     + [f"peak_steady_{a}_{u}" for a, u in zip(AXES, _UNITS, strict=True)]
     + [f"mean_steady_{a}_{u}" for a, u in zip(AXES, _UNITS, strict=True)]
     + [f"reaching_time_{a}_s" for a in AXES]
-    + ["reach_s", "peak_force_N", "rms_force_N", "chattering_N_per_s", "success", "smc_eps_margin"]
+    + ["reach_s", "peak_force_N", "rms_force_N", "chattering_N_per_s"]
+    + list(EFFORT_COLUMNS)
+    + ["success", "smc_eps_margin"]
 )
 
 
@@ -82,6 +97,8 @@ def _row_metrics(res: Result, point: PointSpec) -> dict:
     out["peak_force_N"] = float(m.peak_force)
     out["rms_force_N"] = float(np.sqrt(np.mean(F**2)))
     out["chattering_N_per_s"] = chat
+    for col, name in EFFORT_COLUMNS.items():
+        out[col] = float(getattr(m, name))
     out["success"] = bool(
         math.isfinite(out["reach_s"])
         and all(p <= b for p, b in zip(m.peak_steady, point.band, strict=True))
@@ -222,7 +239,7 @@ def run_batch(jobs: Sequence[tuple[PointSpec, Draw, str]], *, seed: int) -> list
             disturbance=[_feasible(jobs[j][1].disturbance) for j in idx],
             force_limit=[jobs[j][0].scenario.force_limit for j in idx],
             sensor=sensor,
-            record=("e", "F"),
+            record=("e", "F", "l"),  # l: the leg rates of the actuator energy
             on_infeasible="mark",
             sensor_noise=noise,
         )

@@ -39,6 +39,12 @@ vary around it. Sections and keys (every other key is an error naming it):
 ``[gains.fl]`` / ``[gains.smc]``
     ``omega`` (FL double pole, 1/s) or ``kp``, ``kd``; SMC ``gamma``, ``eta``, ``beta``,
     ``eps``, ``boundary`` (scalars or 3 values) and ``switching``. Default: the scenario's.
+``[implementation]``
+    the implementation effects of every run (:class:`rps3_mj.sim.effects.Implementation`):
+    ``control_period``, ``delay`` (s, whole plant steps), ``actuator_bandwidth`` (Hz),
+    ``force_rate_limit`` (N/s), ``encoder_resolution`` (m; with ``study.sensor =
+    "encoders"``); refused as ``rps3 simulate`` refuses its options (the message names
+    ``implementation.<key>``). Noise is the ``[noise]`` section's; default: none.
 ``[grid]``
     ``"section.key" = [values]``: a full-factorial grid over any of the scalar keys above
     (e.g. ``"mismatch.scale" = [0, 1, 2]``, ``"gains.fl.omega" = [10, 15, 20]``,
@@ -68,6 +74,7 @@ from pathlib import Path
 from typing import Any
 
 from rps3_mj.control.controllers import FLGains, SMCGains, Switching
+from rps3_mj.sim.effects import Implementation
 from rps3_mj.sim.scenario import CONTROLLER_NAMES, Scenario
 from rps3_mj.studies import scenarios
 
@@ -122,12 +129,22 @@ _SECTIONS = {
     "initial_offset",
     "noise",
     "gains",
+    "implementation",
     "grid",
 }
 _DIST_KEYS = {"amplitude", "frequency", "onset"}
 _NOISE_KEYS = {"pose_std", "pose_rate_std", "encoder_std", "encoder_rate_std"}
 _FL_KEYS = {"omega", "kp", "kd"}
 _SMC_KEYS = {"gamma", "eta", "beta", "eps", "boundary", "switching"}
+#: Keys of ``[implementation]`` (the fields of :class:`rps3_mj.sim.effects.Implementation`
+#: but the noise, which ``[noise]`` gives, and the seed, which the study's seed gives).
+_IMPLEMENTATION_KEYS = {
+    "control_period",
+    "delay",
+    "actuator_bandwidth",
+    "force_rate_limit",
+    "encoder_resolution",
+}
 
 
 class SpecError(ValueError):
@@ -292,6 +309,8 @@ class PointSpec:
             "encoder_rate_std": (3,)}``.
         fl_gains, smc_gains: controller gains.
         band: (3,) success band (rad, rad, m); steady_fraction: steady window fraction.
+        implementation: the implementation effects of every run of the point (``[implementation]``;
+            default: none).
     """
 
     index: int
@@ -314,6 +333,7 @@ class PointSpec:
     smc_gains: SMCGains
     band: tuple[float, float, float]
     steady_fraction: float
+    implementation: Implementation = field(default_factory=Implementation)
 
 
 @dataclass(frozen=True)
@@ -430,6 +450,8 @@ def _grid_key_ok(key: str) -> bool:
         return parts[1] in AXES
     if len(parts) == 2 and parts[0] == "noise":
         return parts[1] in _NOISE_KEYS
+    if len(parts) == 2 and parts[0] == "implementation":
+        return parts[1] in _IMPLEMENTATION_KEYS
     if len(parts) == 3 and parts[0] == "gains":
         return (parts[1] == "fl" and parts[2] in _FL_KEYS) or (
             parts[1] == "smc" and parts[2] in _SMC_KEYS
@@ -618,7 +640,55 @@ def _parse_point(raw: dict, index: int, grid_values: dict) -> PointSpec:
         smc_gains=smc,
         band=band,
         steady_fraction=steady,
+        implementation=_parse_implementation(raw, sc, duration, sensor),
     )
+
+
+def _parse_implementation(raw: dict, sc: Scenario, duration: float, sensor: str) -> Implementation:
+    """``[implementation]`` as an :class:`Implementation`, validated for the point's plant step
+    and duration as ``rps3 simulate`` validates its options (messages name
+    ``implementation.<key>``); refused while the simulation loop cannot apply it."""
+    tab = raw.get("implementation", {})
+    if isinstance(tab, dict):
+        for noise in ("pose_noise", "rate_noise", "seed"):
+            if noise in tab:
+                other = "the [noise] section" if noise != "seed" else "study.seed"
+                raise SpecError(f"implementation.{noise}: given by {other} in a sweep spec")
+    tab = _check_keys(tab, _IMPLEMENTATION_KEYS, "implementation")
+    values = {}
+    for k, v in tab.items():
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise SpecError(f"implementation.{k}: expected a number, got {v!r}")
+        values[k] = float(v)
+    imp = Implementation(**values)
+    try:
+        imp.validate(
+            sc.dt,
+            duration,
+            sensor=sensor,
+            names={k: f"implementation.{k}" for k in _IMPLEMENTATION_KEYS},
+        )
+    except ValueError as exc:
+        raise SpecError(str(exc)) from None
+    if imp.steps(sc.dt)[0] == 1:
+        imp = dataclasses.replace(imp, control_period=None)
+    if not imp.is_ideal and not _loop_takes_implementation():
+        on = [k for k in sorted(values) if getattr(imp, k) not in (None, 0.0)]
+        raise SpecError(
+            f"{', '.join(f'implementation.{k}' for k in on)}: not supported yet by the "
+            f"simulation loop (implementation effects are accepted and checked, not applied)"
+        )
+    return imp
+
+
+def _loop_takes_implementation() -> bool:
+    """Whether :func:`rps3_mj.sim.batch.simulate_batch` takes ``implementation=`` (the loop of
+    issue 20; until it does, a spec with effects is refused)."""
+    import inspect
+
+    from rps3_mj.sim.batch import simulate_batch
+
+    return "implementation" in inspect.signature(simulate_batch).parameters
 
 
 def parse_spec(raw: dict, *, text: str = "") -> StudySpec:

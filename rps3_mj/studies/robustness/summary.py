@@ -79,6 +79,11 @@ class GroupStats:
         rms_median, rms_p95: (3,) median and 95th percentile of the steady RMS error of the
             ok runs (rad, rad, m).
         peak_force_median, peak_force_p95: of the ok runs (N).
+        chattering_median: median force total variation per second over the steady window
+            of the ok runs (N/s; ``chattering_N_per_s``).
+        hf_share_median: median share of the steady force power above 20 Hz of the ok runs
+            (1; NaN for a summary written before the column existed). Definitions:
+            :mod:`rps3_mj.sim.effort`.
     """
 
     point: int
@@ -97,6 +102,8 @@ class GroupStats:
     peak_force_p95: float
     deterministic: bool = False
     margin: tuple[Distribution, ...] = ()
+    chattering_median: float = math.nan
+    hf_share_median: float = math.nan
 
     @property
     def success_text(self) -> str:
@@ -119,6 +126,8 @@ def group_stats(spec: StudySpec, rows: Sequence[dict]) -> list[GroupStats]:
                 for a, u in zip(AXES, _UNITS, strict=True)
             ]
             pf = finite(r["peak_force_N"] for r in ok)
+            tv = finite(r.get("chattering_N_per_s", math.nan) for r in ok)
+            hf = finite(r.get("hf_share", math.nan) for r in ok)
             det = identical_rows(rs)
             out.append(
                 GroupStats(
@@ -141,6 +150,8 @@ def group_stats(spec: StudySpec, rows: Sequence[dict]) -> list[GroupStats]:
                         margins(point.band[k], (r[f"mean_steady_{a}_{u}"] for r in ok))
                         for k, (a, u) in enumerate(zip(AXES, _UNITS, strict=True))
                     ),
+                    chattering_median=quantile(tv, 0.5),
+                    hf_share_median=quantile(hf, 0.5),
                 )
             )
     return out
@@ -188,6 +199,14 @@ def _fmt_axes(v: Sequence[float]) -> str:
     return " / ".join(s)
 
 
+def _effort_text(g: GroupStats) -> str:
+    """``median TV / median >20 Hz share`` of a group, 3 significant figures, ``-`` if absent."""
+    return " / ".join(
+        "-" if not math.isfinite(v) else f"{v:.3g}"
+        for v in (g.chattering_median, g.hf_share_median)
+    )
+
+
 def _grid_label(g: dict) -> str:
     return ", ".join(f"{k} = {v}" for k, v in g.items()) or "-"
 
@@ -220,15 +239,17 @@ def report_markdown(
             f"identical: deterministic). Errors: steady RMS of the TRUE error (phi / theta in "
             f"mrad, Zc in mm), median (numpy.quantile) and 95th percentile of the ok runs. Zc "
             f"margin: band - |mean steady Zc error|, 5th percentile and median (mm; negative: "
-            f"outside the band)."
+            f"outside the band). Force TV: the median over the ok runs of the force total "
+            f"variation per second over the steady window (N/s), and the median share of the "
+            f"steady force power above 20 Hz (the effort measures of rps3_mj.sim.effort)."
         ),
         "",
         (
             "| grid point | controller | runs | ok | diverged | infeasible | success rate "
             "(95% CI) | median steady RMS | p95 steady RMS | median / p95 peak force (N) | "
-            "Zc margin p5 / median (mm) |"
+            "Zc margin p5 / median (mm) | median force TV (N/s) / >20 Hz share |"
         ),
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for g in stats:
         rate = "-" if math.isnan(g.rate) else g.success_text
@@ -238,7 +259,8 @@ def report_markdown(
             f"| {_grid_label(g.grid_values)} | {g.controller.upper()} | {g.n} | "
             f"{g.ok} | {g.diverged} | {g.infeasible} | {rate} | "
             f"{_fmt_axes(g.rms_median)} | {_fmt_axes(g.rms_p95)} | "
-            f"{g.peak_force_median:.0f} / {g.peak_force_p95:.0f} | {zm_text} |"
+            f"{g.peak_force_median:.0f} / {g.peak_force_p95:.0f} | {zm_text} | "
+            f"{_effort_text(g)} |"
         )
     paired = _paired_lines(spec, rows)
     if paired:
