@@ -655,12 +655,12 @@ def _parse_implementation(raw: dict, sc: Scenario, duration: float, sensor: str)
                 other = "the [noise] section" if noise != "seed" else "study.seed"
                 raise SpecError(f"implementation.{noise}: given by {other} in a sweep spec")
     tab = _check_keys(tab, _IMPLEMENTATION_KEYS, "implementation")
-    values = {}
+    values: dict[str, Any] = {}
     for k, v in tab.items():
         if isinstance(v, bool) or not isinstance(v, (int, float)):
             raise SpecError(f"implementation.{k}: expected a number, got {v!r}")
         values[k] = float(v)
-    imp = Implementation(**values)
+    imp = dataclasses.replace(Implementation(), **values)
     try:
         imp.validate(
             sc.dt,
