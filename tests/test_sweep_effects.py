@@ -97,3 +97,33 @@ def test_rows_carry_the_effort_of_their_run() -> None:
     assert math.isfinite(m.tv_reaching) and m.actuator_energy > 0  # something to compare
     for col, name in EFFORT_COLUMNS.items():
         assert row[col] == pytest.approx(getattr(m, name), rel=1e-9, abs=1e-12), col
+
+
+@pytest.mark.parametrize(
+    "table, needle",
+    [
+        ("delay = 0.0015", "implementation.delay 0.0015 s is not a whole number of plant steps"),
+        ("actuator_bandwidth = 800.0", "implementation.actuator_bandwidth 800 Hz is above"),
+    ],
+)
+def test_rps3_sweep_refuses_a_bad_implementation_in_one_line(tmp_path, table, needle) -> None:
+    import subprocess
+    import sys
+
+    spec_file = tmp_path / "s.toml"
+    spec_file.write_text(
+        f'[study]\nname = "tiny"\nduration = 0.1\nsamples = 1\n\n[implementation]\n{table}\n',
+        encoding="utf-8",
+    )
+    res = subprocess.run(
+        [sys.executable, "-c", "import sys; from rps3_mj.cli import main; sys.exit(main())",
+         "sweep", str(spec_file), "--out", str(tmp_path / "o"), "--workers", "1"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+    )  # fmt: skip
+    assert res.returncode == 2, res.stderr[-2000:]
+    assert res.stderr.count("\n") == 1 and res.stderr.startswith("rps3 sweep: error:"), res.stderr
+    assert needle in res.stderr, res.stderr
+    assert not (tmp_path / "o").exists()  # refused before the study folder is made
