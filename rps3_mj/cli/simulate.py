@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import math
 import os
 import sys
@@ -31,12 +32,16 @@ from rps3_mj.cli.argtypes import (
     add_scenario_argument,
     controller_list,
     duration_seconds,
+    nonnegative_integer,
+    nonnegative_number,
     positive_number,
 )
 from rps3_mj.cli.formats import sig
 from rps3_mj.cli.session import Session, format_bytes, memory_limit
 from rps3_mj.outputs.plot_worker import PlotWorker
 from rps3_mj.outputs.progress import ProgressBar
+from rps3_mj.sim import effort
+from rps3_mj.sim.effects import Implementation
 from rps3_mj.sim.results import ARRAY_FIELDS, Metrics, Result, metrics, result_files
 from rps3_mj.sim.scenario import SLIDING_CONTROLLERS
 from rps3_mj.studies import scenarios
@@ -44,13 +49,17 @@ from rps3_mj.studies import scenarios
 __all__ = [
     "FIRST_RUN_NOTICE",
     "PLOT_NAMES",
+    "add_implementation_arguments",
     "add_simulate",
     "add_simulate_arguments",
+    "format_effort_table",
     "format_table",
+    "implementation_from_args",
     "kernels_cached",
     "memory_needed",
     "output_stem",
     "run_simulate",
+    "simulation_keywords",
 ]
 
 #: Suffixes of the plots :func:`rps3_mj.outputs.plots.save_figures` writes (``_sliding``
@@ -87,6 +96,29 @@ def format_table(rows: Sequence[tuple[str, Metrics]]) -> str:
             f"{name:<18} | {trip(m.rms_steady)} | {trip(m.peak_steady)} | "
             f"{trip(m.reaching_time, 1.0)} | {sig(m.peak_force, 8)}"
         )
+    return "\n".join(lines)
+
+
+def format_effort_table(rows: Sequence[tuple[str, Metrics]]) -> str:
+    """The effort and chattering of each run (definitions: the guide's page "Effort and
+    chattering", :mod:`rps3_mj.sim.effort`), 3 significant figures: force total variation per
+    second over the reaching phase and the steady window (N/s), the share of the steady force
+    power above 20 Hz (1), RMS force (N), integral of F^2 (N^2 s), actuator energy (J) and
+    time at the force limit (s)."""
+    cols = (
+        ("TV reach", "(N/s)", lambda m: m.tv_reaching),
+        ("TV steady", "(N/s)", lambda m: m.chattering),
+        (f">{effort.HF_CUTOFF_HZ:g} Hz", "(1)", lambda m: m.hf_share),
+        ("RMS F", "(N)", lambda m: m.rms_force),
+        ("int F^2", "(N^2 s)", lambda m: m.force_squared_integral),
+        ("energy", "(J)", lambda m: m.actuator_energy),
+        ("saturated", "(s)", lambda m: m.saturation_time),
+    )
+    head = f"{'effort':<18} | " + " ".join(f"{h:>9}" for h, _, _ in cols)
+    units = f"{'':<18} | " + " ".join(f"{u:>9}" for _, u, _ in cols)
+    lines = [head, units, "-" * len(head)]
+    for name, m in rows:
+        lines.append(f"{name:<18} | " + " ".join(sig(get(m), 9) for _, _, get in cols))
     return "\n".join(lines)
 
 
@@ -241,9 +273,80 @@ def add_simulate_arguments(p: argparse.ArgumentParser) -> None:
         help="render an mp4 of the run(s) right after simulating (2 to 4 controllers: "
         "side by side); the video options below apply",
     )
+    add_implementation_arguments(p)
     from rps3_mj.cli.render import add_render_arguments
 
     add_render_arguments(p, positional=False)
+
+
+# ---------------------------------------------------------------------------------------------
+# implementation effects (rps3_mj.sim.effects)
+
+
+def add_implementation_arguments(p: argparse.ArgumentParser) -> None:
+    """The implementation effects of a run (:class:`rps3_mj.sim.effects.Implementation`):
+    ``--control-period``, ``--delay``, ``--actuator-bandwidth``, ``--force-rate-limit``,
+    ``--encoder-resolution``, ``--pose-noise``, ``--rate-noise``, ``--seed``."""
+    g = p.add_argument_group(
+        "implementation effects",
+        "what separates the simulated controller from one on hardware (default: none, the "
+        "paper's loop); periods and delays are whole plant steps (1 ms): a value between steps "
+        "is refused, not rounded",
+    )
+    # (option, type, default, metavar, help) of each effect
+    table = (
+        ("--control-period", positive_number("--control-period", "s"), None, "S",
+         ("the controller samples and holds its force every S seconds (zero-order hold; "
+         "default: every plant step)")),
+        ("--delay", nonnegative_number("--delay", "s"), 0.0, "S",
+         "measurement-to-actuation delay in s (default: 0)"),
+        ("--actuator-bandwidth", positive_number("--actuator-bandwidth", "Hz"), None, "HZ",
+         ("first-order actuator lag per leg, tau = 1/(2 pi HZ) (at most the Nyquist rate of "
+         "the plant step, 500 Hz; default: none)")),
+        ("--force-rate-limit", positive_number("--force-rate-limit", "N/s"), None, "N_PER_S",
+         "slew limit of each leg force in N/s (default: none)"),
+        ("--encoder-resolution", positive_number("--encoder-resolution", "m"), None, "M",
+         "leg encoder quantum in m (with --sensor encoders; default: exact)"),
+        ("--pose-noise", nonnegative_number("--pose-noise", "(rad, rad, m)"), 0.0, "STD",
+         "std of white noise on each measured pose coordinate phi, theta (rad), Zc (m)"),
+        ("--rate-noise", nonnegative_number("--rate-noise", "(rad/s, rad/s, m/s)"), 0.0, "STD",
+         "std of white noise on each measured pose rate (rad/s, rad/s, m/s)"),
+        ("--seed", nonnegative_integer, None, "N",
+         "seed of the noise (default: a fresh one each run, recorded as null)"),
+    )  # fmt: skip
+    for option, kind, default, metavar, text in table:
+        g.add_argument(option, type=kind, default=default, metavar=metavar, help=text)
+
+
+def implementation_from_args(args: argparse.Namespace) -> Implementation:
+    """The :class:`Implementation` the options of ``args`` ask for (absent ones: ideal)."""
+    ideal = Implementation()
+    return Implementation(
+        **{
+            f.name: getattr(args, f.name, getattr(ideal, f.name))
+            for f in dataclasses.fields(Implementation)
+        }
+    )
+
+
+def simulation_keywords(
+    implementation: Implementation, dt: float, duration: float, sensor: str
+) -> dict[str, Any]:
+    """Validate ``implementation`` for a run of ``duration`` (s) at plant step ``dt`` (s) and
+    return the keywords that pass it to :func:`rps3_mj.sim.loop.run_scenarios`: ``{}`` for an
+    ideal record (or a control period equal to the plant step and nothing else), else
+    ``{"implementation": ...}``.
+
+    Raises:
+        ValueError: a value :meth:`Implementation.validate` refuses (one line naming the
+            option).
+    """
+    implementation.validate(dt, duration, sensor=sensor)
+    if implementation.steps(dt)[0] == 1:
+        implementation = dataclasses.replace(implementation, control_period=None)
+    if implementation.is_ideal:
+        return {}
+    return {"implementation": implementation}
 
 
 def _planned(
@@ -323,6 +426,7 @@ def run_simulate(
             out=out_dir / f"{shared}.mp4",
             max_frames=opts["max_frames"],
         )
+    effects = simulation_keywords(implementation_from_args(args), sc.dt, duration, args.sensor)
     if out_dir.exists() and not out_dir.is_dir():
         raise NotADirectoryError(f"--out {out_dir} exists and is not a directory")
     session.outputs.check(_planned(out_dir, stems, shared, kinds, video))
@@ -338,7 +442,7 @@ def run_simulate(
     # the plots' process, warming up (imports) while this one simulates
     with PlotWorker.start() if _plot_worker_pays() else contextlib.nullcontext() as plotter:
         plan = _Plan(sc, kinds, stems, shared, out_dir, show=show, video=video)
-        return _simulate_and_write(args, session, plan, out_stream, err_stream, plotter)
+        return _simulate_and_write(args, session, plan, out_stream, err_stream, plotter, effects)
 
 
 def _make_folder(out_dir: Path) -> None:
@@ -385,6 +489,7 @@ def _simulate_and_write(
     out_stream: TextIO,
     err_stream: TextIO,
     plotter: PlotWorker | None,
+    effects: dict[str, Any],
 ) -> tuple[int, list[Result]]:
     from rps3_mj.sim.loop import run_scenarios
 
@@ -402,7 +507,13 @@ def _simulate_and_write(
     )
     bar = ProgressBar(f"{'+'.join(kinds)} {args.plant}", stream=err_stream, enabled=show)
     batch = run_scenarios(
-        sc, kinds, plant=args.plant, duration=args.duration, sensor=args.sensor, progress=bar
+        sc,
+        kinds,
+        plant=args.plant,
+        duration=args.duration,
+        sensor=args.sensor,
+        progress=bar,
+        **effects,
     )
     bar.close()
     done: list[tuple[str, Result]] = []
@@ -418,14 +529,18 @@ def _simulate_and_write(
                 err_stream.write(f"partial result written to {paths[0]}\n")
             code = 1
             continue
+        m = metrics(res, sc.reach_band)
+        # the summary numbers travel with the files (npz, json sidecar of the CSV)
+        res = dataclasses.replace(res, metadata={**res.metadata, "metrics": m.to_dict()})
         done.append((kind, res))
         results.append(res)
-        rows.append((f"{kind.upper()} ({args.plant})", metrics(res, sc.reach_band)))
+        rows.append((f"{kind.upper()} ({args.plant})", m))
     if results:
         session.activity = "writing the results and the plots"
         figs = _write_outputs(session, done, out_dir, stems, shared, plotter)
         out_stream.write(f"scenario '{sc.name}': {sc.description}\n")
         out_stream.write(format_table(rows) + "\n")
+        out_stream.write(format_effort_table(rows) + "\n")
         for res in results:
             cfg = res.metadata.get("controller_config", {})
             bound = cfg.get("perturbation_bound")

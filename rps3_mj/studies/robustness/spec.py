@@ -39,12 +39,12 @@ vary around it. Sections and keys (every other key is an error naming it):
 ``[gains.fl]`` / ``[gains.smc]``
     ``omega`` (FL double pole, 1/s) or ``kp``, ``kd``; SMC ``gamma``, ``eta``, ``beta``,
     ``eps``, ``boundary`` (scalars or 3 values) and ``switching``. Default: the scenario's.
-``[gains.fli]`` / ``[gains.pid]`` / ``[gains.sta]`` / ``[gains.smc_i]``
-    the fields of :class:`~rps3_mj.control.integral_action.FLIGains` (``kp``, ``kd``,
-    ``ki``), :class:`~rps3_mj.control.pid.PIDGains` (``kp``, ``ki``, ``kd``),
-    :class:`~rps3_mj.control.super_twisting.STAGains` (``gamma``, ``k1``, ``k2``),
-    :class:`~rps3_mj.control.integral_action.SMCIGains` (``lam``, ``eta``, ``eps``,
-    ``boundary``), scalars or 3 values. Default: each law's own (e.g. ``FLI_GAINS``).
+``[implementation]``
+    the implementation effects of every run (:class:`rps3_mj.sim.effects.Implementation`):
+    ``control_period``, ``delay`` (s, whole plant steps), ``actuator_bandwidth`` (Hz),
+    ``force_rate_limit`` (N/s), ``encoder_resolution`` (m; with ``study.sensor =
+    "encoders"``); refused as ``rps3 simulate`` refuses its options (the message names
+    ``implementation.<key>``). Noise is the ``[noise]`` section's; default: none.
 ``[grid]``
     ``"section.key" = [values]``: a full-factorial grid over any of the scalar keys above
     (e.g. ``"mismatch.scale" = [0, 1, 2]``, ``"gains.fl.omega" = [10, 15, 20]``,
@@ -78,6 +78,7 @@ from rps3_mj.control.controllers import FLGains, SMCGains, Switching
 from rps3_mj.control.integral_action import FLI_GAINS, SMC_I_GAINS, FLIGains, SMCIGains
 from rps3_mj.control.pid import PID_GAINS, PIDGains
 from rps3_mj.control.super_twisting import STA_GAINS, STAGains
+from rps3_mj.sim.effects import Implementation
 from rps3_mj.sim.scenario import CONTROLLER_NAMES, Scenario
 from rps3_mj.studies import scenarios
 
@@ -132,12 +133,22 @@ _SECTIONS = {
     "initial_offset",
     "noise",
     "gains",
+    "implementation",
     "grid",
 }
 _DIST_KEYS = {"amplitude", "frequency", "onset"}
 _NOISE_KEYS = {"pose_std", "pose_rate_std", "encoder_std", "encoder_rate_std"}
 _FL_KEYS = {"omega", "kp", "kd"}
 _SMC_KEYS = {"gamma", "eta", "beta", "eps", "boundary", "switching"}
+#: Keys of ``[implementation]`` (the fields of :class:`rps3_mj.sim.effects.Implementation`
+#: but the noise, which ``[noise]`` gives, and the seed, which the study's seed gives).
+_IMPLEMENTATION_KEYS = {
+    "control_period",
+    "delay",
+    "actuator_bandwidth",
+    "force_rate_limit",
+    "encoder_resolution",
+}
 #: ``[gains.<law>]`` of the controllers beyond the paper's two: the gains record, its default
 #: and its keys (each one value or 3, per axis or per leg); the keys that may be 0.
 _LAW_GAINS: dict[str, tuple[type, Any, tuple[str, ...], frozenset[str]]] = {
@@ -312,6 +323,8 @@ class PointSpec:
         law_gains: ``{name: gains record}`` of the other controllers (``fli``, ``pid``,
             ``sta``, ``smc_i``; each law's default unless ``[gains.<name>]`` says).
         band: (3,) success band (rad, rad, m); steady_fraction: steady window fraction.
+        implementation: the implementation effects of every run of the point (``[implementation]``;
+            default: none).
     """
 
     index: int
@@ -334,7 +347,7 @@ class PointSpec:
     smc_gains: SMCGains
     band: tuple[float, float, float]
     steady_fraction: float
-    law_gains: dict = field(default_factory=dict)
+    implementation: Implementation = field(default_factory=Implementation)
 
 
 @dataclass(frozen=True)
@@ -451,6 +464,8 @@ def _grid_key_ok(key: str) -> bool:
         return parts[1] in AXES
     if len(parts) == 2 and parts[0] == "noise":
         return parts[1] in _NOISE_KEYS
+    if len(parts) == 2 and parts[0] == "implementation":
+        return parts[1] in _IMPLEMENTATION_KEYS
     if len(parts) == 3 and parts[0] == "gains":
         return (
             (parts[1] == "fl" and parts[2] in _FL_KEYS)
@@ -472,6 +487,7 @@ def _parse_point(raw: dict, index: int, grid_values: dict) -> PointSpec:
     noise = _parse_noise(raw.get("noise", {}), study["sensor"])
     gains = _parse_gains(raw.get("gains", {}), sc)
     _check_fixed_plant(plant["plant"], sc)
+    implementation = _parse_implementation(raw, sc, study["duration"], study["sensor"])
     return PointSpec(
         index=index,
         grid_values=grid_values,
@@ -482,6 +498,7 @@ def _parse_point(raw: dict, index: int, grid_values: dict) -> PointSpec:
         initial_offset=offsets,
         noise=noise,
         **gains,
+        implementation=implementation,
     )
 
 
@@ -706,6 +723,37 @@ def _law_gains(gains_tab: dict) -> dict:
         except ValueError as exc:
             raise SpecError(f"gains.{name}: {exc}") from None
     return out
+
+
+def _parse_implementation(raw: dict, sc: Scenario, duration: float, sensor: str) -> Implementation:
+    """``[implementation]`` as an :class:`Implementation`, validated for the point's plant step
+    and duration as ``rps3 simulate`` validates its options (messages name
+    ``implementation.<key>``)."""
+    tab = raw.get("implementation", {})
+    if isinstance(tab, dict):
+        for noise in ("pose_noise", "rate_noise", "seed"):
+            if noise in tab:
+                other = "the [noise] section" if noise != "seed" else "study.seed"
+                raise SpecError(f"implementation.{noise}: given by {other} in a sweep spec")
+    tab = _check_keys(tab, _IMPLEMENTATION_KEYS, "implementation")
+    values: dict[str, Any] = {}
+    for k, v in tab.items():
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise SpecError(f"implementation.{k}: expected a number, got {v!r}")
+        values[k] = float(v)
+    imp = dataclasses.replace(Implementation(), **values)
+    try:
+        imp.validate(
+            sc.dt,
+            duration,
+            sensor=sensor,
+            names={k: f"implementation.{k}" for k in _IMPLEMENTATION_KEYS},
+        )
+    except ValueError as exc:
+        raise SpecError(str(exc)) from None
+    if imp.steps(sc.dt)[0] == 1:
+        imp = dataclasses.replace(imp, control_period=None)
+    return imp
 
 
 def parse_spec(raw: dict, *, text: str = "") -> StudySpec:
