@@ -5,7 +5,6 @@ first-order actuator lag on both plants."""
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 import pytest
@@ -15,32 +14,10 @@ from hypothesis import strategies as st
 from rps3_mj.control import law
 from rps3_mj.sim import period
 from rps3_mj.sim.batch import simulate_batch
+from rps3_mj.sim.effects import Implementation
 from rps3_mj.studies import scenarios
 
 NOM = scenarios.get("nominal")
-
-
-@dataclass(frozen=True)
-class Impl:
-    """A stand-in with the interface simulate_batch reads of an implementation record."""
-
-    control_period: float | None = None
-    delay: float = 0.0
-    actuator_bandwidth: float | None = None
-    force_rate_limit: float | None = None
-    encoder_resolution: float | None = None
-    pose_noise: float = 0.0
-    rate_noise: float = 0.0
-    seed: int | None = None
-
-    def validate(self, dt: float, duration: float) -> None:
-        pass
-
-    def steps(self, dt: float) -> tuple[int, int]:
-        return 1, round(self.delay / dt)
-
-    def to_dict(self) -> dict:
-        return dict(self.__dict__)
 
 
 def pd_gravity(meas, ref, gains, model, mem, out):
@@ -144,7 +121,7 @@ def test_encoder_resolution_quantises_the_measured_legs() -> None:
     """The law sees l_q = res round(l / res) of the true leg lengths (recorded l)."""
     res = 1e-4
     ctrl = law.CompiledLaw(pd_gravity, NOM.plant_params, [225.0, 30.0])
-    r = _run(ctrl, "analytic", implementation=Impl(encoder_resolution=res))
+    r = _run(ctrl, "analytic", implementation=Implementation(encoder_resolution=res))
     l_meas, l_true = r.arrays["s"][0], r.arrays["l"][0]
     np.testing.assert_array_equal(l_meas, res * np.round(l_true / res))
     assert np.max(np.abs(l_meas - l_true)) <= res / 2 + 1e-15
@@ -159,7 +136,7 @@ def test_the_two_plants_agree_with_the_actuator_lag() -> None:
     ctrl = NOM.controller("fl")
     ideal = [_run(ctrl, p, duration=1.0) for p in ("analytic", "mujoco")]
     lag = [
-        _run(ctrl, p, duration=1.0, implementation=Impl(actuator_bandwidth=5.0))
+        _run(ctrl, p, duration=1.0, implementation=Implementation(actuator_bandwidth=5.0))
         for p in ("analytic", "mujoco")
     ]
     base = np.max(np.abs(ideal[0].arrays["x"] - ideal[1].arrays["x"]))
@@ -173,4 +150,9 @@ def test_the_two_plants_agree_with_the_actuator_lag() -> None:
 
 def test_the_general_loop_refuses_what_only_the_compiled_loop_runs() -> None:
     with pytest.raises(ValueError, match="compiled loop only"):
-        _run(NOM.controller("fl"), "analytic", loop="general", implementation=Impl(delay=0.002))
+        _run(
+            NOM.controller("fl"),
+            "analytic",
+            loop="general",
+            implementation=Implementation(delay=0.002),
+        )

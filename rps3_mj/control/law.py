@@ -40,7 +40,7 @@ a built-in law; :func:`probe` calls a law once before any run and says in one li
 wrong with it.
 
 A :class:`LawSpec` (the law, the gains row per run, the memory size, a name) is what the
-loop needs; :meth:`rps3_mj.control.controllers.FeedbackLinearization.law_spec` and the other
+loop needs; ``law_spec()`` of :class:`rps3_mj.control.controllers.FeedbackLinearization` and the other
 built-in controllers return theirs, and :class:`CompiledLaw` wraps a user's law as a
 controller that every ``simulate`` entry point accepts.
 
@@ -158,11 +158,25 @@ def law_model(
 # --------------------------------------------------------------------------------------------
 # model quantities (numba jitables; plain Python on the numpy path)
 # --------------------------------------------------------------------------------------------
-def _load(model, x, xd, xdd):
+def _fill(model, x, xd, xdd, group):
+    """The core at (x, x', x''*) of the controller's model: its ``group`` of outputs
+    (core.INVERSE or core.TASK) into ``model.buf``; ``xd`` / ``xdd`` None for zeros."""
     for c in range(3):
         model.pos[0, c] = x[c]
-        model.vel[0, c] = xd[c]
-        model.acc[0, c] = xdd[c]
+        model.vel[0, c] = 0.0 if xd is None else xd[c]
+        model.acc[0, c] = 0.0 if xdd is None else xdd[c]
+    core.fill_kernel(
+        model.par,
+        0,
+        model.pos,
+        model.vel,
+        model.acc,
+        0,
+        core.MODE_TASK,
+        model.flags | group,
+        model.buf,
+        0,
+    )
 
 
 def inverse_dynamics(model, x, xd, xdd, F, S_dot):
@@ -171,19 +185,7 @@ def inverse_dynamics(model, x, xd, xdd, F, S_dot):
     At the task state (x, x') (rad, rad, m; rates) of the controller's model:
     ``S'* = J_x x''* + J_x' x'`` (m/s^2) into ``S_dot`` (3,) and ``F = M~(q) S'* + V~(q, S)``
     (N) into ``F`` (3,), for ``xdd`` = x''* (3,) (rad/s^2, rad/s^2, m/s^2)."""
-    _load(model, x, xd, xdd)
-    core.fill_kernel(
-        model.par,
-        0,
-        model.pos,
-        model.vel,
-        model.acc,
-        0,
-        core.MODE_TASK,
-        model.flags | core.INVERSE,
-        model.buf,
-        0,
-    )
+    _fill(model, x, xd, xdd, core.INVERSE)
     for c in range(3):
         S_dot[c] = model.buf[core.O_SDD + c, 0]
         F[c] = model.buf[core.O_F + c, 0]
@@ -192,43 +194,13 @@ def inverse_dynamics(model, x, xd, xdd, F, S_dot):
 def gravity_forces(model, x, F):
     """The leg forces (N) that hold the platform (and legs with mass) at rest at x:
     ``V~(q, 0)`` (eq. 36 with S = 0, S' = 0) into ``F`` (3,)."""
-    for c in range(3):
-        model.pos[0, c] = x[c]
-        model.vel[0, c] = 0.0
-        model.acc[0, c] = 0.0
-    core.fill_kernel(
-        model.par,
-        0,
-        model.pos,
-        model.vel,
-        model.acc,
-        0,
-        core.MODE_TASK,
-        model.flags | core.INVERSE,
-        model.buf,
-        0,
-    )
+    _fill(model, x, None, None, core.INVERSE)
     for c in range(3):
         F[c] = model.buf[core.O_F + c, 0]
 
 
 def _task_terms(model, x, xd):
-    for c in range(3):
-        model.pos[0, c] = x[c]
-        model.vel[0, c] = xd[c]
-        model.acc[0, c] = 0.0
-    core.fill_kernel(
-        model.par,
-        0,
-        model.pos,
-        model.vel,
-        model.acc,
-        0,
-        core.MODE_TASK,
-        model.flags | core.TASK,
-        model.buf,
-        0,
-    )
+    _fill(model, x, xd, None, core.TASK)
 
 
 def leg_lengths(model, x, l):
@@ -356,7 +328,7 @@ def builtin_law(meas, ref, gains, model, mem, out):
 
 
 _JITABLE: list[Callable[..., Any]] = [
-    _load,
+    _fill,
     inverse_dynamics,
     gravity_forces,
     _task_terms,

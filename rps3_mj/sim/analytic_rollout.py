@@ -38,7 +38,7 @@ from rps3_mj.sim.plants import Plant, Sensor
 from rps3_mj.sim.scenario import Disturbance
 from rps3_mj.sim.status import Failure, Status
 
-__all__ = ["PLANT", "SLICES", "AnalyticRuns", "run", "supports"]
+__all__ = ["SLICES", "AnalyticRuns", "plant", "run", "supports"]
 
 #: Time slices per run of the loop (progress reports between them).
 SLICES = 100
@@ -123,8 +123,6 @@ def plant() -> period.Plant:
 
 
 _PLANT = period.Plant(_read, _start, _advance, _finish, _gap, (rk4, sys.modules[__name__]))
-#: The analytic plant for :func:`rps3_mj.sim.period.kernel` (call :func:`plant` first).
-PLANT = _PLANT
 
 
 # --------------------------------------------------------------------------------------------

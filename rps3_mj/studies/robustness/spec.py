@@ -347,6 +347,7 @@ class PointSpec:
     smc_gains: SMCGains
     band: tuple[float, float, float]
     steady_fraction: float
+    law_gains: dict = field(default_factory=dict)
     implementation: Implementation = field(default_factory=Implementation)
 
 
