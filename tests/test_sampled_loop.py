@@ -242,3 +242,34 @@ def test_the_study_script_prints_the_theory_and_says_why_it_skips_the_runs(tmp_p
     if "implementation" not in inspect.signature(run_scenario).parameters:
         assert "simulation part skipped" in proc.stderr
         assert not (tmp_path / "implementation.csv").exists()
+
+
+def test_fl_on_the_nonlinear_plant_loses_stability_at_the_theory_s_control_period() -> None:
+    # the analytic plant (the full nonlinear model, RK4 at 1 ms) under FL sampled every T: the
+    # loop's own zero-order hold (control_dt), no other effect. Theory: T_c = 2 / Kd = 66.7 ms.
+    from rps3_mj.sim.loop import simulate
+
+    sc = scenarios.get("nominal")
+    tc = sl.critical_period(KP, KD)
+    envelopes = {}
+    for n_ms in (66, 67):  # the whole-ms periods either side of T_c
+        T = n_ms * 1e-3
+        r = simulate(
+            sc.controller("fl"),
+            sc.reference,
+            x0=sc.x0,
+            duration=150 * T,  # ~10 s, a whole number of periods
+            plant_params=sc.plant_params,
+            dt=H,
+            control_dt=T,
+        )
+        e = np.max(np.abs(r.e), axis=1)
+        envelopes[n_ms] = (e[(r.t >= 1) & (r.t < 2)].max(), e[(r.t >= 8) & (r.t < 9)].max())
+    assert 66e-3 < tc < 67e-3
+    early, late = envelopes[66]
+    assert late < early  # decays (rho 0.973 per period) towards the ~0.4 mrad tracking floor
+    early, late = envelopes[67]
+    # grows as rho^(t/T): rho(67 ms) = 1.0133, 7 s -> x3.98; measured x3.99. The tracking floor
+    # (~0.4 mrad against an envelope of 2-8 mrad) and the nonlinearity: 25 % allowed
+    predicted = sl.spectral_radius(KP, KD, 67e-3) ** (7.0 / 67e-3)
+    assert late / early == pytest.approx(predicted, rel=0.25)
