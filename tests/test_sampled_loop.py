@@ -212,20 +212,15 @@ def test_describing_function_of_the_saturation() -> None:
         assert sl.saturation_describing_function(A, eps, phi) == pytest.approx(b1 / A, rel=1e-6)
 
 
-def test_the_study_script_prints_the_theory_and_says_why_it_skips_the_runs(tmp_path) -> None:
-    import inspect
+def test_the_study_script_prints_and_writes_the_theory(tmp_path) -> None:
     import json
     import subprocess
     import sys
     from pathlib import Path
 
-    from rps3_mj.sim.loop import run_scenario
-
     script = Path(__file__).resolve().parents[1] / "validate" / "implementation.py"
     proc = subprocess.run(
-        [sys.executable, str(script), "--out", str(tmp_path), "--theory-only"]
-        if "implementation" in inspect.signature(run_scenario).parameters
-        else [sys.executable, str(script), "--out", str(tmp_path)],
+        [sys.executable, str(script), "--out", str(tmp_path), "--theory-only"],
         capture_output=True,
         text=True,
         timeout=600,
@@ -239,9 +234,7 @@ def test_the_study_script_prints_the_theory_and_says_why_it_skips_the_runs(tmp_p
     assert fl["critical_delay_s"] == pytest.approx(sl.critical_delay(KP, KD, H), rel=1e-12)
     line = next(ln for ln in proc.stdout.splitlines() if ln.startswith("FL   phi"))
     assert f"critical delay {fl['critical_delay_s'] * 1e3:.3g} ms" in line
-    if "implementation" not in inspect.signature(run_scenario).parameters:
-        assert "simulation part skipped" in proc.stderr
-        assert not (tmp_path / "implementation.csv").exists()
+    assert not (tmp_path / "implementation.csv").exists()  # the theory only
 
 
 def test_fl_on_the_nonlinear_plant_loses_stability_at_the_theory_s_control_period() -> None:

@@ -16,9 +16,10 @@ Two parts:
   no delay, 200 Hz actuator) outwards, and on until the controller leaves the accuracy band
   (the scenario's reaching band over the steady window) **and** diverges, extending the range
   when neither happened; ``implementation.csv``, ``implementation.md`` (boundaries per
-  controller, theory vs simulation for FL) and one figure per effect. This part needs
-  ``run_scenario(..., implementation=...)`` (the loop of issue 20); without it the script says
-  so and stops after the theory.
+  controller, theory vs simulation for FL) and one figure per effect. The delay and the
+  bandwidth need ``run_scenario(..., implementation=...)`` (the loop of issue 20); without it
+  the script says so and runs the control period alone, through the loop's own zero-order
+  hold (``Scenario.control_dt``).
 
 Every file is written to a temporary name in ``--out`` and renamed when complete.
 """
@@ -141,8 +142,14 @@ def loop_takes_effects() -> bool:
 def run_point(sc, controller: str, plant: str, duration: float, imp: Implementation) -> dict:
     """One run: accuracy (steady peak error / band, worst axis), chattering, divergence."""
     row = {"controller": controller, **imp.to_dict()}
+    if loop_takes_effects():
+        kw = {"implementation": imp}
+    else:  # a control period alone: the loop's own zero-order hold (Scenario.control_dt)
+        if not dataclasses.replace(imp, control_period=None).is_ideal:
+            raise ValueError("only a control period runs without the loop of issue 20")
+        sc, kw = dataclasses.replace(sc, control_dt=imp.control_period or sc.dt), {}
     try:
-        res = run_scenario(sc, controller, plant=plant, duration=duration, implementation=imp)
+        res = run_scenario(sc, controller, plant=plant, duration=duration, **kw)
         status = "ok"
     except SimulationDiverged as exc:
         res, status = exc.result, "diverged"
@@ -165,42 +172,52 @@ def run_point(sc, controller: str, plant: str, duration: float, imp: Implementat
 
 def sweep(sc, controller, plant, duration, effect: str, values: Sequence[float]) -> list[dict]:
     """Runs along one effect until the controller has left the band and diverged (the list
-    extended by :data:`EXTEND` when it ends before that)."""
+    extended by :data:`EXTEND` when it ends before that), then the band boundary refined by
+    bisection to one plant step (periods, delays) or 2 % (bandwidth)."""
     vals, rows = list(values), []
     extended = 0
     while vals:
         v = vals.pop(0)
-        imp = _effect(effect, v, sc.dt, duration)
-        if imp is None:
+        row = _run_value(sc, controller, plant, duration, effect, v)
+        if row is None:
             continue
-        row = run_point(sc, controller, plant, duration, imp)
-        row.update(effect=effect, value=v)
         rows.append(row)
         if row["status"] == "diverged":
             break
         if not vals and extended < MAX_EXTENSIONS:
             extended += 1
             vals.append(v / EXTEND if effect == "actuator_bandwidth" else v * EXTEND)
-    return rows
+    inside = [r["value"] for r in rows if r["in_band"]]
+    outside = [r["value"] for r in rows if not r["in_band"]]
+    if inside and outside:
+        worse = effect != "actuator_bandwidth"  # larger is worse, but for the bandwidth
+        lo = max(inside) if worse else min(inside)
+        hi = min(v for v in outside if (v > lo) == worse) if worse else max(outside)
+        while (abs(hi - lo) > 1.5 * sc.dt) if worse else (abs(hi - lo) > 0.02 * lo):
+            mid = round((lo + hi) / 2 / sc.dt) * sc.dt if worse else math.sqrt(lo * hi)
+            row = _run_value(sc, controller, plant, duration, effect, mid)
+            if row is None or mid in (lo, hi):
+                break
+            rows.append(row)
+            lo, hi = (mid, hi) if row["in_band"] else (lo, mid)
+    return sorted(rows, key=lambda r: r["value"])
 
 
-def _effect(effect: str, v: float, dt: float, duration: float) -> Implementation | None:
-    """The record for one value, snapped to whole plant steps (a period to the next one that
-    divides the run); ``None`` if none is admissible."""
-    if effect == "delay":
-        v = round(v / dt) * dt
+def _run_value(sc, controller, plant, duration, effect, v) -> dict | None:
+    """One run at value ``v`` of ``effect`` (snapped to whole plant steps; the duration to a
+    whole number of control periods); None if no admissible record is near."""
+    if effect in ("control_period", "delay"):
+        v = round(v / sc.dt) * sc.dt
     if effect == "control_period":
-        steps = round(duration / dt)
-        fits = [n for n in range(max(1, round(v / dt)), steps + 1) if steps % n == 0]
-        if not fits:
-            return None
-        v = fits[0] * dt
+        duration = v * max(2, round(duration / v))
     imp = Implementation(**{effect: v}) if v else Implementation()
     try:
-        imp.validate(dt, duration)
+        imp.validate(sc.dt, duration)
     except ValueError:
         return None
-    return imp
+    row = run_point(sc, controller, plant, duration, imp)
+    row.update(effect=effect, value=v, duration_s=duration)
+    return row
 
 
 def boundaries(rows: list[dict]) -> dict:
@@ -234,12 +251,24 @@ def write_tables(out: Path, rows: list[dict], th: dict) -> None:
         lines.append(f"| {c.upper()} | {e} | {' | '.join(cells)} |")
     fl = th["fl"][0]
     b = boundaries(rows)
-    lines += ["", "FL, theory vs simulation (first diverging value of the sweep):", ""]
+    lines += [
+        "",
+        (
+            "FL, theory vs simulation. The linear loop's instability shows first as an error that "
+            "grows out of the band; the nonlinear plant bounds it (a limit cycle) until a larger "
+            "value makes the run diverge:"
+        ),
+        "",
+    ]
     for e, key in (("delay", "critical_delay_s"), ("control_period", "critical_period_s")):
-        sim = b.get(("fl", e), {}).get("diverged")
+        sim = b.get(("fl", e), {})
+        cells = [
+            "not reached" if sim.get(k) is None else f"{sim[k] * 1e3:g} ms"
+            for k in ("band", "diverged")
+        ]
         lines.append(
-            f"- {e}: theory {fl[key] * 1e3:.4g} ms, simulation "
-            + ("not reached" if sim is None else f"{sim * 1e3:g} ms")
+            f"- {e}: theory {fl[key] * 1e3:.4g} ms; simulation leaves the band at {cells[0]}, "
+            f"diverges at {cells[1]}"
         )
     _write(out / "implementation.md", "\n".join(lines) + "\n")
 
@@ -287,15 +316,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     _write(args.out / "theory.json", json.dumps(th, indent=1) + "\n")
     if args.theory_only:
         return 0
+    grids = {"control_period": PERIODS, "delay": DELAYS, "actuator_bandwidth": BANDWIDTHS}
     if not loop_takes_effects():
         sys.stderr.write(
-            "implementation.py: simulation part skipped: rps3_mj.sim.loop.run_scenario does not "
-            "take implementation= yet (the loop of issue 20); the theory is in "
-            f"{args.out / 'theory.json'}\n"
+            "implementation.py: delay and actuator bandwidth skipped: rps3_mj.sim.loop."
+            "run_scenario does not take implementation= yet (the loop of issue 20); the control "
+            "period runs through the loop's own zero-order hold\n"
         )
-        return 0
+        grids = {"control_period": PERIODS}
     duration = args.duration or (2.0 if args.quick else sc.duration)
-    grids = {"control_period": PERIODS, "delay": DELAYS, "actuator_bandwidth": BANDWIDTHS}
     rows: list[dict] = []
     for c in args.controllers:
         for effect, values in grids.items():
