@@ -9,6 +9,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy import linalg
 
 from rps3_mj.control.controllers import FLGains
@@ -65,6 +67,15 @@ def test_critical_period_without_delay_is_the_jury_closed_form() -> None:
         assert tc == pytest.approx(sl.jury_critical_period(kp, kd), rel=1e-9)  # brentq xtol
     assert sl.jury_critical_period(KP, KD) == pytest.approx(2.0 / KD)
     assert sl.jury_critical_period(100.0, 5.0) == pytest.approx(0.1)
+
+
+@settings(max_examples=40, deadline=None)
+@given(kd=st.floats(2.5, 60.0), ratio=st.floats(0.25, 50.0))
+def test_critical_period_is_the_jury_closed_form_for_any_underdamped_gains(kd, ratio) -> None:
+    kp = ratio * kd**2  # ratio >= 1/4: damping ratio <= 1, where the closed form holds
+    tc = sl.critical_period(kp, kd)
+    assert tc == pytest.approx(sl.jury_critical_period(kp, kd), rel=1e-8)  # brentq xtol
+    assert sl.spectral_radius(kp, kd, 0.99 * tc) < 1.0 < sl.spectral_radius(kp, kd, 1.01 * tc)
 
 
 def test_closed_loop_is_the_exact_discretisation() -> None:
