@@ -9,6 +9,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy import linalg
 
 from rps3_mj.control.controllers import FLGains
@@ -65,6 +67,15 @@ def test_critical_period_without_delay_is_the_jury_closed_form() -> None:
         assert tc == pytest.approx(sl.jury_critical_period(kp, kd), rel=1e-9)  # brentq xtol
     assert sl.jury_critical_period(KP, KD) == pytest.approx(2.0 / KD)
     assert sl.jury_critical_period(100.0, 5.0) == pytest.approx(0.1)
+
+
+@settings(max_examples=40, deadline=None)
+@given(kd=st.floats(2.5, 60.0), ratio=st.floats(0.25, 50.0))
+def test_critical_period_is_the_jury_closed_form_for_any_underdamped_gains(kd, ratio) -> None:
+    kp = ratio * kd**2  # ratio >= 1/4: damping ratio <= 1, where the closed form holds
+    tc = sl.critical_period(kp, kd)
+    assert tc == pytest.approx(sl.jury_critical_period(kp, kd), rel=1e-8)  # brentq xtol
+    assert sl.spectral_radius(kp, kd, 0.99 * tc) < 1.0 < sl.spectral_radius(kp, kd, 1.01 * tc)
 
 
 def test_closed_loop_is_the_exact_discretisation() -> None:
@@ -212,20 +223,15 @@ def test_describing_function_of_the_saturation() -> None:
         assert sl.saturation_describing_function(A, eps, phi) == pytest.approx(b1 / A, rel=1e-6)
 
 
-def test_the_study_script_prints_the_theory_and_says_why_it_skips_the_runs(tmp_path) -> None:
-    import inspect
+def test_the_study_script_prints_and_writes_the_theory(tmp_path) -> None:
     import json
     import subprocess
     import sys
     from pathlib import Path
 
-    from rps3_mj.sim.loop import run_scenario
-
     script = Path(__file__).resolve().parents[1] / "validate" / "implementation.py"
     proc = subprocess.run(
-        [sys.executable, str(script), "--out", str(tmp_path), "--theory-only"]
-        if "implementation" in inspect.signature(run_scenario).parameters
-        else [sys.executable, str(script), "--out", str(tmp_path)],
+        [sys.executable, str(script), "--out", str(tmp_path), "--theory-only"],
         capture_output=True,
         text=True,
         timeout=600,
@@ -239,6 +245,35 @@ def test_the_study_script_prints_the_theory_and_says_why_it_skips_the_runs(tmp_p
     assert fl["critical_delay_s"] == pytest.approx(sl.critical_delay(KP, KD, H), rel=1e-12)
     line = next(ln for ln in proc.stdout.splitlines() if ln.startswith("FL   phi"))
     assert f"critical delay {fl['critical_delay_s'] * 1e3:.3g} ms" in line
-    if "implementation" not in inspect.signature(run_scenario).parameters:
-        assert "simulation part skipped" in proc.stderr
-        assert not (tmp_path / "implementation.csv").exists()
+    assert not (tmp_path / "implementation.csv").exists()  # the theory only
+
+
+def test_fl_on_the_nonlinear_plant_loses_stability_at_the_theory_s_control_period() -> None:
+    # the analytic plant (the full nonlinear model, RK4 at 1 ms) under FL sampled every T: the
+    # loop's own zero-order hold (control_dt), no other effect. Theory: T_c = 2 / Kd = 66.7 ms.
+    from rps3_mj.sim.loop import simulate
+
+    sc = scenarios.get("nominal")
+    tc = sl.critical_period(KP, KD)
+    envelopes = {}
+    for n_ms in (66, 67):  # the whole-ms periods either side of T_c
+        T = n_ms * 1e-3
+        r = simulate(
+            sc.controller("fl"),
+            sc.reference,
+            x0=sc.x0,
+            duration=150 * T,  # ~10 s, a whole number of periods
+            plant_params=sc.plant_params,
+            dt=H,
+            control_dt=T,
+        )
+        e = np.max(np.abs(r.e), axis=1)
+        envelopes[n_ms] = (e[(r.t >= 1) & (r.t < 2)].max(), e[(r.t >= 8) & (r.t < 9)].max())
+    assert 66e-3 < tc < 67e-3
+    early, late = envelopes[66]
+    assert late < early  # decays (rho 0.973 per period) towards the ~0.4 mrad tracking floor
+    early, late = envelopes[67]
+    # grows as rho^(t/T): rho(67 ms) = 1.0133, 7 s -> x3.98; measured x3.99. The tracking floor
+    # (~0.4 mrad against an envelope of 2-8 mrad) and the nonlinearity: 25 % allowed
+    predicted = sl.spectral_radius(KP, KD, 67e-3) ** (7.0 / 67e-3)
+    assert late / early == pytest.approx(predicted, rel=0.25)
