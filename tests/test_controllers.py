@@ -193,11 +193,32 @@ def test_sliding_variable_vanishes_on_the_surface() -> None:
 
 
 def test_switching_functions() -> None:
+    """The switching functions of the law the controllers and the loops run (law.smc_law): at
+    e = 0 the law gives e''* = -(eta + gamma) s - eps sw(s) with s = e', so sw(s) is read back
+    from the commanded acceleration and compared with its definition."""
+    from rps3_mj.control import law
+
     s = np.array([-1.0, -0.01, 0.0, 0.005, 0.5])
-    w = np.full(5, 0.02)
-    np.testing.assert_array_equal(Switching.SIGN(s, w), [-1, -1, 0, 1, 1])
-    np.testing.assert_allclose(Switching.SATURATION(s, w), [-1, -0.5, 0, 0.25, 1])
-    np.testing.assert_allclose(Switching.SIGMOID(s, w), np.tanh(s / 0.02))
+    width, gamma, eta, eps = 0.02, 15.0, 2.0, 8.0
+    model = law.law_model(Params(), 1e-3)
+    for code, want in (
+        (law.SMC_SIGN, [-1, -1, 0, 1, 1]),
+        (law.SMC_SATURATION, [-1, -0.5, 0, 0.25, 1]),
+        (law.SMC_SIGMOID, np.tanh(s / width)),
+    ):
+        gains = np.array([gamma] * 3 + [eta] * 3 + [30.0] * 3 + [eps] * 3 + [width] * 3 + [code])
+        got = []
+        for si in s:
+            meas = np.zeros((4, 3))
+            meas[0] = [0.0, 0.0, 0.5]  # at the reference: e = 0
+            meas[1, 0] = si  # e' = s on the phi axis
+            ref = np.zeros((3, 3))
+            ref[0] = meas[0]
+            out = np.full((4, 3), np.nan)
+            law.smc_law(meas, ref, gains, model, np.zeros(0), out)
+            got.append(-(out[2, 0] + (eta + gamma) * si) / eps)
+        # the read-back is exact up to the rounding of (eta + gamma) s (|s| <= 1, 17 s < 20)
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-14)
 
 
 @pytest.mark.parametrize(

@@ -99,6 +99,7 @@ def test_from_meshes_rejects_bad_input():
 from conftest import PARAMS, random_tasks, task_points  # noqa: E402
 from hypothesis import given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
+from oracle_legs import leg_inertia_terms  # noqa: E402
 from scipy.integrate import solve_ivp  # noqa: E402
 
 from rps3_mj.control.controllers import (  # noqa: E402
@@ -158,7 +159,7 @@ def oracle_energy(x, xd, p):
 
 def leg_space_forces(q, S, Sd, p):
     """F = M~ S' + V~ from the massless model plus the legs' S-coordinate form
-    (``legs.leg_inertia_terms``) evaluated on the public kinematics: the reference the core's
+    (``tests/oracle_oracle_legs.leg_inertia_terms``) evaluated on the public kinematics: the reference the core's
     kernel (x coordinates) is compared with, and where the wrong-formula checks inject."""
     Lv = K.leg_vectors(q, p)
     l = np.linalg.norm(Lv, axis=-1)
@@ -166,7 +167,7 @@ def leg_space_forces(q, S, Sd, p):
     qd = N @ S
     dB = np.moveaxis(K.ball_velocities(np.broadcast_to(q, (3, 6)), N.T, p), 0, -1)
     Bdd0 = K.ball_accelerations(q, qd, K.natural_complement_rate(q, S, p), p)
-    Ml, Vl = L.leg_inertia_terms(
+    Ml, Vl = leg_inertia_terms(
         p.legs, p.g, K.revolute_axes(), l, Lv / l[:, None], K.ball_velocities(q, qd, p), dB, Bdd0
     )
     return D.inverse_dynamics(q, S, Sd, p.replace(legs=None)) + Ml @ Sd + Vl
@@ -247,7 +248,7 @@ def test_lagrange_check_detects_a_wrong_leg_term(monkeypatch):
 
 @pytest.mark.parametrize("backend", ["numba", "numpy"])
 def test_core_kernel_legs_equal_the_leg_space_form(legged, backend):
-    """The core's kernel adds the legs in task space (x coordinates); legs.leg_inertia_terms
+    """The core's kernel adds the legs in task space (x coordinates); oracle_legs.leg_inertia_terms
     is the same Lagrangian in S coordinates: the two agree to rounding on both backends."""
     from rps3_mj.model import core
 

@@ -10,7 +10,7 @@ plant's: the uncertainty study):
     F       = M~(q) S_dot* + V~(q, S)              (eq. 42 with U absorbed in S_dot*)
 
 * FL:  ``e_ddot* = -Kd e_dot - Kp e`` (per axis).
-* SMC: the algebraic loop of eq. (44) solved as in ``shared/conventions.md``:
+* SMC: the algebraic loop of eq. (44) solved in closed form:
   ``e_ddot* = -(eta + gamma) e_dot - beta e sw(s e) - eps sw(s)``, ``s = e_dot + gamma e``
   (eq. 41). Because ``e sgn(s e) = |e| sgn(s)``, this is implemented as
   ``-(eta + gamma) e_dot - (beta |e| + eps) sw(s)`` with a single switching function ``sw``
@@ -108,12 +108,6 @@ class Switching(enum.StrEnum):
     SATURATION = "saturation"
     SIGMOID = "sigmoid"
 
-    def __call__(self, s: NDArray[np.float64], width: NDArray[np.float64]) -> NDArray[np.float64]:
-        if self is Switching.SIGN:
-            return np.sign(s)
-        if self is Switching.SATURATION:
-            return np.minimum(np.maximum(s / width, -1.0), 1.0)  # = clip, cheaper
-        return np.tanh(s / width)
 
 
 def _triple(value: GainLike, name: str, *, positive: bool = True) -> Gain:

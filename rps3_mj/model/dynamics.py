@@ -147,8 +147,8 @@ def reduced_model(
     Returns:
         ``M_tilde`` (..., 3, 3) = N^T M N (kg), symmetric positive definite, and
         ``V_tilde`` (..., 3) = N^T (M N_dot S + V) (N), gravity included. With
-        ``params.legs`` set, plus the legs' terms (:func:`rps3_mj.model.legs.leg_inertia_terms`
-        with v = S).
+        ``params.legs`` set, plus the legs' terms (the core's; tested against an independent
+        reference, ``tests/oracle_legs.py``).
 
     Raises:
         ValueError: wrong shapes or non-finite input.

@@ -72,6 +72,15 @@ class Status(enum.IntEnum):
     SLIDE_RANGE = 15
 
 
+# the codes as plain ints for compiled code (numba freezes module globals)
+_STATE_NONFINITE = int(Status.STATE_NONFINITE)
+_WORKSPACE = int(Status.WORKSPACE)
+_STROKE_LOW = int(Status.STROKE_LOW)
+_STROKE_HIGH = int(Status.STROKE_HIGH)
+_LEG_BOUND = int(Status.LEG_BOUND)
+_SINGULARITY = int(Status.SINGULARITY)
+_LOOP_GAP = int(Status.LOOP_GAP)
+
 #: The message of each failed outcome (``str.format`` fields: ``x``, ``xd``, ``l``, ``F``
 #: lists; ``l_min``, ``l_max``, ``l_bound``, ``gap``, ``gap_max`` floats (m); ``error``,
 #: ``names`` strings).
@@ -135,9 +144,9 @@ def task_status(x, xd):
     """Steps 1-2 of the check for x, x' (3 values each): a :class:`Status` code."""
     for c in range(3):
         if not (math.isfinite(x[c]) and math.isfinite(xd[c])):
-            return 5  # STATE_NONFINITE
+            return _STATE_NONFINITE
     if not (x[2] > 0.0 and math.cos(x[0]) + math.cos(x[1]) > 0.0):
-        return 6  # WORKSPACE
+        return _WORKSPACE
     return 0
 
 
@@ -151,17 +160,17 @@ def state_status(x, xd, l, det, det0, gap, lim):
         return code
     for c in range(3):
         if not (l[c] >= lim["l_min"]):
-            return 7  # STROKE_LOW (NaN fails here)
+            return _STROKE_LOW  # NaN fails here
     for c in range(3):
         if not (l[c] <= lim["l_max"]):
-            return 8  # STROKE_HIGH
+            return _STROKE_HIGH
     for c in range(3):
         if not (l[c] < lim["l_bound"]):
-            return 9  # LEG_BOUND
+            return _LEG_BOUND
     if _sign(det) != _sign(det0):  # NaN != anything: fails
-        return 10  # SINGULARITY
+        return _SINGULARITY
     if not (gap <= lim["gap_max"]):
-        return 11  # LOOP_GAP
+        return _LOOP_GAP
     return 0
 
 
