@@ -109,7 +109,6 @@ class Switching(enum.StrEnum):
     SIGMOID = "sigmoid"
 
 
-
 def _triple(value: GainLike, name: str, *, positive: bool = True) -> Gain:
     """A per-axis gain: a tuple of 3 finite floats (a scalar is broadcast), or for per-run gains
     a read-only array of shape (..., 3) (trailing axis phi, theta, Zc)."""
