@@ -6,19 +6,24 @@ independent coordinates x = (phi, theta, Zc); pseudo-velocity S = leg extension 
 
 The public face (which module is the home of each name, and the old 0.1 spellings kept) is
 :mod:`rps3_mj.public`. The package root is the home of :class:`Params`, :class:`LegParams` and
-the four errors.
+the four errors; they (and ``rps3_mj.kinematics`` / ``rps3_mj.dynamics``, attributes of the
+package as in 0.1) are imported when first used, from the table
+:data:`rps3_mj.public.ROOT_SOURCES`: ``import rps3_mj`` itself loads no numerical module.
 """
 
-# ``rps3_mj.kinematics`` / ``rps3_mj.dynamics`` as attributes of the package, as in 0.1
-from rps3_mj import dynamics, kinematics  # noqa: F401
-from rps3_mj.errors import (
-    ForwardKinematicsError,
-    SimulationDiverged,
-    SingularityError,
-    WorkspaceError,
-)
-from rps3_mj.model.legs import LegParams
-from rps3_mj.model.params import Params
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:  # the lazy names, for type checkers (= the table: test_interrupt_at_start.py)
+    from rps3_mj import dynamics as dynamics
+    from rps3_mj import kinematics as kinematics
+    from rps3_mj.errors import (
+        ForwardKinematicsError,
+        SimulationDiverged,
+        SingularityError,
+        WorkspaceError,
+    )
+    from rps3_mj.model.legs import LegParams
+    from rps3_mj.model.params import Params
 
 #: The names whose home is the package root: rps3_mj.public.ROOT (tests/test_names.py checks).
 __all__ = [
@@ -31,11 +36,28 @@ __all__ = [
 ]
 
 
-def __getattr__(name: str) -> str:
-    """``rps3_mj.__version__``, looked up when first read (no file read at import)."""
+def __getattr__(name: str) -> Any:
+    """A name of :data:`rps3_mj.public.ROOT_SOURCES`, imported from its module when first read
+    (then bound here), and ``rps3_mj.__version__`` (no file read at import)."""
     if name == "__version__":
         return _version()
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    import importlib
+
+    from rps3_mj.public import ROOT_SOURCES
+
+    source = ROOT_SOURCES.get(name)
+    if source is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    module = importlib.import_module(source)
+    value = module if source == f"{__name__}.{name}" else getattr(module, name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    from rps3_mj.public import ROOT_SOURCES
+
+    return sorted({*globals(), *ROOT_SOURCES})
 
 
 def _version() -> str:

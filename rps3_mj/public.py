@@ -3,7 +3,8 @@
 **Homes.** Every public object is spelled ``<module>.<name>`` for exactly one module of
 :data:`MODULES`, the one that defines it and lists it in ``__all__``; the API reference documents
 it there. The package root is the home of the six names almost every user needs (:data:`ROOT`):
-``from rps3_mj import Params, LegParams, WorkspaceError``. The subpackage ``__init__`` modules
+``from rps3_mj import Params, LegParams, WorkspaceError``, imported when first used
+(:data:`ROOT_SOURCES`). The subpackage ``__init__`` modules
 export nothing.
 
 **Old spellings.** The README of version 0.1 documented some names under top-level modules that
@@ -19,7 +20,7 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
-__all__ = ["MODULES", "OLD_SPELLINGS", "ROOT", "export"]
+__all__ = ["MODULES", "OLD_SPELLINGS", "ROOT", "ROOT_SOURCES", "export"]
 
 #: The names whose one spelling is ``rps3_mj.<name>``.
 ROOT = (
@@ -30,6 +31,22 @@ ROOT = (
     "SingularityError",
     "WorkspaceError",
 )
+
+#: What the package root offers and where it is defined: each name of :data:`ROOT` -> the module
+#: that defines it, and the old (0.1) modules ``rps3_mj.kinematics`` / ``rps3_mj.dynamics``,
+#: attributes of the package as in 0.1 (-> themselves). :mod:`rps3_mj` imports each on first
+#: use (PEP 562), so ``import rps3_mj`` loads no numerical module: the ``rps3`` command installs
+#: its signal handlers before numpy, numba or MuJoCo start loading.
+ROOT_SOURCES: dict[str, str] = {
+    "ForwardKinematicsError": "rps3_mj.errors",
+    "LegParams": "rps3_mj.model.legs",
+    "Params": "rps3_mj.model.params",
+    "SimulationDiverged": "rps3_mj.errors",
+    "SingularityError": "rps3_mj.errors",
+    "WorkspaceError": "rps3_mj.errors",
+    "dynamics": "rps3_mj.dynamics",
+    "kinematics": "rps3_mj.kinematics",
+}
 
 #: The public modules, by layer (lowest first); each object is in the ``__all__`` of one of them.
 #: ``rps3_mj.errors`` and ``rps3_mj.model.params`` define names of :data:`ROOT` and are not homes.

@@ -27,7 +27,10 @@ SIGTERM at any moment (also while the modules load or kernels compile) end the c
 line saying what was interrupted and which complete files are on disk, exit status 130 / 143
 (files are written under temporary names, so nothing half-written is left under a final name).
 The signal handlers are installed first, before the subcommands' modules are imported (this
-module imports them only when :func:`main` or ``SUBCOMMANDS`` is used).
+module imports them only when :func:`main` or ``SUBCOMMANDS`` is used): ``rps3`` imports
+``rps3_mj`` (which loads no numerical module, see :mod:`rps3_mj.public`), this module and
+:mod:`rps3_mj.cli.session`, all of them light, and then catches the signals. Only a signal in
+Python's own start (before the console script's first line, ~0.05 s) is Python's to report.
 
 Option values given as a fixed set of choices are case-insensitive everywhere (``--controller
 SMC``, ``--scenario Nominal``), see :class:`rps3_mj.cli.argtypes.OneLineParser`.
@@ -35,10 +38,12 @@ SMC``, ``--scenario Nominal``), see :class:`rps3_mj.cli.argtypes.OneLineParser`.
 
 from __future__ import annotations
 
-import argparse
 import sys
 from collections.abc import Callable, Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    import argparse
 
 __all__ = [
     "SUBCOMMANDS",
@@ -82,20 +87,21 @@ def version_line() -> str:
     return f"rps3 {rps3_mj.__version__} ({deps})"
 
 
-class _VersionAction(argparse.Action):
-    """``--version``: the line is made only when asked for."""
-
-    def __init__(self, option_strings: Sequence[str], dest: str, **kwargs: Any) -> None:
-        super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS, **kwargs)
-
-    def __call__(self, parser: argparse.ArgumentParser, *args: Any, **kwargs: Any) -> None:
-        sys.stdout.write(version_line() + "\n")
-        parser.exit()
-
-
 def build_parser() -> argparse.ArgumentParser:
     """The ``rps3`` argument parser with every registered subcommand."""
+    import argparse
+
     from rps3_mj.cli.argtypes import OneLineParser
+
+    class VersionAction(argparse.Action):
+        """``--version``: the line is made only when asked for."""
+
+        def __init__(self, option_strings: Sequence[str], dest: str, **kwargs: Any) -> None:
+            super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS, **kwargs)
+
+        def __call__(self, parser: argparse.ArgumentParser, *args: Any, **kwargs: Any) -> None:
+            sys.stdout.write(version_line() + "\n")
+            parser.exit()
 
     parser = OneLineParser(
         prog="rps3",
@@ -103,7 +109,7 @@ def build_parser() -> argparse.ArgumentParser:
         "FL control on an analytic and a MuJoCo model",
     )
     parser.add_argument(
-        "--version", action=_VersionAction, help="print the versions (rps3, mujoco, numpy, numba)"
+        "--version", action=VersionAction, help="print the versions (rps3, mujoco, numpy, numba)"
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True

@@ -7,6 +7,9 @@ was interrupted and what was kept. :func:`catch_signals` turns SIGTERM (and SIGI
 :class:`Interrupted`, a ``KeyboardInterrupt`` that unwinds through every ``finally`` (temporary
 files are removed, ffmpeg is stopped) instead of killing the process mid-write.
 
+This module imports only what Python itself loads at start (``rps3_mj.files`` when a session
+first records files): :func:`rps3_mj.cli.main` installs the handlers before anything else.
+
 Resource limits (documented in ``rps3 simulate --help``): :func:`memory_limit` is the memory a
 request may need, by default 3/4 of the memory available when the command starts.
 """
@@ -19,9 +22,12 @@ import signal
 import sys
 import threading
 from collections.abc import Iterator
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from rps3_mj.files import Outputs, describe_files
+if TYPE_CHECKING:
+    from pathlib import Path
+
+    from rps3_mj.files import Outputs
 
 __all__ = [
     "EXIT_SIGINT",
@@ -159,15 +165,33 @@ class Session:
 
     def __init__(self, command: str, *, overwrite: bool = False) -> None:
         self.command = command
-        self.outputs = Outputs(overwrite=overwrite)
+        self.overwrite = overwrite
         self.activity = "starting"
+        self._outputs: Outputs | None = None
+
+    @property
+    def outputs(self) -> Outputs:
+        """The command's :class:`rps3_mj.files.Outputs` ledger (made when first used: a
+        command interrupted before that has recorded nothing)."""
+        if self._outputs is None:
+            from rps3_mj.files import Outputs
+
+            self._outputs = Outputs(overwrite=self.overwrite)
+        return self._outputs
+
+    def _kept(self) -> list[Path]:
+        return [] if self._outputs is None else self._outputs.kept()
 
     def kept_message(self) -> str:
         """``"kept 2 complete file(s) in out: a.npz, a.csv"`` or ``"no file was written"``:
         what this command left on disk (read from the disk, see
         :meth:`rps3_mj.files.Outputs.kept`)."""
-        kept = self.outputs.kept()
-        return f"kept {describe_files(kept)}" if kept else "no file was written"
+        kept = self._kept()
+        if not kept:
+            return "no file was written"
+        from rps3_mj.files import describe_files
+
+        return f"kept {describe_files(kept)}"
 
     def interrupted_message(self, signum: int) -> str:
         """One line: what was interrupted and which complete files are on disk."""
@@ -180,9 +204,11 @@ class Session:
     def error_message(self, text: str) -> str:
         """One line for a failed command: the error, and the files it kept if any (with how
         to replace them: a re-run refuses to overwrite them)."""
-        kept = self.outputs.kept()
+        kept = self._kept()
         if not kept:
             return f"rps3 {self.command}: error: {text}"
+        from rps3_mj.files import describe_files
+
         return (
             f"rps3 {self.command}: error: {text}; kept {describe_files(kept)} "
             f"(complete; --overwrite replaces them)"
