@@ -95,6 +95,7 @@ MODULES = (
     "rps3_mj.studies.robustness.summary",
     "rps3_mj.studies.robustness.worst_case",
     "rps3_mj.studies.robustness.builtin",
+    "rps3_mj.studies.robustness.claims",
     "rps3_mj.outputs.plots",
     "rps3_mj.outputs.paper_figures",
     "rps3_mj.outputs.paper_tables",

@@ -13,10 +13,11 @@ from rps3_mj.cli.sweep import EXAMPLE_SPEC
 from rps3_mj.control.controllers import FeedbackLinearization, TaskState
 from rps3_mj.studies import scenarios
 from rps3_mj.studies.robustness import builtin
+from rps3_mj.studies.robustness.claims import claim_d_e, claim_f
 from rps3_mj.studies.robustness.runs import run_chunk
 from rps3_mj.studies.robustness.sampling import draw
 from rps3_mj.studies.robustness.sensing import NoisySensing
-from rps3_mj.studies.robustness.spec import SpecError, parse_spec
+from rps3_mj.studies.robustness.spec import AXES, SpecError, parse_spec
 from rps3_mj.studies.robustness.summary import varying_columns
 from rps3_mj.studies.statistics import wilson_interval
 
@@ -310,21 +311,9 @@ def test_builtin_studies_parse_and_round_trip_through_toml():
     assert unc.points[2].mismatch["r"].a == pytest.approx(-1 / 6, abs=1e-6)
 
 
-def _script():
-    import importlib.util
-    from pathlib import Path
-
-    path = Path(__file__).resolve().parents[1] / "validate" / "robustness.py"
-    spec_ = importlib.util.spec_from_file_location("robustness_script", path)
-    mod = importlib.util.module_from_spec(spec_)
-    spec_.loader.exec_module(mod)
-    return mod
-
-
 def test_claim_f_compares_each_draw_with_its_own_exact_model_run():
     # with sensor noise the exact-model FL error differs per draw (its noise): (f) must
     # compare a draw with the same draw at scale 0, not with one nominal run
-    mod = _script()
     s = parse_spec(
         {
             "study": {"samples": 2, "duration": 0.2},
@@ -359,5 +348,47 @@ def test_claim_f_compares_each_draw_with_its_own_exact_model_run():
         row(1, 1, "fl", 5e-4, False),
         row(1, 1, "smc", 1e-5, True),
     ]  # 50x its own
-    _, probs = mod.claim_f(s, rows)
+    _, probs = claim_f(s, rows)
     assert probs == {"scale 1": (1, 2, False)}  # (k, n, deterministic)
+
+
+def test_claim_d_e_counts_the_draws_where_each_claim_holds():
+    """(d): FL's |mean steady Zc error| beyond the band's 1 mm AND SMC's inside, per step
+    level; (e): SMC's steady RMS below FL's on every axis, per sine level. Hand-made rows: the
+    counts are known."""
+    s = parse_spec(
+        {
+            "study": {"samples": 2, "duration": 0.2},
+            "disturbance": {"frequency": 1.0},
+            "grid": {"disturbance.kind": ["step", "sine"], "disturbance.amplitude": [100.0]},
+        }
+    )
+    step, sine = (pt.index for pt in s.points)
+    assert s.points[step].band[2] == 1e-3  # the band's Zc half-width the claim compares with
+
+    def row(point, sample, controller, zc, rms):
+        r = {"point": point, "sample": sample, "controller": controller, "status": "ok"}
+        r.update(success=True, mean_steady_Zc_m=zc, smc_eps_margin=1.0)
+        r.update(rms_force_N=1.0, peak_force_N=1.0)
+        r.update(
+            {
+                f"rms_steady_{a}_{u}": v
+                for a, u, v in zip(AXES, ("rad", "rad", "m"), rms, strict=True)
+            }
+        )
+        return r
+
+    rows = [
+        row(step, 0, "fl", 2e-3, (1e-4,) * 3),  # (d) holds: FL 2 mm, SMC 0.5 mm
+        row(step, 0, "smc", -5e-4, (1e-5,) * 3),
+        row(step, 1, "fl", 2e-3, (1e-4,) * 3),  # (d) fails: SMC also beyond 1 mm
+        row(step, 1, "smc", 1.5e-3, (1e-5,) * 3),
+        row(sine, 0, "fl", 0.0, (1e-4, 1e-4, 1e-4)),  # (e) holds on every axis
+        row(sine, 0, "smc", 0.0, (1e-5, 1e-5, 1e-5)),
+        row(sine, 1, "fl", 0.0, (1e-4, 1e-4, 1e-6)),  # (e) fails on Zc
+        row(sine, 1, "smc", 0.0, (1e-5, 1e-5, 1e-5)),
+    ]
+    d_lines, e_lines, d_probs, e_probs = claim_d_e(s, rows)
+    assert d_probs == {"step 100 N": (1, 2, False)}
+    assert e_probs == {"sine 100 N": (1, 2, False)}
+    assert len(d_lines) == len(e_lines) == 1 and d_lines[0].startswith("step 100 N: 1/2")
