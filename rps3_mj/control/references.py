@@ -388,7 +388,6 @@ def _screen_factory(digest: int) -> Callable[..., None]:
 
     prange = numba.prange
     MODE_TASK, WHAT = core.MODE_TASK, core.COND | core.TASK
-    fill = core.fill_kernel
 
     def screen(  # numba-compiled: arrays typed by numba at the call
         pos: Any,
@@ -415,7 +414,8 @@ def _screen_factory(digest: int) -> Callable[..., None]:
                 ci = case_of[i]
                 for k in range(3):
                     x[0, k] = pos[i, k]
-                fill(par, ci, x, vel, vel, 0, MODE_TASK, WHAT, buf, 0)
+                # through the module: a dispatcher as a closure value defeats numba's cache
+                core.fill_kernel(par, ci, x, vel, vel, 0, MODE_TASK, WHAT, buf, 0)
                 stroke = (strokes[ci, 0], strokes[ci, 1])
                 good, cs = _screen(buf, 0, pos[i, 2], par[ci, 1], stroke, lim, margin)
                 if not good:

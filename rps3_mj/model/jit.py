@@ -83,10 +83,24 @@ def compile_cached(
     ``digest = source_digest(deps)``: the compiled function is recompiled (not loaded from
     numba's cache) whenever one of the ``deps`` source files changed. ``deps`` must include
     every module whose jitable helpers the kernel calls, and the factory's own module.
-    ``parallel=True`` compiles with numba's ``prange`` support (``parallel=True``)."""
+    ``parallel=True`` compiles with numba's ``prange`` support (``parallel=True``).
+
+    The kernel's closure values must pickle the same in every process (numba's cache index
+    keys on them): a compiled function (numba dispatcher) captured as a closure value is
+    refused (``TypeError``); call it through its module, which numba resolves when compiling."""
     import numba
+    from numba.core.dispatcher import Dispatcher
 
     fn = factory(source_digest(deps))
+    for name, cell in zip(fn.__code__.co_freevars, fn.__closure__ or (), strict=True):
+        if isinstance(cell.cell_contents, Dispatcher):
+            # numba's cache index keys on the pickled closure values, and a dispatcher
+            # pickles with an id drawn anew in each process: never served from the cache
+            raise TypeError(
+                f"{fn.__qualname__} captures the compiled function {name!r} as a closure "
+                "value: numba's on-disk cache would miss in every new process; call it "
+                "through its module (e.g. core.fill_kernel) instead"
+            )
     if parallel:
         return numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy")(fn)
     return numba.njit(cache=True, nogil=True, error_model="numpy")(fn)
