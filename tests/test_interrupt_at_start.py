@@ -119,3 +119,47 @@ def test_the_root_names_are_the_table_and_load_when_first_used() -> None:
                         f"{imp.module}.{a.name}" if imp.module == "rps3_mj" else imp.module
                     )
     assert typed == public.ROOT_SOURCES
+
+
+_NOTICE = """
+import os, sys
+from rps3_mj.cli import main
+
+class Stop(BaseException):
+    pass
+
+class Err:
+    def write(self, text):
+        if "first run" in text:
+            heavy = ("scipy.signal", "scipy.stats", "matplotlib")
+            print(" ".join(m for m in heavy if m in sys.modules) or "none")
+            raise Stop
+    def flush(self):
+        pass
+    def isatty(self):
+        return False
+
+sys.stderr = Err()
+try:
+    main(["simulate", "--out", os.path.join(sys.argv[1], "out")])
+except Stop:
+    pass
+"""
+
+
+def test_the_first_run_notice_comes_before_the_slow_imports(tmp_path) -> None:
+    """The notice is printed before scipy.signal (1-5 s to import on the 2 busy cores; the old
+    code imported it with rps3_mj.sim.results: the notice came 9-15 s after the start at load
+    6-7 instead of ~2.5 s), scipy.stats or matplotlib are loaded."""
+    (tmp_path / "notice.py").write_text(_NOTICE)
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"), PYTHONPATH=str(ROOT))
+    proc = subprocess.run(
+        [sys.executable, "notice.py", str(tmp_path)],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+    )
+    assert proc.stdout.split() == ["none"], (proc.stdout, proc.stderr)

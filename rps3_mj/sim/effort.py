@@ -32,7 +32,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy import signal
 
 __all__ = [
     "HF_CUTOFF_HZ",
@@ -85,6 +84,10 @@ def high_frequency_share(t: ArrayLike, F: ArrayLike, f_cut: float = HF_CUTOFF_HZ
     fs = (t.shape[0] - 1) / (t[-1] - t[0])
     if not 0.0 < f_cut < fs / 2:
         return math.nan
+    # imported here: scipy.signal takes 1-5 s to import on 2 busy cores, and importing it with
+    # the module delayed rps3 simulate's first-run notice by as much
+    from scipy import signal
+
     f, p = signal.periodogram(F, fs=fs, detrend="constant", axis=0, scaling="spectrum")
     total = float(np.sum(p))
     if total <= 0.0:
