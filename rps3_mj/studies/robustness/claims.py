@@ -184,7 +184,7 @@ def claim_f(
 
 
 def claim_d_e(spec: StudySpec, rows: Sequence[dict]) -> tuple[list[str], list[str], dict, dict]:
-    """(d) per step level: FL's |mean steady Zc error| beyond the band's Zc half-width while
+    """(d) per step level: FL's absolute mean steady Zc error beyond the band's Zc half-width while
     SMC's is inside; (e) per sine level: SMC's steady RMS error below FL's on every axis (with
     paired tests and FL/SMC ratios). Returns the (d) lines, the (e) lines, and their
     ``{level: (k, n, deterministic)}``."""
@@ -270,7 +270,7 @@ def plants_agree(
     an_spec: StudySpec, an_rows: Sequence[dict], mj_spec: StudySpec, mj_rows: Sequence[dict]
 ) -> list[str]:
     """Paired by draw: the MuJoCo study uses the same seed, so sample i is the same draw.
-    The |relative difference| per quantity (the peak force apart: it sits at t = 0, set by
+    The absolute relative difference per quantity (the peak force apart: it sits at t = 0, set by
     the initial offset and the gains, identical on both plants by construction)."""
     out = []
     an_scale = {pt.grid_values["mismatch.scale"]: pt.index for pt in an_spec.points}
