@@ -158,13 +158,10 @@ def law_model(
 # --------------------------------------------------------------------------------------------
 # model quantities (numba jitables; plain Python on the numpy path)
 # --------------------------------------------------------------------------------------------
-def _fill(model, x, xd, xdd, group):
-    """The core at (x, x', x''*) of the controller's model: its ``group`` of outputs
-    (core.INVERSE or core.TASK) into ``model.buf``; ``xd`` / ``xdd`` None for zeros."""
-    for c in range(3):
-        model.pos[0, c] = x[c]
-        model.vel[0, c] = 0.0 if xd is None else xd[c]
-        model.acc[0, c] = 0.0 if xdd is None else xdd[c]
+def _fill(model, group):
+    """The core at the task state loaded into ``model.pos`` / ``vel`` / ``acc`` (x, x',
+    x''*) of the controller's model: its ``group`` of outputs (core.INVERSE or core.TASK)
+    into ``model.buf``."""
     core.fill_kernel(
         model.par,
         0,
@@ -185,7 +182,11 @@ def inverse_dynamics(model, x, xd, xdd, F, S_dot):
     At the task state (x, x') (rad, rad, m; rates) of the controller's model:
     ``S'* = J_x x''* + J_x' x'`` (m/s^2) into ``S_dot`` (3,) and ``F = M~(q) S'* + V~(q, S)``
     (N) into ``F`` (3,), for ``xdd`` = x''* (3,) (rad/s^2, rad/s^2, m/s^2)."""
-    _fill(model, x, xd, xdd, core.INVERSE)
+    for c in range(3):
+        model.pos[0, c] = x[c]
+        model.vel[0, c] = xd[c]
+        model.acc[0, c] = xdd[c]
+    _fill(model, core.INVERSE)
     for c in range(3):
         S_dot[c] = model.buf[core.O_SDD + c, 0]
         F[c] = model.buf[core.O_F + c, 0]
@@ -194,13 +195,24 @@ def inverse_dynamics(model, x, xd, xdd, F, S_dot):
 def gravity_forces(model, x, F):
     """The leg forces (N) that hold the platform (and legs with mass) at rest at x:
     ``V~(q, 0)`` (eq. 36 with S = 0, S' = 0) into ``F`` (3,)."""
-    _fill(model, x, None, None, core.INVERSE)
+    _task_terms_at(model, x)
+    _fill(model, core.INVERSE)
     for c in range(3):
         F[c] = model.buf[core.O_F + c, 0]
 
 
+def _task_terms_at(model, x):
+    for c in range(3):
+        model.pos[0, c] = x[c]
+        model.vel[0, c] = 0.0
+        model.acc[0, c] = 0.0
+
+
 def _task_terms(model, x, xd):
-    _fill(model, x, xd, None, core.TASK)
+    _task_terms_at(model, x)
+    for c in range(3):
+        model.vel[0, c] = xd[c]
+    _fill(model, core.TASK)
 
 
 def leg_lengths(model, x, l):
@@ -248,7 +260,8 @@ def integrate_unless_saturated(model, F, mem, rate):
 # the built-in laws, written through the API above
 # --------------------------------------------------------------------------------------------
 def _computed_torque(model, meas, ref, xdd_err, out):
-    """x''* = x_r'' + e''*, then F by :func:`inverse_dynamics` (out rows 0, 2, 3)."""
+    """x''* = x_r'' + e''*, then F by :func:`inverse_dynamics` (out rows 0, 2, 3;
+    ``xdd_err`` may be ``out[2]`` itself)."""
     xdd = out[2]
     for c in range(3):
         xdd[c] = ref[2, c] + xdd_err[c]
@@ -259,7 +272,7 @@ def fl_law(meas, ref, gains, model, mem, out):
     """Feedback linearization (eq. 42): ``e''* = -Kd e' - Kp e`` per axis.
 
     Gains: ``[Kp (3) (1/s^2), Kd (3) (1/s)]``; no memory. ``out[1]`` (s) is NaN."""
-    edd = np.empty(3)
+    edd = out[2]  # e''* first, then x''* in place (no allocation per call)
     for c in range(3):
         e = meas[0, c] - ref[0, c]
         ed = meas[1, c] - ref[1, c]
@@ -279,7 +292,7 @@ def smc_law(meas, ref, gains, model, mem, out):
     Gains: ``[gamma (3) (1/s), eta (3) (1/s), beta (3) (1/s^2), eps (3) (rad/s^2 or m/s^2),
     Phi (3) (boundary-layer width, units of s), switching code]`` (:data:`SMC_SIGN`,
     :data:`SMC_SATURATION`, :data:`SMC_SIGMOID`); no memory."""
-    edd = np.empty(3)
+    edd = out[2]  # e''* first, then x''* in place (no allocation per call)
     sw = int(gains[15])
     for c in range(3):
         e = meas[0, c] - ref[0, c]
@@ -329,6 +342,7 @@ def builtin_law(meas, ref, gains, model, mem, out):
 
 _JITABLE: list[Callable[..., Any]] = [
     _fill,
+    _task_terms_at,
     inverse_dynamics,
     gravity_forces,
     _task_terms,
@@ -367,6 +381,9 @@ def register_jitables() -> None:
     from rps3_mj.model import jit
 
     core.register_jitables()
+    # the small model-quantity helpers and the paper's two laws sit on every control period's
+    # path: inlined (measured: the analytic batch's CPU per run-step)
+    jit.register(_JITABLE, inline=True)
     jit.register(_jitables())
 
 

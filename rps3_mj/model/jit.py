@@ -57,19 +57,24 @@ def source_digest(modules: Sequence[ModuleType]) -> int:
 _REGISTERED: set[Callable[..., Any]] = set()
 
 
-def register(functions: Sequence[Callable[..., Any]]) -> None:
+def register(functions: Sequence[Callable[..., Any]], *, inline: bool = False) -> None:
     """Make plain Python kernel helpers callable from compiled code (numba's
     ``register_jitable``; they stay plain Python for the numpy path).
 
     Each function is registered once per process: every ``register_jitable`` call makes a
     new numba overload template with an empty cache of compiled signatures, so registering
     the core's kernel again for each compiled caller compiled it again for each (three times
-    in one ``rps3 simulate``, about 6 s of CPU each)."""
+    in one ``rps3 simulate``, about 6 s of CPU each). ``inline=True`` inlines them into
+    their callers (numba IR): no call boundary (argument records and array references
+    passed per call) for small functions on a hot path."""
     from numba.extending import register_jitable
 
     for fn in functions:
         if fn not in _REGISTERED:
-            register_jitable(fn)
+            if inline:
+                register_jitable(inline="always")(fn)
+            else:
+                register_jitable(fn)
             _REGISTERED.add(fn)
 
 
