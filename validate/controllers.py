@@ -1,0 +1,894 @@
+"""The fair comparison of the six controllers (issue 19, "A fair comparison").
+
+    python validate/controllers.py --out docs/controllers [--draws 200] [--mujoco-draws 12]
+        [--budget 30] [--seed 2026] [--quick]
+
+1. **Tuning, one procedure for every controller.** Each controller has a low-dimensional
+   parametrisation (:data:`FAMILIES`): a bandwidth ``omega`` (1/s) that scales its default gains
+   the way the defaults' comments define them, plus at most one shape parameter. The same cost
+   (:func:`cost`) over the same training runs (the scenarios ``nominal``, ``step``, ``sine``,
+   ``uncertain``, full 10 s) is minimised by ``scipy.optimize.minimize`` (bounded Nelder-Mead
+   in the logarithms of the parameters, started at the defaults, the same evaluation budget for
+   every controller); each candidate is ONE batched ``simulate_batch`` call (4 runs) on the
+   analytic plant.
+2. **Held-out evaluation.** ``--draws`` Monte-Carlo draws (seeded; the tuning never saw them; the
+   SAME draws for every controller): the controller's model anywhere in Table 1's box, a step or
+   sine leg-force disturbance of random amplitude, onset, frequency and leg weights, and white
+   pose / rate sensor noise (:func:`draws`), on the analytic plant; the first ``--mujoco-draws``
+   of them also on the MuJoCo plant (the MuJoCo plant costs ~25x the analytic one per run).
+   Each controller with its tuned gains and with its default ("paper") gains.
+3. **Report** (``--out``): ``controllers.csv`` (one row per controller and gains, header first)
+   with its sidecar ``controllers.json`` (settings, tuning records, per-draw costs, paired
+   tests), ``controllers.png`` (Pareto panels) and ``report.md``. Every file is written under a
+   temporary name and renamed when complete.
+
+SIGINT / SIGTERM stop it with exit 130 / 143 and one line (no partial file is left).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import io
+import itertools
+import math
+import signal
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+from scipy import optimize
+
+from rps3_mj.cli.session import Interrupted, catch_signals
+from rps3_mj.control.controllers import FLGains, SMCGains
+from rps3_mj.control.integral_action import FLIGains, SMCIGains
+from rps3_mj.control.pid import PIDGains
+from rps3_mj.control.super_twisting import STA_RATE_BOUND, STAGains
+from rps3_mj.files import Outputs, dumps_strict
+from rps3_mj.sim.batch import simulate_batch
+from rps3_mj.sim.effort import rms_force, saturation_time, total_variation_rate
+from rps3_mj.sim.scenario import CONTROLLER_NAMES, Disturbance, Scenario
+from rps3_mj.studies import scenarios
+from rps3_mj.studies.robustness.builtin import TABLE1
+from rps3_mj.studies.statistics import paired_test, proportion
+
+AXES = ("phi", "theta", "Zc")
+#: display / cost scale per axis: rad -> mrad, rad -> mrad, m -> mm
+SCALE = np.array([1e3, 1e3, 1e3])
+UNITS = ("mrad", "mrad", "mm")
+TRAINING = ("nominal", "step", "sine", "uncertain")
+#: The error window starts after the initial transient from the scenarios' large off-track
+#: (0.1 rad, 0.1 rad, 5 cm; ~4 time constants of the default 15 1/s poles): the cost measures
+#: tracking and disturbance rejection, the reaching phase enters through force and smoothness.
+SETTLE_S = 1.0
+#: Weight of the force total variation in the cost (mrad-or-mm per N/s): 1,000 N/s of force
+#: travel costs as much as 1 mrad / 1 mm of RMS error. The paper-gain FL moves its forces by
+#: ~1e2-1e3 N/s on the training runs and a chattering law by 1e4-1e6 N/s, so the term is
+#: negligible for a smooth law and dominant for a chattering one.
+W_TV = 1e-3
+#: Cost of saturating: per unit fraction of the run any leg spends at the force limit (a
+#: saturated law is outside its design; 1 % of the time costs 10 mrad).
+W_SATURATION = 1e3
+#: Cost of a diverged or infeasible run (any candidate with one is worse than every other).
+DIVERGED_COST = 1e6
+#: Success band on the TRUE error over the last STEADY_S of a held-out run: the scenarios'
+#: reaching band (2 mrad, 2 mrad, 1 mm) on every axis, peak |e|.
+SUCCESS_BAND = np.asarray(scenarios.REACH_BAND)
+STEADY_S = 2.0
+#: Length of a held-out run (s): disturbance onsets are drawn in [1, 3] s, so at least 3 s of
+#: every run are under the disturbance and the last STEADY_S are well after its onset.
+HELD_OUT_S = 6.0
+RATE_NOISE_RATIO = 10.0  # rate-noise std / pose-noise std (1/s), see draws()
+DRAWS_TEXT = (
+    "the controller's model with R, r, m_p and the inertias (one factor) each off by a uniform "
+    "relative error within +-Table 1's deviation (12.5 %, 16.7 %, 10 %, 10 %); a step or a sine "
+    "(p = 1/2) leg-force disturbance of amplitude U(0, 100) N, onset U(1, 3) s, frequency "
+    "U(0.5, 2) Hz, leg weights U(0.75, 1.25) each (up to 125 N on a leg: from ~150 N the SMC's "
+    "eps = 10 m/s^2 no longer exceeds the matched bound and the law refuses to be built); "
+    "white Gaussian pose-sensor noise, std "
+    "log-uniform in [1e-5, 3e-4] (rad, rad, m) per draw, rate noise 10x that (rad/s, m/s). "
+    "The training runs have none of these (exact model or Table 1's corner, 100 N on equal "
+    "legs at 2 s, no noise)."
+)
+
+
+# --------------------------------------------------------------------------------------------
+# the parametrisations
+# --------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Family:
+    """A controller's tuning parametrisation.
+
+    Attributes:
+        controller: the controller name (:data:`rps3_mj.sim.scenario.CONTROLLER_NAMES`).
+        names: the parameter names, ``omega`` (1/s) first.
+        default: the parameters that give the module's default gains.
+        bounds: (low, high) per parameter (the optimiser works in their logarithms).
+        gains: parameters -> the controller's gains record.
+        rule: how the gains follow from the parameters (for the report).
+    """
+
+    controller: str
+    names: tuple[str, ...]
+    default: tuple[float, ...]
+    bounds: tuple[tuple[float, float], ...]
+    gains: Callable[[Sequence[float]], Any]
+    rule: str
+
+
+_OMEGA = (3.0, 120.0)  # 1/s: from well below the paper's 15 to ~1/8 of the 1 kHz control rate
+_SMC_EPS = (8.0, 8.0, 10.0)  # the paper run's switching gain (above the matched bound f_m)
+FAMILIES = {
+    "fl": Family(
+        "fl",
+        ("omega",),
+        (15.0,),
+        (_OMEGA,),
+        lambda p: FLGains.critically_damped(p[0]),
+        "Kp = omega^2, Kd = 2 omega (double pole at -omega)",
+    ),
+    "fli": Family(
+        "fli",
+        ("omega",),
+        (15.0,),
+        (_OMEGA,),
+        lambda p: FLIGains.triple_pole(p[0]),
+        "Kp = 3 omega^2, Kd = 3 omega, Ki = omega^3 (triple pole at -omega)",
+    ),
+    "pid": Family(
+        "pid",
+        ("omega",),
+        (15.0,),
+        (_OMEGA,),
+        lambda p: PIDGains.triple_pole(32.0, p[0]),
+        "leg triple pole at -omega on m = 32 kg: Kp = 3 m omega^2, Kd = 3 m omega, Ki = m omega^3",
+    ),
+    "smc": Family(
+        "smc",
+        ("omega", "boundary"),
+        (15.0, 0.02),
+        (_OMEGA, (0.002, 0.5)),
+        lambda p: SMCGains(gamma=p[0], eta=2.0, beta=2.0 * p[0], eps=_SMC_EPS, boundary=p[1]),
+        "gamma = omega, beta = eta gamma = 2 omega, eta = 2, eps = (8, 8, 10), "
+        "boundary layer Phi (rad/s, rad/s, m/s)",
+    ),
+    "smc_i": Family(
+        "smc_i",
+        ("omega", "boundary"),
+        (15.0, 0.02),
+        (_OMEGA, (0.002, 0.5)),
+        lambda p: SMCIGains(lam=p[0], eta=2.0, eps=_SMC_EPS, boundary=p[1]),
+        "lambda = omega, eta = 2, eps = (8, 8, 10), boundary layer Phi",
+    ),
+    "sta": Family(
+        "sta",
+        ("omega", "rate"),
+        (15.0, STA_RATE_BOUND),
+        (_OMEGA, (2.0, 2000.0)),
+        lambda p: STAGains.for_perturbation_rate(p[0], p[1]),
+        "gamma = omega, k2 = 2 L, k1 = sqrt(12 L) (Levant's condition for |f'| <= L)",
+    ),
+}
+
+
+# --------------------------------------------------------------------------------------------
+# the cost
+# --------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class RunMetrics:
+    """Per-run metrics of a batch (arrays over runs; errors on the TRUE state).
+
+    Attributes:
+        ok: (B,) the run finished.
+        rms: (B, 3) RMS error after SETTLE_S (rad, rad, m); peak: (B, 3) peak |e| there.
+        steady: (B, 3) mean error over the last STEADY_S (the steady offset).
+        steady_peak: (B, 3) peak |e| over the last STEADY_S.
+        peak_force, rms_force: (B,) N; tv: (B,) force total variation (N/s);
+        saturated: (B,) fraction of the run at the force limit.
+        cost: (B,) :func:`cost` of each run alone.
+    """
+
+    ok: np.ndarray
+    rms: np.ndarray
+    peak: np.ndarray
+    steady: np.ndarray
+    steady_peak: np.ndarray
+    peak_force: np.ndarray
+    rms_force: np.ndarray
+    tv: np.ndarray
+    saturated: np.ndarray
+    cost: np.ndarray
+
+
+def run_metrics(batch: Any, force_limit: float) -> RunMetrics:
+    """:class:`RunMetrics` of a :class:`~rps3_mj.sim.batch.BatchResult`."""
+    t = batch.t
+    e = batch.arrays["x"] - batch.arrays["x_ref"]  # true error (the recorded x is the plant's)
+    F = batch.arrays["F"]
+    ok = batch.status == "ok"
+    win, last = t >= SETTLE_S - 1e-12, t >= t[-1] - STEADY_S - 1e-12
+    B = len(batch)
+    nan3 = np.full((B, 3), np.nan)
+    rms, peak, steady, steady_peak = nan3.copy(), nan3.copy(), nan3.copy(), nan3.copy()
+    pf, rf, tv, sat = (np.full(B, np.nan) for _ in range(4))
+    for i in np.flatnonzero(ok):
+        rms[i] = np.sqrt(np.mean(e[i, win] ** 2, axis=0))
+        peak[i] = np.max(np.abs(e[i, win]), axis=0)
+        steady[i] = np.mean(e[i, last], axis=0)
+        steady_peak[i] = np.max(np.abs(e[i, last]), axis=0)
+        pf[i] = np.max(np.abs(F[i]))
+        rf[i] = rms_force(F[i])
+        tv[i] = total_variation_rate(t, F[i])
+        sat[i] = saturation_time(t, F[i], force_limit) / (t[-1] - t[0])
+    err = np.sqrt(np.mean((rms * SCALE) ** 2, axis=1))  # mrad|mm, RMS over the axes
+    cost_i = np.where(ok, err + W_TV * tv + W_SATURATION * sat, DIVERGED_COST)
+    return RunMetrics(ok, rms, peak, steady, steady_peak, pf, rf, tv, sat, cost_i)
+
+
+def cost(m: RunMetrics) -> float:
+    """The tuning cost of a batch of runs (mrad|mm): the RMS over runs and axes of the error
+    after SETTLE_S (per-axis mrad, mrad, mm) + W_TV x the mean force total variation (N/s) +
+    W_SATURATION x the mean fraction of time at the force limit; DIVERGED_COST if any run did
+    not finish. On one run it equals ``RunMetrics.cost``."""
+    if not np.all(m.ok):
+        return DIVERGED_COST
+    err = math.sqrt(float(np.mean((m.rms * SCALE) ** 2)))
+    return err + W_TV * float(np.mean(m.tv)) + W_SATURATION * float(np.mean(m.saturated))
+
+
+# --------------------------------------------------------------------------------------------
+# tuning
+# --------------------------------------------------------------------------------------------
+def _simulate(
+    name: str,
+    gains: Any,
+    cases: Sequence[Scenario],
+    *,
+    duration: float,
+    plant: str = "analytic",
+    disturbances: Sequence[Disturbance] | None = None,
+    noise: np.ndarray | None = None,
+) -> Any:
+    """One batched simulate_batch call: controller ``name`` with ``gains`` on every case."""
+    return simulate_batch(
+        [s.controller(name, gains) for s in cases],
+        [s.reference for s in cases],
+        x0=np.array([s.x0 for s in cases]),
+        duration=duration,
+        plant_params=[s.plant_params for s in cases],
+        disturbance=list(disturbances) if disturbances else [s.disturbance for s in cases],
+        force_limit=scenarios.FORCE_LIMIT,
+        plant=plant,
+        record=["x", "x_ref", "F"],
+        sensor_noise=noise,
+    )
+
+
+def _gains_or_none(family: Family, p: Sequence[float]) -> Any:
+    """The gains for ``p``, or None where the record refuses them (a constraint of its law)."""
+    try:
+        return family.gains(p)
+    except ValueError:
+        return None
+
+
+def gains_dict(gains: Any) -> dict:
+    """A gains record as a JSON-ready dict (its ``to_dict`` where it has one)."""
+    if hasattr(gains, "to_dict"):
+        return gains.to_dict()
+    return {f.name: getattr(gains, f.name) for f in dataclasses.fields(gains)}
+
+
+def tune(family: Family, cases: Sequence[Scenario], *, duration: float, budget: int) -> dict:
+    """Minimise :func:`cost` over ``cases`` for ``family`` (bounded Nelder-Mead in log space
+    from the defaults, at most ``budget`` evaluations, each ONE batched call)."""
+    lo = np.log([b[0] for b in family.bounds])
+    hi = np.log([b[1] for b in family.bounds])
+    seen: dict[tuple[float, ...], float] = {}
+    t0 = time.perf_counter()
+
+    def f(z: np.ndarray) -> float:
+        p = tuple(float(v) for v in np.exp(np.clip(z, lo, hi)))
+        key = tuple(round(v, 12) for v in p)
+        if key not in seen:
+            g = _gains_or_none(family, p)
+            seen[key] = (
+                DIVERGED_COST
+                if g is None
+                else cost(
+                    run_metrics(
+                        _simulate(family.controller, g, cases, duration=duration),
+                        scenarios.FORCE_LIMIT,
+                    )
+                )
+            )
+        return seen[key]
+
+    z0 = np.log(family.default)
+    default_cost = f(z0)
+    # initial simplex: +-0.3 in log (x1.35) per parameter, inside the bounds
+    simplex = [z0] + [z0 + 0.3 * np.eye(len(z0))[k] for k in range(len(z0))]
+    res = optimize.minimize(
+        f,
+        z0,
+        method="Nelder-Mead",
+        bounds=list(zip(lo, hi, strict=True)),
+        options={
+            "maxfev": max(budget - 1, 1),
+            "initial_simplex": np.clip(simplex, lo, hi),
+            "xatol": 0.01,  # 1 % in every parameter: below the run-to-run effect of a draw
+            "fatol": 1e-3,  # mrad|mm
+        },
+    )
+    best = min(seen, key=seen.__getitem__)
+    return {
+        "controller": family.controller,
+        "parameters": dict(zip(family.names, best, strict=True)),
+        "default_parameters": dict(zip(family.names, family.default, strict=True)),
+        "rule": family.rule,
+        "gains": gains_dict(family.gains(best)),
+        "default_gains": gains_dict(family.gains(family.default)),
+        "cost": seen[tuple(best)],
+        "default_cost": default_cost,
+        "evaluations": len(seen),
+        "runs": len(seen) * len(cases),
+        "optimizer_message": str(res.message),
+        "seconds": time.perf_counter() - t0,
+    }
+
+
+# --------------------------------------------------------------------------------------------
+# the held-out draws
+# --------------------------------------------------------------------------------------------
+def draws(
+    n: int, seed: int, duration: float
+) -> tuple[list[Scenario], list[Disturbance], np.ndarray]:
+    """``n`` held-out draws: the scenarios (controller model anywhere in Table 1's box: R, r,
+    m_p and the inertias (one factor) each off by a uniform relative error within +-Table 1's
+    deviation), their disturbances (step or 1 Hz-ish sine with probability 1/2 each, amplitude
+    U(0, 100) N, onset U(1, 3) s, frequency U(0.5, 2) Hz, leg weights U(0.75, 1.25) each;
+    up to 125 N on a leg: the paper SMC's eps = 10 m/s^2 refuses (eps <= f_m) from ~150 N) and the
+    sensor noise (n, N, 2, 3): white Gaussian on the pose channel with a std log-uniform in
+    [1e-5, 3e-4] (rad, rad, m) per draw, on the rate channel RATE_NOISE_RATIO times it (rad/s,
+    m/s). The training runs have none of these (exact or Table 1's corner model, 100 N equal
+    legs at 2 s, no noise)."""
+    rng = np.random.default_rng(seed)
+    base = scenarios.get("nominal")
+    p0 = base.plant_params
+    cases, dists = [], []
+    steps = int(round(duration / base.control_dt)) + 1
+    noise = np.empty((n, steps, 2, 3))
+    for _ in range(n):
+        u = rng.uniform(-1.0, 1.0, 4)
+        dev = np.abs([TABLE1["R"], TABLE1["r"], TABLE1["m_p"], TABLE1["I"]])
+        f = 1.0 + u * dev
+        model = p0.replace(
+            R=p0.R * f[0],
+            r=p0.r * f[1],
+            m_p=p0.m_p * f[2],
+            Ixx=p0.Ixx * f[3],
+            Iyy=p0.Iyy * f[3],
+            Izz=p0.Izz * f[3],
+        )
+        kind = "step" if rng.uniform() < 0.5 else "sine"
+        d = Disturbance(
+            kind,
+            amplitude=float(rng.uniform(0.0, 100.0)),
+            frequency=float(rng.uniform(0.5, 2.0)) if kind == "sine" else 0.0,
+            onset=float(rng.uniform(1.0, 3.0)),
+            channel=tuple(float(c) for c in rng.uniform(0.75, 1.25, 3)),
+        )
+        cases.append(dataclasses.replace(base, controller_params=model, disturbance=d))
+        dists.append(d)
+    for i in range(n):
+        sp = 10.0 ** rng.uniform(-5.0, math.log10(3e-4))
+        noise[i, :, 0] = rng.normal(0.0, sp, (steps, 3))
+        noise[i, :, 1] = rng.normal(0.0, RATE_NOISE_RATIO * sp, (steps, 3))
+    return cases, dists, noise
+
+
+def evaluate(
+    name: str, gains: Any, cases: Sequence[Scenario], dists, noise, *, duration: float, plant: str
+) -> RunMetrics:
+    """The held-out metrics of controller ``name`` with ``gains`` (one batched call)."""
+    batch = _simulate(
+        name, gains, cases, duration=duration, plant=plant, disturbances=dists, noise=noise
+    )
+    return run_metrics(batch, scenarios.FORCE_LIMIT)
+
+
+def summary_row(label: str, name: str, which: str, plant: str, m: RunMetrics) -> dict:
+    """One table row: medians over the draws that finished, success with its interval."""
+    ok = m.ok
+    success = _success(m)
+    prop = proportion(int(success.sum()), int(ok.size))
+    row: dict[str, Any] = {
+        "label": label,
+        "controller": name,
+        "gains": which,
+        "plant": plant,
+        "draws": int(ok.size),
+        "finished": int(ok.sum()),
+        "success": int(success.sum()),
+        "success_rate": prop.rate,
+        "success_low": prop.low,
+        "success_high": prop.high,
+        "cost_median": float(np.median(m.cost)),
+    }
+    med = lambda a: float(np.nanmedian(a)) if np.any(np.isfinite(a)) else math.nan  # noqa: E731
+    for k, a in enumerate(AXES):
+        row[f"rms_{a}"] = med(m.rms[:, k] * SCALE[k])
+        row[f"peak_{a}"] = med(m.peak[:, k] * SCALE[k])
+        row[f"steady_{a}"] = med(np.abs(m.steady[:, k]) * SCALE[k])
+    row["peak_force_N"] = med(m.peak_force)
+    row["rms_force_N"] = med(m.rms_force)
+    row["tv_N_per_s"] = med(m.tv)
+    row["saturated_fraction"] = med(m.saturated)
+    return row
+
+
+COLUMNS = (
+    ["label", "controller", "gains", "plant", "draws", "finished", "success", "success_rate"]
+    + ["success_low", "success_high", "cost_median"]
+    + [f"{k}_{a}" for k in ("rms", "peak", "steady") for a in AXES]
+    + ["peak_force_N", "rms_force_N", "tv_N_per_s", "saturated_fraction"]
+)
+
+
+def table_csv(rows: Sequence[dict]) -> str:
+    """The summary table, header first (errors in mrad / mrad / mm, medians over draws)."""
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(COLUMNS)
+    for r in rows:
+        w.writerow(
+            [
+                f"{r[c]:.6g}" if isinstance(r[c], float) else ("" if r[c] is None else r[c])
+                for c in COLUMNS
+            ]
+        )
+    return buf.getvalue()
+
+
+# --------------------------------------------------------------------------------------------
+# the figure and the report
+# --------------------------------------------------------------------------------------------
+def figure(rows: Sequence[dict], title: str) -> bytes:
+    """Pareto panels, held-out analytic medians: accuracy vs effort, accuracy vs smoothness."""
+    fig, ax = plt.subplots(1, 2, figsize=(12, 4.6), constrained_layout=True)
+    colors = dict(
+        zip(CONTROLLER_NAMES, plt.rcParams["axes.prop_cycle"].by_key()["color"], strict=False)
+    )
+    for r in rows:
+        if r["plant"] != "analytic":
+            continue
+        acc = math.sqrt(np.mean([r[f"rms_{a}"] ** 2 for a in AXES]))
+        kw = dict(
+            color=colors[r["controller"]],
+            marker="o" if r["gains"] == "tuned" else "s",
+            mfc=None if r["gains"] == "tuned" else "none",
+            ms=8,
+            ls="",
+        )
+        for a, x in ((ax[0], r["rms_force_N"]), (ax[1], r["tv_N_per_s"])):
+            a.plot(x, acc, **kw)
+            a.annotate(r["label"], (x, acc), fontsize=7, xytext=(4, 3), textcoords="offset points")
+    ax[0].set_xlabel("RMS leg force (N), median over draws")
+    ax[1].set_xlabel("force total variation (N/s), median over draws")
+    ax[1].set_xscale("log")
+    for a in ax:
+        a.set_ylabel("RMS error after 1 s, RMS over axes (mrad | mm)")
+        a.set_yscale("log")
+        a.grid(True, alpha=0.3, which="both")
+    ax[0].set_title("accuracy vs effort (filled: tuned, open: default gains)")
+    ax[1].set_title("accuracy vs smoothness")
+    fig.suptitle(title)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    plt.close(fig)
+    return buf.getvalue()
+
+
+def _f(v: Any, fmt: str = ".3g") -> str:
+    return "-" if v is None or (isinstance(v, float) and not math.isfinite(v)) else format(v, fmt)
+
+
+def report_md(payload: dict) -> str:
+    """report.md: settings, tuning, the table, the ranking with its tests, paper vs tuned."""
+    st = payload["settings"]
+    lines = [
+        "# Fair comparison of the six controllers",
+        "",
+        (
+            f"Generated by `python validate/controllers.py {' '.join(st['argv'])}` in "
+            f"{payload['wall_time_s']:.0f} s on this 2-core machine (tuning "
+            f"{payload['tuning_time_s']:.0f} s, held-out analytic "
+            f"{payload['analytic_time_s']:.0f} s, "
+            f"MuJoCo subset {payload['mujoco_time_s']:.0f} s; numba caches warm)."
+        ),
+        "",
+        "## Tuning (one procedure)",
+        "",
+        (
+            f"Cost J = RMS error after {SETTLE_S:g} s over runs and axes (mrad, mrad, mm) + "
+            f"{W_TV:g} x force total variation (N/s) + {W_SATURATION:g} x fraction of time at the "
+            f"{scenarios.FORCE_LIMIT:g} N limit; {DIVERGED_COST:g} if a run diverges. Training "
+            f"runs: {', '.join(TRAINING)} ({st['train_duration_s']:g} s each, analytic plant, one "
+            f"batched call per candidate). Optimiser: scipy.optimize.minimize, bounded "
+            f"Nelder-Mead on log parameters from the defaults, budget {st['budget']} evaluations "
+            f"per controller."
+        ),
+        "",
+        (
+            "| controller | parametrisation | default -> tuned parameters | J default -> tuned | "
+            "evaluations (runs) | s |"
+        ),
+        "|---|---|---|---|---|---|",
+    ]
+    for t in payload["tuning"]:
+        pars = ", ".join(
+            f"{k} {t['default_parameters'][k]:.3g} -> {v:.3g}" for k, v in t["parameters"].items()
+        )
+        lines.append(
+            f"| {t['controller']} | {t['rule']} | {pars} | {t['default_cost']:.3g} -> "
+            f"{t['cost']:.3g} | {t['evaluations']} ({t['runs']}) | {t['seconds']:.0f} |"
+        )
+    n_eval = sum(t["evaluations"] for t in payload["tuning"])
+    lines += [
+        "",
+        (
+            f"Total: {n_eval} cost evaluations, {sum(t['runs'] for t in payload['tuning'])} "
+            f"simulated runs, {payload['tuning_time_s']:.0f} s."
+        ),
+        "",
+        "## Held-out evaluation",
+        "",
+        f"{st['draws']} draws (seed {st['seed']}), {st['held_out_duration_s']:g} s each, "
+        "the same for every "
+        "controller: " + payload["draws_description"],
+        (
+            f"Success: the run finishes and its peak |true error| over the last {STEADY_S:g} s is "
+            f"within ({', '.join(f'{b * 1e3:g}' for b in SUCCESS_BAND)}) mrad / mrad / mm on every "
+            "axis (the scenarios' reaching band); 95% Wilson intervals. Errors on the TRUE state "
+            "(not the noisy measurement); medians over the draws."
+        ),
+        "",
+        (
+            "| controller | plant | success | J median | RMS e phi/theta/Zc | peak e | "
+            "steady offset | peak F (N) | RMS F (N) | TV (N/s) |"
+        ),
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in payload["rows"]:
+        tri = {k: " / ".join(_f(r[f"{k}_{a}"]) for a in AXES) for k in ("rms", "peak", "steady")}
+        succ = (
+            f"{r['success']}/{r['draws']} [{_f(r['success_low'], '.2f')}, "
+            f"{_f(r['success_high'], '.2f')}]"
+        )
+        lines.append(
+            f"| {r['label']} | {r['plant']} | {succ} | {_f(r['cost_median'])} | {tri['rms']} | "
+            f"{tri['peak']} | {tri['steady']} | {_f(r['peak_force_N'], '.0f')} | "
+            f"{_f(r['rms_force_N'], '.0f')} | {_f(r['tv_N_per_s'])} |"
+        )
+    lines += ["", "## Ranking (tuned, analytic, by median held-out cost J)", ""]
+    for s in payload["ranking_tests"]:
+        lines.append(f"- {s['text']}")
+    lines += ["", "## Paper / default gains vs tuned gains", ""]
+    for s in payload["gain_tests"]:
+        lines.append(f"- {s['text']}")
+    lines += ["", "## Claims (c)-(g): the method or the gains?", ""]
+    lines += [f"- {c}" for c in payload["claims"]]
+    return "\n".join(lines) + "\n"
+
+
+#: The paper's claims judged here (rps3_mj.studies.paper.STATEMENTS has their full text), each
+#: a criterion on the held-out draws of one kind (analytic plant): (claim, draws, statement).
+CLAIMS = (
+    ("c", "all", "SMC's actuator forces are lower than FL's: median peak |F| SMC < FL"),
+    (
+        "d",
+        "step",
+        (
+            "under a step FL leaves a steady Zc offset beyond the 1 mm band, SMC does not: median "
+            "|steady Zc offset| FL > 1 mm >= SMC"
+        ),
+    ),
+    (
+        "e",
+        "sine",
+        "under a sine SMC tracks more accurately than FL: median RMS error SMC < FL on every axis",
+    ),
+    (
+        "f",
+        "all",
+        "with parameter errors FL degrades and SMC stays accurate: success SMC >= 0.9 > FL",
+    ),
+)
+
+
+def _claim_holds(claim: str, fl: RunMetrics, smc: RunMetrics, mask: np.ndarray) -> bool:
+    """Whether claim (c)-(f) of :data:`CLAIMS` holds for this FL and SMC on the masked draws."""
+    med = lambda a: np.nanmedian(a[mask], axis=0)  # noqa: E731
+    if claim == "c":
+        return bool(med(smc.peak_force) < med(fl.peak_force))
+    if claim == "d":
+        f, s = med(np.abs(fl.steady[:, 2])), med(np.abs(smc.steady[:, 2]))
+        return bool(f > SUCCESS_BAND[2] >= s)
+    if claim == "e":
+        return bool(np.all(med(smc.rms) < med(fl.rms)))
+    rate = lambda m: float(np.mean(_success(m)[mask]))  # noqa: E731
+    return bool(rate(smc) >= 0.9 > rate(fl))
+
+
+def _success(m: RunMetrics) -> np.ndarray:
+    """(B,) finished and peak |true error| over the last STEADY_S within SUCCESS_BAND."""
+    peak = np.where(np.isfinite(m.steady_peak), m.steady_peak, np.inf)
+    return m.ok & np.all(peak <= SUCCESS_BAND, axis=1)
+
+
+def judge_claims(metrics: dict[tuple[str, str], RunMetrics], kinds: np.ndarray) -> list[dict]:
+    """Claims (c)-(f) with the paper's gains and with the tuned gains (both FL and SMC), and
+    what that makes them about: holds with both -> the METHOD; with the paper's gains only ->
+    the GAINS; with the tuned only -> the gains too (the paper's gains hid it); with neither ->
+    not reproduced here. (g) (sign vs saturation) is a switching-function claim: every SMC
+    here saturates, so it is not judged. ``kinds``: (B,) each draw's disturbance kind."""
+    out = []
+    for claim, which, statement in CLAIMS:
+        mask = np.ones(kinds.shape, bool) if which == "all" else kinds == which
+        paper = _claim_holds(claim, metrics[("fl", "default")], metrics[("smc", "default")], mask)
+        tuned = _claim_holds(claim, metrics[("fl", "tuned")], metrics[("smc", "tuned")], mask)
+        about = {
+            (True, True): "method",
+            (True, False): "gains",
+            (False, True): "gains",
+            (False, False): "not reproduced",
+        }[(paper, tuned)]
+        out.append(
+            {
+                "claim": claim,
+                "draws": which,
+                "n": int(mask.sum()),
+                "statement": statement,
+                "holds_paper_gains": paper,
+                "holds_tuned_gains": tuned,
+                "about": about,
+            }
+        )
+    return out
+
+
+def claim_lines(judged: Sequence[dict], by: dict[tuple[str, str], dict]) -> list[str]:
+    """report.md lines for :func:`judge_claims` with the numbers behind them."""
+    yes = lambda v: "holds" if v else "fails"  # noqa: E731
+    lines = [
+        f"({j['claim']}) {j['statement']} [{j['draws']} draws, n = {j['n']}]: paper gains "
+        f"{yes(j['holds_paper_gains'])}, tuned gains {yes(j['holds_tuned_gains'])} -> about "
+        f"the **{j['about']}**."
+        for j in judged
+    ]
+    lines.append(
+        "(g) the sign function chatters, saturation / sigmoid reduce it: about the switching "
+        "function (the method); not judged here (every SMC of this study saturates)."
+    )
+    lines.append(
+        "Integral action: steady |Zc offset| (median, all draws) FL paper "
+        f"{by[('fl', 'default')]['steady_Zc']:.3g} mm, FL tuned "
+        f"{by[('fl', 'tuned')]['steady_Zc']:.3g} mm, FLI default "
+        f"{by[('fli', 'default')]['steady_Zc']:.3g} mm, FLI tuned "
+        f"{by[('fli', 'tuned')]['steady_Zc']:.3g} mm."
+    )
+    return lines
+
+
+# --------------------------------------------------------------------------------------------
+# main
+# --------------------------------------------------------------------------------------------
+def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
+    t_start = time.perf_counter()
+    outputs = Outputs(overwrite=True)
+    files = [
+        args.out / n
+        for n in ("controllers.csv", "controllers.json", "controllers.png", "report.md")
+    ]
+    args.out.mkdir(parents=True, exist_ok=True)
+    train_duration = 1.5 if args.quick else scenarios.DURATION
+    held = 1.5 if args.quick else HELD_OUT_S
+    cases = [scenarios.get(n) for n in TRAINING]
+    names = list(args.controllers)
+
+    tuning = []
+    t0 = time.perf_counter()
+    for name in names:
+        rec = tune(FAMILIES[name], cases, duration=train_duration, budget=args.budget)
+        tuning.append(rec)
+        print(
+            f"tuned {name:>5}: {rec['parameters']} J {rec['default_cost']:.4g} -> "
+            f"{rec['cost']:.4g} ({rec['evaluations']} evaluations, {rec['seconds']:.1f} s)",
+            flush=True,
+        )
+    tuning_time = time.perf_counter() - t0
+
+    hcases, dists, noise = draws(args.draws, args.seed, held)
+    rows, per_draw, metrics = [], {}, {}
+    t0 = time.perf_counter()
+    for rec in tuning:
+        name, fam = rec["controller"], FAMILIES[rec["controller"]]
+        for which, p in (("tuned", rec["parameters"]), ("default", rec["default_parameters"])):
+            m = evaluate(
+                name,
+                fam.gains(tuple(p.values())),
+                hcases,
+                dists,
+                noise,
+                duration=held,
+                plant="analytic",
+            )
+            label = f"{name} {which}"
+            rows.append(summary_row(label, name, which, "analytic", m))
+            per_draw[f"{label} analytic"] = m.cost
+            metrics[(name, which)] = m
+        print(f"held-out {name:>5} analytic [{time.perf_counter() - t0:6.1f} s]", flush=True)
+    analytic_time = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    nm = min(args.mujoco_draws, args.draws)
+    if nm:
+        for rec in tuning:
+            name, fam = rec["controller"], FAMILIES[rec["controller"]]
+            m = evaluate(
+                name,
+                fam.gains(tuple(rec["parameters"].values())),
+                hcases[:nm],
+                dists[:nm],
+                noise[:nm],
+                duration=held,
+                plant="mujoco",
+            )
+            rows.append(summary_row(f"{name} tuned", name, "tuned", "mujoco", m))
+            per_draw[f"{name} tuned mujoco"] = m.cost
+            print(f"held-out {name:>5} mujoco [{time.perf_counter() - t0:6.1f} s]", flush=True)
+    mujoco_time = time.perf_counter() - t0
+
+    # the ranking of the tuned controllers and a paired test for each adjacent pair
+    order = sorted(names, key=lambda c: float(np.median(metrics[(c, "tuned")].cost)))
+    ranking = []
+    for a, b in itertools.pairwise(order):
+        pt = paired_test(metrics[(a, "tuned")].cost, metrics[(b, "tuned")].cost)
+        ranking.append(
+            {
+                "a": a,
+                "b": b,
+                **pt.__dict__,
+                "text": f"J: {pt.text(a, b)}, median J {np.median(metrics[(a, 'tuned')].cost):.3g}"
+                f" vs {np.median(metrics[(b, 'tuned')].cost):.3g}",
+            }
+        )
+    gain_tests = []
+    for c in names:
+        pt = paired_test(metrics[(c, "tuned")].cost, metrics[(c, "default")].cost)
+        gain_tests.append(
+            {
+                "controller": c,
+                **pt.__dict__,
+                "text": f"{c}: J {pt.text('tuned', 'default')}, median "
+                f"{np.median(metrics[(c, 'tuned')].cost):.3g} vs "
+                f"{np.median(metrics[(c, 'default')].cost):.3g}",
+            }
+        )
+    by = {(r["controller"], r["gains"]): r for r in rows if r["plant"] == "analytic"}
+    kinds = np.array([d.kind.value for d in dists])
+    have = all((c, w) in by for c in ("fl", "fli", "smc") for w in ("tuned", "default"))
+    judged = judge_claims(metrics, kinds) if have else []
+    claims = claim_lines(judged, by) if have else []
+    payload = {
+        "settings": {
+            "argv": list(argv),
+            "controllers": names,
+            "training": list(TRAINING),
+            "train_duration_s": train_duration,
+            "held_out_duration_s": held,
+            "draws": args.draws,
+            "mujoco_draws": nm,
+            "seed": args.seed,
+            "budget": args.budget,
+            "settle_s": SETTLE_S,
+            "steady_s": STEADY_S,
+            "w_tv": W_TV,
+            "w_saturation": W_SATURATION,
+            "force_limit_N": scenarios.FORCE_LIMIT,
+            "success_band": SUCCESS_BAND,
+            "units": {"errors": "mrad, mrad, mm", "forces": "N", "tv": "N/s", "cost": "mrad|mm"},
+        },
+        "draws_description": DRAWS_TEXT,
+        "tuning": tuning,
+        "tuning_time_s": tuning_time,
+        "analytic_time_s": analytic_time,
+        "mujoco_time_s": mujoco_time,
+        "rows": rows,
+        "per_draw_cost": per_draw,
+        "ranking": order,
+        "ranking_tests": ranking,
+        "gain_tests": gain_tests,
+        "claims": claims,
+        "claims_judged": judged,
+    }
+    payload["wall_time_s"] = time.perf_counter() - t_start
+    title = f"held-out draws (n = {args.draws}, analytic plant), controllers tuned by one cost"
+    for path, data in zip(
+        files,
+        (table_csv(rows), dumps_strict(payload, indent=1), figure(rows, title), report_md(payload)),
+        strict=True,
+    ):
+        with outputs.write(path) as tmp:
+            if isinstance(data, bytes):
+                tmp.write_bytes(data)
+            else:
+                tmp.write_text(data, encoding="utf-8")
+    best = rows[[r["label"] for r in rows].index(f"{order[0]} tuned")]
+    print(
+        f"controllers: ranking {' < '.join(order)} (best {order[0]}: success "
+        f"{best['success']}/{best['draws']}); wrote {args.out} in "
+        f"{payload['wall_time_s']:.0f} s"
+    )
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", required=True, type=Path)
+    ap.add_argument("--draws", type=int, default=200, help="held-out draws (default 200)")
+    ap.add_argument("--mujoco-draws", type=int, default=12, help="of them on MuJoCo too")
+    ap.add_argument("--budget", type=int, default=30, help="cost evaluations per controller")
+    ap.add_argument("--seed", type=int, default=2026)
+    ap.add_argument("--controllers", default=",".join(CONTROLLER_NAMES))
+    ap.add_argument(
+        "--quick", action="store_true", help="smoke run: 1.5 s runs, budget 3, 8 draws, 2 on MuJoCo"
+    )
+    args = ap.parse_args(argv)
+    args.controllers = [c.strip() for c in args.controllers.split(",") if c.strip()]
+    bad = [c for c in args.controllers if c not in FAMILIES]
+    if bad:
+        print(
+            f"error: --controllers: unknown {', '.join(bad)}; expected some of "
+            f"{', '.join(CONTROLLER_NAMES)}",
+            file=sys.stderr,
+        )
+        return 2
+    if args.quick:
+        args.draws, args.mujoco_draws, args.budget = (
+            min(args.draws, 8),
+            min(args.mujoco_draws, 2),
+            3,
+        )
+    for name in ("draws", "budget"):
+        if getattr(args, name) < 1:
+            print(f"error: --{name} must be >= 1, got {getattr(args, name)}", file=sys.stderr)
+            return 2
+    if args.mujoco_draws < 0:
+        print(f"error: --mujoco-draws must be >= 0, got {args.mujoco_draws}", file=sys.stderr)
+        return 2
+    with catch_signals():
+        try:
+            return run(args, argv)
+        except KeyboardInterrupt as exc:
+            signum = exc.signum if isinstance(exc, Interrupted) else int(signal.SIGINT)
+            print(
+                f"controllers: interrupted ({signal.Signals(signum).name}); no file "
+                "left half-written",
+                file=sys.stderr,
+            )
+            return 128 + signum
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
