@@ -128,6 +128,14 @@ def test_cost_by_hand(study) -> None:
     F2[t >= 2.7 - 1e-9, 0] = 3000.0
     m2 = study.run_metrics(_batch(t, e, F2), force_limit=3000.0)
     assert m2.saturated[0] == pytest.approx(0.1, abs=2e-3)  # +-1 sample of 3001
+    assert m2.excess[0] == 0.0  # at the limit, not beyond it
+    # beyond the limit (an unclipped training plant): 3300 N is 10 % over -> + W_PEAK x 0.1
+    F3 = F.copy()
+    F3[-1, 2] = 3300.0
+    m3 = study.run_metrics(_batch(t, e, F3), force_limit=3000.0)
+    tv3 = 100.0 + 3300.0 / 3.0 / 3.0  # leg 3 jumps by 3300 N in the last step: its TV / 3 legs
+    want3 = 2.0 / math.sqrt(3.0) + study.W_TV * tv3 + study.W_PEAK * 0.1
+    assert study.cost(m3) == pytest.approx(want3, rel=1e-9)
     diverged = study.run_metrics(_batch(t, e, F, "diverged"), force_limit=3000.0)
     assert study.cost(diverged) == study.DIVERGED_COST
 

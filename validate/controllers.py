@@ -78,6 +78,11 @@ W_TV = 1e-3
 #: Cost of saturating: per unit fraction of the run any leg spends at the force limit (a
 #: saturated law is outside its design; 1 % of the time costs 10 mrad).
 W_SATURATION = 1e3
+#: Cost of a peak |F| beyond the actuator limit, per unit relative excess (the training runs
+#: have no force limit on the plant, so the excess is measured, not clipped: 1 % over the
+#: 3000 N limit costs 10 mrad, more than any law's whole error, so the tuned peak stays within
+#: the limit). The held-out runs clip at the limit and pay W_SATURATION instead.
+W_PEAK = 1e3
 #: Cost of a diverged or infeasible run (any candidate with one is worse than every other).
 DIVERGED_COST = 1e6
 #: Success band on the TRUE error over the last STEADY_S of a held-out run: the scenarios'
@@ -194,6 +199,7 @@ class RunMetrics:
         steady_peak: (B, 3) peak |e| over the last STEADY_S.
         peak_force, rms_force: (B,) N; tv: (B,) force total variation (N/s);
         saturated: (B,) fraction of the run at the force limit.
+        excess: (B,) ``max(0, peak |F| / limit - 1)`` (0 on a plant that clips at the limit).
         cost: (B,) :func:`cost` of each run alone.
     """
 
@@ -206,6 +212,7 @@ class RunMetrics:
     rms_force: np.ndarray
     tv: np.ndarray
     saturated: np.ndarray
+    excess: np.ndarray
     cost: np.ndarray
 
 
@@ -229,20 +236,27 @@ def run_metrics(batch: Any, force_limit: float) -> RunMetrics:
         rf[i] = rms_force(F[i])
         tv[i] = total_variation_rate(t, F[i])
         sat[i] = saturation_time(t, F[i], force_limit) / (t[-1] - t[0])
+    excess = np.maximum(pf / force_limit - 1.0, 0.0)
     err = np.sqrt(np.mean((rms * SCALE) ** 2, axis=1))  # mrad|mm, RMS over the axes
-    cost_i = np.where(ok, err + W_TV * tv + W_SATURATION * sat, DIVERGED_COST)
-    return RunMetrics(ok, rms, peak, steady, steady_peak, pf, rf, tv, sat, cost_i)
+    cost_i = np.where(ok, err + W_TV * tv + W_SATURATION * sat + W_PEAK * excess, DIVERGED_COST)
+    return RunMetrics(ok, rms, peak, steady, steady_peak, pf, rf, tv, sat, excess, cost_i)
 
 
 def cost(m: RunMetrics) -> float:
     """The tuning cost of a batch of runs (mrad|mm): the RMS over runs and axes of the error
     after SETTLE_S (per-axis mrad, mrad, mm) + W_TV x the mean force total variation (N/s) +
-    W_SATURATION x the mean fraction of time at the force limit; DIVERGED_COST if any run did
-    not finish. On one run it equals ``RunMetrics.cost``."""
+    W_SATURATION x the mean fraction of time at the force limit + W_PEAK x the largest relative
+    excess of peak |F| over the limit; DIVERGED_COST if any run did not finish. On one run it
+    equals ``RunMetrics.cost``."""
     if not np.all(m.ok):
         return DIVERGED_COST
     err = math.sqrt(float(np.mean((m.rms * SCALE) ** 2)))
-    return err + W_TV * float(np.mean(m.tv)) + W_SATURATION * float(np.mean(m.saturated))
+    return (
+        err
+        + W_TV * float(np.mean(m.tv))
+        + W_SATURATION * float(np.mean(m.saturated))
+        + W_PEAK * float(np.max(m.excess))
+    )
 
 
 # --------------------------------------------------------------------------------------------
@@ -257,8 +271,11 @@ def _simulate(
     plant: str = "analytic",
     disturbances: Sequence[Disturbance] | None = None,
     noise: np.ndarray | None = None,
+    plant_limit: float | None = scenarios.FORCE_LIMIT,
 ) -> Any:
-    """One batched simulate_batch call: controller ``name`` with ``gains`` on every case."""
+    """One batched simulate_batch call: controller ``name`` with ``gains`` on every case; the
+    plant clips the forces at ``plant_limit`` (N; None: unlimited, the controllers keep the
+    scenario's limit for their anti-windup)."""
     return simulate_batch(
         [s.controller(name, gains) for s in cases],
         [s.reference for s in cases],
@@ -266,7 +283,7 @@ def _simulate(
         duration=duration,
         plant_params=[s.plant_params for s in cases],
         disturbance=list(disturbances) if disturbances else [s.disturbance for s in cases],
-        force_limit=scenarios.FORCE_LIMIT,
+        force_limit=plant_limit,
         plant=plant,
         record=["x", "x_ref", "F"],
         sensor_noise=noise,
@@ -306,7 +323,7 @@ def tune(family: Family, cases: Sequence[Scenario], *, duration: float, budget: 
                 if g is None
                 else cost(
                     run_metrics(
-                        _simulate(family.controller, g, cases, duration=duration),
+                        _simulate(family.controller, g, cases, duration=duration, plant_limit=None),
                         scenarios.FORCE_LIMIT,
                     )
                 )
@@ -404,6 +421,41 @@ def evaluate(
         name, gains, cases, duration=duration, plant=plant, disturbances=dists, noise=noise
     )
     return run_metrics(batch, scenarios.FORCE_LIMIT)
+
+
+def step_offsets(tuning: Sequence[dict], *, duration: float) -> list[dict]:
+    """The steady offset (mean TRUE error over the last STEADY_S, rad, rad, m) of FL, FLI and
+    SMC, default and tuned gains, in the training scenario ``step`` (100 N on every leg from
+    2 s, exact model, no noise): ONE batched call, the controllers mixed."""
+    step = scenarios.get("step")
+    todo = [
+        (t["controller"], which, FAMILIES[t["controller"]].gains(tuple(t[key].values())))
+        for t in tuning
+        if t["controller"] in ("fl", "fli", "smc")
+        for which, key in (("default", "default_parameters"), ("tuned", "parameters"))
+    ]
+    if not todo:
+        return []
+    m = run_metrics(_simulate_mixed(todo, step, duration=duration), scenarios.FORCE_LIMIT)
+    return [
+        {"controller": c, "gains": w, "steady_offset": m.steady[i], "ok": bool(m.ok[i])}
+        for i, (c, w, _) in enumerate(todo)
+    ]
+
+
+def _simulate_mixed(todo: Sequence[tuple[str, str, Any]], case: Scenario, *, duration: float):
+    """One batched call of several controllers (name, label, gains) on one scenario."""
+    n = len(todo)
+    return simulate_batch(
+        [case.controller(c, g) for c, _, g in todo],
+        case.reference,
+        x0=np.tile(case.x0, (n, 1)),
+        duration=duration,
+        plant_params=case.plant_params,
+        disturbance=case.disturbance,
+        force_limit=scenarios.FORCE_LIMIT,
+        record=["x", "x_ref", "F"],
+    )
 
 
 def summary_row(label: str, name: str, which: str, plant: str, m: RunMetrics) -> dict:
@@ -521,7 +573,9 @@ def report_md(payload: dict) -> str:
         (
             f"Cost J = RMS error after {SETTLE_S:g} s over runs and axes (mrad, mrad, mm) + "
             f"{W_TV:g} x force total variation (N/s) + {W_SATURATION:g} x fraction of time at the "
-            f"{scenarios.FORCE_LIMIT:g} N limit; {DIVERGED_COST:g} if a run diverges. Training "
+            f"{scenarios.FORCE_LIMIT:g} N limit + {W_PEAK:g} x relative excess of peak |F| over "
+            f"it (the training plant does not clip, so the excess is measured; the held-out plant "
+            f"clips and pays the saturation term); {DIVERGED_COST:g} if a run diverges. Training "
             f"runs: {', '.join(TRAINING)} ({st['train_duration_s']:g} s each, analytic plant, one "
             f"batched call per candidate). Optimiser: scipy.optimize.minimize, bounded "
             f"Nelder-Mead on log parameters from the defaults, budget {st['budget']} evaluations "
@@ -579,8 +633,38 @@ def report_md(payload: dict) -> str:
             f"{tri['peak']} | {tri['steady']} | {_f(r['peak_force_N'], '.0f')} | "
             f"{_f(r['rms_force_N'], '.0f')} | {_f(r['tv_N_per_s'])} |"
         )
+    if payload["plant_check"]:
+        nm = payload["settings"]["mujoco_draws"]
+        lines += [
+            "",
+            f"MuJoCo vs analytic plant on the same first {nm} draws (tuned gains), per-draw J:",
+            "",
+        ]
+        lines += [
+            f"- {c['controller']}: median {c['median_cost_analytic']:.4g} (analytic) vs "
+            f"{c['median_cost_mujoco']:.4g} (MuJoCo), largest relative difference "
+            f"{c['max_relative_difference']:.2g}"
+            for c in payload["plant_check"]
+        ]
+    if payload["step_offsets"]:
+        lines += [
+            "",
+            (
+                "Steady offset in the training scenario `step` (100 N on every leg from 2 s, exact "
+                f"model, no noise; mean true error over the last {STEADY_S:g} s, mrad / mrad / mm):"
+            ),
+            "",
+        ]
+        lines += [
+            f"- {o['controller']} {o['gains']}: "
+            + " / ".join(f"{v * k:.3g}" for v, k in zip(o["steady_offset"], SCALE, strict=True))
+            for o in payload["step_offsets"]
+        ]
     lines += ["", "## Ranking (tuned, analytic, by median held-out cost J)", ""]
     for s in payload["ranking_tests"]:
+        lines.append(f"- {s['text']}")
+    lines += ["", "## Ranking by accuracy alone (tuned, analytic, median RMS error after 1 s)", ""]
+    for s in payload["ranking_accuracy_tests"]:
         lines.append(f"- {s['text']}")
     lines += ["", "## Paper / default gains vs tuned gains", ""]
     for s in payload["gain_tests"]:
@@ -671,8 +755,12 @@ def claim_lines(judged: Sequence[dict], by: dict[tuple[str, str], dict]) -> list
     yes = lambda v: "holds" if v else "fails"  # noqa: E731
     lines = [
         f"({j['claim']}) {j['statement']} [{j['draws']} draws, n = {j['n']}]: paper gains "
-        f"{yes(j['holds_paper_gains'])}, tuned gains {yes(j['holds_tuned_gains'])} -> about "
-        f"the **{j['about']}**."
+        f"{yes(j['holds_paper_gains'])}, tuned gains {yes(j['holds_tuned_gains'])} -> "
+        + (
+            "not reproduced here."
+            if j["about"] == "not reproduced"
+            else f"about the **{j['about']}**."
+        )
         for j in judged
     ]
     lines.append(
@@ -737,10 +825,12 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
             per_draw[f"{label} analytic"] = m.cost
             metrics[(name, which)] = m
         print(f"held-out {name:>5} analytic [{time.perf_counter() - t0:6.1f} s]", flush=True)
+    offsets = step_offsets(tuning, duration=train_duration)
     analytic_time = time.perf_counter() - t0
 
     t0 = time.perf_counter()
     nm = min(args.mujoco_draws, args.draws)
+    plant_check: list[dict] = []
     if nm:
         for rec in tuning:
             name, fam = rec["controller"], FAMILIES[rec["controller"]]
@@ -755,6 +845,18 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
             )
             rows.append(summary_row(f"{name} tuned", name, "tuned", "mujoco", m))
             per_draw[f"{name} tuned mujoco"] = m.cost
+            a = metrics[(name, "tuned")].cost[:nm]
+            # the analytic plant stands in for MuJoCo: how far apart the same draws land
+            plant_check.append(
+                {
+                    "controller": name,
+                    "median_cost_analytic": float(np.median(a)),
+                    "median_cost_mujoco": float(np.median(m.cost)),
+                    "max_relative_difference": float(
+                        np.max(np.abs(m.cost - a) / np.maximum(np.abs(a), 1e-12))
+                    ),
+                }
+            )
             print(f"held-out {name:>5} mujoco [{time.perf_counter() - t0:6.1f} s]", flush=True)
     mujoco_time = time.perf_counter() - t0
 
@@ -770,6 +872,25 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
                 **pt.__dict__,
                 "text": f"J: {pt.text(a, b)}, median J {np.median(metrics[(a, 'tuned')].cost):.3g}"
                 f" vs {np.median(metrics[(b, 'tuned')].cost):.3g}",
+            }
+        )
+
+    def accuracy(m: RunMetrics) -> np.ndarray:
+        """(B,) per-draw RMS error after SETTLE_S, RMS over axes (mrad|mm); inf if diverged."""
+        return np.where(m.ok, np.sqrt(np.mean((m.rms * SCALE) ** 2, axis=1)), np.inf)
+
+    order_acc = sorted(names, key=lambda c: float(np.median(accuracy(metrics[(c, "tuned")]))))
+    ranking_acc = []
+    for a, b in itertools.pairwise(order_acc):
+        xa, xb = accuracy(metrics[(a, "tuned")]), accuracy(metrics[(b, "tuned")])
+        pt = paired_test(xa, xb)
+        ranking_acc.append(
+            {
+                "a": a,
+                "b": b,
+                **pt.__dict__,
+                "text": f"RMS error: {pt.text(a, b)}, median {np.median(xa):.3g} vs "
+                f"{np.median(xb):.3g} mrad|mm",
             }
         )
     gain_tests = []
@@ -815,8 +936,12 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
         "mujoco_time_s": mujoco_time,
         "rows": rows,
         "per_draw_cost": per_draw,
+        "plant_check": plant_check,
+        "step_offsets": offsets,
         "ranking": order,
         "ranking_tests": ranking,
+        "ranking_accuracy": order_acc,
+        "ranking_accuracy_tests": ranking_acc,
         "gain_tests": gain_tests,
         "claims": claims,
         "claims_judged": judged,
