@@ -8,6 +8,7 @@ import csv
 import importlib.util
 import json
 import math
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -173,3 +174,41 @@ def test_draws_are_seeded_and_inside_the_box(study) -> None:
         assert abs(p.m_p / p0.m_p - 1) <= 0.1 + 1e-12
         assert p.Ixx / p0.Ixx == pytest.approx(p.Izz / p0.Izz, rel=1e-12)  # one factor
         assert s.disturbance == d and 1.0 <= d.onset <= 3.0 and 0.0 <= d.amplitude <= 100.0
+
+
+def test_sigterm_exits_143_with_one_line_and_no_file(tmp_path: Path) -> None:
+    out = tmp_path / "cmp"
+    p = subprocess.Popen(
+        [sys.executable, str(SCRIPT), "--quick", "--out", str(out)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=ROOT,
+    )
+    try:
+        first = p.stdout.readline()  # the first tuned controller: the study is under way
+        assert first.startswith("tuned"), first
+        p.send_signal(signal.SIGTERM)
+        _, err = p.communicate(timeout=300)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+    assert p.returncode == 143
+    assert err.strip().splitlines() == [
+        "controllers: interrupted (SIGTERM); no file left half-written"
+    ]
+    assert list(out.iterdir()) == []  # outputs are written at the end, atomically
+
+
+def test_refuses_to_replace_a_file_it_did_not_write(tmp_path: Path) -> None:
+    out = tmp_path / "cmp"
+    out.mkdir()
+    (out / "report.md").write_text("mine\n", encoding="utf-8")
+    p = _script("--quick", "--out", str(out))
+    assert p.returncode == 2
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: --out: ")
+    assert "report.md" in lines[0] and "--overwrite" in lines[0]
+    assert (out / "report.md").read_text(encoding="utf-8") == "mine\n"
+    assert p.stdout == ""  # refused before any run

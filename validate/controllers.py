@@ -1,7 +1,7 @@
 """The fair comparison of the six controllers (issue 19, "A fair comparison").
 
     python validate/controllers.py --out docs/controllers [--draws 200] [--mujoco-draws 12]
-        [--budget 30] [--seed 2026] [--quick]
+        [--budget 30] [--seed 2026] [--overwrite] [--quick]
 
 1. **Tuning, one procedure for every controller.** Each controller has a low-dimensional
    parametrisation (:data:`FAMILIES`): a bandwidth ``omega`` (1/s) that scales its default gains
@@ -20,7 +20,8 @@
 3. **Report** (``--out``): ``controllers.csv`` (one row per controller and gains, header first)
    with its sidecar ``controllers.json`` (settings, tuning records, per-draw costs, paired
    tests), ``controllers.png`` (Pareto panels) and ``report.md``. Every file is written under a
-   temporary name and renamed when complete.
+   temporary name and renamed when complete; existing files of those names are not replaced
+   without ``--overwrite`` (exit 2, before any run).
 
 SIGINT / SIGTERM stop it with exit 130 / 143 and one line (no partial file is left).
 """
@@ -554,6 +555,14 @@ def _f(v: Any, fmt: str = ".3g") -> str:
     return "-" if v is None or (isinstance(v, float) and not math.isfinite(v)) else format(v, fmt)
 
 
+def _gain_text(v: Any) -> str:
+    """A gain as text: one number if the three axes agree, else the three."""
+    vals = [float(x) for x in (v if isinstance(v, (list, tuple)) else [v])]
+    if all(x == vals[0] for x in vals):
+        return f"{vals[0]:.4g}"
+    return "(" + ", ".join(f"{x:.4g}" for x in vals) + ")"
+
+
 def report_md(payload: dict) -> str:
     """report.md: settings, tuning, the table, the ranking with its tests, paper vs tuned."""
     st = payload["settings"]
@@ -596,6 +605,14 @@ def report_md(payload: dict) -> str:
             f"| {t['controller']} | {t['rule']} | {pars} | {t['default_cost']:.3g} -> "
             f"{t['cost']:.3g} | {t['evaluations']} ({t['runs']}) | {t['seconds']:.0f} |"
         )
+    lines += [
+        "",
+        "Tuned gains (per axis phi, theta, Zc; PID per leg; SI units of each record):",
+        "",
+    ]
+    for t in payload["tuning"]:
+        g = "; ".join(f"{k} {_gain_text(v)}" for k, v in t["gains"].items() if k != "switching")
+        lines.append(f"- {t['controller']}: {g}")
     n_eval = sum(t["evaluations"] for t in payload["tuning"])
     lines += [
         "",
@@ -780,13 +797,12 @@ def claim_lines(judged: Sequence[dict], by: dict[tuple[str, str], dict]) -> list
 # --------------------------------------------------------------------------------------------
 # main
 # --------------------------------------------------------------------------------------------
-def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
+OUTPUT_NAMES = ("controllers.csv", "controllers.json", "controllers.png", "report.md")
+
+
+def run(args: argparse.Namespace, argv: Sequence[str], outputs: Outputs) -> int:
     t_start = time.perf_counter()
-    outputs = Outputs(overwrite=True)
-    files = [
-        args.out / n
-        for n in ("controllers.csv", "controllers.json", "controllers.png", "report.md")
-    ]
+    files = [args.out / n for n in OUTPUT_NAMES]
     args.out.mkdir(parents=True, exist_ok=True)
     train_duration = 1.5 if args.quick else scenarios.DURATION
     held = 1.5 if args.quick else HELD_OUT_S
@@ -976,6 +992,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--budget", type=int, default=30, help="cost evaluations per controller")
     ap.add_argument("--seed", type=int, default=2026)
     ap.add_argument("--controllers", default=",".join(CONTROLLER_NAMES))
+    ap.add_argument("--overwrite", action="store_true", help="replace existing outputs")
     ap.add_argument(
         "--quick", action="store_true", help="smoke run: 1.5 s runs, budget 3, 8 draws, 2 on MuJoCo"
     )
@@ -1002,9 +1019,15 @@ def main(argv: list[str] | None = None) -> int:
     if args.mujoco_draws < 0:
         print(f"error: --mujoco-draws must be >= 0, got {args.mujoco_draws}", file=sys.stderr)
         return 2
+    outputs = Outputs(overwrite=args.overwrite)
+    try:  # before any run: a file in the way is known now
+        outputs.check([args.out / n for n in OUTPUT_NAMES])
+    except FileExistsError as exc:
+        print(f"error: --out: {exc}", file=sys.stderr)
+        return 2
     with catch_signals():
         try:
-            return run(args, argv)
+            return run(args, argv, outputs)
         except KeyboardInterrupt as exc:
             signum = exc.signum if isinstance(exc, Interrupted) else int(signal.SIGINT)
             print(
