@@ -195,11 +195,12 @@ def test_odd_video_options_are_one_line(tmp_path, option, needle):
 
 @needs_gl
 def test_panels_too_narrow_for_the_overlay_leave_it_out_and_say_so(tmp_path):
-    """dfda6ed: five results at 640x360 drew each overlay across its neighbour, silently."""
+    """dfda6ed: five results at 640x360 drew each overlay across its neighbour, silently (at
+    most four side by side now: four at 480x270 are as narrow)."""
     from test_gl_backend import run
 
     src = _save(tmp_path, "r", n=101)
-    proc = run("render", *[str(src)] * 5, "--out", "v.mp4", *SMALL[2:], "--size", "640x360",
+    proc = run("render", *[str(src)] * 4, "--out", "v.mp4", *SMALL[2:], "--size", "480x270",
                cwd=tmp_path)  # fmt: skip
     assert proc.returncode == 0, proc.stderr
-    assert "no overlay: panels of 128 px are narrower than the 270 px" in proc.stdout
+    assert "no overlay: panels of 120 px are narrower than the 270 px" in proc.stdout

@@ -115,3 +115,18 @@ def test_metrics_carry_the_effort_of_a_real_run() -> None:
     assert 0.0 <= m.hf_share <= 1.0
     assert m.saturation_time == 0.0  # the nominal scenario has no force limit reached
     assert {"tv_reaching", "hf_share", "actuator_energy"} <= set(m.to_dict())
+
+
+def test_metrics_of_a_two_sample_result() -> None:
+    """metrics() takes any result of at least 2 samples: a run of one control period (or one
+    that diverged in its first) has 2; the leg rates then come from first-order differences
+    (np.gradient with edge_order=2 raised ValueError here)."""
+    from rps3_mj.sim.loop import run_scenario
+    from rps3_mj.sim.results import metrics
+    from rps3_mj.studies import scenarios
+
+    sc = scenarios.get("nominal")
+    res = run_scenario(sc, "fl", plant="analytic", duration=sc.control_dt)
+    assert len(res) == 2
+    m = metrics(res, (2e-3, 2e-3, 1e-3))
+    assert np.isfinite(m.actuator_energy)

@@ -504,7 +504,8 @@ def metrics(
     tv_reach = (
         effort.total_variation_rate(t[reaching], F[reaching]) if math.isfinite(reach) else math.nan
     )
-    S = np.gradient(result.l, t, axis=0, edge_order=2)
+    # second-order differences need 3 samples (a run that diverged at its first period has 2)
+    S = np.gradient(result.l, t, axis=0, edge_order=2 if t.size >= 3 else 1)
     limit = meta.get("force_limit_N")
     absF = np.abs(F)
     return Metrics(
