@@ -388,6 +388,14 @@ def theory_section(rows, th, refined) -> list[str]:
             f"{r['first_unstable_s'] * 1e3:g} ms | {_v(div.get('diverged'), e, div.get('last'))}"
             f" | {100 * (mid / fl[key] - 1):+.1f} % (bracket midpoint) |"
         )
+    if refined:
+        L += ["", (
+            "Instability comes before divergence: beyond the critical value FL's oscillation "
+            "grows until the force limit (3000 N) bounds it, and the loop's divergence "
+            "detection (workspace, singularity, leg stroke) fires only further out (the "
+            "'first diverged' column, from the sweep grid). The divergence column of the "
+            "boundary table is therefore an upper bound of the stability boundary, for every "
+            "controller; the theory is compared with the growth criterion.")]  # fmt: skip
     L += ["", "### SMC: limit cycle caused by a delay", ""]
     L.append(
         "Theory: harmonic balance on the exact discrete loop with the describing function of "
@@ -450,6 +458,8 @@ def write_figures(out: Path, rows: list[dict]) -> None:
                 {"linthresh": 1.0} if effect == "delay" else {}))  # fmt: skip
             if effect == "actuator_bandwidth":
                 ax.invert_xaxis()
+            if effect == "delay":
+                ax.set_xlim(left=0.0)
         xl = {"control_period": "control period (ms)", "delay": "delay (ms)",
               "actuator_bandwidth": "actuator bandwidth (Hz)"}[effect]  # fmt: skip
         ax1.axhline(1.0, color="k", lw=0.8, ls="--")
