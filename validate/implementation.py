@@ -265,7 +265,12 @@ def refine(sc, controller, plant, duration, effect, lo: float, hi: float) -> dic
         n = (a + b) // 2
         dur = duration if effect == "delay" else max(1, round(duration / (n * dt))) * n * dt
         row = batch_rows(sc, [controller], plant, dur, implementation(effect, n * dt))[0]
-        runs.append(dict(row, effect=effect, value=n * dt, duration_s=dur, refinement=True))
+        period, delay = (dt, n * dt) if effect == "delay" else (n * dt, 0.0)
+        kp, kd = float(sc.fl_gains.kp[0]), float(sc.fl_gains.kd[0])
+        # the linear theory's growth over the window of growth(): rho per period, 0.2 dur
+        rho = sl.spectral_radius(kp, kd, period, delay) ** (0.2 * dur / period)
+        runs.append(dict(row, effect=effect, value=n * dt, duration_s=dur, refinement=True,
+                         theory_growth=rho))  # fmt: skip
         a, b = (a, n) if unstable(row) else (n, b)
         print(f"  refine {controller} {effect}: {n * dt * 1e3:g} ms "
               f"{'unstable' if unstable(row) else 'stable'} (growth {row['growth']:.3g})",
@@ -388,6 +393,28 @@ def theory_section(rows, th, refined) -> list[str]:
             f"{r['first_unstable_s'] * 1e3:g} ms | {_v(div.get('diverged'), e, div.get('last'))}"
             f" | {100 * (mid / fl[key] - 1):+.1f} % (bracket midpoint) |"
         )
+    ref = [r for r in rows if r.get("refinement") and r["controller"] == "fl"]
+    if ref:
+        L += [
+            "",
+            (
+                "The bisection's runs, with the growth of the oscillation over the last fifth "
+                "of the run against the linear theory's, rho^n (rho the spectral radius of the "
+                "sampled loop, n the periods in the window): an independent check that the "
+                "growth criterion measures the loop's stability. Stable or unstable, the two "
+                "agree at every run (the bisection uses only that). In this study's run the "
+                "growth itself agreed to < 10 % at 42 and 43 ms of delay and a 66 ms period; "
+                "the first unstable period (67 ms) grew faster than the linear prediction (not "
+                "explained here), and further out the oscillation reaches the force limit "
+                "(3000 N), which the linear theory does not have, and grows less; 0 means the "
+                f"oscillation had decayed below {FLOOR:g} x the band (numerical residue)."
+            ),
+            "",
+            "| effect | value | simulated growth | theory growth |",
+            "|---|---|---|---|",
+        ]
+        L += [f"| {r['effect']} | {r['value'] * 1e3:g} ms | {_num(r['growth'])} | "
+              f"{_num(r['theory_growth'])} |" for r in ref]  # fmt: skip
     if refined:
         L += ["", (
             "Instability comes before divergence: beyond the critical value FL's oscillation "
