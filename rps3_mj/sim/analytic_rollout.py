@@ -225,7 +225,7 @@ def run(spec: LoopSpec, out: LoopOutput, *, mode: str | None = None) -> None:
     _write(spec, out, outs)
 
 
-def _write(spec: LoopSpec, out: LoopOutput, outs: period.Outputs) -> None:
+def _write(spec: LoopSpec, out: LoopOutput, outs: period.Recording) -> None:
     """Samples, saturation counts and the failures (messages as the general loop's)."""
     rows = spec.run
     out.samples[rows] = outs.ints[:, period.INTS.index("samples")]

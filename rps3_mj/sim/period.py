@@ -70,8 +70,8 @@ __all__ = [
     "Grid",
     "Inputs",
     "LawRows",
-    "Outputs",
     "Plant",
+    "Recording",
     "actuate",
     "actuation",
     "compiled_law",
@@ -79,11 +79,11 @@ __all__ = [
     "fill_disturbance",
     "kernel",
     "law_rows",
-    "outputs",
+    "recording",
     "setup",
 ]
 
-#: Columns of ``Outputs.ints`` (per live run): active, status code, sample of the failure,
+#: Columns of ``Recording.ints`` (per live run): active, status code, sample of the failure,
 #: samples written, saturated samples.
 INTS = ("active", "code", "fail_k", "samples", "saturated")
 _ACT, _CODE, _FK, _NS, _SAT = range(len(INTS))
@@ -148,7 +148,7 @@ class Inputs(NamedTuple):
     koff: NDArray[np.int64]
 
 
-class Outputs(NamedTuple):
+class Recording(NamedTuple):
     """The recorded fields (:data:`rps3_mj.sim.lockstep.RECORDED` order, (B, N, 3) each), the
     loop gap (B, N), which of the 13 are wanted, each live run's batch row (L,), the per-run
     integers (L, len(INTS)) and the failure values (L, 13): x, x', l, F, gap."""
@@ -451,16 +451,16 @@ def actuation(L: int, grid: Grid, rate: NDArray | None, resolution: NDArray | No
     )
 
 
-def outputs(rec: tuple, lv: NDArray, want: NDArray, rows: NDArray, L: int) -> Outputs:
-    """:class:`Outputs` with every live run active."""
+def recording(rec: tuple, lv: NDArray, want: NDArray, rows: NDArray, L: int) -> Recording:
+    """:class:`Recording` with every live run active."""
     ints = np.zeros((L, len(INTS)), dtype=np.int64)
     ints[:, _ACT] = 1
-    return Outputs(
+    return Recording(
         rec, lv, want, np.ascontiguousarray(rows, np.int64), ints, np.full((L, 13), np.nan)
     )
 
 
-def failures(out: Outputs) -> list[tuple[int, Status, int, NDArray[np.float64]]]:
+def failures(out: Recording) -> list[tuple[int, Status, int, NDArray[np.float64]]]:
     """``(j, status, failing sample, values (13,))`` of every live run the kernel ended with
     a failure (not the runs that reached their last sample: ``Status.DONE``)."""
     ints = out.ints
@@ -473,7 +473,7 @@ def failures(out: Outputs) -> list[tuple[int, Status, int, NDArray[np.float64]]]
 
 def setup(
     spec: Any, out: Any, block: int
-) -> tuple[Grid, LawRows, Actuation, Inputs, Outputs, bool]:
+) -> tuple[Grid, LawRows, Actuation, Inputs, Recording, bool]:
     """The kernel's records of the live runs of a :class:`~rps3_mj.sim.lockstep.LoopSpec`
     writing into its :class:`~rps3_mj.sim.lockstep.LoopOutput`, and whether the disturbance
     rows must be evaluated per block of ``block`` periods (:func:`fill_disturbance`: too many
@@ -532,7 +532,7 @@ def setup(
             raise ValueError("LoopOutput.rec arrays must be writable C-contiguous float64")
     lv = out.rec.get("loop_violation", dummy1)
     want = np.array([name in out.rec for name in (*RECORDED, "loop_violation")], dtype=np.bool_)
-    return grid, laws, act, inp, outputs(rec, lv, want, spec.run, L), per_slice
+    return grid, laws, act, inp, recording(rec, lv, want, spec.run, L), per_slice
 
 
 def fill_disturbance(spec: Any, inp: Inputs, runs: Any, k0: int, k1: int) -> None:
