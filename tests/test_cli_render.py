@@ -203,4 +203,4 @@ def test_panels_too_narrow_for_the_overlay_leave_it_out_and_say_so(tmp_path):
     proc = run("render", *[str(src)] * 4, "--out", "v.mp4", *SMALL[2:], "--size", "480x270",
                cwd=tmp_path)  # fmt: skip
     assert proc.returncode == 0, proc.stderr
-    assert "no overlay: panels of 120 px are narrower than the 270 px" in proc.stdout
+    assert "no overlay: panels of 120 px are narrower than the 180 px" in proc.stdout

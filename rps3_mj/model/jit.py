@@ -24,6 +24,7 @@ Example::
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import hashlib
 import inspect
@@ -111,8 +112,30 @@ def compile_cached(
                 "through its module (e.g. core.fill_kernel) instead"
             )
     if parallel:
-        return numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy")(fn)
-    return numba.njit(cache=True, nogil=True, error_model="numpy")(fn)
+        kernel = numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy")(fn)
+    else:
+        kernel = numba.njit(cache=True, nogil=True, error_model="numpy")(fn)
+    _drop_unreadable_index(kernel)
+    return kernel
+
+
+def _drop_unreadable_index(kernel: Any) -> None:
+    """numba unpickles a kernel's cache index BEFORE it checks that the index belongs to this
+    source: an index left by another version of the package whose record types no longer
+    exist (a renamed NamedTuple) raises AttributeError on the first call instead of being a
+    cache miss (seen after renaming a record of rps3_mj.sim.period). Such an index is deleted
+    here, so the kernel compiles. Reads numba's cache internals defensively: when they are not
+    there (another numba), nothing is done."""
+    impl = getattr(getattr(kernel, "_cache", None), "_cache_file", None)
+    path = getattr(impl, "_index_path", None)
+    load = getattr(impl, "_load_index", None)
+    if path is None or load is None:
+        return
+    try:
+        load()
+    except Exception:  # noqa: BLE001 - any failure to read it: the index is unusable
+        with contextlib.suppress(OSError):
+            os.remove(path)
 
 
 def _cache_dirs(source: str) -> list[Path]:
