@@ -156,3 +156,20 @@ def test_the_general_loop_refuses_what_only_the_compiled_loop_runs() -> None:
             loop="general",
             implementation=Implementation(delay=0.002),
         )
+
+
+def python_only(meas, ref, gains, model, mem, out):
+    """Runs as Python, but numba cannot compile it (a Python object in the loop)."""
+    box = {"k": object()}
+    for c in range(3):
+        out[0, c] = 100.0 + len(box)
+
+
+def test_a_law_numba_cannot_compile_is_refused_in_one_line_when_made() -> None:
+    """The probe compiles the law (the loop would, once a run starts): one line naming the law
+    and what numba cannot do, no numba traceback, before anything runs."""
+    with pytest.raises(ValueError) as err:
+        law.CompiledLaw(python_only, NOM.plant_params, [1.0])
+    msg = str(err.value)
+    assert "\n" not in msg and "'python_only'" in msg and "numba cannot compile" in msg, msg
+    assert "Untyped global name 'object'" in msg, msg

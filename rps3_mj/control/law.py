@@ -674,6 +674,40 @@ def probe(
             f"law {name!r} returned leg forces out[0] = {F.tolist()} when probed at rest at the "
             f"home pose x = {list(PROBE_POSE)}: it must write 3 finite forces (N)"
         )
+    if core.active_backend() == "numba":
+        _probe_compiled(spec, model, meas, ref)
+
+
+def _probe_compiled(spec: LawSpec, model: LawModel, meas: Any, ref: Any) -> None:
+    """Compile the law (numba) through :func:`evaluate` at the probe state: a law that runs
+    as Python but that numba cannot compile (a dict, a Python object, an unsupported call) is
+    refused here, in one line naming it, instead of with numba's traceback once a run starts
+    (the loop compiles the same function with the same argument types)."""
+    from numba.core.errors import NumbaError
+
+    try:
+        evaluate(
+            spec.function,
+            np.array(meas)[None],
+            np.array(ref)[None],
+            spec.gains.reshape(1, -1),
+            model.par,
+            flags=model.flags,
+            dt=model.dt,
+            force_limit=model.force_limit,
+            mem=np.zeros((1, max(1, spec.memory))),
+        )
+    except NumbaError as exc:
+        text = str(exc).replace("\x1b[1m", "").replace("\x1b[0m", "")
+        lines = [ln.strip() for ln in text.splitlines() if ln.strip()]
+        # numba nests the errors of the callees: the innermost one names what it cannot do
+        keys = ("Untyped global name", "Unknown attribute", "Cannot determine", "Invalid use")
+        found = [ln for ln in lines if ln.startswith(keys)]
+        first = found[-1] if found else (lines[0] if lines else type(exc).__name__)
+        raise ValueError(
+            f"law {spec.name!r} runs as Python but numba cannot compile it (the compiled loop "
+            f"runs laws compiled): {first}"
+        ) from None
 
 
 # --------------------------------------------------------------------------------------------
