@@ -217,28 +217,36 @@ def _limit(j, grid, laws, out, F):
 
 
 def _record(j, k, inp, out, true, ref, lout, F, D, gap):
-    """Step 4: sample k of run j into its rows of the wanted fields."""
+    """Step 4: sample k of run j into its rows of the wanted fields (RECORDED order; each
+    field by a constant index: a tuple indexed at run time copies its array per write)."""
     rec, want, row = out.rec, out.want, out.rows[j]
     for c in range(3):
         xc = true[0, c]
         vc = true[1, c]
-        vals = (
-            xc,
-            vc,
-            ref[0, c],
-            ref[1, c],
-            xc - ref[0, c],
-            vc - ref[1, c],
-            F[c],
-            D[0, c],
-            lout[1, c],
-            lout[2, c],
-            lout[3, c],
-            true[2, c],
-        )
-        for r in range(12):
-            if want[r]:
-                rec[r][row, k, c] = vals[r]
+        if want[0]:
+            rec[0][row, k, c] = xc
+        if want[1]:
+            rec[1][row, k, c] = vc
+        if want[2]:
+            rec[2][row, k, c] = ref[0, c]
+        if want[3]:
+            rec[3][row, k, c] = ref[1, c]
+        if want[4]:
+            rec[4][row, k, c] = xc - ref[0, c]
+        if want[5]:
+            rec[5][row, k, c] = vc - ref[1, c]
+        if want[6]:
+            rec[6][row, k, c] = F[c]
+        if want[7]:
+            rec[7][row, k, c] = D[0, c]
+        if want[8]:
+            rec[8][row, k, c] = lout[1, c]
+        if want[9]:
+            rec[9][row, k, c] = lout[2, c]
+        if want[10]:
+            rec[10][row, k, c] = lout[3, c]
+        if want[11]:
+            rec[11][row, k, c] = true[2, c]
     if want[12]:
         out.lv[row, k] = gap
     out.ints[j, _NS] = k + 1
