@@ -88,6 +88,7 @@ MODULES = (
     "rps3_mj.sim.analytic_rollout",
     "rps3_mj.sim.mujoco_rollout",
     "rps3_mj.studies.statistics",
+    "rps3_mj.studies.tuning",
     "rps3_mj.studies.scenarios",
     "rps3_mj.studies.paper",
     "rps3_mj.studies.leg_mass",

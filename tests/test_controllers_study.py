@@ -5,7 +5,6 @@ histories, the parametrisations' defaults, the held-out draws)."""
 from __future__ import annotations
 
 import csv
-import importlib.util
 import json
 import math
 import signal
@@ -42,15 +41,10 @@ def _script(*args: str) -> subprocess.CompletedProcess:
 
 @pytest.fixture(scope="module")
 def study():
-    """The script's module (its pure functions; loading it runs nothing but definitions)."""
-    spec = importlib.util.spec_from_file_location("controllers_study", SCRIPT)
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = mod  # dataclasses resolve their annotations through it
-    try:
-        spec.loader.exec_module(mod)
-        yield mod
-    finally:
-        sys.modules.pop(spec.name, None)
+    """The procedure's module (rps3_mj.studies.tuning: the pure functions the script runs)."""
+    from rps3_mj.studies import tuning
+
+    return tuning
 
 
 def test_quick_run_writes_every_output(tmp_path: Path) -> None:

@@ -242,9 +242,8 @@ def bench_effects(duration: float, repeat: int = 2) -> list[Line]:
     """A MuJoCo closed loop with every implementation effect on (delay, actuator lag,
     force-rate limit, encoder resolution, pose and rate noise; control period = plant step)
     vs the default run, same controller and horizon, best of ``repeat`` each (goal <= 1.3)."""
-    from rps3_mj.sim.effects import Implementation
-
     from rps3_mj.sim.batch import simulate_batch
+    from rps3_mj.sim.effects import Implementation
     from rps3_mj.studies import scenarios
 
     sc = scenarios.get("nominal")
