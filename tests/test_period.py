@@ -43,11 +43,19 @@ def _run(ctrl, plant, **kw):
     return simulate_batch(ctrl, NOM.reference, **base)
 
 
+SMC_ROW = list(NOM.controller("smc").law_spec().gains[1:])  # smc_law's own gains row
+
+
 @pytest.mark.parametrize("plant", ["analytic", "mujoco"])
-def test_a_user_law_runs_compiled_and_equals_its_python_path(plant, monkeypatch) -> None:
+@pytest.mark.parametrize(
+    "fn, gains", [(pd_gravity, [225.0, 30.0]), (law.smc_law, SMC_ROW)], ids=["pd", "smc_law"]
+)
+def test_a_user_law_runs_compiled_and_equals_its_python_path(plant, fn, gains, monkeypatch) -> None:
     """The compiled loop runs the user's law (spied: period.kernel is asked for it) and gives
-    the samples of the general loop, which calls the same function as plain Python."""
-    ctrl = law.CompiledLaw(pd_gravity, NOM.plant_params, [225.0, 30.0])
+    the samples of the general loop, which calls the same function as plain Python. A built-in
+    law passed as a user's (law.smc_law) too: numba once inlined it into the kernel with NaN
+    forces."""
+    ctrl = law.CompiledLaw(fn, NOM.plant_params, gains)
     asked = []
     real = period.kernel
 
@@ -57,8 +65,8 @@ def test_a_user_law_runs_compiled_and_equals_its_python_path(plant, monkeypatch)
 
     monkeypatch.setattr(period, "kernel", spy)
     fast = _run(ctrl, plant)
-    assert asked == [pd_gravity]
-    slow = _run(law.CompiledLaw(pd_gravity, NOM.plant_params, [225.0, 30.0]), plant, loop="general")
+    assert asked == [fn]
+    slow = _run(law.CompiledLaw(fn, NOM.plant_params, gains), plant, loop="general")
     assert fast.status[0] == slow.status[0] == "ok"
     for name in ("x", "xd", "F"):
         # compiled vs plain-Python arithmetic of the same law: rounding (libm vs numpy)

@@ -381,9 +381,12 @@ def register_jitables() -> None:
     from rps3_mj.model import jit
 
     core.register_jitables()
-    # the small model-quantity helpers and the paper's two laws sit on every control period's
-    # path: inlined (measured: the analytic batch's CPU per run-step)
-    jit.register(_JITABLE, inline=True)
+    # the small model-quantity helpers sit on every control period's path: inlined into the
+    # laws that call them. The laws themselves are never inlined: numba inlining a law into
+    # the period's kernel (where it is a closure value) gave NaN forces
+    # (tests/test_period.py runs law.smc_law as a user law to keep it so)
+    laws = {fl_law, smc_law}
+    jit.register([f for f in _JITABLE if f not in laws], inline=True)
     jit.register(_jitables())
 
 
