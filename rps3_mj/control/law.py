@@ -158,7 +158,7 @@ def law_model(
 # --------------------------------------------------------------------------------------------
 # model quantities (numba jitables; plain Python on the numpy path)
 # --------------------------------------------------------------------------------------------
-def _fill(model, group):
+def _core_at(model, group):
     """The core at the task state loaded into ``model.pos`` / ``vel`` / ``acc`` (x, x',
     x''*) of the controller's model: its ``group`` of outputs (core.INVERSE or core.TASK)
     into ``model.buf``."""
@@ -186,7 +186,7 @@ def inverse_dynamics(model, x, xd, xdd, F, S_dot):
         model.pos[0, c] = x[c]
         model.vel[0, c] = xd[c]
         model.acc[0, c] = xdd[c]
-    _fill(model, core.INVERSE)
+    _core_at(model, core.INVERSE)
     for c in range(3):
         S_dot[c] = model.buf[core.O_SDD + c, 0]
         F[c] = model.buf[core.O_F + c, 0]
@@ -196,7 +196,7 @@ def gravity_forces(model, x, F):
     """The leg forces (N) that hold the platform (and legs with mass) at rest at x:
     ``V~(q, 0)`` (eq. 36 with S = 0, S' = 0) into ``F`` (3,)."""
     _task_terms_at(model, x)
-    _fill(model, core.INVERSE)
+    _core_at(model, core.INVERSE)
     for c in range(3):
         F[c] = model.buf[core.O_F + c, 0]
 
@@ -212,7 +212,7 @@ def _task_terms(model, x, xd):
     _task_terms_at(model, x)
     for c in range(3):
         model.vel[0, c] = xd[c]
-    _fill(model, core.TASK)
+    _core_at(model, core.TASK)
 
 
 def leg_lengths(model, x, l):
@@ -341,7 +341,7 @@ def builtin_law(meas, ref, gains, model, mem, out):
 
 
 _JITABLE: list[Callable[..., Any]] = [
-    _fill,
+    _core_at,
     _task_terms_at,
     inverse_dynamics,
     gravity_forces,
