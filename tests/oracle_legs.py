@@ -9,7 +9,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from rps3_mj import LegParams
-from rps3_mj.model.legs import leg_coefficients
+from rps3_mj.model import legs as legs_module  # by module: a test patches leg_coefficients
 
 
 def leg_inertia_terms(
@@ -52,7 +52,7 @@ def leg_inertia_terms(
     beta_d = np.sum(Bd * e, axis=-1) / l  # beta'
     G = np.sum(e[..., None] * dB, axis=-2) / l[..., None]  # (..., 3, 3) d beta / dS
     b_beta = (np.sum(np.asarray(B_ddot0, dtype=float) * e, axis=-1) - 2.0 * beta_d * S) / l
-    J, half_dJ, h = leg_coefficients(legs, l)
+    J, half_dJ, h = legs_module.leg_coefficients(legs, l)
     sin_b = n[..., 0] * t[:, 1] - n[..., 1] * t[:, 0]  # n . (t x Z)
     cos_b = n[..., 2]
     Q_beta = J * b_beta + 2.0 * half_dJ * S * beta_d - g * h * sin_b
