@@ -394,10 +394,7 @@ def kernel(law: Callable[..., None], plant: Plant) -> Any:
     # kernel closes over its Python function instead
     law = getattr(law, "py_func", law)
     jit.register([law])
-    from numba.extending import register_jitable
-
-    for fn in _JITABLE:
-        register_jitable(inline="always")(fn)
+    jit.register(_JITABLE, inline=True)  # once per process, not once per kernel
     mod = _module_of(law)
     deps = [*law_api.jit_modules(), status, sys.modules[__name__], *plant.deps]
     if mod is not None and getattr(mod, "__file__", None) and mod not in deps:
