@@ -85,9 +85,6 @@ def test_fli_with_zero_ki_is_fl_exactly(x, xd, e, rd, integral) -> None:
     fli = _call(fli_law, x, xd, ref, [*kp, *kd, 0.0, 0.0, 0.0], mem)
     fl = _call(law.fl_law, x, xd, ref, [*kp, *kd], np.zeros(0))
     np.testing.assert_array_equal(fli, fl)
-    # and through builtin_law's dispatch (code FLI vs FL)
-    g = [float(law.FLI), *kp, *kd, 0.0, 0.0, 0.0]
-    np.testing.assert_array_equal(_call(law.builtin_law, x, xd, ref, g, mem.copy()), fl)
 
 
 def test_fli_integrates_the_error_unless_saturated() -> None:
@@ -305,7 +302,8 @@ def test_every_law_is_finite_over_the_workspace(name, x, xd, e, rd, mem) -> None
     cls, gains = NEW[name]
     ctrl = cls(ASYM, gains)
     ref = _ref(np.array(x) - e, rd, (1.0, -1.0, 0.5))
-    out = _call(law.builtin_law, x, xd, ref, ctrl.law_spec().gains, np.array(mem))
+    spec = ctrl.law_spec()
+    out = _call(spec.function, x, xd, ref, spec.gains, np.array(mem))
     assert np.all(np.isfinite(out[0]))
 
 
@@ -320,8 +318,8 @@ def test_scenario_builds_every_controller_by_name() -> None:
         assert c.name == name and c.to_dict()["controller"] == name
     c = sc.controller("fli")
     spec = c.law_spec()
-    assert spec.function is law.builtin_law and spec.memory == 3
-    np.testing.assert_array_equal(spec.gains, [law.FLI, *FLI_GAINS.row()])
+    assert spec.function is fli_law and spec.memory == 3
+    np.testing.assert_array_equal(spec.gains, FLI_GAINS.row())
     assert c.force_limit == sc.force_limit and c.control_dt == sc.control_dt
     with pytest.raises(ValueError, match=r"unknown controller 'pd'; expected one of smc, fl, fli"):
         sc.controller("pd")
@@ -419,20 +417,21 @@ def test_the_example_user_law_runs(tmp_path) -> None:
     assert np.all(last < first / 10.0), proc.stdout  # PD at 25 1/s: settled within 0.2 s
 
 
-def _one_law_factory(digest: int):
+def _one_law_factory(digest: int, fn):
     def one_law(meas, ref, gains, model, mem, out):
         if digest == 0:
             return
-        law.builtin_law(meas, ref, gains, model, mem, out)
+        fn(meas, ref, gains, model, mem, out)
 
     return one_law
 
 
 def test_the_laws_compile_and_equal_their_python() -> None:
-    """Every built-in law compiles with numba (through builtin_law's dispatch) and computes
-    what its plain Python does, bit for bit (forces, s, x''*, S'* and the memory update)."""
+    """Every built-in law compiles with numba (called as the period's kernel calls it: a
+    closure value) and computes what its plain Python does, bit for bit (forces, s, x''*,
+    S'* and the memory update)."""
     law.register_jitables()
-    kernel = jit.compile_cached(_one_law_factory, (*law.jit_modules(), sys.modules[__name__]))
+    deps = (*law.jit_modules(), sys.modules[__name__])
     model = law.law_model(ASYM, 1e-3, force_limit=3000.0)
     meas = np.zeros((4, 3))
     meas[0], meas[1] = [0.05, -0.03, 0.52], [0.1, 0.2, -0.1]
@@ -442,11 +441,13 @@ def test_the_laws_compile_and_equal_their_python() -> None:
     meas[3] = J @ meas[1]
     ref = _ref([0.0, 0.0, 0.5], [0.1, 0.0, 0.05], [0.3, 0.1, -0.2])
     for name, (cls, gains) in NEW.items():
-        g = cls(ASYM, gains).law_spec().gains
+        spec = cls(ASYM, gains).law_spec()
+        g = spec.gains
+        kernel = jit.compile_cached(_one_law_factory, deps, args=(spec.function,))
         mem_c, mem_p = np.array([0.01, -0.02, 0.003]), np.array([0.01, -0.02, 0.003])
         out_c, out_p = np.full((4, 3), np.nan), np.full((4, 3), np.nan)
         kernel(meas, ref, g, model, mem_c, out_c)
-        law.builtin_law(meas, ref, g, model, mem_p, out_p)
+        spec.function(meas, ref, g, model, mem_p, out_p)
         np.testing.assert_array_equal(out_c, out_p, err_msg=name)
         np.testing.assert_array_equal(mem_c, mem_p, err_msg=name)
         assert np.all(np.isfinite(out_c[0])), name

@@ -257,10 +257,10 @@ def test_kernel_loads_from_numba_cache_in_a_new_process() -> None:
     import subprocess
     import sys
 
-    from rps3_mj.control.law import builtin_law
+    from rps3_mj.control.law import smc_law
     from rps3_mj.sim import period
 
-    fn = period.kernel(builtin_law, mujoco_rollout.plant())
+    fn = period.kernel(smc_law, mujoco_rollout.plant())
     simulate_batch(
         NOM.controller("smc"),
         NOM.reference,
@@ -276,8 +276,8 @@ def test_kernel_loads_from_numba_cache_in_a_new_process() -> None:
         "from rps3_mj.sim.batch import simulate_batch; sc = scenarios.get('nominal'); "
         "simulate_batch(sc.controller('smc'), sc.reference, x0=sc.x0, duration=0.002, "
         "plant_params=sc.plant_params, plant='mujoco'); from rps3_mj.sim import period; "
-        "from rps3_mj.control.law import builtin_law; "
-        "s = period.kernel(builtin_law, mr.plant()).stats; "
+        "from rps3_mj.control.law import smc_law; "
+        "s = period.kernel(smc_law, mr.plant()).stats; "
         "print(sum(s.cache_hits.values()), sum(s.cache_misses.values()))"
     )
     out = subprocess.run(

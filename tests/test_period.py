@@ -43,7 +43,7 @@ def _run(ctrl, plant, **kw):
     return simulate_batch(ctrl, NOM.reference, **base)
 
 
-SMC_ROW = list(NOM.controller("smc").law_spec().gains[1:])  # smc_law's own gains row
+SMC_ROW = list(NOM.controller("smc").law_spec().gains)  # smc_law's gains row
 
 
 @pytest.mark.parametrize("plant", ["analytic", "mujoco"])

@@ -901,7 +901,7 @@ def profile_mujoco_loop(duration: float) -> str:
         ("whole control period", loop),
         ("raw mj_step (RK4)", raw),
         ("state read (4 MuJoCo calls, via the bindings)", t_read),
-        ("control law (builtin_law via law.evaluate, compiled)", t_law),
+        ("control law (smc_law via law.evaluate, compiled)", t_law),
         ("the rest (sample, limit, checks, per-block Python)", rest),
     ]
     text = [f"  {name:52s} {t * us:7.1f} us  {100 * t / loop:5.1f} %" for name, t in rows]

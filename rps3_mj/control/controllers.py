@@ -43,7 +43,7 @@ from __future__ import annotations
 
 import enum
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Protocol
 
@@ -366,27 +366,33 @@ class _ComputedTorque:
         return kind, sw, self._G, self._model
 
     def _law_rows(self) -> NDArray[np.float64]:
-        """The gains rows (n_g, n) of :func:`rps3_mj.control.law.builtin_law`, one per gain
-        row of the batch: FL ``[FL, Kp, Kd]``, SMC ``[SMC, gamma, eta, beta, eps, Phi, sw]``
-        (eta as given: the law forms -(eta + gamma) as the numpy path does)."""
+        """The gains rows (n_g, n) of the law (:meth:`law_function`), one per gain row of the
+        batch: FL ``[Kp, Kd]`` (:func:`rps3_mj.control.law.fl_law`), SMC ``[gamma, eta, beta,
+        eps, Phi, sw]`` (:func:`rps3_mj.control.law.smc_law`; eta as given: the law forms
+        -(eta + gamma) as the numpy path does)."""
         kind, sw = self._law
         G = self._G
         n = G.shape[0]
         if kind == _FL:
-            return np.concatenate([np.full((n, 1), law.FL), G[:, 0], G[:, 1]], axis=1)
+            return np.concatenate([G[:, 0], G[:, 1]], axis=1)
         eta = np.broadcast_to(self._eta_gain, self._gshape + (3,)).reshape(-1, 3)
-        cols = [np.full((n, 1), law.SMC), G[:, 0], eta, G[:, 2], G[:, 3], G[:, 4]]
+        cols = [G[:, 0], eta, G[:, 2], G[:, 3], G[:, 4]]
         return np.concatenate([*cols, np.full((n, 1), sw)], axis=1)
 
+    def law_function(self) -> Callable[..., None]:
+        """The law the compiled loops run: :func:`rps3_mj.control.law.fl_law` or
+        :func:`rps3_mj.control.law.smc_law`."""
+        return law.fl_law if self._law[0] == _FL else law.smc_law
+
     def law_spec(self) -> LawSpec:
-        """The :class:`~rps3_mj.control.law.LawSpec` the compiled loops run: the built-in law
-        (:func:`rps3_mj.control.law.builtin_law`) with this controller's gains row (one
-        parameter set and one gain row only: a batched controller has one row per run)."""
+        """The :class:`~rps3_mj.control.law.LawSpec` the compiled loops run: the law
+        (:meth:`law_function`) with this controller's gains row (one parameter set and one
+        gain row only: a batched controller has one row per run)."""
         rows = self._law_rows()
         one = rows.shape[0] == 1 and self._model.kpar.shape[0] == 1
         if not (one and isinstance(self.params, Params)):
             raise ValueError(f"{self.name}: a batched controller has no single law row")
-        return LawSpec(law.builtin_law, LawSpec.row(rows[0]), 0, self.name, self.params)
+        return LawSpec(self.law_function(), LawSpec.row(rows[0]), 0, self.name, self.params)
 
     def compute(self, t: float, state: TaskState, reference: ReferenceSample) -> ControlOutput:
         """Leg forces and internals at time t (s) for the measured state(s) and the reference.
@@ -435,7 +441,7 @@ class _ComputedTorque:
                 [np.broadcast_to(a, shape + (3,)).reshape(-1, 3) for a in (r, rd, rdd)], axis=1
             )
             lo = law.evaluate(
-                law.builtin_law, meas, ref, rows, par, flags=core.LEGS if m.has_legs else 0
+                self.law_function(), meas, ref, rows, par, flags=core.LEGS if m.has_legs else 0
             )
             out = np.empty((6, nb, 3))
             out[0] = meas[:, 0] - ref[:, 0]

@@ -26,8 +26,6 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from rps3_mj.control.law import (
-    FLI,
-    SMC_I,
     GainLike,
     LawController,
     axis_gain,
@@ -224,7 +222,7 @@ class FeedbackLinearizationIntegral(LawController):
     (``params``, ``gains`` a :class:`FLIGains`, ``control_dt``, ``force_limit``)."""
 
     name = "fli"
-    code = FLI
+    function = staticmethod(fli_law)
     memory = 3
     gains_type = FLIGains
     gains: FLIGains
@@ -235,7 +233,7 @@ class IntegralSlidingMode(LawController):
     :class:`rps3_mj.control.law.LawController` (``gains`` a :class:`SMCIGains`)."""
 
     name = "smc_i"
-    code = SMC_I
+    function = staticmethod(smc_i_law)
     memory = 3
     gains_type = SMCIGains
     gains: SMCIGains

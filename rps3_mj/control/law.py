@@ -34,8 +34,8 @@ The law may call the model quantities of this module, which evaluate the physics
 (conditional integration against ``model.force_limit``). The built-in laws use exactly these:
 :func:`fl_law` and :func:`smc_law` here, ``fli_law`` and ``smc_i_law``
 (:mod:`rps3_mj.control.integral_action`), ``pid_law`` (:mod:`rps3_mj.control.pid`) and
-``sta_law`` (:mod:`rps3_mj.control.super_twisting`), dispatched by :func:`builtin_law` on its
-code; there is no other door into the loop. :class:`LawController` is the controller object of
+``sta_law`` (:mod:`rps3_mj.control.super_twisting`); there is no other door into the loop.
+The loop is compiled once per law function (a run compiles only the laws it runs). :class:`LawController` is the controller object of
 a built-in law; :func:`probe` calls a law once before any run and says in one line what is
 wrong with it.
 
@@ -54,7 +54,7 @@ import inspect
 import math
 import sys
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from types import ModuleType
 from typing import Any, ClassVar, NamedTuple, Protocol
 
@@ -66,17 +66,11 @@ from rps3_mj.model.kinematics import X_NAMES
 from rps3_mj.model.params import Params
 
 __all__ = [
-    "FL",
-    "FLI",
     "LAW_OUTPUTS",
-    "PID",
     "PROBE_POSE",
-    "SMC",
-    "SMC_I",
     "SMC_SATURATION",
     "SMC_SIGMOID",
     "SMC_SIGN",
-    "STA",
     "CompiledLaw",
     "GainLike",
     "LawController",
@@ -85,7 +79,6 @@ __all__ = [
     "LawSpec",
     "axis_gain",
     "bias_forces",
-    "builtin_law",
     "evaluate",
     "fl_law",
     "gravity_forces",
@@ -311,35 +304,6 @@ def smc_law(meas, ref, gains, model, mem, out):
     _computed_torque(model, meas, ref, edd, out)
 
 
-#: Codes of the built-in laws in ``gains[0]`` of :func:`builtin_law`: FL, SMC (this module),
-#: FLI and SMC_I (:mod:`rps3_mj.control.integral_action`), PID (:mod:`rps3_mj.control.pid`),
-#: STA (:mod:`rps3_mj.control.super_twisting`).
-FL, SMC, FLI, PID, STA, SMC_I = 0, 1, 2, 3, 4, 5
-
-
-def builtin_law(meas, ref, gains, model, mem, out):
-    """The built-in laws as one law (one compiled loop serves every built-in controller):
-    ``gains[0]`` is the law's code (:data:`FL`, :data:`SMC`, ...) and ``gains[1:]`` its own
-    gains row."""
-    code = int(gains[0])
-    g = gains[1:]
-    if code == FL:
-        fl_law(meas, ref, g, model, mem, out)
-    elif code == SMC:
-        smc_law(meas, ref, g, model, mem, out)
-    elif code == FLI:
-        integral_action.fli_law(meas, ref, g, model, mem, out)
-    elif code == PID:
-        pid.pid_law(meas, ref, g, model, mem, out)
-    elif code == STA:
-        super_twisting.sta_law(meas, ref, g, model, mem, out)
-    elif code == SMC_I:
-        integral_action.smc_i_law(meas, ref, g, model, mem, out)
-    else:
-        for c in range(3):
-            out[0, c] = math.nan
-
-
 _JITABLE: list[Callable[..., Any]] = [
     _core_at,
     _task_terms_at,
@@ -358,18 +322,12 @@ _JITABLE: list[Callable[..., Any]] = [
 
 
 def _jitables() -> list[Callable[..., Any]]:
-    """Every function the compiled :func:`builtin_law` calls, callees first."""
-    return [
-        *_JITABLE,
-        *integral_action.JITABLE,
-        *pid.JITABLE,
-        *super_twisting.JITABLE,
-        builtin_law,
-    ]
+    """Every function a compiled built-in law calls (and the laws), callees first."""
+    return [*_JITABLE, *integral_action.JITABLE, *pid.JITABLE, *super_twisting.JITABLE]
 
 
 def jit_modules() -> tuple[ModuleType, ...]:
-    """The modules whose functions a compiled caller of :func:`builtin_law` runs: the core,
+    """The modules whose functions a compiled caller of a built-in law runs: the core,
     this module and the modules of the other built-in laws (the ``deps`` of
     :func:`rps3_mj.model.jit.compile_cached`, so that a change in any law recompiles)."""
     return (core, sys.modules[__name__], integral_action, pid, super_twisting)
@@ -410,7 +368,6 @@ class LawSpec:
     memory: int
     name: str
     model: Params
-    meta: dict[str, Any] = field(default_factory=dict)
 
     @staticmethod
     def row(values: ArrayLike) -> NDArray[np.float64]:
@@ -753,8 +710,8 @@ class LawGains(Protocol):
 
 
 class LawController:
-    """A built-in law as a controller (subclasses set ``name``, ``code``, ``memory`` and
-    ``gains_type``).
+    """A built-in law as a controller (subclasses set ``name``, ``function`` (the law),
+    ``memory`` and ``gains_type``).
 
     Args:
         params: the controller's model parameters.
@@ -770,9 +727,13 @@ class LawController:
     """
 
     name: str = ""
-    code: ClassVar[int] = -1
     memory: ClassVar[int] = 0
     gains_type: ClassVar[type] = object
+
+    @staticmethod
+    def function(meas: Any, ref: Any, gains: Any, model: Any, mem: Any, out: Any) -> None:
+        """The law (a subclass sets its own: ``function = staticmethod(its_law)``)."""
+        raise NotImplementedError
 
     def __init__(
         self,
@@ -793,7 +754,7 @@ class LawController:
         self.control_dt = float(control_dt)
         self.force_limit = math.inf if force_limit is None else float(force_limit)
         self._law = CompiledLaw(
-            builtin_law,
+            self.function,
             params,
             self.gains_row(),
             memory=self.memory,
@@ -803,14 +764,12 @@ class LawController:
         )
 
     def gains_row(self) -> NDArray[np.float64]:
-        """``[code, *gains.row()]``: the row :func:`~rps3_mj.control.law.builtin_law` reads."""
-        return LawSpec.row([float(self.code), *self.gains.row()])
+        """The law's gains row (the layout of its ``function``)."""
+        return LawSpec.row(self.gains.row())
 
     def law_spec(self) -> LawSpec:
         """The :class:`~rps3_mj.control.law.LawSpec` the compiled loop runs."""
-        return LawSpec(
-            builtin_law, self.gains_row(), self.memory, self.name, self.params, {"code": self.code}
-        )
+        return LawSpec(self.function, self.gains_row(), self.memory, self.name, self.params)
 
     def reset(self) -> None:
         """Forget the memory (the next ``compute`` starts from zeros)."""
@@ -834,7 +793,7 @@ class LawController:
         return {
             "controller": self.name,
             **self.gains.to_dict(),
-            "law_code": self.code,
+            "law": self.function.__name__,
             "memory": self.memory,
             "control_dt_s": self.control_dt,
             "force_limit_N": self.force_limit if math.isfinite(self.force_limit) else None,

@@ -28,7 +28,6 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from rps3_mj.control.law import (
-    PID,
     GainLike,
     LawController,
     axis_gain,
@@ -124,7 +123,7 @@ class LegPID(LawController):
     (``gains`` a :class:`PIDGains`)."""
 
     name = "pid"
-    code = PID
+    function = staticmethod(pid_law)
     memory = 3
     gains_type = PIDGains
     gains: PIDGains

@@ -28,7 +28,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from rps3_mj.control.law import STA, GainLike, LawController, axis_gain, inverse_dynamics
+from rps3_mj.control.law import GainLike, LawController, axis_gain, inverse_dynamics
 
 __all__ = ["JITABLE", "STA_GAINS", "STA_RATE_BOUND", "STAGains", "SuperTwisting", "sta_law"]
 
@@ -127,7 +127,7 @@ class SuperTwisting(LawController):
     :class:`rps3_mj.control.law.LawController` (``gains`` a :class:`STAGains`)."""
 
     name = "sta"
-    code = STA
+    function = staticmethod(sta_law)
     memory = 3
     gains_type = STAGains
     gains: STAGains

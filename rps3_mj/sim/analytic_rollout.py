@@ -184,22 +184,22 @@ def run(spec: LoopSpec, out: LoopOutput, *, mode: str | None = None) -> None:
         )
 
     plants = [plant_of() for _ in range(nthreads)]
-    # contiguous chunks of each group's runs, one per thread
-    work = []
+    # thread i runs a contiguous chunk of each group's runs, with its own plant scratch
+    work: list[list[tuple[Any, NDArray[np.int64]]]] = [[] for _ in range(nthreads)]
     for kern, js in kernels:
         for i, chunk in enumerate(np.array_split(js, nthreads)):
             if chunk.size:
-                work.append((kern, chunk, i))
+                work[i].append((kern, chunk))
 
-    def go(item: tuple[Any, NDArray[np.int64], int], k0: int, k1: int) -> None:
-        kern, chunk, i = item
-        # runs of a chunk are contiguous within their group, not in the batch: one call per
-        # contiguous stretch
-        starts = np.flatnonzero(np.diff(chunk, prepend=chunk[0] - 2) != 1)
-        ends = np.append(starts[1:], chunk.size)
-        for a, b in zip(starts, ends, strict=True):
-            j0, j1 = int(chunk[a]), int(chunk[b - 1]) + 1
-            kern(j0, j1, k0, k1, grid, plants[i], laws, act, inp, outs)
+    def go(i: int, k0: int, k1: int) -> None:
+        for kern, chunk in work[i]:
+            # runs of a chunk are contiguous within their group, not in the batch: one call
+            # per contiguous stretch
+            starts = np.flatnonzero(np.diff(chunk, prepend=chunk[0] - 2) != 1)
+            ends = np.append(starts[1:], chunk.size)
+            for a, b in zip(starts, ends, strict=True):
+                j0, j1 = int(chunk[a]), int(chunk[b - 1]) + 1
+                kern(j0, j1, k0, k1, grid, plants[i], laws, act, inp, outs)
 
     progress = spec.progress
     pool = ThreadPoolExecutor(nthreads) if nthreads > 1 else None
@@ -210,10 +210,9 @@ def run(spec: LoopSpec, out: LoopOutput, *, mode: str | None = None) -> None:
             if per_slice:
                 period.fill_disturbance(spec, inp, np.arange(L), k0, k1)
             if pool is None:
-                for item in work:
-                    go(item, k0, k1)
+                go(0, k0, k1)
             else:
-                list(pool.map(lambda it, k0=k0, k1=k1: go(it, k0, k1), work))
+                list(pool.map(lambda i, k0=k0, k1=k1: go(i, k0, k1), range(nthreads)))
             if progress is not None and k1 - 1 < n_ctrl and k1 % report_every == 0:
                 progress(k1 * spec.control_dt, float(spec.duration))
             k0 = k1

@@ -38,8 +38,8 @@ Per run and control period k (t_k = k control_dt), in this order:
 6. **the plant**: ``advance`` (with the disturbance rows of period k: the table of
    :func:`rps3_mj.sim.scenario.disturbance_values`, the one formula).
 
-The kernel is compiled once per law function and plant (:func:`kernel`; the built-in
-controllers share one law, :func:`rps3_mj.control.law.builtin_law`), cached on disk by
+The kernel is compiled once per law function and plant (:func:`kernel`; a run compiles only
+the laws it runs), cached on disk by
 :func:`rps3_mj.model.jit.compile_cached`. Importing this module does not import numba.
 """
 
@@ -394,7 +394,7 @@ def kernel(law: Callable[..., None], plant: Plant) -> Any:
     # kernel closes over its Python function instead
     law = getattr(law, "py_func", law)
     jit.register([law])
-    jit.register(_JITABLE, inline=True)  # once per process, not once per kernel
+    jit.register(_JITABLE)  # once per process, not once per kernel
     mod = _module_of(law)
     deps = [*law_api.jit_modules(), status, sys.modules[__name__], *plant.deps]
     if mod is not None and getattr(mod, "__file__", None) and mod not in deps:
