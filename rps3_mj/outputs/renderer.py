@@ -293,8 +293,7 @@ class FrameRenderer:
 
         cam_id = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, camera)
         if cam_id < 0:
-            cams = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_CAMERA, i) for i in range(m.ncam)]
-            raise ValueError(f"camera {camera!r} not in the scene; cameras: {cams}")
+            raise ValueError(f"camera {camera!r} not in the scene; cameras: {scene_cameras(m)}")
         self._ghost = Ghost.of(m)
         ghost = self._ghost.body
         #: per ghost geom id: its drawn scale (3,) in the geom's own frame (:func:`ghost_scale`)
@@ -462,22 +461,8 @@ class FrameRenderer:
         t1 = perf_counter()
         if self.overlay and texts is not None:
             for i, (p, (tl1, tl2, bl1, bl2)) in enumerate(zip(self._panels, texts, strict=True)):
-                mujoco.mjr_overlay(
-                    mujoco.mjtFont.mjFONT_NORMAL,
-                    mujoco.mjtGridPos.mjGRID_TOPLEFT,
-                    p.rect,
-                    tl1,
-                    tl2,
-                    self._con,
-                )
-                mujoco.mjr_overlay(
-                    mujoco.mjtFont.mjFONT_NORMAL,
-                    mujoco.mjtGridPos.mjGRID_BOTTOMLEFT,
-                    p.rect,
-                    bl1,
-                    bl2,
-                    self._con,
-                )
+                self._text(mujoco.mjtGridPos.mjGRID_TOPLEFT, p.rect, tl1, tl2)
+                self._text(mujoco.mjtGridPos.mjGRID_BOTTOMLEFT, p.rect, bl1, bl2)
                 self._colorbar(i)
         if self._gl_flush is not None:
             self._gl_flush()
@@ -540,22 +525,14 @@ class FrameRenderer:
         rects, label = self._bars[panel]
         for r, red, green, blue in rects:
             mujoco.mjr_rectangle(r, red, green, blue, 1.0)
-        mujoco.mjr_overlay(
-            mujoco.mjtFont.mjFONT_NORMAL,
-            mujoco.mjtGridPos.mjGRID_TOPRIGHT,
-            label,
-            f"F +{self.f_max:.0f} N",
-            "",
-            self._con,
-        )
-        mujoco.mjr_overlay(
-            mujoco.mjtFont.mjFONT_NORMAL,
-            mujoco.mjtGridPos.mjGRID_BOTTOMRIGHT,
-            label,
-            f"F -{self.f_max:.0f} N",
-            "",
-            self._con,
-        )
+        self._text(mujoco.mjtGridPos.mjGRID_TOPRIGHT, label, f"F +{self.f_max:.0f} N")
+        self._text(mujoco.mjtGridPos.mjGRID_BOTTOMRIGHT, label, f"F -{self.f_max:.0f} N")
+
+    def _text(self, where: Any, rect: mujoco.MjrRect, left: str, right: str = "") -> None:
+        """MuJoCo's overlay text (normal font) at grid position ``where`` of ``rect``."""
+        import mujoco
+
+        mujoco.mjr_overlay(mujoco.mjtFont.mjFONT_NORMAL, where, rect, left, right, self._con)
 
     def project(self, points: ArrayLike, panel: int = 0) -> NDArray[np.float64]:
         """Pixel coordinates (..., 2) ``(column, row)`` (row 0 at the top) of world points
