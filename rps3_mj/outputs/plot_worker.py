@@ -154,22 +154,27 @@ class PlotWorker:
     def _collect(self) -> list[Path] | None:
         """Read the worker's replies; its paths, or None when it failed (then stopped)."""
         proc = self._proc
-        assert proc is not None and proc.stdout is not None  # started with stdout=PIPE
+        assert proc is not None  # started
+        paths = self._read(proc)
+        if paths is None:
+            self._stop()
+        else:
+            proc.wait()
+            self._proc = None
+        return paths
+
+    def _read(self, proc: subprocess.Popen[bytes]) -> list[Path] | None:
+        """Report each figure the worker completed (``on_done``: its errors propagate) up to
+        its last reply: its paths, or None (an error, the end of the stream, a cut-off frame)."""
+        assert proc.stdout is not None  # started with stdout=PIPE
         try:
             while True:
                 kind, value = pickle.load(proc.stdout)
-                if kind == "done":
-                    self._done(Path(value))
-                elif kind == "ok":
-                    proc.wait()
-                    self._proc = None
-                    return [Path(p) for p in value]
-                else:
-                    break
+                if kind != "done":
+                    return [Path(p) for p in value] if kind == "ok" else None
+                self._done(Path(value))
         except (OSError, EOFError, pickle.UnpicklingError, ValueError, TypeError):
-            pass
-        self._stop()
-        return None
+            return None
 
     def _stop(self, collect: bool = False) -> None:
         proc, self._proc = self._proc, None
@@ -180,15 +185,8 @@ class PlotWorker:
         except subprocess.TimeoutExpired:  # pragma: no cover - a hung worker
             proc.kill()
             proc.wait()
-        if collect and proc.stdout is not None:
-            try:  # the figures it completed before it stopped
-                while True:
-                    kind, value = pickle.load(proc.stdout)
-                    if kind == "done":
-                        self._done(Path(value))
-            # the end of the stream or a cut-off frame (as in _collect); on_done's errors propagate
-            except (OSError, EOFError, pickle.UnpicklingError, ValueError, TypeError):
-                pass
+        if collect:  # the figures it completed before it stopped
+            self._read(proc)
         for f in (proc.stdin, proc.stdout):
             try:
                 if f is not None:
