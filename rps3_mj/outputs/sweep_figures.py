@@ -24,6 +24,8 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.figure import Figure
 
+from rps3_mj.files import atomic_path
+
 StudySpec = Any  # duck-typed, see the module docstring
 
 __all__ = [
@@ -54,12 +56,20 @@ def _legend(ax: Any, **kw: Any) -> None:
 def _save(fig: Figure, path: str | os.PathLike[str] | None) -> Figure:
     fig.tight_layout()
     if path is not None:
-        p = Path(path)
-        p.parent.mkdir(parents=True, exist_ok=True)
-        tmp = p.with_name(f".{p.name}.tmp-{os.getpid()}.png")
-        fig.savefig(tmp, dpi=100)
-        os.replace(tmp, p)
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, dpi=100)
     return fig
+
+
+def _ok(rows: Sequence[dict], controller: str | None = None, point: int | None = None) -> list:
+    """The rows of the runs that ended ok (of one controller, one grid point, when given)."""
+    return [
+        r
+        for r in rows
+        if r["status"] == "ok"
+        and controller in (None, r["controller"])
+        and point in (None, r["point"])
+    ]
 
 
 def _vals(rows: Sequence[dict], col: str) -> np.ndarray:
@@ -85,19 +95,7 @@ def error_ecdf_figure(
     for k, (ax, a, u) in enumerate(zip(axes, AXES, _UNITS, strict=True)):
         for c in spec.controllers:
             for j, p in enumerate(shown):
-                v = (
-                    np.sort(
-                        _vals(
-                            [
-                                r
-                                for r in rows
-                                if r["controller"] == c and r["point"] == p and r["status"] == "ok"
-                            ],
-                            f"rms_steady_{a}_{u}",
-                        )
-                    )
-                    * 1e3
-                )
+                v = np.sort(_vals(_ok(rows, c, p), f"rms_steady_{a}_{u}")) * 1e3
                 if v.size == 0:
                     continue
                 y = np.arange(1, v.size + 1) / v.size
@@ -182,7 +180,6 @@ def scatter_figure(
 ) -> Figure | None:
     """Worst-axis steady RMS error over the band against each of ``columns`` (the drawn
     values that vary: what drives the error); None without columns."""
-    ok = [r for r in rows if r["status"] == "ok"]
     cols = list(columns)[:max_panels]
     if not cols:
         return None
@@ -193,7 +190,7 @@ def scatter_figure(
     fig, axes = plt.subplots(nrow, ncol, figsize=(4.3 * ncol, 3.2 * nrow), squeeze=False)
     for ax, col in zip(axes.flat, cols, strict=False):  # the grid may have spare axes
         for c in spec.controllers:
-            rs = [r for r in ok if r["controller"] == c]
+            rs = _ok(rows, c)
             ax.scatter(
                 [float(r[col]) for r in rs],
                 [max(_worst(r, band), 1e-9) for r in rs],
@@ -222,10 +219,10 @@ def force_figure(
     for ax, col, lab in zip(
         axes, ("peak_force_N", "rms_force_N"), ("peak |F_i| (N)", "RMS F (N)"), strict=True
     ):
-        allv = _vals([r for r in rows if r["status"] == "ok"], col)
+        allv = _vals(_ok(rows), col)
         bins = np.linspace(allv.min(), allv.max() + 1e-9, 31) if allv.size else 10
         for c in spec.controllers:
-            v = _vals([r for r in rows if r["controller"] == c and r["status"] == "ok"], col)
+            v = _vals(_ok(rows, c), col)
             if v.size:
                 ax.hist(v, bins=bins, alpha=0.55, color=_COLORS.get(c), label=c.upper())
         ax.set_xlabel(lab)
