@@ -782,26 +782,15 @@ def build_report(sources: Sources) -> Report:
     checks: list[Check] = []
     sections: list[Section] = []
     missing = []
-
-    def found(path: Path | None) -> Path:
-        assert path is not None  # each part runs only when its folder is present (below)
-        return path
-
-    parts = [
-        ("model_vs_mujoco", lambda: _model_vs_mujoco(found(sources.model_vs_mujoco))),
-        ("bare scenes", _bare_scenes),
-        ("figures", lambda: _paper(found(sources.figures))),
-        ("robustness", lambda: _robustness(sources.robustness, sources.robustness_report)),
-        ("leg_mass", lambda: _leg_mass(found(sources.leg_mass))),
+    parts: list[tuple[str, Any, Any]] = [  # name, its folder(s) (falsy: not found), reader
+        ("model_vs_mujoco", sources.model_vs_mujoco, _model_vs_mujoco),
+        ("bare scenes", True, lambda _: _bare_scenes()),
+        ("figures", sources.figures, _paper),
+        ("robustness", sources.robustness, lambda d: _robustness(d, sources.robustness_report)),
+        ("leg_mass", sources.leg_mass, _leg_mass),
     ]
-    for name, fn in parts:
-        present = {
-            "model_vs_mujoco": sources.model_vs_mujoco,
-            "figures": sources.figures,
-            "robustness": sources.robustness,
-            "leg_mass": sources.leg_mass,
-        }.get(name, True)
-        got = fn() if present else None
+    for name, where, read in parts:
+        got = read(where) if where else None
         if got is None:
             missing.append(name)
             continue
