@@ -118,50 +118,47 @@ def _two_panels() -> tuple[plt.Figure, plt.Axes, plt.Axes]:
     return fig, main, zoom
 
 
-def _zoom_window(r: Result, seconds: float) -> np.ndarray:
-    return r.t <= seconds
-
-
 ZOOM = 0.8  # s: the reaching phase shown in the right-hand panels
+
+
+def _both(ax: plt.Axes, zoom: plt.Axes, t: np.ndarray, y: np.ndarray, style: Any) -> None:
+    """``y(t)`` over the whole run (``ax``) and over the reaching phase (``zoom``)."""
+    ax.plot(t, y, **style)
+    zoom.plot(t[t <= ZOOM], y[t <= ZOOM], **style)
+
+
+def _finish_pair(
+    fig: plt.Figure, ax: plt.Axes, zoom: plt.Axes, path: Path, ylabel: str, title: str, **kw: Any
+) -> Path:
+    """Label both panels, title them, put the legend (``kw``: ``fontsize`` of the title,
+    ``loc`` of the legend) and save."""
+    for a in (ax, zoom):
+        a.set_ylabel(ylabel)
+    ax.set_title(title, fontsize=kw.get("fontsize", 10))
+    zoom.set_title(f"reaching phase (first {ZOOM} s)", fontsize=9)
+    ax.legend(fontsize=8, loc=kw.get("loc", "upper right"))
+    return _save(fig, path)
 
 
 def paper_tracking_figure(pair: Mapping[str, Result], k: int, plant: Plant, path: Path) -> Path:
     """Figs. 4-6: x_k and its reference, SMC and FL (nominal scenario)."""
     fig, ax, zoom = _two_panels()
     first = next(iter(pair.values()))
-    for a, sel in ((ax, slice(None)), (zoom, _zoom_window(first, ZOOM))):
-        a.plot(
-            first.t[sel],
-            first.x_ref[sel, k] * X_SCALE[k],
-            color="k",
-            ls="--",
-            lw=1.1,
-            label="reference",
-        )
-        for c, r in pair.items():
-            a.plot(r.t[sel], r.x[sel, k] * X_SCALE[k], **STYLE[c])
-        a.set_ylabel(f"${AXIS_TEX[k]}$ ({X_UNIT[k]})")
-    ax.set_title(_title(plant, f"Fig. {4 + k}: tracking of {AXIS_WORD[k]}, nominal"), fontsize=10)
-    zoom.set_title(f"reaching phase (first {ZOOM} s)", fontsize=9)
-    ax.legend(fontsize=8, loc="upper right")
-    return _save(fig, path)
+    reference = {"color": "k", "ls": "--", "lw": 1.1, "label": "reference"}
+    _both(ax, zoom, first.t, first.x_ref[:, k] * X_SCALE[k], reference)
+    for c, r in pair.items():
+        _both(ax, zoom, r.t, r.x[:, k] * X_SCALE[k], STYLE[c])
+    title = _title(plant, f"Fig. {4 + k}: tracking of {AXIS_WORD[k]}, nominal")
+    return _finish_pair(fig, ax, zoom, path, f"${AXIS_TEX[k]}$ ({X_UNIT[k]})", title)
 
 
 def paper_force_figure(pair: Mapping[str, Result], leg: int, plant: Plant, path: Path) -> Path:
     """Figs. 7-9: force of leg ``leg`` (0-based), SMC and FL (nominal scenario)."""
     fig, ax, zoom = _two_panels()
     for c, r in pair.items():
-        ax.plot(r.t, r.F[:, leg], **STYLE[c])
-        sel = _zoom_window(r, ZOOM)
-        zoom.plot(r.t[sel], r.F[sel, leg], **STYLE[c])
-    for a in (ax, zoom):
-        a.set_ylabel(f"$F_{leg + 1}$ (N)")
-    ax.set_title(
-        _title(plant, f"Fig. {7 + leg}: force of prismatic joint {leg + 1}, nominal"), fontsize=10
-    )
-    zoom.set_title(f"reaching phase (first {ZOOM} s)", fontsize=9)
-    ax.legend(fontsize=8, loc="upper right")
-    return _save(fig, path)
+        _both(ax, zoom, r.t, r.F[:, leg], STYLE[c])
+    title = _title(plant, f"Fig. {7 + leg}: force of prismatic joint {leg + 1}, nominal")
+    return _finish_pair(fig, ax, zoom, path, f"$F_{leg + 1}$ (N)", title)
 
 
 def paper_error_figure(
@@ -179,9 +176,7 @@ def paper_error_figure(
     fig, ax, zoom = _two_panels()
     late = []
     for c, r in pair.items():
-        ax.plot(r.t, r.e[:, k] * E_SCALE, **STYLE[c])
-        sel = _zoom_window(r, ZOOM)
-        zoom.plot(r.t[sel], r.e[sel, k] * E_SCALE, **STYLE[c])
+        _both(ax, zoom, r.t, r.e[:, k] * E_SCALE, STYLE[c])
         sel = r.t >= min(1.0, 0.4 * r.t[-1])
         if np.any(sel):
             late.append(np.max(np.abs(r.e[sel, k])) * E_SCALE)
@@ -190,12 +185,9 @@ def paper_error_figure(
         ax.set_ylim(-lim, lim)
     if onset is not None and onset < pair[next(iter(pair))].t[-1]:
         ax.axvline(onset, color="0.5", lw=0.8, ls=":", label="disturbance on")
-    for a in (ax, zoom):
-        a.set_ylabel(f"${AXIS_TEX[k]}$ error ({E_UNIT[k]})")
-    ax.set_title(_title(plant, f"Fig. {number}: error of {AXIS_WORD[k]} {what}"), fontsize=9)
-    zoom.set_title(f"reaching phase (first {ZOOM} s)", fontsize=9)
-    ax.legend(fontsize=8, loc="lower right")
-    return _save(fig, path)
+    title = _title(plant, f"Fig. {number}: error of {AXIS_WORD[k]} {what}")
+    ylabel = f"${AXIS_TEX[k]}$ error ({E_UNIT[k]})"
+    return _finish_pair(fig, ax, zoom, path, ylabel, title, fontsize=9, loc="lower right")
 
 
 def switching_figure(results: Mapping[rp.Case, Result], plant: Plant, path: Path) -> Path:
@@ -319,25 +311,16 @@ def write_figures(rep: rp.Reproduction, plant: Plant, out: Path) -> list[Path]:
             paths.append(paper_tracking_figure(nominal, k, plant, out / FIGURE_NAMES[k]))
         for leg in range(3):
             paths.append(paper_force_figure(nominal, leg, plant, out / FIGURE_NAMES[3 + leg]))
-    n = 6
-    for label, first, _, what in ERROR_FIGS:
+    for j, (label, first, _, what) in enumerate(ERROR_FIGS):
         pair = _pair(res, plant, label)
         sc = rp.scenario(label)
         onset = sc.disturbance.onset if sc.disturbance.kind != "none" else None
-        for k in range(3):
-            if pair:
-                paths.append(
-                    paper_error_figure(
-                        pair,
-                        k,
-                        plant,
-                        out / FIGURE_NAMES[n],
-                        number=first + k,
-                        what=what,
-                        onset=onset,
-                    )
-                )
-            n += 1
+        for k in range(3) if pair else ():
+            path = out / FIGURE_NAMES[6 + 3 * j + k]
+            figure = paper_error_figure(
+                pair, k, plant, path, number=first + k, what=what, onset=onset
+            )
+            paths.append(figure)
     if any(c.plant is plant and c.scenario == "nominal" and c.controller == "smc" for c in res):
         paths.append(switching_figure(res, plant, out / EXTRA_NAMES[0]))
     if any(c.plant is plant for c in rep.metrics):
