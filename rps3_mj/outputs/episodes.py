@@ -20,9 +20,10 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import NDArray
 
 from rps3_mj.errors import SingularityError, WorkspaceError
+from rps3_mj.inputs import shaped
 from rps3_mj.model import kinematics as kin
 from rps3_mj.model.params import Params
 
@@ -43,16 +44,6 @@ DEFAULT_FPS: float = 30.0
 #: view; MuJoCo itself cannot assemble a pose much beyond 1e9 m in float64 (a loop gap of
 #: eps x ``|q|`` exceeds the 1e-6 m assembly tolerance of :func:`rps3_mj.mj.state.set_state`).
 MAX_DRAW_DISTANCE_M: float = 100.0
-
-
-def _float_array(a: ArrayLike, shape: tuple[int | None, ...], name: str) -> NDArray[np.float64]:
-    arr = np.asarray(a, dtype=float)
-    if arr.ndim != len(shape) or any(
-        s is not None and s != n for s, n in zip(shape, arr.shape, strict=False)
-    ):
-        want = "(" + ", ".join("n" if s is None else str(s) for s in shape) + ")"
-        raise ValueError(f"{name} must have shape {want}, got {arr.shape}")
-    return arr
 
 
 def _first(mask: NDArray[np.bool_]) -> int | None:
@@ -202,13 +193,13 @@ class Episode:
     divergence: str = ""
 
     def __post_init__(self) -> None:
-        t = _float_array(self.t, (None,), "t")
+        t = shaped(self.t, (None,), "t")
         n = t.shape[0]
         if n < 1:
             raise ValueError("t must hold at least one sample, got 0")
-        q = _float_array(self.q, (n, 6), "q")
-        q_ref = _float_array(self.q_ref, (n, 6), "q_ref")
-        F = _float_array(self.F, (n, 3), "F")
+        q = shaped(self.q, (n, 6), "q")
+        q_ref = shaped(self.q_ref, (n, 6), "q_ref")
+        F = shaped(self.F, (n, 3), "F")
         # finite, increasing, within reach; the workspace needs the geometry, which only the
         # renderer knows (it checks every frame's pose before posing it)
         bad = first_bad_sample(t, {"q": q, "q_ref": q_ref}, None, workspace=())
@@ -218,7 +209,7 @@ class Episode:
             idx = list(kin.X_INDEX)
             error = q[:, idx] - q_ref[:, idx]
         else:
-            error = _float_array(self.error, (n, 3), "error")
+            error = shaped(self.error, (n, 3), "error")
         for name, value in (("t", t), ("q", q), ("q_ref", q_ref), ("F", F), ("error", error)):
             object.__setattr__(self, name, value)
         for name in ("controller", "scenario", "divergence"):
@@ -256,13 +247,13 @@ class Episode:
         if isinstance(meta, (str, bytes, np.ndarray)):
             meta = json.loads(_label(meta) or "{}")
         meta = meta if isinstance(meta, dict) else {}
-        t = _float_array(get("t"), (None,), "t")
+        t = shaped(get("t"), (None,), "t")
         n_all = t.shape[0]
-        x = _float_array(get("x"), (n_all, 3), "x")
-        x_ref = _float_array(get("x_ref"), (n_all, 3), "x_ref")
-        F = _float_array(get("F"), (n_all, 3), "F")
+        x = shaped(get("x"), (n_all, 3), "x")
+        x_ref = shaped(get("x_ref"), (n_all, 3), "x_ref")
+        F = shaped(get("F"), (n_all, 3), "F")
         e = get("e")
-        e = None if e is None else _float_array(e, (n_all, 3), "e")
+        e = None if e is None else shaped(e, (n_all, 3), "e")
         q, bad_x = _full_poses(x, p, "x")
         q_ref, bad_ref = _full_poses(x_ref, p, "x_ref")
         n = min(q.shape[0], q_ref.shape[0])
