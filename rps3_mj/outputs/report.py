@@ -540,17 +540,13 @@ def _robustness(studies: Sequence[Path], report_md: Path | None) -> tuple[list[C
 
 def _robustness_study(d: Path, sec: str) -> tuple[list[Check], _Table, list[Figure]]:
     """One study folder: its table recomputed from summary.csv, the SMC check, its figures."""
-    import tomllib
-
-    from rps3_mj.studies.robustness.spec import parse_spec
+    from rps3_mj.studies.robustness.spec import load_spec, parse_spec
     from rps3_mj.studies.robustness.summary import group_stats, read_summary
 
-    text = (d / "spec.toml").read_text(encoding="utf-8") if (d / "spec.toml").exists() else ""
-    spec = (
-        parse_spec(tomllib.loads(text), text=text)
-        if text
-        else parse_spec(json.loads((d / "spec.json").read_text(encoding="utf-8"))["raw"])
-    )
+    if (d / "spec.toml").exists():
+        spec = load_spec(d / "spec.toml")
+    else:
+        spec = parse_spec(json.loads((d / "spec.json").read_text(encoding="utf-8"))["raw"])
     stats = group_stats(spec, read_summary(d / "summary.csv"))
     t_rows = tuple(
         (
