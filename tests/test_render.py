@@ -176,6 +176,16 @@ def test_episode_from_result_drops_diverged_tail():
         episodes.Episode.from_result(res)
 
 
+def test_render_video_never_replaces_a_file_without_overwrite(tmp_path):
+    out = tmp_path / "clip.mp4"
+    out.write_bytes(b"not ours")
+    # refused before any OpenGL context or ffmpeg is started, the file untouched
+    with pytest.raises(FileExistsError, match=r"clip\.mp4 already exists; not replaced"):
+        video.render_video(_episode(), out, size=SIZE, overwrite=False)
+    assert out.read_bytes() == b"not ours"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["clip.mp4"]
+
+
 # ----------------------------------------------------------------------------------------------
 # rendering
 

@@ -296,11 +296,9 @@ def render_video(
         finite = [np.abs(e.F[np.isfinite(e.F)]) for e in eps]
         f_max = max([float(f.max()) for f in finite if f.size] + [0.0]) or 1.0
     path = Path(out)
-    if not overwrite and path.exists():
-        raise FileExistsError(f"{path} already exists; not replaced")
     seconds = {"encode": 0.0}
     t_start = perf_counter()
-    with atomic_path(path, overwrite=overwrite) as tmp:
+    with atomic_path(path, overwrite=overwrite) as tmp:  # refuses an existing out first
         _check_writable(tmp, path)
         # ffmpeg starts on its own thread while the OpenGL context is made, and is fed from it:
         # rendering frame k+1 overlaps writing frame k into ffmpeg's pipe
