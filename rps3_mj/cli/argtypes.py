@@ -13,6 +13,9 @@ __all__ = [
     "CONTROLLER_GROUPS",
     "OneLineParser",
     "add_controller_argument",
+    "add_max_memory_argument",
+    "add_overwrite_argument",
+    "add_progress_argument",
     "add_scenario_argument",
     "controller_list",
     "duration_seconds",
@@ -74,6 +77,34 @@ def _number(what: str, unit: str, *, zero_ok: bool) -> Callable[[str], float]:
         return v
 
     return parse
+
+
+def add_overwrite_argument(p: argparse.ArgumentParser) -> None:
+    """``--overwrite`` (alias ``--force``): replace files that existed before this run."""
+    p.add_argument(
+        "--overwrite",
+        "--force",
+        action="store_true",
+        dest="overwrite",
+        help="replace output files that already exist (default: refuse, before anything runs)",
+    )
+
+
+def add_progress_argument(p: argparse.ArgumentParser, *, more: str = "") -> None:
+    """``--progress`` / ``--no-progress`` (default ``None``: when stderr is a terminal);
+    ``more`` ends the help text."""
+    p.add_argument(
+        "--progress",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help=f"progress bar on stderr (default: when stderr is a terminal){more}",
+    )
+
+
+def add_max_memory_argument(p: argparse.ArgumentParser, *, help: str) -> None:
+    """``--max-memory GB`` (default ``None``: :func:`rps3_mj.cli.session.memory_limit`'s)."""
+    kind = positive_number("--max-memory", "GB")
+    p.add_argument("--max-memory", type=kind, default=None, metavar="GB", help=help)
 
 
 def nonnegative_integer(value: str) -> int:

@@ -20,9 +20,14 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from rps3_mj.cli.argtypes import positive_number, size_arg, whole_number
+from rps3_mj.cli.argtypes import (
+    add_overwrite_argument,
+    add_progress_argument,
+    positive_number,
+    size_arg,
+    whole_number,
+)
 from rps3_mj.cli.session import Session, format_bytes, memory_limit
-from rps3_mj.cli.simulate import add_overwrite_argument
 from rps3_mj.outputs.episodes import DEFAULT_FPS
 from rps3_mj.outputs.renderer import DEFAULT_CAMERA, DEFAULT_SIZE, Quality
 from rps3_mj.outputs.video import DEFAULT_MAX_FRAMES
@@ -92,9 +97,7 @@ def run_render(args: argparse.Namespace) -> int:
     from rps3_mj.outputs import video
     from rps3_mj.outputs.progress import progress_printer
 
-    session = getattr(args, "session", None)
-    if session is None:
-        session = Session("render", overwrite=getattr(args, "overwrite", False))
+    session = Session.of(args, "render")
     out = Path(args.out)
     opts = render_options_from_args(args)
     session.activity = "checking the inputs"
@@ -290,10 +293,5 @@ def add_render(subparsers: argparse._SubParsersAction) -> None:
     )
     add_render_arguments(p)
     add_overwrite_argument(p)
-    p.add_argument(
-        "--progress",
-        action=argparse.BooleanOptionalAction,
-        default=None,
-        help="progress bar on stderr (default: when stderr is a terminal)",
-    )
+    add_progress_argument(p)
     p.set_defaults(func=run_render, renders=True)

@@ -14,8 +14,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from rps3_mj.cli.argtypes import add_overwrite_argument
 from rps3_mj.cli.session import Session
-from rps3_mj.cli.simulate import add_overwrite_argument
 
 __all__ = ["add_report", "run_report"]
 
@@ -24,9 +24,7 @@ def run_report(args: argparse.Namespace) -> int:
     """Do ``rps3 report``; returns the exit code (errors raise, see :func:`rps3_mj.cli.main`)."""
     from rps3_mj.outputs import report as page
 
-    session = getattr(args, "session", None)
-    if session is None:
-        session = Session("report", overwrite=getattr(args, "overwrite", False))
+    session = Session.of(args, "report")
     out = Path(args.out)
     if out.suffix.lower() not in (".html", ".htm"):
         raise ValueError(f"--out {out}: the page is HTML; give a name ending in .html")

@@ -169,6 +169,12 @@ class Session:
         self.activity = "starting"
         self._outputs: Outputs | None = None
 
+    @classmethod
+    def of(cls, args: Any, command: str) -> Session:
+        """``args.session`` (made by :func:`rps3_mj.cli.main`), else a new session."""
+        overwrite = getattr(args, "overwrite", False)
+        return getattr(args, "session", None) or cls(command, overwrite=overwrite)
+
     @property
     def outputs(self) -> Outputs:
         """The command's :class:`rps3_mj.files.Outputs` ledger (made when first used: a

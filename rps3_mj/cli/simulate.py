@@ -29,6 +29,9 @@ import numpy as np
 
 from rps3_mj.cli.argtypes import (
     add_controller_argument,
+    add_max_memory_argument,
+    add_overwrite_argument,
+    add_progress_argument,
     add_scenario_argument,
     controller_list,
     duration_seconds,
@@ -214,17 +217,6 @@ def kernels_cached(plant: str, sensor: str = "pose") -> bool:
 # the command
 
 
-def add_overwrite_argument(p: argparse.ArgumentParser) -> None:
-    """``--overwrite`` (alias ``--force``): replace files that existed before this run."""
-    p.add_argument(
-        "--overwrite",
-        "--force",
-        action="store_true",
-        dest="overwrite",
-        help="replace output files that already exist (default: refuse, before anything runs)",
-    )
-
-
 def add_simulate_arguments(p: argparse.ArgumentParser) -> None:
     """The options of ``rps3 simulate``."""
     add_scenario_argument(p)
@@ -252,20 +244,13 @@ def add_simulate_arguments(p: argparse.ArgumentParser) -> None:
         "--out", type=Path, default=Path("rps3_out"), help="output directory (default: ./rps3_out/)"
     )
     add_overwrite_argument(p)
-    p.add_argument(
-        "--max-memory",
-        type=positive_number("--max-memory", "GB"),
-        default=None,
-        metavar="GB",
+    add_max_memory_argument(
+        p,
         help="refuse a run that needs more memory (checked before anything runs; "
         "default: 3/4 of the memory available)",
     )
-    p.add_argument(
-        "--progress",
-        action=argparse.BooleanOptionalAction,
-        default=None,
-        help="progress bar on stderr (default: when stderr is a terminal); --no-progress "
-        "also silences the first run's line about compiling",
+    add_progress_argument(
+        p, more="; --no-progress also silences the first run's line about compiling"
     )
     p.add_argument(
         "--video",
@@ -374,9 +359,7 @@ def run_simulate(
     """
     out_stream = sys.stdout if stdout is None else stdout
     err_stream = sys.stderr if stderr is None else stderr
-    session = getattr(args, "session", None)
-    if session is None:
-        session = Session("simulate", overwrite=getattr(args, "overwrite", False))
+    session = Session.of(args, "simulate")
     sc = scenarios.get(args.scenario)
     kinds = list(
         controller_list(args.controller) if isinstance(args.controller, str) else args.controller
@@ -416,16 +399,9 @@ def run_simulate(
                 f"({','.join(kinds)}): give --controller at most {MAX_PANELS} names"
             )
         opts = render_options_from_args(args)
-        render.check_video_request(
-            duration=duration,
-            panels=len(kinds),
-            fps=opts["fps"],
-            size=opts["size"],
-            camera=opts["camera"],
-            slowmo=opts["slowmo"],
-            out=out_dir / f"{shared}.mp4",
-            max_frames=opts["max_frames"],
-        )
+        request = {k: opts[k] for k in ("fps", "size", "camera", "slowmo", "max_frames")}
+        out = out_dir / f"{shared}.mp4"
+        render.check_video_request(duration=duration, panels=len(kinds), out=out, **request)
     effects = simulation_keywords(implementation_from_args(args), sc.dt, duration, args.sensor)
     if out_dir.exists() and not out_dir.is_dir():
         raise NotADirectoryError(f"--out {out_dir} exists and is not a directory")

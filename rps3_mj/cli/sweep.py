@@ -22,7 +22,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, TextIO
 
-from rps3_mj.cli.argtypes import positive_number, whole_number
+from rps3_mj.cli.argtypes import add_max_memory_argument, add_progress_argument, whole_number
 from rps3_mj.cli.session import format_bytes, memory_limit
 from rps3_mj.cli.simulate import memory_needed
 from rps3_mj.outputs.progress import ProgressBar
@@ -348,10 +348,6 @@ def run_sweep(
     return 0
 
 
-def _cmd_sweep(args: argparse.Namespace) -> int:
-    return run_sweep(args)
-
-
 def add_sweep(subparsers: argparse._SubParsersAction) -> None:
     """Register ``rps3 sweep``."""
     p = subparsers.add_parser(
@@ -385,11 +381,8 @@ def add_sweep(subparsers: argparse._SubParsersAction) -> None:
         action="store_true",
         help="allow more local worker processes than CPU cores (the memory limit still holds)",
     )
-    p.add_argument(
-        "--max-memory",
-        type=positive_number("--max-memory", "GB"),
-        default=None,
-        metavar="GB",
+    add_max_memory_argument(
+        p,
         help="memory the study may use (checked before anything runs: a chunk per worker "
         "and the rows; default: 3/4 of the memory available)",
     )
@@ -410,10 +403,5 @@ def add_sweep(subparsers: argparse._SubParsersAction) -> None:
         default=True,
         help="write figures/*.png (default: yes)",
     )
-    p.add_argument(
-        "--progress",
-        action=argparse.BooleanOptionalAction,
-        default=None,
-        help="progress bar on stderr (default: when stderr is a terminal)",
-    )
-    p.set_defaults(func=_cmd_sweep)
+    add_progress_argument(p)
+    p.set_defaults(func=run_sweep)
