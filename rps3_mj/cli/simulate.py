@@ -472,7 +472,6 @@ def _simulate_and_write(
     sc, kinds, stems, shared, out_dir = plan.sc, plan.kinds, plan.stems, plan.shared, plan.out_dir
     show, video = plan.show, plan.video
 
-    results: list[Result] = []
     rows: list[tuple[str, Metrics]] = []
     code = 0
     # all controllers as one batch (run in lockstep, MuJoCo runs on parallel threads)
@@ -509,8 +508,8 @@ def _simulate_and_write(
         # the summary numbers travel with the files (npz, json sidecar of the CSV)
         res = dataclasses.replace(res, metadata={**res.metadata, "metrics": m.to_dict()})
         done.append((kind, res))
-        results.append(res)
         rows.append((f"{kind.upper()} ({args.plant})", m))
+    results = [res for _, res in done]
     if results:
         session.activity = "writing the results and the plots"
         figs = _write_outputs(session, done, out_dir, stems, shared, plotter)
@@ -521,7 +520,7 @@ def _simulate_and_write(
             cfg = res.metadata.get("controller_config", {})
             bound = cfg.get("perturbation_bound")
             if bound is not None and max(bound) > 0:
-                fm = ", ".join(f"{v:.3g}" for v in cfg["perturbation_bound"])
+                fm = ", ".join(f"{v:.3g}" for v in bound)
                 mg = ", ".join(f"{v:.3g}" for v in cfg["eps_margin"])
                 out_stream.write(
                     f"SMC: matched perturbation of the disturbance f_m = ({fm}) "
@@ -545,12 +544,10 @@ def _simulate_and_write(
             session.outputs.check([path])
             opts = render_options_from_args(args)
             notes = fit_overlay(opts, len(results))
+            progress = progress_printer(err_stream) if show else None
+            overwrite = session.outputs.overwrite
             stats = render.render_result(
-                results,
-                path,
-                progress=progress_printer(err_stream) if show else None,
-                overwrite=session.outputs.overwrite,
-                **opts,
+                results, path, progress=progress, overwrite=overwrite, **opts
             )
             session.outputs.record([stats.path])
             tail = "".join(f"; {n}" for n in notes)
