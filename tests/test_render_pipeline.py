@@ -200,3 +200,24 @@ def test_interrupt_that_loses_the_encoders_wake_up_still_stops(monkeypatch, tmp_
     assert done == ["interrupted"], "render_video hung in the encoder's abort"
     assert rec.stopped == "killed"
     assert list(tmp_path.iterdir()) == []
+
+
+def test_interrupt_while_the_encoder_thread_starts_stops_it(monkeypatch, tmp_path):
+    """A signal that lands in ``Thread.start`` (which waits for the new thread) comes after
+    the thread runs: it must not go on to start ffmpeg unattended (an interrupted ``rps3
+    simulate --video`` once left a ``.part`` mp4 that ffmpeg created after the cleanup)."""
+    started: list[threading.Thread] = []
+    real_start = threading.Thread.start
+
+    def start_then_interrupt(self: threading.Thread) -> None:
+        real_start(self)
+        started.append(self)
+        raise KeyboardInterrupt
+
+    with monkeypatch.context() as mp:
+        mp.setattr(threading.Thread, "start", start_then_interrupt)
+        with pytest.raises(KeyboardInterrupt):
+            encoder.FrameEncoder(tmp_path / "v.mp4", (W, H), fps=30.0, crf=23, preset="veryfast")
+    (thread,) = started
+    thread.join(timeout=10.0)  # the poll sees an abort within 0.1 s; ffmpeg is killed
+    assert not thread.is_alive()

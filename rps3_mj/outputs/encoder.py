@@ -54,7 +54,11 @@ class FrameEncoder:
         self._thread = threading.Thread(
             target=self._run, args=args, name="rps3-ffmpeg", daemon=True
         )
-        self._thread.start()
+        try:
+            self._thread.start()
+        except BaseException:  # an interrupt while the thread starts: stop what it starts
+            self.abort()
+            raise
 
     def _run(self, path: str, size: tuple[int, int], fps: float, crf: int, preset: str) -> None:
         import queue

@@ -302,8 +302,9 @@ def render_video(
         _check_writable(tmp, path)
         # ffmpeg starts on its own thread while the OpenGL context is made, and is fed from it:
         # rendering frame k+1 overlaps writing frame k into ffmpeg's pipe
-        encoder = FrameEncoder(tmp, (width, height), fps=float(fps), crf=crf, preset=preset)
+        encoder = None
         try:
+            encoder = FrameEncoder(tmp, (width, height), fps=float(fps), crf=crf, preset=preset)
             with FrameRenderer(
                 model,
                 width=width,
@@ -317,7 +318,8 @@ def render_video(
                 _render_frames(fr, encoder, eps, t_frames, seconds, progress)
                 backend = fr.backend
         except BaseException:
-            encoder.abort()  # stop ffmpeg without waiting for a file nobody keeps
+            if encoder is not None:  # stop ffmpeg without waiting for a file nobody keeps
+                encoder.abort()
             raise
     seconds["total"] = perf_counter() - t_start
     n = int(t_frames.shape[0])
