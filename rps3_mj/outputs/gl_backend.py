@@ -32,6 +32,7 @@ __all__ = [
     "HEADLESS_ORDER",
     "WINDOW_BACKENDS",
     "GLBackendError",
+    "check_gl_frame_size",
     "configure_gl",
     "create_context",
     "gl_backend",
@@ -370,7 +371,7 @@ def _context(width: int, height: int) -> tuple[Any, str]:
     process chooses it (the first of :func:`_requested` that works) and measures its limit."""
     if _CHOSEN:
         name, limit = _CHOSEN[""]
-        _check_frame_size(width, height, limit)
+        check_gl_frame_size(width, height, limit)
         try:
             return _current_context(name, width, height), name
         except _Unusable as err:
@@ -386,7 +387,7 @@ def _context(width: int, height: int) -> tuple[Any, str]:
         limit = _PROBED[name][1] if name in _PROBED else _query_frame_size()
         _CHOSEN[""] = (name, limit)
         try:
-            _check_frame_size(width, height, limit)
+            check_gl_frame_size(width, height, limit)
         except ValueError:
             ctx.free()
             raise
@@ -438,7 +439,9 @@ def _context_factory(backend: str) -> Callable[[int, int], Any]:
     return GLFWContext
 
 
-def _check_frame_size(width: int, height: int, limit: tuple[int, int]) -> None:
+def check_gl_frame_size(width: int, height: int, limit: tuple[int, int] | None = None) -> None:
+    """Raise ``ValueError`` if a frame exceeds ``limit`` (default :func:`max_frame_size`)."""
+    limit = max_frame_size() if limit is None else limit
     if width > limit[0] or height > limit[1]:
         raise ValueError(
             f"size {width}x{height} exceeds the offscreen buffer this OpenGL can "

@@ -31,7 +31,7 @@ from rps3_mj.model import kinematics as kin
 from rps3_mj.model.params import Params
 from rps3_mj.outputs.encoder import FrameEncoder
 from rps3_mj.outputs.episodes import DEFAULT_FPS, Episode, frame_times, interpolate
-from rps3_mj.outputs.gl_backend import max_frame_size
+from rps3_mj.outputs.gl_backend import check_gl_frame_size
 from rps3_mj.outputs.renderer import (
     DEFAULT_CAMERA,
     DEFAULT_SIZE,
@@ -161,9 +161,9 @@ def check_video_request(
     """Check a video request before any work is done; returns the number of frames.
 
     Checks the frame rate and slow motion, the size (even, at least 16 px per panel, within
-    what ffmpeg encodes and :func:`max_frame_size` of this OpenGL), the camera (a camera of the scene), the file
-    suffix (:data:`VIDEO_SUFFIXES`) and the frame count (:func:`frame_count`, at most
-    ``max_frames``; ``None``: no limit).
+    what ffmpeg encodes and :func:`~rps3_mj.outputs.gl_backend.max_frame_size` of this
+    OpenGL), the camera (a camera of the scene), the file suffix (:data:`VIDEO_SUFFIXES`) and
+    the frame count (:func:`frame_count`, at most ``max_frames``; ``None``: no limit).
 
     Args:
         duration: simulated time span to show (s).
@@ -181,12 +181,7 @@ def check_video_request(
     cams = scene_cameras(model)
     if camera not in cams:
         raise ValueError(f"camera {camera!r} not in the scene; cameras: {', '.join(cams)}")
-    limit = max_frame_size()
-    if width > limit[0] or height > limit[1]:
-        raise ValueError(
-            f"size {width}x{height} exceeds the offscreen buffer this OpenGL can "
-            f"allocate (at most {limit[0]}x{limit[1]} pixels)"
-        )
+    check_gl_frame_size(width, height)  # what this OpenGL allocates
     check_frame_size(width, height, panels)  # what ffmpeg encodes
     return frames
 
