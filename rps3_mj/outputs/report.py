@@ -32,7 +32,7 @@ import os
 import platform
 import re
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
 from typing import Any
@@ -205,7 +205,7 @@ class Report:
     sections: tuple[Section, ...]
     environment: tuple[tuple[str, str], ...]
     missing: tuple[str, ...] = ()
-    sources: tuple[str, ...] = field(default_factory=tuple)
+    sources: tuple[str, ...] = ()
 
 
 def _uri(path: Path) -> str:
@@ -506,15 +506,13 @@ def _robustness(studies: Sequence[Path], report_md: Path | None) -> tuple[list[C
         checks += study_checks
         tables.append(table)
         figs += study_figs
-    paragraphs = [
-        (
-            "Success rates with 95% Wilson intervals; a level whose runs are all identical is "
-            "deterministic and has no interval. Medians and percentiles by numpy.quantile. Force "
-            "TV: total variation of the leg forces per second over the steady window, and the "
-            "share of their power above 20 Hz (definitions: the reference's page on effort). "
-            "Each table is recomputed here from the study's summary.csv."
-        ),
-    ]
+    paragraph = (
+        "Success rates with 95% Wilson intervals; a level whose runs are all identical is "
+        "deterministic and has no interval. Medians and percentiles by numpy.quantile. Force "
+        "TV: total variation of the leg forces per second over the steady window, and the "
+        "share of their power above 20 Hz (definitions: the reference's page on effort). "
+        "Each table is recomputed here from the study's summary.csv."
+    )
     if report_md is not None:
         claims = _claim_levels(report_md)
         if claims is not None:
@@ -531,7 +529,7 @@ def _robustness(studies: Sequence[Path], report_md: Path | None) -> tuple[list[C
         "python validate/robustness.py --out docs/robustness --draws 1000 --duration 10 "
         "--mujoco-draws 100 --worst-case   (reports only, from the summary.csv: add "
         "--report-only)",
-        tuple(paragraphs),
+        (paragraph,),
         tuple(tables),
         tuple(figs),
     )
