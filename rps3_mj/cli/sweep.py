@@ -217,12 +217,12 @@ def plan_sweep(
         n = max(1, min(n - 1, int(limit // need)))
         if not why or "memory" not in why[-1]:
             why.append(f"memory for {format_bytes(need)} per worker within {format_bytes(limit)}")
+    shorten = "shorten study.duration" + (" or set a smaller study.chunk" if chunk > 1 else "")
     if need > limit and local:
         raise ValueError(
             f"a chunk of {chunk} run(s) of {samples:,} samples (study.duration "
             f"{worst.duration:g} s) needs about {format_bytes(need)} of memory; the limit is "
-            f"{format_bytes(limit)} {memory_fix}; shorten study.duration"
-            + (" or set a smaller study.chunk" if chunk > 1 else "")
+            f"{format_bytes(limit)} {memory_fix}; {shorten}"
         )
     if not local and cluster is not None:
         limits = [m for m in cluster.memory_limits if m > 0]
@@ -230,8 +230,7 @@ def plan_sweep(
             raise ValueError(
                 f"a chunk of {chunk} run(s) of {samples:,} samples needs about "
                 f"{format_bytes(need)} of memory; the smallest Dask worker at {scheduler} has "
-                f"{format_bytes(min(limits))}; shorten study.duration"
-                + (" or set a smaller study.chunk" if chunk > 1 else "")
+                f"{format_bytes(min(limits))}; {shorten}"
             )
     rows_memory = float(spec.n_runs) * ROW_MEMORY_BYTES
     if rows_memory > limit:
