@@ -22,7 +22,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, TextIO
 
-from rps3_mj.cli.argtypes import positive_number, whole_number
+from rps3_mj.cli.argtypes import add_max_memory_argument, add_progress_argument, whole_number
 from rps3_mj.cli.session import format_bytes, memory_limit
 from rps3_mj.cli.simulate import memory_needed
 from rps3_mj.outputs.progress import ProgressBar
@@ -217,12 +217,12 @@ def plan_sweep(
         n = max(1, min(n - 1, int(limit // need)))
         if not why or "memory" not in why[-1]:
             why.append(f"memory for {format_bytes(need)} per worker within {format_bytes(limit)}")
+    shorten = "shorten study.duration" + (" or set a smaller study.chunk" if chunk > 1 else "")
     if need > limit and local:
         raise ValueError(
             f"a chunk of {chunk} run(s) of {samples:,} samples (study.duration "
             f"{worst.duration:g} s) needs about {format_bytes(need)} of memory; the limit is "
-            f"{format_bytes(limit)} {memory_fix}; shorten study.duration"
-            + (" or set a smaller study.chunk" if chunk > 1 else "")
+            f"{format_bytes(limit)} {memory_fix}; {shorten}"
         )
     if not local and cluster is not None:
         limits = [m for m in cluster.memory_limits if m > 0]
@@ -230,8 +230,7 @@ def plan_sweep(
             raise ValueError(
                 f"a chunk of {chunk} run(s) of {samples:,} samples needs about "
                 f"{format_bytes(need)} of memory; the smallest Dask worker at {scheduler} has "
-                f"{format_bytes(min(limits))}; shorten study.duration"
-                + (" or set a smaller study.chunk" if chunk > 1 else "")
+                f"{format_bytes(min(limits))}; {shorten}"
             )
     rows_memory = float(spec.n_runs) * ROW_MEMORY_BYTES
     if rows_memory > limit:
@@ -348,10 +347,6 @@ def run_sweep(
     return 0
 
 
-def _cmd_sweep(args: argparse.Namespace) -> int:
-    return run_sweep(args)
-
-
 def add_sweep(subparsers: argparse._SubParsersAction) -> None:
     """Register ``rps3 sweep``."""
     p = subparsers.add_parser(
@@ -385,11 +380,8 @@ def add_sweep(subparsers: argparse._SubParsersAction) -> None:
         action="store_true",
         help="allow more local worker processes than CPU cores (the memory limit still holds)",
     )
-    p.add_argument(
-        "--max-memory",
-        type=positive_number("--max-memory", "GB"),
-        default=None,
-        metavar="GB",
+    add_max_memory_argument(
+        p,
         help="memory the study may use (checked before anything runs: a chunk per worker "
         "and the rows; default: 3/4 of the memory available)",
     )
@@ -410,10 +402,5 @@ def add_sweep(subparsers: argparse._SubParsersAction) -> None:
         default=True,
         help="write figures/*.png (default: yes)",
     )
-    p.add_argument(
-        "--progress",
-        action=argparse.BooleanOptionalAction,
-        default=None,
-        help="progress bar on stderr (default: when stderr is a terminal)",
-    )
-    p.set_defaults(func=_cmd_sweep)
+    add_progress_argument(p)
+    p.set_defaults(func=run_sweep)

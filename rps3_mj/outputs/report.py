@@ -32,7 +32,7 @@ import os
 import platform
 import re
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
 from typing import Any
@@ -205,7 +205,7 @@ class Report:
     sections: tuple[Section, ...]
     environment: tuple[tuple[str, str], ...]
     missing: tuple[str, ...] = ()
-    sources: tuple[str, ...] = field(default_factory=tuple)
+    sources: tuple[str, ...] = ()
 
 
 def _uri(path: Path) -> str:
@@ -506,15 +506,13 @@ def _robustness(studies: Sequence[Path], report_md: Path | None) -> tuple[list[C
         checks += study_checks
         tables.append(table)
         figs += study_figs
-    paragraphs = [
-        (
-            "Success rates with 95% Wilson intervals; a level whose runs are all identical is "
-            "deterministic and has no interval. Medians and percentiles by numpy.quantile. Force "
-            "TV: total variation of the leg forces per second over the steady window, and the "
-            "share of their power above 20 Hz (definitions: the reference's page on effort). "
-            "Each table is recomputed here from the study's summary.csv."
-        ),
-    ]
+    paragraph = (
+        "Success rates with 95% Wilson intervals; a level whose runs are all identical is "
+        "deterministic and has no interval. Medians and percentiles by numpy.quantile. Force "
+        "TV: total variation of the leg forces per second over the steady window, and the "
+        "share of their power above 20 Hz (definitions: the reference's page on effort). "
+        "Each table is recomputed here from the study's summary.csv."
+    )
     if report_md is not None:
         claims = _claim_levels(report_md)
         if claims is not None:
@@ -531,7 +529,7 @@ def _robustness(studies: Sequence[Path], report_md: Path | None) -> tuple[list[C
         "python validate/robustness.py --out docs/robustness --draws 1000 --duration 10 "
         "--mujoco-draws 100 --worst-case   (reports only, from the summary.csv: add "
         "--report-only)",
-        tuple(paragraphs),
+        (paragraph,),
         tuple(tables),
         tuple(figs),
     )
@@ -540,17 +538,13 @@ def _robustness(studies: Sequence[Path], report_md: Path | None) -> tuple[list[C
 
 def _robustness_study(d: Path, sec: str) -> tuple[list[Check], _Table, list[Figure]]:
     """One study folder: its table recomputed from summary.csv, the SMC check, its figures."""
-    import tomllib
-
-    from rps3_mj.studies.robustness.spec import parse_spec
+    from rps3_mj.studies.robustness.spec import load_spec, parse_spec
     from rps3_mj.studies.robustness.summary import group_stats, read_summary
 
-    text = (d / "spec.toml").read_text(encoding="utf-8") if (d / "spec.toml").exists() else ""
-    spec = (
-        parse_spec(tomllib.loads(text), text=text)
-        if text
-        else parse_spec(json.loads((d / "spec.json").read_text(encoding="utf-8"))["raw"])
-    )
+    if (d / "spec.toml").exists():
+        spec = load_spec(d / "spec.toml")
+    else:
+        spec = parse_spec(json.loads((d / "spec.json").read_text(encoding="utf-8"))["raw"])
     stats = group_stats(spec, read_summary(d / "summary.csv"))
     t_rows = tuple(
         (
@@ -782,26 +776,15 @@ def build_report(sources: Sources) -> Report:
     checks: list[Check] = []
     sections: list[Section] = []
     missing = []
-
-    def found(path: Path | None) -> Path:
-        assert path is not None  # each part runs only when its folder is present (below)
-        return path
-
-    parts = [
-        ("model_vs_mujoco", lambda: _model_vs_mujoco(found(sources.model_vs_mujoco))),
-        ("bare scenes", _bare_scenes),
-        ("figures", lambda: _paper(found(sources.figures))),
-        ("robustness", lambda: _robustness(sources.robustness, sources.robustness_report)),
-        ("leg_mass", lambda: _leg_mass(found(sources.leg_mass))),
+    parts: list[tuple[str, Any, Any]] = [  # name, its folder(s) (falsy: not found), reader
+        ("model_vs_mujoco", sources.model_vs_mujoco, _model_vs_mujoco),
+        ("bare scenes", True, lambda _: _bare_scenes()),
+        ("figures", sources.figures, _paper),
+        ("robustness", sources.robustness, lambda d: _robustness(d, sources.robustness_report)),
+        ("leg_mass", sources.leg_mass, _leg_mass),
     ]
-    for name, fn in parts:
-        present = {
-            "model_vs_mujoco": sources.model_vs_mujoco,
-            "figures": sources.figures,
-            "robustness": sources.robustness,
-            "leg_mass": sources.leg_mass,
-        }.get(name, True)
-        got = fn() if present else None
+    for name, where, read in parts:
+        got = read(where) if where else None
         if got is None:
             missing.append(name)
             continue
