@@ -556,16 +556,30 @@ class _Lookup:
         return self.rows.get(Case(label, controller, self.plant, sensor, switching))
 
 
-def _missing(claim: str, plant: Plant, statement: str, *, source: str = "paper") -> ClaimCheck:
-    return ClaimCheck(
-        claim,
-        plant.value,
-        statement,
-        None,
-        {},
-        "a run this check needs was not in the matrix",
-        source=source,
-    )
+def _check(
+    get: _Lookup,
+    claim: str,
+    holds: bool | None,
+    numbers: Mapping[str, float],
+    detail: str,
+    *,
+    statement: str | None = None,
+    source: str = "paper",
+    fails: str = "",
+) -> ClaimCheck:
+    """The :class:`ClaimCheck` of ``claim`` on ``get``'s plant (statement: ``STATEMENTS[claim]``
+    unless given); ``fails`` is its ``failure`` when it does not hold."""
+    statement = STATEMENTS[claim] if statement is None else statement
+    failure = "" if holds else fails
+    return ClaimCheck(claim, get.plant.value, statement, holds, numbers, detail, source, failure)
+
+
+def _missing(
+    get: _Lookup, claim: str, *, statement: str | None = None, source: str = "paper"
+) -> ClaimCheck:
+    """A check whose runs are not in the matrix (``holds=None``)."""
+    detail = "a run this check needs was not in the matrix"
+    return _check(get, claim, None, {}, detail, statement=statement, source=source)
 
 
 # The paper's claims and the criteria used, as written in the tables (``{...}``: filled in per
@@ -683,13 +697,15 @@ def _per_controller(
     }
 
 
-def _claim_a(get: _Lookup) -> list[ClaimCheck]:
+def _claim_nominal(get: _Lookup) -> list[ClaimCheck]:
+    """Claims (a), (b), (c) and (c.run), on the nominal runs."""
     smc, fl = get("nominal", "smc"), get("nominal", "fl")
     if smc is None or fl is None:
-        return [_missing("a", get.plant, STATEMENTS["a"])]
+        return [_missing(get, c) for c in "abc"]
+    both = (("smc", smc), ("fl", fl))
     nums = {
         f"{c}_{q}_{ax}": v
-        for c, m in (("smc", smc), ("fl", fl))
+        for c, m in both
         for q, vals in (("reach_s", m.reaching_time), ("peak_steady", m.peak_steady))
         for ax, v in zip(X_NAMES, vals, strict=True)
     }
@@ -699,20 +715,10 @@ def _claim_a(get: _Lookup) -> list[ClaimCheck]:
         fl_reach=fl.reach,
         fl_peak=_ax(fl.peak_steady),
     )
-    return [
-        ClaimCheck(
-            "a", get.plant.value, STATEMENTS["a"], smc.converged and fl.converged, nums, detail
-        )
-    ]
-
-
-def _claim_b(get: _Lookup) -> list[ClaimCheck]:
-    smc, fl = get("nominal", "smc"), get("nominal", "fl")
-    if smc is None or fl is None:
-        return [_missing("b", get.plant, STATEMENTS["b"])]
+    out = [_check(get, "a", smc.converged and fl.converged, nums, detail)]
     nums = {
         f"{c}_reach_{ax}": v
-        for c, m in (("smc", smc), ("fl", fl))
+        for c, m in both
         for ax, v in zip(X_NAMES, m.reaching_time, strict=True)
     }
     nums.update(smc_reach=smc.reach, fl_reach=fl.reach)
@@ -726,13 +732,7 @@ def _claim_b(get: _Lookup) -> list[ClaimCheck]:
         fl_reach=fl.reach,
         faster=100 * (1 - smc.reach / fl.reach),
     )
-    return [ClaimCheck("b", get.plant.value, STATEMENTS["b"], smc.reach < fl.reach, nums, detail)]
-
-
-def _claim_c(get: _Lookup) -> list[ClaimCheck]:
-    smc, fl = get("nominal", "smc"), get("nominal", "fl")
-    if smc is None or fl is None:
-        return [_missing("c", get.plant, STATEMENTS["c"])]
+    out.append(_check(get, "b", smc.reach < fl.reach, nums, detail))
     found = [(lab, get(lab, "smc"), get(lab, "fl")) for lab in SCENARIO_LABELS]
     pairs = [(lab, a, b) for lab, a, b in found if a is not None and b is not None]
     lower = [lab for lab, a, b in pairs if a.peak_force < b.peak_force]
@@ -748,8 +748,6 @@ def _claim_c(get: _Lookup) -> list[ClaimCheck]:
     }
     sc = scenario("nominal")
     e0 = np.abs(np.asarray(sc.initial_offset))
-    fl0 = np.asarray(sc.fl_gains.kp) * e0
-    smc0 = np.asarray(sc.smc_gains.beta) * e0 + np.asarray(sc.smc_gains.eps)
     detail = DETAILS["c"].format(
         smc_peak=smc.peak_force,
         smc_t=smc.peak_force_time,
@@ -759,52 +757,38 @@ def _claim_c(get: _Lookup) -> list[ClaimCheck]:
         fl_rms=fl.rms_force,
         lower=len(lower),
         compared=len(pairs),
-        fl0=fl0,
-        smc0=smc0,
+        fl0=np.asarray(sc.fl_gains.kp) * e0,
+        smc0=np.asarray(sc.smc_gains.beta) * e0 + np.asarray(sc.smc_gains.eps),
     )
-    out = [
-        ClaimCheck(
-            "c", get.plant.value, STATEMENTS["c"], smc.peak_force < fl.peak_force, nums, detail
-        )
-    ]
+    out.append(_check(get, "c", smc.peak_force < fl.peak_force, nums, detail))
     st = STATEMENTS["c.run"].format(after=REACHING_PHASE_S)
     if not (math.isfinite(smc.late_peak_force) and math.isfinite(fl.late_peak_force)):
-        return out + [_missing("c.run", get.plant, st, source="extension")]
-    nums2 = {
+        return out + [_missing(get, "c.run", statement=st, source="extension")]
+    nums = {
         "smc_rms_force_N": smc.rms_force,
         "fl_rms_force_N": fl.rms_force,
         "smc_peak_force_after_reaching_N": smc.late_peak_force,
         "fl_peak_force_after_reaching_N": fl.late_peak_force,
         "reaching_phase_s": REACHING_PHASE_S,
     }
-    holds2 = smc.rms_force < fl.rms_force and smc.late_peak_force < fl.late_peak_force
-    detail2 = DETAILS["c.run"].format(
+    holds = smc.rms_force < fl.rms_force and smc.late_peak_force < fl.late_peak_force
+    detail = DETAILS["c.run"].format(
         smc_rms=smc.rms_force,
         fl_rms=fl.rms_force,
         smc_late=smc.late_peak_force,
         fl_late=fl.late_peak_force,
         after=REACHING_PHASE_S,
     )
-    out.append(
-        ClaimCheck(
-            "c.run",
-            get.plant.value,
-            st,
-            holds2,
-            nums2,
-            detail2,
-            source="extension",
-            failure="" if holds2 else "method",
-        )
-    )
-    return out
+    return out + [
+        _check(get, "c.run", holds, nums, detail, statement=st, source="extension", fails="method")
+    ]
 
 
 def _claim_intro(get: _Lookup) -> list[ClaimCheck]:
     """The introduction's "disturbances do not affect the performance of the FL controller"."""
     step, sine = get("step", "fl"), get("sine", "fl")
     if step is None or sine is None:
-        return [_missing("intro", get.plant, STATEMENTS["intro"])]
+        return [_missing(get, "intro")]
     nums = {"fl_step_steady_error_Zc_m": step.steady_error[2], "band_Zc_m": step.band[2]}
     nums.update(_per_controller("rms_steady", (("fl_sine", sine),)))
     nums.update(_per_controller("peak_steady", (("fl_step", step), ("fl_sine", sine))))
@@ -812,26 +796,13 @@ def _claim_intro(get: _Lookup) -> list[ClaimCheck]:
     detail = DETAILS["intro"].format(
         step_zc=_mm(step.steady_error[2]), band=_mm(step.band[2]), sine=_ax(sine.rms_steady)
     )
-    return [
-        ClaimCheck(
-            "intro",
-            get.plant.value,
-            STATEMENTS["intro"],
-            holds,
-            nums,
-            detail,
-            failure="" if holds else "gains",
-        )
-    ]
+    return [_check(get, "intro", holds, nums, detail, fails="gains")]
 
 
 def _claim_d(get: _Lookup) -> list[ClaimCheck]:
     smc, fl = get("step", "smc"), get("step", "fl")
     if smc is None or fl is None:
-        return [
-            _missing("d", get.plant, STATEMENTS["d"]),
-            _missing("d'", get.plant, STATEMENTS["d'"]),
-        ]
+        return [_missing(get, "d"), _missing(get, "d'")]
     sc = scenario("step")
     f_m = sc.perturbation_bound()
     kp = np.asarray(sc.fl_gains.kp)
@@ -857,7 +828,7 @@ def _claim_d(get: _Lookup) -> list[ClaimCheck]:
         smc_pred=_mm(smc_pred),
         sign=extra,
     )
-    out = [ClaimCheck("d", get.plant.value, STATEMENTS["d"], holds, nums, detail)]
+    out = [_check(get, "d", holds, nums, detail)]
     both = (("smc", smc), ("fl", fl))
     nums2 = _per_controller("steady_error", both, X_NAMES[:2])
     nums2.update(_per_controller("rms_steady", both, X_NAMES[:2]))
@@ -872,24 +843,14 @@ def _claim_d(get: _Lookup) -> list[ClaimCheck]:
         kp=kp[0],
         stiff=g.eps[0] / g.boundary[0] * g.gamma[0],
     )
-    out.append(
-        ClaimCheck(
-            "d'",
-            get.plant.value,
-            STATEMENTS["d'"],
-            holds2,
-            nums2,
-            detail2,
-            failure="" if holds2 else "gains",  # the stiffness ratio above is the gains'
-        )
-    )
-    return out
+    # the stiffness ratio above is the gains'
+    return out + [_check(get, "d'", holds2, nums2, detail2, fails="gains")]
 
 
 def _claim_e(get: _Lookup) -> list[ClaimCheck]:
     smc, fl = get("sine", "smc"), get("sine", "fl")
     if smc is None or fl is None:
-        return [_missing("e", get.plant, STATEMENTS["e"])]
+        return [_missing(get, "e")]
     nums = _per_controller("rms_steady", (("smc", smc), ("fl", fl)))
     holds = all(a < b for a, b in zip(smc.rms_steady, fl.rms_steady, strict=True))
     ratio = ", ".join(
@@ -897,7 +858,7 @@ def _claim_e(get: _Lookup) -> list[ClaimCheck]:
         for ax, a, b in zip(X_NAMES, smc.rms_steady, fl.rms_steady, strict=True)
     )
     detail = DETAILS["e"].format(smc=_ax(smc.rms_steady), fl=_ax(fl.rms_steady), ratio=ratio)
-    return [ClaimCheck("e", get.plant.value, STATEMENTS["e"], holds, nums, detail)]
+    return [_check(get, "e", holds, nums, detail)]
 
 
 def _claim_f(get: _Lookup, bias: Mapping[Case, float]) -> list[ClaimCheck]:
@@ -924,7 +885,7 @@ def _claim_f_case(
     smc, fl = get(label, "smc", sensor), get(label, "fl", sensor)
     source = "extension" if sensor is Sensor.ENCODERS else "paper"
     if smc is None or fl is None or fl_nom is None:
-        return _missing(cid, get.plant, st, source=source)
+        return _missing(get, cid, statement=st, source=source)
     growth = [
         a / b if b > 0 else math.inf for a, b in zip(fl.rms_steady, fl_nom.rms_steady, strict=True)
     ]
@@ -956,16 +917,7 @@ def _claim_f_case(
     nums["fl_inside_band"] = float(fl.converged)
     holds = fl_degrades and smc_ok
     # a sensing bias no feedback removes (encoders), or FL not degrading: not the gains
-    return ClaimCheck(
-        cid,
-        get.plant.value,
-        st,
-        holds,
-        nums,
-        detail,
-        source=source,
-        failure="" if holds else "method",
-    )
+    return _check(get, cid, holds, nums, detail, statement=st, source=source, fails="method")
 
 
 def _claim_f_geometric(get: _Lookup) -> list[ClaimCheck]:
@@ -973,10 +925,7 @@ def _claim_f_geometric(get: _Lookup) -> list[ClaimCheck]:
     18's remark on FL's Zc error."""
     geo, ine, both = get("geometric", "fl"), get("inertial", "fl"), get("uncertain", "fl")
     if geo is None or ine is None or both is None:
-        return [
-            _missing("f'", get.plant, STATEMENTS["f'"]),
-            _missing("f''", get.plant, STATEMENTS["f''"]),
-        ]
+        return [_missing(get, "f'"), _missing(get, "f''")]
     nums = _per_controller("rms_steady", (("fl_geometric", geo), ("fl_inertial", ine)))
     holds = all(geo.rms_steady[k] > ine.rms_steady[k] for k in (0, 1))
     sc = scenario("inertial")
@@ -986,7 +935,7 @@ def _claim_f_geometric(get: _Lookup) -> list[ClaimCheck]:
     detail = DETAILS["f'"].format(
         geo=_ax(geo.rms_steady), ine=_ax(ine.rms_steady), dm=100 * (1.0 - m_c / m_true), dz=_mm(dz)
     )
-    out = [ClaimCheck("f'", get.plant.value, STATEMENTS["f'"], holds, nums, detail)]
+    out = [_check(get, "f'", holds, nums, detail)]
     nums2 = {
         "fl_geometric_rms_steady_Zc_m": geo.rms_steady[2],
         "fl_uncertain_rms_steady_Zc_m": both.rms_steady[2],
@@ -998,18 +947,7 @@ def _claim_f_geometric(get: _Lookup) -> list[ClaimCheck]:
         geo=_mm(geo.rms_steady[2]), ine=_mm(ine.rms_steady[2]), both=_mm(both.rms_steady[2])
     )
     # FL's Zc offset is the gravity mis-compensation over Kp: a matter of FL's gain
-    out.append(
-        ClaimCheck(
-            "f''",
-            get.plant.value,
-            STATEMENTS["f''"],
-            holds2,
-            nums2,
-            detail2,
-            failure="" if holds2 else "gains",
-        )
-    )
-    return out
+    return out + [_check(get, "f''", holds2, nums2, detail2, fails="gains")]
 
 
 def _claim_g(get: _Lookup) -> list[ClaimCheck]:
@@ -1021,7 +959,7 @@ def _claim_g(get: _Lookup) -> list[ClaimCheck]:
         sig = get(label, "smc", switching=Switching.SIGMOID)
         fl = get(label, "fl")
         if sat is None or sgn is None or sig is None:
-            out.append(_missing(f"g.{label}", get.plant, st))
+            out.append(_missing(get, f"g.{label}", statement=st))
             continue
         nums = {
             "sign_chattering_N_per_s": sgn.chattering,
@@ -1044,7 +982,7 @@ def _claim_g(get: _Lookup) -> list[ClaimCheck]:
             sign_rms=_ax(sgn.rms_steady),
             sat_rms=_ax(sat.rms_steady),
         )
-        out.append(ClaimCheck(f"g.{label}", get.plant.value, st, holds, nums, detail))
+        out.append(_check(get, f"g.{label}", holds, nums, detail, statement=st))
     return out
 
 
@@ -1067,7 +1005,7 @@ def check_claims(
     out: list[ClaimCheck] = []
     for plant in plants:
         get = _Lookup(rows, plant)
-        for fn in (_claim_a, _claim_b, _claim_c, _claim_d, _claim_e, _claim_intro):
+        for fn in (_claim_nominal, _claim_d, _claim_e, _claim_intro):
             out += fn(get)
         out += _claim_f(get, fk_bias or {})
         out += _claim_g(get)

@@ -17,7 +17,7 @@ import json
 import math
 import re
 import tomllib
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import NamedTuple
 
@@ -82,8 +82,32 @@ def _pairs(rows: Sequence[dict], point: int) -> list[tuple[dict, dict]]:
     return [(v["smc"], v["fl"]) for _, v in sorted(by.items()) if len(v) == 2]
 
 
+def _ok_pairs(rows: Sequence[dict], point: int) -> list[tuple[dict, dict]]:
+    """The (SMC, FL) pairs of the grid point where both runs are ``ok``."""
+    return [(s, f) for s, f in _pairs(rows, point) if _ok(s) and _ok(f)]
+
+
+def _feasible(rows: Sequence[dict], point: int, controller: str) -> list[dict]:
+    """The feasible runs of one controller at the grid point."""
+    return [
+        r
+        for r in rows
+        if r["point"] == point and r["controller"] == controller and r["status"] != "infeasible"
+    ]
+
+
+def _successes(runs: Iterable[dict]) -> int:
+    return sum(bool(r["success"]) for r in runs)
+
+
 def _ok(r: dict) -> bool:
     return r["status"] == "ok"
+
+
+def _block(paragraphs: Sequence[str], items: Sequence[str]) -> list[str]:
+    """Report lines: each paragraph (or heading) and a blank line, one bullet per item, a
+    blank line."""
+    return [x for p in paragraphs for x in (p, "")] + [f"- {x}" for x in items] + [""]
 
 
 def _rms(r: dict, k: int) -> float:
@@ -105,7 +129,7 @@ def claim_c(spec: StudySpec, rows: Sequence[dict]) -> tuple[list[str], dict]:
     overall."""
     out, probs = [], {}
     for pt in spec.points:
-        pairs = [(s, f) for s, f in _pairs(rows, pt.index) if _ok(s) and _ok(f)]
+        pairs = _ok_pairs(rows, pt.index)
         det = _det(rows, pt.index)
         k = sum(s["peak_force_N"] < f["peak_force_N"] for s, f in pairs)
         probs[level_label(pt.grid_values)] = (k, len(pairs), det)
@@ -171,7 +195,7 @@ def claim_f(
         level = level_label(pt.grid_values)
         # identical runs here AND at the exact-model level they are compared with
         det = _det(rows, pt.index) and _det(rows, z)
-        fl_in = sum(bool(f["success"]) for _, f in pairs)
+        fl_in = _successes(f for _, f in pairs)
         probs[level] = (both, n, det)
         if fl_probs is not None:
             fl_probs[level] = (n - fl_in, n, det)
@@ -193,7 +217,7 @@ def claim_d_e(spec: StudySpec, rows: Sequence[dict]) -> tuple[list[str], list[st
     for pt in spec.points:
         kind = pt.grid_values.get("disturbance.kind")
         amp = pt.grid_values.get("disturbance.amplitude")
-        pairs = [(s, f) for s, f in _pairs(rows, pt.index) if _ok(s) and _ok(f)]
+        pairs = _ok_pairs(rows, pt.index)
         n = len(pairs)
         if kind == "step":
             k = sum(
@@ -209,7 +233,7 @@ def claim_d_e(spec: StudySpec, rows: Sequence[dict]) -> tuple[list[str], list[st
                 f"step {amp:g} N: {_p(k, n, det)}; median |Zc offset| FL "
                 f"{median(fl_off) * 1e3:.3g} mm, SMC {median(smc_off) * 1e3:.3g} mm; "
                 f"SMC's Zc margin (band - |offset|) {band_margin.text(1e3, 'mm')}; "
-                f"SMC success {_p(sum(bool(s['success']) for s, _ in pairs), n, det)}; "
+                f"SMC success {_p(_successes(s for s, _ in pairs), n, det)}; "
                 f"median SMC eps / f_m {median(eps_fm) if amp else math.inf:.3g}"
             )
         elif kind == "sine":
@@ -234,8 +258,8 @@ def claim_d_e(spec: StudySpec, rows: Sequence[dict]) -> tuple[list[str], list[st
             )
             e_lines.append(
                 f"sine {amp:g} N: {_p(k, n, det)}; SMC success "
-                f"{_p(sum(bool(s['success']) for s, _ in pairs), n, det)}, FL success "
-                f"{_p(sum(bool(f['success']) for _, f in pairs), n, det)}; steady RMS, "
+                f"{_p(_successes(s for s, _ in pairs), n, det)}, FL success "
+                f"{_p(_successes(f for _, f in pairs), n, det)}; steady RMS, "
                 f"paired: {tests}; FL/SMC ratio of median steady RMS (paired bootstrap "
                 f"95% CI): {ratios}"
             )
@@ -315,13 +339,8 @@ def success_lines(spec: StudySpec, rows: Sequence[dict]) -> list[str]:
     for pt in spec.points:
         parts = []
         for c in spec.controllers:
-            rs = [
-                r
-                for r in rows
-                if r["point"] == pt.index and r["controller"] == c and r["status"] != "infeasible"
-            ]
-            det = identical_rows(rs)
-            parts.append(f"{c.upper()} {_p(sum(bool(r['success']) for r in rs), len(rs), det)}")
+            rs = _feasible(rows, pt.index, c)
+            parts.append(f"{c.upper()} {_p(_successes(rs), len(rs), identical_rows(rs))}")
             div = sum(r["status"] == "diverged" for r in rs)
             if div:
                 parts[-1] += f", {div} diverged"
@@ -350,188 +369,131 @@ def worst_case_lines(found: Sequence[dict]) -> list[str]:
 
 def _uncertainty_sections(results: Mapping[str, StudyResult], verdicts: list[str]) -> list[str]:
     """Claims (f) and (c) of the uncertainty study (verdicts appended)."""
-    lines: list[str] = []
-    if "uncertainty" in results:
-        spec, rows, _ = results["uncertainty"]
-        fl_out: dict = {}
-        f_lines, f_probs = claim_f(spec, rows, fl_out)
-        verdicts.append(f"- **(f)** model error (pose sensing): {where(f_probs)}.")
-        verdicts.append(
-            f"- **FL leaves the band** (the informative half of (f)), model error: {where(fl_out)}."
-        )
-        lines += [
-            "## (f) Parameter uncertainty: FL degrades, SMC stays accurate",
-            "",
-            (
-                "The controller's model is off by independent uniform errors within "
-                "`scale x` Table 1's deviations (R 12.5 %, r 16.7 %, m_p 10 %, the three "
-                "inertias together 10 %); the plant is nominal; pose sensing. (f) holds "
-                "for a draw when FL's steady RMS error is at least 10x its exact-model "
-                "value on some axis and SMC stays inside the band."
-            ),
-            "",
-        ]
-        lines += [f"- {x}" for x in f_lines]
-        lines += [
-            "",
-            "## (c) SMC needs less peak force than FL",
-            "",
-            (
-                "Same draws, both controllers; fraction of draws where SMC's peak |F_i| is "
-                "below FL's, per uncertainty level. The peak is the force at t = 0, set by the "
-                "fixed initial offset and the gains (FL commands Kp |e(0)|, the SMC "
-                "beta |e(0)| + eps): an algebraic fact rather than a finding; the RMS force over "
-                "the run, with its paired test, says whether SMC uses less force overall:"
-            ),
-            "",
-        ]
-        c_lines, c_probs = claim_c(spec, rows)
-        lines += [f"- {x}" for x in c_lines]
-        verdicts.append(f"- **(c)** peak force, model error: {where(c_probs)}.")
-        lines.append("")
-    return lines
+    if "uncertainty" not in results:
+        return []
+    spec, rows, _ = results["uncertainty"]
+    fl_out: dict = {}
+    f_lines, f_probs = claim_f(spec, rows, fl_out)
+    c_lines, c_probs = claim_c(spec, rows)
+    verdicts += [
+        f"- **(f)** model error (pose sensing): {where(f_probs)}.",
+        f"- **FL leaves the band** (the informative half of (f)), model error: {where(fl_out)}.",
+        f"- **(c)** peak force, model error: {where(c_probs)}.",
+    ]
+    f_intro = (
+        "The controller's model is off by independent uniform errors within "
+        "`scale x` Table 1's deviations (R 12.5 %, r 16.7 %, m_p 10 %, the three "
+        "inertias together 10 %); the plant is nominal; pose sensing. (f) holds "
+        "for a draw when FL's steady RMS error is at least 10x its exact-model "
+        "value on some axis and SMC stays inside the band."
+    )
+    c_intro = (
+        "Same draws, both controllers; fraction of draws where SMC's peak |F_i| is "
+        "below FL's, per uncertainty level. The peak is the force at t = 0, set by the "
+        "fixed initial offset and the gains (FL commands Kp |e(0)|, the SMC "
+        "beta |e(0)| + eps): an algebraic fact rather than a finding; the RMS force over "
+        "the run, with its paired test, says whether SMC uses less force overall:"
+    )
+    f_title = "## (f) Parameter uncertainty: FL degrades, SMC stays accurate"
+    c_title = "## (c) SMC needs less peak force than FL"
+    return _block([f_title, f_intro], f_lines) + _block([c_title, c_intro], c_lines)
 
 
 def _worst_case_section(
     results: Mapping[str, StudyResult], worst_case: Sequence[dict] | None
 ) -> list[str]:
     """The worst-case search over the uncertainty box."""
-    lines: list[str] = []
-    if "uncertainty" in results and worst_case is not None:
-        found = worst_case
-        gens = ", ".join(sorted({str(w.get("iterations", "?")) for w in found}))
-        lines += [
-            "## Worst case over the uncertainty box",
-            "",
-            (
-                "Random draws almost never visit the box's corners. Per level and controller: "
-                "every corner of the box (R, r, m_p, I: 16), then scipy's differential evolution "
-                f"over the box (population: the corners and the centre, {gens} generations; "
-                "`--worst-case`). Badness = max over the axes of peak steady error / band (> 1: "
-                "outside the band); the worst draw found, and whether any Monte-Carlo draw of the "
-                "level was as bad (`worst_case.json`):"
-            ),
-            "",
-        ]
-        lines += [f"- {x}" for x in worst_case_lines(found)]
-        lines.append("")
-    return lines
+    if "uncertainty" not in results or worst_case is None:
+        return []
+    gens = ", ".join(sorted({str(w.get("iterations", "?")) for w in worst_case}))
+    intro = (
+        "Random draws almost never visit the box's corners. Per level and controller: "
+        "every corner of the box (R, r, m_p, I: 16), then scipy's differential evolution "
+        f"over the box (population: the corners and the centre, {gens} generations; "
+        "`--worst-case`). Badness = max over the axes of peak steady error / band (> 1: "
+        "outside the band); the worst draw found, and whether any Monte-Carlo draw of the "
+        "level was as bad (`worst_case.json`):"
+    )
+    title = "## Worst case over the uncertainty box"
+    return _block([title, intro], worst_case_lines(worst_case))
 
 
 def _plants_section(results: Mapping[str, StudyResult]) -> list[str]:
     """The analytic and MuJoCo uncertainty studies compared."""
-    lines: list[str] = []
-    if "uncertainty_mujoco" in results and "uncertainty" in results:
-        a, m = results["uncertainty"], results["uncertainty_mujoco"]
-        lines += [
-            "## The two plants agree statistically",
-            "",
-            (
-                f"The MuJoCo study runs the first {m[0].samples} draws of the analytic "
-                "study (same seed, same sample index = same draw) on the MuJoCo plant:"
-            ),
-            "",
-        ]
-        lines += [f"- {x}" for x in plants_agree(a[0], a[1], m[0], m[1])]
-        lines += ["", "Success rates on MuJoCo:", ""]
-        lines += [f"- {x}" for x in success_lines(*m[:2])]
-        lines.append("")
-    return lines
+    if "uncertainty_mujoco" not in results or "uncertainty" not in results:
+        return []
+    a, m = results["uncertainty"], results["uncertainty_mujoco"]
+    intro = (
+        f"The MuJoCo study runs the first {m[0].samples} draws of the analytic "
+        "study (same seed, same sample index = same draw) on the MuJoCo plant:"
+    )
+    title = "## The two plants agree statistically"
+    agree = _block([title, intro], plants_agree(a[0], a[1], m[0], m[1]))
+    return agree + _block(["Success rates on MuJoCo:"], success_lines(*m[:2]))
 
 
 def _disturbance_sections(results: Mapping[str, StudyResult], verdicts: list[str]) -> list[str]:
     """Claims (d), (e) and (c) under disturbances (verdicts appended)."""
-    lines: list[str] = []
-    if "disturbance" in results:
-        spec, rows, _ = results["disturbance"]
-        d_lines, e_lines, d_probs, e_probs = claim_d_e(spec, rows)
-        verdicts.append(f"- **(d)** step disturbance, model error at scale 1: {where(d_probs)}.")
-        verdicts.append(f"- **(e)** sine disturbance, model error at scale 1: {where(e_probs)}.")
-        lines += [
-            "## (d) Step disturbance: FL keeps a Zc offset beyond the band, SMC does not",
-            "",
-            (
-                "With the uncertainty box at scale 1 (the paper's magnitude of model "
-                "error, random direction); (d) holds for a draw when FL's |mean steady Zc "
-                "error| exceeds 1 mm and SMC's does not."
-            ),
-            "",
-        ]
-        lines += [f"- {x}" for x in d_lines]
-        lines += [
-            "",
-            "## (e) 1 Hz sine disturbance: SMC tracks every axis better than FL",
-            "",
-            "(e) holds for a draw when SMC's steady RMS error is below FL's on every axis.",
-            "",
-        ]
-        lines += [f"- {x}" for x in e_lines]
-        lines += [
-            "",
-            "(c) under disturbances (SMC's peak force, at t = 0, below FL's; RMS force):",
-            "",
-        ]
-        c_lines, c_probs = claim_c(spec, rows)
-        lines += [f"- {x}" for x in c_lines]
-        verdicts.append(f"- **(c)** peak force, disturbances: {where(c_probs)}.")
-        lines.append("")
-    return lines
+    if "disturbance" not in results:
+        return []
+    spec, rows, _ = results["disturbance"]
+    d_lines, e_lines, d_probs, e_probs = claim_d_e(spec, rows)
+    c_lines, c_probs = claim_c(spec, rows)
+    verdicts += [
+        f"- **(d)** step disturbance, model error at scale 1: {where(d_probs)}.",
+        f"- **(e)** sine disturbance, model error at scale 1: {where(e_probs)}.",
+        f"- **(c)** peak force, disturbances: {where(c_probs)}.",
+    ]
+    d_head = [
+        "## (d) Step disturbance: FL keeps a Zc offset beyond the band, SMC does not",
+        (
+            "With the uncertainty box at scale 1 (the paper's magnitude of model "
+            "error, random direction); (d) holds for a draw when FL's |mean steady Zc "
+            "error| exceeds 1 mm and SMC's does not."
+        ),
+    ]
+    e_head = [
+        "## (e) 1 Hz sine disturbance: SMC tracks every axis better than FL",
+        "(e) holds for a draw when SMC's steady RMS error is below FL's on every axis.",
+    ]
+    c_head = ["(c) under disturbances (SMC's peak force, at t = 0, below FL's; RMS force):"]
+    return _block(d_head, d_lines) + _block(e_head, e_lines) + _block(c_head, c_lines)
 
 
 def _sensing_sections(results: Mapping[str, StudyResult], verdicts: list[str]) -> list[str]:
     """The sensing studies: success, (f), accuracy vs FL (verdicts appended)."""
     lines: list[str] = []
     for name, what in (("sensing_pose", "pose sensor"), ("sensing_encoders", "leg encoders")):
-        if name in results:
-            spec, rows, _ = results[name]
-            lines += [
+        if name not in results:
+            continue
+        spec, rows, _ = results[name]
+        f_lines, f_probs = claim_f(spec, rows)
+        acc, smc = {}, {}
+        for pt in spec.points:
+            level, det = level_label(pt.grid_values), _det(rows, pt.index)
+            pairs = _ok_pairs(rows, pt.index)
+            better = sum(all(_rms(s, j) < _rms(f, j) for j in range(3)) for s, f in pairs)
+            acc[level] = (better, len(pairs), det)
+            runs = _feasible(rows, pt.index, "smc")
+            smc[level] = (_successes(runs), len(runs), det)
+        f_head = f"(f) with the {what} (FL's exact-model value: the same draw's noise at scale 0):"
+        lines += _block(
+            [
                 f"## Sensing: white noise on the {what}",
-                "",
                 "Success rate per (model error scale, noise std):",
-                "",
-            ]
-            lines += [f"- {x}" for x in success_lines(spec, rows)]
-            f_lines, f_probs = claim_f(spec, rows)
-            lines += [
-                "",
-                f"(f) with the {what} (FL's exact-model value: the same draw's noise at scale 0):",
-                "",
-            ]
-            lines += [f"- {x}" for x in f_lines]
-            acc = {}
-            for pt in spec.points:
-                pairs = [(s_, f) for s_, f in _pairs(rows, pt.index) if _ok(s_) and _ok(f)]
-                acc[level_label(pt.grid_values)] = (
-                    sum(all(_rms(s_, j) < _rms(f, j) for j in range(3)) for s_, f in pairs),
-                    len(pairs),
-                    _det(rows, pt.index),
-                )
-            lines += ["", "SMC's steady RMS error below FL's on every axis:", ""]
-            lines += [f"- {lv}: {_p(k, n, d)}" for lv, (k, n, d) in acc.items()]
-            lines.append("")
-            smc = {
-                f"{level_label(pt.grid_values)}": (
-                    sum(
-                        bool(r["success"])
-                        for r in rows
-                        if r["point"] == pt.index
-                        and r["controller"] == "smc"
-                        and r["status"] != "infeasible"
-                    ),
-                    sum(
-                        1
-                        for r in rows
-                        if r["point"] == pt.index
-                        and r["controller"] == "smc"
-                        and r["status"] != "infeasible"
-                    ),
-                    _det(rows, pt.index),
-                )
-                for pt in spec.points
-            }
-            verdicts.append(f"- **(f)** model error, {what}: {where(f_probs)}.")
-            verdicts.append(f"- **SMC inside the band**, {what}: {where(smc)}.")
-            verdicts.append(f"- **SMC more accurate than FL on every axis**, {what}: {where(acc)}.")
+            ],
+            success_lines(spec, rows),
+        )
+        lines += _block([f_head], f_lines)
+        lines += _block(
+            ["SMC's steady RMS error below FL's on every axis:"],
+            [f"{lv}: {_p(k, n, d)}" for lv, (k, n, d) in acc.items()],
+        )
+        verdicts += [
+            f"- **(f)** model error, {what}: {where(f_probs)}.",
+            f"- **SMC inside the band**, {what}: {where(smc)}.",
+            f"- **SMC more accurate than FL on every axis**, {what}: {where(acc)}.",
+        ]
     return lines
 
 
