@@ -63,6 +63,7 @@ Errors are :class:`SpecError` (a ``ValueError``) with one line naming the key.
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import dataclasses
 import hashlib
@@ -70,6 +71,7 @@ import itertools
 import json
 import math
 import tomllib
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -157,6 +159,19 @@ _LAW_GAINS: dict[str, tuple[type, Any, tuple[str, ...], frozenset[str]]] = {
     "sta": (STAGains, STA_GAINS, ("gamma", "k1", "k2"), frozenset()),
     "smc_i": (SMCIGains, SMC_I_GAINS, ("lam", "eta", "eps", "boundary"), frozenset()),
 }
+#: The keys a ``[grid]`` may sweep, per section (``gains.<law>`` a section of its own).
+_GRID_KEYS: dict[str, set[str]] = {
+    "study": _STUDY_KEYS - {"name", "samples", "seed", "chunk", "controllers"},
+    "plant": {*PARAM_NAMES, INERTIA_KEY},
+    "mismatch": {*PARAM_NAMES, "scale", INERTIA_KEY},
+    "disturbance": _DIST_KEYS | {"kind"},
+    "initial_offset": set(AXES),
+    "noise": _NOISE_KEYS,
+    "implementation": _IMPLEMENTATION_KEYS,
+    "gains.fl": _FL_KEYS,
+    "gains.smc": _SMC_KEYS,
+    **{f"gains.{law}": set(spec[2]) for law, spec in _LAW_GAINS.items()},
+}
 
 
 class SpecError(ValueError):
@@ -195,14 +210,16 @@ class Dist:
             return base * (1.0 + self.bias + lo), base * (1.0 + self.bias + hi)
         return lo, hi
 
-    def to_json(self) -> dict:
-        return {
-            "kind": self.kind,
-            "relative": self.relative,
-            "a": self.a,
-            "b": self.b,
-            "bias": self.bias,
-        }
+
+@contextlib.contextmanager
+def _as_spec_error(where: str) -> Iterator[None]:
+    """A ``ValueError`` of the block (not already a SpecError) as a SpecError ``where: ...``."""
+    try:
+        yield
+    except SpecError:
+        raise
+    except ValueError as exc:
+        raise SpecError(f"{where}: {exc}") from None
 
 
 def _num(value: Any, key: str, *, positive: bool = False, nonneg: bool = False) -> float:
@@ -259,6 +276,15 @@ def _dist(value: Any, key: str, *, relative_only: bool = False) -> Dist:
     if std < 0.0:
         raise SpecError(f"{key}.std: must be >= 0, got {value['std']!r}")
     return Dist("normal", a=_num(value["mean"], f"{key}.mean"), b=std)
+
+
+def _dist_or(
+    table: dict, name: str, where: str, default: Dist, *, relative_only: bool = False
+) -> Dist:
+    """``table[name]`` parsed as a :class:`Dist` (key ``where.name``), else ``default``."""
+    if name not in table:
+        return default
+    return _dist(table[name], f"{where}.{name}", relative_only=relative_only)
 
 
 def _triple(value: Any, key: str, *, nonneg: bool = True) -> tuple[float, float, float]:
@@ -452,28 +478,8 @@ def _set_path(raw: dict, key: str, value: Any) -> None:
 
 
 def _grid_key_ok(key: str) -> bool:
-    parts = key.split(".")
-    if len(parts) == 2 and parts[0] == "study":
-        return parts[1] in _STUDY_KEYS - {"name", "samples", "seed", "chunk", "controllers"}
-    if len(parts) == 2 and parts[0] == "plant":
-        return parts[1] in set(PARAM_NAMES) | {INERTIA_KEY}
-    if len(parts) == 2 and parts[0] == "mismatch":
-        return parts[1] in set(PARAM_NAMES) | {"scale", INERTIA_KEY}
-    if len(parts) == 2 and parts[0] == "disturbance":
-        return parts[1] in _DIST_KEYS | {"kind"}
-    if len(parts) == 2 and parts[0] == "initial_offset":
-        return parts[1] in AXES
-    if len(parts) == 2 and parts[0] == "noise":
-        return parts[1] in _NOISE_KEYS
-    if len(parts) == 2 and parts[0] == "implementation":
-        return parts[1] in _IMPLEMENTATION_KEYS
-    if len(parts) == 3 and parts[0] == "gains":
-        return (
-            (parts[1] == "fl" and parts[2] in _FL_KEYS)
-            or (parts[1] == "smc" and parts[2] in _SMC_KEYS)
-            or (parts[1] in _LAW_GAINS and parts[2] in _LAW_GAINS[parts[1]][2])
-        )
-    return False
+    section, _, name = key.rpartition(".")
+    return name in _GRID_KEYS.get(section, ())
 
 
 def _parse_point(raw: dict, index: int, grid_values: dict) -> PointSpec:
@@ -509,10 +515,8 @@ def _parse_study(study: dict) -> dict[str, Any]:
     scen_name = study.get("scenario", "nominal")
     if not isinstance(scen_name, str):
         raise SpecError(f"study.scenario: expected a string, got {scen_name!r}")
-    try:
+    with _as_spec_error("study.scenario"):
         sc = scenarios.get(scen_name)
-    except ValueError as exc:
-        raise SpecError(f"study.scenario: {exc}") from None
     plant_name = study.get("plant", "analytic")
     if plant_name not in ("analytic", "mujoco"):
         raise SpecError(f"study.plant: expected 'analytic' or 'mujoco', got {plant_name!r}")
@@ -544,20 +548,13 @@ def _parse_study(study: dict) -> dict[str, Any]:
 
 def _parse_plant(table: Any, sc: Scenario) -> dict[str, Any]:
     """``[plant]``: the PointSpec field plant (a Dist per parameter and for ``"I"``)."""
-    plant_tab = _check_keys(table, set(PARAM_NAMES) | {INERTIA_KEY}, "plant")
+    plant_tab = _check_keys(table, _GRID_KEYS["plant"], "plant")
     plant = {}
-    plant[INERTIA_KEY] = (
-        _dist(plant_tab[INERTIA_KEY], f"plant.{INERTIA_KEY}", relative_only=True)
-        if INERTIA_KEY in plant_tab
-        else Dist("fixed", relative=True)
-    )
+    unit = Dist("fixed", relative=True)
+    plant[INERTIA_KEY] = _dist_or(plant_tab, INERTIA_KEY, "plant", unit, relative_only=True)
     _check_positive(plant[INERTIA_KEY], 1.0, f"plant.{INERTIA_KEY}", "the inertia factor", "")
     for name in PARAM_NAMES:
-        d = (
-            _dist(plant_tab[name], f"plant.{name}")
-            if name in plant_tab
-            else Dist("fixed", relative=True)
-        )
+        d = _dist_or(plant_tab, name, "plant", unit)
         _check_positive(d, getattr(sc.plant_params, name), f"plant.{name}", name, PARAM_UNITS[name])
         plant[name] = d
     return {"plant": plant}
@@ -565,15 +562,11 @@ def _parse_plant(table: Any, sc: Scenario) -> dict[str, Any]:
 
 def _parse_mismatch(table: Any) -> dict[str, Any]:
     """``[mismatch]``: the PointSpec fields mismatch and mismatch_scale."""
-    mis_tab = _check_keys(table, set(PARAM_NAMES) | {"scale", INERTIA_KEY}, "mismatch")
+    mis_tab = _check_keys(table, _GRID_KEYS["mismatch"], "mismatch")
     scale = _num(mis_tab.get("scale", 1.0), "mismatch.scale", nonneg=True)
     mismatch = {}
     for name in (*PARAM_NAMES, INERTIA_KEY):
-        d = (
-            _dist(mis_tab[name], f"mismatch.{name}", relative_only=True)
-            if name in mis_tab
-            else Dist("fixed", relative=True)
-        )
+        d = _dist_or(mis_tab, name, "mismatch", Dist("fixed", relative=True), relative_only=True)
         # smallest controller/plant factor (a normal: its mean, below which half the draws lie)
         lowest = 1.0 + scale * (d.bias + (0.0 if d.kind == "normal" else d.a))
         if lowest <= 0.0:
@@ -589,7 +582,7 @@ def _parse_mismatch(table: Any) -> dict[str, Any]:
 def _parse_disturbance(table: Any, sc: Scenario) -> dict[str, Any]:
     """``[disturbance]``: the PointSpec fields disturbance_kind, channel, amplitude, frequency,
     onset."""
-    dist_tab = _check_keys(table, _DIST_KEYS | {"kind", "channel"}, "disturbance")
+    dist_tab = _check_keys(table, _GRID_KEYS["disturbance"] | {"channel"}, "disturbance")
     kind = dist_tab.get("kind", sc.disturbance.kind)
     if kind not in ("none", "step", "sine"):
         raise SpecError(f"disturbance.kind: expected 'none', 'step' or 'sine', got {kind!r}")
@@ -598,11 +591,7 @@ def _parse_disturbance(table: Any, sc: Scenario) -> dict[str, Any]:
     )
     dd = {}
     for name in ("amplitude", "frequency", "onset"):
-        d = (
-            _dist(dist_tab[name], f"disturbance.{name}")
-            if name in dist_tab
-            else Dist("fixed", a=getattr(sc.disturbance, name))
-        )
+        d = _dist_or(dist_tab, name, "disturbance", Dist("fixed", a=getattr(sc.disturbance, name)))
         if d.relative:
             raise SpecError(
                 f"disturbance.{name}: give an absolute value or low/high, mean/std (no spread)"
@@ -621,11 +610,7 @@ def _parse_initial_offset(table: Any, sc: Scenario) -> tuple[Dist, Dist, Dist]:
     off_tab = _check_keys(table, set(AXES), "initial_offset")
     offsets = []
     for k, ax in enumerate(AXES):
-        d = (
-            _dist(off_tab[ax], f"initial_offset.{ax}")
-            if ax in off_tab
-            else Dist("fixed", a=sc.initial_offset[k])
-        )
+        d = _dist_or(off_tab, ax, "initial_offset", Dist("fixed", a=sc.initial_offset[k]))
         if d.relative:
             raise SpecError(
                 f"initial_offset.{ax}: give an absolute value (rad or m), "
@@ -663,7 +648,7 @@ def _parse_gains(table: Any, sc: Scenario) -> dict[str, Any]:
 
 def _fl_gains(fl_tab: dict, sc: Scenario) -> FLGains:
     """``[gains.fl]``: ``omega`` or ``kp``/``kd`` (default the scenario's)."""
-    try:
+    with _as_spec_error("gains.fl"):
         if "omega" in fl_tab:
             if {"kp", "kd"} & set(fl_tab):
                 raise SpecError("gains.fl: give omega or kp/kd, not both")
@@ -672,10 +657,6 @@ def _fl_gains(fl_tab: dict, sc: Scenario) -> FLGains:
             kp=_gain(fl_tab.get("kp", list(sc.fl_gains.kp)), "gains.fl.kp"),
             kd=_gain(fl_tab.get("kd", list(sc.fl_gains.kd)), "gains.fl.kd"),
         )
-    except SpecError:
-        raise
-    except ValueError as exc:
-        raise SpecError(f"gains.fl: {exc}") from None
 
 
 def _smc_gains(smc_tab: dict, sc: Scenario) -> SMCGains:
@@ -692,10 +673,8 @@ def _smc_gains(smc_tab: dict, sc: Scenario) -> SMCGains:
             f"gains.smc.switching: expected one of "
             f"{', '.join(s.value for s in Switching)}, got {sw!r}"
         ) from None
-    try:
+    with _as_spec_error("gains.smc"):
         return SMCGains(**smc_kw)
-    except ValueError as exc:
-        raise SpecError(f"gains.smc: {exc}") from None
 
 
 def _check_fixed_plant(plant: dict, sc: Scenario) -> None:
@@ -704,10 +683,8 @@ def _check_fixed_plant(plant: dict, sc: Scenario) -> None:
     fixed = {
         n: plant[n].bounds(getattr(base, n))[0] for n in PARAM_NAMES if plant[n].kind == "fixed"
     }
-    try:
+    with _as_spec_error("plant"):
         base.replace(**fixed)
-    except ValueError as exc:
-        raise SpecError(f"plant: {exc}") from None
 
 
 def _law_gains(gains_tab: dict) -> dict:
@@ -719,10 +696,8 @@ def _law_gains(gains_tab: dict) -> dict:
         for k in keys:
             key, value = f"gains.{name}.{k}", tab.get(k, list(getattr(default, k)))
             kw[k] = _triple(value, key, nonneg=True) if k in zero_ok else _gain(value, key)
-        try:
+        with _as_spec_error(f"gains.{name}"):
             out[name] = cls(**kw)
-        except ValueError as exc:
-            raise SpecError(f"gains.{name}: {exc}") from None
     return out
 
 
@@ -788,16 +763,9 @@ def parse_spec(raw: dict, *, text: str = "") -> StudySpec:
             f"study.controllers: expected distinct names among "
             f"{', '.join(CONTROLLER_NAMES)}, got {ctrls!r}"
         )
-    samples = study.get("samples", 1)
-    if isinstance(samples, bool) or not isinstance(samples, int) or samples < 1:
-        raise SpecError(f"study.samples: expected an integer >= 1, got {samples!r}")
-    seed = study.get("seed", 0)
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise SpecError(f"study.seed: expected an integer >= 0, got {seed!r}")
-    chunk_auto = "chunk" not in study
-    chunk = study.get("chunk", DEFAULT_CHUNK)
-    if isinstance(chunk, bool) or not isinstance(chunk, int) or chunk < 1:
-        raise SpecError(f"study.chunk: expected an integer >= 1, got {chunk!r}")
+    samples = _int(study, "samples", 1, low=1)
+    seed = _int(study, "seed", 0, low=0)
+    chunk = _int(study, "chunk", DEFAULT_CHUNK, low=1)
     grid_tab = raw.get("grid", {})
     if not isinstance(grid_tab, dict):
         raise SpecError(f"grid: expected a table, got {grid_tab!r}")
@@ -840,8 +808,16 @@ def parse_spec(raw: dict, *, text: str = "") -> StudySpec:
         points=tuple(points),
         raw=raw,
         text=text,
-        chunk_auto=chunk_auto,
+        chunk_auto="chunk" not in study,
     )
+
+
+def _int(study: dict, key: str, default: int, *, low: int) -> int:
+    """``study[key]`` (default ``default``): an integer >= ``low``."""
+    v = study.get(key, default)
+    if isinstance(v, bool) or not isinstance(v, int) or v < low:
+        raise SpecError(f"study.{key}: expected an integer >= {low}, got {v!r}")
+    return v
 
 
 def _flatten_grid(tab: dict, prefix: str = "") -> list[tuple[str, Any]]:
