@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import NamedTuple
 
 from rps3_mj.studies.robustness.builtin import STUDIES
-from rps3_mj.studies.robustness.spec import AXES, StudySpec, parse_spec
+from rps3_mj.studies.robustness.spec import AXES, StudySpec, parse_spec, steady_column
 from rps3_mj.studies.robustness.store import atomic_write
 from rps3_mj.studies.robustness.summary import read_summary, report_markdown
 from rps3_mj.studies.statistics import (
@@ -47,9 +47,6 @@ __all__ = [
     "where",
     "worst_case_lines",
 ]
-
-#: The units of the three steady-error columns (``rms_steady_<axis>_<unit>``), per axis of AXES.
-_UNITS = ("rad", "rad", "m")
 
 
 class StudyResult(NamedTuple):
@@ -111,7 +108,7 @@ def _block(paragraphs: Sequence[str], items: Sequence[str]) -> list[str]:
 
 
 def _rms(r: dict, k: int) -> float:
-    return float(r[f"rms_steady_{AXES[k]}_{_UNITS[k]}"])
+    return float(r[steady_column("rms", k)])
 
 
 def level_label(g: dict) -> str:

@@ -40,11 +40,9 @@ from rps3_mj.control.controllers import (
 from rps3_mj.sim.batch import simulate_batch
 from rps3_mj.sim.results import ARRAY_FIELDS, Result, metrics
 from rps3_mj.studies.robustness.sampling import Draw, draw, noise_rng
-from rps3_mj.studies.robustness.spec import AXES, PointSpec, StudySpec
+from rps3_mj.studies.robustness.spec import AXES, PointSpec, StudySpec, steady_column
 
 __all__ = ["EFFORT_COLUMNS", "METRIC_COLUMNS", "run_batch", "run_chunk", "run_one", "sensor_noise"]
-
-_UNITS = ("rad", "rad", "m")
 
 #: Effort columns of a row -> the :class:`rps3_mj.sim.results.Metrics` attribute they hold
 #: (definitions once: :mod:`rps3_mj.sim.effort` and the guide's page on effort).
@@ -58,9 +56,7 @@ EFFORT_COLUMNS = {
 
 #: Metric columns of a row, in order.
 METRIC_COLUMNS = tuple(
-    [f"rms_steady_{a}_{u}" for a, u in zip(AXES, _UNITS, strict=True)]
-    + [f"peak_steady_{a}_{u}" for a, u in zip(AXES, _UNITS, strict=True)]
-    + [f"mean_steady_{a}_{u}" for a, u in zip(AXES, _UNITS, strict=True)]
+    [steady_column(what, k) for what in ("rms", "peak", "mean") for k in range(3)]
     + [f"reaching_time_{a}_s" for a in AXES]
     + ["reach_s", "peak_force_N", "rms_force_N", "chattering_N_per_s"]
     + list(EFFORT_COLUMNS)
@@ -85,13 +81,8 @@ def _row_metrics(res: Result, point: PointSpec) -> dict:
         if len(ts) >= 2
         else math.nan
     )
-    out = {}
-    for a, u, v in zip(AXES, _UNITS, m.rms_steady, strict=True):
-        out[f"rms_steady_{a}_{u}"] = float(v)
-    for a, u, v in zip(AXES, _UNITS, m.peak_steady, strict=True):
-        out[f"peak_steady_{a}_{u}"] = float(v)
-    for a, u, v in zip(AXES, _UNITS, np.mean(res.e[steady], axis=0), strict=True):
-        out[f"mean_steady_{a}_{u}"] = float(v)
+    per_axis = {"rms": m.rms_steady, "peak": m.peak_steady, "mean": np.mean(res.e[steady], axis=0)}
+    out = {steady_column(what, k): float(v[k]) for what, v in per_axis.items() for k in range(3)}
     for a, v in zip(AXES, m.reaching_time, strict=True):
         out[f"reaching_time_{a}_s"] = float(v)
     out["reach_s"] = float(max(m.reaching_time))

@@ -27,6 +27,7 @@ from rps3_mj.model.params import Params
 from rps3_mj.sim.scenario import Disturbance, DisturbanceKind
 from rps3_mj.studies.robustness.spec import (
     AXES,
+    AXIS_UNITS,
     INERTIA_KEY,
     PARAM_NAMES,
     PARAM_UNITS,
@@ -123,12 +124,8 @@ def draw(point: PointSpec, seed: int, sample: int) -> Draw:
     onset = _value(point.onset, u[k + 2], 0.0)
     k += 3
     offset = tuple(_value(point.initial_offset[j], u[k + j], 0.0) for j in range(3))
-    for name in PARAM_NAMES:
-        unit = PARAM_UNITS[name]
-        values[f"plant_{name}_{unit}"] = plant_kw[name]
-    for name in PARAM_NAMES:
-        unit = PARAM_UNITS[name]
-        values[f"ctrl_{name}_{unit}"] = ctrl_kw[name]
+    values.update({f"plant_{n}_{PARAM_UNITS[n]}": plant_kw[n] for n in PARAM_NAMES})
+    values.update({f"ctrl_{n}_{PARAM_UNITS[n]}": ctrl_kw[n] for n in PARAM_NAMES})
     for name in PARAM_NAMES:
         values[f"mismatch_{name}_rel"] = (
             ctrl_kw[name] / plant_kw[name] - 1.0 if plant_kw[name] != 0.0 else math.nan
@@ -141,7 +138,7 @@ def draw(point: PointSpec, seed: int, sample: int) -> Draw:
             "dist_onset_s": onset,
         }
     )
-    for ax, unit, v in zip(AXES, ("rad", "rad", "m"), offset, strict=True):
+    for ax, unit, v in zip(AXES, AXIS_UNITS, offset, strict=True):
         values[f"x0_offset_{ax}_{unit}"] = v
     reason = ""
     plant = ctrl = dist = None

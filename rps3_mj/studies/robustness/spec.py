@@ -96,6 +96,7 @@ __all__ = [
     "StudySpec",
     "load_spec",
     "parse_spec",
+    "steady_column",
 ]
 
 #: The uncertain parameters of the manipulator, in draw order, and their units.
@@ -106,6 +107,8 @@ PARAM_NAMES = ("R", "r", "m_p", "Ixx", "Iyy", "Izz")
 INERTIA_KEY = "I"
 PARAM_UNITS = {"R": "m", "r": "m", "m_p": "kg", "Ixx": "kgm2", "Iyy": "kgm2", "Izz": "kgm2"}
 AXES = ("phi", "theta", "Zc")
+#: The unit of each axis of AXES in the names of a run's row columns.
+AXIS_UNITS = ("rad", "rad", "m")
 #: Runs per chunk of a spec without ``study.chunk`` until the runner chooses (the size of
 #: before the choice became automatic; also what a folder from then has stored).
 DEFAULT_CHUNK = 20
@@ -449,6 +452,12 @@ class StudySpec:
     def digest(self) -> str:
         """SHA-256 of the canonical JSON of the spec (what a store is keyed by)."""
         return hashlib.sha256(canonical_json(self.raw).encode()).hexdigest()
+
+
+def steady_column(what: str, k: int) -> str:
+    """The row column of the steady-window metric ``what`` (``"rms"``, ``"peak"``, ``"mean"``)
+    on axis ``k`` of AXES, e.g. ``rms_steady_phi_rad``."""
+    return f"{what}_steady_{AXES[k]}_{AXIS_UNITS[k]}"
 
 
 def canonical_json(raw: dict) -> str:

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from rps3_mj.files import read_csv
-from rps3_mj.studies.robustness.spec import AXES, StudySpec
+from rps3_mj.studies.robustness.spec import AXES, StudySpec, steady_column
 from rps3_mj.studies.statistics import (
     Distribution,
     finite,
@@ -36,8 +36,6 @@ __all__ = [
     "report_markdown",
     "varying_columns",
 ]
-
-_UNITS = ("rad", "rad", "m")
 
 
 def parse_cell(text: str) -> object:
@@ -121,10 +119,7 @@ def group_stats(spec: StudySpec, rows: Sequence[dict]) -> list[GroupStats]:
             ok = [r for r in rs if r["status"] == "ok"]
             feas = [r for r in rs if r["status"] != "infeasible"]
             succ = sum(1 for r in ok if r["success"])
-            rms = [
-                finite(r[f"rms_steady_{a}_{u}"] for r in ok)
-                for a, u in zip(AXES, _UNITS, strict=True)
-            ]
+            rms = [finite(r[steady_column("rms", k)] for r in ok) for k in range(3)]
             pf = finite(r["peak_force_N"] for r in ok)
             tv = finite(r.get("chattering_N_per_s", math.nan) for r in ok)
             hf = finite(r.get("hf_share", math.nan) for r in ok)
@@ -147,8 +142,8 @@ def group_stats(spec: StudySpec, rows: Sequence[dict]) -> list[GroupStats]:
                     peak_force_p95=quantile(pf, 0.95),
                     deterministic=det,
                     margin=tuple(
-                        margins(point.band[k], (r[f"mean_steady_{a}_{u}"] for r in ok))
-                        for k, (a, u) in enumerate(zip(AXES, _UNITS, strict=True))
+                        margins(point.band[k], (r[steady_column("mean", k)] for r in ok))
+                        for k in range(3)
                     ),
                     chattering_median=quantile(tv, 0.5),
                     hf_share_median=quantile(hf, 0.5),
@@ -193,10 +188,8 @@ def varying_columns(
 
 
 def _fmt_axes(v: Sequence[float]) -> str:
-    s = []
-    for x, scale in zip(v, (1e3, 1e3, 1e3), strict=True):
-        s.append("-" if not math.isfinite(x) else f"{x * scale:.3g}")
-    return " / ".join(s)
+    """Per-axis values in mrad / mrad / mm, ``-`` if not finite."""
+    return " / ".join("-" if not math.isfinite(x) else f"{x * 1e3:.3g}" for x in v)
 
 
 def _effort_text(g: GroupStats) -> str:
@@ -268,13 +261,12 @@ def report_markdown(
         lines += paired
     div = [r for r in rows if r["status"] == "diverged"]
     if div:
+        first = min(div, key=lambda r: r["divergence_time_s"])
         lines += [
             "",
             (
-                f"{len(div)} run(s) diverged; earliest at "
-                f"{min(r['divergence_time_s'] for r in div):.3f} s "
-                f"(run {min(div, key=lambda r: r['divergence_time_s'])['run_id']}: "
-                f"{min(div, key=lambda r: r['divergence_time_s'])['reason']})."
+                f"{len(div)} run(s) diverged; earliest at {first['divergence_time_s']:.3f} s "
+                f"(run {first['run_id']}: {first['reason']})."
             ),
         ]
     inf = [r for r in rows if r["status"] == "infeasible"]
@@ -310,21 +302,14 @@ def _paired_lines(spec: StudySpec, rows: Sequence[dict]) -> list[str]:
             [p["fl"]["peak_force_N"] for p in pairs],
             deterministic=det,
         )
-        better = sum(
-            all(
-                p["smc"][f"rms_steady_{a}_{u}"] < p["fl"][f"rms_steady_{a}_{u}"]
-                for a, u in zip(AXES, _UNITS, strict=True)
-            )
-            for p in pairs
-        )
+        cols = [steady_column("rms", k) for k in range(3)]
+        better = sum(all(p["smc"][c] < p["fl"][c] for c in cols) for p in pairs)
         axes = "; ".join(
             f"{a}: "
             + paired_test(
-                [p["smc"][f"rms_steady_{a}_{u}"] for p in pairs],
-                [p["fl"][f"rms_steady_{a}_{u}"] for p in pairs],
-                deterministic=det,
+                [p["smc"][c] for p in pairs], [p["fl"][c] for p in pairs], deterministic=det
             ).text("SMC", "FL")
-            for a, u in zip(AXES, _UNITS, strict=True)
+            for a, c in zip(AXES, cols, strict=True)
         )
         out.append(
             f"- {_grid_label(point.grid_values)}: peak force: {force.text('SMC', 'FL')}; "

@@ -30,16 +30,15 @@ from numpy.typing import NDArray
 from rps3_mj.studies.robustness.runs import run_batch
 from rps3_mj.studies.robustness.sampling import Draw, draw
 from rps3_mj.studies.robustness.spec import (
-    AXES,
     INERTIA_KEY,
     PARAM_NAMES,
     PARAM_UNITS,
     PointSpec,
+    steady_column,
 )
 
 __all__ = ["WorstCase", "badness", "box_draw", "box_keys", "search"]
 
-_UNITS = ("rad", "rad", "m")
 _INERTIAS = ("Ixx", "Iyy", "Izz")
 
 
@@ -99,8 +98,7 @@ def badness(row: dict, band: Sequence[float]) -> float:
     if row.get("status") != "ok":
         return math.inf
     return max(
-        float(row[f"peak_steady_{a}_{u}"]) / float(b)
-        for a, u, b in zip(AXES, _UNITS, band, strict=True)
+        float(row[steady_column("peak", k)]) / float(b) for k, b in zip(range(3), band, strict=True)
     )
 
 
