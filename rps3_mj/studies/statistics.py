@@ -241,6 +241,15 @@ class PairedTest:
         return f"{head} ({name} p = {self.p_value:.2g}, {what} = {self.effect:.2f})"
 
 
+def _finite_pairs(a: ArrayLike, b: ArrayLike, what: str) -> tuple[NDArray, NDArray]:
+    """``a``, ``b`` as (n,) float arrays without the pairs that hold a non-finite value."""
+    x, y = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    if x.shape != y.shape or x.ndim != 1:
+        raise ValueError(f"{what} must be (n,) arrays of one length, got {x.shape}, {y.shape}")
+    keep = np.isfinite(x) & np.isfinite(y)
+    return x[keep], y[keep]
+
+
 def paired_test(
     a: ArrayLike, b: ArrayLike, *, method: str = "wilcoxon", deterministic: bool = False
 ) -> PairedTest:
@@ -257,11 +266,7 @@ def paired_test(
     """
     if method not in ("wilcoxon", "sign"):
         raise ValueError(f"method must be 'wilcoxon' or 'sign', got {method!r}")
-    x, y = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
-    if x.shape != y.shape or x.ndim != 1:
-        raise ValueError(f"a and b must be (n,) arrays of one length, got {x.shape}, {y.shape}")
-    keep = np.isfinite(x) & np.isfinite(y)
-    x, y = x[keep], y[keep]
+    x, y = _finite_pairs(a, b, "a and b")
     d = x - y
     wins, losses = int(np.sum(d < 0)), int(np.sum(d > 0))
     ties = int(d.size - wins - losses)
@@ -318,11 +323,7 @@ def ratio_interval(
 
     Pairs with a non-finite value are dropped; NaN if none is left or ``median(den) == 0``.
     """
-    x, y = np.asarray(num, dtype=float), np.asarray(den, dtype=float)
-    if x.shape != y.shape or x.ndim != 1:
-        raise ValueError(f"num and den must be (n,) arrays of one length, got {x.shape}, {y.shape}")
-    keep = np.isfinite(x) & np.isfinite(y)
-    x, y = x[keep], y[keep]
+    x, y = _finite_pairs(num, den, "num and den")
     if x.size == 0 or np.median(y) == 0:
         return RatioInterval(math.nan, math.nan, math.nan, int(x.size))
     r = float(np.median(x) / np.median(y))
