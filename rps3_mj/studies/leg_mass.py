@@ -17,6 +17,7 @@ nothing prints, plots or writes files (``validate/leg_mass_study.py`` does that)
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 from collections.abc import Callable, Iterable, Sequence
@@ -188,19 +189,13 @@ def run_study(
                     aliases.append(case)
                 else:
                     cases.append(case)
-    if workers > 1:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            rows = []
-            for row in pool.map(run_case, cases):
-                rows.append(row)
-                if progress is not None:
-                    progress(row)
-    else:
-        rows = []
-        for case in cases:
-            rows.append(run_case(case))
+    rows: list[LegMassRow] = []
+    with contextlib.ExitStack() as stack:
+        pool = stack.enter_context(ProcessPoolExecutor(workers)) if workers > 1 else None
+        for row in (pool.map if pool else map)(run_case, cases):
+            rows.append(row)
             if progress is not None:
-                progress(rows[-1])
+                progress(row)
     by_case = {r.case: r for r in rows}
     for a in aliases:
         src = by_case[dataclasses.replace(a, model="massless")]

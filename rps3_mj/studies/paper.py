@@ -25,6 +25,7 @@ fifth (the last 2 s); :class:`CaseMetrics` labels them with their :class:`Case`.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 import multiprocessing
@@ -279,21 +280,19 @@ def run_cases(
         )
         jobs = [g[k : k + per] for g in order for k in range(0, len(g), per)]
     done: dict[Case, Result] = {}
-    if workers == 1 or len(jobs) <= 1:
-        for job in jobs:
-            for case, res in _run_batch(job, duration):
+    with contextlib.ExitStack() as stack:
+        if workers == 1 or len(jobs) <= 1:
+            batches = (_run_batch(job, duration) for job in jobs)
+        else:
+            ctx = multiprocessing.get_context("spawn")
+            pool = stack.enter_context(ProcessPoolExecutor(max_workers=workers, mp_context=ctx))
+            futures = [pool.submit(_run_batch, job, duration) for job in jobs]
+            batches = (fut.result() for fut in as_completed(futures))
+        for batch in batches:
+            for case, res in batch:
                 done[case] = res
                 if progress is not None:
                     progress(len(done), len(unique), case)
-    else:
-        ctx = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-            futures = [pool.submit(_run_batch, job, duration) for job in jobs]
-            for fut in as_completed(futures):
-                for case, res in fut.result():
-                    done[case] = res
-                    if progress is not None:
-                        progress(len(done), len(unique), case)
     return {c: done[c] for c in unique}
 
 
