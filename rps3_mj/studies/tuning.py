@@ -312,20 +312,14 @@ def tune(family: Family, cases: Sequence[Scenario], *, duration: float, budget: 
     def f(z: np.ndarray) -> float:
         p = tuple(float(v) for v in np.exp(np.clip(z, lo, hi)))
         key = tuple(round(v, 12) for v in p)
-        if key not in seen:
-            g = _gains_or_none(family, p)
-            seen[key] = (
-                DIVERGED_COST
-                if g is None
-                else cost(
-                    run_metrics(
-                        simulate_runs(
-                            family.controller, g, cases, duration=duration, plant_limit=None
-                        ),
-                        scenarios.FORCE_LIMIT,
-                    )
-                )
-            )
+        if key in seen:
+            return seen[key]
+        g = _gains_or_none(family, p)
+        if g is None:
+            seen[key] = DIVERGED_COST
+        else:
+            runs = simulate_runs(family.controller, g, cases, duration=duration, plant_limit=None)
+            seen[key] = cost(run_metrics(runs, scenarios.FORCE_LIMIT))
         return seen[key]
 
     z0 = np.log(family.default)
@@ -367,15 +361,9 @@ def tune(family: Family, cases: Sequence[Scenario], *, duration: float, budget: 
 def draws(
     n: int, seed: int, duration: float
 ) -> tuple[list[Scenario], list[Disturbance], np.ndarray]:
-    """``n`` held-out draws: the scenarios (controller model anywhere in Table 1's box: R, r,
-    m_p and the inertias (one factor) each off by a uniform relative error within +-Table 1's
-    deviation), their disturbances (step or 1 Hz-ish sine with probability 1/2 each, amplitude
-    U(0, 100) N, onset U(1, 3) s, frequency U(0.5, 2) Hz, leg weights U(0.75, 1.25) each;
-    up to 125 N on a leg: the paper SMC's eps = 10 m/s^2 refuses (eps <= f_m) from ~150 N) and the
-    sensor noise (n, N, 2, 3): white Gaussian on the pose channel with a std log-uniform in
-    [1e-5, 3e-4] (rad, rad, m) per draw, on the rate channel RATE_NOISE_RATIO times it (rad/s,
-    m/s). The training runs have none of these (exact or Table 1's corner model, 100 N equal
-    legs at 2 s, no noise)."""
+    """``n`` held-out draws of :data:`DRAWS_TEXT`: the scenarios (their controller model), their
+    disturbances and the sensor noise (n, N, 2, 3) of ``duration`` s (N samples; pose channel,
+    then rate channel with RATE_NOISE_RATIO times the pose std)."""
     rng = np.random.default_rng(seed)
     base = scenarios.get("nominal")
     p0 = base.plant_params

@@ -304,16 +304,19 @@ with Client(sys.argv[1], timeout=sys.argv[2]) as c:
 """
 
 
+_NEEDS_DASK = (
+    "--scheduler needs dask.distributed: pip install 'rps3_mj[dask]' "
+    "(or pip install 'dask[distributed]')"
+)
+
+
 def require_distributed() -> None:
     """Raise a one-line ``RuntimeError`` with the install hint when dask.distributed is not
     installed (checked without importing it: ~2 s)."""
     import importlib.util
 
     if importlib.util.find_spec("distributed") is None:
-        raise RuntimeError(
-            "--scheduler needs dask.distributed: pip install 'rps3_mj[dask]' "
-            "(or pip install 'dask[distributed]')"
-        )
+        raise RuntimeError(_NEEDS_DASK)
 
 
 class SchedulerError(RuntimeError):
@@ -370,12 +373,11 @@ def probe_scheduler(address: str, *, deadline_s: float = PROBE_DEADLINE_S) -> Cl
             f"--scheduler {address}: not a Dask scheduler, or not reachable ({why[:200]})"
         )
     info = json.loads(last)
-    cluster = ClusterInfo(
+    return ClusterInfo(
         workers=int(info["workers"]),
         threads=int(info["threads"]),
         memory_limits=tuple(float(m) for m in info["memory_limits"]),
     )
-    return cluster
 
 
 #: Seconds a Dask scheduler may take to greet a new connection: its side of the handshake
@@ -461,10 +463,7 @@ def run_chunks_dask(
     try:
         from dask.distributed import Client, LocalCluster, as_completed
     except ImportError:
-        raise RuntimeError(
-            "--scheduler needs dask.distributed: pip install 'rps3_mj[dask]' "
-            "(or pip install 'dask[distributed]')"
-        ) from None
+        raise RuntimeError(_NEEDS_DASK) from None
     cluster = None
     if scheduler == "local":
         cluster = LocalCluster(
