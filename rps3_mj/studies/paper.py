@@ -842,7 +842,7 @@ def _claim_d(get: _Lookup) -> list[ClaimCheck]:
         kp=kp[0],
         stiff=g.eps[0] / g.boundary[0] * g.gamma[0],
     )
-    # the stiffness ratio above is the gains'
+    # a failure is the gains': the stiffness ratio above is theirs
     return out + [_check(get, "d'", holds2, nums2, detail2, fails="gains")]
 
 

@@ -361,7 +361,7 @@ def tune(family: Family, cases: Sequence[Scenario], *, duration: float, budget: 
 def draws(
     n: int, seed: int, duration: float
 ) -> tuple[list[Scenario], list[Disturbance], np.ndarray]:
-    """``n`` held-out draws of :data:`DRAWS_TEXT`: the scenarios (their controller model), their
+    """``n`` held-out draws ``DRAWS_TEXT`` describes: the scenarios (their controller model), their
     disturbances and the sensor noise (n, N, 2, 3) of ``duration`` s (N samples; pose channel,
     then rate channel with RATE_NOISE_RATIO times the pose std)."""
     rng = np.random.default_rng(seed)
