@@ -13,6 +13,7 @@ from pathlib import Path
 import pytest
 
 from rps3_mj.cli import main
+from rps3_mj.files import TEMP_MARK
 from rps3_mj.studies.robustness.execute import run_chunks_local, run_study
 from rps3_mj.studies.robustness.runs import run_chunk
 from rps3_mj.studies.robustness.spec import load_spec, parse_spec
@@ -213,7 +214,8 @@ def test_a_partial_chunk_file_is_not_taken_as_done(reference, tmp_path):
     store = ChunkStore(out, s)
     store.write_chunk(0, run_chunk(s, 0))
     store.chunk_path(1).write_text('{"digest": "')  # a torn write
-    (out / "chunks" / ".chunk-000002.json.tmp-12345").write_text("{")  # a killed writer's
+    (out / "chunks" / ".chunk-000002.json.tmp-12345").write_text("{")  # an older version's
+    (out / "chunks" / f".chunk-000003.json{TEMP_MARK}1a2b3c4d.json").write_text("{")  # today's
     assert store.done() == {0}
     run_study(s, out, workers=1)
     assert (out / "summary.csv").read_bytes() == expected

@@ -11,12 +11,12 @@ reader never sees half a file and a killed sweep leaves only whole chunks):
 
 Opening a folder that holds another study (different digest) is refused; a folder that holds
 files of ours without ``spec.json`` is refused too (we never overwrite files we did not
-create). Leftover temporary files of a killed sweep (``.*.tmp-*``, ours) are removed.
+create). Leftover temporary files of a killed sweep (:data:`rps3_mj.files.TEMP_MARK` names, or
+``.*.tmp-*`` of older versions: ours) are removed.
 """
 
 from __future__ import annotations
 
-import contextlib
 import csv
 import io
 import json
@@ -24,8 +24,8 @@ import math
 import os
 from collections.abc import Iterable, Sequence
 from pathlib import Path
-from typing import Any
 
+from rps3_mj.files import TEMP_MARK, atomic_path
 from rps3_mj.studies.robustness.spec import StudySpec, canonical_json
 
 __all__ = ["FORMAT_VERSION", "ChunkStore", "StoreError", "atomic_write", "format_value"]
@@ -39,20 +39,12 @@ class StoreError(ValueError):
 
 
 def atomic_write(path: Path, data: str | bytes) -> None:
-    """Write ``data`` to ``path`` via a temporary file in the same folder and a rename."""
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    mode = "wb" if isinstance(data, bytes) else "w"
-    kw: dict[str, Any] = {} if isinstance(data, bytes) else {"encoding": "utf-8", "newline": ""}
-    try:
-        with open(tmp, mode, **kw) as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:  # e.g. Ctrl-C while writing: leave no temporary file behind
-        with contextlib.suppress(FileNotFoundError):
-            tmp.unlink()
-        raise
+    """Write ``data`` (text: UTF-8, newlines as given) to ``path`` through
+    :func:`rps3_mj.files.atomic_path`, synced to disk before the rename."""
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+        fh.write(data if isinstance(data, bytes) else data.encode("utf-8"))
+        fh.flush()
+        os.fsync(fh.fileno())
 
 
 def format_value(v: object) -> str:
@@ -129,8 +121,10 @@ class ChunkStore:
                     f"folder of rps3; use another --out"
                 )
         self.chunk_dir.mkdir(exist_ok=True)
-        for tmp in self.chunk_dir.glob(".chunk-*.json.tmp-*"):
-            tmp.unlink()  # ours, left by a killed sweep
+        # .tmp-: the temporary names of earlier versions
+        for pattern in (f".chunk-*.json{TEMP_MARK}*", ".chunk-*.json.tmp-*"):
+            for tmp in self.chunk_dir.glob(pattern):
+                tmp.unlink()  # ours, left by a killed sweep
         if not meta_path.exists():
             if self.spec.text:
                 atomic_write(self.root / "spec.toml", self.spec.text)
