@@ -344,7 +344,7 @@ def register_jitables() -> None:
     # the period's kernel (where it is a closure value) gave NaN forces
     # (tests/test_period.py runs law.smc_law as a user law to keep it so)
     laws = {fl_law, smc_law}
-    jit.register([f for f in _JITABLE if f not in laws], inline=True)
+    jit.register([f for f in _JITABLE if f not in laws])
     jit.register(_jitables())
 
 
