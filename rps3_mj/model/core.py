@@ -53,15 +53,15 @@ import os
 import threading
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from rps3_mj.model.params import Params
 
-#: Kernel helpers, registered with numba (register_jitable) when the kernel is first compiled:
-#: importing this module does not import numba.
+#: Kernel helpers, registered with numba (register_jitable, inlined by LLVM) when the kernel
+#: is first compiled: importing this module does not import numba.
 _JITABLE: list[Any] = []
 
 
@@ -446,6 +446,17 @@ def _leg_acceleration(n, l, Bd, Bdd):
 
 
 @_jitable
+def _ball_accelerations(Cdd, alpha, rho, ww):
+    """B_i'' = C'' + alpha x rho_i + w x (w x rho_i) of the three legs (m/s^2, base frame), with
+    the angular acceleration alpha and ``ww_i = w x (w x rho_i)``."""
+    return (
+        _add(Cdd, _add(_cross(alpha, rho[0]), ww[0])),
+        _add(Cdd, _add(_cross(alpha, rho[1]), ww[1])),
+        _add(Cdd, _add(_cross(alpha, rho[2]), ww[2])),
+    )
+
+
+@_jitable
 def _put(out, k, oi, v):
     for j in range(len(v)):
         out[k + j, oi] = v[j]
@@ -515,18 +526,90 @@ def _reduced(Mx, bx, Jxi, Jd):
     return Mt, Vt
 
 
-def _fill(par, pi, pos, vel, frc, si, mode, flags, out, oi):
-    """Every per-state quantity of state ``si`` with parameters ``pi``, written to ``out[:, oi]``.
+class _Pose(NamedTuple):
+    """A pose and what depends on it alone (one state, or arrays of states on the numpy path).
 
-    mode MODE_POSE: pos = q (6), vel = S (3); MODE_TASK: pos = x (3), vel = x_dot (3);
-    MODE_QD: pos = q, vel = q_dot (6, need not be tangent to the manifold). frc: leg forces F
-    (FORWARD), commanded accelerations (INVERSE: x'' in MODE_TASK, S' otherwise) or q'' (LACC).
+    ``C = (Xc, Yc, Zc)`` the platform centre (m, base frame); ``eul = (phi, theta, psi)``
+    (rad, x-y-z Euler angles); ``trig = (cos phi, sin phi, cos theta, sin theta, cos psi,
+    sin psi)``; ``T`` the rotation (body -> base), ``E`` (omega = E eul', base frame) and
+    ``Eb`` (omega_b = E_b eul', body frame) as tuples of rows; ``zero`` a 0 of the state's
+    type (``0.0 * Zc``: an array on the numpy path).
     """
-    R = par[pi, 0]
-    r = par[pi, 1]
-    mp = par[pi, 2]
-    Iv = (par[pi, 3], par[pi, 4], par[pi, 5])
-    g = par[pi, 6]
+
+    C: Any
+    eul: Any
+    trig: Any
+    T: Any
+    E: Any
+    Eb: Any
+    zero: Any
+
+
+class _Legs(NamedTuple):
+    """The legs at a pose, tuples over the legs i = 1, 2, 3 (base frame, m).
+
+    ``rho_i = T b_i``, the ball joints ``B_i = C + rho_i``, ``L_i = B_i - P_i``, the lengths
+    ``l_i = |L_i|``, the unit vectors ``n_i = L_i / l_i``, the revolute axes ``u_i`` (normals
+    of the legs' planes) and the plane residuals ``res_i = u_i . B_i``.
+    """
+
+    rho: Any
+    B: Any
+    L: Any
+    l: Any
+    n: Any
+    u: Any
+    res: Any
+
+
+class _Jacobians(NamedTuple):
+    """The velocity maps at a pose, columns split into y = (Xc, Yc, psi) and x = (phi, theta,
+    Zc) (m for lengths, rad for angles).
+
+    Per leg: ``we_i = E^T (rho_i x n_i)`` and ``ae_i = E^T (rho_i x u_i)``, the angle columns of
+    the rows of W = dl/dq and of the plane constraints; ``Wy``, ``Wx`` the y and x columns of
+    W; ``Ayi`` the inverse of the plane constraints' y columns; ``Qy = dy/dx``; ``Jx = dl/dx``, ``Jxi`` its inverse, ``detJ`` its determinant.
+    """
+
+    we: Any
+    ae: Any
+    Wy: Any
+    Wx: Any
+    Ayi: Any
+    Qy: Any
+    Jx: Any
+    Jxi: Any
+    detJ: Any
+
+
+class _Motion(NamedTuple):
+    """The velocities at a state and the velocity-product accelerations (base frame, SI).
+
+    ``xd = x'``, ``yd = y' = (Xc', Yc', psi')``, ``S = l'`` as the mode gives or implies it
+    (m/s); ``w``, ``wb`` the angular velocity in the base and the body frame (rad/s); ``a0 =
+    E_dot eul'`` (rad/s^2); per leg ``Bd_i = B_i'`` (m/s), ``ww_i = w x (w x rho_i)``,
+    ``Bdd0_i = B_i''`` at x'' = 0 (m/s^2) and ``Sb_i = n_i . B_i'`` (m/s); ``cy = (Xc'', Yc'',
+    psi'')`` at x'' = 0; ``Jd = J_x_dot x_dot`` (m/s^2).
+    """
+
+    xd: Any
+    yd: Any
+    S: Any
+    w: Any
+    wb: Any
+    a0: Any
+    Bd: Any
+    ww: Any
+    Bdd0: Any
+    Sb: Any
+    cy: Any
+    Jd: Any
+
+
+@_jitable
+def _pose(r, pos, si, mode):
+    """The :class:`_Pose` of state ``si``: q = pos[si] (6), or with MODE_TASK x = pos[si] (3)
+    and the dependent coordinates of eqs. (8)-(10) (platform radius ``r``, m)."""
     if mode == MODE_TASK:
         phi = pos[si, 0]
         th = pos[si, 1]
@@ -557,11 +640,15 @@ def _fill(par, pi, pos, vel, frc, si, mode, flags, out, oi):
         T = rotation_rows(cf, sf, ct, st, cp, sp)
     E = euler_rate_rows(cf, sf, ct, st)
     Eb = body_rate_rows(ct, st, cp, sp)
-    C = (Xc, Yc, Zc)
-    z0 = 0.0 * Zc
-    one = 1.0 + z0
+    trig = (cf, sf, ct, st, cp, sp)
+    return _Pose((Xc, Yc, Zc), (phi, th, psi), trig, T, E, Eb, 0.0 * Zc)
 
-    # ---- legs: rho_i = T b_i, B_i, L_i, l_i, n_i; W rows and plane rows -------------------
+
+@_jitable
+def _legs(R, r, pose):
+    """The :class:`_Legs` at ``pose`` (base radius ``R``, platform radius ``r``, m)."""
+    T = pose.T
+    z0 = pose.zero
     rho0 = _scale(r, (T[0][0], T[1][0], T[2][0]))
     rho1 = _scale(
         r,
@@ -579,10 +666,9 @@ def _fill(par, pi, pos, vel, frc, si, mode, flags, out, oi):
             _CA[2] * T[2][0] + _SA[2] * T[2][1],
         ),
     )
-    rho = (rho0, rho1, rho2)
-    B0 = _add(C, rho0)
-    B1 = _add(C, rho1)
-    B2 = _add(C, rho2)
+    B0 = _add(pose.C, rho0)
+    B1 = _add(pose.C, rho1)
+    B2 = _add(pose.C, rho2)
     Lv = (
         (B0[0] - R * _CA[0], B0[1] - R * _SA[0], B0[2]),
         (B1[0] - R * _CA[1], B1[1] - R * _SA[1], B1[2]),
@@ -596,9 +682,28 @@ def _fill(par, pi, pos, vel, frc, si, mode, flags, out, oi):
         (-_SA[2] + z0, _CA[2] + z0, z0),
     )
     res = (_dot(u[0], B0), _dot(u[1], B1), _dot(u[2], B2))
-    we = (_mtv(E, _cross(rho0, n[0])), _mtv(E, _cross(rho1, n[1])), _mtv(E, _cross(rho2, n[2])))
-    ae = (_mtv(E, _cross(rho0, u[0])), _mtv(E, _cross(rho1, u[1])), _mtv(E, _cross(rho2, u[2])))
-    # columns split into y = (Xc, Yc, psi) and x = (phi, theta, Zc)
+    return _Legs((rho0, rho1, rho2), (B0, B1, B2), Lv, l, n, u, res)
+
+
+@_jitable
+def _jacobians(pose, legs):
+    """The :class:`_Jacobians` at ``pose``: W = dl/dq (eq. 14, Euler-angle rates), the plane
+    constraints' rows, dq/dx by eliminating y with the constraints, and J_x = dl/dx."""
+    E = pose.E
+    rho = legs.rho
+    n = legs.n
+    u = legs.u
+    z0 = pose.zero
+    we = (
+        _mtv(E, _cross(rho[0], n[0])),
+        _mtv(E, _cross(rho[1], n[1])),
+        _mtv(E, _cross(rho[2], n[2])),
+    )
+    ae = (
+        _mtv(E, _cross(rho[0], u[0])),
+        _mtv(E, _cross(rho[1], u[1])),
+        _mtv(E, _cross(rho[2], u[2])),
+    )
     Ay = ((u[0][0], u[0][1], ae[0][2]), (u[1][0], u[1][1], ae[1][2]), (u[2][0], u[2][1], ae[2][2]))
     Ax = ((ae[0][0], ae[0][1], z0), (ae[1][0], ae[1][1], z0), (ae[2][0], ae[2][1], z0))
     Wy = ((n[0][0], n[0][1], we[0][2]), (n[1][0], n[1][1], we[1][2]), (n[2][0], n[2][1], we[2][2]))
@@ -613,46 +718,64 @@ def _fill(par, pi, pos, vel, frc, si, mode, flags, out, oi):
     WyQ = _mm(Wy, Qy)
     Jx = (_add(Wx[0], WyQ[0]), _add(Wx[1], WyQ[1]), _add(Wx[2], WyQ[2]))  # J_x = dl/dx
     Jxi, detJ = _inv3(Jx)
+    return _Jacobians(we, ae, Wy, Wx, Ayi, Qy, Jx, Jxi, detJ)
 
-    # ---- velocities ----------------------------------------------------------------------
+
+@_jitable
+def _pose_maps(Qy, z0):
+    """(dC/dx, d eul/dx), the rows of Q = dq/dx, from dy/dx (``z0`` a 0 of the state's type)."""
+    one = 1.0 + z0
+    return (Qy[0], Qy[1], (z0, z0, one)), ((one, z0, z0), (z0, one, z0), Qy[2])
+
+
+@_jitable
+def _rates(vel, si, mode, jac):
+    """(x', y', l') of state ``si`` from ``vel[si]``: x' (MODE_TASK), l' = S (MODE_POSE) or
+    q' (MODE_QD, taken as given; l' = W q' then)."""
     if mode == MODE_TASK:
         xd = (vel[si, 0], vel[si, 1], vel[si, 2])
-        S = _mv(Jx, xd)
-        yd = _mv(Qy, xd)
+        S = _mv(jac.Jx, xd)
+        yd = _mv(jac.Qy, xd)
     elif mode == MODE_POSE:
         S = (vel[si, 0], vel[si, 1], vel[si, 2])
-        xd = _mv(Jxi, S)
-        yd = _mv(Qy, xd)
+        xd = _mv(jac.Jxi, S)
+        yd = _mv(jac.Qy, xd)
     else:
         xd = (vel[si, 3], vel[si, 4], vel[si, 2])
         yd = (vel[si, 0], vel[si, 1], vel[si, 5])
-        S = _add(_mv(Wy, yd), _mv(Wx, xd))
-    fd = xd[0]
-    td = xd[1]
-    pd = yd[2]
-    eul_d = (fd, td, pd)
+        S = _add(_mv(jac.Wy, yd), _mv(jac.Wx, xd))
+    return xd, yd, S
+
+
+@_jitable
+def _motion(vel, si, mode, pose, legs, jac):
+    """The :class:`_Motion` of state ``si``: the rates, the ball joints' velocities and their
+    accelerations at x'' = 0 (the constraints' y'' solved for, eqs. 16-18 corrected)."""
+    E = pose.E
+    rho = legs.rho
+    n = legs.n
+    l = legs.l
+    u = legs.u
+    xd, yd, S = _rates(vel, si, mode, jac)
+    eul_d = (xd[0], xd[1], yd[2])
     Cd = (yd[0], yd[1], xd[2])
     w = _mv(E, eul_d)
-    wb = _mv(Eb, eul_d)
-    a0 = euler_rate_bias_terms(cf, sf, ct, st, fd, td, pd)
-    wr = (_cross(w, rho0), _cross(w, rho1), _cross(w, rho2))
+    wb = _mv(pose.Eb, eul_d)
+    cf, sf, ct, st, _, _ = pose.trig
+    a0 = euler_rate_bias_terms(cf, sf, ct, st, xd[0], xd[1], yd[2])
+    wr = (_cross(w, rho[0]), _cross(w, rho[1]), _cross(w, rho[2]))
     Bd = (_add(Cd, wr[0]), _add(Cd, wr[1]), _add(Cd, wr[2]))
     ww = (_cross(w, wr[0]), _cross(w, wr[1]), _cross(w, wr[2]))
     acc0 = (
-        _add(_cross(a0, rho0), ww[0]),
-        _add(_cross(a0, rho1), ww[1]),
-        _add(_cross(a0, rho2), ww[2]),
+        _add(_cross(a0, rho[0]), ww[0]),
+        _add(_cross(a0, rho[1]), ww[1]),
+        _add(_cross(a0, rho[2]), ww[2]),
     )
     bA = (_dot(u[0], acc0[0]), _dot(u[1], acc0[1]), _dot(u[2], acc0[2]))
-    cy0 = _mv(Ayi, bA)
+    cy0 = _mv(jac.Ayi, bA)
     cy = (-cy0[0], -cy0[1], -cy0[2])  # (Xc'', Yc'', psi'') at x'' = 0
     alpha0 = (a0[0] + E[0][2] * cy[2], a0[1] + E[1][2] * cy[2], a0[2] + E[2][2] * cy[2])
-    ct0 = (cy[0], cy[1], z0)
-    Bdd0 = (
-        _add(ct0, _add(_cross(alpha0, rho0), ww[0])),
-        _add(ct0, _add(_cross(alpha0, rho1), ww[1])),
-        _add(ct0, _add(_cross(alpha0, rho2), ww[2])),
-    )
+    Bdd0 = _ball_accelerations((cy[0], cy[1], pose.zero), alpha0, rho, ww)
     Sb = (_dot(n[0], Bd[0]), _dot(n[1], Bd[1]), _dot(n[2], Bd[2]))
     # J_x_dot x_dot = l'' at x'' = 0 = B'' . n + (|B'|^2 - (B' . n)^2) / l (eqs. 16-18 fixed)
     Jd = (
@@ -660,11 +783,19 @@ def _fill(par, pi, pos, vel, frc, si, mode, flags, out, oi):
         _leg_acceleration(n[1], l[1], Bd[1], Bdd0[1]),
         _leg_acceleration(n[2], l[2], Bd[2], Bdd0[2]),
     )
+    return _Motion(xd, yd, S, w, wb, a0, Bd, ww, Bdd0, Sb, cy, Jd)
 
-    # ---- dynamics: M = blockdiag(m I, Eb^T I Eb), V = [m g e_z, Eb^T (I Eb' eul' + wb x I wb)],
-    # in task space: Mx = Q^T M Q, bx = Q^T (M q''(x''=0) + V) --------------------------------
-    Qt = (Qy[0], Qy[1], (z0, z0, one))  # dC/dx
-    Qr = ((one, z0, z0), (z0, one, z0), Qy[2])  # d eul/dx
+
+@_jitable
+def _task_terms(par, pi, T, Eb, z0, Qy, a0, wb, cy):
+    """The platform's task-space model ``Mx x'' + bx = J_x^T F`` (massless legs), with
+    M = blockdiag(m_p I, E_b^T I E_b), V = [m_p g e_z, E_b^T (I E_b' eul' + w_b x I w_b)]:
+    ``Mx = Q^T M Q``, ``bx = Q^T (M q''(x'' = 0) + V)`` (Q = dq/dx). Also ``tau0 = I E_b' eul' +
+    w_b x I w_b`` (N m, body frame), the rotational part of V being ``E_b^T tau0``."""
+    mp = par[pi, 2]
+    Iv = (par[pi, 3], par[pi, 4], par[pi, 5])
+    g = par[pi, 6]
+    Qt, Qr = _pose_maps(Qy, z0)
     EbQ = _mm(Eb, Qr)  # omega_b = EbQ x_dot
     QtT = _tr(Qt)
     EbQT = _tr(EbQ)
@@ -701,150 +832,213 @@ def _fill(par, pi, pos, vel, frc, si, mode, flags, out, oi):
     )
     ft = (mp * cy[0], mp * cy[1], mp * g)
     bx = _add(_mv(QtT, ft), _mv(EbQT, tau))
-    if flags & _LEGS:
-        Mx, bx = _leg_terms(par, pi, g, Mx, bx, l, n, rho, u, Bd, Bdd0, Sb, Jx, Jd, Qt, _mm(E, Qr))
-    Mt, Vt = _reduced(Mx, bx, Jxi, Jd)
+    tau0 = (Iv[0] * ab0[0] + cw[0], Iv[1] * ab0[1] + cw[1], Iv[2] * ab0[2] + cw[2])
+    return Mx, bx, tau0
 
-    # ---- outputs -------------------------------------------------------------------------
-    _put(out, O_RES, oi, res)
-    out[O_DEN, oi] = cf + ct
-    out[O_DET, oi] = detJ
-    _put(out, O_L, oi, l)
+
+def _fill(par, pi, pos, vel, frc, si, mode, flags, out, oi):
+    """Every per-state quantity of state ``si`` with parameters ``pi``, written to ``out[:, oi]``.
+
+    mode MODE_POSE: pos = q (6), vel = S (3); MODE_TASK: pos = x (3), vel = x_dot (3);
+    MODE_QD: pos = q, vel = q_dot (6, need not be tangent to the manifold). frc: leg forces F
+    (FORWARD), commanded accelerations (INVERSE: x'' in MODE_TASK, S' otherwise) or q'' (LACC).
+    The steps: pose, legs, velocity maps, motion, the platform's task-space model (plus the
+    legs' terms), the reduced model; then the requested groups are written.
+    """
+    pose = _pose(par[pi, 1], pos, si, mode)
+    legs = _legs(par[pi, 0], par[pi, 1], pose)
+    jac = _jacobians(pose, legs)
+    mot = _motion(vel, si, mode, pose, legs, jac)
+    Mx, bx, tau0 = _task_terms(par, pi, pose.T, pose.Eb, pose.zero, jac.Qy, mot.a0, mot.wb, mot.cy)
+    if flags & _LEGS:
+        Mx, bx = _leg_terms(par, pi, Mx, bx, pose, legs, jac, mot)
+    Mt, Vt = _reduced(Mx, bx, jac.Jxi, mot.Jd)
+
+    _put(out, O_RES, oi, legs.res)
+    out[O_DEN, oi] = pose.trig[0] + pose.trig[2]
+    out[O_DET, oi] = jac.detJ
+    _put(out, O_L, oi, legs.l)
     if flags & POSE:
-        _put(out, O_Q, oi, (Xc, Yc, Zc, phi, th, psi))
-        _put(out, O_QD, oi, (yd[0], yd[1], xd[2], fd, td, pd))
-        _put(out, O_X, oi, (phi, th, Zc))
-        _put(out, O_XD, oi, xd)
-        _put(out, O_S, oi, Sb if mode == MODE_QD else S)
+        S = mot.Sb if mode == MODE_QD else mot.S
+        _put_pose(out, oi, pose.C, pose.eul, mot.xd, mot.yd, S)
     if flags & TASK:
-        _put33(out, O_JX, oi, Jx)
-        _put33(out, O_JXI, oi, Jxi)
-        _put(out, O_JD, oi, Jd)
-        _put33(out, O_MX, oi, Mx)
-        _put(out, O_BX, oi, bx)
-        _put33(out, O_MT, oi, Mt)
-        _put(out, O_VT, oi, Vt)
+        _put_task(out, oi, jac.Jx, jac.Jxi, mot.Jd, Mx, bx, Mt, Vt)
     if flags & FORWARD:
-        F = (frc[si, 0], frc[si, 1], frc[si, 2])
-        Mti, _ = _inv3(Mt)
-        rhs = _sub(F, Vt)
-        Sdd = _mv(Mti, rhs)
-        Sdd = _add(Sdd, _mv(Mti, _sub(rhs, _mv(Mt, Sdd))))  # one refinement step
-        _put(out, O_SDD, oi, Sdd)
-        _put(out, O_XDD, oi, _mv(Jxi, _sub(Sdd, Jd)))
-        _put(out, O_F, oi, F)
+        _put_forward(out, oi, frc, si, jac.Jxi, mot.Jd, Mt, Vt)
     elif flags & INVERSE:
-        acc = (frc[si, 0], frc[si, 1], frc[si, 2])
-        if mode == MODE_TASK:
-            xdd = acc
-            Sdd = _add(_mv(Jx, xdd), Jd)  # S' = J_x x'' + J_x_dot x_dot
-        else:
-            Sdd = acc
-            xdd = _mv(Jxi, _sub(Sdd, Jd))
-        _put(out, O_SDD, oi, Sdd)
-        _put(out, O_XDD, oi, xdd)
-        _put(out, O_F, oi, _add(_mv(Mt, Sdd), Vt))  # eq. (36)
+        _put_inverse(out, oi, frc, si, mode, jac.Jx, jac.Jxi, mot.Jd, Mt, Vt)
     if flags & LACC:
         # leg accelerations for a given q'' (6): B'' = C'' + alpha x rho + w x (w x rho)
-        eul_dd = (frc[si, 3], frc[si, 4], frc[si, 5])
-        alpha = _add(_mv(E, eul_dd), a0)
-        Cdd = (frc[si, 0], frc[si, 1], frc[si, 2])
-        Bdd = (
-            _add(Cdd, _add(_cross(alpha, rho0), ww[0])),
-            _add(Cdd, _add(_cross(alpha, rho1), ww[1])),
-            _add(Cdd, _add(_cross(alpha, rho2), ww[2])),
-        )
-        _put(
-            out,
-            O_LDD,
-            oi,
-            (
-                _leg_acceleration(n[0], l[0], Bd[0], Bdd[0]),
-                _leg_acceleration(n[1], l[1], Bd[1], Bdd[1]),
-                _leg_acceleration(n[2], l[2], Bd[2], Bdd[2]),
-            ),
-        )
-        _put33(out, O_BDDL, oi, Bdd)
+        alpha = _add(_mv(pose.E, (frc[si, 3], frc[si, 4], frc[si, 5])), mot.a0)
+        Bdd = _ball_accelerations((frc[si, 0], frc[si, 1], frc[si, 2]), alpha, legs.rho, mot.ww)
+        _put_leg_accelerations(out, oi, legs.n, legs.l, mot.Bd, Bdd)
     if flags & (COND | ALL):
-        cb, Npx, Npy = _paper_inverse(r, cf, sf, ct, st, cp, sp, we, Wy, Wx)
+        cb, Npx, Npy = _paper_inverse(par[pi, 1], pose.trig, jac.we, jac.Wy, jac.Wx)
         out[O_COND, oi] = cb
-    if flags & ALL:
-        _put33(out, O_T, oi, T)
-        _put33(out, O_E, oi, E)
-        _put33(out, O_EB, oi, Eb)
-        _put33(out, O_RHO, oi, rho)
-        _put33(out, O_B, oi, (B0, B1, B2))
-        _put33(out, O_LV, oi, Lv)
-        _put33(out, O_N3, oi, n)
-        _put33(out, O_BD, oi, Bd)
-        _put33(
-            out,
-            O_NDOT,
-            oi,
-            (
-                _scale(1.0 / l[0], _sub(Bd[0], _scale(Sb[0], n[0]))),
-                _scale(1.0 / l[1], _sub(Bd[1], _scale(Sb[1], n[1]))),
-                _scale(1.0 / l[2], _sub(Bd[2], _scale(Sb[2], n[2]))),
-            ),
-        )
-        _put33(out, O_BDD0, oi, Bdd0)
-        for i in range(3):
-            _put(out, O_W + 6 * i, oi, n[i])
-            _put(out, O_W + 6 * i + 3, oi, we[i])
-            _put(out, O_AP + 6 * i, oi, u[i])
-            _put(out, O_AP + 6 * i + 3, oi, ae[i])
-        a25 = ((cf + ct) ** 2 + sf * sf * st * st) / (1.0 + cf * ct)
-        _put(
-            out,
-            O_AC,
-            oi,
-            (
-                -2.0 + z0,
-                z0,
-                z0,
-                r * (cf * st * sp + sf * cp),
-                r * (sf * ct * sp - st * cp),
-                r * (sf * st * cp + sp * (cf - ct)),
-            ),
-        )
-        _put(out, O_AC + 6, oi, (z0, one, z0, z0, r * st * sp, -r * ct * cp))
-        _put(out, O_AC + 12, oi, (z0, z0, z0, st, sf, a25))
-        # rows in q order (Xc, Yc, Zc, phi, theta, psi) of Q = dq/dx and N = Q J_x^-1
-        _put33(out, O_QQ, oi, (Qy[0], Qy[1], (z0, z0, one)))
-        _put33(out, O_QQ + 9, oi, ((one, z0, z0), (z0, one, z0), Qy[2]))
-        # N: the first three columns of the inverse of the paper's J^-1, as eq. (26) defines it
-        _put33(out, O_NN, oi, (Npy[0], Npy[1], Npx[2]))
-        _put33(out, O_NN + 9, oi, (Npx[0], Npx[1], Npy[2]))
-        # N_dot S = q''(S' = 0) = q''(x'' = 0) - N J_x_dot x_dot
-        zx = _mv(Jxi, Jd)
-        zy = _mv(Qy, zx)
-        NdS = (cy[0] - zy[0], cy[1] - zy[1], -zx[2], -zx[0], -zx[1], cy[2] - zy[2])
-        _put(out, O_NDS, oi, NdS)
-        # B_i'' at S' = 0 (q'' = N_dot S): C'' + alpha x rho_i + w x (w x rho_i)
-        aS = _add(_mv(E, (NdS[3], NdS[4], NdS[5])), a0)
-        CS = (NdS[0], NdS[1], NdS[2])
-        _put33(
-            out,
-            O_BDDS,
-            oi,
-            (
-                _add(CS, _add(_cross(aS, rho0), ww[0])),
-                _add(CS, _add(_cross(aS, rho1), ww[1])),
-                _add(CS, _add(_cross(aS, rho2), ww[2])),
-            ),
-        )
-        _put(out, O_QDD0, oi, (cy[0], cy[1], z0, z0, z0, cy[2]))
-        IEb = (_scale(Iv[0], Eb[0]), _scale(Iv[1], Eb[1]), _scale(Iv[2], Eb[2]))
-        _put33(out, O_MR, oi, _mm(_tr(Eb), IEb))
-        tau0 = (Iv[0] * ab0[0] + cw[0], Iv[1] * ab0[1] + cw[1], Iv[2] * ab0[2] + cw[2])
-        _put(out, O_V, oi, (z0, z0, mp * g + z0))
-        _put(out, O_V + 3, oi, _mtv(Eb, tau0))
-        _put(out, O_W3, oi, w)
-        _put(out, O_WB, oi, wb)
+        if flags & ALL:
+            _put_frames(out, oi, pose, legs, mot.Bd, mot.Sb, mot.Bdd0)
+            _put_constraints(out, oi, par[pi, 1], pose, legs, jac.we, jac.ae)
+            _put_maps(out, oi, _pose_maps(jac.Qy, pose.zero), Npx, Npy)
+            _put_bias(out, oi, par, pi, pose, mot, jac.Jxi, jac.Qy, legs.rho, tau0)
 
 
 @_jitable
-def _leg_terms(par, pi, g, Mx, bx, l, n, rho, u, Bd, Bdd0, S, Jx, Jd, Qt, QrE):
+def _put_pose(out, oi, C, eul, xd, yd, S):
+    """POSE: q = (C, eul), q' (Euler-angle rates) from x' and y', x, x' and S."""
+    Xc, Yc, Zc = C
+    phi, th, psi = eul
+    _put(out, O_Q, oi, (Xc, Yc, Zc, phi, th, psi))
+    _put(out, O_QD, oi, (yd[0], yd[1], xd[2], xd[0], xd[1], yd[2]))
+    _put(out, O_X, oi, (phi, th, Zc))
+    _put(out, O_XD, oi, xd)
+    _put(out, O_S, oi, S)
+
+
+@_jitable
+def _put_task(out, oi, Jx, Jxi, Jd, Mx, bx, Mt, Vt):
+    """TASK: J_x, J_x^-1, J_x_dot x_dot, the task-space Mx, bx and the reduced M~, V~."""
+    _put33(out, O_JX, oi, Jx)
+    _put33(out, O_JXI, oi, Jxi)
+    _put(out, O_JD, oi, Jd)
+    _put33(out, O_MX, oi, Mx)
+    _put(out, O_BX, oi, bx)
+    _put33(out, O_MT, oi, Mt)
+    _put(out, O_VT, oi, Vt)
+
+
+@_jitable
+def _put_forward(out, oi, frc, si, Jxi, Jd, Mt, Vt):
+    """FORWARD: S' = M~^-1 (F - V~) (one refinement step), x'' = J_x^-1 (S' - J_x_dot x_dot)
+    for the leg forces F = frc[si] (N)."""
+    F = (frc[si, 0], frc[si, 1], frc[si, 2])
+    Mti, _ = _inv3(Mt)
+    rhs = _sub(F, Vt)
+    Sdd = _mv(Mti, rhs)
+    Sdd = _add(Sdd, _mv(Mti, _sub(rhs, _mv(Mt, Sdd))))  # one refinement step
+    _put(out, O_SDD, oi, Sdd)
+    _put(out, O_XDD, oi, _mv(Jxi, _sub(Sdd, Jd)))
+    _put(out, O_F, oi, F)
+
+
+@_jitable
+def _put_inverse(out, oi, frc, si, mode, Jx, Jxi, Jd, Mt, Vt):
+    """INVERSE: F = M~ S' + V~ (eq. 36) for the commanded frc[si]: x'' in MODE_TASK, else S'."""
+    acc = (frc[si, 0], frc[si, 1], frc[si, 2])
+    if mode == MODE_TASK:
+        xdd = acc
+        Sdd = _add(_mv(Jx, xdd), Jd)  # S' = J_x x'' + J_x_dot x_dot
+    else:
+        Sdd = acc
+        xdd = _mv(Jxi, _sub(Sdd, Jd))
+    _put(out, O_SDD, oi, Sdd)
+    _put(out, O_XDD, oi, xdd)
+    _put(out, O_F, oi, _add(_mv(Mt, Sdd), Vt))  # eq. (36)
+
+
+@_jitable
+def _put_leg_accelerations(out, oi, n, l, Bd, Bdd):
+    """LACC: the ball joints' accelerations B_i'' and the legs' l_i'' (m/s^2)."""
+    lacc = (
+        _leg_acceleration(n[0], l[0], Bd[0], Bdd[0]),
+        _leg_acceleration(n[1], l[1], Bd[1], Bdd[1]),
+        _leg_acceleration(n[2], l[2], Bd[2], Bdd[2]),
+    )
+    _put(out, O_LDD, oi, lacc)
+    _put33(out, O_BDDL, oi, Bdd)
+
+
+@_jitable
+def _put_frames(out, oi, pose, legs, Bd, Sb, Bdd0):
+    """ALL, the frames and the legs: T, E, E_b, rho, B, L, n, B', n' = (B' - (B' . n) n) / l
+    and B'' at x'' = 0."""
+    l = legs.l
+    n = legs.n
+    _put33(out, O_T, oi, pose.T)
+    _put33(out, O_E, oi, pose.E)
+    _put33(out, O_EB, oi, pose.Eb)
+    _put33(out, O_RHO, oi, legs.rho)
+    _put33(out, O_B, oi, legs.B)
+    _put33(out, O_LV, oi, legs.L)
+    _put33(out, O_N3, oi, n)
+    _put33(out, O_BD, oi, Bd)
+    n_dot = (
+        _scale(1.0 / l[0], _sub(Bd[0], _scale(Sb[0], n[0]))),
+        _scale(1.0 / l[1], _sub(Bd[1], _scale(Sb[1], n[1]))),
+        _scale(1.0 / l[2], _sub(Bd[2], _scale(Sb[2], n[2]))),
+    )
+    _put33(out, O_NDOT, oi, n_dot)
+    _put33(out, O_BDD0, oi, Bdd0)
+
+
+@_jitable
+def _put_constraints(out, oi, r, pose, legs, we, ae):
+    """ALL, the constraint rows: W (eq. 14), the plane rows, and the paper's rows 4-6 of
+    eq. (15) (platform radius ``r``, m), columns in q order (Xc, Yc, Zc, phi, theta, psi)."""
+    cf, sf, ct, st, cp, sp = pose.trig
+    z0 = pose.zero
+    one = 1.0 + z0
+    for i in range(3):
+        _put(out, O_W + 6 * i, oi, legs.n[i])
+        _put(out, O_W + 6 * i + 3, oi, we[i])
+        _put(out, O_AP + 6 * i, oi, legs.u[i])
+        _put(out, O_AP + 6 * i + 3, oi, ae[i])
+    a25 = ((cf + ct) ** 2 + sf * sf * st * st) / (1.0 + cf * ct)
+    _put(
+        out,
+        O_AC,
+        oi,
+        (
+            -2.0 + z0,
+            z0,
+            z0,
+            r * (cf * st * sp + sf * cp),
+            r * (sf * ct * sp - st * cp),
+            r * (sf * st * cp + sp * (cf - ct)),
+        ),
+    )
+    _put(out, O_AC + 6, oi, (z0, one, z0, z0, r * st * sp, -r * ct * cp))
+    _put(out, O_AC + 12, oi, (z0, z0, z0, st, sf, a25))
+
+
+@_jitable
+def _put_maps(out, oi, Q, Npx, Npy):
+    """ALL, Q = dq/dx (``Q = (dC/dx, d eul/dx)``) and N (rows x ``Npx`` and y ``Npy`` of the
+    paper's J, see :func:`_paper_inverse`), rows in q order (Xc, Yc, Zc, phi, theta, psi)."""
+    _put33(out, O_QQ, oi, Q[0])
+    _put33(out, O_QQ + 9, oi, Q[1])
+    # N: the first three columns of the inverse of the paper's J^-1, as eq. (26) defines it
+    _put33(out, O_NN, oi, (Npy[0], Npy[1], Npx[2]))
+    _put33(out, O_NN + 9, oi, (Npx[0], Npx[1], Npy[2]))
+
+
+@_jitable
+def _put_bias(out, oi, par, pi, pose, mot, Jxi, Qy, rho, tau0):
+    """ALL, the accelerations at zero input and the 6-D model: N_dot S, B_i'' at S' = 0,
+    q'' at x'' = 0, omega, omega_b, E_b^T I E_b and V (eq. 23; ``tau0`` from
+    :func:`_task_terms`)."""
+    Iv = (par[pi, 3], par[pi, 4], par[pi, 5])
+    z0 = pose.zero
+    cy = mot.cy
+    Eb = pose.Eb
+    # N_dot S = q''(S' = 0) = q''(x'' = 0) - N J_x_dot x_dot
+    zx = _mv(Jxi, mot.Jd)
+    zy = _mv(Qy, zx)
+    NdS = (cy[0] - zy[0], cy[1] - zy[1], -zx[2], -zx[0], -zx[1], cy[2] - zy[2])
+    _put(out, O_NDS, oi, NdS)
+    # B_i'' at S' = 0 (q'' = N_dot S)
+    aS = _add(_mv(pose.E, (NdS[3], NdS[4], NdS[5])), mot.a0)
+    _put33(out, O_BDDS, oi, _ball_accelerations((NdS[0], NdS[1], NdS[2]), aS, rho, mot.ww))
+    _put(out, O_QDD0, oi, (cy[0], cy[1], z0, z0, z0, cy[2]))
+    _put(out, O_W3, oi, mot.w)
+    _put(out, O_WB, oi, mot.wb)
+    IEb = (_scale(Iv[0], Eb[0]), _scale(Iv[1], Eb[1]), _scale(Iv[2], Eb[2]))
+    _put33(out, O_MR, oi, _mm(_tr(Eb), IEb))
+    _put(out, O_V, oi, (z0, z0, par[pi, 2] * par[pi, 6] + z0))
+    _put(out, O_V + 3, oi, _mtv(Eb, tau0))
+
+
+@_jitable
+def _leg_terms(par, pi, Mx, bx, pose, legs, jac, mot):
     """``Mx + Mx_leg``, ``bx + bx_leg``: the legs with mass (``rps3_mj.model.legs``) in task
     space. Leg i's Lagrange equations in its own (beta_i, l_i), mapped by virtual power with
     ``beta' = G_i x'``, ``G_i = (Qt^T e_i + (E Qr)^T (rho_i x e_i)) / l_i`` (``e_i = t_i x n_i``,
@@ -852,6 +1046,18 @@ def _leg_terms(par, pi, g, Mx, bx, l, n, rho, u, Bd, Bdd0, S, Jx, Jd, Qt, QrE):
     ``Mx_leg = sum_i J(l_i) G_i G_i^T + m_r J_i J_i^T``,
     ``bx_leg = sum_i G_i Q_beta,i + J_i (m_r l''_0,i + Q_l,i)`` with ``l''_0 = J_x_dot x'`` and
     ``beta''_0 = (e_i . B_i''|x''=0 - 2 beta_i' l_i') / l_i`` in Q_beta (legs.py docstring)."""
+    g = par[pi, 6]
+    l = legs.l
+    n = legs.n
+    rho = legs.rho
+    u = legs.u
+    Bd = mot.Bd
+    Bdd0 = mot.Bdd0
+    S = mot.Sb
+    Jx = jac.Jx
+    Jd = mot.Jd
+    Qt, Qr = _pose_maps(jac.Qy, pose.zero)
+    QrE = _mm(pose.E, Qr)
     mc = par[pi, 7]
     dc = par[pi, 8]
     Ic = par[pi, 9]
@@ -885,7 +1091,7 @@ def _leg_terms(par, pi, g, Mx, bx, l, n, rho, u, Bd, Bdd0, S, Jx, Jd, Qt, QrE):
 
 
 @_jitable
-def _paper_inverse(r, cf, sf, ct, st, cp, sp, we, Wy, Wx):
+def _paper_inverse(r, trig, we, Wy, Wx):
     """The inverse J of the paper's J^-1 (eq. 15) from its block structure.
 
     Returns (cond_F, N_x, N_y): the Frobenius condition number of J^-1 with the angle columns
@@ -896,6 +1102,7 @@ def _paper_inverse(r, cf, sf, ct, st, cp, sp, we, Wy, Wx):
     ``J' = W_x - W_y K A'_x``: rows y of the inverse ``[-K A'_x J'^-1, K + K A'_x J'^-1 W_y K]``,
     rows x ``[J'^-1, -J'^-1 W_y K]``.
     """
+    cf, sf, ct, st, cp, sp = trig
     a03 = r * (cf * st * sp + sf * cp)
     a04 = r * (sf * ct * sp - st * cp)
     a05 = r * (sf * st * cp + sp * (cf - ct))
@@ -996,7 +1203,10 @@ def register_jitables() -> None:
 
     from rps3_mj.model import jit
 
-    jit.register(_JITABLE)
+    # LLVM inlines the helpers (the kernel's steps among them) into the one compiled kernel:
+    # as calls they passed their records of tuples field by field (the hot batch ~1.6x
+    # slower, measured); inlined by numba (IR level) they doubled the compile time
+    jit.register(_JITABLE, llvm_inline=True)
     with _DISPATCHER_LOCK:
         if fill_kernel is _fill:
             fill_kernel = numba.njit(

@@ -58,7 +58,9 @@ def source_digest(modules: Sequence[ModuleType]) -> int:
 _REGISTERED: set[Callable[..., Any]] = set()
 
 
-def register(functions: Sequence[Callable[..., Any]], *, inline: bool = False) -> None:
+def register(
+    functions: Sequence[Callable[..., Any]], *, inline: bool = False, llvm_inline: bool = False
+) -> None:
     """Make plain Python kernel helpers callable from compiled code (numba's
     ``register_jitable``; they stay plain Python for the numpy path).
 
@@ -67,13 +69,18 @@ def register(functions: Sequence[Callable[..., Any]], *, inline: bool = False) -
     the core's kernel again for each compiled caller compiled it again for each (three times
     in one ``rps3 simulate``, about 6 s of CPU each). ``inline=True`` inlines them into
     their callers (numba IR): no call boundary (argument records and array references
-    passed per call) for small functions on a hot path."""
+    passed per call) for small functions on a hot path; numba types the inlined code again
+    in every caller (the core's kernel steps: twice the compile time). ``llvm_inline=True``
+    (numba's ``forceinline``: LLVM ``alwaysinline``) has LLVM inline them instead: each
+    function is typed once (the helpers it calls inherit the flag)."""
     from numba.extending import register_jitable
 
     for fn in functions:
         if fn not in _REGISTERED:
             if inline:
                 register_jitable(inline="always")(fn)
+            elif llvm_inline:
+                register_jitable(forceinline=True)(fn)
             else:
                 register_jitable(fn)
             _REGISTERED.add(fn)
