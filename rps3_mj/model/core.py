@@ -30,10 +30,13 @@ in scalar style with tuples (``numba.extending.register_jitable``): compiled wit
 (``@njit(cache=True, nogil=True)``, a loop over the batch) it is the fast path; called as plain
 Python with numpy arrays in place of the scalars it is the vectorized numpy path (``backend=
 "numpy"``; the default when numba is missing or ``RPS3_BACKEND=numpy``). ``tests/test_core.py``
-keeps the two equal. numba's cache is keyed on THIS file: kernel code called from here must live
-here. Compiled code in OTHER modules that calls :data:`fill_kernel` (the compiled control law
-and closed loops) is compiled with :func:`rps3_mj.model.jit.compile_cached`, whose cache key
-includes a digest of this file, so it never runs stale machine code after a change here.
+keeps the two equal. ``_fill`` runs named steps (``_pose``, ``_legs``, ``_jacobians``,
+``_motion``, ``_task_terms``, ``_leg_terms``, ``_reduced``, then the ``_put_*`` writers of the
+requested groups) that pass NamedTuple records; LLVM inlines them into the compiled kernel.
+numba's cache is keyed on THIS file: kernel code called from here must live here. Compiled
+code in OTHER modules that calls :data:`fill_kernel` (the compiled control law and closed
+loops) is compiled with :func:`rps3_mj.model.jit.compile_cached`, whose cache key includes a
+digest of this file, so it never runs stale machine code after a change here.
 
 Extension point for legs with mass (issue 13): the reduced model is assembled in one place,
 ``_reduced``, in leg space (S coordinates): further leg-space terms (M_leg, V_leg) are added
@@ -568,7 +571,8 @@ class _Jacobians(NamedTuple):
 
     Per leg: ``we_i = E^T (rho_i x n_i)`` and ``ae_i = E^T (rho_i x u_i)``, the angle columns of
     the rows of W = dl/dq and of the plane constraints; ``Wy``, ``Wx`` the y and x columns of
-    W; ``Ayi`` the inverse of the plane constraints' y columns; ``Qy = dy/dx``; ``Jx = dl/dx``, ``Jxi`` its inverse, ``detJ`` its determinant.
+    W; ``Ayi`` the inverse of the plane constraints' y columns; ``Qy = dy/dx``; ``Jx = dl/dx``,
+    ``Jxi`` its inverse, ``detJ`` its determinant.
     """
 
     we: Any
