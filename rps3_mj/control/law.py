@@ -339,12 +339,13 @@ def register_jitables() -> None:
     from rps3_mj.model import jit
 
     core.register_jitables()
-    # the small model-quantity helpers sit on every control period's path: inlined into the
-    # laws that call them. The laws themselves are never inlined: numba inlining a law into
-    # the period's kernel (where it is a closure value) gave NaN forces
-    # (tests/test_period.py runs law.smc_law as a user law to keep it so)
+    # the small model-quantity helpers sit on every control period's path: typed once and
+    # inlined by LLVM into the laws that call them (numba-IR inlining typed them again in
+    # every law: 2x the compile time of the second law). The laws themselves are never
+    # numba-inlined: inlining a law into the period's kernel (where it is a closure value)
+    # gave NaN forces (tests/test_period.py runs law.smc_law as a user law to keep it so)
     laws = {fl_law, smc_law}
-    jit.register([f for f in _JITABLE if f not in laws])
+    jit.register([f for f in _JITABLE if f not in laws], llvm_inline=True)
     jit.register(_jitables())
 
 

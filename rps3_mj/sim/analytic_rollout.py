@@ -118,7 +118,7 @@ def plant() -> period.Plant:
     from rps3_mj.model import jit
 
     rk4.register_jitables()
-    jit.register(_JITABLE)
+    jit.register(_JITABLE, llvm_inline=True)
     return _PLANT
 
 

@@ -174,7 +174,7 @@ class Plant(NamedTuple):
 
 
 # --------------------------------------------------------------------------------------------
-# the period's steps (numba jitables; inlined into the kernel)
+# the period's steps (numba jitables, typed once per process, inlined by LLVM into each kernel)
 # --------------------------------------------------------------------------------------------
 def _sense(j, k, grid, act, inp, true, meas):
     """Steps 1: ``meas`` from the true state, the noise row and the encoder resolution."""
@@ -394,7 +394,7 @@ def kernel(law: Callable[..., None], plant: Plant) -> Any:
     # kernel closes over its Python function instead
     law = getattr(law, "py_func", law)
     jit.register([law])
-    jit.register(_JITABLE)  # once per process, not once per kernel
+    jit.register(_JITABLE, llvm_inline=True)  # once per process, not once per kernel
     mod = _module_of(law)
     deps = [*law_api.jit_modules(), status, sys.modules[__name__], *plant.deps]
     if mod is not None and getattr(mod, "__file__", None) and mod not in deps:

@@ -236,7 +236,7 @@ def register_jitables() -> None:
 
     core.register_jitables()
     status.register_jitables()
-    jit.register(_JITABLE)
+    jit.register(_JITABLE, llvm_inline=True)
 
 
 _compiled: list[Any] = []

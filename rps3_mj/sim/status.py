@@ -198,7 +198,7 @@ def register_jitables() -> None:
     """Make the check callable from compiled kernels (numba ``register_jitable``)."""
     from rps3_mj.model import jit
 
-    jit.register(_JITABLE)
+    jit.register(_JITABLE, llvm_inline=True)
 
 
 _compiled: list[Any] = []
