@@ -181,7 +181,7 @@ def memory_needed(duration: float, control_dt: float, runs: int) -> float:
 #: The line ``rps3 simulate`` prints (stderr) when numba's cache lacks the kernels it needs.
 FIRST_RUN_NOTICE = (
     "rps3 simulate: first run: compiling the numerical kernels (numba; once, they are cached "
-    "for later runs); this run takes about 5 times as long as the next ones"
+    "for later runs); this run takes about 6 times as long as the next ones"
 )
 
 
