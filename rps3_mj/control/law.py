@@ -35,9 +35,9 @@ The law may call the model quantities of this module, which evaluate the physics
 :func:`fl_law` and :func:`smc_law` here, ``fli_law`` and ``smc_i_law``
 (:mod:`rps3_mj.control.integral_action`), ``pid_law`` (:mod:`rps3_mj.control.pid`) and
 ``sta_law`` (:mod:`rps3_mj.control.super_twisting`); there is no other door into the loop.
-The loop is compiled once per law function (a run compiles only the laws it runs). :class:`LawController` is the controller object of
-a built-in law; :func:`probe` calls a law once before any run and says in one line what is
-wrong with it.
+The loop is compiled once per law function (a run compiles only the laws it runs).
+:class:`LawController` is the controller object of a built-in law; :func:`probe` calls a law
+once before any run and says in one line what is wrong with it.
 
 A :class:`LawSpec` (the law, the gains row per run, the memory size, a name) is what the
 loop needs; ``law_spec()`` of :class:`rps3_mj.control.controllers.FeedbackLinearization` and the other
