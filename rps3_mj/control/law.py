@@ -635,7 +635,10 @@ def probe(
             f"law {name!r} returned leg forces out[0] = {F.tolist()} when probed at rest at the "
             f"home pose x = {list(PROBE_POSE)}: it must write 3 finite forces (N)"
         )
-    if core.active_backend() == "numba":
+    # a built-in law is known to compile (tests/test_laws.py compiles each): only a user's
+    # law is compiled here, ahead of its run (a built-in controller made in a new process
+    # would otherwise compile or load an evaluator it never uses)
+    if core.active_backend() == "numba" and fn not in _jitables():
         _probe_compiled(spec, model, meas, ref)
 
 

@@ -58,28 +58,24 @@ def source_digest(modules: Sequence[ModuleType]) -> int:
 _REGISTERED: set[Callable[..., Any]] = set()
 
 
-def register(
-    functions: Sequence[Callable[..., Any]], *, inline: bool = False, llvm_inline: bool = False
-) -> None:
+def register(functions: Sequence[Callable[..., Any]], *, llvm_inline: bool = False) -> None:
     """Make plain Python kernel helpers callable from compiled code (numba's
     ``register_jitable``; they stay plain Python for the numpy path).
 
     Each function is registered once per process: every ``register_jitable`` call makes a
     new numba overload template with an empty cache of compiled signatures, so registering
     the core's kernel again for each compiled caller compiled it again for each (three times
-    in one ``rps3 simulate``, about 6 s of CPU each). ``inline=True`` inlines them into
-    their callers (numba IR): no call boundary (argument records and array references
-    passed per call) for small functions on a hot path; numba types the inlined code again
-    in every caller (the core's kernel steps: twice the compile time). ``llvm_inline=True``
-    (numba's ``forceinline``: LLVM ``alwaysinline``) has LLVM inline them instead: each
-    function is typed once (the helpers it calls inherit the flag)."""
+    in one ``rps3 simulate``, about 6 s of CPU each). ``llvm_inline=True`` (numba's
+    ``forceinline``: LLVM ``alwaysinline``) has LLVM inline them into their callers: no call
+    boundary (argument records and array references passed per call) for small functions on
+    a hot path, and each function is still typed once (numba's own IR inlining,
+    ``inline="always"``, types the inlined code again in every caller: twice the compile
+    time of the core and of every kernel after the first)."""
     from numba.extending import register_jitable
 
     for fn in functions:
         if fn not in _REGISTERED:
-            if inline:
-                register_jitable(inline="always")(fn)
-            elif llvm_inline:
+            if llvm_inline:
                 register_jitable(forceinline=True)(fn)
             else:
                 register_jitable(fn)
