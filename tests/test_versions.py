@@ -29,10 +29,15 @@ def test_package_version_is_the_pyproject_one() -> None:
         rps3_mj.__verison__  # the module __getattr__ still refuses other names
 
 
-def test_rps3_version_prints_one_line_and_exits_0() -> None:
+@pytest.mark.parametrize(
+    "command",
+    [["-c", "from rps3_mj.cli import main; main(['--version'])"], ["-m", "rps3_mj", "--version"]],
+    ids=["rps3", "python -m rps3_mj"],
+)
+def test_rps3_version_prints_one_line_and_exits_0(command: list[str]) -> None:
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     proc = subprocess.run(
-        [sys.executable, "-c", "from rps3_mj.cli import main; main(['--version'])"],
+        [sys.executable, *command],
         capture_output=True,
         text=True,
         timeout=300,

@@ -160,7 +160,3 @@ def main(argv: Sequence[str] | None = None) -> int:
 def _one_line(exc: BaseException) -> str:
     text = str(exc).strip() or type(exc).__name__
     return " ".join(text.split())
-
-
-if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
