@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import sys
 
+__all__: list[str] = []
+
 if __name__ == "__main__":
     from rps3_mj.cli import main
 

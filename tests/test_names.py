@@ -126,7 +126,8 @@ def _is_constant(obj: object) -> bool:
 def test_top_level_modules_are_layers_or_old_spellings() -> None:
     """A new top-level module is either a ground module or a row of the table: no forwarder
     outside it (today's 13 blanket forwarders were the reason for this test)."""
-    top = {p.stem for p in (ROOT_DIR / "rps3_mj").glob("*.py") if p.stem != "__init__"}
+    # __init__ and __main__ (``python -m rps3_mj``, exports nothing: the next test) aside
+    top = {p.stem for p in (ROOT_DIR / "rps3_mj").glob("*.py")} - {"__init__", "__main__"}
     old = {m.split(".")[1] for m in public.OLD_SPELLINGS}
     assert top - _GROUND == old
 
@@ -189,7 +190,10 @@ def test_one_home_per_public_object() -> None:
         if info.name in known:
             continue
         mod = importlib.import_module(info.name)
-        assert info.ispkg and mod.__all__ == [], f"{info.name}: not in rps3_mj.public.MODULES"
+        runnable = info.name == "rps3_mj.__main__"  # python -m rps3_mj: no names of its own
+        assert (info.ispkg or runnable) and mod.__all__ == [], (
+            f"{info.name}: not in rps3_mj.public.MODULES"
+        )
 
 
 _DOTTED = re.compile(r"\brps3_mj(?:\.[A-Za-z_][A-Za-z0-9_]*)+")
