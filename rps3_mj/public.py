@@ -131,7 +131,7 @@ MODULES = (
 )
 
 _KINEMATICS = (
-    "LEG_ANGLES", "X_INDEX", "X_NAMES", "ball_accelerations", "ball_positions",
+    "LEG_ANGLES", "X_INDEX", "X_NAMES", "X_UNITS", "ball_accelerations", "ball_positions",
     "ball_velocities", "base_points", "body_rate_matrix", "check_pose", "check_workspace",
     "constraint_jacobian", "constraint_residual", "euler_angles", "euler_rate_bias",
     "euler_rate_matrix", "forward_kinematics", "full_pose", "full_pose_accelerations",

@@ -11,13 +11,14 @@ import pytest
 from rps3_mj import Params
 from rps3_mj.cli.sweep import EXAMPLE_SPEC
 from rps3_mj.control.controllers import FeedbackLinearization, TaskState
+from rps3_mj.model.kinematics import X_NAMES
 from rps3_mj.studies import scenarios
 from rps3_mj.studies.robustness import builtin
 from rps3_mj.studies.robustness.claims import claim_d_e, claim_f
 from rps3_mj.studies.robustness.runs import run_chunk
 from rps3_mj.studies.robustness.sampling import draw
 from rps3_mj.studies.robustness.sensing import NoisySensing
-from rps3_mj.studies.robustness.spec import AXES, SpecError, parse_spec
+from rps3_mj.studies.robustness.spec import SpecError, parse_spec
 from rps3_mj.studies.robustness.summary import varying_columns
 from rps3_mj.studies.statistics import wilson_interval
 
@@ -373,7 +374,7 @@ def test_claim_d_e_counts_the_draws_where_each_claim_holds():
         r.update(
             {
                 f"rms_steady_{a}_{u}": v
-                for a, u, v in zip(AXES, ("rad", "rad", "m"), rms, strict=True)
+                for a, u, v in zip(X_NAMES, ("rad", "rad", "m"), rms, strict=True)
             }
         )
         return r

@@ -48,12 +48,12 @@ import numpy as np
 
 from rps3_mj.cli.session import Interrupted, catch_signals
 from rps3_mj.files import Outputs, dumps_strict
+from rps3_mj.model.kinematics import X_NAMES
 from rps3_mj.sim.batch import simulate_batch
 from rps3_mj.sim.scenario import CONTROLLER_NAMES, Scenario
 from rps3_mj.studies import scenarios
 from rps3_mj.studies.statistics import paired_test, proportion
 from rps3_mj.studies.tuning import (
-    AXES,
     DIVERGED_COST,
     DRAWS_TEXT,
     FAMILIES,
@@ -138,7 +138,7 @@ def summary_row(label: str, name: str, which: str, plant: str, m: RunMetrics) ->
         "cost_median": float(np.median(m.cost)),
     }
     med = lambda a: float(np.nanmedian(a)) if np.any(np.isfinite(a)) else math.nan  # noqa: E731
-    for k, a in enumerate(AXES):
+    for k, a in enumerate(X_NAMES):
         row[f"rms_{a}"] = med(m.rms[:, k] * SCALE[k])
         row[f"peak_{a}"] = med(m.peak[:, k] * SCALE[k])
         row[f"steady_{a}"] = med(np.abs(m.steady[:, k]) * SCALE[k])
@@ -152,7 +152,7 @@ def summary_row(label: str, name: str, which: str, plant: str, m: RunMetrics) ->
 COLUMNS = (
     ["label", "controller", "gains", "plant", "draws", "finished", "success", "success_rate"]
     + ["success_low", "success_high", "cost_median"]
-    + [f"{k}_{a}" for k in ("rms", "peak", "steady") for a in AXES]
+    + [f"{k}_{a}" for k in ("rms", "peak", "steady") for a in X_NAMES]
     + ["peak_force_N", "rms_force_N", "tv_N_per_s", "saturated_fraction"]
 )
 
@@ -184,7 +184,7 @@ def figure(rows: Sequence[dict], title: str) -> bytes:
     for r in rows:
         if r["plant"] != "analytic":
             continue
-        acc = math.sqrt(np.mean([r[f"rms_{a}"] ** 2 for a in AXES]))
+        acc = math.sqrt(np.mean([r[f"rms_{a}"] ** 2 for a in X_NAMES]))
         kw = dict(
             color=colors[r["controller"]],
             marker="o" if r["gains"] == "tuned" else "s",
@@ -300,7 +300,7 @@ def report_md(payload: dict) -> str:
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in payload["rows"]:
-        tri = {k: " / ".join(_f(r[f"{k}_{a}"]) for a in AXES) for k in ("rms", "peak", "steady")}
+        tri = {k: " / ".join(_f(r[f"{k}_{a}"]) for a in X_NAMES) for k in ("rms", "peak", "steady")}
         succ = (
             f"{r['success']}/{r['draws']} [{_f(r['success_low'], '.2f')}, "
             f"{_f(r['success_high'], '.2f')}]"

@@ -40,6 +40,7 @@ from pathlib import Path
 import numpy as np
 
 from rps3_mj.files import atomic_path, dumps_strict, sidecar_path
+from rps3_mj.model.kinematics import X_NAMES
 from rps3_mj.sim.effects import Implementation
 from rps3_mj.sim.loop import run_scenarios
 from rps3_mj.sim.results import metrics, software_versions
@@ -47,7 +48,6 @@ from rps3_mj.sim.scenario import CONTROLLER_NAMES
 from rps3_mj.studies import sampled_loop as sl
 from rps3_mj.studies import scenarios
 
-AXES = ("phi", "theta", "Zc")
 #: The sweeps from the ideal outwards (the first value of each is the ideal one): control
 #: period (s), delay (s), actuator bandwidth (Hz; decreasing is "worse").
 PERIODS = (1e-3, 2e-3, 4e-3, 5e-3, 8e-3, 10e-3, 20e-3, 25e-3, 40e-3, 50e-3, 80e-3, 100e-3)
@@ -71,7 +71,7 @@ def theory(sc) -> dict:
     fl, g = sc.fl_gains, sc.smc_gains
     dt = sc.control_dt
     out: dict = {"dt_s": dt, "fl": [], "smc": []}
-    for k, axis in enumerate(AXES):
+    for k, axis in enumerate(X_NAMES):
         kp, kd = float(fl.kp[k]), float(fl.kd[k])
         out["fl"].append(
             {
@@ -198,8 +198,8 @@ def batch_rows(sc, controllers, plant, duration, imp: Implementation) -> list[di
             rms_force_N=m.rms_force if m else math.nan,
             peak_force_N=m.peak_force if m else math.nan,
             saturation_time_s=m.saturation_time if m else math.nan,
-            **{f"osc_amp_{a}": float(amp[k]) for k, a in enumerate(AXES)},
-            **{f"osc_freq_{a}_Hz": float(freq[k]) for k, a in enumerate(AXES)},
+            **{f"osc_amp_{a}": float(amp[k]) for k, a in enumerate(X_NAMES)},
+            **{f"osc_freq_{a}_Hz": float(freq[k]) for k, a in enumerate(X_NAMES)},
         )
         rows.append(row)
     return rows
@@ -433,7 +433,7 @@ def theory_section(rows, th, refined) -> list[str]:
     L += ["", ("| delay | axis | theory amplitude | simulated amplitude | ratio | "
           "theory f (Hz) | simulated f (Hz) |"), "|---|---|---|---|---|---|---|"]  # fmt: skip
     smc = {r["value"]: r for r in rows if r["controller"] == "smc" and r["effect"] == "delay"}
-    for k, axis in enumerate(AXES):
+    for k, axis in enumerate(X_NAMES):
         unit, scale = ("mm", 1e3) if axis == "Zc" else ("mrad", 1e3)
         for c in th["smc"][k]["limit_cycles"]:
             r = smc.get(_closest(smc, c["delay_s"]))

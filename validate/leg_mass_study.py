@@ -26,10 +26,10 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
+from rps3_mj.model.kinematics import X_NAMES
 from rps3_mj.studies import leg_mass as lm
 from rps3_mj.studies import scenarios
 
-AXES = ("phi", "theta", "Zc")
 #: display scale per axis: mrad, mrad, mm
 SCALE = (1e3, 1e3, 1e3)
 UNITS = ("mrad", "mrad", "mm")
@@ -71,9 +71,9 @@ def table_csv(rows: list[lm.LegMassRow]) -> str:
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(
         ["leg_mass_kg", "controller", "model", "status"]
-        + [f"rms_steady_{a}" for a in AXES]
-        + [f"peak_steady_{a}" for a in AXES]
-        + [f"reaching_time_{a}_s" for a in AXES]
+        + [f"rms_steady_{a}" for a in X_NAMES]
+        + [f"peak_steady_{a}" for a in X_NAMES]
+        + [f"reaching_time_{a}_s" for a in X_NAMES]
         + ["peak_force_N", "meets_band"]
     )
     for r in rows:

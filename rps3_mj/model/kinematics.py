@@ -39,6 +39,7 @@ __all__ = [
     "LEG_ANGLES",
     "X_INDEX",
     "X_NAMES",
+    "X_UNITS",
     "ball_accelerations",
     "ball_positions",
     "ball_velocities",
@@ -82,6 +83,8 @@ _XI = list(X_INDEX)
 #: Names of the independent coordinates x, in order (the one spelling: column names,
 #: dictionary keys, messages).
 X_NAMES = ("phi", "theta", "Zc")
+#: SI units of the independent coordinates x (in the names of columns that carry them).
+X_UNITS = ("rad", "rad", "m")
 
 #: Default bound on the condition number of the (column-scaled) inverse Jacobian.
 COND_MAX = checks.COND_MAX

@@ -25,6 +25,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from rps3_mj.files import atomic_path
+from rps3_mj.model.kinematics import X_NAMES, X_UNITS
 
 StudySpec = Any  # duck-typed, see the module docstring
 
@@ -36,8 +37,6 @@ __all__ = [
     "success_figure",
 ]
 
-AXES = ("phi", "theta", "Zc")
-_UNITS = ("rad", "rad", "m")
 _LABELS = (
     r"$\varphi$ steady RMS error (mrad)",
     r"$\theta$ steady RMS error (mrad)",
@@ -92,7 +91,7 @@ def error_ecdf_figure(
     band = spec.points[0].band
     npts = len(spec.points)
     shown = range(npts) if npts <= 4 else sorted({0, npts // 2, npts - 1})
-    for k, (ax, a, u) in enumerate(zip(axes, AXES, _UNITS, strict=True)):
+    for k, (ax, a, u) in enumerate(zip(axes, X_NAMES, X_UNITS, strict=True)):
         for c in spec.controllers:
             for j, p in enumerate(shown):
                 v = np.sort(_vals(_ok(rows, c, p), f"rms_steady_{a}_{u}")) * 1e3
@@ -166,7 +165,7 @@ def success_figure(
 
 def _worst(r: dict, band: Sequence[float]) -> float:
     return max(
-        float(r[f"rms_steady_{a}_{u}"]) / b for a, u, b in zip(AXES, _UNITS, band, strict=True)
+        float(r[f"rms_steady_{a}_{u}"]) / b for a, u, b in zip(X_NAMES, X_UNITS, band, strict=True)
     )
 
 

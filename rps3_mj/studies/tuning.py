@@ -32,7 +32,6 @@ from rps3_mj.studies import scenarios
 from rps3_mj.studies.robustness.builtin import TABLE1
 
 __all__ = [
-    "AXES",
     "DIVERGED_COST",
     "DRAWS_TEXT",
     "FAMILIES",
@@ -57,7 +56,6 @@ __all__ = [
     "tune",
 ]
 
-AXES = ("phi", "theta", "Zc")
 #: display / cost scale per axis: rad -> mrad, rad -> mrad, m -> mm
 SCALE = np.array([1e3, 1e3, 1e3])
 UNITS = ("mrad", "mrad", "mm")

@@ -21,8 +21,9 @@ from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import NamedTuple
 
+from rps3_mj.model.kinematics import X_NAMES
 from rps3_mj.studies.robustness.builtin import STUDIES
-from rps3_mj.studies.robustness.spec import AXES, StudySpec, parse_spec, steady_column
+from rps3_mj.studies.robustness.spec import StudySpec, parse_spec, steady_column
 from rps3_mj.studies.robustness.store import atomic_write
 from rps3_mj.studies.robustness.summary import read_summary, report_markdown
 from rps3_mj.studies.statistics import (
@@ -238,7 +239,7 @@ def claim_d_e(spec: StudySpec, rows: Sequence[dict]) -> tuple[list[str], list[st
             k = sum(all(_rms(s, j) < _rms(f, j) for j in range(3)) for s, f in pairs)
             e_probs[f"sine {amp:g} N"] = (k, n, det)
             tests = "; ".join(
-                f"{AXES[j]} "
+                f"{X_NAMES[j]} "
                 + paired_test(
                     [_rms(s, j) for s, _ in pairs],
                     [_rms(f, j) for _, f in pairs],
@@ -247,7 +248,7 @@ def claim_d_e(spec: StudySpec, rows: Sequence[dict]) -> tuple[list[str], list[st
                 for j in range(3)
             )
             ratios = ", ".join(
-                f"{AXES[j]} "
+                f"{X_NAMES[j]} "
                 + ratio_interval(
                     [_rms(f, j) for _, f in pairs], [_rms(s, j) for s, _ in pairs]
                 ).text()
@@ -295,7 +296,7 @@ def plants_agree(
     the initial offset and the gains, identical on both plants by construction)."""
     out = []
     an_scale = {pt.grid_values["mismatch.scale"]: pt.index for pt in an_spec.points}
-    names = [f"steady RMS {a}" for a in AXES] + ["RMS force", "peak force (t = 0)"]
+    names = [f"steady RMS {a}" for a in X_NAMES] + ["RMS force", "peak force (t = 0)"]
     for pt in mj_spec.points:
         scale = pt.grid_values["mismatch.scale"]
         if scale not in an_scale:

@@ -37,10 +37,11 @@ from rps3_mj.control.controllers import (
     SlidingModeController,
     matched_perturbation_bound,
 )
+from rps3_mj.model.kinematics import X_NAMES
 from rps3_mj.sim.batch import simulate_batch
 from rps3_mj.sim.results import ARRAY_FIELDS, Result, metrics
 from rps3_mj.studies.robustness.sampling import Draw, draw, noise_rng
-from rps3_mj.studies.robustness.spec import AXES, PointSpec, StudySpec, steady_column
+from rps3_mj.studies.robustness.spec import PointSpec, StudySpec, steady_column
 
 __all__ = ["EFFORT_COLUMNS", "METRIC_COLUMNS", "run_batch", "run_chunk", "run_one", "sensor_noise"]
 
@@ -57,7 +58,7 @@ EFFORT_COLUMNS = {
 #: Metric columns of a row, in order.
 METRIC_COLUMNS = tuple(
     [steady_column(what, k) for what in ("rms", "peak", "mean") for k in range(3)]
-    + [f"reaching_time_{a}_s" for a in AXES]
+    + [f"reaching_time_{a}_s" for a in X_NAMES]
     + ["reach_s", "peak_force_N", "rms_force_N", "chattering_N_per_s"]
     + list(EFFORT_COLUMNS)
     + ["success", "smc_eps_margin"]
@@ -83,7 +84,7 @@ def _row_metrics(res: Result, point: PointSpec) -> dict:
     )
     per_axis = {"rms": m.rms_steady, "peak": m.peak_steady, "mean": np.mean(res.e[steady], axis=0)}
     out = {steady_column(what, k): float(v[k]) for what, v in per_axis.items() for k in range(3)}
-    for a, v in zip(AXES, m.reaching_time, strict=True):
+    for a, v in zip(X_NAMES, m.reaching_time, strict=True):
         out[f"reaching_time_{a}_s"] = float(v)
     out["reach_s"] = float(max(m.reaching_time))
     out["peak_force_N"] = float(m.peak_force)

@@ -23,11 +23,10 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.special import ndtri
 
+from rps3_mj.model.kinematics import X_NAMES, X_UNITS
 from rps3_mj.model.params import Params
 from rps3_mj.sim.scenario import Disturbance, DisturbanceKind
 from rps3_mj.studies.robustness.spec import (
-    AXES,
-    AXIS_UNITS,
     INERTIA_KEY,
     PARAM_NAMES,
     PARAM_UNITS,
@@ -138,7 +137,7 @@ def draw(point: PointSpec, seed: int, sample: int) -> Draw:
             "dist_onset_s": onset,
         }
     )
-    for ax, unit, v in zip(AXES, AXIS_UNITS, offset, strict=True):
+    for ax, unit, v in zip(X_NAMES, X_UNITS, offset, strict=True):
         values[f"x0_offset_{ax}_{unit}"] = v
     reason = ""
     plant = ctrl = dist = None

@@ -80,6 +80,7 @@ from rps3_mj.control.controllers import FLGains, SMCGains, Switching
 from rps3_mj.control.integral_action import FLI_GAINS, SMC_I_GAINS, FLIGains, SMCIGains
 from rps3_mj.control.pid import PID_GAINS, PIDGains
 from rps3_mj.control.super_twisting import STA_GAINS, STAGains
+from rps3_mj.model.kinematics import X_NAMES, X_UNITS
 from rps3_mj.sim.effects import Implementation
 from rps3_mj.sim.scenario import CONTROLLER_NAMES, Scenario
 from rps3_mj.studies import scenarios
@@ -106,9 +107,6 @@ PARAM_NAMES = ("R", "r", "m_p", "Ixx", "Iyy", "Izz")
 #: make half the draws non-physical).
 INERTIA_KEY = "I"
 PARAM_UNITS = {"R": "m", "r": "m", "m_p": "kg", "Ixx": "kgm2", "Iyy": "kgm2", "Izz": "kgm2"}
-AXES = ("phi", "theta", "Zc")
-#: The unit of each axis of AXES in the names of a run's row columns.
-AXIS_UNITS = ("rad", "rad", "m")
 #: Runs per chunk of a spec without ``study.chunk`` until the runner chooses (the size of
 #: before the choice became automatic; also what a folder from then has stored).
 DEFAULT_CHUNK = 20
@@ -168,7 +166,7 @@ _GRID_KEYS: dict[str, set[str]] = {
     "plant": {*PARAM_NAMES, INERTIA_KEY},
     "mismatch": {*PARAM_NAMES, "scale", INERTIA_KEY},
     "disturbance": _DIST_KEYS | {"kind"},
-    "initial_offset": set(AXES),
+    "initial_offset": set(X_NAMES),
     "noise": _NOISE_KEYS,
     "implementation": _IMPLEMENTATION_KEYS,
     "gains.fl": _FL_KEYS,
@@ -456,8 +454,8 @@ class StudySpec:
 
 def steady_column(what: str, k: int) -> str:
     """The row column of the steady-window metric ``what`` (``"rms"``, ``"peak"``, ``"mean"``)
-    on axis ``k`` of AXES, e.g. ``rms_steady_phi_rad``."""
-    return f"{what}_steady_{AXES[k]}_{AXIS_UNITS[k]}"
+    on axis ``k`` of X_NAMES, e.g. ``rms_steady_phi_rad``."""
+    return f"{what}_steady_{X_NAMES[k]}_{X_UNITS[k]}"
 
 
 def canonical_json(raw: dict) -> str:
@@ -616,9 +614,9 @@ def _parse_disturbance(table: Any, sc: Scenario) -> dict[str, Any]:
 
 def _parse_initial_offset(table: Any, sc: Scenario) -> tuple[Dist, Dist, Dist]:
     """``[initial_offset]``: the (phi, theta, Zc) Dists (rad, rad, m)."""
-    off_tab = _check_keys(table, set(AXES), "initial_offset")
+    off_tab = _check_keys(table, set(X_NAMES), "initial_offset")
     offsets = []
-    for k, ax in enumerate(AXES):
+    for k, ax in enumerate(X_NAMES):
         d = _dist_or(off_tab, ax, "initial_offset", Dist("fixed", a=sc.initial_offset[k]))
         if d.relative:
             raise SpecError(

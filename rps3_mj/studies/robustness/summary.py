@@ -16,7 +16,8 @@ from dataclasses import dataclass
 from typing import Any
 
 from rps3_mj.files import read_csv
-from rps3_mj.studies.robustness.spec import AXES, StudySpec, steady_column
+from rps3_mj.model.kinematics import X_NAMES
+from rps3_mj.studies.robustness.spec import StudySpec, steady_column
 from rps3_mj.studies.statistics import (
     Distribution,
     finite,
@@ -309,7 +310,7 @@ def _paired_lines(spec: StudySpec, rows: Sequence[dict]) -> list[str]:
             + paired_test(
                 [p["smc"][c] for p in pairs], [p["fl"][c] for p in pairs], deterministic=det
             ).text("SMC", "FL")
-            for a, c in zip(AXES, cols, strict=True)
+            for a, c in zip(X_NAMES, cols, strict=True)
         )
         out.append(
             f"- {_grid_label(point.grid_values)}: peak force: {force.text('SMC', 'FL')}; "
