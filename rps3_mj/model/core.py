@@ -1601,12 +1601,6 @@ def fill(
     return Data(buf, shape, what & ~_LEGS, m)
 
 
-def _rows(d: Data, name: str, value: NDArray[np.float64]) -> None:
-    """Write ``value`` (batch shape + field shape) into the buffer rows of field ``name``."""
-    k, size, _, _ = _LAYOUT[name]
-    d._buf[k : k + size] = np.reshape(value, (-1, size)).T
-
-
 def reduced_from_task(
     Mx: ArrayLike, bx: ArrayLike, Jx_inv: ArrayLike, Jd_xd: ArrayLike
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
