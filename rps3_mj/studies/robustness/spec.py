@@ -614,7 +614,7 @@ def _parse_disturbance(table: Any, sc: Scenario) -> dict[str, Any]:
 
 def _parse_initial_offset(table: Any, sc: Scenario) -> tuple[Dist, Dist, Dist]:
     """``[initial_offset]``: the (phi, theta, Zc) Dists (rad, rad, m)."""
-    off_tab = _check_keys(table, set(X_NAMES), "initial_offset")
+    off_tab = _check_keys(table, _GRID_KEYS["initial_offset"], "initial_offset")
     offsets = []
     for k, ax in enumerate(X_NAMES):
         d = _dist_or(off_tab, ax, "initial_offset", Dist("fixed", a=sc.initial_offset[k]))
