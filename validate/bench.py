@@ -29,7 +29,8 @@ are noisy: the load average is printed with the results) and the summary is prin
 * ``analytic_kernel``: cold compile vs cached load (s) of the compiled analytic loop's numba
   kernel (``rps3_mj.sim.analytic_rollout``), each in a fresh process.
 * ``batched_dynamics``: ``validate/bench_dynamics.py``'s ``measure()`` (skipped if absent).
-* ``simulate_cli``: the bare ``rps3 simulate`` end to end (a subprocess); reference: goal 5 s.
+* ``simulate_cli``: the bare ``rps3 simulate`` end to end (a subprocess, best of two: the first
+  fills numba's cache if it is empty); reference: goal 5 s.
 * ``cold_start``: the bare ``rps3 simulate`` end to end with an empty numba cache (a fresh
   install's first run: every kernel compiled) vs the same command warm (the cache it filled),
   each a fresh process with ``NUMBA_CACHE_DIR`` pointing at one new temporary folder; the
@@ -670,19 +671,26 @@ def _timed_subprocess(cmd: Sequence[str], cwd: Path) -> float:
 
 
 def bench_simulate_cli() -> list[Line]:
+    """The bare ``rps3 simulate`` as a user runs it again: best of two fresh processes (the
+    first fills numba's cache when it is empty, e.g. on a fresh checkout: that run is the
+    ``cold_start`` line's subject, not this one's)."""
     with tempfile.TemporaryDirectory() as tmp:
-        code = (
-            "import sys; from rps3_mj.cli import main; "
-            f"sys.exit(main(['simulate', '--out', {str(Path(tmp) / 'out')!r}]))"
-        )
-        wall = _timed_subprocess([sys.executable, "-c", code], Path(tmp))
+
+        def once(k: int) -> float:
+            code = (
+                "import sys; from rps3_mj.cli import main; "
+                f"sys.exit(main(['simulate', '--out', {str(Path(tmp) / f'out{k}')!r}]))"
+            )
+            return _timed_subprocess([sys.executable, "-c", code], Path(tmp))
+
+        wall = min(once(0), once(1))
     return [
         Line(
             "simulate_cli",
             wall / 5.0,
             f"{wall:.1f} s",
             "goal 5 s",
-            "rps3 simulate (nominal, SMC + FL, MuJoCo, 10 s) end to end",
+            "rps3 simulate (nominal, SMC + FL, MuJoCo, 10 s) end to end, best of 2",
         )
     ]
 
